@@ -1,0 +1,18 @@
+"""Dynamics flavours: an integrator step, its exact adjoint, and the IDM form the humans use under it.
+
+Each flavour lives in its own module exposing NAME, IDM_FORM, step(x, v, a, dt) -> (x', v') and
+step_vjp(v, a, dt, dF/dx', dF/dv') -> (dF/dx, dF/dv, dF/da).
+"""
+
+from types import ModuleType
+
+from ..errors import ConfigError
+from . import forward_euler, sumo_euler
+
+FLAVOURS: dict[str, ModuleType] = {m.NAME: m for m in (forward_euler, sumo_euler)}
+
+
+def get_flavour(name: str) -> ModuleType:
+    if name not in FLAVOURS:
+        raise ConfigError("flavour", f"must be one of {', '.join(FLAVOURS)} (got {name!r})")
+    return FLAVOURS[name]

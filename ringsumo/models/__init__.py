@@ -1,0 +1,10 @@
+"""Model layer: human IDM forms and AV controllers, pure vectorised functions with analytic partials.
+
+This is the only part of ringsumo that ``optimizer`` may import.
+"""
+
+from .controllers import CONTROLLERS, ControllerSpec, HumanIDM, get_controller
+from .idm import idm_paper, idm_paper_partials, idm_sumo, idm_sumo_partials
+
+__all__ = ["CONTROLLERS", "ControllerSpec", "HumanIDM", "get_controller",
+           "idm_paper", "idm_paper_partials", "idm_sumo", "idm_sumo_partials"]

@@ -1,0 +1,243 @@
+"""The internal ring simulator: vectorised state arrays, one flavour's step, humans on IDM, AVs on a controller.
+
+State is two arrays, positions x [m] (unwrapped: they grow without bound, so gaps are smooth) and speeds
+v [m/s], of shape (n,) or (B, n) for a batch. Vehicle i follows vehicle i-1; vehicle 0 follows n-1 across
+the ring seam. The public entry points are :func:`run` (warm-up, AV placement, horizon) and
+:class:`RingSystem` (the map the adjoint differentiates).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .dynamics import get_flavour
+from .errors import ConfigError
+from .models.controllers import HumanIDM, IDM_FORMS, ControllerSpec, get_controller
+from .scenario import Scenario
+
+
+@dataclass(frozen=True, eq=False)
+class RingSystem:
+    """Everything one step needs: ring geometry, human IDM, flavour, AV indices and the controller functions."""
+
+    n: int
+    ring_length: float | np.ndarray  # [m]; (B, 1) for a batch of rings
+    vehicle_length: float  # [m]
+    dt: float  # [s]
+    human_params: tuple  # (v0, T, s0, a, b), floats or (B, 1) arrays
+    delta: float
+    flavour_name: str
+    av_idx: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    controller: str = "none"
+
+    def __post_init__(self):
+        fl = get_flavour(self.flavour_name)
+        object.__setattr__(self, "_flavour", fl)
+        f, fp = IDM_FORMS[fl.IDM_FORM]
+        object.__setattr__(self, "_idm", f)
+        object.__setattr__(self, "_idm_partials", fp)
+        lead = np.roll(np.arange(self.n), 1)
+        object.__setattr__(self, "lead", lead)  # lead[i] = index of vehicle i's leader
+        object.__setattr__(self, "follower", np.roll(np.arange(self.n), -1))  # follower[j]: whose leader j is
+        seam = np.zeros(self.n)
+        seam[0] = 1.0
+        object.__setattr__(self, "_seam", seam * self.ring_length)
+        spec = get_controller(self.controller)
+        object.__setattr__(self, "spec", spec)
+        has_ctrl = spec.name != "none" and len(self.av_idx) > 0
+        object.__setattr__(self, "has_controller", has_ctrl)
+        if has_ctrl:
+            ca, cp = spec.functions(HumanIDM(f, fp, self.delta), fl.IDM_FORM)
+            object.__setattr__(self, "_ctrl", ca)
+            object.__setattr__(self, "_ctrl_partials", cp)
+
+    @classmethod
+    def from_scenario(cls, sc: Scenario, controller: str = "none", av_idx=()) -> "RingSystem":
+        h = sc.human
+        return cls(n=sc.n_vehicles, ring_length=sc.length, vehicle_length=sc.vehicle_length, dt=sc.dt,
+                   human_params=(h.v0, h.T, h.s0, h.a, h.b), delta=h.delta, flavour_name=sc.flavour,
+                   av_idx=np.asarray(av_idx, dtype=int), controller=controller)
+
+    @property
+    def flavour(self):
+        return self._flavour
+
+    def with_controller(self, controller: str, av_idx) -> "RingSystem":
+        return RingSystem(self.n, self.ring_length, self.vehicle_length, self.dt, self.human_params, self.delta,
+                          self.flavour_name, np.asarray(av_idx, dtype=int), controller)
+
+    # -- the map -----------------------------------------------------------------------------------
+    def gaps(self, x):
+        """Bumper-to-bumper gap to the leader [m]: leader's rear bumper minus own front bumper, on the ring."""
+        return x[..., self.lead] - x - self.vehicle_length + self._seam
+
+    def gaps_vjp(self, lg):
+        """Pull dF/dgap back to dF/dx: gap_i = x_lead(i) - x_i."""
+        return lg[..., self.follower] - lg
+
+    def accel(self, x, v, p=None):
+        g = self.gaps(x)
+        vl = v[..., self.lead]
+        a = self._idm(g, v, vl, *self.human_params, self.delta)
+        if self.has_controller:
+            i = self.av_idx
+            a[..., i] = self._ctrl(g[..., i], v[..., i], vl[..., i], p)
+        return a
+
+    def step(self, x, v, p=None):
+        return self._flavour.step(x, v, self.accel(x, v, p), self.dt)
+
+    def accel_partials(self, x, v, p=None):
+        """(a, da/dgap, da/dv, da/dv_leader, da/dp for the AVs [..., k, P]) at state (x, v)."""
+        g = self.gaps(x)
+        vl = v[..., self.lead]
+        a, dg, dv, dvl, _ = self._idm_partials(g, v, vl, *self.human_params, self.delta)
+        dp = None
+        if self.has_controller:
+            i = self.av_idx
+            ca, cg, cv, cvl, dp = self._ctrl_partials(g[..., i], v[..., i], vl[..., i], p)
+            a[..., i], dg[..., i], dv[..., i], dvl[..., i] = ca, cg, cv, cvl
+        return a, dg, dv, dvl, dp
+
+    def step_vjp(self, a, dg, dv, dvl, v, lx1, lv1):
+        """Pull (dF/dx', dF/dv') back through one step whose acceleration partials are known.
+
+        Returns (dF/dx, dF/dv, dF/da); the parameter part is dF/da on the AVs times da/dp.
+        """
+        lx, lv, la = self._flavour.step_vjp(v, a, self.dt, lx1, lv1)
+        lg = la * dg
+        lx = lx + self.gaps_vjp(lg)
+        w = la * dvl
+        lv = lv + la * dv + w[..., self.follower]
+        return lx, lv, la
+
+
+# -- initial state, warm-up, AV placement --------------------------------------------------------
+def initial_state(sc: Scenario):
+    """Equilibrium spacing, vehicle i at (L/n)(n-1-i), all at the equilibrium speed; then the perturbation."""
+    n = sc.n_vehicles
+    x = sc.spacing * (n - 1 - np.arange(n, dtype=float))
+    v = np.full(n, sc.equilibrium_speed)
+    j = sc.perturb_vehicle % n
+    x[j] += sc.perturb_position
+    v[j] += sc.perturb_speed
+    return x, v
+
+
+def place_avs(sc: Scenario, v_end_of_warmup) -> np.ndarray:
+    """Indices of the AVs, sorted.
+
+    tail-of-jam: among the slowest vehicles at the end of warm-up, the one with the highest index
+    (furthest upstream in the initial order), as in Keane & Gao's experiment.
+    """
+    n = sc.n_vehicles
+    if sc.av_placement == "indices":
+        return np.array(sorted(sc.av_indices), dtype=int)
+    if sc.av_placement == "tail-of-jam":
+        v = np.asarray(v_end_of_warmup)
+        slowest = np.flatnonzero(v <= v.min() + 1e-9)
+        return np.array([slowest.max()], dtype=int)
+    if sc.av_placement == "even":
+        return np.array(sorted({int(round(j * n / sc.n_av)) % n for j in range(sc.n_av)}), dtype=int)
+    if sc.av_placement == "random":
+        rng = np.random.default_rng(sc.av_seed)
+        return np.sort(rng.choice(n, size=sc.n_av, replace=False)).astype(int)
+    raise ConfigError("scenario.av_placement", f"unknown placement {sc.av_placement!r}")
+
+
+def rollout(system: RingSystem, x0, v0, steps: int, p=None, record: bool = True):
+    """Advance ``steps`` steps. With record, returns arrays (steps+1, ..., n) including the initial state;
+    otherwise the final (x, v)."""
+    dtype = np.result_type(x0, v0, p if p is not None else 0.0, float)  # complex for the complex-step check
+    x, v = np.array(x0, dtype=dtype), np.array(v0, dtype=dtype)
+    if not record:
+        for _ in range(steps):
+            x, v = system.step(x, v, p)
+        return x, v
+    X = np.empty((steps + 1,) + x.shape, dtype=dtype)
+    V = np.empty_like(X)
+    X[0], V[0] = x, v
+    for t in range(steps):
+        x, v = system.step(x, v, p)
+        X[t + 1], V[t + 1] = x, v
+    return X, V
+
+
+@dataclass(frozen=True)
+class Warmup:
+    """The human-only warm-up: its final state hands over to the controller."""
+
+    x: np.ndarray
+    v: np.ndarray
+    av_idx: np.ndarray
+    min_gap: float
+    first_collision: tuple[int, int] | None  # (step, vehicle) of the first gap <= 0, if any
+
+
+_WARMUP_CACHE: dict = {}
+
+
+def warmup(sc: Scenario) -> Warmup:
+    """Run (and memoise: it does not depend on the controller) the human-only warm-up of a scenario."""
+    key = sc
+    if key in _WARMUP_CACHE:
+        return _WARMUP_CACHE[key]
+    system = RingSystem.from_scenario(sc)
+    x, v = initial_state(sc)
+    min_gap, first = float(system.gaps(x).min()), None
+    for t in range(sc.warmup_steps):
+        x, v = system.step(x, v)
+        if t % 50 == 49 or t == sc.warmup_steps - 1:
+            g = system.gaps(x)
+            gm = float(g.min())
+            min_gap = min(min_gap, gm)
+            if gm <= 0 and first is None:
+                first = (t + 1, int(np.argmin(g)))
+    w = Warmup(x, v, place_avs(sc, v), min_gap, first)
+    if len(_WARMUP_CACHE) > 64:
+        _WARMUP_CACHE.clear()
+    _WARMUP_CACHE[key] = w
+    return w
+
+
+@dataclass(frozen=True, eq=False)
+class Run:
+    """A controlled horizon: recorded states (steps+1, n), gaps, and what produced them."""
+
+    scenario: Scenario
+    controller: str
+    params: np.ndarray
+    av_idx: np.ndarray
+    x: np.ndarray
+    v: np.ndarray
+    gaps: np.ndarray
+    warmup: Warmup
+
+
+def resolve_params(controller: str, params=None) -> np.ndarray:
+    spec = get_controller(controller)
+    if params is None:
+        return np.asarray(spec.default_params, dtype=float)
+    return spec.check_params(params)
+
+
+def horizon_system(sc: Scenario, controller: str = "none", av_idx=None) -> RingSystem:
+    if av_idx is None:
+        av_idx = warmup(sc).av_idx
+    return RingSystem.from_scenario(sc, controller, av_idx)
+
+
+def run(sc: Scenario, controller: str = "none", params=None) -> Run:
+    """Warm up with humans only, place the AVs, then run the horizon under ``controller``."""
+    p = resolve_params(controller, params)
+    w = warmup(sc)
+    system = horizon_system(sc, controller, w.av_idx)
+    X, V = rollout(system, w.x, w.v, sc.horizon_steps, p)
+    return Run(sc, controller, p, w.av_idx, X, V, system.gaps(X), w)
+
+
+# -- re-exported spec helpers -----------------------------------------------------------------------
+__all__ = ["RingSystem", "ControllerSpec", "initial_state", "place_avs", "rollout", "warmup", "run", "Run",
+           "Warmup", "horizon_system", "resolve_params"]
