@@ -112,12 +112,19 @@ def loss_and_grad(system: RingSystem, x0, v0, p, steps: int,
         if lam_x is None:  # the last state of the horizon
             lam_x, lam_v = lx_loss[-1], lv_loss[-1]
         a, dg, dv, dvl, dp = system.accel_partials(Xs[:-1], Vs[:-1], p)
+        alpha, beta, gamma, eps = system.flavour.vjp_coeffs(Vs[:-1], a, system.dt)
+        # one step, transposed:  la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_lead(i) - x_i)
+        #   lx = lx' + lg[follower] - lg;   lv = alpha lx' + beta lv' + la dv + (la dvl)[follower]
+        gx, gv = gamma * dg, eps * dg
+        fol = system.follower
         LA = np.empty_like(a)
         for j in range(t1 - t0 - 1, -1, -1):
-            lx, lv, la = system.step_vjp(a[j], dg[j], dv[j], dvl[j], Vs[j], lam_x, lam_v)
+            la = gamma[j] * lam_x + eps[j] * lam_v
+            lg = gx[j] * lam_x + gv[j] * lam_v
+            w = la * dvl[j]
+            lam_v = alpha[j] * lam_x + beta[j] * lam_v + la * dv[j] + w[..., fol] + lv_loss[j]
+            lam_x = lam_x + lg[..., fol] - lg + lx_loss[j]
             LA[j] = la
-            lam_x = lx + lx_loss[j]
-            lam_v = lv + lv_loss[j]
         if dp is not None:
             grad = grad + np.einsum("t...k,t...kp->...p", LA[..., system.av_idx], dp)
         cache.pop(t0, None)

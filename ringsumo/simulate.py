@@ -101,19 +101,6 @@ class RingSystem:
             a[..., i], dg[..., i], dv[..., i], dvl[..., i] = ca, cg, cv, cvl
         return a, dg, dv, dvl, dp
 
-    def step_vjp(self, a, dg, dv, dvl, v, lx1, lv1):
-        """Pull (dF/dx', dF/dv') back through one step whose acceleration partials are known.
-
-        Returns (dF/dx, dF/dv, dF/da); the parameter part is dF/da on the AVs times da/dp.
-        """
-        lx, lv, la = self._flavour.step_vjp(v, a, self.dt, lx1, lv1)
-        lg = la * dg
-        lx = lx + self.gaps_vjp(lg)
-        w = la * dvl
-        lv = lv + la * dv + w[..., self.follower]
-        return lx, lv, la
-
-
 # -- initial state, warm-up, AV placement --------------------------------------------------------
 def initial_state(sc: Scenario):
     """Equilibrium spacing, vehicle i at (L/n)(n-1-i), all at the equilibrium speed; then the perturbation."""

@@ -1,7 +1,7 @@
 """Dynamics flavours: an integrator step, its exact adjoint, and the IDM form the humans use under it.
 
 Each flavour lives in its own module exposing NAME, IDM_FORM, step(x, v, a, dt) -> (x', v') and
-step_vjp(v, a, dt, dF/dx', dF/dv') -> (dF/dx, dF/dv, dF/da).
+vjp_coeffs(v, a, dt), the transposed step Jacobian as four coefficient arrays.
 """
 
 from types import ModuleType

@@ -4,17 +4,18 @@
 i.e. v' = max(v + dt a, 0) while the position still advances with the old speed.
 """
 
-from ..models._piecewise import greater, maximum
+import numpy as np
 
 NAME = "forward-euler"
 IDM_FORM = "paper"
 
 
 def step(x, v, a, dt):
-    return x + dt * v, maximum(v + dt * a, 0.0)
+    return x + dt * v, np.maximum(v + dt * a, 0.0)
 
 
-def step_vjp(v, a, dt, lx1, lv1):
-    """Adjoint of one step: given dF/dx', dF/dv', return (dF/dx, dF/dv, dF/da) through this step."""
-    lvm = lv1 * greater(v + dt * a, 0.0)
-    return lx1, dt * lx1 + lvm, dt * lvm
+def vjp_coeffs(v, a, dt):
+    """(alpha, beta, gamma, eps) with dF/dx = dF/dx', dF/dv = alpha dF/dx' + beta dF/dv',
+    dF/da = gamma dF/dx' + eps dF/dv' -- the transposed Jacobian of one step (active branch of the floor)."""
+    m = (v + dt * a > 0.0) * 1.0
+    return dt + 0.0 * m, m, 0.0 * m, dt * m

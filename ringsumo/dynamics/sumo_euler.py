@@ -5,17 +5,18 @@
     x' = x + dt v'          (the position advances with the *new* speed)
 """
 
-from ..models._piecewise import greater, maximum
+import numpy as np
 
 NAME = "sumo"
 IDM_FORM = "sumo"
 
 
 def step(x, v, a, dt):
-    v1 = maximum(v + dt * a, 0.0)
+    v1 = np.maximum(v + dt * a, 0.0)
     return x + dt * v1, v1
 
 
-def step_vjp(v, a, dt, lx1, lv1):
-    lvm = (lv1 + dt * lx1) * greater(v + dt * a, 0.0)
-    return lx1, lvm, dt * lvm
+def vjp_coeffs(v, a, dt):
+    """See forward_euler.vjp_coeffs. Here v' feeds x', so dF/dv' picks up dt dF/dx'."""
+    m = (v + dt * a > 0.0) * 1.0
+    return dt * m, m, dt * dt * m, dt * m

@@ -1,35 +1,9 @@
-"""Piecewise primitives that also run on complex arrays.
+"""Helpers shared by the controllers.
 
-The complex-step derivative check (tests) pushes complex numbers through the very same model code, so
-every branch decision is taken on the real part; on real arrays these are the plain NumPy ufuncs.
+The models use plain np.maximum / np.minimum / np.clip and comparisons: on complex arrays NumPy orders
+lexicographically (real part first), so the complex-step derivative check runs the very same code and takes
+the same branches.
 """
-
-import numpy as np
-
-
-def _re(z):
-    return z.real if np.iscomplexobj(z) else z
-
-
-def maximum(a, b):
-    if np.iscomplexobj(a) or np.iscomplexobj(b):
-        return np.where(_re(a) >= _re(b), a, b)
-    return np.maximum(a, b)
-
-
-def minimum(a, b):
-    if np.iscomplexobj(a) or np.iscomplexobj(b):
-        return np.where(_re(a) <= _re(b), a, b)
-    return np.minimum(a, b)
-
-
-def clip(z, lo, hi):
-    return minimum(maximum(z, lo), hi)
-
-
-def greater(a, b):
-    """a > b on the real parts: the mask of a branch."""
-    return _re(a) > _re(b)
 
 
 def col(p, j):

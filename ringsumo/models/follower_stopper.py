@@ -17,43 +17,46 @@ Parameters, in this order (the paper's vector):
 
 import numpy as np
 
-from ._piecewise import clip, col, greater, minimum, maximum
+from ._piecewise import col
 
 PARAM_NAMES = ("d1", "d2", "d3", "dx1", "dx2", "dx3", "U", "k")
 PARAM_UNITS = ("m/s^2", "m/s^2", "m/s^2", "m", "m", "m", "m/s", "1/s")
 A_MIN, A_MAX = -5.0, 2.0  # acceleration clamp [m/s^2]
+# A region whose thresholds meet (dx1 = dx2 is inside the paper's bounds) is empty, so its slope is never
+# used; the floor on its width only keeps the unused branch finite.
+_MIN_WIDTH = 1e-12
 
 
 def _regions(gap, v, vl, p):
     d = [col(p, j) for j in range(3)]
     dx0 = [col(p, j) for j in range(3, 6)]
     U, k = col(p, 6), col(p, 7)
-    dvm = minimum(vl - v, 0.0)
+    dvm = np.minimum(vl - v, 0.0)
     dx = [dx0[j] + dvm * dvm / (2.0 * d[j]) for j in range(3)]
-    vbar = minimum(maximum(vl, 0.0), U)
+    vbar = np.minimum(np.maximum(vl, 0.0), U)
     return d, dx0, U, k, dvm, dx, vbar
 
 
 def accel(gap, v, vl, p):
     d, dx0, U, k, dvm, dx, vbar = _regions(gap, v, vl, p)
-    q = (gap - dx[0]) / (dx[1] - dx[0])
-    r = (gap - dx[1]) / (dx[2] - dx[1])
-    v_cmd = np.where(greater(gap, dx[2]), U + 0.0 * vbar,
-                     np.where(greater(gap, dx[1]), vbar + (U - vbar) * r,
-                              np.where(greater(gap, dx[0]), vbar * q, 0.0 * vbar)))
-    return clip(k * (v_cmd - v), A_MIN, A_MAX)
+    q = (gap - dx[0]) / np.maximum(dx[1] - dx[0], _MIN_WIDTH)
+    r = (gap - dx[1]) / np.maximum(dx[2] - dx[1], _MIN_WIDTH)
+    v_cmd = np.where((gap > dx[2]), U + 0.0 * vbar,
+                     np.where((gap > dx[1]), vbar + (U - vbar) * r,
+                              np.where((gap > dx[0]), vbar * q, 0.0 * vbar)))
+    return np.clip(k * (v_cmd - v), A_MIN, A_MAX)
 
 
 def partials(gap, v, vl, p):
     """(a, da_dgap, da_dv, da_dvl, da_dp[..., 8]) taking the derivative of the active branch."""
     d, dx0, U, k, dvm, dx, vbar = _regions(gap, v, vl, p)
     z = 0.0 * (gap + v + vl + U)  # broadcast template
-    D, E = dx[1] - dx[0], dx[2] - dx[1]
+    D, E = np.maximum(dx[1] - dx[0], _MIN_WIDTH), np.maximum(dx[2] - dx[1], _MIN_WIDTH)
     q = (gap - dx[0]) / D
     r = (gap - dx[1]) / E
-    b3 = greater(gap, dx[2])
-    b2 = ~b3 & greater(gap, dx[1])
-    b1 = ~b3 & ~b2 & greater(gap, dx[0])
+    b3 = (gap > dx[2])
+    b2 = ~b3 & (gap > dx[1])
+    b1 = ~b3 & ~b2 & (gap > dx[0])
     v_cmd = np.where(b3, U + z, np.where(b2, vbar + (U - vbar) * r, np.where(b1, vbar * q, z)))
     # partials of v_cmd with respect to gap, dx1, dx2, dx3, vbar and U (U's direct appearance)
     c_gap = np.where(b2, (U - vbar) / E, np.where(b1, vbar / D, z))
@@ -65,13 +68,13 @@ def partials(gap, v, vl, p):
     c_dx = (c_dx1, c_dx2, c_dx3)
     # dx_j = dx_j^0 + dvm^2/(2 d_j), dvm = min(vl - v, 0): d dx_j/d vl = dvm/d_j = - d dx_j/d v
     ddx_dvl = [dvm / d[j] for j in range(3)]
-    vbar_vl = (greater(vl, 0.0) & greater(U, vl)) + z
-    vbar_U = greater(vl, U) + z
+    vbar_vl = ((vl > 0.0) & (U > vl)) + z
+    vbar_U = (vl > U) + z
     dvcmd_dvl = c_vbar * vbar_vl + sum(c_dx[j] * ddx_dvl[j] for j in range(3))
     dvcmd_dv = -sum(c_dx[j] * ddx_dvl[j] for j in range(3))
     raw = k * (v_cmd - v)
-    m = (greater(raw, A_MIN) & greater(A_MAX, raw)) + z  # 1 where the clamp is inactive
-    a = clip(raw, A_MIN, A_MAX)
+    m = ((raw > A_MIN) & (A_MAX > raw)) + z  # 1 where the clamp is inactive
+    a = np.clip(raw, A_MIN, A_MAX)
     km = k * m
     dp = np.stack(np.broadcast_arrays(
         *[km * c_dx[j] * (-dvm * dvm / (2.0 * d[j] * d[j])) for j in range(3)],

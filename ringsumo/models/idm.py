@@ -9,7 +9,6 @@ in the order (v0, T, s0, a, b) -- the order of the IDM controller's parameter ve
 
 import numpy as np
 
-from ._piecewise import greater, maximum
 
 #: SUMO's NUMERICAL_EPS guard against a zero gap (MSCFModel_IDM::_v).
 SUMO_NUMERICAL_EPS = 0.001
@@ -50,8 +49,8 @@ def idm_sumo(gap, v, vl, v0, T, s0, a, b, delta=4.0):
     min(vType maxSpeed, lane speed), which the scenario makes equal to v0.
     """
     dyn = v * T + v * (v - vl) / (2.0 * np.sqrt(a * b))
-    s = maximum(dyn, 0.0) + s0
-    g = maximum(gap, SUMO_NUMERICAL_EPS)
+    s = np.maximum(dyn, 0.0) + s0
+    g = np.maximum(gap, SUMO_NUMERICAL_EPS)
     return a * (1.0 - (v / v0) ** delta - (s * s) / (g * g))
 
 
@@ -59,9 +58,9 @@ def idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, delta=4.0):
     sab = 2.0 * np.sqrt(a * b)
     inter = v * (v - vl) / sab
     dyn = v * T + inter
-    on = greater(dyn, 0.0)  # the max(0, .) branch that is active
+    on = (dyn > 0.0)  # the max(0, .) branch that is active
     s = np.where(on, dyn, 0.0) + s0
-    gap_on = greater(gap, SUMO_NUMERICAL_EPS)
+    gap_on = (gap > SUMO_NUMERICAL_EPS)
     g = np.where(gap_on, gap, SUMO_NUMERICAL_EPS)
     r = s / g
     free = (v / v0) ** delta

@@ -19,7 +19,7 @@ No acceleration clamp beyond the integrator's speed floor: the paper's controlle
 
 import numpy as np
 
-from ._piecewise import col, greater, minimum
+from ._piecewise import col
 
 PARAM_NAMES = ("s_jam", "kappa", "v_max", "alpha", "beta0", "s_short", "s_long")
 PARAM_UNITS = ("m", "1/s", "m/s", "1/s", "1/s", "m", "m")
@@ -27,8 +27,8 @@ PARAM_UNITS = ("m", "1/s", "m/s", "1/s", "1/s", "m", "m")
 
 def _gains(gap, p):
     alpha, beta0, s_short, s_long = col(p, 3), col(p, 4), col(p, 5), col(p, 6)
-    far = ~greater(s_long, gap)
-    mid = ~far & greater(gap, s_short)
+    far = ~(s_long > gap)
+    mid = ~far & (gap > s_short)
     ramp = (s_long - gap) / (s_long - s_short)
     A = np.where(far, 1.0 + 0.0 * alpha, alpha + 0.0 * gap)
     B = np.where(far, 0.0 * beta0, np.where(mid, beta0 * ramp, beta0 + 0.0 * gap))
@@ -37,8 +37,8 @@ def _gains(gap, p):
 
 def accel(gap, v, vl, p):
     s_jam, kappa, v_max = col(p, 0), col(p, 1), col(p, 2)
-    V = minimum(kappa * (gap - s_jam), v_max)
-    W = minimum(vl, v_max)
+    V = np.minimum(kappa * (gap - s_jam), v_max)
+    W = np.minimum(vl, v_max)
     _, _, _, A, B = _gains(gap, p)
     return A * (V - v) + B * (W - v)
 
@@ -47,9 +47,9 @@ def partials(gap, v, vl, p):
     s_jam, kappa, v_max, beta0, s_short, s_long = (col(p, j) for j in (0, 1, 2, 4, 5, 6))
     z = 0.0 * (gap + v + vl + kappa)
     u = kappa * (gap - s_jam)
-    v_on = greater(v_max, u) + z  # range policy below its cap
+    v_on = (v_max > u) + z  # range policy below its cap
     V = np.where(v_on > 0, u, v_max + z)
-    w_on = greater(v_max, vl) + z
+    w_on = (v_max > vl) + z
     W = np.where(w_on > 0, vl + z, v_max + z)
     far, mid, ramp, A, B = _gains(gap, p)
     a = A * (V - v) + B * (W - v)

@@ -1,0 +1,115 @@
+"""L-BFGS-B over an AV controller's parameters with the exact adjoint gradient (scipy.optimize, jac=True)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ringsumo.errors import ConfigError
+from ringsumo.models.controllers import ControllerSpec
+from ringsumo.simulate import RingSystem
+
+from .adjoint import DEFAULT_MEMORY_BUDGET_MB, loss_and_grad
+
+
+def make_fun(system: RingSystem, x0_state, v0_state, steps: int,
+             memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> Callable:
+    """``fun(p) -> (F, dF/dp)`` for ``scipy.optimize.minimize(fun, p0, jac=True)``.
+
+    ``fun.last`` holds the latest :class:`~optimizer.adjoint.GradientResult`, ``fun.n_evals`` the count.
+    """
+
+    def fun(p):
+        r = loss_and_grad(system, x0_state, v0_state, p, steps, memory_budget_mb)
+        fun.last = r
+        fun.n_evals += 1
+        return float(r.loss), np.asarray(r.grad, dtype=float)
+
+    fun.n_evals = 0
+    fun.last = None
+    return fun
+
+
+def check_start(spec: ControllerSpec, x0=None, bounds=None):
+    """The start and the box, defaulting to the paper's, checked: right length, low < high, x0 inside."""
+    x0 = np.asarray(spec.x0 if x0 is None else x0, dtype=float)
+    bounds = spec.bounds if bounds is None else bounds
+    try:
+        bounds = tuple((float(lo), float(hi)) for lo, hi in bounds)
+    except (TypeError, ValueError):
+        raise ConfigError("bounds", "must be a list of (low, high) pairs") from None
+    n = spec.n_params
+    if n == 0:
+        raise ConfigError("controller", "'none' has no parameters to optimise; choose fs, linear or idm")
+    if x0.ndim != 1 or x0.size != n:
+        raise ConfigError("x0", f"controller '{spec.name}' takes {n} parameters ({', '.join(spec.param_names)}), got {x0.size}")
+    if len(bounds) != n:
+        raise ConfigError("bounds", f"controller '{spec.name}' needs {n} (low, high) pairs, got {len(bounds)}")
+    for name, (lo, hi) in zip(spec.param_names, bounds):
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+            raise ConfigError(f"bounds.{name}", f"needs finite low < high (got ({lo:g}, {hi:g}))")
+    for name, xi, (lo, hi) in zip(spec.param_names, x0, bounds):
+        if not (lo <= xi <= hi):
+            raise ConfigError(f"x0.{name}", f"must lie in its bounds [{lo:g}, {hi:g}] (got {xi:g})")
+    return x0, bounds
+
+
+@dataclass(frozen=True)
+class OptimizeResult:
+    controller: str
+    params: np.ndarray
+    param_names: tuple[str, ...]
+    objective: float
+    mean_speed: float
+    n_evals: int
+    n_iter: int
+    wall_s: float
+    message: str
+    success: bool
+    x0: np.ndarray
+    history: list = field(default_factory=list)  # (iteration, objective, mean_speed) per iteration
+
+    def to_dict(self) -> dict:
+        return {"controller": self.controller, "params": [float(p) for p in self.params],
+                "param_names": list(self.param_names), "objective": float(self.objective),
+                "mean_speed": float(self.mean_speed), "n_evals": self.n_evals, "n_iter": self.n_iter,
+                "wall_s": self.wall_s, "message": self.message, "success": self.success,
+                "x0": [float(p) for p in self.x0],
+                "history": [{"iter": i, "objective": f, "mean_speed": m} for i, f, m in self.history]}
+
+
+def optimize(system: RingSystem, x0_state, v0_state, steps: int, x0=None, bounds=None,
+             maxiter: int = 200, progress: Callable[[int, float, float], None] | None = None,
+             memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB, jac: bool = True) -> OptimizeResult:
+    """Minimise the paper's loss over the controller parameters with L-BFGS-B from ``x0`` inside ``bounds``.
+
+    ``jac=False`` uses scipy's own finite-difference gradient instead of the adjoint (for benchmarks).
+    """
+    spec = system.spec
+    p0, box = check_start(spec, x0, bounds)
+    fun = make_fun(system, x0_state, v0_state, steps, memory_budget_mb)
+    history = []
+
+    def callback(intermediate_result):
+        r = fun.last
+        history.append((len(history) + 1, float(intermediate_result.fun), float(r.mean_speed)))
+        if progress:
+            progress(len(history), float(intermediate_result.fun), float(r.mean_speed))
+
+    t = time.perf_counter()
+    if jac:
+        res = minimize(fun, p0, jac=True, method="L-BFGS-B", bounds=box, callback=callback,
+                       options={"maxiter": maxiter})
+    else:
+        res = minimize(lambda p: fun(p)[0], p0, jac=None, method="L-BFGS-B", bounds=box, callback=callback,
+                       options={"maxiter": maxiter})
+    wall = time.perf_counter() - t
+    final = loss_and_grad(system, x0_state, v0_state, res.x, steps, memory_budget_mb)
+    return OptimizeResult(controller=spec.name, params=np.asarray(res.x), param_names=spec.param_names,
+                          objective=float(final.loss), mean_speed=float(final.mean_speed), n_evals=fun.n_evals,
+                          n_iter=int(res.nit), wall_s=wall, message=str(res.message), success=bool(res.success),
+                          x0=p0, history=history)

@@ -1,0 +1,243 @@
+"""The ``ringsumo`` command. This module and ringsumo.pipeline are the only places that join the simulator,
+the optimiser and SUMO."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import tomllib
+
+import numpy as np
+
+from .errors import ConfigError, SimulationError
+from .io import OutputDir, to_json, write_json
+from .models.controllers import CONTROLLERS, get_controller
+from .scenario import builtin_names, load_scenario
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, like every other bad input
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _parse_value(text: str):
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def overrides_from_args(pairs) -> dict:
+    """``--set key=value`` (``human.a=0.8``, ``horizon_steps=1000``) into a nested dict."""
+    out: dict = {}
+    for pair in pairs or ():
+        if "=" not in pair:
+            raise ConfigError("set", f"expects key=value (got {pair!r})")
+        key, value = pair.split("=", 1)
+        parts = key.strip().split(".")
+        d = out
+        for p in parts[:-1]:
+            d = d.setdefault(p, {})
+        d[parts[-1]] = _parse_value(value.strip())
+    return out
+
+
+def scenario_from_args(args):
+    return load_scenario(args.scenario, overrides_from_args(args.set))
+
+
+def params_from_args(controller: str, text: str | None, field: str = "params"):
+    spec = get_controller(controller)
+    if text is None:
+        return np.asarray(spec.default_params, dtype=float)
+    try:
+        values = [float(t) for t in text.split(",") if t.strip() != ""]
+    except ValueError:
+        raise ConfigError(field, f"must be comma-separated numbers (got {text!r})") from None
+    if len(values) != spec.n_params:
+        raise ConfigError(field, f"controller '{controller}' takes {spec.n_params} parameters "
+                                 f"({', '.join(spec.param_names) or 'none'}), got {len(values)}")
+    return spec.check_params(values, field)
+
+
+def bounds_from_args(text: str | None):
+    if text is None:
+        return None
+    try:
+        nums = [float(t) for t in text.replace(":", ",").split(",") if t.strip() != ""]
+    except ValueError:
+        raise ConfigError("bounds", f"must be low:high pairs separated by commas (got {text!r})") from None
+    if len(nums) % 2:
+        raise ConfigError("bounds", "must be low:high pairs separated by commas")
+    return [(nums[i], nums[i + 1]) for i in range(0, len(nums), 2)]
+
+
+def progress(msg: str):
+    print(msg, file=sys.stderr, flush=True)
+
+
+# -- subcommands -------------------------------------------------------------------------------------
+def cmd_simulate(args):
+    from . import jobs
+
+    sc = scenario_from_args(args)
+    p = params_from_args(args.controller, args.params)
+    with OutputDir(args.out) as out:
+        res = jobs.simulate_job(sc, args.controller, p, out.path, figures=not args.no_figures)
+    m = res["metrics"]
+    print(f"{sc.name}  controller={args.controller}  mean speed {m['mean_speed']:.4f} m/s  "
+          f"flow {m['flow_veh_per_h']:.1f} veh/h  min gap {m['min_gap']:.3f} m  "
+          f"collisions {m['collisions']['count']}  objective {res['objective']!r}")
+    print(f"wrote {args.out}/results.json")
+    return 1 if m["collisions"]["count"] else 0
+
+
+def cmd_gradient(args):
+    from . import jobs
+
+    sc = scenario_from_args(args)
+    if args.controller == "none":
+        raise ConfigError("controller", "'none' has no parameters; choose fs, linear or idm")
+    p = params_from_args(args.controller, args.params)
+    out = jobs.gradient_job(sc, args.controller, p, check=args.check, fd_step=args.fd_step)
+    sys.stdout.write(to_json(out))
+    return 0
+
+
+def cmd_optimize(args):
+    from . import jobs
+
+    sc = scenario_from_args(args)
+    if args.controller == "none":
+        raise ConfigError("controller", "'none' has no parameters; choose fs, linear or idm")
+    spec = get_controller(args.controller)
+    x0 = params_from_args(args.controller, args.x0, "x0") if args.x0 else None
+    bounds = bounds_from_args(args.bounds)
+    from optimizer.optimize import check_start
+
+    check_start(spec, x0, bounds)  # fail before any output exists
+    with OutputDir(args.out) as out:
+        res = jobs.optimize_job(sc, args.controller, out.path, x0=x0, bounds=bounds, maxiter=args.maxiter,
+                                progress=progress, figures=not args.no_figures)
+    o = res["optimization"]
+    print(f"{sc.name}  {args.controller} optimised: mean speed {o['mean_speed']:.4f} m/s  objective "
+          f"{o['objective']!r}  evals {o['n_evals']}  {o['wall_s']:.1f} s  ({o['message']})")
+    print("params " + ", ".join(f"{n}={v:.6g}" for n, v in zip(o["param_names"], o["params"])))
+    return 0
+
+
+def cmd_netgen(args):
+    from .sumo import netgen
+
+    names = args.scenario or list(builtin_names())
+    for name in names:
+        sc = load_scenario(name)
+        files = netgen.write_scenario_files(sc, args.out)
+        print(f"{sc.name}: " + ", ".join(str(f) for f in files.values()))
+    return 0
+
+
+def cmd_validate(args):
+    from . import jobs
+
+    sc = scenario_from_args(args)
+    p = params_from_args(args.controller, args.params)
+    with OutputDir(args.out) as out:
+        res = jobs.validate_job(sc, args.controller, p, out.path, figures=not args.no_figures, progress=progress)
+    print(res["table_md"])
+    if not res["passed"]:
+        print("validation FAILED: " + "; ".join(res["failures"]), file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_pipeline(args):
+    from . import pipeline
+
+    out = args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}"
+    return pipeline.run_pipeline(out, quick=args.quick, progress=progress)
+
+
+def cmd_scenarios(args):
+    for name in builtin_names():
+        sc = load_scenario(name)
+        print(f"{name:10s} n={sc.n_vehicles} L={sc.length:.3f} m v_eq={sc.equilibrium_speed:.3f} m/s "
+              f"a={sc.human.a} flavour={sc.flavour} dt={sc.dt}")
+    for name, spec in CONTROLLERS.items():
+        print(f"controller {name:7s} {spec.description}: " + ", ".join(
+            f"{n} [{u}]" for n, u in zip(spec.param_names, spec.param_units)))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog="ringsumo", description="Optimise an AV controller on a ring road with an exact adjoint, "
+                                              "then validate it in SUMO through libsumo.")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def common(p, controller=True, out=True):
+        p.add_argument("--scenario", default="paper", help=f"built-in ({', '.join(builtin_names())}) or FILE.toml")
+        p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                       help="override a scenario field, e.g. --set human.a=0.8 --set horizon_steps=1000")
+        if controller:
+            p.add_argument("--controller", default="fs", choices=list(CONTROLLERS), help="AV controller")
+        if out:
+            p.add_argument("--out", required=True, help="output directory (must be new or empty)")
+            p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+
+    p = sub.add_parser("simulate", help="run a scenario in the internal simulator")
+    common(p)
+    p.add_argument("--params", help="comma-separated controller parameters (default: the paper's defaults)")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("gradient", help="the loss and its adjoint gradient as JSON")
+    common(p, out=False)
+    p.add_argument("--params", help="comma-separated controller parameters (default: the paper's defaults)")
+    p.add_argument("--check", action="store_true", help="add central finite differences and their relative error")
+    p.add_argument("--fd-step", type=float, default=1e-5, help="relative finite-difference step (default 1e-5)")
+    p.set_defaults(func=cmd_gradient)
+
+    p = sub.add_parser("optimize", help="L-BFGS-B with the adjoint gradient")
+    common(p)
+    p.add_argument("--x0", help="comma-separated start (default: the paper's)")
+    p.add_argument("--bounds", help="low:high pairs, comma-separated (default: the paper's)")
+    p.add_argument("--maxiter", type=int, default=200)
+    p.set_defaults(func=cmd_optimize)
+
+    p = sub.add_parser("netgen", help="generate the SUMO network, routes and sumocfg of built-in scenarios")
+    p.add_argument("--scenario", action="append", help="scenario (repeatable; default: every built-in)")
+    p.add_argument("--out", default="sumo_nets", help="directory (default sumo_nets)")
+    p.set_defaults(func=cmd_netgen)
+
+    p = sub.add_parser("validate", help="run the scenario in the internal simulator and in SUMO and compare")
+    common(p)
+    p.add_argument("--params", help="comma-separated controller parameters (default: the paper's defaults)")
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("pipeline", help="reproduce Table 1, validate on sumo-twin in SUMO, transfer and sensitivity")
+    p.add_argument("--out", help="output directory (default runs/<timestamp>)")
+    p.add_argument("--quick", action="store_true", help="short horizons, for smoke runs")
+    p.set_defaults(func=cmd_pipeline)
+
+    p = sub.add_parser("scenarios", help="list the built-in scenarios and controllers")
+    p.set_defaults(func=cmd_scenarios)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as e:
+        print(f"ringsumo {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except SimulationError as e:
+        print(f"ringsumo {args.command}: failed: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("ringsumo: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,106 @@
+"""One function per CLI job: run, measure, write the files. Part of the CLI layer (with cli.py and pipeline.py),
+the one place where the simulator, the optimiser and SUMO meet."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from optimizer.adjoint import loss_and_grad
+from optimizer.loss import objective
+from optimizer.optimize import optimize
+
+from . import plots
+from .io import write_json
+from .metrics import summarize
+from .models.controllers import get_controller
+from .scenario import Scenario
+from .simulate import horizon_system, run, warmup
+
+CODE_VERSION = "0.1.0"
+
+
+def config_record(sc: Scenario, controller: str, params, **extra) -> dict:
+    """Everything needed to re-run exactly: the resolved scenario, the controller and its parameters."""
+    spec = get_controller(controller)
+    return {"ringsumo_version": CODE_VERSION, "scenario": sc.to_dict(), "controller": controller,
+            "param_names": list(spec.param_names), "params": [float(v) for v in np.ravel(params)], **extra}
+
+
+def run_record(sc: Scenario, r) -> dict:
+    m = summarize(r.v, r.gaps, sc.length, sc.n_vehicles)
+    return {"metrics": m, "objective": float(objective(r.v, r.gaps)), "av_indices": [int(i) for i in r.av_idx],
+            "warmup": {"min_gap": r.warmup.min_gap,
+                       "first_collision": None if r.warmup.first_collision is None else
+                       {"step": r.warmup.first_collision[0], "vehicle": r.warmup.first_collision[1]}}}
+
+
+def figures_for_run(out: Path, sc: Scenario, r, label: str, stem: str = ""):
+    title = f"{sc.name}: {label} (mean speed {r.v.mean():.2f} m/s)"
+    plots.spacetime(out / f"{stem}spacetime.png", r.x, r.v, sc.length, r.av_idx, title)
+    plots.timeseries(out / f"{stem}timeseries.png", r.v, r.gaps, sc.dt, list(r.av_idx), title)
+
+
+def simulate_job(sc: Scenario, controller: str, params, out: Path, figures: bool = True) -> dict:
+    r = run(sc, controller, params)
+    res = {"scenario": sc.name, "controller": controller, "params": [float(v) for v in r.params],
+           **run_record(sc, r)}
+    res["mean_speed"] = res["metrics"]["mean_speed"]
+    res["flow_veh_per_h"] = res["metrics"]["flow_veh_per_h"]
+    res["min_gap"] = res["metrics"]["min_gap"]
+    res["collisions"] = res["metrics"]["collisions"]
+    write_json(out / "config.json", config_record(sc, controller, r.params))
+    if figures:
+        figures_for_run(out, sc, r, controller)
+    write_json(out / "results.json", res)
+    return res
+
+
+def gradient_job(sc: Scenario, controller: str, params, check: bool = False, fd_step: float = 1e-5) -> dict:
+    w = warmup(sc)
+    system = horizon_system(sc, controller, w.av_idx)
+    g = loss_and_grad(system, w.x, w.v, params, sc.horizon_steps)
+    spec = get_controller(controller)
+    out = {"scenario": sc.name, "controller": controller, "param_names": list(spec.param_names),
+           "params": [float(v) for v in params], "loss": float(g.loss), "gradient": [float(v) for v in g.grad],
+           "mean_speed": float(g.mean_speed), "stored_mb": g.stored_mb, "segment_steps": g.segment_steps}
+    if check:
+        fd = np.zeros(len(params))
+        for j in range(len(params)):
+            h = fd_step * max(1.0, abs(params[j]))
+            e = np.zeros(len(params))
+            e[j] = h
+            fp = loss_and_grad(system, w.x, w.v, params + e, sc.horizon_steps).loss
+            fm = loss_and_grad(system, w.x, w.v, params - e, sc.horizon_steps).loss
+            fd[j] = (fp - fm) / (2 * h)
+        out["finite_difference"] = [float(v) for v in fd]
+        out["relative_error"] = [float(abs(a - b) / max(abs(b), 1e-300)) for a, b in zip(g.grad, fd)]
+        out["relative_error_norm"] = float(np.linalg.norm(g.grad - fd) / max(np.linalg.norm(fd), 1e-300))
+    return out
+
+
+def optimize_scenario(sc: Scenario, controller: str, x0=None, bounds=None, maxiter: int = 200, progress=None):
+    w = warmup(sc)
+    system = horizon_system(sc, controller, w.av_idx)
+    cb = None
+    if progress:
+        def cb(it, f, m):
+            progress(f"  [{sc.name} {controller}] iter {it:3d}  objective {f:.6e}  mean speed {m:.4f} m/s")
+    return optimize(system, w.x, w.v, sc.horizon_steps, x0=x0, bounds=bounds, maxiter=maxiter, progress=cb)
+
+
+def optimize_job(sc: Scenario, controller: str, out: Path, x0=None, bounds=None, maxiter: int = 200,
+                 progress=None, figures: bool = True) -> dict:
+    o = optimize_scenario(sc, controller, x0, bounds, maxiter, progress)
+    r = run(sc, controller, o.params)
+    res = {"scenario": sc.name, "controller": controller, "optimization": o.to_dict(),
+           "params": [float(v) for v in o.params], "objective": o.objective, "mean_speed": o.mean_speed,
+           "n_evals": o.n_evals, "wall_s": o.wall_s, "message": o.message, **run_record(sc, r)}
+    write_json(out / "config.json", config_record(sc, controller, o.params, x0=list(o.x0),
+                                                  bounds=[list(b) for b in (bounds or get_controller(controller).bounds)],
+                                                  maxiter=maxiter))
+    if figures:
+        figures_for_run(out, sc, r, f"{controller} optimised")
+    write_json(out / "results.json", res)
+    return res

@@ -1,0 +1,33 @@
+"""Traffic metrics of a recorded run (speeds V and gaps G of shape (steps+1, n))."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def collisions(G, max_listed: int = 10) -> dict:
+    """Every (step, vehicle) with gap <= 0, counted; the first few listed. A collision is never silent."""
+    t, i = np.nonzero(G <= 0.0)
+    order = np.lexsort((i, t))
+    t, i = t[order], i[order]
+    return {"count": int(t.size),
+            "first": [{"step": int(a), "vehicle": int(b), "gap_m": float(G[a, b])} for a, b in zip(t[:max_listed], i[:max_listed])]}
+
+
+def summarize(V, G, ring_length: float, n_vehicles: int) -> dict:
+    """Mean speed over all vehicles and all recorded states (the paper's average), flow, spread, gaps."""
+    mean = float(V.mean())
+    per_vehicle = V.mean(axis=0)
+    return {
+        "mean_speed": mean,
+        "flow_veh_per_h": n_vehicles / ring_length * mean * 3600.0,
+        "speed_std": float(V.std()),
+        "per_vehicle_speed_std_mean": float(V.std(axis=0).mean()),
+        "per_vehicle_mean_speed_min": float(per_vehicle.min()),
+        "per_vehicle_mean_speed_max": float(per_vehicle.max()),
+        "min_speed": float(V.min()),
+        "max_speed": float(V.max()),
+        "min_gap": float(G.min()),
+        "final_speed_std": float(V[-1].std()),
+        "collisions": collisions(G),
+    }
