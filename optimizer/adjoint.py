@@ -111,19 +111,30 @@ def loss_and_grad(system: RingSystem, x0, v0, p, steps: int,
         lv_loss = speed_grad(Vs, vbar)
         if lam_x is None:  # the last state of the horizon
             lam_x, lam_v = lx_loss[-1], lv_loss[-1]
-        a, dg, dv, dvl, dp = system.accel_partials(Xs[:-1], Vs[:-1], p)
+        a, dg, dv, dvl, dp, ref = system.accel_partials(Xs[:-1], Vs[:-1], p)
         alpha, beta, gamma, eps = system.flavour.vjp_coeffs(Vs[:-1], a, system.dt)
-        # one step, transposed:  la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_lead(i) - x_i)
-        #   lx = lx' + lg[follower] - lg;   lv = alpha lx' + beta lv' + la dv + (la dvl)[follower]
+        # one step, transposed:  la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i - length)
+        #   lx = lx' + scatter_ref(lg) - lg;   lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl)
+        # where scatter_ref(w)[j] = sum of w_i over the vehicles i whose reference vehicle is j.
         gx, gv = gamma * dg, eps * dg
-        fol = system.follower
+        if ref is None:  # the reference vehicle is always the leader: a fixed cyclic shift
+            fol = system.follower
+
+            def scatter(w, j):
+                return w[..., fol]
+        else:
+            shape = lam_x.shape
+            size = lam_x.size
+            flat_ref = (ref + (np.arange(size // system.n) * system.n).reshape(shape[:-1] + (1,))).reshape(ref.shape[0], -1)
+
+            def scatter(w, j):
+                return np.bincount(flat_ref[j], weights=w.ravel(), minlength=size).reshape(shape)
         LA = np.empty_like(a)
         for j in range(t1 - t0 - 1, -1, -1):
             la = gamma[j] * lam_x + eps[j] * lam_v
             lg = gx[j] * lam_x + gv[j] * lam_v
-            w = la * dvl[j]
-            lam_v = alpha[j] * lam_x + beta[j] * lam_v + la * dv[j] + w[..., fol] + lv_loss[j]
-            lam_x = lam_x + lg[..., fol] - lg + lx_loss[j]
+            lam_v = alpha[j] * lam_x + beta[j] * lam_v + la * dv[j] + scatter(la * dvl[j], j) + lv_loss[j]
+            lam_x = lam_x + scatter(lg, j) - lg + lx_loss[j]
             LA[j] = la
         if dp is not None:
             grad = grad + np.einsum("t...k,t...kp->...p", LA[..., system.av_idx], dp)

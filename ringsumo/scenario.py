@@ -63,6 +63,7 @@ class Scenario:
     av_indices: tuple[int, ...] = ()  # explicit AV indices when av_placement = "indices"
     av_seed: int = 0  # seed for av_placement = "random"
     lane_speed: float = 50.0  # SUMO lane speed limit [m/s]; must be >= human.v0 so v0 is the desired speed
+    sumo_edges: int = 2  # arcs of the SUMO ring; SUMO's humans also react to the rearmost car of the next arc
 
     def __post_init__(self):
         _validate(self)
@@ -70,10 +71,14 @@ class Scenario:
     # -- derived quantities -------------------------------------------------------------------
     @property
     def length(self) -> float:
-        """Ring length L [m], from ring_length or from the equilibrium at v_eq."""
+        """Ring length L [m], from ring_length or from the equilibrium at v_eq, rounded to 1e-9 m.
+
+        The rounding lets SUMO's network file (lane lengths with 10 decimals) hold the same ring exactly,
+        so the two simulators do not differ by a ring 5e-11 m longer or shorter.
+        """
         if self.ring_length is not None:
-            return float(self.ring_length)
-        return self.n_vehicles * (self.human.equilibrium_gap(self.v_eq) + self.vehicle_length)
+            return round(float(self.ring_length), 9)
+        return round(self.n_vehicles * (self.human.equilibrium_gap(self.v_eq) + self.vehicle_length), 9)
 
     @property
     def equilibrium_speed(self) -> float:
@@ -152,6 +157,8 @@ def _validate(s: Scenario) -> None:
         need(s.av_placement != "tail-of-jam" or s.n_av == 1, "n_av",
              "av_placement 'tail-of-jam' places exactly one AV; use 'even', 'random' or 'indices' for more")
     need(_is_int(s.av_seed), "av_seed", f"must be an integer (got {s.av_seed!r})")
+    need(_is_int(s.sumo_edges) and 2 <= s.sumo_edges <= 64, "sumo_edges",
+         f"must be an integer in [2, 64] (got {s.sumo_edges!r})")
     need(_num(s.lane_speed) and s.lane_speed >= h.v0, "lane_speed",
          f"must be >= human.v0 = {h.v0:g} m/s so that v0 is the desired speed (got {s.lane_speed!r})")
 

@@ -31,6 +31,7 @@ class RingSystem:
     flavour_name: str
     av_idx: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     controller: str = "none"
+    edges: int = 0  # > 0: humans also react to the rearmost vehicle of the next of `edges` equal ring arcs
 
     def __post_init__(self):
         fl = get_flavour(self.flavour_name)
@@ -44,6 +45,8 @@ class RingSystem:
         seam = np.zeros(self.n)
         seam[0] = 1.0
         object.__setattr__(self, "_seam", seam * self.ring_length)
+        if self.edges and not fl.NEXT_EDGE_ANTICIPATION:
+            object.__setattr__(self, "edges", 0)
         spec = get_controller(self.controller)
         object.__setattr__(self, "spec", spec)
         has_ctrl = spec.name != "none" and len(self.av_idx) > 0
@@ -58,7 +61,7 @@ class RingSystem:
         h = sc.human
         return cls(n=sc.n_vehicles, ring_length=sc.length, vehicle_length=sc.vehicle_length, dt=sc.dt,
                    human_params=(h.v0, h.T, h.s0, h.a, h.b), delta=h.delta, flavour_name=sc.flavour,
-                   av_idx=np.asarray(av_idx, dtype=int), controller=controller)
+                   av_idx=np.asarray(av_idx, dtype=int), controller=controller, edges=sc.sumo_edges)
 
     @property
     def flavour(self):
@@ -66,7 +69,7 @@ class RingSystem:
 
     def with_controller(self, controller: str, av_idx) -> "RingSystem":
         return RingSystem(self.n, self.ring_length, self.vehicle_length, self.dt, self.human_params, self.delta,
-                          self.flavour_name, np.asarray(av_idx, dtype=int), controller)
+                          self.flavour_name, np.asarray(av_idx, dtype=int), controller, self.edges)
 
     # -- the map -----------------------------------------------------------------------------------
     def gaps(self, x):
@@ -77,29 +80,95 @@ class RingSystem:
         """Pull dF/dgap back to dF/dx: gap_i = x_lead(i) - x_i."""
         return lg[..., self.follower] - lg
 
+    def next_edge_leaders(self, x):
+        """The rearmost vehicle on the edge after each vehicle's own edge, and the gap to it.
+
+        SUMO's car following (MSVehicle::planMoveInternal) takes the minimum of the follow speeds towards the
+        leader on the own lane and towards the last vehicle of the next lane ahead, which on this ring (edges
+        longer than any look-ahead) is the rearmost vehicle of the next edge. Where that edge is empty the
+        leader stands in, so the minimum changes nothing.
+        """
+        L = self.ring_length
+        seg = L / self.edges
+        pos = np.mod(x.real if np.iscomplexobj(x) else x, L)
+        e = np.minimum((pos // seg).astype(int), self.edges - 1)
+        within = pos - e * seg
+        rear = np.empty(x.shape[:-1] + (self.edges,), dtype=int)
+        has = np.empty(x.shape[:-1] + (self.edges,), dtype=bool)
+        for k in range(self.edges):
+            on = e == k
+            rear[..., k] = np.where(on, within, np.inf).argmin(axis=-1)
+            has[..., k] = on.any(axis=-1)
+        nxt = (e + 1) % self.edges
+        far = np.where(np.take_along_axis(has, nxt, -1), np.take_along_axis(rear, nxt, -1), self.lead)
+        x_far = np.take_along_axis(x, far, -1)
+        # ring distance front to front; the wrap count is taken on the real part so x may be complex
+        d = x_far - x
+        d = d - np.floor((d.real if np.iscomplexobj(d) else d) / L) * L
+        return far, d - self.vehicle_length
+
     def accel(self, x, v, p=None):
         g = self.gaps(x)
         vl = v[..., self.lead]
         a = self._idm(g, v, vl, *self.human_params, self.delta)
+        if self.edges:
+            far, gf = self.next_edge_leaders(x)
+            a = np.minimum(a, self._idm(gf, v, np.take_along_axis(v, far, -1), *self.human_params, self.delta))
         if self.has_controller:
             i = self.av_idx
             a[..., i] = self._ctrl(g[..., i], v[..., i], vl[..., i], p)
         return a
 
+    def controller_accel(self, gap, v, vl, p):
+        """The AV controller's acceleration from gap, own and leader speed: the one function both the internal
+        simulator and the SUMO coupling call."""
+        return self._ctrl(gap, v, vl, p)
+
     def step(self, x, v, p=None):
-        return self._flavour.step(x, v, self.accel(x, v, p), self.dt)
+        x1, v1 = self._flavour.step(x, v, self.accel(x, v, p), self.dt)
+        return self.rebase(x1), v1
+
+    def rebase(self, x):
+        """Shift a ring's positions back by L once its last vehicle has done a lap.
+
+        Positions stay unwrapped within a ring (gaps are plain differences and an overtaking shows as a
+        negative gap), but never grow beyond ~2L: at 100 km a double's rounding (1e-11 m) would swamp the
+        1e-13 m at which this simulator and SUMO (lane positions below the lane length) agree. The shift is
+        a translation, so it changes no gap and no derivative.
+        """
+        tail = x[..., self.n - 1:]
+        done = (tail.real if np.iscomplexobj(tail) else tail) >= self.ring_length
+        if np.any(done):
+            x = x - np.where(done, self.ring_length, 0.0)
+        return x
 
     def accel_partials(self, x, v, p=None):
-        """(a, da/dgap, da/dv, da/dv_leader, da/dp for the AVs [..., k, P]) at state (x, v)."""
+        """Partials of the accelerations at state (x, v): (a, da/dgap, da/dv, da/dv_ref, da/dp [..., k, P], ref).
+
+        Each vehicle's acceleration depends on one reference vehicle ahead: its leader, or, for SUMO's humans,
+        the next edge's rearmost vehicle where that branch of the minimum is active. ``ref`` gives its index
+        (None: always the leader); ``gap`` is the gap to it.
+        """
         g = self.gaps(x)
         vl = v[..., self.lead]
         a, dg, dv, dvl, _ = self._idm_partials(g, v, vl, *self.human_params, self.delta)
+        ref = None
+        if self.edges:
+            far, gf = self.next_edge_leaders(x)
+            af, dgf, dvf, dvlf, _ = self._idm_partials(gf, v, np.take_along_axis(v, far, -1), *self.human_params,
+                                                        self.delta)
+            use = af < a
+            a, dg, dv, dvl = (np.where(use, u, w) for u, w in ((af, a), (dgf, dg), (dvf, dv), (dvlf, dvl)))
+            ref = np.where(use, far, self.lead)
         dp = None
         if self.has_controller:
             i = self.av_idx
             ca, cg, cv, cvl, dp = self._ctrl_partials(g[..., i], v[..., i], vl[..., i], p)
             a[..., i], dg[..., i], dv[..., i], dvl[..., i] = ca, cg, cv, cvl
-        return a, dg, dv, dvl, dp
+            if ref is not None:
+                ref[..., i] = self.lead[i]
+        return a, dg, dv, dvl, dp, ref
+
 
 # -- initial state, warm-up, AV placement --------------------------------------------------------
 def initial_state(sc: Scenario):
@@ -136,7 +205,7 @@ def place_avs(sc: Scenario, v_end_of_warmup) -> np.ndarray:
 
 def rollout(system: RingSystem, x0, v0, steps: int, p=None, record: bool = True):
     """Advance ``steps`` steps. With record, returns arrays (steps+1, ..., n) including the initial state;
-    otherwise the final (x, v)."""
+    otherwise the final (x, v). Positions come back rebased (see RingSystem.rebase): compare them modulo L."""
     dtype = np.result_type(x0, v0, p if p is not None else 0.0, float)  # complex for the complex-step check
     x, v = np.array(x0, dtype=dtype), np.array(v0, dtype=dtype)
     if not record:

@@ -8,10 +8,16 @@ import numpy as np
 
 NAME = "forward-euler"
 IDM_FORM = "paper"
+NEXT_EDGE_ANTICIPATION = False  # humans react to their leader only
+
+
+def command_speed(v, a, dt):
+    """The next speed for acceleration a (for an AV in SUMO, the value handed to vehicle.setSpeed)."""
+    return np.maximum(v + dt * a, 0.0)
 
 
 def step(x, v, a, dt):
-    return x + dt * v, np.maximum(v + dt * a, 0.0)
+    return x + dt * v, command_speed(v, a, dt)
 
 
 def vjp_coeffs(v, a, dt):

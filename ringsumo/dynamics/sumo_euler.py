@@ -1,22 +1,37 @@
-"""SUMO's default step (semi-implicit Euler, MSVehicle::executeMove with gSemiImplicitEulerUpdate):
+"""SUMO's default step (semi-implicit Euler; MSVehicle::executeMove with gSemiImplicitEulerUpdate):
 
-    v' = max(0, v + dt a)   (MSCFModel_IDM::_v with one iteration, then finalizeSpeed: every other bound is
-                             inactive for this ring, see ringsumo.sumo.vtypes)
-    x' = x + dt v'          (the position advances with the *new* speed)
+    v' = max(0, v + dt a), and 0 where it is below NUMERICAL_EPS_SPEED = 0.1 NUMERICAL_EPS dt
+         (MSCFModel_IDM::_v with one sub-step, then executeMove's zeroing of tiny speeds; every other bound in
+         MSCFModel::finalizeSpeed is inactive on this ring -- see ringsumo.sumo.vtypes)
+    x' = x + dt v'   (the position advances with the *new* speed)
 """
 
 import numpy as np
 
 NAME = "sumo"
 IDM_FORM = "sumo"
+# SUMO plans against the rearmost vehicle of the next edge too (MSVehicle::planMoveInternal), see RingSystem
+NEXT_EDGE_ANTICIPATION = True
+NUMERICAL_EPS = 0.001  # SUMO's NUMERICAL_EPS
+
+
+def speed_floor(dt):
+    """Speeds below this become 0 in SUMO's executeMove (NUMERICAL_EPS_SPEED)."""
+    return 0.1 * NUMERICAL_EPS * dt
+
+
+def command_speed(v, a, dt):
+    """The next speed for acceleration a; for an AV it is the value handed to SUMO's vehicle.setSpeed."""
+    v1 = v + dt * a
+    return np.where(v1 < speed_floor(dt), 0.0 * v1, v1)
 
 
 def step(x, v, a, dt):
-    v1 = np.maximum(v + dt * a, 0.0)
+    v1 = command_speed(v, a, dt)
     return x + dt * v1, v1
 
 
 def vjp_coeffs(v, a, dt):
     """See forward_euler.vjp_coeffs. Here v' feeds x', so dF/dv' picks up dt dF/dx'."""
-    m = (v + dt * a > 0.0) * 1.0
+    m = (v + dt * a >= speed_floor(dt)) * 1.0
     return dt * m, m, dt * dt * m, dt * m

@@ -1,0 +1,164 @@
+"""SUMO files for a ring scenario: nodes/edges XML -> netconvert -> .net.xml, routes with the vTypes, .sumocfg.
+
+The ring is N_EDGES circular arcs with explicit ``length`` attributes, built without internal junction lanes,
+so that one lap a vehicle drives is exactly L. Routes repeat the ring so vehicles circulate for the whole run.
+Everything here is deterministic: the committed files in sumo_nets/ can be checked for staleness.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+from pathlib import Path
+
+from ..errors import SimulationError
+from ..scenario import Scenario
+from ..simulate import initial_state
+from . import vtypes
+
+N_EDGES = 2  # arcs in the ring
+NET_NAME = "ring"
+
+
+def sumo_home() -> Path:
+    try:
+        import sumo  # the eclipse-sumo wheel
+    except ImportError as e:  # pragma: no cover - depends on the install
+        raise SimulationError("SUMO is not installed: pip install eclipse-sumo libsumo sumolib") from e
+    return Path(sumo.SUMO_HOME)
+
+
+def binary(name: str) -> str:
+    path = sumo_home() / "bin" / name
+    if not path.exists():
+        raise SimulationError(f"SUMO binary {name} not found in {path.parent}; reinstall eclipse-sumo")
+    return str(path)
+
+
+def edge_id(j: int) -> str:
+    return f"e{j}"
+
+
+def _fmt(x: float) -> str:
+    return repr(float(x))
+
+
+def nodes_xml(L: float) -> str:
+    R = L / (2 * math.pi)
+    rows = []
+    for j in range(N_EDGES):
+        th = 2 * math.pi * j / N_EDGES
+        rows.append(f'    <node id="n{j}" x="{R * math.cos(th):.6f}" y="{R * math.sin(th):.6f}" type="priority"/>')
+    return "<nodes>\n" + "\n".join(rows) + "\n</nodes>\n"
+
+
+def edges_xml(L: float, lane_speed: float, points_per_edge: int = 24) -> str:
+    R = L / (2 * math.pi)
+    rows = []
+    for j in range(N_EDGES):
+        th0, th1 = 2 * math.pi * j / N_EDGES, 2 * math.pi * (j + 1) / N_EDGES
+        shape = " ".join(
+            f"{R * math.cos(th0 + (th1 - th0) * k / points_per_edge):.6f},"
+            f"{R * math.sin(th0 + (th1 - th0) * k / points_per_edge):.6f}" for k in range(points_per_edge + 1))
+        rows.append(f'    <edge id="{edge_id(j)}" from="n{j}" to="n{(j + 1) % N_EDGES}" numLanes="1" '
+                    f'speed="{_fmt(lane_speed)}" length="{_fmt(L / N_EDGES)}" shape="{shape}"/>')
+    return "<edges>\n" + "\n".join(rows) + "\n</edges>\n"
+
+
+def edge_of(pos_on_ring: float, L: float) -> tuple[int, float]:
+    """(edge index, lane position) of a ring coordinate in [0, L)."""
+    seg = L / N_EDGES
+    j = min(int(pos_on_ring // seg), N_EDGES - 1)
+    return j, pos_on_ring - j * seg
+
+
+def route_laps(sc: Scenario) -> int:
+    """Laps a route must hold so no vehicle runs out of road: the whole run at the lane speed, plus margin."""
+    return int(math.ceil(sc.lane_speed * sc.dt * (sc.warmup_steps + sc.horizon_steps + 2) / sc.length)) + 2
+
+
+def routes_xml(sc: Scenario) -> str:
+    x, v = initial_state(sc)
+    L = sc.length
+    laps = route_laps(sc)
+    rows = [vtypes.human_vtype_xml(sc)]
+    for j in range(N_EDGES):
+        edges = " ".join(edge_id((j + k) % N_EDGES) for k in range(N_EDGES))
+        rows.append(f'    <route id="r{j}" edges="{edges}" repeat="{laps}"/>')
+    # SUMO inserts in order of the departure list; vehicle i follows i-1, so list the leader first.
+    for i in range(sc.n_vehicles):
+        j, pos = edge_of(x[i] % L, L)
+        rows.append(f'    <vehicle id="{vehicle_id(i)}" type="{vtypes.HUMAN_TYPE}" route="r{j}" depart="0" '
+                    f'departLane="0" departPos="{_fmt(pos)}" departSpeed="{_fmt(v[i])}" insertionChecks="none"/>')
+    return "<routes>\n" + "\n".join(rows) + "\n</routes>\n"
+
+
+def vehicle_id(i: int) -> str:
+    return f"veh{i:03d}"
+
+
+def sumo_options(sc: Scenario) -> list[tuple[str, str]]:
+    """The options every SUMO run of this scenario uses (also written into the .sumocfg for sumo-gui)."""
+    opts = [("step-length", _fmt(sc.dt)),
+            ("time-to-teleport", "-1"),
+            ("collision.action", "warn"),
+            ("collision.mingap-factor", "0"),
+            ("collision.check-junctions", "true"),
+            ("no-step-log", "true"),
+            ("default.speeddev", "0")]
+    if sc.flavour == "sumo-ballistic":
+        opts.append(("step-method.ballistic", "true"))
+    return opts
+
+
+def sumocfg_xml(sc: Scenario) -> str:
+    rows = ["<configuration>",
+            "    <input>",
+            f'        <net-file value="{NET_NAME}.net.xml"/>',
+            f'        <route-files value="{NET_NAME}.rou.xml"/>',
+            "    </input>",
+            "    <processing>"]
+    for k, v in sumo_options(sc):
+        if k != "no-step-log":
+            rows.append(f'        <{k} value="{v}"/>')
+    rows += ["    </processing>", "</configuration>", ""]
+    return "\n".join(rows)
+
+
+def _write(path: Path, text: str):
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_scenario_files(sc: Scenario, root, subdir: str | None = None) -> dict[str, Path]:
+    """Write nodes, edges, net (via netconvert), routes and sumocfg for ``sc`` into root/<scenario name>/."""
+    d = Path(root) / (subdir or sc.name)
+    d.mkdir(parents=True, exist_ok=True)
+    files = {"nodes": d / f"{NET_NAME}.nod.xml", "edges": d / f"{NET_NAME}.edg.xml", "net": d / f"{NET_NAME}.net.xml",
+             "routes": d / f"{NET_NAME}.rou.xml", "sumocfg": d / f"{NET_NAME}.sumocfg"}
+    _write(files["nodes"], nodes_xml(sc.length))
+    _write(files["edges"], edges_xml(sc.length, sc.lane_speed))
+    cmd = [binary("netconvert"), "--node-files", files["nodes"].name, "--edge-files", files["edges"].name,
+           "--output-file", ".netconvert.net.xml", "--no-internal-links", "true", "--no-turnarounds", "true",
+           "--offset.disable-normalization", "true", "--output.street-names", "false", "--no-warnings", "true",
+           "--write-license", "false", "--xml-validation", "never", "--precision", "10"]
+    proc = subprocess.run(cmd, cwd=d, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SimulationError(f"netconvert failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr else proc.returncode}")
+    tmp = d / ".netconvert.net.xml"
+    _write(files["net"], strip_header(tmp.read_text()))
+    tmp.unlink()
+    _write(files["routes"], routes_xml(sc))
+    _write(files["sumocfg"], sumocfg_xml(sc))
+    return files
+
+
+def strip_header(xml: str) -> str:
+    """Drop netconvert's leading comment (date, version, absolute paths) so regenerated files compare equal."""
+    if "<!--" in xml[:200]:
+        start = xml.index("<!--")
+        end = xml.index("-->", start) + 3
+        xml = xml[:start] + xml[end:].lstrip("\n")
+    return xml

@@ -1,0 +1,104 @@
+"""Cross-simulator validation: the same scenario, initial state, AV and controller in the internal simulator and
+in SUMO, compared state by state over warm-up and horizon."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import SimulationError
+from ..metrics import summarize
+from ..scenario import Scenario
+from ..simulate import RingSystem, initial_state, place_avs, rollout
+from . import netgen
+from .runner import SumoRing, sumo_version
+
+AGREEMENT_TOL = 1e-6  # [m] and [m/s]: what "the same trajectories" means for the sumo flavours
+
+
+def internal_full_run(sc: Scenario, controller: str, params):
+    """Warm-up and horizon recorded in full, exactly as the internal simulator runs them."""
+    x0, v0 = initial_state(sc)
+    human = RingSystem.from_scenario(sc)
+    Xw, Vw = rollout(human, x0, v0, sc.warmup_steps)
+    av_idx = place_avs(sc, Vw[-1])
+    system = RingSystem.from_scenario(sc, controller, av_idx)
+    Xh, Vh = rollout(system, Xw[-1], Vw[-1], sc.horizon_steps, params)
+    return np.concatenate([Xw, Xh[1:]]), np.concatenate([Vw, Vh[1:]]), av_idx, system
+
+
+def ring_difference(a, b, L):
+    """a - b for positions on a ring of length L, in [-L/2, L/2): the simulators unwrap differently."""
+    return np.mod(a - b + 0.5 * L, L) - 0.5 * L
+
+
+def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str = "subscriptions",
+             progress=None) -> dict:
+    """Run both simulators; returns a dict with both summaries, the differences and the pass/fail verdict."""
+    params = np.asarray(params, dtype=float)
+    X, V, av_idx, system = internal_full_run(sc, controller, params)
+    x0, _ = initial_state(sc)
+    failures = []
+    try:
+        with SumoRing(sc, files_dir, reader) as ring:
+            sr = ring.run(system, params, av_idx, x0, sc.warmup_steps, sc.horizon_steps, progress)
+    except SimulationError as e:
+        return {"passed": False, "failures": [str(e)], "scenario": sc.name, "controller": controller}
+    w = sc.warmup_steps
+    G = system.gaps(X)
+    sr.gaps = system.gaps(sr.x)
+    internal = summarize(V[w:], G[w:], sc.length, sc.n_vehicles)
+    sumo = summarize(sr.v[w:], sr.gaps[w:], sc.length, sc.n_vehicles)
+    sumo_warm = summarize(sr.v[:w + 1], sr.gaps[:w + 1], sc.length, sc.n_vehicles)
+    dx = np.abs(ring_difference(sr.x, X, sc.length))
+    dv = np.abs(sr.v - V)
+    # the first step at which the two runs part by more than the tolerance, if they do
+    apart = np.flatnonzero((dx.max(axis=1) > AGREEMENT_TOL) | (dv.max(axis=1) > AGREEMENT_TOL))
+    res = {
+        "scenario": sc.name, "controller": controller, "flavour": sc.flavour, "params": [float(p) for p in params],
+        "av_indices": [int(i) for i in av_idx], "sumo_version": ".".join(map(str, sumo_version())),
+        "internal": internal, "sumo": sumo,
+        "sumo_warmup": {"min_gap": sumo_warm["min_gap"], "collisions": sumo_warm["collisions"]},
+        "max_position_diff_m": float(dx.max()), "max_speed_diff_mps": float(dv.max()),
+        "max_position_diff_horizon_m": float(dx[w:].max()), "max_speed_diff_horizon_mps": float(dv[w:].max()),
+        "first_divergence_step": int(apart[0]) if apart.size else None,
+        "trajectories_agree": bool(not apart.size),
+        "agreement_tol": AGREEMENT_TOL,
+        "collisions": sr.collisions + sumo["collisions"]["count"] + sumo_warm["collisions"]["count"],
+        "sumo_reported_collisions": sr.collisions, "teleports": sr.teleports,
+        "leader_gap_check_max_diff_m": sr.leader_gap_max_diff_m,
+        "sumo_wall_s": sr.wall_s, "sumo_us_per_step": sr.step_us, "reader": reader,
+        "steps": sc.warmup_steps + sc.horizon_steps,
+    }
+    if res["collisions"]:
+        failures.append(f"{res['collisions']} collision(s) in SUMO")
+    if sr.teleports:
+        failures.append(f"{sr.teleports} teleport(s) in SUMO")
+    if sr.leader_gap_max_diff_m > 1e-6:
+        failures.append(f"SUMO's leader gap differs from the positions by {sr.leader_gap_max_diff_m:.3g} m")
+    res["failures"] = failures
+    res["passed"] = not failures
+    res["_trajectories"] = {"internal": (X, V), "sumo": (sr.x, sr.v), "av_idx": av_idx}
+    return res
+
+
+def table_md(res: dict) -> str:
+    if "internal" not in res:
+        return f"validation of {res.get('controller')} on {res.get('scenario')} failed: {'; '.join(res['failures'])}"
+    i, s = res["internal"], res["sumo"]
+    rows = [
+        "| quantity | internal | SUMO |",
+        "|---|---|---|",
+        f"| mean speed [m/s] | {i['mean_speed']:.4f} | {s['mean_speed']:.4f} |",
+        f"| flow [veh/h] | {i['flow_veh_per_h']:.1f} | {s['flow_veh_per_h']:.1f} |",
+        f"| min gap [m] | {i['min_gap']:.3f} | {s['min_gap']:.3f} |",
+        f"| speed std [m/s] | {i['speed_std']:.4f} | {s['speed_std']:.4f} |",
+        f"| collisions | {i['collisions']['count']} | {res['collisions']} |",
+        f"| teleports | - | {res['teleports']} |",
+    ]
+    rows.append("")
+    rows.append(f"max position difference {res['max_position_diff_m']:.3g} m, max speed difference "
+                f"{res['max_speed_diff_mps']:.3g} m/s over {res['steps']} steps (flavour {res['flavour']}); "
+                f"{'PASSED' if res['passed'] else 'FAILED: ' + '; '.join(res['failures'])}")
+    return "\n".join(rows)
