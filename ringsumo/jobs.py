@@ -104,3 +104,32 @@ def optimize_job(sc: Scenario, controller: str, out: Path, x0=None, bounds=None,
         figures_for_run(out, sc, r, f"{controller} optimised")
     write_json(out / "results.json", res)
     return res
+
+
+def validate_scenario(sc: Scenario, controller: str, params, out: Path, progress=None, figures: bool = True,
+                      stem: str = "", sumo_dir: Path | None = None) -> dict:
+    """Generate the SUMO files for ``sc`` (into out/sumo unless given), run both simulators, draw the pair."""
+    from .sumo import netgen
+    from .sumo.validate import table_md, validate
+
+    if sumo_dir is None:
+        sumo_dir = netgen.write_scenario_files(sc, out, "sumo")["sumocfg"].parent
+    res = validate(sc, controller, params, sumo_dir, progress=progress)
+    traj = res.pop("_trajectories", None)
+    res["table_md"] = table_md(res)
+    if figures and traj is not None:
+        w = sc.warmup_steps
+        (Xi, Vi), (Xs, Vs) = traj["internal"], traj["sumo"]
+        plots.spacetime_pair(out / f"{stem}spacetime_internal_vs_sumo.png", (Xi[w:], Vi[w:]), (Xs[w:], Vs[w:]),
+                             sc.length, traj["av_idx"],
+                             (f"internal ({sc.flavour}): {res['internal']['mean_speed']:.2f} m/s",
+                              f"SUMO {res['sumo_version']}: {res['sumo']['mean_speed']:.2f} m/s"), t0=w)
+    return res
+
+
+def validate_job(sc: Scenario, controller: str, params, out: Path, figures: bool = True, progress=None) -> dict:
+    res = validate_scenario(sc, controller, params, out, progress, figures)
+    write_json(out / "config.json", config_record(sc, controller, params))
+    (out / "table.md").write_text(res["table_md"] + "\n")
+    write_json(out / "results.json", res)
+    return res

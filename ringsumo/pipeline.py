@@ -1,0 +1,251 @@
+"""``ringsumo pipeline``: reproduce Table 1, validate in SUMO on sumo-twin, transfer and integrator sensitivity.
+
+Part of the CLI layer. Every stage records whether it passed and why not; the command exits 0 only when all did.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import jobs, plots
+from .io import OutputDir, atomic_write_text, write_json
+from .models.controllers import CONTROLLERS
+from .scenario import BUILTINS, FLAVOURS, Scenario
+from .simulate import run
+
+# Keane & Gao, Table 1 and text: average speed [m/s]
+PAPER_TABLE1 = {"no control": 11.38, "FS optimised": 14.52, "linear optimised": 14.41, "IDM optimised": 14.47,
+                "FS default": 14.06}
+FIXED_TOL = 0.005  # the fixed rows must match to +-0.005 m/s
+OPTIMISED_SLACK = 0.01  # an optimised row must reach at least the paper's value minus this
+TWIN_FS_SUMO_MIN = 14.0  # FS optimised on sumo-twin must give at least this in SUMO [m/s]
+TWIN_MEAN_SPEED_TOL = 0.01  # [m/s] internal (flavour sumo) and SUMO must agree on the mean speed
+OPTIMISED = ("fs", "linear", "idm")
+SENSITIVITY_DT = (0.05, 0.1, 0.25)
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    quick: bool = False
+    maxiter: int = 200
+
+    def scenario(self, name: str) -> Scenario:
+        sc = BUILTINS[name]
+        if self.quick:  # long enough for a wave to form, short enough for a smoke run
+            sc = sc.replace(warmup_steps=8000, horizon_steps=800)
+        return sc
+
+    @property
+    def sensitivity_dts(self):
+        return (0.25,) if self.quick else SENSITIVITY_DT
+
+    @property
+    def iterations(self) -> int:
+        return 3 if self.quick else self.maxiter
+
+
+class Stage:
+    def __init__(self, name: str, progress):
+        self.name, self.progress = name, progress
+        self.failures: list[str] = []
+        self.t0 = time.perf_counter()
+        progress(f"== stage: {name}")
+
+    def check(self, ok: bool, why: str):
+        if not ok:
+            self.failures.append(why)
+            self.progress(f"  FAIL: {why}")
+
+    def record(self) -> dict:
+        return {"passed": not self.failures, "failures": self.failures, "wall_s": time.perf_counter() - self.t0}
+
+
+def _md_table(header, rows) -> str:
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
+    st = Stage("reproduce Table 1 on `paper` (forward Euler, dt 0.25 s)", progress)
+    sc = cfg.scenario("paper")
+    rows, params = {}, {}
+    r_none = run(sc, "none")
+    rows["no control"] = float(r_none.v.mean())
+    r_def = run(sc, "fs", CONTROLLERS["fs"].default_params)
+    rows["FS default"] = float(r_def.v.mean())
+    optim = {}
+    for c in OPTIMISED:
+        o = jobs.optimize_scenario(sc, c, maxiter=cfg.iterations, progress=progress)
+        optim[c] = o.to_dict()
+        params[c] = o.params
+        rows[f"{'FS' if c == 'fs' else 'linear' if c == 'linear' else 'IDM'} optimised"] = o.mean_speed
+        progress(f"  {c}: {o.mean_speed:.4f} m/s after {o.n_evals} evaluations, {o.wall_s:.1f} s")
+    r_opt = run(sc, "fs", params["fs"])
+    plots.spacetime(out / "fig1_no_control.png", r_none.x, r_none.v, sc.length, r_none.av_idx,
+                    f"Fig. 1: no control ({rows['no control']:.2f} m/s)")
+    plots.spacetime(out / "fig2_fs_default.png", r_def.x, r_def.v, sc.length, r_def.av_idx,
+                    f"Fig. 2: FS, default parameters ({rows['FS default']:.2f} m/s)")
+    plots.spacetime(out / "fig3_fs_optimised.png", r_opt.x, r_opt.v, sc.length, r_opt.av_idx,
+                    f"Fig. 3: FS, optimised parameters ({rows['FS optimised']:.2f} m/s)")
+    plots.timeseries(out / "fs_optimised_timeseries.png", r_opt.v, r_opt.gaps, sc.dt, list(r_opt.av_idx),
+                     "paper: FS optimised")
+    order = ["no control", "FS optimised", "linear optimised", "IDM optimised", "FS default"]
+    table = []
+    for k in order:
+        paper = PAPER_TABLE1[k]
+        ours = rows[k]
+        if not cfg.quick:
+            if k in ("no control", "FS default"):
+                st.check(abs(ours - paper) <= FIXED_TOL, f"Table 1 '{k}': {ours:.4f} m/s, paper {paper} +- {FIXED_TOL}")
+            else:
+                st.check(ours >= paper - OPTIMISED_SLACK, f"Table 1 '{k}': {ours:.4f} m/s < paper {paper} - {OPTIMISED_SLACK}")
+        table.append({"row": k, "paper_mps": paper, "ours_mps": ours, "difference_mps": ours - paper})
+    md = _md_table(["", "paper [m/s]", "ringsumo [m/s]", "difference"],
+                   [(t["row"], f"{t['paper_mps']:.2f}", f"{t['ours_mps']:.4f}", f"{t['difference_mps']:+.4f}") for t in table])
+    atomic_write_text(out / "table1.md", md + "\n")
+    write_json(out / "table1.json", {"scenario": sc.to_dict(), "rows": table, "optimisations": optim})
+    return {**st.record(), "table": table, "table_md": md, "optimisations": optim,
+            "params": {c: [float(x) for x in p] for c, p in params.items()}}
+
+
+def stage_validate(cfg: PipelineConfig, out: Path, progress) -> dict:
+    st = Stage("validate on `sumo-twin` in SUMO (flavour sumo)", progress)
+    sc = cfg.scenario("sumo-twin")
+    sumo_dir = out / "sumo" / sc.name
+    from .sumo import netgen
+
+    netgen.write_scenario_files(sc, out / "sumo", sc.name)
+    results = {}
+    base = jobs.validate_scenario(sc, "none", np.zeros(0), out, progress, stem="twin_none_", sumo_dir=sumo_dir)
+    results["none"] = base
+    for c in OPTIMISED:
+        o = jobs.optimize_scenario(sc, c, maxiter=cfg.iterations, progress=progress)
+        res = jobs.validate_scenario(sc, c, o.params, out, progress, stem=f"twin_{c}_", sumo_dir=sumo_dir)
+        res["optimisation"] = o.to_dict()
+        results[c] = res
+    rows = []
+    b_int = base.get("internal", {}).get("mean_speed", float("nan"))
+    b_sumo = base.get("sumo", {}).get("mean_speed", float("nan"))
+    for c, res in results.items():
+        st.check(res["passed"], f"sumo-twin {c}: " + "; ".join(res.get("failures", [])))
+        if "internal" not in res:
+            continue
+        mi, ms = res["internal"]["mean_speed"], res["sumo"]["mean_speed"]
+        # the same dynamics: SUMO must confirm the internal result (trajectory agreement itself is reported)
+        st.check(abs(mi - ms) <= TWIN_MEAN_SPEED_TOL,
+                 f"sumo-twin {c}: SUMO mean speed {ms:.4f} differs from internal {mi:.4f} by more than {TWIN_MEAN_SPEED_TOL}")
+        rows.append((c, f"{mi:.4f}", f"{ms:.4f}", f"{mi - b_int:+.3f}", f"{ms - b_sumo:+.3f}",
+                     f"{res['max_position_diff_m']:.2e}", f"{res['max_speed_diff_mps']:.2e}",
+                     res["collisions"], res["teleports"]))
+    if not cfg.quick and "fs" in results and "sumo" in results["fs"]:
+        st.check(results["fs"]["sumo"]["mean_speed"] >= TWIN_FS_SUMO_MIN,
+                 f"sumo-twin FS optimised gives {results['fs']['sumo']['mean_speed']:.3f} m/s in SUMO < {TWIN_FS_SUMO_MIN}")
+    md = _md_table(["controller", "internal [m/s]", "SUMO [m/s]", "gain internal", "gain SUMO", "max |dx| [m]",
+                    "max |dv| [m/s]", "collisions", "teleports"], rows)
+    atomic_write_text(out / "sumo_twin_validation.md", md + "\n")
+    return {**st.record(), "table_md": md,
+            "results": {c: {k: v for k, v in r.items() if k != "table_md"} for c, r in results.items()}}
+
+
+def stage_transfer(cfg: PipelineConfig, out: Path, progress, paper_params: dict) -> dict:
+    st = Stage("transfer `paper`-optimised parameters to SUMO, and integrator sensitivity", progress)
+    sc = cfg.scenario("paper")
+    from .sumo import netgen
+
+    sumo_dir = out / "sumo" / sc.name
+    netgen.write_scenario_files(sc, out / "sumo", sc.name)
+    results = {}
+    for c, p in [("none", np.zeros(0))] + [(c, np.asarray(paper_params[c])) for c in OPTIMISED if c in paper_params]:
+        res = jobs.validate_scenario(sc, c, p, out, progress, stem=f"transfer_{c}_", sumo_dir=sumo_dir)
+        st.check(res["passed"], f"paper in SUMO, {c}: " + "; ".join(res.get("failures", [])))
+        results[c] = res
+    rows = [(c, f"{r['internal']['mean_speed']:.4f}", f"{r['sumo']['mean_speed']:.4f}",
+             f"{r['sumo']['min_speed']:.2f}", f"{r['sumo']['per_vehicle_speed_std_mean']:.3f}", r["collisions"])
+            for c, r in results.items() if "internal" in r]
+    md_transfer = _md_table(["controller", "internal, forward Euler [m/s]", "SUMO [m/s]", "SUMO min speed [m/s]",
+                             "SUMO speed std per vehicle [m/s]", "collisions"], rows)
+    # the paper's baseline under each integrator and step
+    sens = []
+    for flavour in FLAVOURS:
+        for dt in cfg.sensitivity_dts:
+            k = 0.25 / dt
+            s2 = sc.replace(flavour=flavour, dt=dt, warmup_steps=int(round(sc.warmup_steps * k)),
+                            horizon_steps=int(round(sc.horizon_steps * k)))
+            r = run(s2, "none")
+            sens.append({"flavour": flavour, "dt": dt, "mean_speed": float(r.v.mean()), "min_speed": float(r.v.min()),
+                         "speed_std": float(r.v.std())})
+            progress(f"  sensitivity {flavour:15s} dt={dt:<5g} mean speed {sens[-1]['mean_speed']:.4f} m/s")
+    md_sens = _md_table(["flavour", "dt [s]", "mean speed [m/s]", "min speed [m/s]", "speed std [m/s]"],
+                        [(s["flavour"], s["dt"], f"{s['mean_speed']:.4f}", f"{s['min_speed']:.3f}",
+                          f"{s['speed_std']:.3f}") for s in sens])
+    atomic_write_text(out / "transfer.md", md_transfer + "\n")
+    atomic_write_text(out / "sensitivity.md", md_sens + "\n")
+    return {**st.record(), "transfer_md": md_transfer, "sensitivity_md": md_sens, "sensitivity": sens,
+            "transfer": {c: {k: v for k, v in r.items() if k != "table_md"} for c, r in results.items()}}
+
+
+def report_md(res: dict) -> str:
+    r, v, t = res["reproduce"], res["validate"], res["transfer"]
+    lines = [
+        "# ringsumo pipeline report", "",
+        f"{'quick smoke run (short horizons: numbers are not the paper result)' if res['quick'] else 'full run'}; "
+        f"wall time {res['wall_s']:.1f} s; overall: **{'PASSED' if res['passed'] else 'FAILED'}**", "",
+        "## 1. Reproduce: Table 1 of Keane & Gao on `paper` (forward Euler, dt 0.25 s)", "",
+        r["table_md"], "",
+        "![Fig. 1](fig1_no_control.png)", "", "![Fig. 2](fig2_fs_default.png)", "", "![Fig. 3](fig3_fs_optimised.png)", "",
+        "## 2. Validate: `sumo-twin` (human a = 0.8 m/s^2, SUMO's own IDM step) in SUMO through libsumo", "",
+        "Controllers optimised in the internal simulator (flavour `sumo`), then deployed in SUMO. Gains are over"
+        " each simulator's own no-control run.", "",
+        v["table_md"], "",
+        "![FS on sumo-twin](twin_fs_spacetime_internal_vs_sumo.png)", "",
+        "## 3. Transfer and integrator sensitivity", "",
+        "Parameters optimised on `paper` (forward Euler) deployed in SUMO on the paper ring, where SUMO's IDM step"
+        " gives no stop-and-go wave of its own:", "",
+        t["transfer_md"], "",
+        "No-control mean speed of `paper` under each dynamics flavour and step (same physical warm-up and horizon):", "",
+        t["sensitivity_md"], "",
+    ]
+    for name in ("reproduce", "validate", "transfer"):
+        if res[name]["failures"]:
+            lines += [f"**Stage {name} failed:** " + "; ".join(res[name]["failures"]), ""]
+    return "\n".join(lines)
+
+
+def run_pipeline(out, quick: bool = False, progress=None) -> int:
+    progress = progress or (lambda m: print(m, file=sys.stderr, flush=True))
+    cfg = PipelineConfig(quick=quick)
+    t0 = time.perf_counter()
+    with OutputDir(out) as od:
+        d = od.path
+        write_json(d / "config.json", {"ringsumo_version": jobs.CODE_VERSION, "quick": quick,
+                                       "scenarios": {n: cfg.scenario(n).to_dict() for n in ("paper", "sumo-twin")},
+                                       "controllers": {c: {"x0": CONTROLLERS[c].x0, "bounds": CONTROLLERS[c].bounds}
+                                                       for c in OPTIMISED}})
+        res = {"quick": quick}
+        res["reproduce"] = stage_reproduce(cfg, d, progress)
+        res["validate"] = stage_validate(cfg, d, progress)
+        res["transfer"] = stage_transfer(cfg, d, progress, res["reproduce"]["params"])
+        res["wall_s"] = time.perf_counter() - t0
+        res["passed"] = all(res[k]["passed"] for k in ("reproduce", "validate", "transfer"))
+        atomic_write_text(d / "report.md", report_md(res))
+        write_json(d / "results.json", res)
+    print(res["reproduce"]["table_md"])
+    print()
+    print(res["validate"]["table_md"])
+    print()
+    print(res["transfer"]["transfer_md"])
+    print()
+    print(res["transfer"]["sensitivity_md"])
+    print(f"\nwrote {out}/report.md ({res['wall_s']:.1f} s)")
+    failed = [k for k in ("reproduce", "validate", "transfer") if not res[k]["passed"]]
+    if failed:
+        for k in failed:
+            print(f"stage {k} FAILED: " + "; ".join(res[k]["failures"]), file=sys.stderr)
+        return 1
+    return 0
