@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ringsumo.simulate import RingSystem
+from ringsumo.simulate import RingSystem, batch_state
 
 from .loss import objective, penalty, penalty_grad, speed_grad
 
@@ -55,7 +55,7 @@ def loss_and_grad(system: RingSystem, x0, v0, p, steps: int,
                   memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> GradientResult:
     """F and dF/dp for the horizon of ``steps`` steps from (x0, v0) under controller parameters p."""
     p = np.asarray(p, dtype=float)
-    x, v = np.array(x0, dtype=float), np.array(v0, dtype=float)
+    x, v = batch_state(x0, v0, p)
     K = segment_length(system, x.shape, p.shape[-1], steps, memory_budget_mb)
     n_states = steps + 1
     starts = list(range(0, steps, K))
@@ -139,8 +139,8 @@ def loss_and_grad(system: RingSystem, x0, v0, p, steps: int,
         if dp is not None:
             grad = grad + np.einsum("t...k,t...kp->...p", LA[..., system.av_idx], dp)
         cache.pop(t0, None)
-    mb = segment_bytes = _bytes_per_step(system, np.shape(x0), p.shape[-1]) * K / 2**20
+    mb = segment_bytes = _bytes_per_step(system, x.shape, p.shape[-1]) * K / 2**20
     if K < steps:
-        mb = segment_bytes + len(starts) * 2 * 8 * np.size(x0) / 2**20
+        mb = segment_bytes + len(starts) * 2 * 8 * x.size / 2**20
     return GradientResult(loss=F, grad=grad, mean_speed=vbar.mean(axis=-1), min_gap=min_gap,
                           segment_steps=K, stored_mb=float(mb))

@@ -175,8 +175,10 @@ def stage_transfer(cfg: PipelineConfig, out: Path, progress, paper_params: dict)
     for flavour in FLAVOURS:
         for dt in cfg.sensitivity_dts:
             k = 0.25 / dt
+            # the havsim first-step quirk exists only in the paper's forward-Euler code
             s2 = sc.replace(flavour=flavour, dt=dt, warmup_steps=int(round(sc.warmup_steps * k)),
-                            horizon_steps=int(round(sc.horizon_steps * k)))
+                            horizon_steps=int(round(sc.horizon_steps * k)),
+                            stale_initial_headway=sc.stale_initial_headway and flavour == "forward-euler")
             r = run(s2, "none")
             sens.append({"flavour": flavour, "dt": dt, "mean_speed": float(r.v.mean()), "min_speed": float(r.v.min()),
                          "speed_std": float(r.v.std())})

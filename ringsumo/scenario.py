@@ -56,6 +56,10 @@ class Scenario:
     perturb_vehicle: int = -1  # index of the perturbed vehicle (negative counts from the end)
     perturb_position: float = 1.0  # added to its initial position [m]
     perturb_speed: float = 1.0  # added to its initial speed [m/s]
+    # Keane & Gao's code (havsim, commit 52fc17b) moves the perturbed vehicle but leaves its follower's stored
+    # headway at the equilibrium value for the first step. True reproduces that start, and with it Table 1
+    # to the digit (the AV lands on vehicle 21, FS default gives 14.061); False starts from the positions.
+    stale_initial_headway: bool = False
     warmup_steps: int = 25_000  # human-only steps that let the stop-and-go wave form [-]
     horizon_steps: int = 5_000  # controlled steps over which the metrics and the loss are taken [-]
     n_av: int = 1  # number of AVs sharing one controller [-]
@@ -141,6 +145,10 @@ def _validate(s: Scenario) -> None:
          "perturb_position", f"must be smaller in size than the equilibrium gap {s.spacing - s.vehicle_length:g} m")
     need(_num(s.perturb_speed) and s.perturb_speed >= -s.equilibrium_speed, "perturb_speed",
          f"must be >= -{s.equilibrium_speed:g} m/s so the initial speed is not negative")
+    need(isinstance(s.stale_initial_headway, bool), "stale_initial_headway", "must be true or false")
+    need(not s.stale_initial_headway or s.flavour == "forward-euler", "stale_initial_headway",
+         "reproduces the paper's forward-Euler start only; set it to false for the sumo flavours "
+         "(SUMO starts from the positions)")
     need(_is_int(s.warmup_steps) and s.warmup_steps >= 0, "warmup_steps", f"must be an integer >= 0 (got {s.warmup_steps!r})")
     need(_is_int(s.horizon_steps) and s.horizon_steps >= 1, "horizon_steps", f"must be an integer >= 1 (got {s.horizon_steps!r})")
     need(s.av_placement in AV_PLACEMENTS, "av_placement",
@@ -178,7 +186,7 @@ def _pos(x) -> bool:
 # -- built-ins ------------------------------------------------------------------------------------
 BUILTINS: dict[str, Scenario] = {
     # Keane & Gao's experiment: 41 cars, forward Euler at dt 0.25 s, ring sized for v_eq = 15 m/s.
-    "paper": Scenario(name="paper"),
+    "paper": Scenario(name="paper", stale_initial_headway=True),
     # Same ring and setup in SUMO's own dynamics; with a = 0.8 m/s^2 SUMO's IDM step shows the wave too.
     "sumo-twin": Scenario(name="sumo-twin", human=IDMParams(a=0.8), flavour="sumo"),
 }

@@ -206,8 +206,8 @@ def place_avs(sc: Scenario, v_end_of_warmup) -> np.ndarray:
 def rollout(system: RingSystem, x0, v0, steps: int, p=None, record: bool = True):
     """Advance ``steps`` steps. With record, returns arrays (steps+1, ..., n) including the initial state;
     otherwise the final (x, v). Positions come back rebased (see RingSystem.rebase): compare them modulo L."""
-    dtype = np.result_type(x0, v0, p if p is not None else 0.0, float)  # complex for the complex-step check
-    x, v = np.array(x0, dtype=dtype), np.array(v0, dtype=dtype)
+    x, v = batch_state(x0, v0, p)
+    dtype = x.dtype
     if not record:
         for _ in range(steps):
             x, v = system.step(x, v, p)
@@ -221,6 +221,16 @@ def rollout(system: RingSystem, x0, v0, steps: int, p=None, record: bool = True)
     return X, V
 
 
+def batch_state(x0, v0, p=None):
+    """Copies of the state as arrays, complex if p is (complex step), broadcast to (B, n) for p of shape (B, P)."""
+    dtype = np.result_type(x0, v0, p if p is not None else 0.0, float)
+    x, v = np.array(x0, dtype=dtype), np.array(v0, dtype=dtype)
+    if p is not None and np.ndim(p) == 2 and x.ndim == 1:
+        B = np.shape(p)[0]
+        x, v = np.tile(x, (B, 1)), np.tile(v, (B, 1))
+    return x, v
+
+
 @dataclass(frozen=True)
 class Warmup:
     """The human-only warm-up: its final state hands over to the controller."""
@@ -232,29 +242,42 @@ class Warmup:
     first_collision: tuple[int, int] | None  # (step, vehicle) of the first gap <= 0, if any
 
 
+def warmup_rollout(sc: Scenario, record: bool = False):
+    """The human-only warm-up from the scenario's initial state: recorded (steps+1, n) arrays, or the final state."""
+    system = RingSystem.from_scenario(sc)
+    x, v = initial_state(sc)
+    if sc.warmup_steps == 0:
+        return (x[None], v[None]) if record else (x, v)
+    a = system.accel(x, v)
+    if sc.stale_initial_headway:
+        # the perturbed vehicle's follower still sees the equilibrium headway in the first step (see Scenario)
+        f = (sc.perturb_vehicle + 1) % sc.n_vehicles
+        g = system.gaps(x)[f] - sc.perturb_position
+        a[f] = system._idm(g, v[f], v[system.lead[f]], *system.human_params, system.delta)
+    x1, v1 = system.flavour.step(x, v, a, sc.dt)
+    x1 = system.rebase(x1)
+    if not record:
+        return rollout(system, x1, v1, sc.warmup_steps - 1, record=False)
+    X, V = rollout(system, x1, v1, sc.warmup_steps - 1)
+    return np.concatenate([x[None], X]), np.concatenate([v[None], V])
+
+
 _WARMUP_CACHE: dict = {}
 
 
 def warmup(sc: Scenario) -> Warmup:
     """Run (and memoise: it does not depend on the controller) the human-only warm-up of a scenario."""
-    key = sc
-    if key in _WARMUP_CACHE:
-        return _WARMUP_CACHE[key]
+    if sc in _WARMUP_CACHE:
+        return _WARMUP_CACHE[sc]
+    X, V = warmup_rollout(sc, record=True)
     system = RingSystem.from_scenario(sc)
-    x, v = initial_state(sc)
-    min_gap, first = float(system.gaps(x).min()), None
-    for t in range(sc.warmup_steps):
-        x, v = system.step(x, v)
-        if t % 50 == 49 or t == sc.warmup_steps - 1:
-            g = system.gaps(x)
-            gm = float(g.min())
-            min_gap = min(min_gap, gm)
-            if gm <= 0 and first is None:
-                first = (t + 1, int(np.argmin(g)))
-    w = Warmup(x, v, place_avs(sc, v), min_gap, first)
+    G = system.gaps(X)
+    bad = np.argwhere(G <= 0)
+    first = (int(bad[0, 0]), int(bad[0, 1])) if len(bad) else None
+    w = Warmup(X[-1].copy(), V[-1].copy(), place_avs(sc, V[-1]), float(G.min()), first)
     if len(_WARMUP_CACHE) > 64:
         _WARMUP_CACHE.clear()
-    _WARMUP_CACHE[key] = w
+    _WARMUP_CACHE[sc] = w
     return w
 
 

@@ -10,7 +10,7 @@ import numpy as np
 from ..errors import SimulationError
 from ..metrics import summarize
 from ..scenario import Scenario
-from ..simulate import RingSystem, initial_state, place_avs, rollout
+from ..simulate import RingSystem, initial_state, place_avs, rollout, warmup_rollout
 from . import netgen
 from .runner import SumoRing, sumo_version
 
@@ -19,9 +19,7 @@ AGREEMENT_TOL = 1e-6  # [m] and [m/s]: what "the same trajectories" means for th
 
 def internal_full_run(sc: Scenario, controller: str, params):
     """Warm-up and horizon recorded in full, exactly as the internal simulator runs them."""
-    x0, v0 = initial_state(sc)
-    human = RingSystem.from_scenario(sc)
-    Xw, Vw = rollout(human, x0, v0, sc.warmup_steps)
+    Xw, Vw = warmup_rollout(sc, record=True)
     av_idx = place_avs(sc, Vw[-1])
     system = RingSystem.from_scenario(sc, controller, av_idx)
     Xh, Vh = rollout(system, Xw[-1], Vw[-1], sc.horizon_steps, params)

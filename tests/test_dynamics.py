@@ -1,0 +1,88 @@
+"""Each flavour's step, hand-computed; equilibrium invariance; the simulator's bookkeeping."""
+
+import numpy as np
+import pytest
+
+from ringsumo.dynamics import FLAVOURS, forward_euler, sumo_ballistic, sumo_euler
+from ringsumo.scenario import BUILTINS
+from ringsumo.simulate import RingSystem, initial_state, place_avs, rollout
+
+
+def test_forward_euler_step_and_floor():
+    x1, v1 = forward_euler.step(np.array([10.0, 0.0]), np.array([2.0, 1.0]), np.array([1.0, -8.0]), 0.25)
+    np.testing.assert_array_equal(x1, [10.5, 0.25])  # old speed moves the car
+    np.testing.assert_array_equal(v1, [2.25, 0.0])  # a = -v/dt where the speed would go negative
+
+
+def test_sumo_step_uses_new_speed_and_zeroes_tiny_speeds():
+    x1, v1 = sumo_euler.step(np.array([10.0, 0.0, 0.0]), np.array([2.0, 1.0, 1e-5]), np.array([1.0, -8.0, 0.0]), 0.25)
+    np.testing.assert_array_equal(v1, [2.25, 0.0, 0.0])  # 1e-5 < 0.1 * NUMERICAL_EPS * dt
+    np.testing.assert_array_equal(x1, [10.0 + 0.25 * 2.25, 0.0, 0.0])
+
+
+def test_ballistic_step_averages_speeds():
+    x1, v1 = sumo_ballistic.step(np.array([10.0]), np.array([2.0]), np.array([1.0]), 0.25)
+    assert v1[0] == 2.25 and x1[0] == pytest.approx(10.0 + 0.25 * (2.0 + 2.25) / 2, abs=1e-15)
+
+
+@pytest.mark.parametrize("flavour", list(FLAVOURS))
+@pytest.mark.parametrize("controller", ["none", "fs", "linear", "idm"])
+def test_unperturbed_ring_stays_in_equilibrium(flavour, controller):
+    sc = BUILTINS["paper"].replace(flavour=flavour, perturb_position=0.0, perturb_speed=0.0, stale_initial_headway=False)
+    x0, v0 = initial_state(sc)
+    system = RingSystem.from_scenario(sc)
+    X, V = rollout(system, x0, v0, 2000)
+    assert np.abs(V - 15.0).max() < 1e-9
+    G = system.gaps(X)
+    assert np.abs(G - (sc.spacing - sc.vehicle_length)).max() < 1e-9
+    if controller == "idm":  # the IDM controller with the humans' parameters is itself in equilibrium
+        s2 = RingSystem.from_scenario(sc, "idm", [5])
+        X, V = rollout(s2, x0, v0, 2000, np.array([33.33, 1.2, 2.0, 1.1, 1.5]))
+        assert np.abs(V - 15.0).max() < 1e-9
+
+
+def test_positions_rebased_but_gaps_continuous():
+    sc = BUILTINS["paper"].replace(perturb_position=0.0, perturb_speed=0.0)
+    system = RingSystem.from_scenario(sc)
+    x0, v0 = initial_state(sc)
+    X, V = rollout(system, x0, v0, 400)  # 400 * 0.25 * 15 = 1500 m: more than a lap
+    assert X.max() < 2 * sc.length + 1
+    assert np.all(X[:, -1] < sc.length + 15.0)
+    assert np.abs(system.gaps(X) - (sc.spacing - 2.0)).max() < 1e-9
+
+
+def test_overtaking_shows_as_negative_gap():
+    sc = BUILTINS["paper"]
+    system = RingSystem.from_scenario(sc)
+    x, _ = initial_state(sc)
+    x = x.copy()
+    x[5] = x[4] + 1.0  # vehicle 5 ahead of its leader
+    assert system.gaps(x)[5] < 0
+
+
+def test_av_placement_rules():
+    sc = BUILTINS["paper"]
+    v = np.full(41, 10.0)
+    v[[3, 4, 17, 18]] = 0.0
+    assert place_avs(sc, v).tolist() == [18]
+    assert place_avs(sc.replace(av_placement="even", n_av=4), v).tolist() == [0, 10, 20, 31]
+    r = place_avs(sc.replace(av_placement="random", n_av=5, av_seed=3), v)
+    assert len(set(r.tolist())) == 5 and r.tolist() == sorted(r.tolist())
+    assert place_avs(sc.replace(av_placement="indices", av_indices=(7, 2)), v).tolist() == [2, 7]
+
+
+def test_sumo_flavour_anticipates_rearmost_vehicle_of_next_edge():
+    # a follower near the end of edge 0, its leader just ahead, a stopped car just past the edge boundary:
+    # SUMO brakes for the stopped car too (MSVehicle::planMoveInternal looks at the next lane's last vehicle)
+    sc = BUILTINS["sumo-twin"].replace(n_vehicles=3, ring_length=1000.0, v_eq=None, perturb_position=0.0)
+    system = RingSystem.from_scenario(sc)
+    x = np.array([530.0, 470.0, 440.0])  # vehicle 0 on edge 1 (past 500 m), 1 and 2 on edge 0
+    v = np.array([0.0, 20.0, 20.0])
+    a = system.accel(x, v)
+    only_leader = RingSystem.from_scenario(sc.replace(flavour="sumo")).accel(x, v)
+    plain = system._idm(system.gaps(x), v, v[system.lead], *system.human_params, system.delta)
+    assert a[2] < plain[2]  # vehicle 2 reacts to vehicle 0, the rearmost car on edge 1
+    assert a[1] == plain[1]  # vehicle 1's leader is that car already
+    np.testing.assert_array_equal(a, only_leader)
+    fe = RingSystem.from_scenario(sc.replace(flavour="forward-euler"))
+    assert fe.edges == 0

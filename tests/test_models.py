@@ -1,0 +1,140 @@
+"""Each controller's regimes and each model's analytic partials (against complex-step derivatives)."""
+
+import numpy as np
+import pytest
+
+from ringsumo.models import follower_stopper as fs
+from ringsumo.models import linear_cav as lin
+from ringsumo.models.controllers import CONTROLLERS, make_idm_controller
+from ringsumo.models.idm import idm_paper, idm_paper_partials, idm_sumo, idm_sumo_partials
+
+FS_P = np.array(CONTROLLERS["fs"].default_params)  # d1..d3, dx1..dx3 = 4.5, 5.25, 6.0, U = 16.4, k = 1
+LIN_P = np.array(CONTROLLERS["linear"].x0)  # s_jam 1, kappa .6, v_max 16, alpha .2, beta0 .4, s_short 30, s_long 70
+
+
+def _a(f, gap, v, vl, p):
+    return float(f(np.array([gap]), np.array([v]), np.array([vl]), p)[0])
+
+
+class TestFollowerStopper:
+    def test_stop_region_commands_zero_speed(self):
+        assert _a(fs.accel, 4.0, 1.0, 1.0, FS_P) == pytest.approx(-1.0)  # k (0 - v)
+
+    def test_slow_region_scales_leader_speed(self):
+        # no closing speed: dx = dx0; gap halfway between dx1 and dx2 -> v_cmd = vbar / 2
+        assert _a(fs.accel, 4.875, 0.0, 10.0, FS_P) == pytest.approx(2.0)  # clipped at A_MAX
+        assert _a(fs.accel, 4.875, 4.0, 10.0, FS_P) == pytest.approx(5.0 - 4.0)
+
+    def test_follow_region_uses_leader_speed_not_ego(self):
+        # gap halfway between dx2 and dx3: v_cmd = vbar + (U - vbar)/2 with vbar = v_l = 14 (Stern et al.);
+        # Flow's copy would use the ego speed 13.5 there and give 1.45
+        a = _a(fs.accel, 5.625, 13.5, 14.0, FS_P)
+        assert a == pytest.approx((14.0 + (16.4 - 14.0) / 2) - 13.5)
+
+    def test_free_region_tracks_U(self):
+        assert _a(fs.accel, 50.0, 15.0, 20.0, FS_P) == pytest.approx(1.4)
+
+    def test_closing_speed_widens_thresholds(self):
+        # closing at 3 m/s: dx1 = 4.5 + 9/3 = 7.5 > gap 6.5 -> stop region
+        assert _a(fs.accel, 6.5, 3.0, 0.0, FS_P) == pytest.approx(-3.0)
+
+    def test_clamp(self):
+        assert _a(fs.accel, 3.0, 20.0, 20.0, FS_P) == fs.A_MIN
+        assert _a(fs.accel, 500.0, 0.0, 20.0, FS_P) == fs.A_MAX
+
+
+class TestLinear:
+    def test_short_gap_uses_alpha_beta0(self):
+        a = _a(lin.accel, 20.0, 8.0, 10.0, LIN_P)  # V = min(.6 * 19, 16) = 11.4, W = 10
+        assert a == pytest.approx(0.2 * (11.4 - 8.0) + 0.4 * (10.0 - 8.0))
+
+    def test_ramp_between_short_and_long(self):
+        a = _a(lin.accel, 50.0, 8.0, 10.0, LIN_P)  # B = .4 * (70 - 50)/40 = .2; V capped at 16
+        assert a == pytest.approx(0.2 * (16.0 - 8.0) + 0.2 * (10.0 - 8.0))
+
+    def test_long_gap_tracks_range_policy(self):
+        assert _a(lin.accel, 80.0, 8.0, 10.0, LIN_P) == pytest.approx(16.0 - 8.0)
+
+    def test_leader_speed_capped_at_v_max(self):
+        a = _a(lin.accel, 10.0, 5.0, 30.0, LIN_P)
+        assert a == pytest.approx(0.2 * (0.6 * 9.0 - 5.0) + 0.4 * (16.0 - 5.0))
+
+
+class TestIDM:
+    def test_paper_form_equilibrium_zero(self):
+        h = dict(v0=33.33, T=1.2, s0=2.0, a=1.1, b=1.5)
+        v = 15.0
+        s_eq = (2.0 + 1.2 * v) / np.sqrt(1 - (v / 33.33) ** 4)
+        assert idm_paper(s_eq, v, v, **h) == pytest.approx(0.0, abs=1e-12)
+        assert idm_sumo(s_eq, v, v, **h) == pytest.approx(0.0, abs=1e-12)
+
+    def test_sumo_form_clamps_dynamic_term(self):
+        # leader much faster: paper's s* may drop below s0, SUMO's never does
+        h = dict(v0=33.33, T=1.2, s0=2.0, a=1.1, b=1.5)
+        gap, v, vl = 10.0, 1.0, 20.0
+        s_paper = 2.0 + 1.2 - 19.0 / (2 * np.sqrt(1.65))
+        assert idm_paper(gap, v, vl, **h) == pytest.approx(1.1 * (1 - (1 / 33.33) ** 4 - (s_paper / gap) ** 2))
+        assert idm_sumo(gap, v, vl, **h) == pytest.approx(1.1 * (1 - (1 / 33.33) ** 4 - (2.0 / gap) ** 2))
+
+    def test_controller_clamp(self):
+        acc, _ = make_idm_controller("paper", 4.0)
+        p = np.array([33.33, 1.2, 2.0, 1.1, 1.5])
+        assert _a(acc, 0.5, 20.0, 0.0, p) == -7.0
+
+
+def _complex_step_check(partials, accel, gap, v, vl, p, n_p):
+    h = 1e-30
+    a, dg, dv, dvl, dp = partials(gap, v, vl, p)
+    np.testing.assert_allclose(np.imag(accel(gap + 1j * h, v, vl, p)) / h, dg, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(np.imag(accel(gap, v + 1j * h, vl, p)) / h, dv, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(np.imag(accel(gap, v, vl + 1j * h, p)) / h, dvl, rtol=1e-12, atol=1e-14)
+    for j in range(n_p):
+        pc = p.astype(complex)
+        pc[..., j] += 1j * h
+        np.testing.assert_allclose(np.imag(accel(gap, v, vl, pc)) / h, dp[..., j], rtol=1e-12, atol=1e-14)
+    np.testing.assert_array_equal(a, accel(gap, v, vl, p))
+
+
+@pytest.mark.parametrize("name", ["fs", "linear", "idm-paper", "idm-sumo"])
+def test_controller_partials_match_complex_step(name):
+    rng = np.random.default_rng(1)
+    m = 400
+    gap = rng.uniform(2.0, 90.0, m)
+    v = rng.uniform(0.0, 25.0, m)
+    vl = np.clip(v + rng.normal(0, 3, m), 0, None)
+    if name == "fs":
+        accel, partials, p = fs.accel, fs.partials, FS_P
+    elif name == "linear":
+        accel, partials, p = lin.accel, lin.partials, LIN_P
+    else:
+        accel, partials = make_idm_controller(name.split("-")[1], 4.0)
+        p = np.array(CONTROLLERS["idm"].x0)
+    _complex_step_check(partials, accel, gap, v, vl, p, len(p))
+
+
+@pytest.mark.parametrize("form", ["paper", "sumo"])
+def test_human_idm_partials_match_complex_step(form):
+    f, fp = (idm_paper, idm_paper_partials) if form == "paper" else (idm_sumo, idm_sumo_partials)
+    rng = np.random.default_rng(2)
+    gap = rng.uniform(1.0, 80.0, 300)
+    v = rng.uniform(0.0, 30.0, 300)
+    vl = rng.uniform(0.0, 30.0, 300)
+    pr = np.array([33.33, 1.2, 2.0, 1.1, 1.5])
+
+    def accel(g, v_, l_, p):
+        return f(g, v_, l_, *(p[..., j] for j in range(5)), 4.0)
+
+    def partials(g, v_, l_, p):
+        return fp(g, v_, l_, *(p[..., j] for j in range(5)), 4.0)
+
+    _complex_step_check(partials, accel, gap, v, vl, pr, 5)
+
+
+def test_batched_parameters_broadcast_over_avs():
+    p = np.stack([FS_P, FS_P * 1.1])
+    gap = np.array([[5.0, 20.0], [5.0, 20.0]])
+    v = np.full((2, 2), 10.0)
+    a = fs.accel(gap, v, v, p)
+    assert a.shape == (2, 2)
+    assert a[0, 0] == _a(fs.accel, 5.0, 10.0, 10.0, FS_P)
+    assert a[1, 1] == _a(fs.accel, 20.0, 10.0, 10.0, FS_P * 1.1)

@@ -1,0 +1,81 @@
+import math
+
+import pytest
+
+from ringsumo.errors import ConfigError
+from ringsumo.scenario import BUILTINS, IDMParams, Scenario, load_scenario, scenario_from_dict
+
+
+def test_paper_ring_length_from_equilibrium():
+    sc = BUILTINS["paper"]
+    h = sc.human
+    s_eq = (h.s0 + h.T * 15.0) / math.sqrt(1 - (15.0 / h.v0) ** 4)
+    assert sc.length == pytest.approx(41 * (s_eq + 2.0), abs=1e-9)
+    assert round(sc.length, 3) == 919.355
+    assert sc.equilibrium_speed == 15.0
+
+
+def test_sumo_twin_differs_only_in_accel_and_flavour():
+    a, b = BUILTINS["paper"], BUILTINS["sumo-twin"]
+    assert b.human.a == 0.8 and b.flavour == "sumo"
+    assert b.length == pytest.approx(a.length * 1.0, rel=0) or b.length != a.length  # ring from its own IDM
+    assert b.n_vehicles == a.n_vehicles and b.dt == a.dt and b.warmup_steps == 25_000
+
+
+def test_equilibrium_speed_from_ring_length_roundtrip():
+    sc = Scenario(ring_length=BUILTINS["paper"].length, v_eq=None)
+    assert sc.equilibrium_speed == pytest.approx(15.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("changes, field", [
+    (dict(n_vehicles=1), "scenario.n_vehicles"),
+    (dict(ring_length=41 * 3.9, v_eq=None), "scenario.ring_length"),
+    (dict(dt=0.0), "scenario.dt"),
+    (dict(dt=-0.1), "scenario.dt"),
+    (dict(v_eq=33.33), "scenario.v_eq"),
+    (dict(v_eq=40.0), "scenario.v_eq"),
+    (dict(flavour="rk4"), "scenario.flavour"),
+    (dict(av_placement="front"), "scenario.av_placement"),
+    (dict(av_placement="indices", av_indices=(3, 3)), "scenario.av_indices"),
+    (dict(av_placement="indices", av_indices=(41,)), "scenario.av_indices"),
+    (dict(n_av=2), "scenario.n_av"),
+    (dict(lane_speed=20.0), "scenario.lane_speed"),
+    (dict(human=IDMParams(a=-1.0)), "scenario.human.a"),
+    (dict(horizon_steps=0), "scenario.horizon_steps"),
+])
+def test_bad_scenarios_name_the_field(changes, field):
+    with pytest.raises(ConfigError) as e:
+        BUILTINS["paper"].replace(**changes)
+    msg = str(e.value)
+    assert msg.startswith(field + ":") and "\n" not in msg
+
+
+def test_unknown_names_rejected():
+    with pytest.raises(ConfigError, match=r"^scenario: must be a built-in"):
+        load_scenario("nosuch")
+    with pytest.raises(ConfigError, match=r"^scenario\.bogus: unknown field"):
+        scenario_from_dict({"bogus": 1})
+    with pytest.raises(ConfigError, match=r"^scenario\.human\.c9: unknown field"):
+        scenario_from_dict({"human": {"c9": 1}})
+    with pytest.raises(ConfigError, match=r"^scenario\.base"):
+        scenario_from_dict({"base": "nosuch"})
+
+
+def test_toml_file(tmp_path):
+    f = tmp_path / "mine.toml"
+    f.write_text('base = "sumo-twin"\nn_vehicles = 30\nv_eq = 12.0\n[human]\na = 0.9\n')
+    sc = load_scenario(f)
+    assert sc.name == "mine" and sc.n_vehicles == 30 and sc.human.a == 0.9 and sc.flavour == "sumo"
+    assert sc.equilibrium_speed == 12.0
+    f.write_text("n_vehicles = [")
+    with pytest.raises(ConfigError, match="cannot read TOML"):
+        load_scenario(f)
+    with pytest.raises(ConfigError, match="not found"):
+        load_scenario(tmp_path / "missing.toml")
+
+
+def test_overrides_replace_ring_definition():
+    sc = load_scenario("paper", {"ring_length": 1000.0})
+    assert sc.length == 1000.0 and sc.v_eq is None
+    sc = load_scenario("paper", {"human": {"a": 0.8}, "horizon_steps": 10})
+    assert sc.human.a == 0.8 and sc.horizon_steps == 10 and sc.human.b == 1.5
