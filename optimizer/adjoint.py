@@ -137,7 +137,7 @@ def loss_and_grad(system: RingSystem, x0, v0, p, steps: int,
             lam_x = lam_x + scatter(lg, j) - lg + lx_loss[j]
             LA[j] = la
         if dp is not None:
-            grad = grad + np.einsum("t...k,t...kp->...p", LA[..., system.av_idx], dp)
+            grad = grad + (LA[..., system.av_idx, None] * dp).sum(axis=0).sum(axis=-2)
         cache.pop(t0, None)
     mb = segment_bytes = _bytes_per_step(system, x.shape, p.shape[-1]) * K / 2**20
     if K < steps:

@@ -40,7 +40,10 @@ def objective(V, G):
     """F for recorded speeds V and gaps G of shape (N+1, ..., n); returns shape (...)."""
     vbar = V.mean(axis=0)
     n_states = V.shape[0]
-    return (((V - vbar) ** 2).sum(axis=(0, -1)) - n_states * vbar.sum(axis=-1) + penalty(G).sum(axis=(0, -1)))
+    # time first, then vehicles: the same summation order for a batch as for a single run, so batched
+    # losses equal unbatched ones to the bit
+    return (((V - vbar) ** 2).sum(axis=0).sum(axis=-1) - n_states * vbar.sum(axis=-1)
+            + penalty(G).sum(axis=0).sum(axis=-1))
 
 
 def speed_grad(v, vbar):

@@ -161,7 +161,9 @@ class SumoRing:
                 for k, (vid, lid) in enumerate(zip(av_ids, lead_ids)):
                     lead = ls.vehicle.getLeader(vid, sc.length)
                     if not lead or lead[0] != lid:
-                        raise SimulationError(f"AV {vid}: SUMO reports leader {lead[0] if lead else None}, expected {lid}")
+                        raise SimulationError(
+                            f"AV {vid} no longer follows {lid} at step {t} (SUMO reports {lead[0] if lead else None}) "
+                            f"after {collisions} collision(s): vehicles passed through each other")
                     gap[k] = lead[1] + min_gap_av
                     vl[k] = V[t, (av_idx[k] - 1) % n]
                 v_av = V[t, av_idx]

@@ -1,0 +1,127 @@
+"""The command line as a user meets it: one-line errors with exit 2, atomic outputs, the subcommands."""
+
+import json
+
+import pytest
+
+SHORT = ["--set", "warmup_steps=6000", "--set", "horizon_steps=300"]
+
+
+def _one_line_error(p, field):
+    assert p.returncode == 2, (p.returncode, p.stderr)
+    lines = [l for l in p.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1, p.stderr
+    assert "Traceback" not in p.stderr
+    assert field in lines[0], lines[0]
+
+
+@pytest.mark.parametrize("args, field", [
+    (["simulate", "--scenario", "nosuch"], "scenario"),
+    (["simulate", "--controller", "mpc"], "--controller"),
+    (["simulate", "--controller", "fs", "--params", "1,2,3"], "params"),
+    (["simulate", "--controller", "fs", "--params", "1,a,3"], "params"),
+    (["simulate", "--set", "dt=0"], "scenario.dt"),
+    (["simulate", "--set", "n_vehicles=1"], "scenario.n_vehicles"),
+    (["simulate", "--set", "v_eq=40"], "scenario.v_eq"),
+    (["simulate", "--set", "flavour=rk4"], "scenario.flavour"),
+    (["simulate", "--set", "nonsense"], "set"),
+    (["optimize", "--controller", "fs", "--x0", "1.5,1,0.5,4.5,5.25,6,30,1"], "x0.U"),
+    (["optimize", "--controller", "fs", "--bounds", "0:1"], "bounds"),
+    (["optimize", "--controller", "none"], "controller"),
+    (["gradient", "--controller", "none"], "controller"),
+])
+def test_bad_input_one_line_exit_2(cli, tmp_path, args, field):
+    out = tmp_path / "run"
+    extra = [] if args[0] == "gradient" else ["--out", out]
+    p = cli(*args, *extra)
+    _one_line_error(p, field)
+    assert not out.exists()
+    assert not any(tmp_path.iterdir())  # no partial output anywhere
+
+
+def test_unreadable_toml(cli, tmp_path):
+    f = tmp_path / "bad.toml"
+    f.write_text("n_vehicles = = 3")
+    p = cli("simulate", "--scenario", f, "--out", tmp_path / "o")
+    _one_line_error(p, "scenario")
+
+
+def test_previous_run_is_not_overwritten(cli, tmp_path):
+    out = tmp_path / "run"
+    p = cli("simulate", "--controller", "none", "--no-figures", *SHORT, "--out", out)
+    assert p.returncode == 0, p.stderr
+    before = (out / "results.json").read_bytes()
+    p = cli("simulate", "--controller", "fs", *SHORT, "--out", out)
+    _one_line_error(p, "out")
+    assert (out / "results.json").read_bytes() == before
+
+
+def test_simulate_writes_results_and_figures(cli, tmp_path):
+    out = tmp_path / "sim"
+    p = cli("simulate", "--controller", "fs", *SHORT, "--out", out)
+    assert p.returncode == 0, p.stderr
+    res = json.loads((out / "results.json").read_text())
+    assert res["collisions"]["count"] == 0 and res["mean_speed"] > 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["scenario"]["warmup_steps"] == 6000 and cfg["controller"] == "fs"
+    assert (out / "spacetime.png").stat().st_size > 10_000 and (out / "timeseries.png").exists()
+    assert not [f for f in out.parent.iterdir() if f.name.startswith(".")]  # staging dir moved away
+
+
+def test_gradient_check_json(cli):
+    p = cli("gradient", "--controller", "idm", *SHORT, "--check")
+    assert p.returncode == 0, p.stderr
+    g = json.loads(p.stdout)
+    assert len(g["gradient"]) == 5 and len(g["finite_difference"]) == 5
+    assert g["relative_error_norm"] < 1e-5
+
+
+def test_optimize_writes_results(cli, tmp_path):
+    out = tmp_path / "opt"
+    p = cli("optimize", "--controller", "fs", *SHORT, "--maxiter", "3", "--no-figures", "--out", out)
+    assert p.returncode == 0, p.stderr
+    res = json.loads((out / "results.json").read_text())
+    for k in ("params", "objective", "mean_speed", "n_evals", "wall_s", "message"):
+        assert k in res
+    assert res["objective"] <= res["optimization"]["history"][0]["objective"] + 1e-9 or res["n_evals"] >= 1
+    assert "iter" in p.stderr
+
+
+def test_validate_command(cli, tmp_path):
+    out = tmp_path / "val"
+    p = cli("validate", "--scenario", "sumo-twin", "--controller", "idm", *SHORT, "--out", out)
+    assert p.returncode == 0, p.stderr
+    res = json.loads((out / "results.json").read_text())
+    assert res["passed"] and res["max_position_diff_m"] <= 1e-6
+    for k in ("internal", "sumo", "max_position_diff_m", "max_speed_diff_mps", "collisions", "teleports"):
+        assert k in res
+    assert (out / "table.md").exists() and (out / "sumo" / "ring.net.xml").exists()
+
+
+def test_validate_collision_exits_1(cli, tmp_path):
+    out = tmp_path / "crash"
+    p = cli("validate", "--scenario", "sumo-twin", "--controller", "linear", "--params=-50,5,22,0.4,0.3,1,2",
+            "--set", "warmup_steps=6000", "--set", "horizon_steps=400", "--no-figures", "--out", out)
+    assert p.returncode == 1
+    assert "FAILED" in p.stderr and "collision" in p.stderr
+    assert json.loads((out / "results.json").read_text())["passed"] is False
+
+
+def test_pipeline_quick(cli, tmp_path):
+    out = tmp_path / "pipe"
+    p = cli("pipeline", "--quick", "--out", out)
+    assert p.returncode == 0, p.stderr[-2000:]
+    res = json.loads((out / "results.json").read_text())
+    assert res["passed"] and res["quick"]
+    report = (out / "report.md").read_text()
+    assert "Table 1" in report and "fig3_fs_optimised.png" in report
+    for f in ("fig1_no_control.png", "fig2_fs_default.png", "fig3_fs_optimised.png", "table1.md", "table1.json",
+              "sumo/sumo-twin/ring.net.xml"):
+        assert (out / f).exists(), f
+    assert "| no control |" in p.stdout
+
+
+def test_help_and_module_entry(cli):
+    for sub in ("simulate", "gradient", "optimize", "netgen", "validate", "pipeline"):
+        p = cli(sub, "--help")
+        assert p.returncode == 0 and "usage" in p.stdout

@@ -1,0 +1,41 @@
+"""optimizer/ depends on ringsumo's model layer only; the model layer knows nothing of SUMO, optimizer or CLI."""
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL_LAYER = ("ringsumo.scenario", "ringsumo.models", "ringsumo.dynamics", "ringsumo.simulate",
+               "ringsumo.errors", "ringsumo.metrics")
+
+
+def _imports(path: Path, package: str):
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                yield a.name
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - node.level + 1]
+                yield ".".join(base + ([node.module] if node.module else []))
+            else:
+                yield node.module
+
+
+def test_optimizer_imports_only_the_model_layer():
+    for f in (ROOT / "optimizer").glob("*.py"):
+        for mod in _imports(f, "optimizer.x"):
+            if mod.startswith("ringsumo"):
+                assert mod.startswith(MODEL_LAYER), f"{f.name} imports {mod}"
+
+
+def test_model_layer_imports_no_sumo_optimizer_or_cli():
+    for name in MODEL_LAYER:
+        p = ROOT / name.replace(".", "/")
+        files = list(p.glob("*.py")) if p.is_dir() else [p.with_suffix(".py")]
+        for f in files:
+            pkg = name + ".x" if p.is_dir() else name
+            for mod in _imports(f, pkg):
+                assert not mod.startswith(("optimizer", "ringsumo.sumo", "ringsumo.cli", "ringsumo.jobs",
+                                           "ringsumo.pipeline", "libsumo")), f"{f} imports {mod}"

@@ -1,0 +1,95 @@
+"""Real SUMO through libsumo: generated nets, insertion, lap length, trajectory agreement, failure detection."""
+
+import filecmp
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ringsumo.errors import SimulationError
+from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.scenario import BUILTINS
+from ringsumo.simulate import RingSystem, initial_state
+from ringsumo.sumo import netgen
+from ringsumo.sumo.runner import SumoRing, lap_length
+from ringsumo.sumo.validate import validate
+
+ROOT = Path(__file__).resolve().parents[1]
+SHORT = dict(warmup_steps=6000, horizon_steps=600)
+
+
+@pytest.mark.parametrize("name", list(BUILTINS))
+def test_committed_nets_are_fresh(name, tmp_path):
+    files = netgen.write_scenario_files(BUILTINS[name], tmp_path)
+    for f in files.values():
+        committed = ROOT / "sumo_nets" / name / f.name
+        assert committed.exists(), f"{committed} missing: run `ringsumo netgen`"
+        assert filecmp.cmp(f, committed, shallow=False), f"{committed} is stale: run `ringsumo netgen`"
+
+
+@pytest.mark.parametrize("name", list(BUILTINS))
+def test_lap_is_ring_length(name):
+    sc = BUILTINS[name]
+    assert abs(lap_length(sc, ROOT / "sumo_nets" / name) - sc.length) <= 1e-6
+
+
+def test_net_has_curved_edges_and_no_internal_lanes():
+    text = (ROOT / "sumo_nets" / "paper" / "ring.net.xml").read_text()
+    assert 'function="internal"' not in text
+    assert text.count("<edge id=\"e") == netgen.N_EDGES
+
+
+def test_vehicles_inserted_exactly(tmp_path):
+    sc = BUILTINS["sumo-twin"].replace(**SHORT)
+    d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
+    x0, v0 = initial_state(sc)
+    with SumoRing(sc, d) as ring:
+        ls = ring.ls
+        ls.simulationStep()
+        for i, vid in enumerate(ring.ids):
+            edge = int(ls.vehicle.getRoadID(vid)[1:])
+            pos = edge * sc.length / netgen.N_EDGES + ls.vehicle.getLanePosition(vid)
+            assert abs(pos - x0[i] % sc.length) < 1e-9
+            assert abs(ls.vehicle.getSpeed(vid) - v0[i]) < 1e-12
+
+
+def test_several_runs_follow_one_another(tmp_path):
+    sc = BUILTINS["sumo-twin"].replace(warmup_steps=50, horizon_steps=10)
+    d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
+    system = RingSystem.from_scenario(sc)
+    for _ in range(3):
+        with SumoRing(sc, d) as ring:
+            r = ring.run(system, None, [3], initial_state(sc)[0], 50, 10)
+        assert r.x.shape == (61, 41) and r.collisions == 0
+
+
+@pytest.mark.parametrize("flavour", ["sumo", "sumo-ballistic"])
+@pytest.mark.parametrize("controller", ["none", "fs", "linear", "idm"])
+def test_sumo_flavours_reproduce_sumo(flavour, controller, tmp_path):
+    sc = BUILTINS["sumo-twin"].replace(flavour=flavour, **SHORT)
+    d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
+    res = validate(sc, controller, np.array(CONTROLLERS[controller].default_params), d)
+    assert res["passed"], res["failures"]
+    assert res["max_position_diff_m"] <= 1e-6 and res["max_speed_diff_mps"] <= 1e-6
+    assert res["collisions"] == 0 and res["teleports"] == 0
+    assert abs(res["internal"]["mean_speed"] - res["sumo"]["mean_speed"]) < 1e-6
+
+
+def test_collision_fails_validation(tmp_path):
+    # a range policy that never asks for less than v_max: the AV drives into its leader
+    sc = BUILTINS["sumo-twin"].replace(warmup_steps=6000, horizon_steps=400)
+    d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
+    rammer = np.array([-50.0, 5.0, 22.0, 0.4, 0.3, 1.0, 2.0])
+    res = validate(sc, "linear", rammer, d)
+    assert not res["passed"]
+    import re
+
+    counts = [int(m) for f in res["failures"] for m in re.findall(r"(\d+) collision", f)]
+    assert counts and max(counts) > 0, res["failures"]
+
+
+def test_missing_files_are_a_clear_error(tmp_path):
+    sc = BUILTINS["sumo-twin"]
+    with pytest.raises(SimulationError, match="SUMO files missing"):
+        with SumoRing(sc, tmp_path):
+            pass
