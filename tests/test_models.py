@@ -38,6 +38,13 @@ class TestFollowerStopper:
         # closing at 3 m/s: dx1 = 4.5 + 9/3 = 7.5 > gap 6.5 -> stop region
         assert _a(fs.accel, 6.5, 3.0, 0.0, FS_P) == pytest.approx(-3.0)
 
+    def test_crossed_thresholds_stop_first(self):
+        # dx1 = 7 > dx2 = 3 (inside the paper's bounds): below dx1 the command is still zero
+        p = np.array([2.0, 0.4, 0.4, 7.0, 3.0, 7.5, 15.0, 1.0])
+        assert _a(fs.accel, 6.0, 1.0, 1.0, p) == pytest.approx(-1.0)
+        # at and above dx1 the follow region (dx2 <= gap < dx3) applies
+        assert _a(fs.accel, 7.25, 14.0, 14.0, p) == pytest.approx(14.0 + 1.0 * (4.25 / 4.5) - 14.0)
+
     def test_clamp(self):
         assert _a(fs.accel, 3.0, 20.0, 20.0, FS_P) == fs.A_MIN
         assert _a(fs.accel, 500.0, 0.0, 20.0, FS_P) == fs.A_MAX

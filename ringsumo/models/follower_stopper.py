@@ -7,11 +7,13 @@ Parameters, in this order (the paper's vector):
     k             [1/s]    gain of the speed-tracking loop
 
     dv- = min(v_l - v, 0);  dx_j = dx_j^0 + (dv-)^2 / (2 d_j);  vbar = min(max(v_l, 0), U)
-    v_cmd = 0                                   gap <= dx1
-          = vbar (gap - dx1)/(dx2 - dx1)         dx1 < gap <= dx2
-          = vbar + (U - vbar)(gap - dx2)/(dx3 - dx2)   dx2 < gap <= dx3   (leader speed vbar, as in Stern et al.;
-                                                                        Flow's copy uses the ego speed: a bug)
-          = U                                    gap > dx3
+    v_cmd = 0                                        gap < dx1
+          = vbar (gap - dx1)/(dx2 - dx1)              else if gap < dx2
+          = vbar + (U - vbar)(gap - dx2)/(dx3 - dx2)   else if gap < dx3   (leader speed vbar, as in Stern et al.;
+                                                                          Flow's copy uses the ego speed: a bug)
+          = U                                         otherwise
+The regions are tested in this order, as Keane & Gao's code does: the paper's bounds let the thresholds
+cross (dx1 > dx2 is allowed), and then stopping below dx1 still comes first.
     a = clip(k (v_cmd - v), A_MIN, A_MAX)
 """
 
@@ -22,8 +24,8 @@ from ._piecewise import col
 PARAM_NAMES = ("d1", "d2", "d3", "dx1", "dx2", "dx3", "U", "k")
 PARAM_UNITS = ("m/s^2", "m/s^2", "m/s^2", "m", "m", "m", "m/s", "1/s")
 A_MIN, A_MAX = -5.0, 2.0  # acceleration clamp [m/s^2]
-# A region whose thresholds meet (dx1 = dx2 is inside the paper's bounds) is empty, so its slope is never
-# used; the floor on its width only keeps the unused branch finite.
+# A region is only entered with its lower threshold below the gap and the gap below its upper threshold, so
+# its width is positive where used; the floor only keeps the unused branches finite.
 _MIN_WIDTH = 1e-12
 
 
@@ -41,9 +43,9 @@ def accel(gap, v, vl, p):
     d, dx0, U, k, dvm, dx, vbar = _regions(gap, v, vl, p)
     q = (gap - dx[0]) / np.maximum(dx[1] - dx[0], _MIN_WIDTH)
     r = (gap - dx[1]) / np.maximum(dx[2] - dx[1], _MIN_WIDTH)
-    v_cmd = np.where((gap > dx[2]), U + 0.0 * vbar,
-                     np.where((gap > dx[1]), vbar + (U - vbar) * r,
-                              np.where((gap > dx[0]), vbar * q, 0.0 * vbar)))
+    v_cmd = np.where(gap < dx[0], 0.0 * vbar,
+                     np.where(gap < dx[1], vbar * q,
+                              np.where(gap < dx[2], vbar + (U - vbar) * r, U + 0.0 * vbar)))
     return np.clip(k * (v_cmd - v), A_MIN, A_MAX)
 
 
@@ -54,9 +56,10 @@ def partials(gap, v, vl, p):
     D, E = np.maximum(dx[1] - dx[0], _MIN_WIDTH), np.maximum(dx[2] - dx[1], _MIN_WIDTH)
     q = (gap - dx[0]) / D
     r = (gap - dx[1]) / E
-    b3 = (gap > dx[2])
-    b2 = ~b3 & (gap > dx[1])
-    b1 = ~b3 & ~b2 & (gap > dx[0])
+    b0 = gap < dx[0]
+    b1 = ~b0 & (gap < dx[1])
+    b2 = ~b0 & ~b1 & (gap < dx[2])
+    b3 = ~b0 & ~b1 & ~b2
     v_cmd = np.where(b3, U + z, np.where(b2, vbar + (U - vbar) * r, np.where(b1, vbar * q, z)))
     # partials of v_cmd with respect to gap, dx1, dx2, dx3, vbar and U (U's direct appearance)
     c_gap = np.where(b2, (U - vbar) / E, np.where(b1, vbar / D, z))

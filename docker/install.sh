@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# The image's install steps, kept here so CI runs them too (no Docker engine runs in CI).
+#   docker/install.sh [PROJECT_DIR] [EXTRAS]    e.g.  docker/install.sh /app     or   docker/install.sh . test
+# PYTHON selects the interpreter (default python3); SUMO comes from PyPI wheels, nothing from apt.
+set -euo pipefail
+project="${1:-.}"
+extras="${2:-}"
+py="${PYTHON:-python3}"
+spec="$project"
+[ -n "$extras" ] && spec="$project[$extras]"
+"$py" -m pip install --no-cache-dir --upgrade pip >/dev/null
+"$py" -m pip install --no-cache-dir "$spec"
+# smoke check: the console script, numpy/scipy, and SUMO's wheel, netconvert and libsumo all load
+"$py" - <<'PY'
+import libsumo, sumo, numpy, scipy, matplotlib  # noqa: F401
+from ringsumo.sumo.netgen import binary
+from ringsumo.sumo.runner import check_version
+print("ringsumo install ok: SUMO", ".".join(map(str, check_version())), "netconvert at", binary("netconvert"))
+PY
