@@ -156,7 +156,9 @@ def cmd_pipeline(args):
     from . import pipeline
 
     out = args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}"
-    return pipeline.run_pipeline(out, quick=args.quick, progress=progress)
+    if args.workers < 1:
+        raise ConfigError("workers", f"must be an integer >= 1 (got {args.workers})")
+    return pipeline.run_pipeline(out, quick=args.quick, progress=progress, workers=args.workers)
 
 
 def cmd_scenarios(args):
@@ -217,6 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("pipeline", help="reproduce Table 1, validate on sumo-twin in SUMO, transfer and sensitivity")
     p.add_argument("--out", help="output directory (default runs/<timestamp>)")
     p.add_argument("--quick", action="store_true", help="short horizons, for smoke runs")
+    p.add_argument("--workers", type=int, default=2, help="processes for the independent stages (default 2)")
     p.set_defaults(func=cmd_pipeline)
 
     p = sub.add_parser("scenarios", help="list the built-in scenarios and controllers")

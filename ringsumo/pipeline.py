@@ -5,8 +5,10 @@ Part of the CLI layer. Every stage records whether it passed and why not; the co
 
 from __future__ import annotations
 
+import multiprocessing
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -154,7 +156,7 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress) -> dict:
 
 
 def stage_transfer(cfg: PipelineConfig, out: Path, progress, paper_params: dict) -> dict:
-    st = Stage("transfer `paper`-optimised parameters to SUMO, and integrator sensitivity", progress)
+    st = Stage("transfer `paper`-optimised parameters to SUMO", progress)
     sc = cfg.scenario("paper")
     from .sumo import netgen
 
@@ -170,7 +172,15 @@ def stage_transfer(cfg: PipelineConfig, out: Path, progress, paper_params: dict)
             for c, r in results.items() if "internal" in r]
     md_transfer = _md_table(["controller", "internal, forward Euler [m/s]", "SUMO [m/s]", "SUMO min speed [m/s]",
                              "SUMO speed std per vehicle [m/s]", "collisions"], rows)
-    # the paper's baseline under each integrator and step
+    atomic_write_text(out / "transfer.md", md_transfer + "\n")
+    return {**st.record(), "transfer_md": md_transfer,
+            "transfer": {c: {k: v for k, v in r.items() if k != "table_md"} for c, r in results.items()}}
+
+
+def stage_sensitivity(cfg: PipelineConfig, out: Path, progress) -> dict:
+    """The paper's no-control baseline under each integrator and step, same physical warm-up and horizon."""
+    st = Stage("integrator / dt sensitivity of the paper's baseline", progress)
+    sc = cfg.scenario("paper")
     sens = []
     for flavour in FLAVOURS:
         for dt in cfg.sensitivity_dts:
@@ -182,18 +192,17 @@ def stage_transfer(cfg: PipelineConfig, out: Path, progress, paper_params: dict)
             r = run(s2, "none")
             sens.append({"flavour": flavour, "dt": dt, "mean_speed": float(r.v.mean()), "min_speed": float(r.v.min()),
                          "speed_std": float(r.v.std())})
+            st.check(r.gaps.min() > 0, f"sensitivity {flavour} dt={dt}: collision (min gap {r.gaps.min():.3f} m)")
             progress(f"  sensitivity {flavour:15s} dt={dt:<5g} mean speed {sens[-1]['mean_speed']:.4f} m/s")
     md_sens = _md_table(["flavour", "dt [s]", "mean speed [m/s]", "min speed [m/s]", "speed std [m/s]"],
                         [(s["flavour"], s["dt"], f"{s['mean_speed']:.4f}", f"{s['min_speed']:.3f}",
                           f"{s['speed_std']:.3f}") for s in sens])
-    atomic_write_text(out / "transfer.md", md_transfer + "\n")
     atomic_write_text(out / "sensitivity.md", md_sens + "\n")
-    return {**st.record(), "transfer_md": md_transfer, "sensitivity_md": md_sens, "sensitivity": sens,
-            "transfer": {c: {k: v for k, v in r.items() if k != "table_md"} for c, r in results.items()}}
+    return {**st.record(), "sensitivity_md": md_sens, "sensitivity": sens}
 
 
 def report_md(res: dict) -> str:
-    r, v, t = res["reproduce"], res["validate"], res["transfer"]
+    r, v, t, se = res["reproduce"], res["validate"], res["transfer"], res["sensitivity"]
     lines = [
         "# ringsumo pipeline report", "",
         f"{'quick smoke run (short horizons: numbers are not the paper result)' if res['quick'] else 'full run'}; "
@@ -211,16 +220,24 @@ def report_md(res: dict) -> str:
         " gives no stop-and-go wave of its own:", "",
         t["transfer_md"], "",
         "No-control mean speed of `paper` under each dynamics flavour and step (same physical warm-up and horizon):", "",
-        t["sensitivity_md"], "",
+        se["sensitivity_md"], "",
     ]
-    for name in ("reproduce", "validate", "transfer"):
+    for name in STAGES:
         if res[name]["failures"]:
             lines += [f"**Stage {name} failed:** " + "; ".join(res[name]["failures"]), ""]
     return "\n".join(lines)
 
 
-def run_pipeline(out, quick: bool = False, progress=None) -> int:
-    progress = progress or (lambda m: print(m, file=sys.stderr, flush=True))
+STAGES = ("reproduce", "validate", "transfer", "sensitivity")
+
+
+def _stderr(msg: str):
+    print(msg, file=sys.stderr, flush=True)
+
+
+def run_pipeline(out, quick: bool = False, progress=None, workers: int = 2) -> int:
+    """Run the four stages; with workers > 1 they share a process pool (the transfer waits for Table 1)."""
+    progress = progress or _stderr
     cfg = PipelineConfig(quick=quick)
     t0 = time.perf_counter()
     with OutputDir(out) as od:
@@ -230,24 +247,30 @@ def run_pipeline(out, quick: bool = False, progress=None) -> int:
                                        "controllers": {c: {"x0": CONTROLLERS[c].x0, "bounds": CONTROLLERS[c].bounds}
                                                        for c in OPTIMISED}})
         res = {"quick": quick}
-        res["reproduce"] = stage_reproduce(cfg, d, progress)
-        res["validate"] = stage_validate(cfg, d, progress)
-        res["transfer"] = stage_transfer(cfg, d, progress, res["reproduce"]["params"])
+        if workers <= 1:
+            res["reproduce"] = stage_reproduce(cfg, d, progress)
+            res["validate"] = stage_validate(cfg, d, progress)
+            res["transfer"] = stage_transfer(cfg, d, progress, res["reproduce"]["params"])
+            res["sensitivity"] = stage_sensitivity(cfg, d, progress)
+        else:
+            ctx = multiprocessing.get_context("spawn")  # fresh interpreters: no libsumo state is forked
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+                fa = ex.submit(stage_reproduce, cfg, d, _stderr)
+                fb = ex.submit(stage_validate, cfg, d, _stderr)
+                fc = ex.submit(stage_sensitivity, cfg, d, _stderr)
+                res["reproduce"] = fa.result()
+                fd = ex.submit(stage_transfer, cfg, d, _stderr, res["reproduce"]["params"])
+                res["validate"], res["sensitivity"], res["transfer"] = fb.result(), fc.result(), fd.result()
         res["wall_s"] = time.perf_counter() - t0
-        res["passed"] = all(res[k]["passed"] for k in ("reproduce", "validate", "transfer"))
+        res["passed"] = all(res[k]["passed"] for k in STAGES)
         atomic_write_text(d / "report.md", report_md(res))
         write_json(d / "results.json", res)
-    print(res["reproduce"]["table_md"])
-    print()
-    print(res["validate"]["table_md"])
-    print()
-    print(res["transfer"]["transfer_md"])
-    print()
-    print(res["transfer"]["sensitivity_md"])
-    print(f"\nwrote {out}/report.md ({res['wall_s']:.1f} s)")
-    failed = [k for k in ("reproduce", "validate", "transfer") if not res[k]["passed"]]
-    if failed:
-        for k in failed:
-            print(f"stage {k} FAILED: " + "; ".join(res[k]["failures"]), file=sys.stderr)
-        return 1
-    return 0
+    for k, key in (("reproduce", "table_md"), ("validate", "table_md"), ("transfer", "transfer_md"),
+                   ("sensitivity", "sensitivity_md")):
+        print(res[k][key])
+        print()
+    print(f"wrote {out}/report.md ({res['wall_s']:.1f} s)")
+    failed = [k for k in STAGES if not res[k]["passed"]]
+    for k in failed:
+        print(f"stage {k} FAILED: " + "; ".join(res[k]["failures"]), file=sys.stderr)
+    return 1 if failed else 0

@@ -19,7 +19,8 @@ NEXT_EDGE_ANTICIPATION = True
 
 def step(x, v, a, dt):
     v1 = command_speed(v, a, dt)
-    return x + dt * (v + 0.5 * (v1 - v)), v1
+    acc = (v1 - v) / dt  # SUMO's order of operations (MSVehicle::executeMove), for rounding-level agreement
+    return x + (v + 0.5 * (acc * dt)) * dt, v1
 
 
 def vjp_coeffs(v, a, dt):

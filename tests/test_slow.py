@@ -1,0 +1,49 @@
+"""Full-horizon runs: Table 1, the sumo-twin validation in SUMO, full-length trajectory agreement."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from optimizer.adjoint import loss_and_grad
+from ringsumo import jobs
+from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.pipeline import OPTIMISED_SLACK, PAPER_TABLE1, TWIN_FS_SUMO_MIN
+from ringsumo.scenario import BUILTINS
+from ringsumo.simulate import horizon_system, warmup
+from ringsumo.sumo import netgen
+from ringsumo.sumo.validate import validate
+
+pytestmark = pytest.mark.slow
+ROOT_NETS = Path(__file__).resolve().parents[1] / "sumo_nets"
+
+
+@pytest.mark.parametrize("controller, row", [("fs", "FS optimised"), ("linear", "linear optimised"),
+                                             ("idm", "IDM optimised")])
+def test_table1_optimised_rows(controller, row):
+    sc = BUILTINS["paper"]
+    o = jobs.optimize_scenario(sc, controller)
+    assert o.mean_speed >= PAPER_TABLE1[row] - OPTIMISED_SLACK
+    w = warmup(sc)
+    start = loss_and_grad(horizon_system(sc, controller, w.av_idx), w.x, w.v, np.array(CONTROLLERS[controller].x0),
+                          sc.horizon_steps)
+    assert o.objective < start.loss
+
+
+def test_sumo_twin_fs_optimised_holds_in_sumo(tmp_path):
+    sc = BUILTINS["sumo-twin"]
+    o = jobs.optimize_scenario(sc, "fs")
+    d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
+    res = validate(sc, "fs", o.params, d)
+    assert res["passed"], res["failures"]
+    assert res["sumo"]["mean_speed"] >= TWIN_FS_SUMO_MIN
+    assert res["collisions"] == 0 and res["teleports"] == 0
+
+
+@pytest.mark.parametrize("controller", ["none", "linear", "idm"])
+def test_full_run_agreement_sumo_flavour(controller, tmp_path):
+    sc = BUILTINS["sumo-twin"]
+    res = validate(sc, controller, np.array(CONTROLLERS[controller].default_params), ROOT_NETS / sc.name)
+    assert res["max_position_diff_m"] <= 1e-6 and res["max_speed_diff_mps"] <= 1e-6
+
+
