@@ -161,6 +161,19 @@ def cmd_pipeline(args):
     return pipeline.run_pipeline(out, quick=args.quick, progress=progress, workers=args.workers)
 
 
+def cmd_sweep(args):
+    from . import sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError("workers", f"must be an integer >= 1 (got {args.workers})")
+    summary = sweep.run_sweep(args.file, args.out, workers=args.workers, progress=progress)
+    print(f"sweep: {summary['ok']}/{summary['points']} points ok in {summary['wall_s']:.1f} s; "
+          f"table {args.out}/points.csv, plots {args.out}/penetration.png")
+    for f in summary["failed"]:
+        print(f"  point {f['id']} failed: {f['error']}", file=sys.stderr)
+    return 1 if summary["failed"] else 0
+
+
 def cmd_scenarios(args):
     for name in builtin_names():
         sc = load_scenario(name)
@@ -221,6 +234,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="short horizons, for smoke runs")
     p.add_argument("--workers", type=int, default=2, help="processes for the independent stages (default 2)")
     p.set_defaults(func=cmd_pipeline)
+
+    p = sub.add_parser("sweep", help="penetration x controller x scenario grid, optimised or evaluated, optionally in SUMO")
+    p.add_argument("file", help="sweep TOML file ([sweep] table)")
+    p.add_argument("--out", required=True, help="output directory; rerun with the same directory to resume")
+    p.add_argument("--workers", type=int, help="local processes (default: the file's workers, 2)")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("scenarios", help="list the built-in scenarios and controllers")
     p.set_defaults(func=cmd_scenarios)

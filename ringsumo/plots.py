@@ -92,3 +92,51 @@ def timeseries(path, V, G, dt, av_idx=(), title="", t0=0):
     a1.set_title(title, fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def penetration_curves(path, rows):
+    """Mean speed and flow against AV penetration, one line per controller (and grid point), with the
+    no-control baseline dashed and SUMO's mean speed as open markers where a point was validated."""
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.2))
+    groups = {}
+    for r in rows:
+        key = (r["controller"], r["config"]["scenario_key"])
+        groups.setdefault(key, []).append(r)
+    baselines = {}
+    for (c, sk), rs in sorted(groups.items()):
+        rs = sorted(rs, key=lambda r: r["penetration"])
+        pen = [100 * r["penetration"] for r in rs]
+        label = c if sk == "{}" else f"{c} {sk}"
+        line, = a1.plot(pen, [r["mean_speed"] for r in rs], "o-", label=label)
+        a2.plot(pen, [r["flow_veh_per_h"] for r in rs], "o-", color=line.get_color(), label=label)
+        val = [(p, r["sumo_mean_speed"]) for p, r in zip(pen, rs) if r.get("sumo_mean_speed") is not None]
+        if val:
+            a1.plot(*zip(*val), "s", mfc="none", color=line.get_color(), ms=9, label=f"{label} (SUMO)")
+        baselines.setdefault(sk, (rs[0]["baseline_mean_speed"], rs[0]["baseline_flow_veh_per_h"]))
+    for sk, (b, q) in baselines.items():
+        a1.axhline(b, ls="--", color="k", lw=0.8, label="no control" + ("" if sk == "{}" else f" {sk}"))
+        a2.axhline(q, ls="--", color="k", lw=0.8)
+    a1.set_xlabel("AV penetration [%]")
+    a2.set_xlabel("AV penetration [%]")
+    a1.set_ylabel("mean speed [m/s]")
+    a2.set_ylabel("flow [veh/h]")
+    a1.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def robustness_matrix(path, M, labels, title):
+    """Rows: the scenario the parameters were optimised on; columns: where they were evaluated."""
+    fig, ax = plt.subplots(figsize=(1.4 * len(labels) + 3, 1.1 * len(labels) + 2))
+    im = ax.imshow(M, cmap="RdYlGn", vmin=SPEED_RANGE[0], vmax=max(SPEED_RANGE[1] * 0.7, float(np.nanmax(M))))
+    for i in range(M.shape[0]):
+        for j in range(M.shape[1]):
+            ax.text(j, i, f"{M[i, j]:.2f}", ha="center", va="center", fontsize=8)
+    ax.set_xticks(range(len(labels)), labels, rotation=30, ha="right", fontsize=7)
+    ax.set_yticks(range(len(labels)), labels, fontsize=7)
+    ax.set_xlabel("evaluated on")
+    ax.set_ylabel("optimised on")
+    ax.set_title(title, fontsize=9)
+    fig.colorbar(im, ax=ax)
+    fig.tight_layout()
+    return _save(fig, path)

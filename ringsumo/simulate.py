@@ -63,6 +63,27 @@ class RingSystem:
                    human_params=(h.v0, h.T, h.s0, h.a, h.b), delta=h.delta, flavour_name=sc.flavour,
                    av_idx=np.asarray(av_idx, dtype=int), controller=controller, edges=sc.sumo_edges)
 
+    @classmethod
+    def batch(cls, scenarios, controller: str = "none", av_idx=()) -> "RingSystem":
+        """One system for B scenarios advanced in one set of (B, n) arrays: ring length and human parameters
+        may differ per scenario; vehicle count, step, flavour, SUMO edges and AV indices must be shared."""
+        first = scenarios[0]
+        for sc in scenarios[1:]:
+            for f in ("n_vehicles", "dt", "flavour", "vehicle_length", "sumo_edges"):
+                if getattr(sc, f) != getattr(first, f):
+                    raise ConfigError(f"scenario.{f}", f"must be the same in a batch ({getattr(sc, f)!r} vs {getattr(first, f)!r})")
+            if sc.human.delta != first.human.delta:
+                raise ConfigError("scenario.human.delta", "must be the same in a batch")
+
+        def column(values):
+            return np.asarray(values, dtype=float)[:, None]
+
+        hp = tuple(column([getattr(sc.human, k) for sc in scenarios]) for k in ("v0", "T", "s0", "a", "b"))
+        return cls(n=first.n_vehicles, ring_length=column([sc.length for sc in scenarios]),
+                   vehicle_length=first.vehicle_length, dt=first.dt, human_params=hp, delta=first.human.delta,
+                   flavour_name=first.flavour, av_idx=np.asarray(av_idx, dtype=int), controller=controller,
+                   edges=first.sumo_edges)
+
     @property
     def flavour(self):
         return self._flavour

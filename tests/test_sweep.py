@@ -1,0 +1,140 @@
+"""Several AVs, batched scenarios and parameter sets, lockstep multi-start, and the sweep command."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from optimizer.adjoint import loss_and_grad
+from optimizer.loss import objective
+from optimizer.multistart import multistart, random_starts
+from optimizer.optimize import optimize
+from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.scenario import BUILTINS, IDMParams
+from ringsumo.simulate import RingSystem, rollout, warmup
+from ringsumo.sweep import run_point
+
+STEPS = 200
+
+
+@pytest.mark.parametrize("flavour", ["forward-euler", "sumo"])
+def test_adjoint_with_several_avs(flavour):
+    base = BUILTINS["sumo-twin"]
+    sc = base.replace(flavour=flavour, n_av=5, av_placement="even", warmup_steps=7000, horizon_steps=STEPS)
+    w = warmup(sc)
+    assert len(w.av_idx) == 5
+    system = RingSystem.from_scenario(sc, "fs", w.av_idx)
+    p = np.array(CONTROLLERS["fs"].x0) * 1.011
+    r = loss_and_grad(system, w.x, w.v, p, STEPS)
+    cs = np.zeros(len(p))
+    for j in range(len(p)):
+        pc = p.astype(complex)
+        pc[j] += 1e-30j
+        X, V = rollout(system, w.x, w.v, STEPS, pc)
+        cs[j] = objective(V, system.gaps(X)).imag / 1e-30
+    np.testing.assert_allclose(r.grad, cs, rtol=1e-9, atol=1e-9 * np.abs(cs).max())
+
+
+def test_batched_scenarios_equal_unbatched():
+    scs = [BUILTINS["sumo-twin"].replace(human=IDMParams(a=a), warmup_steps=5000, horizon_steps=STEPS)
+           for a in (0.75, 0.8, 0.9)]
+    av = [7, 30]
+    ws = [warmup(sc) for sc in scs]
+    batch = RingSystem.batch(scs, "idm", av)
+    x0 = np.stack([w.x for w in ws])
+    v0 = np.stack([w.v for w in ws])
+    p = np.array(CONTROLLERS["idm"].x0)
+    rb = loss_and_grad(batch, x0, v0, p, STEPS)
+    Xb, Vb = rollout(batch, x0, v0, STEPS, p)
+    for b, (sc, w) in enumerate(zip(scs, ws)):
+        single = RingSystem.from_scenario(sc, "idm", av)
+        X, V = rollout(single, w.x, w.v, STEPS, p)
+        np.testing.assert_array_equal(Vb[:, b], V)
+        np.testing.assert_array_equal(Xb[:, b], X)
+        r = loss_and_grad(single, w.x, w.v, p, STEPS)
+        assert rb.loss[b] == r.loss
+        np.testing.assert_array_equal(rb.grad[b], r.grad)
+
+
+def test_lockstep_multistart_equals_sequential_runs():
+    sc = BUILTINS["sumo-twin"].replace(warmup_steps=6000, horizon_steps=STEPS, n_av=2, av_placement="even")
+    w = warmup(sc)
+    system = RingSystem.from_scenario(sc, "idm", w.av_idx)
+    spec = CONTROLLERS["idm"]
+    starts = random_starts(spec.bounds, 3, seed=4, include=spec.x0)
+    best, runs = multistart(system, w.x, w.v, STEPS, starts, maxiter=8)
+    for s, r in zip(starts, runs):
+        single = optimize(system, w.x, w.v, STEPS, x0=s, maxiter=8)
+        np.testing.assert_array_equal(single.params, r.params)
+        assert single.objective == r.objective and single.n_evals == r.n_evals
+    assert best.objective == min(r.objective for r in runs)
+
+
+def test_failed_point_is_recorded_not_raised():
+    row = run_point({"id": "x", "controller": "fs", "n_av": 1, "fields": {"dt": -1.0}, "base": "paper",
+                     "mode": "optimize", "av_placement": "tail-of-jam", "starts": 1, "maxiter": 1, "seed": 0,
+                     "params": None, "validate": False, "scenario_key": "{}"})
+    assert row["status"] == "error" and "scenario.dt" in row["error"]
+
+
+SWEEP = """
+[sweep]
+scenario = "sumo-twin"
+controllers = ["idm"]
+n_av = [1, 3]
+starts = 2
+maxiter = 3
+validate = [3]
+{extra}
+[sweep.grid]
+warmup_steps = [6000]
+horizon_steps = [300]
+"human.a" = [0.8, 0.9]
+"""
+
+
+def test_sweep_runs_resumes_and_tabulates(cli, tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text(SWEEP.format(extra=""))
+    out = tmp_path / "out"
+    p = cli("sweep", f, "--out", out)
+    assert p.returncode == 0, p.stderr[-2000:]
+    rows = [json.loads(l) for l in (out / "points.jsonl").read_text().splitlines()]
+    assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
+    validated = [r for r in rows if r["n_av"] == 3]
+    assert all(r["sumo_passed"] and r["sumo_collisions"] == 0 for r in validated)
+    assert all(abs(r["sumo_mean_speed"] - r["mean_speed"]) < 1e-3 for r in validated)
+    header = (out / "points.csv").read_text().splitlines()[0].split(",")
+    for col in ("controller", "n_av", "penetration", "human.a", "mean_speed", "baseline_mean_speed", "config"):
+        assert col in header
+    assert (out / "penetration.png").exists() and (out / "robustness.csv").exists()
+    # interrupted after two points: the rerun does only the other two
+    lines = (out / "points.jsonl").read_text().splitlines()
+    (out / "points.jsonl").write_text("\n".join(lines[:2]) + "\n" + lines[2][:40])
+    p = cli("sweep", f, "--out", out)
+    assert p.returncode == 0 and "2 already finished, 2 to run" in p.stderr
+    # a different sweep into the same directory is refused
+    f.write_text(SWEEP.format(extra="seed = 9"))
+    p = cli("sweep", f, "--out", out)
+    assert p.returncode == 2 and "different sweep" in p.stderr
+
+
+def test_sweep_on_local_dask_cluster(cli, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
+                                  processes=True) as cluster:
+        f = tmp_path / "s.toml"
+        f.write_text(SWEEP.format(extra=f'scheduler = "{cluster.scheduler_address}"').replace("validate = [3]", ""))
+        p = cli("sweep", f, "--out", tmp_path / "out")
+        assert p.returncode == 0, p.stderr[-2000:]
+    rows = [json.loads(l) for l in (tmp_path / "out" / "points.jsonl").read_text().splitlines()]
+    assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
+
+
+def test_bad_sweep_file(cli, tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text(SWEEP.format(extra="").replace('controllers = ["idm"]', 'controllers = ["mpc"]'))
+    p = cli("sweep", f, "--out", tmp_path / "o")
+    assert p.returncode == 2 and "sweep.controllers" in p.stderr and len(p.stderr.strip().splitlines()) == 1
