@@ -137,7 +137,11 @@ class RingSystem:
             a = np.minimum(a, self._idm(gf, v, np.take_along_axis(v, far, -1), *self.human_params, self.delta))
         if self.has_controller:
             i = self.av_idx
-            a[..., i] = self._ctrl(g[..., i], v[..., i], vl[..., i], p)
+            if len(i) == 1 and a.ndim == 1 and p.ndim == 1 and a.dtype.kind == "f":
+                j = int(i[0])  # one AV, one parameter set: the controller runs on scalars (see models._piecewise)
+                a[j] = self._ctrl(g[j], v[j], vl[j], p)
+            else:
+                a[..., i] = self._ctrl(g[..., i], v[..., i], vl[..., i], p)
         return a
 
     def controller_accel(self, gap, v, vl, p):
@@ -157,6 +161,10 @@ class RingSystem:
         1e-13 m at which this simulator and SUMO (lane positions below the lane length) agree. The shift is
         a translation, so it changes no gap and no derivative.
         """
+        if x.ndim == 1:  # the common case, without array calls
+            if x[-1].real >= self.ring_length:
+                x = x - self.ring_length
+            return x
         tail = x[..., self.n - 1:]
         done = (tail.real if np.iscomplexobj(tail) else tail) >= self.ring_length
         if np.any(done):

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from . import follower_stopper, linear_cav
-from ._piecewise import col
+from ._piecewise import col, maximum, minimum
 from .idm import idm_paper, idm_paper_partials, idm_sumo, idm_sumo_partials
 
 IDM_A_MIN, IDM_A_MAX = -7.0, 3.0  # IDM-as-controller acceleration clamp [m/s^2]
@@ -36,12 +36,13 @@ def make_idm_controller(form: str, delta: float):
     f, fp = IDM_FORMS[form]
 
     def accel(gap, v, vl, p):
-        return np.clip(f(gap, v, vl, col(p, 0), col(p, 1), col(p, 2), col(p, 3), col(p, 4), delta), IDM_A_MIN, IDM_A_MAX)
+        return minimum(maximum(f(gap, v, vl, col(p, 0), col(p, 1), col(p, 2), col(p, 3), col(p, 4), delta), IDM_A_MIN),
+                       IDM_A_MAX)
 
     def partials(gap, v, vl, p):
         raw, dg, dv, dvl, dp = fp(gap, v, vl, col(p, 0), col(p, 1), col(p, 2), col(p, 3), col(p, 4), delta)
         m = ((raw > IDM_A_MIN) & (IDM_A_MAX > raw)) + 0.0 * raw
-        return np.clip(raw, IDM_A_MIN, IDM_A_MAX), m * dg, m * dv, m * dvl, m[..., None] * dp
+        return np.minimum(np.maximum(raw, IDM_A_MIN), IDM_A_MAX), m * dg, m * dv, m * dvl, m[..., None] * dp
 
     return accel, partials
 

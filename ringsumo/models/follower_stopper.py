@@ -19,7 +19,7 @@ cross (dx1 > dx2 is allowed), and then stopping below dx1 still comes first.
 
 import numpy as np
 
-from ._piecewise import col
+from ._piecewise import columns, maximum, minimum, where
 
 PARAM_NAMES = ("d1", "d2", "d3", "dx1", "dx2", "dx3", "U", "k")
 PARAM_UNITS = ("m/s^2", "m/s^2", "m/s^2", "m", "m", "m", "m/s", "1/s")
@@ -30,23 +30,22 @@ _MIN_WIDTH = 1e-12
 
 
 def _regions(gap, v, vl, p):
-    d = [col(p, j) for j in range(3)]
-    dx0 = [col(p, j) for j in range(3, 6)]
-    U, k = col(p, 6), col(p, 7)
-    dvm = np.minimum(vl - v, 0.0)
-    dx = [dx0[j] + dvm * dvm / (2.0 * d[j]) for j in range(3)]
-    vbar = np.minimum(np.maximum(vl, 0.0), U)
-    return d, dx0, U, k, dvm, dx, vbar
+    d1, d2, d3, x1, x2, x3, U, k = columns(p)
+    dvm = minimum(vl - v, 0.0)
+    w = 0.5 * (dvm * dvm)
+    dx = (x1 + w / d1, x2 + w / d2, x3 + w / d3)
+    vbar = minimum(maximum(vl, 0.0), U)
+    return (d1, d2, d3), (x1, x2, x3), U, k, dvm, dx, vbar
 
 
 def accel(gap, v, vl, p):
-    d, dx0, U, k, dvm, dx, vbar = _regions(gap, v, vl, p)
-    q = (gap - dx[0]) / np.maximum(dx[1] - dx[0], _MIN_WIDTH)
-    r = (gap - dx[1]) / np.maximum(dx[2] - dx[1], _MIN_WIDTH)
-    v_cmd = np.where(gap < dx[0], 0.0 * vbar,
-                     np.where(gap < dx[1], vbar * q,
-                              np.where(gap < dx[2], vbar + (U - vbar) * r, U + 0.0 * vbar)))
-    return np.clip(k * (v_cmd - v), A_MIN, A_MAX)
+    # written for few NumPy calls: with one AV every call is pure overhead, and this is the hot path
+    _, _, U, k, _, (dx1, dx2, dx3), vbar = _regions(gap, v, vl, p)
+    q = (gap - dx1) / maximum(dx2 - dx1, _MIN_WIDTH)
+    r = (gap - dx2) / maximum(dx3 - dx2, _MIN_WIDTH)
+    v_cmd = where(gap < dx1, 0.0,
+                     where(gap < dx2, vbar * q, where(gap < dx3, vbar + (U - vbar) * r, U)))
+    return minimum(maximum(k * (v_cmd - v), A_MIN), A_MAX)
 
 
 def partials(gap, v, vl, p):
@@ -70,14 +69,14 @@ def partials(gap, v, vl, p):
     c_U = np.where(b3, 1.0 + z, np.where(b2, r, z))
     c_dx = (c_dx1, c_dx2, c_dx3)
     # dx_j = dx_j^0 + dvm^2/(2 d_j), dvm = min(vl - v, 0): d dx_j/d vl = dvm/d_j = - d dx_j/d v
-    ddx_dvl = [dvm / d[j] for j in range(3)]
+    ddx_dvl = [dvm / d[j] for j in range(3)]  # d(dx_j)/d(vl) = dvm / d_j
     vbar_vl = ((vl > 0.0) & (U > vl)) + z
     vbar_U = (vl > U) + z
     dvcmd_dvl = c_vbar * vbar_vl + sum(c_dx[j] * ddx_dvl[j] for j in range(3))
     dvcmd_dv = -sum(c_dx[j] * ddx_dvl[j] for j in range(3))
     raw = k * (v_cmd - v)
     m = ((raw > A_MIN) & (A_MAX > raw)) + z  # 1 where the clamp is inactive
-    a = np.clip(raw, A_MIN, A_MAX)
+    a = np.minimum(np.maximum(raw, A_MIN), A_MAX)
     km = k * m
     dp = np.stack(np.broadcast_arrays(
         *[km * c_dx[j] * (-dvm * dvm / (2.0 * d[j] * d[j])) for j in range(3)],

@@ -9,6 +9,8 @@ in the order (v0, T, s0, a, b) -- the order of the IDM controller's parameter ve
 
 import numpy as np
 
+from ._piecewise import maximum
+
 
 #: SUMO's NUMERICAL_EPS guard against a zero gap (MSCFModel_IDM::_v).
 SUMO_NUMERICAL_EPS = 0.001
@@ -49,8 +51,8 @@ def idm_sumo(gap, v, vl, v0, T, s0, a, b, delta=4.0):
     min(vType maxSpeed, lane speed), which the scenario makes equal to v0.
     """
     dyn = v * T + v * (v - vl) / (2.0 * np.sqrt(a * b))
-    s = np.maximum(dyn, 0.0) + s0
-    g = np.maximum(gap, SUMO_NUMERICAL_EPS)
+    s = maximum(dyn, 0.0) + s0
+    g = maximum(gap, SUMO_NUMERICAL_EPS)
     return a * (1.0 - (v / v0) ** delta - (s * s) / (g * g))
 
 

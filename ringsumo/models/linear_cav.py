@@ -19,7 +19,7 @@ No acceleration clamp beyond the integrator's speed floor: the paper's controlle
 
 import numpy as np
 
-from ._piecewise import col
+from ._piecewise import col, minimum, where
 
 PARAM_NAMES = ("s_jam", "kappa", "v_max", "alpha", "beta0", "s_short", "s_long")
 PARAM_UNITS = ("m", "1/s", "m/s", "1/s", "1/s", "m", "m")
@@ -30,15 +30,15 @@ def _gains(gap, p):
     far = ~(s_long > gap)
     mid = ~far & (gap > s_short)
     ramp = (s_long - gap) / (s_long - s_short)
-    A = np.where(far, 1.0 + 0.0 * alpha, alpha + 0.0 * gap)
-    B = np.where(far, 0.0 * beta0, np.where(mid, beta0 * ramp, beta0 + 0.0 * gap))
+    A = where(far, 1.0 + 0.0 * alpha, alpha + 0.0 * gap)
+    B = where(far, 0.0 * beta0, where(mid, beta0 * ramp, beta0 + 0.0 * gap))
     return far, mid, ramp, A, B
 
 
 def accel(gap, v, vl, p):
     s_jam, kappa, v_max = col(p, 0), col(p, 1), col(p, 2)
-    V = np.minimum(kappa * (gap - s_jam), v_max)
-    W = np.minimum(vl, v_max)
+    V = minimum(kappa * (gap - s_jam), v_max)
+    W = minimum(vl, v_max)
     _, _, _, A, B = _gains(gap, p)
     return A * (V - v) + B * (W - v)
 

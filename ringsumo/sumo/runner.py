@@ -65,7 +65,7 @@ class SumoRun:
 class SumoRing:
     """One libsumo session on a scenario's generated files. Use as a context manager; runs can follow each other."""
 
-    def __init__(self, sc: Scenario, files_dir: Path, reader: str = "subscriptions"):
+    def __init__(self, sc: Scenario, files_dir: Path, reader: str = "getters"):
         if reader not in ("subscriptions", "getters"):
             raise ValueError(reader)
         self.sc = sc

@@ -31,7 +31,7 @@ def ring_difference(a, b, L):
     return np.mod(a - b + 0.5 * L, L) - 0.5 * L
 
 
-def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str = "subscriptions",
+def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str = "getters",
              progress=None) -> dict:
     """Run both simulators; returns a dict with both summaries, the differences and the pass/fail verdict."""
     params = np.asarray(params, dtype=float)
