@@ -111,8 +111,20 @@ class RingSystem:
         """
         L = self.ring_length
         seg = L / self.edges
-        pos = np.mod(x.real if np.iscomplexobj(x) else x, L)
+        xr = x.real if np.iscomplexobj(x) else x
+        pos = np.mod(xr, L)
         e = np.minimum((pos // seg).astype(int), self.edges - 1)
+        if x.ndim == 1:
+            # vehicles on an edge are a run of consecutive indices; its rearmost is the one whose follower is
+            # on another edge
+            rears = np.flatnonzero(e[self.follower] != e)
+            table = np.full(self.edges, -1)
+            table[e[rears]] = rears
+            far = table[(e + 1) % self.edges]
+            far = np.where(far < 0, self.lead, far)
+            d = x[far] - x
+            d = d - np.floor((d.real if np.iscomplexobj(d) else d) / L) * L
+            return far, d - self.vehicle_length
         within = pos - e * seg
         rear = np.empty(x.shape[:-1] + (self.edges,), dtype=int)
         has = np.empty(x.shape[:-1] + (self.edges,), dtype=bool)
