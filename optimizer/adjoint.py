@@ -42,7 +42,9 @@ class GradientResult:
 def _bytes_per_step(system: RingSystem, state_shape, n_params: int) -> int:
     size = int(np.prod(state_shape))
     k = len(system.av_idx)
-    per_vehicle = 2 + 5 + 1  # x, v; a, dg, dv, dvl, gap-loss; la
+    # stored per vehicle and step: x, v, gaps; a, dg, dv, dvl and the reference index; the four step
+    # coefficients, gx, gv; the two loss gradients; la
+    per_vehicle = 3 + 5 + 6 + 2 + 1
     return 8 * (size * per_vehicle + (size // system.n) * k * n_params)
 
 

@@ -39,6 +39,10 @@ def overrides_from_args(pairs) -> dict:
         d = out
         for p in parts[:-1]:
             d = d.setdefault(p, {})
+            if not isinstance(d, dict):
+                raise ConfigError(f"set.{key}", f"'{p}' is a table of fields; set its fields as {p}.NAME=VALUE")
+        if isinstance(d.get(parts[-1]), dict):
+            raise ConfigError(f"set.{key}", "is a table of fields; set its fields one by one")
         d[parts[-1]] = _parse_value(value.strip())
     return out
 
@@ -99,6 +103,8 @@ def cmd_gradient(args):
     sc = scenario_from_args(args)
     if args.controller == "none":
         raise ConfigError("controller", "'none' has no parameters; choose fs, linear or idm")
+    if not args.fd_step > 0:
+        raise ConfigError("fd-step", f"must be > 0 (got {args.fd_step})")
     p = params_from_args(args.controller, args.params)
     out = jobs.gradient_job(sc, args.controller, p, check=args.check, fd_step=args.fd_step)
     sys.stdout.write(to_json(out))
@@ -112,6 +118,8 @@ def cmd_optimize(args):
     if args.controller == "none":
         raise ConfigError("controller", "'none' has no parameters; choose fs, linear or idm")
     spec = get_controller(args.controller)
+    if args.maxiter < 1:
+        raise ConfigError("maxiter", f"must be an integer >= 1 (got {args.maxiter})")
     x0 = params_from_args(args.controller, args.x0, "x0") if args.x0 else None
     bounds = bounds_from_args(args.bounds)
     from optimizer.optimize import check_start

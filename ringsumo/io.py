@@ -70,9 +70,12 @@ class OutputDir:
         parent = self.final.parent
         try:
             parent.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
+        except OSError as e:  # also a file standing where a directory should be
             raise ConfigError(field, f"cannot create {parent}: {e.strerror}") from None
-        self.path = Path(tempfile.mkdtemp(dir=parent, prefix=f".{self.final.name}.partial-"))
+        try:
+            self.path = Path(tempfile.mkdtemp(dir=parent, prefix=f".{self.final.name}.partial-"))
+        except OSError as e:
+            raise ConfigError(field, f"cannot write in {parent}: {e.strerror}") from None
 
     def __enter__(self):
         return self

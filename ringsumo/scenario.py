@@ -31,11 +31,6 @@ class IDMParams:
     b: float = 1.5  # comfortable deceleration [m/s^2]                  (paper c5)
     delta: float = 4.0  # free-road acceleration exponent [-]
 
-    def as_array(self):
-        import numpy as np
-
-        return np.array([self.v0, self.T, self.s0, self.a, self.b], dtype=float)
-
     def equilibrium_gap(self, v: float) -> float:
         """Bumper-to-bumper gap s_eq at which a follower at speed v behind a leader at v has zero acceleration."""
         return (self.s0 + self.T * v) / math.sqrt(1.0 - (v / self.v0) ** self.delta)
@@ -230,6 +225,8 @@ def scenario_from_dict(d: dict, base: Scenario | None = None) -> Scenario:
         if k in d and d[k] is not None:
             d[k] = _coerce_float(k, d[k])
     if "av_indices" in d:
+        if not isinstance(d["av_indices"], (list, tuple)):
+            raise ConfigError("scenario.av_indices", f"must be a list of vehicle indices (got {d['av_indices']!r})")
         d["av_indices"] = tuple(d["av_indices"])
         d.setdefault("av_placement", "indices")
     # Giving one of ring_length / v_eq replaces the other.
@@ -261,6 +258,8 @@ def load_scenario(spec: str | Path, overrides: dict | None = None) -> Scenario:
         except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
             raise ConfigError("scenario", f"cannot read TOML file {spec}: {str(e).splitlines()[0]}") from None
         data = data.get("scenario", data)
+        if not isinstance(data, dict):
+            raise ConfigError("scenario", f"{spec}: [scenario] must be a table of fields")
         data.setdefault("name", path.stem)
         sc = scenario_from_dict(data)
         return scenario_from_dict(overrides, sc) if overrides else sc

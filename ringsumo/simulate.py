@@ -14,7 +14,7 @@ import numpy as np
 
 from .dynamics import get_flavour
 from .errors import ConfigError
-from .models.controllers import HumanIDM, IDM_FORMS, ControllerSpec, get_controller
+from .models.controllers import IDM_FORMS, ControllerSpec, get_controller
 from .scenario import Scenario
 
 
@@ -52,7 +52,7 @@ class RingSystem:
         has_ctrl = spec.name != "none" and len(self.av_idx) > 0
         object.__setattr__(self, "has_controller", has_ctrl)
         if has_ctrl:
-            ca, cp = spec.functions(HumanIDM(f, fp, self.delta), fl.IDM_FORM)
+            ca, cp = spec.functions(fl.IDM_FORM, self.delta)
             object.__setattr__(self, "_ctrl", ca)
             object.__setattr__(self, "_ctrl_partials", cp)
 
@@ -87,10 +87,6 @@ class RingSystem:
     @property
     def flavour(self):
         return self._flavour
-
-    def with_controller(self, controller: str, av_idx) -> "RingSystem":
-        return RingSystem(self.n, self.ring_length, self.vehicle_length, self.dt, self.human_params, self.delta,
-                          self.flavour_name, np.asarray(av_idx, dtype=int), controller, self.edges)
 
     # -- the map -----------------------------------------------------------------------------------
     def gaps(self, x):
@@ -157,8 +153,8 @@ class RingSystem:
         return a
 
     def controller_accel(self, gap, v, vl, p):
-        """The AV controller's acceleration from gap, own and leader speed: the one function both the internal
-        simulator and the SUMO coupling call."""
+        """The AV controller's acceleration from gap, own and leader speed: the function the SUMO coupling
+        calls, the same one :meth:`accel` applies inside the internal simulator."""
         return self._ctrl(gap, v, vl, p)
 
     def step(self, x, v, p=None):

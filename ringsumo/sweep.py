@@ -99,6 +99,16 @@ def load_sweep(path) -> SweepSpec:
     if str(base).endswith(".toml") and not Path(base).is_absolute():
         base = str(path.parent / base)
     load_scenario(base)  # a bad base fails here, before any work
+    for key in ("controllers", "n_av"):
+        if key in s and not isinstance(s[key], list):
+            _err(key, f"must be a list (got {s[key]!r})")
+    for key in ("params", "grid"):
+        if key in s and not isinstance(s[key], dict):
+            _err(key, f"must be a table (got {s[key]!r})")
+    if "validate" in s and not isinstance(s["validate"], (bool, list)):
+        _err("validate", f"must be true, false or a list of n_av values (got {s['validate']!r})")
+    if not isinstance(s.get("seed", 0), int) or isinstance(s.get("seed", 0), bool):
+        _err("seed", f"must be an integer (got {s.get('seed')!r})")
     ctrls = tuple(s.get("controllers", ["fs"]))
     for c in ctrls:
         if c not in CONTROLLERS or c == "none":
@@ -144,6 +154,8 @@ def _nest(flat: dict) -> dict:
         d = out
         for part in parts[:-1]:
             d = d.setdefault(part, {})
+            if not isinstance(d, dict):
+                raise ConfigError(f"sweep.grid.{k}", f"'{part}' is not a table of fields")
         d[parts[-1]] = v
     return out
 
@@ -232,17 +244,28 @@ def run_point(point: dict) -> dict:
 
 
 # -- execution -----------------------------------------------------------------------------------------
-def _finished(jsonl: Path) -> dict:
-    done = {}
+def _rows(jsonl: Path) -> dict:
+    """The latest row of every point in the results file; a line cut by an interruption is ignored."""
+    rows = {}
     if jsonl.exists():
         for line in jsonl.read_text().splitlines():
             try:
                 r = json.loads(line)
             except json.JSONDecodeError:
-                continue  # a line cut by an interruption: that point runs again
-            if r.get("status") == "ok":
-                done[r["id"]] = r
-    return done
+                continue  # that point runs again
+            rows[r["id"]] = r
+    return rows
+
+
+def _terminate_partial_line(jsonl: Path):
+    """An interrupted write leaves a line without its newline: end it, so the next row starts a line of its own."""
+    if jsonl.exists() and jsonl.stat().st_size:
+        with open(jsonl, "rb") as f:
+            f.seek(-1, os.SEEK_END)
+            last = f.read(1)
+        if last != b"\n":
+            with open(jsonl, "ab") as f:
+                f.write(b"\n")
 
 
 def _executor(spec: SweepSpec, workers: int | None):
@@ -251,7 +274,10 @@ def _executor(spec: SweepSpec, workers: int | None):
             from distributed import Client
         except ImportError:
             raise ConfigError("sweep.scheduler", "needs Dask: pip install 'ringsumo[dask]'") from None
-        client = Client(spec.scheduler, timeout="20s")
+        try:
+            client = Client(spec.scheduler, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as e:
+            raise ConfigError("sweep.scheduler", f"cannot reach Dask scheduler {spec.scheduler}: {e}") from None
         return client, lambda todo: _dask_results(client, todo)
     import multiprocessing
 
@@ -285,7 +311,8 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
     else:
         write_json(meta, {"digest": spec.digest(), "file": str(path), "spec": spec.__dict__})
     jsonl = out / "points.jsonl"
-    done = _finished(jsonl)
+    done = {i: r for i, r in _rows(jsonl).items() if r.get("status") == "ok"}
+    _terminate_partial_line(jsonl)
     all_points = points(spec)
     todo = [p for p in all_points if p["id"] not in done]
     progress(f"sweep: {len(all_points)} points, {len(done)} already finished, {len(todo)} to run")
@@ -303,20 +330,17 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
                     progress(f"  [{len(rows)}/{len(all_points)}] {row['controller']} n_av={row['n_av']} "
                              + (f"mean speed {row['mean_speed']:.3f} m/s" if row["status"] == "ok" else row["error"]))
         finally:
-            (ex.close() if spec.scheduler else ex.shutdown())
+            if spec.scheduler:
+                ex.close()
+            else:
+                ex.shutdown(cancel_futures=True)  # on Ctrl-C, queued points are not run behind our back
     wall = time.perf_counter() - t0
-    # failed rows of earlier attempts are superseded by this attempt's rows
-    latest = {}
-    for line in jsonl.read_text().splitlines():
-        try:
-            r = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        latest[r["id"]] = r
+    latest = _rows(jsonl)  # the latest row of a point supersedes a failed earlier attempt
     rows = [latest[p["id"]] for p in all_points if p["id"] in latest]
     write_table(out / "points.csv", rows)
-    summary = {"points": len(all_points), "ok": sum(r["status"] == "ok" for r in rows),
-               "failed": [{"id": r["id"], "error": r.get("error")} for r in rows if r["status"] != "ok"],
+    failed = [{"id": r["id"], "error": r.get("error")} for r in rows if r["status"] != "ok"]
+    failed += [{"id": p["id"], "error": "no result recorded"} for p in all_points if p["id"] not in latest]
+    summary = {"points": len(all_points), "ok": sum(r["status"] == "ok" for r in rows), "failed": failed,
                "wall_s": wall}
     if spec.robustness and spec.mode == "optimize":
         summary["robustness"] = robustness(rows, out)

@@ -29,6 +29,11 @@ def _one_line_error(p, field):
     (["optimize", "--controller", "fs", "--bounds", "0:1"], "bounds"),
     (["optimize", "--controller", "none"], "controller"),
     (["gradient", "--controller", "none"], "controller"),
+    (["gradient", "--controller", "fs", "--fd-step", "0"], "fd-step"),
+    (["optimize", "--controller", "fs", "--maxiter", "0"], "maxiter"),
+    (["simulate", "--set", "human=5", "--set", "human.a=0.8"], "set.human.a"),
+    (["simulate", "--set", "av_indices=5"], "scenario.av_indices"),
+    (["simulate", "--controller", "fs", "--params", "0,1,0.5,4.5,5.25,6,16.4,1"], "params.d1"),
 ])
 def test_bad_input_one_line_exit_2(cli, tmp_path, args, field):
     out = tmp_path / "run"

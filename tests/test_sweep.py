@@ -115,6 +115,7 @@ def test_sweep_runs_resumes_and_tabulates(cli, tmp_path):
     (out / "points.jsonl").write_text("\n".join(lines[:2]) + "\n" + lines[2][:40])
     p = cli("sweep", f, "--out", out)
     assert p.returncode == 0 and "2 already finished, 2 to run" in p.stderr
+    assert len((out / "points.csv").read_text().splitlines()) == 1 + 4  # no finished point lost
     # a different sweep into the same directory is refused
     f.write_text(SWEEP.format(extra="seed = 9"))
     p = cli("sweep", f, "--out", out)
@@ -133,8 +134,16 @@ def test_sweep_on_local_dask_cluster(cli, tmp_path):
     assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
 
 
-def test_bad_sweep_file(cli, tmp_path):
+@pytest.mark.parametrize("old, new, field", [
+    ('controllers = ["idm"]', 'controllers = ["mpc"]', "sweep.controllers"),
+    ('controllers = ["idm"]', 'controllers = "idm"', "sweep.controllers"),
+    ("n_av = [1, 3]", "n_av = 3", "sweep.n_av"),
+    ("validate = [3]", 'validate = "yes"', "sweep.validate"),
+    ("starts = 2", 'starts = 2\nseed = "x"', "sweep.seed"),
+    ('"human.a" = [0.8, 0.9]', '"human.a" = [-1.0]', "scenario.human.a"),
+])
+def test_bad_sweep_file(cli, tmp_path, old, new, field):
     f = tmp_path / "s.toml"
-    f.write_text(SWEEP.format(extra="").replace('controllers = ["idm"]', 'controllers = ["mpc"]'))
+    f.write_text(SWEEP.format(extra="").replace(old, new))
     p = cli("sweep", f, "--out", tmp_path / "o")
-    assert p.returncode == 2 and "sweep.controllers" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    assert p.returncode == 2 and field in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr

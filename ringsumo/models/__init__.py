@@ -3,8 +3,8 @@
 This is the only part of ringsumo that ``optimizer`` may import.
 """
 
-from .controllers import CONTROLLERS, ControllerSpec, HumanIDM, get_controller
+from .controllers import CONTROLLERS, ControllerSpec, get_controller
 from .idm import idm_paper, idm_paper_partials, idm_sumo, idm_sumo_partials
 
-__all__ = ["CONTROLLERS", "ControllerSpec", "HumanIDM", "get_controller",
+__all__ = ["CONTROLLERS", "ControllerSpec", "get_controller",
            "idm_paper", "idm_paper_partials", "idm_sumo", "idm_sumo_partials"]

@@ -8,8 +8,6 @@ controller has ``partials`` returning (a, da_dgap, da_dv, da_dvl, da_dp) for the
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
-
 import numpy as np
 
 from ..errors import ConfigError
@@ -18,15 +16,6 @@ from ._piecewise import col, maximum, minimum
 from .idm import idm_paper, idm_paper_partials, idm_sumo, idm_sumo_partials
 
 IDM_A_MIN, IDM_A_MAX = -7.0, 3.0  # IDM-as-controller acceleration clamp [m/s^2]
-
-
-@dataclass(frozen=True)
-class HumanIDM:
-    """The IDM form a dynamics flavour uses, so that the IDM controller matches the humans' own model."""
-
-    accel: Callable
-    partials: Callable
-    delta: float = 4.0
 
 
 IDM_FORMS = {"paper": (idm_paper, idm_paper_partials), "sumo": (idm_sumo, idm_sumo_partials)}
@@ -56,19 +45,20 @@ class ControllerSpec:
     default_params: tuple[float, ...]  # the paper's "default parameters" (for FS: Table-1 row "FS default")
     x0: tuple[float, ...]  # the optimiser's start
     bounds: tuple[tuple[float, float], ...]  # the optimiser's box
+    positive: tuple[str, ...] = ()  # parameters that must be > 0 for the controller to be defined
 
     @property
     def n_params(self) -> int:
         return len(self.param_names)
 
-    def functions(self, human: HumanIDM, form: str):
-        """(accel, partials) of this controller under a flavour's IDM form."""
+    def functions(self, form: str, delta: float):
+        """(accel, partials) of this controller; the IDM controller uses the flavour's IDM form and delta."""
         if self.name == "fs":
             return follower_stopper.accel, follower_stopper.partials
         if self.name == "linear":
             return linear_cav.accel, linear_cav.partials
         if self.name == "idm":
-            return make_idm_controller(form, human.delta)
+            return make_idm_controller(form, delta)
         raise ConfigError("controller", f"'{self.name}' has no acceleration function")
 
     def check_params(self, params, field: str = "params") -> np.ndarray:
@@ -78,6 +68,10 @@ class ControllerSpec:
                                      f"({', '.join(self.param_names)}), got {p.shape[-1] if p.ndim else 1}")
         if not np.all(np.isfinite(p)):
             raise ConfigError(field, "must be finite numbers")
+        for name in self.positive:
+            j = self.param_names.index(name)
+            if np.any(p[..., j] <= 0):
+                raise ConfigError(f"{field}.{name}", f"must be > 0 (got {p[..., j].min():g})")
         return p
 
 
@@ -87,6 +81,7 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         default_params=(1.5, 1.0, 0.5, 4.5, 5.25, 6.0, 16.4, 1.0),
         x0=(1.5, 1.0, 0.5, 4.5, 5.25, 6.0, 15.0, 1.0),
         bounds=((.4, 2), (.4, 2), (.4, 2), (3, 7), (3, 7), (3, 7), (15, 22), (.4, 2)),
+        positive=("d1", "d2", "d3", "U", "k"),
     ),
     "linear": ControllerSpec(
         "linear", "linear connected-AV controller (Ge & Orosz family)", linear_cav.PARAM_NAMES, linear_cav.PARAM_UNITS,
@@ -100,6 +95,7 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         default_params=(33.33, 1.2, 2.0, 1.1, 1.5),
         x0=(33.33, 1.2, 2.0, 1.1, 1.5),
         bounds=((15, 35), (.5, 1.8), (1, 3), (.5, 3), (.5, 3)),
+        positive=("v0", "T", "a", "b"),
     ),
     "none": ControllerSpec("none", "no control: the AV drives as a human", (), (), (), (), ()),
 }

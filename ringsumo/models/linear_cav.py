@@ -19,7 +19,10 @@ No acceleration clamp beyond the integrator's speed floor: the paper's controlle
 
 import numpy as np
 
-from ._piecewise import col, minimum, where
+from ._piecewise import col, maximum, minimum, where
+
+# s_short >= s_long (the paper's bounds overlap) leaves no ramp region; the floor keeps the unused branch finite
+_MIN_WIDTH = 1e-12
 
 PARAM_NAMES = ("s_jam", "kappa", "v_max", "alpha", "beta0", "s_short", "s_long")
 PARAM_UNITS = ("m", "1/s", "m/s", "1/s", "1/s", "m", "m")
@@ -29,7 +32,7 @@ def _gains(gap, p):
     alpha, beta0, s_short, s_long = col(p, 3), col(p, 4), col(p, 5), col(p, 6)
     far = ~(s_long > gap)
     mid = ~far & (gap > s_short)
-    ramp = (s_long - gap) / (s_long - s_short)
+    ramp = (s_long - gap) / maximum(s_long - s_short, _MIN_WIDTH)
     A = where(far, 1.0 + 0.0 * alpha, alpha + 0.0 * gap)
     B = where(far, 0.0 * beta0, where(mid, beta0 * ramp, beta0 + 0.0 * gap))
     return far, mid, ramp, A, B
@@ -55,7 +58,7 @@ def partials(gap, v, vl, p):
     a = A * (V - v) + B * (W - v)
     near = ~far + z
     midf = mid + z
-    width = s_long - s_short
+    width = np.maximum(s_long - s_short, _MIN_WIDTH)
     dB_dgap = -midf * beta0 / width
     d_gap = A * v_on * kappa + (W - v) * dB_dgap
     d_v = -(A + B)

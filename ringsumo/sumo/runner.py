@@ -58,7 +58,6 @@ class SumoRun:
     lost: list = field(default_factory=list)
     wall_s: float = 0.0
     step_us: float = 0.0
-    lap_length_m: float = float("nan")  # odometer distance of one full lap of vehicle 0, if it drove one
     leader_gap_max_diff_m: float = 0.0  # |getLeader gap + minGap - gap from positions| over the AV steps
 
 
@@ -147,7 +146,6 @@ class SumoRing:
         controlled = system.has_controller
         min_gap_av = sc.human.s0  # getLeader's gap excludes the follower's minGap
         leader_diff = 0.0
-        lap = float("nan")
         t_start = time.perf_counter()
         for t in range(steps):
             if controlled and t >= warmup_steps:
@@ -186,8 +184,7 @@ class SumoRing:
             for vid in self.ids:
                 ls.vehicle.unsubscribe(vid)
         gaps = system.gaps(X)
-        return SumoRun(X, V, gaps, int(collisions), int(teleports), [], wall, 1e6 * wall / max(steps, 1), lap,
-                       leader_diff)
+        return SumoRun(X, V, gaps, int(collisions), int(teleports), [], wall, 1e6 * wall / max(steps, 1), leader_diff)
 
 
 def lap_length(sc: Scenario, files_dir: Path, max_steps: int = 2000) -> float:

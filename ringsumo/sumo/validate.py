@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SimulationError
+from ..metrics import collisions as metrics_collisions
 from ..metrics import summarize
 from ..scenario import Scenario
 from ..simulate import RingSystem, initial_state, place_avs, rollout, warmup_rollout
@@ -48,7 +49,8 @@ def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str
     sr.gaps = system.gaps(sr.x)
     internal = summarize(V[w:], G[w:], sc.length, sc.n_vehicles)
     sumo = summarize(sr.v[w:], sr.gaps[w:], sc.length, sc.n_vehicles)
-    sumo_warm = summarize(sr.v[:w + 1], sr.gaps[:w + 1], sc.length, sc.n_vehicles)
+    warm_gaps = sr.gaps[:w]  # state w belongs to the horizon
+    warm_collisions = metrics_collisions(warm_gaps) if w else {"count": 0, "first": []}
     dx = np.abs(ring_difference(sr.x, X, sc.length))
     dv = np.abs(sr.v - V)
     # the first step at which the two runs part by more than the tolerance, if they do
@@ -57,13 +59,14 @@ def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str
         "scenario": sc.name, "controller": controller, "flavour": sc.flavour, "params": [float(p) for p in params],
         "av_indices": [int(i) for i in av_idx], "sumo_version": ".".join(map(str, sumo_version())),
         "internal": internal, "sumo": sumo,
-        "sumo_warmup": {"min_gap": sumo_warm["min_gap"], "collisions": sumo_warm["collisions"]},
+        "sumo_warmup": {"min_gap": float(warm_gaps.min()) if w else None, "collisions": warm_collisions},
         "max_position_diff_m": float(dx.max()), "max_speed_diff_mps": float(dv.max()),
         "max_position_diff_horizon_m": float(dx[w:].max()), "max_speed_diff_horizon_mps": float(dv[w:].max()),
         "first_divergence_step": int(apart[0]) if apart.size else None,
         "trajectories_agree": bool(not apart.size),
         "agreement_tol": AGREEMENT_TOL,
-        "collisions": sr.collisions + sumo["collisions"]["count"] + sumo_warm["collisions"]["count"],
+        # SUMO's own count, or the overlaps seen in its positions if SUMO missed any
+        "collisions": max(sr.collisions, sumo["collisions"]["count"] + warm_collisions["count"]),
         "sumo_reported_collisions": sr.collisions, "teleports": sr.teleports,
         "leader_gap_check_max_diff_m": sr.leader_gap_max_diff_m,
         "sumo_wall_s": sr.wall_s, "sumo_us_per_step": sr.step_us, "reader": reader,
