@@ -19,7 +19,7 @@ from scipy.optimize import minimize
 from ringsumo.simulate import RingSystem
 
 from .adjoint import DEFAULT_MEMORY_BUDGET_MB, loss_and_grad
-from .optimize import OptimizeResult, check_start
+from .optimize import OptimizeResult, UnitBox, check_start
 
 
 def random_starts(bounds, n: int, seed: int = 0, include=None) -> np.ndarray:
@@ -41,6 +41,7 @@ def multistart(system: RingSystem, x0_state, v0_state, steps: int, starts, bound
     for s in starts:
         _, box = check_start(spec, s, bounds)
     B = len(starts)
+    unit = UnitBox(box)
     lock = threading.Condition()
     requests: dict[int, np.ndarray] = {}
     answers: dict[int, tuple] = {}
@@ -64,8 +65,8 @@ def multistart(system: RingSystem, x0_state, v0_state, steps: int, starts, bound
 
     def worker(b):
         try:
-            results[b] = minimize(fun_for(b), starts[b], jac=True, method="L-BFGS-B", bounds=box,
-                                  options={"maxiter": maxiter})
+            results[b] = minimize(unit.wrap(fun_for(b)), unit.to_unit(starts[b]), jac=True, method="L-BFGS-B",
+                                  bounds=unit.bounds, options={"maxiter": maxiter})
         except BaseException as e:  # surfaced to the caller below
             errors.append(e)
         finally:
@@ -96,10 +97,11 @@ def multistart(system: RingSystem, x0_state, v0_state, steps: int, starts, bound
     if errors:
         raise errors[0]
     wall = time.perf_counter() - t0
-    final = loss_and_grad(system, x0_state, v0_state, np.stack([res.x for res in results]), steps, memory_budget_mb)
+    xs = np.stack([unit.from_unit(res.x) for res in results])
+    final = loss_and_grad(system, x0_state, v0_state, xs, steps, memory_budget_mb)
     out = []
     for b, res in enumerate(results):
-        out.append(OptimizeResult(controller=spec.name, params=np.asarray(res.x), param_names=spec.param_names,
+        out.append(OptimizeResult(controller=spec.name, params=xs[b], param_names=spec.param_names,
                                   objective=float(final.loss[b]), mean_speed=float(final.mean_speed[b]),
                                   n_evals=evals[b], n_iter=int(res.nit), wall_s=wall, message=str(res.message),
                                   success=bool(res.success), x0=starts[b], history=[]))

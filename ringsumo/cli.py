@@ -120,6 +120,8 @@ def cmd_optimize(args):
     spec = get_controller(args.controller)
     if args.maxiter < 1:
         raise ConfigError("maxiter", f"must be an integer >= 1 (got {args.maxiter})")
+    if args.restarts < 0:
+        raise ConfigError("restarts", f"must be an integer >= 0 (got {args.restarts})")
     x0 = params_from_args(args.controller, args.x0, "x0") if args.x0 else None
     bounds = bounds_from_args(args.bounds)
     from optimizer.optimize import check_start
@@ -127,7 +129,7 @@ def cmd_optimize(args):
     check_start(spec, x0, bounds)  # fail before any output exists
     with OutputDir(args.out) as out:
         res = jobs.optimize_job(sc, args.controller, out.path, x0=x0, bounds=bounds, maxiter=args.maxiter,
-                                progress=progress, figures=not args.no_figures)
+                                progress=progress, figures=not args.no_figures, restarts=args.restarts)
     o = res["optimization"]
     print(f"{sc.name}  {args.controller} optimised: mean speed {o['mean_speed']:.4f} m/s  objective "
           f"{o['objective']!r}  evals {o['n_evals']}  {o['wall_s']:.1f} s  ({o['message']})")
@@ -225,6 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--x0", help="comma-separated start (default: the paper's)")
     p.add_argument("--bounds", help="low:high pairs, comma-separated (default: the paper's)")
     p.add_argument("--maxiter", type=int, default=200)
+    p.add_argument("--restarts", type=int, default=0,
+                   help="restart L-BFGS-B from the best of 64 batched random probes, up to N times (default 0)")
     p.set_defaults(func=cmd_optimize)
 
     p = sub.add_parser("netgen", help="generate the SUMO network, routes and sumocfg of built-in scenarios")

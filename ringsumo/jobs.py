@@ -80,26 +80,28 @@ def gradient_job(sc: Scenario, controller: str, params, check: bool = False, fd_
     return out
 
 
-def optimize_scenario(sc: Scenario, controller: str, x0=None, bounds=None, maxiter: int = 200, progress=None):
+def optimize_scenario(sc: Scenario, controller: str, x0=None, bounds=None, maxiter: int = 200, progress=None,
+                      restarts: int = 0):
     w = warmup(sc)
     system = horizon_system(sc, controller, w.av_idx)
     cb = None
     if progress:
         def cb(it, f, m):
             progress(f"  [{sc.name} {controller}] iter {it:3d}  objective {f:.6e}  mean speed {m:.4f} m/s")
-    return optimize(system, w.x, w.v, sc.horizon_steps, x0=x0, bounds=bounds, maxiter=maxiter, progress=cb)
+    return optimize(system, w.x, w.v, sc.horizon_steps, x0=x0, bounds=bounds, maxiter=maxiter, progress=cb,
+                    restarts=restarts)
 
 
 def optimize_job(sc: Scenario, controller: str, out: Path, x0=None, bounds=None, maxiter: int = 200,
-                 progress=None, figures: bool = True) -> dict:
-    o = optimize_scenario(sc, controller, x0, bounds, maxiter, progress)
+                 progress=None, figures: bool = True, restarts: int = 0) -> dict:
+    o = optimize_scenario(sc, controller, x0, bounds, maxiter, progress, restarts)
     r = run(sc, controller, o.params)
     res = {"scenario": sc.name, "controller": controller, "optimization": o.to_dict(),
            "params": [float(v) for v in o.params], "objective": o.objective, "mean_speed": o.mean_speed,
            "n_evals": o.n_evals, "wall_s": o.wall_s, "message": o.message, **run_record(sc, r)}
     write_json(out / "config.json", config_record(sc, controller, o.params, x0=list(o.x0),
                                                   bounds=[list(b) for b in (bounds or get_controller(controller).bounds)],
-                                                  maxiter=maxiter))
+                                                  maxiter=maxiter, restarts=restarts))
     if figures:
         figures_for_run(out, sc, r, f"{controller} optimised")
     write_json(out / "results.json", res)

@@ -147,3 +147,14 @@ def test_bad_sweep_file(cli, tmp_path, old, new, field):
     f.write_text(SWEEP.format(extra="").replace(old, new))
     p = cli("sweep", f, "--out", tmp_path / "o")
     assert p.returncode == 2 and field in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
+def test_probe_restarts_never_worse():
+    sc = BUILTINS["paper"].replace(warmup_steps=9000, horizon_steps=STEPS)
+    w = warmup(sc)
+    system = RingSystem.from_scenario(sc, "fs", w.av_idx)
+    plain = optimize(system, w.x, w.v, STEPS, maxiter=15)
+    more = optimize(system, w.x, w.v, STEPS, maxiter=15, restarts=2, probe=16)
+    assert more.objective <= plain.objective
+    lo, hi = np.array(CONTROLLERS["fs"].bounds).T
+    assert np.all(more.params >= lo) and np.all(more.params <= hi)
