@@ -38,7 +38,7 @@ def run_record(sc: Scenario, r) -> dict:
 
 def figures_for_run(out: Path, sc: Scenario, r, label: str, stem: str = ""):
     title = f"{sc.name}: {label} (mean speed {r.v.mean():.2f} m/s)"
-    plots.spacetime(out / f"{stem}spacetime.png", r.x, r.v, sc.length, r.av_idx, title)
+    plots.spacetime(out / f"{stem}spacetime.png", r.ring_x, r.v, sc.length, r.av_idx, title)
     plots.timeseries(out / f"{stem}timeseries.png", r.v, r.gaps, sc.dt, list(r.av_idx), title)
 
 

@@ -89,11 +89,11 @@ def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
         rows[f"{'FS' if c == 'fs' else 'linear' if c == 'linear' else 'IDM'} optimised"] = o.mean_speed
         progress(f"  {c}: {o.mean_speed:.4f} m/s after {o.n_evals} evaluations, {o.wall_s:.1f} s")
     r_opt = run(sc, "fs", params["fs"])
-    plots.spacetime(out / "fig1_no_control.png", r_none.x, r_none.v, sc.length, r_none.av_idx,
+    plots.spacetime(out / "fig1_no_control.png", r_none.ring_x, r_none.v, sc.length, r_none.av_idx,
                     f"Fig. 1: no control ({rows['no control']:.2f} m/s)")
-    plots.spacetime(out / "fig2_fs_default.png", r_def.x, r_def.v, sc.length, r_def.av_idx,
+    plots.spacetime(out / "fig2_fs_default.png", r_def.ring_x, r_def.v, sc.length, r_def.av_idx,
                     f"Fig. 2: FS, default parameters ({rows['FS default']:.2f} m/s)")
-    plots.spacetime(out / "fig3_fs_optimised.png", r_opt.x, r_opt.v, sc.length, r_opt.av_idx,
+    plots.spacetime(out / "fig3_fs_optimised.png", r_opt.ring_x, r_opt.v, sc.length, r_opt.av_idx,
                     f"Fig. 3: FS, optimised parameters ({rows['FS optimised']:.2f} m/s)")
     plots.timeseries(out / "fs_optimised_timeseries.png", r_opt.v, r_opt.gaps, sc.dt, list(r_opt.av_idx),
                      "paper: FS optimised")

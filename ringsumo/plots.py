@@ -35,7 +35,7 @@ def _spacetime_axes(ax, X, V, ring_length, av_idx, title, t0=0, stride=None):
     steps = X.shape[0]
     stride = stride or max(1, steps // 2000)
     t = np.arange(0, steps, stride)
-    pos = np.mod(X[t], ring_length)
+    pos = np.mod(X[t], ring_length)  # ring coordinates expected (Run.ring_x); mod keeps unwrapped ones valid
     segs, cols = [], []
     for i in range(X.shape[1]):
         sg, keep = _segments(t + t0, pos[:, i], ring_length)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import lanes
 from .dynamics import get_flavour
 from .errors import ConfigError
 from .models.controllers import IDM_FORMS, ControllerSpec, get_controller
@@ -31,7 +32,7 @@ class RingSystem:
     flavour_name: str
     av_idx: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     controller: str = "none"
-    edges: int = 0  # > 0: humans also react to the rearmost vehicle of the next of `edges` equal ring arcs
+    edges: int = 0  # > 0 (sumo flavours): SUMO's lanes; positions are lane positions, SUMO's gap arithmetic
 
     def __post_init__(self):
         fl = get_flavour(self.flavour_name)
@@ -47,6 +48,8 @@ class RingSystem:
         object.__setattr__(self, "_seam", seam * self.ring_length)
         if self.edges and not fl.NEXT_EDGE_ANTICIPATION:
             object.__setattr__(self, "edges", 0)
+        # sumo flavours: positions are lane positions on `edges` equal lanes (see ringsumo.lanes)
+        object.__setattr__(self, "lane_length", self.ring_length / self.edges if self.edges else None)
         spec = get_controller(self.controller)
         object.__setattr__(self, "spec", spec)
         has_ctrl = spec.name != "none" and len(self.av_idx) > 0
@@ -90,59 +93,36 @@ class RingSystem:
 
     # -- the map -----------------------------------------------------------------------------------
     def gaps(self, x):
-        """Bumper-to-bumper gap to the leader [m]: leader's rear bumper minus own front bumper, on the ring."""
+        """Bumper-to-bumper gap to the leader [m]: leader's rear bumper minus own front bumper, on the ring.
+
+        Sumo flavours: the gap as SUMO's vehicle.getLeader reports it (plus minGap), which feeds the AVs."""
+        if self.edges:
+            return lanes.getleader_gap(x, x[..., self.lead], self.lane_length, self.vehicle_length,
+                                       self.human_params[2])
         return x[..., self.lead] - x - self.vehicle_length + self._seam
 
     def gaps_vjp(self, lg):
-        """Pull dF/dgap back to dF/dx: gap_i = x_lead(i) - x_i."""
+        """Pull dF/dgap back to dF/dx: gap_i = x_lead(i) - x_i (+ a constant)."""
         return lg[..., self.follower] - lg
 
-    def next_edge_leaders(self, x):
-        """The rearmost vehicle on the edge after each vehicle's own edge, and the gap to it.
-
-        SUMO's car following (MSVehicle::planMoveInternal) takes the minimum of the follow speeds towards the
-        leader on the own lane and towards the last vehicle of the next lane ahead, which on this ring (edges
-        longer than any look-ahead) is the rearmost vehicle of the next edge. Where that edge is empty the
-        leader stands in, so the minimum changes nothing.
-        """
-        L = self.ring_length
-        seg = L / self.edges
-        xr = x.real if np.iscomplexobj(x) else x
-        pos = np.mod(xr, L)
-        e = np.minimum((pos // seg).astype(int), self.edges - 1)
-        if x.ndim == 1:
-            # vehicles on an edge are a run of consecutive indices; its rearmost is the one whose follower is
-            # on another edge
-            rears = np.flatnonzero(e[self.follower] != e)
-            table = np.full(self.edges, -1)
-            table[e[rears]] = rears
-            far = table[(e + 1) % self.edges]
-            far = np.where(far < 0, self.lead, far)
-            d = x[far] - x
-            d = d - np.floor((d.real if np.iscomplexobj(d) else d) / L) * L
-            return far, d - self.vehicle_length
-        within = pos - e * seg
-        rear = np.empty(x.shape[:-1] + (self.edges,), dtype=int)
-        has = np.empty(x.shape[:-1] + (self.edges,), dtype=bool)
-        for k in range(self.edges):
-            on = e == k
-            rear[..., k] = np.where(on, within, np.inf).argmin(axis=-1)
-            has[..., k] = on.any(axis=-1)
-        nxt = (e + 1) % self.edges
-        far = np.where(np.take_along_axis(has, nxt, -1), np.take_along_axis(rear, nxt, -1), self.lead)
-        x_far = np.take_along_axis(x, far, -1)
-        # ring distance front to front; the wrap count is taken on the real part so x may be complex
-        d = x_far - x
-        d = d - np.floor((d.real if np.iscomplexobj(d) else d) / L) * L
-        return far, d - self.vehicle_length
+    def _sumo_candidates(self, x, v):
+        """SUMO's two follow candidates: the own-lane leader (where there is one) and the next lane's last car."""
+        s0 = self.human_params[2]
+        g_own, has_own = lanes.own_lane_gap(x, x[..., self.lead], self.lane_length, self.vehicle_length, s0)
+        far = lanes.next_lane_rearmost(x, self.lead)
+        g_next = lanes.next_lane_gap(x, np.take_along_axis(x, far, -1), self.lane_length, self.vehicle_length, s0)
+        return g_own, has_own, far, g_next
 
     def accel(self, x, v, p=None):
         g = self.gaps(x)
         vl = v[..., self.lead]
-        a = self._idm(g, v, vl, *self.human_params, self.delta)
         if self.edges:
-            far, gf = self.next_edge_leaders(x)
-            a = np.minimum(a, self._idm(gf, v, np.take_along_axis(v, far, -1), *self.human_params, self.delta))
+            g_own, has_own, far, g_next = self._sumo_candidates(x, v)
+            a_own = self._idm(g_own, v, vl, *self.human_params, self.delta)
+            a_next = self._idm(g_next, v, np.take_along_axis(v, far, -1), *self.human_params, self.delta)
+            a = np.where(has_own, np.minimum(a_own, a_next), a_next)
+        else:
+            a = self._idm(g, v, vl, *self.human_params, self.delta)
         if self.has_controller:
             i = self.av_idx
             if len(i) == 1 and a.ndim == 1 and p.ndim == 1 and a.dtype.kind == "f":
@@ -162,13 +142,16 @@ class RingSystem:
         return self.rebase(x1), v1
 
     def rebase(self, x):
-        """Shift a ring's positions back by L once its last vehicle has done a lap.
+        """Keep positions small, for rounding-level agreement with SUMO (whose lane positions stay below the
+        lane length).
 
-        Positions stay unwrapped within a ring (gaps are plain differences and an overtaking shows as a
-        negative gap), but never grow beyond ~2L: at 100 km a double's rounding (1e-11 m) would swamp the
-        1e-13 m at which this simulator and SUMO (lane positions below the lane length) agree. The shift is
-        a translation, so it changes no gap and no derivative.
+        Sumo flavours: a vehicle past the end of its lane moves onto the next (ringsumo.lanes.wrap).
+        Otherwise positions stay unwrapped within a ring (gaps are plain differences and an overtaking shows as a
+        negative gap) and the whole ring shifts back by L once its last vehicle has done a lap. Both are
+        translations: no gap and no derivative changes.
         """
+        if self.edges:
+            return lanes.wrap(x, self.lane_length)
         if x.ndim == 1:  # the common case, without array calls
             if x[-1].real >= self.ring_length:
                 x = x - self.ring_length
@@ -179,24 +162,32 @@ class RingSystem:
             x = x - np.where(done, self.ring_length, 0.0)
         return x
 
+    def ring_positions(self, X):
+        """Recorded positions as ring coordinates in [0, L), for plots and comparisons."""
+        if self.edges:
+            return lanes.lanes_to_ring(X, self.lane_length, self.edges)
+        return np.mod(X, self.ring_length)
+
     def accel_partials(self, x, v, p=None):
         """Partials of the accelerations at state (x, v): (a, da/dgap, da/dv, da/dv_ref, da/dp [..., k, P], ref).
 
         Each vehicle's acceleration depends on one reference vehicle ahead: its leader, or, for SUMO's humans,
-        the next edge's rearmost vehicle where that branch of the minimum is active. ``ref`` gives its index
-        (None: always the leader); ``gap`` is the gap to it.
+        the next lane's rearmost vehicle where that branch of the minimum is active. ``ref`` gives its index
+        (None: always the leader); every gap is x_ref - x_i plus a constant.
         """
         g = self.gaps(x)
         vl = v[..., self.lead]
-        a, dg, dv, dvl, _ = self._idm_partials(g, v, vl, *self.human_params, self.delta)
         ref = None
         if self.edges:
-            far, gf = self.next_edge_leaders(x)
-            af, dgf, dvf, dvlf, _ = self._idm_partials(gf, v, np.take_along_axis(v, far, -1), *self.human_params,
-                                                        self.delta)
-            use = af < a
+            g_own, has_own, far, g_next = self._sumo_candidates(x, v)
+            a, dg, dv, dvl, _ = self._idm_partials(g_own, v, vl, *self.human_params, self.delta)
+            af, dgf, dvf, dvlf, _ = self._idm_partials(g_next, v, np.take_along_axis(v, far, -1),
+                                                        *self.human_params, self.delta)
+            use = ~has_own | (af < a)
             a, dg, dv, dvl = (np.where(use, u, w) for u, w in ((af, a), (dgf, dg), (dvf, dv), (dvlf, dvl)))
             ref = np.where(use, far, self.lead)
+        else:
+            a, dg, dv, dvl, _ = self._idm_partials(g, v, vl, *self.human_params, self.delta)
         dp = None
         if self.has_controller:
             i = self.av_idx
@@ -209,6 +200,15 @@ class RingSystem:
 
 # -- initial state, warm-up, AV placement --------------------------------------------------------
 def initial_state(sc: Scenario):
+    """The initial state in the flavour's coordinates: ring coordinates, or lane positions for the sumo
+    flavours (the very values written into SUMO's routes as departPos)."""
+    x, v = initial_ring_state(sc)
+    if get_flavour(sc.flavour).NEXT_EDGE_ANTICIPATION:
+        _, x = lanes.ring_to_lanes(x, sc.length, sc.sumo_edges)
+    return x, v
+
+
+def initial_ring_state(sc: Scenario):
     """Equilibrium spacing, vehicle i at (L/n)(n-1-i), all at the equilibrium speed; then the perturbation."""
     n = sc.n_vehicles
     x = sc.spacing * (n - 1 - np.arange(n, dtype=float))
@@ -330,6 +330,12 @@ class Run:
     v: np.ndarray
     gaps: np.ndarray
     warmup: Warmup
+    system: RingSystem
+
+    @property
+    def ring_x(self):
+        """Positions as ring coordinates in [0, L) (lane positions are converted), for plots."""
+        return self.system.ring_positions(self.x)
 
 
 def resolve_params(controller: str, params=None) -> np.ndarray:
@@ -351,7 +357,7 @@ def run(sc: Scenario, controller: str = "none", params=None) -> Run:
     w = warmup(sc)
     system = horizon_system(sc, controller, w.av_idx)
     X, V = rollout(system, w.x, w.v, sc.horizon_steps, p)
-    return Run(sc, controller, p, w.av_idx, X, V, system.gaps(X), w)
+    return Run(sc, controller, p, w.av_idx, X, V, system.gaps(X), w, system)
 
 
 # -- re-exported spec helpers -----------------------------------------------------------------------

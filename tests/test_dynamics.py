@@ -5,7 +5,7 @@ import pytest
 
 from ringsumo.dynamics import FLAVOURS, forward_euler, sumo_ballistic, sumo_euler
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import RingSystem, initial_state, place_avs, rollout
+from ringsumo.simulate import RingSystem, initial_ring_state, initial_state, place_avs, rollout
 
 
 def test_forward_euler_step_and_floor():
@@ -71,18 +71,36 @@ def test_av_placement_rules():
     assert place_avs(sc.replace(av_placement="indices", av_indices=(7, 2)), v).tolist() == [2, 7]
 
 
-def test_sumo_flavour_anticipates_rearmost_vehicle_of_next_edge():
-    # a follower near the end of edge 0, its leader just ahead, a stopped car just past the edge boundary:
-    # SUMO brakes for the stopped car too (MSVehicle::planMoveInternal looks at the next lane's last vehicle)
-    sc = BUILTINS["sumo-twin"].replace(n_vehicles=3, ring_length=1000.0, v_eq=None, perturb_position=0.0)
+def test_sumo_flavour_anticipates_rearmost_vehicle_of_next_lane():
+    # two lanes of 500 m. Ring positions 700, 530 (stopped), 470, 440, 100: vehicles 0, 1 on the second lane.
+    # SUMO brakes vehicle 3 for vehicle 1 too (MSVehicle::planMoveInternal looks at the next lane's last car)
+    sc = BUILTINS["sumo-twin"].replace(n_vehicles=5, ring_length=1000.0, v_eq=None, perturb_position=0.0)
     system = RingSystem.from_scenario(sc)
-    x = np.array([530.0, 470.0, 440.0])  # vehicle 0 on edge 1 (past 500 m), 1 and 2 on edge 0
-    v = np.array([0.0, 20.0, 20.0])
+    assert system.lane_length == 500.0
+    x = np.array([200.0, 30.0, 470.0, 440.0, 100.0])  # lane positions
+    v = np.array([20.0, 0.0, 20.0, 20.0, 20.0])
+    g = system.gaps(x)
+    np.testing.assert_allclose(g, [398.0, 168.0, 58.0, 28.0, 338.0], atol=1e-9)
     a = system.accel(x, v)
-    only_leader = RingSystem.from_scenario(sc.replace(flavour="sumo")).accel(x, v)
-    plain = system._idm(system.gaps(x), v, v[system.lead], *system.human_params, system.delta)
-    assert a[2] < plain[2]  # vehicle 2 reacts to vehicle 0, the rearmost car on edge 1
-    assert a[1] == plain[1]  # vehicle 1's leader is that car already
-    np.testing.assert_array_equal(a, only_leader)
-    fe = RingSystem.from_scenario(sc.replace(flavour="forward-euler"))
-    assert fe.edges == 0
+    leader_only = system._idm(g, v, v[system.lead], *system.human_params, system.delta)
+    assert a[3] < leader_only[3] - 0.1  # vehicle 3 reacts to vehicle 1, 88 m ahead and stopped
+    assert a[2] == leader_only[2]  # vehicle 2's leader is that car already
+    assert RingSystem.from_scenario(sc.replace(flavour="forward-euler")).edges == 0
+
+
+def test_lane_positions_wrap_and_map_to_the_ring():
+    from ringsumo import lanes
+
+    sc = BUILTINS["sumo-twin"].replace(warmup_steps=2000, horizon_steps=1)
+    system = RingSystem.from_scenario(sc)
+    x0, v0 = initial_state(sc)
+    assert x0.max() <= system.lane_length
+    X, V = rollout(system, x0, v0, 400)
+    assert X.max() <= system.lane_length and X.min() >= 0
+    R = system.ring_positions(X)
+    ring0 = initial_ring_state(sc)[0] % sc.length
+    np.testing.assert_allclose(R[0], ring0, atol=1e-9)
+    moved = np.mod(R[-1] - R[0], sc.length)
+    np.testing.assert_allclose(moved, np.mod(sc.dt * V[1:].sum(axis=0), sc.length), atol=1e-6)
+    _, p = lanes.ring_to_lanes(ring0, sc.length, 2)
+    np.testing.assert_array_equal(p, x0)

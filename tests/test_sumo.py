@@ -9,7 +9,7 @@ import pytest
 from ringsumo.errors import SimulationError
 from ringsumo.models.controllers import CONTROLLERS
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import RingSystem, initial_state
+from ringsumo.simulate import RingSystem, initial_ring_state, initial_state
 from ringsumo.sumo import netgen
 from ringsumo.sumo.runner import SumoRing, lap_length
 from ringsumo.sumo.validate import validate
@@ -36,7 +36,7 @@ def test_lap_is_ring_length(name):
 def test_net_has_curved_edges_and_no_internal_lanes():
     text = (ROOT / "sumo_nets" / "paper" / "ring.net.xml").read_text()
     assert 'function="internal"' not in text
-    assert text.count("<edge id=\"e") == netgen.N_EDGES
+    assert text.count("<edge id=\"e") == BUILTINS["paper"].sumo_edges
 
 
 def test_vehicles_inserted_exactly(tmp_path):
@@ -48,8 +48,9 @@ def test_vehicles_inserted_exactly(tmp_path):
         ls.simulationStep()
         for i, vid in enumerate(ring.ids):
             edge = int(ls.vehicle.getRoadID(vid)[1:])
-            pos = edge * sc.length / netgen.N_EDGES + ls.vehicle.getLanePosition(vid)
-            assert abs(pos - x0[i] % sc.length) < 1e-9
+            ring = edge * sc.length / sc.sumo_edges + ls.vehicle.getLanePosition(vid)
+            assert abs(ring - initial_ring_state(sc)[0][i] % sc.length) < 1e-9
+            assert ls.vehicle.getLanePosition(vid) == x0[i]  # the flavour's own state, to the bit
             assert abs(ls.vehicle.getSpeed(vid) - v0[i]) < 1e-12
 
 
@@ -59,7 +60,7 @@ def test_several_runs_follow_one_another(tmp_path):
     system = RingSystem.from_scenario(sc)
     for _ in range(3):
         with SumoRing(sc, d) as ring:
-            r = ring.run(system, None, [3], initial_state(sc)[0], 50, 10)
+            r = ring.run(system, None, [3], 50, 10)
         assert r.x.shape == (61, 41) and r.collisions == 0
 
 
@@ -70,9 +71,10 @@ def test_sumo_flavours_reproduce_sumo(flavour, controller, tmp_path):
     d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
     res = validate(sc, controller, np.array(CONTROLLERS[controller].default_params), d)
     assert res["passed"], res["failures"]
-    assert res["max_position_diff_m"] <= 1e-6 and res["max_speed_diff_mps"] <= 1e-6
+    # the sumo flavours do SUMO's arithmetic: the same trajectories to the bit
+    assert res["max_position_diff_m"] == 0.0 and res["max_speed_diff_mps"] == 0.0
     assert res["collisions"] == 0 and res["teleports"] == 0
-    assert abs(res["internal"]["mean_speed"] - res["sumo"]["mean_speed"]) < 1e-6
+    assert res["internal"]["mean_speed"] == res["sumo"]["mean_speed"]
 
 
 def test_collision_fails_validation(tmp_path):

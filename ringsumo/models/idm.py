@@ -7,6 +7,8 @@ Partial derivatives come back as ``(a, da_dgap, da_dv, da_dvl, da_dp)`` with ``d
 in the order (v0, T, s0, a, b) -- the order of the IDM controller's parameter vector.
 """
 
+import math
+
 import numpy as np
 
 from ._piecewise import maximum
@@ -14,6 +16,16 @@ from ._piecewise import maximum
 
 #: SUMO's NUMERICAL_EPS guard against a zero gap (MSCFModel_IDM::_v).
 SUMO_NUMERICAL_EPS = 0.001
+
+
+def libm_pow(x, y: float):
+    """x ** y as C's pow() computes it, which SUMO calls. NumPy's vectorised power differs from it in the last bit
+    for a few inputs in 10^4, enough to part the two simulators after thousands of steps."""
+    if np.iscomplexobj(x):
+        return x ** y  # complex-step check: derivative accuracy, not bits
+    if type(x) is not np.ndarray:
+        return math.pow(x, y)
+    return np.array([math.pow(t, y) for t in x.ravel().tolist()]).reshape(x.shape)
 
 
 def idm_paper(gap, v, vl, v0, T, s0, a, b, delta=4.0):
@@ -53,7 +65,7 @@ def idm_sumo(gap, v, vl, v0, T, s0, a, b, delta=4.0):
     dyn = v * T + v * (v - vl) / (2.0 * np.sqrt(a * b))
     s = maximum(dyn, 0.0) + s0
     g = maximum(gap, SUMO_NUMERICAL_EPS)
-    return a * (1.0 - (v / v0) ** delta - (s * s) / (g * g))
+    return a * (1.0 - libm_pow(v / v0, delta) - (s * s) / (g * g))
 
 
 def idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, delta=4.0):
@@ -65,7 +77,7 @@ def idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, delta=4.0):
     gap_on = (gap > SUMO_NUMERICAL_EPS)
     g = np.where(gap_on, gap, SUMO_NUMERICAL_EPS)
     r = s / g
-    free = (v / v0) ** delta
+    free = libm_pow(v / v0, delta)
     acc = a * (1.0 - free - (s * s) / (g * g))
     d_s = -2.0 * a * r / g
     d_dyn = np.where(on, d_s, 0.0)

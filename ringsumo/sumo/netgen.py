@@ -1,6 +1,6 @@
 """SUMO files for a ring scenario: nodes/edges XML -> netconvert -> .net.xml, routes with the vTypes, .sumocfg.
 
-The ring is N_EDGES circular arcs with explicit ``length`` attributes, built without internal junction lanes,
+The ring is `sumo_edges` circular arcs with explicit ``length`` attributes, built without internal junction lanes,
 so that one lap a vehicle drives is exactly L. Routes repeat the ring so vehicles circulate for the whole run.
 Everything here is deterministic: the committed files in sumo_nets/ can be checked for staleness.
 """
@@ -14,10 +14,10 @@ from pathlib import Path
 
 from ..errors import SimulationError
 from ..scenario import Scenario
-from ..simulate import initial_state
+from ..lanes import ring_to_lanes
+from ..simulate import initial_ring_state
 from . import vtypes
 
-N_EDGES = 2  # arcs in the ring
 NET_NAME = "ring"
 
 
@@ -44,33 +44,26 @@ def _fmt(x: float) -> str:
     return repr(float(x))
 
 
-def nodes_xml(L: float) -> str:
+def nodes_xml(L: float, n_edges: int) -> str:
     R = L / (2 * math.pi)
     rows = []
-    for j in range(N_EDGES):
-        th = 2 * math.pi * j / N_EDGES
+    for j in range(n_edges):
+        th = 2 * math.pi * j / n_edges
         rows.append(f'    <node id="n{j}" x="{R * math.cos(th):.6f}" y="{R * math.sin(th):.6f}" type="priority"/>')
     return "<nodes>\n" + "\n".join(rows) + "\n</nodes>\n"
 
 
-def edges_xml(L: float, lane_speed: float, points_per_edge: int = 24) -> str:
+def edges_xml(L: float, n_edges: int, lane_speed: float, points_per_edge: int = 24) -> str:
     R = L / (2 * math.pi)
     rows = []
-    for j in range(N_EDGES):
-        th0, th1 = 2 * math.pi * j / N_EDGES, 2 * math.pi * (j + 1) / N_EDGES
+    for j in range(n_edges):
+        th0, th1 = 2 * math.pi * j / n_edges, 2 * math.pi * (j + 1) / n_edges
         shape = " ".join(
             f"{R * math.cos(th0 + (th1 - th0) * k / points_per_edge):.6f},"
             f"{R * math.sin(th0 + (th1 - th0) * k / points_per_edge):.6f}" for k in range(points_per_edge + 1))
-        rows.append(f'    <edge id="{edge_id(j)}" from="n{j}" to="n{(j + 1) % N_EDGES}" numLanes="1" '
-                    f'speed="{_fmt(lane_speed)}" length="{_fmt(L / N_EDGES)}" shape="{shape}"/>')
+        rows.append(f'    <edge id="{edge_id(j)}" from="n{j}" to="n{(j + 1) % n_edges}" numLanes="1" '
+                    f'speed="{_fmt(lane_speed)}" length="{_fmt(L / n_edges)}" shape="{shape}"/>')
     return "<edges>\n" + "\n".join(rows) + "\n</edges>\n"
-
-
-def edge_of(pos_on_ring: float, L: float) -> tuple[int, float]:
-    """(edge index, lane position) of a ring coordinate in [0, L)."""
-    seg = L / N_EDGES
-    j = min(int(pos_on_ring // seg), N_EDGES - 1)
-    return j, pos_on_ring - j * seg
 
 
 def route_laps(sc: Scenario) -> int:
@@ -79,18 +72,17 @@ def route_laps(sc: Scenario) -> int:
 
 
 def routes_xml(sc: Scenario) -> str:
-    x, v = initial_state(sc)
-    L = sc.length
+    x, v = initial_ring_state(sc)
+    edge, pos = ring_to_lanes(x, sc.length, sc.sumo_edges)
     laps = route_laps(sc)
     rows = [vtypes.human_vtype_xml(sc)]
-    for j in range(N_EDGES):
-        edges = " ".join(edge_id((j + k) % N_EDGES) for k in range(N_EDGES))
+    for j in range(sc.sumo_edges):
+        edges = " ".join(edge_id((j + k) % sc.sumo_edges) for k in range(sc.sumo_edges))
         rows.append(f'    <route id="r{j}" edges="{edges}" repeat="{laps}"/>')
     # SUMO inserts in order of the departure list; vehicle i follows i-1, so list the leader first.
     for i in range(sc.n_vehicles):
-        j, pos = edge_of(x[i] % L, L)
-        rows.append(f'    <vehicle id="{vehicle_id(i)}" type="{vtypes.HUMAN_TYPE}" route="r{j}" depart="0" '
-                    f'departLane="0" departPos="{_fmt(pos)}" departSpeed="{_fmt(v[i])}" insertionChecks="none"/>')
+        rows.append(f'    <vehicle id="{vehicle_id(i)}" type="{vtypes.HUMAN_TYPE}" route="r{edge[i]}" depart="0" '
+                    f'departLane="0" departPos="{_fmt(pos[i])}" departSpeed="{_fmt(v[i])}" insertionChecks="none"/>')
     return "<routes>\n" + "\n".join(rows) + "\n</routes>\n"
 
 
@@ -138,8 +130,8 @@ def write_scenario_files(sc: Scenario, root, subdir: str | None = None) -> dict[
     d.mkdir(parents=True, exist_ok=True)
     files = {"nodes": d / f"{NET_NAME}.nod.xml", "edges": d / f"{NET_NAME}.edg.xml", "net": d / f"{NET_NAME}.net.xml",
              "routes": d / f"{NET_NAME}.rou.xml", "sumocfg": d / f"{NET_NAME}.sumocfg"}
-    _write(files["nodes"], nodes_xml(sc.length))
-    _write(files["edges"], edges_xml(sc.length, sc.lane_speed))
+    _write(files["nodes"], nodes_xml(sc.length, sc.sumo_edges))
+    _write(files["edges"], edges_xml(sc.length, sc.sumo_edges, sc.lane_speed))
     cmd = [binary("netconvert"), "--node-files", files["nodes"].name, "--edge-files", files["edges"].name,
            "--output-file", ".netconvert.net.xml", "--no-internal-links", "true", "--no-turnarounds", "true",
            "--offset.disable-normalization", "true", "--output.street-names", "false", "--no-warnings", "true",

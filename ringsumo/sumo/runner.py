@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import lanes
 from ..errors import SimulationError
 from ..scenario import Scenario
 from ..simulate import RingSystem
@@ -48,9 +49,9 @@ def check_version():
 
 @dataclass
 class SumoRun:
-    """Recorded SUMO trajectories in the internal simulator's frame (unwrapped positions)."""
+    """Recorded SUMO trajectories: lane positions as SUMO keeps them (ringsumo.lanes)."""
 
-    x: np.ndarray  # (steps+1, n) [m]
+    x: np.ndarray  # (steps+1, n) lane positions [m]
     v: np.ndarray  # (steps+1, n) [m/s]
     gaps: np.ndarray  # (steps+1, n) bumper-to-bumper from SUMO's positions [m]
     collisions: int
@@ -58,7 +59,7 @@ class SumoRun:
     lost: list = field(default_factory=list)
     wall_s: float = 0.0
     step_us: float = 0.0
-    leader_gap_max_diff_m: float = 0.0  # |getLeader gap + minGap - gap from positions| over the AV steps
+    leader_gap_max_diff_m: float = 0.0  # |getLeader gap + minGap - ringsumo.lanes.getleader_gap| over AV steps
 
 
 class SumoRing:
@@ -96,11 +97,11 @@ class SumoRing:
     def _subscribe(self):
         tc = self.ls.constants
         for vid in self.ids:
-            self.ls.vehicle.subscribe(vid, [tc.VAR_SPEED, tc.VAR_DISTANCE])
+            self.ls.vehicle.subscribe(vid, [tc.VAR_SPEED, tc.VAR_LANEPOSITION])
         self._tc = tc
 
     def read(self):
-        """(odometer [m], speed [m/s]) of every vehicle, in vehicle-index order."""
+        """(lane position [m], speed [m/s]) of every vehicle, in vehicle-index order."""
         if self.reader == "subscriptions":
             res = self.ls.vehicle.getAllSubscriptionResults()
             tc = self._tc
@@ -108,20 +109,20 @@ class SumoRing:
                 rows = [res[vid] for vid in self.ids]
             except KeyError as e:
                 raise SimulationError(f"vehicle {e.args[0]} was lost from the SUMO network") from None
-            return (np.fromiter((r[tc.VAR_DISTANCE] for r in rows), float, len(rows)),
+            return (np.fromiter((r[tc.VAR_LANEPOSITION] for r in rows), float, len(rows)),
                     np.fromiter((r[tc.VAR_SPEED] for r in rows), float, len(rows)))
         veh = self.ls.vehicle
         try:
-            return (np.fromiter((veh.getDistance(v) for v in self.ids), float, len(self.ids)),
+            return (np.fromiter((veh.getLanePosition(v) for v in self.ids), float, len(self.ids)),
                     np.fromiter((veh.getSpeed(v) for v in self.ids), float, len(self.ids)))
         except self.ls.TraCIException as e:
             raise SimulationError(f"a vehicle was lost from the SUMO network: {e}") from None
 
     # -- the run ---------------------------------------------------------------------------------------
-    def run(self, system: RingSystem, params, av_idx, x0, warmup_steps: int, horizon_steps: int,
+    def run(self, system: RingSystem, params, av_idx, warmup_steps: int, horizon_steps: int,
             progress=None) -> SumoRun:
-        """Insert at x0 (the scenario's initial state), run warm-up on SUMO's IDM, then hand the AVs to the
-        controller of ``system`` for the horizon. Returns the trajectories in the internal frame."""
+        """Run warm-up on SUMO's IDM from the inserted initial state, then hand the AVs to the controller of
+        ``system`` for the horizon. Returns SUMO's own lane positions and speeds."""
         ls, sc = self.ls, self.sc
         n, dt = sc.n_vehicles, sc.dt
         steps = warmup_steps + horizon_steps
@@ -135,9 +136,8 @@ class SumoRing:
         if self.reader == "subscriptions":
             self._subscribe()
             ls.simulation.step(ls.simulation.getTime())  # refresh subscription results without moving
-        x_init = np.asarray(x0, dtype=float)
-        d, V[0] = self.read()
-        X[0] = x_init + d
+        X[0], V[0] = self.read()
+        lane_length = sc.length / sc.sumo_edges
         collisions = ls.simulation.getCollidingVehiclesNumber()
         teleports = 0
         av_idx = np.asarray(av_idx, dtype=int)
@@ -169,21 +169,20 @@ class SumoRing:
                 v_cmd = system.flavour.command_speed(v_av, a, dt)
                 for vid, vc in zip(av_ids, v_cmd):
                     ls.vehicle.setSpeed(vid, float(vc))
-                own = X[t, av_idx]
-                lead_pos = X[t, (av_idx - 1) % n] + np.where(av_idx == 0, sc.length, 0.0)
-                leader_diff = max(leader_diff, float(np.max(np.abs(lead_pos - own - sc.vehicle_length - gap))))
+                mine = lanes.getleader_gap(X[t, av_idx], X[t, (av_idx - 1) % n], lane_length, sc.vehicle_length,
+                                           min_gap_av)
+                leader_diff = max(leader_diff, float(np.max(np.abs(mine - gap))))
             ls.simulationStep()
             collisions += ls.simulation.getCollidingVehiclesNumber()
             teleports += ls.simulation.getStartingTeleportNumber()
-            d, V[t + 1] = self.read()
-            X[t + 1] = x_init + d
+            X[t + 1], V[t + 1] = self.read()
             if progress and (t + 1) % 5000 == 0:
                 progress(f"  [sumo {sc.name}] step {t + 1}/{steps}")
         wall = time.perf_counter() - t_start
         if self.reader == "subscriptions":
             for vid in self.ids:
                 ls.vehicle.unsubscribe(vid)
-        gaps = system.gaps(X)
+        gaps = lanes.getleader_gap(X, X[:, np.roll(np.arange(n), 1)], lane_length, sc.vehicle_length, min_gap_av)
         return SumoRun(X, V, gaps, int(collisions), int(teleports), [], wall, 1e6 * wall / max(steps, 1), leader_diff)
 
 

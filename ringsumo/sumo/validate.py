@@ -11,7 +11,8 @@ from ..errors import SimulationError
 from ..metrics import collisions as metrics_collisions
 from ..metrics import summarize
 from ..scenario import Scenario
-from ..simulate import RingSystem, initial_state, place_avs, rollout, warmup_rollout
+from .. import lanes
+from ..simulate import RingSystem, place_avs, rollout, warmup_rollout
 from . import netgen
 from .runner import SumoRing, sumo_version
 
@@ -37,21 +38,21 @@ def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str
     """Run both simulators; returns a dict with both summaries, the differences and the pass/fail verdict."""
     params = np.asarray(params, dtype=float)
     X, V, av_idx, system = internal_full_run(sc, controller, params)
-    x0, _ = initial_state(sc)
     failures = []
     try:
         with SumoRing(sc, files_dir, reader) as ring:
-            sr = ring.run(system, params, av_idx, x0, sc.warmup_steps, sc.horizon_steps, progress)
+            sr = ring.run(system, params, av_idx, sc.warmup_steps, sc.horizon_steps, progress)
     except SimulationError as e:
         return {"passed": False, "failures": [str(e)], "scenario": sc.name, "controller": controller}
     w = sc.warmup_steps
     G = system.gaps(X)
-    sr.gaps = system.gaps(sr.x)
+    Xr = system.ring_positions(X)
+    Sr = lanes.lanes_to_ring(sr.x, sc.length / sc.sumo_edges, sc.sumo_edges)
     internal = summarize(V[w:], G[w:], sc.length, sc.n_vehicles)
     sumo = summarize(sr.v[w:], sr.gaps[w:], sc.length, sc.n_vehicles)
     warm_gaps = sr.gaps[:w]  # state w belongs to the horizon
     warm_collisions = metrics_collisions(warm_gaps) if w else {"count": 0, "first": []}
-    dx = np.abs(ring_difference(sr.x, X, sc.length))
+    dx = np.abs(ring_difference(Sr, Xr, sc.length))
     dv = np.abs(sr.v - V)
     # the first step at which the two runs part by more than the tolerance, if they do
     apart = np.flatnonzero((dx.max(axis=1) > AGREEMENT_TOL) | (dv.max(axis=1) > AGREEMENT_TOL))
@@ -80,7 +81,7 @@ def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str
         failures.append(f"SUMO's leader gap differs from the positions by {sr.leader_gap_max_diff_m:.3g} m")
     res["failures"] = failures
     res["passed"] = not failures
-    res["_trajectories"] = {"internal": (X, V), "sumo": (sr.x, sr.v), "av_idx": av_idx}
+    res["_trajectories"] = {"internal": (Xr, V), "sumo": (Sr, sr.v), "av_idx": av_idx}  # ring coordinates
     return res
 
 
