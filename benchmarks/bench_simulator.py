@@ -53,7 +53,7 @@ def main():
         for reader in ("getters", "subscriptions"):
             def go():
                 with SumoRing(twin, files["sumocfg"].parent, reader) as ring:
-                    ring.run(human, None, [], initial_state(twin)[0], a.steps, 0)
+                    ring.run(human, None, [], a.steps, 0)
             t_sumo[reader] = best(go, a.repeat)
 
     P = np.tile(p, (a.batch, 1)) * np.linspace(0.9, 1.1, a.batch)[:, None]

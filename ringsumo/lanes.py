@@ -33,24 +33,28 @@ def leader_on_next_lane(p, p_lead):
     return _re(p_lead) < _re(p)
 
 
-def getleader_gap(p, p_lead, lane_length, length, min_gap):
+def leader_geometry(p, p_lead, length):
+    """(cross, partial, back): the leader is on the next lane; its back is still on the own lane; its back's
+    lane position (on its own lane)."""
+    cross = leader_on_next_lane(p, p_lead)
+    partial = cross & (_re(p_lead) < length)
+    return cross, partial, p_lead - length
+
+
+def getleader_gap(p, p_lead, lane_length, length, min_gap, geometry=None):
     """SUMO's vehicle.getLeader(...)[1] + minGap: the bumper gap the AV controller is fed in SUMO. A leader whose
     back is still on the own lane counts from its back position there; one fully on the next lane from the
     distance to the lane end."""
-    cross = leader_on_next_lane(p, p_lead)
-    back = p_lead - length
-    partial = cross & (_re(p_lead) < length)
+    cross, partial, back = geometry or leader_geometry(p, p_lead, length)
     g = np.where(cross & ~partial, (lane_length - p) + back, np.where(partial, back + lane_length, back) - p)
     return (g - min_gap) + min_gap
 
 
-def own_lane_gap(p, p_lead, lane_length, length, min_gap):
+def own_lane_gap(p, p_lead, lane_length, length, min_gap, geometry=None):
     """Gap to the leader seen on the own lane (MSVehicle::adaptToLeaders), as SUMO's IDM receives it
     (gap2pred + minGap); and whether there is one: a leader whose front is on the next lane still occupies
     the own lane while its back is there."""
-    cross = leader_on_next_lane(p, p_lead)
-    back = p_lead - length
-    partial = cross & (_re(p_lead) < length)
+    cross, partial, back = geometry or leader_geometry(p, p_lead, length)
     back = np.where(partial, back + lane_length, back)
     return ((back - p) - min_gap) + min_gap, ~cross | partial
 
@@ -60,14 +64,15 @@ def next_lane_gap(p, p_next, lane_length, length, min_gap):
     return ((((p_next - length) + ((lane_length - p) + lane_length)) - lane_length) - min_gap) + min_gap
 
 
-def next_lane_rearmost(p, lead):
+def next_lane_rearmost(p, lead, cross=None):
     """Index of the rearmost vehicle on the lane after each vehicle's own lane.
 
     The frontmost vehicle of a lane is the one whose leader is on the next lane; going ahead from vehicle i
     (i, i-1, ...) the first such vehicle m is the front of i's lane, and m's leader the rear of the next one.
     """
     n = p.shape[-1]
-    cross = leader_on_next_lane(p, p[..., lead])
+    if cross is None:
+        cross = leader_on_next_lane(p, p[..., lead])
     idx = np.where(cross, np.arange(n), -1)
     front = np.maximum.accumulate(idx, axis=-1)
     front = np.where(front < 0, idx.max(axis=-1, keepdims=True), front)  # wraps past vehicle 0

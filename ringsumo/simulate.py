@@ -16,6 +16,7 @@ from . import lanes
 from .dynamics import get_flavour
 from .errors import ConfigError
 from .models.controllers import IDM_FORMS, ControllerSpec, get_controller
+from .models.idm import libm_pow
 from .scenario import Scenario
 
 
@@ -105,23 +106,30 @@ class RingSystem:
         """Pull dF/dgap back to dF/dx: gap_i = x_lead(i) - x_i (+ a constant)."""
         return lg[..., self.follower] - lg
 
-    def _sumo_candidates(self, x, v):
-        """SUMO's two follow candidates: the own-lane leader (where there is one) and the next lane's last car."""
+    def _sumo_candidates(self, x):
+        """SUMO's two follow candidates: the own-lane leader (where there is one) and the next lane's last car;
+        and the leader geometry, which also gives the AVs' getLeader gap."""
         s0 = self.human_params[2]
-        g_own, has_own = lanes.own_lane_gap(x, x[..., self.lead], self.lane_length, self.vehicle_length, s0)
-        far = lanes.next_lane_rearmost(x, self.lead)
+        pl = x[..., self.lead]
+        geo = lanes.leader_geometry(x, pl, self.vehicle_length)
+        g_own, has_own = lanes.own_lane_gap(x, pl, self.lane_length, self.vehicle_length, s0, geo)
+        far = lanes.next_lane_rearmost(x, self.lead, geo[0])
         g_next = lanes.next_lane_gap(x, np.take_along_axis(x, far, -1), self.lane_length, self.vehicle_length, s0)
-        return g_own, has_own, far, g_next
+        return g_own, has_own, far, g_next, geo
 
     def accel(self, x, v, p=None):
-        g = self.gaps(x)
         vl = v[..., self.lead]
         if self.edges:
-            g_own, has_own, far, g_next = self._sumo_candidates(x, v)
-            a_own = self._idm(g_own, v, vl, *self.human_params, self.delta)
-            a_next = self._idm(g_next, v, np.take_along_axis(v, far, -1), *self.human_params, self.delta)
+            g_own, has_own, far, g_next, geo = self._sumo_candidates(x)
+            free = libm_pow(v / self.human_params[0], self.delta)  # the same for both leaders
+            a_own = self._idm(g_own, v, vl, *self.human_params, self.delta, free)
+            a_next = self._idm(g_next, v, np.take_along_axis(v, far, -1), *self.human_params, self.delta, free)
             a = np.where(has_own, np.minimum(a_own, a_next), a_next)
+            if self.has_controller:
+                g = lanes.getleader_gap(x, x[..., self.lead], self.lane_length, self.vehicle_length,
+                                        self.human_params[2], geo)
         else:
+            g = self.gaps(x)
             a = self._idm(g, v, vl, *self.human_params, self.delta)
         if self.has_controller:
             i = self.av_idx
@@ -179,7 +187,7 @@ class RingSystem:
         vl = v[..., self.lead]
         ref = None
         if self.edges:
-            g_own, has_own, far, g_next = self._sumo_candidates(x, v)
+            g_own, has_own, far, g_next, _ = self._sumo_candidates(x)
             a, dg, dv, dvl, _ = self._idm_partials(g_own, v, vl, *self.human_params, self.delta)
             af, dgf, dvf, dvlf, _ = self._idm_partials(g_next, v, np.take_along_axis(v, far, -1),
                                                         *self.human_params, self.delta)

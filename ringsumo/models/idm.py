@@ -56,16 +56,19 @@ def idm_paper_partials(gap, v, vl, v0, T, s0, a, b, delta=4.0):
     return acc, d_gap, d_v, d_vl, dp
 
 
-def idm_sumo(gap, v, vl, v0, T, s0, a, b, delta=4.0):
+def idm_sumo(gap, v, vl, v0, T, s0, a, b, delta=4.0, free=None):
     """SUMO's MSCFModel_IDM::_v with one iteration (stepping = dt): s* = s0 + max(0, v T + v (v - vl)/(2 sqrt(a b))).
 
     The gap is guarded by max(NUMERICAL_EPS, gap) as SUMO does; ``v0`` is SUMO's desired speed
-    min(vType maxSpeed, lane speed), which the scenario makes equal to v0.
+    min(vType maxSpeed, lane speed), which the scenario makes equal to v0. Same operations in the same order
+    as SUMO, pow included (libm_pow), so the result agrees with SUMO to the bit.
     """
     dyn = v * T + v * (v - vl) / (2.0 * np.sqrt(a * b))
     s = maximum(dyn, 0.0) + s0
     g = maximum(gap, SUMO_NUMERICAL_EPS)
-    return a * (1.0 - libm_pow(v / v0, delta) - (s * s) / (g * g))
+    if free is None:  # (v/v0)^delta, which callers with several leaders per vehicle compute once
+        free = libm_pow(v / v0, delta)
+    return a * (1.0 - free - (s * s) / (g * g))
 
 
 def idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, delta=4.0):
