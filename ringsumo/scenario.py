@@ -62,7 +62,7 @@ class Scenario:
     av_indices: tuple[int, ...] = ()  # explicit AV indices when av_placement = "indices"
     av_seed: int = 0  # seed for av_placement = "random"
     lane_speed: float = 50.0  # SUMO lane speed limit [m/s]; must be >= human.v0 so v0 is the desired speed
-    sumo_edges: int = 2  # arcs of the SUMO ring; SUMO's humans also react to the rearmost car of the next arc
+    sumo_edges: int = 2  # lanes (arcs) of the SUMO ring; with 2 their length L/2 is exact in the net file
 
     def __post_init__(self):
         _validate(self)

@@ -13,7 +13,7 @@ from .sumo_euler import command_speed, speed_floor  # the same speed law: only t
 
 NAME = "sumo-ballistic"
 IDM_FORM = "sumo"
-# SUMO plans against the rearmost vehicle of the next edge too (MSVehicle::planMoveInternal), see RingSystem
+# positions are lane positions and SUMO's gap arithmetic applies, next lane's last car included (ringsumo.lanes)
 NEXT_EDGE_ANTICIPATION = True
 
 

@@ -10,7 +10,7 @@ import numpy as np
 
 NAME = "sumo"
 IDM_FORM = "sumo"
-# SUMO plans against the rearmost vehicle of the next edge too (MSVehicle::planMoveInternal), see RingSystem
+# positions are lane positions and SUMO's gap arithmetic applies, next lane's last car included (ringsumo.lanes)
 NEXT_EDGE_ANTICIPATION = True
 NUMERICAL_EPS = 0.001  # SUMO's NUMERICAL_EPS
 
