@@ -18,7 +18,12 @@ from .models.controllers import get_controller
 from .scenario import Scenario
 from .simulate import horizon_system, run, warmup
 
-CODE_VERSION = "0.1.0"
+try:
+    from importlib.metadata import version as _version
+
+    CODE_VERSION = _version("ringsumo")
+except Exception:  # running from a source tree that was never installed
+    CODE_VERSION = "unknown"
 
 
 def config_record(sc: Scenario, controller: str, params, **extra) -> dict:
