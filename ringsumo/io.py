@@ -7,6 +7,7 @@ import math
 import os
 import shutil
 import tempfile
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +46,16 @@ def atomic_write_text(path, text: str):
         f.write(text)
     os.replace(tmp, path)
     return path
+
+
+def read_toml(path, field: str) -> dict:
+    """A TOML file as a dict; a missing or malformed file is a one-line ConfigError naming ``field``."""
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ConfigError(field, f"file {path} not found") from None
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(field, f"cannot read TOML file {path}: {str(e).splitlines()[0]}") from None
 
 
 def write_json(path, obj):

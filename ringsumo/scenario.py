@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError
+from .io import read_toml
 
 FLAVOURS = ("forward-euler", "sumo", "sumo-ballistic")
 AV_PLACEMENTS = ("tail-of-jam", "even", "random", "indices")
@@ -251,12 +251,7 @@ def load_scenario(spec: str | Path, overrides: dict | None = None) -> Scenario:
         return scenario_from_dict(overrides, sc) if overrides else sc
     if spec.endswith(".toml"):
         path = Path(spec)
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise ConfigError("scenario", f"file {spec} not found") from None
-        except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-            raise ConfigError("scenario", f"cannot read TOML file {spec}: {str(e).splitlines()[0]}") from None
+        data = read_toml(path, "scenario")
         data = data.get("scenario", data)
         if not isinstance(data, dict):
             raise ConfigError("scenario", f"{spec}: [scenario] must be a table of fields")

@@ -37,7 +37,6 @@ import json
 import os
 import sys
 import time
-import tomllib
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -46,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError
-from .io import atomic_write_text, to_json, write_json
+from .io import atomic_write_text, read_toml, to_json, write_json
 from .models.controllers import CONTROLLERS, get_controller
 from .scenario import load_scenario, scenario_from_dict
 
@@ -83,12 +82,7 @@ def _err(fld, msg):
 
 def load_sweep(path) -> SweepSpec:
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError("sweep", f"file {path} not found") from None
-    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError("sweep", f"cannot read TOML file {path}: {str(e).splitlines()[0]}") from None
+    data = read_toml(path, "sweep")
     s = data.get("sweep")
     if not isinstance(s, dict):
         raise ConfigError("sweep", "the file needs a [sweep] table")
