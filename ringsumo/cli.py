@@ -181,7 +181,10 @@ def cmd_sweep(args):
           f"table {args.out}/points.csv, plots {args.out}/penetration.png")
     for f in summary["failed"]:
         print(f"  point {f['id']} failed: {f['error']}", file=sys.stderr)
-    return 1 if summary["failed"] else 0
+    for f in summary["invalid"]:
+        print(f"  point {f['id']} ({f['controller']}, {f['n_av']} AVs) crashed: {f['collisions']} collision step(s) "
+              f"internally; SUMO: {'; '.join(f['sumo_failures'] or []) or '-'}", file=sys.stderr)
+    return 1 if summary["failed"] or summary["invalid"] else 0
 
 
 def cmd_scenarios(args):

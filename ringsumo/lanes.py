@@ -50,6 +50,16 @@ def getleader_gap(p, p_lead, lane_length, length, min_gap, geometry=None):
     return (g - min_gap) + min_gap
 
 
+OVERTAKE_MARGIN = 20.0  # [m]: more than a follower can pass its leader by in one step
+
+
+def overtaken_negative(g, lane_length, length):
+    """A follower that has passed its leader by d sees it as on the next lane, at gap lane_length - length - d; no
+    legitimate gap comes within OVERTAKE_MARGIN of that (the lane between would be all but empty), so show it as
+    the negative gap it is: a collision never hides behind the lane arithmetic."""
+    return np.where(_re(g) > lane_length - length - OVERTAKE_MARGIN, g - lane_length, g)
+
+
 def own_lane_gap(p, p_lead, lane_length, length, min_gap, geometry=None):
     """Gap to the leader seen on the own lane (MSVehicle::adaptToLeaders), as SUMO's IDM receives it
     (gap2pred + minGap); and whether there is one: a leader whose front is on the next lane still occupies

@@ -98,8 +98,8 @@ class RingSystem:
 
         Sumo flavours: the gap as SUMO's vehicle.getLeader reports it (plus minGap), which feeds the AVs."""
         if self.edges:
-            return lanes.getleader_gap(x, x[..., self.lead], self.lane_length, self.vehicle_length,
-                                       self.human_params[2])
+            g = lanes.getleader_gap(x, x[..., self.lead], self.lane_length, self.vehicle_length, self.human_params[2])
+            return lanes.overtaken_negative(g, self.lane_length, self.vehicle_length)
         return x[..., self.lead] - x - self.vehicle_length + self._seam
 
     def gaps_vjp(self, lg):
@@ -126,8 +126,9 @@ class RingSystem:
             a_next = self._idm(g_next, v, np.take_along_axis(v, far, -1), *self.human_params, self.delta, free)
             a = np.where(has_own, np.minimum(a_own, a_next), a_next)
             if self.has_controller:
-                g = lanes.getleader_gap(x, x[..., self.lead], self.lane_length, self.vehicle_length,
-                                        self.human_params[2], geo)
+                g = lanes.overtaken_negative(lanes.getleader_gap(x, x[..., self.lead], self.lane_length,
+                                                                 self.vehicle_length, self.human_params[2], geo),
+                                             self.lane_length, self.vehicle_length)
         else:
             g = self.gaps(x)
             a = self._idm(g, v, vl, *self.human_params, self.delta)

@@ -229,6 +229,8 @@ def run_point(point: dict) -> dict:
                        sumo_collisions=v.get("collisions"), sumo_teleports=v.get("teleports"),
                        sumo_passed=v["passed"], sumo_failures=v["failures"],
                        sumo_max_position_diff_m=v.get("max_position_diff_m"))
+        # a point whose result crashed (internally or in SUMO) is kept in the table but not in the curves
+        row["valid"] = row["collisions"] == 0 and row.get("sumo_passed", True)
         row["status"] = "ok"
     except Exception as e:  # recorded, the sweep goes on
         row.update(status="error", error=f"{type(e).__name__}: {e}",
@@ -335,6 +337,9 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
     failed = [{"id": r["id"], "error": r.get("error")} for r in rows if r["status"] != "ok"]
     failed += [{"id": p["id"], "error": "no result recorded"} for p in all_points if p["id"] not in latest]
     summary = {"points": len(all_points), "ok": sum(r["status"] == "ok" for r in rows), "failed": failed,
+               "invalid": [{"id": r["id"], "controller": r["controller"], "n_av": r["n_av"],
+                            "collisions": r.get("collisions"), "sumo_failures": r.get("sumo_failures")}
+                           for r in rows if r["status"] == "ok" and not r.get("valid", True)],
                "wall_s": wall}
     if spec.robustness and spec.mode == "optimize":
         summary["robustness"] = robustness(rows, out)
@@ -343,7 +348,7 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
     return summary
 
 
-COLUMNS = ["id", "status", "controller", "n_av", "penetration", "n_vehicles", "ring_length", "mean_speed",
+COLUMNS = ["id", "status", "valid", "controller", "n_av", "penetration", "n_vehicles", "ring_length", "mean_speed",
            "flow_veh_per_h", "baseline_mean_speed", "baseline_flow_veh_per_h", "gain_mps", "min_gap", "collisions",
            "objective", "n_evals", "sumo_mean_speed", "sumo_baseline_mean_speed", "sumo_collisions",
            "sumo_teleports", "sumo_passed", "params", "wall_s", "error", "config"]
@@ -409,6 +414,6 @@ def robustness(rows: list[dict], out: Path) -> dict:
 def plot_penetration(rows: list[dict], path: Path):
     from .plots import penetration_curves
 
-    ok = [r for r in rows if r["status"] == "ok"]
+    ok = [r for r in rows if r["status"] == "ok" and r.get("valid", True)]
     if ok:
         penetration_curves(path, ok)

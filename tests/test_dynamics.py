@@ -104,3 +104,10 @@ def test_lane_positions_wrap_and_map_to_the_ring():
     np.testing.assert_allclose(moved, np.mod(sc.dt * V[1:].sum(axis=0), sc.length), atol=1e-6)
     _, p = lanes.ring_to_lanes(ring0, sc.length, 2)
     np.testing.assert_array_equal(p, x0)
+
+
+def test_overtaking_on_lanes_shows_as_negative_gap():
+    sc = BUILTINS["sumo-twin"].replace(n_vehicles=5, ring_length=1000.0, v_eq=None, perturb_position=0.0)
+    system = RingSystem.from_scenario(sc)
+    x = np.array([200.0, 30.0, 470.0, 471.0, 100.0])  # vehicle 3 is 1 m past its leader, vehicle 2
+    assert system.gaps(x)[3] == pytest.approx(-3.0)

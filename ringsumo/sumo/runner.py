@@ -182,7 +182,9 @@ class SumoRing:
         if self.reader == "subscriptions":
             for vid in self.ids:
                 ls.vehicle.unsubscribe(vid)
-        gaps = lanes.getleader_gap(X, X[:, np.roll(np.arange(n), 1)], lane_length, sc.vehicle_length, min_gap_av)
+        gaps = lanes.overtaken_negative(
+            lanes.getleader_gap(X, X[:, np.roll(np.arange(n), 1)], lane_length, sc.vehicle_length, min_gap_av),
+            lane_length, sc.vehicle_length)
         return SumoRun(X, V, gaps, int(collisions), int(teleports), [], wall, 1e6 * wall / max(steps, 1), leader_diff)
 
 
