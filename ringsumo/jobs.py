@@ -12,7 +12,7 @@ from optimizer.loss import objective
 from optimizer.optimize import optimize
 
 from . import plots
-from .io import write_json
+from .io import atomic_write_text, write_json
 from .metrics import summarize
 from .models.controllers import get_controller
 from .scenario import Scenario
@@ -31,6 +31,12 @@ def config_record(sc: Scenario, controller: str, params, **extra) -> dict:
     spec = get_controller(controller)
     return {"ringsumo_version": CODE_VERSION, "scenario": sc.to_dict(), "controller": controller,
             "param_names": list(spec.param_names), "params": [float(v) for v in np.ravel(params)], **extra}
+
+
+def write_config(out: Path, sc: Scenario, controller: str, params, **extra):
+    """config.json (everything, for the record) and scenario.toml (loadable: --scenario out/scenario.toml)."""
+    write_json(out / "config.json", config_record(sc, controller, params, **extra))
+    atomic_write_text(out / "scenario.toml", sc.to_toml())
 
 
 def run_record(sc: Scenario, r) -> dict:
@@ -55,7 +61,7 @@ def simulate_job(sc: Scenario, controller: str, params, out: Path, figures: bool
     res["flow_veh_per_h"] = res["metrics"]["flow_veh_per_h"]
     res["min_gap"] = res["metrics"]["min_gap"]
     res["collisions"] = res["metrics"]["collisions"]
-    write_json(out / "config.json", config_record(sc, controller, r.params))
+    write_config(out, sc, controller, r.params)
     if figures:
         figures_for_run(out, sc, r, controller)
     write_json(out / "results.json", res)
@@ -104,9 +110,9 @@ def optimize_job(sc: Scenario, controller: str, out: Path, x0=None, bounds=None,
     res = {"scenario": sc.name, "controller": controller, "optimization": o.to_dict(),
            "params": [float(v) for v in o.params], "objective": o.objective, "mean_speed": o.mean_speed,
            "n_evals": o.n_evals, "wall_s": o.wall_s, "message": o.message, **run_record(sc, r)}
-    write_json(out / "config.json", config_record(sc, controller, o.params, x0=list(o.x0),
-                                                  bounds=[list(b) for b in (bounds or get_controller(controller).bounds)],
-                                                  maxiter=maxiter, restarts=restarts))
+    write_config(out, sc, controller, o.params, x0=list(o.x0),
+                 bounds=[list(b) for b in (bounds or get_controller(controller).bounds)], maxiter=maxiter,
+                 restarts=restarts)
     if figures:
         figures_for_run(out, sc, r, f"{controller} optimised")
     write_json(out / "results.json", res)
@@ -136,7 +142,7 @@ def validate_scenario(sc: Scenario, controller: str, params, out: Path, progress
 
 def validate_job(sc: Scenario, controller: str, params, out: Path, figures: bool = True, progress=None) -> dict:
     res = validate_scenario(sc, controller, params, out, progress, figures)
-    write_json(out / "config.json", config_record(sc, controller, params))
+    write_config(out, sc, controller, params)
     (out / "table.md").write_text(res["table_md"] + "\n")
     write_json(out / "results.json", res)
     return res

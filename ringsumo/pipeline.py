@@ -246,6 +246,8 @@ def run_pipeline(out, quick: bool = False, progress=None, workers: int = 2) -> i
                                        "scenarios": {n: cfg.scenario(n).to_dict() for n in ("paper", "sumo-twin")},
                                        "controllers": {c: {"x0": CONTROLLERS[c].x0, "bounds": CONTROLLERS[c].bounds}
                                                        for c in OPTIMISED}})
+        for name in ("paper", "sumo-twin"):
+            atomic_write_text(d / f"scenario_{name}.toml", cfg.scenario(name).to_toml())
         res = {"quick": quick}
         if workers <= 1:
             res["reproduce"] = stage_reproduce(cfg, d, progress)

@@ -102,6 +102,28 @@ class Scenario:
     def replace(self, **changes: Any) -> "Scenario":
         return dataclasses.replace(self, **changes)
 
+    def to_toml(self) -> str:
+        """The scenario as a TOML file that `--scenario FILE.toml` loads back to an equal scenario."""
+        def val(v):
+            if isinstance(v, bool):
+                return "true" if v else "false"
+            if isinstance(v, str):
+                return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+            if isinstance(v, (tuple, list)):
+                return "[" + ", ".join(val(x) for x in v) + "]"
+            return repr(v)
+
+        lines = ["# resolved ringsumo scenario: ringsumo simulate --scenario THIS_FILE ..."]
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name == "human" or v is None:
+                continue
+            lines.append(f"{f.name} = {val(v)}")
+        lines.append("")
+        lines.append("[human]")
+        lines += [f"{f.name} = {val(getattr(self.human, f.name))}" for f in dataclasses.fields(IDMParams)]
+        return "\n".join(lines) + "\n"
+
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["av_indices"] = list(self.av_indices)

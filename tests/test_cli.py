@@ -70,6 +70,11 @@ def test_simulate_writes_results_and_figures(cli, tmp_path):
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["scenario"]["warmup_steps"] == 6000 and cfg["controller"] == "fs"
     assert (out / "spacetime.png").stat().st_size > 10_000 and (out / "timeseries.png").exists()
+    # the resolved scenario re-runs exactly
+    again = out.parent / "again"
+    p = cli("simulate", "--controller", "fs", "--scenario", out / "scenario.toml", "--no-figures", "--out", again)
+    assert p.returncode == 0, p.stderr
+    assert json.loads((again / "results.json").read_text())["objective"] == res["objective"]
     assert not [f for f in out.parent.iterdir() if f.name.startswith(".")]  # staging dir moved away
 
 

@@ -79,3 +79,11 @@ def test_overrides_replace_ring_definition():
     assert sc.length == 1000.0 and sc.v_eq is None
     sc = load_scenario("paper", {"human": {"a": 0.8}, "horizon_steps": 10})
     assert sc.human.a == 0.8 and sc.horizon_steps == 10 and sc.human.b == 1.5
+
+
+def test_resolved_scenario_toml_round_trips(tmp_path):
+    for sc in (BUILTINS["paper"].replace(av_placement="indices", av_indices=(3, 9)),
+               BUILTINS["sumo-twin"].replace(ring_length=1000.0, v_eq=None, human=IDMParams(a=0.9))):
+        f = tmp_path / "s.toml"
+        f.write_text(sc.to_toml())
+        assert load_scenario(f) == sc
