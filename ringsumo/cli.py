@@ -11,7 +11,7 @@ import tomllib
 import numpy as np
 
 from .errors import ConfigError, SimulationError
-from .io import OutputDir, to_json, write_json
+from .io import OutputDir, stderr_progress, to_json
 from .models.controllers import CONTROLLERS, get_controller
 from .scenario import builtin_names, load_scenario
 
@@ -77,8 +77,7 @@ def bounds_from_args(text: str | None):
     return [(nums[i], nums[i + 1]) for i in range(0, len(nums), 2)]
 
 
-def progress(msg: str):
-    print(msg, file=sys.stderr, flush=True)
+progress = stderr_progress
 
 
 # -- subcommands -------------------------------------------------------------------------------------

@@ -6,6 +6,7 @@ import json
 import math
 import os
 import shutil
+import sys
 import tempfile
 import tomllib
 from pathlib import Path
@@ -32,6 +33,11 @@ def _clean(o):
     if isinstance(o, np.bool_):
         return bool(o)
     return o
+
+
+def stderr_progress(msg: str):
+    """Progress lines go to stderr, so stdout keeps only results (tables, JSON)."""
+    print(msg, file=sys.stderr, flush=True)
 
 
 def to_json(obj) -> str:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import jobs, plots
-from .io import OutputDir, atomic_write_text, write_json
+from .io import OutputDir, atomic_write_text, stderr_progress, write_json
 from .models.controllers import CONTROLLERS
 from .scenario import BUILTINS, FLAVOURS, Scenario
 from .simulate import run
@@ -231,13 +231,9 @@ def report_md(res: dict) -> str:
 STAGES = ("reproduce", "validate", "transfer", "sensitivity")
 
 
-def _stderr(msg: str):
-    print(msg, file=sys.stderr, flush=True)
-
-
 def run_pipeline(out, quick: bool = False, progress=None, workers: int = 2) -> int:
     """Run the four stages; with workers > 1 they share a process pool (the transfer waits for Table 1)."""
-    progress = progress or _stderr
+    progress = progress or stderr_progress
     cfg = PipelineConfig(quick=quick)
     t0 = time.perf_counter()
     with OutputDir(out) as od:
@@ -257,11 +253,11 @@ def run_pipeline(out, quick: bool = False, progress=None, workers: int = 2) -> i
         else:
             ctx = multiprocessing.get_context("spawn")  # fresh interpreters: no libsumo state is forked
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
-                fa = ex.submit(stage_reproduce, cfg, d, _stderr)
-                fb = ex.submit(stage_validate, cfg, d, _stderr)
-                fc = ex.submit(stage_sensitivity, cfg, d, _stderr)
+                fa = ex.submit(stage_reproduce, cfg, d, stderr_progress)
+                fb = ex.submit(stage_validate, cfg, d, stderr_progress)
+                fc = ex.submit(stage_sensitivity, cfg, d, stderr_progress)
                 res["reproduce"] = fa.result()
-                fd = ex.submit(stage_transfer, cfg, d, _stderr, res["reproduce"]["params"])
+                fd = ex.submit(stage_transfer, cfg, d, stderr_progress, res["reproduce"]["params"])
                 res["validate"], res["sensitivity"], res["transfer"] = fb.result(), fc.result(), fd.result()
         res["wall_s"] = time.perf_counter() - t0
         res["passed"] = all(res[k]["passed"] for k in STAGES)

@@ -35,7 +35,6 @@ import hashlib
 import itertools
 import json
 import os
-import sys
 import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -45,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError
-from .io import atomic_write_text, read_toml, to_json, write_json
+from .io import atomic_write_text, read_toml, stderr_progress, to_json, write_json
 from .models.controllers import CONTROLLERS, get_controller
 from .scenario import load_scenario, scenario_from_dict
 
@@ -295,7 +294,7 @@ def _dask_results(client, todo):
 
 
 def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
-    progress = progress or (lambda m: print(m, file=sys.stderr, flush=True))
+    progress = progress or stderr_progress
     spec = load_sweep(path)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -3,7 +3,6 @@
 import json
 
 import numpy as np
-import pytest
 
 from ringsumo.metrics import collisions
 from ringsumo.models.controllers import CONTROLLERS

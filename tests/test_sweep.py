@@ -1,8 +1,6 @@
 """Several AVs, batched scenarios and parameter sets, lockstep multi-start, and the sweep command."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest

@@ -7,7 +7,6 @@ SUMO's stop-within-the-step branch (x' = x - v^2/(2a)) needs v' < 0, which the I
 command speed never produce, so it is not modelled.
 """
 
-import numpy as np
 
 from .sumo_euler import command_speed, speed_floor  # the same speed law: only the position update differs
 

@@ -8,16 +8,17 @@
 
 import numpy as np
 
+from ..models.idm import SUMO_NUMERICAL_EPS
+
 NAME = "sumo"
 IDM_FORM = "sumo"
 # positions are lane positions and SUMO's gap arithmetic applies, next lane's last car included (ringsumo.lanes)
 NEXT_EDGE_ANTICIPATION = True
-NUMERICAL_EPS = 0.001  # SUMO's NUMERICAL_EPS
 
 
 def speed_floor(dt):
     """Speeds below this become 0 in SUMO's executeMove (NUMERICAL_EPS_SPEED)."""
-    return 0.1 * NUMERICAL_EPS * dt
+    return 0.1 * SUMO_NUMERICAL_EPS * dt
 
 
 def command_speed(v, a, dt):

@@ -13,7 +13,6 @@ from ..metrics import summarize
 from ..scenario import Scenario
 from .. import lanes
 from ..simulate import RingSystem, place_avs, rollout, warmup_rollout
-from . import netgen
 from .runner import SumoRing, sumo_version
 
 AGREEMENT_TOL = 1e-6  # [m] and [m/s]: what "the same trajectories" means for the sumo flavours
