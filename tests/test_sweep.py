@@ -156,3 +156,25 @@ def test_probe_restarts_never_worse():
     assert more.objective <= plain.objective
     lo, hi = np.array(CONTROLLERS["fs"].bounds).T
     assert np.all(more.params >= lo) and np.all(more.params <= hi)
+
+
+def test_batched_rollout_equals_unbatched_across_laps():
+    # 600 steps at ~15 m/s: every ring laps, so the per-ring rebase of a batch is exercised
+    sc = BUILTINS["paper"].replace(warmup_steps=3000, horizon_steps=600)
+    w = warmup(sc)
+    system = RingSystem.from_scenario(sc, "fs", w.av_idx)
+    P = np.stack([np.array(CONTROLLERS["fs"].default_params), np.array(CONTROLLERS["fs"].x0)])
+    Xb, Vb = rollout(system, w.x, w.v, 600, P)
+    for b in range(2):
+        X, V = rollout(system, w.x, w.v, 600, P[b])
+        np.testing.assert_array_equal(Vb[:, b], V)
+        np.testing.assert_array_equal(Xb[:, b], X)
+
+
+def test_example_scenario_loads():
+    from pathlib import Path
+
+    from ringsumo.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "examples" / "my_ring.toml")
+    assert sc.n_vehicles == 30 and sc.n_av == 3 and sc.flavour == "sumo" and sc.human.a == 0.9
