@@ -5,7 +5,7 @@ controller function the internal simulator uses, fed with SUMO's own gap and lea
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +56,6 @@ class SumoRun:
     gaps: np.ndarray  # (steps+1, n) bumper-to-bumper from SUMO's positions [m]
     collisions: int
     teleports: int
-    lost: list = field(default_factory=list)
     wall_s: float = 0.0
     step_us: float = 0.0
     leader_gap_max_diff_m: float = 0.0  # |getLeader gap + minGap - ringsumo.lanes.getleader_gap| over AV steps
@@ -185,7 +184,7 @@ class SumoRing:
         gaps = lanes.overtaken_negative(
             lanes.getleader_gap(X, X[:, np.roll(np.arange(n), 1)], lane_length, sc.vehicle_length, min_gap_av),
             lane_length, sc.vehicle_length)
-        return SumoRun(X, V, gaps, int(collisions), int(teleports), [], wall, 1e6 * wall / max(steps, 1), leader_diff)
+        return SumoRun(X, V, gaps, int(collisions), int(teleports), wall, 1e6 * wall / max(steps, 1), leader_diff)
 
 
 def lap_length(sc: Scenario, files_dir: Path, max_steps: int = 2000) -> float:
