@@ -5,6 +5,7 @@
 
 import argparse
 import time
+import timeit
 
 import numpy as np
 
@@ -15,12 +16,8 @@ from ringsumo.simulate import RingSystem, rollout, warmup
 
 
 def best(f, repeat):
-    out = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        f()
-        out.append(time.perf_counter() - t)
-    return min(out)
+    """Best wall time of ``repeat`` calls: the least disturbed by the rest of the machine."""
+    return min(timeit.repeat(f, number=1, repeat=repeat))
 
 
 def main():

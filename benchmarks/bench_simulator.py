@@ -11,7 +11,7 @@ Figures are vehicle-steps per second (vehicles x steps / wall time), best of --r
 
 import argparse
 import tempfile
-import time
+import timeit
 
 import numpy as np
 
@@ -23,12 +23,8 @@ from ringsumo.sumo.runner import SumoRing
 
 
 def best(f, repeat):
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t)
-    return min(times)
+    """Best wall time of ``repeat`` calls: the least disturbed by the rest of the machine."""
+    return min(timeit.repeat(f, number=1, repeat=repeat))
 
 
 def main():
