@@ -1,40 +1,95 @@
 """Adjoint L-BFGS-B against scipy's finite-difference L-BFGS-B (jac=None), same start, same problem, one run.
 
-    python benchmarks/bench_optimizer.py [--controller fs] [--scenario paper]
+    python benchmarks/bench_optimizer.py [--controller fs] [--scenario paper] [--starts 1] [--restarts 5]
 
-(The finite-difference run takes minutes: that is the point.)
+Start 0 is the paper's x0; further starts are x0 moved by a seeded normal step (0.1 of each range) in the
+unit box, to show how much the final objective depends on where a local method happens to land.
+
+First the cost of one gradient, side by side: the adjoint (one forward and one backward pass) against
+scipy's two-point differences (P + 1 forward rollouts). When both optimisers take the same path, their
+wall-time ratio is this per-gradient ratio; a larger speed-up needs the adjoint run to take fewer steps.
+
+(The finite-difference runs take a minute or more each: that is the point.)
 """
 
 import argparse
+import timeit
 
 import numpy as np
 
-from optimizer.optimize import optimize
+from optimizer.adjoint import loss_and_grad
+from optimizer.optimize import UnitBox, check_start, make_loss, optimize
 from ringsumo.scenario import BUILTINS
 from ringsumo.simulate import RingSystem, warmup
+
+
+# Objectives within this relative difference count as the same optimum: the two runs stop at points a
+# finite-difference step apart.
+TIE = 1e-8
+
+
+def best_of(f, repeat=5):
+    return min(timeit.repeat(f, number=1, repeat=repeat))
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--controller", default="fs")
     ap.add_argument("--scenario", default="paper")
-    ap.add_argument("--restarts", type=int, default=5)
+    ap.add_argument("--starts", type=int, default=1)
+    ap.add_argument("--restarts", type=int, default=0, help="> 0 adds an adjoint run with that many restarts")
+    ap.add_argument("--seed", type=int, default=1)
     a = ap.parse_args()
     sc = BUILTINS[a.scenario]
     w = warmup(sc)
     system = RingSystem.from_scenario(sc, a.controller, w.av_idx)
-    rows = []
-    runs = (("adjoint (jac=True)", True, 0), ("finite differences (jac=None)", False, 0),
-            (f"adjoint + {a.restarts} batched-probe restarts", True, a.restarts))
-    for label, jac, restarts in runs:
-        r = optimize(system, w.x, w.v, sc.horizon_steps, jac=jac, restarts=restarts)
-        rows.append((label, r))
-        print(f"{label:32s} wall {r.wall_s:8.1f} s  evaluations {r.n_evals:5d}  objective {r.objective:.8e}  "
-              f"mean speed {r.mean_speed:.4f} m/s  ({r.message})\n    params {np.round(r.params, 4).tolist()}", flush=True)
-    (_, ad), (_, fd), (_, ar) = rows
-    for name, r in (("adjoint", ad), ("adjoint + restarts", ar)):
-        print(f"{name}: speed-up {fd.wall_s / r.wall_s:.1f}x over finite differences; objective difference "
-              f"{r.objective - fd.objective:+.6e} ({'at least as good' if r.objective <= fd.objective else 'worse'})")
+    x0, box = check_start(system.spec)
+    P = len(x0)
+    steps = sc.horizon_steps
+
+    loss = make_loss(system, w.x, w.v, steps)
+    t_roll = best_of(lambda: loss(x0))
+    t_grad = best_of(lambda: loss_and_grad(system, w.x, w.v, x0, steps))
+    print(f"one forward rollout {t_roll * 1e3:.1f} ms; one adjoint gradient {t_grad * 1e3:.1f} ms "
+          f"({t_grad / t_roll:.2f} rollouts); one finite-difference gradient = {P + 1} rollouts "
+          f"= {(P + 1) * t_roll * 1e3:.0f} ms")
+    print(f"per-gradient speed-up of the adjoint: {(P + 1) * t_roll / t_grad:.1f}x "
+          f"(the wall-time ratio when both take the same path)\n", flush=True)
+
+    unit = UnitBox(box)
+    rng = np.random.default_rng(a.seed)
+    starts = [x0] + [unit.from_unit(np.clip(unit.to_unit(x0) + rng.normal(0.0, 0.1, P), 0.0, 1.0))
+                     for _ in range(a.starts - 1)]
+    runs = [("adjoint (jac=True)", True, 0), ("finite differences (jac=None)", False, 0)]
+    if a.restarts:
+        runs.append((f"adjoint + {a.restarts} batched-probe restarts", True, a.restarts))
+    summary = []
+    for s, start in enumerate(starts):
+        print(f"start {s}: {np.round(start, 4).tolist()}")
+        rows = {}
+        for label, jac, restarts in runs:
+            r = optimize(system, w.x, w.v, steps, x0=start, jac=jac, restarts=restarts)
+            rows[label] = r
+            print(f"  {label:40s} wall {r.wall_s:7.1f} s  evaluations {r.n_evals:5d}  iterations {r.n_iter:3d}  "
+                  f"objective {r.objective:.6e}  mean speed {r.mean_speed:.4f} m/s  ({r.message})\n"
+                  f"      params {np.round(r.params, 4).tolist()}", flush=True)
+        fd = rows[runs[1][0]]
+        for label, _, _ in runs[:1] + runs[2:]:
+            r = rows[label]
+            diff = r.objective - fd.objective
+            tie = abs(diff) <= TIE * abs(fd.objective)
+            good = diff <= 0.0 or tie
+            summary.append((s, label, fd.wall_s / r.wall_s, diff, good))
+            verdict = "the same to rounding" if tie else ("better" if diff < 0 else "worse")
+            print(f"  {label}: {fd.wall_s / r.wall_s:.1f}x faster than finite differences; objective "
+                  f"{diff:+.4e} ({verdict})")
+        print(flush=True)
+    if len(starts) > 1:
+        for label, _, _ in runs[:1] + runs[2:]:
+            rs = [x for x in summary if x[1] == label]
+            print(f"{label}: speed-up median {np.median([x[2] for x in rs]):.1f}x "
+                  f"(range {min(x[2] for x in rs):.1f}-{max(x[2] for x in rs):.1f}); at least as good "
+                  f"on {sum(x[4] for x in rs)} of {len(rs)} starts")
 
 
 if __name__ == "__main__":

@@ -35,6 +35,28 @@ def make_fun(system: RingSystem, x0_state, v0_state, steps: int,
     return fun
 
 
+@dataclass(frozen=True)
+class LossResult:
+    loss: float
+    mean_speed: float  # over all vehicles and recorded states [m/s]
+
+
+def make_loss(system: RingSystem, x0_state, v0_state, steps: int) -> Callable:
+    """``fun(p) -> F`` by one forward rollout and nothing else: what scipy's finite differences
+    (``jac=None``) call, P + 1 times per gradient. ``fun.last`` holds the latest :class:`LossResult`."""
+
+    def fun(p):
+        X, V = rollout(system, x0_state, v0_state, steps, np.asarray(p, dtype=float))
+        f = float(objective(V, system.gaps(X)))
+        fun.last = LossResult(loss=f, mean_speed=float(V.mean()))
+        fun.n_evals += 1
+        return f
+
+    fun.n_evals = 0
+    fun.last = None
+    return fun
+
+
 def check_start(spec: ControllerSpec, x0=None, bounds=None):
     """The start and the box, defaulting to the paper's, checked: right length, low < high, x0 inside."""
     x0 = np.asarray(spec.x0 if x0 is None else x0, dtype=float)
@@ -113,7 +135,8 @@ def optimize(system: RingSystem, x0_state, v0_state, steps: int, x0=None, bounds
              probe: int = 64, probe_sigma: float = 0.08, seed: int = 0) -> OptimizeResult:
     """Minimise the paper's loss over the controller parameters with L-BFGS-B from ``x0`` inside ``bounds``.
 
-    ``jac=False`` uses scipy's own finite-difference gradient instead of the adjoint (for benchmarks).
+    ``jac=False`` uses scipy's own finite-difference gradient instead of the adjoint (for benchmarks): every
+    evaluation is then a forward rollout only, so the comparison charges finite differences nothing extra.
 
     ``restarts > 0``: the loss of FollowerStopper is discontinuous in its parameters wherever its speed command
     jumps (crossed thresholds), so L-BFGS-B stops in the local minimum of one smooth piece. After each run,
@@ -122,7 +145,7 @@ def optimize(system: RingSystem, x0_state, v0_state, steps: int, x0=None, bounds
     """
     spec = system.spec
     p0, box = check_start(spec, x0, bounds)
-    fun = make_fun(system, x0_state, v0_state, steps, memory_budget_mb)
+    fun = make_fun(system, x0_state, v0_state, steps, memory_budget_mb) if jac else make_loss(system, x0_state, v0_state, steps)
     history = []
 
     def callback(intermediate_result):
@@ -132,7 +155,7 @@ def optimize(system: RingSystem, x0_state, v0_state, steps: int, x0=None, bounds
             progress(len(history), float(intermediate_result.fun), float(r.mean_speed))
 
     unit = UnitBox(box)
-    ufun = unit.wrap(fun)
+    ufun = unit.wrap(fun) if jac else (lambda u: fun(unit.from_unit(u)))
     t = time.perf_counter()
     u = unit.to_unit(p0)
     rng = np.random.default_rng(seed)
@@ -141,7 +164,7 @@ def optimize(system: RingSystem, x0_state, v0_state, steps: int, x0=None, bounds
             res = minimize(ufun, u, jac=True, method="L-BFGS-B", bounds=unit.bounds, callback=callback,
                            options={"maxiter": maxiter})
         else:
-            res = minimize(lambda u: ufun(u)[0], u, jac=None, method="L-BFGS-B", bounds=unit.bounds,
+            res = minimize(ufun, u, jac=None, method="L-BFGS-B", bounds=unit.bounds,
                            callback=callback, options={"maxiter": maxiter})
         if attempt == restarts:
             break

@@ -5,7 +5,7 @@ import pytest
 
 from optimizer.adjoint import loss_and_grad, segment_length
 from optimizer.loss import objective
-from optimizer.optimize import make_fun
+from optimizer.optimize import make_fun, make_loss, optimize
 from ringsumo.models.controllers import CONTROLLERS
 from ringsumo.scenario import BUILTINS
 from ringsumo.simulate import RingSystem, rollout, warmup
@@ -90,3 +90,16 @@ def test_scipy_fun_interface():
     fun = make_fun(system, w.x, w.v, STEPS)
     f, g = fun(p)
     assert isinstance(f, float) and g.shape == p.shape and fun.n_evals == 1
+
+
+def test_finite_difference_baseline_runs_forward_only():
+    """The benchmark's jac=None run: each evaluation is one rollout giving the adjoint's very loss, scipy takes
+    P + 1 of them per gradient, and it ends where the adjoint run ends on a smooth controller."""
+    system, w, p = _setup("forward-euler", "idm")
+    loss = make_loss(system, w.x, w.v, STEPS)
+    assert loss(p) == loss_and_grad(system, w.x, w.v, p, STEPS).loss and loss.n_evals == 1
+    fd = optimize(system, w.x, w.v, STEPS, x0=p, jac=False, maxiter=3)
+    ad = optimize(system, w.x, w.v, STEPS, x0=p, jac=True, maxiter=3)
+    assert fd.n_evals % (len(p) + 1) == 0 and fd.n_evals >= 2 * (len(p) + 1)
+    assert fd.objective < loss(p) and ad.objective < loss(p)
+    np.testing.assert_allclose(fd.params, ad.params, rtol=1e-4)
