@@ -1,6 +1,7 @@
 """Adjoint L-BFGS-B against scipy's finite-difference L-BFGS-B (jac=None), same start, same problem, one run.
 
-    python benchmarks/bench_optimizer.py [--controller fs] [--scenario paper] [--starts 1] [--restarts 5]
+    python benchmarks/bench_optimizer.py [--controller fs] [--scenario paper] [--starts 1] [--restarts 0]
+                                         [--n-av 1] [--per-av]
 
 Start 0 is the paper's x0; further starts are x0 moved by a seeded normal step (0.1 of each range) in the
 unit box, to show how much the final objective depends on where a local method happens to land.
@@ -8,6 +9,10 @@ unit box, to show how much the final objective depends on where a local method h
 First the cost of one gradient, side by side: the adjoint (one forward and one backward pass) against
 scipy's two-point differences (P + 1 forward rollouts). When both optimisers take the same path, their
 wall-time ratio is this per-gradient ratio; a larger speed-up needs the adjoint run to take fewer steps.
+Where the runs part ways, the time the adjoint run took to first reach the finite-difference run's final
+objective is printed too (an iteration's objective, timed from the run's start).
+The adjoint's cost does not grow with P, the differences' does: with ``--n-av K --per-av`` every AV has its
+own parameters, P is K times the controller's, and the per-gradient ratio grows about K-fold.
 
 (The finite-difference runs take a minute or more each: that is the point.)
 """
@@ -39,8 +44,14 @@ def main():
     ap.add_argument("--starts", type=int, default=1)
     ap.add_argument("--restarts", type=int, default=0, help="> 0 adds an adjoint run with that many restarts")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--n-av", type=int, default=1, help="AVs, evenly placed when more than one")
+    ap.add_argument("--per-av", action="store_true", help="each AV its own parameters (av_policy per-av)")
     a = ap.parse_args()
     sc = BUILTINS[a.scenario]
+    if a.n_av > 1:
+        sc = sc.replace(n_av=a.n_av, av_placement="even")
+    if a.per_av:
+        sc = sc.replace(av_policy="per-av")
     w = warmup(sc)
     system = RingSystem.from_scenario(sc, a.controller, w.av_idx)
     x0, box = check_start(system.spec)
@@ -83,6 +94,9 @@ def main():
             verdict = "the same to rounding" if tie else ("better" if diff < 0 else "worse")
             print(f"  {label}: {fd.wall_s / r.wall_s:.1f}x faster than finite differences; objective "
                   f"{diff:+.4e} ({verdict})")
+            t_hit = r.time_to(fd.objective + TIE * abs(fd.objective))
+            print("    time to reach the finite-difference run's final objective: " +
+                  (f"{t_hit:.1f} s, {fd.wall_s / t_hit:.1f}x faster" if t_hit else "never reached"))
         print(flush=True)
     if len(starts) > 1:
         for label, _, _ in runs[:1] + runs[2:]:

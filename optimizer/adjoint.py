@@ -39,17 +39,17 @@ class GradientResult:
     stored_mb: float  # peak memory of stored states and partials [MB]
 
 
-def _bytes_per_step(system: RingSystem, state_shape, n_params: int) -> int:
+def _bytes_per_step(system: RingSystem, state_shape) -> int:
     size = int(np.prod(state_shape))
     k = len(system.av_idx)
     # stored per vehicle and step: x, v, gaps; a, dg, dv, dvl and the reference index; the four step
-    # coefficients, gx, gv; the two loss gradients; la
+    # coefficients, gx, gv; the two loss gradients; la. Per AV: da/dp, one value per controller parameter
     per_vehicle = 3 + 5 + 6 + 2 + 1
-    return 8 * (size * per_vehicle + (size // system.n) * k * n_params)
+    return 8 * (size * per_vehicle + (size // system.n) * k * system.controller_n_params)
 
 
-def segment_length(system: RingSystem, state_shape, n_params: int, steps: int, memory_budget_mb: float) -> int:
-    per_step = _bytes_per_step(system, state_shape, n_params)
+def segment_length(system: RingSystem, state_shape, steps: int, memory_budget_mb: float) -> int:
+    per_step = _bytes_per_step(system, state_shape)
     return int(max(1, min(steps, (memory_budget_mb * 2**20) // per_step)))
 
 
@@ -58,7 +58,7 @@ def loss_and_grad(system: RingSystem, x0, v0, p, steps: int,
     """F and dF/dp for the horizon of ``steps`` steps from (x0, v0) under controller parameters p."""
     p = np.asarray(p, dtype=float)
     x, v = batch_state(x0, v0, p)
-    K = segment_length(system, x.shape, p.shape[-1], steps, memory_budget_mb)
+    K = segment_length(system, x.shape, steps, memory_budget_mb)
     n_states = steps + 1
     starts = list(range(0, steps, K))
     # -- forward: keep segment start states; all states when one segment holds the horizon -------------
@@ -139,9 +139,9 @@ def loss_and_grad(system: RingSystem, x0, v0, p, steps: int,
             lam_x = lam_x + scatter(lg, j) - lg + lx_loss[j]
             LA[j] = la
         if dp is not None:
-            grad = grad + (LA[..., system.av_idx, None] * dp).sum(axis=0).sum(axis=-2)
+            grad = grad + system.param_grad((LA[..., system.av_idx, None] * dp).sum(axis=0))
         cache.pop(t0, None)
-    mb = segment_bytes = _bytes_per_step(system, x.shape, p.shape[-1]) * K / 2**20
+    mb = segment_bytes = _bytes_per_step(system, x.shape) * K / 2**20
     if K < steps:
         mb = segment_bytes + len(starts) * 2 * 8 * x.size / 2**20
     return GradientResult(loss=F, grad=grad, mean_speed=vbar.mean(axis=-1), min_gap=min_gap,

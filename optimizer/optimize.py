@@ -118,7 +118,7 @@ class OptimizeResult:
     message: str
     success: bool
     x0: np.ndarray
-    history: list = field(default_factory=list)  # (iteration, objective, mean_speed) per iteration
+    history: list = field(default_factory=list)  # (iteration, objective, mean_speed, wall_s so far) per iteration
 
     def to_dict(self) -> dict:
         return {"controller": self.controller, "params": [float(p) for p in self.params],
@@ -126,7 +126,11 @@ class OptimizeResult:
                 "mean_speed": float(self.mean_speed), "n_evals": self.n_evals, "n_iter": self.n_iter,
                 "wall_s": self.wall_s, "message": self.message, "success": self.success,
                 "x0": [float(p) for p in self.x0],
-                "history": [{"iter": i, "objective": f, "mean_speed": m} for i, f, m in self.history]}
+                "history": [{"iter": i, "objective": f, "mean_speed": m, "wall_s": w} for i, f, m, w in self.history]}
+
+    def time_to(self, target: float) -> float | None:
+        """Wall time [s] after which an iteration first reached an objective <= target (None: never)."""
+        return next((w for _, f, _, w in self.history if f <= target), None)
 
 
 def optimize(system: RingSystem, x0_state, v0_state, steps: int, x0=None, bounds=None,
@@ -150,7 +154,8 @@ def optimize(system: RingSystem, x0_state, v0_state, steps: int, x0=None, bounds
 
     def callback(intermediate_result):
         r = fun.last
-        history.append((len(history) + 1, float(intermediate_result.fun), float(r.mean_speed)))
+        history.append((len(history) + 1, float(intermediate_result.fun), float(r.mean_speed),
+                        time.perf_counter() - t))
         if progress:
             progress(len(history), float(intermediate_result.fun), float(r.mean_speed))
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from .errors import ConfigError, SimulationError
 from .io import OutputDir, stderr_progress, to_json
-from .models.controllers import CONTROLLERS, get_controller
+from .models.controllers import CONTROLLERS
 from .scenario import builtin_names, load_scenario
 
 
@@ -51,8 +51,10 @@ def scenario_from_args(args):
     return load_scenario(args.scenario, overrides_from_args(args.set))
 
 
-def params_from_args(controller: str, text: str | None, field: str = "params"):
-    spec = get_controller(controller)
+def params_from_args(sc, controller: str, text: str | None, field: str = "params"):
+    from .simulate import scenario_spec
+
+    spec = scenario_spec(sc, controller)
     if text is None:
         return np.asarray(spec.default_params, dtype=float)
     try:
@@ -85,7 +87,7 @@ def cmd_simulate(args):
     from . import jobs
 
     sc = scenario_from_args(args)
-    p = params_from_args(args.controller, args.params)
+    p = params_from_args(sc, args.controller, args.params)
     with OutputDir(args.out) as out:
         res = jobs.simulate_job(sc, args.controller, p, out.path, figures=not args.no_figures)
     m = res["metrics"]
@@ -104,7 +106,7 @@ def cmd_gradient(args):
         raise ConfigError("controller", "'none' has no parameters; choose fs, linear or idm")
     if not args.fd_step > 0:
         raise ConfigError("fd-step", f"must be > 0 (got {args.fd_step})")
-    p = params_from_args(args.controller, args.params)
+    p = params_from_args(sc, args.controller, args.params)
     out = jobs.gradient_job(sc, args.controller, p, check=args.check, fd_step=args.fd_step)
     sys.stdout.write(to_json(out))
     return 0
@@ -116,16 +118,17 @@ def cmd_optimize(args):
     sc = scenario_from_args(args)
     if args.controller == "none":
         raise ConfigError("controller", "'none' has no parameters; choose fs, linear or idm")
-    spec = get_controller(args.controller)
     if args.maxiter < 1:
         raise ConfigError("maxiter", f"must be an integer >= 1 (got {args.maxiter})")
     if args.restarts < 0:
         raise ConfigError("restarts", f"must be an integer >= 0 (got {args.restarts})")
-    x0 = params_from_args(args.controller, args.x0, "x0") if args.x0 else None
+    x0 = params_from_args(sc, args.controller, args.x0, "x0") if args.x0 else None
     bounds = bounds_from_args(args.bounds)
     from optimizer.optimize import check_start
 
-    check_start(spec, x0, bounds)  # fail before any output exists
+    from .simulate import scenario_spec
+
+    check_start(scenario_spec(sc, args.controller), x0, bounds)  # fail before any output exists
     with OutputDir(args.out) as out:
         res = jobs.optimize_job(sc, args.controller, out.path, x0=x0, bounds=bounds, maxiter=args.maxiter,
                                 progress=progress, figures=not args.no_figures, restarts=args.restarts)
@@ -151,7 +154,7 @@ def cmd_validate(args):
     from . import jobs
 
     sc = scenario_from_args(args)
-    p = params_from_args(args.controller, args.params)
+    p = params_from_args(sc, args.controller, args.params)
     with OutputDir(args.out) as out:
         res = jobs.validate_job(sc, args.controller, p, out.path, figures=not args.no_figures, progress=progress)
     print(res["table_md"])

@@ -14,9 +14,8 @@ from optimizer.optimize import optimize
 from . import plots
 from .io import atomic_write_text, write_json
 from .metrics import summarize
-from .models.controllers import get_controller
 from .scenario import Scenario
-from .simulate import horizon_system, run, warmup
+from .simulate import horizon_system, run, scenario_spec, warmup
 
 try:
     from importlib.metadata import version as _version
@@ -28,7 +27,7 @@ except Exception:  # running from a source tree that was never installed
 
 def config_record(sc: Scenario, controller: str, params, **extra) -> dict:
     """Everything needed to re-run exactly: the resolved scenario, the controller and its parameters."""
-    spec = get_controller(controller)
+    spec = scenario_spec(sc, controller)
     return {"ringsumo_version": CODE_VERSION, "scenario": sc.to_dict(), "controller": controller,
             "param_names": list(spec.param_names), "params": [float(v) for v in np.ravel(params)], **extra}
 
@@ -72,7 +71,7 @@ def gradient_job(sc: Scenario, controller: str, params, check: bool = False, fd_
     w = warmup(sc)
     system = horizon_system(sc, controller, w.av_idx)
     g = loss_and_grad(system, w.x, w.v, params, sc.horizon_steps)
-    spec = get_controller(controller)
+    spec = system.spec
     out = {"scenario": sc.name, "controller": controller, "param_names": list(spec.param_names),
            "params": [float(v) for v in params], "loss": float(g.loss), "gradient": [float(v) for v in g.grad],
            "mean_speed": float(g.mean_speed), "stored_mb": g.stored_mb, "segment_steps": g.segment_steps}
@@ -111,7 +110,7 @@ def optimize_job(sc: Scenario, controller: str, out: Path, x0=None, bounds=None,
            "params": [float(v) for v in o.params], "objective": o.objective, "mean_speed": o.mean_speed,
            "n_evals": o.n_evals, "wall_s": o.wall_s, "message": o.message, **run_record(sc, r)}
     write_config(out, sc, controller, o.params, x0=list(o.x0),
-                 bounds=[list(b) for b in (bounds or get_controller(controller).bounds)], maxiter=maxiter,
+                 bounds=[list(b) for b in (bounds or scenario_spec(sc, controller).bounds)], maxiter=maxiter,
                  restarts=restarts)
     if figures:
         figures_for_run(out, sc, r, f"{controller} optimised")

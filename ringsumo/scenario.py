@@ -18,6 +18,7 @@ from .io import read_toml
 
 FLAVOURS = ("forward-euler", "sumo", "sumo-ballistic")
 AV_PLACEMENTS = ("tail-of-jam", "even", "random", "indices")
+AV_POLICIES = ("shared", "per-av")
 
 
 @dataclass(frozen=True)
@@ -57,10 +58,13 @@ class Scenario:
     stale_initial_headway: bool = False
     warmup_steps: int = 25_000  # human-only steps that let the stop-and-go wave form [-]
     horizon_steps: int = 5_000  # controlled steps over which the metrics and the loss are taken [-]
-    n_av: int = 1  # number of AVs sharing one controller [-]
+    n_av: int = 1  # number of AVs, all running the one controller [-]
     av_placement: str = "tail-of-jam"  # one of AV_PLACEMENTS
     av_indices: tuple[int, ...] = ()  # explicit AV indices when av_placement = "indices"
     av_seed: int = 0  # seed for av_placement = "random"
+    # "shared": every AV uses one parameter vector (P values); "per-av": each AV has its own, k*P values by
+    # ascending vehicle index, named like d1@21 (parameter d1 of the AV that is vehicle 21)
+    av_policy: str = "shared"
     lane_speed: float = 50.0  # SUMO lane speed limit [m/s]; must be >= human.v0 so v0 is the desired speed
     sumo_edges: int = 2  # lanes (arcs) of the SUMO ring; with 2 their length L/2 is exact in the net file
 
@@ -168,6 +172,7 @@ def _validate(s: Scenario) -> None:
          "(SUMO starts from the positions)")
     need(_is_int(s.warmup_steps) and s.warmup_steps >= 0, "warmup_steps", f"must be an integer >= 0 (got {s.warmup_steps!r})")
     need(_is_int(s.horizon_steps) and s.horizon_steps >= 1, "horizon_steps", f"must be an integer >= 1 (got {s.horizon_steps!r})")
+    need(s.av_policy in AV_POLICIES, "av_policy", f"must be one of {', '.join(AV_POLICIES)} (got {s.av_policy!r})")
     need(s.av_placement in AV_PLACEMENTS, "av_placement",
          f"must be one of {', '.join(AV_PLACEMENTS)} (got {s.av_placement!r})")
     if s.av_placement == "indices":

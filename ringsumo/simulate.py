@@ -34,6 +34,7 @@ class RingSystem:
     av_idx: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     controller: str = "none"
     edges: int = 0  # > 0 (sumo flavours): SUMO's lanes; positions are lane positions, SUMO's gap arithmetic
+    per_av: bool = False  # each AV its own parameter vector: p holds k*P values, AV by AV (Scenario.av_policy)
 
     def __post_init__(self):
         fl = get_flavour(self.flavour_name)
@@ -52,8 +53,12 @@ class RingSystem:
         # sumo flavours: positions are lane positions on `edges` equal lanes (see ringsumo.lanes)
         object.__setattr__(self, "lane_length", self.ring_length / self.edges if self.edges else None)
         spec = get_controller(self.controller)
-        object.__setattr__(self, "spec", spec)
         has_ctrl = spec.name != "none" and len(self.av_idx) > 0
+        # the controller's own parameter count; spec.n_params is what p holds (k times P for per-AV)
+        object.__setattr__(self, "controller_n_params", spec.n_params)
+        if has_ctrl and self.per_av:
+            spec = spec.per_av(self.av_idx)
+        object.__setattr__(self, "spec", spec)
         object.__setattr__(self, "has_controller", has_ctrl)
         if has_ctrl:
             ca, cp = spec.functions(fl.IDM_FORM, self.delta)
@@ -65,15 +70,16 @@ class RingSystem:
         h = sc.human
         return cls(n=sc.n_vehicles, ring_length=sc.length, vehicle_length=sc.vehicle_length, dt=sc.dt,
                    human_params=(h.v0, h.T, h.s0, h.a, h.b), delta=h.delta, flavour_name=sc.flavour,
-                   av_idx=np.asarray(av_idx, dtype=int), controller=controller, edges=sc.sumo_edges)
+                   av_idx=np.asarray(av_idx, dtype=int), controller=controller, edges=sc.sumo_edges,
+                   per_av=sc.av_policy == "per-av")
 
     @classmethod
     def batch(cls, scenarios, controller: str = "none", av_idx=()) -> "RingSystem":
         """One system for B scenarios advanced in one set of (B, n) arrays: ring length and human parameters
-        may differ per scenario; vehicle count, step, flavour, SUMO edges and AV indices must be shared."""
+        may differ per scenario; vehicle count, step, flavour, SUMO edges, AV policy and indices must be shared."""
         first = scenarios[0]
         for sc in scenarios[1:]:
-            for f in ("n_vehicles", "dt", "flavour", "vehicle_length", "sumo_edges"):
+            for f in ("n_vehicles", "dt", "flavour", "vehicle_length", "sumo_edges", "av_policy"):
                 if getattr(sc, f) != getattr(first, f):
                     raise ConfigError(f"scenario.{f}", f"must be the same in a batch ({getattr(sc, f)!r} vs {getattr(first, f)!r})")
             if sc.human.delta != first.human.delta:
@@ -86,7 +92,7 @@ class RingSystem:
         return cls(n=first.n_vehicles, ring_length=column([sc.length for sc in scenarios]),
                    vehicle_length=first.vehicle_length, dt=first.dt, human_params=hp, delta=first.human.delta,
                    flavour_name=first.flavour, av_idx=np.asarray(av_idx, dtype=int), controller=controller,
-                   edges=first.sumo_edges)
+                   edges=first.sumo_edges, per_av=first.av_policy == "per-av")
 
     @property
     def flavour(self):
@@ -138,13 +144,27 @@ class RingSystem:
                 j = int(i[0])  # one AV, one parameter set: the controller runs on scalars (see models._piecewise)
                 a[j] = self._ctrl(g[j], v[j], vl[j], p)
             else:
-                a[..., i] = self._ctrl(g[..., i], v[..., i], vl[..., i], p)
+                a[..., i] = self._ctrl(g[..., i], v[..., i], vl[..., i], self._per_vehicle(p))
         return a
+
+    def _per_vehicle(self, p):
+        """Per-AV parameters as (1 or B, k, P), one row per AV, so each AV's column reads its own row
+        (the leading axis keeps them apart from a batch (B, P) of shared parameter sets)."""
+        if self.per_av:
+            return p.reshape((p.shape[:-1] or (1,)) + (len(self.av_idx), self.controller_n_params))
+        return p
+
+    def param_grad(self, w):
+        """dF/dp from the per-AV contributions w [..., k, P]: summed over the AVs when they share p."""
+        if self.per_av:
+            return w.reshape(w.shape[:-2] + (w.shape[-2] * w.shape[-1],))
+        return w.sum(axis=-2)
 
     def controller_accel(self, gap, v, vl, p):
         """The AV controller's acceleration from gap, own and leader speed: the function the SUMO coupling
         calls, the same one :meth:`accel` applies inside the internal simulator."""
-        return self._ctrl(gap, v, vl, p)
+        a = self._ctrl(gap, v, vl, self._per_vehicle(np.asarray(p)))
+        return a.reshape(np.shape(gap)) if self.per_av and np.ndim(p) == 1 else a
 
     def step(self, x, v, p=None):
         x1, v1 = self._flavour.step(x, v, self.accel(x, v, p), self.dt)
@@ -200,7 +220,7 @@ class RingSystem:
         dp = None
         if self.has_controller:
             i = self.av_idx
-            ca, cg, cv, cvl, dp = self._ctrl_partials(g[..., i], v[..., i], vl[..., i], p)
+            ca, cg, cv, cvl, dp = self._ctrl_partials(g[..., i], v[..., i], vl[..., i], self._per_vehicle(p))
             a[..., i], dg[..., i], dv[..., i], dvl[..., i] = ca, cg, cv, cvl
             if ref is not None:
                 ref[..., i] = self.lead[i]
@@ -347,8 +367,18 @@ class Run:
         return self.system.ring_positions(self.x)
 
 
-def resolve_params(controller: str, params=None) -> np.ndarray:
-    spec = get_controller(controller)
+def scenario_spec(sc: Scenario, controller: str) -> ControllerSpec:
+    """The controller's parameter vector as this scenario lays it out: the controller's own, or one per AV
+    (av_policy = "per-av", which needs the AVs' indices and so the warm-up)."""
+    if sc.av_policy == "per-av" and controller != "none":
+        # only the tail-of-jam placement needs the warm-up to know where the AVs are
+        av_idx = warmup(sc).av_idx if sc.av_placement == "tail-of-jam" else place_avs(sc, None)
+        return get_controller(controller).per_av(av_idx)
+    return get_controller(controller)
+
+
+def resolve_params(sc: Scenario, controller: str, params=None) -> np.ndarray:
+    spec = scenario_spec(sc, controller)
     if params is None:
         return np.asarray(spec.default_params, dtype=float)
     return spec.check_params(params)
@@ -362,7 +392,7 @@ def horizon_system(sc: Scenario, controller: str = "none", av_idx=None) -> RingS
 
 def run(sc: Scenario, controller: str = "none", params=None) -> Run:
     """Warm up with humans only, place the AVs, then run the horizon under ``controller``."""
-    p = resolve_params(controller, params)
+    p = resolve_params(sc, controller, params)
     w = warmup(sc)
     system = horizon_system(sc, controller, w.av_idx)
     X, V = rollout(system, w.x, w.v, sc.horizon_steps, p)
@@ -371,4 +401,4 @@ def run(sc: Scenario, controller: str = "none", params=None) -> Run:
 
 # -- re-exported spec helpers -----------------------------------------------------------------------
 __all__ = ["RingSystem", "ControllerSpec", "initial_state", "place_avs", "rollout", "warmup", "run", "Run",
-           "Warmup", "horizon_system", "resolve_params"]
+           "Warmup", "horizon_system", "resolve_params", "scenario_spec"]

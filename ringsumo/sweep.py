@@ -23,6 +23,9 @@ Part of the CLI layer. The sweep file:
     [sweep.params]                  # mode = "evaluate": the parameters of each controller
     fs = [1.5, 1.0, 0.5, 4.5, 5.25, 6.0, 16.4, 1.0]
 
+With ``av_policy = "per-av"`` (in the base scenario or the grid), optimised points give each AV its own
+parameters; evaluate-mode parameters are one controller vector, used by every AV.
+
 Results: ``points.jsonl`` (one line per finished point, appended as points finish, so an interrupted sweep
 resumes without redoing them), ``points.csv`` (tidy: one row per point with the config that made it),
 ``robustness.csv`` and the plots. A point that fails is recorded with its error; the sweep goes on.
@@ -202,12 +205,14 @@ def run_point(point: dict) -> dict:
                    av_indices=[int(i) for i in w.av_idx], warmup_first_collision=w.first_collision)
         if point["mode"] == "optimize":
             system = horizon_system(sc, spec.name, w.av_idx)
-            starts = random_starts(spec.bounds, point["starts"], point["seed"], spec.x0)
+            starts = random_starts(system.spec.bounds, point["starts"], point["seed"], system.spec.x0)
             best, _ = multistart(system, w.x, w.v, sc.horizon_steps, starts, maxiter=point["maxiter"])
             params = best.params
             row.update(objective=best.objective, n_evals=best.n_evals, optimizer_message=best.message)
         else:
             params = np.asarray(point["params"], dtype=float)
+            if sc.av_policy == "per-av":  # one vector given in the sweep file, the same for every AV
+                params = np.tile(params, len(w.av_idx))
         r = run(sc, spec.name, params)
         m = summarize(r.v, r.gaps, sc.length, sc.n_vehicles)
         row.update(params=[float(x) for x in params], mean_speed=m["mean_speed"], flow_veh_per_h=m["flow_veh_per_h"],
@@ -377,10 +382,13 @@ def robustness(rows: list[dict], out: Path) -> dict:
     ok = [r for r in rows if r["status"] == "ok"]
     groups: dict = {}
     for r in ok:
-        groups.setdefault((r["controller"], r["n_av"]), []).append(r)
+        # per-AV parameters move between scenarios AV by AV: only where the AVs are the same vehicles
+        per_av = scenario_of(r["config"]).av_policy == "per-av"
+        tag = "_per-av_" + "-".join(map(str, r["av_indices"])) if per_av else ""
+        groups.setdefault((r["controller"], r["n_av"], tag), []).append(r)
     result = {}
     csv_rows = []
-    for (c, k), rs in sorted(groups.items()):
+    for (c, k, tag), rs in sorted(groups.items()):
         if len(rs) < 2:
             continue
         P = np.array([r["params"] for r in rs])
@@ -396,9 +404,9 @@ def robustness(rows: list[dict], out: Path) -> dict:
             for j in range(len(rs)):
                 csv_rows.append({"controller": c, "n_av": k, "optimised_on": labels[i], "evaluated_on": labels[j],
                                  "mean_speed": M[i, j]})
-        name = f"robustness_{c}_nav{k}.png"
+        name = f"robustness_{c}_nav{k}{tag}.png"
         robustness_matrix(out / name, M, labels, f"{c}, {k} AV(s): mean speed [m/s]")
-        result[f"{c}/{k}"] = {"labels": labels, "mean_speed": M.tolist(), "figure": name}
+        result[f"{c}/{k}{tag}"] = {"labels": labels, "mean_speed": M.tolist(), "figure": name}
     if csv_rows:
         import io
 

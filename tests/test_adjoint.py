@@ -70,8 +70,8 @@ def test_checkpointed_gradient_equals_stored():
 
 def test_segment_length_respects_budget():
     system, w, p = _setup("forward-euler", "fs")
-    assert segment_length(system, (41,), 8, 100_000, 1.0) < 100_000
-    assert segment_length(system, (41,), 8, 5000, 512.0) == 5000
+    assert segment_length(system, (41,), 100_000, 1.0) < 100_000
+    assert segment_length(system, (41,), 5000, 512.0) == 5000
 
 
 @pytest.mark.parametrize("flavour", ["forward-euler", "sumo"])
@@ -103,3 +103,49 @@ def test_finite_difference_baseline_runs_forward_only():
     assert fd.n_evals % (len(p) + 1) == 0 and fd.n_evals >= 2 * (len(p) + 1)
     assert fd.objective < loss(p) and ad.objective < loss(p)
     np.testing.assert_allclose(fd.params, ad.params, rtol=1e-4)
+    # time to a target objective, from the per-iteration history
+    walls = [h[3] for h in ad.history]
+    assert walls == sorted(walls) and ad.time_to(np.inf) == walls[0] and ad.time_to(-np.inf) is None
+    assert ad.time_to(ad.history[-1][1]) <= walls[-1]
+
+
+def _per_av_setup(flavour, controller, k=3):
+    p = np.array(CONTROLLERS[controller].x0) * 1.013
+    base = BUILTINS["paper"] if flavour == "forward-euler" else BUILTINS["sumo-twin"]
+    sc = base.replace(flavour=flavour, warmup_steps=9000, horizon_steps=STEPS, n_av=k, av_placement="even",
+                      stale_initial_headway=base.stale_initial_headway and flavour == "forward-euler")
+    w = warmup(sc)
+    shared = RingSystem.from_scenario(sc, controller, w.av_idx)
+    per_av = RingSystem.from_scenario(sc.replace(av_policy="per-av"), controller, w.av_idx)
+    return shared, per_av, w, p
+
+
+@pytest.mark.parametrize("flavour", ["forward-euler", "sumo"])
+@pytest.mark.parametrize("controller", CONTROLLERS_OPT)
+def test_per_av_parameters(flavour, controller):
+    """Each AV its own parameters: the same run as shared ones when the rows agree, and an exact gradient
+    per AV (complex step) when they differ."""
+    shared, per_av, w, p = _per_av_setup(flavour, controller)
+    k = len(per_av.av_idx)
+    assert per_av.spec.n_params == k * len(p)
+    assert per_av.spec.param_names[0] == f"{shared.spec.param_names[0]}@{per_av.av_idx[0]}"
+    rs = loss_and_grad(shared, w.x, w.v, p, STEPS)
+    rp = loss_and_grad(per_av, w.x, w.v, np.tile(p, k), STEPS)
+    assert rp.loss == rs.loss
+    np.testing.assert_allclose(rp.grad.reshape(k, -1).sum(axis=0), rs.grad, rtol=1e-12, atol=1e-12 * np.abs(rs.grad).max())
+    rng = np.random.default_rng(3)
+    q = np.tile(p, k) * (1.0 + 0.01 * rng.normal(size=k * len(p)))
+    g = loss_and_grad(per_av, w.x, w.v, q, STEPS).grad
+    cs = np.zeros_like(q)
+    for j in range(len(q)):
+        qc = q.astype(complex)
+        qc[j] += 1e-30j
+        X, V = rollout(per_av, w.x, w.v, STEPS, qc)
+        cs[j] = objective(V, per_av.gaps(X)).imag / 1e-30
+    np.testing.assert_allclose(g, cs, rtol=1e-9, atol=1e-9 * np.abs(cs).max())
+    # the AVs' parameters really are their own: moving one AV's changes the loss
+    assert np.count_nonzero(g.reshape(k, -1)) > len(p)
+    Q = np.stack([q, np.tile(p, k)])
+    rb = loss_and_grad(per_av, w.x, w.v, Q, STEPS)
+    assert rb.loss[1] == rs.loss
+    np.testing.assert_array_equal(rb.grad[0], g)

@@ -34,6 +34,9 @@ def _one_line_error(p, field):
     (["simulate", "--set", "human=5", "--set", "human.a=0.8"], "set.human.a"),
     (["simulate", "--set", "av_indices=5"], "scenario.av_indices"),
     (["simulate", "--controller", "fs", "--params", "0,1,0.5,4.5,5.25,6,16.4,1"], "params.d1"),
+    (["simulate", "--set", "av_policy=each"], "scenario.av_policy"),
+    (["simulate", "--controller", "fs", "--set", "n_av=2", "--set", "av_placement=even", "--set", "av_policy=per-av",
+      "--params", "1.5,1,0.5,4.5,5.25,6,16.4,1"], "params"),
 ])
 def test_bad_input_one_line_exit_2(cli, tmp_path, args, field):
     out = tmp_path / "run"
@@ -95,6 +98,24 @@ def test_optimize_writes_results(cli, tmp_path):
         assert k in res
     assert res["objective"] <= res["optimization"]["history"][0]["objective"] + 1e-9 or res["n_evals"] >= 1
     assert "iter" in p.stderr
+
+
+def test_optimize_per_av(cli, tmp_path):
+    out = tmp_path / "opt"
+    per_av = ["--set", "n_av=2", "--set", "av_placement=even", "--set", "av_policy=per-av"]
+    p = cli("optimize", "--controller", "idm", *SHORT, *per_av, "--maxiter", "2", "--no-figures", "--out", out)
+    assert p.returncode == 0, p.stderr
+    res = json.loads((out / "results.json").read_text())
+    names = res["optimization"]["param_names"]
+    assert len(res["params"]) == 10 and names[0] == "v0@0" and names[5] == "v0@20"
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["param_names"] == names and len(cfg["bounds"]) == 10
+    # the run directory re-runs: its scenario file and parameters give the same mean speed
+    p = cli("simulate", "--controller", "idm", "--scenario", out / "scenario.toml", "--params",
+            ",".join(repr(v) for v in res["params"]), "--no-figures", "--out", tmp_path / "again")
+    assert p.returncode == 0, p.stderr
+    again = json.loads((tmp_path / "again" / "results.json").read_text())
+    assert again["metrics"]["mean_speed"] == res["metrics"]["mean_speed"]
 
 
 def test_validate_command(cli, tmp_path):

@@ -36,6 +36,7 @@ def test_equilibrium_speed_from_ring_length_roundtrip():
     (dict(v_eq=40.0), "scenario.v_eq"),
     (dict(flavour="rk4"), "scenario.flavour"),
     (dict(av_placement="front"), "scenario.av_placement"),
+    (dict(av_policy="each"), "scenario.av_policy"),
     (dict(av_placement="indices", av_indices=(3, 3)), "scenario.av_indices"),
     (dict(av_placement="indices", av_indices=(41,)), "scenario.av_indices"),
     (dict(n_av=2), "scenario.n_av"),
@@ -83,7 +84,8 @@ def test_overrides_replace_ring_definition():
 
 def test_resolved_scenario_toml_round_trips(tmp_path):
     for sc in (BUILTINS["paper"].replace(av_placement="indices", av_indices=(3, 9)),
-               BUILTINS["sumo-twin"].replace(ring_length=1000.0, v_eq=None, human=IDMParams(a=0.9))):
+               BUILTINS["sumo-twin"].replace(ring_length=1000.0, v_eq=None, human=IDMParams(a=0.9)),
+               BUILTINS["paper"].replace(n_av=4, av_placement="even", av_policy="per-av")):
         f = tmp_path / "s.toml"
         f.write_text(sc.to_toml())
         assert load_scenario(f) == sc

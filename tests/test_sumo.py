@@ -95,3 +95,16 @@ def test_missing_files_are_a_clear_error(tmp_path):
     with pytest.raises(SimulationError, match="SUMO files missing"):
         with SumoRing(sc, tmp_path):
             pass
+
+
+def test_per_av_parameters_reproduce_sumo(tmp_path):
+    """Three AVs, each with its own FollowerStopper: SUMO drives each with its own parameters."""
+    sc = BUILTINS["sumo-twin"].replace(n_av=3, av_placement="even", av_policy="per-av", **SHORT)
+    d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
+    base = np.array(CONTROLLERS["fs"].default_params)
+    params = np.concatenate([base, base * [1, 1, 1, 0.9, 0.9, 0.9, 1.1, 0.8], base * [1, 1, 1, 1.2, 1.2, 1.2, 0.95, 1.3]])
+    res = validate(sc, "fs", params, d)
+    assert res["passed"], res["failures"]
+    assert res["max_position_diff_m"] == 0.0 and res["max_speed_diff_mps"] == 0.0
+    shared = validate(sc.replace(av_policy="shared"), "fs", base, d)
+    assert res["sumo"]["mean_speed"] != shared["sumo"]["mean_speed"]

@@ -30,10 +30,15 @@ def where(cond, a, b):
 
 
 def columns(p):
-    """The parameters of a vector (P,) as scalars, of a batch (B, P) as (B, 1) columns over the AVs axis."""
+    """The parameters, each shaped to broadcast over the AVs axis: of a vector (P,) as scalars, of a batch
+    (B, P) as (B, 1) columns, of per-AV parameters (1 or B, k, P) as (1 or B, k) arrays."""
+    if p.ndim >= 3:
+        return np.moveaxis(p, -1, 0)
     return p.T[..., None] if p.ndim > 1 else p
 
 
 def col(p, j):
-    """Parameter j of (P,) or (B, P), shaped to broadcast over the AVs axis."""
+    """Parameter j of (P,), (B, P) or per-AV (1 or B, k, P), shaped as in :func:`columns`."""
+    if p.ndim >= 3:
+        return p[..., j]
     return p[..., j, None] if p.ndim > 1 else p[j]

@@ -1,13 +1,16 @@
 """The AV controllers: one registry, each with named parameters, the paper's start values and bounds.
 
 A controller maps (gap [m], own speed [m/s], leader speed [m/s], parameters) to an acceleration [m/s^2],
-vectorised over AVs (last axis) and, for batches, over parameter sets (leading axis of ``p``). Every
+vectorised over AVs (last axis) and, for batches, over parameter sets (leading axis of ``p``); with
+per-AV parameters ``p`` has shape (1 or B, k, P), one row per AV (see ``_piecewise.columns``). Every
 controller has ``partials`` returning (a, da_dgap, da_dv, da_dvl, da_dp) for the adjoint.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+
 import numpy as np
 
 from ..errors import ConfigError
@@ -60,6 +63,19 @@ class ControllerSpec:
         if self.name == "idm":
             return make_idm_controller(form, delta)
         raise ConfigError("controller", f"'{self.name}' has no acceleration function")
+
+    def per_av(self, av_idx) -> "ControllerSpec":
+        """The spec of this controller with its own parameter vector for each AV, AV by AV: names like d1@21
+        (d1 of the AV that is vehicle 21), start values and bounds repeated."""
+        labels = [int(i) for i in av_idx]
+
+        def tile(values):
+            return tuple(v for _ in labels for v in values)
+
+        return dataclasses.replace(
+            self, param_names=tuple(f"{n}@{i}" for i in labels for n in self.param_names),
+            param_units=tile(self.param_units), default_params=tile(self.default_params), x0=tile(self.x0),
+            bounds=tile(self.bounds), positive=tuple(f"{n}@{i}" for i in labels for n in self.positive))
 
     def check_params(self, params, field: str = "params") -> np.ndarray:
         p = np.asarray(params, dtype=float)

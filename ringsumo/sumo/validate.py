@@ -12,7 +12,7 @@ from ..metrics import collisions as metrics_collisions
 from ..metrics import summarize
 from ..scenario import Scenario
 from .. import lanes
-from ..simulate import RingSystem, place_avs, rollout, warmup_rollout
+from ..simulate import RingSystem, place_avs, resolve_params, rollout, warmup_rollout
 from .runner import SumoRing, sumo_version
 
 AGREEMENT_TOL = 1e-6  # [m] and [m/s]: what "the same trajectories" means for the sumo flavours
@@ -35,7 +35,7 @@ def ring_difference(a, b, L):
 def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str = "getters",
              progress=None) -> dict:
     """Run both simulators; returns a dict with both summaries, the differences and the pass/fail verdict."""
-    params = np.asarray(params, dtype=float)
+    params = resolve_params(sc, controller, params)
     X, V, av_idx, system = internal_full_run(sc, controller, params)
     failures = []
     try:
