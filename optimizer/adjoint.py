@@ -37,6 +37,7 @@ class GradientResult:
     min_gap: float | np.ndarray  # [m]
     segment_steps: int  # steps per checkpoint segment (= steps when nothing was recomputed)
     stored_mb: float  # peak memory of stored states and partials [MB]
+    grad_finite: bool = True  # False: the adjoint overflowed (see loss_and_grad)
 
 
 def _bytes_per_step(system: RingSystem, state_shape) -> int:
@@ -96,53 +97,56 @@ def loss_and_grad(system: RingSystem, x0, v0, p, steps: int,
     # -- backward ------------------------------------------------------------------------------------
     grad = np.zeros(p.shape)
     lam_x = lam_v = None
-    for t0 in reversed(starts):
-        t1 = min(t0 + K, steps)
-        if t0 in cache:
-            Xs, Vs = cache[t0]
-        else:
-            xs, vs = checkpoints[t0]
-            Xs = np.empty((t1 - t0 + 1,) + xs.shape)
-            Vs = np.empty_like(Xs)
-            Xs[0], Vs[0] = xs, vs
-            for j in range(t1 - t0):
-                xs, vs = system.step(xs, vs, p)
-                Xs[j + 1], Vs[j + 1] = xs, vs
-        # loss partials at the states t0 .. t1 (index j = t - t0)
-        lx_loss = system.gaps_vjp(penalty_grad(system.gaps(Xs)))
-        lv_loss = speed_grad(Vs, vbar)
-        if lam_x is None:  # the last state of the horizon
-            lam_x, lam_v = lx_loss[-1], lv_loss[-1]
-        a, dg, dv, dvl, dp, ref = system.accel_partials(Xs[:-1], Vs[:-1], p)
-        alpha, beta, gamma, eps = system.flavour.vjp_coeffs(Vs[:-1], a, system.dt)
-        # one step, transposed:  la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i - length)
-        #   lx = lx' + scatter_ref(lg) - lg;   lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl)
-        # where scatter_ref(w)[j] = sum of w_i over the vehicles i whose reference vehicle is j.
-        gx, gv = gamma * dg, eps * dg
-        if ref is None:  # the reference vehicle is always the leader: a fixed cyclic shift
-            fol = system.follower
+    # Where the linearised dynamics grow fast (a stop-and-go wave, steep controller gains) the exact adjoint
+    # can outgrow float range over a long horizon; the result then says so (grad_finite) instead of warning.
+    with np.errstate(over="ignore", invalid="ignore"):
+        for t0 in reversed(starts):
+            t1 = min(t0 + K, steps)
+            if t0 in cache:
+                Xs, Vs = cache[t0]
+            else:
+                xs, vs = checkpoints[t0]
+                Xs = np.empty((t1 - t0 + 1,) + xs.shape)
+                Vs = np.empty_like(Xs)
+                Xs[0], Vs[0] = xs, vs
+                for j in range(t1 - t0):
+                    xs, vs = system.step(xs, vs, p)
+                    Xs[j + 1], Vs[j + 1] = xs, vs
+            # loss partials at the states t0 .. t1 (index j = t - t0)
+            lx_loss = system.gaps_vjp(penalty_grad(system.gaps(Xs)))
+            lv_loss = speed_grad(Vs, vbar)
+            if lam_x is None:  # the last state of the horizon
+                lam_x, lam_v = lx_loss[-1], lv_loss[-1]
+            a, dg, dv, dvl, dp, ref = system.accel_partials(Xs[:-1], Vs[:-1], p)
+            alpha, beta, gamma, eps = system.flavour.vjp_coeffs(Vs[:-1], a, system.dt)
+            # one step, transposed:  la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i - length)
+            #   lx = lx' + scatter_ref(lg) - lg;   lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl)
+            # where scatter_ref(w)[j] = sum of w_i over the vehicles i whose reference vehicle is j.
+            gx, gv = gamma * dg, eps * dg
+            if ref is None:  # the reference vehicle is always the leader: a fixed cyclic shift
+                fol = system.follower
 
-            def scatter(w, j):
-                return w[..., fol]
-        else:
-            shape = lam_x.shape
-            size = lam_x.size
-            flat_ref = (ref + (np.arange(size // system.n) * system.n).reshape(shape[:-1] + (1,))).reshape(ref.shape[0], -1)
+                def scatter(w, j):
+                    return w[..., fol]
+            else:
+                shape = lam_x.shape
+                size = lam_x.size
+                flat_ref = (ref + (np.arange(size // system.n) * system.n).reshape(shape[:-1] + (1,))).reshape(ref.shape[0], -1)
 
-            def scatter(w, j):
-                return np.bincount(flat_ref[j], weights=w.ravel(), minlength=size).reshape(shape)
-        LA = np.empty_like(a)
-        for j in range(t1 - t0 - 1, -1, -1):
-            la = gamma[j] * lam_x + eps[j] * lam_v
-            lg = gx[j] * lam_x + gv[j] * lam_v
-            lam_v = alpha[j] * lam_x + beta[j] * lam_v + la * dv[j] + scatter(la * dvl[j], j) + lv_loss[j]
-            lam_x = lam_x + scatter(lg, j) - lg + lx_loss[j]
-            LA[j] = la
-        if dp is not None:
-            grad = grad + system.param_grad((LA[..., system.av_idx, None] * dp).sum(axis=0))
-        cache.pop(t0, None)
+                def scatter(w, j):
+                    return np.bincount(flat_ref[j], weights=w.ravel(), minlength=size).reshape(shape)
+            LA = np.empty_like(a)
+            for j in range(t1 - t0 - 1, -1, -1):
+                la = gamma[j] * lam_x + eps[j] * lam_v
+                lg = gx[j] * lam_x + gv[j] * lam_v
+                lam_v = alpha[j] * lam_x + beta[j] * lam_v + la * dv[j] + scatter(la * dvl[j], j) + lv_loss[j]
+                lam_x = lam_x + scatter(lg, j) - lg + lx_loss[j]
+                LA[j] = la
+            if dp is not None:
+                grad = grad + system.param_grad((LA[..., system.av_idx, None] * dp).sum(axis=0))
+            cache.pop(t0, None)
     mb = segment_bytes = _bytes_per_step(system, x.shape) * K / 2**20
     if K < steps:
         mb = segment_bytes + len(starts) * 2 * 8 * x.size / 2**20
     return GradientResult(loss=F, grad=grad, mean_speed=vbar.mean(axis=-1), min_gap=min_gap,
-                          segment_steps=K, stored_mb=float(mb))
+                          segment_steps=K, stored_mb=float(mb), grad_finite=bool(np.all(np.isfinite(grad))))

@@ -21,16 +21,19 @@ def make_fun(system: RingSystem, x0_state, v0_state, steps: int,
              memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> Callable:
     """``fun(p) -> (F, dF/dp)`` for ``scipy.optimize.minimize(fun, p0, jac=True)``.
 
-    ``fun.last`` holds the latest :class:`~optimizer.adjoint.GradientResult`, ``fun.n_evals`` the count.
+    ``fun.last`` holds the latest :class:`~optimizer.adjoint.GradientResult`, ``fun.n_evals`` the count,
+    ``fun.n_overflows`` how many of them had a gradient beyond float range.
     """
 
     def fun(p):
         r = loss_and_grad(system, x0_state, v0_state, p, steps, memory_budget_mb)
         fun.last = r
         fun.n_evals += 1
+        fun.n_overflows += not r.grad_finite
         return float(r.loss), np.asarray(r.grad, dtype=float)
 
     fun.n_evals = 0
+    fun.n_overflows = 0  # evaluations whose gradient overflowed
     fun.last = None
     return fun
 
@@ -183,7 +186,11 @@ def optimize(system: RingSystem, x0_state, v0_state, steps: int, x0=None, bounds
     wall = time.perf_counter() - t
     x = unit.from_unit(res.x)
     final = loss_and_grad(system, x0_state, v0_state, x, steps, memory_budget_mb)
+    message = str(res.message)
+    if getattr(fun, "n_overflows", 0):
+        message += (f" (the adjoint gradient overflowed at {fun.n_overflows} of {fun.n_evals} evaluations: "
+                    "the loss is that sensitive there)")
     return OptimizeResult(controller=spec.name, params=x, param_names=spec.param_names,
                           objective=float(final.loss), mean_speed=float(final.mean_speed), n_evals=fun.n_evals,
-                          n_iter=int(res.nit), wall_s=wall, message=str(res.message), success=bool(res.success),
+                          n_iter=int(res.nit), wall_s=wall, message=message, success=bool(res.success),
                           x0=p0, history=history)
