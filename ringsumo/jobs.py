@@ -94,12 +94,11 @@ def optimize_scenario(sc: Scenario, controller: str, x0=None, bounds=None, maxit
                       restarts: int = 0):
     w = warmup(sc)
     system = horizon_system(sc, controller, w.av_idx)
-    cb = None
-    if progress:
-        def cb(it, f, m):
-            progress(f"  [{sc.name} {controller}] iter {it:3d}  objective {f:.6e}  mean speed {m:.4f} m/s")
-    return optimize(system, w.x, w.v, sc.horizon_steps, x0=x0, bounds=bounds, maxiter=maxiter, progress=cb,
-                    restarts=restarts)
+    def cb(it, f, m):
+        progress(f"  [{sc.name} {controller}] iter {it:3d}  objective {f:.6e}  mean speed {m:.4f} m/s")
+
+    return optimize(system, w.x, w.v, sc.horizon_steps, x0=x0, bounds=bounds, maxiter=maxiter,
+                    progress=cb if progress else None, restarts=restarts)
 
 
 def optimize_job(sc: Scenario, controller: str, out: Path, x0=None, bounds=None, maxiter: int = 200,

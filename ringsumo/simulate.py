@@ -333,8 +333,9 @@ _WARMUP_CACHE: dict = {}
 
 def warmup(sc: Scenario) -> Warmup:
     """Run (and memoise: it does not depend on the controller) the human-only warm-up of a scenario."""
-    if sc in _WARMUP_CACHE:
-        return _WARMUP_CACHE[sc]
+    key = sc.replace(av_policy="shared", horizon_steps=1)  # fields the warm-up does not read
+    if key in _WARMUP_CACHE:
+        return _WARMUP_CACHE[key]
     X, V = warmup_rollout(sc, record=True)
     system = RingSystem.from_scenario(sc)
     G = system.gaps(X)
@@ -343,7 +344,7 @@ def warmup(sc: Scenario) -> Warmup:
     w = Warmup(X[-1].copy(), V[-1].copy(), place_avs(sc, V[-1]), float(G.min()), first)
     if len(_WARMUP_CACHE) > 64:
         _WARMUP_CACHE.clear()
-    _WARMUP_CACHE[sc] = w
+    _WARMUP_CACHE[key] = w
     return w
 
 
