@@ -178,3 +178,30 @@ def test_example_scenario_loads():
 
     sc = load_scenario(Path(__file__).resolve().parents[1] / "examples" / "my_ring.toml")
     assert sc.n_vehicles == 30 and sc.n_av == 3 and sc.flavour == "sumo" and sc.human.a == 0.9
+
+
+def test_sweep_with_per_av_parameters(cli, tmp_path):
+    """A grid over the AV policy: per-AV points get k x P parameters, and robustness compares like with like."""
+    f = tmp_path / "s.toml"
+    f.write_text(SWEEP.replace('n_av = [1, 3]', 'n_av = [2]').replace('validate = [3]', 'validate = false')
+                 .replace('horizon_steps = [300]', 'horizon_steps = [300]\nav_policy = ["shared", "per-av"]')
+                 .format(extra=""))
+    out = tmp_path / "out"
+    p = cli("sweep", f, "--out", out)
+    assert p.returncode == 0, p.stderr[-2000:]
+    rows = [json.loads(l) for l in (out / "points.jsonl").read_text().splitlines()]
+    assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
+    assert sorted(len(r["params"]) for r in rows) == [5, 5, 10, 10]
+    groups = json.loads((out / "summary.json").read_text())["robustness"]
+    assert sorted(groups) == ["idm/2", "idm/2_per-av_0-20"]
+    assert all(np.shape(g["mean_speed"]) == (2, 2) for g in groups.values())
+
+
+def test_evaluate_mode_gives_every_av_the_sweep_parameters():
+    point = {"id": "x", "controller": "idm", "n_av": 2, "base": "sumo-twin", "mode": "evaluate",
+             "av_placement": "even", "starts": 1, "maxiter": 1, "seed": 0, "validate": False, "scenario_key": "{}",
+             "params": list(CONTROLLERS["idm"].x0)}
+    rows = [run_point({**point, "fields": {"warmup_steps": 6000, "horizon_steps": 300, "av_policy": policy}})
+            for policy in ("shared", "per-av")]
+    assert all(r["status"] == "ok" for r in rows), rows
+    assert rows[1]["params"] == 2 * rows[0]["params"] and rows[1]["mean_speed"] == rows[0]["mean_speed"]
