@@ -193,10 +193,12 @@ def cmd_scenarios(args):
     for name in builtin_names():
         sc = load_scenario(name)
         print(f"{name:10s} n={sc.n_vehicles} L={sc.length:.3f} m v_eq={sc.equilibrium_speed:.3f} m/s "
-              f"a={sc.human.a} flavour={sc.flavour} dt={sc.dt}")
+              f"a={sc.human.a} flavour={sc.flavour} dt={sc.dt} AVs={sc.n_av} ({sc.av_placement}, "
+              f"{sc.av_policy} parameters)")
     for name, spec in CONTROLLERS.items():
         print(f"controller {name:7s} {spec.description}: " + ", ".join(
             f"{n} [{u}]" for n, u in zip(spec.param_names, spec.param_units)))
+    print("with av_policy = per-av each AV has its own parameters, named like d1@20 (d1 of the AV that is vehicle 20)")
     return 0
 
 
