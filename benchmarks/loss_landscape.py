@@ -10,9 +10,10 @@ at evenly spaced points and two figures are printed:
 A local optimiser sees a landscape like the one at the scale of its steps. Where the sign flips stay near 2/3
 down to tiny h, the value a local run ends at is set by which point it happens to stop on, not by its gradient.
 
-Points: each controller's x0, and for FollowerStopper also the box corner both optimisers reach from several
-starts (dx1 = dx2 = 3 m with d1 = d2: the slow-down region shrinks to nothing and the speed command jumps from
-0 to the leader's speed).
+Points: each controller's x0; for FollowerStopper also where bench_optimizer.py's runs from the paper's x0
+end (adjoint and finite differences, to 4 decimals), and the box corner both runs reached from its second
+perturbed start (dx1 = dx2 = 3 m with d1 = d2: the slow-down region shrinks to nothing and the speed command
+jumps from 0 to the leader's speed).
 """
 
 import argparse
@@ -26,6 +27,8 @@ from ringsumo.scenario import BUILTINS
 from ringsumo.simulate import RingSystem, rollout, warmup
 
 FS_CORNER = (0.4, 0.4, 0.4, 3.0, 3.0, 7.0, 15.0, 2.0)
+FS_ADJOINT_END = (1.3853, 0.4, 0.4, 4.1658, 5.5979, 6.2243, 15.0, 0.8824)
+FS_FD_END = (1.4656, 0.4, 0.4, 3.7656, 4.006, 6.7724, 15.0, 0.9031)
 
 
 def scan(system, w, steps, unit, p, h, points, rng):
@@ -52,7 +55,8 @@ def main():
     sc = BUILTINS[a.scenario]
     w = warmup(sc)
     cases = [(c, "x0", np.array(CONTROLLERS[c].x0, dtype=float)) for c in ("fs", "linear", "idm")]
-    cases.insert(1, ("fs", "box corner", np.array(FS_CORNER)))
+    cases[1:1] = [("fs", "adjoint end", np.array(FS_ADJOINT_END)), ("fs", "FD end", np.array(FS_FD_END)),
+                  ("fs", "box corner", np.array(FS_CORNER))]
     print(f"{'controller':10s} {'point':11s} {'h':>8s} {'spread':>10s} {'sign flips':>11s}")
     for c, where, p in cases:
         system = RingSystem.from_scenario(sc, c, w.av_idx)
