@@ -168,12 +168,8 @@ def optimize(system: RingSystem, x0_state, v0_state, steps: int, x0=None, bounds
     u = unit.to_unit(p0)
     rng = np.random.default_rng(seed)
     for attempt in range(restarts + 1):
-        if jac:
-            res = minimize(ufun, u, jac=True, method="L-BFGS-B", bounds=unit.bounds, callback=callback,
-                           options={"maxiter": maxiter})
-        else:
-            res = minimize(ufun, u, jac=None, method="L-BFGS-B", bounds=unit.bounds,
-                           callback=callback, options={"maxiter": maxiter})
+        res = minimize(ufun, u, jac=True if jac else None, method="L-BFGS-B", bounds=unit.bounds,
+                       callback=callback, options={"maxiter": maxiter})
         if attempt == restarts:
             break
         U = np.clip(res.x + rng.normal(0.0, probe_sigma, (probe, len(res.x))), 0.0, 1.0)
@@ -187,7 +183,7 @@ def optimize(system: RingSystem, x0_state, v0_state, steps: int, x0=None, bounds
     x = unit.from_unit(res.x)
     final = loss_and_grad(system, x0_state, v0_state, x, steps, memory_budget_mb)
     message = str(res.message)
-    if getattr(fun, "n_overflows", 0):
+    if jac and fun.n_overflows:
         message += (f" (the adjoint gradient overflowed at {fun.n_overflows} of {fun.n_evals} evaluations: "
                     "the loss is that sensitive there)")
     return OptimizeResult(controller=spec.name, params=x, param_names=spec.param_names,

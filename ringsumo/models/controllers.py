@@ -72,10 +72,13 @@ class ControllerSpec:
         def tile(values):
             return tuple(v for _ in labels for v in values)
 
+        def named(names):
+            return tuple(f"{n}@{i}" for i in labels for n in names)
+
         return dataclasses.replace(
-            self, param_names=tuple(f"{n}@{i}" for i in labels for n in self.param_names),
-            param_units=tile(self.param_units), default_params=tile(self.default_params), x0=tile(self.x0),
-            bounds=tile(self.bounds), positive=tuple(f"{n}@{i}" for i in labels for n in self.positive))
+            self, param_names=named(self.param_names), param_units=tile(self.param_units),
+            default_params=tile(self.default_params), x0=tile(self.x0), bounds=tile(self.bounds),
+            positive=named(self.positive))
 
     def check_params(self, params, field: str = "params") -> np.ndarray:
         p = np.asarray(params, dtype=float)
