@@ -1,19 +1,19 @@
-"""Exact discrete adjoint of the ring simulator's horizon (Keane & Gao, section 3.2).
+"""Exact discrete adjoint of the ring simulator's horizon (Keane & Gao, section 3.2), compiled.
 
 The forward map is s_{t+1} = u(s_t, a_t), a_t = f(p, s_t) with s = (x, v). Going backwards from the last
-recorded state, with lambda_t = dF/ds_t (the total derivative through all later states),
+state, with lambda_t = dF/ds_t (the total derivative through all later states),
 
     lambda_N = dl/ds_N
     lambda_t = dl/ds_t + (du/ds_t + du/da_t df/ds_t)^T lambda_{t+1}
     dF/dp    = sum_t (du/da_t df/dp)^T lambda_{t+1}
 
 Every partial is analytic (ringsumo.models, ringsumo.dynamics), taking the derivative of the active branch of
-each piecewise part. Because the partials at step t depend only on the stored state s_t, they are evaluated
-for a whole segment of steps in one vectorised call; only the cheap linear recursion runs step by step.
+each piecewise part, and is recomputed from the stored state s_t on the way back: storing a state costs two
+numbers per vehicle, its partials a dozen.
 
-Memory: the stored states of a segment and their partials. When a full horizon would exceed
-``memory_budget_mb`` the horizon is cut into segments: the forward pass keeps only each segment's first state
-(a checkpoint) and the backward pass recomputes a segment's states before pulling the adjoint through it.
+Memory: the states of one ring at a time (a batch runs its rings one after the other). When a ring's horizon
+would exceed ``memory_budget_mb`` it is cut into segments: the forward pass keeps only each segment's first
+state (a checkpoint) and the backward pass recomputes a segment's states before pulling the adjoint through it.
 """
 
 from __future__ import annotations
@@ -22,131 +22,159 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ringsumo.simulate import RingSystem, batch_state
+from ringsumo._jit import check_cache, njit
+from ringsumo.dynamics import vjp_coeffs
+from ringsumo.kernels import accel_partials, accelerations, advance, leader_gap
+from ringsumo.models._piecewise import re
 
-from .loss import objective, penalty, penalty_grad, speed_grad
+from .loss import accumulate, finish, penalty_grad, speed_grad
 
 DEFAULT_MEMORY_BUDGET_MB = 512.0
+_STATE_BYTES = 16  # x and v, float64, per vehicle and stored state
 
 
 @dataclass(frozen=True)
 class GradientResult:
     loss: float | np.ndarray  # F (shape (B,) for a batch)
     grad: np.ndarray  # dF/dp, shape (P,) or (B, P)
-    mean_speed: float | np.ndarray  # over all vehicles and recorded states [m/s]
+    mean_speed: float | np.ndarray  # over all vehicles and states of the horizon [m/s]
     min_gap: float | np.ndarray  # [m]
     segment_steps: int  # steps per checkpoint segment (= steps when nothing was recomputed)
-    stored_mb: float  # peak memory of stored states and partials [MB]
+    stored_mb: float  # peak memory of stored states [MB]
     grad_finite: bool = True  # False: the adjoint overflowed (see loss_and_grad)
 
 
-def _bytes_per_step(system: RingSystem, state_shape) -> int:
-    size = int(np.prod(state_shape))
-    k = len(system.av_idx)
-    # stored per vehicle and step: x, v, gaps; a, dg, dv, dvl and the reference index; the four step
-    # coefficients, gx, gv; the two loss gradients; la. Per AV: da/dp, one value per controller parameter
-    per_vehicle = 3 + 5 + 6 + 2 + 1
-    return 8 * (size * per_vehicle + (size // system.n) * k * system.controller_n_params)
+def segment_length(problem, steps: int | None = None, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> int:
+    """Steps per checkpoint segment so that one ring's stored states fit in the budget."""
+    steps = problem.steps if steps is None else steps
+    per_step = _STATE_BYTES * problem.system.n
+    return int(max(1, min(steps, (memory_budget_mb * 2**20) // per_step - 1)))
 
 
-def segment_length(system: RingSystem, state_shape, steps: int, memory_budget_mb: float) -> int:
-    per_step = _bytes_per_step(system, state_shape)
-    return int(max(1, min(steps, (memory_budget_mb * 2**20) // per_step)))
+@njit
+def _forward(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x, v, t0, t1, K, XS, VS, s1, s2, CX, CV):
+    """States t0 .. t1 of one ring from (x, v) at t0, in place. Stores state t - t0 in XS/VS (when given rows),
+    adds states t0 .. t1-1 to the loss sums (when s1 has rows), a checkpoint every K steps into CX/CV (when
+    given rows); returns the penalty and the minimum gap of the states summed."""
+    n = x.shape[0]
+    a, g = np.empty_like(x), np.empty_like(x)
+    far = np.empty(n, np.int64)
+    pen = 0.0
+    mg = np.inf
+    for t in range(t0, t1):
+        if XS.shape[0]:
+            XS[t - t0], VS[t - t0] = x, v
+        if CX.shape[0] and t % K == 0:
+            CX[t // K], CV[t // K] = x, v
+        accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far)
+        if s1.shape[0]:
+            pen += accumulate(v, g, s1, s2)
+            for i in range(n):
+                mg = min(mg, g[i])
+        advance(flavour, geo, dt, L, lane, x, v, a)
+    if XS.shape[0]:
+        XS[t1 - t0], VS[t1 - t0] = x, v
+    return pen, mg
 
 
-def loss_and_grad(system: RingSystem, x0, v0, p, steps: int,
-                  memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> GradientResult:
-    """F and dF/dp for the horizon of ``steps`` steps from (x0, v0) under controller parameters p."""
-    p = np.asarray(p, dtype=float)
-    x, v = batch_state(x0, v0, p)
-    K = segment_length(system, x.shape, steps, memory_budget_mb)
+@njit
+def _loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, F, mean_speed,
+                   min_gap, grad):
+    B, n = x0.shape
+    k = av.shape[0]
     n_states = steps + 1
-    starts = list(range(0, steps, K))
-    # -- forward: keep segment start states; all states when one segment holds the horizon -------------
-    if K >= steps:
-        X = np.empty((n_states,) + x.shape)
-        V = np.empty_like(X)
-        X[0], V[0] = x, v
-        for t in range(steps):
-            x, v = system.step(x, v, p)
-            X[t + 1], V[t + 1] = x, v
-        G = system.gaps(X)
-        vbar = V.mean(axis=0)
-        F = objective(V, G)
-        min_gap = G.min(axis=(0, -1))
-        cache = {0: (X, V)}
-    else:
-        checkpoints = {}
-        s1 = v.copy()
-        s2 = v * v
-        pen = penalty(system.gaps(x)).sum(axis=-1)
-        min_gap = system.gaps(x).min(axis=-1)
-        starts_set = set(starts)
-        for t in range(steps):
-            if t in starts_set:
-                checkpoints[t] = (x, v)
-            x, v = system.step(x, v, p)
-            g = system.gaps(x)
-            s1 = s1 + v
-            s2 = s2 + v * v
-            pen = pen + penalty(g).sum(axis=-1)
-            min_gap = np.minimum(min_gap, g.min(axis=-1))
+    n_seg = (steps + K - 1) // K
+    stored = K >= steps
+    empty, none = np.empty((0, n)), np.empty(0)  # "not wanted" for _forward's optional outputs
+    for b in range(B):
+        Lb, lb, hpb, Pb = L[b], lane[b], hp[b], P[b]
+        # -- forward: the loss sums, and every state (one segment) or one checkpoint per segment ------------
+        x, v = x0[b].copy(), v0[b].copy()
+        s1, s2 = np.zeros(n), np.zeros(n)
+        XS, VS = np.empty((K + 1, n)), np.empty((K + 1, n))
+        CX, CV = (empty, empty) if stored else (np.empty((n_seg, n)), np.empty((n_seg, n)))
+        if stored:
+            pen, mg = _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K,
+                               XS, VS, s1, s2, CX, CV)
+        else:
+            pen, mg = _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K,
+                               empty, empty, s1, s2, CX, CV)
+        gN = np.empty(n)
+        for i in range(n):
+            gN[i] = leader_gap(geo, x, i, Lb, lb, length, hpb[i, 2])
+        pen += accumulate(v, gN, s1, s2)
+        for i in range(n):
+            mg = min(mg, gN[i])
+        F[b] = finish(s1, s2, pen, n_states)
+        mean_speed[b] = s1.sum() / (n_states * n)
+        min_gap[b] = mg
         vbar = s1 / n_states
-        F = (s2 - n_states * vbar * vbar).sum(axis=-1) - n_states * vbar.sum(axis=-1) + pen
-        cache = {}
-    # -- backward ------------------------------------------------------------------------------------
-    grad = np.zeros(p.shape)
-    lam_x = lam_v = None
-    # Where the linearised dynamics grow fast (a stop-and-go wave, steep controller gains) the exact adjoint
-    # can outgrow float range over a long horizon; the result then says so (grad_finite) instead of warning.
-    with np.errstate(over="ignore", invalid="ignore"):
-        for t0 in reversed(starts):
+        # -- backward --------------------------------------------------------------------------------------
+        lx, lv = np.empty(n), np.empty(n)
+        for i in range(n):
+            j = i + 1 if i < n - 1 else 0  # vehicle i's follower: its gap grows with x_i
+            lx[i] = penalty_grad(gN[j]) - penalty_grad(gN[i])
+            lv[i] = speed_grad(v[i], vbar[i])
+        a, g, dg, dv, dvl = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        ref = np.empty(n, np.int64)
+        far = np.empty(n, np.int64)
+        dP = np.zeros((k, P.shape[2]))
+        nlx, nlv = np.empty(n), np.empty(n)
+        la = np.empty(n)
+        for s in range(n_seg - 1, -1, -1):
+            t0 = s * K
             t1 = min(t0 + K, steps)
-            if t0 in cache:
-                Xs, Vs = cache[t0]
-            else:
-                xs, vs = checkpoints[t0]
-                Xs = np.empty((t1 - t0 + 1,) + xs.shape)
-                Vs = np.empty_like(Xs)
-                Xs[0], Vs[0] = xs, vs
-                for j in range(t1 - t0):
-                    xs, vs = system.step(xs, vs, p)
-                    Xs[j + 1], Vs[j + 1] = xs, vs
-            # loss partials at the states t0 .. t1 (index j = t - t0)
-            lx_loss = system.gaps_vjp(penalty_grad(system.gaps(Xs)))
-            lv_loss = speed_grad(Vs, vbar)
-            if lam_x is None:  # the last state of the horizon
-                lam_x, lam_v = lx_loss[-1], lv_loss[-1]
-            a, dg, dv, dvl, dp, ref = system.accel_partials(Xs[:-1], Vs[:-1], p)
-            alpha, beta, gamma, eps = system.flavour.vjp_coeffs(Vs[:-1], a, system.dt)
-            # one step, transposed:  la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i - length)
-            #   lx = lx' + scatter_ref(lg) - lg;   lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl)
-            # where scatter_ref(w)[j] = sum of w_i over the vehicles i whose reference vehicle is j.
-            gx, gv = gamma * dg, eps * dg
-            if ref is None:  # the reference vehicle is always the leader: a fixed cyclic shift
-                fol = system.follower
+            if not stored:
+                x, v = CX[s].copy(), CV[s].copy()
+                _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, t0, t1, K, XS, VS,
+                         none, none, empty, empty)
+            for t in range(t1 - 1, t0 - 1, -1):
+                xs, vs = XS[t - t0], VS[t - t0]
+                accel_partials(form, geo, ctrl, Lb, lb, length, hpb, av, Pb, xs, vs, a, g, dg, dv, dvl, ref, dP, far)
+                # one step, transposed: la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i + c)
+                #   lx = lx' + scatter_ref(lg) - lg + dl/dx;  lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl) + dl/dv
+                for i in range(n):
+                    alpha, beta, gamma, eps = vjp_coeffs(flavour, vs[i], a[i], dt)
+                    la[i] = gamma * lx[i] + eps * lv[i]
+                    nlx[i] = lx[i] - la[i] * dg[i]
+                    nlv[i] = alpha * lx[i] + beta * lv[i] + la[i] * dv[i] + speed_grad(vs[i], vbar[i])
+                for i in range(n):
+                    r = ref[i]
+                    nlx[r] += la[i] * dg[i]
+                    nlv[r] += la[i] * dvl[i]
+                    j = i + 1 if i < n - 1 else 0
+                    nlx[i] += penalty_grad(g[j]) - penalty_grad(g[i])
+                for q in range(k):
+                    w = la[av[q]]
+                    for m in range(dP.shape[1]):
+                        grad[b, q, m] += w * dP[q, m]
+                lx, nlx = nlx, lx
+                lv, nlv = nlv, lv
 
-                def scatter(w, j):
-                    return w[..., fol]
-            else:
-                shape = lam_x.shape
-                size = lam_x.size
-                flat_ref = (ref + (np.arange(size // system.n) * system.n).reshape(shape[:-1] + (1,))).reshape(ref.shape[0], -1)
 
-                def scatter(w, j):
-                    return np.bincount(flat_ref[j], weights=w.ravel(), minlength=size).reshape(shape)
-            LA = np.empty_like(a)
-            for j in range(t1 - t0 - 1, -1, -1):
-                la = gamma[j] * lam_x + eps[j] * lam_v
-                lg = gx[j] * lam_x + gv[j] * lam_v
-                lam_v = alpha[j] * lam_x + beta[j] * lam_v + la * dv[j] + scatter(la * dvl[j], j) + lv_loss[j]
-                lam_x = lam_x + scatter(lg, j) - lg + lx_loss[j]
-                LA[j] = la
-            if dp is not None:
-                grad = grad + system.param_grad((LA[..., system.av_idx, None] * dp).sum(axis=0))
-            cache.pop(t0, None)
-    mb = segment_bytes = _bytes_per_step(system, x.shape) * K / 2**20
-    if K < steps:
-        mb = segment_bytes + len(starts) * 2 * 8 * x.size / 2**20
-    return GradientResult(loss=F, grad=grad, mean_speed=vbar.mean(axis=-1), min_gap=min_gap,
-                          segment_steps=K, stored_mb=float(mb), grad_finite=bool(np.all(np.isfinite(grad))))
+def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> GradientResult:
+    """F and dF/dp for the horizon ``problem`` (ringsumo.simulate.Horizon) under controller parameters p
+    ((P,) or a batch (B, P))."""
+    system = problem.system
+    if np.iscomplexobj(p):
+        raise TypeError("loss_and_grad is real-valued; differentiate rollouts for a complex-step check")
+    batched = problem.batched or (p is not None and np.ndim(p) == 2)
+    args, P, x0, v0 = problem.kernel_args(p)
+    B = x0.shape[0]
+    steps = problem.steps
+    K = segment_length(problem, steps, memory_budget_mb)
+    F, ms, mg = np.empty(B), np.empty(B), np.empty(B)
+    grad = np.zeros(P.shape)
+    _loss_and_grad(*args, P, x0, v0, steps, K, F, ms, mg, grad)
+    g = system.layout.reduce(grad)
+    n_seg = -(-steps // K)
+    mb = _STATE_BYTES * system.n * ((K + 1) + (n_seg if K < steps else 0)) / 2**20
+    if not batched:
+        F, ms, mg, g = float(F[0]), float(ms[0]), float(mg[0]), g[0]
+    # Where the linearised dynamics grow fast (a stop-and-go wave, steep controller gains) the exact adjoint
+    # can outgrow float range over a long horizon; the result then says so (grad_finite).
+    return GradientResult(loss=F, grad=g, mean_speed=ms, min_gap=mg, segment_steps=K, stored_mb=float(mb),
+                          grad_finite=bool(np.all(np.isfinite(g))))
+
+
+check_cache()  # the optimizer's kernels (see ringsumo._jit)

@@ -15,6 +15,10 @@ size of the rest of the loss (about 10^6 on the paper's horizon): with w = 1 a c
 speed it bought, and a sweep found FollowerStopper parameters that drove AVs through their leaders; with
 10^4 one step at zero gap costs as much as a mean-speed loss of about 0.05 m/s over the horizon.
 
+The sums run in one pass over the states: per vehicle s1 = sum_t v and s2 = sum_t v^2, so that
+sum_t (v - vbar)^2 = s2 - s1 vbar (in float64 this loses about 3 of 16 digits to cancellation on the paper's
+horizon, far below anything the optimiser resolves).
+
 Gradient w.r.t. the speeds: dF/dv_i,t = 2 (v_i,t - vbar_i) - 1 (the vbar-dependence of the first term sums to
 zero); w.r.t. the gaps: P'(gap).
 """
@@ -25,30 +29,130 @@ import math
 
 import numpy as np
 
+from ringsumo._jit import check_cache, njit
+from ringsumo.kernels import accelerations, advance, leader_gap
+from ringsumo.models._piecewise import re
+
 PENALTY_GAP = 0.2  # s_p [m]: below it the penalty starts
 PENALTY_RATE = 5.0  # [1/m] in 2^(-rate (s - s_p))
 PENALTY_WEIGHT = 1.0e4  # w
+_LN2 = math.log(2.0)
 
 
+@njit(inline="always")
 def penalty(gap):
-    return np.where(np.real(gap) < PENALTY_GAP, PENALTY_WEIGHT * (np.exp2(-PENALTY_RATE * (gap - PENALTY_GAP)) - 1.0), 0.0)
+    if re(gap) < PENALTY_GAP:
+        return PENALTY_WEIGHT * (np.exp(-PENALTY_RATE * _LN2 * (gap - PENALTY_GAP)) - 1.0)
+    return 0.0 * gap
 
 
+@njit(inline="always")
 def penalty_grad(gap):
-    return np.where(np.real(gap) < PENALTY_GAP,
-                    -PENALTY_WEIGHT * PENALTY_RATE * math.log(2.0) * np.exp2(-PENALTY_RATE * (gap - PENALTY_GAP)), 0.0)
+    if re(gap) < PENALTY_GAP:
+        return -PENALTY_WEIGHT * PENALTY_RATE * _LN2 * np.exp(-PENALTY_RATE * _LN2 * (gap - PENALTY_GAP))
+    return 0.0 * gap
+
+
+@njit(inline="always")
+def speed_grad(v, vbar):
+    """dF/dv at one vehicle-state."""
+    return 2.0 * (v - vbar) - 1.0
+
+
+@njit(inline="always")
+def accumulate(v, g, s1, s2):
+    """Add one state's speeds to the per-vehicle sums s1 (of v) and s2 (of v^2); return its penalty.
+
+    The one place the loss is summed: the rollout's running loss, the loss of recorded states and the adjoint's
+    forward pass all add in the same order (time, then vehicles), so their losses agree to the bit."""
+    pen = 0.0 * v[0]
+    for i in range(v.shape[0]):
+        s1[i] += v[i]
+        s2[i] += v[i] * v[i]
+        pen += penalty(g[i])
+    return pen
+
+
+@njit(inline="always")
+def finish(s1, s2, pen, n_states):
+    """F from the sums: sum_i (s2_i - s1_i vbar_i) - N sum_i vbar_i + penalty, vbar_i = s1_i / N."""
+    sq = 0.0 * s1[0]
+    sv = 0.0 * s1[0]
+    for i in range(s1.shape[0]):
+        vb = s1[i] / n_states
+        sq += s2[i] - s1[i] * vb
+        sv += vb
+    return sq - n_states * sv + pen
+
+
+@njit
+def objective_of(V, G, F):
+    """F[b] of recorded speeds V and gaps G (N+1, B, n)."""
+    T, B, n = V.shape
+    for b in range(B):
+        s1 = np.zeros(n, V.dtype)
+        s2 = np.zeros(n, V.dtype)
+        pen = 0.0 * V[0, b, 0]
+        for t in range(T):
+            pen += accumulate(V[t, b], G[t, b], s1, s2)
+        F[b] = finish(s1, s2, pen, T)
 
 
 def objective(V, G):
-    """F for recorded speeds V and gaps G of shape (N+1, ..., n); returns shape (...)."""
-    vbar = V.mean(axis=0)
-    n_states = V.shape[0]
-    # time first, then vehicles: the same summation order for a batch as for a single run, so batched
-    # losses equal unbatched ones to the bit
-    return (((V - vbar) ** 2).sum(axis=0).sum(axis=-1) - n_states * vbar.sum(axis=-1)
-            + penalty(G).sum(axis=0).sum(axis=-1))
+    """F for recorded speeds V and gaps G of shape (N+1, n) or (N+1, B, n); returns a float or shape (B,)."""
+    V, G = np.asarray(V), np.asarray(G)
+    V3, G3 = (V[:, None], G[:, None]) if V.ndim == 2 else (V, G)
+    dtype = np.result_type(V3, G3)
+    F = np.empty(V3.shape[1], dtype)
+    objective_of(np.ascontiguousarray(V3, dtype), np.ascontiguousarray(G3, dtype), F)
+    return F[0] if V.ndim == 2 else F
 
 
-def speed_grad(v, vbar):
-    """dF/dv at one state (or a stack of states)."""
-    return 2.0 * (v - vbar) - 1.0
+@njit
+def horizon_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, F, mean_speed, min_gap):
+    """F, mean speed and minimum gap of the horizon of B rings from (x0, v0), by one forward pass that keeps
+    nothing but the running sums: what a population method or finite differences call."""
+    B, n = x0.shape
+    for b in range(B):
+        x, v = x0[b].copy(), v0[b].copy()
+        a, g = np.empty_like(x), np.empty_like(x)
+        far = np.empty(n, np.int64)
+        s1, s2 = np.zeros_like(x), np.zeros_like(x)
+        pen = 0.0 * x[0]
+        mg = np.inf
+        for t in range(steps + 1):
+            if t < steps:
+                accelerations(form, geo, ctrl, L[b], lane[b], length, hp[b], av, P[b], x, v, a, g, far)
+            else:
+                for i in range(n):
+                    g[i] = leader_gap(geo, x, i, L[b], lane[b], length, hp[b, i, 2])
+            pen += accumulate(v, g, s1, s2)
+            for i in range(n):
+                mg = min(mg, re(g[i]))
+            if t < steps:
+                advance(flavour, geo, dt, L[b], lane[b], x, v, a)
+        F[b] = finish(s1, s2, pen, steps + 1)
+        mean_speed[b] = re(s1.sum()) / ((steps + 1) * n)
+        min_gap[b] = mg
+
+
+class LossResult:
+    """F, and what the same pass measures, for one parameter set or a batch (arrays (B,))."""
+
+    def __init__(self, loss, mean_speed, min_gap):
+        self.loss, self.mean_speed, self.min_gap = loss, mean_speed, min_gap
+
+
+def loss(problem, p=None) -> LossResult:
+    """F of the horizon ``problem`` (ringsumo.simulate.Horizon) by one forward pass, nothing stored."""
+    _, p_batched = problem.system.layout.expand(p if problem.system.has_controller else None)
+    args, P, x0, v0 = problem.kernel_args(p)
+    B = x0.shape[0]
+    F, ms, mg = np.empty(B, x0.dtype), np.empty(B), np.empty(B)
+    horizon_loss(*args, P, x0, v0, problem.steps, F, ms, mg)
+    if problem.batched or p_batched:
+        return LossResult(F, ms, mg)
+    return LossResult(F[0] if np.iscomplexobj(F) else float(F[0]), float(ms[0]), float(mg[0]))
+
+
+check_cache()  # the loss kernels (see ringsumo._jit)

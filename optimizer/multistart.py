@@ -16,9 +16,10 @@ import time
 import numpy as np
 from scipy.optimize import minimize
 
-from ringsumo.simulate import RingSystem
+from ringsumo.simulate import Horizon
 
 from .adjoint import DEFAULT_MEMORY_BUDGET_MB, loss_and_grad
+from .loss import loss as horizon_loss
 from .optimize import OptimizeResult, UnitBox, check_start
 
 
@@ -32,10 +33,10 @@ def random_starts(bounds, n: int, seed: int = 0, include=None) -> np.ndarray:
     return starts
 
 
-def multistart(system: RingSystem, x0_state, v0_state, steps: int, starts, bounds=None, maxiter: int = 200,
+def multistart(problem: Horizon, starts, bounds=None, maxiter: int = 200,
                memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> tuple[OptimizeResult, list[OptimizeResult]]:
     """L-BFGS-B from every row of ``starts`` at once; returns (best, all) as OptimizeResults."""
-    spec = system.spec
+    spec = problem.spec
     starts = np.atleast_2d(np.asarray(starts, dtype=float))
     box = None
     for s in starts:
@@ -86,7 +87,7 @@ def multistart(system: RingSystem, x0_state, v0_state, steps: int, starts, bound
                 break
             ids = sorted(requests)
             P = np.stack([requests.pop(b) for b in ids])
-        r = loss_and_grad(system, x0_state, v0_state, P, steps, memory_budget_mb)
+        r = loss_and_grad(problem, P, memory_budget_mb)
         n_batches[0] += 1
         with lock:
             for k, b in enumerate(ids):
@@ -98,7 +99,7 @@ def multistart(system: RingSystem, x0_state, v0_state, steps: int, starts, bound
         raise errors[0]
     wall = time.perf_counter() - t0
     xs = np.stack([unit.from_unit(res.x) for res in results])
-    final = loss_and_grad(system, x0_state, v0_state, xs, steps, memory_budget_mb)
+    final = horizon_loss(problem, xs)
     out = []
     for b, res in enumerate(results):
         out.append(OptimizeResult(controller=spec.name, params=xs[b], param_names=spec.param_names,

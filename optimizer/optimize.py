@@ -11,14 +11,13 @@ from scipy.optimize import minimize
 
 from ringsumo.errors import ConfigError
 from ringsumo.models.controllers import ControllerSpec
-from ringsumo.simulate import RingSystem, rollout
+from ringsumo.simulate import Horizon
 
 from .adjoint import DEFAULT_MEMORY_BUDGET_MB, loss_and_grad
-from .loss import objective
+from .loss import loss as horizon_loss
 
 
-def make_fun(system: RingSystem, x0_state, v0_state, steps: int,
-             memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> Callable:
+def make_fun(problem: Horizon, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> Callable:
     """``fun(p) -> (F, dF/dp)`` for ``scipy.optimize.minimize(fun, p0, jac=True)``.
 
     ``fun.last`` holds the latest :class:`~optimizer.adjoint.GradientResult`, ``fun.n_evals`` the count,
@@ -26,7 +25,7 @@ def make_fun(system: RingSystem, x0_state, v0_state, steps: int,
     """
 
     def fun(p):
-        r = loss_and_grad(system, x0_state, v0_state, p, steps, memory_budget_mb)
+        r = loss_and_grad(problem, p, memory_budget_mb)
         fun.last = r
         fun.n_evals += 1
         fun.n_overflows += not r.grad_finite
@@ -38,22 +37,15 @@ def make_fun(system: RingSystem, x0_state, v0_state, steps: int,
     return fun
 
 
-@dataclass(frozen=True)
-class LossResult:
-    loss: float
-    mean_speed: float  # over all vehicles and recorded states [m/s]
-
-
-def make_loss(system: RingSystem, x0_state, v0_state, steps: int) -> Callable:
+def make_loss(problem: Horizon) -> Callable:
     """``fun(p) -> F`` by one forward rollout and nothing else: what scipy's finite differences
-    (``jac=None``) call, P + 1 times per gradient. ``fun.last`` holds the latest :class:`LossResult`."""
+    (``jac=None``) call, P + 1 times per gradient. ``fun.last`` holds the latest :class:`~optimizer.loss.LossResult`."""
 
     def fun(p):
-        X, V = rollout(system, x0_state, v0_state, steps, np.asarray(p, dtype=float))
-        f = float(objective(V, system.gaps(X)))
-        fun.last = LossResult(loss=f, mean_speed=float(V.mean()))
+        r = horizon_loss(problem, np.asarray(p, dtype=float))
+        fun.last = r
         fun.n_evals += 1
-        return f
+        return r.loss
 
     fun.n_evals = 0
     fun.last = None
@@ -136,7 +128,7 @@ class OptimizeResult:
         return next((w for _, f, _, w in self.history if f <= target), None)
 
 
-def optimize(system: RingSystem, x0_state, v0_state, steps: int, x0=None, bounds=None,
+def optimize(problem: Horizon, x0=None, bounds=None,
              maxiter: int = 200, progress: Callable[[int, float, float], None] | None = None,
              memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB, jac: bool = True, restarts: int = 0,
              probe: int = 64, probe_sigma: float = 0.08, seed: int = 0) -> OptimizeResult:
@@ -150,9 +142,9 @@ def optimize(system: RingSystem, x0_state, v0_state, steps: int, x0=None, bounds
     ``probe`` normal perturbations (``probe_sigma`` of each parameter's range) are evaluated in one batched
     rollout; if one is better, L-BFGS-B starts again from it, up to ``restarts`` times.
     """
-    spec = system.spec
+    spec = problem.spec
     p0, box = check_start(spec, x0, bounds)
-    fun = make_fun(system, x0_state, v0_state, steps, memory_budget_mb) if jac else make_loss(system, x0_state, v0_state, steps)
+    fun = make_fun(problem, memory_budget_mb) if jac else make_loss(problem)
     history = []
 
     def callback(intermediate_result):
@@ -173,15 +165,14 @@ def optimize(system: RingSystem, x0_state, v0_state, steps: int, x0=None, bounds
         if attempt == restarts:
             break
         U = np.clip(res.x + rng.normal(0.0, probe_sigma, (probe, len(res.x))), 0.0, 1.0)
-        X, V = rollout(system, x0_state, v0_state, steps, unit.from_unit(U))
-        F = objective(V, system.gaps(X))
+        F = horizon_loss(problem, unit.from_unit(U)).loss
         k = int(np.argmin(F))
         if not F[k] < res.fun:
             break
         u = U[k]
     wall = time.perf_counter() - t
     x = unit.from_unit(res.x)
-    final = loss_and_grad(system, x0_state, v0_state, x, steps, memory_budget_mb)
+    final = horizon_loss(problem, x)
     message = str(res.message)
     if jac and fun.n_overflows:
         message += (f" (the adjoint gradient overflowed at {fun.n_overflows} of {fun.n_evals} evaluations: "

@@ -15,7 +15,7 @@ from . import plots
 from .io import atomic_write_text, write_json
 from .metrics import summarize
 from .scenario import Scenario
-from .simulate import horizon_system, run, scenario_spec, warmup
+from .simulate import horizon_problem, run, scenario_spec
 
 try:
     from importlib.metadata import version as _version
@@ -68,10 +68,9 @@ def simulate_job(sc: Scenario, controller: str, params, out: Path, figures: bool
 
 
 def gradient_job(sc: Scenario, controller: str, params, check: bool = False, fd_step: float = 1e-5) -> dict:
-    w = warmup(sc)
-    system = horizon_system(sc, controller, w.av_idx)
-    g = loss_and_grad(system, w.x, w.v, params, sc.horizon_steps)
-    spec = system.spec
+    problem = horizon_problem(sc, controller)
+    g = loss_and_grad(problem, params)
+    spec = problem.spec
     out = {"scenario": sc.name, "controller": controller, "param_names": list(spec.param_names),
            "params": [float(v) for v in params], "loss": float(g.loss), "gradient": [float(v) for v in g.grad],
            "mean_speed": float(g.mean_speed), "stored_mb": g.stored_mb, "segment_steps": g.segment_steps}
@@ -81,8 +80,8 @@ def gradient_job(sc: Scenario, controller: str, params, check: bool = False, fd_
             h = fd_step * max(1.0, abs(params[j]))
             e = np.zeros(len(params))
             e[j] = h
-            fp = loss_and_grad(system, w.x, w.v, params + e, sc.horizon_steps).loss
-            fm = loss_and_grad(system, w.x, w.v, params - e, sc.horizon_steps).loss
+            fp = loss_and_grad(problem, params + e).loss
+            fm = loss_and_grad(problem, params - e).loss
             fd[j] = (fp - fm) / (2 * h)
         out["finite_difference"] = [float(v) for v in fd]
         out["relative_error"] = [float(abs(a - b) / max(abs(b), 1e-300)) for a, b in zip(g.grad, fd)]
@@ -92,12 +91,12 @@ def gradient_job(sc: Scenario, controller: str, params, check: bool = False, fd_
 
 def optimize_scenario(sc: Scenario, controller: str, x0=None, bounds=None, maxiter: int = 200, progress=None,
                       restarts: int = 0):
-    w = warmup(sc)
-    system = horizon_system(sc, controller, w.av_idx)
+    problem = horizon_problem(sc, controller)
+
     def cb(it, f, m):
         progress(f"  [{sc.name} {controller}] iter {it:3d}  objective {f:.6e}  mean speed {m:.4f} m/s")
 
-    return optimize(system, w.x, w.v, sc.horizon_steps, x0=x0, bounds=bounds, maxiter=maxiter,
+    return optimize(problem, x0=x0, bounds=bounds, maxiter=maxiter,
                     progress=cb if progress else None, restarts=restarts)
 
 

@@ -15,9 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._jit import njit
+from .models._piecewise import re
 
-def _re(z):
-    return z.real if np.iscomplexobj(z) else z
+OVERTAKE_MARGIN = 20.0  # [m]: more than a follower can pass its leader by in one step
 
 
 def ring_to_lanes(x, ring_length, edges: int):
@@ -29,69 +30,71 @@ def ring_to_lanes(x, ring_length, edges: int):
     return j, pos - j * seg
 
 
-def leader_on_next_lane(p, p_lead):
-    return _re(p_lead) < _re(p)
-
-
-def leader_geometry(p, p_lead, length):
-    """(cross, partial, back): the leader is on the next lane; its back is still on the own lane; its back's
-    lane position (on its own lane)."""
-    cross = leader_on_next_lane(p, p_lead)
-    partial = cross & (_re(p_lead) < length)
-    return cross, partial, p_lead - length
-
-
-def getleader_gap(p, p_lead, lane_length, length, min_gap, geometry=None):
+@njit(inline="always")
+def leader_gap(p, p_lead, lane_length, length, min_gap):
     """SUMO's vehicle.getLeader(...)[1] + minGap: the bumper gap the AV controller is fed in SUMO. A leader whose
     back is still on the own lane counts from its back position there; one fully on the next lane from the
-    distance to the lane end."""
-    cross, partial, back = geometry or leader_geometry(p, p_lead, length)
-    g = np.where(cross & ~partial, (lane_length - p) + back, np.where(partial, back + lane_length, back) - p)
-    return (g - min_gap) + min_gap
+    distance to the lane end.
+
+    A follower that has passed its leader by d sees it as on the next lane, at gap lane_length - length - d; no
+    legitimate gap comes within OVERTAKE_MARGIN of that (the lane between would be all but empty), so it shows
+    as the negative gap it is: a collision never hides behind the lane arithmetic."""
+    back = p_lead - length
+    if re(p_lead) < re(p):  # the leader is on the next lane
+        if re(p_lead) < length:  # ... with its back still on the own lane
+            g = (back + lane_length) - p
+        else:
+            g = (lane_length - p) + back
+    else:
+        g = back - p
+    g = (g - min_gap) + min_gap
+    if re(g) > lane_length - length - OVERTAKE_MARGIN:
+        g = g - lane_length
+    return g
 
 
-OVERTAKE_MARGIN = 20.0  # [m]: more than a follower can pass its leader by in one step
-
-
-def overtaken_negative(g, lane_length, length):
-    """A follower that has passed its leader by d sees it as on the next lane, at gap lane_length - length - d; no
-    legitimate gap comes within OVERTAKE_MARGIN of that (the lane between would be all but empty), so show it as
-    the negative gap it is: a collision never hides behind the lane arithmetic."""
-    return np.where(_re(g) > lane_length - length - OVERTAKE_MARGIN, g - lane_length, g)
-
-
-def own_lane_gap(p, p_lead, lane_length, length, min_gap, geometry=None):
+@njit(inline="always")
+def own_lane_gap(p, p_lead, lane_length, length, min_gap):
     """Gap to the leader seen on the own lane (MSVehicle::adaptToLeaders), as SUMO's IDM receives it
     (gap2pred + minGap); and whether there is one: a leader whose front is on the next lane still occupies
     the own lane while its back is there."""
-    cross, partial, back = geometry or leader_geometry(p, p_lead, length)
-    back = np.where(partial, back + lane_length, back)
-    return ((back - p) - min_gap) + min_gap, ~cross | partial
+    back = p_lead - length
+    cross = re(p_lead) < re(p)
+    partial = cross and re(p_lead) < length
+    if partial:
+        back = back + lane_length
+    return ((back - p) - min_gap) + min_gap, (not cross) or partial
 
 
+@njit(inline="always")
 def next_lane_gap(p, p_next, lane_length, length, min_gap):
     """Gap to the last vehicle of the next lane (planMoveInternal's look-ahead), as SUMO's IDM receives it."""
     return ((((p_next - length) + ((lane_length - p) + lane_length)) - lane_length) - min_gap) + min_gap
 
 
-def next_lane_rearmost(p, lead, cross=None):
-    """Index of the rearmost vehicle on the lane after each vehicle's own lane.
+@njit(inline="always")
+def next_lane_rearmost(p, far):
+    """far[i] = index of the rearmost vehicle on the lane after vehicle i's own lane.
 
     The frontmost vehicle of a lane is the one whose leader is on the next lane; going ahead from vehicle i
     (i, i-1, ...) the first such vehicle m is the front of i's lane, and m's leader the rear of the next one.
     """
-    n = p.shape[-1]
-    if cross is None:
-        cross = leader_on_next_lane(p, p[..., lead])
-    idx = np.where(cross, np.arange(n), -1)
-    front = np.maximum.accumulate(idx, axis=-1)
-    front = np.where(front < 0, idx.max(axis=-1, keepdims=True), front)  # wraps past vehicle 0
-    return (front - 1) % n
+    n = p.shape[0]
+    last = -1  # the frontmost vehicle with the highest index: where the search wraps past vehicle 0
+    for m in range(n):
+        if re(p[m - 1 if m > 0 else n - 1]) < re(p[m]):
+            last = m
+    front = last
+    for i in range(n):
+        if re(p[i - 1 if i > 0 else n - 1]) < re(p[i]):
+            front = i
+        far[i] = front - 1 if front > 0 else n - 1
 
 
+@njit(inline="always")
 def wrap(p, lane_length):
     """SUMO moves a vehicle past the end of its lane onto the next one (MSVehicle::executeMove)."""
-    return np.where(_re(p) > lane_length, p - lane_length, p)
+    return p - lane_length if re(p) > lane_length else p
 
 
 def lanes_to_ring(P, lane_length, edges: int):

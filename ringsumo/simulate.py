@@ -1,230 +1,260 @@
-"""The internal ring simulator: vectorised state arrays, one flavour's step, humans on IDM, AVs on a controller.
+"""The internal ring simulator: a system (geometry, humans, flavour, AVs and their controller), the horizon
+problem (system, start state, steps), and the runs built from a scenario: warm-up, AV placement, horizon.
 
-State is two arrays, positions x [m] (unwrapped: they grow without bound, so gaps are smooth) and speeds
-v [m/s], of shape (n,) or (B, n) for a batch. Vehicle i follows vehicle i-1; vehicle 0 follows n-1 across
-the ring seam. The public entry points are :func:`run` (warm-up, AV placement, horizon) and
-:class:`RingSystem` (the map the adjoint differentiates).
+State is two arrays, positions x [m] and speeds v [m/s], of shape (n,) or (B, n) for a batch. Vehicle i
+follows vehicle i-1; vehicle 0 follows n-1 across the ring seam. Every step runs in the compiled core
+(ringsumo.kernels); this module prepares its inputs once per system and hands them over.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from . import lanes
+from . import kernels, lanes
 from .dynamics import get_flavour
 from .errors import ConfigError
-from .models.controllers import IDM_FORMS, ControllerSpec, get_controller
-from .models.idm import libm_pow
+from .models.controllers import ControllerSpec, get_controller
+from .models.idm import FORMS, idm
 from .scenario import Scenario
 
+HUMAN_FIELDS = ("v0", "T", "s0", "a", "b", "delta")  # the columns of a system's per-vehicle IDM table
 
-@dataclass(frozen=True, eq=False)
+
+def _array(a, dtype=float):
+    """A C-contiguous, writeable array: the one memory layout the kernels are compiled for."""
+    return np.require(a, dtype, ["C", "W"])
+
+
+# -- geometry: chosen once per system, handed to the kernels as a code ------------------------------------
+class Ring:
+    """A plain ring of length L: unwrapped ring coordinates, gaps are differences."""
+
+    code = kernels.RING
+    edges = 0
+
+    def __init__(self, ring_length):
+        self.ring_length = np.atleast_1d(np.asarray(ring_length, dtype=float))  # (B,) [m]
+        self.lane_length = np.zeros_like(self.ring_length)  # unused by the RING kernels
+
+    def ring_positions(self, X):
+        """Recorded positions as ring coordinates in [0, L), for plots and comparisons."""
+        return np.mod(X, self.ring_length[0] if self.ring_length.size == 1 else self.ring_length[:, None])
+
+
+class Lanes(Ring):
+    """SUMO's ring of ``edges`` equal lanes: lane positions and SUMO's gap arithmetic (ringsumo.lanes)."""
+
+    code = kernels.LANES
+
+    def __init__(self, ring_length, edges: int):
+        super().__init__(ring_length)
+        self.edges = int(edges)
+        self.lane_length = self.ring_length / self.edges  # (B,) [m]
+
+    def ring_positions(self, X):
+        if self.ring_length.size != 1:
+            raise ValueError("ring positions of lane positions need one ring")
+        return lanes.lanes_to_ring(X, float(self.lane_length[0]), self.edges)
+
+
+# -- the parameter layout: one place that knows shared, per-AV and batched parameter vectors ---------------
+class ParamLayout:
+    """How a parameter vector maps onto the AVs. The kernels take one row of controller parameters per AV,
+    (B, k, P); a user gives (P,) shared by all AVs or (k*P,) per AV (av_policy = "per-av", AV by AV), either
+    one vector or a batch (B, ...) of them."""
+
+    def __init__(self, n_controller_params: int, k: int, per_av: bool):
+        self.P, self.k, self.per_av = n_controller_params, k, per_av
+        self.n_params = k * n_controller_params if per_av else n_controller_params
+
+    def expand(self, p):
+        """(array (B, k, P), batched): the parameter rows of every AV; dtype float, or complex if p is."""
+        if self.P == 0 or self.k == 0:
+            return np.zeros((1, self.k, 0)), p is not None and np.ndim(p) == 2
+        p = np.asarray(p)
+        p = p.astype(complex if np.iscomplexobj(p) else float, copy=False)
+        batched = p.ndim == 2
+        p2 = p if batched else p[None]
+        if p2.shape[-1] != self.n_params:
+            raise ConfigError("params", f"takes {self.n_params} values, got {p2.shape[-1]}")
+        if self.per_av:
+            return np.ascontiguousarray(p2.reshape(p2.shape[0], self.k, self.P)), batched
+        return np.ascontiguousarray(np.repeat(p2[:, None, :], self.k, axis=1)), batched
+
+    def reduce(self, G):
+        """dF/dp in the user's layout from the per-AV contributions (B, k, P): summed over AVs that share p."""
+        if self.per_av:
+            return G.reshape(G.shape[0], -1)
+        return G.sum(axis=1)
+
+
 class RingSystem:
-    """Everything one step needs: ring geometry, human IDM, flavour, AV indices and the controller functions."""
+    """Everything one step needs: geometry, each vehicle's IDM, flavour, AV indices and the controller.
 
-    n: int
-    ring_length: float | np.ndarray  # [m]; (B, 1) for a batch of rings
-    vehicle_length: float  # [m]
-    dt: float  # [s]
-    human_params: tuple  # (v0, T, s0, a, b), floats or (B, 1) arrays
-    delta: float
-    flavour_name: str
-    av_idx: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
-    controller: str = "none"
-    edges: int = 0  # > 0 (sumo flavours): SUMO's lanes; positions are lane positions, SUMO's gap arithmetic
-    per_av: bool = False  # each AV its own parameter vector: p holds k*P values, AV by AV (Scenario.av_policy)
+    A system may describe a batch of B rings (RingSystem.batch): their lengths and human parameters may differ;
+    vehicle count, step, flavour, geometry kind and AVs are shared."""
 
-    def __post_init__(self):
-        fl = get_flavour(self.flavour_name)
-        object.__setattr__(self, "_flavour", fl)
-        f, fp = IDM_FORMS[fl.IDM_FORM]
-        object.__setattr__(self, "_idm", f)
-        object.__setattr__(self, "_idm_partials", fp)
-        lead = np.roll(np.arange(self.n), 1)
-        object.__setattr__(self, "lead", lead)  # lead[i] = index of vehicle i's leader
-        object.__setattr__(self, "follower", np.roll(np.arange(self.n), -1))  # follower[j]: whose leader j is
-        seam = np.zeros(self.n)
-        seam[0] = 1.0
-        object.__setattr__(self, "_seam", seam * self.ring_length)
-        if self.edges and not fl.NEXT_EDGE_ANTICIPATION:
-            object.__setattr__(self, "edges", 0)
-        # sumo flavours: positions are lane positions on `edges` equal lanes (see ringsumo.lanes)
-        object.__setattr__(self, "lane_length", self.ring_length / self.edges if self.edges else None)
-        spec = get_controller(self.controller)
-        has_ctrl = spec.name != "none" and len(self.av_idx) > 0
-        # the controller's own parameter count; spec.n_params is what p holds (k times P for per-AV)
-        object.__setattr__(self, "controller_n_params", spec.n_params)
-        if has_ctrl and self.per_av:
-            spec = spec.per_av(self.av_idx)
-        object.__setattr__(self, "spec", spec)
-        object.__setattr__(self, "has_controller", has_ctrl)
-        if has_ctrl:
-            ca, cp = spec.functions(fl.IDM_FORM, self.delta)
-            object.__setattr__(self, "_ctrl", ca)
-            object.__setattr__(self, "_ctrl_partials", cp)
+    def __init__(self, n: int, dt: float, vehicle_length: float, flavour: str, geometry: Ring, humans,
+                 av_idx=(), controller: str = "none", per_av: bool = False):
+        self.n, self.dt, self.vehicle_length = int(n), float(dt), float(vehicle_length)
+        self.flavour = get_flavour(flavour)
+        self.form = FORMS[self.flavour.IDM_FORM]
+        self.geometry = geometry
+        hp = np.asarray(humans, dtype=float)  # (n, 6) or (B, n, 6): v0, T, s0, a, b, delta per vehicle
+        self.humans = _array(hp[None] if hp.ndim == 2 else hp)
+        self.batched = self.humans.shape[0] > 1 or geometry.ring_length.size > 1
+        self.av_idx = np.asarray(av_idx, dtype=np.int64).reshape(-1)
+        own = get_controller(controller)
+        self.has_controller = own.name != "none" and self.av_idx.size > 0
+        self.controller = own
+        self.spec: ControllerSpec = own.per_av(self.av_idx) if (self.has_controller and per_av) else own
+        self.layout = ParamLayout(own.n_params, self.av_idx.size, per_av)
+        # the kernels' AV list: empty without a controller, so that every vehicle drives as a human
+        self._av = self.av_idx if self.has_controller else np.zeros(0, np.int64)
+
+    @staticmethod
+    def human_table(sc: Scenario) -> np.ndarray:
+        """(n, 6) IDM parameters of every vehicle (HUMAN_FIELDS)."""
+        h = sc.human
+        return np.tile([getattr(h, f) for f in HUMAN_FIELDS], (sc.n_vehicles, 1)).astype(float)
+
+    @staticmethod
+    def geometry_of(sc: Scenario, ring_length=None, lanes: bool | None = None) -> Ring:
+        """The scenario's geometry: SUMO's lanes for the sumo flavours (or lanes=True: SUMO's own positions)."""
+        L = sc.length if ring_length is None else ring_length
+        lanes = get_flavour(sc.flavour).LANES if lanes is None else lanes
+        return Lanes(L, sc.sumo_edges) if lanes else Ring(L)
 
     @classmethod
-    def from_scenario(cls, sc: Scenario, controller: str = "none", av_idx=()) -> "RingSystem":
-        h = sc.human
-        return cls(n=sc.n_vehicles, ring_length=sc.length, vehicle_length=sc.vehicle_length, dt=sc.dt,
-                   human_params=(h.v0, h.T, h.s0, h.a, h.b), delta=h.delta, flavour_name=sc.flavour,
-                   av_idx=np.asarray(av_idx, dtype=int), controller=controller, edges=sc.sumo_edges,
-                   per_av=sc.av_policy == "per-av")
+    def from_scenario(cls, sc: Scenario, controller: str = "none", av_idx=(), geometry: Ring | None = None
+                      ) -> "RingSystem":
+        return cls(sc.n_vehicles, sc.dt, sc.vehicle_length, sc.flavour, geometry or cls.geometry_of(sc),
+                   cls.human_table(sc), av_idx, controller, sc.av_policy == "per-av")
 
     @classmethod
     def batch(cls, scenarios, controller: str = "none", av_idx=()) -> "RingSystem":
-        """One system for B scenarios advanced in one set of (B, n) arrays: ring length and human parameters
-        may differ per scenario; vehicle count, step, flavour, SUMO edges, AV policy and indices must be shared."""
+        """One system for B scenarios advanced together: ring length and human parameters may differ per
+        scenario; vehicle count, step, flavour, SUMO edges, AV policy and indices must be shared."""
         first = scenarios[0]
         for sc in scenarios[1:]:
             for f in ("n_vehicles", "dt", "flavour", "vehicle_length", "sumo_edges", "av_policy"):
                 if getattr(sc, f) != getattr(first, f):
                     raise ConfigError(f"scenario.{f}", f"must be the same in a batch ({getattr(sc, f)!r} vs {getattr(first, f)!r})")
-            if sc.human.delta != first.human.delta:
-                raise ConfigError("scenario.human.delta", "must be the same in a batch")
+        hp = np.stack([cls.human_table(sc) for sc in scenarios])
+        geo = cls.geometry_of(first, [sc.length for sc in scenarios])
+        return cls(first.n_vehicles, first.dt, first.vehicle_length, first.flavour, geo, hp, av_idx, controller,
+                   first.av_policy == "per-av")
 
-        def column(values):
-            return np.asarray(values, dtype=float)[:, None]
+    # -- the kernels' inputs -------------------------------------------------------------------------------
+    def kernel_args(self, B: int):
+        """The ring description the kernels take (see ringsumo.kernels), for B rings."""
+        L = np.broadcast_to(self.geometry.ring_length, (B,)).copy()
+        lane = np.broadcast_to(self.geometry.lane_length, (B,)).copy()
+        hp = _array(np.broadcast_to(self.humans, (B,) + self.humans.shape[1:]))
+        return (self.flavour.CODE, self.form, self.geometry.code, self.controller.code, self.dt,
+                self.vehicle_length, L, lane, hp, self._av)
 
-        hp = tuple(column([getattr(sc.human, k) for sc in scenarios]) for k in ("v0", "T", "s0", "a", "b"))
-        return cls(n=first.n_vehicles, ring_length=column([sc.length for sc in scenarios]),
-                   vehicle_length=first.vehicle_length, dt=first.dt, human_params=hp, delta=first.human.delta,
-                   flavour_name=first.flavour, av_idx=np.asarray(av_idx, dtype=int), controller=controller,
-                   edges=first.sumo_edges, per_av=first.av_policy == "per-av")
+    def _batch_size(self, *arrays) -> int:
+        sizes = {a.shape[0] for a in arrays if a.shape[0] > 1} | ({self.humans.shape[0]} if self.batched else set())
+        sizes |= {self.geometry.ring_length.size} if self.geometry.ring_length.size > 1 else set()
+        if len(sizes) > 1:
+            raise ConfigError("batch", f"batch sizes differ: {sorted(sizes)}")
+        return sizes.pop() if sizes else 1
 
-    @property
-    def flavour(self):
-        return self._flavour
+    # -- the map, on single states or recorded ones --------------------------------------------------------
+    def gaps(self, X):
+        """Bumper-to-bumper gap of every vehicle to its leader [m], of a state (n,) / (B, n) or recorded
+        states (T, n) / (T, B, n). Sumo flavours: the gap as SUMO's vehicle.getLeader reports it (plus minGap),
+        which feeds the AVs; an overtaken leader shows as a negative gap."""
+        X = np.asarray(X)
+        single_ring = not self.batched and (X.ndim == 1 or X.ndim == 2)
+        X3 = X.reshape((-1, 1, self.n)) if single_ring else (X[None] if X.ndim == 2 else X)
+        dtype = complex if np.iscomplexobj(X) else float
+        X3 = _array(X3, dtype)
+        args = self.kernel_args(X3.shape[1])
+        G = np.empty_like(X3)
+        kernels.gaps(args[2], args[5], args[6], args[7], args[8], X3, G)
+        return G.reshape(X.shape)
 
-    # -- the map -----------------------------------------------------------------------------------
-    def gaps(self, x):
-        """Bumper-to-bumper gap to the leader [m]: leader's rear bumper minus own front bumper, on the ring.
-
-        Sumo flavours: the gap as SUMO's vehicle.getLeader reports it (plus minGap), which feeds the AVs."""
-        if self.edges:
-            g = lanes.getleader_gap(x, x[..., self.lead], self.lane_length, self.vehicle_length, self.human_params[2])
-            return lanes.overtaken_negative(g, self.lane_length, self.vehicle_length)
-        return x[..., self.lead] - x - self.vehicle_length + self._seam
-
-    def gaps_vjp(self, lg):
-        """Pull dF/dgap back to dF/dx: gap_i = x_lead(i) - x_i (+ a constant)."""
-        return lg[..., self.follower] - lg
-
-    def _sumo_candidates(self, x):
-        """SUMO's two follow candidates: the own-lane leader (where there is one) and the next lane's last car;
-        and the leader geometry, which also gives the AVs' getLeader gap."""
-        s0 = self.human_params[2]
-        pl = x[..., self.lead]
-        geo = lanes.leader_geometry(x, pl, self.vehicle_length)
-        g_own, has_own = lanes.own_lane_gap(x, pl, self.lane_length, self.vehicle_length, s0, geo)
-        far = lanes.next_lane_rearmost(x, self.lead, geo[0])
-        g_next = lanes.next_lane_gap(x, np.take_along_axis(x, far, -1), self.lane_length, self.vehicle_length, s0)
-        return g_own, has_own, far, g_next, geo
+    def _state(self, x, v, p):
+        P, _ = self.layout.expand(p if self.has_controller else None)
+        dtype = complex if np.iscomplexobj(P) or np.iscomplexobj(x) or np.iscomplexobj(v) else float
+        x2, v2 = (np.atleast_2d(np.asarray(a, dtype=dtype)) for a in (x, v))
+        B = self._batch_size(x2, P)
+        x2, v2 = (_array(np.broadcast_to(a, (B, self.n)), dtype) for a in (x2, v2))
+        P = _array(np.broadcast_to(P, (B,) + P.shape[1:]), dtype)
+        return self.kernel_args(B), P, x2, v2
 
     def accel(self, x, v, p=None):
-        vl = v[..., self.lead]
-        if self.edges:
-            g_own, has_own, far, g_next, geo = self._sumo_candidates(x)
-            free = libm_pow(v / self.human_params[0], self.delta)  # the same for both leaders
-            a_own = self._idm(g_own, v, vl, *self.human_params, self.delta, free)
-            a_next = self._idm(g_next, v, np.take_along_axis(v, far, -1), *self.human_params, self.delta, free)
-            a = np.where(has_own, np.minimum(a_own, a_next), a_next)
-            if self.has_controller:
-                g = lanes.overtaken_negative(lanes.getleader_gap(x, x[..., self.lead], self.lane_length,
-                                                                 self.vehicle_length, self.human_params[2], geo),
-                                             self.lane_length, self.vehicle_length)
-        else:
-            g = self.gaps(x)
-            a = self._idm(g, v, vl, *self.human_params, self.delta)
-        if self.has_controller:
-            i = self.av_idx
-            if len(i) == 1 and a.ndim == 1 and p.ndim == 1 and a.dtype.kind == "f":
-                j = int(i[0])  # one AV, one parameter set: the controller runs on scalars (see models._piecewise)
-                a[j] = self._ctrl(g[j], v[j], vl[j], p)
-            else:
-                a[..., i] = self._ctrl(g[..., i], v[..., i], vl[..., i], self._per_vehicle(p))
-        return a
-
-    def _per_vehicle(self, p):
-        """Per-AV parameters as (1 or B, k, P), one row per AV, so each AV's column reads its own row
-        (the leading axis keeps them apart from a batch (B, P) of shared parameter sets)."""
-        if self.per_av:
-            return p.reshape((p.shape[:-1] or (1,)) + (len(self.av_idx), self.controller_n_params))
-        return p
-
-    def param_grad(self, w):
-        """dF/dp from the per-AV contributions w [..., k, P]: summed over the AVs when they share p."""
-        if self.per_av:
-            return w.reshape(w.shape[:-2] + (w.shape[-2] * w.shape[-1],))
-        return w.sum(axis=-2)
-
-    def controller_accel(self, gap, v, vl, p):
-        """The AV controller's acceleration from gap, own and leader speed: the function the SUMO coupling
-        calls, the same one :meth:`accel` applies inside the internal simulator."""
-        a = self._ctrl(gap, v, vl, self._per_vehicle(np.asarray(p)))
-        return a.reshape(np.shape(gap)) if self.per_av and np.ndim(p) == 1 else a
-
-    def step(self, x, v, p=None):
-        x1, v1 = self._flavour.step(x, v, self.accel(x, v, p), self.dt)
-        return self.rebase(x1), v1
-
-    def rebase(self, x):
-        """Keep positions small, for rounding-level agreement with SUMO (whose lane positions stay below the
-        lane length).
-
-        Sumo flavours: a vehicle past the end of its lane moves onto the next (ringsumo.lanes.wrap).
-        Otherwise positions stay unwrapped within a ring (gaps are plain differences and an overtaking shows as a
-        negative gap) and the whole ring shifts back by L once its last vehicle has done a lap. Both are
-        translations: no gap and no derivative changes.
-        """
-        if self.edges:
-            return lanes.wrap(x, self.lane_length)
-        if x.ndim == 1:  # the common case, without array calls
-            if x[-1].real >= self.ring_length:
-                x = x - self.ring_length
-            return x
-        tail = x[..., self.n - 1:]
-        done = (tail.real if np.iscomplexobj(tail) else tail) >= self.ring_length
-        if np.any(done):
-            x = x - np.where(done, self.ring_length, 0.0)
-        return x
+        """Every vehicle's acceleration [m/s^2] at state (x, v) (shape (n,) or (B, n))."""
+        args, P, x2, v2 = self._state(x, v, p)
+        a = np.empty_like(x2)
+        g = np.empty_like(x2)
+        far = np.empty(self.n, np.int64)
+        for b in range(x2.shape[0]):
+            kernels.accelerations(args[1], args[2], args[3], args[6][b], args[7][b], args[5], args[8][b], args[9],
+                                  P[b], x2[b], v2[b], a[b], g[b], far)
+        return a.reshape(np.shape(x)) if np.ndim(x) == 1 and a.shape[0] == 1 else a
 
     def ring_positions(self, X):
-        """Recorded positions as ring coordinates in [0, L), for plots and comparisons."""
-        if self.edges:
-            return lanes.lanes_to_ring(X, self.lane_length, self.edges)
-        return np.mod(X, self.ring_length)
+        return self.geometry.ring_positions(X)
 
-    def accel_partials(self, x, v, p=None):
-        """Partials of the accelerations at state (x, v): (a, da/dgap, da/dv, da/dv_ref, da/dp [..., k, P], ref).
+    # -- the AVs, driven from outside (the SUMO coupling) ---------------------------------------------------
+    def controller_accel(self, gap, v, vl, p):
+        """The AVs' accelerations from gap, own and leader speed (arrays (k,)), parameters p in the system's
+        layout: the very controller code the internal simulator runs."""
+        P, _ = self.layout.expand(p)
+        return kernels.controller_accel(self.form, self.controller.code, self.humans[0], self.av_idx, P[0],
+                                        np.asarray(gap, float), np.asarray(v, float), np.asarray(vl, float))
 
-        Each vehicle's acceleration depends on one reference vehicle ahead: its leader, or, for SUMO's humans,
-        the next lane's rearmost vehicle where that branch of the minimum is active. ``ref`` gives its index
-        (None: always the leader); every gap is x_ref - x_i plus a constant.
-        """
-        g = self.gaps(x)
-        vl = v[..., self.lead]
-        ref = None
-        if self.edges:
-            g_own, has_own, far, g_next, _ = self._sumo_candidates(x)
-            a, dg, dv, dvl, _ = self._idm_partials(g_own, v, vl, *self.human_params, self.delta)
-            af, dgf, dvf, dvlf, _ = self._idm_partials(g_next, v, np.take_along_axis(v, far, -1),
-                                                        *self.human_params, self.delta)
-            use = ~has_own | (af < a)
-            a, dg, dv, dvl = (np.where(use, u, w) for u, w in ((af, a), (dgf, dg), (dvf, dv), (dvlf, dvl)))
-            ref = np.where(use, far, self.lead)
-        else:
-            a, dg, dv, dvl, _ = self._idm_partials(g, v, vl, *self.human_params, self.delta)
-        dp = None
-        if self.has_controller:
-            i = self.av_idx
-            ca, cg, cv, cvl, dp = self._ctrl_partials(g[..., i], v[..., i], vl[..., i], self._per_vehicle(p))
-            a[..., i], dg[..., i], dv[..., i], dvl[..., i] = ca, cg, cv, cvl
-            if ref is not None:
-                ref[..., i] = self.lead[i]
-        return a, dg, dv, dvl, dp, ref
+    def command_speed(self, v, a):
+        """The speed the flavour's step gives for accelerations a (what SUMO's setSpeed is handed)."""
+        return kernels.command_speeds(self.flavour.CODE, self.dt, _array(v), _array(a))
+
+
+class Horizon:
+    """The horizon problem: a system, its start state (x0, v0) ((n,) or (B, n)) and a number of steps. What
+    rollouts, the loss, the adjoint and the optimisers take."""
+
+    def __init__(self, system: RingSystem, x0, v0, steps: int):
+        self.system = system
+        self.x0, self.v0 = np.asarray(x0), np.asarray(v0)
+        self.steps = int(steps)
+        self.batched = self.x0.ndim == 2 or system.batched
+
+    @property
+    def spec(self) -> ControllerSpec:
+        return self.system.spec
+
+    def kernel_args(self, P):
+        """(ring description, P (B, k, P), x0 (B, n), v0 (B, n)) for the kernels, broadcast to one batch size
+        B and to one dtype (complex where P is)."""
+        args, P, x0, v0 = self.system._state(self.x0, self.v0, P if self.system.has_controller else None)
+        return args, P, x0, v0
+
+    def _shape(self, out, p_batched):
+        return out if (self.batched or p_batched) else out[:, 0] if out.ndim == 3 else out[0]
+
+    def rollout(self, p=None, record: bool = True):
+        """Recorded states (steps+1, n) or (steps+1, B, n), the initial one included; or (record=False) the
+        final (x, v). Positions come back shifted by the geometry (see ringsumo.kernels): compare them
+        modulo L, or use the system's ring_positions."""
+        _, p_batched = self.system.layout.expand(p if self.system.has_controller else None)
+        p_batched = p_batched or (p is not None and np.ndim(p) == 2)
+        args, P, x0, v0 = self.kernel_args(p)
+        T = self.steps + 1 if record else 1
+        X = np.empty((T,) + x0.shape, x0.dtype)
+        V = np.empty_like(X)
+        kernels.rollout(*args, P, x0, v0, self.steps, X, V)
+        if not record:
+            X, V = X[0], V[0]
+            return (X, V) if (self.batched or p_batched) else (X[0], V[0])
+        return self._shape(X, p_batched), self._shape(V, p_batched)
+
+
+def rollout(problem: Horizon, p=None, record: bool = True):
+    """See :meth:`Horizon.rollout`."""
+    return problem.rollout(p, record)
 
 
 # -- initial state, warm-up, AV placement --------------------------------------------------------
@@ -232,7 +262,7 @@ def initial_state(sc: Scenario):
     """The initial state in the flavour's coordinates: ring coordinates, or lane positions for the sumo
     flavours (the very values written into SUMO's routes as departPos)."""
     x, v = initial_ring_state(sc)
-    if get_flavour(sc.flavour).NEXT_EDGE_ANTICIPATION:
+    if get_flavour(sc.flavour).LANES:
         _, x = lanes.ring_to_lanes(x, sc.length, sc.sumo_edges)
     return x, v
 
@@ -269,43 +299,13 @@ def place_avs(sc: Scenario, v_end_of_warmup) -> np.ndarray:
     raise ConfigError("scenario.av_placement", f"unknown placement {sc.av_placement!r}")
 
 
-def rollout(system: RingSystem, x0, v0, steps: int, p=None, record: bool = True):
-    """Advance ``steps`` steps. With record, returns arrays (steps+1, ..., n) including the initial state;
-    otherwise the final (x, v). Positions come back rebased (see RingSystem.rebase): compare them modulo L."""
-    x, v = batch_state(x0, v0, p)
-    dtype = x.dtype
-    if not record:
-        for _ in range(steps):
-            x, v = system.step(x, v, p)
-        return x, v
-    X = np.empty((steps + 1,) + x.shape, dtype=dtype)
-    V = np.empty_like(X)
-    X[0], V[0] = x, v
-    for t in range(steps):
-        x, v = system.step(x, v, p)
-        X[t + 1], V[t + 1] = x, v
-    return X, V
-
-
-def batch_state(x0, v0, p=None):
-    """Copies of the state as arrays, complex if p is (complex step), broadcast to (B, n) for p of shape (B, P)."""
-    dtype = np.result_type(x0, v0, p if p is not None else 0.0, float)
-    x, v = np.array(x0, dtype=dtype), np.array(v0, dtype=dtype)
-    if p is not None and np.ndim(p) == 2 and x.ndim == 1:
-        B = np.shape(p)[0]
-        x, v = np.tile(x, (B, 1)), np.tile(v, (B, 1))
-    return x, v
-
-
-@dataclass(frozen=True)
 class Warmup:
     """The human-only warm-up: its final state hands over to the controller."""
 
-    x: np.ndarray
-    v: np.ndarray
-    av_idx: np.ndarray
-    min_gap: float
-    first_collision: tuple[int, int] | None  # (step, vehicle) of the first gap <= 0, if any
+    def __init__(self, x, v, av_idx, min_gap: float, first_collision):
+        self.x, self.v, self.av_idx = x, v, av_idx
+        self.min_gap = min_gap
+        self.first_collision = first_collision  # (step, vehicle) of the first gap <= 0, if any
 
 
 def warmup_rollout(sc: Scenario, record: bool = False):
@@ -319,12 +319,14 @@ def warmup_rollout(sc: Scenario, record: bool = False):
         # the perturbed vehicle's follower still sees the equilibrium headway in the first step (see Scenario)
         f = (sc.perturb_vehicle + 1) % sc.n_vehicles
         g = system.gaps(x)[f] - sc.perturb_position
-        a[f] = system._idm(g, v[f], v[system.lead[f]], *system.human_params, system.delta)
-    x1, v1 = system.flavour.step(x, v, a, sc.dt)
-    x1 = system.rebase(x1)
+        h = system.humans[0, f]
+        a[f] = idm(system.form, g, v[f], v[f - 1], *h)
+    args = system.kernel_args(1)
+    x1, v1 = kernels.advance_with(args[0], args[2], sc.dt, args[6][0], args[7][0], x, v, a)
+    rest = Horizon(system, x1, v1, sc.warmup_steps - 1)
     if not record:
-        return rollout(system, x1, v1, sc.warmup_steps - 1, record=False)
-    X, V = rollout(system, x1, v1, sc.warmup_steps - 1)
+        return rest.rollout(record=False)
+    X, V = rest.rollout()
     return np.concatenate([x[None], X]), np.concatenate([v[None], V])
 
 
@@ -337,8 +339,7 @@ def warmup(sc: Scenario) -> Warmup:
     if key in _WARMUP_CACHE:
         return _WARMUP_CACHE[key]
     X, V = warmup_rollout(sc, record=True)
-    system = RingSystem.from_scenario(sc)
-    G = system.gaps(X)
+    G = RingSystem.from_scenario(sc).gaps(X)
     bad = np.argwhere(G <= 0)
     first = (int(bad[0, 0]), int(bad[0, 1])) if len(bad) else None
     w = Warmup(X[-1].copy(), V[-1].copy(), place_avs(sc, V[-1]), float(G.min()), first)
@@ -348,19 +349,14 @@ def warmup(sc: Scenario) -> Warmup:
     return w
 
 
-@dataclass(frozen=True, eq=False)
 class Run:
     """A controlled horizon: recorded states (steps+1, n), gaps, and what produced them."""
 
-    scenario: Scenario
-    controller: str
-    params: np.ndarray
-    av_idx: np.ndarray
-    x: np.ndarray
-    v: np.ndarray
-    gaps: np.ndarray
-    warmup: Warmup
-    system: RingSystem
+    def __init__(self, scenario: Scenario, controller: str, params, av_idx, x, v, gaps, warmup: Warmup,
+                 system: RingSystem):
+        self.scenario, self.controller, self.params, self.av_idx = scenario, controller, params, av_idx
+        self.x, self.v, self.gaps = x, v, gaps
+        self.warmup, self.system = warmup, system
 
     @property
     def ring_x(self):
@@ -385,21 +381,22 @@ def resolve_params(sc: Scenario, controller: str, params=None) -> np.ndarray:
     return spec.check_params(params)
 
 
-def horizon_system(sc: Scenario, controller: str = "none", av_idx=None) -> RingSystem:
-    if av_idx is None:
-        av_idx = warmup(sc).av_idx
-    return RingSystem.from_scenario(sc, controller, av_idx)
+def horizon_problem(sc: Scenario, controller: str = "none", av_idx=None) -> Horizon:
+    """The scenario's horizon after its warm-up, under ``controller`` on the placed AVs."""
+    w = warmup(sc)
+    system = RingSystem.from_scenario(sc, controller, w.av_idx if av_idx is None else av_idx)
+    return Horizon(system, w.x, w.v, sc.horizon_steps)
 
 
 def run(sc: Scenario, controller: str = "none", params=None) -> Run:
     """Warm up with humans only, place the AVs, then run the horizon under ``controller``."""
     p = resolve_params(sc, controller, params)
     w = warmup(sc)
-    system = horizon_system(sc, controller, w.av_idx)
-    X, V = rollout(system, w.x, w.v, sc.horizon_steps, p)
-    return Run(sc, controller, p, w.av_idx, X, V, system.gaps(X), w, system)
+    problem = horizon_problem(sc, controller, w.av_idx)
+    X, V = problem.rollout(p)
+    return Run(sc, controller, p, w.av_idx, X, V, problem.system.gaps(X), w, problem.system)
 
 
-# -- re-exported spec helpers -----------------------------------------------------------------------
-__all__ = ["RingSystem", "ControllerSpec", "initial_state", "place_avs", "rollout", "warmup", "run", "Run",
-           "Warmup", "horizon_system", "resolve_params", "scenario_spec"]
+__all__ = ["RingSystem", "Horizon", "Ring", "Lanes", "ParamLayout", "ControllerSpec", "initial_state",
+           "place_avs", "rollout", "warmup", "run", "Run", "Warmup", "horizon_problem", "resolve_params",
+           "scenario_spec"]

@@ -193,7 +193,7 @@ def run_point(point: dict) -> dict:
         from optimizer.multistart import multistart, random_starts
 
         from .metrics import summarize
-        from .simulate import horizon_system, run, warmup
+        from .simulate import horizon_problem, run, warmup
 
         sc = scenario_of(point)
         spec = get_controller(point["controller"])
@@ -204,9 +204,9 @@ def run_point(point: dict) -> dict:
                    baseline_flow_veh_per_h=sc.n_vehicles / sc.length * float(base.v.mean()) * 3600,
                    av_indices=[int(i) for i in w.av_idx], warmup_first_collision=w.first_collision)
         if point["mode"] == "optimize":
-            system = horizon_system(sc, spec.name, w.av_idx)
-            starts = random_starts(system.spec.bounds, point["starts"], point["seed"], system.spec.x0)
-            best, _ = multistart(system, w.x, w.v, sc.horizon_steps, starts, maxiter=point["maxiter"])
+            problem = horizon_problem(sc, spec.name, w.av_idx)
+            starts = random_starts(problem.spec.bounds, point["starts"], point["seed"], problem.spec.x0)
+            best, _ = multistart(problem, starts, maxiter=point["maxiter"])
             params = best.params
             row.update(objective=best.objective, n_evals=best.n_evals, optimizer_message=best.message)
         else:
@@ -377,7 +377,7 @@ def robustness(rows: list[dict], out: Path) -> dict:
     """Parameters optimised at each scenario point, evaluated at every other (same controller and n_av), in one
     batched rollout per target scenario."""
     from .plots import robustness_matrix
-    from .simulate import horizon_system, rollout, warmup
+    from .simulate import horizon_problem
 
     ok = [r for r in rows if r["status"] == "ok"]
     groups: dict = {}
@@ -395,10 +395,8 @@ def robustness(rows: list[dict], out: Path) -> dict:
         M = np.empty((len(rs), len(rs)))
         for j, target in enumerate(rs):
             sc = scenario_of(target["config"])
-            w = warmup(sc)
-            system = horizon_system(sc, c, w.av_idx)
-            X, V = rollout(system, w.x, w.v, sc.horizon_steps, P)  # all source parameter sets at once
-            M[:, j] = V.mean(axis=(0, 2))
+            # all source parameter sets at once
+            M[:, j] = horizon_problem(sc, c).rollout(P)[1].mean(axis=(0, 2))
         labels = [target["config"]["scenario_key"] for target in rs]
         for i in range(len(rs)):
             for j in range(len(rs)):

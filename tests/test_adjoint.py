@@ -8,7 +8,7 @@ from optimizer.loss import objective
 from optimizer.optimize import make_fun, make_loss, optimize
 from ringsumo.models.controllers import CONTROLLERS
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import RingSystem, rollout, warmup
+from ringsumo.simulate import Horizon, RingSystem, rollout, warmup
 
 STEPS = 240
 
@@ -20,26 +20,26 @@ def _setup(flavour, controller):
     w = warmup(sc)
     system = RingSystem.from_scenario(sc, controller, w.av_idx)
     p = np.array(CONTROLLERS[controller].x0) * 1.013  # off the round start values, away from kinks
-    return system, w, p
+    return Horizon(system, w.x, w.v, STEPS), w, p
 
 
-def _complex_step(system, w, p, h=1e-30):
+def _complex_step(problem, w, p, h=1e-30):
     g = np.zeros(len(p))
     for j in range(len(p)):
         pc = p.astype(complex)
         pc[j] += 1j * h
-        X, V = rollout(system, w.x, w.v, STEPS, pc)
-        g[j] = objective(V, system.gaps(X)).imag / h
+        X, V = rollout(problem, pc)
+        g[j] = objective(V, problem.system.gaps(X)).imag / h
     return g
 
 
-def _central_fd(system, w, p, rel=1e-5):
+def _central_fd(problem, w, p, rel=1e-5):
     g = np.zeros(len(p))
     for j in range(len(p)):
         h = rel * max(1.0, abs(p[j]))
         e = np.zeros(len(p))
         e[j] = h
-        g[j] = (loss_and_grad(system, w.x, w.v, p + e, STEPS).loss - loss_and_grad(system, w.x, w.v, p - e, STEPS).loss) / (2 * h)
+        g[j] = (loss_and_grad(problem, p + e).loss - loss_and_grad(problem, p - e).loss) / (2 * h)
     return g
 
 
@@ -51,7 +51,7 @@ CONTROLLERS_OPT = ["fs", "linear", "idm"]
 @pytest.mark.parametrize("controller", CONTROLLERS_OPT)
 def test_adjoint_matches_complex_step_and_finite_differences(flavour, controller):
     system, w, p = _setup(flavour, controller)
-    r = loss_and_grad(system, w.x, w.v, p, STEPS)
+    r = loss_and_grad(system, p)
     cs = _complex_step(system, w, p)
     np.testing.assert_allclose(r.grad, cs, rtol=1e-9, atol=1e-9 * np.abs(cs).max())
     fd = _central_fd(system, w, p)
@@ -60,8 +60,8 @@ def test_adjoint_matches_complex_step_and_finite_differences(flavour, controller
 
 def test_checkpointed_gradient_equals_stored():
     system, w, p = _setup("sumo", "fs")
-    full = loss_and_grad(system, w.x, w.v, p, STEPS)
-    small = loss_and_grad(system, w.x, w.v, p, STEPS, memory_budget_mb=0.02)
+    full = loss_and_grad(system, p)
+    small = loss_and_grad(system, p, memory_budget_mb=0.02)
     assert small.segment_steps < STEPS and full.segment_steps == STEPS
     np.testing.assert_allclose(small.grad, full.grad, rtol=1e-12)
     assert small.loss == pytest.approx(full.loss, rel=1e-12)
@@ -70,24 +70,24 @@ def test_checkpointed_gradient_equals_stored():
 
 def test_segment_length_respects_budget():
     system, w, p = _setup("forward-euler", "fs")
-    assert segment_length(system, (41,), 100_000, 1.0) < 100_000
-    assert segment_length(system, (41,), 5000, 512.0) == 5000
+    assert segment_length(system, 100_000, 1.0) < 100_000
+    assert segment_length(system, 5000, 512.0) == 5000
 
 
 @pytest.mark.parametrize("flavour", ["forward-euler", "sumo"])
 def test_batched_parameter_sets_equal_unbatched(flavour):
     system, w, p = _setup(flavour, "fs")
     P = np.stack([p, p * 0.97, p * 1.02])
-    rb = loss_and_grad(system, w.x, w.v, P, STEPS)
+    rb = loss_and_grad(system, P)
     for b in range(3):
-        r = loss_and_grad(system, w.x, w.v, P[b], STEPS)
+        r = loss_and_grad(system, P[b])
         assert rb.loss[b] == r.loss
         np.testing.assert_array_equal(rb.grad[b], r.grad)
 
 
 def test_scipy_fun_interface():
     system, w, p = _setup("forward-euler", "idm")
-    fun = make_fun(system, w.x, w.v, STEPS)
+    fun = make_fun(system)
     f, g = fun(p)
     assert isinstance(f, float) and g.shape == p.shape and fun.n_evals == 1
 
@@ -96,10 +96,10 @@ def test_finite_difference_baseline_runs_forward_only():
     """The benchmark's jac=None run: each evaluation is one rollout giving the adjoint's very loss, scipy takes
     P + 1 of them per gradient, and it ends where the adjoint run ends on a smooth controller."""
     system, w, p = _setup("forward-euler", "idm")
-    loss = make_loss(system, w.x, w.v, STEPS)
-    assert loss(p) == loss_and_grad(system, w.x, w.v, p, STEPS).loss and loss.n_evals == 1
-    fd = optimize(system, w.x, w.v, STEPS, x0=p, jac=False, maxiter=3)
-    ad = optimize(system, w.x, w.v, STEPS, x0=p, jac=True, maxiter=3)
+    loss = make_loss(system)
+    assert loss(p) == loss_and_grad(system, p).loss and loss.n_evals == 1
+    fd = optimize(system, x0=p, jac=False, maxiter=3)
+    ad = optimize(system, x0=p, jac=True, maxiter=3)
     assert fd.n_evals % (len(p) + 1) == 0 and fd.n_evals >= 2 * (len(p) + 1)
     assert fd.objective < loss(p) and ad.objective < loss(p)
     np.testing.assert_allclose(fd.params, ad.params, rtol=1e-4)
@@ -115,8 +115,8 @@ def _per_av_setup(flavour, controller, k=3):
     sc = base.replace(flavour=flavour, warmup_steps=9000, horizon_steps=STEPS, n_av=k, av_placement="even",
                       stale_initial_headway=base.stale_initial_headway and flavour == "forward-euler")
     w = warmup(sc)
-    shared = RingSystem.from_scenario(sc, controller, w.av_idx)
-    per_av = RingSystem.from_scenario(sc.replace(av_policy="per-av"), controller, w.av_idx)
+    shared = Horizon(RingSystem.from_scenario(sc, controller, w.av_idx), w.x, w.v, STEPS)
+    per_av = Horizon(RingSystem.from_scenario(sc.replace(av_policy="per-av"), controller, w.av_idx), w.x, w.v, STEPS)
     return shared, per_av, w, p
 
 
@@ -126,26 +126,26 @@ def test_per_av_parameters(flavour, controller):
     """Each AV its own parameters: the same run as shared ones when the rows agree, and an exact gradient
     per AV (complex step) when they differ."""
     shared, per_av, w, p = _per_av_setup(flavour, controller)
-    k = len(per_av.av_idx)
+    k = len(per_av.system.av_idx)
     assert per_av.spec.n_params == k * len(p)
-    assert per_av.spec.param_names[0] == f"{shared.spec.param_names[0]}@{per_av.av_idx[0]}"
-    rs = loss_and_grad(shared, w.x, w.v, p, STEPS)
-    rp = loss_and_grad(per_av, w.x, w.v, np.tile(p, k), STEPS)
+    assert per_av.spec.param_names[0] == f"{shared.spec.param_names[0]}@{per_av.system.av_idx[0]}"
+    rs = loss_and_grad(shared, p)
+    rp = loss_and_grad(per_av, np.tile(p, k))
     assert rp.loss == rs.loss
     np.testing.assert_allclose(rp.grad.reshape(k, -1).sum(axis=0), rs.grad, rtol=1e-12, atol=1e-12 * np.abs(rs.grad).max())
     rng = np.random.default_rng(3)
     q = np.tile(p, k) * (1.0 + 0.01 * rng.normal(size=k * len(p)))
-    g = loss_and_grad(per_av, w.x, w.v, q, STEPS).grad
+    g = loss_and_grad(per_av, q).grad
     cs = np.zeros_like(q)
     for j in range(len(q)):
         qc = q.astype(complex)
         qc[j] += 1e-30j
-        X, V = rollout(per_av, w.x, w.v, STEPS, qc)
-        cs[j] = objective(V, per_av.gaps(X)).imag / 1e-30
+        X, V = rollout(per_av, qc)
+        cs[j] = objective(V, per_av.system.gaps(X)).imag / 1e-30
     np.testing.assert_allclose(g, cs, rtol=1e-9, atol=1e-9 * np.abs(cs).max())
     # the AVs' parameters really are their own: moving one AV's changes the loss
     assert np.count_nonzero(g.reshape(k, -1)) > len(p)
     Q = np.stack([q, np.tile(p, k)])
-    rb = loss_and_grad(per_av, w.x, w.v, Q, STEPS)
+    rb = loss_and_grad(per_av, Q)
     assert rb.loss[1] == rs.loss
     np.testing.assert_array_equal(rb.grad[0], g)

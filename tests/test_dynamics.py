@@ -5,23 +5,34 @@ import pytest
 
 from ringsumo.dynamics import FLAVOURS, forward_euler, sumo_ballistic, sumo_euler
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import RingSystem, initial_ring_state, initial_state, place_avs, rollout
+from ringsumo.models.idm import free_term, idm_sumo
+from ringsumo.simulate import Horizon, RingSystem, initial_ring_state, initial_state, place_avs
+
+
+def _step(flavour, x, v, a, dt):
+    """A flavour's compiled scalar step, over vehicles."""
+    out = np.array([flavour.step(*s, dt) for s in zip(x, v, a)])
+    return out[:, 0], out[:, 1]
+
+
+def rollout(system, x0, v0, steps, p=None):
+    return Horizon(system, x0, v0, steps).rollout(p)
 
 
 def test_forward_euler_step_and_floor():
-    x1, v1 = forward_euler.step(np.array([10.0, 0.0]), np.array([2.0, 1.0]), np.array([1.0, -8.0]), 0.25)
+    x1, v1 = _step(forward_euler, [10.0, 0.0], [2.0, 1.0], [1.0, -8.0], 0.25)
     np.testing.assert_array_equal(x1, [10.5, 0.25])  # old speed moves the car
     np.testing.assert_array_equal(v1, [2.25, 0.0])  # a = -v/dt where the speed would go negative
 
 
 def test_sumo_step_uses_new_speed_and_zeroes_tiny_speeds():
-    x1, v1 = sumo_euler.step(np.array([10.0, 0.0, 0.0]), np.array([2.0, 1.0, 1e-5]), np.array([1.0, -8.0, 0.0]), 0.25)
+    x1, v1 = _step(sumo_euler, [10.0, 0.0, 0.0], [2.0, 1.0, 1e-5], [1.0, -8.0, 0.0], 0.25)
     np.testing.assert_array_equal(v1, [2.25, 0.0, 0.0])  # 1e-5 < 0.1 * NUMERICAL_EPS * dt
     np.testing.assert_array_equal(x1, [10.0 + 0.25 * 2.25, 0.0, 0.0])
 
 
 def test_ballistic_step_averages_speeds():
-    x1, v1 = sumo_ballistic.step(np.array([10.0]), np.array([2.0]), np.array([1.0]), 0.25)
+    x1, v1 = _step(sumo_ballistic, [10.0], [2.0], [1.0], 0.25)
     assert v1[0] == 2.25 and x1[0] == pytest.approx(10.0 + 0.25 * (2.0 + 2.25) / 2, abs=1e-15)
 
 
@@ -76,16 +87,18 @@ def test_sumo_flavour_anticipates_rearmost_vehicle_of_next_lane():
     # SUMO brakes vehicle 3 for vehicle 1 too (MSVehicle::planMoveInternal looks at the next lane's last car)
     sc = BUILTINS["sumo-twin"].replace(n_vehicles=5, ring_length=1000.0, v_eq=None, perturb_position=0.0)
     system = RingSystem.from_scenario(sc)
-    assert system.lane_length == 500.0
+    assert system.geometry.lane_length[0] == 500.0
     x = np.array([200.0, 30.0, 470.0, 440.0, 100.0])  # lane positions
     v = np.array([20.0, 0.0, 20.0, 20.0, 20.0])
     g = system.gaps(x)
     np.testing.assert_allclose(g, [398.0, 168.0, 58.0, 28.0, 338.0], atol=1e-9)
     a = system.accel(x, v)
-    leader_only = system._idm(g, v, v[system.lead], *system.human_params, system.delta)
+    h = sc.human
+    leader_only = [idm_sumo(g[i], v[i], v[i - 1], h.v0, h.T, h.s0, h.a, h.b, free_term(v[i], h.v0, h.delta))
+                   for i in range(5)]
     assert a[3] < leader_only[3] - 0.1  # vehicle 3 reacts to vehicle 1, 88 m ahead and stopped
     assert a[2] == leader_only[2]  # vehicle 2's leader is that car already
-    assert RingSystem.from_scenario(sc.replace(flavour="forward-euler")).edges == 0
+    assert RingSystem.from_scenario(sc.replace(flavour="forward-euler")).geometry.edges == 0
 
 
 def test_lane_positions_wrap_and_map_to_the_ring():
@@ -94,9 +107,10 @@ def test_lane_positions_wrap_and_map_to_the_ring():
     sc = BUILTINS["sumo-twin"].replace(warmup_steps=2000, horizon_steps=1)
     system = RingSystem.from_scenario(sc)
     x0, v0 = initial_state(sc)
-    assert x0.max() <= system.lane_length
+    lane = system.geometry.lane_length[0]
+    assert x0.max() <= lane
     X, V = rollout(system, x0, v0, 400)
-    assert X.max() <= system.lane_length and X.min() >= 0
+    assert X.max() <= lane and X.min() >= 0
     R = system.ring_positions(X)
     ring0 = initial_ring_state(sc)[0] % sc.length
     np.testing.assert_allclose(R[0], ring0, atol=1e-9)

@@ -4,7 +4,8 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-MODEL_LAYER = ("ringsumo.scenario", "ringsumo.models", "ringsumo.dynamics", "ringsumo.simulate",
+MODEL_LAYER = ("ringsumo.scenario", "ringsumo.models", "ringsumo.dynamics", "ringsumo.simulate", "ringsumo.kernels",
+               "ringsumo.lanes", "ringsumo._jit",
                "ringsumo.errors", "ringsumo.metrics")
 
 

@@ -1,19 +1,22 @@
 """Each controller's regimes and each model's analytic partials (against complex-step derivatives)."""
 
+import math
+
 import numpy as np
 import pytest
 
 from ringsumo.models import follower_stopper as fs
 from ringsumo.models import linear_cav as lin
-from ringsumo.models.controllers import CONTROLLERS, make_idm_controller
-from ringsumo.models.idm import idm_paper, idm_paper_partials, idm_sumo, idm_sumo_partials
+from ringsumo.models.controllers import CONTROLLERS, idm_controller_accel, idm_controller_partials
+from ringsumo.models.idm import (PAPER, SUMO, free_term, free_term_paper, idm_paper, idm_paper_partials, idm_sumo,
+                                 idm_sumo_partials)
 
 FS_P = np.array(CONTROLLERS["fs"].default_params)  # d1..d3, dx1..dx3 = 4.5, 5.25, 6.0, U = 16.4, k = 1
 LIN_P = np.array(CONTROLLERS["linear"].x0)  # s_jam 1, kappa .6, v_max 16, alpha .2, beta0 .4, s_short 30, s_long 70
 
 
 def _a(f, gap, v, vl, p):
-    return float(f(np.array([gap]), np.array([v]), np.array([vl]), p)[0])
+    return float(f(gap, v, vl, np.asarray(p, dtype=float)))
 
 
 class TestFollowerStopper:
@@ -72,34 +75,62 @@ class TestIDM:
         h = dict(v0=33.33, T=1.2, s0=2.0, a=1.1, b=1.5)
         v = 15.0
         s_eq = (2.0 + 1.2 * v) / np.sqrt(1 - (v / 33.33) ** 4)
-        assert idm_paper(s_eq, v, v, **h) == pytest.approx(0.0, abs=1e-12)
-        assert idm_sumo(s_eq, v, v, **h) == pytest.approx(0.0, abs=1e-12)
+        assert idm_paper(s_eq, v, v, *h.values(), 4.0) == pytest.approx(0.0, abs=1e-12)
+        assert idm_sumo(s_eq, v, v, *h.values(), free_term(v, 33.33, 4.0)) == pytest.approx(0.0, abs=1e-12)
 
     def test_sumo_form_clamps_dynamic_term(self):
         # leader much faster: paper's s* may drop below s0, SUMO's never does
         h = dict(v0=33.33, T=1.2, s0=2.0, a=1.1, b=1.5)
         gap, v, vl = 10.0, 1.0, 20.0
         s_paper = 2.0 + 1.2 - 19.0 / (2 * np.sqrt(1.65))
-        assert idm_paper(gap, v, vl, **h) == pytest.approx(1.1 * (1 - (1 / 33.33) ** 4 - (s_paper / gap) ** 2))
-        assert idm_sumo(gap, v, vl, **h) == pytest.approx(1.1 * (1 - (1 / 33.33) ** 4 - (2.0 / gap) ** 2))
+        assert idm_paper(gap, v, vl, *h.values(), 4.0) == pytest.approx(1.1 * (1 - (1 / 33.33) ** 4 - (s_paper / gap) ** 2))
+        assert idm_sumo(gap, v, vl, *h.values(), free_term(v, 33.33, 4.0)) == pytest.approx(
+            1.1 * (1 - (1 / 33.33) ** 4 - (2.0 / gap) ** 2))
 
     def test_controller_clamp(self):
-        acc, _ = make_idm_controller("paper", 4.0)
         p = np.array([33.33, 1.2, 2.0, 1.1, 1.5])
-        assert _a(acc, 0.5, 20.0, 0.0, p) == -7.0
+        assert idm_controller_accel(PAPER, 4.0, 0.5, 20.0, 0.0, p) == -7.0
+
+    def test_sumo_form_uses_c_pow_and_paper_form_rounds_correctly(self):
+        # SUMO calls C's pow: the sumo form must too, to the bit
+        rng = np.random.default_rng(5)
+        v = rng.uniform(0.0, 30.0, 20000)
+        assert all(free_term(x, 33.33, 4.0) == math.pow(x / 33.33, 4.0) for x in v)
+        # the paper's form: (v/v0)^4 correctly rounded (exact rational arithmetic is the judge)
+        from fractions import Fraction
+
+        for x in v[:300]:
+            u = x / 33.33
+            exact = Fraction(u) ** 4
+            got = free_term_paper(x, 33.33, 4.0)
+            assert abs(Fraction(got) - exact) <= abs(Fraction(math.pow(u, 4.0)) - exact)
+            assert abs(Fraction(got) - exact) <= Fraction(math.ulp(got)) / 2
+        assert free_term_paper(15.0, 33.33, 3.5) == math.pow(15.0 / 33.33, 3.5)
 
 
 def _complex_step_check(partials, accel, gap, v, vl, p, n_p):
+    """The compiled scalar functions at every sample point: partials against complex-step derivatives of the
+    very accel code (compiled for complex128)."""
     h = 1e-30
-    a, dg, dv, dvl, dp = partials(gap, v, vl, p)
-    np.testing.assert_allclose(np.imag(accel(gap + 1j * h, v, vl, p)) / h, dg, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(np.imag(accel(gap, v + 1j * h, vl, p)) / h, dv, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(np.imag(accel(gap, v, vl + 1j * h, p)) / h, dvl, rtol=1e-12, atol=1e-14)
-    for j in range(n_p):
-        pc = p.astype(complex)
-        pc[..., j] += 1j * h
-        np.testing.assert_allclose(np.imag(accel(gap, v, vl, pc)) / h, dp[..., j], rtol=1e-12, atol=1e-14)
-    np.testing.assert_array_equal(a, accel(gap, v, vl, p))
+    m = len(gap)
+    a, dg, dv, dvl = (np.empty(m) for _ in range(4))
+    dp = np.empty((m, n_p))
+    cs = np.empty((m, 3 + n_p))
+    pc = p.astype(complex)
+    for s in range(m):
+        a[s], dg[s], dv[s], dvl[s] = partials(gap[s], v[s], vl[s], p, dp[s])
+        cs[s, 0] = accel(gap[s] + 1j * h, complex(v[s]), complex(vl[s]), pc).imag / h
+        cs[s, 1] = accel(complex(gap[s]), v[s] + 1j * h, complex(vl[s]), pc).imag / h
+        cs[s, 2] = accel(complex(gap[s]), complex(v[s]), vl[s] + 1j * h, pc).imag / h
+        for j in range(n_p):
+            q = pc.copy()
+            q[j] += 1j * h
+            cs[s, 3 + j] = accel(complex(gap[s]), complex(v[s]), complex(vl[s]), q).imag / h
+    np.testing.assert_allclose(cs[:, 0], dg, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(cs[:, 1], dv, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(cs[:, 2], dvl, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(cs[:, 3:], dp, rtol=1e-12, atol=1e-14)
+    np.testing.assert_array_equal(a, [accel(gap[s], v[s], vl[s], p) for s in range(m)])
 
 
 @pytest.mark.parametrize("name", ["fs", "linear", "idm-paper", "idm-sumo"])
@@ -114,14 +145,20 @@ def test_controller_partials_match_complex_step(name):
     elif name == "linear":
         accel, partials, p = lin.accel, lin.partials, LIN_P
     else:
-        accel, partials = make_idm_controller(name.split("-")[1], 4.0)
+        form = PAPER if name == "idm-paper" else SUMO
+
+        def accel(g, v_, l_, p_):
+            return idm_controller_accel(form, 4.0, g, v_, l_, p_)
+
+        def partials(g, v_, l_, p_, dp):
+            return idm_controller_partials(form, 4.0, g, v_, l_, p_, dp)
+
         p = np.array(CONTROLLERS["idm"].x0)
     _complex_step_check(partials, accel, gap, v, vl, p, len(p))
 
 
 @pytest.mark.parametrize("form", ["paper", "sumo"])
 def test_human_idm_partials_match_complex_step(form):
-    f, fp = (idm_paper, idm_paper_partials) if form == "paper" else (idm_sumo, idm_sumo_partials)
     rng = np.random.default_rng(2)
     gap = rng.uniform(1.0, 80.0, 300)
     v = rng.uniform(0.0, 30.0, 300)
@@ -129,19 +166,33 @@ def test_human_idm_partials_match_complex_step(form):
     pr = np.array([33.33, 1.2, 2.0, 1.1, 1.5])
 
     def accel(g, v_, l_, p):
-        return f(g, v_, l_, *(p[..., j] for j in range(5)), 4.0)
+        if form == "paper":
+            return idm_paper(g, v_, l_, p[0], p[1], p[2], p[3], p[4], 4.0)
+        return idm_sumo(g, v_, l_, p[0], p[1], p[2], p[3], p[4], free_term(v_, p[0], 4.0))
 
-    def partials(g, v_, l_, p):
-        return fp(g, v_, l_, *(p[..., j] for j in range(5)), 4.0)
+    def partials(g, v_, l_, p, dp):
+        fp = idm_paper_partials if form == "paper" else idm_sumo_partials
+        extra = (4.0,) if form == "paper" else (free_term(v_, p[0], 4.0), 4.0)
+        r = fp(g, v_, l_, p[0], p[1], p[2], p[3], p[4], *extra)
+        dp[:] = r[4:]
+        return r[:4]
 
     _complex_step_check(partials, accel, gap, v, vl, pr, 5)
 
 
 def test_batched_parameters_broadcast_over_avs():
+    """One place lays parameters out for the kernels: a batch of shared vectors gives every AV its batch row;
+    per-AV vectors give each AV its own."""
+    from ringsumo.simulate import ParamLayout
+
     p = np.stack([FS_P, FS_P * 1.1])
-    gap = np.array([[5.0, 20.0], [5.0, 20.0]])
-    v = np.full((2, 2), 10.0)
-    a = fs.accel(gap, v, v, p)
-    assert a.shape == (2, 2)
-    assert a[0, 0] == _a(fs.accel, 5.0, 10.0, 10.0, FS_P)
-    assert a[1, 1] == _a(fs.accel, 20.0, 10.0, 10.0, FS_P * 1.1)
+    P, batched = ParamLayout(8, 2, per_av=False).expand(p)
+    assert batched and P.shape == (2, 2, 8)
+    assert np.array_equal(P[0, 1], FS_P) and np.array_equal(P[1, 0], FS_P * 1.1)
+    assert _a(fs.accel, 5.0, 10.0, 10.0, P[0, 0]) == _a(fs.accel, 5.0, 10.0, 10.0, FS_P)
+    assert _a(fs.accel, 20.0, 10.0, 10.0, P[1, 1]) == _a(fs.accel, 20.0, 10.0, 10.0, FS_P * 1.1)
+    Q, batched = ParamLayout(8, 2, per_av=True).expand(np.concatenate([FS_P, FS_P * 1.1]))
+    assert not batched and np.array_equal(Q[0], p)
+    G = np.arange(16.0).reshape(1, 2, 8)
+    assert np.array_equal(ParamLayout(8, 2, per_av=False).reduce(G)[0], G[0].sum(axis=0))
+    assert np.array_equal(ParamLayout(8, 2, per_av=True).reduce(G)[0], G.ravel())

@@ -10,7 +10,7 @@ from ringsumo import jobs
 from ringsumo.models.controllers import CONTROLLERS
 from ringsumo.pipeline import OPTIMISED_SLACK, PAPER_TABLE1, TWIN_FS_SUMO_MIN
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import horizon_system, warmup
+from ringsumo.simulate import horizon_problem
 from ringsumo.sumo import netgen
 from ringsumo.sumo.validate import validate
 
@@ -24,9 +24,7 @@ def test_table1_optimised_rows(controller, row):
     sc = BUILTINS["paper"]
     o = jobs.optimize_scenario(sc, controller)
     assert o.mean_speed >= PAPER_TABLE1[row] - OPTIMISED_SLACK
-    w = warmup(sc)
-    start = loss_and_grad(horizon_system(sc, controller, w.av_idx), w.x, w.v, np.array(CONTROLLERS[controller].x0),
-                          sc.horizon_steps)
+    start = loss_and_grad(horizon_problem(sc, controller), np.array(CONTROLLERS[controller].x0))
     assert o.objective < start.loss
 
 

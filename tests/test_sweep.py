@@ -11,7 +11,7 @@ from optimizer.multistart import multistart, random_starts
 from optimizer.optimize import optimize
 from ringsumo.models.controllers import CONTROLLERS
 from ringsumo.scenario import BUILTINS, IDMParams
-from ringsumo.simulate import RingSystem, rollout, warmup
+from ringsumo.simulate import Horizon, RingSystem, rollout, warmup
 from ringsumo.sweep import run_point
 
 STEPS = 200
@@ -24,13 +24,14 @@ def test_adjoint_with_several_avs(flavour):
     w = warmup(sc)
     assert len(w.av_idx) == 5
     system = RingSystem.from_scenario(sc, "fs", w.av_idx)
+    problem = Horizon(system, w.x, w.v, STEPS)
     p = np.array(CONTROLLERS["fs"].x0) * 1.011
-    r = loss_and_grad(system, w.x, w.v, p, STEPS)
+    r = loss_and_grad(problem, p)
     cs = np.zeros(len(p))
     for j in range(len(p)):
         pc = p.astype(complex)
         pc[j] += 1e-30j
-        X, V = rollout(system, w.x, w.v, STEPS, pc)
+        X, V = rollout(problem, pc)
         cs[j] = objective(V, system.gaps(X)).imag / 1e-30
     np.testing.assert_allclose(r.grad, cs, rtol=1e-9, atol=1e-9 * np.abs(cs).max())
 
@@ -44,14 +45,14 @@ def test_batched_scenarios_equal_unbatched():
     x0 = np.stack([w.x for w in ws])
     v0 = np.stack([w.v for w in ws])
     p = np.array(CONTROLLERS["idm"].x0)
-    rb = loss_and_grad(batch, x0, v0, p, STEPS)
-    Xb, Vb = rollout(batch, x0, v0, STEPS, p)
+    rb = loss_and_grad(Horizon(batch, x0, v0, STEPS), p)
+    Xb, Vb = rollout(Horizon(batch, x0, v0, STEPS), p)
     for b, (sc, w) in enumerate(zip(scs, ws)):
-        single = RingSystem.from_scenario(sc, "idm", av)
-        X, V = rollout(single, w.x, w.v, STEPS, p)
+        single = Horizon(RingSystem.from_scenario(sc, "idm", av), w.x, w.v, STEPS)
+        X, V = rollout(single, p)
         np.testing.assert_array_equal(Vb[:, b], V)
         np.testing.assert_array_equal(Xb[:, b], X)
-        r = loss_and_grad(single, w.x, w.v, p, STEPS)
+        r = loss_and_grad(single, p)
         assert rb.loss[b] == r.loss
         np.testing.assert_array_equal(rb.grad[b], r.grad)
 
@@ -59,12 +60,12 @@ def test_batched_scenarios_equal_unbatched():
 def test_lockstep_multistart_equals_sequential_runs():
     sc = BUILTINS["sumo-twin"].replace(warmup_steps=6000, horizon_steps=STEPS, n_av=2, av_placement="even")
     w = warmup(sc)
-    system = RingSystem.from_scenario(sc, "idm", w.av_idx)
+    problem = Horizon(RingSystem.from_scenario(sc, "idm", w.av_idx), w.x, w.v, STEPS)
     spec = CONTROLLERS["idm"]
     starts = random_starts(spec.bounds, 3, seed=4, include=spec.x0)
-    best, runs = multistart(system, w.x, w.v, STEPS, starts, maxiter=8)
+    best, runs = multistart(problem, starts, maxiter=8)
     for s, r in zip(starts, runs):
-        single = optimize(system, w.x, w.v, STEPS, x0=s, maxiter=8)
+        single = optimize(problem, x0=s, maxiter=8)
         np.testing.assert_array_equal(single.params, r.params)
         assert single.objective == r.objective and single.n_evals == r.n_evals
     assert best.objective == min(r.objective for r in runs)
@@ -150,9 +151,9 @@ def test_bad_sweep_file(cli, tmp_path, old, new, field):
 def test_probe_restarts_never_worse():
     sc = BUILTINS["paper"].replace(warmup_steps=9000, horizon_steps=STEPS)
     w = warmup(sc)
-    system = RingSystem.from_scenario(sc, "fs", w.av_idx)
-    plain = optimize(system, w.x, w.v, STEPS, maxiter=15)
-    more = optimize(system, w.x, w.v, STEPS, maxiter=15, restarts=2, probe=16)
+    problem = Horizon(RingSystem.from_scenario(sc, "fs", w.av_idx), w.x, w.v, STEPS)
+    plain = optimize(problem, maxiter=15)
+    more = optimize(problem, maxiter=15, restarts=2, probe=16)
     assert more.objective <= plain.objective
     lo, hi = np.array(CONTROLLERS["fs"].bounds).T
     assert np.all(more.params >= lo) and np.all(more.params <= hi)
@@ -162,11 +163,11 @@ def test_batched_rollout_equals_unbatched_across_laps():
     # 600 steps at ~15 m/s: every ring laps, so the per-ring rebase of a batch is exercised
     sc = BUILTINS["paper"].replace(warmup_steps=3000, horizon_steps=600)
     w = warmup(sc)
-    system = RingSystem.from_scenario(sc, "fs", w.av_idx)
+    problem = Horizon(RingSystem.from_scenario(sc, "fs", w.av_idx), w.x, w.v, 600)
     P = np.stack([np.array(CONTROLLERS["fs"].default_params), np.array(CONTROLLERS["fs"].x0)])
-    Xb, Vb = rollout(system, w.x, w.v, 600, P)
+    Xb, Vb = rollout(problem, P)
     for b in range(2):
-        X, V = rollout(system, w.x, w.v, 600, P[b])
+        X, V = rollout(problem, P[b])
         np.testing.assert_array_equal(Vb[:, b], V)
         np.testing.assert_array_equal(Xb[:, b], X)
 

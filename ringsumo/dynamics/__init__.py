@@ -1,19 +1,48 @@
 """Dynamics flavours: an integrator step, its exact adjoint, and the IDM form the humans use under it.
 
-Each flavour lives in its own module exposing NAME, IDM_FORM, command_speed(v, a, dt) -> v',
-step(x, v, a, dt) -> (x', v') and
-vjp_coeffs(v, a, dt), the transposed step Jacobian as four coefficient arrays.
+Each flavour lives in its own module: NAME, IDM_FORM, LANES (whether positions are SUMO lane positions, with
+SUMO's gap arithmetic: ringsumo.lanes), and compiled scalar functions command_speed(v, a, dt) -> v',
+step(x, v, a, dt) -> (x', v') and vjp_coeffs(v, a, dt), the transposed step Jacobian as four coefficients.
+The kernels call them through :func:`step` / :func:`command_speed` / :func:`vjp_coeffs` with the flavour's
+integer CODE.
 """
 
 from types import ModuleType
 
+from .._jit import njit
 from ..errors import ConfigError
 from . import forward_euler, sumo_ballistic, sumo_euler
 
 FLAVOURS: dict[str, ModuleType] = {m.NAME: m for m in (forward_euler, sumo_euler, sumo_ballistic)}
+FORWARD_EULER, SUMO_EULER, SUMO_BALLISTIC = forward_euler.CODE, sumo_euler.CODE, sumo_ballistic.CODE
 
 
 def get_flavour(name: str) -> ModuleType:
     if name not in FLAVOURS:
         raise ConfigError("flavour", f"must be one of {', '.join(FLAVOURS)} (got {name!r})")
     return FLAVOURS[name]
+
+
+@njit(inline="always")
+def command_speed(code, v, a, dt):
+    if code == FORWARD_EULER:
+        return forward_euler.command_speed(v, a, dt)
+    return sumo_euler.command_speed(v, a, dt)  # the ballistic step has the same speed law
+
+
+@njit(inline="always")
+def step(code, x, v, a, dt):
+    if code == FORWARD_EULER:
+        return forward_euler.step(x, v, a, dt)
+    if code == SUMO_EULER:
+        return sumo_euler.step(x, v, a, dt)
+    return sumo_ballistic.step(x, v, a, dt)
+
+
+@njit(inline="always")
+def vjp_coeffs(code, v, a, dt):
+    if code == FORWARD_EULER:
+        return forward_euler.vjp_coeffs(v, a, dt)
+    if code == SUMO_EULER:
+        return sumo_euler.vjp_coeffs(v, a, dt)
+    return sumo_ballistic.vjp_coeffs(v, a, dt)

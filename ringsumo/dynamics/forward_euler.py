@@ -4,24 +4,29 @@
 i.e. v' = max(v + dt a, 0) while the position still advances with the old speed.
 """
 
-import numpy as np
+from .._jit import njit
+from ..models._piecewise import maximum, re
 
 NAME = "forward-euler"
+CODE = 0
 IDM_FORM = "paper"
-NEXT_EDGE_ANTICIPATION = False  # humans react to their leader only
+LANES = False  # ring coordinates; humans react to their leader only
 
 
+@njit(inline="always")
 def command_speed(v, a, dt):
     """The next speed for acceleration a (for an AV in SUMO, the value handed to vehicle.setSpeed)."""
-    return np.maximum(v + dt * a, 0.0)
+    return maximum(v + dt * a, 0.0)
 
 
+@njit(inline="always")
 def step(x, v, a, dt):
     return x + dt * v, command_speed(v, a, dt)
 
 
+@njit(inline="always")
 def vjp_coeffs(v, a, dt):
     """(alpha, beta, gamma, eps) with dF/dx = dF/dx', dF/dv = alpha dF/dx' + beta dF/dv',
     dF/da = gamma dF/dx' + eps dF/dv' -- the transposed Jacobian of one step (active branch of the floor)."""
-    m = (v + dt * a > 0.0) * 1.0
-    return dt + 0.0 * m, m, 0.0 * m, dt * m
+    m = 1.0 if re(v + dt * a) > 0.0 else 0.0
+    return dt, m, 0.0, dt * m

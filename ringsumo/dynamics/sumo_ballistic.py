@@ -7,25 +7,29 @@ SUMO's stop-within-the-step branch (x' = x - v^2/(2a)) needs v' < 0, which the I
 command speed never produce, so it is not modelled.
 """
 
-
+from .._jit import njit
+from ..models._piecewise import re
 from .sumo_euler import command_speed, speed_floor  # the same speed law: only the position update differs
 
 NAME = "sumo-ballistic"
+CODE = 2
 IDM_FORM = "sumo"
 # positions are lane positions and SUMO's gap arithmetic applies, next lane's last car included (ringsumo.lanes)
-NEXT_EDGE_ANTICIPATION = True
+LANES = True
 
 
+@njit(inline="always")
 def step(x, v, a, dt):
     v1 = command_speed(v, a, dt)
     acc = (v1 - v) / dt  # SUMO's order of operations (MSVehicle::executeMove), for rounding-level agreement
     return x + (v + 0.5 * (acc * dt)) * dt, v1
 
 
+@njit(inline="always")
 def vjp_coeffs(v, a, dt):
     """dx'/dv = dt/2 (1 + m), dx'/da = dt^2 m / 2, dv'/dv = m, dv'/da = dt m."""
-    m = (v + dt * a >= speed_floor(dt)) * 1.0
+    m = 1.0 if re(v + dt * a) >= speed_floor(dt) else 0.0
     return 0.5 * dt * (1.0 + m), m, 0.5 * dt * dt * m, dt * m
 
 
-__all__ = ["NAME", "IDM_FORM", "NEXT_EDGE_ANTICIPATION", "step", "vjp_coeffs", "command_speed"]
+__all__ = ["NAME", "CODE", "IDM_FORM", "LANES", "step", "vjp_coeffs", "command_speed"]

@@ -6,33 +6,38 @@
     x' = x + dt v'   (the position advances with the *new* speed)
 """
 
-import numpy as np
-
+from .._jit import njit
+from ..models._piecewise import re
 from ..models.idm import SUMO_NUMERICAL_EPS
 
 NAME = "sumo"
+CODE = 1
 IDM_FORM = "sumo"
 # positions are lane positions and SUMO's gap arithmetic applies, next lane's last car included (ringsumo.lanes)
-NEXT_EDGE_ANTICIPATION = True
+LANES = True
 
 
+@njit(inline="always")
 def speed_floor(dt):
     """Speeds below this become 0 in SUMO's executeMove (NUMERICAL_EPS_SPEED)."""
     return 0.1 * SUMO_NUMERICAL_EPS * dt
 
 
+@njit(inline="always")
 def command_speed(v, a, dt):
     """The next speed for acceleration a; for an AV it is the value handed to SUMO's vehicle.setSpeed."""
     v1 = v + dt * a
-    return np.where(v1 < speed_floor(dt), 0.0 * v1, v1)
+    return 0.0 * v1 if re(v1) < speed_floor(dt) else v1
 
 
+@njit(inline="always")
 def step(x, v, a, dt):
     v1 = command_speed(v, a, dt)
     return x + dt * v1, v1
 
 
+@njit(inline="always")
 def vjp_coeffs(v, a, dt):
     """See forward_euler.vjp_coeffs. Here v' feeds x', so dF/dv' picks up dt dF/dx'."""
-    m = (v + dt * a >= speed_floor(dt)) * 1.0
+    m = 1.0 if re(v + dt * a) >= speed_floor(dt) else 0.0
     return dt * m, m, dt * dt * m, dt * m

@@ -1,4 +1,4 @@
-"""Model layer: human IDM forms and AV controllers, pure vectorised functions with analytic partials.
+"""Model layer: human IDM forms and AV controllers, compiled scalar functions (numba), each beside its analytic partials.
 
 This is the only part of ringsumo that ``optimizer`` may import.
 """

@@ -1,9 +1,9 @@
-"""The AV controllers: one registry, each with named parameters, the paper's start values and bounds.
+"""The AV controllers: one registry, each with named parameters, the paper's start values and bounds, and the
+compiled dispatch the kernels call.
 
-A controller maps (gap [m], own speed [m/s], leader speed [m/s], parameters) to an acceleration [m/s^2],
-vectorised over AVs (last axis) and, for batches, over parameter sets (leading axis of ``p``); with
-per-AV parameters ``p`` has shape (1 or B, k, P), one row per AV (see ``_piecewise.columns``). Every
-controller has ``partials`` returning (a, da_dgap, da_dv, da_dvl, da_dp) for the adjoint.
+A controller maps (gap [m], own speed [m/s], leader speed [m/s], parameters p (P,)) to an acceleration
+[m/s^2]; ``partials`` also gives (da/dgap, da/dv, da/dvl) and writes da/dp into an array. The kernels call
+:func:`accel` / :func:`partials` with the controller's integer code (``ControllerSpec.code``).
 """
 
 from __future__ import annotations
@@ -13,30 +13,49 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._jit import njit
 from ..errors import ConfigError
 from . import follower_stopper, linear_cav
-from ._piecewise import col, maximum, minimum
-from .idm import idm_paper, idm_paper_partials, idm_sumo, idm_sumo_partials
+from ._piecewise import maximum, minimum, re
+from .idm import idm, idm_partials
 
 IDM_A_MIN, IDM_A_MAX = -7.0, 3.0  # IDM-as-controller acceleration clamp [m/s^2]
+NONE, FS, LINEAR, IDM = 0, 1, 2, 3  # controller codes, as the kernels know them
 
 
-IDM_FORMS = {"paper": (idm_paper, idm_paper_partials), "sumo": (idm_sumo, idm_sumo_partials)}
+@njit
+def idm_controller_accel(form, delta, gap, v, vl, p):
+    """The IDM (the flavour's form, the humans' delta) with parameters p = (v0, T, s0, a, b), clipped."""
+    raw = idm(form, gap, v, vl, p[0], p[1], p[2], p[3], p[4], delta)
+    return minimum(maximum(raw, IDM_A_MIN), IDM_A_MAX)
 
 
-def make_idm_controller(form: str, delta: float):
-    f, fp = IDM_FORMS[form]
+@njit
+def idm_controller_partials(form, delta, gap, v, vl, p, dp):
+    raw, dg, dv, dvl, dv0, dT, ds0, da, db = idm_partials(form, gap, v, vl, p[0], p[1], p[2], p[3], p[4], delta)
+    m = 1.0 if (re(raw) > IDM_A_MIN and IDM_A_MAX > re(raw)) else 0.0
+    dp[0], dp[1], dp[2], dp[3], dp[4] = m * dv0, m * dT, m * ds0, m * da, m * db
+    return minimum(maximum(raw, IDM_A_MIN), IDM_A_MAX), m * dg, m * dv, m * dvl
 
-    def accel(gap, v, vl, p):
-        return minimum(maximum(f(gap, v, vl, col(p, 0), col(p, 1), col(p, 2), col(p, 3), col(p, 4), delta), IDM_A_MIN),
-                       IDM_A_MAX)
 
-    def partials(gap, v, vl, p):
-        raw, dg, dv, dvl, dp = fp(gap, v, vl, col(p, 0), col(p, 1), col(p, 2), col(p, 3), col(p, 4), delta)
-        m = ((raw > IDM_A_MIN) & (IDM_A_MAX > raw)) + 0.0 * raw
-        return np.minimum(np.maximum(raw, IDM_A_MIN), IDM_A_MAX), m * dg, m * dv, m * dvl, m[..., None] * dp
+@njit
+def accel(code, form, delta, gap, v, vl, p):
+    """The acceleration of controller ``code``; ``form`` and ``delta`` serve the IDM controller."""
+    if code == FS:
+        return follower_stopper.accel(gap, v, vl, p)
+    if code == LINEAR:
+        return linear_cav.accel(gap, v, vl, p)
+    return idm_controller_accel(form, delta, gap, v, vl, p)
 
-    return accel, partials
+
+@njit
+def partials(code, form, delta, gap, v, vl, p, dp):
+    """(a, da/dgap, da/dv, da/dvl) of controller ``code``; da/dp written into ``dp``."""
+    if code == FS:
+        return follower_stopper.partials(gap, v, vl, p, dp)
+    if code == LINEAR:
+        return linear_cav.partials(gap, v, vl, p, dp)
+    return idm_controller_partials(form, delta, gap, v, vl, p, dp)
 
 
 @dataclass(frozen=True)
@@ -49,20 +68,11 @@ class ControllerSpec:
     x0: tuple[float, ...]  # the optimiser's start
     bounds: tuple[tuple[float, float], ...]  # the optimiser's box
     positive: tuple[str, ...] = ()  # parameters that must be > 0 for the controller to be defined
+    code: int = NONE  # the kernels' name for it
 
     @property
     def n_params(self) -> int:
         return len(self.param_names)
-
-    def functions(self, form: str, delta: float):
-        """(accel, partials) of this controller; the IDM controller uses the flavour's IDM form and delta."""
-        if self.name == "fs":
-            return follower_stopper.accel, follower_stopper.partials
-        if self.name == "linear":
-            return linear_cav.accel, linear_cav.partials
-        if self.name == "idm":
-            return make_idm_controller(form, delta)
-        raise ConfigError("controller", f"'{self.name}' has no acceleration function")
 
     def per_av(self, av_idx) -> "ControllerSpec":
         """The spec of this controller with its own parameter vector for each AV, AV by AV: names like d1@21
@@ -100,13 +110,13 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         default_params=(1.5, 1.0, 0.5, 4.5, 5.25, 6.0, 16.4, 1.0),
         x0=(1.5, 1.0, 0.5, 4.5, 5.25, 6.0, 15.0, 1.0),
         bounds=((.4, 2), (.4, 2), (.4, 2), (3, 7), (3, 7), (3, 7), (15, 22), (.4, 2)),
-        positive=("d1", "d2", "d3", "U", "k"),
+        positive=("d1", "d2", "d3", "U", "k"), code=FS,
     ),
     "linear": ControllerSpec(
         "linear", "linear connected-AV controller (Ge & Orosz family)", linear_cav.PARAM_NAMES, linear_cav.PARAM_UNITS,
         default_params=(1.0, 0.6, 16.0, 0.2, 0.4, 30.0, 70.0),
         x0=(1.0, 0.6, 16.0, 0.2, 0.4, 30.0, 70.0),
-        bounds=((.5, 5), (.4, .8), (15, 22), (.15, .4), (.3, .6), (10, 70), (50, 200)),
+        bounds=((.5, 5), (.4, .8), (15, 22), (.15, .4), (.3, .6), (10, 70), (50, 200)), code=LINEAR,
     ),
     "idm": ControllerSpec(
         "idm", "IDM used as a controller, clipped to [-7, 3] m/s^2", ("v0", "T", "s0", "a", "b"),
@@ -114,7 +124,7 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         default_params=(33.33, 1.2, 2.0, 1.1, 1.5),
         x0=(33.33, 1.2, 2.0, 1.1, 1.5),
         bounds=((15, 35), (.5, 1.8), (1, 3), (.5, 3), (.5, 3)),
-        positive=("v0", "T", "a", "b"),
+        positive=("v0", "T", "a", "b"), code=IDM,
     ),
     "none": ControllerSpec("none", "no control: the AV drives as a human", (), (), (), (), ()),
 }

@@ -15,11 +15,12 @@ Parameters, in this order:
                                        (alpha, beta0 (s_long - gap)/(s_long - s_short))  s_short < gap < s_long
                                        (1, 0)                                          gap >= s_long
 No acceleration clamp beyond the integrator's speed floor: the paper's controller has none.
+
+Compiled scalar functions with the same contract as ``follower_stopper``.
 """
 
-import numpy as np
-
-from ._piecewise import col, maximum, minimum, where
+from .._jit import njit
+from ._piecewise import maximum, minimum, re
 
 # s_short >= s_long (the paper's bounds overlap) leaves no ramp region; the floor keeps the unused branch finite
 _MIN_WIDTH = 1e-12
@@ -28,48 +29,50 @@ PARAM_NAMES = ("s_jam", "kappa", "v_max", "alpha", "beta0", "s_short", "s_long")
 PARAM_UNITS = ("m", "1/s", "m/s", "1/s", "1/s", "m", "m")
 
 
-def _gains(gap, p):
-    alpha, beta0, s_short, s_long = col(p, 3), col(p, 4), col(p, 5), col(p, 6)
-    far = ~(s_long > gap)
-    mid = ~far & (gap > s_short)
-    ramp = (s_long - gap) / maximum(s_long - s_short, _MIN_WIDTH)
-    A = where(far, 1.0 + 0.0 * alpha, alpha + 0.0 * gap)
-    B = where(far, 0.0 * beta0, where(mid, beta0 * ramp, beta0 + 0.0 * gap))
-    return far, mid, ramp, A, B
-
-
+@njit
 def accel(gap, v, vl, p):
-    s_jam, kappa, v_max = col(p, 0), col(p, 1), col(p, 2)
+    s_jam, kappa, v_max, alpha, beta0, s_short, s_long = p[0], p[1], p[2], p[3], p[4], p[5], p[6]
     V = minimum(kappa * (gap - s_jam), v_max)
     W = minimum(vl, v_max)
-    _, _, _, A, B = _gains(gap, p)
+    g = re(gap)
+    if not re(s_long) > g:  # far: track the range policy
+        A, B = 1.0 + 0.0 * alpha, 0.0 * beta0
+    elif g > re(s_short):  # the ramp
+        A, B = alpha + 0.0 * gap, beta0 * ((s_long - gap) / maximum(s_long - s_short, _MIN_WIDTH))
+    else:
+        A, B = alpha + 0.0 * gap, beta0 + 0.0 * gap
     return A * (V - v) + B * (W - v)
 
 
-def partials(gap, v, vl, p):
-    s_jam, kappa, v_max, beta0, s_short, s_long = (col(p, j) for j in (0, 1, 2, 4, 5, 6))
+@njit
+def partials(gap, v, vl, p, dp):
+    s_jam, kappa, v_max, alpha, beta0, s_short, s_long = p[0], p[1], p[2], p[3], p[4], p[5], p[6]
     z = 0.0 * (gap + v + vl + kappa)
     u = kappa * (gap - s_jam)
-    v_on = (v_max > u) + z  # range policy below its cap
-    V = np.where(v_on > 0, u, v_max + z)
-    w_on = (v_max > vl) + z
-    W = np.where(w_on > 0, vl + z, v_max + z)
-    far, mid, ramp, A, B = _gains(gap, p)
+    v_on = 1.0 if re(v_max) > re(u) else 0.0  # range policy below its cap
+    V = u + z if v_on else v_max + z
+    w_on = 1.0 if re(v_max) > re(vl) else 0.0
+    W = vl + z if w_on else v_max + z
+    width = maximum(s_long - s_short, _MIN_WIDTH)
+    g = re(gap)
+    far = not re(s_long) > g
+    mid = (not far) and g > re(s_short)
+    ramp = (s_long - gap) / width
+    if far:
+        A, B = 1.0 + z, z
+    elif mid:
+        A, B = alpha + z, beta0 * ramp
+    else:
+        A, B = alpha + z, beta0 + z
     a = A * (V - v) + B * (W - v)
-    near = ~far + z
-    midf = mid + z
-    width = np.maximum(s_long - s_short, _MIN_WIDTH)
+    near = 0.0 if far else 1.0
+    midf = 1.0 if mid else 0.0
     dB_dgap = -midf * beta0 / width
-    d_gap = A * v_on * kappa + (W - v) * dB_dgap
-    d_v = -(A + B)
-    d_vl = B * w_on
-    dp = np.stack(np.broadcast_arrays(
-        -A * v_on * kappa,  # s_jam
-        A * v_on * (gap - s_jam),  # kappa
-        A * (1.0 - v_on) + B * (1.0 - w_on),  # v_max
-        near * (V - v),  # alpha
-        (W - v) * np.where(mid, ramp, near),  # beta0
-        (W - v) * midf * beta0 * (s_long - gap) / width ** 2,  # s_short
-        (W - v) * midf * beta0 * (gap - s_short) / width ** 2,  # s_long
-    ), axis=-1)
-    return a, d_gap, d_v, d_vl, dp
+    dp[0] = -A * v_on * kappa  # s_jam
+    dp[1] = A * v_on * (gap - s_jam)  # kappa
+    dp[2] = A * (1.0 - v_on) + B * (1.0 - w_on)  # v_max
+    dp[3] = near * (V - v)  # alpha
+    dp[4] = (W - v) * (ramp if mid else near + z)  # beta0
+    dp[5] = (W - v) * midf * beta0 * (s_long - gap) / (width * width)  # s_short
+    dp[6] = (W - v) * midf * beta0 * (gap - s_short) / (width * width)  # s_long
+    return a, A * v_on * kappa + (W - v) * dB_dgap, -(A + B), B * w_on

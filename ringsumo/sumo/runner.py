@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import lanes
 from ..errors import SimulationError
 from ..scenario import Scenario
 from ..simulate import RingSystem
@@ -58,7 +57,7 @@ class SumoRun:
     teleports: int
     wall_s: float = 0.0
     step_us: float = 0.0
-    leader_gap_max_diff_m: float = 0.0  # |getLeader gap + minGap - ringsumo.lanes.getleader_gap| over AV steps
+    leader_gap_max_diff_m: float = 0.0  # |getLeader gap + minGap - ringsumo.lanes.leader_gap| over AV steps
 
 
 class SumoRing:
@@ -123,7 +122,7 @@ class SumoRing:
         """Run warm-up on SUMO's IDM from the inserted initial state, then hand the AVs to the controller of
         ``system`` for the horizon. Returns SUMO's own lane positions and speeds."""
         ls, sc = self.ls, self.sc
-        n, dt = sc.n_vehicles, sc.dt
+        n = sc.n_vehicles
         steps = warmup_steps + horizon_steps
         X = np.empty((steps + 1, n))
         V = np.empty_like(X)
@@ -136,7 +135,8 @@ class SumoRing:
             self._subscribe()
             ls.simulation.step(ls.simulation.getTime())  # refresh subscription results without moving
         X[0], V[0] = self.read()
-        lane_length = sc.length / sc.sumo_edges
+        # SUMO's positions are lane positions, whatever the flavour compared with: gaps as SUMO computes them
+        on_lanes = RingSystem.from_scenario(sc, geometry=RingSystem.geometry_of(sc, lanes=True))
         collisions = ls.simulation.getCollidingVehiclesNumber()
         teleports = 0
         av_idx = np.asarray(av_idx, dtype=int)
@@ -165,11 +165,10 @@ class SumoRing:
                     vl[k] = V[t, (av_idx[k] - 1) % n]
                 v_av = V[t, av_idx]
                 a = system.controller_accel(gap, v_av, vl, params)
-                v_cmd = system.flavour.command_speed(v_av, a, dt)
+                v_cmd = system.command_speed(v_av, a)
                 for vid, vc in zip(av_ids, v_cmd):
                     ls.vehicle.setSpeed(vid, float(vc))
-                mine = lanes.getleader_gap(X[t, av_idx], X[t, (av_idx - 1) % n], lane_length, sc.vehicle_length,
-                                           min_gap_av)
+                mine = on_lanes.gaps(X[t])[av_idx]
                 leader_diff = max(leader_diff, float(np.max(np.abs(mine - gap))))
             ls.simulationStep()
             collisions += ls.simulation.getCollidingVehiclesNumber()
@@ -181,9 +180,7 @@ class SumoRing:
         if self.reader == "subscriptions":
             for vid in self.ids:
                 ls.vehicle.unsubscribe(vid)
-        gaps = lanes.overtaken_negative(
-            lanes.getleader_gap(X, X[:, np.roll(np.arange(n), 1)], lane_length, sc.vehicle_length, min_gap_av),
-            lane_length, sc.vehicle_length)
+        gaps = on_lanes.gaps(X)
         return SumoRun(X, V, gaps, int(collisions), int(teleports), wall, 1e6 * wall / max(steps, 1), leader_diff)
 
 

@@ -12,7 +12,7 @@ from ..metrics import collisions as metrics_collisions
 from ..metrics import summarize
 from ..scenario import Scenario
 from .. import lanes
-from ..simulate import RingSystem, place_avs, resolve_params, rollout, warmup_rollout
+from ..simulate import Horizon, RingSystem, place_avs, resolve_params, warmup_rollout
 from .runner import SumoRing, sumo_version
 
 AGREEMENT_TOL = 1e-6  # [m] and [m/s]: what "the same trajectories" means for the sumo flavours
@@ -23,7 +23,7 @@ def internal_full_run(sc: Scenario, controller: str, params):
     Xw, Vw = warmup_rollout(sc, record=True)
     av_idx = place_avs(sc, Vw[-1])
     system = RingSystem.from_scenario(sc, controller, av_idx)
-    Xh, Vh = rollout(system, Xw[-1], Vw[-1], sc.horizon_steps, params)
+    Xh, Vh = Horizon(system, Xw[-1], Vw[-1], sc.horizon_steps).rollout(params)
     return np.concatenate([Xw, Xh[1:]]), np.concatenate([Vw, Vh[1:]]), av_idx, system
 
 

@@ -1,0 +1,213 @@
+"""The compiled core of the internal simulator: one state's accelerations (and their partials), one step, a
+recorded rollout, the gaps of recorded states. Everything here is numba-compiled and runs on float64 and on
+complex128 (the complex-step check differentiates this very code).
+
+One ring of a batch is described by
+
+    flavour, form, geo, ctrl   integer codes: the integrator (ringsumo.dynamics), the humans' IDM form
+                               (ringsumo.models.idm), the geometry (RING / LANES) and the AV controller
+                               (ringsumo.models.controllers)
+    dt [s], length [m]         step and vehicle length
+    L [m], lane [m]            ring length and SUMO lane length (LANES geometry)
+    hp (n, 6)                  each vehicle's IDM parameters v0, T, s0, a, b, delta
+    av (k,), P (k, P)          the AVs' indices and each AV's controller parameters
+
+and its state by two arrays x (positions [m]) and v (speeds [m/s]) of shape (n,). Vehicle i follows vehicle
+i - 1; vehicle 0 follows n - 1 across the seam. Batched kernels take (B, n) states and (B, ...) descriptions
+and run the rings one after the other (rings are independent; see benchmarks/bench_simulator.py for the
+measured effect of running them in parallel).
+
+Geometry. RING: positions are unwrapped ring coordinates, the gap is a plain difference (plus L across the
+seam) and the whole ring shifts back by L once its last vehicle has done a lap. LANES (the sumo flavours):
+positions are lane positions and the gaps are SUMO's (ringsumo.lanes); humans also brake for the last car of
+the next lane. Both shifts are translations: no gap and no derivative changes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import lanes
+from ._jit import njit
+from ._jit import check_cache
+from .dynamics import command_speed
+from .dynamics import step as flavour_step
+from .models import controllers
+from .models._piecewise import minimum, re
+from .models.idm import free_term, idm, idm_partials, idm_sumo, idm_sumo_partials
+
+RING, LANES = 0, 1
+
+
+@njit(inline="always")
+def ring_gap(x, i, L, length):
+    """Bumper-to-bumper gap of vehicle i to its leader on a RING: leader's rear bumper minus own front."""
+    n = x.shape[0]
+    g = (x[i - 1 if i > 0 else n - 1] - x[i]) - length
+    return g + L if i == 0 else g
+
+
+@njit(inline="always")
+def leader_gap(geo, x, i, L, lane, length, s0):
+    """The gap vehicle i sees to its leader: what the AV's controller is fed and what the loss penalises."""
+    if geo == RING:
+        return ring_gap(x, i, L, length)
+    n = x.shape[0]
+    return lanes.leader_gap(x[i], x[i - 1 if i > 0 else n - 1], lane, length, s0)
+
+
+@njit
+def accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far):
+    """a[i]: every vehicle's acceleration at state (x, v); g[i]: its leader gap. ``far`` is (n,) int scratch."""
+    n = x.shape[0]
+    if geo == RING:
+        for i in range(n):
+            j = i - 1 if i > 0 else n - 1
+            gi = ring_gap(x, i, L, length)
+            g[i] = gi
+            a[i] = idm(form, gi, v[i], v[j], hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
+    else:
+        lanes.next_lane_rearmost(x, far)
+        for i in range(n):
+            j = i - 1 if i > 0 else n - 1
+            v0, T, s0, aa, b, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
+            g[i] = lanes.leader_gap(x[i], x[j], lane, length, s0)
+            free = free_term(v[i], v0, delta)  # the same for both leaders
+            m = far[i]
+            a_next = idm_sumo(lanes.next_lane_gap(x[i], x[m], lane, length, s0), v[i], v[m], v0, T, s0, aa, b, free)
+            g_own, has_own = lanes.own_lane_gap(x[i], x[j], lane, length, s0)
+            if has_own:
+                a[i] = minimum(idm_sumo(g_own, v[i], v[j], v0, T, s0, aa, b, free), a_next)
+            else:
+                a[i] = a_next
+    for q in range(av.shape[0]):
+        i = av[q]
+        j = i - 1 if i > 0 else n - 1
+        a[i] = controllers.accel(ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q])
+
+
+@njit
+def accel_partials(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, dg, dv, dvl, ref, dP, far):
+    """Partials of the accelerations at state (x, v): a, g as in :func:`accelerations`; da/dgap, da/dv,
+    da/dv_ref; dP[q] = da/dp of AV q.
+
+    Each vehicle's acceleration depends on one reference vehicle ahead, ref[i]: its leader, or, for SUMO's
+    humans, the next lane's rearmost vehicle where that branch of the minimum is active. Every gap is
+    x_ref - x_i plus a constant (piecewise), so d gap / d x_ref = 1 = - d gap / d x_i.
+    """
+    n = x.shape[0]
+    for i in range(n):
+        j = i - 1 if i > 0 else n - 1
+        v0, T, s0, aa, b, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
+        g[i] = leader_gap(geo, x, i, L, lane, length, s0)
+        ref[i] = j
+        if geo == RING:
+            a[i], dg[i], dv[i], dvl[i] = idm_partials(form, g[i], v[i], v[j], v0, T, s0, aa, b, delta)[:4]
+    if geo == LANES:
+        lanes.next_lane_rearmost(x, far)
+        for i in range(n):
+            j = i - 1 if i > 0 else n - 1
+            v0, T, s0, aa, b, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
+            free = free_term(v[i], v0, delta)
+            m = far[i]
+            gn = lanes.next_lane_gap(x[i], x[m], lane, length, s0)
+            an, dgn, dvn, dvln = idm_sumo_partials(gn, v[i], v[m], v0, T, s0, aa, b, free, delta)[:4]
+            g_own, has_own = lanes.own_lane_gap(x[i], x[j], lane, length, s0)
+            ao, dgo, dvo, dvlo = idm_sumo_partials(g_own, v[i], v[j], v0, T, s0, aa, b, free, delta)[:4]
+            if (not has_own) or re(an) < re(ao):
+                a[i], dg[i], dv[i], dvl[i], ref[i] = an, dgn, dvn, dvln, m
+            else:
+                a[i], dg[i], dv[i], dvl[i] = ao, dgo, dvo, dvlo
+    for q in range(av.shape[0]):
+        i = av[q]
+        j = i - 1 if i > 0 else n - 1
+        ref[i] = j
+        a[i], dg[i], dv[i], dvl[i] = controllers.partials(ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q], dP[q])
+
+
+@njit(inline="always")
+def advance(flavour, geo, dt, L, lane, x, v, a):
+    """One step from accelerations a, in place; then the geometry's shift (see the module docstring)."""
+    n = x.shape[0]
+    for i in range(n):
+        x[i], v[i] = flavour_step(flavour, x[i], v[i], a[i], dt)
+    if geo == RING:
+        if re(x[n - 1]) >= L:
+            for i in range(n):
+                x[i] = x[i] - L
+    else:
+        for i in range(n):
+            x[i] = lanes.wrap(x[i], lane)
+
+
+@njit
+def step_state(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x, v):
+    """The state one step on, as new arrays (the Python-facing single step)."""
+    x1, v1 = x.copy(), v.copy()
+    a = np.empty_like(x1)
+    g = np.empty_like(x1)
+    far = np.empty(x.shape[0], np.int64)
+    accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x1, v1, a, g, far)
+    advance(flavour, geo, dt, L, lane, x1, v1, a)
+    return x1, v1
+
+
+@njit
+def advance_with(flavour, geo, dt, L, lane, x, v, a):
+    """(x, v) one step on under given accelerations a, as new arrays."""
+    x1, v1 = x.copy(), v.copy()
+    advance(flavour, geo, dt, L, lane, x1, v1, a)
+    return x1, v1
+
+
+@njit
+def rollout(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, X, V):
+    """``steps`` steps of B rings from (x0, v0) (B, n). X, V (steps+1, B, n) receive every state; with
+    X.shape[0] == 1 only the final one."""
+    B, n = x0.shape
+    record = X.shape[0] > 1
+    for b in range(B):
+        x, v = x0[b].copy(), v0[b].copy()
+        a = np.empty_like(x)
+        g = np.empty_like(x)
+        far = np.empty(n, np.int64)
+        if record:
+            X[0, b], V[0, b] = x, v
+        for t in range(steps):
+            accelerations(form, geo, ctrl, L[b], lane[b], length, hp[b], av, P[b], x, v, a, g, far)
+            advance(flavour, geo, dt, L[b], lane[b], x, v, a)
+            if record:
+                X[t + 1, b], V[t + 1, b] = x, v
+        if not record:
+            X[0, b], V[0, b] = x, v
+
+
+@njit
+def gaps(geo, length, L, lane, hp, X, G):
+    """G[t, b, i]: the leader gap of every recorded state X (T, B, n)."""
+    T, B, n = X.shape
+    for t in range(T):
+        for b in range(B):
+            for i in range(n):
+                G[t, b, i] = leader_gap(geo, X[t, b], i, L[b], lane[b], length, hp[b, i, 2])
+
+
+@njit
+def controller_accel(form, ctrl, hp, av, P, gap, v, vl):
+    """The AVs' accelerations from the gap, own and leader speed given from outside (the SUMO coupling)."""
+    out = np.empty_like(gap)
+    for q in range(av.shape[0]):
+        out[q] = controllers.accel(ctrl, form, hp[av[q], 5], gap[q], v[q], vl[q], P[q])
+    return out
+
+
+@njit
+def command_speeds(flavour, dt, v, a):
+    """The speeds the flavour's step gives for accelerations a: what the SUMO coupling hands to setSpeed."""
+    out = np.empty_like(v)
+    for i in range(v.shape[0]):
+        out[i] = command_speed(flavour, v[i], a[i], dt)
+    return out
+
+
+check_cache()  # every kernel of ringsumo is defined by now (see ringsumo._jit)
