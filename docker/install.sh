@@ -17,3 +17,5 @@ from ringsumo.sumo.netgen import binary
 from ringsumo.sumo.runner import check_version
 print("ringsumo install ok: SUMO", ".".join(map(str, check_version())), "netconvert at", binary("netconvert"))
 PY
+# compile the simulation core once into numba's disk cache (the cold compile; every later start loads it)
+(cd "$project" && "$py" -m ringsumo warm)

@@ -189,6 +189,14 @@ def cmd_sweep(args):
     return 1 if summary["failed"] or summary["invalid"] else 0
 
 
+def cmd_warm(args):
+    from .warm import warm
+
+    t = warm()
+    print(f"compiled core cached ({t:.1f} s)")
+    return 0
+
+
 def cmd_scenarios(args):
     for name in builtin_names():
         sc = load_scenario(name)
@@ -262,6 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("scenarios", help="list the built-in scenarios and controllers")
     p.set_defaults(func=cmd_scenarios)
+
+    p = sub.add_parser("warm", help="compile the simulation core into numba's disk cache (once after installing)")
+    p.set_defaults(func=cmd_warm)
     return ap
 
 

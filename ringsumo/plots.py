@@ -33,7 +33,8 @@ def _segments(t, pos, ring_length):
 
 def _spacetime_axes(ax, X, V, ring_length, av_idx, title, t0=0, stride=None):
     steps = X.shape[0]
-    stride = stride or max(1, steps // 2000)
+    # about 700 samples a trajectory: finer than the figure's pixels, and a LineCollection's cost is per segment
+    stride = stride or max(1, steps // 700)
     t = np.arange(0, steps, stride)
     pos = np.mod(X[t], ring_length)  # ring coordinates expected (Run.ring_x); mod keeps unwrapped ones valid
     segs, cols = [], []

@@ -1,0 +1,39 @@
+"""Compile every kernel of the core into numba's disk cache: each flavour and controller, forward, loss and
+adjoint, float64 and the complex128 forward of the complex-step checks. ``ringsumo warm`` runs it;
+docker/install.sh and .ci/run call it once after installing, so that no command pays the compilation.
+Part of the CLI layer: it drives the optimizer's kernels too."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def warm() -> float:
+    """Run each kernel once on a tiny ring; returns the wall time [s] (the cold compile when the cache was empty)."""
+    from optimizer.adjoint import loss_and_grad
+    from optimizer.loss import loss, objective
+
+    from .models.controllers import CONTROLLERS
+    from .scenario import BUILTINS
+    from .simulate import horizon_problem, run
+
+    t0 = time.perf_counter()
+    for flavour in ("forward-euler", "sumo", "sumo-ballistic"):
+        base = BUILTINS["paper"] if flavour == "forward-euler" else BUILTINS["sumo-twin"]
+        sc = base.replace(flavour=flavour, n_vehicles=6, warmup_steps=3, horizon_steps=3)
+        for c in ("none", "fs", "linear", "idm"):
+            r = run(sc, c)
+            objective(r.v, r.gaps)
+            if c == "none":
+                continue
+            problem = horizon_problem(sc, c)
+            p = np.array(CONTROLLERS[c].x0)
+            loss(problem, p)
+            loss_and_grad(problem, p)
+            X, V = problem.rollout(p.astype(complex))  # the complex-step checks' forward
+            objective(V, problem.system.gaps(X))
+            problem.system.controller_accel(np.ones(1), np.ones(1), np.ones(1), p)
+            problem.system.command_speed(np.ones(1), np.ones(1))
+    return time.perf_counter() - t0
