@@ -31,7 +31,7 @@ from . import lanes
 from ._jit import njit
 from ._jit import check_cache
 from .dynamics import command_speed
-from .dynamics import step as flavour_step
+from .dynamics import forward_euler, sumo_ballistic, sumo_euler
 from .models import controllers
 from .models._piecewise import minimum, re
 from .models.idm import free_term, idm, idm_partials, idm_sumo, idm_sumo_partials
@@ -56,7 +56,7 @@ def leader_gap(geo, x, i, L, lane, length, s0):
     return lanes.leader_gap(x[i], x[i - 1 if i > 0 else n - 1], lane, length, s0)
 
 
-@njit
+@njit(inline="always")
 def accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far):
     """a[i]: every vehicle's acceleration at state (x, v); g[i]: its leader gap. ``far`` is (n,) int scratch."""
     n = x.shape[0]
@@ -129,8 +129,16 @@ def accel_partials(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, dg, 
 def advance(flavour, geo, dt, L, lane, x, v, a):
     """One step from accelerations a, in place; then the geometry's shift (see the module docstring)."""
     n = x.shape[0]
-    for i in range(n):
-        x[i], v[i] = flavour_step(flavour, x[i], v[i], a[i], dt)
+    # one loop per flavour: the choice is made once a step, not once a vehicle
+    if flavour == forward_euler.CODE:
+        for i in range(n):
+            x[i], v[i] = forward_euler.step(x[i], v[i], a[i], dt)
+    elif flavour == sumo_euler.CODE:
+        for i in range(n):
+            x[i], v[i] = sumo_euler.step(x[i], v[i], a[i], dt)
+    else:
+        for i in range(n):
+            x[i], v[i] = sumo_ballistic.step(x[i], v[i], a[i], dt)
     if geo == RING:
         if re(x[n - 1]) >= L:
             for i in range(n):
