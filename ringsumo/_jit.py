@@ -22,7 +22,14 @@ from pathlib import Path
 import numba
 
 _KERNELS: list = []  # every dispatcher made by njit below, for check_cache
-_ROOTS = (Path(__file__).resolve().parent, Path(__file__).resolve().parent.parent / "optimizer")
+_TOP = Path(__file__).resolve().parent.parent
+# The files that define kernels (tests/test_layering.py checks that no kernel lives elsewhere).
+CORE_SOURCES = ("ringsumo/_jit.py", "ringsumo/kernels.py", "ringsumo/lanes.py", "ringsumo/models/*.py",
+                "ringsumo/dynamics/*.py", "optimizer/loss.py", "optimizer/adjoint.py")
+
+
+def core_files() -> list[Path]:
+    return sorted(p for pattern in CORE_SOURCES for p in _TOP.glob(pattern))
 
 
 def njit(fn=None, **opts):
@@ -36,11 +43,11 @@ def njit(fn=None, **opts):
 
 
 def _digest() -> str:
+    """A digest of numba's version and of every core source file."""
     h = hashlib.sha256(numba.__version__.encode())
-    for root in _ROOTS:
-        for p in sorted(root.rglob("*.py")):
-            h.update(p.name.encode())
-            h.update(p.read_bytes())
+    for p in core_files():
+        h.update(p.relative_to(_TOP).as_posix().encode())
+        h.update(p.read_bytes())
     return h.hexdigest()[:16]
 
 

@@ -83,11 +83,13 @@ progress = stderr_progress
 
 
 # -- subcommands -------------------------------------------------------------------------------------
+# Each command checks its input before it imports the heavy parts (scipy, matplotlib, SUMO): bad input answers
+# in a fraction of a second.
 def cmd_simulate(args):
-    from . import jobs
-
     sc = scenario_from_args(args)
     p = params_from_args(sc, args.controller, args.params)
+    from . import jobs
+
     with OutputDir(args.out) as out:
         res = jobs.simulate_job(sc, args.controller, p, out.path, figures=not args.no_figures)
     m = res["metrics"]
@@ -99,22 +101,20 @@ def cmd_simulate(args):
 
 
 def cmd_gradient(args):
-    from . import jobs
-
     sc = scenario_from_args(args)
     if args.controller == "none":
         raise ConfigError("controller", "'none' has no parameters; choose fs, linear or idm")
     if not args.fd_step > 0:
         raise ConfigError("fd-step", f"must be > 0 (got {args.fd_step})")
     p = params_from_args(sc, args.controller, args.params)
+    from . import jobs
+
     out = jobs.gradient_job(sc, args.controller, p, check=args.check, fd_step=args.fd_step)
     sys.stdout.write(to_json(out))
     return 0
 
 
 def cmd_optimize(args):
-    from . import jobs
-
     sc = scenario_from_args(args)
     if args.controller == "none":
         raise ConfigError("controller", "'none' has no parameters; choose fs, linear or idm")
@@ -129,6 +129,8 @@ def cmd_optimize(args):
     from .simulate import scenario_spec
 
     check_start(scenario_spec(sc, args.controller), x0, bounds)  # fail before any output exists
+    from . import jobs
+
     with OutputDir(args.out) as out:
         res = jobs.optimize_job(sc, args.controller, out.path, x0=x0, bounds=bounds, maxiter=args.maxiter,
                                 progress=progress, figures=not args.no_figures, restarts=args.restarts)
@@ -151,10 +153,10 @@ def cmd_netgen(args):
 
 
 def cmd_validate(args):
-    from . import jobs
-
     sc = scenario_from_args(args)
     p = params_from_args(sc, args.controller, args.params)
+    from . import jobs
+
     with OutputDir(args.out) as out:
         res = jobs.validate_job(sc, args.controller, p, out.path, figures=not args.no_figures, progress=progress)
     print(res["table_md"])

@@ -9,9 +9,7 @@ import numpy as np
 
 from optimizer.adjoint import loss_and_grad
 from optimizer.loss import objective
-from optimizer.optimize import optimize
 
-from . import plots
 from .io import atomic_write_text, write_json
 from .metrics import summarize
 from .scenario import Scenario
@@ -47,6 +45,8 @@ def run_record(sc: Scenario, r) -> dict:
 
 
 def figures_for_run(out: Path, sc: Scenario, r, label: str, stem: str = ""):
+    from . import plots
+
     title = f"{sc.name}: {label} (mean speed {r.v.mean():.2f} m/s)"
     plots.spacetime(out / f"{stem}spacetime.png", r.ring_x, r.v, sc.length, r.av_idx, title)
     plots.timeseries(out / f"{stem}timeseries.png", r.v, r.gaps, sc.dt, list(r.av_idx), title)
@@ -91,6 +91,8 @@ def gradient_job(sc: Scenario, controller: str, params, check: bool = False, fd_
 
 def optimize_scenario(sc: Scenario, controller: str, x0=None, bounds=None, maxiter: int = 200, progress=None,
                       restarts: int = 0):
+    from optimizer.optimize import optimize  # scipy: imported by the commands that optimise
+
     problem = horizon_problem(sc, controller)
 
     def cb(it, f, m):
@@ -128,6 +130,8 @@ def validate_scenario(sc: Scenario, controller: str, params, out: Path, progress
     traj = res.pop("_trajectories", None)
     res["table_md"] = table_md(res)
     if figures and traj is not None:
+        from . import plots
+
         w = sc.warmup_steps
         (Xi, Vi), (Xs, Vs) = traj["internal"], traj["sumo"]
         plots.spacetime_pair(out / f"{stem}spacetime_internal_vs_sumo.png", (Xi[w:], Vi[w:]), (Xs[w:], Vs[w:]),

@@ -97,15 +97,25 @@ def wrap(p, lane_length):
     return p - lane_length if re(p) > lane_length else p
 
 
+@njit
+def _lanes_to_ring(P, lane_length, edges, R):
+    n = P.shape[1]
+    wraps = 0
+    for t in range(P.shape[0]):
+        if t and P[t, n - 1] < P[t - 1, n - 1] - 0.5 * lane_length:
+            wraps += 1  # the last vehicle moved onto the next lane
+        lane = wraps
+        R[t, n - 1] = (lane % edges) * lane_length + P[t, n - 1]
+        for i in range(n - 2, -1, -1):
+            if P[t, i] < P[t, i + 1]:  # vehicle i+1's leader (vehicle i) is one lane further
+                lane += 1
+            R[t, i] = (lane % edges) * lane_length + P[t, i]
+
+
 def lanes_to_ring(P, lane_length, edges: int):
     """Ring coordinates of recorded lane positions P (steps, n), for plots and comparisons: the lane of the last
     vehicle counts its wraps over time, the others follow by the lane changes between neighbours."""
-    P = np.asarray(P, dtype=float)
-    tail = P[:, -1]
-    wraps = np.concatenate([[0], np.cumsum(tail[1:] < tail[:-1] - 0.5 * lane_length)])
-    lead = np.roll(np.arange(P.shape[-1]), 1)
-    cross = (P[:, lead] < P).astype(int)  # vehicle m's leader is one lane further
-    # lane of vehicle i = lane of the last vehicle + crossings between i+1 .. n-1 and their leaders
-    ahead = np.cumsum(cross[:, ::-1], axis=1)[:, ::-1]  # ahead[:, i] = sum of cross[:, i:]
-    lane = wraps[:, None] + np.concatenate([ahead[:, 1:], np.zeros((P.shape[0], 1), int)], axis=1)
-    return np.mod(lane, edges) * lane_length + P
+    P = np.require(P, float, ["C"])
+    R = np.empty_like(P)
+    _lanes_to_ring(P, float(lane_length), int(edges), R)
+    return R

@@ -10,7 +10,6 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.collections import LineCollection  # noqa: E402
 
 SPEED_RANGE = (0.0, 25.0)  # colour scale [m/s], as in the paper
 
@@ -24,44 +23,62 @@ def _save(fig, path):
     return path
 
 
-def _segments(t, pos, ring_length):
-    """Line segments of one trajectory on the ring, cut where it wraps from L back to 0."""
-    seg = np.stack([np.stack([t[:-1], pos[:-1]], -1), np.stack([t[1:], pos[1:]], -1)], 1)
-    keep = np.abs(np.diff(pos)) < 0.5 * ring_length
-    return seg[keep], keep
-
-
-def _spacetime_axes(ax, X, V, ring_length, av_idx, title, t0=0, stride=None):
+def _spacetime_axes(ax, X, V, ring_length, av_idx, title, t0=0):
+    """Set up the axes of a space-time diagram; returns the colour mapping (for the colour bar)."""
     steps = X.shape[0]
-    # about 700 samples a trajectory: finer than the figure's pixels, and a LineCollection's cost is per segment
-    stride = stride or max(1, steps // 700)
-    t = np.arange(0, steps, stride)
-    pos = np.mod(X[t], ring_length)  # ring coordinates expected (Run.ring_x); mod keeps unwrapped ones valid
-    segs, cols = [], []
-    for i in range(X.shape[1]):
-        sg, keep = _segments(t + t0, pos[:, i], ring_length)
-        segs.append(sg)
-        cols.append(0.5 * (V[t[:-1], i] + V[t[1:], i])[keep])
-    lc = LineCollection(np.concatenate(segs), array=np.concatenate(cols), cmap="RdYlGn", linewidths=0.8,
-                        norm=plt.Normalize(*SPEED_RANGE), rasterized=True)
-    ax.add_collection(lc)
-    for i in av_idx:
-        sg, _ = _segments(t + t0, pos[:, i], ring_length)
-        ax.add_collection(LineCollection(sg, colors="k", linewidths=1.6))
     ax.set_xlabel("timestep")
     ax.set_ylabel("position on ring [m]")
     ax.set_ylim(0, ring_length)
     ax.set_xlim(t0, t0 + steps - 1)
     ax.set_title(title, fontsize=10)
-    return lc
+    return plt.cm.ScalarMappable(norm=plt.Normalize(*SPEED_RANGE), cmap=plt.get_cmap("RdYlGn"))
+
+
+def _rasterise(X, V, ring_length, av_idx, width, height, mapping):
+    """The trajectories drawn into an RGBA image of the axes' own pixel size: one state per pixel column, and
+    in each column the pixels a vehicle passes on its way to the next column, so every trajectory is a
+    continuous line; humans coloured by speed, AVs black and thicker. An image costs the same however many
+    steps there are (a line collection pays per segment: seconds for a horizon)."""
+    steps, n = X.shape
+    L = float(ring_length)
+    width = max(2, min(width, steps))
+    idx = np.linspace(0, steps - 1, width).round().astype(int)  # the state drawn in each column
+    p = np.mod(X[idx], L)  # ring coordinates expected (Run.ring_x); mod keeps unwrapped ones valid
+    d = np.mod(np.diff(p, axis=0, append=p[-1:]) + 0.5 * L, L) - 0.5 * L  # on to the next column
+    r0, r1 = p * (height / L), (p + d) * (height / L)
+    lo = np.floor(np.minimum(r0, r1)).astype(int)
+    m = np.floor(np.maximum(r0, r1)).astype(int) - lo + 1  # pixels this vehicle covers in this column
+    img = np.ones((height, width, 4))
+    colour = mapping.to_rgba(V[idx])
+    av = np.asarray(av_idx, dtype=int)
+    for group, thick in ((np.setdiff1d(np.arange(n), av), (0,)), (av, (-1, 0, 1))):
+        if group.size == 0:
+            continue
+        mm = m[:, group].ravel()
+        cols = np.repeat(np.repeat(np.arange(width), group.size), mm)
+        first = np.repeat(lo[:, group].ravel(), mm)
+        offs = np.arange(mm.sum()) - np.repeat(np.cumsum(mm) - mm, mm)
+        rgba = np.repeat(colour[:, group].reshape(-1, 4), mm, axis=0) if group is not av else (0.0, 0.0, 0.0, 1.0)
+        for dr in thick:
+            img[np.mod(first + offs + dr, height), cols] = rgba
+    return img
+
+
+def _draw_spacetime(fig, ax, X, V, ring_length, av_idx, mapping, t0=0):
+    """Draw the image once the figure's layout is final, at the axes' pixel size (no resampling)."""
+    box = ax.get_window_extent()
+    img = _rasterise(X, V, ring_length, av_idx, int(round(box.width)), int(round(box.height)), mapping)
+    ax.imshow(img, origin="lower", aspect="auto", interpolation="nearest",
+              extent=(t0, t0 + X.shape[0] - 1, 0, ring_length))
 
 
 def spacetime(path, X, V, ring_length, av_idx=(), title="", t0=0):
     """Trajectories: timestep on x, ring position on y, coloured by speed 0-25 m/s; AVs as black lines."""
     fig, ax = plt.subplots(figsize=(9, 4.2))
-    sc = _spacetime_axes(ax, X, V, ring_length, av_idx, title, t0)
-    fig.colorbar(sc, ax=ax, label="speed [m/s]")
+    mapping = _spacetime_axes(ax, X, V, ring_length, av_idx, title, t0)
+    fig.colorbar(mapping, ax=ax, label="speed [m/s]")
     fig.tight_layout()
+    _draw_spacetime(fig, ax, X, V, ring_length, av_idx, mapping, t0)
     return _save(fig, path)
 
 
@@ -69,8 +86,10 @@ def spacetime_pair(path, left, right, ring_length, av_idx=(), titles=("", ""), t
     """Two space-time diagrams side by side (internal simulator | SUMO), same colour scale."""
     fig, axes = plt.subplots(1, 2, figsize=(14, 4.2), sharey=True)
     for ax, (X, V), title in zip(axes, (left, right), titles):
-        sc = _spacetime_axes(ax, X, V, ring_length, av_idx, title, t0)
-    fig.colorbar(sc, ax=axes, label="speed [m/s]")
+        mapping = _spacetime_axes(ax, X, V, ring_length, av_idx, title, t0)
+    fig.colorbar(mapping, ax=axes, label="speed [m/s]")
+    for ax, (X, V) in zip(axes, (left, right)):
+        _draw_spacetime(fig, ax, X, V, ring_length, av_idx, mapping, t0)
     return _save(fig, path)
 
 

@@ -26,6 +26,7 @@ def warm() -> float:
         for c in ("none", "fs", "linear", "idm"):
             r = run(sc, c)
             objective(r.v, r.gaps)
+            r.ring_x  # noqa: B018  (lane positions to ring coordinates)
             if c == "none":
                 continue
             problem = horizon_problem(sc, c)

@@ -40,3 +40,14 @@ def test_model_layer_imports_no_sumo_optimizer_or_cli():
             for mod in _imports(f, pkg):
                 assert not mod.startswith(("optimizer", "ringsumo.sumo", "ringsumo.cli", "ringsumo.jobs",
                                            "ringsumo.pipeline", "libsumo")), f"{f} imports {mod}"
+
+
+def test_every_kernel_lives_in_a_core_source():
+    """ringsumo._jit flushes numba's cache when a core source changes: it must know every kernel's file."""
+    import optimizer.adjoint  # noqa: F401  (registers the optimizer's kernels)
+    from ringsumo import _jit, warm  # noqa: F401
+
+    files = {p.resolve() for p in _jit.core_files()}
+    assert _jit._KERNELS
+    for d in _jit._KERNELS:
+        assert Path(d.py_func.__code__.co_filename).resolve() in files, d.py_func.__qualname__

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import lanes
 from ..errors import SimulationError
 from ..scenario import Scenario
 from ..simulate import RingSystem
@@ -73,6 +74,11 @@ class SumoRing:
         self.ls = _libsumo()
         self.ids = [netgen.vehicle_id(i) for i in range(sc.n_vehicles)]
         self._started = False
+        # the getters read every vehicle every step: bound once, and the SWIG functions themselves where the
+        # module has them (a third less per call than the wrappers around them)
+        raw = getattr(self.ls, "_libsumo", None)
+        self._lane_position = getattr(raw, "vehicle_getLanePosition", None) or self.ls.vehicle.getLanePosition
+        self._speed = getattr(raw, "vehicle_getSpeed", None) or self.ls.vehicle.getSpeed
 
     def __enter__(self):
         cfg = self.dir / f"{netgen.NET_NAME}.sumocfg"
@@ -109,10 +115,8 @@ class SumoRing:
                 raise SimulationError(f"vehicle {e.args[0]} was lost from the SUMO network") from None
             return (np.fromiter((r[tc.VAR_LANEPOSITION] for r in rows), float, len(rows)),
                     np.fromiter((r[tc.VAR_SPEED] for r in rows), float, len(rows)))
-        veh = self.ls.vehicle
         try:
-            return (np.fromiter((veh.getLanePosition(v) for v in self.ids), float, len(self.ids)),
-                    np.fromiter((veh.getSpeed(v) for v in self.ids), float, len(self.ids)))
+            return np.array(list(map(self._lane_position, self.ids))), np.array(list(map(self._speed, self.ids)))
         except self.ls.TraCIException as e:
             raise SimulationError(f"a vehicle was lost from the SUMO network: {e}") from None
 
@@ -137,6 +141,7 @@ class SumoRing:
         X[0], V[0] = self.read()
         # SUMO's positions are lane positions, whatever the flavour compared with: gaps as SUMO computes them
         on_lanes = RingSystem.from_scenario(sc, geometry=RingSystem.geometry_of(sc, lanes=True))
+        lane_length = sc.length / sc.sumo_edges
         collisions = ls.simulation.getCollidingVehiclesNumber()
         teleports = 0
         av_idx = np.asarray(av_idx, dtype=int)
@@ -168,8 +173,9 @@ class SumoRing:
                 v_cmd = system.command_speed(v_av, a)
                 for vid, vc in zip(av_ids, v_cmd):
                     ls.vehicle.setSpeed(vid, float(vc))
-                mine = on_lanes.gaps(X[t])[av_idx]
-                leader_diff = max(leader_diff, float(np.max(np.abs(mine - gap))))
+                for k, i in enumerate(av_idx):
+                    mine = lanes.leader_gap(X[t, i], X[t, i - 1], lane_length, sc.vehicle_length, min_gap_av)
+                    leader_diff = max(leader_diff, abs(mine - gap[k]))
             ls.simulationStep()
             collisions += ls.simulation.getCollidingVehiclesNumber()
             teleports += ls.simulation.getStartingTeleportNumber()
