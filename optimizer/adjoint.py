@@ -11,7 +11,7 @@ Every partial is analytic (ringsumo.models, ringsumo.dynamics), taking the deriv
 each piecewise part, and is recomputed from the stored state s_t on the way back: storing a state costs two
 numbers per vehicle, its partials a dozen.
 
-Memory: the states of one ring at a time (a batch runs its rings one after the other). When a ring's horizon
+Memory: the states of one ring per core (a batch shares its rings among the cores). When a ring's horizon
 would exceed ``memory_budget_mb`` it is cut into segments: the forward pass keeps only each segment's first
 state (a checkpoint) and the backward pass recomputes a segment's states before pulling the adjoint through it.
 """
@@ -21,13 +21,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import prange
 
 from ringsumo._jit import check_cache, njit
 from ringsumo.dynamics import vjp_coeffs
 from ringsumo.kernels import accel_partials, accelerations, advance, leader_gap
 from ringsumo.models._piecewise import re
 
-from .loss import accumulate, finish, penalty_grad, speed_grad
+from .loss import PARALLEL_MIN_BATCH, accumulate, finish, penalty_grad, speed_grad
 
 DEFAULT_MEMORY_BUDGET_MB = 512.0
 _STATE_BYTES = 16  # x and v, float64, per vehicle and stored state
@@ -40,7 +41,7 @@ class GradientResult:
     mean_speed: float | np.ndarray  # over all vehicles and states of the horizon [m/s]
     min_gap: float | np.ndarray  # [m]
     segment_steps: int  # steps per checkpoint segment (= steps when nothing was recomputed)
-    stored_mb: float  # peak memory of stored states [MB]
+    stored_mb: float  # peak memory of one ring's stored states [MB] (a batch holds one ring per core)
     grad_finite: bool = True  # False: the adjoint overflowed (see loss_and_grad)
 
 
@@ -78,78 +79,95 @@ def _forward(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x, v, t0,
 
 
 @njit
-def _loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, F, mean_speed,
-                   min_gap, grad):
-    B, n = x0.shape
+def _ring_loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, b, F,
+                        mean_speed, min_gap, grad):
+    """F, dF/dp (into grad[b]) and what the forward pass measures, for ring b of a batch."""
+    n = x0.shape[1]
     k = av.shape[0]
     n_states = steps + 1
     n_seg = (steps + K - 1) // K
     stored = K >= steps
     empty, none = np.empty((0, n)), np.empty(0)  # "not wanted" for _forward's optional outputs
-    for b in range(B):
-        Lb, lb, hpb, Pb = L[b], lane[b], hp[b], P[b]
-        # -- forward: the loss sums, and every state (one segment) or one checkpoint per segment ------------
-        x, v = x0[b].copy(), v0[b].copy()
-        s1, s2 = np.zeros(n), np.zeros(n)
-        XS, VS = np.empty((K + 1, n)), np.empty((K + 1, n))
-        CX, CV = (empty, empty) if stored else (np.empty((n_seg, n)), np.empty((n_seg, n)))
-        if stored:
-            pen, mg = _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K,
-                               XS, VS, s1, s2, CX, CV)
-        else:
-            pen, mg = _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K,
-                               empty, empty, s1, s2, CX, CV)
-        gN = np.empty(n)
-        for i in range(n):
-            gN[i] = leader_gap(geo, x, i, Lb, lb, length, hpb[i, 2])
-        pen += accumulate(v, gN, s1, s2)
-        for i in range(n):
-            mg = min(mg, gN[i])
-        F[b] = finish(s1, s2, pen, n_states)
-        mean_speed[b] = s1.sum() / (n_states * n)
-        min_gap[b] = mg
-        vbar = s1 / n_states
-        # -- backward --------------------------------------------------------------------------------------
-        lx, lv = np.empty(n), np.empty(n)
-        for i in range(n):
-            j = i + 1 if i < n - 1 else 0  # vehicle i's follower: its gap grows with x_i
-            lx[i] = penalty_grad(gN[j]) - penalty_grad(gN[i])
-            lv[i] = speed_grad(v[i], vbar[i])
-        a, g, dg, dv, dvl = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        ref = np.empty(n, np.int64)
-        far = np.empty(n, np.int64)
-        dP = np.zeros((k, P.shape[2]))
-        nlx, nlv = np.empty(n), np.empty(n)
-        la = np.empty(n)
-        for s in range(n_seg - 1, -1, -1):
-            t0 = s * K
-            t1 = min(t0 + K, steps)
-            if not stored:
-                x, v = CX[s].copy(), CV[s].copy()
-                _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, t0, t1, K, XS, VS,
-                         none, none, empty, empty)
-            for t in range(t1 - 1, t0 - 1, -1):
-                xs, vs = XS[t - t0], VS[t - t0]
-                accel_partials(form, geo, ctrl, Lb, lb, length, hpb, av, Pb, xs, vs, a, g, dg, dv, dvl, ref, dP, far)
-                # one step, transposed: la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i + c)
-                #   lx = lx' + scatter_ref(lg) - lg + dl/dx;  lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl) + dl/dv
-                for i in range(n):
-                    alpha, beta, gamma, eps = vjp_coeffs(flavour, vs[i], a[i], dt)
-                    la[i] = gamma * lx[i] + eps * lv[i]
-                    nlx[i] = lx[i] - la[i] * dg[i]
-                    nlv[i] = alpha * lx[i] + beta * lv[i] + la[i] * dv[i] + speed_grad(vs[i], vbar[i])
-                for i in range(n):
-                    r = ref[i]
-                    nlx[r] += la[i] * dg[i]
-                    nlv[r] += la[i] * dvl[i]
-                    j = i + 1 if i < n - 1 else 0
-                    nlx[i] += penalty_grad(g[j]) - penalty_grad(g[i])
-                for q in range(k):
-                    w = la[av[q]]
-                    for m in range(dP.shape[1]):
-                        grad[b, q, m] += w * dP[q, m]
-                lx, nlx = nlx, lx
-                lv, nlv = nlv, lv
+    Lb, lb, hpb, Pb = L[b], lane[b], hp[b], P[b]
+    # -- forward: the loss sums, and every state (one segment) or one checkpoint per segment ------------
+    x, v = x0[b].copy(), v0[b].copy()
+    s1, s2 = np.zeros(n), np.zeros(n)
+    XS, VS = np.empty((K + 1, n)), np.empty((K + 1, n))
+    CX, CV = (empty, empty) if stored else (np.empty((n_seg, n)), np.empty((n_seg, n)))
+    if stored:
+        pen, mg = _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K,
+                           XS, VS, s1, s2, CX, CV)
+    else:
+        pen, mg = _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K,
+                           empty, empty, s1, s2, CX, CV)
+    gN = np.empty(n)
+    for i in range(n):
+        gN[i] = leader_gap(geo, x, i, Lb, lb, length, hpb[i, 2])
+    pen += accumulate(v, gN, s1, s2)
+    for i in range(n):
+        mg = min(mg, gN[i])
+    F[b] = finish(s1, s2, pen, n_states)
+    mean_speed[b] = s1.sum() / (n_states * n)
+    min_gap[b] = mg
+    vbar = s1 / n_states
+    # -- backward --------------------------------------------------------------------------------------
+    lx, lv = np.empty(n), np.empty(n)
+    for i in range(n):
+        j = i + 1 if i < n - 1 else 0  # vehicle i's follower: its gap grows with x_i
+        lx[i] = penalty_grad(gN[j]) - penalty_grad(gN[i])
+        lv[i] = speed_grad(v[i], vbar[i])
+    a, g, dg, dv, dvl = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    ref = np.empty(n, np.int64)
+    far = np.empty(n, np.int64)
+    dP = np.zeros((k, P.shape[2]))
+    nlx, nlv = np.empty(n), np.empty(n)
+    la = np.empty(n)
+    for s in range(n_seg - 1, -1, -1):
+        t0 = s * K
+        t1 = min(t0 + K, steps)
+        if not stored:
+            x, v = CX[s].copy(), CV[s].copy()
+            _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, t0, t1, K, XS, VS,
+                     none, none, empty, empty)
+        for t in range(t1 - 1, t0 - 1, -1):
+            xs, vs = XS[t - t0], VS[t - t0]
+            accel_partials(form, geo, ctrl, Lb, lb, length, hpb, av, Pb, xs, vs, a, g, dg, dv, dvl, ref, dP, far)
+            # one step, transposed: la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i + c)
+            #   lx = lx' + scatter_ref(lg) - lg + dl/dx;  lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl) + dl/dv
+            for i in range(n):
+                alpha, beta, gamma, eps = vjp_coeffs(flavour, vs[i], a[i], dt)
+                la[i] = gamma * lx[i] + eps * lv[i]
+                nlx[i] = lx[i] - la[i] * dg[i]
+                nlv[i] = alpha * lx[i] + beta * lv[i] + la[i] * dv[i] + speed_grad(vs[i], vbar[i])
+            for i in range(n):
+                r = ref[i]
+                nlx[r] += la[i] * dg[i]
+                nlv[r] += la[i] * dvl[i]
+                j = i + 1 if i < n - 1 else 0
+                nlx[i] += penalty_grad(g[j]) - penalty_grad(g[i])
+            for q in range(k):
+                w = la[av[q]]
+                for m in range(dP.shape[1]):
+                    grad[b, q, m] += w * dP[q, m]
+            lx, nlx = nlx, lx
+            lv, nlv = nlv, lv
+
+
+@njit
+def _loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, F, mean_speed,
+                   min_gap, grad):
+    for b in range(x0.shape[0]):
+        _ring_loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, b, F,
+                            mean_speed, min_gap, grad)
+
+
+@njit(parallel=True)
+def _loss_and_grad_parallel(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, F,
+                            mean_speed, min_gap, grad):
+    """The same, the rings of a batch shared by the cores (each ring's arithmetic unchanged: bit-equal)."""
+    for b in prange(x0.shape[0]):
+        _ring_loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, b, F,
+                            mean_speed, min_gap, grad)
 
 
 def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> GradientResult:
@@ -165,7 +183,8 @@ def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
     K = segment_length(problem, steps, memory_budget_mb)
     F, ms, mg = np.empty(B), np.empty(B), np.empty(B)
     grad = np.zeros(P.shape)
-    _loss_and_grad(*args, P, x0, v0, steps, K, F, ms, mg, grad)
+    kernel = _loss_and_grad_parallel if B >= PARALLEL_MIN_BATCH else _loss_and_grad
+    kernel(*args, P, x0, v0, steps, K, F, ms, mg, grad)
     g = system.layout.reduce(grad)
     n_seg = -(-steps // K)
     mb = _STATE_BYTES * system.n * ((K + 1) + (n_seg if K < steps else 0)) / 2**20

@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import prange
 
 from ringsumo._jit import check_cache, njit
 from ringsumo.kernels import accelerations, advance, leader_gap
@@ -109,31 +110,51 @@ def objective(V, G):
 
 
 @njit
-def horizon_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, F, mean_speed, min_gap):
-    """F, mean speed and minimum gap of the horizon of B rings from (x0, v0), by one forward pass that keeps
+def _ring_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, b, F, mean_speed, min_gap):
+    """F, mean speed and minimum gap of ring b's horizon from (x0[b], v0[b]), by one forward pass that keeps
     nothing but the running sums: what a population method or finite differences call."""
-    B, n = x0.shape
-    for b in range(B):
-        x, v = x0[b].copy(), v0[b].copy()
-        a, g = np.empty_like(x), np.empty_like(x)
-        far = np.empty(n, np.int64)
-        s1, s2 = np.zeros_like(x), np.zeros_like(x)
-        pen = 0.0 * x[0]
-        mg = np.inf
-        for t in range(steps + 1):
-            if t < steps:
-                accelerations(form, geo, ctrl, L[b], lane[b], length, hp[b], av, P[b], x, v, a, g, far)
-            else:
-                for i in range(n):
-                    g[i] = leader_gap(geo, x, i, L[b], lane[b], length, hp[b, i, 2])
-            pen += accumulate(v, g, s1, s2)
+    n = x0.shape[1]
+    x, v = x0[b].copy(), v0[b].copy()
+    a, g = np.empty_like(x), np.empty_like(x)
+    far = np.empty(n, np.int64)
+    s1, s2 = np.zeros_like(x), np.zeros_like(x)
+    pen = 0.0 * x[0]
+    mg = np.inf
+    for t in range(steps + 1):
+        if t < steps:
+            accelerations(form, geo, ctrl, L[b], lane[b], length, hp[b], av, P[b], x, v, a, g, far)
+        else:
             for i in range(n):
-                mg = min(mg, re(g[i]))
-            if t < steps:
-                advance(flavour, geo, dt, L[b], lane[b], x, v, a)
-        F[b] = finish(s1, s2, pen, steps + 1)
-        mean_speed[b] = re(s1.sum()) / ((steps + 1) * n)
-        min_gap[b] = mg
+                g[i] = leader_gap(geo, x, i, L[b], lane[b], length, hp[b, i, 2])
+        pen += accumulate(v, g, s1, s2)
+        for i in range(n):
+            mg = min(mg, re(g[i]))
+        if t < steps:
+            advance(flavour, geo, dt, L[b], lane[b], x, v, a)
+    F[b] = finish(s1, s2, pen, steps + 1)
+    mean_speed[b] = re(s1.sum()) / ((steps + 1) * n)
+    min_gap[b] = mg
+
+
+@njit
+def horizon_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, F, mean_speed, min_gap):
+    """The loss of each ring of a batch (see _ring_loss), one ring after the other."""
+    for b in range(x0.shape[0]):
+        _ring_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, b, F, mean_speed, min_gap)
+
+
+# The rings of a batch are independent: on a batch (a population, probes, several starts) the cores share
+# them (benchmarks/bench_simulator.py measures it). Each ring's arithmetic is the same either way, so batched
+# losses equal unbatched ones to the bit. (A separate function, not a second compilation of the one above:
+# numba's disk cache keys on the function, not on its compiler flags.)
+@njit(parallel=True)
+def horizon_loss_parallel(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, F, mean_speed,
+                          min_gap):
+    for b in prange(x0.shape[0]):
+        _ring_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, b, F, mean_speed, min_gap)
+
+
+PARALLEL_MIN_BATCH = 4  # below this the thread pool's start costs more than it saves
 
 
 class LossResult:
@@ -149,7 +170,8 @@ def loss(problem, p=None) -> LossResult:
     args, P, x0, v0 = problem.kernel_args(p)
     B = x0.shape[0]
     F, ms, mg = np.empty(B, x0.dtype), np.empty(B), np.empty(B)
-    horizon_loss(*args, P, x0, v0, problem.steps, F, ms, mg)
+    kernel = horizon_loss_parallel if B >= PARALLEL_MIN_BATCH else horizon_loss
+    kernel(*args, P, x0, v0, problem.steps, F, ms, mg)
     if problem.batched or p_batched:
         return LossResult(F, ms, mg)
     return LossResult(F[0] if np.iscomplexobj(F) else float(F[0]), float(ms[0]), float(mg[0]))

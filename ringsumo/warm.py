@@ -33,6 +33,8 @@ def warm() -> float:
             p = np.array(CONTROLLERS[c].x0)
             loss(problem, p)
             loss_and_grad(problem, p)
+            loss(problem, np.tile(p, (4, 1)))  # batches: the parallel kernels
+            loss_and_grad(problem, np.tile(p, (4, 1)))
             X, V = problem.rollout(p.astype(complex))  # the complex-step checks' forward
             objective(V, problem.system.gaps(X))
             problem.system.controller_accel(np.ones(1), np.ones(1), np.ones(1), p)
