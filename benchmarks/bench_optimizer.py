@@ -25,7 +25,7 @@ import numpy as np
 from optimizer.adjoint import loss_and_grad
 from optimizer.optimize import UnitBox, check_start, make_loss, optimize
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import RingSystem, warmup
+from ringsumo.simulate import horizon_problem
 
 
 # Objectives within this relative difference count as the same optimum: the two runs stop at points a
@@ -52,15 +52,13 @@ def main():
         sc = sc.replace(n_av=a.n_av, av_placement="even")
     if a.per_av:
         sc = sc.replace(av_policy="per-av")
-    w = warmup(sc)
-    system = RingSystem.from_scenario(sc, a.controller, w.av_idx)
-    x0, box = check_start(system.spec)
+    problem = horizon_problem(sc, a.controller)
+    x0, box = check_start(problem.spec)
     P = len(x0)
-    steps = sc.horizon_steps
 
-    loss = make_loss(system, w.x, w.v, steps)
+    loss = make_loss(problem)
     t_roll = best_of(lambda: loss(x0))
-    t_grad = best_of(lambda: loss_and_grad(system, w.x, w.v, x0, steps))
+    t_grad = best_of(lambda: loss_and_grad(problem, x0))
     print(f"one forward rollout {t_roll * 1e3:.1f} ms; one adjoint gradient {t_grad * 1e3:.1f} ms "
           f"({t_grad / t_roll:.2f} rollouts); one finite-difference gradient = {P + 1} rollouts "
           f"= {(P + 1) * t_roll * 1e3:.0f} ms")
@@ -79,7 +77,7 @@ def main():
         print(f"start {s}: {np.round(start, 4).tolist()}")
         rows = {}
         for label, jac, restarts in runs:
-            r = optimize(system, w.x, w.v, steps, x0=start, jac=jac, restarts=restarts)
+            r = optimize(problem, x0=start, jac=jac, restarts=restarts)
             rows[label] = r
             print(f"  {label:40s} wall {r.wall_s:7.1f} s  evaluations {r.n_evals:5d}  iterations {r.n_iter:3d}  "
                   f"objective {r.objective:.6e}  mean speed {r.mean_speed:.4f} m/s  ({r.message})\n"

@@ -20,26 +20,25 @@ import argparse
 
 import numpy as np
 
-from optimizer.loss import objective
+from optimizer.loss import loss
 from optimizer.optimize import UnitBox, check_start
 from ringsumo.models.controllers import CONTROLLERS
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import RingSystem, rollout, warmup
+from ringsumo.simulate import horizon_problem
 
 FS_CORNER = (0.4, 0.4, 0.4, 3.0, 3.0, 7.0, 15.0, 2.0)
 FS_ADJOINT_END = (1.3853, 0.4, 0.4, 4.1658, 5.5979, 6.2243, 15.0, 0.8824)
 FS_FD_END = (1.4656, 0.4, 0.4, 3.7656, 4.006, 6.7724, 15.0, 0.9031)
 
 
-def scan(system, w, steps, unit, p, h, points, rng):
+def scan(problem, unit, p, h, points, rng):
     d = rng.normal(size=len(p))
     d /= np.linalg.norm(d)
     u0 = unit.to_unit(p)
     # a segment that starts at the point and stays inside the box
     d = np.where((u0 >= 1.0) & (d > 0) | (u0 <= 0.0) & (d < 0), -d, d)
     U = np.clip(u0[None] + h * np.linspace(0.0, 1.0, points)[:, None] * d[None], 0.0, 1.0)
-    X, V = rollout(system, w.x, w.v, steps, unit.from_unit(U))
-    F = objective(V, system.gaps(X))
+    F = loss(problem, unit.from_unit(U)).loss
     dF = np.diff(F)
     nz = dF[dF != 0.0]
     flips = float(np.mean(np.sign(nz[1:]) != np.sign(nz[:-1]))) if nz.size > 2 else 0.0
@@ -53,17 +52,16 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
     sc = BUILTINS[a.scenario]
-    w = warmup(sc)
     cases = [(c, "x0", np.array(CONTROLLERS[c].x0, dtype=float)) for c in ("fs", "linear", "idm")]
     cases[1:1] = [("fs", "adjoint end", np.array(FS_ADJOINT_END)), ("fs", "FD end", np.array(FS_FD_END)),
                   ("fs", "box corner", np.array(FS_CORNER))]
     print(f"{'controller':10s} {'point':11s} {'h':>8s} {'spread':>10s} {'sign flips':>11s}")
     for c, where, p in cases:
-        system = RingSystem.from_scenario(sc, c, w.av_idx)
-        unit = UnitBox(check_start(system.spec, p)[1])
+        problem = horizon_problem(sc, c)
+        unit = UnitBox(check_start(problem.spec, p)[1])
         rng = np.random.default_rng(a.seed)
         for h in (1e-6, 1e-4, 1e-2):
-            spread, flips = scan(system, w, sc.horizon_steps, unit, p, h, a.points, rng)
+            spread, flips = scan(problem, unit, p, h, a.points, rng)
             print(f"{c:10s} {where:11s} {h:8.0e} {spread:10.2e} {flips:11.2f}", flush=True)
 
 

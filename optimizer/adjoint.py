@@ -8,12 +8,14 @@ state, with lambda_t = dF/ds_t (the total derivative through all later states),
     dF/dp    = sum_t (du/da_t df/dp)^T lambda_{t+1}
 
 Every partial is analytic (ringsumo.models, ringsumo.dynamics), taking the derivative of the active branch of
-each piecewise part, and is recomputed from the stored state s_t on the way back: storing a state costs two
-numbers per vehicle, its partials a dozen.
+each piecewise part. The forward pass evaluates the partials instead of the bare accelerations (they give
+the accelerations too, with the same operations) and stores them with the states: one model evaluation a
+step, and only the cheap linear recursion runs backwards.
 
-Memory: the states of one ring per core (a batch shares its rings among the cores). When a ring's horizon
-would exceed ``memory_budget_mb`` it is cut into segments: the forward pass keeps only each segment's first
-state (a checkpoint) and the backward pass recomputes a segment's states before pulling the adjoint through it.
+Memory: the states and partials of one ring per core (a batch shares its rings among the cores), seven
+numbers per vehicle and step. When a ring's horizon would exceed ``memory_budget_mb`` it is cut into
+segments: the forward pass keeps only each segment's first state (a checkpoint) and the backward pass
+recomputes a segment's states and partials before pulling the adjoint through it.
 """
 
 from __future__ import annotations
@@ -26,12 +28,10 @@ from numba import prange
 from ringsumo._jit import check_cache, njit
 from ringsumo.dynamics import vjp_coeffs
 from ringsumo.kernels import accel_partials, accelerations, advance, leader_gap
-from ringsumo.models._piecewise import re
 
 from .loss import PARALLEL_MIN_BATCH, accumulate, finish, penalty_grad, speed_grad
 
 DEFAULT_MEMORY_BUDGET_MB = 512.0
-_STATE_BYTES = 16  # x and v, float64, per vehicle and stored state
 
 
 @dataclass(frozen=True)
@@ -41,39 +41,57 @@ class GradientResult:
     mean_speed: float | np.ndarray  # over all vehicles and states of the horizon [m/s]
     min_gap: float | np.ndarray  # [m]
     segment_steps: int  # steps per checkpoint segment (= steps when nothing was recomputed)
-    stored_mb: float  # peak memory of one ring's stored states [MB] (a batch holds one ring per core)
+    stored_mb: float  # peak memory of one ring's stored states and partials [MB] (a batch: one ring per core)
     grad_finite: bool = True  # False: the adjoint overflowed (see loss_and_grad)
 
 
+def _bytes_per_step(problem) -> int:
+    """Stored per step of a segment: x, v, a, da/dgap, da/dv, da/dv_ref and the reference index per vehicle
+    (float64 / int64), and da/dp per AV."""
+    layout = problem.system.layout
+    return 8 * (7 * problem.system.n + layout.k * layout.P)
+
+
 def segment_length(problem, steps: int | None = None, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> int:
-    """Steps per checkpoint segment so that one ring's stored states fit in the budget."""
+    """Steps per checkpoint segment so that one ring's stored states and partials fit in the budget."""
     steps = problem.steps if steps is None else steps
-    per_step = _STATE_BYTES * problem.system.n
-    return int(max(1, min(steps, (memory_budget_mb * 2**20) // per_step - 1)))
+    return int(max(1, min(steps, (memory_budget_mb * 2**20) // _bytes_per_step(problem) - 1)))
 
 
 @njit
-def _forward(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x, v, t0, t1, K, XS, VS, s1, s2, CX, CV):
-    """States t0 .. t1 of one ring from (x, v) at t0, in place. Stores state t - t0 in XS/VS (when given rows),
-    adds states t0 .. t1-1 to the loss sums (when s1 has rows), a checkpoint every K steps into CX/CV (when
-    given rows); returns the penalty and the minimum gap of the states summed."""
+def _forward(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x, v, t0, t1, K, seg, s1, s2, CX, CV):
+    """States t0 .. t1 of one ring from (x, v) at t0, in place.
+
+    With ``seg`` (the segment's buffers XS, VS, A, DG, DV, DVL, REF, DP; rows when wanted) every state and the
+    partials of its accelerations are stored, for the backward pass: the partials give the accelerations too,
+    so a stored segment costs one evaluation a step. Without, the accelerations alone. The loss sums take
+    states t0 .. t1-1 (when s1 has rows), a checkpoint is kept every K steps (when CX has rows). Returns the
+    penalty and the minimum gap of the states summed."""
+    XS, VS, A, DG, DV, DVL, REF, DP = seg
     n = x.shape[0]
-    a, g = np.empty_like(x), np.empty_like(x)
+    g = np.empty_like(x)
+    a = np.empty_like(x)
     far = np.empty(n, np.int64)
+    store = XS.shape[0] > 0
     pen = 0.0
     mg = np.inf
     for t in range(t0, t1):
-        if XS.shape[0]:
-            XS[t - t0], VS[t - t0] = x, v
         if CX.shape[0] and t % K == 0:
             CX[t // K], CV[t // K] = x, v
-        accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far)
+        if store:
+            j = t - t0
+            XS[j], VS[j] = x, v
+            accel_partials(form, geo, ctrl, L, lane, length, hp, av, P, x, v, A[j], g, DG[j], DV[j], DVL[j],
+                           REF[j], DP[j], far)
+            a[:] = A[j]
+        else:
+            accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far)
         if s1.shape[0]:
             pen += accumulate(v, g, s1, s2)
             for i in range(n):
                 mg = min(mg, g[i])
         advance(flavour, geo, dt, L, lane, x, v, a)
-    if XS.shape[0]:
+    if store:
         XS[t1 - t0], VS[t1 - t0] = x, v
     return pen, mg
 
@@ -83,23 +101,26 @@ def _ring_loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P
                         mean_speed, min_gap, grad):
     """F, dF/dp (into grad[b]) and what the forward pass measures, for ring b of a batch."""
     n = x0.shape[1]
-    k = av.shape[0]
+    k, n_p = av.shape[0], P.shape[2]
     n_states = steps + 1
     n_seg = (steps + K - 1) // K
     stored = K >= steps
     empty, none = np.empty((0, n)), np.empty(0)  # "not wanted" for _forward's optional outputs
+    no_seg = (empty, empty, empty, empty, empty, empty, np.empty((0, n), np.int64), np.empty((0, k, n_p)))
     Lb, lb, hpb, Pb = L[b], lane[b], hp[b], P[b]
-    # -- forward: the loss sums, and every state (one segment) or one checkpoint per segment ------------
+    seg = (np.empty((K + 1, n)), np.empty((K + 1, n)), np.empty((K, n)), np.empty((K, n)), np.empty((K, n)),
+           np.empty((K, n)), np.empty((K, n), np.int64), np.zeros((K, k, n_p)))
+    XS, VS, A, DG, DV, DVL, REF, DP = seg
+    # -- forward: the loss sums, and the one segment stored, or one checkpoint per segment ---------------
     x, v = x0[b].copy(), v0[b].copy()
     s1, s2 = np.zeros(n), np.zeros(n)
-    XS, VS = np.empty((K + 1, n)), np.empty((K + 1, n))
-    CX, CV = (empty, empty) if stored else (np.empty((n_seg, n)), np.empty((n_seg, n)))
     if stored:
-        pen, mg = _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K,
-                           XS, VS, s1, s2, CX, CV)
+        pen, mg = _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K, seg,
+                           s1, s2, empty, empty)
     else:
-        pen, mg = _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K,
-                           empty, empty, s1, s2, CX, CV)
+        CX, CV = np.empty((n_seg, n)), np.empty((n_seg, n))
+        pen, mg = _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K, no_seg,
+                           s1, s2, CX, CV)
     gN = np.empty(n)
     for i in range(n):
         gN[i] = leader_gap(geo, x, i, Lb, lb, length, hpb[i, 2])
@@ -116,10 +137,7 @@ def _ring_loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P
         j = i + 1 if i < n - 1 else 0  # vehicle i's follower: its gap grows with x_i
         lx[i] = penalty_grad(gN[j]) - penalty_grad(gN[i])
         lv[i] = speed_grad(v[i], vbar[i])
-    a, g, dg, dv, dvl = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    ref = np.empty(n, np.int64)
-    far = np.empty(n, np.int64)
-    dP = np.zeros((k, P.shape[2]))
+    g, pg = np.empty(n), np.empty(n)
     nlx, nlv = np.empty(n), np.empty(n)
     la = np.empty(n)
     for s in range(n_seg - 1, -1, -1):
@@ -127,28 +145,29 @@ def _ring_loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P
         t1 = min(t0 + K, steps)
         if not stored:
             x, v = CX[s].copy(), CV[s].copy()
-            _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, t0, t1, K, XS, VS,
-                     none, none, empty, empty)
+            _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, t0, t1, K, seg, none, none,
+                     empty, empty)
         for t in range(t1 - 1, t0 - 1, -1):
-            xs, vs = XS[t - t0], VS[t - t0]
-            accel_partials(form, geo, ctrl, Lb, lb, length, hpb, av, Pb, xs, vs, a, g, dg, dv, dvl, ref, dP, far)
+            j = t - t0
+            xs, vs, a, dg, dv, dvl, ref = XS[j], VS[j], A[j], DG[j], DV[j], DVL[j], REF[j]
+            for i in range(n):
+                g[i] = leader_gap(geo, xs, i, Lb, lb, length, hpb[i, 2])
+                pg[i] = penalty_grad(g[i])
             # one step, transposed: la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i + c)
             #   lx = lx' + scatter_ref(lg) - lg + dl/dx;  lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl) + dl/dv
             for i in range(n):
                 alpha, beta, gamma, eps = vjp_coeffs(flavour, vs[i], a[i], dt)
                 la[i] = gamma * lx[i] + eps * lv[i]
-                nlx[i] = lx[i] - la[i] * dg[i]
+                nlx[i] = lx[i] - la[i] * dg[i] + (pg[i + 1 if i < n - 1 else 0] - pg[i])
                 nlv[i] = alpha * lx[i] + beta * lv[i] + la[i] * dv[i] + speed_grad(vs[i], vbar[i])
             for i in range(n):
                 r = ref[i]
                 nlx[r] += la[i] * dg[i]
                 nlv[r] += la[i] * dvl[i]
-                j = i + 1 if i < n - 1 else 0
-                nlx[i] += penalty_grad(g[j]) - penalty_grad(g[i])
             for q in range(k):
                 w = la[av[q]]
-                for m in range(dP.shape[1]):
-                    grad[b, q, m] += w * dP[q, m]
+                for m in range(n_p):
+                    grad[b, q, m] += w * DP[j, q, m]
             lx, nlx = nlx, lx
             lv, nlv = nlv, lv
 
@@ -187,7 +206,7 @@ def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
     kernel(*args, P, x0, v0, steps, K, F, ms, mg, grad)
     g = system.layout.reduce(grad)
     n_seg = -(-steps // K)
-    mb = _STATE_BYTES * system.n * ((K + 1) + (n_seg if K < steps else 0)) / 2**20
+    mb = (_bytes_per_step(problem) * (K + 1) + (16 * system.n * n_seg if K < steps else 0)) / 2**20
     if not batched:
         F, ms, mg, g = float(F[0]), float(ms[0]), float(mg[0]), g[0]
     # Where the linearised dynamics grow fast (a stop-and-go wave, steep controller gains) the exact adjoint

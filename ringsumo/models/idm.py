@@ -60,11 +60,10 @@ def free_term_paper(v, v0, delta):
 
 @njit(inline="always")
 def free_term_dv(v, v0, delta, free):
-    """d/dv of (v/v0)^delta = delta (v/v0)^(delta-1) / v0, from the free term already computed."""
-    u = v / v0
-    if re(u) != 0.0:
-        return delta * (free / u) / v0
-    return delta * u ** (delta - 1.0) / v0
+    """d/dv of (v/v0)^delta = delta (v/v0)^(delta-1) / v0 = delta free / v, from the free term already computed."""
+    if re(v) != 0.0:
+        return delta * free / v
+    return delta * (v / v0) ** (delta - 1.0) / v0
 
 
 @njit(inline="always")
@@ -75,7 +74,10 @@ def idm_paper(gap, v, vl, v0, T, s0, a, b, delta):
     return a * (1.0 - free_term_paper(v, v0, delta) - r * r)
 
 
-@njit
+# The partials are inlined where they are used: the kernels use the parameter partials of the IDM controller
+# only, and the compiler drops them for the humans. acc is computed with the very operations of the forward
+# step (the adjoint's branch choices must see the same acceleration); the derivatives multiply by reciprocals.
+@njit(inline="always")
 def idm_paper_partials(gap, v, vl, v0, T, s0, a, b, delta):
     sab = 2.0 * np.sqrt(a * b)
     inter = v * (v - vl) / sab
@@ -83,15 +85,16 @@ def idm_paper_partials(gap, v, vl, v0, T, s0, a, b, delta):
     r = s_star / gap
     free = free_term_paper(v, v0, delta)
     acc = a * (1.0 - free - r * r)
-    d_sstar = -2.0 * a * r / gap  # d acc / d s*
-    d_gap = 2.0 * a * r * r / gap
-    d_v = -a * free_term_dv(v, v0, delta, free) + d_sstar * (T + (2.0 * v - vl) / sab)
-    d_vl = d_sstar * (-v / sab)
+    i_sab = 1.0 / sab
+    d_sstar = -2.0 * a * r * (1.0 / gap)  # d acc / d s*
+    d_gap = -d_sstar * r
+    d_v = -a * free_term_dv(v, v0, delta, free) + d_sstar * (T + (2.0 * v - vl) * i_sab)
+    d_vl = d_sstar * (-v * i_sab)
     return (acc, d_gap, d_v, d_vl,
             a * delta * free / v0,  # v0
             d_sstar * v,  # T
             d_sstar,  # s0
-            acc / a + d_sstar * (-0.5 * inter / a),  # a (also inside sqrt(a b))
+            (acc - 0.5 * d_sstar * inter) / a,  # a (also inside sqrt(a b))
             d_sstar * (-0.5 * inter / b))  # b
 
 
@@ -110,7 +113,7 @@ def idm_sumo(gap, v, vl, v0, T, s0, a, b, free):
     return a * (1.0 - free - (s * s) / (g * g))
 
 
-@njit
+@njit(inline="always")
 def idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, free, delta):
     sab = 2.0 * np.sqrt(a * b)
     inter = v * (v - vl) / sab
@@ -119,18 +122,20 @@ def idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, free, delta):
     s = (dyn if on else 0.0 * dyn) + s0
     gap_on = re(gap) > SUMO_NUMERICAL_EPS
     g = gap if gap_on else SUMO_NUMERICAL_EPS + 0.0 * gap
-    r = s / g
     acc = a * (1.0 - free - (s * s) / (g * g))
-    d_s = -2.0 * a * r / g
+    i_g = 1.0 / g
+    i_sab = 1.0 / sab
+    r = s * i_g
+    d_s = -2.0 * a * r * i_g
     d_dyn = d_s if on else 0.0 * d_s
-    d_gap = 2.0 * a * r * r / g if gap_on else 0.0 * g
-    d_v = -a * free_term_dv(v, v0, delta, free) + d_dyn * (T + (2.0 * v - vl) / sab)
-    d_vl = d_dyn * (-v / sab)
+    d_gap = -d_s * r if gap_on else 0.0 * g
+    d_v = -a * free_term_dv(v, v0, delta, free) + d_dyn * (T + (2.0 * v - vl) * i_sab)
+    d_vl = d_dyn * (-v * i_sab)
     return (acc, d_gap, d_v, d_vl,
             a * delta * free / v0,
             d_dyn * v,
             d_s,
-            acc / a + d_dyn * (-0.5 * inter / a),
+            (acc - 0.5 * d_dyn * inter) / a,
             d_dyn * (-0.5 * inter / b))
 
 
@@ -146,7 +151,7 @@ def idm(form, gap, v, vl, v0, T, s0, a, b, delta):
     return idm_sumo(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta))
 
 
-@njit
+@njit(inline="always")
 def idm_partials(form, gap, v, vl, v0, T, s0, a, b, delta):
     if form == PAPER:
         return idm_paper_partials(gap, v, vl, v0, T, s0, a, b, delta)
