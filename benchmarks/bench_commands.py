@@ -63,7 +63,7 @@ def main():
         cold = command(["warm"], {"NUMBA_CACHE_DIR": cache})
         cached = min(command(["warm"], {"NUMBA_CACHE_DIR": cache}) for _ in range(a.repeat))
     version = min(command(["scenarios"]) for _ in range(a.repeat))
-    opt, opt_inner, val, val_sumo, alone = [], [], [], [], []
+    opt, opt_inner, val, val_sumo, val_int, alone = [], [], [], [], [], []
     with tempfile.TemporaryDirectory() as d:
         for k in range(a.repeat):
             out = Path(d) / f"o{k}"
@@ -71,7 +71,9 @@ def main():
             opt_inner.append(json.loads((out / "results.json").read_text())["wall_s"])
             out = Path(d) / f"v{k}"
             val.append(command(["validate", "--scenario", "sumo-twin", "--controller", "fs", "--out", str(out)]))
-            val_sumo.append(json.loads((out / "results.json").read_text())["sumo_wall_s"])
+            r = json.loads((out / "results.json").read_text())
+            val_sumo.append(r["sumo_wall_s"])
+            val_int.append(r["internal_wall_s"])
             alone.append(sumo_alone(30_000))
         pipe = command(["pipeline", "--out", str(Path(d) / "p")]) if a.pipeline else None
     print(f"best of {a.repeat}; seconds")
@@ -82,6 +84,8 @@ def main():
     print(f"  optimize paper fs: the optimisation (wall_s)          {min(opt_inner):7.2f}   (target <= 0.5 s)")
     print(f"  validate sumo-twin fs: whole process                  {min(val):7.2f}")
     print(f"    of which the SUMO run (stepping, reading, control)  {min(val_sumo):7.2f}")
+    print(f"    of which the internal run (warm-up and horizon)     {min(val_int):7.2f}   "
+          f"({100 * min(val_int) / min(val):.0f} % of the process; target <= 10 %)")
     print(f"  SUMO alone, 30,000 steps                              {min(alone):7.2f}")
     print(f"  validate / SUMO alone                                 {min(val) / min(alone):7.2f}x  (target <= 3x)")
     if pipe is not None:

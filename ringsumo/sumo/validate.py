@@ -3,6 +3,7 @@ in SUMO, compared state by state over warm-up and horizon."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +37,9 @@ def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str
              progress=None) -> dict:
     """Run both simulators; returns a dict with both summaries, the differences and the pass/fail verdict."""
     params = resolve_params(sc, controller, params)
+    t0 = time.perf_counter()
     X, V, av_idx, system = internal_full_run(sc, controller, params)
+    internal_wall = time.perf_counter() - t0
     failures = []
     try:
         with SumoRing(sc, files_dir, reader) as ring:
@@ -70,6 +73,7 @@ def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str
         "sumo_reported_collisions": sr.collisions, "teleports": sr.teleports,
         "leader_gap_check_max_diff_m": sr.leader_gap_max_diff_m,
         "sumo_wall_s": sr.wall_s, "sumo_us_per_step": sr.step_us, "reader": reader,
+        "internal_wall_s": internal_wall,
         "steps": sc.warmup_steps + sc.horizon_steps,
     }
     if res["collisions"]:

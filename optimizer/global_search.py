@@ -1,0 +1,101 @@
+"""Global search over an AV controller's parameters: CMA-ES (Hansen's pycma) on the unit box, every generation
+evaluated in one batched compiled rollout, then adjoint L-BFGS-B polishing of the best points.
+
+Why: the long-horizon loss is rough. FollowerStopper's regions and the speed clipping put kinks in it at every
+scale, and chaotic growth makes its exact gradient a poor guide away from smooth regions, so a local method
+stops wherever it happens to stop (docs/benchmarks.md, landscape scan). A population method sees the loss at
+many points at once and is not misled by kinks; the adjoint then finishes the job where the loss is smooth.
+
+Deterministic for a given seed: pycma draws from its own seeded generator, and the compiled loss is the same
+to the bit however the population is batched.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import numpy as np
+
+from ringsumo.simulate import Horizon
+
+from .adjoint import DEFAULT_MEMORY_BUDGET_MB
+from .loss import loss as horizon_loss
+from .optimize import OptimizeResult, UnitBox, check_start, optimize
+
+DEFAULT_BUDGET = 6000  # rollouts the population search may spend
+DEFAULT_POPSIZE = 24  # per generation: large enough to see past the kinks, one batched call on two cores
+DEFAULT_SIGMA0 = 0.25  # initial step size, in units of each parameter's range
+
+
+def global_optimize(problem: Horizon, x0=None, bounds=None, budget: int = DEFAULT_BUDGET,
+                    popsize: int = DEFAULT_POPSIZE, sigma0: float = DEFAULT_SIGMA0, seed: int = 0,
+                    polish: int = 2, maxiter: int = 200,
+                    progress: Callable[[int, float, float, int], None] | None = None,
+                    memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> OptimizeResult:
+    """CMA-ES from ``x0`` (the controller's start by default) in ``bounds``, at most ``budget`` rollouts, then
+    L-BFGS-B with the adjoint from the ``polish`` best distinct points found (0: none). ``progress(generation,
+    best objective, its mean speed, rollouts so far)`` after every generation."""
+    import cma  # pycma, the well-kept reference implementation
+
+    spec = problem.spec
+    p0, box = check_start(spec, x0, bounds)
+    unit = UnitBox(box)
+    if budget < popsize:
+        raise ValueError(f"budget ({budget}) must be at least one generation ({popsize} rollouts)")
+    t0 = time.perf_counter()
+    es = cma.CMAEvolutionStrategy(unit.to_unit(p0), sigma0, {
+        "bounds": [0.0, 1.0], "popsize": popsize, "seed": seed + 1,  # pycma reads seed 0 as "from the clock"
+        "maxfevals": budget, "verbose": -9, "tolfun": 0.0, "tolfunhist": 0.0})
+    history = []
+    seen_u, seen_f, seen_m = [], [], []
+    n_rollouts = 0
+    while not es.stop() and n_rollouts + popsize <= budget:
+        U = np.clip(np.asarray(es.ask()), 0.0, 1.0)
+        r = horizon_loss(problem, unit.from_unit(U))
+        F = np.where(np.isfinite(r.loss), r.loss, np.inf)
+        es.tell(list(U), list(F))
+        n_rollouts += len(U)
+        seen_u.append(U)
+        seen_f.append(F)
+        seen_m.append(r.mean_speed)
+        k = int(np.argmin(np.concatenate(seen_f)))
+        best_f = float(np.concatenate(seen_f)[k])
+        best_m = float(np.concatenate(seen_m)[k])
+        history.append((len(history) + 1, best_f, best_m, time.perf_counter() - t0))
+        if progress:
+            progress(len(history), best_f, best_m, n_rollouts)
+    U_all, F_all = np.concatenate(seen_u), np.concatenate(seen_f)
+    order = np.argsort(F_all)
+    best = OptimizeResult(controller=spec.name, params=unit.from_unit(U_all[order[0]]),
+                          param_names=spec.param_names, objective=float(F_all[order[0]]),
+                          mean_speed=float(np.concatenate(seen_m)[order[0]]), n_evals=n_rollouts,
+                          n_iter=len(history), wall_s=0.0, message="", success=True, x0=p0, history=history,
+                          method="global")
+    # polish: the best points, each at least a tenth of the box (per coordinate, at most) from the ones kept
+    starts = []
+    for i in order:
+        if len(starts) >= polish:
+            break
+        if all(np.max(np.abs(U_all[i] - u)) > 0.1 for u in starts):
+            starts.append(U_all[i])
+    n_gradients = 0
+    polished = []
+    for u in starts:
+        o = optimize(problem, x0=unit.from_unit(u), bounds=box, maxiter=maxiter, memory_budget_mb=memory_budget_mb)
+        n_gradients += o.n_evals
+        polished.append(o)
+        if o.objective < best.objective:
+            best = o
+    wall = time.perf_counter() - t0
+    final = horizon_loss(problem, best.params)
+    stop = ", ".join(f"{k}" for k in es.stop()) or "budget spent"
+    message = (f"CMA-ES: {len(history)} generations of {popsize}, {n_rollouts} rollouts ({stop}); best "
+               f"{float(F_all[order[0]]):.6e}; polished {len(starts)} point(s) with adjoint L-BFGS-B "
+               f"({n_gradients} gradients): " + ("; ".join(f"{o.objective:.6e} ({o.message})" for o in polished)
+                                                 or "none"))
+    return OptimizeResult(controller=spec.name, params=best.params, param_names=spec.param_names,
+                          objective=float(final.loss), mean_speed=float(final.mean_speed),
+                          n_evals=n_rollouts + n_gradients, n_iter=len(history), wall_s=wall, message=message,
+                          success=True, x0=p0, history=history, method="global", n_rollouts=n_rollouts,
+                          n_gradients=n_gradients)
