@@ -34,8 +34,9 @@ def global_optimize(problem: Horizon, x0=None, bounds=None, budget: int = DEFAUL
                     progress: Callable[[int, float, float, int], None] | None = None,
                     memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> OptimizeResult:
     """CMA-ES from ``x0`` (the controller's start by default) in ``bounds``, at most ``budget`` rollouts, then
-    L-BFGS-B with the adjoint from the ``polish`` best distinct points found (0: none). ``progress(generation,
-    best objective, its mean speed, rollouts so far)`` after every generation."""
+    L-BFGS-B with the adjoint from the ``polish`` best distinct points found and from ``x0`` itself, so that
+    the result is never worse than the local method's. ``progress(generation, best objective, its mean
+    speed, rollouts so far)`` after every generation."""
     import cma  # pycma, the well-kept reference implementation
 
     spec = problem.spec
@@ -46,7 +47,7 @@ def global_optimize(problem: Horizon, x0=None, bounds=None, budget: int = DEFAUL
     t0 = time.perf_counter()
     es = cma.CMAEvolutionStrategy(unit.to_unit(p0), sigma0, {
         "bounds": [0.0, 1.0], "popsize": popsize, "seed": seed + 1,  # pycma reads seed 0 as "from the clock"
-        "maxfevals": budget, "verbose": -9, "tolfun": 0.0, "tolfunhist": 0.0})
+        "maxfevals": budget, "verbose": -9})
     history = []
     seen_u, seen_f, seen_m = [], [], []
     n_rollouts = 0
@@ -72,10 +73,11 @@ def global_optimize(problem: Horizon, x0=None, bounds=None, budget: int = DEFAUL
                           mean_speed=float(np.concatenate(seen_m)[order[0]]), n_evals=n_rollouts,
                           n_iter=len(history), wall_s=0.0, message="", success=True, x0=p0, history=history,
                           method="global")
-    # polish: the best points, each at least a tenth of the box (per coordinate, at most) from the ones kept
-    starts = []
+    # polish: x0 (what the local method does), then the best points, each at least a tenth of the box (in
+    # some coordinate) from the ones kept
+    starts = [unit.to_unit(p0)]
     for i in order:
-        if len(starts) >= polish:
+        if len(starts) >= polish + 1:
             break
         if all(np.max(np.abs(U_all[i] - u)) > 0.1 for u in starts):
             starts.append(U_all[i])

@@ -114,13 +114,17 @@ class OptimizeResult:
     success: bool
     x0: np.ndarray
     history: list = field(default_factory=list)  # (iteration, objective, mean_speed, wall_s so far) per iteration
+    method: str = "local"  # "local": L-BFGS-B from x0; "global": CMA-ES, then L-BFGS-B (global_search.py)
+    n_rollouts: int = 0  # forward-only loss evaluations (a population's members, finite-difference probes)
+    n_gradients: int = 0  # adjoint evaluations (loss and gradient)
 
     def to_dict(self) -> dict:
         return {"controller": self.controller, "params": [float(p) for p in self.params],
                 "param_names": list(self.param_names), "objective": float(self.objective),
                 "mean_speed": float(self.mean_speed), "n_evals": self.n_evals, "n_iter": self.n_iter,
                 "wall_s": self.wall_s, "message": self.message, "success": self.success,
-                "x0": [float(p) for p in self.x0],
+                "x0": [float(p) for p in self.x0], "method": self.method, "n_rollouts": self.n_rollouts,
+                "n_gradients": self.n_gradients,
                 "history": [{"iter": i, "objective": f, "mean_speed": m, "wall_s": w} for i, f, m, w in self.history]}
 
     def time_to(self, target: float) -> float | None:
@@ -180,4 +184,5 @@ def optimize(problem: Horizon, x0=None, bounds=None,
     return OptimizeResult(controller=spec.name, params=x, param_names=spec.param_names,
                           objective=float(final.loss), mean_speed=float(final.mean_speed), n_evals=fun.n_evals,
                           n_iter=int(res.nit), wall_s=wall, message=message, success=bool(res.success),
-                          x0=p0, history=history)
+                          x0=p0, history=history, method="local",
+                          n_rollouts=0 if jac else fun.n_evals, n_gradients=fun.n_evals if jac else 0)

@@ -82,6 +82,31 @@ def bounds_from_args(text: str | None):
 progress = stderr_progress
 
 
+PIPELINE_BUDGET = 1500  # rollouts per optimisation in the pipeline: six of them within its time target
+
+
+def method_args(p, budget=None):
+    from .jobs import DEFAULT_METHOD, METHODS
+
+    p.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD,
+                   help="global: CMA-ES over batched rollouts, then adjoint L-BFGS-B from the best points and from "
+                        "x0 (default); local: adjoint L-BFGS-B from x0 (the paper's method)")
+    p.add_argument("--budget", type=int, default=budget,
+                   help="global: rollouts the population search may spend (default "
+                        f"{budget if budget else 'optimizer.global_search.DEFAULT_BUDGET = 6000'})")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the global search (default 0)")
+
+
+def check_method_args(args):
+    from optimizer.global_search import DEFAULT_POPSIZE
+
+    if args.budget is not None and args.budget < DEFAULT_POPSIZE:
+        raise ConfigError("budget", f"must be an integer >= {DEFAULT_POPSIZE} rollouts, one generation "
+                                    f"(got {args.budget})")
+    if args.seed < 0:
+        raise ConfigError("seed", f"must be an integer >= 0 (got {args.seed})")
+
+
 # -- subcommands -------------------------------------------------------------------------------------
 # Each command checks its input before it imports the heavy parts (scipy, matplotlib, SUMO): bad input answers
 # in a fraction of a second.
@@ -122,6 +147,9 @@ def cmd_optimize(args):
         raise ConfigError("maxiter", f"must be an integer >= 1 (got {args.maxiter})")
     if args.restarts < 0:
         raise ConfigError("restarts", f"must be an integer >= 0 (got {args.restarts})")
+    if args.restarts and args.method != "local":
+        raise ConfigError("restarts", "applies to --method local only")
+    check_method_args(args)
     x0 = params_from_args(sc, args.controller, args.x0, "x0") if args.x0 else None
     bounds = bounds_from_args(args.bounds)
     from optimizer.optimize import check_start
@@ -133,9 +161,10 @@ def cmd_optimize(args):
 
     with OutputDir(args.out) as out:
         res = jobs.optimize_job(sc, args.controller, out.path, x0=x0, bounds=bounds, maxiter=args.maxiter,
-                                progress=progress, figures=not args.no_figures, restarts=args.restarts)
+                                progress=progress, figures=not args.no_figures, restarts=args.restarts,
+                                method=args.method, budget=args.budget, seed=args.seed)
     o = res["optimization"]
-    print(f"{sc.name}  {args.controller} optimised: mean speed {o['mean_speed']:.4f} m/s  objective "
+    print(f"{sc.name}  {args.controller} optimised ({o['method']}): mean speed {o['mean_speed']:.4f} m/s  objective "
           f"{o['objective']!r}  evals {o['n_evals']}  {o['wall_s']:.1f} s  ({o['message']})")
     print("params " + ", ".join(f"{n}={v:.6g}" for n, v in zip(o["param_names"], o["params"])))
     return 0
@@ -172,7 +201,9 @@ def cmd_pipeline(args):
     out = args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}"
     if args.workers < 1:
         raise ConfigError("workers", f"must be an integer >= 1 (got {args.workers})")
-    return pipeline.run_pipeline(out, quick=args.quick, progress=progress, workers=args.workers)
+    check_method_args(args)
+    return pipeline.run_pipeline(out, quick=args.quick, progress=progress, workers=args.workers, method=args.method,
+                                 budget=args.budget, seed=args.seed)
 
 
 def cmd_sweep(args):
@@ -245,7 +276,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bounds", help="low:high pairs, comma-separated (default: the paper's)")
     p.add_argument("--maxiter", type=int, default=200)
     p.add_argument("--restarts", type=int, default=0,
-                   help="restart L-BFGS-B from the best of 64 batched random probes, up to N times (default 0)")
+                   help="local: restart L-BFGS-B from the best of 64 batched random probes, up to N times (default 0)")
+    method_args(p)
     p.set_defaults(func=cmd_optimize)
 
     p = sub.add_parser("netgen", help="generate the SUMO network, routes and sumocfg of built-in scenarios")
@@ -262,6 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output directory (default runs/<timestamp>)")
     p.add_argument("--quick", action="store_true", help="short horizons, for smoke runs")
     p.add_argument("--workers", type=int, default=2, help="processes for the independent stages (default 2)")
+    method_args(p, budget=PIPELINE_BUDGET)
     p.set_defaults(func=cmd_pipeline)
 
     p = sub.add_parser("sweep", help="penetration x controller x scenario grid, optimised or evaluated, optionally in SUMO")

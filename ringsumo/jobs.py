@@ -89,29 +89,45 @@ def gradient_job(sc: Scenario, controller: str, params, check: bool = False, fd_
     return out
 
 
+METHODS = ("global", "local")  # optimize --method: CMA-ES then adjoint L-BFGS-B | adjoint L-BFGS-B from x0
+DEFAULT_METHOD = "global"
+
+
 def optimize_scenario(sc: Scenario, controller: str, x0=None, bounds=None, maxiter: int = 200, progress=None,
-                      restarts: int = 0):
+                      restarts: int = 0, method: str = DEFAULT_METHOD, budget: int | None = None, seed: int = 0):
+    """Optimise the controller's parameters on the scenario's horizon by ``method`` (METHODS)."""
+    from optimizer.global_search import DEFAULT_BUDGET, global_optimize
     from optimizer.optimize import optimize  # scipy: imported by the commands that optimise
 
     problem = horizon_problem(sc, controller)
+    tag = f"  [{sc.name} {controller}]"
 
     def cb(it, f, m):
-        progress(f"  [{sc.name} {controller}] iter {it:3d}  objective {f:.6e}  mean speed {m:.4f} m/s")
+        progress(f"{tag} iter {it:3d}  objective {f:.6e}  mean speed {m:.4f} m/s")
 
+    def per_generation(gen, f, m, n):
+        if gen == 1 or gen % 10 == 0:
+            progress(f"{tag} generation {gen:4d}  rollouts {n:5d}  best objective {f:.6e}  mean speed {m:.4f} m/s")
+
+    if method == "global":
+        return global_optimize(problem, x0=x0, bounds=bounds, budget=budget or DEFAULT_BUDGET, seed=seed,
+                               maxiter=maxiter, progress=per_generation if progress else None)
     return optimize(problem, x0=x0, bounds=bounds, maxiter=maxiter,
-                    progress=cb if progress else None, restarts=restarts)
+                    progress=cb if progress else None, restarts=restarts, seed=seed)
 
 
 def optimize_job(sc: Scenario, controller: str, out: Path, x0=None, bounds=None, maxiter: int = 200,
-                 progress=None, figures: bool = True, restarts: int = 0) -> dict:
-    o = optimize_scenario(sc, controller, x0, bounds, maxiter, progress, restarts)
+                 progress=None, figures: bool = True, restarts: int = 0, method: str = DEFAULT_METHOD,
+                 budget: int | None = None, seed: int = 0) -> dict:
+    o = optimize_scenario(sc, controller, x0, bounds, maxiter, progress, restarts, method, budget, seed)
     r = run(sc, controller, o.params)
     res = {"scenario": sc.name, "controller": controller, "optimization": o.to_dict(),
            "params": [float(v) for v in o.params], "objective": o.objective, "mean_speed": o.mean_speed,
-           "n_evals": o.n_evals, "wall_s": o.wall_s, "message": o.message, **run_record(sc, r)}
+           "n_evals": o.n_evals, "wall_s": o.wall_s, "message": o.message, "method": o.method,
+           **run_record(sc, r)}
     write_config(out, sc, controller, o.params, x0=list(o.x0),
                  bounds=[list(b) for b in (bounds or scenario_spec(sc, controller).bounds)], maxiter=maxiter,
-                 restarts=restarts)
+                 restarts=restarts, method=method, budget=budget, seed=seed)
     if figures:
         figures_for_run(out, sc, r, f"{controller} optimised")
     write_json(out / "results.json", res)

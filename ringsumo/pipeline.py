@@ -35,6 +35,14 @@ SENSITIVITY_DT = (0.05, 0.1, 0.25)
 class PipelineConfig:
     quick: bool = False
     maxiter: int = 200
+    method: str = jobs.DEFAULT_METHOD  # how every controller is optimised (jobs.METHODS)
+    budget: int | None = None  # rollouts of the global search
+    seed: int = 0
+
+    def optimize(self, sc: Scenario, controller: str, progress):
+        budget = min(self.budget or 10**9, 240) if self.quick else self.budget
+        return jobs.optimize_scenario(sc, controller, maxiter=self.iterations, progress=progress,
+                                      method=self.method, budget=budget, seed=self.seed)
 
     def scenario(self, name: str) -> Scenario:
         sc = BUILTINS[name]
@@ -83,7 +91,7 @@ def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
     rows["FS default"] = float(r_def.v.mean())
     optim = {}
     for c in OPTIMISED:
-        o = jobs.optimize_scenario(sc, c, maxiter=cfg.iterations, progress=progress)
+        o = cfg.optimize(sc, c, progress)
         optim[c] = o.to_dict()
         params[c] = o.params
         rows[f"{'FS' if c == 'fs' else 'linear' if c == 'linear' else 'IDM'} optimised"] = o.mean_speed
@@ -127,7 +135,7 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress) -> dict:
     base = jobs.validate_scenario(sc, "none", np.zeros(0), out, progress, stem="twin_none_", sumo_dir=sumo_dir)
     results["none"] = base
     for c in OPTIMISED:
-        o = jobs.optimize_scenario(sc, c, maxiter=cfg.iterations, progress=progress)
+        o = cfg.optimize(sc, c, progress)
         res = jobs.validate_scenario(sc, c, o.params, out, progress, stem=f"twin_{c}_", sumo_dir=sumo_dir)
         res["optimisation"] = o.to_dict()
         results[c] = res
@@ -231,14 +239,16 @@ def report_md(res: dict) -> str:
 STAGES = ("reproduce", "validate", "transfer", "sensitivity")
 
 
-def run_pipeline(out, quick: bool = False, progress=None, workers: int = 2) -> int:
+def run_pipeline(out, quick: bool = False, progress=None, workers: int = 2, method: str = jobs.DEFAULT_METHOD,
+                 budget: int | None = None, seed: int = 0) -> int:
     """Run the four stages; with workers > 1 they share a process pool (the transfer waits for Table 1)."""
     progress = progress or stderr_progress
-    cfg = PipelineConfig(quick=quick)
+    cfg = PipelineConfig(quick=quick, method=method, budget=budget, seed=seed)
     t0 = time.perf_counter()
     with OutputDir(out) as od:
         d = od.path
-        write_json(d / "config.json", {"ringsumo_version": jobs.CODE_VERSION, "quick": quick,
+        write_json(d / "config.json", {"ringsumo_version": jobs.CODE_VERSION, "quick": quick, "method": method,
+                                       "budget": budget, "seed": seed,
                                        "scenarios": {n: cfg.scenario(n).to_dict() for n in ("paper", "sumo-twin")},
                                        "controllers": {c: {"x0": CONTROLLERS[c].x0, "bounds": CONTROLLERS[c].bounds}
                                                        for c in OPTIMISED}})

@@ -9,7 +9,9 @@ Part of the CLI layer. The sweep file:
     n_av = [1, 2, 4, 8]             # AVs per ring (penetration = n_av / n_vehicles)
     av_placement = "even"           # even | random (av_seed) | tail-of-jam (one AV; with more, even)
     mode = "optimize"               # optimize | evaluate
-    starts = 2                      # multi-start: the paper's x0 plus random starts, run in lockstep
+    method = "local"                # local: multi-start L-BFGS-B | global: CMA-ES then L-BFGS-B (as `optimize`)
+    starts = 2                      # local: the paper's x0 plus random starts, run in lockstep
+    budget = 2000                   # global: rollouts per point
     maxiter = 60
     seed = 0
     validate = [1, 4]               # n_av values whose points are also run in SUMO (true: all, false: none)
@@ -51,7 +53,8 @@ from .io import atomic_write_text, read_toml, stderr_progress, to_json, write_js
 from .models.controllers import CONTROLLERS, get_controller
 from .scenario import load_scenario, scenario_from_dict
 
-SWEEP_KEYS = {"scenario", "controllers", "n_av", "av_placement", "mode", "starts", "maxiter", "seed", "validate",
+SWEEP_KEYS = {"scenario", "controllers", "n_av", "av_placement", "mode", "method", "starts", "budget", "maxiter",
+              "seed", "validate",
               "workers", "scheduler", "robustness", "grid", "params", "name"}
 
 
@@ -62,6 +65,8 @@ class SweepSpec:
     n_av: tuple[int, ...]
     av_placement: str = "even"
     mode: str = "optimize"
+    method: str = "local"
+    budget: int = 2000
     starts: int = 2
     maxiter: int = 60
     seed: int = 0
@@ -75,6 +80,8 @@ class SweepSpec:
     def digest(self) -> str:
         d = {k: getattr(self, k) for k in ("base", "controllers", "n_av", "av_placement", "mode", "starts", "maxiter",
                                             "seed", "grid", "params")}
+        if self.method != "local":  # (local sweeps keep the digest they had before the switch existed)
+            d.update(method=self.method, budget=self.budget)
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=list).encode()).hexdigest()[:16]
 
 
@@ -129,12 +136,16 @@ def load_sweep(path) -> SweepSpec:
             _err(f"grid.{k}", "must be a non-empty list of values")
     val = s.get("validate", False)
     validate = n_av if val is True else () if val is False else tuple(val)
-    for key, lo in (("starts", 1), ("maxiter", 1), ("workers", 1)):
+    method = s.get("method", "local")
+    if method not in ("local", "global"):
+        _err("method", f"must be local or global (got {method!r})")
+    for key, lo in (("starts", 1), ("maxiter", 1), ("workers", 1), ("budget", 24)):
         v = s.get(key, SweepSpec.__dataclass_fields__[key].default)
         if not isinstance(v, int) or v < lo:
             _err(key, f"must be an integer >= {lo} (got {v!r})")
     spec = SweepSpec(base=str(base), controllers=ctrls, n_av=n_av, av_placement=s.get("av_placement", "even"),
-                     mode=mode, starts=s.get("starts", 2), maxiter=s.get("maxiter", 60), seed=s.get("seed", 0),
+                     mode=mode, method=method, budget=s.get("budget", 2000),
+                     starts=s.get("starts", 2), maxiter=s.get("maxiter", 60), seed=s.get("seed", 0),
                      validate=validate, workers=s.get("workers", 2), scheduler=str(s.get("scheduler", "")),
                      robustness=bool(s.get("robustness", True)),
                      grid=tuple((k, tuple(v)) for k, v in grid.items()), params=params)
@@ -168,6 +179,8 @@ def points(spec: SweepSpec) -> list[dict]:
                      "av_placement": spec.av_placement,
                      "starts": spec.starts, "maxiter": spec.maxiter, "seed": spec.seed,
                      "params": spec.params.get(c), "validate": k in spec.validate}
+                if spec.method != "local":
+                    p.update(method=spec.method, budget=spec.budget)
                 p["scenario_key"] = json.dumps(fields, sort_keys=True)
                 p["id"] = hashlib.sha256(json.dumps(p, sort_keys=True).encode()).hexdigest()[:12]
                 out.append(p)
@@ -205,8 +218,13 @@ def run_point(point: dict) -> dict:
                    av_indices=[int(i) for i in w.av_idx], warmup_first_collision=w.first_collision)
         if point["mode"] == "optimize":
             problem = horizon_problem(sc, spec.name, w.av_idx)
-            starts = random_starts(problem.spec.bounds, point["starts"], point["seed"], problem.spec.x0)
-            best, _ = multistart(problem, starts, maxiter=point["maxiter"])
+            if point.get("method", "local") == "global":
+                from optimizer.global_search import global_optimize
+
+                best = global_optimize(problem, budget=point["budget"], seed=point["seed"], maxiter=point["maxiter"])
+            else:
+                starts = random_starts(problem.spec.bounds, point["starts"], point["seed"], problem.spec.x0)
+                best, _ = multistart(problem, starts, maxiter=point["maxiter"])
             params = best.params
             row.update(objective=best.objective, n_evals=best.n_evals, optimizer_message=best.message)
         else:

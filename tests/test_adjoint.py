@@ -149,3 +149,24 @@ def test_per_av_parameters(flavour, controller):
     rb = loss_and_grad(per_av, Q)
     assert rb.loss[1] == rs.loss
     np.testing.assert_array_equal(rb.grad[0], g)
+
+
+def test_global_search_never_loses_to_local_and_is_deterministic():
+    """CMA-ES then adjoint L-BFGS-B from the best points and from x0: at most the local result, the same for
+    the same seed, one progress call per generation."""
+    from optimizer.global_search import global_optimize
+
+    for controller in ("fs", "idm"):
+        problem, w, p = _setup("forward-euler", controller)
+        local = optimize(problem)
+        calls = []
+        g1 = global_optimize(problem, budget=240, popsize=24, progress=lambda *a: calls.append(a))
+        g2 = global_optimize(problem, budget=240, popsize=24)
+        assert g1.objective <= local.objective
+        np.testing.assert_array_equal(g1.params, g2.params)
+        assert g1.objective == g2.objective and g1.method == "global"
+        assert len(calls) == 10 and [c[3] for c in calls] == list(range(24, 241, 24))
+        assert all(calls[i][1] >= calls[i + 1][1] for i in range(9))  # best so far never rises
+        lo, hi = np.array(problem.spec.bounds).T
+        assert np.all(g1.params >= lo) and np.all(g1.params <= hi)
+        assert g1.n_rollouts == 240 and g1.n_evals == 240 + g1.n_gradients

@@ -31,6 +31,10 @@ def _one_line_error(p, field):
     (["gradient", "--controller", "none"], "controller"),
     (["gradient", "--controller", "fs", "--fd-step", "0"], "fd-step"),
     (["optimize", "--controller", "fs", "--maxiter", "0"], "maxiter"),
+    (["optimize", "--controller", "fs", "--budget", "5"], "budget"),
+    (["optimize", "--controller", "fs", "--method", "annealing"], "--method"),
+    (["optimize", "--controller", "fs", "--restarts", "2"], "restarts"),
+    (["pipeline", "--budget", "0"], "budget"),
     (["simulate", "--set", "human=5", "--set", "human.a=0.8"], "set.human.a"),
     (["simulate", "--set", "av_indices=5"], "scenario.av_indices"),
     (["simulate", "--controller", "fs", "--params", "0,1,0.5,4.5,5.25,6,16.4,1"], "params.d1"),
@@ -91,19 +95,42 @@ def test_gradient_check_json(cli):
 
 def test_optimize_writes_results(cli, tmp_path):
     out = tmp_path / "opt"
-    p = cli("optimize", "--controller", "fs", *SHORT, "--maxiter", "3", "--no-figures", "--out", out)
+    p = cli("optimize", "--controller", "fs", *SHORT, "--maxiter", "3", "--method", "local", "--no-figures",
+            "--out", out)
     assert p.returncode == 0, p.stderr
     res = json.loads((out / "results.json").read_text())
     for k in ("params", "objective", "mean_speed", "n_evals", "wall_s", "message"):
         assert k in res
     assert res["objective"] <= res["optimization"]["history"][0]["objective"] + 1e-9 or res["n_evals"] >= 1
-    assert "iter" in p.stderr
+    assert "iter" in p.stderr and res["method"] == "local"
+
+
+def test_optimize_global_is_the_default_and_reproducible(cli, tmp_path):
+    """The default method: CMA-ES over batched rollouts, then adjoint L-BFGS-B; progress per generation; the
+    same seed gives the same parameters to the bit, another seed other ones; never worse than local."""
+    runs = {}
+    for name, extra in (("a", []), ("b", []), ("c", ["--seed", "3"]), ("local", ["--method", "local"])):
+        out = tmp_path / name
+        p = cli("optimize", "--controller", "fs", *SHORT, "--budget", "240", "--no-figures", "--out", out, *extra)
+        assert p.returncode == 0, p.stderr
+        runs[name] = json.loads((out / "results.json").read_text())
+        if name == "a":
+            assert "generation" in p.stderr and "rollouts" in p.stderr
+    a, b, c, local = runs["a"], runs["b"], runs["c"], runs["local"]
+    assert a["method"] == "global" and a["optimization"]["n_rollouts"] == 240
+    assert a["optimization"]["n_gradients"] >= 1 and a["n_evals"] == 240 + a["optimization"]["n_gradients"]
+    assert a["params"] == b["params"] and a["objective"] == b["objective"]
+    assert c["params"] != a["params"]
+    assert a["objective"] <= local["objective"] and c["objective"] <= local["objective"]
+    cfg = json.loads((tmp_path / "a" / "config.json").read_text())
+    assert cfg["method"] == "global" and cfg["budget"] == 240 and cfg["seed"] == 0
 
 
 def test_optimize_per_av(cli, tmp_path):
     out = tmp_path / "opt"
     per_av = ["--set", "n_av=2", "--set", "av_placement=even", "--set", "av_policy=per-av"]
-    p = cli("optimize", "--controller", "idm", *SHORT, *per_av, "--maxiter", "2", "--no-figures", "--out", out)
+    p = cli("optimize", "--controller", "idm", *SHORT, *per_av, "--maxiter", "2", "--budget", "240",
+            "--no-figures", "--out", out)
     assert p.returncode == 0, p.stderr
     res = json.loads((out / "results.json").read_text())
     names = res["optimization"]["param_names"]

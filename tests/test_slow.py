@@ -45,3 +45,19 @@ def test_full_run_agreement_sumo_flavour(controller, tmp_path):
     assert res["max_position_diff_m"] <= 1e-6 and res["max_speed_diff_mps"] <= 1e-6
 
 
+
+
+def test_global_default_finds_the_better_fs_optimum():
+    """The paper's FS problem: the default (global) method reaches -1.415e6 without a crash, where local
+    L-BFGS-B from x0 stops far above; for the smooth controllers it is never worse than local."""
+    from ringsumo.simulate import run
+
+    sc = BUILTINS["paper"]
+    o = jobs.optimize_scenario(sc, "fs")
+    assert o.method == "global" and o.objective <= -1.415e6
+    r = run(sc, "fs", o.params)
+    assert r.gaps.min() > 0
+    for c in ("linear", "idm"):
+        g = jobs.optimize_scenario(sc, c, budget=1200)
+        loc = jobs.optimize_scenario(sc, c, method="local")
+        assert g.objective <= loc.objective
