@@ -13,12 +13,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .errors import ConfigError
 from .io import read_toml
 
 FLAVOURS = ("forward-euler", "sumo", "sumo-ballistic")
 AV_PLACEMENTS = ("tail-of-jam", "even", "random", "indices")
 AV_POLICIES = ("shared", "per-av")
+HUMAN_FIELDS = ("v0", "T", "s0", "a", "b", "delta")  # the IDM parameters, in the order of a per-vehicle table
 
 
 @dataclass(frozen=True)
@@ -65,6 +68,11 @@ class Scenario:
     # "shared": every AV uses one parameter vector (P values); "per-av": each AV has its own, k*P values by
     # ascending vehicle index, named like d1@21 (parameter d1 of the AV that is vehicle 21)
     av_policy: str = "shared"
+    # Heterogeneous drivers: each vehicle's IDM parameter q is q (1 + U(-r, r)) with r = human_variation[q]
+    # (relative spread [-], e.g. {v0 = 0.1, T = 0.1, a = 0.1}), drawn once per vehicle from human_seed. The
+    # internal simulator, the adjoint and SUMO (one vType per vehicle) all use the same per-vehicle values.
+    human_variation: tuple[tuple[str, float], ...] = ()
+    human_seed: int = 0
     lane_speed: float = 50.0  # SUMO lane speed limit [m/s]; must be >= human.v0 so v0 is the desired speed
     sumo_edges: int = 2  # lanes (arcs) of the SUMO ring; with 2 their length L/2 is exact in the net file
 
@@ -103,6 +111,20 @@ class Scenario:
         """Equilibrium distance front bumper to front bumper, L/n [m]."""
         return self.length / self.n_vehicles
 
+    def human_table(self) -> np.ndarray:
+        """(n, 6) IDM parameters of every vehicle, columns HUMAN_FIELDS: the base values, spread by
+        human_variation (the same draw wherever it is asked for: a generator seeded by human_seed, one uniform
+        number per vehicle and varied field, fields in HUMAN_FIELDS order)."""
+        base = np.array([getattr(self.human, f) for f in HUMAN_FIELDS], dtype=float)
+        table = np.tile(base, (self.n_vehicles, 1))
+        spread = dict(self.human_variation)
+        if spread:
+            rng = np.random.default_rng(self.human_seed)
+            for j, f in enumerate(HUMAN_FIELDS):
+                if f in spread:
+                    table[:, j] *= 1.0 + rng.uniform(-spread[f], spread[f], self.n_vehicles)
+        return table
+
     def replace(self, **changes: Any) -> "Scenario":
         return dataclasses.replace(self, **changes)
 
@@ -122,6 +144,9 @@ class Scenario:
             v = getattr(self, f.name)
             if f.name == "human" or v is None:
                 continue
+            if f.name == "human_variation":
+                lines.append("human_variation = {" + ", ".join(f"{k} = {val(r)}" for k, r in v) + "}")
+                continue
             lines.append(f"{f.name} = {val(v)}")
         lines.append("")
         lines.append("[human]")
@@ -131,6 +156,7 @@ class Scenario:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["av_indices"] = list(self.av_indices)
+        d["human_variation"] = dict(self.human_variation)
         d["resolved_ring_length"] = self.length
         d["resolved_equilibrium_speed"] = self.equilibrium_speed
         return d
@@ -189,8 +215,16 @@ def _validate(s: Scenario) -> None:
     need(_is_int(s.av_seed), "av_seed", f"must be an integer (got {s.av_seed!r})")
     need(_is_int(s.sumo_edges) and 2 <= s.sumo_edges <= 64, "sumo_edges",
          f"must be an integer in [2, 64] (got {s.sumo_edges!r})")
-    need(_num(s.lane_speed) and s.lane_speed >= h.v0, "lane_speed",
-         f"must be >= human.v0 = {h.v0:g} m/s so that v0 is the desired speed (got {s.lane_speed!r})")
+    var = s.human_variation
+    need(isinstance(var, tuple) and all(isinstance(kv, tuple) and len(kv) == 2 for kv in var), "human_variation",
+         "must be a table of relative spreads, e.g. { v0 = 0.1, T = 0.1 }")
+    for k, r in var:
+        need(k in HUMAN_FIELDS, f"human_variation.{k}", f"unknown IDM parameter; allowed: {', '.join(HUMAN_FIELDS)}")
+        need(_num(r) and 0.0 <= r < 1.0, f"human_variation.{k}", f"must be a relative spread in [0, 1) (got {r!r})")
+    need(_is_int(s.human_seed) and s.human_seed >= 0, "human_seed", f"must be an integer >= 0 (got {s.human_seed!r})")
+    v0_max = h.v0 * (1.0 + dict(var).get("v0", 0.0))
+    need(_num(s.lane_speed) and s.lane_speed >= v0_max, "lane_speed",
+         f"must be >= the largest human v0 = {v0_max:g} m/s so that v0 is the desired speed (got {s.lane_speed!r})")
 
 
 def _is_int(x) -> bool:
@@ -251,6 +285,12 @@ def scenario_from_dict(d: dict, base: Scenario | None = None) -> Scenario:
     for k in ("vehicle_length", "ring_length", "v_eq", "dt", "perturb_position", "perturb_speed", "lane_speed"):
         if k in d and d[k] is not None:
             d[k] = _coerce_float(k, d[k])
+    if "human_variation" in d:
+        var = d["human_variation"]
+        if not isinstance(var, (dict, tuple, list)):
+            raise ConfigError("scenario.human_variation", f"must be a table of relative spreads (got {var!r})")
+        items = var.items() if isinstance(var, dict) else var
+        d["human_variation"] = tuple(sorted((str(k), _coerce_float(f"human_variation.{k}", r)) for k, r in items))
     if "av_indices" in d:
         if not isinstance(d["av_indices"], (list, tuple)):
             raise ConfigError("scenario.av_indices", f"must be a list of vehicle indices (got {d['av_indices']!r})")

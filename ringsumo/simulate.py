@@ -17,7 +17,6 @@ from .models.controllers import ControllerSpec, get_controller
 from .models.idm import FORMS, idm
 from .scenario import Scenario
 
-HUMAN_FIELDS = ("v0", "T", "s0", "a", "b", "delta")  # the columns of a system's per-vehicle IDM table
 
 
 def _array(a, dtype=float):
@@ -113,12 +112,6 @@ class RingSystem:
         self._av = self.av_idx if self.has_controller else np.zeros(0, np.int64)
 
     @staticmethod
-    def human_table(sc: Scenario) -> np.ndarray:
-        """(n, 6) IDM parameters of every vehicle (HUMAN_FIELDS)."""
-        h = sc.human
-        return np.tile([getattr(h, f) for f in HUMAN_FIELDS], (sc.n_vehicles, 1)).astype(float)
-
-    @staticmethod
     def geometry_of(sc: Scenario, ring_length=None, lanes: bool | None = None) -> Ring:
         """The scenario's geometry: SUMO's lanes for the sumo flavours (or lanes=True: SUMO's own positions)."""
         L = sc.length if ring_length is None else ring_length
@@ -129,7 +122,7 @@ class RingSystem:
     def from_scenario(cls, sc: Scenario, controller: str = "none", av_idx=(), geometry: Ring | None = None
                       ) -> "RingSystem":
         return cls(sc.n_vehicles, sc.dt, sc.vehicle_length, sc.flavour, geometry or cls.geometry_of(sc),
-                   cls.human_table(sc), av_idx, controller, sc.av_policy == "per-av")
+                   sc.human_table(), av_idx, controller, sc.av_policy == "per-av")
 
     @classmethod
     def batch(cls, scenarios, controller: str = "none", av_idx=()) -> "RingSystem":
@@ -140,7 +133,7 @@ class RingSystem:
             for f in ("n_vehicles", "dt", "flavour", "vehicle_length", "sumo_edges", "av_policy"):
                 if getattr(sc, f) != getattr(first, f):
                     raise ConfigError(f"scenario.{f}", f"must be the same in a batch ({getattr(sc, f)!r} vs {getattr(first, f)!r})")
-        hp = np.stack([cls.human_table(sc) for sc in scenarios])
+        hp = np.stack([sc.human_table() for sc in scenarios])
         geo = cls.geometry_of(first, [sc.length for sc in scenarios])
         return cls(first.n_vehicles, first.dt, first.vehicle_length, first.flavour, geo, hp, av_idx, controller,
                    first.av_policy == "per-av")

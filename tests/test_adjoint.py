@@ -170,3 +170,19 @@ def test_global_search_never_loses_to_local_and_is_deterministic():
         lo, hi = np.array(problem.spec.bounds).T
         assert np.all(g1.params >= lo) and np.all(g1.params <= hi)
         assert g1.n_rollouts == 240 and g1.n_evals == 240 + g1.n_gradients
+
+
+@pytest.mark.parametrize("flavour", ["forward-euler", "sumo"])
+def test_adjoint_with_heterogeneous_drivers(flavour):
+    """Per-vehicle IDM parameters: the gradient still matches complex step."""
+    base = BUILTINS["paper"] if flavour == "forward-euler" else BUILTINS["sumo-twin"]
+    sc = base.replace(flavour=flavour, warmup_steps=6000, horizon_steps=STEPS, human_seed=2,
+                      human_variation=(("T", 0.1), ("a", 0.1), ("v0", 0.05)),
+                      stale_initial_headway=base.stale_initial_headway and flavour == "forward-euler")
+    w = warmup(sc)
+    problem = Horizon(RingSystem.from_scenario(sc, "fs", w.av_idx), w.x, w.v, STEPS)
+    assert len(np.unique(problem.system.humans[0, :, 1])) == sc.n_vehicles
+    p = np.array(CONTROLLERS["fs"].x0) * 1.013
+    r = loss_and_grad(problem, p)
+    cs = _complex_step(problem, w, p)
+    np.testing.assert_allclose(r.grad, cs, rtol=1e-9, atol=1e-9 * np.abs(cs).max())

@@ -1,5 +1,7 @@
 import math
 
+import numpy as np
+
 import pytest
 
 from ringsumo.errors import ConfigError
@@ -89,3 +91,24 @@ def test_resolved_scenario_toml_round_trips(tmp_path):
         f = tmp_path / "s.toml"
         f.write_text(sc.to_toml())
         assert load_scenario(f) == sc
+
+
+def test_human_variation_fields_and_round_trip(tmp_path):
+    from ringsumo.scenario import load_scenario, scenario_from_dict
+
+    sc = scenario_from_dict({"base": "sumo-twin", "human_variation": {"v0": 0.1, "T": 0.2}, "human_seed": 7})
+    assert sc.human_variation == (("T", 0.2), ("v0", 0.1))
+    t1, t2 = sc.human_table(), sc.human_table()
+    np.testing.assert_array_equal(t1, t2)  # one draw, the same wherever it is asked for
+    assert not np.array_equal(t1, sc.replace(human_seed=8).human_table())
+    f = tmp_path / "s.toml"
+    f.write_text(sc.to_toml())
+    back = load_scenario(f)
+    assert back.human_variation == sc.human_variation and back.human_seed == 7
+    np.testing.assert_array_equal(back.human_table(), t1)
+    for bad, field in (({"human_variation": {"x": 0.1}}, "human_variation.x"),
+                       ({"human_variation": {"a": 1.5}}, "human_variation.a"),
+                       ({"human_variation": {"v0": 0.8}}, "lane_speed"),
+                       ({"human_seed": -1}, "human_seed")):
+        with pytest.raises(ConfigError, match=field):
+            scenario_from_dict(bad)

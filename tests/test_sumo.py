@@ -108,3 +108,21 @@ def test_per_av_parameters_reproduce_sumo(tmp_path):
     assert res["max_position_diff_m"] == 0.0 and res["max_speed_diff_mps"] == 0.0
     shared = validate(sc.replace(av_policy="shared"), "fs", base, d)
     assert res["sumo"]["mean_speed"] != shared["sumo"]["mean_speed"]
+
+
+def test_heterogeneous_drivers_reproduce_sumo(tmp_path):
+    """Each human its own IDM parameters (one vType per vehicle in SUMO): the sumo flavour still agrees with
+    SUMO to the bit, with an AV under control, and the drivers really differ."""
+    sc = BUILTINS["sumo-twin"].replace(human_variation=(("T", 0.1), ("a", 0.15), ("s0", 0.1), ("v0", 0.1)),
+                                       human_seed=4, n_av=2, av_placement="even", **SHORT)
+    table = sc.human_table()
+    assert table.shape == (41, 6) and len(np.unique(table[:, 3])) == 41
+    assert np.all(np.abs(table[:, 3] / sc.human.a - 1) <= 0.15) and np.all(table[:, 5] == sc.human.delta)
+    d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
+    assert (d / "ring.rou.xml").read_text().count("<vType") == 41
+    res = validate(sc, "fs", np.array(CONTROLLERS["fs"].default_params), d)
+    assert res["passed"], res["failures"]
+    assert res["max_position_diff_m"] == 0.0 and res["max_speed_diff_mps"] == 0.0
+    same = validate(sc.replace(human_variation=()), "fs", np.array(CONTROLLERS["fs"].default_params),
+                    netgen.write_scenario_files(sc.replace(human_variation=()), tmp_path, "same")["sumocfg"].parent)
+    assert same["sumo"]["mean_speed"] != res["sumo"]["mean_speed"]

@@ -75,13 +75,13 @@ def routes_xml(sc: Scenario) -> str:
     x, v = initial_ring_state(sc)
     edge, pos = ring_to_lanes(x, sc.length, sc.sumo_edges)
     laps = route_laps(sc)
-    rows = [vtypes.human_vtype_xml(sc)]
+    rows = vtypes.human_vtypes_xml(sc)
     for j in range(sc.sumo_edges):
         edges = " ".join(edge_id((j + k) % sc.sumo_edges) for k in range(sc.sumo_edges))
         rows.append(f'    <route id="r{j}" edges="{edges}" repeat="{laps}"/>')
     # SUMO inserts in order of the departure list; vehicle i follows i-1, so list the leader first.
     for i in range(sc.n_vehicles):
-        rows.append(f'    <vehicle id="{vehicle_id(i)}" type="{vtypes.HUMAN_TYPE}" route="r{edge[i]}" depart="0" '
+        rows.append(f'    <vehicle id="{vehicle_id(i)}" type="{vtypes.vtype_id(sc, i)}" route="r{edge[i]}" depart="0" '
                     f'departLane="0" departPos="{_fmt(pos[i])}" departSpeed="{_fmt(v[i])}" insertionChecks="none"/>')
     return "<routes>\n" + "\n".join(rows) + "\n</routes>\n"
 

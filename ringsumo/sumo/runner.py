@@ -148,7 +148,7 @@ class SumoRing:
         av_ids = [self.ids[i] for i in av_idx]
         lead_ids = [self.ids[(i - 1) % n] for i in av_idx]
         controlled = system.has_controller
-        min_gap_av = sc.human.s0  # getLeader's gap excludes the follower's minGap
+        min_gap = sc.human_table()[:, 2]  # getLeader's gap excludes the follower's own minGap (its vType's)
         leader_diff = 0.0
         t_start = time.perf_counter()
         for t in range(steps):
@@ -166,7 +166,7 @@ class SumoRing:
                         raise SimulationError(
                             f"AV {vid} no longer follows {lid} at step {t} (SUMO reports {lead[0] if lead else None}) "
                             f"after {collisions} collision(s): vehicles passed through each other")
-                    gap[k] = lead[1] + min_gap_av
+                    gap[k] = lead[1] + min_gap[av_idx[k]]
                     vl[k] = V[t, (av_idx[k] - 1) % n]
                 v_av = V[t, av_idx]
                 a = system.controller_accel(gap, v_av, vl, params)
@@ -174,7 +174,7 @@ class SumoRing:
                 for vid, vc in zip(av_ids, v_cmd):
                     ls.vehicle.setSpeed(vid, float(vc))
                 for k, i in enumerate(av_idx):
-                    mine = lanes.leader_gap(X[t, i], X[t, i - 1], lane_length, sc.vehicle_length, min_gap_av)
+                    mine = lanes.leader_gap(X[t, i], X[t, i - 1], lane_length, sc.vehicle_length, min_gap[i])
                     leader_diff = max(leader_diff, abs(mine - gap[k]))
             ls.simulationStep()
             collisions += ls.simulation.getCollidingVehiclesNumber()
