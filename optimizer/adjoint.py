@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import prange
 
+from ringsumo.simulate import MeanOf
 from ringsumo._jit import check_cache, njit
 from ringsumo.dynamics import vjp_coeffs
 from ringsumo.kernels import accel_partials, accelerations, advance, leader_gap
@@ -192,6 +193,13 @@ def _loss_and_grad_parallel(flavour, form, geo, ctrl, dt, length, L, lane, hp, a
 def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> GradientResult:
     """F and dF/dp for the horizon ``problem`` (ringsumo.simulate.Horizon) under controller parameters p
     ((P,) or a batch (B, P))."""
+    if isinstance(problem, MeanOf):  # ringsumo.simulate.MeanOf: the mean over its problems
+        rs = [loss_and_grad(q, p, memory_budget_mb) for q in problem.problems]
+        return GradientResult(loss=np.mean([r.loss for r in rs], axis=0), grad=np.mean([r.grad for r in rs], axis=0),
+                              mean_speed=np.mean([r.mean_speed for r in rs], axis=0),
+                              min_gap=np.min([r.min_gap for r in rs], axis=0),
+                              segment_steps=min(r.segment_steps for r in rs),
+                              stored_mb=max(r.stored_mb for r in rs), grad_finite=all(r.grad_finite for r in rs))
     system = problem.system
     if np.iscomplexobj(p):
         raise TypeError("loss_and_grad is real-valued; differentiate rollouts for a complex-step check")

@@ -30,6 +30,7 @@ import math
 import numpy as np
 from numba import prange
 
+from ringsumo.simulate import MeanOf
 from ringsumo._jit import check_cache, njit
 from ringsumo.kernels import accelerations, advance, leader_gap
 from ringsumo.models._piecewise import re
@@ -165,7 +166,12 @@ class LossResult:
 
 
 def loss(problem, p=None) -> LossResult:
-    """F of the horizon ``problem`` (ringsumo.simulate.Horizon) by one forward pass, nothing stored."""
+    """F of the horizon ``problem`` (ringsumo.simulate.Horizon) by one forward pass, nothing stored; of a
+    ringsumo.simulate.MeanOf the mean over its problems (mean speed averaged, minimum gap the least)."""
+    if isinstance(problem, MeanOf):
+        rs = [loss(q, p) for q in problem.problems]
+        return LossResult(np.mean([r.loss for r in rs], axis=0), np.mean([r.mean_speed for r in rs], axis=0),
+                          np.min([r.min_gap for r in rs], axis=0))
     _, p_batched = problem.system.layout.expand(p if problem.system.has_controller else None)
     args, P, x0, v0 = problem.kernel_args(p)
     B = x0.shape[0]

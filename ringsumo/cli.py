@@ -13,6 +13,7 @@ import numpy as np
 from .errors import ConfigError, SimulationError
 from .io import OutputDir, stderr_progress, to_json
 from .models.controllers import CONTROLLERS
+from .ensemble import load_ensemble
 from .scenario import builtin_names, load_scenario
 
 
@@ -157,7 +158,21 @@ def cmd_optimize(args):
     from .simulate import scenario_spec
 
     check_start(scenario_spec(sc, args.controller), x0, bounds)  # fail before any output exists
+    ens = load_ensemble(args.scenario, overrides_from_args(args.set))
     from . import jobs
+
+    if ens is not None:
+        with OutputDir(args.out) as out:
+            res = jobs.optimize_ensemble_job(ens, args.controller, out.path, x0=x0, bounds=bounds,
+                                             maxiter=args.maxiter, progress=progress, figures=not args.no_figures,
+                                             method=args.method, budget=args.budget, seed=args.seed)
+        print(f"{ens.base.name}  {args.controller} optimised on {len(ens.split('train'))} train members "
+              f"({res['method']}): mean objective {res['objective']!r}  {res['wall_s']:.1f} s")
+        for m in res["members"]:
+            print(f"  {m['split']:7s} {m['overrides'] or 'base'}: {m['mean_speed']:.4f} m/s  gain {m['gain']:+.3f}  "
+                  f"min gap {m['min_gap']:.3f} m  collisions {m['collisions']}")
+        print("params " + ", ".join(f"{n}={v!r}" for n, v in zip(res["optimization"]["param_names"], res["params"])))
+        return 1 if res["collisions"] else 0
 
     with OutputDir(args.out) as out:
         res = jobs.optimize_job(sc, args.controller, out.path, x0=x0, bounds=bounds, maxiter=args.maxiter,
@@ -184,7 +199,17 @@ def cmd_netgen(args):
 def cmd_validate(args):
     sc = scenario_from_args(args)
     p = params_from_args(sc, args.controller, args.params)
+    ens = load_ensemble(args.scenario, overrides_from_args(args.set))
     from . import jobs
+
+    if ens is not None:
+        with OutputDir(args.out) as out:
+            res = jobs.validate_ensemble_job(ens, args.controller, p, out.path, progress=progress)
+        print(res["table_md"])
+        if res["failures"]:
+            print("validation FAILED: " + "; ".join(res["failures"]), file=sys.stderr)
+            return 1
+        return 0
 
     with OutputDir(args.out) as out:
         res = jobs.validate_job(sc, args.controller, p, out.path, figures=not args.no_figures, progress=progress)

@@ -116,6 +116,64 @@ def optimize_scenario(sc: Scenario, controller: str, x0=None, bounds=None, maxit
                     progress=cb if progress else None, restarts=restarts, seed=seed)
 
 
+def member_record(m, controller: str, params) -> dict:
+    """One ensemble member under the optimised parameters, against no control, in the internal simulator."""
+    r = run(m.scenario, controller, params)
+    base = run(m.scenario, "none")
+    ms = summarize(r.v, r.gaps, m.scenario.length, m.scenario.n_vehicles)
+    return {"split": m.split, "index": m.index, "overrides": m.overrides, "mean_speed": ms["mean_speed"],
+            "baseline_mean_speed": float(base.v.mean()), "gain": ms["mean_speed"] - float(base.v.mean()),
+            "min_gap": ms["min_gap"], "collisions": ms["collisions"]["count"],
+            "objective": float(objective(r.v, r.gaps))}
+
+
+def optimize_ensemble(ens, controller: str, x0=None, bounds=None, maxiter: int = 200, progress=None,
+                      method: str = DEFAULT_METHOD, budget: int | None = None, seed: int = 0):
+    """Minimise the mean loss over the ensemble's train members (each member's horizon after its own warm-up)."""
+    from optimizer.global_search import DEFAULT_BUDGET, global_optimize
+    from optimizer.optimize import optimize
+
+    from .simulate import MeanOf
+
+    problem = MeanOf([horizon_problem(m.scenario, controller) for m in ens.split("train")])
+    tag = f"  [{ens.base.name} ensemble of {len(problem.problems)} {controller}]"
+
+    def cb(it, f, m):
+        progress(f"{tag} iter {it:3d}  mean objective {f:.6e}  mean speed {m:.4f} m/s")
+
+    def per_generation(gen, f, m, n):
+        if gen == 1 or gen % 10 == 0:
+            progress(f"{tag} generation {gen:4d}  rollouts {n:5d}  best mean objective {f:.6e}  mean speed {m:.4f} m/s")
+
+    if method == "global":
+        return global_optimize(problem, x0=x0, bounds=bounds, budget=budget or DEFAULT_BUDGET, seed=seed,
+                               maxiter=maxiter, progress=per_generation if progress else None)
+    return optimize(problem, x0=x0, bounds=bounds, maxiter=maxiter, progress=cb if progress else None, seed=seed)
+
+
+def optimize_ensemble_job(ens, controller: str, out: Path, x0=None, bounds=None, maxiter: int = 200, progress=None,
+                          figures: bool = True, method: str = DEFAULT_METHOD, budget: int | None = None,
+                          seed: int = 0) -> dict:
+    o = optimize_ensemble(ens, controller, x0, bounds, maxiter, progress, method, budget, seed)
+    members = [member_record(m, controller, o.params) for m in ens.members]
+    first = ens.split("train")[0].scenario
+    r = run(first, controller, o.params)
+    res = {"scenario": ens.base.name, "controller": controller, "optimization": o.to_dict(),
+           "params": [float(v) for v in o.params], "objective": o.objective, "mean_speed": o.mean_speed,
+           "n_evals": o.n_evals, "wall_s": o.wall_s, "message": o.message, "method": o.method,
+           "ensemble": ens.to_dict(), "members": members,
+           "worst_holdout_gain": min((m["gain"] for m in members if m["split"] == "holdout"), default=None),
+           "min_gap": min(m["min_gap"] for m in members),
+           "collisions": sum(m["collisions"] for m in members)}
+    write_config(out, ens.base, controller, o.params, x0=list(o.x0),
+                 bounds=[list(b) for b in (bounds or scenario_spec(first, controller).bounds)], maxiter=maxiter,
+                 method=method, budget=budget, seed=seed, ensemble=ens.to_dict())
+    if figures:
+        figures_for_run(out, first, r, f"{controller} optimised on the ensemble (first train member)")
+    write_json(out / "results.json", res)
+    return res
+
+
 def optimize_job(sc: Scenario, controller: str, out: Path, x0=None, bounds=None, maxiter: int = 200,
                  progress=None, figures: bool = True, restarts: int = 0, method: str = DEFAULT_METHOD,
                  budget: int | None = None, seed: int = 0) -> dict:
@@ -154,6 +212,43 @@ def validate_scenario(sc: Scenario, controller: str, params, out: Path, progress
                              sc.length, traj["av_idx"],
                              (f"internal ({sc.flavour}): {res['internal']['mean_speed']:.2f} m/s",
                               f"SUMO {res['sumo_version']}: {res['sumo']['mean_speed']:.2f} m/s"), t0=w)
+    return res
+
+
+def validate_ensemble_job(ens, controller: str, params, out: Path, figures: bool = False, progress=None) -> dict:
+    """Every member in both simulators, under the controller and without control; the gains SUMO gives."""
+    members, failures = [], []
+    for m in ens.members:
+        d = out / f"{m.split}{m.index}"
+        d.mkdir(parents=True, exist_ok=True)
+        res = validate_scenario(m.scenario, controller, params, d, progress, figures)
+        base = validate_scenario(m.scenario, "none", np.zeros(0), d, progress, figures=False, stem="none_",
+                                 sumo_dir=d / "sumo")
+        rec = {"split": m.split, "index": m.index, "overrides": m.overrides, "passed": res["passed"],
+               "failures": res["failures"], "agree": res.get("trajectories_agree")}
+        if "sumo" in res and "sumo" in base:
+            rec.update(internal_mean_speed=res["internal"]["mean_speed"], sumo_mean_speed=res["sumo"]["mean_speed"],
+                       sumo_baseline_mean_speed=base["sumo"]["mean_speed"],
+                       sumo_gain=res["sumo"]["mean_speed"] - base["sumo"]["mean_speed"],
+                       internal_gain=res["internal"]["mean_speed"] - base["internal"]["mean_speed"],
+                       max_position_diff_m=res["max_position_diff_m"], collisions=res["collisions"],
+                       teleports=res["teleports"])
+        failures += [f"{m.split}{m.index} ({m.label}): {f}" for f in res["failures"]]
+        members.append(rec)
+    holdout = [r["sumo_gain"] for r in members if r["split"] == "holdout" and "sumo_gain" in r]
+    rows = ["| split | member | SUMO [m/s] | SUMO no control [m/s] | gain SUMO | gain internal | max dx [m] | collisions |",
+            "|---|---|---|---|---|---|---|---|"]
+    for m, r in zip(ens.members, members):
+        if "sumo_gain" in r:
+            rows.append(f"| {m.split} | {m.label} | {r['sumo_mean_speed']:.4f} | {r['sumo_baseline_mean_speed']:.4f} | "
+                        f"{r['sumo_gain']:+.3f} | {r['internal_gain']:+.3f} | {r['max_position_diff_m']:.3g} | "
+                        f"{r['collisions']} |")
+    res = {"scenario": ens.base.name, "controller": controller, "params": [float(v) for v in np.ravel(params)],
+           "ensemble": ens.to_dict(), "members": members, "worst_holdout_sumo_gain": min(holdout, default=None),
+           "failures": failures, "passed": not failures, "table_md": "\n".join(rows)}
+    write_config(out, ens.base, controller, params, ensemble=ens.to_dict())
+    (out / "table.md").write_text(res["table_md"] + "\n")
+    write_json(out / "results.json", res)
     return res
 
 

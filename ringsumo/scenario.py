@@ -320,6 +320,8 @@ def load_scenario(spec: str | Path, overrides: dict | None = None) -> Scenario:
         path = Path(spec)
         data = read_toml(path, "scenario")
         data = data.get("scenario", data)
+        if isinstance(data, dict):
+            data.pop("ensemble", None)  # the file's ensemble (ringsumo.ensemble); the fields are its base
         if not isinstance(data, dict):
             raise ConfigError("scenario", f"{spec}: [scenario] must be a table of fields")
         data.setdefault("name", path.stem)

@@ -245,6 +245,22 @@ class Horizon:
         return self._shape(X, p_batched), self._shape(V, p_batched)
 
 
+class MeanOf:
+    """Several horizon problems under one parameter vector, e.g. an ensemble's train members: the loss, its
+    gradient and the optimisers see the mean over them (optimizer.loss, optimizer.adjoint)."""
+
+    def __init__(self, problems):
+        self.problems = list(problems)
+        names = {q.spec.param_names for q in self.problems}
+        if len(names) != 1:
+            raise ConfigError("ensemble", "every member needs the same controller parameters (the same AV "
+                                          "count, and with av_policy = per-av the same AVs)")
+        self.spec = self.problems[0].spec
+        self.system = self.problems[0].system  # the layout every member shares
+        self.steps = max(q.steps for q in self.problems)
+        self.batched = False
+
+
 def rollout(problem: Horizon, p=None, record: bool = True):
     """See :meth:`Horizon.rollout`."""
     return problem.rollout(p, record)
@@ -390,6 +406,6 @@ def run(sc: Scenario, controller: str = "none", params=None) -> Run:
     return Run(sc, controller, p, w.av_idx, X, V, problem.system.gaps(X), w, problem.system)
 
 
-__all__ = ["RingSystem", "Horizon", "Ring", "Lanes", "ParamLayout", "ControllerSpec", "initial_state",
+__all__ = ["RingSystem", "Horizon", "MeanOf", "Ring", "Lanes", "ParamLayout", "ControllerSpec", "initial_state",
            "place_avs", "rollout", "warmup", "run", "Run", "Warmup", "horizon_problem", "resolve_params",
            "scenario_spec"]

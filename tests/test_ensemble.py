@@ -1,0 +1,84 @@
+"""Ensembles: members from a scenario file, the mean loss and gradient, optimisation and SUMO validation of
+every member."""
+
+import json
+
+import numpy as np
+import pytest
+
+from optimizer.adjoint import loss_and_grad
+from optimizer.loss import loss
+from ringsumo.ensemble import load_ensemble
+from ringsumo.errors import ConfigError
+from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.simulate import MeanOf, horizon_problem
+
+FILE = """
+base = "sumo-twin"
+warmup_steps = 5000
+horizon_steps = 200
+human_variation = { v0 = 0.1, T = 0.1 }
+[ensemble]
+train = [{ "human.a" = 0.75 }, { human_seed = 1 }]
+holdout = [{ "human.a" = 0.85, human_seed = 2 }]
+"""
+
+
+def _file(tmp_path, text=FILE):
+    f = tmp_path / "ens.toml"
+    f.write_text(text)
+    return f
+
+
+def test_members_and_mean_loss(tmp_path):
+    ens = load_ensemble(_file(tmp_path))
+    assert [m.split for m in ens.members] == ["train", "train", "holdout"]
+    a, b, h = (m.scenario for m in ens.members)
+    assert a.human.a == 0.75 and b.human_seed == 1 and h.human.a == 0.85 and h.human_seed == 2
+    assert a.human_variation == (("T", 0.1), ("v0", 0.1)) and a.horizon_steps == 200
+    problems = [horizon_problem(m.scenario, "fs") for m in ens.split("train")]
+    mean = MeanOf(problems)
+    p = np.array(CONTROLLERS["fs"].x0)
+    r = loss_and_grad(mean, p)
+    each = [loss_and_grad(q, p) for q in problems]
+    assert r.loss == np.mean([e.loss for e in each]) and r.loss == loss(mean, p).loss
+    np.testing.assert_array_equal(r.grad, np.mean([e.grad for e in each], axis=0))
+    P = np.stack([p, p * 1.05])
+    np.testing.assert_array_equal(loss(mean, P).loss, [loss(mean, p).loss, loss(mean, p * 1.05).loss])
+
+
+@pytest.mark.parametrize("text, field", [
+    (FILE.replace("holdout =", "test ="), "ensemble.test"),
+    (FILE.replace('{ human_seed = 1 }', '{ "human.x" = 1 }'), "ensemble.train[1].human.x"),
+    (FILE.replace('{ human_seed = 1 }', '{ dt = -1 }'), "ensemble.train[1].dt"),
+    (FILE.replace('train = [{ "human.a" = 0.75 }, { human_seed = 1 }]', "train = []"), "ensemble.train"),
+])
+def test_bad_ensembles(tmp_path, text, field):
+    with pytest.raises(ConfigError, match=field.replace("[", r"\[").replace("]", r"\]")):
+        load_ensemble(_file(tmp_path, text))
+
+
+def test_optimize_and_validate_an_ensemble(cli, tmp_path):
+    f = _file(tmp_path)
+    out = tmp_path / "opt"
+    p = cli("optimize", "--scenario", f, "--controller", "fs", "--method", "local", "--maxiter", "3",
+            "--no-figures", "--out", out)
+    assert p.returncode == 0, p.stderr
+    res = json.loads((out / "results.json").read_text())
+    assert [m["split"] for m in res["members"]] == ["train", "train", "holdout"]
+    for m in res["members"]:
+        for k in ("overrides", "mean_speed", "baseline_mean_speed", "gain", "min_gap", "collisions"):
+            assert k in m
+        assert m["gain"] == pytest.approx(m["mean_speed"] - m["baseline_mean_speed"])
+    train = [m["objective"] for m in res["members"] if m["split"] == "train"]
+    assert res["objective"] == pytest.approx(np.mean(train), rel=1e-12)
+    assert res["worst_holdout_gain"] == res["members"][2]["gain"]
+    params = ",".join(repr(v) for v in res["params"])
+    v = cli("validate", "--scenario", f, "--controller", "fs", "--params", params, "--out", tmp_path / "val")
+    assert v.returncode == 0, v.stderr
+    val = json.loads((tmp_path / "val" / "results.json").read_text())
+    assert len(val["members"]) == 3 and all(m["agree"] and m["passed"] for m in val["members"])
+    # the internal gains of optimize and the internal side of validate are the same runs
+    for a, b in zip(res["members"], val["members"]):
+        assert a["mean_speed"] == b["internal_mean_speed"]
+    assert val["worst_holdout_sumo_gain"] == val["members"][2]["sumo_gain"]
