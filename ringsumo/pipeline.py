@@ -40,7 +40,7 @@ class PipelineConfig:
     seed: int = 0
 
     def optimize(self, sc: Scenario, controller: str, progress):
-        budget = min(self.budget or 10**9, 240) if self.quick else self.budget
+        budget = min(self.budget or 10**9, 120) if self.quick else self.budget  # quick: 5 generations
         return jobs.optimize_scenario(sc, controller, maxiter=self.iterations, progress=progress,
                                       method=self.method, budget=budget, seed=self.seed)
 

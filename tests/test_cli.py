@@ -107,21 +107,20 @@ def test_optimize_writes_results(cli, tmp_path):
 
 def test_optimize_global_is_the_default_and_reproducible(cli, tmp_path):
     """The default method: CMA-ES over batched rollouts, then adjoint L-BFGS-B; progress per generation; the
-    same seed gives the same parameters to the bit, another seed other ones; never worse than local."""
+    same seed gives the same parameters to the bit, another seed other ones."""
     runs = {}
-    for name, extra in (("a", []), ("b", []), ("c", ["--seed", "3"]), ("local", ["--method", "local"])):
+    for name, extra in (("a", []), ("b", []), ("c", ["--seed", "3"])):
         out = tmp_path / name
         p = cli("optimize", "--controller", "fs", *SHORT, "--budget", "240", "--no-figures", "--out", out, *extra)
         assert p.returncode == 0, p.stderr
         runs[name] = json.loads((out / "results.json").read_text())
         if name == "a":
             assert "generation" in p.stderr and "rollouts" in p.stderr
-    a, b, c, local = runs["a"], runs["b"], runs["c"], runs["local"]
+    a, b, c = runs["a"], runs["b"], runs["c"]
     assert a["method"] == "global" and a["optimization"]["n_rollouts"] == 240
     assert a["optimization"]["n_gradients"] >= 1 and a["n_evals"] == 240 + a["optimization"]["n_gradients"]
     assert a["params"] == b["params"] and a["objective"] == b["objective"]
-    assert c["params"] != a["params"]
-    assert a["objective"] <= local["objective"] and c["objective"] <= local["objective"]
+    assert c["params"] != a["params"]  # (never worse than local: tests/test_adjoint.py)
     cfg = json.loads((tmp_path / "a" / "config.json").read_text())
     assert cfg["method"] == "global" and cfg["budget"] == 240 and cfg["seed"] == 0
 
