@@ -82,3 +82,18 @@ def test_optimize_and_validate_an_ensemble(cli, tmp_path):
     for a, b in zip(res["members"], val["members"]):
         assert a["mean_speed"] == b["internal_mean_speed"]
     assert val["worst_holdout_sumo_gain"] == val["members"][2]["sumo_gain"]
+
+
+def test_example_files_load():
+    from pathlib import Path
+
+    from ringsumo.sweep import load_sweep, points
+
+    ex = Path(__file__).resolve().parents[1] / "examples"
+    ens = load_ensemble(ex / "ensemble.toml")
+    assert len(ens.split("train")) == 4 and len(ens.split("holdout")) == 3
+    assert ens.base.human_variation and ens.members[0].scenario.human.a == 0.7
+    veq = load_ensemble(ex / "veq_ensemble.toml")
+    assert [m.scenario.equilibrium_speed for m in veq.split("train")] == [5.0, 8.0, 11.0, 14.0]
+    spec = load_sweep(ex / "veq_study.toml")
+    assert spec.method == "global" and len(points(spec)) == 10
