@@ -5,7 +5,8 @@ ratios), with the compilation counted.
 
 1. compilation: `ringsumo warm` into an empty numba cache (NUMBA_CACHE_DIR set to a fresh folder: the cold
    compile a user pays once after installing), then again from that cache (a cached start);
-2. `ringsumo optimize --scenario paper --controller fs`: the whole process, and the optimisation itself
+2. `ringsumo optimize --scenario paper --controller fs --method local` (the issue's figure) and with the
+   default global method: the whole process, and the optimisation itself
    (results.json wall_s);
 3. `ringsumo validate --scenario sumo-twin --controller fs`: the whole process, against SUMO alone stepping the
    same 30,000 steps through libsumo in this process (nothing read, nothing controlled);
@@ -67,7 +68,8 @@ def main():
     with tempfile.TemporaryDirectory() as d:
         for k in range(a.repeat):
             out = Path(d) / f"o{k}"
-            opt.append(command(["optimize", "--scenario", "paper", "--controller", "fs", "--out", str(out)]))
+            opt.append(command(["optimize", "--scenario", "paper", "--controller", "fs", "--method", "local",
+                                "--out", str(out)]))
             opt_inner.append(json.loads((out / "results.json").read_text())["wall_s"])
             out = Path(d) / f"v{k}"
             val.append(command(["validate", "--scenario", "sumo-twin", "--controller", "fs", "--out", str(out)]))
@@ -75,6 +77,9 @@ def main():
             val_sumo.append(r["sumo_wall_s"])
             val_int.append(r["internal_wall_s"])
             alone.append(sumo_alone(30_000))
+        out = Path(d) / "g"
+        glob_wall = command(["optimize", "--scenario", "paper", "--controller", "fs", "--out", str(out)])
+        glob = json.loads((out / "results.json").read_text())
         pipe = command(["pipeline", "--out", str(Path(d) / "p")]) if a.pipeline else None
     print(f"best of {a.repeat}; seconds")
     print(f"  cold compile (ringsumo warm, empty cache)             {cold:7.2f}")
@@ -82,6 +87,8 @@ def main():
     print(f"  a process that runs no kernel (ringsumo scenarios)    {version:7.2f}")
     print(f"  optimize paper fs: whole process                      {min(opt):7.2f}   (target <= 4 s)")
     print(f"  optimize paper fs: the optimisation (wall_s)          {min(opt_inner):7.2f}   (target <= 0.5 s)")
+    print(f"  optimize paper fs, global (default): whole process    {glob_wall:7.2f}   (target <= 20 s; objective "
+          f"{glob['objective']:.6e}, target <= -1.415e6)")
     print(f"  validate sumo-twin fs: whole process                  {min(val):7.2f}")
     print(f"    of which the SUMO run (stepping, reading, control)  {min(val_sumo):7.2f}")
     print(f"    of which the internal run (warm-up and horizon)     {min(val_int):7.2f}   "
