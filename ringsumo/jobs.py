@@ -93,16 +93,13 @@ METHODS = ("global", "local")  # optimize --method: CMA-ES then adjoint L-BFGS-B
 DEFAULT_METHOD = "global"
 
 
-def optimize_scenario(sc: Scenario, controller: str, x0=None, bounds=None, maxiter: int = 200, progress=None,
-                      restarts: int = 0, method: str = DEFAULT_METHOD, budget: int | None = None, seed: int = 0):
-    """Optimise the controller's parameters on the scenario's horizon by ``method`` (METHODS)."""
+def optimize_problem(problem, tag: str, x0=None, bounds=None, maxiter: int = 200, progress=None, restarts: int = 0,
+                     method: str = DEFAULT_METHOD, budget: int | None = None, seed: int = 0):
+    """Optimise a horizon problem (or a MeanOf of them) by ``method`` (METHODS), progress lines under ``tag``."""
     from optimizer.global_search import DEFAULT_BUDGET, global_optimize
     from optimizer.optimize import optimize  # scipy: imported by the commands that optimise
 
-    problem = horizon_problem(sc, controller)
-    tag = f"  [{sc.name} {controller}]"
-
-    def cb(it, f, m):
+    def per_iteration(it, f, m):
         progress(f"{tag} iter {it:3d}  objective {f:.6e}  mean speed {m:.4f} m/s")
 
     def per_generation(gen, f, m, n):
@@ -112,8 +109,15 @@ def optimize_scenario(sc: Scenario, controller: str, x0=None, bounds=None, maxit
     if method == "global":
         return global_optimize(problem, x0=x0, bounds=bounds, budget=budget or DEFAULT_BUDGET, seed=seed,
                                maxiter=maxiter, progress=per_generation if progress else None)
-    return optimize(problem, x0=x0, bounds=bounds, maxiter=maxiter,
-                    progress=cb if progress else None, restarts=restarts, seed=seed)
+    return optimize(problem, x0=x0, bounds=bounds, maxiter=maxiter, progress=per_iteration if progress else None,
+                    restarts=restarts, seed=seed)
+
+
+def optimize_scenario(sc: Scenario, controller: str, x0=None, bounds=None, maxiter: int = 200, progress=None,
+                      restarts: int = 0, method: str = DEFAULT_METHOD, budget: int | None = None, seed: int = 0):
+    """Optimise the controller's parameters on the scenario's horizon by ``method`` (METHODS)."""
+    return optimize_problem(horizon_problem(sc, controller), f"  [{sc.name} {controller}]", x0, bounds, maxiter,
+                            progress, restarts, method, budget, seed)
 
 
 def member_record(m, controller: str, params) -> dict:
@@ -130,25 +134,11 @@ def member_record(m, controller: str, params) -> dict:
 def optimize_ensemble(ens, controller: str, x0=None, bounds=None, maxiter: int = 200, progress=None,
                       method: str = DEFAULT_METHOD, budget: int | None = None, seed: int = 0):
     """Minimise the mean loss over the ensemble's train members (each member's horizon after its own warm-up)."""
-    from optimizer.global_search import DEFAULT_BUDGET, global_optimize
-    from optimizer.optimize import optimize
-
     from .simulate import MeanOf
 
     problem = MeanOf([horizon_problem(m.scenario, controller) for m in ens.split("train")])
-    tag = f"  [{ens.base.name} ensemble of {len(problem.problems)} {controller}]"
-
-    def cb(it, f, m):
-        progress(f"{tag} iter {it:3d}  mean objective {f:.6e}  mean speed {m:.4f} m/s")
-
-    def per_generation(gen, f, m, n):
-        if gen == 1 or gen % 10 == 0:
-            progress(f"{tag} generation {gen:4d}  rollouts {n:5d}  best mean objective {f:.6e}  mean speed {m:.4f} m/s")
-
-    if method == "global":
-        return global_optimize(problem, x0=x0, bounds=bounds, budget=budget or DEFAULT_BUDGET, seed=seed,
-                               maxiter=maxiter, progress=per_generation if progress else None)
-    return optimize(problem, x0=x0, bounds=bounds, maxiter=maxiter, progress=cb if progress else None, seed=seed)
+    tag = f"  [{ens.base.name}: mean of {len(problem.problems)} members, {controller}]"
+    return optimize_problem(problem, tag, x0, bounds, maxiter, progress, 0, method, budget, seed)
 
 
 def optimize_ensemble_job(ens, controller: str, out: Path, x0=None, bounds=None, maxiter: int = 200, progress=None,

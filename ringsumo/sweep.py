@@ -51,6 +51,7 @@ import numpy as np
 from .errors import ConfigError
 from .io import atomic_write_text, read_toml, stderr_progress, to_json, write_json
 from .models.controllers import CONTROLLERS, get_controller
+from .ensemble import nest
 from .scenario import load_scenario, scenario_from_dict
 
 SWEEP_KEYS = {"scenario", "controllers", "n_av", "av_placement", "mode", "method", "starts", "budget", "maxiter",
@@ -154,19 +155,6 @@ def load_sweep(path) -> SweepSpec:
     return spec
 
 
-def _nest(flat: dict) -> dict:
-    out: dict = {}
-    for k, v in flat.items():
-        parts = k.split(".")
-        d = out
-        for part in parts[:-1]:
-            d = d.setdefault(part, {})
-            if not isinstance(d, dict):
-                raise ConfigError(f"sweep.grid.{k}", f"'{part}' is not a table of fields")
-        d[parts[-1]] = v
-    return out
-
-
 def points(spec: SweepSpec) -> list[dict]:
     keys = [k for k, _ in spec.grid]
     combos = list(itertools.product(*[v for _, v in spec.grid])) or [()]
@@ -192,7 +180,7 @@ def scenario_of(point: dict):
     placement = point["av_placement"]
     if placement == "tail-of-jam" and point["n_av"] > 1:
         placement = "even"
-    overrides = {"n_av": point["n_av"], "av_placement": placement, **_nest(point["fields"])}
+    overrides = {"n_av": point["n_av"], "av_placement": placement, **nest(point["fields"], "sweep.grid")}
     sc = scenario_from_dict(overrides, base)
     return sc.replace(name=f"{base.name}-{point['id']}")
 
