@@ -68,8 +68,11 @@ def main():
     with tempfile.TemporaryDirectory() as d:
         for k in range(a.repeat):
             out = Path(d) / f"o{k}"
-            opt.append(command(["optimize", "--scenario", "paper", "--controller", "fs", "--method", "local",
-                                "--out", str(out)]))
+            opt.append(
+                command(
+                    ["optimize", "--scenario", "paper", "--controller", "fs", "--method", "local", "--out", str(out)]
+                )
+            )
             opt_inner.append(json.loads((out / "results.json").read_text())["wall_s"])
             out = Path(d) / f"v{k}"
             val.append(command(["validate", "--scenario", "sumo-twin", "--controller", "fs", "--out", str(out)]))
@@ -87,12 +90,16 @@ def main():
     print(f"  a process that runs no kernel (ringsumo scenarios)    {version:7.2f}")
     print(f"  optimize paper fs: whole process                      {min(opt):7.2f}   (target <= 4 s)")
     print(f"  optimize paper fs: the optimisation (wall_s)          {min(opt_inner):7.2f}   (target <= 0.5 s)")
-    print(f"  optimize paper fs, global (default): whole process    {glob_wall:7.2f}   (target <= 20 s; objective "
-          f"{glob['objective']:.6e}, target <= -1.415e6)")
+    print(
+        f"  optimize paper fs, global (default): whole process    {glob_wall:7.2f}   (target <= 20 s; objective "
+        f"{glob['objective']:.6e}, target <= -1.415e6)"
+    )
     print(f"  validate sumo-twin fs: whole process                  {min(val):7.2f}")
     print(f"    of which the SUMO run (stepping, reading, control)  {min(val_sumo):7.2f}")
-    print(f"    of which the internal run (warm-up and horizon)     {min(val_int):7.2f}   "
-          f"({100 * min(val_int) / min(val):.0f} % of the process; target <= 10 %)")
+    print(
+        f"    of which the internal run (warm-up and horizon)     {min(val_int):7.2f}   "
+        f"({100 * min(val_int) / min(val):.0f} % of the process; target <= 10 %)"
+    )
     print(f"  SUMO alone, 30,000 steps                              {min(alone):7.2f}")
     print(f"  validate / SUMO alone                                 {min(val) / min(alone):7.2f}x  (target <= 3x)")
     if pipe is not None:

@@ -27,7 +27,6 @@ from optimizer.optimize import UnitBox, check_start, make_loss, optimize
 from ringsumo.scenario import BUILTINS
 from ringsumo.simulate import horizon_problem
 
-
 # Objectives within this relative difference count as the same optimum: the two runs stop at points a
 # finite-difference step apart.
 TIE = 1e-8
@@ -59,16 +58,22 @@ def main():
     loss = make_loss(problem)
     t_roll = best_of(lambda: loss(x0))
     t_grad = best_of(lambda: loss_and_grad(problem, x0))
-    print(f"one forward rollout {t_roll * 1e3:.1f} ms; one adjoint gradient {t_grad * 1e3:.1f} ms "
-          f"({t_grad / t_roll:.2f} rollouts); one finite-difference gradient = {P + 1} rollouts "
-          f"= {(P + 1) * t_roll * 1e3:.0f} ms")
-    print(f"per-gradient speed-up of the adjoint: {(P + 1) * t_roll / t_grad:.1f}x "
-          f"(the wall-time ratio when both take the same path)\n", flush=True)
+    print(
+        f"one forward rollout {t_roll * 1e3:.1f} ms; one adjoint gradient {t_grad * 1e3:.1f} ms "
+        f"({t_grad / t_roll:.2f} rollouts); one finite-difference gradient = {P + 1} rollouts "
+        f"= {(P + 1) * t_roll * 1e3:.0f} ms"
+    )
+    print(
+        f"per-gradient speed-up of the adjoint: {(P + 1) * t_roll / t_grad:.1f}x "
+        f"(the wall-time ratio when both take the same path)\n",
+        flush=True,
+    )
 
     unit = UnitBox(box)
     rng = np.random.default_rng(a.seed)
-    starts = [x0] + [unit.from_unit(np.clip(unit.to_unit(x0) + rng.normal(0.0, 0.1, P), 0.0, 1.0))
-                     for _ in range(a.starts - 1)]
+    starts = [x0] + [
+        unit.from_unit(np.clip(unit.to_unit(x0) + rng.normal(0.0, 0.1, P), 0.0, 1.0)) for _ in range(a.starts - 1)
+    ]
     runs = [("adjoint (jac=True)", True, 0), ("finite differences (jac=None)", False, 0)]
     if a.restarts:
         runs.append((f"adjoint + {a.restarts} batched-probe restarts", True, a.restarts))
@@ -79,9 +84,12 @@ def main():
         for label, jac, restarts in runs:
             r = optimize(problem, x0=start, jac=jac, restarts=restarts)
             rows[label] = r
-            print(f"  {label:40s} wall {r.wall_s:7.1f} s  evaluations {r.n_evals:5d}  iterations {r.n_iter:3d}  "
-                  f"objective {r.objective:.6e}  mean speed {r.mean_speed:.4f} m/s  ({r.message})\n"
-                  f"      params {np.round(r.params, 4).tolist()}", flush=True)
+            print(
+                f"  {label:40s} wall {r.wall_s:7.1f} s  evaluations {r.n_evals:5d}  iterations {r.n_iter:3d}  "
+                f"objective {r.objective:.6e}  mean speed {r.mean_speed:.4f} m/s  ({r.message})\n"
+                f"      params {np.round(r.params, 4).tolist()}",
+                flush=True,
+            )
         fd = rows[runs[1][0]]
         for label, _, _ in runs[:1] + runs[2:]:
             r = rows[label]
@@ -90,18 +98,24 @@ def main():
             good = diff <= 0.0 or tie
             summary.append((s, label, fd.wall_s / r.wall_s, diff, good))
             verdict = "the same to rounding" if tie else ("better" if diff < 0 else "worse")
-            print(f"  {label}: {fd.wall_s / r.wall_s:.1f}x faster than finite differences; objective "
-                  f"{diff:+.4e} ({verdict})")
+            print(
+                f"  {label}: {fd.wall_s / r.wall_s:.1f}x faster than finite differences; objective "
+                f"{diff:+.4e} ({verdict})"
+            )
             t_hit = r.time_to(fd.objective + TIE * abs(fd.objective))
-            print("    time to reach the finite-difference run's final objective: " +
-                  (f"{t_hit:.1f} s, {fd.wall_s / t_hit:.1f}x faster" if t_hit else "never reached"))
+            print(
+                "    time to reach the finite-difference run's final objective: "
+                + (f"{t_hit:.1f} s, {fd.wall_s / t_hit:.1f}x faster" if t_hit else "never reached")
+            )
         print(flush=True)
     if len(starts) > 1:
         for label, _, _ in runs[:1] + runs[2:]:
             rs = [x for x in summary if x[1] == label]
-            print(f"{label}: speed-up median {np.median([x[2] for x in rs]):.1f}x "
-                  f"(range {min(x[2] for x in rs):.1f}-{max(x[2] for x in rs):.1f}); at least as good "
-                  f"on {sum(x[4] for x in rs)} of {len(rs)} starts")
+            print(
+                f"{label}: speed-up median {np.median([x[2] for x in rs]):.1f}x "
+                f"(range {min(x[2] for x in rs):.1f}-{max(x[2] for x in rs):.1f}); at least as good "
+                f"on {sum(x[4] for x in rs)} of {len(rs)} starts"
+            )
 
 
 if __name__ == "__main__":

@@ -45,12 +45,16 @@ def main():
     human = (h.v0, h.T, h.s0, h.a, h.b, h.delta)
     Xn, Vn = paper_rollout(w.x, w.v, a.steps, sc.length, sc.vehicle_length, human, int(w.av_idx[0]), p, sc.dt)
     Xc, Vc = problem.rollout(p)
-    print(f"mean speed: compiled {Vc.mean():.10f}, NumPy baseline {Vn.mean():.10f} m/s "
-          f"(max |dv| {np.abs(Vc - Vn).max():.2g} m/s: NumPy's vectorised pow rounds differently)")
+    print(
+        f"mean speed: compiled {Vc.mean():.10f}, NumPy baseline {Vn.mean():.10f} m/s "
+        f"(max |dv| {np.abs(Vc - Vn).max():.2g} m/s: NumPy's vectorised pow rounds differently)"
+    )
 
     t_int = best(lambda: problem.rollout(p), a.repeat)
-    t_np = best(lambda: paper_rollout(w.x, w.v, a.steps, sc.length, sc.vehicle_length, human, int(w.av_idx[0]), p,
-                                      sc.dt), max(1, a.repeat // 2))
+    t_np = best(
+        lambda: paper_rollout(w.x, w.v, a.steps, sc.length, sc.vehicle_length, human, int(w.av_idx[0]), p, sc.dt),
+        max(1, a.repeat // 2),
+    )
     twin = BUILTINS["sumo-twin"].replace(warmup_steps=a.steps, horizon_steps=1)
     humans_only = Horizon(RingSystem.from_scenario(twin), *initial_state(twin), a.steps)
     t_int_sumo = best(lambda: humans_only.rollout(), a.repeat)
@@ -91,9 +95,16 @@ def main():
     print(f"  plain NumPy, same step (baseline)          {t_np * 1e3:8.2f} ms   ({us(t_np):7.2f} us/step)")
     print(f"  compiled core, sumo flavour, humans only   {t_int_sumo * 1e3:8.2f} ms   ({us(t_int_sumo):7.2f} us/step)")
     print(f"  compiled core, loss only (nothing recorded) {t_loss * 1e3:7.2f} ms   ({us(t_loss):7.2f} us/step)")
-    print(f"  the same, B={a.batch} parameter sets            {t_batch * 1e3:8.2f} ms   ({us(t_batch, a.batch):7.2f} us/step per set)")
-    print(f"  libsumo, simulationStep only               {t_sumo_step * 1e3:8.2f} ms   ({us(t_sumo_step):7.2f} us/step)")
-    print(f"  libsumo, every vehicle's state read        {t_sumo_read * 1e3:8.2f} ms   ({us(t_sumo_read):7.2f} us/step)")
+    print(
+        f"  the same, B={a.batch} parameter sets            {t_batch * 1e3:8.2f} ms   "
+        f"({us(t_batch, a.batch):7.2f} us/step per set)"
+    )
+    print(
+        f"  libsumo, simulationStep only               {t_sumo_step * 1e3:8.2f} ms   ({us(t_sumo_step):7.2f} us/step)"
+    )
+    print(
+        f"  libsumo, every vehicle's state read        {t_sumo_read * 1e3:8.2f} ms   ({us(t_sumo_read):7.2f} us/step)"
+    )
     print("ratios (higher: the compiled core faster):")
     print(f"  paper rollout vs plain NumPy                    {t_np / t_int:7.1f}x   (target >= 25x)")
     print(f"  paper rollout vs libsumo stepping               {t_sumo_step / t_int:7.1f}x   (target >= 100x)")

@@ -45,12 +45,14 @@ def main():
     ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "docs" / "gradient_growth.png"))
     a = ap.parse_args()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
-    print("| scenario | controller | at x0: per state, 250 -> 5,000 steps | rate at x0 [1/s] | "
-          f"{RANDOM_POINTS} random points: median rate, max rate [1/s] | overflowed |")
+    print(
+        "| scenario | controller | at x0: per state, 250 -> 5,000 steps | rate at x0 [1/s] | "
+        f"{RANDOM_POINTS} random points: median rate, max rate [1/s] | overflowed |"
+    )
     print("|---|---|---|---|---|---|")
     rng = np.random.default_rng(0)
-    for ax, name in zip(axes, ("paper", "sumo-twin")):
-        for c, colour in zip(("fs", "linear", "idm"), ("tab:blue", "tab:orange", "tab:green")):
+    for ax, name in zip(axes, ("paper", "sumo-twin"), strict=True):
+        for c, colour in zip(("fs", "linear", "idm"), ("tab:blue", "tab:orange", "tab:green"), strict=True):
             spec = CONTROLLERS[c]
             lo, hi = np.array(spec.bounds).T
             t, norms, rate = growth(name, c, np.array(spec.x0), hi - lo)
@@ -61,8 +63,10 @@ def main():
                 ax.semilogy(t, np.where(np.isfinite(nr), nr, np.nan), "-", color=colour, lw=0.6, alpha=0.6)
                 rates.append(rr)
                 overflow += int(not np.all(np.isfinite(nr)))
-            print(f"| {name} | {c} | {norms[0]:.3g} -> {norms[-1]:.3g} | {rate:+.4f} | "
-                  f"{np.nanmedian(rates):+.4f}, {np.nanmax(rates):+.4f} | {overflow} of {RANDOM_POINTS} |")
+            print(
+                f"| {name} | {c} | {norms[0]:.3g} -> {norms[-1]:.3g} | {rate:+.4f} | "
+                f"{np.nanmedian(rates):+.4f}, {np.nanmax(rates):+.4f} | {overflow} of {RANDOM_POINTS} |"
+            )
         ax.set_xlabel("horizon [s]")
         ax.set_title(f"{name}: |dF/dp| per state (unit box); thin: random points", fontsize=10)
         ax.grid(True, which="both", lw=0.3)

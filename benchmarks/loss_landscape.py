@@ -53,8 +53,11 @@ def main():
     a = ap.parse_args()
     sc = BUILTINS[a.scenario]
     cases = [(c, "x0", np.array(CONTROLLERS[c].x0, dtype=float)) for c in ("fs", "linear", "idm")]
-    cases[1:1] = [("fs", "adjoint end", np.array(FS_ADJOINT_END)), ("fs", "FD end", np.array(FS_FD_END)),
-                  ("fs", "box corner", np.array(FS_CORNER))]
+    cases[1:1] = [
+        ("fs", "adjoint end", np.array(FS_ADJOINT_END)),
+        ("fs", "FD end", np.array(FS_FD_END)),
+        ("fs", "box corner", np.array(FS_CORNER)),
+    ]
     print(f"{'controller':10s} {'point':11s} {'h':>8s} {'spread':>10s} {'sign flips':>11s}")
     for c, where, p in cases:
         problem = horizon_problem(sc, c)

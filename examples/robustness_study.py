@@ -36,20 +36,31 @@ def main():
         rows[label] = jobs.validate_ensemble_job(ens, "fs", o.params, d)
         rows[label]["params"] = [float(v) for v in o.params]
     members = ens.members
-    lines = ["| member | split | " + " | ".join(f"gain in SUMO, FS {k} [m/s]" for k in rows) + " |",
-             "|---|---|" + "---|" * len(rows)]
+    lines = [
+        "| member | split | " + " | ".join(f"gain in SUMO, FS {k} [m/s]" for k in rows) + " |",
+        "|---|---|" + "---|" * len(rows),
+    ]
     for j, m in enumerate(members):
-        lines.append(f"| {m.label} | {m.split} | " + " | ".join(f"{r['members'][j]['sumo_gain']:+.3f}"
-                                                               for r in rows.values()) + " |")
-    lines.append("| **worst held-out** | holdout | " + " | ".join(f"**{r['worst_holdout_sumo_gain']:+.3f}**"
-                                                                  for r in rows.values()) + " |")
+        lines.append(
+            f"| {m.label} | {m.split} | "
+            + " | ".join(f"{r['members'][j]['sumo_gain']:+.3f}" for r in rows.values())
+            + " |"
+        )
+    lines.append(
+        "| **worst held-out** | holdout | "
+        + " | ".join(f"**{r['worst_holdout_sumo_gain']:+.3f}**" for r in rows.values())
+        + " |"
+    )
     agree = all(m["agree"] for r in rows.values() for m in r["members"])
     lines.append("")
-    lines.append(f"Internal `sumo` flavour and SUMO agree on every member: {agree}. Parameters: " + "; ".join(
-        f"{k}: {r['params']}" for k, r in rows.items()))
+    lines.append(
+        f"Internal `sumo` flavour and SUMO agree on every member: {agree}. Parameters: "
+        + "; ".join(f"{k}: {r['params']}" for k, r in rows.items())
+    )
     (out / "robustness.md").write_text("\n".join(lines) + "\n")
-    (out / "robustness.json").write_text(json.dumps({k: {kk: vv for kk, vv in r.items() if kk != "table_md"}
-                                                     for k, r in rows.items()}, indent=1))
+    (out / "robustness.json").write_text(
+        json.dumps({k: {kk: vv for kk, vv in r.items() if kk != "table_md"} for k, r in rows.items()}, indent=1)
+    )
     print("\n".join(lines))
 
 

@@ -13,7 +13,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
 
 from ringsumo import jobs  # noqa: E402
 from ringsumo.ensemble import load_ensemble  # noqa: E402
@@ -42,8 +41,9 @@ def main():
         ens_v = float(run(sc, "idm", robust.params).v.mean())
         at14 = float(run(sc, "idm", per_speed[14.0].params).v.mean())
         split = next((m.split for m in ens.members if m.scenario.equilibrium_speed == v), "-")
-        rows.append({"v_eq": v, "split": split, "no_control": none, "reoptimised": own, "ensemble": ens_v,
-                     "tuned_at_14": at14})
+        rows.append(
+            {"v_eq": v, "split": split, "no_control": none, "reoptimised": own, "ensemble": ens_v, "tuned_at_14": at14}
+        )
     fig, ax = plt.subplots(figsize=(7, 4))
     V = [r["v_eq"] for r in rows]
     ax.plot(V, [r["no_control"] for r in rows], "k--", label="no control")
@@ -57,14 +57,26 @@ def main():
     ax.grid(True, lw=0.3)
     fig.tight_layout()
     fig.savefig(out / "veq_study.png", dpi=110)
-    lines = ["| v_eq [m/s] | ensemble split | no control | re-optimised | tuned at 14 m/s | ensemble-trained |",
-             "|---|---|---|---|---|---|"]
-    lines += [f"| {r['v_eq']:g} | {r['split']} | {r['no_control']:.3f} | {r['reoptimised']:.3f} | "
-              f"{r['tuned_at_14']:.3f} | {r['ensemble']:.3f} |" for r in rows]
+    lines = [
+        "| v_eq [m/s] | ensemble split | no control | re-optimised | tuned at 14 m/s | ensemble-trained |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['v_eq']:g} | {r['split']} | {r['no_control']:.3f} | {r['reoptimised']:.3f} | "
+        f"{r['tuned_at_14']:.3f} | {r['ensemble']:.3f} |"
+        for r in rows
+    ]
     (out / "veq_study.md").write_text("\n".join(lines) + "\n")
-    (out / "veq_study.json").write_text(json.dumps({"rows": rows, "ensemble_params": list(map(float, robust.params)),
-                                                    "per_speed_params": {str(v): list(map(float, o.params))
-                                                                         for v, o in per_speed.items()}}, indent=1))
+    (out / "veq_study.json").write_text(
+        json.dumps(
+            {
+                "rows": rows,
+                "ensemble_params": list(map(float, robust.params)),
+                "per_speed_params": {str(v): list(map(float, o.params)) for v, o in per_speed.items()},
+            },
+            indent=1,
+        )
+    )
     print("\n".join(lines))
 
 

@@ -25,10 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import prange
 
-from ringsumo.simulate import MeanOf
 from ringsumo._jit import check_cache, njit
 from ringsumo.dynamics import vjp_coeffs
 from ringsumo.kernels import accel_partials, accelerations, advance, leader_gap
+from ringsumo.simulate import MeanOf
 
 from .loss import PARALLEL_MIN_BATCH, accumulate, finish, penalty_grad, speed_grad
 
@@ -82,8 +82,9 @@ def _forward(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x, v, t0,
         if store:
             j = t - t0
             XS[j], VS[j] = x, v
-            accel_partials(form, geo, ctrl, L, lane, length, hp, av, P, x, v, A[j], g, DG[j], DV[j], DVL[j],
-                           REF[j], DP[j], far)
+            accel_partials(
+                form, geo, ctrl, L, lane, length, hp, av, P, x, v, A[j], g, DG[j], DV[j], DVL[j], REF[j], DP[j], far
+            )
             a[:] = A[j]
         else:
             accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far)
@@ -98,8 +99,9 @@ def _forward(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x, v, t0,
 
 
 @njit
-def _ring_loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, b, F,
-                        mean_speed, min_gap, grad):
+def _ring_loss_and_grad(
+    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, b, F, mean_speed, min_gap, grad
+):
     """F, dF/dp (into grad[b]) and what the forward pass measures, for ring b of a batch."""
     n = x0.shape[1]
     k, n_p = av.shape[0], P.shape[2]
@@ -109,19 +111,29 @@ def _ring_loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P
     empty, none = np.empty((0, n)), np.empty(0)  # "not wanted" for _forward's optional outputs
     no_seg = (empty, empty, empty, empty, empty, empty, np.empty((0, n), np.int64), np.empty((0, k, n_p)))
     Lb, lb, hpb, Pb = L[b], lane[b], hp[b], P[b]
-    seg = (np.empty((K + 1, n)), np.empty((K + 1, n)), np.empty((K, n)), np.empty((K, n)), np.empty((K, n)),
-           np.empty((K, n)), np.empty((K, n), np.int64), np.zeros((K, k, n_p)))
+    seg = (
+        np.empty((K + 1, n)),
+        np.empty((K + 1, n)),
+        np.empty((K, n)),
+        np.empty((K, n)),
+        np.empty((K, n)),
+        np.empty((K, n)),
+        np.empty((K, n), np.int64),
+        np.zeros((K, k, n_p)),
+    )
     XS, VS, A, DG, DV, DVL, REF, DP = seg
     # -- forward: the loss sums, and the one segment stored, or one checkpoint per segment ---------------
     x, v = x0[b].copy(), v0[b].copy()
     s1, s2 = np.zeros(n), np.zeros(n)
     if stored:
-        pen, mg = _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K, seg,
-                           s1, s2, empty, empty)
+        pen, mg = _forward(
+            flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K, seg, s1, s2, empty, empty
+        )
     else:
         CX, CV = np.empty((n_seg, n)), np.empty((n_seg, n))
-        pen, mg = _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K, no_seg,
-                           s1, s2, CX, CV)
+        pen, mg = _forward(
+            flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K, no_seg, s1, s2, CX, CV
+        )
     gN = np.empty(n)
     for i in range(n):
         gN[i] = leader_gap(geo, x, i, Lb, lb, length, hpb[i, 2])
@@ -146,8 +158,29 @@ def _ring_loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P
         t1 = min(t0 + K, steps)
         if not stored:
             x, v = CX[s].copy(), CV[s].copy()
-            _forward(flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, t0, t1, K, seg, none, none,
-                     empty, empty)
+            _forward(
+                flavour,
+                form,
+                geo,
+                ctrl,
+                dt,
+                length,
+                Lb,
+                lb,
+                hpb,
+                av,
+                Pb,
+                x,
+                v,
+                t0,
+                t1,
+                K,
+                seg,
+                none,
+                none,
+                empty,
+                empty,
+            )
         for t in range(t1 - 1, t0 - 1, -1):
             j = t - t0
             xs, vs, a, dg, dv, dvl, ref = XS[j], VS[j], A[j], DG[j], DV[j], DVL[j], REF[j]
@@ -155,7 +188,8 @@ def _ring_loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P
                 g[i] = leader_gap(geo, xs, i, Lb, lb, length, hpb[i, 2])
                 pg[i] = penalty_grad(g[i])
             # one step, transposed: la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i + c)
-            #   lx = lx' + scatter_ref(lg) - lg + dl/dx;  lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl) + dl/dv
+            #   lx = lx' + scatter_ref(lg) - lg + dl/dx
+            #   lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl) + dl/dv
             for i in range(n):
                 alpha, beta, gamma, eps = vjp_coeffs(flavour, vs[i], a[i], dt)
                 la[i] = gamma * lx[i] + eps * lv[i]
@@ -174,20 +208,24 @@ def _ring_loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P
 
 
 @njit
-def _loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, F, mean_speed,
-                   min_gap, grad):
+def _loss_and_grad(
+    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, F, mean_speed, min_gap, grad
+):
     for b in range(x0.shape[0]):
-        _ring_loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, b, F,
-                            mean_speed, min_gap, grad)
+        _ring_loss_and_grad(
+            flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, b, F, mean_speed, min_gap, grad
+        )
 
 
 @njit(parallel=True)
-def _loss_and_grad_parallel(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, F,
-                            mean_speed, min_gap, grad):
+def _loss_and_grad_parallel(
+    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, F, mean_speed, min_gap, grad
+):
     """The same, the rings of a batch shared by the cores (each ring's arithmetic unchanged: bit-equal)."""
     for b in prange(x0.shape[0]):
-        _ring_loss_and_grad(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, b, F,
-                            mean_speed, min_gap, grad)
+        _ring_loss_and_grad(
+            flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, b, F, mean_speed, min_gap, grad
+        )
 
 
 def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> GradientResult:
@@ -195,11 +233,18 @@ def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
     ((P,) or a batch (B, P))."""
     if isinstance(problem, MeanOf):  # ringsumo.simulate.MeanOf: the mean over its problems
         rs = [loss_and_grad(q, p, memory_budget_mb) for q in problem.problems]
-        return GradientResult(loss=np.mean([r.loss for r in rs], axis=0), grad=np.mean([r.grad for r in rs], axis=0),
-                              mean_speed=np.mean([r.mean_speed for r in rs], axis=0),
-                              min_gap=np.min([r.min_gap for r in rs], axis=0),
-                              segment_steps=min(r.segment_steps for r in rs),
-                              stored_mb=max(r.stored_mb for r in rs), grad_finite=all(r.grad_finite for r in rs))
+        def each(field: str) -> np.ndarray:
+            return np.stack([np.asarray(getattr(r, field)) for r in rs])
+
+        return GradientResult(
+            loss=each("loss").mean(axis=0),
+            grad=each("grad").mean(axis=0),
+            mean_speed=each("mean_speed").mean(axis=0),
+            min_gap=each("min_gap").min(axis=0),
+            segment_steps=min(r.segment_steps for r in rs),
+            stored_mb=max(r.stored_mb for r in rs),
+            grad_finite=all(r.grad_finite for r in rs),
+        )
     system = problem.system
     if np.iscomplexobj(p):
         raise TypeError("loss_and_grad is real-valued; differentiate rollouts for a complex-step check")
@@ -215,12 +260,17 @@ def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
     g = system.layout.reduce(grad)
     n_seg = -(-steps // K)
     mb = (_bytes_per_step(problem) * (K + 1) + (16 * system.n * n_seg if K < steps else 0)) / 2**20
-    if not batched:
-        F, ms, mg, g = float(F[0]), float(ms[0]), float(mg[0]), g[0]
     # Where the linearised dynamics grow fast (a stop-and-go wave, steep controller gains) the exact adjoint
     # can outgrow float range over a long horizon; the result then says so (grad_finite).
-    return GradientResult(loss=F, grad=g, mean_speed=ms, min_gap=mg, segment_steps=K, stored_mb=float(mb),
-                          grad_finite=bool(np.all(np.isfinite(g))))
+    return GradientResult(
+        loss=F if batched else float(F[0]),
+        grad=g if batched else g[0],
+        mean_speed=ms if batched else float(ms[0]),
+        min_gap=mg if batched else float(mg[0]),
+        segment_steps=K,
+        stored_mb=float(mb),
+        grad_finite=bool(np.all(np.isfinite(g))),
+    )
 
 
 check_cache()  # the optimizer's kernels (see ringsumo._jit)

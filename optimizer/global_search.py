@@ -28,11 +28,19 @@ DEFAULT_POPSIZE = 24  # per generation: large enough to see past the kinks, one 
 DEFAULT_SIGMA0 = 0.25  # initial step size, in units of each parameter's range
 
 
-def global_optimize(problem: Horizon, x0=None, bounds=None, budget: int = DEFAULT_BUDGET,
-                    popsize: int = DEFAULT_POPSIZE, sigma0: float = DEFAULT_SIGMA0, seed: int = 0,
-                    polish: int = 2, maxiter: int = 200,
-                    progress: Callable[[int, float, float, int], None] | None = None,
-                    memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> OptimizeResult:
+def global_optimize(
+    problem: Horizon,
+    x0=None,
+    bounds=None,
+    budget: int = DEFAULT_BUDGET,
+    popsize: int = DEFAULT_POPSIZE,
+    sigma0: float = DEFAULT_SIGMA0,
+    seed: int = 0,
+    polish: int = 2,
+    maxiter: int = 200,
+    progress: Callable[[int, float, float, int], None] | None = None,
+    memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB,
+) -> OptimizeResult:
     """CMA-ES from ``x0`` (the controller's start by default) in ``bounds``, at most ``budget`` rollouts, then
     L-BFGS-B with the adjoint from the ``polish`` best distinct points found and from ``x0`` itself, so that
     the result is never worse than the local method's. ``progress(generation, best objective, its mean
@@ -45,10 +53,18 @@ def global_optimize(problem: Horizon, x0=None, bounds=None, budget: int = DEFAUL
     if budget < popsize:
         raise ValueError(f"budget ({budget}) must be at least one generation ({popsize} rollouts)")
     t0 = time.perf_counter()
-    es = cma.CMAEvolutionStrategy(unit.to_unit(p0), sigma0, {
-        "bounds": [0.0, 1.0], "popsize": popsize, "seed": seed + 1,  # pycma reads seed 0 as "from the clock"
-        "maxfevals": budget, "verbose": -9})
-    history = []
+    es = cma.CMAEvolutionStrategy(
+        unit.to_unit(p0),
+        sigma0,
+        {
+            "bounds": [0.0, 1.0],
+            "popsize": popsize,
+            "seed": seed + 1,  # pycma reads seed 0 as "from the clock"
+            "maxfevals": budget,
+            "verbose": -9,
+        },
+    )
+    history: list[tuple[int, float, float, float]] = []  # (generation, best objective, its speed, wall_s)
     seen_u, seen_f, seen_m = [], [], []
     n_rollouts = 0
     while not es.stop() and n_rollouts + popsize <= budget:
@@ -68,11 +84,21 @@ def global_optimize(problem: Horizon, x0=None, bounds=None, budget: int = DEFAUL
             progress(len(history), best_f, best_m, n_rollouts)
     U_all, F_all = np.concatenate(seen_u), np.concatenate(seen_f)
     order = np.argsort(F_all)
-    best = OptimizeResult(controller=spec.name, params=unit.from_unit(U_all[order[0]]),
-                          param_names=spec.param_names, objective=float(F_all[order[0]]),
-                          mean_speed=float(np.concatenate(seen_m)[order[0]]), n_evals=n_rollouts,
-                          n_iter=len(history), wall_s=0.0, message="", success=True, x0=p0, history=history,
-                          method="global")
+    best = OptimizeResult(
+        controller=spec.name,
+        params=unit.from_unit(U_all[order[0]]),
+        param_names=spec.param_names,
+        objective=float(F_all[order[0]]),
+        mean_speed=float(np.concatenate(seen_m)[order[0]]),
+        n_evals=n_rollouts,
+        n_iter=len(history),
+        wall_s=0.0,
+        message="",
+        success=True,
+        x0=p0,
+        history=history,
+        method="global",
+    )
     # polish: x0 (what the local method does), then the best points, each at least a tenth of the box (in
     # some coordinate) from the ones kept
     starts = [unit.to_unit(p0)]
@@ -92,12 +118,25 @@ def global_optimize(problem: Horizon, x0=None, bounds=None, budget: int = DEFAUL
     wall = time.perf_counter() - t0
     final = horizon_loss(problem, best.params)
     stop = ", ".join(f"{k}" for k in es.stop()) or "budget spent"
-    message = (f"CMA-ES: {len(history)} generations of {popsize}, {n_rollouts} rollouts ({stop}); best "
-               f"{float(F_all[order[0]]):.6e}; polished {len(starts)} point(s) with adjoint L-BFGS-B "
-               f"({n_gradients} gradients): " + ("; ".join(f"{o.objective:.6e} ({o.message})" for o in polished)
-                                                 or "none"))
-    return OptimizeResult(controller=spec.name, params=best.params, param_names=spec.param_names,
-                          objective=float(final.loss), mean_speed=float(final.mean_speed),
-                          n_evals=n_rollouts + n_gradients, n_iter=len(history), wall_s=wall, message=message,
-                          success=True, x0=p0, history=history, method="global", n_rollouts=n_rollouts,
-                          n_gradients=n_gradients)
+    message = (
+        f"CMA-ES: {len(history)} generations of {popsize}, {n_rollouts} rollouts ({stop}); best "
+        f"{float(F_all[order[0]]):.6e}; polished {len(starts)} point(s) with adjoint L-BFGS-B "
+        f"({n_gradients} gradients): " + ("; ".join(f"{o.objective:.6e} ({o.message})" for o in polished) or "none")
+    )
+    return OptimizeResult(
+        controller=spec.name,
+        params=best.params,
+        param_names=spec.param_names,
+        objective=float(final.loss),
+        mean_speed=float(final.mean_speed),
+        n_evals=n_rollouts + n_gradients,
+        n_iter=len(history),
+        wall_s=wall,
+        message=message,
+        success=True,
+        x0=p0,
+        history=history,
+        method="global",
+        n_rollouts=n_rollouts,
+        n_gradients=n_gradients,
+    )

@@ -30,10 +30,10 @@ import math
 import numpy as np
 from numba import prange
 
-from ringsumo.simulate import MeanOf
 from ringsumo._jit import check_cache, njit
 from ringsumo.kernels import accelerations, advance, leader_gap
 from ringsumo.models._piecewise import re
+from ringsumo.simulate import MeanOf
 
 PENALTY_GAP = 0.2  # s_p [m]: below it the penalty starts
 PENALTY_RATE = 5.0  # [1/m] in 2^(-rate (s - s_p))
@@ -149,8 +149,9 @@ def horizon_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v
 # losses equal unbatched ones to the bit. (A separate function, not a second compilation of the one above:
 # numba's disk cache keys on the function, not on its compiler flags.)
 @njit(parallel=True)
-def horizon_loss_parallel(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, F, mean_speed,
-                          min_gap):
+def horizon_loss_parallel(
+    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, F, mean_speed, min_gap
+):
     for b in prange(x0.shape[0]):
         _ring_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, b, F, mean_speed, min_gap)
 
@@ -170,8 +171,11 @@ def loss(problem, p=None) -> LossResult:
     ringsumo.simulate.MeanOf the mean over its problems (mean speed averaged, minimum gap the least)."""
     if isinstance(problem, MeanOf):
         rs = [loss(q, p) for q in problem.problems]
-        return LossResult(np.mean([r.loss for r in rs], axis=0), np.mean([r.mean_speed for r in rs], axis=0),
-                          np.min([r.min_gap for r in rs], axis=0))
+        return LossResult(  # (means of floats or of (B,) arrays alike)
+            np.mean([r.loss for r in rs], axis=0),
+            np.mean([r.mean_speed for r in rs], axis=0),
+            np.min([r.min_gap for r in rs], axis=0),
+        )
     _, p_batched = problem.system.layout.expand(p if problem.system.has_controller else None)
     args, P, x0, v0 = problem.kernel_args(p)
     B = x0.shape[0]

@@ -33,8 +33,9 @@ def random_starts(bounds, n: int, seed: int = 0, include=None) -> np.ndarray:
     return starts
 
 
-def multistart(problem: Horizon, starts, bounds=None, maxiter: int = 200,
-               memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> tuple[OptimizeResult, list[OptimizeResult]]:
+def multistart(
+    problem: Horizon, starts, bounds=None, maxiter: int = 200, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
+) -> tuple[OptimizeResult, list[OptimizeResult]]:
     """L-BFGS-B from every row of ``starts`` at once; returns (best, all) as OptimizeResults."""
     spec = problem.spec
     starts = np.atleast_2d(np.asarray(starts, dtype=float))
@@ -62,12 +63,19 @@ def multistart(problem: Horizon, starts, bounds=None, maxiter: int = 200,
                 f, g = answers.pop(b)
             evals[b] += 1
             return f, g
+
         return fun
 
     def worker(b):
         try:
-            results[b] = minimize(unit.wrap(fun_for(b)), unit.to_unit(starts[b]), jac=True, method="L-BFGS-B",
-                                  bounds=unit.bounds, options={"maxiter": maxiter})
+            results[b] = minimize(
+                unit.wrap(fun_for(b)),
+                unit.to_unit(starts[b]),
+                jac=True,
+                method="L-BFGS-B",
+                bounds=unit.bounds,
+                options={"maxiter": maxiter},
+            )
         except BaseException as e:  # surfaced to the caller below
             errors.append(e)
         finally:
@@ -91,7 +99,7 @@ def multistart(problem: Horizon, starts, bounds=None, maxiter: int = 200,
         n_batches[0] += 1
         with lock:
             for k, b in enumerate(ids):
-                answers[b] = (float(r.loss[k]), np.array(r.grad[k]))
+                answers[b] = (float(np.asarray(r.loss)[k]), np.array(np.asarray(r.grad)[k]))
             lock.notify_all()
     for t in threads:
         t.join()
@@ -102,9 +110,21 @@ def multistart(problem: Horizon, starts, bounds=None, maxiter: int = 200,
     final = horizon_loss(problem, xs)
     out = []
     for b, res in enumerate(results):
-        out.append(OptimizeResult(controller=spec.name, params=xs[b], param_names=spec.param_names,
-                                  objective=float(final.loss[b]), mean_speed=float(final.mean_speed[b]),
-                                  n_evals=evals[b], n_iter=int(res.nit), wall_s=wall, message=str(res.message),
-                                  success=bool(res.success), x0=starts[b], history=[]))
+        out.append(
+            OptimizeResult(
+                controller=spec.name,
+                params=xs[b],
+                param_names=spec.param_names,
+                objective=float(final.loss[b]),
+                mean_speed=float(final.mean_speed[b]),
+                n_evals=evals[b],
+                n_iter=int(res.nit),
+                wall_s=wall,
+                message=str(res.message),
+                success=bool(res.success),
+                x0=starts[b],
+                history=[],
+            )
+        )
     best = min(out, key=lambda o: o.objective)
     return best, out

@@ -13,43 +13,55 @@ from ringsumo.errors import ConfigError
 from ringsumo.models.controllers import ControllerSpec
 from ringsumo.simulate import Horizon
 
-from .adjoint import DEFAULT_MEMORY_BUDGET_MB, loss_and_grad
+from .adjoint import DEFAULT_MEMORY_BUDGET_MB, GradientResult, loss_and_grad
+from .loss import LossResult
 from .loss import loss as horizon_loss
 
 
-def make_fun(problem: Horizon, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> Callable:
+class AdjointFun:
     """``fun(p) -> (F, dF/dp)`` for ``scipy.optimize.minimize(fun, p0, jac=True)``.
 
-    ``fun.last`` holds the latest :class:`~optimizer.adjoint.GradientResult`, ``fun.n_evals`` the count,
-    ``fun.n_overflows`` how many of them had a gradient beyond float range.
+    ``last`` holds the latest :class:`~optimizer.adjoint.GradientResult`, ``n_evals`` the count,
+    ``n_overflows`` how many of them had a gradient beyond float range.
     """
 
-    def fun(p):
-        r = loss_and_grad(problem, p, memory_budget_mb)
-        fun.last = r
-        fun.n_evals += 1
-        fun.n_overflows += not r.grad_finite
+    def __init__(self, problem: Horizon, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB):
+        self.problem, self.memory_budget_mb = problem, memory_budget_mb
+        self.n_evals = 0
+        self.n_overflows = 0
+        self.last: GradientResult | None = None
+
+    def __call__(self, p) -> tuple[float, np.ndarray]:
+        r = loss_and_grad(self.problem, p, self.memory_budget_mb)
+        self.last = r
+        self.n_evals += 1
+        self.n_overflows += not r.grad_finite
         return float(r.loss), np.asarray(r.grad, dtype=float)
 
-    fun.n_evals = 0
-    fun.n_overflows = 0  # evaluations whose gradient overflowed
-    fun.last = None
-    return fun
+
+class LossFun:
+    """``fun(p) -> F`` by one forward rollout and nothing else: what scipy's finite differences (``jac=None``)
+    call, P + 1 times per gradient. ``last`` holds the latest :class:`~optimizer.loss.LossResult`."""
+
+    def __init__(self, problem: Horizon):
+        self.problem = problem
+        self.n_evals = 0
+        self.n_overflows = 0  # (a forward pass has no gradient to overflow)
+        self.last: LossResult | None = None
+
+    def __call__(self, p) -> float:
+        r = horizon_loss(self.problem, np.asarray(p, dtype=float))
+        self.last = r
+        self.n_evals += 1
+        return float(r.loss)
 
 
-def make_loss(problem: Horizon) -> Callable:
-    """``fun(p) -> F`` by one forward rollout and nothing else: what scipy's finite differences
-    (``jac=None``) call, P + 1 times per gradient. ``fun.last`` holds the latest :class:`~optimizer.loss.LossResult`."""
+def make_fun(problem: Horizon, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> AdjointFun:
+    return AdjointFun(problem, memory_budget_mb)
 
-    def fun(p):
-        r = horizon_loss(problem, np.asarray(p, dtype=float))
-        fun.last = r
-        fun.n_evals += 1
-        return r.loss
 
-    fun.n_evals = 0
-    fun.last = None
-    return fun
+def make_loss(problem: Horizon) -> LossFun:
+    return LossFun(problem)
 
 
 def check_start(spec: ControllerSpec, x0=None, bounds=None):
@@ -64,13 +76,15 @@ def check_start(spec: ControllerSpec, x0=None, bounds=None):
     if n == 0:
         raise ConfigError("controller", "'none' has no parameters to optimise; choose fs, linear or idm")
     if x0.ndim != 1 or x0.size != n:
-        raise ConfigError("x0", f"controller '{spec.name}' takes {n} parameters ({', '.join(spec.param_names)}), got {x0.size}")
+        raise ConfigError(
+            "x0", f"controller '{spec.name}' takes {n} parameters ({', '.join(spec.param_names)}), got {x0.size}"
+        )
     if len(bounds) != n:
         raise ConfigError("bounds", f"controller '{spec.name}' needs {n} (low, high) pairs, got {len(bounds)}")
-    for name, (lo, hi) in zip(spec.param_names, bounds):
+    for name, (lo, hi) in zip(spec.param_names, bounds, strict=True):
         if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
             raise ConfigError(f"bounds.{name}", f"needs finite low < high (got ({lo:g}, {hi:g}))")
-    for name, xi, (lo, hi) in zip(spec.param_names, x0, bounds):
+    for name, xi, (lo, hi) in zip(spec.param_names, x0, bounds, strict=True):
         if not (lo <= xi <= hi):
             raise ConfigError(f"x0.{name}", f"must lie in its bounds [{lo:g}, {hi:g}] (got {xi:g})")
     return x0, bounds
@@ -94,9 +108,11 @@ class UnitBox:
 
     def wrap(self, fun):
         """``fun(p) -> (F, dF/dp)`` as a function of the unit-box coordinates."""
+
         def ufun(u):
             f, g = fun(self.from_unit(u))
             return f, g * self.span
+
         return ufun
 
 
@@ -119,23 +135,42 @@ class OptimizeResult:
     n_gradients: int = 0  # adjoint evaluations (loss and gradient)
 
     def to_dict(self) -> dict:
-        return {"controller": self.controller, "params": [float(p) for p in self.params],
-                "param_names": list(self.param_names), "objective": float(self.objective),
-                "mean_speed": float(self.mean_speed), "n_evals": self.n_evals, "n_iter": self.n_iter,
-                "wall_s": self.wall_s, "message": self.message, "success": self.success,
-                "x0": [float(p) for p in self.x0], "method": self.method, "n_rollouts": self.n_rollouts,
-                "n_gradients": self.n_gradients,
-                "history": [{"iter": i, "objective": f, "mean_speed": m, "wall_s": w} for i, f, m, w in self.history]}
+        return {
+            "controller": self.controller,
+            "params": [float(p) for p in self.params],
+            "param_names": list(self.param_names),
+            "objective": float(self.objective),
+            "mean_speed": float(self.mean_speed),
+            "n_evals": self.n_evals,
+            "n_iter": self.n_iter,
+            "wall_s": self.wall_s,
+            "message": self.message,
+            "success": self.success,
+            "x0": [float(p) for p in self.x0],
+            "method": self.method,
+            "n_rollouts": self.n_rollouts,
+            "n_gradients": self.n_gradients,
+            "history": [{"iter": i, "objective": f, "mean_speed": m, "wall_s": w} for i, f, m, w in self.history],
+        }
 
     def time_to(self, target: float) -> float | None:
         """Wall time [s] after which an iteration first reached an objective <= target (None: never)."""
         return next((w for _, f, _, w in self.history if f <= target), None)
 
 
-def optimize(problem: Horizon, x0=None, bounds=None,
-             maxiter: int = 200, progress: Callable[[int, float, float], None] | None = None,
-             memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB, jac: bool = True, restarts: int = 0,
-             probe: int = 64, probe_sigma: float = 0.08, seed: int = 0) -> OptimizeResult:
+def optimize(
+    problem: Horizon,
+    x0=None,
+    bounds=None,
+    maxiter: int = 200,
+    progress: Callable[[int, float, float], None] | None = None,
+    memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB,
+    jac: bool = True,
+    restarts: int = 0,
+    probe: int = 64,
+    probe_sigma: float = 0.08,
+    seed: int = 0,
+) -> OptimizeResult:
     """Minimise the paper's loss over the controller parameters with L-BFGS-B from ``x0`` inside ``bounds``.
 
     ``jac=False`` uses scipy's own finite-difference gradient instead of the adjoint (for benchmarks): every
@@ -149,12 +184,12 @@ def optimize(problem: Horizon, x0=None, bounds=None,
     spec = problem.spec
     p0, box = check_start(spec, x0, bounds)
     fun = make_fun(problem, memory_budget_mb) if jac else make_loss(problem)
-    history = []
+    history: list[tuple[int, float, float, float]] = []
 
     def callback(intermediate_result):
         r = fun.last
-        history.append((len(history) + 1, float(intermediate_result.fun), float(r.mean_speed),
-                        time.perf_counter() - t))
+        assert r is not None  # scipy calls back after an evaluation
+        history.append((len(history) + 1, float(intermediate_result.fun), float(r.mean_speed), time.perf_counter() - t))
         if progress:
             progress(len(history), float(intermediate_result.fun), float(r.mean_speed))
 
@@ -164,8 +199,15 @@ def optimize(problem: Horizon, x0=None, bounds=None,
     u = unit.to_unit(p0)
     rng = np.random.default_rng(seed)
     for attempt in range(restarts + 1):
-        res = minimize(ufun, u, jac=True if jac else None, method="L-BFGS-B", bounds=unit.bounds,
-                       callback=callback, options={"maxiter": maxiter})
+        res = minimize(
+            ufun,
+            u,
+            jac=True if jac else None,
+            method="L-BFGS-B",
+            bounds=unit.bounds,
+            callback=callback,
+            options={"maxiter": maxiter},
+        )
         if attempt == restarts:
             break
         U = np.clip(res.x + rng.normal(0.0, probe_sigma, (probe, len(res.x))), 0.0, 1.0)
@@ -179,10 +221,24 @@ def optimize(problem: Horizon, x0=None, bounds=None,
     final = horizon_loss(problem, x)
     message = str(res.message)
     if jac and fun.n_overflows:
-        message += (f" (the adjoint gradient overflowed at {fun.n_overflows} of {fun.n_evals} evaluations: "
-                    "the loss is that sensitive there)")
-    return OptimizeResult(controller=spec.name, params=x, param_names=spec.param_names,
-                          objective=float(final.loss), mean_speed=float(final.mean_speed), n_evals=fun.n_evals,
-                          n_iter=int(res.nit), wall_s=wall, message=message, success=bool(res.success),
-                          x0=p0, history=history, method="local",
-                          n_rollouts=0 if jac else fun.n_evals, n_gradients=fun.n_evals if jac else 0)
+        message += (
+            f" (the adjoint gradient overflowed at {fun.n_overflows} of {fun.n_evals} evaluations: "
+            "the loss is that sensitive there)"
+        )
+    return OptimizeResult(
+        controller=spec.name,
+        params=x,
+        param_names=spec.param_names,
+        objective=float(final.loss),
+        mean_speed=float(final.mean_speed),
+        n_evals=fun.n_evals,
+        n_iter=int(res.nit),
+        wall_s=wall,
+        message=message,
+        success=bool(res.success),
+        x0=p0,
+        history=history,
+        method="local",
+        n_rollouts=0 if jac else fun.n_evals,
+        n_gradients=fun.n_evals if jac else 0,
+    )

@@ -18,23 +18,32 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
+from typing import Any
 
 import numba
 
 _KERNELS: list = []  # every dispatcher made by njit below, for check_cache
 _TOP = Path(__file__).resolve().parent.parent
 # The files that define kernels (tests/test_layering.py checks that no kernel lives elsewhere).
-CORE_SOURCES = ("ringsumo/_jit.py", "ringsumo/kernels.py", "ringsumo/lanes.py", "ringsumo/models/*.py",
-                "ringsumo/dynamics/*.py", "optimizer/loss.py", "optimizer/adjoint.py")
+CORE_SOURCES = (
+    "ringsumo/_jit.py",
+    "ringsumo/kernels.py",
+    "ringsumo/lanes.py",
+    "ringsumo/models/*.py",
+    "ringsumo/dynamics/*.py",
+    "optimizer/loss.py",
+    "optimizer/adjoint.py",
+)
 
 
 def core_files() -> list[Path]:
     return sorted(p for pattern in CORE_SOURCES for p in _TOP.glob(pattern))
 
 
-def njit(fn=None, **opts):
+def njit(fn: Any = None, **opts: Any) -> Any:
     """numba.njit with the core's settings (see the module docstring); usable as @njit or @njit(inline=...)."""
-    def wrap(f):
+
+    def wrap(f: Any) -> Any:
         d = numba.njit(cache=True, error_model="numpy", **opts)(f)
         _KERNELS.append(d)
         return d

@@ -10,10 +10,10 @@ import tomllib
 
 import numpy as np
 
+from .ensemble import load_ensemble
 from .errors import ConfigError, SimulationError
 from .io import OutputDir, stderr_progress, to_json
 from .models.controllers import CONTROLLERS
-from .ensemble import load_ensemble
 from .scenario import builtin_names, load_scenario
 
 
@@ -63,8 +63,11 @@ def params_from_args(sc, controller: str, text: str | None, field: str = "params
     except ValueError:
         raise ConfigError(field, f"must be comma-separated numbers (got {text!r})") from None
     if len(values) != spec.n_params:
-        raise ConfigError(field, f"controller '{controller}' takes {spec.n_params} parameters "
-                                 f"({', '.join(spec.param_names) or 'none'}), got {len(values)}")
+        raise ConfigError(
+            field,
+            f"controller '{controller}' takes {spec.n_params} parameters "
+            f"({', '.join(spec.param_names) or 'none'}), got {len(values)}",
+        )
     return spec.check_params(values, field)
 
 
@@ -89,12 +92,20 @@ PIPELINE_BUDGET = 1500  # rollouts per optimisation in the pipeline: six of them
 def method_args(p, budget=None):
     from .jobs import DEFAULT_METHOD, METHODS
 
-    p.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD,
-                   help="global: CMA-ES over batched rollouts, then adjoint L-BFGS-B from the best points and from "
-                        "x0 (default); local: adjoint L-BFGS-B from x0 (the paper's method)")
-    p.add_argument("--budget", type=int, default=budget,
-                   help="global: rollouts the population search may spend (default "
-                        f"{budget if budget else 'optimizer.global_search.DEFAULT_BUDGET = 6000'})")
+    p.add_argument(
+        "--method",
+        choices=METHODS,
+        default=DEFAULT_METHOD,
+        help="global: CMA-ES over batched rollouts, then adjoint L-BFGS-B from the best points and from "
+        "x0 (default); local: adjoint L-BFGS-B from x0 (the paper's method)",
+    )
+    p.add_argument(
+        "--budget",
+        type=int,
+        default=budget,
+        help="global: rollouts the population search may spend (default "
+        f"{budget if budget else 'optimizer.global_search.DEFAULT_BUDGET = 6000'})",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed of the global search (default 0)")
 
 
@@ -102,8 +113,9 @@ def check_method_args(args):
     from optimizer.global_search import DEFAULT_POPSIZE
 
     if args.budget is not None and args.budget < DEFAULT_POPSIZE:
-        raise ConfigError("budget", f"must be an integer >= {DEFAULT_POPSIZE} rollouts, one generation "
-                                    f"(got {args.budget})")
+        raise ConfigError(
+            "budget", f"must be an integer >= {DEFAULT_POPSIZE} rollouts, one generation (got {args.budget})"
+        )
     if args.seed < 0:
         raise ConfigError("seed", f"must be an integer >= 0 (got {args.seed})")
 
@@ -119,9 +131,11 @@ def cmd_simulate(args):
     with OutputDir(args.out) as out:
         res = jobs.simulate_job(sc, args.controller, p, out.path, figures=not args.no_figures)
     m = res["metrics"]
-    print(f"{sc.name}  controller={args.controller}  mean speed {m['mean_speed']:.4f} m/s  "
-          f"flow {m['flow_veh_per_h']:.1f} veh/h  min gap {m['min_gap']:.3f} m  "
-          f"collisions {m['collisions']['count']}  objective {res['objective']!r}")
+    print(
+        f"{sc.name}  controller={args.controller}  mean speed {m['mean_speed']:.4f} m/s  "
+        f"flow {m['flow_veh_per_h']:.1f} veh/h  min gap {m['min_gap']:.3f} m  "
+        f"collisions {m['collisions']['count']}  objective {res['objective']!r}"
+    )
     print(f"wrote {args.out}/results.json")
     return 1 if m["collisions"]["count"] else 0
 
@@ -163,25 +177,53 @@ def cmd_optimize(args):
 
     if ens is not None:
         with OutputDir(args.out) as out:
-            res = jobs.optimize_ensemble_job(ens, args.controller, out.path, x0=x0, bounds=bounds,
-                                             maxiter=args.maxiter, progress=progress, figures=not args.no_figures,
-                                             method=args.method, budget=args.budget, seed=args.seed)
-        print(f"{ens.base.name}  {args.controller} optimised on {len(ens.split('train'))} train members "
-              f"({res['method']}): mean objective {res['objective']!r}  {res['wall_s']:.1f} s")
+            res = jobs.optimize_ensemble_job(
+                ens,
+                args.controller,
+                out.path,
+                x0=x0,
+                bounds=bounds,
+                maxiter=args.maxiter,
+                progress=progress,
+                figures=not args.no_figures,
+                method=args.method,
+                budget=args.budget,
+                seed=args.seed,
+            )
+        print(
+            f"{ens.base.name}  {args.controller} optimised on {len(ens.split('train'))} train members "
+            f"({res['method']}): mean objective {res['objective']!r}  {res['wall_s']:.1f} s"
+        )
         for m in res["members"]:
-            print(f"  {m['split']:7s} {m['overrides'] or 'base'}: {m['mean_speed']:.4f} m/s  gain {m['gain']:+.3f}  "
-                  f"min gap {m['min_gap']:.3f} m  collisions {m['collisions']}")
-        print("params " + ", ".join(f"{n}={v!r}" for n, v in zip(res["optimization"]["param_names"], res["params"])))
+            print(
+                f"  {m['split']:7s} {m['overrides'] or 'base'}: {m['mean_speed']:.4f} m/s  gain {m['gain']:+.3f}  "
+                f"min gap {m['min_gap']:.3f} m  collisions {m['collisions']}"
+            )
+        names = res["optimization"]["param_names"]
+        print("params " + ", ".join(f"{n}={v!r}" for n, v in zip(names, res["params"], strict=True)))
         return 1 if res["collisions"] else 0
 
     with OutputDir(args.out) as out:
-        res = jobs.optimize_job(sc, args.controller, out.path, x0=x0, bounds=bounds, maxiter=args.maxiter,
-                                progress=progress, figures=not args.no_figures, restarts=args.restarts,
-                                method=args.method, budget=args.budget, seed=args.seed)
+        res = jobs.optimize_job(
+            sc,
+            args.controller,
+            out.path,
+            x0=x0,
+            bounds=bounds,
+            maxiter=args.maxiter,
+            progress=progress,
+            figures=not args.no_figures,
+            restarts=args.restarts,
+            method=args.method,
+            budget=args.budget,
+            seed=args.seed,
+        )
     o = res["optimization"]
-    print(f"{sc.name}  {args.controller} optimised ({o['method']}): mean speed {o['mean_speed']:.4f} m/s  objective "
-          f"{o['objective']!r}  evals {o['n_evals']}  {o['wall_s']:.1f} s  ({o['message']})")
-    print("params " + ", ".join(f"{n}={v:.6g}" for n, v in zip(o["param_names"], o["params"])))
+    print(
+        f"{sc.name}  {args.controller} optimised ({o['method']}): mean speed {o['mean_speed']:.4f} m/s  objective "
+        f"{o['objective']!r}  evals {o['n_evals']}  {o['wall_s']:.1f} s  ({o['message']})"
+    )
+    print("params " + ", ".join(f"{n}={v:.6g}" for n, v in zip(o["param_names"], o["params"], strict=True)))
     return 0
 
 
@@ -227,8 +269,15 @@ def cmd_pipeline(args):
     if args.workers < 1:
         raise ConfigError("workers", f"must be an integer >= 1 (got {args.workers})")
     check_method_args(args)
-    return pipeline.run_pipeline(out, quick=args.quick, progress=progress, workers=args.workers, method=args.method,
-                                 budget=args.budget, seed=args.seed)
+    return pipeline.run_pipeline(
+        out,
+        quick=args.quick,
+        progress=progress,
+        workers=args.workers,
+        method=args.method,
+        budget=args.budget,
+        seed=args.seed,
+    )
 
 
 def cmd_sweep(args):
@@ -237,13 +286,18 @@ def cmd_sweep(args):
     if args.workers is not None and args.workers < 1:
         raise ConfigError("workers", f"must be an integer >= 1 (got {args.workers})")
     summary = sweep.run_sweep(args.file, args.out, workers=args.workers, progress=progress)
-    print(f"sweep: {summary['ok']}/{summary['points']} points ok in {summary['wall_s']:.1f} s; "
-          f"table {args.out}/points.csv, plots {args.out}/penetration.png")
+    print(
+        f"sweep: {summary['ok']}/{summary['points']} points ok in {summary['wall_s']:.1f} s; "
+        f"table {args.out}/points.csv, plots {args.out}/penetration.png"
+    )
     for f in summary["failed"]:
         print(f"  point {f['id']} failed: {f['error']}", file=sys.stderr)
     for f in summary["invalid"]:
-        print(f"  point {f['id']} ({f['controller']}, {f['n_av']} AVs) crashed: {f['collisions']} collision step(s) "
-              f"internally; SUMO: {'; '.join(f['sumo_failures'] or []) or '-'}", file=sys.stderr)
+        print(
+            f"  point {f['id']} ({f['controller']}, {f['n_av']} AVs) crashed: {f['collisions']} collision step(s) "
+            f"internally; SUMO: {'; '.join(f['sumo_failures'] or []) or '-'}",
+            file=sys.stderr,
+        )
     return 1 if summary["failed"] or summary["invalid"] else 0
 
 
@@ -258,25 +312,36 @@ def cmd_warm(args):
 def cmd_scenarios(args):
     for name in builtin_names():
         sc = load_scenario(name)
-        print(f"{name:10s} n={sc.n_vehicles} L={sc.length:.3f} m v_eq={sc.equilibrium_speed:.3f} m/s "
-              f"a={sc.human.a} flavour={sc.flavour} dt={sc.dt} AVs={sc.n_av} ({sc.av_placement}, "
-              f"{sc.av_policy} parameters)")
+        print(
+            f"{name:10s} n={sc.n_vehicles} L={sc.length:.3f} m v_eq={sc.equilibrium_speed:.3f} m/s "
+            f"a={sc.human.a} flavour={sc.flavour} dt={sc.dt} AVs={sc.n_av} ({sc.av_placement}, "
+            f"{sc.av_policy} parameters)"
+        )
     for name, spec in CONTROLLERS.items():
-        print(f"controller {name:7s} {spec.description}: " + ", ".join(
-            f"{n} [{u}]" for n, u in zip(spec.param_names, spec.param_units)))
+        print(
+            f"controller {name:7s} {spec.description}: "
+            + ", ".join(f"{n} [{u}]" for n, u in zip(spec.param_names, spec.param_units, strict=True))
+        )
     print("with av_policy = per-av each AV has its own parameters, named like d1@20 (d1 of the AV that is vehicle 20)")
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="ringsumo", description="Optimise an AV controller on a ring road with an exact adjoint, "
-                                              "then validate it in SUMO through libsumo.")
+    ap = _Parser(
+        prog="ringsumo",
+        description="Optimise an AV controller on a ring road with an exact adjoint, "
+        "then validate it in SUMO through libsumo.",
+    )
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     def common(p, controller=True, out=True):
         p.add_argument("--scenario", default="paper", help=f"built-in ({', '.join(builtin_names())}) or FILE.toml")
-        p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                       help="override a scenario field, e.g. --set human.a=0.8 --set horizon_steps=1000")
+        p.add_argument(
+            "--set",
+            action="append",
+            metavar="KEY=VALUE",
+            help="override a scenario field, e.g. --set human.a=0.8 --set horizon_steps=1000",
+        )
         if controller:
             p.add_argument("--controller", default="fs", choices=list(CONTROLLERS), help="AV controller")
         if out:
@@ -300,8 +365,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--x0", help="comma-separated start (default: the paper's)")
     p.add_argument("--bounds", help="low:high pairs, comma-separated (default: the paper's)")
     p.add_argument("--maxiter", type=int, default=200)
-    p.add_argument("--restarts", type=int, default=0,
-                   help="local: restart L-BFGS-B from the best of 64 batched random probes, up to N times (default 0)")
+    p.add_argument(
+        "--restarts",
+        type=int,
+        default=0,
+        help="local: restart L-BFGS-B from the best of 64 batched random probes, up to N times (default 0)",
+    )
     method_args(p)
     p.set_defaults(func=cmd_optimize)
 
@@ -322,7 +391,9 @@ def build_parser() -> argparse.ArgumentParser:
     method_args(p, budget=PIPELINE_BUDGET)
     p.set_defaults(func=cmd_pipeline)
 
-    p = sub.add_parser("sweep", help="penetration x controller x scenario grid, optimised or evaluated, optionally in SUMO")
+    p = sub.add_parser(
+        "sweep", help="penetration x controller x scenario grid, optimised or evaluated, optionally in SUMO"
+    )
     p.add_argument("file", help="sweep TOML file ([sweep] table)")
     p.add_argument("--out", required=True, help="output directory; rerun with the same directory to resume")
     p.add_argument("--workers", type=int, help="local processes (default: the file's workers, 2)")

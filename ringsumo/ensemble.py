@@ -60,7 +60,7 @@ class Ensemble:
         return {s: [m.overrides for m in self.split(s)] for s in SPLITS}
 
 
-def load_ensemble(spec, overrides: dict | None = None) -> Ensemble | None:
+def load_ensemble(spec: str | Path, overrides: dict | None = None) -> Ensemble | None:
     """The ensemble of a scenario file, or None when it has no [ensemble] table (or is a built-in)."""
     spec = str(spec)
     if not spec.endswith(".toml"):

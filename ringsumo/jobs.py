@@ -26,8 +26,14 @@ except Exception:  # running from a source tree that was never installed
 def config_record(sc: Scenario, controller: str, params, **extra) -> dict:
     """Everything needed to re-run exactly: the resolved scenario, the controller and its parameters."""
     spec = scenario_spec(sc, controller)
-    return {"ringsumo_version": CODE_VERSION, "scenario": sc.to_dict(), "controller": controller,
-            "param_names": list(spec.param_names), "params": [float(v) for v in np.ravel(params)], **extra}
+    return {
+        "ringsumo_version": CODE_VERSION,
+        "scenario": sc.to_dict(),
+        "controller": controller,
+        "param_names": list(spec.param_names),
+        "params": [float(v) for v in np.ravel(params)],
+        **extra,
+    }
 
 
 def write_config(out: Path, sc: Scenario, controller: str, params, **extra):
@@ -38,10 +44,17 @@ def write_config(out: Path, sc: Scenario, controller: str, params, **extra):
 
 def run_record(sc: Scenario, r) -> dict:
     m = summarize(r.v, r.gaps, sc.length, sc.n_vehicles)
-    return {"metrics": m, "objective": float(objective(r.v, r.gaps)), "av_indices": [int(i) for i in r.av_idx],
-            "warmup": {"min_gap": r.warmup.min_gap,
-                       "first_collision": None if r.warmup.first_collision is None else
-                       {"step": r.warmup.first_collision[0], "vehicle": r.warmup.first_collision[1]}}}
+    return {
+        "metrics": m,
+        "objective": float(objective(r.v, r.gaps)),
+        "av_indices": [int(i) for i in r.av_idx],
+        "warmup": {
+            "min_gap": r.warmup.min_gap,
+            "first_collision": None
+            if r.warmup.first_collision is None
+            else {"step": r.warmup.first_collision[0], "vehicle": r.warmup.first_collision[1]},
+        },
+    }
 
 
 def figures_for_run(out: Path, sc: Scenario, r, label: str, stem: str = ""):
@@ -54,8 +67,7 @@ def figures_for_run(out: Path, sc: Scenario, r, label: str, stem: str = ""):
 
 def simulate_job(sc: Scenario, controller: str, params, out: Path, figures: bool = True) -> dict:
     r = run(sc, controller, params)
-    res = {"scenario": sc.name, "controller": controller, "params": [float(v) for v in r.params],
-           **run_record(sc, r)}
+    res = {"scenario": sc.name, "controller": controller, "params": [float(v) for v in r.params], **run_record(sc, r)}
     res["mean_speed"] = res["metrics"]["mean_speed"]
     res["flow_veh_per_h"] = res["metrics"]["flow_veh_per_h"]
     res["min_gap"] = res["metrics"]["min_gap"]
@@ -71,9 +83,17 @@ def gradient_job(sc: Scenario, controller: str, params, check: bool = False, fd_
     problem = horizon_problem(sc, controller)
     g = loss_and_grad(problem, params)
     spec = problem.spec
-    out = {"scenario": sc.name, "controller": controller, "param_names": list(spec.param_names),
-           "params": [float(v) for v in params], "loss": float(g.loss), "gradient": [float(v) for v in g.grad],
-           "mean_speed": float(g.mean_speed), "stored_mb": g.stored_mb, "segment_steps": g.segment_steps}
+    out = {
+        "scenario": sc.name,
+        "controller": controller,
+        "param_names": list(spec.param_names),
+        "params": [float(v) for v in params],
+        "loss": float(g.loss),
+        "gradient": [float(v) for v in g.grad],
+        "mean_speed": float(g.mean_speed),
+        "stored_mb": g.stored_mb,
+        "segment_steps": g.segment_steps,
+    }
     if check:
         fd = np.zeros(len(params))
         for j in range(len(params)):
@@ -84,8 +104,8 @@ def gradient_job(sc: Scenario, controller: str, params, check: bool = False, fd_
             fm = loss_and_grad(problem, params - e).loss
             fd[j] = (fp - fm) / (2 * h)
         out["finite_difference"] = [float(v) for v in fd]
-        out["relative_error"] = [float(abs(a - b) / max(abs(b), 1e-300)) for a, b in zip(g.grad, fd)]
-        out["relative_error_norm"] = float(np.linalg.norm(g.grad - fd) / max(np.linalg.norm(fd), 1e-300))
+        out["relative_error"] = [float(abs(a - b) / max(abs(b), 1e-300)) for a, b in zip(g.grad, fd, strict=True)]
+        out["relative_error_norm"] = float(np.linalg.norm(g.grad - fd)) / max(float(np.linalg.norm(fd)), 1e-300)
     return out
 
 
@@ -93,8 +113,18 @@ METHODS = ("global", "local")  # optimize --method: CMA-ES then adjoint L-BFGS-B
 DEFAULT_METHOD = "global"
 
 
-def optimize_problem(problem, tag: str, x0=None, bounds=None, maxiter: int = 200, progress=None, restarts: int = 0,
-                     method: str = DEFAULT_METHOD, budget: int | None = None, seed: int = 0):
+def optimize_problem(
+    problem,
+    tag: str,
+    x0=None,
+    bounds=None,
+    maxiter: int = 200,
+    progress=None,
+    restarts: int = 0,
+    method: str = DEFAULT_METHOD,
+    budget: int | None = None,
+    seed: int = 0,
+):
     """Optimise a horizon problem (or a MeanOf of them) by ``method`` (METHODS), progress lines under ``tag``."""
     from optimizer.global_search import DEFAULT_BUDGET, global_optimize
     from optimizer.optimize import optimize  # scipy: imported by the commands that optimise
@@ -107,17 +137,51 @@ def optimize_problem(problem, tag: str, x0=None, bounds=None, maxiter: int = 200
             progress(f"{tag} generation {gen:4d}  rollouts {n:5d}  best objective {f:.6e}  mean speed {m:.4f} m/s")
 
     if method == "global":
-        return global_optimize(problem, x0=x0, bounds=bounds, budget=budget or DEFAULT_BUDGET, seed=seed,
-                               maxiter=maxiter, progress=per_generation if progress else None)
-    return optimize(problem, x0=x0, bounds=bounds, maxiter=maxiter, progress=per_iteration if progress else None,
-                    restarts=restarts, seed=seed)
+        return global_optimize(
+            problem,
+            x0=x0,
+            bounds=bounds,
+            budget=budget or DEFAULT_BUDGET,
+            seed=seed,
+            maxiter=maxiter,
+            progress=per_generation if progress else None,
+        )
+    return optimize(
+        problem,
+        x0=x0,
+        bounds=bounds,
+        maxiter=maxiter,
+        progress=per_iteration if progress else None,
+        restarts=restarts,
+        seed=seed,
+    )
 
 
-def optimize_scenario(sc: Scenario, controller: str, x0=None, bounds=None, maxiter: int = 200, progress=None,
-                      restarts: int = 0, method: str = DEFAULT_METHOD, budget: int | None = None, seed: int = 0):
+def optimize_scenario(
+    sc: Scenario,
+    controller: str,
+    x0=None,
+    bounds=None,
+    maxiter: int = 200,
+    progress=None,
+    restarts: int = 0,
+    method: str = DEFAULT_METHOD,
+    budget: int | None = None,
+    seed: int = 0,
+):
     """Optimise the controller's parameters on the scenario's horizon by ``method`` (METHODS)."""
-    return optimize_problem(horizon_problem(sc, controller), f"  [{sc.name} {controller}]", x0, bounds, maxiter,
-                            progress, restarts, method, budget, seed)
+    return optimize_problem(
+        horizon_problem(sc, controller),
+        f"  [{sc.name} {controller}]",
+        x0,
+        bounds,
+        maxiter,
+        progress,
+        restarts,
+        method,
+        budget,
+        seed,
+    )
 
 
 def member_record(m, controller: str, params) -> dict:
@@ -125,14 +189,30 @@ def member_record(m, controller: str, params) -> dict:
     r = run(m.scenario, controller, params)
     base = run(m.scenario, "none")
     ms = summarize(r.v, r.gaps, m.scenario.length, m.scenario.n_vehicles)
-    return {"split": m.split, "index": m.index, "overrides": m.overrides, "mean_speed": ms["mean_speed"],
-            "baseline_mean_speed": float(base.v.mean()), "gain": ms["mean_speed"] - float(base.v.mean()),
-            "min_gap": ms["min_gap"], "collisions": ms["collisions"]["count"],
-            "objective": float(objective(r.v, r.gaps))}
+    return {
+        "split": m.split,
+        "index": m.index,
+        "overrides": m.overrides,
+        "mean_speed": ms["mean_speed"],
+        "baseline_mean_speed": float(base.v.mean()),
+        "gain": ms["mean_speed"] - float(base.v.mean()),
+        "min_gap": ms["min_gap"],
+        "collisions": ms["collisions"]["count"],
+        "objective": float(objective(r.v, r.gaps)),
+    }
 
 
-def optimize_ensemble(ens, controller: str, x0=None, bounds=None, maxiter: int = 200, progress=None,
-                      method: str = DEFAULT_METHOD, budget: int | None = None, seed: int = 0):
+def optimize_ensemble(
+    ens,
+    controller: str,
+    x0=None,
+    bounds=None,
+    maxiter: int = 200,
+    progress=None,
+    method: str = DEFAULT_METHOD,
+    budget: int | None = None,
+    seed: int = 0,
+):
     """Minimise the mean loss over the ensemble's train members (each member's horizon after its own warm-up)."""
     from .simulate import MeanOf
 
@@ -141,49 +221,117 @@ def optimize_ensemble(ens, controller: str, x0=None, bounds=None, maxiter: int =
     return optimize_problem(problem, tag, x0, bounds, maxiter, progress, 0, method, budget, seed)
 
 
-def optimize_ensemble_job(ens, controller: str, out: Path, x0=None, bounds=None, maxiter: int = 200, progress=None,
-                          figures: bool = True, method: str = DEFAULT_METHOD, budget: int | None = None,
-                          seed: int = 0) -> dict:
+def optimize_ensemble_job(
+    ens,
+    controller: str,
+    out: Path,
+    x0=None,
+    bounds=None,
+    maxiter: int = 200,
+    progress=None,
+    figures: bool = True,
+    method: str = DEFAULT_METHOD,
+    budget: int | None = None,
+    seed: int = 0,
+) -> dict:
     o = optimize_ensemble(ens, controller, x0, bounds, maxiter, progress, method, budget, seed)
     members = [member_record(m, controller, o.params) for m in ens.members]
     first = ens.split("train")[0].scenario
     r = run(first, controller, o.params)
-    res = {"scenario": ens.base.name, "controller": controller, "optimization": o.to_dict(),
-           "params": [float(v) for v in o.params], "objective": o.objective, "mean_speed": o.mean_speed,
-           "n_evals": o.n_evals, "wall_s": o.wall_s, "message": o.message, "method": o.method,
-           "ensemble": ens.to_dict(), "members": members,
-           "worst_holdout_gain": min((m["gain"] for m in members if m["split"] == "holdout"), default=None),
-           "min_gap": min(m["min_gap"] for m in members),
-           "collisions": sum(m["collisions"] for m in members)}
-    write_config(out, ens.base, controller, o.params, x0=list(o.x0),
-                 bounds=[list(b) for b in (bounds or scenario_spec(first, controller).bounds)], maxiter=maxiter,
-                 method=method, budget=budget, seed=seed, ensemble=ens.to_dict())
+    res = {
+        "scenario": ens.base.name,
+        "controller": controller,
+        "optimization": o.to_dict(),
+        "params": [float(v) for v in o.params],
+        "objective": o.objective,
+        "mean_speed": o.mean_speed,
+        "n_evals": o.n_evals,
+        "wall_s": o.wall_s,
+        "message": o.message,
+        "method": o.method,
+        "ensemble": ens.to_dict(),
+        "members": members,
+        "worst_holdout_gain": min((m["gain"] for m in members if m["split"] == "holdout"), default=None),
+        "min_gap": min(m["min_gap"] for m in members),
+        "collisions": sum(m["collisions"] for m in members),
+    }
+    write_config(
+        out,
+        ens.base,
+        controller,
+        o.params,
+        x0=list(o.x0),
+        bounds=[list(b) for b in (bounds or scenario_spec(first, controller).bounds)],
+        maxiter=maxiter,
+        method=method,
+        budget=budget,
+        seed=seed,
+        ensemble=ens.to_dict(),
+    )
     if figures:
         figures_for_run(out, first, r, f"{controller} optimised on the ensemble (first train member)")
     write_json(out / "results.json", res)
     return res
 
 
-def optimize_job(sc: Scenario, controller: str, out: Path, x0=None, bounds=None, maxiter: int = 200,
-                 progress=None, figures: bool = True, restarts: int = 0, method: str = DEFAULT_METHOD,
-                 budget: int | None = None, seed: int = 0) -> dict:
+def optimize_job(
+    sc: Scenario,
+    controller: str,
+    out: Path,
+    x0=None,
+    bounds=None,
+    maxiter: int = 200,
+    progress=None,
+    figures: bool = True,
+    restarts: int = 0,
+    method: str = DEFAULT_METHOD,
+    budget: int | None = None,
+    seed: int = 0,
+) -> dict:
     o = optimize_scenario(sc, controller, x0, bounds, maxiter, progress, restarts, method, budget, seed)
     r = run(sc, controller, o.params)
-    res = {"scenario": sc.name, "controller": controller, "optimization": o.to_dict(),
-           "params": [float(v) for v in o.params], "objective": o.objective, "mean_speed": o.mean_speed,
-           "n_evals": o.n_evals, "wall_s": o.wall_s, "message": o.message, "method": o.method,
-           **run_record(sc, r)}
-    write_config(out, sc, controller, o.params, x0=list(o.x0),
-                 bounds=[list(b) for b in (bounds or scenario_spec(sc, controller).bounds)], maxiter=maxiter,
-                 restarts=restarts, method=method, budget=budget, seed=seed)
+    res = {
+        "scenario": sc.name,
+        "controller": controller,
+        "optimization": o.to_dict(),
+        "params": [float(v) for v in o.params],
+        "objective": o.objective,
+        "mean_speed": o.mean_speed,
+        "n_evals": o.n_evals,
+        "wall_s": o.wall_s,
+        "message": o.message,
+        "method": o.method,
+        **run_record(sc, r),
+    }
+    write_config(
+        out,
+        sc,
+        controller,
+        o.params,
+        x0=list(o.x0),
+        bounds=[list(b) for b in (bounds or scenario_spec(sc, controller).bounds)],
+        maxiter=maxiter,
+        restarts=restarts,
+        method=method,
+        budget=budget,
+        seed=seed,
+    )
     if figures:
         figures_for_run(out, sc, r, f"{controller} optimised")
     write_json(out / "results.json", res)
     return res
 
 
-def validate_scenario(sc: Scenario, controller: str, params, out: Path, progress=None, figures: bool = True,
-                      stem: str = "", sumo_dir: Path | None = None) -> dict:
+def validate_scenario(
+    sc: Scenario,
+    controller: str,
+    params,
+    out: Path,
+    progress=None,
+    figures: bool = True,
+    stem: str = "",
+    sumo_dir: Path | None = None,
+) -> dict:
     """Generate the SUMO files for ``sc`` (into out/sumo unless given), run both simulators, draw the pair."""
     from .sumo import netgen
     from .sumo.validate import table_md, validate
@@ -198,10 +346,18 @@ def validate_scenario(sc: Scenario, controller: str, params, out: Path, progress
 
         w = sc.warmup_steps
         (Xi, Vi), (Xs, Vs) = traj["internal"], traj["sumo"]
-        plots.spacetime_pair(out / f"{stem}spacetime_internal_vs_sumo.png", (Xi[w:], Vi[w:]), (Xs[w:], Vs[w:]),
-                             sc.length, traj["av_idx"],
-                             (f"internal ({sc.flavour}): {res['internal']['mean_speed']:.2f} m/s",
-                              f"SUMO {res['sumo_version']}: {res['sumo']['mean_speed']:.2f} m/s"), t0=w)
+        plots.spacetime_pair(
+            out / f"{stem}spacetime_internal_vs_sumo.png",
+            (Xi[w:], Vi[w:]),
+            (Xs[w:], Vs[w:]),
+            sc.length,
+            traj["av_idx"],
+            (
+                f"internal ({sc.flavour}): {res['internal']['mean_speed']:.2f} m/s",
+                f"SUMO {res['sumo_version']}: {res['sumo']['mean_speed']:.2f} m/s",
+            ),
+            t0=w,
+        )
     return res
 
 
@@ -212,30 +368,53 @@ def validate_ensemble_job(ens, controller: str, params, out: Path, figures: bool
         d = out / f"{m.split}{m.index}"
         d.mkdir(parents=True, exist_ok=True)
         res = validate_scenario(m.scenario, controller, params, d, progress, figures)
-        base = validate_scenario(m.scenario, "none", np.zeros(0), d, progress, figures=False, stem="none_",
-                                 sumo_dir=d / "sumo")
-        rec = {"split": m.split, "index": m.index, "overrides": m.overrides, "passed": res["passed"],
-               "failures": res["failures"], "agree": res.get("trajectories_agree")}
+        base = validate_scenario(
+            m.scenario, "none", np.zeros(0), d, progress, figures=False, stem="none_", sumo_dir=d / "sumo"
+        )
+        rec = {
+            "split": m.split,
+            "index": m.index,
+            "overrides": m.overrides,
+            "passed": res["passed"],
+            "failures": res["failures"],
+            "agree": res.get("trajectories_agree"),
+        }
         if "sumo" in res and "sumo" in base:
-            rec.update(internal_mean_speed=res["internal"]["mean_speed"], sumo_mean_speed=res["sumo"]["mean_speed"],
-                       sumo_baseline_mean_speed=base["sumo"]["mean_speed"],
-                       sumo_gain=res["sumo"]["mean_speed"] - base["sumo"]["mean_speed"],
-                       internal_gain=res["internal"]["mean_speed"] - base["internal"]["mean_speed"],
-                       max_position_diff_m=res["max_position_diff_m"], collisions=res["collisions"],
-                       teleports=res["teleports"])
+            rec.update(
+                internal_mean_speed=res["internal"]["mean_speed"],
+                sumo_mean_speed=res["sumo"]["mean_speed"],
+                sumo_baseline_mean_speed=base["sumo"]["mean_speed"],
+                sumo_gain=res["sumo"]["mean_speed"] - base["sumo"]["mean_speed"],
+                internal_gain=res["internal"]["mean_speed"] - base["internal"]["mean_speed"],
+                max_position_diff_m=res["max_position_diff_m"],
+                collisions=res["collisions"],
+                teleports=res["teleports"],
+            )
         failures += [f"{m.split}{m.index} ({m.label}): {f}" for f in res["failures"]]
         members.append(rec)
     holdout = [r["sumo_gain"] for r in members if r["split"] == "holdout" and "sumo_gain" in r]
-    rows = ["| split | member | SUMO [m/s] | SUMO no control [m/s] | gain SUMO | gain internal | max dx [m] | collisions |",
-            "|---|---|---|---|---|---|---|---|"]
-    for m, r in zip(ens.members, members):
+    rows = [
+        "| split | member | SUMO [m/s] | SUMO no control [m/s] | gain SUMO | gain internal | max dx [m] | collisions |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for m, r in zip(ens.members, members, strict=True):
         if "sumo_gain" in r:
-            rows.append(f"| {m.split} | {m.label} | {r['sumo_mean_speed']:.4f} | {r['sumo_baseline_mean_speed']:.4f} | "
-                        f"{r['sumo_gain']:+.3f} | {r['internal_gain']:+.3f} | {r['max_position_diff_m']:.3g} | "
-                        f"{r['collisions']} |")
-    res = {"scenario": ens.base.name, "controller": controller, "params": [float(v) for v in np.ravel(params)],
-           "ensemble": ens.to_dict(), "members": members, "worst_holdout_sumo_gain": min(holdout, default=None),
-           "failures": failures, "passed": not failures, "table_md": "\n".join(rows)}
+            rows.append(
+                f"| {m.split} | {m.label} | {r['sumo_mean_speed']:.4f} | {r['sumo_baseline_mean_speed']:.4f} | "
+                f"{r['sumo_gain']:+.3f} | {r['internal_gain']:+.3f} | {r['max_position_diff_m']:.3g} | "
+                f"{r['collisions']} |"
+            )
+    res = {
+        "scenario": ens.base.name,
+        "controller": controller,
+        "params": [float(v) for v in np.ravel(params)],
+        "ensemble": ens.to_dict(),
+        "members": members,
+        "worst_holdout_sumo_gain": min(holdout, default=None),
+        "failures": failures,
+        "passed": not failures,
+        "table_md": "\n".join(rows),
+    }
     write_config(out, ens.base, controller, params, ensemble=ens.to_dict())
     (out / "table.md").write_text(res["table_md"] + "\n")
     write_json(out / "results.json", res)

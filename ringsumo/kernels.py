@@ -28,10 +28,8 @@ from __future__ import annotations
 import numpy as np
 
 from . import lanes
-from ._jit import njit
-from ._jit import check_cache
-from .dynamics import command_speed
-from .dynamics import forward_euler, sumo_ballistic, sumo_euler
+from ._jit import check_cache, njit
+from .dynamics import command_speed, forward_euler, sumo_ballistic, sumo_euler
 from .models import controllers
 from .models._piecewise import minimum, re
 from .models.idm import free_term, idm, idm_partials, idm_sumo, idm_sumo_partials

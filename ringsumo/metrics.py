@@ -10,8 +10,13 @@ def collisions(G, max_listed: int = 10) -> dict:
     t, i = np.nonzero(G <= 0.0)
     order = np.lexsort((i, t))
     t, i = t[order], i[order]
-    return {"count": int(t.size),
-            "first": [{"step": int(a), "vehicle": int(b), "gap_m": float(G[a, b])} for a, b in zip(t[:max_listed], i[:max_listed])]}
+    return {
+        "count": int(t.size),
+        "first": [
+            {"step": int(a), "vehicle": int(b), "gap_m": float(G[a, b])}
+            for a, b in zip(t[:max_listed], i[:max_listed], strict=True)
+        ],
+    }
 
 
 def summarize(V, G, ring_length: float, n_vehicles: int) -> dict:

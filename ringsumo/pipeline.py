@@ -11,6 +11,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -21,8 +22,13 @@ from .scenario import BUILTINS, FLAVOURS, Scenario
 from .simulate import run
 
 # Keane & Gao, Table 1 and text: average speed [m/s]
-PAPER_TABLE1 = {"no control": 11.38, "FS optimised": 14.52, "linear optimised": 14.41, "IDM optimised": 14.47,
-                "FS default": 14.06}
+PAPER_TABLE1 = {
+    "no control": 11.38,
+    "FS optimised": 14.52,
+    "linear optimised": 14.41,
+    "IDM optimised": 14.47,
+    "FS default": 14.06,
+}
 FIXED_TOL = 0.005  # the fixed rows must match to +-0.005 m/s
 OPTIMISED_SLACK = 0.01  # an optimised row must reach at least the paper's value minus this
 TWIN_FS_SUMO_MIN = 14.0  # FS optimised on sumo-twin must give at least this in SUMO [m/s]
@@ -41,8 +47,15 @@ class PipelineConfig:
 
     def optimize(self, sc: Scenario, controller: str, progress):
         budget = min(self.budget or 10**9, 120) if self.quick else self.budget  # quick: 5 generations
-        return jobs.optimize_scenario(sc, controller, maxiter=self.iterations, progress=progress,
-                                      method=self.method, budget=budget, seed=self.seed)
+        return jobs.optimize_scenario(
+            sc,
+            controller,
+            maxiter=self.iterations,
+            progress=progress,
+            method=self.method,
+            budget=budget,
+            seed=self.seed,
+        )
 
     def scenario(self, name: str) -> Scenario:
         sc = BUILTINS[name]
@@ -97,14 +110,33 @@ def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
         rows[f"{'FS' if c == 'fs' else 'linear' if c == 'linear' else 'IDM'} optimised"] = o.mean_speed
         progress(f"  {c}: {o.mean_speed:.4f} m/s after {o.n_evals} evaluations, {o.wall_s:.1f} s")
     r_opt = run(sc, "fs", params["fs"])
-    plots.spacetime(out / "fig1_no_control.png", r_none.ring_x, r_none.v, sc.length, r_none.av_idx,
-                    f"Fig. 1: no control ({rows['no control']:.2f} m/s)")
-    plots.spacetime(out / "fig2_fs_default.png", r_def.ring_x, r_def.v, sc.length, r_def.av_idx,
-                    f"Fig. 2: FS, default parameters ({rows['FS default']:.2f} m/s)")
-    plots.spacetime(out / "fig3_fs_optimised.png", r_opt.ring_x, r_opt.v, sc.length, r_opt.av_idx,
-                    f"Fig. 3: FS, optimised parameters ({rows['FS optimised']:.2f} m/s)")
-    plots.timeseries(out / "fs_optimised_timeseries.png", r_opt.v, r_opt.gaps, sc.dt, list(r_opt.av_idx),
-                     "paper: FS optimised")
+    plots.spacetime(
+        out / "fig1_no_control.png",
+        r_none.ring_x,
+        r_none.v,
+        sc.length,
+        r_none.av_idx,
+        f"Fig. 1: no control ({rows['no control']:.2f} m/s)",
+    )
+    plots.spacetime(
+        out / "fig2_fs_default.png",
+        r_def.ring_x,
+        r_def.v,
+        sc.length,
+        r_def.av_idx,
+        f"Fig. 2: FS, default parameters ({rows['FS default']:.2f} m/s)",
+    )
+    plots.spacetime(
+        out / "fig3_fs_optimised.png",
+        r_opt.ring_x,
+        r_opt.v,
+        sc.length,
+        r_opt.av_idx,
+        f"Fig. 3: FS, optimised parameters ({rows['FS optimised']:.2f} m/s)",
+    )
+    plots.timeseries(
+        out / "fs_optimised_timeseries.png", r_opt.v, r_opt.gaps, sc.dt, list(r_opt.av_idx), "paper: FS optimised"
+    )
     order = ["no control", "FS optimised", "linear optimised", "IDM optimised", "FS default"]
     table = []
     for k in order:
@@ -114,14 +146,24 @@ def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
             if k in ("no control", "FS default"):
                 st.check(abs(ours - paper) <= FIXED_TOL, f"Table 1 '{k}': {ours:.4f} m/s, paper {paper} +- {FIXED_TOL}")
             else:
-                st.check(ours >= paper - OPTIMISED_SLACK, f"Table 1 '{k}': {ours:.4f} m/s < paper {paper} - {OPTIMISED_SLACK}")
+                st.check(
+                    ours >= paper - OPTIMISED_SLACK,
+                    f"Table 1 '{k}': {ours:.4f} m/s < paper {paper} - {OPTIMISED_SLACK}",
+                )
         table.append({"row": k, "paper_mps": paper, "ours_mps": ours, "difference_mps": ours - paper})
-    md = _md_table(["", "paper [m/s]", "ringsumo [m/s]", "difference"],
-                   [(t["row"], f"{t['paper_mps']:.2f}", f"{t['ours_mps']:.4f}", f"{t['difference_mps']:+.4f}") for t in table])
+    md = _md_table(
+        ["", "paper [m/s]", "ringsumo [m/s]", "difference"],
+        [(t["row"], f"{t['paper_mps']:.2f}", f"{t['ours_mps']:.4f}", f"{t['difference_mps']:+.4f}") for t in table],
+    )
     atomic_write_text(out / "table1.md", md + "\n")
     write_json(out / "table1.json", {"scenario": sc.to_dict(), "rows": table, "optimisations": optim})
-    return {**st.record(), "table": table, "table_md": md, "optimisations": optim,
-            "params": {c: [float(x) for x in p] for c, p in params.items()}}
+    return {
+        **st.record(),
+        "table": table,
+        "table_md": md,
+        "optimisations": optim,
+        "params": {c: [float(x) for x in p] for c, p in params.items()},
+    }
 
 
 def stage_validate(cfg: PipelineConfig, out: Path, progress) -> dict:
@@ -148,19 +190,49 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress) -> dict:
             continue
         mi, ms = res["internal"]["mean_speed"], res["sumo"]["mean_speed"]
         # the same dynamics: SUMO must confirm the internal result (trajectory agreement itself is reported)
-        st.check(abs(mi - ms) <= TWIN_MEAN_SPEED_TOL,
-                 f"sumo-twin {c}: SUMO mean speed {ms:.4f} differs from internal {mi:.4f} by more than {TWIN_MEAN_SPEED_TOL}")
-        rows.append((c, f"{mi:.4f}", f"{ms:.4f}", f"{mi - b_int:+.3f}", f"{ms - b_sumo:+.3f}",
-                     f"{res['max_position_diff_m']:.2e}", f"{res['max_speed_diff_mps']:.2e}",
-                     res["collisions"], res["teleports"]))
+        st.check(
+            abs(mi - ms) <= TWIN_MEAN_SPEED_TOL,
+            f"sumo-twin {c}: SUMO mean speed {ms:.4f} differs from internal {mi:.4f} by more than "
+            f"{TWIN_MEAN_SPEED_TOL}",
+        )
+        rows.append(
+            (
+                c,
+                f"{mi:.4f}",
+                f"{ms:.4f}",
+                f"{mi - b_int:+.3f}",
+                f"{ms - b_sumo:+.3f}",
+                f"{res['max_position_diff_m']:.2e}",
+                f"{res['max_speed_diff_mps']:.2e}",
+                res["collisions"],
+                res["teleports"],
+            )
+        )
     if not cfg.quick and "fs" in results and "sumo" in results["fs"]:
-        st.check(results["fs"]["sumo"]["mean_speed"] >= TWIN_FS_SUMO_MIN,
-                 f"sumo-twin FS optimised gives {results['fs']['sumo']['mean_speed']:.3f} m/s in SUMO < {TWIN_FS_SUMO_MIN}")
-    md = _md_table(["controller", "internal [m/s]", "SUMO [m/s]", "gain internal", "gain SUMO", "max |dx| [m]",
-                    "max |dv| [m/s]", "collisions", "teleports"], rows)
+        st.check(
+            results["fs"]["sumo"]["mean_speed"] >= TWIN_FS_SUMO_MIN,
+            f"sumo-twin FS optimised gives {results['fs']['sumo']['mean_speed']:.3f} m/s in SUMO < {TWIN_FS_SUMO_MIN}",
+        )
+    md = _md_table(
+        [
+            "controller",
+            "internal [m/s]",
+            "SUMO [m/s]",
+            "gain internal",
+            "gain SUMO",
+            "max |dx| [m]",
+            "max |dv| [m/s]",
+            "collisions",
+            "teleports",
+        ],
+        rows,
+    )
     atomic_write_text(out / "sumo_twin_validation.md", md + "\n")
-    return {**st.record(), "table_md": md,
-            "results": {c: {k: v for k, v in r.items() if k != "table_md"} for c, r in results.items()}}
+    return {
+        **st.record(),
+        "table_md": md,
+        "results": {c: {k: v for k, v in r.items() if k != "table_md"} for c, r in results.items()},
+    }
 
 
 def stage_transfer(cfg: PipelineConfig, out: Path, progress, paper_params: dict) -> dict:
@@ -175,14 +247,35 @@ def stage_transfer(cfg: PipelineConfig, out: Path, progress, paper_params: dict)
         res = jobs.validate_scenario(sc, c, p, out, progress, stem=f"transfer_{c}_", sumo_dir=sumo_dir)
         st.check(res["passed"], f"paper in SUMO, {c}: " + "; ".join(res.get("failures", [])))
         results[c] = res
-    rows = [(c, f"{r['internal']['mean_speed']:.4f}", f"{r['sumo']['mean_speed']:.4f}",
-             f"{r['sumo']['min_speed']:.2f}", f"{r['sumo']['per_vehicle_speed_std_mean']:.3f}", r["collisions"])
-            for c, r in results.items() if "internal" in r]
-    md_transfer = _md_table(["controller", "internal, forward Euler [m/s]", "SUMO [m/s]", "SUMO min speed [m/s]",
-                             "SUMO speed std per vehicle [m/s]", "collisions"], rows)
+    rows = [
+        (
+            c,
+            f"{r['internal']['mean_speed']:.4f}",
+            f"{r['sumo']['mean_speed']:.4f}",
+            f"{r['sumo']['min_speed']:.2f}",
+            f"{r['sumo']['per_vehicle_speed_std_mean']:.3f}",
+            r["collisions"],
+        )
+        for c, r in results.items()
+        if "internal" in r
+    ]
+    md_transfer = _md_table(
+        [
+            "controller",
+            "internal, forward Euler [m/s]",
+            "SUMO [m/s]",
+            "SUMO min speed [m/s]",
+            "SUMO speed std per vehicle [m/s]",
+            "collisions",
+        ],
+        rows,
+    )
     atomic_write_text(out / "transfer.md", md_transfer + "\n")
-    return {**st.record(), "transfer_md": md_transfer,
-            "transfer": {c: {k: v for k, v in r.items() if k != "table_md"} for c, r in results.items()}}
+    return {
+        **st.record(),
+        "transfer_md": md_transfer,
+        "transfer": {c: {k: v for k, v in r.items() if k != "table_md"} for c, r in results.items()},
+    }
 
 
 def stage_sensitivity(cfg: PipelineConfig, out: Path, progress) -> dict:
@@ -194,17 +287,32 @@ def stage_sensitivity(cfg: PipelineConfig, out: Path, progress) -> dict:
         for dt in cfg.sensitivity_dts:
             k = 0.25 / dt
             # the havsim first-step quirk exists only in the paper's forward-Euler code
-            s2 = sc.replace(flavour=flavour, dt=dt, warmup_steps=int(round(sc.warmup_steps * k)),
-                            horizon_steps=int(round(sc.horizon_steps * k)),
-                            stale_initial_headway=sc.stale_initial_headway and flavour == "forward-euler")
+            s2 = sc.replace(
+                flavour=flavour,
+                dt=dt,
+                warmup_steps=int(round(sc.warmup_steps * k)),
+                horizon_steps=int(round(sc.horizon_steps * k)),
+                stale_initial_headway=sc.stale_initial_headway and flavour == "forward-euler",
+            )
             r = run(s2, "none")
-            sens.append({"flavour": flavour, "dt": dt, "mean_speed": float(r.v.mean()), "min_speed": float(r.v.min()),
-                         "speed_std": float(r.v.std())})
+            sens.append(
+                {
+                    "flavour": flavour,
+                    "dt": dt,
+                    "mean_speed": float(r.v.mean()),
+                    "min_speed": float(r.v.min()),
+                    "speed_std": float(r.v.std()),
+                }
+            )
             st.check(r.gaps.min() > 0, f"sensitivity {flavour} dt={dt}: collision (min gap {r.gaps.min():.3f} m)")
             progress(f"  sensitivity {flavour:15s} dt={dt:<5g} mean speed {sens[-1]['mean_speed']:.4f} m/s")
-    md_sens = _md_table(["flavour", "dt [s]", "mean speed [m/s]", "min speed [m/s]", "speed std [m/s]"],
-                        [(s["flavour"], s["dt"], f"{s['mean_speed']:.4f}", f"{s['min_speed']:.3f}",
-                          f"{s['speed_std']:.3f}") for s in sens])
+    md_sens = _md_table(
+        ["flavour", "dt [s]", "mean speed [m/s]", "min speed [m/s]", "speed std [m/s]"],
+        [
+            (s["flavour"], s["dt"], f"{s['mean_speed']:.4f}", f"{s['min_speed']:.3f}", f"{s['speed_std']:.3f}")
+            for s in sens
+        ],
+    )
     atomic_write_text(out / "sensitivity.md", md_sens + "\n")
     return {**st.record(), "sensitivity_md": md_sens, "sensitivity": sens}
 
@@ -212,23 +320,41 @@ def stage_sensitivity(cfg: PipelineConfig, out: Path, progress) -> dict:
 def report_md(res: dict) -> str:
     r, v, t, se = res["reproduce"], res["validate"], res["transfer"], res["sensitivity"]
     lines = [
-        "# ringsumo pipeline report", "",
+        "# ringsumo pipeline report",
+        "",
         f"{'quick smoke run (short horizons: numbers are not the paper result)' if res['quick'] else 'full run'}; "
-        f"wall time {res['wall_s']:.1f} s; overall: **{'PASSED' if res['passed'] else 'FAILED'}**", "",
-        "## 1. Reproduce: Table 1 of Keane & Gao on `paper` (forward Euler, dt 0.25 s)", "",
-        r["table_md"], "",
-        "![Fig. 1](fig1_no_control.png)", "", "![Fig. 2](fig2_fs_default.png)", "", "![Fig. 3](fig3_fs_optimised.png)", "",
-        "## 2. Validate: `sumo-twin` (human a = 0.8 m/s^2, SUMO's own IDM step) in SUMO through libsumo", "",
+        f"wall time {res['wall_s']:.1f} s; overall: **{'PASSED' if res['passed'] else 'FAILED'}**",
+        "",
+        "## 1. Reproduce: Table 1 of Keane & Gao on `paper` (forward Euler, dt 0.25 s)",
+        "",
+        r["table_md"],
+        "",
+        "![Fig. 1](fig1_no_control.png)",
+        "",
+        "![Fig. 2](fig2_fs_default.png)",
+        "",
+        "![Fig. 3](fig3_fs_optimised.png)",
+        "",
+        "## 2. Validate: `sumo-twin` (human a = 0.8 m/s^2, SUMO's own IDM step) in SUMO through libsumo",
+        "",
         "Controllers optimised in the internal simulator (flavour `sumo`), then deployed in SUMO. Gains are over"
-        " each simulator's own no-control run.", "",
-        v["table_md"], "",
-        "![FS on sumo-twin](twin_fs_spacetime_internal_vs_sumo.png)", "",
-        "## 3. Transfer and integrator sensitivity", "",
+        " each simulator's own no-control run.",
+        "",
+        v["table_md"],
+        "",
+        "![FS on sumo-twin](twin_fs_spacetime_internal_vs_sumo.png)",
+        "",
+        "## 3. Transfer and integrator sensitivity",
+        "",
         "Parameters optimised on `paper` (forward Euler) deployed in SUMO on the paper ring, where SUMO's IDM step"
-        " gives no stop-and-go wave of its own:", "",
-        t["transfer_md"], "",
-        "No-control mean speed of `paper` under each dynamics flavour and step (same physical warm-up and horizon):", "",
-        se["sensitivity_md"], "",
+        " gives no stop-and-go wave of its own:",
+        "",
+        t["transfer_md"],
+        "",
+        "No-control mean speed of `paper` under each dynamics flavour and step (same physical warm-up and horizon):",
+        "",
+        se["sensitivity_md"],
+        "",
     ]
     for name in STAGES:
         if res[name]["failures"]:
@@ -239,22 +365,36 @@ def report_md(res: dict) -> str:
 STAGES = ("reproduce", "validate", "transfer", "sensitivity")
 
 
-def run_pipeline(out, quick: bool = False, progress=None, workers: int = 2, method: str = jobs.DEFAULT_METHOD,
-                 budget: int | None = None, seed: int = 0) -> int:
+def run_pipeline(
+    out,
+    quick: bool = False,
+    progress=None,
+    workers: int = 2,
+    method: str = jobs.DEFAULT_METHOD,
+    budget: int | None = None,
+    seed: int = 0,
+) -> int:
     """Run the four stages; with workers > 1 they share a process pool (the transfer waits for Table 1)."""
     progress = progress or stderr_progress
     cfg = PipelineConfig(quick=quick, method=method, budget=budget, seed=seed)
     t0 = time.perf_counter()
     with OutputDir(out) as od:
         d = od.path
-        write_json(d / "config.json", {"ringsumo_version": jobs.CODE_VERSION, "quick": quick, "method": method,
-                                       "budget": budget, "seed": seed,
-                                       "scenarios": {n: cfg.scenario(n).to_dict() for n in ("paper", "sumo-twin")},
-                                       "controllers": {c: {"x0": CONTROLLERS[c].x0, "bounds": CONTROLLERS[c].bounds}
-                                                       for c in OPTIMISED}})
+        write_json(
+            d / "config.json",
+            {
+                "ringsumo_version": jobs.CODE_VERSION,
+                "quick": quick,
+                "method": method,
+                "budget": budget,
+                "seed": seed,
+                "scenarios": {n: cfg.scenario(n).to_dict() for n in ("paper", "sumo-twin")},
+                "controllers": {c: {"x0": CONTROLLERS[c].x0, "bounds": CONTROLLERS[c].bounds} for c in OPTIMISED},
+            },
+        )
         for name in ("paper", "sumo-twin"):
             atomic_write_text(d / f"scenario_{name}.toml", cfg.scenario(name).to_toml())
-        res = {"quick": quick}
+        res: dict[str, Any] = {"quick": quick}
         if workers <= 1:
             res["reproduce"] = stage_reproduce(cfg, d, progress)
             res["validate"] = stage_validate(cfg, d, progress)
@@ -273,8 +413,12 @@ def run_pipeline(out, quick: bool = False, progress=None, workers: int = 2, meth
         res["passed"] = all(res[k]["passed"] for k in STAGES)
         atomic_write_text(d / "report.md", report_md(res))
         write_json(d / "results.json", res)
-    for k, key in (("reproduce", "table_md"), ("validate", "table_md"), ("transfer", "transfer_md"),
-                   ("sensitivity", "sensitivity_md")):
+    for k, key in (
+        ("reproduce", "table_md"),
+        ("validate", "table_md"),
+        ("transfer", "transfer_md"),
+        ("sensitivity", "sensitivity_md"),
+    ):
         print(res[k][key])
         print()
     print(f"wrote {out}/report.md ({res['wall_s']:.1f} s)")

@@ -68,8 +68,9 @@ def _draw_spacetime(fig, ax, X, V, ring_length, av_idx, mapping, t0=0):
     """Draw the image once the figure's layout is final, at the axes' pixel size (no resampling)."""
     box = ax.get_window_extent()
     img = _rasterise(X, V, ring_length, av_idx, int(round(box.width)), int(round(box.height)), mapping)
-    ax.imshow(img, origin="lower", aspect="auto", interpolation="nearest",
-              extent=(t0, t0 + X.shape[0] - 1, 0, ring_length))
+    ax.imshow(
+        img, origin="lower", aspect="auto", interpolation="nearest", extent=(t0, t0 + X.shape[0] - 1, 0, ring_length)
+    )
 
 
 def spacetime(path, X, V, ring_length, av_idx=(), title="", t0=0):
@@ -85,10 +86,10 @@ def spacetime(path, X, V, ring_length, av_idx=(), title="", t0=0):
 def spacetime_pair(path, left, right, ring_length, av_idx=(), titles=("", ""), t0=0):
     """Two space-time diagrams side by side (internal simulator | SUMO), same colour scale."""
     fig, axes = plt.subplots(1, 2, figsize=(14, 4.2), sharey=True)
-    for ax, (X, V), title in zip(axes, (left, right), titles):
+    for ax, (X, V), title in zip(axes, (left, right), titles, strict=True):
         mapping = _spacetime_axes(ax, X, V, ring_length, av_idx, title, t0)
     fig.colorbar(mapping, ax=axes, label="speed [m/s]")
-    for ax, (X, V) in zip(axes, (left, right)):
+    for ax, (X, V) in zip(axes, (left, right), strict=True):
         _draw_spacetime(fig, ax, X, V, ring_length, av_idx, mapping, t0)
     return _save(fig, path)
 
@@ -118,20 +119,20 @@ def penetration_curves(path, rows):
     """Mean speed and flow against AV penetration, one line per controller (and grid point), with the
     no-control baseline dashed and SUMO's mean speed as open markers where a point was validated."""
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.2))
-    groups = {}
+    groups: dict[tuple, list] = {}
     for r in rows:
         key = (r["controller"], r["config"]["scenario_key"])
         groups.setdefault(key, []).append(r)
-    baselines = {}
+    baselines: dict[str, tuple[float, float]] = {}
     for (c, sk), rs in sorted(groups.items()):
         rs = sorted(rs, key=lambda r: r["penetration"])
         pen = [100 * r["penetration"] for r in rs]
         label = c if sk == "{}" else f"{c} {sk}"
-        line, = a1.plot(pen, [r["mean_speed"] for r in rs], "o-", label=label)
+        (line,) = a1.plot(pen, [r["mean_speed"] for r in rs], "o-", label=label)
         a2.plot(pen, [r["flow_veh_per_h"] for r in rs], "o-", color=line.get_color(), label=label)
-        val = [(p, r["sumo_mean_speed"]) for p, r in zip(pen, rs) if r.get("sumo_mean_speed") is not None]
+        val = [(p, r["sumo_mean_speed"]) for p, r in zip(pen, rs, strict=True) if r.get("sumo_mean_speed") is not None]
         if val:
-            a1.plot(*zip(*val), "s", mfc="none", color=line.get_color(), ms=9, label=f"{label} (SUMO)")
+            a1.plot(*zip(*val, strict=True), "s", mfc="none", color=line.get_color(), ms=9, label=f"{label} (SUMO)")
         baselines.setdefault(sk, (rs[0]["baseline_mean_speed"], rs[0]["baseline_flow_veh_per_h"]))
     for sk, (b, q) in baselines.items():
         a1.axhline(b, ls="--", color="k", lw=0.8, label="no control" + ("" if sk == "{}" else f" {sk}"))

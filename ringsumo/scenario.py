@@ -89,6 +89,7 @@ class Scenario:
         """
         if self.ring_length is not None:
             return round(float(self.ring_length), 9)
+        assert self.v_eq is not None  # validated: a scenario gives v_eq or ring_length
         return round(self.n_vehicles * (self.human.equilibrium_gap(self.v_eq) + self.vehicle_length), 9)
 
     @property
@@ -130,6 +131,7 @@ class Scenario:
 
     def to_toml(self) -> str:
         """The scenario as a TOML file that `--scenario FILE.toml` loads back to an equal scenario."""
+
         def val(v):
             if isinstance(v, bool):
                 return "true" if v else "false"
@@ -180,51 +182,98 @@ def _validate(s: Scenario) -> None:
         need(s.v_eq is None, "v_eq", "give either v_eq or ring_length, not both")
         need(_num(s.ring_length), "ring_length", f"must be a number (got {s.ring_length!r})")
         jam = s.n_vehicles * (s.vehicle_length + h.s0)
-        need(s.ring_length > jam, "ring_length",
-             f"must exceed n_vehicles * (vehicle_length + human.s0) = {jam:g} m (got {s.ring_length!r})")
+        need(
+            s.ring_length > jam,
+            "ring_length",
+            f"must exceed n_vehicles * (vehicle_length + human.s0) = {jam:g} m (got {s.ring_length!r})",
+        )
     else:
         need(s.v_eq is not None, "v_eq", "give either v_eq or ring_length")
-        need(_num(s.v_eq) and 0 < s.v_eq < h.v0, "v_eq",
-             f"must be in (0, human.v0 = {h.v0:g}) m/s (got {s.v_eq!r})")
-    need(_is_int(s.perturb_vehicle) and -s.n_vehicles <= s.perturb_vehicle < s.n_vehicles, "perturb_vehicle",
-         f"must be an integer in [{-s.n_vehicles}, {s.n_vehicles - 1}] (got {s.perturb_vehicle!r})")
-    need(_num(s.perturb_position) and abs(s.perturb_position) < s.spacing - s.vehicle_length - 1e-9,
-         "perturb_position", f"must be smaller in size than the equilibrium gap {s.spacing - s.vehicle_length:g} m")
-    need(_num(s.perturb_speed) and s.perturb_speed >= -s.equilibrium_speed, "perturb_speed",
-         f"must be >= -{s.equilibrium_speed:g} m/s so the initial speed is not negative")
+        need(
+            s.v_eq is not None and _num(s.v_eq) and 0 < s.v_eq < h.v0,
+            "v_eq",
+            f"must be in (0, human.v0 = {h.v0:g}) m/s (got {s.v_eq!r})",
+        )
+    need(
+        _is_int(s.perturb_vehicle) and -s.n_vehicles <= s.perturb_vehicle < s.n_vehicles,
+        "perturb_vehicle",
+        f"must be an integer in [{-s.n_vehicles}, {s.n_vehicles - 1}] (got {s.perturb_vehicle!r})",
+    )
+    need(
+        _num(s.perturb_position) and abs(s.perturb_position) < s.spacing - s.vehicle_length - 1e-9,
+        "perturb_position",
+        f"must be smaller in size than the equilibrium gap {s.spacing - s.vehicle_length:g} m",
+    )
+    need(
+        _num(s.perturb_speed) and s.perturb_speed >= -s.equilibrium_speed,
+        "perturb_speed",
+        f"must be >= -{s.equilibrium_speed:g} m/s so the initial speed is not negative",
+    )
     need(isinstance(s.stale_initial_headway, bool), "stale_initial_headway", "must be true or false")
-    need(not s.stale_initial_headway or s.flavour == "forward-euler", "stale_initial_headway",
-         "reproduces the paper's forward-Euler start only; set it to false for the sumo flavours "
-         "(SUMO starts from the positions)")
-    need(_is_int(s.warmup_steps) and s.warmup_steps >= 0, "warmup_steps", f"must be an integer >= 0 (got {s.warmup_steps!r})")
-    need(_is_int(s.horizon_steps) and s.horizon_steps >= 1, "horizon_steps", f"must be an integer >= 1 (got {s.horizon_steps!r})")
+    need(
+        not s.stale_initial_headway or s.flavour == "forward-euler",
+        "stale_initial_headway",
+        "reproduces the paper's forward-Euler start only; set it to false for the sumo flavours "
+        "(SUMO starts from the positions)",
+    )
+    need(
+        _is_int(s.warmup_steps) and s.warmup_steps >= 0,
+        "warmup_steps",
+        f"must be an integer >= 0 (got {s.warmup_steps!r})",
+    )
+    need(
+        _is_int(s.horizon_steps) and s.horizon_steps >= 1,
+        "horizon_steps",
+        f"must be an integer >= 1 (got {s.horizon_steps!r})",
+    )
     need(s.av_policy in AV_POLICIES, "av_policy", f"must be one of {', '.join(AV_POLICIES)} (got {s.av_policy!r})")
-    need(s.av_placement in AV_PLACEMENTS, "av_placement",
-         f"must be one of {', '.join(AV_PLACEMENTS)} (got {s.av_placement!r})")
+    need(
+        s.av_placement in AV_PLACEMENTS,
+        "av_placement",
+        f"must be one of {', '.join(AV_PLACEMENTS)} (got {s.av_placement!r})",
+    )
     if s.av_placement == "indices":
         idx = s.av_indices
         need(len(idx) >= 1, "av_indices", "must list at least one vehicle index when av_placement = 'indices'")
-        need(all(_is_int(i) and 0 <= i < s.n_vehicles for i in idx), "av_indices",
-             f"must be integers in [0, {s.n_vehicles - 1}] (got {list(idx)!r})")
+        need(
+            all(_is_int(i) and 0 <= i < s.n_vehicles for i in idx),
+            "av_indices",
+            f"must be integers in [0, {s.n_vehicles - 1}] (got {list(idx)!r})",
+        )
         need(len(set(idx)) == len(idx), "av_indices", f"must not repeat an index (got {list(idx)!r})")
     else:
-        need(_is_int(s.n_av) and 1 <= s.n_av <= s.n_vehicles - 1, "n_av",
-             f"must be an integer in [1, {s.n_vehicles - 1}] (got {s.n_av!r})")
-        need(s.av_placement != "tail-of-jam" or s.n_av == 1, "n_av",
-             "av_placement 'tail-of-jam' places exactly one AV; use 'even', 'random' or 'indices' for more")
+        need(
+            _is_int(s.n_av) and 1 <= s.n_av <= s.n_vehicles - 1,
+            "n_av",
+            f"must be an integer in [1, {s.n_vehicles - 1}] (got {s.n_av!r})",
+        )
+        need(
+            s.av_placement != "tail-of-jam" or s.n_av == 1,
+            "n_av",
+            "av_placement 'tail-of-jam' places exactly one AV; use 'even', 'random' or 'indices' for more",
+        )
     need(_is_int(s.av_seed), "av_seed", f"must be an integer (got {s.av_seed!r})")
-    need(_is_int(s.sumo_edges) and 2 <= s.sumo_edges <= 64, "sumo_edges",
-         f"must be an integer in [2, 64] (got {s.sumo_edges!r})")
+    need(
+        _is_int(s.sumo_edges) and 2 <= s.sumo_edges <= 64,
+        "sumo_edges",
+        f"must be an integer in [2, 64] (got {s.sumo_edges!r})",
+    )
     var = s.human_variation
-    need(isinstance(var, tuple) and all(isinstance(kv, tuple) and len(kv) == 2 for kv in var), "human_variation",
-         "must be a table of relative spreads, e.g. { v0 = 0.1, T = 0.1 }")
+    need(
+        isinstance(var, tuple) and all(isinstance(kv, tuple) and len(kv) == 2 for kv in var),
+        "human_variation",
+        "must be a table of relative spreads, e.g. { v0 = 0.1, T = 0.1 }",
+    )
     for k, r in var:
         need(k in HUMAN_FIELDS, f"human_variation.{k}", f"unknown IDM parameter; allowed: {', '.join(HUMAN_FIELDS)}")
         need(_num(r) and 0.0 <= r < 1.0, f"human_variation.{k}", f"must be a relative spread in [0, 1) (got {r!r})")
     need(_is_int(s.human_seed) and s.human_seed >= 0, "human_seed", f"must be an integer >= 0 (got {s.human_seed!r})")
     v0_max = h.v0 * (1.0 + dict(var).get("v0", 0.0))
-    need(_num(s.lane_speed) and s.lane_speed >= v0_max, "lane_speed",
-         f"must be >= the largest human v0 = {v0_max:g} m/s so that v0 is the desired speed (got {s.lane_speed!r})")
+    need(
+        _num(s.lane_speed) and s.lane_speed >= v0_max,
+        "lane_speed",
+        f"must be >= the largest human v0 = {v0_max:g} m/s so that v0 is the desired speed (got {s.lane_speed!r})",
+    )
 
 
 def _is_int(x) -> bool:

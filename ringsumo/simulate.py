@@ -18,7 +18,6 @@ from .models.idm import FORMS, idm
 from .scenario import Scenario
 
 
-
 def _array(a, dtype=float):
     """A C-contiguous, writeable array: the one memory layout the kernels are compiled for."""
     return np.require(a, dtype, ["C", "W"])
@@ -93,8 +92,18 @@ class RingSystem:
     A system may describe a batch of B rings (RingSystem.batch): their lengths and human parameters may differ;
     vehicle count, step, flavour, geometry kind and AVs are shared."""
 
-    def __init__(self, n: int, dt: float, vehicle_length: float, flavour: str, geometry: Ring, humans,
-                 av_idx=(), controller: str = "none", per_av: bool = False):
+    def __init__(
+        self,
+        n: int,
+        dt: float,
+        vehicle_length: float,
+        flavour: str,
+        geometry: Ring,
+        humans,
+        av_idx=(),
+        controller: str = "none",
+        per_av: bool = False,
+    ):
         self.n, self.dt, self.vehicle_length = int(n), float(dt), float(vehicle_length)
         self.flavour = get_flavour(flavour)
         self.form = FORMS[self.flavour.IDM_FORM]
@@ -119,10 +128,20 @@ class RingSystem:
         return Lanes(L, sc.sumo_edges) if lanes else Ring(L)
 
     @classmethod
-    def from_scenario(cls, sc: Scenario, controller: str = "none", av_idx=(), geometry: Ring | None = None
-                      ) -> "RingSystem":
-        return cls(sc.n_vehicles, sc.dt, sc.vehicle_length, sc.flavour, geometry or cls.geometry_of(sc),
-                   sc.human_table(), av_idx, controller, sc.av_policy == "per-av")
+    def from_scenario(
+        cls, sc: Scenario, controller: str = "none", av_idx=(), geometry: Ring | None = None
+    ) -> "RingSystem":
+        return cls(
+            sc.n_vehicles,
+            sc.dt,
+            sc.vehicle_length,
+            sc.flavour,
+            geometry or cls.geometry_of(sc),
+            sc.human_table(),
+            av_idx,
+            controller,
+            sc.av_policy == "per-av",
+        )
 
     @classmethod
     def batch(cls, scenarios, controller: str = "none", av_idx=()) -> "RingSystem":
@@ -132,11 +151,22 @@ class RingSystem:
         for sc in scenarios[1:]:
             for f in ("n_vehicles", "dt", "flavour", "vehicle_length", "sumo_edges", "av_policy"):
                 if getattr(sc, f) != getattr(first, f):
-                    raise ConfigError(f"scenario.{f}", f"must be the same in a batch ({getattr(sc, f)!r} vs {getattr(first, f)!r})")
+                    raise ConfigError(
+                        f"scenario.{f}", f"must be the same in a batch ({getattr(sc, f)!r} vs {getattr(first, f)!r})"
+                    )
         hp = np.stack([sc.human_table() for sc in scenarios])
         geo = cls.geometry_of(first, [sc.length for sc in scenarios])
-        return cls(first.n_vehicles, first.dt, first.vehicle_length, first.flavour, geo, hp, av_idx, controller,
-                   first.av_policy == "per-av")
+        return cls(
+            first.n_vehicles,
+            first.dt,
+            first.vehicle_length,
+            first.flavour,
+            geo,
+            hp,
+            av_idx,
+            controller,
+            first.av_policy == "per-av",
+        )
 
     # -- the kernels' inputs -------------------------------------------------------------------------------
     def kernel_args(self, B: int):
@@ -144,8 +174,18 @@ class RingSystem:
         L = np.broadcast_to(self.geometry.ring_length, (B,)).copy()
         lane = np.broadcast_to(self.geometry.lane_length, (B,)).copy()
         hp = _array(np.broadcast_to(self.humans, (B,) + self.humans.shape[1:]))
-        return (self.flavour.CODE, self.form, self.geometry.code, self.controller.code, self.dt,
-                self.vehicle_length, L, lane, hp, self._av)
+        return (
+            self.flavour.CODE,
+            self.form,
+            self.geometry.code,
+            self.controller.code,
+            self.dt,
+            self.vehicle_length,
+            L,
+            lane,
+            hp,
+            self._av,
+        )
 
     def _batch_size(self, *arrays) -> int:
         sizes = {a.shape[0] for a in arrays if a.shape[0] > 1} | ({self.humans.shape[0]} if self.batched else set())
@@ -185,8 +225,22 @@ class RingSystem:
         g = np.empty_like(x2)
         far = np.empty(self.n, np.int64)
         for b in range(x2.shape[0]):
-            kernels.accelerations(args[1], args[2], args[3], args[6][b], args[7][b], args[5], args[8][b], args[9],
-                                  P[b], x2[b], v2[b], a[b], g[b], far)
+            kernels.accelerations(
+                args[1],
+                args[2],
+                args[3],
+                args[6][b],
+                args[7][b],
+                args[5],
+                args[8][b],
+                args[9],
+                P[b],
+                x2[b],
+                v2[b],
+                a[b],
+                g[b],
+                far,
+            )
         return a.reshape(np.shape(x)) if np.ndim(x) == 1 and a.shape[0] == 1 else a
 
     def ring_positions(self, X):
@@ -197,8 +251,16 @@ class RingSystem:
         """The AVs' accelerations from gap, own and leader speed (arrays (k,)), parameters p in the system's
         layout: the very controller code the internal simulator runs."""
         P, _ = self.layout.expand(p)
-        return kernels.controller_accel(self.form, self.controller.code, self.humans[0], self.av_idx, P[0],
-                                        np.asarray(gap, float), np.asarray(v, float), np.asarray(vl, float))
+        return kernels.controller_accel(
+            self.form,
+            self.controller.code,
+            self.humans[0],
+            self.av_idx,
+            P[0],
+            np.asarray(gap, float),
+            np.asarray(v, float),
+            np.asarray(vl, float),
+        )
 
     def command_speed(self, v, a):
         """The speed the flavour's step gives for accelerations a (what SUMO's setSpeed is handed)."""
@@ -253,8 +315,11 @@ class MeanOf:
         self.problems = list(problems)
         names = {q.spec.param_names for q in self.problems}
         if len(names) != 1:
-            raise ConfigError("ensemble", "every member needs the same controller parameters (the same AV "
-                                          "count, and with av_policy = per-av the same AVs)")
+            raise ConfigError(
+                "ensemble",
+                "every member needs the same controller parameters (the same AV "
+                "count, and with av_policy = per-av the same AVs)",
+            )
         self.spec = self.problems[0].spec
         self.system = self.problems[0].system  # the layout every member shares
         self.steps = max(q.steps for q in self.problems)
@@ -361,8 +426,9 @@ def warmup(sc: Scenario) -> Warmup:
 class Run:
     """A controlled horizon: recorded states (steps+1, n), gaps, and what produced them."""
 
-    def __init__(self, scenario: Scenario, controller: str, params, av_idx, x, v, gaps, warmup: Warmup,
-                 system: RingSystem):
+    def __init__(
+        self, scenario: Scenario, controller: str, params, av_idx, x, v, gaps, warmup: Warmup, system: RingSystem
+    ):
         self.scenario, self.controller, self.params, self.av_idx = scenario, controller, params, av_idx
         self.x, self.v, self.gaps = x, v, gaps
         self.warmup, self.system = warmup, system
@@ -406,6 +472,22 @@ def run(sc: Scenario, controller: str = "none", params=None) -> Run:
     return Run(sc, controller, p, w.av_idx, X, V, problem.system.gaps(X), w, problem.system)
 
 
-__all__ = ["RingSystem", "Horizon", "MeanOf", "Ring", "Lanes", "ParamLayout", "ControllerSpec", "initial_state",
-           "place_avs", "rollout", "warmup", "run", "Run", "Warmup", "horizon_problem", "resolve_params",
-           "scenario_spec"]
+__all__ = [
+    "RingSystem",
+    "Horizon",
+    "MeanOf",
+    "Ring",
+    "Lanes",
+    "ParamLayout",
+    "ControllerSpec",
+    "initial_state",
+    "place_avs",
+    "rollout",
+    "warmup",
+    "run",
+    "Run",
+    "Warmup",
+    "horizon_problem",
+    "resolve_params",
+    "scenario_spec",
+]

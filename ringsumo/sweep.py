@@ -48,15 +48,31 @@ from pathlib import Path
 
 import numpy as np
 
+from .ensemble import nest
 from .errors import ConfigError
 from .io import atomic_write_text, read_toml, stderr_progress, to_json, write_json
 from .models.controllers import CONTROLLERS, get_controller
-from .ensemble import nest
 from .scenario import load_scenario, scenario_from_dict
 
-SWEEP_KEYS = {"scenario", "controllers", "n_av", "av_placement", "mode", "method", "starts", "budget", "maxiter",
-              "seed", "validate",
-              "workers", "scheduler", "robustness", "grid", "params", "name"}
+SWEEP_KEYS = {
+    "scenario",
+    "controllers",
+    "n_av",
+    "av_placement",
+    "mode",
+    "method",
+    "starts",
+    "budget",
+    "maxiter",
+    "seed",
+    "validate",
+    "workers",
+    "scheduler",
+    "robustness",
+    "grid",
+    "params",
+    "name",
+}
 
 
 @dataclass(frozen=True)
@@ -79,8 +95,21 @@ class SweepSpec:
     params: dict = field(default_factory=dict)
 
     def digest(self) -> str:
-        d = {k: getattr(self, k) for k in ("base", "controllers", "n_av", "av_placement", "mode", "starts", "maxiter",
-                                            "seed", "grid", "params")}
+        d = {
+            k: getattr(self, k)
+            for k in (
+                "base",
+                "controllers",
+                "n_av",
+                "av_placement",
+                "mode",
+                "starts",
+                "maxiter",
+                "seed",
+                "grid",
+                "params",
+            )
+        }
         if self.method != "local":  # (local sweeps keep the digest they had before the switch existed)
             d.update(method=self.method, budget=self.budget)
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=list).encode()).hexdigest()[:16]
@@ -144,12 +173,24 @@ def load_sweep(path) -> SweepSpec:
         v = s.get(key, SweepSpec.__dataclass_fields__[key].default)
         if not isinstance(v, int) or v < lo:
             _err(key, f"must be an integer >= {lo} (got {v!r})")
-    spec = SweepSpec(base=str(base), controllers=ctrls, n_av=n_av, av_placement=s.get("av_placement", "even"),
-                     mode=mode, method=method, budget=s.get("budget", 2000),
-                     starts=s.get("starts", 2), maxiter=s.get("maxiter", 60), seed=s.get("seed", 0),
-                     validate=validate, workers=s.get("workers", 2), scheduler=str(s.get("scheduler", "")),
-                     robustness=bool(s.get("robustness", True)),
-                     grid=tuple((k, tuple(v)) for k, v in grid.items()), params=params)
+    spec = SweepSpec(
+        base=str(base),
+        controllers=ctrls,
+        n_av=n_av,
+        av_placement=s.get("av_placement", "even"),
+        mode=mode,
+        method=method,
+        budget=s.get("budget", 2000),
+        starts=s.get("starts", 2),
+        maxiter=s.get("maxiter", 60),
+        seed=s.get("seed", 0),
+        validate=validate,
+        workers=s.get("workers", 2),
+        scheduler=str(s.get("scheduler", "")),
+        robustness=bool(s.get("robustness", True)),
+        grid=tuple((k, tuple(v)) for k, v in grid.items()),
+        params=params,
+    )
     for p in points(spec):  # every grid point must be a valid scenario: fail now, not in a worker
         scenario_of(p)
     return spec
@@ -162,11 +203,20 @@ def points(spec: SweepSpec) -> list[dict]:
     for c in spec.controllers:
         for k in spec.n_av:
             for combo in combos:
-                fields = dict(zip(keys, combo))
-                p = {"controller": c, "n_av": k, "fields": fields, "base": spec.base, "mode": spec.mode,
-                     "av_placement": spec.av_placement,
-                     "starts": spec.starts, "maxiter": spec.maxiter, "seed": spec.seed,
-                     "params": spec.params.get(c), "validate": k in spec.validate}
+                fields = dict(zip(keys, combo, strict=True))
+                p = {
+                    "controller": c,
+                    "n_av": k,
+                    "fields": fields,
+                    "base": spec.base,
+                    "mode": spec.mode,
+                    "av_placement": spec.av_placement,
+                    "starts": spec.starts,
+                    "maxiter": spec.maxiter,
+                    "seed": spec.seed,
+                    "params": spec.params.get(c),
+                    "validate": k in spec.validate,
+                }
                 if spec.method != "local":
                     p.update(method=spec.method, budget=spec.budget)
                 p["scenario_key"] = json.dumps(fields, sort_keys=True)
@@ -188,8 +238,13 @@ def scenario_of(point: dict):
 def run_point(point: dict) -> dict:
     """Optimise or evaluate one grid point (and validate it in SUMO if asked). Never raises: errors become rows."""
     t0 = time.perf_counter()
-    row = {"id": point["id"], "controller": point["controller"], "n_av": point["n_av"], **point["fields"],
-           "config": point}
+    row = {
+        "id": point["id"],
+        "controller": point["controller"],
+        "n_av": point["n_av"],
+        **point["fields"],
+        "config": point,
+    }
     try:
         from optimizer.multistart import multistart, random_starts
 
@@ -200,10 +255,15 @@ def run_point(point: dict) -> dict:
         spec = get_controller(point["controller"])
         w = warmup(sc)
         base = run(sc, "none")
-        row.update(penetration=point["n_av"] / sc.n_vehicles, n_vehicles=sc.n_vehicles, ring_length=sc.length,
-                   baseline_mean_speed=float(base.v.mean()),
-                   baseline_flow_veh_per_h=sc.n_vehicles / sc.length * float(base.v.mean()) * 3600,
-                   av_indices=[int(i) for i in w.av_idx], warmup_first_collision=w.first_collision)
+        row.update(
+            penetration=point["n_av"] / sc.n_vehicles,
+            n_vehicles=sc.n_vehicles,
+            ring_length=sc.length,
+            baseline_mean_speed=float(base.v.mean()),
+            baseline_flow_veh_per_h=sc.n_vehicles / sc.length * float(base.v.mean()) * 3600,
+            av_indices=[int(i) for i in w.av_idx],
+            warmup_first_collision=w.first_collision,
+        )
         if point["mode"] == "optimize":
             problem = horizon_problem(sc, spec.name, w.av_idx)
             if point.get("method", "local") == "global":
@@ -221,9 +281,14 @@ def run_point(point: dict) -> dict:
                 params = np.tile(params, len(w.av_idx))
         r = run(sc, spec.name, params)
         m = summarize(r.v, r.gaps, sc.length, sc.n_vehicles)
-        row.update(params=[float(x) for x in params], mean_speed=m["mean_speed"], flow_veh_per_h=m["flow_veh_per_h"],
-                   min_gap=m["min_gap"], collisions=m["collisions"]["count"],
-                   gain_mps=m["mean_speed"] - row["baseline_mean_speed"])
+        row.update(
+            params=[float(x) for x in params],
+            mean_speed=m["mean_speed"],
+            flow_veh_per_h=m["flow_veh_per_h"],
+            min_gap=m["min_gap"],
+            collisions=m["collisions"]["count"],
+            gain_mps=m["mean_speed"] - row["baseline_mean_speed"],
+        )
         if point["validate"]:
             import tempfile
 
@@ -234,17 +299,20 @@ def run_point(point: dict) -> dict:
                 files = netgen.write_scenario_files(sc, d, "net")
                 v = validate(sc, spec.name, params, files["sumocfg"].parent)
                 vb = validate(sc, "none", np.zeros(0), files["sumocfg"].parent)
-            row.update(sumo_mean_speed=v.get("sumo", {}).get("mean_speed"),
-                       sumo_baseline_mean_speed=vb.get("sumo", {}).get("mean_speed"),
-                       sumo_collisions=v.get("collisions"), sumo_teleports=v.get("teleports"),
-                       sumo_passed=v["passed"], sumo_failures=v["failures"],
-                       sumo_max_position_diff_m=v.get("max_position_diff_m"))
+            row.update(
+                sumo_mean_speed=v.get("sumo", {}).get("mean_speed"),
+                sumo_baseline_mean_speed=vb.get("sumo", {}).get("mean_speed"),
+                sumo_collisions=v.get("collisions"),
+                sumo_teleports=v.get("teleports"),
+                sumo_passed=v["passed"],
+                sumo_failures=v["failures"],
+                sumo_max_position_diff_m=v.get("max_position_diff_m"),
+            )
         # a point whose result crashed (internally or in SUMO) is kept in the table but not in the curves
         row["valid"] = row["collisions"] == 0 and row.get("sumo_passed", True)
         row["status"] = "ok"
     except Exception as e:  # recorded, the sweep goes on
-        row.update(status="error", error=f"{type(e).__name__}: {e}",
-                   traceback=traceback.format_exc(limit=3))
+        row.update(status="error", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(limit=3))
     row["wall_s"] = time.perf_counter() - t0
     return row
 
@@ -293,6 +361,7 @@ def _executor(spec: SweepSpec, workers: int | None):
         futs = [ex.submit(run_point, p) for p in todo]
         for f in as_completed(futs):
             yield f.result()
+
     return ex, results
 
 
@@ -333,8 +402,10 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
                     f.flush()
                     os.fsync(f.fileno())
                     rows.append(row)
-                    progress(f"  [{len(rows)}/{len(all_points)}] {row['controller']} n_av={row['n_av']} "
-                             + (f"mean speed {row['mean_speed']:.3f} m/s" if row["status"] == "ok" else row["error"]))
+                    progress(
+                        f"  [{len(rows)}/{len(all_points)}] {row['controller']} n_av={row['n_av']} "
+                        + (f"mean speed {row['mean_speed']:.3f} m/s" if row["status"] == "ok" else row["error"])
+                    )
         finally:
             if spec.scheduler:
                 ex.close()
@@ -346,11 +417,23 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
     write_table(out / "points.csv", rows)
     failed = [{"id": r["id"], "error": r.get("error")} for r in rows if r["status"] != "ok"]
     failed += [{"id": p["id"], "error": "no result recorded"} for p in all_points if p["id"] not in latest]
-    summary = {"points": len(all_points), "ok": sum(r["status"] == "ok" for r in rows), "failed": failed,
-               "invalid": [{"id": r["id"], "controller": r["controller"], "n_av": r["n_av"],
-                            "collisions": r.get("collisions"), "sumo_failures": r.get("sumo_failures")}
-                           for r in rows if r["status"] == "ok" and not r.get("valid", True)],
-               "wall_s": wall}
+    summary = {
+        "points": len(all_points),
+        "ok": sum(r["status"] == "ok" for r in rows),
+        "failed": failed,
+        "invalid": [
+            {
+                "id": r["id"],
+                "controller": r["controller"],
+                "n_av": r["n_av"],
+                "collisions": r.get("collisions"),
+                "sumo_failures": r.get("sumo_failures"),
+            }
+            for r in rows
+            if r["status"] == "ok" and not r.get("valid", True)
+        ],
+        "wall_s": wall,
+    }
     if spec.robustness and spec.mode == "optimize":
         summary["robustness"] = robustness(rows, out)
     plot_penetration(rows, out / "penetration.png")
@@ -358,16 +441,49 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
     return summary
 
 
-COLUMNS = ["id", "status", "valid", "controller", "n_av", "penetration", "n_vehicles", "ring_length", "mean_speed",
-           "flow_veh_per_h", "baseline_mean_speed", "baseline_flow_veh_per_h", "gain_mps", "min_gap", "collisions",
-           "objective", "n_evals", "sumo_mean_speed", "sumo_baseline_mean_speed", "sumo_collisions",
-           "sumo_teleports", "sumo_passed", "params", "wall_s", "error", "config"]
+COLUMNS = [
+    "id",
+    "status",
+    "valid",
+    "controller",
+    "n_av",
+    "penetration",
+    "n_vehicles",
+    "ring_length",
+    "mean_speed",
+    "flow_veh_per_h",
+    "baseline_mean_speed",
+    "baseline_flow_veh_per_h",
+    "gain_mps",
+    "min_gap",
+    "collisions",
+    "objective",
+    "n_evals",
+    "sumo_mean_speed",
+    "sumo_baseline_mean_speed",
+    "sumo_collisions",
+    "sumo_teleports",
+    "sumo_passed",
+    "params",
+    "wall_s",
+    "error",
+    "config",
+]
 
 
 def write_table(path: Path, rows: list[dict]):
-    extra = sorted({k for r in rows for k in r} - set(COLUMNS) - {"traceback", "optimizer_message", "av_indices",
-                                                                   "warmup_first_collision", "sumo_failures",
-                                                                   "sumo_max_position_diff_m"})
+    extra = sorted(
+        {k for r in rows for k in r}
+        - set(COLUMNS)
+        - {
+            "traceback",
+            "optimizer_message",
+            "av_indices",
+            "warmup_first_collision",
+            "sumo_failures",
+            "sumo_max_position_diff_m",
+        }
+    )
     cols = COLUMNS[:5] + extra + COLUMNS[5:]
     import io
 
@@ -406,8 +522,15 @@ def robustness(rows: list[dict], out: Path) -> dict:
         labels = [target["config"]["scenario_key"] for target in rs]
         for i in range(len(rs)):
             for j in range(len(rs)):
-                csv_rows.append({"controller": c, "n_av": k, "optimised_on": labels[i], "evaluated_on": labels[j],
-                                 "mean_speed": M[i, j]})
+                csv_rows.append(
+                    {
+                        "controller": c,
+                        "n_av": k,
+                        "optimised_on": labels[i],
+                        "evaluated_on": labels[j],
+                        "mean_speed": M[i, j],
+                    }
+                )
         name = f"robustness_{c}_nav{k}{tag}.png"
         robustness_matrix(out / name, M, labels, f"{c}, {k} AV(s): mean speed [m/s]")
         result[f"{c}/{k}{tag}"] = {"labels": labels, "mean_speed": M.tolist(), "figure": name}

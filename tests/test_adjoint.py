@@ -15,8 +15,12 @@ STEPS = 240
 
 def _setup(flavour, controller):
     base = BUILTINS["paper"] if flavour == "forward-euler" else BUILTINS["sumo-twin"]
-    sc = base.replace(flavour=flavour, warmup_steps=9000, horizon_steps=STEPS,
-                      stale_initial_headway=base.stale_initial_headway and flavour == "forward-euler")
+    sc = base.replace(
+        flavour=flavour,
+        warmup_steps=9000,
+        horizon_steps=STEPS,
+        stale_initial_headway=base.stale_initial_headway and flavour == "forward-euler",
+    )
     w = warmup(sc)
     system = RingSystem.from_scenario(sc, controller, w.av_idx)
     p = np.array(CONTROLLERS[controller].x0) * 1.013  # off the round start values, away from kinks
@@ -112,8 +116,14 @@ def test_finite_difference_baseline_runs_forward_only():
 def _per_av_setup(flavour, controller, k=3):
     p = np.array(CONTROLLERS[controller].x0) * 1.013
     base = BUILTINS["paper"] if flavour == "forward-euler" else BUILTINS["sumo-twin"]
-    sc = base.replace(flavour=flavour, warmup_steps=9000, horizon_steps=STEPS, n_av=k, av_placement="even",
-                      stale_initial_headway=base.stale_initial_headway and flavour == "forward-euler")
+    sc = base.replace(
+        flavour=flavour,
+        warmup_steps=9000,
+        horizon_steps=STEPS,
+        n_av=k,
+        av_placement="even",
+        stale_initial_headway=base.stale_initial_headway and flavour == "forward-euler",
+    )
     w = warmup(sc)
     shared = Horizon(RingSystem.from_scenario(sc, controller, w.av_idx), w.x, w.v, STEPS)
     per_av = Horizon(RingSystem.from_scenario(sc.replace(av_policy="per-av"), controller, w.av_idx), w.x, w.v, STEPS)
@@ -132,7 +142,9 @@ def test_per_av_parameters(flavour, controller):
     rs = loss_and_grad(shared, p)
     rp = loss_and_grad(per_av, np.tile(p, k))
     assert rp.loss == rs.loss
-    np.testing.assert_allclose(rp.grad.reshape(k, -1).sum(axis=0), rs.grad, rtol=1e-12, atol=1e-12 * np.abs(rs.grad).max())
+    np.testing.assert_allclose(
+        rp.grad.reshape(k, -1).sum(axis=0), rs.grad, rtol=1e-12, atol=1e-12 * np.abs(rs.grad).max()
+    )
     rng = np.random.default_rng(3)
     q = np.tile(p, k) * (1.0 + 0.01 * rng.normal(size=k * len(p)))
     g = loss_and_grad(per_av, q).grad
@@ -160,7 +172,7 @@ def test_global_search_never_loses_to_local_and_is_deterministic():
         problem, w, p = _setup("forward-euler", controller)
         local = optimize(problem)
         calls = []
-        g1 = global_optimize(problem, budget=240, popsize=24, progress=lambda *a: calls.append(a))
+        g1 = global_optimize(problem, budget=240, popsize=24, progress=lambda *a, calls=calls: calls.append(a))
         g2 = global_optimize(problem, budget=240, popsize=24)
         assert g1.objective <= local.objective
         np.testing.assert_array_equal(g1.params, g2.params)
@@ -176,9 +188,14 @@ def test_global_search_never_loses_to_local_and_is_deterministic():
 def test_adjoint_with_heterogeneous_drivers(flavour):
     """Per-vehicle IDM parameters: the gradient still matches complex step."""
     base = BUILTINS["paper"] if flavour == "forward-euler" else BUILTINS["sumo-twin"]
-    sc = base.replace(flavour=flavour, warmup_steps=6000, horizon_steps=STEPS, human_seed=2,
-                      human_variation=(("T", 0.1), ("a", 0.1), ("v0", 0.05)),
-                      stale_initial_headway=base.stale_initial_headway and flavour == "forward-euler")
+    sc = base.replace(
+        flavour=flavour,
+        warmup_steps=6000,
+        horizon_steps=STEPS,
+        human_seed=2,
+        human_variation=(("T", 0.1), ("a", 0.1), ("v0", 0.05)),
+        stale_initial_headway=base.stale_initial_headway and flavour == "forward-euler",
+    )
     w = warmup(sc)
     problem = Horizon(RingSystem.from_scenario(sc, "fs", w.av_idx), w.x, w.v, STEPS)
     assert len(np.unique(problem.system.humans[0, :, 1])) == sc.n_vehicles

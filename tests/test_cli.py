@@ -15,33 +15,50 @@ def _one_line_error(p, field):
     assert field in lines[0], lines[0]
 
 
-@pytest.mark.parametrize("args, field", [
-    (["simulate", "--scenario", "nosuch"], "scenario"),
-    (["simulate", "--controller", "mpc"], "--controller"),
-    (["simulate", "--controller", "fs", "--params", "1,2,3"], "params"),
-    (["simulate", "--controller", "fs", "--params", "1,a,3"], "params"),
-    (["simulate", "--set", "dt=0"], "scenario.dt"),
-    (["simulate", "--set", "n_vehicles=1"], "scenario.n_vehicles"),
-    (["simulate", "--set", "v_eq=40"], "scenario.v_eq"),
-    (["simulate", "--set", "flavour=rk4"], "scenario.flavour"),
-    (["simulate", "--set", "nonsense"], "set"),
-    (["optimize", "--controller", "fs", "--x0", "1.5,1,0.5,4.5,5.25,6,30,1"], "x0.U"),
-    (["optimize", "--controller", "fs", "--bounds", "0:1"], "bounds"),
-    (["optimize", "--controller", "none"], "controller"),
-    (["gradient", "--controller", "none"], "controller"),
-    (["gradient", "--controller", "fs", "--fd-step", "0"], "fd-step"),
-    (["optimize", "--controller", "fs", "--maxiter", "0"], "maxiter"),
-    (["optimize", "--controller", "fs", "--budget", "5"], "budget"),
-    (["optimize", "--controller", "fs", "--method", "annealing"], "--method"),
-    (["optimize", "--controller", "fs", "--restarts", "2"], "restarts"),
-    (["pipeline", "--budget", "0"], "budget"),
-    (["simulate", "--set", "human=5", "--set", "human.a=0.8"], "set.human.a"),
-    (["simulate", "--set", "av_indices=5"], "scenario.av_indices"),
-    (["simulate", "--controller", "fs", "--params", "0,1,0.5,4.5,5.25,6,16.4,1"], "params.d1"),
-    (["simulate", "--set", "av_policy=each"], "scenario.av_policy"),
-    (["simulate", "--controller", "fs", "--set", "n_av=2", "--set", "av_placement=even", "--set", "av_policy=per-av",
-      "--params", "1.5,1,0.5,4.5,5.25,6,16.4,1"], "params"),
-])
+@pytest.mark.parametrize(
+    "args, field",
+    [
+        (["simulate", "--scenario", "nosuch"], "scenario"),
+        (["simulate", "--controller", "mpc"], "--controller"),
+        (["simulate", "--controller", "fs", "--params", "1,2,3"], "params"),
+        (["simulate", "--controller", "fs", "--params", "1,a,3"], "params"),
+        (["simulate", "--set", "dt=0"], "scenario.dt"),
+        (["simulate", "--set", "n_vehicles=1"], "scenario.n_vehicles"),
+        (["simulate", "--set", "v_eq=40"], "scenario.v_eq"),
+        (["simulate", "--set", "flavour=rk4"], "scenario.flavour"),
+        (["simulate", "--set", "nonsense"], "set"),
+        (["optimize", "--controller", "fs", "--x0", "1.5,1,0.5,4.5,5.25,6,30,1"], "x0.U"),
+        (["optimize", "--controller", "fs", "--bounds", "0:1"], "bounds"),
+        (["optimize", "--controller", "none"], "controller"),
+        (["gradient", "--controller", "none"], "controller"),
+        (["gradient", "--controller", "fs", "--fd-step", "0"], "fd-step"),
+        (["optimize", "--controller", "fs", "--maxiter", "0"], "maxiter"),
+        (["optimize", "--controller", "fs", "--budget", "5"], "budget"),
+        (["optimize", "--controller", "fs", "--method", "annealing"], "--method"),
+        (["optimize", "--controller", "fs", "--restarts", "2"], "restarts"),
+        (["pipeline", "--budget", "0"], "budget"),
+        (["simulate", "--set", "human=5", "--set", "human.a=0.8"], "set.human.a"),
+        (["simulate", "--set", "av_indices=5"], "scenario.av_indices"),
+        (["simulate", "--controller", "fs", "--params", "0,1,0.5,4.5,5.25,6,16.4,1"], "params.d1"),
+        (["simulate", "--set", "av_policy=each"], "scenario.av_policy"),
+        (
+            [
+                "simulate",
+                "--controller",
+                "fs",
+                "--set",
+                "n_av=2",
+                "--set",
+                "av_placement=even",
+                "--set",
+                "av_policy=per-av",
+                "--params",
+                "1.5,1,0.5,4.5,5.25,6,16.4,1",
+            ],
+            "params",
+        ),
+    ],
+)
 def test_bad_input_one_line_exit_2(cli, tmp_path, args, field):
     out = tmp_path / "run"
     extra = [] if args[0] == "gradient" else ["--out", out]
@@ -95,13 +112,14 @@ def test_gradient_check_json(cli):
 
 def test_optimize_writes_results(cli, tmp_path):
     out = tmp_path / "opt"
-    p = cli("optimize", "--controller", "fs", *SHORT, "--maxiter", "3", "--method", "local", "--no-figures",
-            "--out", out)
+    p = cli(
+        "optimize", "--controller", "fs", *SHORT, "--maxiter", "3", "--method", "local", "--no-figures", "--out", out
+    )
     assert p.returncode == 0, p.stderr
     res = json.loads((out / "results.json").read_text())
     for k in ("params", "objective", "mean_speed", "n_evals", "wall_s", "message"):
         assert k in res
-    assert res["objective"] <= res["optimization"]["history"][0]["objective"] + 1e-9 or res["n_evals"] >= 1
+    assert res["objective"] <= res["optimization"]["history"][0]["objective"] + 1e-9 and res["n_evals"] >= 1
     assert "iter" in p.stderr and res["method"] == "local"
 
 
@@ -128,8 +146,20 @@ def test_optimize_global_is_the_default_and_reproducible(cli, tmp_path):
 def test_optimize_per_av(cli, tmp_path):
     out = tmp_path / "opt"
     per_av = ["--set", "n_av=2", "--set", "av_placement=even", "--set", "av_policy=per-av"]
-    p = cli("optimize", "--controller", "idm", *SHORT, *per_av, "--maxiter", "2", "--budget", "240",
-            "--no-figures", "--out", out)
+    p = cli(
+        "optimize",
+        "--controller",
+        "idm",
+        *SHORT,
+        *per_av,
+        "--maxiter",
+        "2",
+        "--budget",
+        "240",
+        "--no-figures",
+        "--out",
+        out,
+    )
     assert p.returncode == 0, p.stderr
     res = json.loads((out / "results.json").read_text())
     names = res["optimization"]["param_names"]
@@ -137,8 +167,18 @@ def test_optimize_per_av(cli, tmp_path):
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["param_names"] == names and len(cfg["bounds"]) == 10
     # the run directory re-runs: its scenario file and parameters give the same mean speed
-    p = cli("simulate", "--controller", "idm", "--scenario", out / "scenario.toml", "--params",
-            ",".join(repr(v) for v in res["params"]), "--no-figures", "--out", tmp_path / "again")
+    p = cli(
+        "simulate",
+        "--controller",
+        "idm",
+        "--scenario",
+        out / "scenario.toml",
+        "--params",
+        ",".join(repr(v) for v in res["params"]),
+        "--no-figures",
+        "--out",
+        tmp_path / "again",
+    )
     assert p.returncode == 0, p.stderr
     again = json.loads((tmp_path / "again" / "results.json").read_text())
     assert again["metrics"]["mean_speed"] == res["metrics"]["mean_speed"]
@@ -157,8 +197,21 @@ def test_validate_command(cli, tmp_path):
 
 def test_validate_collision_exits_1(cli, tmp_path):
     out = tmp_path / "crash"
-    p = cli("validate", "--scenario", "sumo-twin", "--controller", "linear", "--params=-50,5,22,0.4,0.3,1,2",
-            "--set", "warmup_steps=6000", "--set", "horizon_steps=400", "--no-figures", "--out", out)
+    p = cli(
+        "validate",
+        "--scenario",
+        "sumo-twin",
+        "--controller",
+        "linear",
+        "--params=-50,5,22,0.4,0.3,1,2",
+        "--set",
+        "warmup_steps=6000",
+        "--set",
+        "horizon_steps=400",
+        "--no-figures",
+        "--out",
+        out,
+    )
     assert p.returncode == 1
     assert "FAILED" in p.stderr and "collision" in p.stderr
     assert json.loads((out / "results.json").read_text())["passed"] is False
@@ -172,8 +225,14 @@ def test_pipeline_quick(cli, tmp_path):
     assert res["passed"] and res["quick"]
     report = (out / "report.md").read_text()
     assert "Table 1" in report and "fig3_fs_optimised.png" in report
-    for f in ("fig1_no_control.png", "fig2_fs_default.png", "fig3_fs_optimised.png", "table1.md", "table1.json",
-              "sumo/sumo-twin/ring.net.xml"):
+    for f in (
+        "fig1_no_control.png",
+        "fig2_fs_default.png",
+        "fig3_fs_optimised.png",
+        "table1.md",
+        "table1.json",
+        "sumo/sumo-twin/ring.net.xml",
+    ):
         assert (out / f).exists(), f
     assert "| no control |" in p.stdout
 

@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 
 from ringsumo.dynamics import FLAVOURS, forward_euler, sumo_ballistic, sumo_euler
-from ringsumo.scenario import BUILTINS
 from ringsumo.models.idm import free_term, idm_sumo
+from ringsumo.scenario import BUILTINS
 from ringsumo.simulate import Horizon, RingSystem, initial_ring_state, initial_state, place_avs
 
 
 def _step(flavour, x, v, a, dt):
     """A flavour's compiled scalar step, over vehicles."""
-    out = np.array([flavour.step(*s, dt) for s in zip(x, v, a)])
+    out = np.array([flavour.step(*s, dt) for s in zip(x, v, a, strict=True)])
     return out[:, 0], out[:, 1]
 
 
@@ -39,7 +39,9 @@ def test_ballistic_step_averages_speeds():
 @pytest.mark.parametrize("flavour", list(FLAVOURS))
 @pytest.mark.parametrize("controller", ["none", "fs", "linear", "idm"])
 def test_unperturbed_ring_stays_in_equilibrium(flavour, controller):
-    sc = BUILTINS["paper"].replace(flavour=flavour, perturb_position=0.0, perturb_speed=0.0, stale_initial_headway=False)
+    sc = BUILTINS["paper"].replace(
+        flavour=flavour, perturb_position=0.0, perturb_speed=0.0, stale_initial_headway=False
+    )
     x0, v0 = initial_state(sc)
     system = RingSystem.from_scenario(sc)
     X, V = rollout(system, x0, v0, 2000)
@@ -94,8 +96,9 @@ def test_sumo_flavour_anticipates_rearmost_vehicle_of_next_lane():
     np.testing.assert_allclose(g, [398.0, 168.0, 58.0, 28.0, 338.0], atol=1e-9)
     a = system.accel(x, v)
     h = sc.human
-    leader_only = [idm_sumo(g[i], v[i], v[i - 1], h.v0, h.T, h.s0, h.a, h.b, free_term(v[i], h.v0, h.delta))
-                   for i in range(5)]
+    leader_only = [
+        idm_sumo(g[i], v[i], v[i - 1], h.v0, h.T, h.s0, h.a, h.b, free_term(v[i], h.v0, h.delta)) for i in range(5)
+    ]
     assert a[3] < leader_only[3] - 0.1  # vehicle 3 reacts to vehicle 1, 88 m ahead and stopped
     assert a[2] == leader_only[2]  # vehicle 2's leader is that car already
     assert RingSystem.from_scenario(sc.replace(flavour="forward-euler")).geometry.edges == 0

@@ -47,12 +47,15 @@ def test_members_and_mean_loss(tmp_path):
     np.testing.assert_array_equal(loss(mean, P).loss, [loss(mean, p).loss, loss(mean, p * 1.05).loss])
 
 
-@pytest.mark.parametrize("text, field", [
-    (FILE.replace("holdout =", "test ="), "ensemble.test"),
-    (FILE.replace('{ human_seed = 1 }', '{ "human.x" = 1 }'), "ensemble.train[1].human.x"),
-    (FILE.replace('{ human_seed = 1 }', '{ dt = -1 }'), "ensemble.train[1].dt"),
-    (FILE.replace('train = [{ "human.a" = 0.75 }, { human_seed = 1 }]', "train = []"), "ensemble.train"),
-])
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        (FILE.replace("holdout =", "test ="), "ensemble.test"),
+        (FILE.replace("{ human_seed = 1 }", '{ "human.x" = 1 }'), "ensemble.train[1].human.x"),
+        (FILE.replace("{ human_seed = 1 }", "{ dt = -1 }"), "ensemble.train[1].dt"),
+        (FILE.replace('train = [{ "human.a" = 0.75 }, { human_seed = 1 }]', "train = []"), "ensemble.train"),
+    ],
+)
 def test_bad_ensembles(tmp_path, text, field):
     with pytest.raises(ConfigError, match=field.replace("[", r"\[").replace("]", r"\]")):
         load_ensemble(_file(tmp_path, text))
@@ -61,8 +64,20 @@ def test_bad_ensembles(tmp_path, text, field):
 def test_optimize_and_validate_an_ensemble(cli, tmp_path):
     f = _file(tmp_path)
     out = tmp_path / "opt"
-    p = cli("optimize", "--scenario", f, "--controller", "fs", "--method", "local", "--maxiter", "3",
-            "--no-figures", "--out", out)
+    p = cli(
+        "optimize",
+        "--scenario",
+        f,
+        "--controller",
+        "fs",
+        "--method",
+        "local",
+        "--maxiter",
+        "3",
+        "--no-figures",
+        "--out",
+        out,
+    )
     assert p.returncode == 0, p.stderr
     res = json.loads((out / "results.json").read_text())
     assert [m["split"] for m in res["members"]] == ["train", "train", "holdout"]
@@ -79,7 +94,7 @@ def test_optimize_and_validate_an_ensemble(cli, tmp_path):
     val = json.loads((tmp_path / "val" / "results.json").read_text())
     assert len(val["members"]) == 3 and all(m["agree"] and m["passed"] for m in val["members"])
     # the internal gains of optimize and the internal side of validate are the same runs
-    for a, b in zip(res["members"], val["members"]):
+    for a, b in zip(res["members"], val["members"], strict=True):
         assert a["mean_speed"] == b["internal_mean_speed"]
     assert val["worst_holdout_sumo_gain"] == val["members"][2]["sumo_gain"]
 

@@ -4,9 +4,17 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-MODEL_LAYER = ("ringsumo.scenario", "ringsumo.models", "ringsumo.dynamics", "ringsumo.simulate", "ringsumo.kernels",
-               "ringsumo.lanes", "ringsumo._jit",
-               "ringsumo.errors", "ringsumo.metrics")
+MODEL_LAYER = (
+    "ringsumo.scenario",
+    "ringsumo.models",
+    "ringsumo.dynamics",
+    "ringsumo.simulate",
+    "ringsumo.kernels",
+    "ringsumo.lanes",
+    "ringsumo._jit",
+    "ringsumo.errors",
+    "ringsumo.metrics",
+)
 
 
 def _imports(path: Path, package: str):
@@ -38,8 +46,9 @@ def test_model_layer_imports_no_sumo_optimizer_or_cli():
         for f in files:
             pkg = name + ".x" if p.is_dir() else name
             for mod in _imports(f, pkg):
-                assert not mod.startswith(("optimizer", "ringsumo.sumo", "ringsumo.cli", "ringsumo.jobs",
-                                           "ringsumo.pipeline", "libsumo")), f"{f} imports {mod}"
+                assert not mod.startswith(
+                    ("optimizer", "ringsumo.sumo", "ringsumo.cli", "ringsumo.jobs", "ringsumo.pipeline", "libsumo")
+                ), f"{f} imports {mod}"
 
 
 def test_every_kernel_lives_in_a_core_source():

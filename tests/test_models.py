@@ -8,8 +8,16 @@ import pytest
 from ringsumo.models import follower_stopper as fs
 from ringsumo.models import linear_cav as lin
 from ringsumo.models.controllers import CONTROLLERS, idm_controller_accel, idm_controller_partials
-from ringsumo.models.idm import (PAPER, SUMO, free_term, free_term_paper, idm_paper, idm_paper_partials, idm_sumo,
-                                 idm_sumo_partials)
+from ringsumo.models.idm import (
+    PAPER,
+    SUMO,
+    free_term,
+    free_term_paper,
+    idm_paper,
+    idm_paper_partials,
+    idm_sumo,
+    idm_sumo_partials,
+)
 
 FS_P = np.array(CONTROLLERS["fs"].default_params)  # d1..d3, dx1..dx3 = 4.5, 5.25, 6.0, U = 16.4, k = 1
 LIN_P = np.array(CONTROLLERS["linear"].x0)  # s_jam 1, kappa .6, v_max 16, alpha .2, beta0 .4, s_short 30, s_long 70
@@ -83,9 +91,12 @@ class TestIDM:
         h = dict(v0=33.33, T=1.2, s0=2.0, a=1.1, b=1.5)
         gap, v, vl = 10.0, 1.0, 20.0
         s_paper = 2.0 + 1.2 - 19.0 / (2 * np.sqrt(1.65))
-        assert idm_paper(gap, v, vl, *h.values(), 4.0) == pytest.approx(1.1 * (1 - (1 / 33.33) ** 4 - (s_paper / gap) ** 2))
+        assert idm_paper(gap, v, vl, *h.values(), 4.0) == pytest.approx(
+            1.1 * (1 - (1 / 33.33) ** 4 - (s_paper / gap) ** 2)
+        )
         assert idm_sumo(gap, v, vl, *h.values(), free_term(v, 33.33, 4.0)) == pytest.approx(
-            1.1 * (1 - (1 / 33.33) ** 4 - (2.0 / gap) ** 2))
+            1.1 * (1 - (1 / 33.33) ** 4 - (2.0 / gap) ** 2)
+        )
 
     def test_controller_clamp(self):
         p = np.array([33.33, 1.2, 2.0, 1.1, 1.5])

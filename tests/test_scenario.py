@@ -1,7 +1,6 @@
 import math
 
 import numpy as np
-
 import pytest
 
 from ringsumo.errors import ConfigError
@@ -20,7 +19,7 @@ def test_paper_ring_length_from_equilibrium():
 def test_sumo_twin_differs_only_in_accel_and_flavour():
     a, b = BUILTINS["paper"], BUILTINS["sumo-twin"]
     assert b.human.a == 0.8 and b.flavour == "sumo"
-    assert b.length == pytest.approx(a.length * 1.0, rel=0) or b.length != a.length  # ring from its own IDM
+    assert b.length == a.length  # the equilibrium gap does not involve a: the same ring
     assert b.n_vehicles == a.n_vehicles and b.dt == a.dt and b.warmup_steps == 25_000
 
 
@@ -29,23 +28,26 @@ def test_equilibrium_speed_from_ring_length_roundtrip():
     assert sc.equilibrium_speed == pytest.approx(15.0, abs=1e-9)
 
 
-@pytest.mark.parametrize("changes, field", [
-    (dict(n_vehicles=1), "scenario.n_vehicles"),
-    (dict(ring_length=41 * 3.9, v_eq=None), "scenario.ring_length"),
-    (dict(dt=0.0), "scenario.dt"),
-    (dict(dt=-0.1), "scenario.dt"),
-    (dict(v_eq=33.33), "scenario.v_eq"),
-    (dict(v_eq=40.0), "scenario.v_eq"),
-    (dict(flavour="rk4"), "scenario.flavour"),
-    (dict(av_placement="front"), "scenario.av_placement"),
-    (dict(av_policy="each"), "scenario.av_policy"),
-    (dict(av_placement="indices", av_indices=(3, 3)), "scenario.av_indices"),
-    (dict(av_placement="indices", av_indices=(41,)), "scenario.av_indices"),
-    (dict(n_av=2), "scenario.n_av"),
-    (dict(lane_speed=20.0), "scenario.lane_speed"),
-    (dict(human=IDMParams(a=-1.0)), "scenario.human.a"),
-    (dict(horizon_steps=0), "scenario.horizon_steps"),
-])
+@pytest.mark.parametrize(
+    "changes, field",
+    [
+        (dict(n_vehicles=1), "scenario.n_vehicles"),
+        (dict(ring_length=41 * 3.9, v_eq=None), "scenario.ring_length"),
+        (dict(dt=0.0), "scenario.dt"),
+        (dict(dt=-0.1), "scenario.dt"),
+        (dict(v_eq=33.33), "scenario.v_eq"),
+        (dict(v_eq=40.0), "scenario.v_eq"),
+        (dict(flavour="rk4"), "scenario.flavour"),
+        (dict(av_placement="front"), "scenario.av_placement"),
+        (dict(av_policy="each"), "scenario.av_policy"),
+        (dict(av_placement="indices", av_indices=(3, 3)), "scenario.av_indices"),
+        (dict(av_placement="indices", av_indices=(41,)), "scenario.av_indices"),
+        (dict(n_av=2), "scenario.n_av"),
+        (dict(lane_speed=20.0), "scenario.lane_speed"),
+        (dict(human=IDMParams(a=-1.0)), "scenario.human.a"),
+        (dict(horizon_steps=0), "scenario.horizon_steps"),
+    ],
+)
 def test_bad_scenarios_name_the_field(changes, field):
     with pytest.raises(ConfigError) as e:
         BUILTINS["paper"].replace(**changes)
@@ -85,9 +87,11 @@ def test_overrides_replace_ring_definition():
 
 
 def test_resolved_scenario_toml_round_trips(tmp_path):
-    for sc in (BUILTINS["paper"].replace(av_placement="indices", av_indices=(3, 9)),
-               BUILTINS["sumo-twin"].replace(ring_length=1000.0, v_eq=None, human=IDMParams(a=0.9)),
-               BUILTINS["paper"].replace(n_av=4, av_placement="even", av_policy="per-av")):
+    for sc in (
+        BUILTINS["paper"].replace(av_placement="indices", av_indices=(3, 9)),
+        BUILTINS["sumo-twin"].replace(ring_length=1000.0, v_eq=None, human=IDMParams(a=0.9)),
+        BUILTINS["paper"].replace(n_av=4, av_placement="even", av_policy="per-av"),
+    ):
         f = tmp_path / "s.toml"
         f.write_text(sc.to_toml())
         assert load_scenario(f) == sc
@@ -106,9 +110,11 @@ def test_human_variation_fields_and_round_trip(tmp_path):
     back = load_scenario(f)
     assert back.human_variation == sc.human_variation and back.human_seed == 7
     np.testing.assert_array_equal(back.human_table(), t1)
-    for bad, field in (({"human_variation": {"x": 0.1}}, "human_variation.x"),
-                       ({"human_variation": {"a": 1.5}}, "human_variation.a"),
-                       ({"human_variation": {"v0": 0.8}}, "lane_speed"),
-                       ({"human_seed": -1}, "human_seed")):
+    for bad, field in (
+        ({"human_variation": {"x": 0.1}}, "human_variation.x"),
+        ({"human_variation": {"a": 1.5}}, "human_variation.a"),
+        ({"human_variation": {"v0": 0.8}}, "lane_speed"),
+        ({"human_seed": -1}, "human_seed"),
+    ):
         with pytest.raises(ConfigError, match=field):
             scenario_from_dict(bad)

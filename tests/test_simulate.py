@@ -40,8 +40,18 @@ def test_simulate_is_bit_identical(tmp_path, cli):
     outs = []
     for k in range(2):
         d = tmp_path / f"r{k}"
-        p = cli("simulate", "--controller", "fs", "--set", "horizon_steps=300", "--set", "warmup_steps=3000",
-                "--no-figures", "--out", d)
+        p = cli(
+            "simulate",
+            "--controller",
+            "fs",
+            "--set",
+            "horizon_steps=300",
+            "--set",
+            "warmup_steps=3000",
+            "--no-figures",
+            "--out",
+            d,
+        )
         assert p.returncode == 0, p.stderr
         outs.append((d / "results.json").read_bytes())
     assert outs[0] == outs[1]

@@ -18,8 +18,9 @@ pytestmark = pytest.mark.slow
 ROOT_NETS = Path(__file__).resolve().parents[1] / "sumo_nets"
 
 
-@pytest.mark.parametrize("controller, row", [("fs", "FS optimised"), ("linear", "linear optimised"),
-                                             ("idm", "IDM optimised")])
+@pytest.mark.parametrize(
+    "controller, row", [("fs", "FS optimised"), ("linear", "linear optimised"), ("idm", "IDM optimised")]
+)
 def test_table1_optimised_rows(controller, row):
     sc = BUILTINS["paper"]
     o = jobs.optimize_scenario(sc, controller)
@@ -43,8 +44,6 @@ def test_full_run_agreement_sumo_flavour(controller, tmp_path):
     sc = BUILTINS["sumo-twin"]
     res = validate(sc, controller, np.array(CONTROLLERS[controller].default_params), ROOT_NETS / sc.name)
     assert res["max_position_diff_m"] <= 1e-6 and res["max_speed_diff_mps"] <= 1e-6
-
-
 
 
 def test_global_default_finds_the_better_fs_optimum():

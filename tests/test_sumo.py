@@ -36,7 +36,7 @@ def test_lap_is_ring_length(name):
 def test_net_has_curved_edges_and_no_internal_lanes():
     text = (ROOT / "sumo_nets" / "paper" / "ring.net.xml").read_text()
     assert 'function="internal"' not in text
-    assert text.count("<edge id=\"e") == BUILTINS["paper"].sumo_edges
+    assert text.count('<edge id="e') == BUILTINS["paper"].sumo_edges
 
 
 def test_vehicles_inserted_exactly(tmp_path):
@@ -102,7 +102,9 @@ def test_per_av_parameters_reproduce_sumo(tmp_path):
     sc = BUILTINS["sumo-twin"].replace(n_av=3, av_placement="even", av_policy="per-av", **SHORT)
     d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
     base = np.array(CONTROLLERS["fs"].default_params)
-    params = np.concatenate([base, base * [1, 1, 1, 0.9, 0.9, 0.9, 1.1, 0.8], base * [1, 1, 1, 1.2, 1.2, 1.2, 0.95, 1.3]])
+    params = np.concatenate(
+        [base, base * [1, 1, 1, 0.9, 0.9, 0.9, 1.1, 0.8], base * [1, 1, 1, 1.2, 1.2, 1.2, 0.95, 1.3]]
+    )
     res = validate(sc, "fs", params, d)
     assert res["passed"], res["failures"]
     assert res["max_position_diff_m"] == 0.0 and res["max_speed_diff_mps"] == 0.0
@@ -113,8 +115,13 @@ def test_per_av_parameters_reproduce_sumo(tmp_path):
 def test_heterogeneous_drivers_reproduce_sumo(tmp_path):
     """Each human its own IDM parameters (one vType per vehicle in SUMO): the sumo flavour still agrees with
     SUMO to the bit, with an AV under control, and the drivers really differ."""
-    sc = BUILTINS["sumo-twin"].replace(human_variation=(("T", 0.1), ("a", 0.15), ("s0", 0.1), ("v0", 0.1)),
-                                       human_seed=4, n_av=2, av_placement="even", **SHORT)
+    sc = BUILTINS["sumo-twin"].replace(
+        human_variation=(("T", 0.1), ("a", 0.15), ("s0", 0.1), ("v0", 0.1)),
+        human_seed=4,
+        n_av=2,
+        av_placement="even",
+        **SHORT,
+    )
     table = sc.human_table()
     assert table.shape == (41, 6) and len(np.unique(table[:, 3])) == 41
     assert np.all(np.abs(table[:, 3] / sc.human.a - 1) <= 0.15) and np.all(table[:, 5] == sc.human.delta)
@@ -123,6 +130,10 @@ def test_heterogeneous_drivers_reproduce_sumo(tmp_path):
     res = validate(sc, "fs", np.array(CONTROLLERS["fs"].default_params), d)
     assert res["passed"], res["failures"]
     assert res["max_position_diff_m"] == 0.0 and res["max_speed_diff_mps"] == 0.0
-    same = validate(sc.replace(human_variation=()), "fs", np.array(CONTROLLERS["fs"].default_params),
-                    netgen.write_scenario_files(sc.replace(human_variation=()), tmp_path, "same")["sumocfg"].parent)
+    same = validate(
+        sc.replace(human_variation=()),
+        "fs",
+        np.array(CONTROLLERS["fs"].default_params),
+        netgen.write_scenario_files(sc.replace(human_variation=()), tmp_path, "same")["sumocfg"].parent,
+    )
     assert same["sumo"]["mean_speed"] != res["sumo"]["mean_speed"]

@@ -37,8 +37,10 @@ def test_adjoint_with_several_avs(flavour):
 
 
 def test_batched_scenarios_equal_unbatched():
-    scs = [BUILTINS["sumo-twin"].replace(human=IDMParams(a=a), warmup_steps=5000, horizon_steps=STEPS)
-           for a in (0.75, 0.8, 0.9)]
+    scs = [
+        BUILTINS["sumo-twin"].replace(human=IDMParams(a=a), warmup_steps=5000, horizon_steps=STEPS)
+        for a in (0.75, 0.8, 0.9)
+    ]
     av = [7, 30]
     ws = [warmup(sc) for sc in scs]
     batch = RingSystem.batch(scs, "idm", av)
@@ -47,7 +49,7 @@ def test_batched_scenarios_equal_unbatched():
     p = np.array(CONTROLLERS["idm"].x0)
     rb = loss_and_grad(Horizon(batch, x0, v0, STEPS), p)
     Xb, Vb = rollout(Horizon(batch, x0, v0, STEPS), p)
-    for b, (sc, w) in enumerate(zip(scs, ws)):
+    for b, (sc, w) in enumerate(zip(scs, ws, strict=True)):
         single = Horizon(RingSystem.from_scenario(sc, "idm", av), w.x, w.v, STEPS)
         X, V = rollout(single, p)
         np.testing.assert_array_equal(Vb[:, b], V)
@@ -64,7 +66,7 @@ def test_lockstep_multistart_equals_sequential_runs():
     spec = CONTROLLERS["idm"]
     starts = random_starts(spec.bounds, 3, seed=4, include=spec.x0)
     best, runs = multistart(problem, starts, maxiter=8)
-    for s, r in zip(starts, runs):
+    for s, r in zip(starts, runs, strict=True):
         single = optimize(problem, x0=s, maxiter=8)
         np.testing.assert_array_equal(single.params, r.params)
         assert single.objective == r.objective and single.n_evals == r.n_evals
@@ -72,9 +74,23 @@ def test_lockstep_multistart_equals_sequential_runs():
 
 
 def test_failed_point_is_recorded_not_raised():
-    row = run_point({"id": "x", "controller": "fs", "n_av": 1, "fields": {"dt": -1.0}, "base": "paper",
-                     "mode": "optimize", "av_placement": "tail-of-jam", "starts": 1, "maxiter": 1, "seed": 0,
-                     "params": None, "validate": False, "scenario_key": "{}"})
+    row = run_point(
+        {
+            "id": "x",
+            "controller": "fs",
+            "n_av": 1,
+            "fields": {"dt": -1.0},
+            "base": "paper",
+            "mode": "optimize",
+            "av_placement": "tail-of-jam",
+            "starts": 1,
+            "maxiter": 1,
+            "seed": 0,
+            "params": None,
+            "validate": False,
+            "scenario_key": "{}",
+        }
+    )
     assert row["status"] == "error" and "scenario.dt" in row["error"]
 
 
@@ -123,8 +139,9 @@ def test_sweep_runs_resumes_and_tabulates(cli, tmp_path):
 
 def test_sweep_on_local_dask_cluster(cli, tmp_path):
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
-                                  processes=True) as cluster:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None, processes=True
+    ) as cluster:
         f = tmp_path / "s.toml"
         f.write_text(SWEEP.format(extra=f'scheduler = "{cluster.scheduler_address}"').replace("validate = [3]", ""))
         p = cli("sweep", f, "--out", tmp_path / "out")
@@ -133,14 +150,17 @@ def test_sweep_on_local_dask_cluster(cli, tmp_path):
     assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
 
 
-@pytest.mark.parametrize("old, new, field", [
-    ('controllers = ["idm"]', 'controllers = ["mpc"]', "sweep.controllers"),
-    ('controllers = ["idm"]', 'controllers = "idm"', "sweep.controllers"),
-    ("n_av = [1, 3]", "n_av = 3", "sweep.n_av"),
-    ("validate = [3]", 'validate = "yes"', "sweep.validate"),
-    ("starts = 2", 'starts = 2\nseed = "x"', "sweep.seed"),
-    ('"human.a" = [0.8, 0.9]', '"human.a" = [-1.0]', "scenario.human.a"),
-])
+@pytest.mark.parametrize(
+    "old, new, field",
+    [
+        ('controllers = ["idm"]', 'controllers = ["mpc"]', "sweep.controllers"),
+        ('controllers = ["idm"]', 'controllers = "idm"', "sweep.controllers"),
+        ("n_av = [1, 3]", "n_av = 3", "sweep.n_av"),
+        ("validate = [3]", 'validate = "yes"', "sweep.validate"),
+        ("starts = 2", 'starts = 2\nseed = "x"', "sweep.seed"),
+        ('"human.a" = [0.8, 0.9]', '"human.a" = [-1.0]', "scenario.human.a"),
+    ],
+)
 def test_bad_sweep_file(cli, tmp_path, old, new, field):
     f = tmp_path / "s.toml"
     f.write_text(SWEEP.format(extra="").replace(old, new))
@@ -184,9 +204,12 @@ def test_example_scenario_loads():
 def test_sweep_with_per_av_parameters(cli, tmp_path):
     """A grid over the AV policy: per-AV points get k x P parameters, and robustness compares like with like."""
     f = tmp_path / "s.toml"
-    f.write_text(SWEEP.replace('n_av = [1, 3]', 'n_av = [2]').replace('validate = [3]', 'validate = false')
-                 .replace('horizon_steps = [300]', 'horizon_steps = [300]\nav_policy = ["shared", "per-av"]')
-                 .format(extra=""))
+    f.write_text(
+        SWEEP.replace("n_av = [1, 3]", "n_av = [2]")
+        .replace("validate = [3]", "validate = false")
+        .replace("horizon_steps = [300]", 'horizon_steps = [300]\nav_policy = ["shared", "per-av"]')
+        .format(extra="")
+    )
     out = tmp_path / "out"
     p = cli("sweep", f, "--out", out)
     assert p.returncode == 0, p.stderr[-2000:]
@@ -199,10 +222,23 @@ def test_sweep_with_per_av_parameters(cli, tmp_path):
 
 
 def test_evaluate_mode_gives_every_av_the_sweep_parameters():
-    point = {"id": "x", "controller": "idm", "n_av": 2, "base": "sumo-twin", "mode": "evaluate",
-             "av_placement": "even", "starts": 1, "maxiter": 1, "seed": 0, "validate": False, "scenario_key": "{}",
-             "params": list(CONTROLLERS["idm"].x0)}
-    rows = [run_point({**point, "fields": {"warmup_steps": 6000, "horizon_steps": 300, "av_policy": policy}})
-            for policy in ("shared", "per-av")]
+    point = {
+        "id": "x",
+        "controller": "idm",
+        "n_av": 2,
+        "base": "sumo-twin",
+        "mode": "evaluate",
+        "av_placement": "even",
+        "starts": 1,
+        "maxiter": 1,
+        "seed": 0,
+        "validate": False,
+        "scenario_key": "{}",
+        "params": list(CONTROLLERS["idm"].x0),
+    }
+    rows = [
+        run_point({**point, "fields": {"warmup_steps": 6000, "horizon_steps": 300, "av_policy": policy}})
+        for policy in ("shared", "per-av")
+    ]
     assert all(r["status"] == "ok" for r in rows), rows
     assert rows[1]["params"] == 2 * rows[0]["params"] and rows[1]["mean_speed"] == rows[0]["mean_speed"]

@@ -1,9 +1,9 @@
 """SUMO's default step (semi-implicit Euler; MSVehicle::executeMove with gSemiImplicitEulerUpdate):
 
-    v' = max(0, v + dt a), and 0 where it is below NUMERICAL_EPS_SPEED = 0.1 NUMERICAL_EPS dt
-         (MSCFModel_IDM::_v with one sub-step, then executeMove's zeroing of tiny speeds; every other bound in
-         MSCFModel::finalizeSpeed is inactive on this ring -- see ringsumo.sumo.vtypes)
-    x' = x + dt v'   (the position advances with the *new* speed)
+v' = max(0, v + dt a), and 0 where it is below NUMERICAL_EPS_SPEED = 0.1 NUMERICAL_EPS dt
+     (MSCFModel_IDM::_v with one sub-step, then executeMove's zeroing of tiny speeds; every other bound in
+     MSCFModel::finalizeSpeed is inactive on this ring -- see ringsumo.sumo.vtypes)
+x' = x + dt v'   (the position advances with the *new* speed)
 """
 
 from .._jit import njit

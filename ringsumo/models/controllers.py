@@ -86,15 +86,23 @@ class ControllerSpec:
             return tuple(f"{n}@{i}" for i in labels for n in names)
 
         return dataclasses.replace(
-            self, param_names=named(self.param_names), param_units=tile(self.param_units),
-            default_params=tile(self.default_params), x0=tile(self.x0), bounds=tile(self.bounds),
-            positive=named(self.positive))
+            self,
+            param_names=named(self.param_names),
+            param_units=tile(self.param_units),
+            default_params=tile(self.default_params),
+            x0=tile(self.x0),
+            bounds=tile(self.bounds),
+            positive=named(self.positive),
+        )
 
     def check_params(self, params, field: str = "params") -> np.ndarray:
         p = np.asarray(params, dtype=float)
         if p.ndim not in (1, 2) or p.shape[-1] != self.n_params:
-            raise ConfigError(field, f"controller '{self.name}' takes {self.n_params} parameters "
-                                     f"({', '.join(self.param_names)}), got {p.shape[-1] if p.ndim else 1}")
+            raise ConfigError(
+                field,
+                f"controller '{self.name}' takes {self.n_params} parameters "
+                f"({', '.join(self.param_names)}), got {p.shape[-1] if p.ndim else 1}",
+            )
         if not np.all(np.isfinite(p)):
             raise ConfigError(field, "must be finite numbers")
         for name in self.positive:
@@ -106,25 +114,36 @@ class ControllerSpec:
 
 CONTROLLERS: dict[str, ControllerSpec] = {
     "fs": ControllerSpec(
-        "fs", "FollowerStopper (Stern et al. 2018)", follower_stopper.PARAM_NAMES, follower_stopper.PARAM_UNITS,
+        "fs",
+        "FollowerStopper (Stern et al. 2018)",
+        follower_stopper.PARAM_NAMES,
+        follower_stopper.PARAM_UNITS,
         default_params=(1.5, 1.0, 0.5, 4.5, 5.25, 6.0, 16.4, 1.0),
         x0=(1.5, 1.0, 0.5, 4.5, 5.25, 6.0, 15.0, 1.0),
-        bounds=((.4, 2), (.4, 2), (.4, 2), (3, 7), (3, 7), (3, 7), (15, 22), (.4, 2)),
-        positive=("d1", "d2", "d3", "U", "k"), code=FS,
+        bounds=((0.4, 2), (0.4, 2), (0.4, 2), (3, 7), (3, 7), (3, 7), (15, 22), (0.4, 2)),
+        positive=("d1", "d2", "d3", "U", "k"),
+        code=FS,
     ),
     "linear": ControllerSpec(
-        "linear", "linear connected-AV controller (Ge & Orosz family)", linear_cav.PARAM_NAMES, linear_cav.PARAM_UNITS,
+        "linear",
+        "linear connected-AV controller (Ge & Orosz family)",
+        linear_cav.PARAM_NAMES,
+        linear_cav.PARAM_UNITS,
         default_params=(1.0, 0.6, 16.0, 0.2, 0.4, 30.0, 70.0),
         x0=(1.0, 0.6, 16.0, 0.2, 0.4, 30.0, 70.0),
-        bounds=((.5, 5), (.4, .8), (15, 22), (.15, .4), (.3, .6), (10, 70), (50, 200)), code=LINEAR,
+        bounds=((0.5, 5), (0.4, 0.8), (15, 22), (0.15, 0.4), (0.3, 0.6), (10, 70), (50, 200)),
+        code=LINEAR,
     ),
     "idm": ControllerSpec(
-        "idm", "IDM used as a controller, clipped to [-7, 3] m/s^2", ("v0", "T", "s0", "a", "b"),
+        "idm",
+        "IDM used as a controller, clipped to [-7, 3] m/s^2",
+        ("v0", "T", "s0", "a", "b"),
         ("m/s", "s", "m", "m/s^2", "m/s^2"),
         default_params=(33.33, 1.2, 2.0, 1.1, 1.5),
         x0=(33.33, 1.2, 2.0, 1.1, 1.5),
-        bounds=((15, 35), (.5, 1.8), (1, 3), (.5, 3), (.5, 3)),
-        positive=("v0", "T", "a", "b"), code=IDM,
+        bounds=((15, 35), (0.5, 1.8), (1, 3), (0.5, 3), (0.5, 3)),
+        positive=("v0", "T", "a", "b"),
+        code=IDM,
     ),
     "none": ControllerSpec("none", "no control: the AV drives as a human", (), (), (), (), ()),
 }

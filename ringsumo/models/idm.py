@@ -55,7 +55,7 @@ def free_term_paper(v, v0, delta):
         p, e = _two_product(u, u)
         q, f = _two_product(p, p)
         return q + (f + (2.0 * p * e + e * e))
-    return u ** delta
+    return u**delta
 
 
 @njit(inline="always")
@@ -90,12 +90,17 @@ def idm_paper_partials(gap, v, vl, v0, T, s0, a, b, delta):
     d_gap = -d_sstar * r
     d_v = -a * free_term_dv(v, v0, delta, free) + d_sstar * (T + (2.0 * v - vl) * i_sab)
     d_vl = d_sstar * (-v * i_sab)
-    return (acc, d_gap, d_v, d_vl,
-            a * delta * free / v0,  # v0
-            d_sstar * v,  # T
-            d_sstar,  # s0
-            (acc - 0.5 * d_sstar * inter) / a,  # a (also inside sqrt(a b))
-            d_sstar * (-0.5 * inter / b))  # b
+    return (
+        acc,
+        d_gap,
+        d_v,
+        d_vl,
+        a * delta * free / v0,  # v0
+        d_sstar * v,  # T
+        d_sstar,  # s0
+        (acc - 0.5 * d_sstar * inter) / a,  # a (also inside sqrt(a b))
+        d_sstar * (-0.5 * inter / b),
+    )  # b
 
 
 @njit(inline="always")
@@ -131,12 +136,17 @@ def idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, free, delta):
     d_gap = -d_s * r if gap_on else 0.0 * g
     d_v = -a * free_term_dv(v, v0, delta, free) + d_dyn * (T + (2.0 * v - vl) * i_sab)
     d_vl = d_dyn * (-v * i_sab)
-    return (acc, d_gap, d_v, d_vl,
-            a * delta * free / v0,
-            d_dyn * v,
-            d_s,
-            (acc - 0.5 * d_dyn * inter) / a,
-            d_dyn * (-0.5 * inter / b))
+    return (
+        acc,
+        d_gap,
+        d_v,
+        d_vl,
+        a * delta * free / v0,
+        d_dyn * v,
+        d_s,
+        (acc - 0.5 * d_dyn * inter) / a,
+        d_dyn * (-0.5 * inter / b),
+    )
 
 
 PAPER, SUMO = 0, 1  # the IDM forms, as the kernels know them

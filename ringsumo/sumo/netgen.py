@@ -13,8 +13,8 @@ import subprocess
 from pathlib import Path
 
 from ..errors import SimulationError
-from ..scenario import Scenario
 from ..lanes import ring_to_lanes
+from ..scenario import Scenario
 from ..simulate import initial_ring_state
 from . import vtypes
 
@@ -60,9 +60,13 @@ def edges_xml(L: float, n_edges: int, lane_speed: float, points_per_edge: int = 
         th0, th1 = 2 * math.pi * j / n_edges, 2 * math.pi * (j + 1) / n_edges
         shape = " ".join(
             f"{R * math.cos(th0 + (th1 - th0) * k / points_per_edge):.6f},"
-            f"{R * math.sin(th0 + (th1 - th0) * k / points_per_edge):.6f}" for k in range(points_per_edge + 1))
-        rows.append(f'    <edge id="{edge_id(j)}" from="n{j}" to="n{(j + 1) % n_edges}" numLanes="1" '
-                    f'speed="{_fmt(lane_speed)}" length="{_fmt(L / n_edges)}" shape="{shape}"/>')
+            f"{R * math.sin(th0 + (th1 - th0) * k / points_per_edge):.6f}"
+            for k in range(points_per_edge + 1)
+        )
+        rows.append(
+            f'    <edge id="{edge_id(j)}" from="n{j}" to="n{(j + 1) % n_edges}" numLanes="1" '
+            f'speed="{_fmt(lane_speed)}" length="{_fmt(L / n_edges)}" shape="{shape}"/>'
+        )
     return "<edges>\n" + "\n".join(rows) + "\n</edges>\n"
 
 
@@ -81,8 +85,10 @@ def routes_xml(sc: Scenario) -> str:
         rows.append(f'    <route id="r{j}" edges="{edges}" repeat="{laps}"/>')
     # SUMO inserts in order of the departure list; vehicle i follows i-1, so list the leader first.
     for i in range(sc.n_vehicles):
-        rows.append(f'    <vehicle id="{vehicle_id(i)}" type="{vtypes.vtype_id(sc, i)}" route="r{edge[i]}" depart="0" '
-                    f'departLane="0" departPos="{_fmt(pos[i])}" departSpeed="{_fmt(v[i])}" insertionChecks="none"/>')
+        rows.append(
+            f'    <vehicle id="{vehicle_id(i)}" type="{vtypes.vtype_id(sc, i)}" route="r{edge[i]}" depart="0" '
+            f'departLane="0" departPos="{_fmt(pos[i])}" departSpeed="{_fmt(v[i])}" insertionChecks="none"/>'
+        )
     return "<routes>\n" + "\n".join(rows) + "\n</routes>\n"
 
 
@@ -92,25 +98,29 @@ def vehicle_id(i: int) -> str:
 
 def sumo_options(sc: Scenario) -> list[tuple[str, str]]:
     """The options every SUMO run of this scenario uses (also written into the .sumocfg for sumo-gui)."""
-    opts = [("step-length", _fmt(sc.dt)),
-            ("time-to-teleport", "-1"),
-            ("collision.action", "warn"),
-            ("collision.mingap-factor", "0"),
-            ("collision.check-junctions", "true"),
-            ("no-step-log", "true"),
-            ("default.speeddev", "0")]
+    opts = [
+        ("step-length", _fmt(sc.dt)),
+        ("time-to-teleport", "-1"),
+        ("collision.action", "warn"),
+        ("collision.mingap-factor", "0"),
+        ("collision.check-junctions", "true"),
+        ("no-step-log", "true"),
+        ("default.speeddev", "0"),
+    ]
     if sc.flavour == "sumo-ballistic":
         opts.append(("step-method.ballistic", "true"))
     return opts
 
 
 def sumocfg_xml(sc: Scenario) -> str:
-    rows = ["<configuration>",
-            "    <input>",
-            f'        <net-file value="{NET_NAME}.net.xml"/>',
-            f'        <route-files value="{NET_NAME}.rou.xml"/>',
-            "    </input>",
-            "    <processing>"]
+    rows = [
+        "<configuration>",
+        "    <input>",
+        f'        <net-file value="{NET_NAME}.net.xml"/>',
+        f'        <route-files value="{NET_NAME}.rou.xml"/>',
+        "    </input>",
+        "    <processing>",
+    ]
     for k, v in sumo_options(sc):
         if k != "no-step-log":
             rows.append(f'        <{k} value="{v}"/>')
@@ -128,17 +138,45 @@ def write_scenario_files(sc: Scenario, root, subdir: str | None = None) -> dict[
     """Write nodes, edges, net (via netconvert), routes and sumocfg for ``sc`` into root/<scenario name>/."""
     d = Path(root) / (subdir or sc.name)
     d.mkdir(parents=True, exist_ok=True)
-    files = {"nodes": d / f"{NET_NAME}.nod.xml", "edges": d / f"{NET_NAME}.edg.xml", "net": d / f"{NET_NAME}.net.xml",
-             "routes": d / f"{NET_NAME}.rou.xml", "sumocfg": d / f"{NET_NAME}.sumocfg"}
+    files = {
+        "nodes": d / f"{NET_NAME}.nod.xml",
+        "edges": d / f"{NET_NAME}.edg.xml",
+        "net": d / f"{NET_NAME}.net.xml",
+        "routes": d / f"{NET_NAME}.rou.xml",
+        "sumocfg": d / f"{NET_NAME}.sumocfg",
+    }
     _write(files["nodes"], nodes_xml(sc.length, sc.sumo_edges))
     _write(files["edges"], edges_xml(sc.length, sc.sumo_edges, sc.lane_speed))
-    cmd = [binary("netconvert"), "--node-files", files["nodes"].name, "--edge-files", files["edges"].name,
-           "--output-file", ".netconvert.net.xml", "--no-internal-links", "true", "--no-turnarounds", "true",
-           "--offset.disable-normalization", "true", "--output.street-names", "false", "--no-warnings", "true",
-           "--write-license", "false", "--xml-validation", "never", "--precision", "10"]
+    cmd = [
+        binary("netconvert"),
+        "--node-files",
+        files["nodes"].name,
+        "--edge-files",
+        files["edges"].name,
+        "--output-file",
+        ".netconvert.net.xml",
+        "--no-internal-links",
+        "true",
+        "--no-turnarounds",
+        "true",
+        "--offset.disable-normalization",
+        "true",
+        "--output.street-names",
+        "false",
+        "--no-warnings",
+        "true",
+        "--write-license",
+        "false",
+        "--xml-validation",
+        "never",
+        "--precision",
+        "10",
+    ]
     proc = subprocess.run(cmd, cwd=d, capture_output=True, text=True)
     if proc.returncode != 0:
-        raise SimulationError(f"netconvert failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr else proc.returncode}")
+        raise SimulationError(
+            f"netconvert failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr else proc.returncode}"
+        )
     tmp = d / ".netconvert.net.xml"
     _write(files["net"], strip_header(tmp.read_text()))
     tmp.unlink()

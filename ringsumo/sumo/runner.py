@@ -28,7 +28,7 @@ def _libsumo():
     return libsumo
 
 
-def sumo_version() -> tuple[int, int, int]:
+def sumo_version() -> tuple[int, ...]:
     import importlib.metadata as md
 
     try:
@@ -43,7 +43,9 @@ def check_version():
     v = sumo_version()
     lo, hi = SUPPORTED_SUMO
     if not (lo <= v[:2] < hi):
-        raise SimulationError(f"SUMO {'.'.join(map(str, v))} is not supported (need >= {lo[0]}.{lo[1]}, < {hi[0]}.{hi[1]})")
+        raise SimulationError(
+            f"SUMO {'.'.join(map(str, v))} is not supported (need >= {lo[0]}.{lo[1]}, < {hi[0]}.{hi[1]})"
+        )
     return v
 
 
@@ -113,16 +115,17 @@ class SumoRing:
                 rows = [res[vid] for vid in self.ids]
             except KeyError as e:
                 raise SimulationError(f"vehicle {e.args[0]} was lost from the SUMO network") from None
-            return (np.fromiter((r[tc.VAR_LANEPOSITION] for r in rows), float, len(rows)),
-                    np.fromiter((r[tc.VAR_SPEED] for r in rows), float, len(rows)))
+            return (
+                np.fromiter((r[tc.VAR_LANEPOSITION] for r in rows), float, len(rows)),
+                np.fromiter((r[tc.VAR_SPEED] for r in rows), float, len(rows)),
+            )
         try:
             return np.array(list(map(self._lane_position, self.ids))), np.array(list(map(self._speed, self.ids)))
         except self.ls.TraCIException as e:
             raise SimulationError(f"a vehicle was lost from the SUMO network: {e}") from None
 
     # -- the run ---------------------------------------------------------------------------------------
-    def run(self, system: RingSystem, params, av_idx, warmup_steps: int, horizon_steps: int,
-            progress=None) -> SumoRun:
+    def run(self, system: RingSystem, params, av_idx, warmup_steps: int, horizon_steps: int, progress=None) -> SumoRun:
         """Run warm-up on SUMO's IDM from the inserted initial state, then hand the AVs to the controller of
         ``system`` for the horizon. Returns SUMO's own lane positions and speeds."""
         ls, sc = self.ls, self.sc
@@ -160,18 +163,19 @@ class SumoRing:
                         ls.vehicle.setColor(vid, (220, 30, 30, 255))
                 gap = np.empty(len(av_ids))
                 vl = np.empty(len(av_ids))
-                for k, (vid, lid) in enumerate(zip(av_ids, lead_ids)):
+                for k, (vid, lid) in enumerate(zip(av_ids, lead_ids, strict=True)):
                     lead = ls.vehicle.getLeader(vid, sc.length)
                     if not lead or lead[0] != lid:
                         raise SimulationError(
                             f"AV {vid} no longer follows {lid} at step {t} (SUMO reports {lead[0] if lead else None}) "
-                            f"after {collisions} collision(s): vehicles passed through each other")
+                            f"after {collisions} collision(s): vehicles passed through each other"
+                        )
                     gap[k] = lead[1] + min_gap[av_idx[k]]
                     vl[k] = V[t, (av_idx[k] - 1) % n]
                 v_av = V[t, av_idx]
                 a = system.controller_accel(gap, v_av, vl, params)
                 v_cmd = system.command_speed(v_av, a)
-                for vid, vc in zip(av_ids, v_cmd):
+                for vid, vc in zip(av_ids, v_cmd, strict=True):
                     ls.vehicle.setSpeed(vid, float(vc))
                 for k, i in enumerate(av_idx):
                     mine = lanes.leader_gap(X[t, i], X[t, i - 1], lane_length, sc.vehicle_length, min_gap[i])

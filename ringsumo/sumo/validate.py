@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import lanes
 from ..errors import SimulationError
 from ..metrics import collisions as metrics_collisions
 from ..metrics import summarize
 from ..scenario import Scenario
-from .. import lanes
 from ..simulate import Horizon, RingSystem, place_avs, resolve_params, warmup_rollout
 from .runner import SumoRing, sumo_version
 
@@ -33,8 +33,7 @@ def ring_difference(a, b, L):
     return np.mod(a - b + 0.5 * L, L) - 0.5 * L
 
 
-def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str = "getters",
-             progress=None) -> dict:
+def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str = "getters", progress=None) -> dict:
     """Run both simulators; returns a dict with both summaries, the differences and the pass/fail verdict."""
     params = resolve_params(sc, controller, params)
     t0 = time.perf_counter()
@@ -59,20 +58,30 @@ def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str
     # the first step at which the two runs part by more than the tolerance, if they do
     apart = np.flatnonzero((dx.max(axis=1) > AGREEMENT_TOL) | (dv.max(axis=1) > AGREEMENT_TOL))
     res = {
-        "scenario": sc.name, "controller": controller, "flavour": sc.flavour, "params": [float(p) for p in params],
-        "av_indices": [int(i) for i in av_idx], "sumo_version": ".".join(map(str, sumo_version())),
-        "internal": internal, "sumo": sumo,
+        "scenario": sc.name,
+        "controller": controller,
+        "flavour": sc.flavour,
+        "params": [float(p) for p in params],
+        "av_indices": [int(i) for i in av_idx],
+        "sumo_version": ".".join(map(str, sumo_version())),
+        "internal": internal,
+        "sumo": sumo,
         "sumo_warmup": {"min_gap": float(warm_gaps.min()) if w else None, "collisions": warm_collisions},
-        "max_position_diff_m": float(dx.max()), "max_speed_diff_mps": float(dv.max()),
-        "max_position_diff_horizon_m": float(dx[w:].max()), "max_speed_diff_horizon_mps": float(dv[w:].max()),
+        "max_position_diff_m": float(dx.max()),
+        "max_speed_diff_mps": float(dv.max()),
+        "max_position_diff_horizon_m": float(dx[w:].max()),
+        "max_speed_diff_horizon_mps": float(dv[w:].max()),
         "first_divergence_step": int(apart[0]) if apart.size else None,
         "trajectories_agree": bool(not apart.size),
         "agreement_tol": AGREEMENT_TOL,
         # SUMO's own count, or the overlaps seen in its positions if SUMO missed any
         "collisions": max(sr.collisions, sumo["collisions"]["count"] + warm_collisions["count"]),
-        "sumo_reported_collisions": sr.collisions, "teleports": sr.teleports,
+        "sumo_reported_collisions": sr.collisions,
+        "teleports": sr.teleports,
         "leader_gap_check_max_diff_m": sr.leader_gap_max_diff_m,
-        "sumo_wall_s": sr.wall_s, "sumo_us_per_step": sr.step_us, "reader": reader,
+        "sumo_wall_s": sr.wall_s,
+        "sumo_us_per_step": sr.step_us,
+        "reader": reader,
         "internal_wall_s": internal_wall,
         "steps": sc.warmup_steps + sc.horizon_steps,
     }
@@ -103,7 +112,9 @@ def table_md(res: dict) -> str:
         f"| teleports | - | {res['teleports']} |",
     ]
     rows.append("")
-    rows.append(f"max position difference {res['max_position_diff_m']:.3g} m, max speed difference "
-                f"{res['max_speed_diff_mps']:.3g} m/s over {res['steps']} steps (flavour {res['flavour']}); "
-                f"{'PASSED' if res['passed'] else 'FAILED: ' + '; '.join(res['failures'])}")
+    rows.append(
+        f"max position difference {res['max_position_diff_m']:.3g} m, max speed difference "
+        f"{res['max_speed_diff_mps']:.3g} m/s over {res['steps']} steps (flavour {res['flavour']}); "
+        f"{'PASSED' if res['passed'] else 'FAILED: ' + '; '.join(res['failures'])}"
+    )
     return "\n".join(rows)

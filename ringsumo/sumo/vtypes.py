@@ -39,7 +39,9 @@ def human_vtypes_xml(sc: Scenario) -> list[str]:
 
 
 def _vtype_xml(sc: Scenario, type_id: str, v0, T, s0, a, b, delta) -> str:
-    return (f'    <vType id="{type_id}" vClass="passenger" carFollowModel="IDM" accel="{_f(a)}" decel="{_f(b)}" '
-            f'emergencyDecel="{_f(EMERGENCY_DECEL)}" apparentDecel="{_f(b)}" tau="{_f(T)}" minGap="{_f(s0)}" '
-            f'delta="{_f(delta)}" stepping="{_f(sc.dt)}" length="{_f(sc.vehicle_length)}" maxSpeed="{_f(v0)}" '
-            f'speedFactor="1" speedDev="0" sigma="0" collisionMinGapFactor="0" color="0.6,0.6,0.6"/>')
+    return (
+        f'    <vType id="{type_id}" vClass="passenger" carFollowModel="IDM" accel="{_f(a)}" decel="{_f(b)}" '
+        f'emergencyDecel="{_f(EMERGENCY_DECEL)}" apparentDecel="{_f(b)}" tau="{_f(T)}" minGap="{_f(s0)}" '
+        f'delta="{_f(delta)}" stepping="{_f(sc.dt)}" length="{_f(sc.vehicle_length)}" maxSpeed="{_f(v0)}" '
+        f'speedFactor="1" speedDev="0" sigma="0" collisionMinGapFactor="0" color="0.6,0.6,0.6"/>'
+    )
