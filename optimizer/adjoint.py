@@ -233,6 +233,7 @@ def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
     ((P,) or a batch (B, P))."""
     if isinstance(problem, MeanOf):  # ringsumo.simulate.MeanOf: the mean over its problems
         rs = [loss_and_grad(q, p, memory_budget_mb) for q in problem.problems]
+
         def each(field: str) -> np.ndarray:
             return np.stack([np.asarray(getattr(r, field)) for r in rs])
 

@@ -1,0 +1,220 @@
+"""Running a sweep: one point (optimised or evaluated, optionally in SUMO), on a local process pool or Dask,
+appending every finished point to points.jsonl so that an interrupted sweep resumes."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..io import stderr_progress, to_json, write_json
+from ..models.controllers import get_controller
+from .grid import GridPoint, points, scenario_of
+from .outputs import plot_penetration, robustness, write_table
+from .spec import SweepSpec, load_sweep
+
+
+def run_point(point: GridPoint | dict) -> dict:
+    """Optimise or evaluate one grid point (and validate it in SUMO if asked). Never raises: errors become rows."""
+    t0 = time.perf_counter()
+    pt = point if isinstance(point, GridPoint) else GridPoint.from_dict(point)
+    row = {"id": pt.id, "controller": pt.controller, "n_av": pt.n_av, **pt.fields, "config": pt.to_dict()}
+    try:
+        from optimizer.multistart import multistart, random_starts
+
+        from ..metrics import summarize
+        from ..simulate import horizon_problem, run, warmup
+
+        sc = scenario_of(pt)
+        spec = get_controller(pt.controller)
+        w = warmup(sc)
+        base = run(sc, "none")
+        row.update(
+            penetration=pt.n_av / sc.n_vehicles,
+            n_vehicles=sc.n_vehicles,
+            ring_length=sc.length,
+            baseline_mean_speed=float(base.v.mean()),
+            baseline_flow_veh_per_h=sc.n_vehicles / sc.length * float(base.v.mean()) * 3600,
+            av_indices=[int(i) for i in w.av_idx],
+            warmup_first_collision=w.first_collision,
+        )
+        if pt.mode == "optimize":
+            problem = horizon_problem(sc, spec.name, w.av_idx)
+            if pt.method == "global":
+                from optimizer.global_search import global_optimize
+
+                best = global_optimize(problem, budget=pt.budget, seed=pt.seed, maxiter=pt.maxiter)
+            else:
+                starts = random_starts(problem.spec.bounds, pt.starts, pt.seed, problem.spec.x0)
+                best, _ = multistart(problem, starts, maxiter=pt.maxiter)
+            params = best.params
+            row.update(objective=best.objective, n_evals=best.n_evals, optimizer_message=best.message)
+        else:
+            params = np.asarray(pt.params, dtype=float)
+            if sc.av_policy == "per-av":  # one vector given in the sweep file, the same for every AV
+                params = np.tile(params, len(w.av_idx))
+        r = run(sc, spec.name, params)
+        m = summarize(r.v, r.gaps, sc.length, sc.n_vehicles)
+        row.update(
+            params=[float(x) for x in params],
+            mean_speed=m["mean_speed"],
+            flow_veh_per_h=m["flow_veh_per_h"],
+            min_gap=m["min_gap"],
+            collisions=m["collisions"]["count"],
+            gain_mps=m["mean_speed"] - row["baseline_mean_speed"],
+        )
+        if pt.validate:
+            import tempfile
+
+            from ..sumo import netgen
+            from ..sumo.validate import validate
+
+            with tempfile.TemporaryDirectory() as d:
+                files = netgen.write_scenario_files(sc, d, "net")
+                v = validate(sc, spec.name, params, files["sumocfg"].parent)
+                vb = validate(sc, "none", np.zeros(0), files["sumocfg"].parent)
+            row.update(
+                sumo_mean_speed=v.get("sumo", {}).get("mean_speed"),
+                sumo_baseline_mean_speed=vb.get("sumo", {}).get("mean_speed"),
+                sumo_collisions=v.get("collisions"),
+                sumo_teleports=v.get("teleports"),
+                sumo_passed=v["passed"],
+                sumo_failures=v["failures"],
+                sumo_max_position_diff_m=v.get("max_position_diff_m"),
+            )
+        # a point whose result crashed (internally or in SUMO) is kept in the table but not in the curves
+        row["valid"] = row["collisions"] == 0 and row.get("sumo_passed", True)
+        row["status"] = "ok"
+    except Exception as e:  # recorded, the sweep goes on
+        row.update(status="error", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(limit=3))
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def _rows(jsonl: Path) -> dict:
+    """The latest row of every point in the results file; a line cut by an interruption is ignored."""
+    rows = {}
+    if jsonl.exists():
+        for line in jsonl.read_text().splitlines():
+            try:
+                r = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # that point runs again
+            rows[r["id"]] = r
+    return rows
+
+
+def _terminate_partial_line(jsonl: Path):
+    """An interrupted write leaves a line without its newline: end it, so the next row starts a line of its own."""
+    if jsonl.exists() and jsonl.stat().st_size:
+        with open(jsonl, "rb") as f:
+            f.seek(-1, os.SEEK_END)
+            last = f.read(1)
+        if last != b"\n":
+            with open(jsonl, "ab") as f:
+                f.write(b"\n")
+
+
+def _executor(spec: SweepSpec, workers: int | None):
+    if spec.scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ConfigError("sweep.scheduler", "needs Dask: pip install 'ringsumo[dask]'") from None
+        try:
+            client = Client(spec.scheduler, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as e:
+            raise ConfigError("sweep.scheduler", f"cannot reach Dask scheduler {spec.scheduler}: {e}") from None
+        return client, lambda todo: _dask_results(client, todo)
+    import multiprocessing
+
+    ex = ProcessPoolExecutor(max_workers=workers or spec.workers, mp_context=multiprocessing.get_context("spawn"))
+
+    def results(todo):
+        futs = [ex.submit(run_point, p) for p in todo]
+        for f in as_completed(futs):
+            yield f.result()
+
+    return ex, results
+
+
+def _dask_results(client, todo):
+    from distributed import as_completed as dask_completed
+
+    futs = [client.submit(run_point, p, pure=False) for p in todo]
+    for f in dask_completed(futs):
+        yield f.result()
+
+
+def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
+    progress = progress or stderr_progress
+    spec = load_sweep(path)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = out / "sweep.json"
+    if meta.exists():
+        prev = json.loads(meta.read_text())
+        if prev.get("digest") != spec.digest():
+            raise ConfigError("out", f"{out} holds a different sweep; choose a new directory")
+    else:
+        write_json(meta, {"digest": spec.digest(), "file": str(path), "spec": spec.to_dict()})
+    jsonl = out / "points.jsonl"
+    done = {i: r for i, r in _rows(jsonl).items() if r.get("status") == "ok"}
+    _terminate_partial_line(jsonl)
+    all_points = points(spec)
+    todo = [p for p in all_points if p.id not in done]
+    progress(f"sweep: {len(all_points)} points, {len(done)} already finished, {len(todo)} to run")
+    t0 = time.perf_counter()
+    rows = list(done.values())
+    if todo:
+        ex, results = _executor(spec, workers)
+        try:
+            with open(jsonl, "a") as f:
+                for row in results(todo):
+                    f.write(json.dumps(json.loads(to_json(row))) + "\n")
+                    f.flush()
+                    os.fsync(f.fileno())
+                    rows.append(row)
+                    progress(
+                        f"  [{len(rows)}/{len(all_points)}] {row['controller']} n_av={row['n_av']} "
+                        + (f"mean speed {row['mean_speed']:.3f} m/s" if row["status"] == "ok" else row["error"])
+                    )
+        finally:
+            if spec.scheduler:
+                ex.close()
+            else:
+                ex.shutdown(cancel_futures=True)  # on Ctrl-C, queued points are not run behind our back
+    wall = time.perf_counter() - t0
+    latest = _rows(jsonl)  # the latest row of a point supersedes a failed earlier attempt
+    rows = [latest[p.id] for p in all_points if p.id in latest]
+    write_table(out / "points.csv", rows)
+    failed = [{"id": r["id"], "error": r.get("error")} for r in rows if r["status"] != "ok"]
+    failed += [{"id": p.id, "error": "no result recorded"} for p in all_points if p.id not in latest]
+    summary = {
+        "points": len(all_points),
+        "ok": sum(r["status"] == "ok" for r in rows),
+        "failed": failed,
+        "invalid": [
+            {
+                "id": r["id"],
+                "controller": r["controller"],
+                "n_av": r["n_av"],
+                "collisions": r.get("collisions"),
+                "sumo_failures": r.get("sumo_failures"),
+            }
+            for r in rows
+            if r["status"] == "ok" and not r.get("valid", True)
+        ],
+        "wall_s": wall,
+    }
+    if spec.robustness and spec.mode == "optimize":
+        summary["robustness"] = robustness(rows, out)
+    plot_penetration(rows, out / "penetration.png")
+    write_json(out / "summary.json", summary)
+    return summary

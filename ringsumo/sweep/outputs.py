@@ -1,0 +1,122 @@
+"""What a sweep writes: the tidy table, the robustness matrix (parameters optimised at each point, evaluated at
+the others in one batched rollout) and the penetration figure."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..io import atomic_write_text
+from .grid import scenario_of
+
+COLUMNS = [
+    "id",
+    "status",
+    "valid",
+    "controller",
+    "n_av",
+    "penetration",
+    "n_vehicles",
+    "ring_length",
+    "mean_speed",
+    "flow_veh_per_h",
+    "baseline_mean_speed",
+    "baseline_flow_veh_per_h",
+    "gain_mps",
+    "min_gap",
+    "collisions",
+    "objective",
+    "n_evals",
+    "sumo_mean_speed",
+    "sumo_baseline_mean_speed",
+    "sumo_collisions",
+    "sumo_teleports",
+    "sumo_passed",
+    "params",
+    "wall_s",
+    "error",
+    "config",
+]
+
+
+def write_table(path: Path, rows: list[dict]):
+    extra = sorted(
+        {k for r in rows for k in r}
+        - set(COLUMNS)
+        - {
+            "traceback",
+            "optimizer_message",
+            "av_indices",
+            "warmup_first_collision",
+            "sumo_failures",
+            "sumo_max_position_diff_m",
+        }
+    )
+    cols = COLUMNS[:5] + extra + COLUMNS[5:]
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (json.dumps(v) if isinstance(v, (list, dict)) else v) for k, v in r.items()})
+    atomic_write_text(path, buf.getvalue())
+
+
+def robustness(rows: list[dict], out: Path) -> dict:
+    """Parameters optimised at each scenario point, evaluated at every other (same controller and n_av), in one
+    batched rollout per target scenario."""
+    from ..plots import robustness_matrix
+    from ..simulate import horizon_problem
+
+    ok = [r for r in rows if r["status"] == "ok"]
+    groups: dict = {}
+    for r in ok:
+        # per-AV parameters move between scenarios AV by AV: only where the AVs are the same vehicles
+        per_av = scenario_of(r["config"]).av_policy == "per-av"
+        tag = "_per-av_" + "-".join(map(str, r["av_indices"])) if per_av else ""
+        groups.setdefault((r["controller"], r["n_av"], tag), []).append(r)
+    result = {}
+    csv_rows = []
+    for (c, k, tag), rs in sorted(groups.items()):
+        if len(rs) < 2:
+            continue
+        P = np.array([r["params"] for r in rs])
+        M = np.empty((len(rs), len(rs)))
+        for j, target in enumerate(rs):
+            sc = scenario_of(target["config"])
+            # all source parameter sets at once
+            M[:, j] = horizon_problem(sc, c).rollout(P)[1].mean(axis=(0, 2))
+        labels = [target["config"]["scenario_key"] for target in rs]
+        for i in range(len(rs)):
+            for j in range(len(rs)):
+                csv_rows.append(
+                    {
+                        "controller": c,
+                        "n_av": k,
+                        "optimised_on": labels[i],
+                        "evaluated_on": labels[j],
+                        "mean_speed": M[i, j],
+                    }
+                )
+        name = f"robustness_{c}_nav{k}{tag}.png"
+        robustness_matrix(out / name, M, labels, f"{c}, {k} AV(s): mean speed [m/s]")
+        result[f"{c}/{k}{tag}"] = {"labels": labels, "mean_speed": M.tolist(), "figure": name}
+    if csv_rows:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=list(csv_rows[0]))
+        w.writeheader()
+        w.writerows(csv_rows)
+        atomic_write_text(out / "robustness.csv", buf.getvalue())
+    return result
+
+
+def plot_penetration(rows: list[dict], path: Path):
+    from ..plots import penetration_curves
+
+    ok = [r for r in rows if r["status"] == "ok" and r.get("valid", True)]
+    if ok:
+        penetration_curves(path, ok)

@@ -1,0 +1,164 @@
+"""The sweep file: its [sweep] table read and checked into a SweepSpec (see ringsumo.sweep for the format)."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import ConfigError
+from ..io import read_toml
+from ..models.controllers import CONTROLLERS, get_controller
+from ..scenario import load_scenario
+
+SWEEP_KEYS = {
+    "scenario",
+    "controllers",
+    "n_av",
+    "av_placement",
+    "mode",
+    "method",
+    "starts",
+    "budget",
+    "maxiter",
+    "seed",
+    "validate",
+    "workers",
+    "scheduler",
+    "robustness",
+    "grid",
+    "params",
+    "name",
+}
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    base: str
+    controllers: tuple[str, ...]
+    n_av: tuple[int, ...]
+    av_placement: str = "even"
+    mode: str = "optimize"
+    method: str = "local"
+    budget: int = 2000
+    starts: int = 2
+    maxiter: int = 60
+    seed: int = 0
+    validate: tuple[int, ...] = ()
+    workers: int = 2
+    scheduler: str = ""
+    robustness: bool = True
+    grid: tuple[tuple[str, tuple], ...] = ()
+    params: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def digest(self) -> str:
+        d = {
+            k: getattr(self, k)
+            for k in (
+                "base",
+                "controllers",
+                "n_av",
+                "av_placement",
+                "mode",
+                "starts",
+                "maxiter",
+                "seed",
+                "grid",
+                "params",
+            )
+        }
+        if self.method != "local":  # (local sweeps keep the digest they had before the switch existed)
+            d.update(method=self.method, budget=self.budget)
+        return hashlib.sha256(json.dumps(d, sort_keys=True, default=list).encode()).hexdigest()[:16]
+
+
+# the defaults of the optional keys, read where a file leaves a key out
+DEFAULTS = {f.name: f.default for f in dataclasses.fields(SweepSpec) if f.default is not dataclasses.MISSING}
+
+
+def _err(fld, msg):
+    raise ConfigError(f"sweep.{fld}", msg)
+
+
+def load_sweep(path) -> SweepSpec:
+    path = Path(path)
+    data = read_toml(path, "sweep")
+    s = data.get("sweep")
+    if not isinstance(s, dict):
+        raise ConfigError("sweep", "the file needs a [sweep] table")
+    unknown = sorted(set(s) - SWEEP_KEYS)
+    if unknown:
+        _err(unknown[0], f"unknown key; allowed: {', '.join(sorted(SWEEP_KEYS))}")
+    base = s.get("scenario", "paper")
+    if str(base).endswith(".toml") and not Path(base).is_absolute():
+        base = str(path.parent / base)
+    load_scenario(base)  # a bad base fails here, before any work
+    for key in ("controllers", "n_av"):
+        if key in s and not isinstance(s[key], list):
+            _err(key, f"must be a list (got {s[key]!r})")
+    for key in ("params", "grid"):
+        if key in s and not isinstance(s[key], dict):
+            _err(key, f"must be a table (got {s[key]!r})")
+    if "validate" in s and not isinstance(s["validate"], (bool, list)):
+        _err("validate", f"must be true, false or a list of n_av values (got {s['validate']!r})")
+    if not isinstance(s.get("seed", 0), int) or isinstance(s.get("seed", 0), bool):
+        _err("seed", f"must be an integer (got {s.get('seed')!r})")
+    ctrls = tuple(s.get("controllers", ["fs"]))
+    for c in ctrls:
+        if c not in CONTROLLERS or c == "none":
+            _err("controllers", f"each must be one of fs, linear, idm (got {c!r})")
+    n_av = tuple(s.get("n_av", [1]))
+    if not n_av or not all(isinstance(k, int) and k >= 1 for k in n_av):
+        _err("n_av", f"must be a list of integers >= 1 (got {list(n_av)!r})")
+    mode = s.get("mode", "optimize")
+    if mode not in ("optimize", "evaluate"):
+        _err("mode", f"must be optimize or evaluate (got {mode!r})")
+    params = dict(s.get("params", {}))
+    if mode == "evaluate":
+        for c in ctrls:
+            if c not in params:
+                _err(f"params.{c}", "mode = 'evaluate' needs the parameters of every controller")
+            get_controller(c).check_params(params[c], f"sweep.params.{c}")
+    grid = s.get("grid", {})
+    if not isinstance(grid, dict):
+        _err("grid", "must be a table of field = [values]")
+    for k, vals in grid.items():
+        if not isinstance(vals, list) or not vals:
+            _err(f"grid.{k}", "must be a non-empty list of values")
+    val = s.get("validate", False)
+    validate = n_av if val is True else () if val is False else tuple(val)
+    method = s.get("method", "local")
+    if method not in ("local", "global"):
+        _err("method", f"must be local or global (got {method!r})")
+    for key, lo in (("starts", 1), ("maxiter", 1), ("workers", 1), ("budget", 24)):
+        v = s.get(key, DEFAULTS[key])
+        if not isinstance(v, int) or v < lo:
+            _err(key, f"must be an integer >= {lo} (got {v!r})")
+    spec = SweepSpec(
+        base=str(base),
+        controllers=ctrls,
+        n_av=n_av,
+        av_placement=s.get("av_placement", "even"),
+        mode=mode,
+        method=method,
+        budget=s.get("budget", 2000),
+        starts=s.get("starts", 2),
+        maxiter=s.get("maxiter", 60),
+        seed=s.get("seed", 0),
+        validate=validate,
+        workers=s.get("workers", 2),
+        scheduler=str(s.get("scheduler", "")),
+        robustness=bool(s.get("robustness", True)),
+        grid=tuple((k, tuple(v)) for k, v in grid.items()),
+        params=params,
+    )
+    from .grid import points, scenario_of
+
+    for p in points(spec):  # every grid point must be a valid scenario: fail now, not in a worker
+        scenario_of(p)
+    return spec
