@@ -1,11 +1,10 @@
 """Multi-start L-BFGS-B in lockstep: one scipy run per start, all their loss/gradient requests answered by one
-batched adjoint pass (the B parameter sets advanced in one set of arrays).
+batched adjoint call (the B parameter sets as a batch of rings, shared by the cores from 4 up).
 
 Each start runs ``scipy.optimize.minimize`` in its own thread; its ``fun`` posts the parameters and waits. The
 coordinating thread waits until every still-running start has posted, evaluates them together with
-:func:`optimizer.adjoint.loss_and_grad` on a (B, P) parameter array, and hands each its (F, dF/dp). A batched
-evaluation of a few parameter sets costs little more than one, because a 41-car ring is far too small to keep
-NumPy busy: the per-step overhead is shared.
+:func:`optimizer.adjoint.loss_and_grad` on a (B, P) parameter array, and hands each its (F, dF/dp). Each ring
+of a batch is computed exactly as it would be alone, so the runs equal sequential ones to the bit.
 """
 
 from __future__ import annotations

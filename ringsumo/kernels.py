@@ -147,18 +147,6 @@ def advance(flavour, geo, dt, L, lane, x, v, a):
 
 
 @njit
-def step_state(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x, v):
-    """The state one step on, as new arrays (the Python-facing single step)."""
-    x1, v1 = x.copy(), v.copy()
-    a = np.empty_like(x1)
-    g = np.empty_like(x1)
-    far = np.empty(x.shape[0], np.int64)
-    accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x1, v1, a, g, far)
-    advance(flavour, geo, dt, L, lane, x1, v1, a)
-    return x1, v1
-
-
-@njit
 def advance_with(flavour, geo, dt, L, lane, x, v, a):
     """(x, v) one step on under given accelerations a, as new arrays."""
     x1, v1 = x.copy(), v.copy()
