@@ -14,8 +14,8 @@ import numpy as np
 from optimizer.adjoint import loss_and_grad
 from optimizer.loss import loss
 from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.ring import horizon_problem
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import horizon_problem
 
 
 def best(f, repeat):

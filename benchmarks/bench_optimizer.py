@@ -24,8 +24,8 @@ import numpy as np
 
 from optimizer.adjoint import loss_and_grad
 from optimizer.optimize import UnitBox, check_start, make_loss, optimize
+from ringsumo.ring import horizon_problem
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import horizon_problem
 
 # Objectives within this relative difference count as the same optimum: the two runs stop at points a
 # finite-difference step apart.

@@ -18,8 +18,8 @@ from numpy_baseline import paper_rollout
 
 from optimizer.loss import loss
 from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.ring import Horizon, RingSystem, horizon_problem, initial_state, warmup
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import Horizon, RingSystem, horizon_problem, initial_state, warmup
 from ringsumo.sumo import netgen
 from ringsumo.sumo.runner import SumoRing
 

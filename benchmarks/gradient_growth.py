@@ -19,8 +19,8 @@ import numpy as np  # noqa: E402
 
 from optimizer.adjoint import loss_and_grad  # noqa: E402
 from ringsumo.models.controllers import CONTROLLERS  # noqa: E402
+from ringsumo.ring import horizon_problem  # noqa: E402
 from ringsumo.scenario import BUILTINS  # noqa: E402
-from ringsumo.simulate import horizon_problem  # noqa: E402
 
 HORIZONS = (250, 500, 1000, 2000, 3000, 4000, 5000)
 RANDOM_POINTS = 6

@@ -23,8 +23,8 @@ import numpy as np
 from optimizer.loss import loss
 from optimizer.optimize import UnitBox, check_start
 from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.ring import horizon_problem
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import horizon_problem
 
 FS_CORNER = (0.4, 0.4, 0.4, 3.0, 3.0, 7.0, 15.0, 2.0)
 FS_ADJOINT_END = (1.3853, 0.4, 0.4, 4.1658, 5.5979, 6.2243, 15.0, 0.8824)

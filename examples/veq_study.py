@@ -16,8 +16,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from ringsumo import jobs  # noqa: E402
 from ringsumo.ensemble import load_ensemble  # noqa: E402
+from ringsumo.ring import run  # noqa: E402
 from ringsumo.scenario import BUILTINS  # noqa: E402
-from ringsumo.simulate import run  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 SPEEDS = [5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 13.0, 14.0]

@@ -28,7 +28,7 @@ from numba import prange
 from ringsumo._jit import check_cache, njit
 from ringsumo.dynamics import vjp_coeffs
 from ringsumo.kernels import accel_partials, accelerations, advance, leader_gap
-from ringsumo.simulate import MeanOf
+from ringsumo.ring import MeanOf
 
 from .loss import PARALLEL_MIN_BATCH, accumulate, finish, penalty_grad, speed_grad
 
@@ -229,9 +229,9 @@ def _loss_and_grad_parallel(
 
 
 def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> GradientResult:
-    """F and dF/dp for the horizon ``problem`` (ringsumo.simulate.Horizon) under controller parameters p
+    """F and dF/dp for the horizon ``problem`` (ringsumo.ring.Horizon) under controller parameters p
     ((P,) or a batch (B, P))."""
-    if isinstance(problem, MeanOf):  # ringsumo.simulate.MeanOf: the mean over its problems
+    if isinstance(problem, MeanOf):  # ringsumo.ring.MeanOf: the mean over its problems
         rs = [loss_and_grad(q, p, memory_budget_mb) for q in problem.problems]
 
         def each(field: str) -> np.ndarray:

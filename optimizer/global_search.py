@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from ringsumo.simulate import Horizon
+from ringsumo.ring import Horizon
 
 from .adjoint import DEFAULT_MEMORY_BUDGET_MB
 from .loss import loss as horizon_loss

@@ -33,7 +33,7 @@ from numba import prange
 from ringsumo._jit import check_cache, njit
 from ringsumo.kernels import accelerations, advance, leader_gap
 from ringsumo.models._piecewise import re
-from ringsumo.simulate import MeanOf
+from ringsumo.ring import MeanOf
 
 PENALTY_GAP = 0.2  # s_p [m]: below it the penalty starts
 PENALTY_RATE = 5.0  # [1/m] in 2^(-rate (s - s_p))
@@ -167,8 +167,8 @@ class LossResult:
 
 
 def loss(problem, p=None) -> LossResult:
-    """F of the horizon ``problem`` (ringsumo.simulate.Horizon) by one forward pass, nothing stored; of a
-    ringsumo.simulate.MeanOf the mean over its problems (mean speed averaged, minimum gap the least)."""
+    """F of the horizon ``problem`` (ringsumo.ring.Horizon) by one forward pass, nothing stored; of a
+    ringsumo.ring.MeanOf the mean over its problems (mean speed averaged, minimum gap the least)."""
     if isinstance(problem, MeanOf):
         rs = [loss(q, p) for q in problem.problems]
         return LossResult(  # (means of floats or of (B,) arrays alike)

@@ -15,7 +15,7 @@ import time
 import numpy as np
 from scipy.optimize import minimize
 
-from ringsumo.simulate import Horizon
+from ringsumo.ring import Horizon
 
 from .adjoint import DEFAULT_MEMORY_BUDGET_MB, loss_and_grad
 from .loss import loss as horizon_loss

@@ -11,7 +11,7 @@ from scipy.optimize import minimize
 
 from ringsumo.errors import ConfigError
 from ringsumo.models.controllers import ControllerSpec
-from ringsumo.simulate import Horizon
+from ringsumo.ring import Horizon
 
 from .adjoint import DEFAULT_MEMORY_BUDGET_MB, GradientResult, loss_and_grad
 from .loss import LossResult

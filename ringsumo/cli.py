@@ -52,10 +52,41 @@ def scenario_from_args(args):
     return load_scenario(args.scenario, overrides_from_args(args.set))
 
 
-def params_from_args(sc, controller: str, text: str | None, field: str = "params"):
-    from .simulate import scenario_spec
+def params_from_run(path: str, controller: str) -> list[float]:
+    """The parameters of an earlier run: its directory or its results.json, at full precision."""
+    import json
+    from pathlib import Path
+
+    f = Path(path)
+    f = f / "results.json" if f.is_dir() else f
+    try:
+        res = json.loads(f.read_text())
+    except (OSError, ValueError) as e:
+        raise ConfigError("params-from", f"cannot read the results of a run from {f}: {e}") from None
+    if not isinstance(res, dict) or "params" not in res:
+        raise ConfigError("params-from", f"{f} holds no parameters (is it a ringsumo results.json?)")
+    if res.get("controller") not in (None, controller):
+        raise ConfigError(
+            "params-from", f"{f} holds parameters of controller '{res['controller']}', not '{controller}'"
+        )
+    return [float(v) for v in res["params"]]
+
+
+def params_from_args(sc, controller: str, text: str | None, field: str = "params", params_from: str | None = None):
+    from .ring import scenario_spec
 
     spec = scenario_spec(sc, controller)
+    if params_from is not None:
+        if text is not None:
+            raise ConfigError("params-from", "give either --params or --params-from, not both")
+        values = params_from_run(params_from, controller)
+        if len(values) != spec.n_params:
+            raise ConfigError(
+                "params-from",
+                f"the run has {len(values)} parameters; controller '{controller}' on "
+                f"this scenario takes {spec.n_params} ({', '.join(spec.param_names)})",
+            )
+        return spec.check_params(values, "params-from")
     if text is None:
         return np.asarray(spec.default_params, dtype=float)
     try:
@@ -125,7 +156,7 @@ def check_method_args(args):
 # in a fraction of a second.
 def cmd_simulate(args):
     sc = scenario_from_args(args)
-    p = params_from_args(sc, args.controller, args.params)
+    p = params_from_args(sc, args.controller, args.params, params_from=args.params_from)
     from . import jobs
 
     with OutputDir(args.out) as out:
@@ -146,7 +177,7 @@ def cmd_gradient(args):
         raise ConfigError("controller", "'none' has no parameters; choose fs, linear or idm")
     if not args.fd_step > 0:
         raise ConfigError("fd-step", f"must be > 0 (got {args.fd_step})")
-    p = params_from_args(sc, args.controller, args.params)
+    p = params_from_args(sc, args.controller, args.params, params_from=args.params_from)
     from . import jobs
 
     out = jobs.gradient_job(sc, args.controller, p, check=args.check, fd_step=args.fd_step)
@@ -169,7 +200,7 @@ def cmd_optimize(args):
     bounds = bounds_from_args(args.bounds)
     from optimizer.optimize import check_start
 
-    from .simulate import scenario_spec
+    from .ring import scenario_spec
 
     check_start(scenario_spec(sc, args.controller), x0, bounds)  # fail before any output exists
     ens = load_ensemble(args.scenario, overrides_from_args(args.set))
@@ -223,7 +254,8 @@ def cmd_optimize(args):
         f"{sc.name}  {args.controller} optimised ({o['method']}): mean speed {o['mean_speed']:.4f} m/s  objective "
         f"{o['objective']!r}  evals {o['n_evals']}  {o['wall_s']:.1f} s  ({o['message']})"
     )
-    print("params " + ", ".join(f"{n}={v:.6g}" for n, v in zip(o["param_names"], o["params"], strict=True)))
+    # full precision (repr): printed parameters re-run to the same objective; or use --params-from RUN
+    print("params " + ", ".join(f"{n}={v!r}" for n, v in zip(o["param_names"], o["params"], strict=True)))
     return 0
 
 
@@ -240,7 +272,7 @@ def cmd_netgen(args):
 
 def cmd_validate(args):
     sc = scenario_from_args(args)
-    p = params_from_args(sc, args.controller, args.params)
+    p = params_from_args(sc, args.controller, args.params, params_from=args.params_from)
     ens = load_ensemble(args.scenario, overrides_from_args(args.set))
     from . import jobs
 
@@ -327,11 +359,14 @@ def cmd_scenarios(args):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     ap = _Parser(
         prog="ringsumo",
         description="Optimise an AV controller on a ring road with an exact adjoint, "
         "then validate it in SUMO through libsumo.",
     )
+    ap.add_argument("--version", action="version", version=f"ringsumo {__version__}")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     def common(p, controller=True, out=True):
@@ -351,12 +386,26 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="run a scenario in the internal simulator")
     common(p)
     p.add_argument("--params", help="comma-separated controller parameters (default: the paper's defaults)")
+    p.add_argument(
+        "--params-from", metavar="RUN", help="the parameters of an earlier run: its directory or results.json"
+    )
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("gradient", help="the loss and its adjoint gradient as JSON")
     common(p, out=False)
     p.add_argument("--params", help="comma-separated controller parameters (default: the paper's defaults)")
-    p.add_argument("--check", action="store_true", help="add central finite differences and their relative error")
+    p.add_argument(
+        "--params-from", metavar="RUN", help="the parameters of an earlier run: its directory or results.json"
+    )
+    p.add_argument(
+        "--check",
+        nargs="?",
+        const="cs",
+        choices=["cs", "fd"],
+        help="compare with an independent derivative: cs (the default) complex step, which agrees with the "
+        "adjoint to rounding; fd central finite differences, which on a long rough horizon do not "
+        "settle as the step shrinks (use them on short horizons)",
+    )
     p.add_argument("--fd-step", type=float, default=1e-5, help="relative finite-difference step (default 1e-5)")
     p.set_defaults(func=cmd_gradient)
 
@@ -382,6 +431,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("validate", help="run the scenario in the internal simulator and in SUMO and compare")
     common(p)
     p.add_argument("--params", help="comma-separated controller parameters (default: the paper's defaults)")
+    p.add_argument(
+        "--params-from", metavar="RUN", help="the parameters of an earlier run: its directory or results.json"
+    )
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("pipeline", help="reproduce Table 1, validate on sumo-twin in SUMO, transfer and sensitivity")
@@ -407,8 +459,29 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+NUMERIC_OPTIONS = ("--params", "--x0", "--bounds")  # values that may start with a minus sign
+
+
+def _is_negative_number(v: str | None) -> bool:
+    return v is not None and v[:1] == "-" and (v[1:2].isdigit() or v[1:2] == ".")
+
+
+def _join_negative_values(argv: list[str]) -> list[str]:
+    """argparse reads ``--params -1,2`` as two options; hand such a value over as ``--params=-1,2``."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        if argv[i] in NUMERIC_OPTIONS and i + 1 < len(argv) and _is_negative_number(argv[i + 1]):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
+
+
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    args = build_parser().parse_args(_join_negative_values(list(sys.argv[1:] if argv is None else argv)))
     try:
         return int(args.func(args) or 0)
     except ConfigError as e:

@@ -12,8 +12,8 @@ from optimizer.loss import objective
 
 from .io import atomic_write_text, write_json
 from .metrics import summarize
+from .ring import horizon_problem, run, scenario_spec
 from .scenario import Scenario
-from .simulate import horizon_problem, run, scenario_spec
 
 try:
     from importlib.metadata import version as _version
@@ -79,7 +79,9 @@ def simulate_job(sc: Scenario, controller: str, params, out: Path, figures: bool
     return res
 
 
-def gradient_job(sc: Scenario, controller: str, params, check: bool = False, fd_step: float = 1e-5) -> dict:
+def gradient_job(sc: Scenario, controller: str, params, check: str | None = None, fd_step: float = 1e-5) -> dict:
+    """Loss and adjoint gradient; ``check`` "cs" adds complex-step derivatives (the very kernels, compiled for
+    complex numbers: they agree with the adjoint to rounding), "fd" central finite differences."""
     problem = horizon_problem(sc, controller)
     g = loss_and_grad(problem, params)
     spec = problem.spec
@@ -95,17 +97,31 @@ def gradient_job(sc: Scenario, controller: str, params, check: bool = False, fd_
         "segment_steps": g.segment_steps,
     }
     if check:
-        fd = np.zeros(len(params))
+        ref = np.zeros(len(params))
         for j in range(len(params)):
-            h = fd_step * max(1.0, abs(params[j]))
-            e = np.zeros(len(params))
-            e[j] = h
-            fp = loss_and_grad(problem, params + e).loss
-            fm = loss_and_grad(problem, params - e).loss
-            fd[j] = (fp - fm) / (2 * h)
-        out["finite_difference"] = [float(v) for v in fd]
-        out["relative_error"] = [float(abs(a - b) / max(abs(b), 1e-300)) for a, b in zip(g.grad, fd, strict=True)]
-        out["relative_error_norm"] = float(np.linalg.norm(g.grad - fd)) / max(float(np.linalg.norm(fd)), 1e-300)
+            if check == "cs":
+                pc = np.asarray(params, dtype=complex)
+                pc[j] += 1e-30j
+                X, V = problem.rollout(pc)
+                ref[j] = objective(V, problem.system.gaps(X)).imag / 1e-30
+            else:
+                h = fd_step * max(1.0, abs(params[j]))
+                e = np.zeros(len(params))
+                e[j] = h
+                ref[j] = (loss_and_grad(problem, params + e).loss - loss_and_grad(problem, params - e).loss) / (2 * h)
+        key = "complex_step" if check == "cs" else "finite_difference"
+        out["check"] = key
+        out[key] = [float(v) for v in ref]
+        rel = [float(abs(a - b) / max(abs(b), 1e-300)) for a, b in zip(g.grad, ref, strict=True)]
+        out["relative_error"] = rel
+        out["relative_error_norm"] = float(np.linalg.norm(g.grad - ref)) / max(float(np.linalg.norm(ref)), 1e-300)
+        worst = int(np.argmax(rel))
+        out["worst_parameter"] = {"name": spec.param_names[worst], "relative_error": rel[worst]}
+        if check == "fd":
+            out["caveat"] = (
+                "central finite differences of the long-horizon loss do not settle as the step shrinks "
+                "(kinks at every scale); trust them on short horizons only, complex step otherwise"
+            )
     return out
 
 
@@ -214,7 +230,7 @@ def optimize_ensemble(
     seed: int = 0,
 ):
     """Minimise the mean loss over the ensemble's train members (each member's horizon after its own warm-up)."""
-    from .simulate import MeanOf
+    from .ring import MeanOf
 
     problem = MeanOf([horizon_problem(m.scenario, controller) for m in ens.split("train")])
     tag = f"  [{ens.base.name}: mean of {len(problem.problems)} members, {controller}]"

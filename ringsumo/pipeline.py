@@ -18,8 +18,8 @@ import numpy as np
 from . import jobs, plots
 from .io import OutputDir, atomic_write_text, stderr_progress, write_json
 from .models.controllers import CONTROLLERS
+from .ring import run
 from .scenario import BUILTINS, FLAVOURS, Scenario
-from .simulate import run
 
 # Keane & Gao, Table 1 and text: average speed [m/s]
 PAPER_TABLE1 = {

@@ -16,8 +16,8 @@ def warm() -> float:
     from optimizer.loss import loss, objective
 
     from .models.controllers import CONTROLLERS
+    from .ring import horizon_problem, run
     from .scenario import BUILTINS
-    from .simulate import horizon_problem, run
 
     t0 = time.perf_counter()
     for flavour in ("forward-euler", "sumo", "sumo-ballistic"):

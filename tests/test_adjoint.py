@@ -7,8 +7,8 @@ from optimizer.adjoint import loss_and_grad, segment_length
 from optimizer.loss import objective
 from optimizer.optimize import make_fun, make_loss, optimize
 from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.ring import Horizon, RingSystem, rollout, warmup
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import Horizon, RingSystem, rollout, warmup
 
 STEPS = 240
 

@@ -1,9 +1,11 @@
 """The command line as a user meets it: one-line errors with exit 2, atomic outputs, the subcommands."""
 
 import json
+from pathlib import Path
 
 import pytest
 
+ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["--set", "warmup_steps=6000", "--set", "horizon_steps=300"]
 
 
@@ -103,11 +105,79 @@ def test_simulate_writes_results_and_figures(cli, tmp_path):
 
 
 def test_gradient_check_json(cli):
-    p = cli("gradient", "--controller", "idm", *SHORT, "--check")
+    p = cli("gradient", "--controller", "idm", *SHORT, "--check", "fd")
     assert p.returncode == 0, p.stderr
     g = json.loads(p.stdout)
     assert len(g["gradient"]) == 5 and len(g["finite_difference"]) == 5
     assert g["relative_error_norm"] < 1e-5
+    assert "caveat" in g
+
+
+def test_gradient_check_is_complex_step_by_default(cli):
+    p = cli("gradient", "--controller", "fs", *SHORT, "--check")
+    assert p.returncode == 0, p.stderr
+    g = json.loads(p.stdout)
+    assert g["check"] == "complex_step" and len(g["complex_step"]) == 8
+    assert g["relative_error_norm"] < 1e-9
+    assert g["worst_parameter"]["name"] in g["param_names"]
+
+
+def test_version_negative_numbers_and_params_from(cli, tmp_path):
+    from ringsumo import __version__
+
+    p = cli("--version")
+    assert p.returncode == 0 and p.stdout.strip() == f"ringsumo {__version__}"
+    # numbers that start with a minus sign are values, not options
+    p = cli(
+        "simulate",
+        "--controller",
+        "linear",
+        *SHORT,
+        "--params",
+        "-1,0.6,16,0.2,0.4,30,70",
+        "--no-figures",
+        "--out",
+        tmp_path / "neg",
+    )
+    assert p.returncode == 0, p.stderr
+    assert json.loads((tmp_path / "neg" / "results.json").read_text())["params"][0] == -1.0
+    p = cli(
+        "optimize",
+        "--controller",
+        "linear",
+        *SHORT,
+        "--method",
+        "local",
+        "--maxiter",
+        "2",
+        "--bounds",
+        "-1:2,.4:.8,15:22,.15:.4,.3:.6,10:70,50:200",
+        "--no-figures",
+        "--out",
+        tmp_path / "opt",
+    )
+    assert p.returncode == 0, p.stderr
+    opt = json.loads((tmp_path / "opt" / "results.json").read_text())
+    # the printed parameters are the stored ones, at full precision
+    printed = [float(t.split("=")[1]) for t in p.stdout.split("params ")[1].split(", ")]
+    assert printed == opt["params"]
+    # a run's parameters carry into the next command exactly
+    p = cli(
+        "simulate",
+        "--controller",
+        "linear",
+        *SHORT,
+        "--params-from",
+        tmp_path / "opt",
+        "--no-figures",
+        "--out",
+        tmp_path / "again",
+    )
+    assert p.returncode == 0, p.stderr
+    again = json.loads((tmp_path / "again" / "results.json").read_text())
+    assert again["params"] == opt["params"] and again["objective"] == opt["objective"]
+    p = cli("simulate", "--controller", "fs", *SHORT, "--params-from", tmp_path / "opt", "--out", tmp_path / "x")
+    _one_line_error(p, "params-from")
 
 
 def test_optimize_writes_results(cli, tmp_path):
@@ -241,3 +311,18 @@ def test_help_and_module_entry(cli):
     for sub in ("simulate", "gradient", "optimize", "netgen", "validate", "pipeline"):
         p = cli(sub, "--help")
         assert p.returncode == 0 and "usage" in p.stdout
+
+
+def test_readme_python_example_runs_as_written():
+    """The README's Python example, executed as it stands."""
+    import re
+
+    text = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert blocks, "the README has a Python example"
+    namespace: dict = {}
+    exec(compile(blocks[0], "README.md", "exec"), namespace)
+    r, v, o = namespace["r"], namespace["v"], namespace["o"]
+    assert r.collisions == 0 and r.v.shape == (301, 41)
+    assert v.safe and v.agree and v.max_position_diff_m == 0.0
+    assert o.success and len(o.x) == 5 and o.nfev >= 240

@@ -5,8 +5,8 @@ import pytest
 
 from ringsumo.dynamics import FLAVOURS, forward_euler, sumo_ballistic, sumo_euler
 from ringsumo.models.idm import free_term, idm_sumo
+from ringsumo.ring import Horizon, RingSystem, initial_ring_state, initial_state, place_avs
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import Horizon, RingSystem, initial_ring_state, initial_state, place_avs
 
 
 def _step(flavour, x, v, a, dt):

@@ -11,7 +11,7 @@ from optimizer.loss import loss
 from ringsumo.ensemble import load_ensemble
 from ringsumo.errors import ConfigError
 from ringsumo.models.controllers import CONTROLLERS
-from ringsumo.simulate import MeanOf, horizon_problem
+from ringsumo.ring import MeanOf, horizon_problem
 
 FILE = """
 base = "sumo-twin"

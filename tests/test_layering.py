@@ -8,7 +8,7 @@ MODEL_LAYER = (
     "ringsumo.scenario",
     "ringsumo.models",
     "ringsumo.dynamics",
-    "ringsumo.simulate",
+    "ringsumo.ring",
     "ringsumo.kernels",
     "ringsumo.lanes",
     "ringsumo._jit",

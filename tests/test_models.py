@@ -194,7 +194,7 @@ def test_human_idm_partials_match_complex_step(form):
 def test_batched_parameters_broadcast_over_avs():
     """One place lays parameters out for the kernels: a batch of shared vectors gives every AV its batch row;
     per-AV vectors give each AV its own."""
-    from ringsumo.simulate import ParamLayout
+    from ringsumo.ring import ParamLayout
 
     p = np.stack([FS_P, FS_P * 1.1])
     P, batched = ParamLayout(8, 2, per_av=False).expand(p)

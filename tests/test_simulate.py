@@ -6,8 +6,8 @@ import numpy as np
 
 from ringsumo.metrics import collisions
 from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.ring import run, warmup
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import run, warmup
 
 
 def test_paper_no_control_mean_speed():

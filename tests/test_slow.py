@@ -9,8 +9,8 @@ from optimizer.adjoint import loss_and_grad
 from ringsumo import jobs
 from ringsumo.models.controllers import CONTROLLERS
 from ringsumo.pipeline import OPTIMISED_SLACK, PAPER_TABLE1, TWIN_FS_SUMO_MIN
+from ringsumo.ring import horizon_problem
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import horizon_problem
 from ringsumo.sumo import netgen
 from ringsumo.sumo.validate import validate
 
@@ -49,7 +49,7 @@ def test_full_run_agreement_sumo_flavour(controller, tmp_path):
 def test_global_default_finds_the_better_fs_optimum():
     """The paper's FS problem: the default (global) method reaches -1.415e6 without a crash, where local
     L-BFGS-B from x0 stops far above; for the smooth controllers it is never worse than local."""
-    from ringsumo.simulate import run
+    from ringsumo.ring import run
 
     sc = BUILTINS["paper"]
     o = jobs.optimize_scenario(sc, "fs")

@@ -8,8 +8,8 @@ import pytest
 
 from ringsumo.errors import SimulationError
 from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.ring import RingSystem, initial_ring_state, initial_state
 from ringsumo.scenario import BUILTINS
-from ringsumo.simulate import RingSystem, initial_ring_state, initial_state
 from ringsumo.sumo import netgen
 from ringsumo.sumo.runner import SumoRing, lap_length
 from ringsumo.sumo.validate import validate

@@ -10,8 +10,8 @@ from optimizer.loss import objective
 from optimizer.multistart import multistart, random_starts
 from optimizer.optimize import optimize
 from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.ring import Horizon, RingSystem, rollout, warmup
 from ringsumo.scenario import BUILTINS, IDMParams
-from ringsumo.simulate import Horizon, RingSystem, rollout, warmup
 from ringsumo.sweep import run_point
 
 STEPS = 200

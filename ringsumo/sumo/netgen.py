@@ -14,8 +14,8 @@ from pathlib import Path
 
 from ..errors import SimulationError
 from ..lanes import ring_to_lanes
+from ..ring import initial_ring_state
 from ..scenario import Scenario
-from ..simulate import initial_ring_state
 from . import vtypes
 
 NET_NAME = "ring"

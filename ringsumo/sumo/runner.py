@@ -12,8 +12,8 @@ import numpy as np
 
 from .. import lanes
 from ..errors import SimulationError
+from ..ring import RingSystem
 from ..scenario import Scenario
-from ..simulate import RingSystem
 from . import netgen
 
 SUPPORTED_SUMO = ((1, 20), (2, 0))  # [min, max) of SUMO versions this coupling was written against

@@ -12,8 +12,8 @@ from .. import lanes
 from ..errors import SimulationError
 from ..metrics import collisions as metrics_collisions
 from ..metrics import summarize
+from ..ring import Horizon, RingSystem, place_avs, resolve_params, warmup_rollout
 from ..scenario import Scenario
-from ..simulate import Horizon, RingSystem, place_avs, resolve_params, warmup_rollout
 from .runner import SumoRing, sumo_version
 
 AGREEMENT_TOL = 1e-6  # [m] and [m/s]: what "the same trajectories" means for the sumo flavours

@@ -29,7 +29,7 @@ def run_point(point: GridPoint | dict) -> dict:
         from optimizer.multistart import multistart, random_starts
 
         from ..metrics import summarize
-        from ..simulate import horizon_problem, run, warmup
+        from ..ring import horizon_problem, run, warmup
 
         sc = scenario_of(pt)
         spec = get_controller(pt.controller)

@@ -70,7 +70,7 @@ def robustness(rows: list[dict], out: Path) -> dict:
     """Parameters optimised at each scenario point, evaluated at every other (same controller and n_av), in one
     batched rollout per target scenario."""
     from ..plots import robustness_matrix
-    from ..simulate import horizon_problem
+    from ..ring import horizon_problem
 
     ok = [r for r in rows if r["status"] == "ok"]
     groups: dict = {}
