@@ -99,11 +99,10 @@ def optimize(
     ``param_names``, ``method``, ``wall_s``."""
     from scipy.optimize import OptimizeResult
 
-    from .jobs import optimize_scenario
+    from .jobs import OptimizeOptions, optimize_scenario
 
-    o = optimize_scenario(
-        sc, controller, x0=x0, bounds=bounds, maxiter=maxiter, method=method, budget=budget, seed=seed
-    )
+    opts = OptimizeOptions(method=method, budget=budget, seed=seed, maxiter=maxiter, x0=x0, bounds=bounds)
+    o = optimize_scenario(sc, controller, opts)
     return OptimizeResult(
         x=np.asarray(o.params),
         fun=o.objective,

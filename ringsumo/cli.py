@@ -206,21 +206,18 @@ def cmd_optimize(args):
     ens = load_ensemble(args.scenario, overrides_from_args(args.set))
     from . import jobs
 
+    opts = jobs.OptimizeOptions(
+        method=args.method,
+        budget=args.budget,
+        seed=args.seed,
+        maxiter=args.maxiter,
+        x0=x0,
+        bounds=bounds,
+        restarts=args.restarts,
+    )
     if ens is not None:
         with OutputDir(args.out) as out:
-            res = jobs.optimize_ensemble_job(
-                ens,
-                args.controller,
-                out.path,
-                x0=x0,
-                bounds=bounds,
-                maxiter=args.maxiter,
-                progress=progress,
-                figures=not args.no_figures,
-                method=args.method,
-                budget=args.budget,
-                seed=args.seed,
-            )
+            res = jobs.optimize_ensemble_job(ens, args.controller, out.path, opts, progress, not args.no_figures)
         print(
             f"{ens.base.name}  {args.controller} optimised on {len(ens.split('train'))} train members "
             f"({res['method']}): mean objective {res['objective']!r}  {res['wall_s']:.1f} s"
@@ -235,20 +232,7 @@ def cmd_optimize(args):
         return 1 if res["collisions"] else 0
 
     with OutputDir(args.out) as out:
-        res = jobs.optimize_job(
-            sc,
-            args.controller,
-            out.path,
-            x0=x0,
-            bounds=bounds,
-            maxiter=args.maxiter,
-            progress=progress,
-            figures=not args.no_figures,
-            restarts=args.restarts,
-            method=args.method,
-            budget=args.budget,
-            seed=args.seed,
-        )
+        res = jobs.optimize_job(sc, args.controller, out.path, opts, progress, not args.no_figures)
     o = res["optimization"]
     print(
         f"{sc.name}  {args.controller} optimised ({o['method']}): mean speed {o['mean_speed']:.4f} m/s  objective "

@@ -129,19 +129,38 @@ METHODS = ("global", "local")  # optimize --method: CMA-ES then adjoint L-BFGS-B
 DEFAULT_METHOD = "global"
 
 
-def optimize_problem(
-    problem,
-    tag: str,
-    x0=None,
-    bounds=None,
-    maxiter: int = 200,
-    progress=None,
-    restarts: int = 0,
-    method: str = DEFAULT_METHOD,
-    budget: int | None = None,
-    seed: int = 0,
-):
-    """Optimise a horizon problem (or a MeanOf of them) by ``method`` (METHODS), progress lines under ``tag``."""
+class OptimizeOptions:
+    """How to optimise: the method and its settings, as ``ringsumo optimize`` takes them (--method, --budget,
+    --seed, --maxiter, --x0, --bounds, --restarts). One object through the jobs, the pipeline and the API."""
+
+    def __init__(
+        self,
+        method: str = DEFAULT_METHOD,
+        budget: int | None = None,
+        seed: int = 0,
+        maxiter: int = 200,
+        x0=None,
+        bounds=None,
+        restarts: int = 0,
+    ):
+        self.method, self.budget, self.seed, self.maxiter = method, budget, seed, maxiter
+        self.x0, self.bounds, self.restarts = x0, bounds, restarts
+
+    def record(self, spec) -> dict:
+        """For config.json: everything that re-runs the optimisation (the start and box resolved)."""
+        return {
+            "method": self.method,
+            "budget": self.budget,
+            "seed": self.seed,
+            "maxiter": self.maxiter,
+            "restarts": self.restarts,
+            "x0": [float(v) for v in np.ravel(self.x0 if self.x0 is not None else spec.x0)],
+            "bounds": [list(b) for b in (self.bounds or spec.bounds)],
+        }
+
+
+def optimize_problem(problem, tag: str, opts: OptimizeOptions, progress=None):
+    """Optimise a horizon problem (or a MeanOf of them) as ``opts`` says; progress lines under ``tag``."""
     from optimizer.global_search import DEFAULT_BUDGET, global_optimize
     from optimizer.optimize import optimize  # scipy: imported by the commands that optimise
 
@@ -152,52 +171,44 @@ def optimize_problem(
         if gen == 1 or gen % 10 == 0:
             progress(f"{tag} generation {gen:4d}  rollouts {n:5d}  best objective {f:.6e}  mean speed {m:.4f} m/s")
 
-    if method == "global":
+    if opts.method == "global":
         return global_optimize(
             problem,
-            x0=x0,
-            bounds=bounds,
-            budget=budget or DEFAULT_BUDGET,
-            seed=seed,
-            maxiter=maxiter,
+            x0=opts.x0,
+            bounds=opts.bounds,
+            budget=opts.budget or DEFAULT_BUDGET,
+            seed=opts.seed,
+            maxiter=opts.maxiter,
             progress=per_generation if progress else None,
         )
     return optimize(
         problem,
-        x0=x0,
-        bounds=bounds,
-        maxiter=maxiter,
+        x0=opts.x0,
+        bounds=opts.bounds,
+        maxiter=opts.maxiter,
+        restarts=opts.restarts,
+        seed=opts.seed,
         progress=per_iteration if progress else None,
-        restarts=restarts,
-        seed=seed,
     )
 
 
-def optimize_scenario(
-    sc: Scenario,
-    controller: str,
-    x0=None,
-    bounds=None,
-    maxiter: int = 200,
-    progress=None,
-    restarts: int = 0,
-    method: str = DEFAULT_METHOD,
-    budget: int | None = None,
-    seed: int = 0,
-):
-    """Optimise the controller's parameters on the scenario's horizon by ``method`` (METHODS)."""
-    return optimize_problem(
-        horizon_problem(sc, controller),
-        f"  [{sc.name} {controller}]",
-        x0,
-        bounds,
-        maxiter,
-        progress,
-        restarts,
-        method,
-        budget,
-        seed,
-    )
+def optimize_scenario(sc: Scenario, controller: str, opts: OptimizeOptions | None = None, progress=None, **options):
+    """Optimise the controller's parameters on the scenario's horizon (``opts``, or its fields as keywords)."""
+    opts = opts or OptimizeOptions(**options)
+    return optimize_problem(horizon_problem(sc, controller), f"  [{sc.name} {controller}]", opts, progress)
+
+
+def _optimisation_record(o) -> dict:
+    return {
+        "optimization": o.to_dict(),
+        "params": [float(v) for v in o.params],
+        "objective": o.objective,
+        "mean_speed": o.mean_speed,
+        "n_evals": o.n_evals,
+        "wall_s": o.wall_s,
+        "message": o.message,
+        "method": o.method,
+    }
 
 
 def member_record(m, controller: str, params) -> dict:
@@ -218,53 +229,25 @@ def member_record(m, controller: str, params) -> dict:
     }
 
 
-def optimize_ensemble(
-    ens,
-    controller: str,
-    x0=None,
-    bounds=None,
-    maxiter: int = 200,
-    progress=None,
-    method: str = DEFAULT_METHOD,
-    budget: int | None = None,
-    seed: int = 0,
-):
+def optimize_ensemble(ens, controller: str, opts: OptimizeOptions | None = None, progress=None, **options):
     """Minimise the mean loss over the ensemble's train members (each member's horizon after its own warm-up)."""
     from .ring import MeanOf
 
     problem = MeanOf([horizon_problem(m.scenario, controller) for m in ens.split("train")])
     tag = f"  [{ens.base.name}: mean of {len(problem.problems)} members, {controller}]"
-    return optimize_problem(problem, tag, x0, bounds, maxiter, progress, 0, method, budget, seed)
+    return optimize_problem(problem, tag, opts or OptimizeOptions(**options), progress)
 
 
 def optimize_ensemble_job(
-    ens,
-    controller: str,
-    out: Path,
-    x0=None,
-    bounds=None,
-    maxiter: int = 200,
-    progress=None,
-    figures: bool = True,
-    method: str = DEFAULT_METHOD,
-    budget: int | None = None,
-    seed: int = 0,
+    ens, controller: str, out: Path, opts: OptimizeOptions, progress=None, figures: bool = True
 ) -> dict:
-    o = optimize_ensemble(ens, controller, x0, bounds, maxiter, progress, method, budget, seed)
+    o = optimize_ensemble(ens, controller, opts, progress)
     members = [member_record(m, controller, o.params) for m in ens.members]
     first = ens.split("train")[0].scenario
-    r = run(first, controller, o.params)
     res = {
         "scenario": ens.base.name,
         "controller": controller,
-        "optimization": o.to_dict(),
-        "params": [float(v) for v in o.params],
-        "objective": o.objective,
-        "mean_speed": o.mean_speed,
-        "n_evals": o.n_evals,
-        "wall_s": o.wall_s,
-        "message": o.message,
-        "method": o.method,
+        **_optimisation_record(o),
         "ensemble": ens.to_dict(),
         "members": members,
         "worst_holdout_gain": min((m["gain"] for m in members if m["split"] == "holdout"), default=None),
@@ -272,66 +255,23 @@ def optimize_ensemble_job(
         "collisions": sum(m["collisions"] for m in members),
     }
     write_config(
-        out,
-        ens.base,
-        controller,
-        o.params,
-        x0=list(o.x0),
-        bounds=[list(b) for b in (bounds or scenario_spec(first, controller).bounds)],
-        maxiter=maxiter,
-        method=method,
-        budget=budget,
-        seed=seed,
-        ensemble=ens.to_dict(),
+        out, ens.base, controller, o.params, **opts.record(scenario_spec(first, controller)), ensemble=ens.to_dict()
     )
     if figures:
-        figures_for_run(out, first, r, f"{controller} optimised on the ensemble (first train member)")
+        figures_for_run(
+            out, first, run(first, controller, o.params), f"{controller} optimised on the ensemble (first train member)"
+        )
     write_json(out / "results.json", res)
     return res
 
 
 def optimize_job(
-    sc: Scenario,
-    controller: str,
-    out: Path,
-    x0=None,
-    bounds=None,
-    maxiter: int = 200,
-    progress=None,
-    figures: bool = True,
-    restarts: int = 0,
-    method: str = DEFAULT_METHOD,
-    budget: int | None = None,
-    seed: int = 0,
+    sc: Scenario, controller: str, out: Path, opts: OptimizeOptions, progress=None, figures: bool = True
 ) -> dict:
-    o = optimize_scenario(sc, controller, x0, bounds, maxiter, progress, restarts, method, budget, seed)
+    o = optimize_scenario(sc, controller, opts, progress)
     r = run(sc, controller, o.params)
-    res = {
-        "scenario": sc.name,
-        "controller": controller,
-        "optimization": o.to_dict(),
-        "params": [float(v) for v in o.params],
-        "objective": o.objective,
-        "mean_speed": o.mean_speed,
-        "n_evals": o.n_evals,
-        "wall_s": o.wall_s,
-        "message": o.message,
-        "method": o.method,
-        **run_record(sc, r),
-    }
-    write_config(
-        out,
-        sc,
-        controller,
-        o.params,
-        x0=list(o.x0),
-        bounds=[list(b) for b in (bounds or scenario_spec(sc, controller).bounds)],
-        maxiter=maxiter,
-        restarts=restarts,
-        method=method,
-        budget=budget,
-        seed=seed,
-    )
+    res = {"scenario": sc.name, "controller": controller, **_optimisation_record(o), **run_record(sc, r)}
+    write_config(out, sc, controller, o.params, **opts.record(scenario_spec(sc, controller)))
     if figures:
         figures_for_run(out, sc, r, f"{controller} optimised")
     write_json(out / "results.json", res)

@@ -47,15 +47,8 @@ class PipelineConfig:
 
     def optimize(self, sc: Scenario, controller: str, progress):
         budget = min(self.budget or 10**9, 120) if self.quick else self.budget  # quick: 5 generations
-        return jobs.optimize_scenario(
-            sc,
-            controller,
-            maxiter=self.iterations,
-            progress=progress,
-            method=self.method,
-            budget=budget,
-            seed=self.seed,
-        )
+        opts = jobs.OptimizeOptions(method=self.method, budget=budget, seed=self.seed, maxiter=self.iterations)
+        return jobs.optimize_scenario(sc, controller, opts, progress)
 
     def scenario(self, name: str) -> Scenario:
         sc = BUILTINS[name]
