@@ -110,6 +110,7 @@ horizon_steps = [300]
 """
 
 
+@pytest.mark.slow  # eight points with SUMO validations, twice: the quick suite's longest test (about 19 s)
 def test_sweep_runs_resumes_and_tabulates(cli, tmp_path):
     f = tmp_path / "s.toml"
     f.write_text(SWEEP.format(extra=""))
