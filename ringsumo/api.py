@@ -124,10 +124,9 @@ class ValidationResult:
 
     def __init__(self, record: dict):
         self.record = record
-        self.safe: bool = bool(record["passed"])
+        self.safe: bool = bool(record.get("safe", record["passed"]))
         self.failures: list[str] = record["failures"]
-        meant = record.get("flavour") in ("sumo", "sumo-ballistic")
-        self.agree: bool | None = bool(record.get("trajectories_agree")) if meant and "internal" in record else None
+        self.agree: bool | None = record.get("agree")
         self.max_position_diff_m = record.get("max_position_diff_m")
         self.max_speed_diff_mps = record.get("max_speed_diff_mps")
         self.internal: dict | None = record.get("internal")

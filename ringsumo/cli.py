@@ -275,6 +275,12 @@ def cmd_validate(args):
     if not res["passed"]:
         print("validation FAILED: " + "; ".join(res["failures"]), file=sys.stderr)
         return 1
+    if res.get("agree") is False:
+        print(
+            "warning: the simulators disagree although the flavour reproduces SUMO's step "
+            f"(first at step {res['first_divergence_step']}); see results.json",
+            file=sys.stderr,
+        )
     return 0
 
 

@@ -45,11 +45,19 @@ def to_json(obj) -> str:
     return json.dumps(_clean(obj), indent=2, sort_keys=False) + "\n"
 
 
+# The process's umask, read once: mkstemp and mkdtemp create private (0600 / 0700) entries, and outputs are
+# for colleagues too, so they get the modes a plain open() or mkdir() would give.
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+FILE_MODE, DIR_MODE = 0o666 & ~_UMASK, 0o777 & ~_UMASK
+
+
 def atomic_write_text(path, text: str):
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     with os.fdopen(fd, "w") as f:
         f.write(text)
+    os.chmod(tmp, FILE_MODE)
     os.replace(tmp, path)
     return path
 
@@ -93,6 +101,7 @@ class OutputDir:
             self.path = Path(tempfile.mkdtemp(dir=parent, prefix=f".{self.final.name}.partial-"))
         except OSError as e:
             raise ConfigError(field, f"cannot write in {parent}: {e.strerror}") from None
+        os.chmod(self.path, DIR_MODE)
 
     def __enter__(self):
         return self

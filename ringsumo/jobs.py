@@ -333,7 +333,8 @@ def validate_ensemble_job(ens, controller: str, params, out: Path, figures: bool
             "overrides": m.overrides,
             "passed": res["passed"],
             "failures": res["failures"],
-            "agree": res.get("trajectories_agree"),
+            "agree": res.get("agree"),
+            "safe": res.get("safe", False),
         }
         if "sumo" in res and "sumo" in base:
             rec.update(

@@ -326,3 +326,40 @@ def test_readme_python_example_runs_as_written():
     assert r.collisions == 0 and r.v.shape == (301, 41)
     assert v.safe and v.agree and v.max_position_diff_m == 0.0
     assert o.success and len(o.x) == 5 and o.nfev >= 240
+
+
+def test_validate_reports_safe_and_agree_apart(cli, tmp_path):
+    """A forward-Euler run in SUMO is safe but not meant to agree; the summary says so instead of PASSED."""
+    out = tmp_path / "val"
+    p = cli("validate", "--scenario", "paper", "--controller", "fs", *SHORT, "--no-figures", "--out", out)
+    assert p.returncode == 0, p.stderr
+    res = json.loads((out / "results.json").read_text())
+    assert res["safe"] is True and res["agree"] is None and res["max_position_diff_m"] > 0.1
+    assert "agreement not expected" in p.stdout and "PASSED" not in p.stdout
+    out = tmp_path / "twin"
+    p = cli("validate", "--scenario", "sumo-twin", "--controller", "fs", *SHORT, "--no-figures", "--out", out)
+    res = json.loads((out / "results.json").read_text())
+    assert res["safe"] is True and res["agree"] is True and "the simulators agree" in p.stdout
+
+
+def test_outputs_honour_the_umask(tmp_path):
+    """Files 0644 and folders 0755 under umask 022: colleagues can read a run."""
+    import os
+    import stat
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    p = subprocess.run(
+        [sys.executable, "-m", "ringsumo", "simulate", *SHORT, "--out", str(out)],
+        env=env,
+        capture_output=True,
+        text=True,
+        preexec_fn=lambda: os.umask(0o022),
+        cwd=ROOT,
+    )
+    assert p.returncode == 0, p.stderr
+    assert stat.S_IMODE(out.stat().st_mode) == 0o755
+    for f in out.iterdir():
+        assert stat.S_IMODE(f.stat().st_mode) == (0o755 if f.is_dir() else 0o644), f

@@ -16,6 +16,7 @@ from ..ring import Horizon, RingSystem, place_avs, resolve_params, warmup_rollou
 from ..scenario import Scenario
 from .runner import SumoRing, sumo_version
 
+MATCHING_FLAVOURS = ("sumo", "sumo-ballistic")  # the flavours that reproduce SUMO's step; forward Euler does not
 AGREEMENT_TOL = 1e-6  # [m] and [m/s]: what "the same trajectories" means for the sumo flavours
 
 
@@ -92,7 +93,11 @@ def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str
     if sr.leader_gap_max_diff_m > 1e-6:
         failures.append(f"SUMO's leader gap differs from the positions by {sr.leader_gap_max_diff_m:.3g} m")
     res["failures"] = failures
-    res["passed"] = not failures
+    res["passed"] = not failures  # (kept: what earlier results.json files call it)
+    # two separate verdicts: safe = no collision, teleport or lost vehicle in SUMO; agree = the trajectories
+    # agree within the tolerance, judged only where the flavour is meant to reproduce SUMO
+    res["safe"] = not failures
+    res["agree"] = res["trajectories_agree"] if sc.flavour in MATCHING_FLAVOURS else None
     res["_trajectories"] = {"internal": (Xr, V), "sumo": (Sr, sr.v), "av_idx": av_idx}  # ring coordinates
     return res
 
@@ -112,9 +117,24 @@ def table_md(res: dict) -> str:
         f"| teleports | - | {res['teleports']} |",
     ]
     rows.append("")
-    rows.append(
-        f"max position difference {res['max_position_diff_m']:.3g} m, max speed difference "
-        f"{res['max_speed_diff_mps']:.3g} m/s over {res['steps']} steps (flavour {res['flavour']}); "
-        f"{'PASSED' if res['passed'] else 'FAILED: ' + '; '.join(res['failures'])}"
-    )
+    rows.append(summary_line(res))
     return "\n".join(rows)
+
+
+def summary_line(res: dict) -> str:
+    """The verdicts in words: safe or not, and whether the two simulators agree (or were not meant to)."""
+    diff = (
+        f"max position difference {res['max_position_diff_m']:.3g} m, max speed difference "
+        f"{res['max_speed_diff_mps']:.3g} m/s over {res['steps']} steps (flavour {res['flavour']})"
+    )
+    safe = "safe: no collision, teleport or lost vehicle" if res["safe"] else "UNSAFE: " + "; ".join(res["failures"])
+    if res["agree"] is None:
+        agree = "agreement not expected (forward Euler is not SUMO's step)"
+    else:
+        agree = (
+            f"the simulators agree (within {res['agreement_tol']:g})"
+            if res["agree"]
+            else f"the simulators DISAGREE (beyond {res['agreement_tol']:g}, first at step "
+            f"{res['first_divergence_step']})"
+        )
+    return f"{diff}; {safe}; {agree}"
