@@ -336,14 +336,16 @@ def cmd_scenarios(args):
         sc = load_scenario(name)
         print(
             f"{name:10s} n={sc.n_vehicles} L={sc.length:.3f} m v_eq={sc.equilibrium_speed:.3f} m/s "
-            f"a={sc.human.a} flavour={sc.flavour} dt={sc.dt} AVs={sc.n_av} ({sc.av_placement}, "
-            f"{sc.av_policy} parameters)"
+            f"a={sc.human.a} flavour={sc.flavour} dt={sc.dt} warm-up {sc.warmup_steps} steps "
+            f"({sc.warmup_steps * sc.dt:g} s), horizon {sc.horizon_steps} steps ({sc.horizon_steps * sc.dt:g} s) "
+            f"AVs={sc.n_av} ({sc.av_placement}, {sc.av_policy} parameters)"
         )
     for name, spec in CONTROLLERS.items():
-        print(
-            f"controller {name:7s} {spec.description}: "
-            + ", ".join(f"{n} [{u}]" for n, u in zip(spec.param_names, spec.param_units, strict=True))
-        )
+        print(f"controller {name:7s} {spec.description}")
+        for n, u, d, x, (lo, hi) in zip(
+            spec.param_names, spec.param_units, spec.default_params, spec.x0, spec.bounds, strict=True
+        ):
+            print(f"    {n:8s} [{u}]  default {d:g}  start {x:g}  bounds [{lo:g}, {hi:g}]")
     print("with av_policy = per-av each AV has its own parameters, named like d1@20 (d1 of the AV that is vehicle 20)")
     return 0
 

@@ -363,3 +363,11 @@ def test_outputs_honour_the_umask(tmp_path):
     assert stat.S_IMODE(out.stat().st_mode) == 0o755
     for f in out.iterdir():
         assert stat.S_IMODE(f.stat().st_mode) == (0o755 if f.is_dir() else 0o644), f
+
+
+def test_scenarios_lists_start_values_bounds_and_horizons(cli):
+    p = cli("scenarios")
+    assert p.returncode == 0, p.stderr
+    assert "warm-up 25000 steps (6250 s), horizon 5000 steps (1250 s)" in p.stdout
+    assert "dx1      [m]  default 4.5  start 4.5  bounds [3, 7]" in p.stdout
+    assert "v0       [m/s]  default 33.33  start 33.33  bounds [15, 35]" in p.stdout
