@@ -138,6 +138,7 @@ def test_sweep_runs_resumes_and_tabulates(cli, tmp_path):
     assert p.returncode == 2 and "different sweep" in p.stderr
 
 
+@pytest.mark.slow  # a local Dask cluster of two worker processes: about 8 s
 def test_sweep_on_local_dask_cluster(cli, tmp_path):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(
