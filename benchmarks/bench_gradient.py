@@ -11,9 +11,9 @@ import timeit
 
 import numpy as np
 
-from optimizer.adjoint import loss_and_grad
-from optimizer.loss import loss
 from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.optimizer.adjoint import loss_and_grad
+from ringsumo.optimizer.loss import loss
 from ringsumo.ring import horizon_problem
 from ringsumo.scenario import BUILTINS
 

@@ -22,8 +22,8 @@ import timeit
 
 import numpy as np
 
-from optimizer.adjoint import loss_and_grad
-from optimizer.optimize import UnitBox, check_start, make_loss, optimize
+from ringsumo.optimizer.adjoint import loss_and_grad
+from ringsumo.optimizer.optimize import UnitBox, check_start, make_loss, optimize
 from ringsumo.ring import horizon_problem
 from ringsumo.scenario import BUILTINS
 

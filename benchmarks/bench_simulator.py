@@ -16,8 +16,8 @@ import timeit
 import numpy as np
 from numpy_baseline import paper_rollout
 
-from optimizer.loss import loss
 from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.optimizer.loss import loss
 from ringsumo.ring import Horizon, RingSystem, horizon_problem, initial_state, warmup
 from ringsumo.scenario import BUILTINS
 from ringsumo.sumo import netgen

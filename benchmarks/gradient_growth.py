@@ -17,8 +17,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from optimizer.adjoint import loss_and_grad  # noqa: E402
 from ringsumo.models.controllers import CONTROLLERS  # noqa: E402
+from ringsumo.optimizer.adjoint import loss_and_grad  # noqa: E402
 from ringsumo.ring import horizon_problem  # noqa: E402
 from ringsumo.scenario import BUILTINS  # noqa: E402
 

@@ -20,9 +20,9 @@ import argparse
 
 import numpy as np
 
-from optimizer.loss import loss
-from optimizer.optimize import UnitBox, check_start
 from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.optimizer.loss import loss
+from ringsumo.optimizer.optimize import UnitBox, check_start
 from ringsumo.ring import horizon_problem
 from ringsumo.scenario import BUILTINS
 

@@ -3,7 +3,7 @@ batched adjoint call (the B parameter sets as a batch of rings, shared by the co
 
 Each start runs ``scipy.optimize.minimize`` in its own thread; its ``fun`` posts the parameters and waits. The
 coordinating thread waits until every still-running start has posted, evaluates them together with
-:func:`optimizer.adjoint.loss_and_grad` on a (B, P) parameter array, and hands each its (F, dF/dp). Each ring
+:func:`ringsumo.optimizer.adjoint.loss_and_grad` on a (B, P) parameter array, and hands each its (F, dF/dp). Each ring
 of a batch is computed exactly as it would be alone, so the runs equal sequential ones to the bit.
 """
 

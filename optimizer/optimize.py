@@ -21,7 +21,7 @@ from .loss import loss as horizon_loss
 class AdjointFun:
     """``fun(p) -> (F, dF/dp)`` for ``scipy.optimize.minimize(fun, p0, jac=True)``.
 
-    ``last`` holds the latest :class:`~optimizer.adjoint.GradientResult`, ``n_evals`` the count,
+    ``last`` holds the latest :class:`~ringsumo.optimizer.adjoint.GradientResult`, ``n_evals`` the count,
     ``n_overflows`` how many of them had a gradient beyond float range.
     """
 
@@ -41,7 +41,7 @@ class AdjointFun:
 
 class LossFun:
     """``fun(p) -> F`` by one forward rollout and nothing else: what scipy's finite differences (``jac=None``)
-    call, P + 1 times per gradient. ``last`` holds the latest :class:`~optimizer.loss.LossResult`."""
+    call, P + 1 times per gradient. ``last`` holds the latest :class:`~ringsumo.optimizer.loss.LossResult`."""
 
     def __init__(self, problem: Horizon):
         self.problem = problem

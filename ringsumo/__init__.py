@@ -10,7 +10,31 @@ gradient, then validate it in SUMO through libsumo.
 See ringsumo.api for the functions and what they return.
 """
 
+import sys as _sys
 from importlib import metadata as _metadata
+from importlib import util as _util
+from pathlib import Path as _Path
+
+
+def _mount_optimizer() -> None:
+    """The optimiser is the repository's top-level ``optimizer/`` folder, installed as ``ringsumo/optimizer``
+    (pyproject's package-dir) so that nothing generic lands in site-packages. Run from a source checkout, the
+    folder sits beside this package instead: mount it under the same name, so one import works in both."""
+    here = _Path(__file__).resolve().parent
+    src = here.parent / "optimizer"
+    if (here / "optimizer").is_dir() or not (src / "__init__.py").is_file() or __name__ + ".optimizer" in _sys.modules:
+        return
+    spec = _util.spec_from_file_location(
+        __name__ + ".optimizer", src / "__init__.py", submodule_search_locations=[str(src)]
+    )
+    assert spec is not None and spec.loader is not None
+    module = _util.module_from_spec(spec)
+    _sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    globals()["optimizer"] = module  # what the import system does for a subpackage it finds itself
+
+
+_mount_optimizer()
 
 try:
     __version__ = _metadata.version("ringsumo")

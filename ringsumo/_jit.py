@@ -17,27 +17,27 @@ source file differs from the one the cache was built from (a digest kept beside 
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 from pathlib import Path
 from typing import Any
 
 import numba
 
 _KERNELS: list = []  # every dispatcher made by njit below, for check_cache
-_TOP = Path(__file__).resolve().parent.parent
-# The files that define kernels (tests/test_layering.py checks that no kernel lives elsewhere).
-CORE_SOURCES = (
-    "ringsumo/_jit.py",
-    "ringsumo/kernels.py",
-    "ringsumo/lanes.py",
-    "ringsumo/models/*.py",
-    "ringsumo/dynamics/*.py",
-    "optimizer/loss.py",
-    "optimizer/adjoint.py",
-)
+_PACKAGE = Path(__file__).resolve().parent
+# The files that define kernels (tests/test_layering.py checks that no kernel lives elsewhere), relative to the
+# ringsumo package and to the optimiser package (ringsumo.optimizer, wherever it was found).
+CORE_SOURCES = ("_jit.py", "kernels.py", "lanes.py", "models/*.py", "dynamics/*.py")
+OPTIMIZER_CORE_SOURCES = ("loss.py", "adjoint.py")
 
 
 def core_files() -> list[Path]:
-    return sorted(p for pattern in CORE_SOURCES for p in _TOP.glob(pattern))
+    spec = importlib.util.find_spec("ringsumo.optimizer")
+    assert spec is not None and spec.submodule_search_locations is not None
+    opt = Path(list(spec.submodule_search_locations)[0]).resolve()
+    files = [p for pattern in CORE_SOURCES for p in _PACKAGE.glob(pattern)]
+    files += [p for pattern in OPTIMIZER_CORE_SOURCES for p in opt.glob(pattern)]
+    return sorted(files)
 
 
 def njit(fn: Any = None, **opts: Any) -> Any:
@@ -55,27 +55,35 @@ def _digest() -> str:
     """A digest of numba's version and of every core source file."""
     h = hashlib.sha256(numba.__version__.encode())
     for p in core_files():
-        h.update(p.relative_to(_TOP).as_posix().encode())
+        h.update(f"{p.parent.name}/{p.name}".encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:16]
 
 
 def check_cache() -> None:
-    """Flush the disk cache of every core kernel if the core's sources changed since it was written."""
-    tag = f"ringsumo-core-{_digest()}.stamp"
-    by_dir: dict = {}
+    """Flush the disk cache of every core kernel if the core's sources changed since it was written.
+
+    The stamp is kept per source file, not per cache folder: the kernels of one folder are registered file by
+    file as their modules are imported, and a folder-wide stamp written after the first file would have kept
+    the next file's stale entries."""
+    digest = _digest()
+    by_file: dict = {}
     for d in _KERNELS:
         cache = getattr(d, "_cache", None)
         path = getattr(cache, "_cache_path", None)
         if path is not None:
-            by_dir.setdefault(Path(path), []).append(cache)
-    for path, caches in by_dir.items():
+            stem = Path(d.py_func.__code__.co_filename).stem
+            by_file.setdefault((Path(path), stem), []).append(cache)
+    for (path, stem), caches in by_file.items():
+        tag = f"ringsumo-core-{stem}-{digest}.stamp"
         if (path / tag).exists():
             continue
         try:
             for c in caches:
                 c.flush()
-            for old in path.glob("ringsumo-core-*.stamp"):
+            for old in path.glob(f"ringsumo-core-{stem}-*.stamp"):
+                old.unlink()
+            for old in path.glob("ringsumo-core-????????????????.stamp"):  # the former folder-wide stamp
                 old.unlink()
             path.mkdir(parents=True, exist_ok=True)
             (path / tag).touch()

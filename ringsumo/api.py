@@ -54,7 +54,7 @@ class SimulationResult:
 
 def simulate(sc: Scenario, controller: str = "none", params=None) -> SimulationResult:
     """Warm-up, AV placement and horizon under ``controller`` (``params``: its defaults when None)."""
-    from optimizer.loss import objective
+    from ringsumo.optimizer.loss import objective
 
     from .metrics import summarize
     from .ring import resolve_params, run
@@ -73,7 +73,7 @@ class GradientResult:
 
 def gradient(sc: Scenario, controller: str, params=None) -> GradientResult:
     """The loss of the horizon and its exact (adjoint) gradient with respect to the controller parameters."""
-    from optimizer.adjoint import loss_and_grad
+    from ringsumo.optimizer.adjoint import loss_and_grad
 
     from .ring import horizon_problem, resolve_params
 

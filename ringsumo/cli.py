@@ -135,13 +135,13 @@ def method_args(p, budget=None):
         type=int,
         default=budget,
         help="global: rollouts the population search may spend (default "
-        f"{budget if budget else 'optimizer.global_search.DEFAULT_BUDGET = 6000'})",
+        f"{budget if budget else 'ringsumo.optimizer.global_search.DEFAULT_BUDGET = 6000'})",
     )
     p.add_argument("--seed", type=int, default=0, help="random seed of the global search (default 0)")
 
 
 def check_method_args(args):
-    from optimizer.global_search import DEFAULT_POPSIZE
+    from ringsumo.optimizer.global_search import DEFAULT_POPSIZE
 
     if args.budget is not None and args.budget < DEFAULT_POPSIZE:
         raise ConfigError(
@@ -198,7 +198,7 @@ def cmd_optimize(args):
     check_method_args(args)
     x0 = params_from_args(sc, args.controller, args.x0, "x0") if args.x0 else None
     bounds = bounds_from_args(args.bounds)
-    from optimizer.optimize import check_start
+    from ringsumo.optimizer.optimize import check_start
 
     from .ring import scenario_spec
 

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from optimizer.adjoint import loss_and_grad
-from optimizer.loss import objective
+from ringsumo.optimizer.adjoint import loss_and_grad
+from ringsumo.optimizer.loss import objective
 
 from .io import atomic_write_text, write_json
 from .metrics import summarize
@@ -161,8 +161,8 @@ class OptimizeOptions:
 
 def optimize_problem(problem, tag: str, opts: OptimizeOptions, progress=None):
     """Optimise a horizon problem (or a MeanOf of them) as ``opts`` says; progress lines under ``tag``."""
-    from optimizer.global_search import DEFAULT_BUDGET, global_optimize
-    from optimizer.optimize import optimize  # scipy: imported by the commands that optimise
+    from ringsumo.optimizer.global_search import DEFAULT_BUDGET, global_optimize
+    from ringsumo.optimizer.optimize import optimize  # scipy: imported by the commands that optimise
 
     def per_iteration(it, f, m):
         progress(f"{tag} iter {it:3d}  objective {f:.6e}  mean speed {m:.4f} m/s")

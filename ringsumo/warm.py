@@ -12,8 +12,8 @@ import numpy as np
 
 def warm() -> float:
     """Run each kernel once on a tiny ring; returns the wall time [s] (the cold compile when the cache was empty)."""
-    from optimizer.adjoint import loss_and_grad
-    from optimizer.loss import loss, objective
+    from ringsumo.optimizer.adjoint import loss_and_grad
+    from ringsumo.optimizer.loss import loss, objective
 
     from .models.controllers import CONTROLLERS
     from .ring import horizon_problem, run

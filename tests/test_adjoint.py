@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from optimizer.adjoint import loss_and_grad, segment_length
-from optimizer.loss import objective
-from optimizer.optimize import make_fun, make_loss, optimize
 from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.optimizer.adjoint import loss_and_grad, segment_length
+from ringsumo.optimizer.loss import objective
+from ringsumo.optimizer.optimize import make_fun, make_loss, optimize
 from ringsumo.ring import Horizon, RingSystem, rollout, warmup
 from ringsumo.scenario import BUILTINS
 
@@ -166,7 +166,7 @@ def test_per_av_parameters(flavour, controller):
 def test_global_search_never_loses_to_local_and_is_deterministic():
     """CMA-ES then adjoint L-BFGS-B from the best points and from x0: at most the local result, the same for
     the same seed, one progress call per generation."""
-    from optimizer.global_search import global_optimize
+    from ringsumo.optimizer.global_search import global_optimize
 
     for controller in ("fs", "idm"):
         problem, w, p = _setup("forward-euler", controller)

@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from optimizer.adjoint import loss_and_grad
-from optimizer.loss import loss
 from ringsumo.ensemble import load_ensemble
 from ringsumo.errors import ConfigError
 from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.optimizer.adjoint import loss_and_grad
+from ringsumo.optimizer.loss import loss
 from ringsumo.ring import MeanOf, horizon_problem
 
 FILE = """

@@ -1,6 +1,7 @@
 """optimizer/ depends on ringsumo's model layer only; the model layer knows nothing of SUMO, optimizer or CLI."""
 
 import ast
+import os
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,9 +35,17 @@ def _imports(path: Path, package: str):
 
 def test_optimizer_imports_only_the_model_layer():
     for f in (ROOT / "optimizer").glob("*.py"):
-        for mod in _imports(f, "optimizer.x"):
-            if mod.startswith("ringsumo"):
+        for mod in _imports(f, "ringsumo.optimizer.x"):
+            if mod.startswith("ringsumo") and not mod.startswith("ringsumo.optimizer"):
                 assert mod.startswith(MODEL_LAYER), f"{f.name} imports {mod}"
+
+
+def test_nothing_imports_a_top_level_optimizer():
+    """The optimiser installs as ringsumo.optimizer; importing it as `optimizer` too would load it twice."""
+    for folder in ("ringsumo", "optimizer", "tests", "benchmarks", "examples"):
+        for f in (ROOT / folder).rglob("*.py"):
+            for mod in _imports(f, "x.x"):
+                assert mod is None or mod.split(".")[0] != "optimizer", f"{f} imports {mod}"
 
 
 def test_model_layer_imports_no_sumo_optimizer_or_cli():
@@ -47,16 +56,37 @@ def test_model_layer_imports_no_sumo_optimizer_or_cli():
             pkg = name + ".x" if p.is_dir() else name
             for mod in _imports(f, pkg):
                 assert not mod.startswith(
-                    ("optimizer", "ringsumo.sumo", "ringsumo.cli", "ringsumo.jobs", "ringsumo.pipeline", "libsumo")
+                    (
+                        "ringsumo.optimizer",
+                        "optimizer",
+                        "ringsumo.sumo",
+                        "ringsumo.cli",
+                        "ringsumo.jobs",
+                        "ringsumo.pipeline",
+                        "libsumo",
+                    )
                 ), f"{f} imports {mod}"
 
 
 def test_every_kernel_lives_in_a_core_source():
     """ringsumo._jit flushes numba's cache when a core source changes: it must know every kernel's file."""
-    import optimizer.adjoint  # noqa: F401  (registers the optimizer's kernels)
+    import ringsumo.optimizer.adjoint  # noqa: F401  (registers the optimizer's kernels)
     from ringsumo import _jit, warm  # noqa: F401
 
     files = {p.resolve() for p in _jit.core_files()}
     assert _jit._KERNELS
     for d in _jit._KERNELS:
         assert Path(d.py_func.__code__.co_filename).resolve() in files, d.py_func.__qualname__
+
+
+def test_every_kernel_file_has_its_own_cache_stamp():
+    """The stamp is per source file: with one per cache folder, the second file of a folder kept stale entries."""
+    import ringsumo.optimizer.adjoint  # noqa: F401
+    from ringsumo import _jit
+
+    digest = _jit._digest()
+    for d in _jit._KERNELS:
+        folder = Path(d._cache._cache_path)
+        stem = Path(d.py_func.__code__.co_filename).stem
+        if os.access(folder, os.W_OK):
+            assert (folder / f"ringsumo-core-{stem}-{digest}.stamp").exists(), d.py_func.__qualname__

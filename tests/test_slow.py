@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from optimizer.adjoint import loss_and_grad
 from ringsumo import jobs
 from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.optimizer.adjoint import loss_and_grad
 from ringsumo.pipeline import OPTIMISED_SLACK, PAPER_TABLE1, TWIN_FS_SUMO_MIN
 from ringsumo.ring import horizon_problem
 from ringsumo.scenario import BUILTINS

@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from optimizer.adjoint import loss_and_grad
-from optimizer.loss import objective
-from optimizer.multistart import multistart, random_starts
-from optimizer.optimize import optimize
 from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.optimizer.adjoint import loss_and_grad
+from ringsumo.optimizer.loss import objective
+from ringsumo.optimizer.multistart import multistart, random_starts
+from ringsumo.optimizer.optimize import optimize
 from ringsumo.ring import Horizon, RingSystem, rollout, warmup
 from ringsumo.scenario import BUILTINS, IDMParams
 from ringsumo.sweep import run_point

@@ -26,7 +26,7 @@ def run_point(point: GridPoint | dict) -> dict:
     pt = point if isinstance(point, GridPoint) else GridPoint.from_dict(point)
     row = {"id": pt.id, "controller": pt.controller, "n_av": pt.n_av, **pt.fields, "config": pt.to_dict()}
     try:
-        from optimizer.multistart import multistart, random_starts
+        from ringsumo.optimizer.multistart import multistart, random_starts
 
         from ..metrics import summarize
         from ..ring import horizon_problem, run, warmup
@@ -47,7 +47,7 @@ def run_point(point: GridPoint | dict) -> dict:
         if pt.mode == "optimize":
             problem = horizon_problem(sc, spec.name, w.av_idx)
             if pt.method == "global":
-                from optimizer.global_search import global_optimize
+                from ringsumo.optimizer.global_search import global_optimize
 
                 best = global_optimize(problem, budget=pt.budget, seed=pt.seed, maxiter=pt.maxiter)
             else:
