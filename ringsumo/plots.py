@@ -1,7 +1,13 @@
-"""Figures: space-time diagrams coloured by speed (the paper's Figs. 1-3) and speed/gap time series. PNG."""
+"""Figures: space-time diagrams coloured by speed (the paper's Figs. 1-3), the internal-vs-SUMO comparison with
+its difference panels, speed/gap time series and the sweep figures. PNG.
+
+Each figure has a builder returning the matplotlib Figure (``*_figure``: what the tests inspect) and a
+function that builds and writes it (the name the jobs call). Time axes are in seconds when the caller gives
+the step ``dt``; without it they fall back to steps and say so in the label."""
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -10,27 +16,70 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 
 SPEED_RANGE = (0.0, 25.0)  # colour scale [m/s], as in the paper
+# figures are laid out and saved at the same resolution, so a space-time raster made at the axes' pixel size
+# lands in the PNG pixel for pixel
+DPI = 110
+# the smallest half-span of a difference axis [m] and [m/s]: two simulators that agree to the bit give a flat
+# line at 0 on a readable scale (matplotlib would autoscale a constant to an arbitrary +-0.05 with an offset);
+# the exact maximum is printed in the panel's title
+DIFF_FLOOR = {"position": 0.01, "speed": 0.01}
 
 
 def _save(fig, path):
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, dpi=110, format="png")
+    fig.savefig(tmp, dpi=DPI, format="png")
     plt.close(fig)
     os.replace(tmp, path)
     return path
 
 
-def _spacetime_axes(ax, X, V, ring_length, av_idx, title, t0=0):
+def _time_scale(dt):
+    """Seconds per step and the axis label; steps only when no dt was given (older callers)."""
+    return (1.0, "time step") if dt is None else (float(dt), "time [s]")
+
+
+def _times(steps, t0, dt):
+    scale, _ = _time_scale(dt)
+    return (np.arange(steps) + t0) * scale
+
+
+def _av_label(av_idx) -> str:
+    av = [int(i) for i in av_idx]
+    if len(av) == 1:
+        return f"AV (vehicle {av[0]})"
+    return f"AVs (vehicles {', '.join(map(str, av))})" if len(av) <= 4 else f"{len(av)} AVs"
+
+
+def _legend_above(ax, handles, ncol=1):
+    """A legend above the axes' right end, outside the data (a space-time diagram has no empty corner)."""
+    ax.legend(
+        handles=handles,
+        loc="lower right",
+        bbox_to_anchor=(1.0, 1.0),
+        ncol=ncol,
+        frameon=False,
+        fontsize=8,
+        borderaxespad=0.1,
+        handlelength=1.6,
+    )
+
+
+def _spacetime_axes(ax, X, ring_length, av_idx, title, t0=0, dt=None):
     """Set up the axes of a space-time diagram; returns the colour mapping (for the colour bar)."""
+    scale, label = _time_scale(dt)
     steps = X.shape[0]
-    ax.set_xlabel("timestep")
+    ax.set_xlabel(label)
     ax.set_ylabel("position on ring [m]")
     ax.set_ylim(0, ring_length)
-    ax.set_xlim(t0, t0 + steps - 1)
-    ax.set_title(title, fontsize=10)
+    ax.set_xlim(t0 * scale, (t0 + steps - 1) * scale)
+    ax.set_title(title, fontsize=10, loc="left")
+    if len(av_idx):
+        # the AVs are drawn into the raster image, which has no legend of its own: a proxy line stands for them
+        _legend_above(ax, [Line2D([], [], color="k", lw=2.5, label=_av_label(av_idx))])
     return plt.cm.ScalarMappable(norm=plt.Normalize(*SPEED_RANGE), cmap=plt.get_cmap("RdYlGn"))
 
 
@@ -64,100 +113,241 @@ def _rasterise(X, V, ring_length, av_idx, width, height, mapping):
     return img
 
 
-def _draw_spacetime(fig, ax, X, V, ring_length, av_idx, mapping, t0=0):
-    """Draw the image once the figure's layout is final, at the axes' pixel size (no resampling)."""
-    box = ax.get_window_extent()
-    img = _rasterise(X, V, ring_length, av_idx, int(round(box.width)), int(round(box.height)), mapping)
-    ax.imshow(
-        img, origin="lower", aspect="auto", interpolation="nearest", extent=(t0, t0 + X.shape[0] - 1, 0, ring_length)
-    )
+def _draw_spacetime(fig, panels, ring_length, av_idx, mapping):
+    """Lay the figure out, then draw each (ax, X, V) as an image of the axes' final pixel size (no resampling),
+    and freeze the layout so that saving does not move the axes under the images."""
+    fig.draw_without_rendering()
+    for ax, X, V in panels:
+        box = ax.get_window_extent()
+        img = _rasterise(X, V, ring_length, av_idx, int(round(box.width)), int(round(box.height)), mapping)
+        x0, x1 = ax.get_xlim()
+        ax.imshow(img, origin="lower", aspect="auto", interpolation="nearest", extent=(x0, x1, 0, ring_length))
+    fig.set_layout_engine("none")
 
 
-def spacetime(path, X, V, ring_length, av_idx=(), title="", t0=0):
-    """Trajectories: timestep on x, ring position on y, coloured by speed 0-25 m/s; AVs as black lines."""
-    fig, ax = plt.subplots(figsize=(9, 4.2))
-    mapping = _spacetime_axes(ax, X, V, ring_length, av_idx, title, t0)
+def spacetime_figure(X, V, ring_length, av_idx=(), title="", t0=0, dt=None):
+    """Trajectories: time on x (seconds with ``dt``), ring position on y, coloured by speed 0-25 m/s; AVs as
+    black lines."""
+    fig, ax = plt.subplots(figsize=(9, 4.2), dpi=DPI, layout="constrained")
+    mapping = _spacetime_axes(ax, X, ring_length, av_idx, title, t0, dt)
     fig.colorbar(mapping, ax=ax, label="speed [m/s]")
-    fig.tight_layout()
-    _draw_spacetime(fig, ax, X, V, ring_length, av_idx, mapping, t0)
-    return _save(fig, path)
+    _draw_spacetime(fig, [(ax, X, V)], ring_length, av_idx, mapping)
+    return fig
 
 
-def spacetime_pair(path, left, right, ring_length, av_idx=(), titles=("", ""), t0=0):
-    """Two space-time diagrams side by side (internal simulator | SUMO), same colour scale."""
-    fig, axes = plt.subplots(1, 2, figsize=(14, 4.2), sharey=True)
-    for ax, (X, V), title in zip(axes, (left, right), titles, strict=True):
-        mapping = _spacetime_axes(ax, X, V, ring_length, av_idx, title, t0)
-    fig.colorbar(mapping, ax=axes, label="speed [m/s]")
-    for ax, (X, V) in zip(axes, (left, right), strict=True):
-        _draw_spacetime(fig, ax, X, V, ring_length, av_idx, mapping, t0)
-    return _save(fig, path)
+def spacetime(path, X, V, ring_length, av_idx=(), title="", t0=0, dt=None):
+    """Write :func:`spacetime_figure` to ``path`` (PNG)."""
+    return _save(spacetime_figure(X, V, ring_length, av_idx, title, t0, dt), path)
 
 
-def timeseries(path, V, G, dt, av_idx=(), title="", t0=0):
-    """Speeds and gaps over time: humans grey, AVs red, the ring mean black."""
-    t = (np.arange(V.shape[0]) + t0) * dt
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+def ring_difference(a, b, ring_length):
+    """a - b for positions on a ring, in [-L/2, L/2): the two simulators wrap their coordinates differently."""
+    L = float(ring_length)
+    return np.mod(np.asarray(a, dtype=float) - b + 0.5 * L, L) - 0.5 * L
+
+
+def _nice_ceil(x: float) -> float:
+    """The smallest 1, 2, 2.5 or 5 times a power of ten that is >= x > 0 (an axis end with round ticks)."""
+    e = 10.0 ** np.floor(np.log10(x))
+    return float(next(m * e for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * e >= x * (1 - 1e-12)))
+
+
+def _difference_panel(ax, t, D, av_idx, what, symbol, unit, time_label):
+    """SUMO minus internal for every vehicle over time: humans grey, AVs black; symmetric y-axis about 0."""
+    humans = np.setdiff1d(np.arange(D.shape[1]), av_idx)
+    if humans.size:
+        ax.plot(t, D[:, humans], color="0.6", lw=0.5)
+    for i in av_idx:
+        ax.plot(t, D[:, i], color="k", lw=1.3)
+    peak = float(np.max(np.abs(D))) if D.size else 0.0
+    half = _nice_ceil(max(1.05 * peak, DIFF_FLOOR[what]))
+    ax.set_ylim(-half, half)
+    ax.set_yticks(np.linspace(-half, half, 5))  # the ends labelled: the span is read off the axis
+    ax.ticklabel_format(axis="y", useOffset=False)
+    ax.set_xlim(t[0], t[-1])
+    ax.set_xlabel(time_label)
+    ax.set_ylabel(f"{symbol}, SUMO \u2212 internal [{unit}]")
+    ax.set_title(f"{what} difference, max |{symbol}| = {peak:.3g} {unit}", fontsize=10, loc="left")
+    handles = [Line2D([], [], color="0.6", lw=0.8, label="humans")] if humans.size else []
+    if len(av_idx):
+        handles.append(Line2D([], [], color="k", lw=1.3, label=_av_label(av_idx)))
+    _legend_above(ax, handles, ncol=len(handles))
+
+
+def spacetime_pair_figure(left, right, ring_length, av_idx=(), titles=("", ""), t0=0, dt=None, difference=True):
+    """Two space-time diagrams side by side (internal simulator | SUMO), same colour scale; below them (with
+    ``difference``) SUMO minus internal, position (on the ring) and speed of every vehicle over time."""
+    rows = 2 if difference else 1
+    fig, axes = plt.subplots(
+        rows,
+        2,
+        figsize=(14, 7.4 if difference else 4.2),
+        dpi=DPI,
+        layout="constrained",
+        squeeze=False,
+        height_ratios=[1.5, 1] if difference else None,
+    )
+    top = axes[0]
+    top[1].sharey(top[0])
+    for ax, (X, _), title in zip(top, (left, right), titles, strict=True):
+        mapping = _spacetime_axes(ax, X, ring_length, av_idx, title, t0, dt)
+    top[1].set_ylabel("")
+    top[1].tick_params(labelleft=False)
+    fig.colorbar(mapping, ax=list(top), label="speed [m/s]", pad=0.01, aspect=25)
+    if difference:
+        (Xi, Vi), (Xs, Vs) = left, right
+        t = _times(Xi.shape[0], t0, dt)
+        label = _time_scale(dt)[1]
+        av = [int(i) for i in av_idx]
+        _difference_panel(axes[1, 0], t, ring_difference(Xs, Xi, ring_length), av, "position", "\u0394x", "m", label)
+        _difference_panel(axes[1, 1], t, np.asarray(Vs) - np.asarray(Vi), av, "speed", "\u0394v", "m/s", label)
+    _draw_spacetime(
+        fig, [(ax, X, V) for ax, (X, V) in zip(top, (left, right), strict=True)], ring_length, av_idx, mapping
+    )
+    return fig
+
+
+def spacetime_pair(path, left, right, ring_length, av_idx=(), titles=("", ""), t0=0, dt=None, difference=True):
+    """Write :func:`spacetime_pair_figure` to ``path`` (PNG)."""
+    return _save(spacetime_pair_figure(left, right, ring_length, av_idx, titles, t0, dt, difference), path)
+
+
+def timeseries_figure(V, G, dt, av_idx=(), title="", t0=0):
+    """Speeds and gaps over time [s]: humans grey, AVs red, the ring mean black."""
+    t = _times(V.shape[0], t0, dt)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, dpi=DPI, layout="constrained")
     humans = np.setdiff1d(np.arange(V.shape[1]), av_idx)
     a1.plot(t, V[:, humans], color="0.75", lw=0.4)
     a2.plot(t, G[:, humans], color="0.75", lw=0.4)
     for i in av_idx:
-        a1.plot(t, V[:, i], color="tab:red", lw=1.0, label="AV" if i == av_idx[0] else None)
+        a1.plot(t, V[:, i], color="tab:red", lw=1.0)
         a2.plot(t, G[:, i], color="tab:red", lw=1.0)
-    a1.plot(t, V.mean(axis=1), color="k", lw=1.0, label="ring mean")
+    a1.plot(t, V.mean(axis=1), color="k", lw=1.0)
+    handles = [Line2D([], [], color="0.75", lw=0.8, label="humans")] if humans.size else []
+    if len(av_idx):
+        handles.append(Line2D([], [], color="tab:red", lw=1.0, label=_av_label(av_idx)))
+    handles.append(Line2D([], [], color="k", lw=1.0, label="ring mean"))
     a1.set_ylabel("speed [m/s]")
     a2.set_ylabel("gap [m]")
-    a2.set_xlabel("time [s]")
-    if len(av_idx):
-        a1.legend(loc="lower right", fontsize=8)
-    a1.set_title(title, fontsize=10)
-    fig.tight_layout()
-    return _save(fig, path)
+    a2.set_xlabel(_time_scale(dt)[1])
+    a1.set_xlim(t[0], t[-1])
+    a1.set_title(title, fontsize=10, loc="left")
+    _legend_above(a1, handles, ncol=len(handles))
+    return fig
 
 
-def penetration_curves(path, rows):
+def timeseries(path, V, G, dt, av_idx=(), title="", t0=0):
+    """Write :func:`timeseries_figure` to ``path`` (PNG)."""
+    return _save(timeseries_figure(V, G, dt, av_idx, title, t0), path)
+
+
+# -- sweeps -----------------------------------------------------------------------------------------
+
+
+def _value_text(v) -> str:
+    if isinstance(v, bool) or v is None:
+        return str(v).lower()
+    if isinstance(v, float):
+        return f"{v:g}"
+    if isinstance(v, dict):
+        return "(" + ", ".join(f"{k}={_value_text(x)}" for k, x in sorted(v.items())) + ")"
+    if isinstance(v, (list, tuple)):
+        return "(" + ", ".join(_value_text(x) for x in v) + ")"
+    return str(v)
+
+
+def overrides_label(fields: dict, keys=None) -> str:
+    """A point's scenario overrides as legend text, "human.a=0.8, v_eq=12" (``keys``: which, in that order)."""
+    keys = sorted(fields) if keys is None else keys
+    return ", ".join(f"{k}={_value_text(fields[k])}" for k in keys if k in fields)
+
+
+def varying_keys(field_sets) -> list[str]:
+    """The override keys whose values differ between the given points: what tells them apart in a legend."""
+    field_sets = list(field_sets)
+    keys = sorted({k for f in field_sets for k in f})
+    return [k for k in keys if len({json.dumps(f.get(k), sort_keys=True) for f in field_sets}) > 1]
+
+
+def point_fields(row: dict) -> dict:
+    """The scenario overrides of a sweep row (its grid point's fields)."""
+    cfg = row["config"]
+    return cfg["fields"] if "fields" in cfg else json.loads(cfg.get("scenario_key", "{}"))
+
+
+def penetration_figure(rows):
     """Mean speed and flow against AV penetration, one line per controller (and grid point), with the
-    no-control baseline dashed and SUMO's mean speed as open markers where a point was validated."""
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.2))
+    no-control baseline dashed and SUMO's mean speed as open markers where a point was validated. Legends
+    name a line by its controller and the overrides that differ between the lines; the overrides shared by
+    every point go in the figure's title."""
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.4), dpi=DPI, layout="constrained")
     groups: dict[tuple, list] = {}
+    fields: dict[str, dict] = {}
     for r in rows:
-        key = (r["controller"], r["config"]["scenario_key"])
-        groups.setdefault(key, []).append(r)
+        sk = r["config"]["scenario_key"]
+        fields[sk] = point_fields(r)
+        groups.setdefault((r["controller"], sk), []).append(r)
+    vary = varying_keys(fields.values())
+
+    def suffix(sk):
+        text = overrides_label(fields[sk], vary)
+        return f", {text}" if text else ""
+
     baselines: dict[str, tuple[float, float]] = {}
     for (c, sk), rs in sorted(groups.items()):
         rs = sorted(rs, key=lambda r: r["penetration"])
         pen = [100 * r["penetration"] for r in rs]
-        label = c if sk == "{}" else f"{c} {sk}"
+        label = c + suffix(sk)
         (line,) = a1.plot(pen, [r["mean_speed"] for r in rs], "o-", label=label)
-        a2.plot(pen, [r["flow_veh_per_h"] for r in rs], "o-", color=line.get_color(), label=label)
+        a2.plot(pen, [r["flow_veh_per_h"] for r in rs], "o-", color=line.get_color())
         val = [(p, r["sumo_mean_speed"]) for p, r in zip(pen, rs, strict=True) if r.get("sumo_mean_speed") is not None]
         if val:
             a1.plot(*zip(*val, strict=True), "s", mfc="none", color=line.get_color(), ms=9, label=f"{label} (SUMO)")
         baselines.setdefault(sk, (rs[0]["baseline_mean_speed"], rs[0]["baseline_flow_veh_per_h"]))
-    for sk, (b, q) in baselines.items():
-        a1.axhline(b, ls="--", color="k", lw=0.8, label="no control" + ("" if sk == "{}" else f" {sk}"))
-        a2.axhline(q, ls="--", color="k", lw=0.8)
-    a1.set_xlabel("AV penetration [%]")
-    a2.set_xlabel("AV penetration [%]")
+    styles = ["--", ":", "-.", (0, (5, 1, 1, 1))]
+    for j, (sk, (b, q)) in enumerate(sorted(baselines.items())):
+        ls = styles[j % len(styles)]
+        a1.axhline(b, ls=ls, color="k", lw=0.8, label="no control" + suffix(sk))
+        a2.axhline(q, ls=ls, color="k", lw=0.8)
+    for ax in (a1, a2):
+        ax.set_xlabel("AV penetration [%]")
+        ax.grid(True, lw=0.3)
     a1.set_ylabel("mean speed [m/s]")
     a2.set_ylabel("flow [veh/h]")
-    a1.legend(fontsize=7)
-    fig.tight_layout()
-    return _save(fig, path)
+    shared = [k for k in sorted({k for f in fields.values() for k in f}) if k not in vary]
+    bases = sorted({str(r["config"].get("base", "")) for r in rows} - {""})
+    head = [f"base {', '.join(bases)}"] if bases else []
+    if shared:
+        head.append("every point: " + overrides_label(next(iter(fields.values())), shared))
+    if head:
+        fig.suptitle("; ".join(head), fontsize=10)
+    fig.legend(loc="outside right upper", fontsize=8, frameon=False)
+    return fig
 
 
-def robustness_matrix(path, M, labels, title):
+def penetration_curves(path, rows):
+    """Write :func:`penetration_figure` to ``path`` (PNG)."""
+    return _save(penetration_figure(rows), path)
+
+
+def robustness_figure(M, labels, title):
     """Rows: the scenario the parameters were optimised on; columns: where they were evaluated."""
-    fig, ax = plt.subplots(figsize=(1.4 * len(labels) + 3, 1.1 * len(labels) + 2))
+    n = len(labels)
+    fig, ax = plt.subplots(figsize=(1.3 * n + 3.2, 1.0 * n + 2.2), dpi=DPI, layout="constrained")
     im = ax.imshow(M, cmap="RdYlGn", vmin=SPEED_RANGE[0], vmax=max(SPEED_RANGE[1] * 0.7, float(np.nanmax(M))))
     for i in range(M.shape[0]):
         for j in range(M.shape[1]):
             ax.text(j, i, f"{M[i, j]:.2f}", ha="center", va="center", fontsize=8)
-    ax.set_xticks(range(len(labels)), labels, rotation=30, ha="right", fontsize=7)
-    ax.set_yticks(range(len(labels)), labels, fontsize=7)
+    tilt = max(map(len, labels), default=0) > 8  # long labels slanted, so that neighbours do not overlap
+    ax.set_xticks(range(n), labels, rotation=30 if tilt else 0, ha="right" if tilt else "center", fontsize=8)
+    ax.set_yticks(range(n), labels, fontsize=8)
     ax.set_xlabel("evaluated on")
     ax.set_ylabel("optimised on")
     ax.set_title(title, fontsize=9)
-    fig.colorbar(im, ax=ax)
-    fig.tight_layout()
-    return _save(fig, path)
+    fig.colorbar(im, ax=ax, label="mean speed [m/s]")
+    return fig
+
+
+def robustness_matrix(path, M, labels, title):
+    """Write :func:`robustness_figure` to ``path`` (PNG)."""
+    return _save(robustness_figure(M, labels, title), path)

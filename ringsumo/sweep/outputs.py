@@ -66,10 +66,20 @@ def write_table(path: Path, rows: list[dict]):
     atomic_write_text(path, buf.getvalue())
 
 
+def _grid_order(row: dict) -> list:
+    """Sort key of a row by its overrides: numbers by value (9 before 10), anything else by its text."""
+    from ..plots import point_fields
+
+    return [
+        (k, (0, float(v), "") if isinstance(v, (int, float)) and not isinstance(v, bool) else (1, 0.0, str(v)))
+        for k, v in sorted(point_fields(row).items())
+    ]
+
+
 def robustness(rows: list[dict], out: Path) -> dict:
     """Parameters optimised at each scenario point, evaluated at every other (same controller and n_av), in one
     batched rollout per target scenario."""
-    from ..plots import robustness_matrix
+    from ..plots import overrides_label, point_fields, robustness_matrix, varying_keys
     from ..ring import horizon_problem
 
     ok = [r for r in rows if r["status"] == "ok"]
@@ -84,13 +94,19 @@ def robustness(rows: list[dict], out: Path) -> dict:
     for (c, k, tag), rs in sorted(groups.items()):
         if len(rs) < 2:
             continue
+        rs = sorted(rs, key=_grid_order)  # rows and columns in grid order, whichever point finished first
         P = np.array([r["params"] for r in rs])
         M = np.empty((len(rs), len(rs)))
         for j, target in enumerate(rs):
             sc = scenario_of(target["config"])
             # all source parameter sets at once
             M[:, j] = horizon_problem(sc, c).rollout(P)[1].mean(axis=(0, 2))
+        # the data keep the points' scenario keys (JSON, machine-readable); the figure names each point by the
+        # overrides that tell the points apart, the ones they share in its title
         labels = [target["config"]["scenario_key"] for target in rs]
+        fields = [point_fields(target) for target in rs]
+        vary = varying_keys(fields)
+        shared = overrides_label(fields[0], [f for f in sorted(fields[0]) if f not in vary])
         for i in range(len(rs)):
             for j in range(len(rs)):
                 csv_rows.append(
@@ -103,7 +119,9 @@ def robustness(rows: list[dict], out: Path) -> dict:
                     }
                 )
         name = f"robustness_{c}_nav{k}{tag}.png"
-        robustness_matrix(out / name, M, labels, f"{c}, {k} AV(s): mean speed [m/s]")
+        title = f"{c}, {k} AV(s){', per-AV parameters' if tag else ''}: mean speed [m/s]"
+        ticks = [overrides_label(f, vary) or "base scenario" for f in fields]
+        robustness_matrix(out / name, M, ticks, title + (f"\n{shared}" if shared else ""))
         result[f"{c}/{k}{tag}"] = {"labels": labels, "mean_speed": M.tolist(), "figure": name}
     if csv_rows:
         buf = io.StringIO()
