@@ -17,6 +17,7 @@ from typing import Callable
 
 import numpy as np
 
+from ringsumo.errors import signal_name
 from ringsumo.ring import Horizon
 
 from .adjoint import DEFAULT_MEMORY_BUDGET_MB
@@ -40,11 +41,15 @@ def global_optimize(
     maxiter: int = 200,
     progress: Callable[[int, float, float, int], None] | None = None,
     memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB,
+    keep_best_on_interrupt: bool = False,
 ) -> OptimizeResult:
     """CMA-ES from ``x0`` (the controller's start by default) in ``bounds``, at most ``budget`` rollouts, then
     L-BFGS-B with the adjoint from the ``polish`` best distinct points found and from ``x0`` itself, so that
     the result is never worse than the local method's. ``progress(generation, best objective, its mean
-    speed, rollouts so far)`` after every generation."""
+    speed, rollouts so far)`` after every generation.
+
+    ``keep_best_on_interrupt``: as in :func:`~ringsumo.optimizer.optimize.optimize`, an interrupt ends the
+    search with the best point evaluated so far (population members and polishing steps alike)."""
     import cma  # pycma, the well-kept reference implementation
 
     spec = problem.spec
@@ -67,21 +72,30 @@ def global_optimize(
     history: list[tuple[int, float, float, float]] = []  # (generation, best objective, its speed, wall_s)
     seen_u, seen_f, seen_m = [], [], []
     n_rollouts = 0
-    while not es.stop() and n_rollouts + popsize <= budget:
-        U = np.clip(np.asarray(es.ask()), 0.0, 1.0)
-        r = horizon_loss(problem, unit.from_unit(U))
-        F = np.where(np.isfinite(r.loss), r.loss, np.inf)
-        es.tell(list(U), list(F))
-        n_rollouts += len(U)
-        seen_u.append(U)
-        seen_f.append(F)
-        seen_m.append(r.mean_speed)
-        k = int(np.argmin(np.concatenate(seen_f)))
-        best_f = float(np.concatenate(seen_f)[k])
-        best_m = float(np.concatenate(seen_m)[k])
-        history.append((len(history) + 1, best_f, best_m, time.perf_counter() - t0))
-        if progress:
-            progress(len(history), best_f, best_m, n_rollouts)
+    interrupted = None
+    try:
+        while not es.stop() and n_rollouts + popsize <= budget:
+            U = np.clip(np.asarray(es.ask()), 0.0, 1.0)
+            r = horizon_loss(problem, unit.from_unit(U))
+            F = np.where(np.isfinite(r.loss), r.loss, np.inf)
+            es.tell(list(U), list(F))
+            n_rollouts += len(U)
+            seen_u.append(U)
+            seen_f.append(F)
+            seen_m.append(r.mean_speed)
+            k = int(np.argmin(np.concatenate(seen_f)))
+            best_f = float(np.concatenate(seen_f)[k])
+            best_m = float(np.concatenate(seen_m)[k])
+            history.append((len(history) + 1, best_f, best_m, time.perf_counter() - t0))
+            if progress:
+                progress(len(history), best_f, best_m, n_rollouts)
+    except KeyboardInterrupt as e:
+        if not keep_best_on_interrupt:
+            raise
+        interrupted = signal_name(e)
+    if not seen_u:  # interrupted before the first generation finished: the start is all there is
+        r = horizon_loss(problem, p0)
+        seen_u, seen_f, seen_m = [unit.to_unit(p0)[None]], [np.atleast_1d(r.loss)], [np.atleast_1d(r.mean_speed)]
     U_all, F_all = np.concatenate(seen_u), np.concatenate(seen_f)
     order = np.argsort(F_all)
     best = OptimizeResult(
@@ -109,20 +123,32 @@ def global_optimize(
             starts.append(U_all[i])
     n_gradients = 0
     polished = []
-    for u in starts:
-        o = optimize(problem, x0=unit.from_unit(u), bounds=box, maxiter=maxiter, memory_budget_mb=memory_budget_mb)
+    for u in starts if not interrupted else ():
+        o = optimize(
+            problem,
+            x0=unit.from_unit(u),
+            bounds=box,
+            maxiter=maxiter,
+            memory_budget_mb=memory_budget_mb,
+            keep_best_on_interrupt=keep_best_on_interrupt,
+        )
         n_gradients += o.n_evals
         polished.append(o)
         if o.objective < best.objective:
             best = o
+        if o.interrupted:
+            interrupted = o.interrupted_by
+            break
     wall = time.perf_counter() - t0
     final = horizon_loss(problem, best.params)
-    stop = ", ".join(f"{k}" for k in es.stop()) or "budget spent"
+    stop = ", ".join(f"{k}" for k in es.stop()) or ("interrupted" if interrupted and not polished else "budget spent")
     message = (
         f"CMA-ES: {len(history)} generations of {popsize}, {n_rollouts} rollouts ({stop}); best "
-        f"{float(F_all[order[0]]):.6e}; polished {len(starts)} point(s) with adjoint L-BFGS-B "
+        f"{float(F_all[order[0]]):.6e}; polished {len(polished)} point(s) with adjoint L-BFGS-B "
         f"({n_gradients} gradients): " + ("; ".join(f"{o.objective:.6e} ({o.message})" for o in polished) or "none")
     )
+    if interrupted:
+        message = f"interrupted by {interrupted}: the best point evaluated so far. " + message
     return OptimizeResult(
         controller=spec.name,
         params=best.params,
@@ -133,10 +159,11 @@ def global_optimize(
         n_iter=len(history),
         wall_s=wall,
         message=message,
-        success=True,
         x0=p0,
         history=history,
         method="global",
         n_rollouts=n_rollouts,
         n_gradients=n_gradients,
+        success=not interrupted,
+        interrupted_by=interrupted,
     )

@@ -9,7 +9,7 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import minimize
 
-from ringsumo.errors import ConfigError
+from ringsumo.errors import ConfigError, signal_name
 from ringsumo.models.controllers import ControllerSpec
 from ringsumo.ring import Horizon
 
@@ -22,7 +22,8 @@ class AdjointFun:
     """``fun(p) -> (F, dF/dp)`` for ``scipy.optimize.minimize(fun, p0, jac=True)``.
 
     ``last`` holds the latest :class:`~ringsumo.optimizer.adjoint.GradientResult`, ``n_evals`` the count,
-    ``n_overflows`` how many of them had a gradient beyond float range.
+    ``n_overflows`` how many of them had a gradient beyond float range, ``best_p`` / ``best_f`` the best point
+    evaluated so far (what an interrupted optimisation keeps).
     """
 
     def __init__(self, problem: Horizon, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB):
@@ -30,12 +31,16 @@ class AdjointFun:
         self.n_evals = 0
         self.n_overflows = 0
         self.last: GradientResult | None = None
+        self.best_p: np.ndarray | None = None
+        self.best_f = np.inf
 
     def __call__(self, p) -> tuple[float, np.ndarray]:
         r = loss_and_grad(self.problem, p, self.memory_budget_mb)
         self.last = r
         self.n_evals += 1
         self.n_overflows += not r.grad_finite
+        if r.loss < self.best_f:
+            self.best_f, self.best_p = float(r.loss), np.array(p, dtype=float)
         return float(r.loss), np.asarray(r.grad, dtype=float)
 
 
@@ -48,11 +53,15 @@ class LossFun:
         self.n_evals = 0
         self.n_overflows = 0  # (a forward pass has no gradient to overflow)
         self.last: LossResult | None = None
+        self.best_p: np.ndarray | None = None
+        self.best_f = np.inf
 
     def __call__(self, p) -> float:
         r = horizon_loss(self.problem, np.asarray(p, dtype=float))
         self.last = r
         self.n_evals += 1
+        if r.loss < self.best_f:
+            self.best_f, self.best_p = float(r.loss), np.array(p, dtype=float)
         return float(r.loss)
 
 
@@ -133,6 +142,11 @@ class OptimizeResult:
     method: str = "local"  # "local": L-BFGS-B from x0; "global": CMA-ES, then L-BFGS-B (global_search.py)
     n_rollouts: int = 0  # forward-only loss evaluations (a population's members, finite-difference probes)
     n_gradients: int = 0  # adjoint evaluations (loss and gradient)
+    interrupted_by: str | None = None  # "SIGINT" / "SIGTERM": stopped early, ``params`` the best found so far
+
+    @property
+    def interrupted(self) -> bool:
+        return self.interrupted_by is not None
 
     def to_dict(self) -> dict:
         return {
@@ -150,6 +164,8 @@ class OptimizeResult:
             "method": self.method,
             "n_rollouts": self.n_rollouts,
             "n_gradients": self.n_gradients,
+            "interrupted": self.interrupted,
+            "interrupted_by": self.interrupted_by,
             "history": [{"iter": i, "objective": f, "mean_speed": m, "wall_s": w} for i, f, m, w in self.history],
         }
 
@@ -170,6 +186,7 @@ def optimize(
     probe: int = 64,
     probe_sigma: float = 0.08,
     seed: int = 0,
+    keep_best_on_interrupt: bool = False,
 ) -> OptimizeResult:
     """Minimise the paper's loss over the controller parameters with L-BFGS-B from ``x0`` inside ``bounds``.
 
@@ -180,6 +197,10 @@ def optimize(
     jumps (crossed thresholds), so L-BFGS-B stops in the local minimum of one smooth piece. After each run,
     ``probe`` normal perturbations (``probe_sigma`` of each parameter's range) are evaluated in one batched
     rollout; if one is better, L-BFGS-B starts again from it, up to ``restarts`` times.
+
+    ``keep_best_on_interrupt``: a KeyboardInterrupt (or :class:`ringsumo.errors.Interrupted`) ends the run
+    with the best point evaluated so far, marked ``interrupted_by``, instead of propagating (the CLI's choice:
+    a long run stopped by Ctrl-C or SIGTERM keeps what it found; a library caller gets the exception).
     """
     spec = problem.spec
     p0, box = check_start(spec, x0, bounds)
@@ -198,28 +219,39 @@ def optimize(
     t = time.perf_counter()
     u = unit.to_unit(p0)
     rng = np.random.default_rng(seed)
-    for attempt in range(restarts + 1):
-        res = minimize(
-            ufun,
-            u,
-            jac=True if jac else None,
-            method="L-BFGS-B",
-            bounds=unit.bounds,
-            callback=callback,
-            options={"maxiter": maxiter},
-        )
-        if attempt == restarts:
-            break
-        U = np.clip(res.x + rng.normal(0.0, probe_sigma, (probe, len(res.x))), 0.0, 1.0)
-        F = horizon_loss(problem, unit.from_unit(U)).loss
-        k = int(np.argmin(F))
-        if not F[k] < res.fun:
-            break
-        u = U[k]
+    interrupted = None
+    try:
+        for attempt in range(restarts + 1):
+            res = minimize(
+                ufun,
+                u,
+                jac=True if jac else None,
+                method="L-BFGS-B",
+                bounds=unit.bounds,
+                callback=callback,
+                options={"maxiter": maxiter},
+            )
+            if attempt == restarts:
+                break
+            U = np.clip(res.x + rng.normal(0.0, probe_sigma, (probe, len(res.x))), 0.0, 1.0)
+            F = horizon_loss(problem, unit.from_unit(U)).loss
+            k = int(np.argmin(F))
+            if not F[k] < res.fun:
+                break
+            u = U[k]
+    except KeyboardInterrupt as e:
+        if not keep_best_on_interrupt:
+            raise
+        interrupted = signal_name(e)
     wall = time.perf_counter() - t
-    x = unit.from_unit(res.x)
+    if interrupted:
+        x = fun.best_p if fun.best_p is not None else p0
+        message = f"interrupted by {interrupted} after {fun.n_evals} evaluations: the best point evaluated so far"
+        n_iter, success = len(history), False
+    else:
+        x = unit.from_unit(res.x)
+        message, n_iter, success = str(res.message), int(res.nit), bool(res.success)
     final = horizon_loss(problem, x)
-    message = str(res.message)
     if jac and fun.n_overflows:
         message += (
             f" (the adjoint gradient overflowed at {fun.n_overflows} of {fun.n_evals} evaluations: "
@@ -232,13 +264,14 @@ def optimize(
         objective=float(final.loss),
         mean_speed=float(final.mean_speed),
         n_evals=fun.n_evals,
-        n_iter=int(res.nit),
+        n_iter=n_iter,
         wall_s=wall,
         message=message,
-        success=bool(res.success),
+        success=success,
         x0=p0,
         history=history,
         method="local",
         n_rollouts=0 if jac else fun.n_evals,
         n_gradients=fun.n_evals if jac else 0,
+        interrupted_by=interrupted,
     )

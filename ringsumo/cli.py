@@ -4,14 +4,17 @@ the optimiser and SUMO."""
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
 import time
 import tomllib
+from pathlib import Path
 
 import numpy as np
 
 from .ensemble import load_ensemble
-from .errors import ConfigError, SimulationError
+from .errors import ConfigError, Interrupted, SimulationError, signal_name, signal_of
 from .io import OutputDir, stderr_progress, to_json
 from .models.controllers import CONTROLLERS
 from .scenario import builtin_names, load_scenario
@@ -168,7 +171,16 @@ def cmd_simulate(args):
         f"collisions {m['collisions']['count']}  objective {res['objective']!r}"
     )
     print(f"wrote {args.out}/results.json")
-    return 1 if m["collisions"]["count"] else 0
+    if m["collisions"]["count"]:
+        c = m["collisions"]
+        first = f" (first at step {c['first'][0]['step']} of the horizon, vehicle {c['first'][0]['vehicle']})"
+        print(
+            f"ringsumo simulate: failed: {c['count']} collision(s) (vehicle-steps with gap <= 0) in the run{first}; "
+            f"see {args.out}/results.json",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
 
 
 def cmd_gradient(args):
@@ -214,6 +226,7 @@ def cmd_optimize(args):
         x0=x0,
         bounds=bounds,
         restarts=args.restarts,
+        keep_best_on_interrupt=True,  # Ctrl-C / SIGTERM: results.json keeps the best so far, marked interrupted
     )
     if ens is not None:
         with OutputDir(args.out) as out:
@@ -229,7 +242,16 @@ def cmd_optimize(args):
             )
         names = res["optimization"]["param_names"]
         print("params " + ", ".join(f"{n}={v!r}" for n, v in zip(names, res["params"], strict=True)))
-        return 1 if res["collisions"] else 0
+        if res["interrupted"]:
+            return _interrupted_exit(args, res["interrupted_by"])
+        if res["collisions"]:
+            print(
+                f"ringsumo optimize: failed: {res['collisions']} collision step(s) over the members under the "
+                f"optimised parameters; see {args.out}/results.json",
+                file=sys.stderr,
+            )
+            return 1
+        return 0
 
     with OutputDir(args.out) as out:
         res = jobs.optimize_job(sc, args.controller, out.path, opts, progress, not args.no_figures)
@@ -240,17 +262,41 @@ def cmd_optimize(args):
     )
     # full precision (repr): printed parameters re-run to the same objective; or use --params-from RUN
     print("params " + ", ".join(f"{n}={v!r}" for n, v in zip(o["param_names"], o["params"], strict=True)))
+    if res["interrupted"]:
+        return _interrupted_exit(args, res["interrupted_by"])
+    if not o["success"]:
+        hint = (
+            "raise --maxiter"
+            if "ITERATIONS REACHED LIMIT" in o["message"]
+            else "the loss is rough here, so the result depends on where the line search gave up: try "
+            "--method global, or --method local --restarts 3"
+        )
+        print(
+            f"ringsumo optimize: warning: L-BFGS-B stopped without converging ({o['message'].strip()}); {hint}",
+            file=sys.stderr,
+        )
     return 0
 
 
+def _interrupted_exit(args, by: str) -> int:
+    """An optimisation stopped by a signal kept its best point: say so, exit as the signal asks (130 / 143)."""
+    print(
+        f"ringsumo {args.command}: interrupted by {by}; kept the best parameters found so far in "
+        f"{args.out}/results.json (marked interrupted)",
+        file=sys.stderr,
+    )
+    return 128 + int(signal.Signals[by])
+
+
 def cmd_netgen(args):
+    overrides = overrides_from_args(args.set)
+    scenarios = [load_scenario(name, overrides) for name in args.scenario or list(builtin_names())]
     from .sumo import netgen
 
-    names = args.scenario or list(builtin_names())
-    for name in names:
-        sc = load_scenario(name)
-        files = netgen.write_scenario_files(sc, args.out)
-        print(f"{sc.name}: " + ", ".join(str(f) for f in files.values()))
+    with OutputDir(args.out) as out:  # like every command: a new or empty directory, nothing partial left
+        written = [(sc, netgen.write_scenario_files(sc, out.path)) for sc in scenarios]
+    for sc, files in written:
+        print(f"{sc.name}: " + ", ".join(str(args.out / f.relative_to(out.path)) for f in files.values()))
     return 0
 
 
@@ -291,15 +337,24 @@ def cmd_pipeline(args):
     if args.workers < 1:
         raise ConfigError("workers", f"must be an integer >= 1 (got {args.workers})")
     check_method_args(args)
-    return pipeline.run_pipeline(
-        out,
-        quick=args.quick,
-        progress=progress,
-        workers=args.workers,
-        method=args.method,
-        budget=args.budget,
-        seed=args.seed,
-    )
+    try:
+        return pipeline.run_pipeline(
+            out,
+            quick=args.quick,
+            progress=progress,
+            workers=args.workers,
+            method=args.method,
+            budget=args.budget,
+            seed=args.seed,
+        )
+    except KeyboardInterrupt as e:  # run_pipeline kept the finished stages before passing it on
+        kept = (
+            f"the stages that finished are in {out}/results.json and report.md (marked interrupted)"
+            if (Path(out) / "results.json").exists()
+            else "no partial output left"
+        )
+        print(f"ringsumo pipeline: interrupted by {signal_name(e)}; {kept}", file=sys.stderr)
+        return 128 + signal_of(e)
 
 
 def cmd_sweep(args):
@@ -307,7 +362,15 @@ def cmd_sweep(args):
 
     if args.workers is not None and args.workers < 1:
         raise ConfigError("workers", f"must be an integer >= 1 (got {args.workers})")
-    summary = sweep.run_sweep(args.file, args.out, workers=args.workers, progress=progress)
+    try:
+        summary = sweep.run_sweep(args.file, args.out, workers=args.workers, progress=progress)
+    except KeyboardInterrupt as e:  # run_sweep wrote the tables of what finished before passing it on
+        print(
+            f"ringsumo sweep: interrupted by {signal_name(e)}; the finished points are in {args.out}/points.jsonl "
+            "and points.csv (summary.json marked interrupted): rerun the same command to resume",
+            file=sys.stderr,
+        )
+        return 128 + signal_of(e)
     print(
         f"sweep: {summary['ok']}/{summary['points']} points ok in {summary['wall_s']:.1f} s; "
         f"table {args.out}/points.csv, plots {args.out}/penetration.png"
@@ -320,7 +383,14 @@ def cmd_sweep(args):
             f"internally; SUMO: {'; '.join(f['sumo_failures'] or []) or '-'}",
             file=sys.stderr,
         )
-    return 1 if summary["failed"] or summary["invalid"] else 0
+    if summary["failed"] or summary["invalid"]:
+        print(
+            f"ringsumo sweep: failed: {len(summary['failed'])} point(s) failed and {len(summary['invalid'])} "
+            f"crashed of {summary['points']} (listed above); see {args.out}/summary.json",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
 
 
 def cmd_warm(args):
@@ -415,9 +485,23 @@ def build_parser() -> argparse.ArgumentParser:
     method_args(p)
     p.set_defaults(func=cmd_optimize)
 
-    p = sub.add_parser("netgen", help="generate the SUMO network, routes and sumocfg of built-in scenarios")
-    p.add_argument("--scenario", action="append", help="scenario (repeatable; default: every built-in)")
-    p.add_argument("--out", default="sumo_nets", help="directory (default sumo_nets)")
+    p = sub.add_parser("netgen", help="generate the SUMO network, routes and sumocfg of scenarios")
+    p.add_argument(
+        "--scenario", action="append", help="built-in name or FILE.toml (repeatable; default: every built-in)"
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a field of every scenario, e.g. --set n_vehicles=30",
+    )
+    p.add_argument(
+        "--out",
+        required=True,
+        type=Path,
+        help="new or empty directory; one folder per scenario in it (refresh the committed nets with "
+        "`rm -r sumo_nets && ringsumo netgen --out sumo_nets`)",
+    )
     p.set_defaults(func=cmd_netgen)
 
     p = sub.add_parser("validate", help="run the scenario in the internal simulator and in SUMO and compare")
@@ -472,8 +556,20 @@ def _join_negative_values(argv: list[str]) -> list[str]:
     return out
 
 
+def _raise_interrupted(signum, frame):
+    raise Interrupted(signum)
+
+
+def install_signal_handlers() -> dict:
+    """SIGINT and SIGTERM become :class:`~ringsumo.errors.Interrupted` where the program is: the staging
+    folders are removed on the way out, an optimisation keeps its best point, the exit status is 130 / 143.
+    Returns the previous handlers."""
+    return {s: signal.signal(s, _raise_interrupted) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(_join_negative_values(list(sys.argv[1:] if argv is None else argv)))
+    previous = install_signal_handlers()
     try:
         return int(args.func(args) or 0)
     except ConfigError as e:
@@ -482,9 +578,21 @@ def main(argv=None) -> int:
     except SimulationError as e:
         print(f"ringsumo {args.command}: failed: {e}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("ringsumo: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        print(f"ringsumo {args.command}: interrupted by {signal_name(e)}; no partial output left", file=sys.stderr)
+        return 128 + signal_of(e)
+    except Exception as e:  # a bug or an environment problem: one line; the traceback on request
+        if os.environ.get("RINGSUMO_DEBUG"):
+            raise
+        first = str(e).splitlines()[0] if str(e) else ""
+        print(
+            f"ringsumo {args.command}: failed: {type(e).__name__}: {first} (set RINGSUMO_DEBUG=1 for the traceback)",
+            file=sys.stderr,
+        )
+        return 1
+    finally:  # main() called from Python (the tests, a notebook) leaves the caller's handlers as they were
+        for s, h in previous.items():
+            signal.signal(s, h)
 
 
 if __name__ == "__main__":

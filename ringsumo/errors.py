@@ -1,4 +1,6 @@
-"""The one error type a user sees for bad input."""
+"""The errors a user sees: bad input, an untrustworthy run, an interrupt."""
+
+import signal
 
 
 class ConfigError(ValueError):
@@ -14,3 +16,40 @@ class ConfigError(ValueError):
 
 class SimulationError(RuntimeError):
     """A run that produced something a user must not trust (collision, teleport, lost vehicle)."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM, raised where the program happens to be (the CLI installs the handlers).
+
+    Raised as an exception, a SIGTERM runs every ``finally`` and ``with`` on its way out: staging folders are
+    removed and an optimiser can hand back the best point found so far. SIGTERM's default action kills the
+    process on the spot and left hidden ``.partial-*`` folders behind.
+    """
+
+    def __init__(self, signum: int):
+        self.signum = signum
+        super().__init__(signal.Signals(signum).name)
+
+
+def signal_of(exc: BaseException) -> int:
+    """The signal behind an interrupt: a plain KeyboardInterrupt is Ctrl-C (SIGINT)."""
+    return int(getattr(exc, "signum", signal.SIGINT))
+
+
+def signal_name(exc: BaseException) -> str:
+    return signal.Signals(signal_of(exc)).name
+
+
+def ignore_sigint() -> None:
+    """The initializer of worker processes: Ctrl-C reaches the whole process group, and the parent alone
+    decides (it stops the workers and writes what finished) instead of every worker printing a traceback."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def terminate_children() -> None:
+    """Stop this process's worker processes now: after an interrupt, an executor's shutdown alone would wait
+    for the running tasks to finish."""
+    import multiprocessing
+
+    for child in multiprocessing.active_children():
+        child.terminate()

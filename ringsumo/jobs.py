@@ -131,7 +131,10 @@ DEFAULT_METHOD = "global"
 
 class OptimizeOptions:
     """How to optimise: the method and its settings, as ``ringsumo optimize`` takes them (--method, --budget,
-    --seed, --maxiter, --x0, --bounds, --restarts). One object through the jobs, the pipeline and the API."""
+    --seed, --maxiter, --x0, --bounds, --restarts). One object through the jobs, the pipeline and the API.
+
+    ``keep_best_on_interrupt``: Ctrl-C / SIGTERM end the optimisation with the best point so far, marked
+    interrupted (what the CLI asks for), instead of raising (what a library caller expects)."""
 
     def __init__(
         self,
@@ -142,9 +145,11 @@ class OptimizeOptions:
         x0=None,
         bounds=None,
         restarts: int = 0,
+        keep_best_on_interrupt: bool = False,
     ):
         self.method, self.budget, self.seed, self.maxiter = method, budget, seed, maxiter
         self.x0, self.bounds, self.restarts = x0, bounds, restarts
+        self.keep_best_on_interrupt = keep_best_on_interrupt
 
     def record(self, spec) -> dict:
         """For config.json: everything that re-runs the optimisation (the start and box resolved)."""
@@ -180,6 +185,7 @@ def optimize_problem(problem, tag: str, opts: OptimizeOptions, progress=None):
             seed=opts.seed,
             maxiter=opts.maxiter,
             progress=per_generation if progress else None,
+            keep_best_on_interrupt=opts.keep_best_on_interrupt,
         )
     return optimize(
         problem,
@@ -189,6 +195,7 @@ def optimize_problem(problem, tag: str, opts: OptimizeOptions, progress=None):
         restarts=opts.restarts,
         seed=opts.seed,
         progress=per_iteration if progress else None,
+        keep_best_on_interrupt=opts.keep_best_on_interrupt,
     )
 
 
@@ -208,6 +215,8 @@ def _optimisation_record(o) -> dict:
         "wall_s": o.wall_s,
         "message": o.message,
         "method": o.method,
+        "interrupted": o.interrupted,  # stopped by SIGINT/SIGTERM: params are the best found so far
+        "interrupted_by": o.interrupted_by,
     }
 
 

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from . import jobs, plots
+from .errors import ignore_sigint, signal_name, terminate_children
 from .io import OutputDir, atomic_write_text, stderr_progress, write_json
 from .models.controllers import CONTROLLERS
 from .ring import run
@@ -311,46 +312,65 @@ def stage_sensitivity(cfg: PipelineConfig, out: Path, progress) -> dict:
 
 
 def report_md(res: dict) -> str:
-    r, v, t, se = res["reproduce"], res["validate"], res["transfer"], res["sensitivity"]
+    """The report of the stages that finished (all of them, unless the run was interrupted)."""
+    status = "PASSED" if res["passed"] else "FAILED"
+    if res.get("interrupted"):
+        status = f"INTERRUPTED by {res['interrupted_by']}"
     lines = [
         "# ringsumo pipeline report",
         "",
         f"{'quick smoke run (short horizons: numbers are not the paper result)' if res['quick'] else 'full run'}; "
-        f"wall time {res['wall_s']:.1f} s; overall: **{'PASSED' if res['passed'] else 'FAILED'}**",
-        "",
-        "## 1. Reproduce: Table 1 of Keane & Gao on `paper` (forward Euler, dt 0.25 s)",
-        "",
-        r["table_md"],
-        "",
-        "![Fig. 1](fig1_no_control.png)",
-        "",
-        "![Fig. 2](fig2_fs_default.png)",
-        "",
-        "![Fig. 3](fig3_fs_optimised.png)",
-        "",
-        "## 2. Validate: `sumo-twin` (human a = 0.8 m/s^2, SUMO's own IDM step) in SUMO through libsumo",
-        "",
-        "Controllers optimised in the internal simulator (flavour `sumo`), then deployed in SUMO. Gains are over"
-        " each simulator's own no-control run.",
-        "",
-        v["table_md"],
-        "",
-        "![FS on sumo-twin](twin_fs_spacetime_internal_vs_sumo.png)",
-        "",
-        "## 3. Transfer and integrator sensitivity",
-        "",
-        "Parameters optimised on `paper` (forward Euler) deployed in SUMO on the paper ring, where SUMO's IDM step"
-        " gives no stop-and-go wave of its own:",
-        "",
-        t["transfer_md"],
-        "",
-        "No-control mean speed of `paper` under each dynamics flavour and step (same physical warm-up and horizon):",
-        "",
-        se["sensitivity_md"],
+        f"wall time {res['wall_s']:.1f} s; overall: **{status}**",
         "",
     ]
+    if res.get("interrupted"):
+        missing = [k for k in STAGES if k not in res]
+        lines += [f"Interrupted before these stages finished: {', '.join(missing)}.", ""]
+    if "reproduce" in res:
+        lines += [
+            "## 1. Reproduce: Table 1 of Keane & Gao on `paper` (forward Euler, dt 0.25 s)",
+            "",
+            res["reproduce"]["table_md"],
+            "",
+            "![Fig. 1](fig1_no_control.png)",
+            "",
+            "![Fig. 2](fig2_fs_default.png)",
+            "",
+            "![Fig. 3](fig3_fs_optimised.png)",
+            "",
+        ]
+    if "validate" in res:
+        lines += [
+            "## 2. Validate: `sumo-twin` (human a = 0.8 m/s^2, SUMO's own IDM step) in SUMO through libsumo",
+            "",
+            "Controllers optimised in the internal simulator (flavour `sumo`), then deployed in SUMO. Gains are over"
+            " each simulator's own no-control run.",
+            "",
+            res["validate"]["table_md"],
+            "",
+            "![FS on sumo-twin](twin_fs_spacetime_internal_vs_sumo.png)",
+            "",
+        ]
+    if "transfer" in res or "sensitivity" in res:
+        lines += ["## 3. Transfer and integrator sensitivity", ""]
+    if "transfer" in res:
+        lines += [
+            "Parameters optimised on `paper` (forward Euler) deployed in SUMO on the paper ring, where SUMO's IDM"
+            " step gives no stop-and-go wave of its own:",
+            "",
+            res["transfer"]["transfer_md"],
+            "",
+        ]
+    if "sensitivity" in res:
+        lines += [
+            "No-control mean speed of `paper` under each dynamics flavour and step (same physical warm-up and"
+            " horizon):",
+            "",
+            res["sensitivity"]["sensitivity_md"],
+            "",
+        ]
     for name in STAGES:
-        if res[name]["failures"]:
+        if name in res and res[name]["failures"]:
             lines += [f"**Stage {name} failed:** " + "; ".join(res[name]["failures"]), ""]
     return "\n".join(lines)
 
@@ -388,24 +408,45 @@ def run_pipeline(
         for name in ("paper", "sumo-twin"):
             atomic_write_text(d / f"scenario_{name}.toml", cfg.scenario(name).to_toml())
         res: dict[str, Any] = {"quick": quick}
-        if workers <= 1:
-            res["reproduce"] = stage_reproduce(cfg, d, progress)
-            res["validate"] = stage_validate(cfg, d, progress)
-            res["transfer"] = stage_transfer(cfg, d, progress, res["reproduce"]["params"])
-            res["sensitivity"] = stage_sensitivity(cfg, d, progress)
-        else:
-            ctx = multiprocessing.get_context("spawn")  # fresh interpreters: no libsumo state is forked
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
-                fa = ex.submit(stage_reproduce, cfg, d, stderr_progress)
-                fb = ex.submit(stage_validate, cfg, d, stderr_progress)
-                fc = ex.submit(stage_sensitivity, cfg, d, stderr_progress)
-                res["reproduce"] = fa.result()
-                fd = ex.submit(stage_transfer, cfg, d, stderr_progress, res["reproduce"]["params"])
-                res["validate"], res["sensitivity"], res["transfer"] = fb.result(), fc.result(), fd.result()
+        interrupted = None
+        futures: dict = {}
+        try:
+            if workers <= 1:
+                res["reproduce"] = stage_reproduce(cfg, d, progress)
+                res["validate"] = stage_validate(cfg, d, progress)
+                res["transfer"] = stage_transfer(cfg, d, progress, res["reproduce"]["params"])
+                res["sensitivity"] = stage_sensitivity(cfg, d, progress)
+            else:
+                ctx = multiprocessing.get_context("spawn")  # fresh interpreters: no libsumo state is forked
+                ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=ignore_sigint)
+                try:
+                    futures["reproduce"] = ex.submit(stage_reproduce, cfg, d, stderr_progress)
+                    futures["validate"] = ex.submit(stage_validate, cfg, d, stderr_progress)
+                    futures["sensitivity"] = ex.submit(stage_sensitivity, cfg, d, stderr_progress)
+                    res["reproduce"] = futures["reproduce"].result()
+                    futures["transfer"] = ex.submit(stage_transfer, cfg, d, stderr_progress, res["reproduce"]["params"])
+                    for k in ("validate", "sensitivity", "transfer"):
+                        res[k] = futures[k].result()
+                except KeyboardInterrupt:
+                    # keep the stages that finished, then stop the running ones at once
+                    for k, f in futures.items():
+                        if f.done() and not f.cancelled() and f.exception() is None:
+                            res[k] = f.result()
+                    terminate_children()
+                    raise
+                finally:
+                    ex.shutdown(cancel_futures=True)
+        except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: results.json and the report keep what finished
+            interrupted = e
         res["wall_s"] = time.perf_counter() - t0
-        res["passed"] = all(res[k]["passed"] for k in STAGES)
+        res["interrupted"] = interrupted is not None
+        res["interrupted_by"] = signal_name(interrupted) if interrupted is not None else None
+        res["stages_finished"] = [k for k in STAGES if k in res]
+        res["passed"] = interrupted is None and all(res[k]["passed"] for k in STAGES)
         atomic_write_text(d / "report.md", report_md(res))
         write_json(d / "results.json", res)
+    if interrupted is not None:
+        raise interrupted  # the output holds the finished stages; the command still exits as interrupted
     for k, key in (
         ("reproduce", "table_md"),
         ("validate", "table_md"),

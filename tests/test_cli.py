@@ -371,3 +371,68 @@ def test_scenarios_lists_start_values_bounds_and_horizons(cli):
     assert "warm-up 25000 steps (6250 s), horizon 5000 steps (1250 s)" in p.stdout
     assert "dx1      [m]  default 4.5  start 4.5  bounds [3, 7]" in p.stdout
     assert "v0       [m/s]  default 33.33  start 33.33  bounds [15, 35]" in p.stdout
+
+
+def test_optimizer_that_does_not_converge_says_so_on_stderr(cli, tmp_path):
+    p = cli("optimize", "--controller", "idm", "--method", "local", "--maxiter", "2", *SHORT, "--out", tmp_path / "a")
+    assert p.returncode == 0, p.stderr  # the result is valid, only not converged
+    warning = [l for l in p.stderr.splitlines() if "warning" in l]
+    assert len(warning) == 1 and "ITERATIONS REACHED LIMIT" in warning[0] and "--maxiter" in warning[0]
+    # FollowerStopper's line search fails where its speed command jumps: the hint names the other methods
+    p = cli("optimize", "--scenario", "sumo-twin", "--controller", "fs", "--method", "local", "--out", tmp_path / "b")
+    res = json.loads((tmp_path / "b" / "results.json").read_text())
+    warning = [l for l in p.stderr.splitlines() if "warning" in l]
+    if res["optimization"]["success"]:
+        assert not warning
+    else:
+        assert len(warning) == 1 and "--method global" in warning[0] and "--restarts" in warning[0]
+
+
+def test_simulate_with_collisions_says_why_in_one_line(cli, tmp_path):
+    # forward Euler at a 1.5 s step overshoots: the humans run into each other
+    args = ["--controller", "none", "--set", "dt=1.5", "--set", "warmup_steps=1000", "--set", "horizon_steps=300"]
+    p = cli("simulate", *args, "--out", tmp_path / "c", "--no-figures")
+    res = json.loads((tmp_path / "c" / "results.json").read_text())
+    assert res["collisions"]["count"] > 0
+    assert p.returncode == 1
+    lines = [l for l in p.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1 and "collision" in lines[0] and "results.json" in lines[0], p.stderr
+
+
+def test_sweep_out_that_is_a_file_is_one_line(cli, tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text("[sweep]\nscenario = 'paper'\ncontrollers = ['fs']\nn_av = [1]\n")
+    (tmp_path / "out").write_text("a file where the sweep wants its directory")
+    _one_line_error(cli("sweep", f, "--out", tmp_path / "out"), "out")
+
+
+def test_an_unexpected_error_is_one_line_with_the_traceback_on_request(monkeypatch, capsys):
+    """A bug or an environment failure still ends in one line (exit 1); RINGSUMO_DEBUG=1 shows the traceback."""
+    from ringsumo import cli as cli_module
+
+    def broken(args):
+        raise RuntimeError("disk on fire\nsecond line")
+
+    monkeypatch.setattr(cli_module, "cmd_scenarios", broken)
+    monkeypatch.delenv("RINGSUMO_DEBUG", raising=False)
+    assert cli_module.main(["scenarios"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "RuntimeError: disk on fire" in err and "RINGSUMO_DEBUG" in err
+    monkeypatch.setenv("RINGSUMO_DEBUG", "1")
+    with pytest.raises(RuntimeError):
+        cli_module.main(["scenarios"])
+
+
+def test_netgen_refuses_a_non_empty_out_and_takes_set(cli, tmp_path):
+    out = tmp_path / "nets"
+    p = cli("netgen", "--scenario", "paper", "--set", "n_vehicles=30", "--out", out)
+    assert p.returncode == 0, p.stderr
+    routes = (out / "paper" / "ring.rou.xml").read_text()
+    assert routes.count("<vehicle ") == 30
+    before = (out / "paper" / "ring.net.xml").read_bytes()
+    p = cli("netgen", "--scenario", "paper", "--out", out)
+    _one_line_error(p, "out")
+    assert (out / "paper" / "ring.net.xml").read_bytes() == before  # untouched
+    p = cli("netgen", "--scenario", "paper", "--set", "n_vehicles=1", "--out", tmp_path / "n2")
+    _one_line_error(p, "n_vehicles")
+    assert not (tmp_path / "n2").exists()

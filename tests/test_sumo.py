@@ -23,14 +23,17 @@ def test_committed_nets_are_fresh(name, tmp_path):
     files = netgen.write_scenario_files(BUILTINS[name], tmp_path)
     for f in files.values():
         committed = ROOT / "sumo_nets" / name / f.name
-        assert committed.exists(), f"{committed} missing: run `ringsumo netgen`"
-        assert filecmp.cmp(f, committed, shallow=False), f"{committed} is stale: run `ringsumo netgen`"
+        assert committed.exists(), f"{committed} missing: {REFRESH}"
+        assert filecmp.cmp(f, committed, shallow=False), f"{committed} is stale: {REFRESH}"
 
 
 @pytest.mark.parametrize("name", list(BUILTINS))
 def test_lap_is_ring_length(name):
     sc = BUILTINS[name]
     assert abs(lap_length(sc, ROOT / "sumo_nets" / name) - sc.length) <= 1e-6
+
+
+REFRESH = "refresh them with `rm -r sumo_nets && ringsumo netgen --out sumo_nets`"
 
 
 def test_net_has_curved_edges_and_no_internal_lanes():

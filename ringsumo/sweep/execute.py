@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, ignore_sigint, signal_name, terminate_children
 from ..io import stderr_progress, to_json, write_json
 from ..models.controllers import get_controller
 from .grid import GridPoint, points, scenario_of
@@ -122,6 +122,7 @@ def _terminate_partial_line(jsonl: Path):
 
 
 def _executor(spec: SweepSpec, workers: int | None):
+    """``(results(todo), close(interrupted))``: finished rows in completion order, and the shutdown."""
     if spec.scheduler:
         try:
             from distributed import Client
@@ -131,17 +132,26 @@ def _executor(spec: SweepSpec, workers: int | None):
             client = Client(spec.scheduler, timeout="20s")
         except (OSError, TimeoutError, ValueError) as e:
             raise ConfigError("sweep.scheduler", f"cannot reach Dask scheduler {spec.scheduler}: {e}") from None
-        return client, lambda todo: _dask_results(client, todo)
+        return (lambda todo: _dask_results(client, todo)), (lambda interrupted: client.close())
     import multiprocessing
 
-    ex = ProcessPoolExecutor(max_workers=workers or spec.workers, mp_context=multiprocessing.get_context("spawn"))
+    ex = ProcessPoolExecutor(
+        max_workers=workers or spec.workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=ignore_sigint,
+    )
 
     def results(todo):
         futs = [ex.submit(run_point, p) for p in todo]
         for f in as_completed(futs):
             yield f.result()
 
-    return ex, results
+    def close(interrupted: bool):
+        if interrupted:
+            terminate_children()
+        ex.shutdown(cancel_futures=True)
+
+    return results, close
 
 
 def _dask_results(client, todo):
@@ -156,7 +166,10 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
     progress = progress or stderr_progress
     spec = load_sweep(path)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:  # also a file standing where the directory should be
+        raise ConfigError("out", f"cannot create the sweep directory {out}: {e.strerror}") from None
     meta = out / "sweep.json"
     if meta.exists():
         prev = json.loads(meta.read_text())
@@ -172,8 +185,9 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
     progress(f"sweep: {len(all_points)} points, {len(done)} already finished, {len(todo)} to run")
     t0 = time.perf_counter()
     rows = list(done.values())
+    interrupted = None
     if todo:
-        ex, results = _executor(spec, workers)
+        results, close = _executor(spec, workers)
         try:
             with open(jsonl, "a") as f:
                 for row in results(todo):
@@ -185,17 +199,17 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
                         f"  [{len(rows)}/{len(all_points)}] {row['controller']} n_av={row['n_av']} "
                         + (f"mean speed {row['mean_speed']:.3f} m/s" if row["status"] == "ok" else row["error"])
                     )
+        except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: stop the points, then write what finished
+            interrupted = e
         finally:
-            if spec.scheduler:
-                ex.close()
-            else:
-                ex.shutdown(cancel_futures=True)  # on Ctrl-C, queued points are not run behind our back
+            close(interrupted is not None)
     wall = time.perf_counter() - t0
     latest = _rows(jsonl)  # the latest row of a point supersedes a failed earlier attempt
     rows = [latest[p.id] for p in all_points if p.id in latest]
     write_table(out / "points.csv", rows)
     failed = [{"id": r["id"], "error": r.get("error")} for r in rows if r["status"] != "ok"]
-    failed += [{"id": p.id, "error": "no result recorded"} for p in all_points if p.id not in latest]
+    if interrupted is None:
+        failed += [{"id": p.id, "error": "no result recorded"} for p in all_points if p.id not in latest]
     summary = {
         "points": len(all_points),
         "ok": sum(r["status"] == "ok" for r in rows),
@@ -212,9 +226,14 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
             if r["status"] == "ok" and not r.get("valid", True)
         ],
         "wall_s": wall,
+        "interrupted": interrupted is not None,  # rerun the same command to run the points still missing
+        "interrupted_by": signal_name(interrupted) if interrupted is not None else None,
+        "missing": [p.id for p in all_points if p.id not in latest],
     }
     if spec.robustness and spec.mode == "optimize":
         summary["robustness"] = robustness(rows, out)
     plot_penetration(rows, out / "penetration.png")
     write_json(out / "summary.json", summary)
+    if interrupted is not None:
+        raise interrupted  # the tables hold what finished; the caller still learns that it was stopped
     return summary
