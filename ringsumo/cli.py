@@ -163,7 +163,9 @@ def cmd_simulate(args):
     from . import jobs
 
     with OutputDir(args.out) as out:
-        res = jobs.simulate_job(sc, args.controller, p, out.path, figures=not args.no_figures)
+        res = jobs.simulate_job(
+            sc, args.controller, p, out.path, figures=not args.no_figures, trajectories=args.trajectories
+        )
     m = res["metrics"]
     print(
         f"{sc.name}  controller={args.controller}  mean speed {m['mean_speed']:.4f} m/s  "
@@ -229,6 +231,7 @@ def cmd_optimize(args):
         keep_best_on_interrupt=True,  # Ctrl-C / SIGTERM: results.json keeps the best so far, marked interrupted
     )
     if ens is not None:
+        _no_ensemble_files(args)
         with OutputDir(args.out) as out:
             res = jobs.optimize_ensemble_job(ens, args.controller, out.path, opts, progress, not args.no_figures)
         print(
@@ -254,7 +257,9 @@ def cmd_optimize(args):
         return 0
 
     with OutputDir(args.out) as out:
-        res = jobs.optimize_job(sc, args.controller, out.path, opts, progress, not args.no_figures)
+        res = jobs.optimize_job(
+            sc, args.controller, out.path, opts, progress, not args.no_figures, trajectories=args.trajectories
+        )
     o = res["optimization"]
     print(
         f"{sc.name}  {args.controller} optimised ({o['method']}): mean speed {o['mean_speed']:.4f} m/s  objective "
@@ -276,6 +281,14 @@ def cmd_optimize(args):
             file=sys.stderr,
         )
     return 0
+
+
+def _no_ensemble_files(args):
+    for flag in ("trajectories", "fcd"):
+        if getattr(args, flag, False):
+            raise ConfigError(
+                flag, "is written for one scenario, not an ensemble: run the member's scenario.toml on its own"
+            )
 
 
 def _interrupted_exit(args, by: str) -> int:
@@ -307,6 +320,7 @@ def cmd_validate(args):
     from . import jobs
 
     if ens is not None:
+        _no_ensemble_files(args)
         with OutputDir(args.out) as out:
             res = jobs.validate_ensemble_job(ens, args.controller, p, out.path, progress=progress)
         print(res["table_md"])
@@ -315,8 +329,25 @@ def cmd_validate(args):
             return 1
         return 0
 
+    if args.fcd_period is not None and not args.fcd:
+        raise ConfigError("fcd-period", "applies with --fcd only")
+    fcd_period = None
+    if args.fcd:
+        from .sumo.fcd import DEFAULT_PERIOD, period_steps
+
+        fcd_period = DEFAULT_PERIOD if args.fcd_period is None else args.fcd_period
+        period_steps(sc, fcd_period)  # a bad period fails before any output exists
     with OutputDir(args.out) as out:
-        res = jobs.validate_job(sc, args.controller, p, out.path, figures=not args.no_figures, progress=progress)
+        res = jobs.validate_job(
+            sc,
+            args.controller,
+            p,
+            out.path,
+            figures=not args.no_figures,
+            progress=progress,
+            trajectories=args.trajectories,
+            fcd_period=fcd_period,
+        )
     print(res["table_md"])
     if not res["passed"]:
         print("validation FAILED: " + "; ".join(res["failures"]), file=sys.stderr)
@@ -444,6 +475,11 @@ def build_parser() -> argparse.ArgumentParser:
         if out:
             p.add_argument("--out", required=True, help="output directory (must be new or empty)")
             p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+            p.add_argument(
+                "--trajectories",
+                action="store_true",
+                help="also write trajectories.npz: time, positions, speeds, gaps, AV indices (docs/results.md)",
+            )
 
     p = sub.add_parser("simulate", help="run a scenario in the internal simulator")
     common(p)
@@ -509,6 +545,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", help="comma-separated controller parameters (default: the paper's defaults)")
     p.add_argument(
         "--params-from", metavar="RUN", help="the parameters of an earlier run: its directory or results.json"
+    )
+    p.add_argument(
+        "--fcd",
+        action="store_true",
+        help="write fcd_sumo.xml (SUMO's own --fcd-output) and fcd_internal.xml (the internal run in the same "
+        "FCD format), readable with sumolib.xml.parse_fast and SUMO's tools",
+    )
+    p.add_argument(
+        "--fcd-period",
+        type=float,
+        metavar="SECONDS",
+        help="seconds between the states written with --fcd, a multiple of dt (default 1)",
     )
     p.set_defaults(func=cmd_validate)
 

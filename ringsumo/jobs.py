@@ -61,11 +61,22 @@ def figures_for_run(out: Path, sc: Scenario, r, label: str, stem: str = ""):
     from . import plots
 
     title = f"{sc.name}: {label} (mean speed {r.v.mean():.2f} m/s)"
-    plots.spacetime(out / f"{stem}spacetime.png", r.ring_x, r.v, sc.length, r.av_idx, title)
+    plots.spacetime(out / f"{stem}spacetime.png", r.ring_x, r.v, sc.length, r.av_idx, title, dt=sc.dt)
     plots.timeseries(out / f"{stem}timeseries.png", r.v, r.gaps, sc.dt, list(r.av_idx), title)
 
 
-def simulate_job(sc: Scenario, controller: str, params, out: Path, figures: bool = True) -> dict:
+def write_run_trajectories(out: Path, sc: Scenario, r) -> None:
+    """trajectories.npz of a horizon run (its states from the end of the warm-up on)."""
+    from .trajectories import write_npz
+
+    write_npz(
+        out / "trajectories.npz", r.ring_x, r.v, r.gaps, r.av_idx, sc.dt, sc.length, sc.warmup_steps, sc.warmup_steps
+    )
+
+
+def simulate_job(
+    sc: Scenario, controller: str, params, out: Path, figures: bool = True, trajectories: bool = False
+) -> dict:
     r = run(sc, controller, params)
     res = {"scenario": sc.name, "controller": controller, "params": [float(v) for v in r.params], **run_record(sc, r)}
     res["mean_speed"] = res["metrics"]["mean_speed"]
@@ -75,6 +86,8 @@ def simulate_job(sc: Scenario, controller: str, params, out: Path, figures: bool
     write_config(out, sc, controller, r.params)
     if figures:
         figures_for_run(out, sc, r, controller)
+    if trajectories:
+        write_run_trajectories(out, sc, r)
     write_json(out / "results.json", res)
     return res
 
@@ -275,7 +288,13 @@ def optimize_ensemble_job(
 
 
 def optimize_job(
-    sc: Scenario, controller: str, out: Path, opts: OptimizeOptions, progress=None, figures: bool = True
+    sc: Scenario,
+    controller: str,
+    out: Path,
+    opts: OptimizeOptions,
+    progress=None,
+    figures: bool = True,
+    trajectories: bool = False,
 ) -> dict:
     o = optimize_scenario(sc, controller, opts, progress)
     r = run(sc, controller, o.params)
@@ -283,6 +302,8 @@ def optimize_job(
     write_config(out, sc, controller, o.params, **opts.record(scenario_spec(sc, controller)))
     if figures:
         figures_for_run(out, sc, r, f"{controller} optimised")
+    if trajectories:
+        write_run_trajectories(out, sc, r)
     write_json(out / "results.json", res)
     return res
 
@@ -296,21 +317,31 @@ def validate_scenario(
     figures: bool = True,
     stem: str = "",
     sumo_dir: Path | None = None,
+    trajectories: bool = False,
+    fcd_period: float | None = None,
 ) -> dict:
-    """Generate the SUMO files for ``sc`` (into out/sumo unless given), run both simulators, draw the pair."""
-    from .sumo import netgen
+    """Generate the SUMO files for ``sc`` (into out/sumo unless given), run both simulators, draw the pair.
+    ``trajectories``: trajectories.npz (internal) and trajectories_sumo.npz; ``fcd_period`` [s]: fcd_sumo.xml
+    (SUMO's own --fcd-output) and fcd_internal.xml (the internal run in the same format)."""
+    from .sumo import fcd, netgen
     from .sumo.validate import table_md, validate
 
     if sumo_dir is None:
         sumo_dir = netgen.write_scenario_files(sc, out, "sumo")["sumocfg"].parent
-    res = validate(sc, controller, params, sumo_dir, progress=progress)
+    options = []
+    if fcd_period is not None:
+        fcd.period_steps(sc, fcd_period)  # checked before SUMO starts
+        options = fcd.sumo_options((out / f"{stem}fcd_sumo.xml").resolve(), fcd_period)
+    res = validate(sc, controller, params, sumo_dir, progress=progress, sumo_options=options)
     traj = res.pop("_trajectories", None)
     res["table_md"] = table_md(res)
-    if figures and traj is not None:
+    if traj is None:  # SUMO failed before it produced trajectories
+        return res
+    (Xi, Vi, Gi), (Xs, Vs, Gs) = traj["internal"], traj["sumo"]
+    if figures:
         from . import plots
 
         w = sc.warmup_steps
-        (Xi, Vi), (Xs, Vs) = traj["internal"], traj["sumo"]
         plots.spacetime_pair(
             out / f"{stem}spacetime_internal_vs_sumo.png",
             (Xi[w:], Vi[w:]),
@@ -322,7 +353,20 @@ def validate_scenario(
                 f"SUMO {res['sumo_version']}: {res['sumo']['mean_speed']:.2f} m/s",
             ),
             t0=w,
+            dt=sc.dt,
         )
+    if trajectories:
+        from .trajectories import write_npz
+
+        for name, (X, V, G) in (
+            (f"{stem}trajectories.npz", (Xi, Vi, Gi)),
+            (f"{stem}trajectories_sumo.npz", (Xs, Vs, Gs)),
+        ):
+            write_npz(out / name, X, V, G, traj["av_idx"], sc.dt, sc.length, 0, sc.warmup_steps)
+    if fcd_period is not None:
+        net = sumo_dir / f"{netgen.NET_NAME}.net.xml"
+        av = traj["av_idx"] if controller != "none" else ()
+        fcd.write_internal(out / f"{stem}fcd_internal.xml", sc, net, Xi, Vi, av, fcd_period)
     return res
 
 
@@ -387,8 +431,19 @@ def validate_ensemble_job(ens, controller: str, params, out: Path, figures: bool
     return res
 
 
-def validate_job(sc: Scenario, controller: str, params, out: Path, figures: bool = True, progress=None) -> dict:
-    res = validate_scenario(sc, controller, params, out, progress, figures)
+def validate_job(
+    sc: Scenario,
+    controller: str,
+    params,
+    out: Path,
+    figures: bool = True,
+    progress=None,
+    trajectories: bool = False,
+    fcd_period: float | None = None,
+) -> dict:
+    res = validate_scenario(
+        sc, controller, params, out, progress, figures, trajectories=trajectories, fcd_period=fcd_period
+    )
     write_config(out, sc, controller, params)
     (out / "table.md").write_text(res["table_md"] + "\n")
     write_json(out / "results.json", res)

@@ -111,6 +111,7 @@ def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
         sc.length,
         r_none.av_idx,
         f"Fig. 1: no control ({rows['no control']:.2f} m/s)",
+        dt=sc.dt,
     )
     plots.spacetime(
         out / "fig2_fs_default.png",
@@ -119,6 +120,7 @@ def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
         sc.length,
         r_def.av_idx,
         f"Fig. 2: FS, default parameters ({rows['FS default']:.2f} m/s)",
+        dt=sc.dt,
     )
     plots.spacetime(
         out / "fig3_fs_optimised.png",
@@ -127,6 +129,7 @@ def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
         sc.length,
         r_opt.av_idx,
         f"Fig. 3: FS, optimised parameters ({rows['FS optimised']:.2f} m/s)",
+        dt=sc.dt,
     )
     plots.timeseries(
         out / "fs_optimised_timeseries.png", r_opt.v, r_opt.gaps, sc.dt, list(r_opt.av_idx), "paper: FS optimised"

@@ -53,7 +53,7 @@ def _both_simulators(name, tmp_path):
     files = netgen.write_scenario_files(sc, tmp_path, name)
     res = validate(sc, "fs", np.array(CONTROLLERS["fs"].default_params), files["sumocfg"].parent)
     tr, w = res["_trajectories"], sc.warmup_steps
-    (Xi, Vi), (Xs, Vs) = tr["internal"], tr["sumo"]
+    (Xi, Vi, _), (Xs, Vs, _) = tr["internal"], tr["sumo"]  # (positions, speeds, gaps)
     return sc, res, (Xi[w:], Vi[w:]), (Xs[w:], Vs[w:]), tr["av_idx"]
 
 

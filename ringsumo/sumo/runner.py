@@ -66,12 +66,14 @@ class SumoRun:
 class SumoRing:
     """One libsumo session on a scenario's generated files. Use as a context manager; runs can follow each other."""
 
-    def __init__(self, sc: Scenario, files_dir: Path, reader: str = "getters"):
+    def __init__(self, sc: Scenario, files_dir: Path, reader: str = "getters", options=()):
+        """``options``: more SUMO command-line options for this session (e.g. an --fcd-output)."""
         if reader not in ("subscriptions", "getters"):
             raise ValueError(reader)
         self.sc = sc
         self.reader = reader
         self.dir = Path(files_dir)
+        self.options = [str(o) for o in options]
         check_version()
         self.ls = _libsumo()
         self.ids = [netgen.vehicle_id(i) for i in range(sc.n_vehicles)]
@@ -89,7 +91,9 @@ class SumoRing:
         opts = []
         for k, v in netgen.sumo_options(self.sc):
             opts += [f"--{k}", v]
-        self.ls.start(["sumo", "-c", str(cfg), "--no-warnings", "true", "--duration-log.disable", "true", *opts])
+        self.ls.start(
+            ["sumo", "-c", str(cfg), "--no-warnings", "true", "--duration-log.disable", "true", *opts, *self.options]
+        )
         self._started = True
         return self
 

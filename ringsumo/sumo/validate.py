@@ -34,15 +34,24 @@ def ring_difference(a, b, L):
     return np.mod(a - b + 0.5 * L, L) - 0.5 * L
 
 
-def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str = "getters", progress=None) -> dict:
-    """Run both simulators; returns a dict with both summaries, the differences and the pass/fail verdict."""
+def validate(
+    sc: Scenario,
+    controller: str,
+    params,
+    files_dir: Path,
+    reader: str = "getters",
+    progress=None,
+    sumo_options=(),
+) -> dict:
+    """Run both simulators; returns a dict with both summaries, the differences and the pass/fail verdict.
+    ``sumo_options``: more options for the SUMO run (an --fcd-output)."""
     params = resolve_params(sc, controller, params)
     t0 = time.perf_counter()
     X, V, av_idx, system = internal_full_run(sc, controller, params)
     internal_wall = time.perf_counter() - t0
     failures = []
     try:
-        with SumoRing(sc, files_dir, reader) as ring:
+        with SumoRing(sc, files_dir, reader, sumo_options) as ring:
             sr = ring.run(system, params, av_idx, sc.warmup_steps, sc.horizon_steps, progress)
     except SimulationError as e:
         return {"passed": False, "failures": [str(e)], "scenario": sc.name, "controller": controller}
@@ -98,7 +107,8 @@ def validate(sc: Scenario, controller: str, params, files_dir: Path, reader: str
     # agree within the tolerance, judged only where the flavour is meant to reproduce SUMO
     res["safe"] = not failures
     res["agree"] = res["trajectories_agree"] if sc.flavour in MATCHING_FLAVOURS else None
-    res["_trajectories"] = {"internal": (Xr, V), "sumo": (Sr, sr.v), "av_idx": av_idx}  # ring coordinates
+    # the whole runs (warm-up and horizon) in ring coordinates, for the figures and the trajectory files
+    res["_trajectories"] = {"internal": (Xr, V, G), "sumo": (Sr, sr.v, sr.gaps), "av_idx": av_idx}
     return res
 
 
