@@ -1,0 +1,95 @@
+"""docs/results.md against what the commands really write, so that it cannot rot silently: a key or file added
+to a run without a line in the doc fails here."""
+
+import inspect
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ringsumo import jobs
+from ringsumo.models.controllers import CONTROLLERS
+from ringsumo.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS_DOC = ROOT / "docs" / "results.md"
+
+
+def _documented() -> set[str]:
+    """Every `code` span of docs/results.md (keys, file names and array names are written that way), and the
+    "quoted" names inside one (the keys of a small object: `{"step", "vehicle"}`)."""
+    spans = re.findall(r"`([^`\n]+)`", RESULTS_DOC.read_text())
+    return set(spans) | {q for s in spans for q in re.findall(r'"([^"]+)"', s)}
+
+
+def _short(name):
+    return load_scenario(name, {"horizon_steps": 200, "warmup_steps": 200})
+
+
+def _undocumented(keys, doc):
+    return sorted(k for k in keys if k not in doc)
+
+
+def _files(out: Path) -> set[str]:
+    """Names of the files a run wrote (folders by their files)."""
+    return {p.name for p in out.rglob("*") if p.is_file()}
+
+
+def _with_trajectories(job) -> dict:
+    """Ask for trajectories.npz where the job offers it (a flag being added): then its arrays are checked too."""
+    return {"trajectories": True} if "trajectories" in inspect.signature(job).parameters else {}
+
+
+def _check_npz(path: Path, doc: set[str]):
+    with np.load(path) as z:
+        assert _undocumented(z.files, doc) == []
+        assert z["speed_mps"].shape == z["position_m"].shape == z["gap_m"].shape
+
+
+def test_simulate_results_are_documented(tmp_path):
+    doc = _documented()
+    sc = _short("paper")
+    res = jobs.simulate_job(
+        sc, "fs", np.array(CONTROLLERS["fs"].default_params), tmp_path, **_with_trajectories(jobs.simulate_job)
+    )
+    assert {"scenario", "metrics", "objective", "warmup"} <= set(res)
+    assert _undocumented(res, doc) == []
+    assert _undocumented(res["metrics"], doc) == []
+    assert _undocumented(res["warmup"], doc) == []
+    assert _undocumented(_files(tmp_path), doc) == []
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert _undocumented(config, doc) == [] and _undocumented(config["scenario"], doc) == []
+    if (tmp_path / "trajectories.npz").exists():
+        _check_npz(tmp_path / "trajectories.npz", doc)
+
+
+def test_validate_results_are_documented(tmp_path):
+    doc = _documented()
+    sc = _short("sumo-twin")
+    res = jobs.validate_job(
+        sc, "fs", np.array(CONTROLLERS["fs"].default_params), tmp_path, **_with_trajectories(jobs.validate_job)
+    )
+    assert res["passed"] and "max_position_diff_m" in res
+    assert _undocumented(res, doc) == []
+    assert _undocumented(res["internal"], doc) == [] and _undocumented(res["sumo"], doc) == []
+    assert _undocumented(res["sumo_warmup"], doc) == []
+    assert "spacetime_internal_vs_sumo.png" in _files(tmp_path)
+    assert _undocumented(_files(tmp_path), doc) == []
+    for name in ("trajectories.npz", "trajectories_sumo.npz"):
+        if (tmp_path / name).exists():
+            _check_npz(tmp_path / name, doc)
+
+
+def test_optimize_and_gradient_results_are_documented(tmp_path):
+    doc = _documented()
+    sc = _short("paper")
+    opts = jobs.OptimizeOptions(method="local", maxiter=2)
+    res = jobs.optimize_job(sc, "idm", tmp_path, opts, figures=False)
+    assert _undocumented(res, doc) == []
+    assert _undocumented(res["optimization"], doc) == []
+    assert _undocumented(res["optimization"]["history"][0], doc) == []
+    assert _undocumented(_files(tmp_path), doc) == []
+    assert _undocumented(json.loads((tmp_path / "config.json").read_text()), doc) == []
+    g = jobs.gradient_job(sc, "idm", np.array(CONTROLLERS["idm"].x0), check="cs")
+    assert g["check"] == "complex_step" and _undocumented(g, doc) == []
