@@ -1,12 +1,14 @@
-"""docs/results.md against what the commands really write, so that it cannot rot silently: a key or file added
-to a run without a line in the doc fails here."""
+"""docs/results.md against what the commands really write, and the README's commands against the command line,
+so that neither can rot silently: a key or file added to a run without a line in the doc fails here."""
 
 import inspect
 import json
 import re
+import shlex
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from ringsumo import jobs
 from ringsumo.models.controllers import CONTROLLERS
@@ -93,3 +95,33 @@ def test_optimize_and_gradient_results_are_documented(tmp_path):
     assert _undocumented(json.loads((tmp_path / "config.json").read_text()), doc) == []
     g = jobs.gradient_job(sc, "idm", np.array(CONTROLLERS["idm"].x0), check="cs")
     assert g["check"] == "complex_step" and _undocumented(g, doc) == []
+
+
+def _readme_commands():
+    """The `ringsumo ...` commands of the README's shell blocks, each as an argument list."""
+    text = (ROOT / "README.md").read_text()
+    cmds = []
+    for block in re.findall(r"```bash\n(.*?)```", text, flags=re.S):
+        for line in block.replace("\\\n", " ").splitlines():
+            for part in line.split("&&"):
+                words = shlex.split(part.split("#")[0])
+                if words[:1] == ["ringsumo"]:
+                    cmds.append(words[1:])
+    return cmds
+
+
+def test_readme_commands_parse():
+    """Every command the README shows in a shell block is one the command line accepts as written."""
+    from ringsumo.cli import build_parser
+
+    cmds = _readme_commands()
+    assert {"simulate", "pipeline"} <= {c[0] for c in cmds}
+    parser = build_parser()
+    for args in cmds:
+        try:
+            parsed = parser.parse_args(args)
+        except SystemExit as e:  # argparse reports a bad option or choice by exiting
+            pytest.fail(f"README: ringsumo {' '.join(args)} does not parse ({e})")
+        for value in vars(parsed).values():  # a file named in a command exists in the repository
+            if isinstance(value, str) and value.endswith(".toml") and "/" in value:
+                assert (ROOT / value).exists(), value
