@@ -147,9 +147,11 @@ def ring_difference(a, b, ring_length):
 
 
 def _nice_ceil(x: float) -> float:
-    """The smallest 1, 2, 2.5 or 5 times a power of ten that is >= x > 0 (an axis end with round ticks)."""
+    """The smallest 1, 1.5, 2, 2.5, 3, 4, 5, 6 or 8 times a power of ten that is >= x > 0: an axis end whose
+    half is round too (the ticks), close enough above x that the data fill most of the axis."""
     e = 10.0 ** np.floor(np.log10(x))
-    return float(next(m * e for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * e >= x * (1 - 1e-12)))
+    steps = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0)
+    return float(next(m * e for m in steps if m * e >= x * (1 - 1e-12)))
 
 
 def _difference_panel(ax, t, D, av_idx, what, symbol, unit, time_label):

@@ -120,7 +120,7 @@ def test_pair_of_parting_runs_shows_the_whole_difference(tmp_path):
         assert peak > 0.01
         data = np.abs(np.concatenate([line.get_ydata() for line in ax.lines]))
         assert data.max() == pytest.approx(peak)
-        assert peak <= ax.get_ylim()[1] <= 2.5 * peak and ax.get_ylim()[0] == -ax.get_ylim()[1]
+        assert peak <= ax.get_ylim()[1] <= 1.6 * peak and ax.get_ylim()[0] == -ax.get_ylim()[1]
         assert f"{peak:.3g}" in ax.get_title(loc="left")
 
 
