@@ -27,7 +27,7 @@ from numba import prange
 
 from ringsumo._jit import check_cache, njit
 from ringsumo.dynamics import vjp_coeffs
-from ringsumo.kernels import accel_partials, accelerations, advance, leader_gap
+from ringsumo.kernels import accel_partials, accelerations, advance, lead_accel, leader_gap
 from ringsumo.ring import MeanOf
 
 from .loss import PARALLEL_MIN_BATCH, accumulate, finish, penalty_grad, speed_grad
@@ -60,7 +60,7 @@ def segment_length(problem, steps: int | None = None, memory_budget_mb: float = 
 
 
 @njit
-def _forward(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x, v, t0, t1, K, seg, s1, s2, CX, CV):
+def _forward(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x, v, t0, t1, K, seg, s1, s2, CX, CV):
     """States t0 .. t1 of one ring from (x, v) at t0, in place.
 
     With ``seg`` (the segment's buffers XS, VS, A, DG, DV, DVL, REF, DP; rows when wanted) every state and the
@@ -79,15 +79,35 @@ def _forward(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x, v, t0,
     for t in range(t0, t1):
         if CX.shape[0] and t % K == 0:
             CX[t // K], CV[t // K] = x, v
+        a_lead = lead_accel(geo, lead, t, v[0], dt)
         if store:
             j = t - t0
             XS[j], VS[j] = x, v
             accel_partials(
-                form, geo, ctrl, L, lane, length, hp, av, P, x, v, A[j], g, DG[j], DV[j], DVL[j], REF[j], DP[j], far
+                form,
+                geo,
+                ctrl,
+                L,
+                lane,
+                length,
+                hp,
+                av,
+                P,
+                x,
+                v,
+                A[j],
+                g,
+                DG[j],
+                DV[j],
+                DVL[j],
+                REF[j],
+                DP[j],
+                far,
+                a_lead,
             )
             a[:] = A[j]
         else:
-            accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far)
+            accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far, a_lead)
         if s1.shape[0]:
             pen += accumulate(v, g, s1, s2)
             for i in range(n):
@@ -100,7 +120,7 @@ def _forward(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x, v, t0,
 
 @njit
 def _ring_loss_and_grad(
-    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, b, F, mean_speed, min_gap, grad
+    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, K, b, F, mean_speed, min_gap, grad
 ):
     """F, dF/dp (into grad[b]) and what the forward pass measures, for ring b of a batch."""
     n = x0.shape[1]
@@ -127,12 +147,33 @@ def _ring_loss_and_grad(
     s1, s2 = np.zeros(n), np.zeros(n)
     if stored:
         pen, mg = _forward(
-            flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K, seg, s1, s2, empty, empty
+            flavour,
+            form,
+            geo,
+            ctrl,
+            dt,
+            length,
+            Lb,
+            lb,
+            hpb,
+            av,
+            lead,
+            Pb,
+            x,
+            v,
+            0,
+            steps,
+            K,
+            seg,
+            s1,
+            s2,
+            empty,
+            empty,
         )
     else:
         CX, CV = np.empty((n_seg, n)), np.empty((n_seg, n))
         pen, mg = _forward(
-            flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, Pb, x, v, 0, steps, K, no_seg, s1, s2, CX, CV
+            flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, lead, Pb, x, v, 0, steps, K, no_seg, s1, s2, CX, CV
         )
     gN = np.empty(n)
     for i in range(n):
@@ -169,6 +210,7 @@ def _ring_loss_and_grad(
                 lb,
                 hpb,
                 av,
+                lead,
                 Pb,
                 x,
                 v,
@@ -209,22 +251,62 @@ def _ring_loss_and_grad(
 
 @njit
 def _loss_and_grad(
-    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, F, mean_speed, min_gap, grad
+    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, K, F, mean_speed, min_gap, grad
 ):
     for b in range(x0.shape[0]):
         _ring_loss_and_grad(
-            flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, b, F, mean_speed, min_gap, grad
+            flavour,
+            form,
+            geo,
+            ctrl,
+            dt,
+            length,
+            L,
+            lane,
+            hp,
+            av,
+            lead,
+            P,
+            x0,
+            v0,
+            steps,
+            K,
+            b,
+            F,
+            mean_speed,
+            min_gap,
+            grad,
         )
 
 
 @njit(parallel=True)
 def _loss_and_grad_parallel(
-    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, F, mean_speed, min_gap, grad
+    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, K, F, mean_speed, min_gap, grad
 ):
     """The same, the rings of a batch shared by the cores (each ring's arithmetic unchanged: bit-equal)."""
     for b in prange(x0.shape[0]):
         _ring_loss_and_grad(
-            flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, K, b, F, mean_speed, min_gap, grad
+            flavour,
+            form,
+            geo,
+            ctrl,
+            dt,
+            length,
+            L,
+            lane,
+            hp,
+            av,
+            lead,
+            P,
+            x0,
+            v0,
+            steps,
+            K,
+            b,
+            F,
+            mean_speed,
+            min_gap,
+            grad,
         )
 
 

@@ -31,7 +31,7 @@ import numpy as np
 from numba import prange
 
 from ringsumo._jit import check_cache, njit
-from ringsumo.kernels import accelerations, advance, leader_gap
+from ringsumo.kernels import accelerations, advance, lead_accel, leader_gap
 from ringsumo.models._piecewise import re
 from ringsumo.ring import MeanOf
 
@@ -111,7 +111,9 @@ def objective(V, G):
 
 
 @njit
-def _ring_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, b, F, mean_speed, min_gap):
+def _ring_loss(
+    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, b, F, mean_speed, min_gap
+):
     """F, mean speed and minimum gap of ring b's horizon from (x0[b], v0[b]), by one forward pass that keeps
     nothing but the running sums: what a population method or finite differences call."""
     n = x0.shape[1]
@@ -123,7 +125,8 @@ def _ring_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0,
     mg = np.inf
     for t in range(steps + 1):
         if t < steps:
-            accelerations(form, geo, ctrl, L[b], lane[b], length, hp[b], av, P[b], x, v, a, g, far)
+            a_lead = lead_accel(geo, lead, t, v[0], dt)
+            accelerations(form, geo, ctrl, L[b], lane[b], length, hp[b], av, P[b], x, v, a, g, far, a_lead)
         else:
             for i in range(n):
                 g[i] = leader_gap(geo, x, i, L[b], lane[b], length, hp[b, i, 2])
@@ -138,10 +141,12 @@ def _ring_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0,
 
 
 @njit
-def horizon_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, F, mean_speed, min_gap):
+def horizon_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, F, mean_speed, min_gap):
     """The loss of each ring of a batch (see _ring_loss), one ring after the other."""
     for b in range(x0.shape[0]):
-        _ring_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, b, F, mean_speed, min_gap)
+        _ring_loss(
+            flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, b, F, mean_speed, min_gap
+        )
 
 
 # The rings of a batch are independent: on a batch (a population, probes, several starts) the cores share
@@ -150,10 +155,12 @@ def horizon_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v
 # numba's disk cache keys on the function, not on its compiler flags.)
 @njit(parallel=True)
 def horizon_loss_parallel(
-    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, F, mean_speed, min_gap
+    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, F, mean_speed, min_gap
 ):
     for b in prange(x0.shape[0]):
-        _ring_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, b, F, mean_speed, min_gap)
+        _ring_loss(
+            flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, b, F, mean_speed, min_gap
+        )
 
 
 PARALLEL_MIN_BATCH = 4  # below this the thread pool's start costs more than it saves

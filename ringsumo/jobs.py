@@ -11,7 +11,7 @@ from ringsumo.optimizer.adjoint import loss_and_grad
 from ringsumo.optimizer.loss import objective
 
 from .io import atomic_write_text, write_json
-from .metrics import summarize
+from .metrics import platoon, summarize
 from .ring import horizon_problem, run, scenario_spec
 from .scenario import Scenario
 
@@ -43,7 +43,9 @@ def write_config(out: Path, sc: Scenario, controller: str, params, **extra):
 
 
 def run_record(sc: Scenario, r) -> dict:
-    m = summarize(r.v, r.gaps, sc.length, sc.n_vehicles)
+    m = summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles)
+    if sc.is_road:
+        m["platoon"] = platoon(r.v, r.gaps)
     return {
         "metrics": m,
         "objective": float(objective(r.v, r.gaps)),
@@ -237,7 +239,7 @@ def member_record(m, controller: str, params) -> dict:
     """One ensemble member under the optimised parameters, against no control, in the internal simulator."""
     r = run(m.scenario, controller, params)
     base = run(m.scenario, "none")
-    ms = summarize(r.v, r.gaps, m.scenario.length, m.scenario.n_vehicles)
+    ms = summarize(r.v, r.gaps, m.scenario.flow_length, m.scenario.n_vehicles)
     return {
         "split": m.split,
         "index": m.index,

@@ -5,12 +5,14 @@ complex128 (the complex-step check differentiates this very code).
 One ring of a batch is described by
 
     flavour, form, geo, ctrl   integer codes: the integrator (ringsumo.dynamics), the humans' IDM form
-                               (ringsumo.models.idm), the geometry (RING / LANES) and the AV controller
-                               (ringsumo.models.controllers)
+                               (ringsumo.models.idm), the geometry (RING / LANES / ROAD / ROAD_LANES) and
+                               the AV controller (ringsumo.models.controllers)
     dt [s], length [m]         step and vehicle length
-    L [m], lane [m]            ring length and SUMO lane length (LANES geometry)
+    L [m], lane [m]            ring (road) length and SUMO lane length (LANES geometry)
     hp (n, 6)                  each vehicle's IDM parameters v0, T, s0, a, b, delta
     av (k,), P (k, P)          the AVs' indices and each AV's controller parameters
+    lead (S,)                  ROAD geometries: the first vehicle's prescribed speed at every step of the
+                               horizon, from its start (empty on a ring)
 
 and its state by two arrays x (positions [m]) and v (speeds [m/s]) of shape (n,). Vehicle i follows vehicle
 i - 1; vehicle 0 follows n - 1 across the seam. Batched kernels take (B, n) states and (B, ...) descriptions
@@ -21,6 +23,13 @@ Geometry. RING: positions are unwrapped ring coordinates, the gap is a plain dif
 seam) and the whole ring shifts back by L once its last vehicle has done a lap. LANES (the sumo flavours):
 positions are lane positions and the gaps are SUMO's (ringsumo.lanes); humans also brake for the last car of
 the next lane. Both shifts are translations: no gap and no derivative changes.
+
+ROAD and ROAD_LANES (an open road, ``geometry = "road"``): one straight lane, positions along it, no seam and
+no shift. Vehicle 0 leads: it has nothing ahead (gap NO_LEADER_GAP) and follows the prescribed speeds
+``lead``, by the acceleration (lead[t+1] - v0) / dt, stepped by the flavour like an AV's command, which is
+what SUMO is handed through setSpeed: both simulators move it the same, to the bit. Vehicle 0's state does not
+depend on the controller's parameters, so its partials are left at zero (its adjoint reaches no other vehicle).
+ROAD uses the plain gap difference (forward Euler), ROAD_LANES SUMO's arithmetic of a gap on the own lane.
 """
 
 from __future__ import annotations
@@ -34,7 +43,17 @@ from .models import controllers
 from .models._piecewise import minimum, re
 from .models.idm import free_term, idm, idm_partials, idm_sumo, idm_sumo_partials
 
-RING, LANES = 0, 1
+RING, LANES, ROAD, ROAD_LANES = 0, 1, 2, 3
+NO_LEADER_GAP = 1.0e6  # [m]: the road's first vehicle sees nothing ahead (a gap no model reacts to, finite for
+# the loss's penalty, 0 x gap, and for complex steps)
+
+
+@njit(inline="always")
+def lead_accel(geo, lead, t, v0, dt):
+    """The acceleration that takes the road's first vehicle from speed v0 at step t to lead[t + 1]."""
+    if geo >= ROAD:
+        return (lead[t + 1] - v0) / dt
+    return 0.0 * v0
 
 
 @njit(inline="always")
@@ -50,15 +69,29 @@ def leader_gap(geo, x, i, L, lane, length, s0):
     """The gap vehicle i sees to its leader: what the AV's controller is fed and what the loss penalises."""
     if geo == RING:
         return ring_gap(x, i, L, length)
+    if geo >= ROAD:
+        if i == 0:
+            return NO_LEADER_GAP + 0.0 * x[0]
+        if geo == ROAD:
+            return (x[i - 1] - x[i]) - length
+        return (((x[i - 1] - length) - x[i]) - s0) + s0  # SUMO: back of the leader minus front, minGap off and on
     n = x.shape[0]
     return lanes.leader_gap(x[i], x[i - 1 if i > 0 else n - 1], lane, length, s0)
 
 
 @njit(inline="always")
-def accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far):
-    """a[i]: every vehicle's acceleration at state (x, v); g[i]: its leader gap. ``far`` is (n,) int scratch."""
+def accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far, a_lead):
+    """a[i]: every vehicle's acceleration at state (x, v); g[i]: its leader gap. ``far`` is (n,) int scratch;
+    ``a_lead`` the road's first vehicle's acceleration (:func:`lead_accel`)."""
     n = x.shape[0]
-    if geo == RING:
+    if geo >= ROAD:
+        g[0] = leader_gap(geo, x, 0, L, lane, length, hp[0, 2])
+        a[0] = a_lead
+        for i in range(1, n):
+            gi = leader_gap(geo, x, i, L, lane, length, hp[i, 2])
+            g[i] = gi
+            a[i] = idm(form, gi, v[i], v[i - 1], hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
+    elif geo == RING:
         for i in range(n):
             j = i - 1 if i > 0 else n - 1
             gi = ring_gap(x, i, L, length)
@@ -85,7 +118,7 @@ def accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far):
 
 
 @njit
-def accel_partials(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, dg, dv, dvl, ref, dP, far):
+def accel_partials(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead):
     """Partials of the accelerations at state (x, v): a, g as in :func:`accelerations`; da/dgap, da/dv,
     da/dv_ref; dP[q] = da/dp of AV q.
 
@@ -99,8 +132,10 @@ def accel_partials(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, dg, 
         v0, T, s0, aa, b, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
         g[i] = leader_gap(geo, x, i, L, lane, length, s0)
         ref[i] = j
-        if geo == RING:
+        if geo == RING or (geo >= ROAD and i > 0):
             a[i], dg[i], dv[i], dvl[i] = idm_partials(form, g[i], v[i], v[j], v0, T, s0, aa, b, delta)[:4]
+        elif geo >= ROAD:  # the road's first vehicle: prescribed, independent of every parameter
+            a[i], dg[i], dv[i], dvl[i], ref[i] = a_lead, 0.0 * a_lead, 0.0 * a_lead, 0.0 * a_lead, 0
     if geo == LANES:
         lanes.next_lane_rearmost(x, far)
         for i in range(n):
@@ -141,7 +176,7 @@ def advance(flavour, geo, dt, L, lane, x, v, a):
         if re(x[n - 1]) >= L:
             for i in range(n):
                 x[i] = x[i] - L
-    else:
+    elif geo == LANES:
         for i in range(n):
             x[i] = lanes.wrap(x[i], lane)
 
@@ -155,7 +190,7 @@ def advance_with(flavour, geo, dt, L, lane, x, v, a):
 
 
 @njit
-def rollout(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, steps, X, V):
+def rollout(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, X, V):
     """``steps`` steps of B rings from (x0, v0) (B, n). X, V (steps+1, B, n) receive every state; with
     X.shape[0] == 1 only the final one."""
     B, n = x0.shape
@@ -168,7 +203,8 @@ def rollout(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, P, x0, v0, st
         if record:
             X[0, b], V[0, b] = x, v
         for t in range(steps):
-            accelerations(form, geo, ctrl, L[b], lane[b], length, hp[b], av, P[b], x, v, a, g, far)
+            a_lead = lead_accel(geo, lead, t, v[0], dt)
+            accelerations(form, geo, ctrl, L[b], lane[b], length, hp[b], av, P[b], x, v, a, g, far, a_lead)
             advance(flavour, geo, dt, L[b], lane[b], x, v, a)
             if record:
                 X[t + 1, b], V[t + 1, b] = x, v

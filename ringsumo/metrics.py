@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -35,4 +37,26 @@ def summarize(V, G, ring_length: float, n_vehicles: int) -> dict:
         "min_gap": float(G.min()),
         "final_speed_std": float(V[-1].std()),
         "collisions": collisions(G),
+    }
+
+
+def platoon(V, G) -> dict:
+    """How a platoon on a road carries its leader's disturbance (vehicle 0 leads, vehicle n-1 is last).
+
+    ``amplification``: the speed standard deviation of the last vehicle over the leader's; below 1 the wave
+    is damped along the platoon. ``min_ttc_s``: the least time-to-collision gap / closing speed over every
+    follower and state where it closes in (None: nobody ever closes in)."""
+    V, G = np.asarray(V, dtype=float), np.asarray(G, dtype=float)
+    std = V.std(axis=0)
+    closing = V[:, 1:] - V[:, :-1]  # follower minus its leader: > 0 closing in
+    gaps = G[:, 1:]
+    ttc = np.divide(gaps, closing, out=np.full_like(gaps, np.inf), where=closing > 0)
+    min_ttc = float(ttc.min()) if ttc.size else math.inf
+    return {
+        "speed_std_per_vehicle": [float(s) for s in std],
+        "leader_speed_std": float(std[0]),
+        "last_speed_std": float(std[-1]),
+        "amplification": float(std[-1] / std[0]) if std[0] > 0 else None,
+        "min_gap": float(gaps.min()),
+        "min_ttc_s": min_ttc if math.isfinite(min_ttc) else None,
     }

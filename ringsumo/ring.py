@@ -29,6 +29,7 @@ class Ring:
 
     code = kernels.RING
     edges = 0
+    lead = np.zeros(0)  # no prescribed leader on a ring
 
     def __init__(self, ring_length):
         self.ring_length = np.atleast_1d(np.asarray(ring_length, dtype=float))  # (B,) [m]
@@ -53,6 +54,28 @@ class Lanes(Ring):
         if self.ring_length.size != 1:
             raise ValueError("ring positions of lane positions need one ring")
         return lanes.lanes_to_ring(X, float(self.lane_length[0]), self.edges)
+
+
+class Road(Ring):
+    """An open road of one straight lane: positions along it, plain gap differences, no seam. Vehicle 0 leads
+    on the prescribed speeds ``lead`` (one per step of the whole run, warm-up included)."""
+
+    code = kernels.ROAD
+
+    def __init__(self, road_length, lead):
+        super().__init__(road_length)
+        self.lane_length = self.ring_length.copy()
+        self.lead = np.ascontiguousarray(lead, dtype=float)
+
+    def ring_positions(self, X):
+        return np.asarray(X)  # a road has no wrap: positions are positions
+
+
+class RoadLanes(Road):
+    """The road as SUMO holds it: its one lane, SUMO's arithmetic of a gap on the own lane."""
+
+    code = kernels.ROAD_LANES
+    edges = 1
 
 
 # -- the parameter layout: one place that knows shared, per-AV and batched parameter vectors ---------------
@@ -125,6 +148,8 @@ class RingSystem:
         """The scenario's geometry: SUMO's lanes for the sumo flavours (or lanes=True: SUMO's own positions)."""
         L = sc.length if ring_length is None else ring_length
         lanes = get_flavour(sc.flavour).LANES if lanes is None else lanes
+        if sc.is_road:
+            return RoadLanes(L, sc.leader_speeds()) if lanes else Road(L, sc.leader_speeds())
         return Lanes(L, sc.sumo_edges) if lanes else Ring(L)
 
     @classmethod
@@ -149,11 +174,13 @@ class RingSystem:
         scenario; vehicle count, step, flavour, SUMO edges, AV policy and indices must be shared."""
         first = scenarios[0]
         for sc in scenarios[1:]:
-            for f in ("n_vehicles", "dt", "flavour", "vehicle_length", "sumo_edges", "av_policy"):
+            for f in ("n_vehicles", "dt", "flavour", "vehicle_length", "sumo_edges", "av_policy", "geometry"):
                 if getattr(sc, f) != getattr(first, f):
                     raise ConfigError(
                         f"scenario.{f}", f"must be the same in a batch ({getattr(sc, f)!r} vs {getattr(first, f)!r})"
                     )
+        if first.is_road and any(not np.array_equal(sc.leader_speeds(), first.leader_speeds()) for sc in scenarios):
+            raise ConfigError("scenario.leader_profile", "must be the same in a batch (one leader drives them all)")
         hp = np.stack([sc.human_table() for sc in scenarios])
         geo = cls.geometry_of(first, [sc.length for sc in scenarios])
         return cls(
@@ -169,8 +196,9 @@ class RingSystem:
         )
 
     # -- the kernels' inputs -------------------------------------------------------------------------------
-    def kernel_args(self, B: int):
-        """The ring description the kernels take (see ringsumo.kernels), for B rings."""
+    def kernel_args(self, B: int, t0: int = 0):
+        """The ring description the kernels take (see ringsumo.kernels), for B rings, from step t0 of the run
+        (where a road's leader profile starts)."""
         L = np.broadcast_to(self.geometry.ring_length, (B,)).copy()
         lane = np.broadcast_to(self.geometry.lane_length, (B,)).copy()
         hp = _array(np.broadcast_to(self.humans, (B,) + self.humans.shape[1:]))
@@ -185,6 +213,7 @@ class RingSystem:
             lane,
             hp,
             self._av,
+            _array(self.geometry.lead[t0:] if self.geometry.lead.size else self.geometry.lead),
         )
 
     def _batch_size(self, *arrays) -> int:
@@ -209,18 +238,18 @@ class RingSystem:
         kernels.gaps(args[2], args[5], args[6], args[7], args[8], X3, G)
         return G.reshape(X.shape)
 
-    def _state(self, x, v, p):
+    def _state(self, x, v, p, t0: int = 0):
         P, _ = self.layout.expand(p if self.has_controller else None)
         dtype = complex if np.iscomplexobj(P) or np.iscomplexobj(x) or np.iscomplexobj(v) else float
         x2, v2 = (np.atleast_2d(np.asarray(a, dtype=dtype)) for a in (x, v))
         B = self._batch_size(x2, P)
         x2, v2 = (_array(np.broadcast_to(a, (B, self.n)), dtype) for a in (x2, v2))
         P = _array(np.broadcast_to(P, (B,) + P.shape[1:]), dtype)
-        return self.kernel_args(B), P, x2, v2
+        return self.kernel_args(B, t0), P, x2, v2
 
-    def accel(self, x, v, p=None):
-        """Every vehicle's acceleration [m/s^2] at state (x, v) (shape (n,) or (B, n))."""
-        args, P, x2, v2 = self._state(x, v, p)
+    def accel(self, x, v, p=None, t: int = 0):
+        """Every vehicle's acceleration [m/s^2] at state (x, v) (shape (n,) or (B, n)) at step t of the run."""
+        args, P, x2, v2 = self._state(x, v, p, t)
         a = np.empty_like(x2)
         g = np.empty_like(x2)
         far = np.empty(self.n, np.int64)
@@ -240,6 +269,8 @@ class RingSystem:
                 a[b],
                 g[b],
                 far,
+                # the road's leader: the kernels' lead_accel, in the same arithmetic
+                (args[10][1] - v2[b, 0]) / self.dt if self.geometry.code >= kernels.ROAD else 0.0 * v2[b, 0],
             )
         return a.reshape(np.shape(x)) if np.ndim(x) == 1 and a.shape[0] == 1 else a
 
@@ -271,11 +302,18 @@ class Horizon:
     """The horizon problem: a system, its start state (x0, v0) ((n,) or (B, n)) and a number of steps. What
     rollouts, the loss, the adjoint and the optimisers take."""
 
-    def __init__(self, system: RingSystem, x0, v0, steps: int):
+    def __init__(self, system: RingSystem, x0, v0, steps: int, t0: int = 0):
+        """``t0``: the step of the run the horizon starts at (where a road's leader profile is read from)."""
         self.system = system
         self.x0, self.v0 = np.asarray(x0), np.asarray(v0)
-        self.steps = int(steps)
+        self.steps, self.t0 = int(steps), int(t0)
         self.batched = self.x0.ndim == 2 or system.batched
+        lead = system.geometry.lead
+        if system.geometry.code >= kernels.ROAD and lead.size < self.t0 + self.steps + 1:
+            raise ConfigError(
+                "horizon_steps",
+                f"the leader's profile covers {lead.size - 1} steps, the run needs {self.t0 + self.steps}",
+            )
 
     @property
     def spec(self) -> ControllerSpec:
@@ -284,7 +322,7 @@ class Horizon:
     def kernel_args(self, P):
         """(ring description, P (B, k, P), x0 (B, n), v0 (B, n)) for the kernels, broadcast to one batch size
         B and to one dtype (complex where P is)."""
-        args, P, x0, v0 = self.system._state(self.x0, self.v0, P if self.system.has_controller else None)
+        args, P, x0, v0 = self.system._state(self.x0, self.v0, P if self.system.has_controller else None, self.t0)
         return args, P, x0, v0
 
     def _shape(self, out, p_batched):
@@ -336,16 +374,21 @@ def initial_state(sc: Scenario):
     """The initial state in the flavour's coordinates: ring coordinates, or lane positions for the sumo
     flavours (the very values written into SUMO's routes as departPos)."""
     x, v = initial_ring_state(sc)
-    if get_flavour(sc.flavour).LANES:
+    if get_flavour(sc.flavour).LANES and not sc.is_road:  # the road's one lane starts at 0: the same values
         _, x = lanes.ring_to_lanes(x, sc.length, sc.sumo_edges)
     return x, v
 
 
 def initial_ring_state(sc: Scenario):
-    """Equilibrium spacing, vehicle i at (L/n)(n-1-i), all at the equilibrium speed; then the perturbation."""
+    """Equilibrium spacing, vehicle i at (L/n)(n-1-i), all at the equilibrium speed; then the perturbation.
+    On a road: the same spacing behind the leader, no perturbation (the leader's profile is the disturbance),
+    the leader at its profile's first speed."""
     n = sc.n_vehicles
     x = sc.spacing * (n - 1 - np.arange(n, dtype=float))
     v = np.full(n, sc.equilibrium_speed)
+    if sc.is_road:
+        v[0] = sc.leader_speeds()[0]
+        return x, v
     j = sc.perturb_vehicle % n
     x[j] += sc.perturb_position
     v[j] += sc.perturb_speed
@@ -365,6 +408,12 @@ def place_avs(sc: Scenario, v_end_of_warmup) -> np.ndarray:
         v = np.asarray(v_end_of_warmup)
         slowest = np.flatnonzero(v <= v.min() + 1e-9)
         return np.array([slowest.max()], dtype=int)
+    if sc.is_road:  # among the followers 1 .. n-1: vehicle 0 leads on its profile
+        if sc.av_placement == "even":  # the middle of n_av equal blocks of followers
+            return np.array(sorted({1 + (2 * j + 1) * (n - 1) // (2 * sc.n_av) for j in range(sc.n_av)}), dtype=int)
+        if sc.av_placement == "random":
+            rng = np.random.default_rng(sc.av_seed)
+            return np.sort(1 + rng.choice(n - 1, size=sc.n_av, replace=False)).astype(int)
     if sc.av_placement == "even":
         return np.array(sorted({int(round(j * n / sc.n_av)) % n for j in range(sc.n_av)}), dtype=int)
     if sc.av_placement == "random":
@@ -397,7 +446,7 @@ def warmup_rollout(sc: Scenario, record: bool = False):
         a[f] = idm(system.form, g, v[f], v[f - 1], *h)
     args = system.kernel_args(1)
     x1, v1 = kernels.advance_with(args[0], args[2], sc.dt, args[6][0], args[7][0], x, v, a)
-    rest = Horizon(system, x1, v1, sc.warmup_steps - 1)
+    rest = Horizon(system, x1, v1, sc.warmup_steps - 1, t0=1)
     if not record:
         return rest.rollout(record=False)
     X, V = rest.rollout()
@@ -460,7 +509,7 @@ def horizon_problem(sc: Scenario, controller: str = "none", av_idx=None) -> Hori
     """The scenario's horizon after its warm-up, under ``controller`` on the placed AVs."""
     w = warmup(sc)
     system = RingSystem.from_scenario(sc, controller, w.av_idx if av_idx is None else av_idx)
-    return Horizon(system, w.x, w.v, sc.horizon_steps)
+    return Horizon(system, w.x, w.v, sc.horizon_steps, t0=sc.warmup_steps)
 
 
 def run(sc: Scenario, controller: str = "none", params=None) -> Run:
@@ -478,6 +527,8 @@ __all__ = [
     "MeanOf",
     "Ring",
     "Lanes",
+    "Road",
+    "RoadLanes",
     "ParamLayout",
     "ControllerSpec",
     "initial_state",

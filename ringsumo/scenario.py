@@ -1,13 +1,15 @@
-"""Ring-road scenarios: frozen, validated configuration, built-ins and TOML loading.
+"""Ring-road and open-road scenarios: frozen, validated configuration, built-ins and TOML loading.
 
-A scenario fixes everything about a run except the AV controller and its parameters: the ring, the
-human drivers (IDM), the integrator ("dynamics flavour"), the initial perturbation, the warm-up and
-horizon lengths and where the AVs sit.
+A scenario fixes everything about a run except the AV controller and its parameters: the ring (or the road
+and its leader's speed profile), the human drivers (IDM), the integrator ("dynamics flavour"), the initial
+perturbation, the warm-up and horizon lengths and where the AVs sit.
 """
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +21,9 @@ from .errors import ConfigError
 from .io import read_toml
 
 FLAVOURS = ("forward-euler", "sumo", "sumo-ballistic")
+GEOMETRIES = ("ring", "road")
+LEADER_PROFILES = ("stop-and-go",)  # built-in leader profiles on a road; or the path of a CSV time_s,speed_mps
+ROAD_MARGIN = 200.0  # [m] of road left ahead of the leader at the end of the run (SUMO's look-ahead stays on it)
 AV_PLACEMENTS = ("tail-of-jam", "even", "random", "indices")
 AV_POLICIES = ("shared", "per-av")
 HUMAN_FIELDS = ("v0", "T", "s0", "a", "b", "delta")  # the IDM parameters, in the order of a per-vehicle table
@@ -42,7 +47,10 @@ class IDMParams:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A single-lane ring with n vehicles; vehicle i follows vehicle i-1 and vehicle 0 follows n-1."""
+    """A single-lane ring with n vehicles; vehicle i follows vehicle i-1 and vehicle 0 follows n-1.
+
+    With ``geometry = "road"``: one straight lane instead; vehicle 0 leads, driving the speed profile
+    ``leader_profile``, and the n - 1 others follow it from the IDM equilibrium at v_eq."""
 
     name: str = "paper"
     n_vehicles: int = 41  # number of vehicles on the ring, AVs included [-]
@@ -75,18 +83,40 @@ class Scenario:
     human_seed: int = 0
     lane_speed: float = 50.0  # SUMO lane speed limit [m/s]; must be >= human.v0 so v0 is the desired speed
     sumo_edges: int = 2  # lanes (arcs) of the SUMO ring; with 2 their length L/2 is exact in the net file
+    # -- the open road (geometry = "road"); the ring ignores these fields --
+    geometry: str = "ring"  # one of GEOMETRIES
+    road_length: float | None = None  # [m]; by default long enough for the run (leader's distance + platoon)
+    # the first vehicle's speeds: "stop-and-go" (the leader_* fields below), or a CSV file with the columns
+    # time_s,speed_mps (linear between rows, the last speed held after the last row)
+    leader_profile: str = "stop-and-go"
+    leader_cruise_s: float = 60.0  # stop-and-go: time at v_eq before each slow-down [s]
+    leader_low_speed: float = 4.0  # stop-and-go: the speed it slows to [m/s]
+    leader_brake: float = 1.0  # stop-and-go: its deceleration [m/s^2]
+    leader_hold_s: float = 10.0  # stop-and-go: time at the low speed [s]
+    leader_accel: float = 0.5  # stop-and-go: its acceleration back to v_eq [m/s^2]
 
     def __post_init__(self):
         _validate(self)
 
     # -- derived quantities -------------------------------------------------------------------
     @property
+    def is_road(self) -> bool:
+        return self.geometry == "road"
+
+    @property
     def length(self) -> float:
         """Ring length L [m], from ring_length or from the equilibrium at v_eq, rounded to 1e-9 m.
 
         The rounding lets SUMO's network file (lane lengths with 10 decimals) hold the same ring exactly,
         so the two simulators do not differ by a ring 5e-11 m longer or shorter.
+
+        On a road: the road's length, road_length or the length the run needs (:meth:`road_length_needed`)
+        rounded up to 10 m.
         """
+        if self.is_road:
+            if self.road_length is not None:
+                return round(float(self.road_length), 9)
+            return float(10.0 * math.ceil(self.road_length_needed() / 10.0))
         if self.ring_length is not None:
             return round(float(self.ring_length), 9)
         assert self.v_eq is not None  # validated: a scenario gives v_eq or ring_length
@@ -109,8 +139,33 @@ class Scenario:
 
     @property
     def spacing(self) -> float:
-        """Equilibrium distance front bumper to front bumper, L/n [m]."""
+        """Equilibrium distance front bumper to front bumper [m]: L/n on a ring, s_eq(v_eq) + length on a road."""
+        if self.is_road:
+            assert self.v_eq is not None
+            return self.human.equilibrium_gap(self.v_eq) + self.vehicle_length
         return self.length / self.n_vehicles
+
+    @property
+    def flow_length(self) -> float:
+        """The length over which the flow's density is taken [m]: the ring, or the platoon's initial extent
+        (n equilibrium spacings) on a road."""
+        return self.n_vehicles * self.spacing if self.is_road else self.length
+
+    @property
+    def sumo_lanes(self) -> int:
+        """Lanes of SUMO's network: the ring's arcs, or the road's one lane."""
+        return 1 if self.is_road else self.sumo_edges
+
+    def leader_speeds(self) -> np.ndarray:
+        """Road: the first vehicle's speed at every step 0 .. warmup_steps + horizon_steps [m/s]."""
+        return _leader_speeds(self)
+
+    def road_length_needed(self) -> float:
+        """The road the run needs [m]: the platoon's extent, the leader's distance over the run, a margin."""
+        v = self.leader_speeds()
+        # forward Euler moves by the old speeds, SUMO's Euler by the new ones, ballistic by their mean
+        travelled = max(float(np.sum(v[1:])), float(np.sum(v[:-1]))) * self.dt
+        return (self.n_vehicles - 1) * self.spacing + travelled + ROAD_MARGIN
 
     def human_table(self) -> np.ndarray:
         """(n, 6) IDM parameters of every vehicle, columns HUMAN_FIELDS: the base values, spread by
@@ -168,6 +223,8 @@ def _validate(s: Scenario) -> None:
     def need(cond: bool, fld: str, msg: str):
         if not cond:
             raise ConfigError(f"scenario.{fld}", msg)
+
+    need(s.geometry in GEOMETRIES, "geometry", f"must be one of {', '.join(GEOMETRIES)} (got {s.geometry!r})")
 
     need(isinstance(s.name, str) and s.name != "", "name", "must be a non-empty string")
     need(_is_int(s.n_vehicles) and s.n_vehicles >= 2, "n_vehicles", f"must be an integer >= 2 (got {s.n_vehicles!r})")
@@ -274,6 +331,125 @@ def _validate(s: Scenario) -> None:
         "lane_speed",
         f"must be >= the largest human v0 = {v0_max:g} m/s so that v0 is the desired speed (got {s.lane_speed!r})",
     )
+    if s.is_road:
+        _validate_road(s, need)
+
+
+def _validate_road(s: Scenario, need) -> None:
+    need(s.ring_length is None, "ring_length", "a road has no ring; give v_eq (the platoon's speed) and road_length")
+    need(
+        not s.stale_initial_headway, "stale_initial_headway", "reproduces the paper's ring start only; set it to false"
+    )
+    need(
+        s.av_placement != "indices" or 0 not in s.av_indices,
+        "av_indices",
+        "vehicle 0 leads the road on its speed profile; the AVs are among vehicles 1 ..",
+    )
+    if s.leader_profile in LEADER_PROFILES:
+        for f, lo in (("leader_cruise_s", 0.0), ("leader_hold_s", 0.0)):
+            need(_num(getattr(s, f)) and getattr(s, f) >= lo, f, f"must be >= 0 s (got {getattr(s, f)!r})")
+        for f in ("leader_brake", "leader_accel"):
+            need(_pos(getattr(s, f)), f, f"must be > 0 m/s^2 (got {getattr(s, f)!r})")
+        assert s.v_eq is not None
+        need(
+            _num(s.leader_low_speed) and 0.0 <= s.leader_low_speed < s.v_eq,
+            "leader_low_speed",
+            f"must be in [0, v_eq = {s.v_eq:g}) m/s (got {s.leader_low_speed!r})",
+        )
+    else:
+        need(
+            isinstance(s.leader_profile, str) and s.leader_profile.endswith(".csv"),
+            "leader_profile",
+            f"must be one of {', '.join(LEADER_PROFILES)} or a .csv file of time_s,speed_mps "
+            f"(got {s.leader_profile!r})",
+        )
+        top = max(float(np.max(s.leader_speeds())), 0.0)
+        need(
+            top <= s.lane_speed,
+            "leader_profile",
+            f"{s.leader_profile}: speeds must not exceed lane_speed = {s.lane_speed:g} m/s (got {top:g})",
+        )
+    if s.road_length is not None:
+        need(_num(s.road_length), "road_length", f"must be a number (got {s.road_length!r})")
+        needed = s.road_length_needed()
+        need(
+            s.road_length >= needed,
+            "road_length",
+            f"must be >= {needed:.1f} m for this run: the platoon, the leader's distance over the "
+            f"{s.warmup_steps + s.horizon_steps} steps and {ROAD_MARGIN:g} m ahead (got {s.road_length!r})",
+        )
+
+
+@functools.lru_cache(maxsize=32)
+def _leader_speeds(s: Scenario) -> np.ndarray:
+    steps = s.warmup_steps + s.horizon_steps
+    t = np.arange(steps + 1) * s.dt
+    if s.leader_profile in LEADER_PROFILES:
+        return _stop_and_go(s, t)
+    times, speeds = read_profile_csv(s.leader_profile)
+    out = np.interp(t, times, speeds)  # linear between rows, the first and last speeds held outside them
+    out.setflags(write=False)
+    return out
+
+
+def _stop_and_go(s: Scenario, t: np.ndarray) -> np.ndarray:
+    """Cruise at v_eq, brake to the low speed, hold it, accelerate back to v_eq; repeated."""
+    assert s.v_eq is not None
+    drop = s.v_eq - s.leader_low_speed
+    t_brake, t_accel = drop / s.leader_brake, drop / s.leader_accel
+    period = s.leader_cruise_s + t_brake + s.leader_hold_s + t_accel
+    tau = np.mod(t, period)
+    v = np.full_like(t, s.v_eq)
+    b0 = s.leader_cruise_s
+    h0 = b0 + t_brake
+    a0 = h0 + s.leader_hold_s
+    braking = (tau >= b0) & (tau < h0)
+    v[braking] = s.v_eq - s.leader_brake * (tau[braking] - b0)
+    v[(tau >= h0) & (tau < a0)] = s.leader_low_speed
+    rising = tau >= a0
+    v[rising] = s.leader_low_speed + s.leader_accel * (tau[rising] - a0)
+    v = np.clip(v, s.leader_low_speed, s.v_eq)
+    v.setflags(write=False)
+    return v
+
+
+def read_profile_csv(path) -> tuple[np.ndarray, np.ndarray]:
+    """A leader profile file: a header ``time_s,speed_mps``, then rows of increasing times from 0 [s] and
+    speeds >= 0 [m/s]. A bad file is a one-line ConfigError naming the line."""
+    field = "scenario.leader_profile"
+    try:
+        text = Path(path).read_text()
+    except OSError as e:
+        raise ConfigError(field, f"cannot read {path}: {e.strerror}") from None
+    rows = list(csv.reader(text.splitlines()))
+    if not rows or [c.strip() for c in rows[0]] != ["time_s", "speed_mps"]:
+        raise ConfigError(field, f"{path} line 1: the header must be time_s,speed_mps")
+    times: list[float] = []
+    speeds: list[float] = []
+    for n, row in enumerate(rows[1:], start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        try:
+            if len(row) != 2:
+                raise ValueError
+            t, v = float(row[0]), float(row[1])
+        except ValueError:
+            raise ConfigError(
+                field, f"{path} line {n}: expected two numbers time_s,speed_mps (got {','.join(row)!r})"
+            ) from None
+        if not (math.isfinite(t) and math.isfinite(v)):
+            raise ConfigError(field, f"{path} line {n}: time and speed must be finite")
+        if v < 0:
+            raise ConfigError(field, f"{path} line {n}: speed must be >= 0 m/s (got {v:g})")
+        if times and not t > times[-1]:
+            raise ConfigError(field, f"{path} line {n}: times must increase (got {t:g} after {times[-1]:g})")
+        if not times and t != 0.0:
+            raise ConfigError(field, f"{path} line {n}: the first time must be 0 s (got {t:g})")
+        times.append(t)
+        speeds.append(v)
+    if not times:
+        raise ConfigError(field, f"{path}: no rows after the header")
+    return np.array(times), np.array(speeds)
 
 
 def _is_int(x) -> bool:
@@ -294,6 +470,17 @@ BUILTINS: dict[str, Scenario] = {
     "paper": Scenario(name="paper", stale_initial_headway=True),
     # Same ring and setup in SUMO's own dynamics; with a = 0.8 m/s^2 SUMO's IDM step shows the wave too.
     "sumo-twin": Scenario(name="sumo-twin", human=IDMParams(a=0.8), flavour="sumo"),
+    # An open road with sumo-twin's drivers: the first car slows from 15 to 4 m/s and recovers, every 103 s;
+    # three such waves reach the platoon within the horizon. One AV in the middle of the platoon.
+    "road": Scenario(
+        name="road",
+        geometry="road",
+        human=IDMParams(a=0.8),
+        flavour="sumo",
+        warmup_steps=0,
+        horizon_steps=1300,
+        av_placement="even",
+    ),
 }
 
 
@@ -331,7 +518,21 @@ def scenario_from_dict(d: dict, base: Scenario | None = None) -> Scenario:
             raise ConfigError(f"scenario.human.{bad[0]}", f"unknown field; allowed: {', '.join(sorted(_IDM_FIELDS))}")
         human = {k: _coerce_float(f"human.{k}", v) for k, v in human.items()}
         d["human"] = dataclasses.replace(base.human, **human)
-    for k in ("vehicle_length", "ring_length", "v_eq", "dt", "perturb_position", "perturb_speed", "lane_speed"):
+    for k in (
+        "vehicle_length",
+        "ring_length",
+        "v_eq",
+        "dt",
+        "perturb_position",
+        "perturb_speed",
+        "lane_speed",
+        "road_length",
+        "leader_cruise_s",
+        "leader_low_speed",
+        "leader_brake",
+        "leader_hold_s",
+        "leader_accel",
+    ):
         if k in d and d[k] is not None:
             d[k] = _coerce_float(k, d[k])
     if "human_variation" in d:
@@ -374,6 +575,9 @@ def load_scenario(spec: str | Path, overrides: dict | None = None) -> Scenario:
         if not isinstance(data, dict):
             raise ConfigError("scenario", f"{spec}: [scenario] must be a table of fields")
         data.setdefault("name", path.stem)
+        profile = data.get("leader_profile")
+        if isinstance(profile, str) and profile.endswith(".csv") and not Path(profile).is_absolute():
+            data["leader_profile"] = str(path.parent / profile)  # relative to the scenario file, not the shell
         sc = scenario_from_dict(data)
         return scenario_from_dict(overrides, sc) if overrides else sc
     raise ConfigError("scenario", f"must be a built-in ({', '.join(BUILTINS)}) or a .toml file (got {spec!r})")

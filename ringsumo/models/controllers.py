@@ -15,12 +15,12 @@ import numpy as np
 
 from .._jit import njit
 from ..errors import ConfigError
-from . import follower_stopper, linear_cav
+from . import follower_stopper, linear_cav, pi_saturation
 from ._piecewise import maximum, minimum, re
 from .idm import idm, idm_partials
 
 IDM_A_MIN, IDM_A_MAX = -7.0, 3.0  # IDM-as-controller acceleration clamp [m/s^2]
-NONE, FS, LINEAR, IDM = 0, 1, 2, 3  # controller codes, as the kernels know them
+NONE, FS, LINEAR, IDM, PI = 0, 1, 2, 3, 4  # controller codes, as the kernels know them
 
 
 @njit
@@ -45,6 +45,8 @@ def accel(code, form, delta, gap, v, vl, p):
         return follower_stopper.accel(gap, v, vl, p)
     if code == LINEAR:
         return linear_cav.accel(gap, v, vl, p)
+    if code == PI:
+        return pi_saturation.accel(gap, v, vl, p)
     return idm_controller_accel(form, delta, gap, v, vl, p)
 
 
@@ -55,6 +57,8 @@ def partials(code, form, delta, gap, v, vl, p, dp):
         return follower_stopper.partials(gap, v, vl, p, dp)
     if code == LINEAR:
         return linear_cav.partials(gap, v, vl, p, dp)
+    if code == PI:
+        return pi_saturation.partials(gap, v, vl, p, dp)
     return idm_controller_partials(form, delta, gap, v, vl, p, dp)
 
 
@@ -69,6 +73,7 @@ class ControllerSpec:
     bounds: tuple[tuple[float, float], ...]  # the optimiser's box
     positive: tuple[str, ...] = ()  # parameters that must be > 0 for the controller to be defined
     code: int = NONE  # the kernels' name for it
+    ordered: tuple[tuple[str, str], ...] = ()  # (lo, hi) pairs of parameters that must satisfy lo < hi
 
     @property
     def n_params(self) -> int:
@@ -93,6 +98,7 @@ class ControllerSpec:
             x0=tile(self.x0),
             bounds=tile(self.bounds),
             positive=named(self.positive),
+            ordered=tuple((f"{lo}@{i}", f"{hi}@{i}") for i in labels for lo, hi in self.ordered),
         )
 
     def check_params(self, params, field: str = "params") -> np.ndarray:
@@ -109,6 +115,10 @@ class ControllerSpec:
             j = self.param_names.index(name)
             if np.any(p[..., j] <= 0):
                 raise ConfigError(f"{field}.{name}", f"must be > 0 (got {p[..., j].min():g})")
+        for lo, hi in self.ordered:
+            i, j = self.param_names.index(lo), self.param_names.index(hi)
+            if np.any(p[..., i] >= p[..., j]):
+                raise ConfigError(f"{field}.{hi}", f"must be greater than {lo}")
         return p
 
 
@@ -144,6 +154,19 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         bounds=((15, 35), (0.5, 1.8), (1, 3), (0.5, 3), (0.5, 3)),
         positive=("v0", "T", "a", "b"),
         code=IDM,
+    ),
+    "pi": ControllerSpec(
+        "pi",
+        "PI with saturation (Stern et al. 2018), speed-tracking form",
+        pi_saturation.PARAM_NAMES,
+        pi_saturation.PARAM_UNITS,
+        # Stern et al.'s constants; U the built-in rings' equilibrium speed, k = 1/dt at their 0.25 s step
+        default_params=(15.0, 1.0, 7.0, 30.0, 2.0, 4.0, 2.0, 4.0),
+        x0=(15.0, 1.0, 7.0, 30.0, 2.0, 4.0, 2.0, 4.0),
+        bounds=((8, 22), (0, 3), (2, 15), (16, 60), (0.5, 10), (1, 10), (0.5, 4), (0.4, 4)),
+        positive=("U", "gamma", "dxs_min", "t_s", "k"),
+        code=PI,
+        ordered=(("g_l", "g_u"),),
     ),
     "none": ControllerSpec("none", "no control: the AV drives as a human", (), (), (), (), ()),
 }

@@ -72,18 +72,18 @@ def write_internal(path, sc: Scenario, net_file: Path, ring_x, v, av_idx=(), per
     the coupling sets their maximum speed then, and SUMO gives a vehicle whose type attribute changes a private
     copy of its type. Written the same here, the two files compare line for line."""
     k = period_steps(sc, period)
-    shapes = _lane_shapes(Path(net_file), sc.sumo_edges)
+    shapes = _lane_shapes(Path(net_file), sc.sumo_lanes)
     rows = np.arange(0, np.shape(v)[0], k)
     X = np.asarray(ring_x, dtype=float)[rows]
     V = np.asarray(v, dtype=float)[rows]
-    j, pos = ring_to_lanes(X, sc.length, sc.sumo_edges)
+    j, pos = ring_to_lanes(X, sc.length, sc.sumo_lanes)
     fx, fy = _place(shapes, j, pos)
-    jb, posb = ring_to_lanes(X - sc.vehicle_length, sc.length, sc.sumo_edges)
+    jb, posb = ring_to_lanes(X - sc.vehicle_length, sc.length, sc.sumo_lanes)
     bx, by = _place(shapes, jb, posb)
     angle = np.mod(90.0 - np.degrees(np.arctan2(fy - by, fx - bx)), 360.0)
     ids = [netgen.vehicle_id(i) for i in range(sc.n_vehicles)]
     types = [vtypes.vtype_id(sc, i) for i in range(sc.n_vehicles)]
-    lanes = [f"{netgen.edge_id(e)}_0" for e in range(sc.sumo_edges)]
+    lanes = [f"{netgen.edge_id(e)}_0" for e in range(sc.sumo_lanes)]
     p = PRECISION
     pt = min(PRECISION, 3)  # SUMO's times are whole milliseconds: it writes at most three decimals
     V = V + 0.0  # -0.0 (a stopped car) prints as 0 in SUMO's files

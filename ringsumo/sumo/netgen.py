@@ -1,7 +1,8 @@
-"""SUMO files for a ring scenario: nodes/edges XML -> netconvert -> .net.xml, routes with the vTypes, .sumocfg.
+"""SUMO files for a scenario: nodes/edges XML -> netconvert -> .net.xml, routes with the vTypes, .sumocfg.
 
 The ring is `sumo_edges` circular arcs with explicit ``length`` attributes, built without internal junction lanes,
 so that one lap a vehicle drives is exactly L. Routes repeat the ring so vehicles circulate for the whole run.
+A road (geometry = "road") is one straight edge of the road's length, the platoon inserted on it in order.
 Everything here is deterministic: the committed files in sumo_nets/ can be checked for staleness.
 """
 
@@ -44,6 +45,21 @@ def _fmt(x: float) -> str:
     return repr(float(x))
 
 
+def road_nodes_xml(L: float) -> str:
+    rows = [
+        '    <node id="n0" x="0.0" y="0.0" type="priority"/>',
+        f'    <node id="n1" x="{L:.6f}" y="0.0" type="priority"/>',
+    ]
+    return "<nodes>\n" + "\n".join(rows) + "\n</nodes>\n"
+
+
+def road_edges_xml(L: float, lane_speed: float) -> str:
+    return (
+        f'<edges>\n    <edge id="{edge_id(0)}" from="n0" to="n1" numLanes="1" speed="{_fmt(lane_speed)}" '
+        f'length="{_fmt(L)}"/>\n</edges>\n'
+    )
+
+
 def nodes_xml(L: float, n_edges: int) -> str:
     R = L / (2 * math.pi)
     rows = []
@@ -77,12 +93,15 @@ def route_laps(sc: Scenario) -> int:
 
 def routes_xml(sc: Scenario) -> str:
     x, v = initial_ring_state(sc)
-    edge, pos = ring_to_lanes(x, sc.length, sc.sumo_edges)
-    laps = route_laps(sc)
+    edge, pos = ring_to_lanes(x, sc.length, sc.sumo_lanes)
     rows = vtypes.human_vtypes_xml(sc)
-    for j in range(sc.sumo_edges):
-        edges = " ".join(edge_id((j + k) % sc.sumo_edges) for k in range(sc.sumo_edges))
-        rows.append(f'    <route id="r{j}" edges="{edges}" repeat="{laps}"/>')
+    if sc.is_road:
+        rows.append(f'    <route id="r0" edges="{edge_id(0)}"/>')
+    else:
+        laps = route_laps(sc)
+        for j in range(sc.sumo_edges):
+            edges = " ".join(edge_id((j + k) % sc.sumo_edges) for k in range(sc.sumo_edges))
+            rows.append(f'    <route id="r{j}" edges="{edges}" repeat="{laps}"/>')
     # SUMO inserts in order of the departure list; vehicle i follows i-1, so list the leader first.
     for i in range(sc.n_vehicles):
         rows.append(
@@ -145,8 +164,12 @@ def write_scenario_files(sc: Scenario, root, subdir: str | None = None) -> dict[
         "routes": d / f"{NET_NAME}.rou.xml",
         "sumocfg": d / f"{NET_NAME}.sumocfg",
     }
-    _write(files["nodes"], nodes_xml(sc.length, sc.sumo_edges))
-    _write(files["edges"], edges_xml(sc.length, sc.sumo_edges, sc.lane_speed))
+    if sc.is_road:
+        _write(files["nodes"], road_nodes_xml(sc.length))
+        _write(files["edges"], road_edges_xml(sc.length, sc.lane_speed))
+    else:
+        _write(files["nodes"], nodes_xml(sc.length, sc.sumo_edges))
+        _write(files["edges"], edges_xml(sc.length, sc.sumo_edges, sc.lane_speed))
     cmd = [
         binary("netconvert"),
         "--node-files",

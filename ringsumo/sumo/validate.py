@@ -11,7 +11,7 @@ import numpy as np
 from .. import lanes
 from ..errors import SimulationError
 from ..metrics import collisions as metrics_collisions
-from ..metrics import summarize
+from ..metrics import platoon, summarize
 from ..ring import Horizon, RingSystem, place_avs, resolve_params, warmup_rollout
 from ..scenario import Scenario
 from .runner import SumoRing, sumo_version
@@ -25,12 +25,13 @@ def internal_full_run(sc: Scenario, controller: str, params):
     Xw, Vw = warmup_rollout(sc, record=True)
     av_idx = place_avs(sc, Vw[-1])
     system = RingSystem.from_scenario(sc, controller, av_idx)
-    Xh, Vh = Horizon(system, Xw[-1], Vw[-1], sc.horizon_steps).rollout(params)
+    Xh, Vh = Horizon(system, Xw[-1], Vw[-1], sc.horizon_steps, t0=sc.warmup_steps).rollout(params)
     return np.concatenate([Xw, Xh[1:]]), np.concatenate([Vw, Vh[1:]]), av_idx, system
 
 
 def ring_difference(a, b, L):
-    """a - b for positions on a ring of length L, in [-L/2, L/2): the simulators unwrap differently."""
+    """a - b for positions on a ring of length L, in [-L/2, L/2): the simulators unwrap differently. (On a road
+    of length L the difference is far below L/2 and comes out as it is.)"""
     return np.mod(a - b + 0.5 * L, L) - 0.5 * L
 
 
@@ -58,9 +59,12 @@ def validate(
     w = sc.warmup_steps
     G = system.gaps(X)
     Xr = system.ring_positions(X)
-    Sr = lanes.lanes_to_ring(sr.x, sc.length / sc.sumo_edges, sc.sumo_edges)
-    internal = summarize(V[w:], G[w:], sc.length, sc.n_vehicles)
-    sumo = summarize(sr.v[w:], sr.gaps[w:], sc.length, sc.n_vehicles)
+    Sr = sr.x if sc.is_road else lanes.lanes_to_ring(sr.x, sc.length / sc.sumo_edges, sc.sumo_edges)
+    internal = summarize(V[w:], G[w:], sc.flow_length, sc.n_vehicles)
+    sumo = summarize(sr.v[w:], sr.gaps[w:], sc.flow_length, sc.n_vehicles)
+    if sc.is_road:
+        internal["platoon"] = platoon(V[w:], G[w:])
+        sumo["platoon"] = platoon(sr.v[w:], sr.gaps[w:])
     warm_gaps = sr.gaps[:w]  # state w belongs to the horizon
     warm_collisions = metrics_collisions(warm_gaps) if w else {"count": 0, "first": []}
     dx = np.abs(ring_difference(Sr, Xr, sc.length))

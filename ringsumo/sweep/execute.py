@@ -40,7 +40,7 @@ def run_point(point: GridPoint | dict) -> dict:
             n_vehicles=sc.n_vehicles,
             ring_length=sc.length,
             baseline_mean_speed=float(base.v.mean()),
-            baseline_flow_veh_per_h=sc.n_vehicles / sc.length * float(base.v.mean()) * 3600,
+            baseline_flow_veh_per_h=sc.n_vehicles / sc.flow_length * float(base.v.mean()) * 3600,
             av_indices=[int(i) for i in w.av_idx],
             warmup_first_collision=w.first_collision,
         )
@@ -60,7 +60,7 @@ def run_point(point: GridPoint | dict) -> dict:
             if sc.av_policy == "per-av":  # one vector given in the sweep file, the same for every AV
                 params = np.tile(params, len(w.av_idx))
         r = run(sc, spec.name, params)
-        m = summarize(r.v, r.gaps, sc.length, sc.n_vehicles)
+        m = summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles)
         row.update(
             params=[float(x) for x in params],
             mean_speed=m["mean_speed"],
