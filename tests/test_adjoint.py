@@ -24,6 +24,10 @@ def _setup(flavour, controller):
     w = warmup(sc)
     system = RingSystem.from_scenario(sc, controller, w.av_idx)
     p = np.array(CONTROLLERS[controller].x0) * 1.013  # off the round start values, away from kinks
+    if controller == "pi":
+        # PI's start tracks its command in one step (k = 1/dt) and so rides its acceleration clamp, whose kinks
+        # a finite difference straddles; a gentler gain keeps the states on one side of them
+        p[-1] = 1.013
     return Horizon(system, w.x, w.v, STEPS), w, p
 
 
@@ -48,7 +52,7 @@ def _central_fd(problem, w, p, rel=1e-5):
 
 
 FLAVOURS = ["forward-euler", "sumo", "sumo-ballistic"]
-CONTROLLERS_OPT = ["fs", "linear", "idm"]
+CONTROLLERS_OPT = ["fs", "linear", "idm", "pi"]
 
 
 @pytest.mark.parametrize("flavour", FLAVOURS)

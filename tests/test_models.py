@@ -7,6 +7,7 @@ import pytest
 
 from ringsumo.models import follower_stopper as fs
 from ringsumo.models import linear_cav as lin
+from ringsumo.models import pi_saturation as pi
 from ringsumo.models.controllers import CONTROLLERS, idm_controller_accel, idm_controller_partials
 from ringsumo.models.idm import (
     PAPER,
@@ -20,11 +21,46 @@ from ringsumo.models.idm import (
 )
 
 FS_P = np.array(CONTROLLERS["fs"].default_params)  # d1..d3, dx1..dx3 = 4.5, 5.25, 6.0, U = 16.4, k = 1
+PI_P = np.array(CONTROLLERS["pi"].default_params)  # U 15, v_catch 1, g_l 7, g_u 30, gamma 2, dxs 4, t_s 2, k 4
 LIN_P = np.array(CONTROLLERS["linear"].x0)  # s_jam 1, kappa .6, v_max 16, alpha .2, beta0 .4, s_short 30, s_long 70
 
 
 def _a(f, gap, v, vl, p):
     return float(f(gap, v, vl, np.asarray(p, dtype=float)))
+
+
+class TestPISaturation:
+    def test_far_behind_tracks_target_plus_catch_up(self):
+        # alpha = 1, beta = 1/2: half way from v to U + v_catch, tracked with k = 4 /s
+        assert _a(pi.accel, 100.0, 14.0, 14.0, PI_P) == pytest.approx(min(4 * 0.5 * (16.0 - 14.0), pi.A_MAX))
+
+    def test_catch_up_ramps_between_g_l_and_g_u(self):
+        p = PI_P.copy()
+        p[7] = 0.1  # a small gain keeps the clamp out of the way
+        # gap 18.5 m: half way from g_l = 7 to g_u = 30, so v_target = U + v_catch / 2
+        assert _a(pi.accel, 18.5, 15.0, 15.0, p) == pytest.approx(0.1 * 0.5 * (15.5 - 15.0))
+
+    def test_inside_the_safety_distance_follows_the_leader(self):
+        # gap below dxs: alpha = 0, beta = 1, v_cmd = v_l
+        assert _a(pi.accel, 3.0, 10.0, 9.5, PI_P) == pytest.approx(4 * (9.5 - 10.0))
+
+    def test_safety_distance_widens_with_the_approach_speed(self):
+        # 10 m gap closing at 5 m/s: dxs = 2 s x 5 m/s = 10 m, alpha = 0: the leader's speed, not the target
+        assert _a(pi.accel, 10.0, 15.0, 10.0, PI_P) == pytest.approx(pi.A_MIN)  # 4 (10 - 15), clamped
+        # the same gap at the same speeds apart: the floor of 4 m, alpha = 1: a blend towards the target
+        assert _a(pi.accel, 10.0, 10.0, 15.0, PI_P) > 0
+
+    def test_clamp(self):
+        assert _a(pi.accel, 0.5, 30.0, 0.0, PI_P) == pi.A_MIN
+        assert _a(pi.accel, 200.0, 0.0, 30.0, PI_P) == pi.A_MAX
+
+    def test_g_u_must_exceed_g_l(self):
+        from ringsumo.errors import ConfigError
+
+        bad = PI_P.copy()
+        bad[3] = bad[2]
+        with pytest.raises(ConfigError, match="params.g_u: must be greater than g_l"):
+            CONTROLLERS["pi"].check_params(bad)
 
 
 class TestFollowerStopper:
@@ -144,7 +180,7 @@ def _complex_step_check(partials, accel, gap, v, vl, p, n_p):
     np.testing.assert_array_equal(a, [accel(gap[s], v[s], vl[s], p) for s in range(m)])
 
 
-@pytest.mark.parametrize("name", ["fs", "linear", "idm-paper", "idm-sumo"])
+@pytest.mark.parametrize("name", ["fs", "linear", "pi", "idm-paper", "idm-sumo"])
 def test_controller_partials_match_complex_step(name):
     rng = np.random.default_rng(1)
     m = 400
@@ -155,6 +191,9 @@ def test_controller_partials_match_complex_step(name):
         accel, partials, p = fs.accel, fs.partials, FS_P
     elif name == "linear":
         accel, partials, p = lin.accel, lin.partials, LIN_P
+    elif name == "pi":
+        # a small gain keeps most samples off the acceleration clamp, so every branch's partials are tested
+        accel, partials, p = pi.accel, pi.partials, PI_P * np.array([1, 1, 1, 1, 1, 1, 1, 0.1]) * 1.013
     else:
         form = PAPER if name == "idm-paper" else SUMO
 
