@@ -27,7 +27,7 @@ def test_committed_nets_are_fresh(name, tmp_path):
         assert filecmp.cmp(f, committed, shallow=False), f"{committed} is stale: {REFRESH}"
 
 
-@pytest.mark.parametrize("name", list(BUILTINS))
+@pytest.mark.parametrize("name", [n for n, sc in BUILTINS.items() if not sc.is_road])  # a road has no lap
 def test_lap_is_ring_length(name):
     sc = BUILTINS[name]
     assert abs(lap_length(sc, ROOT / "sumo_nets" / name) - sc.length) <= 1e-6
