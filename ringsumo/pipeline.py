@@ -8,7 +8,7 @@ from __future__ import annotations
 import multiprocessing
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -53,7 +53,9 @@ class PipelineConfig:
 
     def scenario(self, name: str) -> Scenario:
         sc = BUILTINS[name]
-        if self.quick:  # long enough for a wave to form, short enough for a smoke run
+        if self.quick and sc.is_road:  # one slow-down of the leader
+            sc = sc.replace(horizon_steps=480, leader_cruise_s=20.0)
+        elif self.quick:  # long enough for a wave to form, short enough for a smoke run
             sc = sc.replace(warmup_steps=8000, horizon_steps=800)
         return sc
 
@@ -275,6 +277,75 @@ def stage_transfer(cfg: PipelineConfig, out: Path, progress, paper_params: dict)
     }
 
 
+def stage_road(cfg: PipelineConfig, out: Path, progress, twin_params: dict) -> dict:
+    """Ring to road and back: the controllers optimised on sumo-twin deployed on the open road, and the ones
+    optimised on the road deployed on sumo-twin, each in both simulators, against no control."""
+    st = Stage("transfer between `sumo-twin` and the open road `road`, both simulators", progress)
+    road, twin = cfg.scenario("road"), cfg.scenario("sumo-twin")
+    from .sumo import netgen
+
+    dirs = {}
+    for sc in (road, twin):
+        dirs[sc.name] = netgen.write_scenario_files(sc, out / "sumo", f"road_stage_{sc.name}")["sumocfg"].parent
+    road_params = {c: cfg.optimize(road, c, progress).params for c in OPTIMISED}
+    runs: dict[str, dict] = {}
+
+    def deploy(sc, c, params, trained_on, stem):
+        res = jobs.validate_scenario(
+            sc, c, params, out, progress, figures=stem == "road_fs_", stem=stem, sumo_dir=dirs[sc.name]
+        )
+        # the simulators must agree here too (the sumo flavour is SUMO's step); what a transfer does to
+        # safety is a finding for the table, not a failure of the pipeline
+        st.check("internal" in res and bool(res.get("agree")), f"{sc.name} {c} ({trained_on}): simulators disagree")
+        res["trained_on"] = trained_on
+        runs[f"{c}, trained on {trained_on}, on {sc.name}"] = res
+        return res
+
+    base = {sc.name: deploy(sc, "none", np.zeros(0), "-", f"road_none_{sc.name}_") for sc in (road, twin)}
+    for c in OPTIMISED:
+        if c in twin_params:
+            deploy(road, c, np.asarray(twin_params[c]), twin.name, f"road_{c}_")
+        deploy(road, c, road_params[c], road.name, f"road_{c}_own_")
+        deploy(twin, c, road_params[c], road.name, f"road_{c}_to_twin_")
+    rows = []
+    for label, res in runs.items():
+        if "internal" not in res:
+            continue
+        on_road = res["scenario"] == road.name
+        b = base[res["scenario"]]["sumo"]["mean_speed"]
+        amp = [res[k].get("platoon", {}).get("amplification") for k in ("internal", "sumo")]
+        rows.append(
+            (
+                label.replace(", on", "; on"),
+                f"{res['internal']['mean_speed']:.4f}",
+                f"{res['sumo']['mean_speed']:.4f}",
+                f"{res['sumo']['mean_speed'] - b:+.3f}",
+                " / ".join("-" if a is None else f"{a:.3f}" for a in amp) if on_road else "-",
+                f"{res['sumo']['min_gap']:.2f}",
+                res["collisions"],
+            )
+        )
+    md = _md_table(
+        [
+            "controller",
+            "internal [m/s]",
+            "SUMO [m/s]",
+            "gain in SUMO",
+            "amplification internal / SUMO",
+            "SUMO min gap [m]",
+            "collisions",
+        ],
+        rows,
+    )
+    atomic_write_text(out / "road_transfer.md", md + "\n")
+    return {
+        **st.record(),
+        "road_md": md,
+        "road_params": {c: [float(x) for x in p] for c, p in road_params.items()},
+        "runs": {k: {f: v for f, v in r.items() if f != "table_md"} for k, r in runs.items()},
+    }
+
+
 def stage_sensitivity(cfg: PipelineConfig, out: Path, progress) -> dict:
     """The paper's no-control baseline under each integrator and step, same physical warm-up and horizon."""
     st = Stage("integrator / dt sensitivity of the paper's baseline", progress)
@@ -372,13 +443,32 @@ def report_md(res: dict) -> str:
             res["sensitivity"]["sensitivity_md"],
             "",
         ]
+    if "road" in res:
+        lines += [
+            "## 4. Beyond the ring: `sumo-twin` and the open road `road`, both ways, in both simulators",
+            "",
+            "The road: 41 vehicles with sumo-twin's drivers behind a first car that slows from 15 to 4 m/s and"
+            " recovers, every 103 s. Each controller optimised on one geometry is deployed on the other (and on"
+            " its own); gains are over each scenario's no-control run in SUMO; amplification is the last car's"
+            " speed standard deviation over the leader's (below 1: the platoon damps the wave).",
+            "",
+            res["road"]["road_md"],
+            "",
+            "![FS optimised on sumo-twin, on the road](road_fs_spacetime_internal_vs_sumo.png)",
+            "",
+        ]
     for name in STAGES:
         if name in res and res[name]["failures"]:
             lines += [f"**Stage {name} failed:** " + "; ".join(res[name]["failures"]), ""]
     return "\n".join(lines)
 
 
-STAGES = ("reproduce", "validate", "transfer", "sensitivity")
+STAGES = ("reproduce", "validate", "transfer", "sensitivity", "road")
+
+
+def _twin_params(validate: dict) -> dict:
+    """The parameters each controller was optimised to on sumo-twin (the validate stage's runs)."""
+    return {c: r["params"] for c, r in validate["results"].items() if c != "none" and "params" in r}
 
 
 def run_pipeline(
@@ -390,7 +480,8 @@ def run_pipeline(
     budget: int | None = None,
     seed: int = 0,
 ) -> int:
-    """Run the four stages; with workers > 1 they share a process pool (the transfer waits for Table 1)."""
+    """Run the five stages; with workers > 1 they share a process pool (the transfer to SUMO waits for Table 1,
+    the ring-road transfer for sumo-twin's optimised parameters)."""
     progress = progress or stderr_progress
     cfg = PipelineConfig(quick=quick, method=method, budget=budget, seed=seed)
     t0 = time.perf_counter()
@@ -404,11 +495,11 @@ def run_pipeline(
                 "method": method,
                 "budget": budget,
                 "seed": seed,
-                "scenarios": {n: cfg.scenario(n).to_dict() for n in ("paper", "sumo-twin")},
+                "scenarios": {n: cfg.scenario(n).to_dict() for n in ("paper", "sumo-twin", "road")},
                 "controllers": {c: {"x0": CONTROLLERS[c].x0, "bounds": CONTROLLERS[c].bounds} for c in OPTIMISED},
             },
         )
-        for name in ("paper", "sumo-twin"):
+        for name in ("paper", "sumo-twin", "road"):
             atomic_write_text(d / f"scenario_{name}.toml", cfg.scenario(name).to_toml())
         res: dict[str, Any] = {"quick": quick}
         interrupted = None
@@ -419,6 +510,7 @@ def run_pipeline(
                 res["validate"] = stage_validate(cfg, d, progress)
                 res["transfer"] = stage_transfer(cfg, d, progress, res["reproduce"]["params"])
                 res["sensitivity"] = stage_sensitivity(cfg, d, progress)
+                res["road"] = stage_road(cfg, d, progress, _twin_params(res["validate"]))
             else:
                 ctx = multiprocessing.get_context("spawn")  # fresh interpreters: no libsumo state is forked
                 ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=ignore_sigint)
@@ -426,10 +518,20 @@ def run_pipeline(
                     futures["reproduce"] = ex.submit(stage_reproduce, cfg, d, stderr_progress)
                     futures["validate"] = ex.submit(stage_validate, cfg, d, stderr_progress)
                     futures["sensitivity"] = ex.submit(stage_sensitivity, cfg, d, stderr_progress)
-                    res["reproduce"] = futures["reproduce"].result()
-                    futures["transfer"] = ex.submit(stage_transfer, cfg, d, stderr_progress, res["reproduce"]["params"])
-                    for k in ("validate", "sensitivity", "transfer"):
-                        res[k] = futures[k].result()
+                    # each follow-up stage starts as soon as the stage it needs has finished
+                    follow = {
+                        "reproduce": ("transfer", stage_transfer, lambda r: r["params"]),
+                        "validate": ("road", stage_road, _twin_params),
+                    }
+                    while len(res) - 1 < len(STAGES):
+                        running = [f for k, f in futures.items() if k not in res]
+                        done, _ = wait(running, return_when=FIRST_COMPLETED)
+                        for k, f in list(futures.items()):
+                            if f in done:
+                                res[k] = f.result()
+                                if k in follow:
+                                    name, stage, needs = follow[k]
+                                    futures[name] = ex.submit(stage, cfg, d, stderr_progress, needs(res[k]))
                 except KeyboardInterrupt:
                     # keep the stages that finished, then stop the running ones at once
                     for k, f in futures.items():
@@ -455,6 +557,7 @@ def run_pipeline(
         ("validate", "table_md"),
         ("transfer", "transfer_md"),
         ("sensitivity", "sensitivity_md"),
+        ("road", "road_md"),
     ):
         print(res[k][key])
         print()

@@ -302,9 +302,20 @@ def test_pipeline_quick(cli, tmp_path):
         "table1.md",
         "table1.json",
         "sumo/sumo-twin/ring.net.xml",
+        "road_transfer.md",
+        "road_fs_spacetime_internal_vs_sumo.png",
+        "scenario_road.toml",
     ):
         assert (out / f).exists(), f
     assert "| no control |" in p.stdout
+    # ring to road and back, in both simulators: every run agrees to the bit, and the table says where it went
+    runs = res["road"]["runs"]
+    assert {r["scenario"] for r in runs.values()} == {"road", "sumo-twin"}
+    assert all(r["agree"] and r["max_position_diff_m"] == 0.0 for r in runs.values())
+    assert {"fs, trained on sumo-twin, on road", "fs, trained on road, on sumo-twin"} <= set(runs)
+    on_road = [r for r in runs.values() if r["scenario"] == "road"]
+    assert all(r["sumo"]["platoon"]["amplification"] > 0 for r in on_road)
+    assert "amplification" in report and "Beyond the ring" in report
 
 
 def test_help_and_module_entry(cli):
