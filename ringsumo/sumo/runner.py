@@ -1,9 +1,17 @@
-"""Driving a generated ring through libsumo, in this process: humans on SUMO's own IDM, the AVs on the very
-controller function the internal simulator uses, fed with SUMO's own gap and leader speed.
+"""Driving a generated ring in SUMO: humans on SUMO's own IDM, the AVs on the very controller function the
+internal simulator uses, fed with SUMO's own gap and leader speed.
+
+One coupling, two ways to reach SUMO: libsumo, SUMO inside this process (the default, and the fastest), or the
+traci module, a SUMO program (``sumo`` or ``sumo-gui``) over a socket. Both modules have the same API, so the
+run below is the same code on either; traci only adds the process around it.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
+import subprocess
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +26,8 @@ from . import netgen
 
 SUPPORTED_SUMO = ((1, 20), (2, 0))  # [min, max) of SUMO versions this coupling was written against
 AV_SPEED_MODE = 0  # setSpeed is applied as given: no safe-speed, accel or decel checks by SUMO
+AV_COLOR = (220, 30, 30, 255)  # the AVs from the start of the horizon on (sumo-gui, ringsumo watch)
+CONNECT_TIMEOUT_S = 60.0  # a traci SUMO process must listen within this (sumo-gui takes about a second)
 
 
 def _libsumo():
@@ -26,6 +36,30 @@ def _libsumo():
     except ImportError as e:
         raise SimulationError("libsumo is not installed: pip install eclipse-sumo libsumo sumolib") from e
     return libsumo
+
+
+def telling_line(output: str) -> str:
+    """The line of a SUMO program's output that says what went wrong: its last error, else its last line
+    (sumo-gui prints font configuration warnings of the host around the real message)."""
+    lines = [ln.strip() for ln in output.splitlines() if ln.strip()]
+    errors = [ln for ln in lines if "error" in ln.lower()]
+    return (errors or lines or [""])[-1]
+
+
+def exit_status(code: int | None) -> str:
+    import signal
+
+    if code is not None and code < 0:
+        return f"killed by {signal.Signals(-code).name}"
+    return f"exit status {code}"
+
+
+class SumoStartError(SimulationError):
+    """A SUMO program (traci) ended before it accepted the connection; ``output`` is what it printed."""
+
+    def __init__(self, message: str, output: str):
+        super().__init__(message)
+        self.output = output
 
 
 def sumo_version() -> tuple[int, ...]:
@@ -64,9 +98,14 @@ class SumoRun:
 
 
 class SumoRing:
-    """One libsumo session on a scenario's generated files. Use as a context manager; runs can follow each other."""
+    """One SUMO session on a scenario's generated files. Use as a context manager; runs can follow each other.
 
-    def __init__(self, sc: Scenario, files_dir: Path, reader: str = "getters", options=()):
+    ``module``: libsumo (the default: SUMO in this process) or traci (SUMO as a program driven over a socket;
+    ``binary`` is that program, default the wheel's sumo, e.g. ``netgen.binary("sumo-gui")``). The run is the
+    same code on either, and gives the same trajectories to the bit.
+    """
+
+    def __init__(self, sc: Scenario, files_dir: Path, reader: str = "getters", options=(), module=None, binary=None):
         """``options``: more SUMO command-line options for this session (e.g. an --fcd-output)."""
         if reader not in ("subscriptions", "getters"):
             raise ValueError(reader)
@@ -75,11 +114,20 @@ class SumoRing:
         self.dir = Path(files_dir)
         self.options = [str(o) for o in options]
         check_version()
-        self.ls = _libsumo()
+        self.module = _libsumo() if module is None else module
+        self.remote = not self.module.isLibsumo()  # traci: SUMO runs as its own process
+        if binary is not None and not self.remote:
+            raise ValueError("binary applies to the traci module only (libsumo is SUMO itself)")
+        self.binary = binary
+        self.ls = self.module  # what the run calls: the libsumo module, or the traci connection once started
+        self.process: subprocess.Popen | None = None
         self.ids = [netgen.vehicle_id(i) for i in range(sc.n_vehicles)]
         self._started = False
+        self._bind_getters()
+
+    def _bind_getters(self):
         # the getters read every vehicle every step: bound once, and the SWIG functions themselves where the
-        # module has them (a third less per call than the wrappers around them)
+        # module has them (libsumo: a third less per call than the wrappers around them)
         raw = getattr(self.ls, "_libsumo", None)
         self._lane_position = getattr(raw, "vehicle_getLanePosition", None) or self.ls.vehicle.getLanePosition
         self._speed = getattr(raw, "vehicle_getSpeed", None) or self.ls.vehicle.getSpeed
@@ -91,21 +139,106 @@ class SumoRing:
         opts = []
         for k, v in netgen.sumo_options(self.sc):
             opts += [f"--{k}", v]
-        self.ls.start(
-            ["sumo", "-c", str(cfg), "--no-warnings", "true", "--duration-log.disable", "true", *opts, *self.options]
-        )
+        args = ["-c", str(cfg), "--no-warnings", "true", "--duration-log.disable", "true", *opts, *self.options]
+        if self.remote:
+            self._start_remote([self.binary or netgen.binary("sumo"), *args])
+        else:
+            self.ls.start(["sumo", *args])
         self._started = True
         return self
 
+    def _start_remote(self, cmd):
+        """Start the SUMO program and connect traci to it. traci.start would restart a program that exits at
+        once (sumo-gui without a display) sixty times over; here its first exit is the answer."""
+        from sumolib.miscutils import getFreeSocketPort
+
+        port = getFreeSocketPort()
+        self._log = tempfile.TemporaryFile("w+")  # the program's output: shown when it fails, gone after
+        self.process = subprocess.Popen(
+            [*cmd, "--remote-port", str(port)], stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
+        )
+        wait = 0.05
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):  # traci prints every retry
+                conn = self.module.connect(
+                    port,
+                    numRetries=int(CONNECT_TIMEOUT_S / wait),
+                    proc=self.process,
+                    waitBetweenRetries=wait,
+                )
+        except (self.module.TraCIException, self.module.FatalTraCIError):
+            self._stop_process()
+            out = self.output()
+            self._log.close()
+            last = telling_line(out) or exit_status(self.process.returncode)
+            raise SumoStartError(f"{Path(cmd[0]).name} did not start: {last}", out) from None
+        except BaseException:
+            self._stop_process()
+            self._log.close()
+            raise
+        self.ls = conn
+        self._bind_getters()
+
+    def output(self) -> str:
+        """What the SUMO program (traci) printed, so far or (after the session) in all."""
+        log = getattr(self, "_log", None)
+        if log is None or log.closed:
+            return getattr(self, "_final_output", "")
+        log.flush()
+        log.seek(0)
+        return log.read()
+
+    def _stop_process(self, wait_for_exit: bool = False, grace_s: float = 0.0):
+        """End the SUMO program: wait for it to exit by itself (after a close), or terminate it (after
+        ``grace_s`` seconds to exit by itself)."""
+        proc = self.process
+        if proc is None:
+            return
+        try:
+            if not wait_for_exit and grace_s > 0:
+                try:
+                    proc.wait(timeout=grace_s)
+                except subprocess.TimeoutExpired:
+                    pass
+            if not wait_for_exit and proc.poll() is None:
+                proc.terminate()
+            proc.wait()
+        finally:  # interrupted while waiting: the program must not outlive us
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
     def __exit__(self, *exc):
         if self._started:
-            self.ls.close()
             self._started = False
+            if not self.remote:
+                self.ls.close()
+                return False
+            if exc[0] is None:
+                # a clean close: the program exits by itself (sumo-gui once its window is closed, or at once
+                # with --quit-on-end)
+                try:
+                    self.ls.close(wait=False)
+                except (self.module.FatalTraCIError, OSError):
+                    pass  # it has gone already (its window was closed): nothing to close
+                self._stop_process(wait_for_exit=True)
+            else:
+                # an error, or an interrupt that may have struck in the middle of a message: the protocol cannot
+                # be trusted, so the program is stopped first (after a lost connection, once it had a moment to
+                # finish on its own: its exit status tells a closed window from a crash), then the socket goes
+                lost = issubclass(exc[0], self.module.FatalTraCIError)
+                self._stop_process(grace_s=5.0 if lost else 0.0)
+                try:
+                    self.ls.close(wait=False)
+                except Exception:  # a dead peer fails in any of several ways (socket, protocol): gone either way
+                    pass
+            self._final_output = self.output()
+            self._log.close()
         return False
 
     # -- reading state ---------------------------------------------------------------------------------
     def _subscribe(self):
-        tc = self.ls.constants
+        tc = self.module.constants
         for vid in self.ids:
             self.ls.vehicle.subscribe(vid, [tc.VAR_SPEED, tc.VAR_LANEPOSITION])
         self._tc = tc
@@ -125,13 +258,25 @@ class SumoRing:
             )
         try:
             return np.array(list(map(self._lane_position, self.ids))), np.array(list(map(self._speed, self.ids)))
-        except self.ls.TraCIException as e:
+        except self.module.TraCIException as e:
             raise SimulationError(f"a vehicle was lost from the SUMO network: {e}") from None
 
     # -- the run ---------------------------------------------------------------------------------------
-    def run(self, system: RingSystem, params, av_idx, warmup_steps: int, horizon_steps: int, progress=None) -> SumoRun:
+    def run(
+        self,
+        system: RingSystem,
+        params,
+        av_idx,
+        warmup_steps: int,
+        horizon_steps: int,
+        progress=None,
+        on_step=None,
+    ) -> SumoRun:
         """Run warm-up on SUMO's IDM from the inserted initial state, then hand the AVs to the controller of
-        ``system`` for the horizon. Returns SUMO's own lane positions and speeds."""
+        ``system`` for the horizon. Returns SUMO's own lane positions and speeds.
+
+        ``on_step(t, x, v)``: called after every step with the step reached and its lane positions and speeds
+        (t = 0: the inserted state), e.g. to colour the vehicles in sumo-gui; it must not move them."""
         ls, sc = self.ls, self.sc
         n = sc.n_vehicles
         steps = warmup_steps + horizon_steps
@@ -146,10 +291,17 @@ class SumoRing:
             self._subscribe()
             ls.simulation.step(ls.simulation.getTime())  # refresh subscription results without moving
         X[0], V[0] = self.read()
+        if on_step is not None:
+            on_step(0, X[0], V[0])
         # SUMO's positions are lane positions, whatever the flavour compared with: gaps as SUMO computes them
         on_lanes = RingSystem.from_scenario(sc, geometry=RingSystem.geometry_of(sc, lanes=True))
-        lane_length = sc.length / sc.sumo_edges
+        lane_length = sc.length / sc.sumo_lanes
         collisions = ls.simulation.getCollidingVehiclesNumber()
+        # a road's first car drives its profile: the acceleration of ringsumo.kernels.lead_accel, stepped by the
+        # flavour like an AV's command and handed to setSpeed, in the internal simulator's arithmetic
+        road_lead = sc.leader_speeds() if sc.is_road else None
+        if road_lead is not None:
+            ls.vehicle.setSpeedMode(self.ids[0], AV_SPEED_MODE)
         teleports = 0
         av_idx = np.asarray(av_idx, dtype=int)
         av_ids = [self.ids[i] for i in av_idx]
@@ -159,12 +311,15 @@ class SumoRing:
         leader_diff = 0.0
         t_start = time.perf_counter()
         for t in range(steps):
+            if road_lead is not None:
+                a0 = np.array([(road_lead[t + 1] - V[t, 0]) / sc.dt])
+                ls.vehicle.setSpeed(self.ids[0], float(system.command_speed(V[t, :1], a0)[0]))
             if controlled and t >= warmup_steps:
                 if t == warmup_steps:
                     for vid in av_ids:
                         ls.vehicle.setSpeedMode(vid, AV_SPEED_MODE)
                         ls.vehicle.setMaxSpeed(vid, sc.lane_speed)
-                        ls.vehicle.setColor(vid, (220, 30, 30, 255))
+                        ls.vehicle.setColor(vid, AV_COLOR)
                 gap = np.empty(len(av_ids))
                 vl = np.empty(len(av_ids))
                 for k, (vid, lid) in enumerate(zip(av_ids, lead_ids, strict=True)):
@@ -188,6 +343,8 @@ class SumoRing:
             collisions += ls.simulation.getCollidingVehiclesNumber()
             teleports += ls.simulation.getStartingTeleportNumber()
             X[t + 1], V[t + 1] = self.read()
+            if on_step is not None:
+                on_step(t + 1, X[t + 1], V[t + 1])
             if progress and (t + 1) % 5000 == 0:
                 progress(f"  [sumo {sc.name}] step {t + 1}/{steps}")
         wall = time.perf_counter() - t_start
