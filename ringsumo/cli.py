@@ -424,6 +424,62 @@ def cmd_sweep(args):
     return 0
 
 
+def cmd_watch(args):
+    sc = scenario_from_args(args)
+    p = params_from_args(sc, args.controller, args.params, params_from=args.params_from)
+    from .sumo import watch
+
+    res = watch.watch(sc, args.controller, p, args.end, args.screenshot, progress)
+    if "closed_at_s" in res:
+        print(f"{sc.name}  controller={args.controller}: the SUMO window was closed at t = {res['closed_at_s']:g} s")
+        return 0
+    print(
+        f"{sc.name}  controller={args.controller} in sumo-gui: {res['steps']} steps ({res['simulated_s']:g} s "
+        f"simulated) in {res['wall_s']:.1f} s  mean speed {res['mean_speed']:.4f} m/s  collisions "
+        f"{res['collisions']}  teleports {res['teleports']}"
+    )
+    if res["screenshot"]:
+        print(f"wrote {res['screenshot']}")
+    if res["collisions"] or res["teleports"]:
+        print(
+            f"ringsumo watch: failed: {res['collisions']} collision(s) and {res['teleports']} teleport(s) in SUMO",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
+
+
+def cmd_animate(args):
+    import json
+
+    run = Path(args.run)
+    name = "trajectories_sumo.npz" if args.sumo else "trajectories.npz"
+    if run.is_dir():
+        npz = run / name
+        if not npz.exists():
+            again = "validate" if args.sumo else "the simulate, optimize or validate command that wrote it"
+            raise ConfigError("run", f"{run} has no {name}: re-run {again} with --trajectories")
+    elif run.is_file() and run.suffix == ".npz":
+        npz = run
+    else:
+        raise ConfigError("run", f"{run} is neither a run directory nor a trajectories .npz file")
+    out = Path(args.out) if args.out else npz.with_suffix(".gif")
+    title = None
+    try:  # the run's own name for itself, when it has one
+        res = json.loads((npz.parent / "results.json").read_text())
+        title = f"{res['scenario']}: {res['controller']}" + (" in SUMO" if npz.name.endswith("_sumo.npz") else "")
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    from .animate import animate_npz
+
+    info = animate_npz(npz, out, fps=args.fps, every=args.every, title=title)
+    print(
+        f"wrote {out}: {info['frames']} frames, a frame every {info['seconds_per_frame']:g} s of simulated time, "
+        f"{info['bytes'] / 1e6:.2f} MB"
+    )
+    return 0
+
+
 def cmd_warm(args):
     from .warm import warm
 
@@ -574,6 +630,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory; rerun with the same directory to resume")
     p.add_argument("--workers", type=int, help="local processes (default: the file's workers, 2)")
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("watch", help="watch the scenario in sumo-gui, driven by the coupling validate runs (TraCI)")
+    common(p, out=False)
+    p.add_argument("--params", help="comma-separated controller parameters (default: the paper's defaults)")
+    p.add_argument(
+        "--params-from", metavar="RUN", help="the parameters of an earlier run: its directory or results.json"
+    )
+    p.add_argument(
+        "--end", type=float, metavar="SECONDS", help="stop after this much simulated time (default: warm-up + horizon)"
+    )
+    p.add_argument(
+        "--screenshot",
+        metavar="FILE.png",
+        help="save sumo-gui's view at the end and quit (a new file); without it the window stays open at the end",
+    )
+    p.set_defaults(func=cmd_watch)
+
+    p = sub.add_parser("animate", help="an animated GIF of the ring from a run's trajectories.npz")
+    p.add_argument("run", metavar="RUN_DIR", help="a run directory written with --trajectories (or its .npz file)")
+    p.add_argument("--out", metavar="FILE.gif", help="the GIF, a new file (default: RUN_DIR/trajectories.gif)")
+    p.add_argument("--fps", type=int, default=20, help="frames per second of the GIF (default 20)")
+    p.add_argument(
+        "--every",
+        type=int,
+        metavar="K",
+        help="a frame every K recorded steps (default: every 2 s of simulated time, at most 300 frames)",
+    )
+    p.add_argument("--sumo", action="store_true", help="animate SUMO's run (trajectories_sumo.npz of validate)")
+    p.set_defaults(func=cmd_animate)
 
     p = sub.add_parser("scenarios", help="list the built-in scenarios and controllers")
     p.set_defaults(func=cmd_scenarios)
