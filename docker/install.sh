@@ -1,13 +1,23 @@
 #!/usr/bin/env bash
 # The image's install steps, kept here so CI runs them too (no Docker engine runs in CI).
 #   docker/install.sh [PROJECT_DIR] [EXTRAS]    e.g.  docker/install.sh /app     or   docker/install.sh . test
-# PYTHON selects the interpreter (default python3); SUMO comes from PyPI wheels, nothing from apt.
+# PYTHON selects the interpreter (default python3); SUMO comes from PyPI wheels. From apt (Debian) only a virtual
+# X display for sumo-gui (`xvfb-run ringsumo watch`, tests/test_watch.py), skipped when Xvfb is there already.
 set -euo pipefail
 project="${1:-.}"
 extras="${2:-}"
 py="${PYTHON:-python3}"
 spec="$project"
 [ -n "$extras" ] && spec="$project[$extras]"
+if ! command -v Xvfb >/dev/null || ! command -v xauth >/dev/null; then
+    # Xvfb and xvfb-run's xauth; the X and OpenGL libraries the wheel's sumo-gui loads from the system, with
+    # Mesa's software renderer (without it Xvfb has no GLX and sumo-gui no view)
+    sudo=""
+    [ "$(id -u)" -ne 0 ] && sudo="sudo"
+    $sudo apt-get update -qq
+    $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+        xvfb xauth libgl1 libglx-mesa0 libgl1-mesa-dri libxext6 libxrender1 >/dev/null
+fi
 "$py" -m pip install --no-cache-dir --upgrade pip >/dev/null
 "$py" -m pip install --no-cache-dir "$spec"
 # smoke check: the console script, numpy/scipy, and SUMO's wheel, netconvert and libsumo all load
