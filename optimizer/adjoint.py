@@ -60,7 +60,9 @@ def segment_length(problem, steps: int | None = None, memory_budget_mb: float = 
 
 
 @njit
-def _forward(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x, v, t0, t1, K, seg, s1, s2, CX, CV):
+def _forward(
+    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, ext_a, ext_p, P, x, v, t0, t1, K, seg, s1, s2, CX, CV
+):
     """States t0 .. t1 of one ring from (x, v) at t0, in place.
 
     With ``seg`` (the segment's buffers XS, VS, A, DG, DV, DVL, REF, DP; rows when wanted) every state and the
@@ -104,10 +106,11 @@ def _forward(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x, 
                 DP[j],
                 far,
                 a_lead,
+                ext_p,
             )
             a[:] = A[j]
         else:
-            accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far, a_lead)
+            accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far, a_lead, ext_a)
         if s1.shape[0]:
             pen += accumulate(v, g, s1, s2)
             for i in range(n):
@@ -120,7 +123,29 @@ def _forward(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x, 
 
 @njit
 def _ring_loss_and_grad(
-    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, K, b, F, mean_speed, min_gap, grad
+    flavour,
+    form,
+    geo,
+    ctrl,
+    dt,
+    length,
+    L,
+    lane,
+    hp,
+    av,
+    lead,
+    ext_a,
+    ext_p,
+    P,
+    x0,
+    v0,
+    steps,
+    K,
+    b,
+    F,
+    mean_speed,
+    min_gap,
+    grad,
 ):
     """F, dF/dp (into grad[b]) and what the forward pass measures, for ring b of a batch."""
     n = x0.shape[1]
@@ -158,6 +183,8 @@ def _ring_loss_and_grad(
             hpb,
             av,
             lead,
+            ext_a,
+            ext_p,
             Pb,
             x,
             v,
@@ -173,7 +200,30 @@ def _ring_loss_and_grad(
     else:
         CX, CV = np.empty((n_seg, n)), np.empty((n_seg, n))
         pen, mg = _forward(
-            flavour, form, geo, ctrl, dt, length, Lb, lb, hpb, av, lead, Pb, x, v, 0, steps, K, no_seg, s1, s2, CX, CV
+            flavour,
+            form,
+            geo,
+            ctrl,
+            dt,
+            length,
+            Lb,
+            lb,
+            hpb,
+            av,
+            lead,
+            ext_a,
+            ext_p,
+            Pb,
+            x,
+            v,
+            0,
+            steps,
+            K,
+            no_seg,
+            s1,
+            s2,
+            CX,
+            CV,
         )
     gN = np.empty(n)
     for i in range(n):
@@ -211,6 +261,8 @@ def _ring_loss_and_grad(
                 hpb,
                 av,
                 lead,
+                ext_a,
+                ext_p,
                 Pb,
                 x,
                 v,
@@ -251,7 +303,28 @@ def _ring_loss_and_grad(
 
 @njit
 def _loss_and_grad(
-    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, K, F, mean_speed, min_gap, grad
+    flavour,
+    form,
+    geo,
+    ctrl,
+    dt,
+    length,
+    L,
+    lane,
+    hp,
+    av,
+    lead,
+    ext_a,
+    ext_p,
+    P,
+    x0,
+    v0,
+    steps,
+    K,
+    F,
+    mean_speed,
+    min_gap,
+    grad,
 ):
     for b in range(x0.shape[0]):
         _ring_loss_and_grad(
@@ -266,6 +339,8 @@ def _loss_and_grad(
             hp,
             av,
             lead,
+            ext_a,
+            ext_p,
             P,
             x0,
             v0,
@@ -281,7 +356,28 @@ def _loss_and_grad(
 
 @njit(parallel=True)
 def _loss_and_grad_parallel(
-    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, K, F, mean_speed, min_gap, grad
+    flavour,
+    form,
+    geo,
+    ctrl,
+    dt,
+    length,
+    L,
+    lane,
+    hp,
+    av,
+    lead,
+    ext_a,
+    ext_p,
+    P,
+    x0,
+    v0,
+    steps,
+    K,
+    F,
+    mean_speed,
+    min_gap,
+    grad,
 ):
     """The same, the rings of a batch shared by the cores (each ring's arithmetic unchanged: bit-equal)."""
     for b in prange(x0.shape[0]):
@@ -297,6 +393,8 @@ def _loss_and_grad_parallel(
             hp,
             av,
             lead,
+            ext_a,
+            ext_p,
             P,
             x0,
             v0,

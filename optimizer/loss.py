@@ -112,7 +112,27 @@ def objective(V, G):
 
 @njit
 def _ring_loss(
-    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, b, F, mean_speed, min_gap
+    flavour,
+    form,
+    geo,
+    ctrl,
+    dt,
+    length,
+    L,
+    lane,
+    hp,
+    av,
+    lead,
+    ext_a,
+    ext_p,
+    P,
+    x0,
+    v0,
+    steps,
+    b,
+    F,
+    mean_speed,
+    min_gap,
 ):
     """F, mean speed and minimum gap of ring b's horizon from (x0[b], v0[b]), by one forward pass that keeps
     nothing but the running sums: what a population method or finite differences call."""
@@ -126,7 +146,7 @@ def _ring_loss(
     for t in range(steps + 1):
         if t < steps:
             a_lead = lead_accel(geo, lead, t, v[0], dt)
-            accelerations(form, geo, ctrl, L[b], lane[b], length, hp[b], av, P[b], x, v, a, g, far, a_lead)
+            accelerations(form, geo, ctrl, L[b], lane[b], length, hp[b], av, P[b], x, v, a, g, far, a_lead, ext_a)
         else:
             for i in range(n):
                 g[i] = leader_gap(geo, x, i, L[b], lane[b], length, hp[b, i, 2])
@@ -141,11 +161,33 @@ def _ring_loss(
 
 
 @njit
-def horizon_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, F, mean_speed, min_gap):
+def horizon_loss(
+    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, ext_a, ext_p, P, x0, v0, steps, F, mean_speed, min_gap
+):
     """The loss of each ring of a batch (see _ring_loss), one ring after the other."""
     for b in range(x0.shape[0]):
         _ring_loss(
-            flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, b, F, mean_speed, min_gap
+            flavour,
+            form,
+            geo,
+            ctrl,
+            dt,
+            length,
+            L,
+            lane,
+            hp,
+            av,
+            lead,
+            ext_a,
+            ext_p,
+            P,
+            x0,
+            v0,
+            steps,
+            b,
+            F,
+            mean_speed,
+            min_gap,
         )
 
 
@@ -155,11 +197,31 @@ def horizon_loss(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P,
 # numba's disk cache keys on the function, not on its compiler flags.)
 @njit(parallel=True)
 def horizon_loss_parallel(
-    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, F, mean_speed, min_gap
+    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, ext_a, ext_p, P, x0, v0, steps, F, mean_speed, min_gap
 ):
     for b in prange(x0.shape[0]):
         _ring_loss(
-            flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, b, F, mean_speed, min_gap
+            flavour,
+            form,
+            geo,
+            ctrl,
+            dt,
+            length,
+            L,
+            lane,
+            hp,
+            av,
+            lead,
+            ext_a,
+            ext_p,
+            P,
+            x0,
+            v0,
+            steps,
+            b,
+            F,
+            mean_speed,
+            min_gap,
         )
 
 

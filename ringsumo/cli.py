@@ -16,7 +16,7 @@ import numpy as np
 from .ensemble import load_ensemble
 from .errors import ConfigError, Interrupted, SimulationError, signal_name, signal_of
 from .io import OutputDir, stderr_progress, to_json
-from .models.controllers import CONTROLLERS
+from .models.controllers import CONTROLLERS, get_controller
 from .scenario import builtin_names, load_scenario
 
 
@@ -196,7 +196,20 @@ def cmd_gradient(args):
 
     out = jobs.gradient_job(sc, args.controller, p, check=args.check, fd_step=args.fd_step)
     sys.stdout.write(to_json(out))
+    if args.check == "cs" and not out["relative_error_norm"] <= CS_CHECK_TOL:
+        # complex step differentiates the controller's own accel: a disagreement means its partials are wrong
+        w = out["worst_parameter"]
+        print(
+            f"ringsumo gradient: failed: the adjoint gradient disagrees with complex step (relative error "
+            f"{out['relative_error_norm']:.2e} > {CS_CHECK_TOL:g}), most at parameter {w['name']} "
+            f"({w['relative_error']:.2e}): check the controller's partials",
+            file=sys.stderr,
+        )
+        return 1
     return 0
+
+
+CS_CHECK_TOL = 1e-6  # adjoint against complex step: they agree to ~1e-9 wherever the partials are right
 
 
 def cmd_optimize(args):
@@ -497,7 +510,15 @@ def cmd_scenarios(args):
             f"({sc.warmup_steps * sc.dt:g} s), horizon {sc.horizon_steps} steps ({sc.horizon_steps * sc.dt:g} s) "
             f"AVs={sc.n_av} ({sc.av_placement}, {sc.av_policy} parameters)"
         )
-    for name, spec in CONTROLLERS.items():
+    from .models import external
+
+    extra = {}
+    for name in external.installed():
+        try:
+            extra[name] = get_controller(name)
+        except ConfigError as e:  # a broken third-party package: listed, not fatal
+            print(f"controller {name:7s} (cannot load: {e})")
+    for name, spec in {**CONTROLLERS, **extra}.items():
         print(f"controller {name:7s} {spec.description}")
         for n, u, d, x, (lo, hi) in zip(
             spec.param_names, spec.param_units, spec.default_params, spec.x0, spec.bounds, strict=True
@@ -527,7 +548,12 @@ def build_parser() -> argparse.ArgumentParser:
             help="override a scenario field, e.g. --set human.a=0.8 --set horizon_steps=1000",
         )
         if controller:
-            p.add_argument("--controller", default="fs", choices=list(CONTROLLERS), help="AV controller")
+            p.add_argument(
+                "--controller",
+                default="fs",
+                help=f"AV controller: {', '.join(CONTROLLERS)}, a controller another package installs (entry "
+                "point group ringsumo.controllers), or module:attribute of a ringsumo ExternalController",
+            )
         if out:
             p.add_argument("--out", required=True, help="output directory (must be new or empty)")
             p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")

@@ -11,6 +11,7 @@ One ring of a batch is described by
     L [m], lane [m]            ring (road) length and SUMO lane length (LANES geometry)
     hp (n, 6)                  each vehicle's IDM parameters v0, T, s0, a, b, delta
     av (k,), P (k, P)          the AVs' indices and each AV's controller parameters
+    ext_a, ext_p               an external controller's compiled accel and partials (placeholders otherwise)
     lead (S,)                  ROAD geometries: the first vehicle's prescribed speed at every step of the
                                horizon, from its start (empty on a ring)
 
@@ -80,9 +81,10 @@ def leader_gap(geo, x, i, L, lane, length, s0):
 
 
 @njit(inline="always")
-def accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far, a_lead):
+def accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far, a_lead, ext_a):
     """a[i]: every vehicle's acceleration at state (x, v); g[i]: its leader gap. ``far`` is (n,) int scratch;
-    ``a_lead`` the road's first vehicle's acceleration (:func:`lead_accel`)."""
+    ``a_lead`` the road's first vehicle's acceleration (:func:`lead_accel`); ``ext_a`` an external controller's
+    accel (ringsumo.models.external)."""
     n = x.shape[0]
     if geo >= ROAD:
         g[0] = leader_gap(geo, x, 0, L, lane, length, hp[0, 2])
@@ -114,11 +116,11 @@ def accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far, 
     for q in range(av.shape[0]):
         i = av[q]
         j = i - 1 if i > 0 else n - 1
-        a[i] = controllers.accel(ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q])
+        a[i] = controllers.accel(ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q], ext_a)
 
 
 @njit
-def accel_partials(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead):
+def accel_partials(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead, ext_p):
     """Partials of the accelerations at state (x, v): a, g as in :func:`accelerations`; da/dgap, da/dv,
     da/dv_ref; dP[q] = da/dp of AV q.
 
@@ -155,7 +157,7 @@ def accel_partials(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, dg, 
         i = av[q]
         j = i - 1 if i > 0 else n - 1
         ref[i] = j
-        a[i], dg[i], dv[i], dvl[i] = controllers.partials(ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q], dP[q])
+        a[i], dg[i], dv[i], dvl[i] = controllers.partials(ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q], dP[q], ext_p)
 
 
 @njit(inline="always")
@@ -190,7 +192,7 @@ def advance_with(flavour, geo, dt, L, lane, x, v, a):
 
 
 @njit
-def rollout(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, v0, steps, X, V):
+def rollout(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, ext_a, ext_p, P, x0, v0, steps, X, V):
     """``steps`` steps of B rings from (x0, v0) (B, n). X, V (steps+1, B, n) receive every state; with
     X.shape[0] == 1 only the final one."""
     B, n = x0.shape
@@ -204,7 +206,7 @@ def rollout(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, P, x0, 
             X[0, b], V[0, b] = x, v
         for t in range(steps):
             a_lead = lead_accel(geo, lead, t, v[0], dt)
-            accelerations(form, geo, ctrl, L[b], lane[b], length, hp[b], av, P[b], x, v, a, g, far, a_lead)
+            accelerations(form, geo, ctrl, L[b], lane[b], length, hp[b], av, P[b], x, v, a, g, far, a_lead, ext_a)
             advance(flavour, geo, dt, L[b], lane[b], x, v, a)
             if record:
                 X[t + 1, b], V[t + 1, b] = x, v
@@ -223,11 +225,11 @@ def gaps(geo, length, L, lane, hp, X, G):
 
 
 @njit
-def controller_accel(form, ctrl, hp, av, P, gap, v, vl):
+def controller_accel(form, ctrl, hp, av, P, gap, v, vl, ext_a):
     """The AVs' accelerations from the gap, own and leader speed given from outside (the SUMO coupling)."""
     out = np.empty_like(gap)
     for q in range(av.shape[0]):
-        out[q] = controllers.accel(ctrl, form, hp[av[q], 5], gap[q], v[q], vl[q], P[q])
+        out[q] = controllers.accel(ctrl, form, hp[av[q], 5], gap[q], v[q], vl[q], P[q], ext_a)
     return out
 
 

@@ -13,7 +13,7 @@ import numpy as np
 from . import kernels, lanes
 from .dynamics import get_flavour
 from .errors import ConfigError
-from .models.controllers import ControllerSpec, get_controller
+from .models.controllers import ControllerSpec, external_functions, get_controller
 from .models.idm import FORMS, idm
 from .scenario import Scenario
 
@@ -245,7 +245,8 @@ class RingSystem:
         B = self._batch_size(x2, P)
         x2, v2 = (_array(np.broadcast_to(a, (B, self.n)), dtype) for a in (x2, v2))
         P = _array(np.broadcast_to(P, (B,) + P.shape[1:]), dtype)
-        return self.kernel_args(B, t0), P, x2, v2
+        ext = external_functions(self.controller, "complex" if dtype is complex else "real")
+        return self.kernel_args(B, t0) + ext, P, x2, v2
 
     def accel(self, x, v, p=None, t: int = 0):
         """Every vehicle's acceleration [m/s^2] at state (x, v) (shape (n,) or (B, n)) at step t of the run."""
@@ -271,6 +272,7 @@ class RingSystem:
                 far,
                 # the road's leader: the kernels' lead_accel, in the same arithmetic
                 (args[10][1] - v2[b, 0]) / self.dt if self.geometry.code >= kernels.ROAD else 0.0 * v2[b, 0],
+                args[11],
             )
         return a.reshape(np.shape(x)) if np.ndim(x) == 1 and a.shape[0] == 1 else a
 
@@ -291,6 +293,7 @@ class RingSystem:
             np.asarray(gap, float),
             np.asarray(v, float),
             np.asarray(vl, float),
+            external_functions(self.controller, "real")[0],
         )
 
     def command_speed(self, v, a):

@@ -21,7 +21,8 @@ def _one_line_error(p, field):
     "args, field",
     [
         (["simulate", "--scenario", "nosuch"], "scenario"),
-        (["simulate", "--controller", "mpc"], "--controller"),
+        (["simulate", "--controller", "mpc"], "controller"),
+        (["simulate", "--controller", "nosuchmodule:THING"], "controller"),
         (["simulate", "--controller", "fs", "--params", "1,2,3"], "params"),
         (["simulate", "--controller", "fs", "--params", "1,a,3"], "params"),
         (["simulate", "--set", "dt=0"], "scenario.dt"),

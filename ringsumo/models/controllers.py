@@ -20,7 +20,7 @@ from ._piecewise import maximum, minimum, re
 from .idm import idm, idm_partials
 
 IDM_A_MIN, IDM_A_MAX = -7.0, 3.0  # IDM-as-controller acceleration clamp [m/s^2]
-NONE, FS, LINEAR, IDM, PI = 0, 1, 2, 3, 4  # controller codes, as the kernels know them
+NONE, FS, LINEAR, IDM, PI, EXTERNAL = 0, 1, 2, 3, 4, 9  # controller codes, as the kernels know them
 
 
 @njit
@@ -39,8 +39,11 @@ def idm_controller_partials(form, delta, gap, v, vl, p, dp):
 
 
 @njit
-def accel(code, form, delta, gap, v, vl, p):
-    """The acceleration of controller ``code``; ``form`` and ``delta`` serve the IDM controller."""
+def accel(code, form, delta, gap, v, vl, p, ext):
+    """The acceleration of controller ``code``; ``form`` and ``delta`` serve the IDM controller, ``ext`` is an
+    external controller's compiled accel (ringsumo.models.external)."""
+    if code == EXTERNAL:
+        return ext(gap, v, vl, p)
     if code == FS:
         return follower_stopper.accel(gap, v, vl, p)
     if code == LINEAR:
@@ -51,8 +54,11 @@ def accel(code, form, delta, gap, v, vl, p):
 
 
 @njit
-def partials(code, form, delta, gap, v, vl, p, dp):
-    """(a, da/dgap, da/dv, da/dvl) of controller ``code``; da/dp written into ``dp``."""
+def partials(code, form, delta, gap, v, vl, p, dp, ext):
+    """(a, da/dgap, da/dv, da/dvl) of controller ``code``; da/dp written into ``dp``; ``ext`` an external
+    controller's compiled partials."""
+    if code == EXTERNAL:
+        return ext(gap, v, vl, p, dp)
     if code == FS:
         return follower_stopper.partials(gap, v, vl, p, dp)
     if code == LINEAR:
@@ -172,7 +178,47 @@ CONTROLLERS: dict[str, ControllerSpec] = {
 }
 
 
+_EXTERNAL: dict[str, tuple] = {}  # name -> (ControllerSpec, ExternalController), loaded once per process
+
+
 def get_controller(name: str) -> ControllerSpec:
-    if name not in CONTROLLERS:
-        raise ConfigError("controller", f"must be one of {', '.join(CONTROLLERS)} (got {name!r})")
-    return CONTROLLERS[name]
+    """A built-in, an installed controller (entry point group ringsumo.controllers) or ``module:attribute``."""
+    if name in CONTROLLERS:
+        return CONTROLLERS[name]
+    if name not in _EXTERNAL:
+        from . import external
+
+        try:
+            ext = external.load_external(name)
+        except KeyError:
+            more = external.installed()
+            raise ConfigError(
+                "controller",
+                f"must be one of {', '.join(list(CONTROLLERS) + more)}, or module:attribute of an "
+                f"ExternalController (got {name!r})",
+            ) from None
+        spec = ControllerSpec(
+            name,
+            ext.description,
+            ext.param_names,
+            ext.param_units,
+            ext.default_params,
+            ext.x0,
+            ext.bounds,
+            positive=ext.positive,
+            code=EXTERNAL,
+            ordered=ext.ordered,
+        )
+        _EXTERNAL[name] = (spec, ext)
+    return _EXTERNAL[name][0]
+
+
+def external_functions(spec: ControllerSpec, kind: str) -> tuple:
+    """The (accel, partials) function values the kernels are handed for ``spec``, compiled for "real" or
+    "complex" numbers: the external controller's own, or placeholders for a built-in."""
+    from . import external
+
+    if spec.code == EXTERNAL:
+        get_controller(spec.name)
+        return _EXTERNAL[spec.name][1].compiled(kind)
+    return external.no_external(kind)
