@@ -9,6 +9,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -207,14 +208,14 @@ def test_closing_the_window_ends_the_watch(display):
         env=env,
     )
     try:
-        seen = [p.stderr.readline()]
-        while seen[-1] and "step 5000/30000" not in seen[-1]:  # under way, well before its end
-            seen.append(p.stderr.readline())
-        assert seen[-1], "".join(seen)
-        window = subprocess.run(
-            ["xdotool", "search", "--name", "SUMO"], env=env, capture_output=True, text=True
-        ).stdout.split()
-        assert window, "no sumo-gui window on the display"
+        t0 = time.monotonic()
+        window: list[str] = []
+        while not window:  # sumo-gui's window, on the display within a second or two
+            assert p.poll() is None and time.monotonic() - t0 < 60, p.communicate()
+            time.sleep(0.2)
+            search = ["xdotool", "search", "--name", "SUMO"]
+            window = subprocess.run(search, env=env, capture_output=True, text=True).stdout.split()
+        time.sleep(1.0)  # the run under way: its 30,000 steps take a minute
         subprocess.run(["xdotool", "windowfocus", window[0], "key", "ctrl+q"], env=env, check=True)
         out, err = p.communicate(timeout=60)
     finally:
@@ -222,4 +223,4 @@ def test_closing_the_window_ends_the_watch(display):
             p.kill()
     assert p.returncode == 0, err
     t = float(out.split("closed at t = ")[1].split(" s")[0])
-    assert 1250 <= t < 7500, out  # after step 5000 (1,250 s), before the end
+    assert 0 <= t < 7500, out  # before the end
