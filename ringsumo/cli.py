@@ -120,7 +120,8 @@ def bounds_from_args(text: str | None):
 progress = stderr_progress
 
 
-PIPELINE_BUDGET = 1500  # rollouts per optimisation in the pipeline: six of them within its time target
+PIPELINE_BUDGET = 1000  # rollouts an optimisation in the pipeline: its nine optimisations within its 45 s target
+# (measured: 1,500 took 54.5 s with the road stage, 1,000 39.3 s, with Table 1 and sumo-twin as good)
 
 
 def method_args(p, budget=None):

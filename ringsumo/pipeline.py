@@ -234,8 +234,9 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress) -> dict:
     }
 
 
-def stage_transfer(cfg: PipelineConfig, out: Path, progress, paper_params: dict) -> dict:
+def stage_transfer(cfg: PipelineConfig, out: Path, progress, reproduce: dict) -> dict:
     st = Stage("transfer `paper`-optimised parameters to SUMO", progress)
+    paper_params = reproduce["params"]
     sc = cfg.scenario("paper")
     from .sumo import netgen
 
@@ -277,49 +278,83 @@ def stage_transfer(cfg: PipelineConfig, out: Path, progress, paper_params: dict)
     }
 
 
-def stage_road(cfg: PipelineConfig, out: Path, progress, twin_params: dict) -> dict:
-    """Ring to road and back: the controllers optimised on sumo-twin deployed on the open road, and the ones
-    optimised on the road deployed on sumo-twin, each in both simulators, against no control."""
-    st = Stage("transfer between `sumo-twin` and the open road `road`, both simulators", progress)
-    road, twin = cfg.scenario("road"), cfg.scenario("sumo-twin")
+# -- the ring-road transfer: three pieces that run as soon as what they need exists, and their table --------
+def _road_deploy(cfg: PipelineConfig, out: Path, progress, jobs_list) -> dict:
+    """Run (scenario, controller, params, trained_on, stem) in both simulators; the simulators must agree (the
+    sumo flavour is SUMO's step); what a transfer does to safety is a finding for the table, not a failure."""
     from .sumo import netgen
 
-    dirs = {}
-    for sc in (road, twin):
-        dirs[sc.name] = netgen.write_scenario_files(sc, out / "sumo", f"road_stage_{sc.name}")["sumocfg"].parent
-    road_params = {c: cfg.optimize(road, c, progress).params for c in OPTIMISED}
-    runs: dict[str, dict] = {}
-
-    def deploy(sc, c, params, trained_on, stem):
+    st = Stage(f"road transfer: {len(jobs_list)} run(s) in both simulators", progress)
+    runs = {}
+    for sc, c, params, trained_on, stem in jobs_list:
+        sumo_dir = out / "sumo" / f"road_stage_{sc.name}"
+        if not (sumo_dir / f"{netgen.NET_NAME}.sumocfg").exists():
+            netgen.write_scenario_files(sc, out / "sumo", f"road_stage_{sc.name}")
         res = jobs.validate_scenario(
-            sc, c, params, out, progress, figures=stem == "road_fs_", stem=stem, sumo_dir=dirs[sc.name]
+            sc, c, params, out, progress, figures=stem == "road_fs_", stem=stem, sumo_dir=sumo_dir
         )
-        # the simulators must agree here too (the sumo flavour is SUMO's step); what a transfer does to
-        # safety is a finding for the table, not a failure of the pipeline
         st.check("internal" in res and bool(res.get("agree")), f"{sc.name} {c} ({trained_on}): simulators disagree")
         res["trained_on"] = trained_on
-        runs[f"{c}, trained on {trained_on}, on {sc.name}"] = res
-        return res
+        runs[f"{c}, trained on {trained_on}, on {sc.name}"] = {k: v for k, v in res.items() if k != "table_md"}
+    return {**st.record(), "runs": runs}
 
-    base = {sc.name: deploy(sc, "none", np.zeros(0), "-", f"road_none_{sc.name}_") for sc in (road, twin)}
-    for c in OPTIMISED:
-        if c in twin_params:
-            deploy(road, c, np.asarray(twin_params[c]), twin.name, f"road_{c}_")
-        deploy(road, c, road_params[c], road.name, f"road_{c}_own_")
-        deploy(twin, c, road_params[c], road.name, f"road_{c}_to_twin_")
+
+def road_train(cfg: PipelineConfig, out: Path, progress) -> dict:
+    """Optimise every controller on the open road; run no control and the road's own optima there."""
+    road = cfg.scenario("road")
+    params = {c: cfg.optimize(road, c, progress).params for c in OPTIMISED}
+    part = _road_deploy(
+        cfg,
+        out,
+        progress,
+        [(road, "none", np.zeros(0), "-", "road_none_")]
+        + [(road, c, params[c], road.name, f"road_{c}_own_") for c in OPTIMISED],
+    )
+    return {**part, "road_params": {c: [float(x) for x in p] for c, p in params.items()}}
+
+
+def road_to_twin(cfg: PipelineConfig, out: Path, progress, trained: dict) -> dict:
+    """The road's optima deployed on sumo-twin."""
+    twin = cfg.scenario("sumo-twin")
+    jobs_list = [(twin, c, np.asarray(p), "road", f"road_{c}_to_twin_") for c, p in trained["road_params"].items()]
+    return _road_deploy(cfg, out, progress, jobs_list)
+
+
+def twin_to_road(cfg: PipelineConfig, out: Path, progress, validate: dict) -> dict:
+    """sumo-twin's optima (the validate stage's) deployed on the open road."""
+    road = cfg.scenario("road")
+    jobs_list = [(road, c, np.asarray(p), "sumo-twin", f"road_{c}_") for c, p in _twin_params(validate).items()]
+    return _road_deploy(cfg, out, progress, jobs_list)
+
+
+def stage_road(out: Path, parts: list, validate: dict | None) -> dict:
+    """The road stage's record and table from its pieces (sumo-twin's no-control run is the validate stage's)."""
+    runs: dict = {}
+    for part in parts:
+        runs.update(part["runs"])
+    if validate is not None and "none" in validate["results"]:
+        runs["none, trained on -, on sumo-twin"] = {**validate["results"]["none"], "trained_on": "-"}
+    base = {r["scenario"]: r["sumo"]["mean_speed"] for k, r in runs.items() if k.startswith("none,") and "sumo" in r}
+
+    def rank(label: str):  # no control first, then the controllers in their usual order
+        c = label.split(",")[0]
+        return (c != "none", OPTIMISED.index(c) if c in OPTIMISED else -1, label)
+
+    order = sorted(runs, key=rank)
     rows = []
-    for label, res in runs.items():
+    for label in order:
+        res = runs[label]
         if "internal" not in res:
             continue
-        on_road = res["scenario"] == road.name
-        b = base[res["scenario"]]["sumo"]["mean_speed"]
+        on_road = bool(res["internal"].get("platoon"))
         amp = [res[k].get("platoon", {}).get("amplification") for k in ("internal", "sumo")]
+        b = base.get(res["scenario"])
         rows.append(
             (
                 label.replace(", on", "; on"),
                 f"{res['internal']['mean_speed']:.4f}",
                 f"{res['sumo']['mean_speed']:.4f}",
-                f"{res['sumo']['mean_speed'] - b:+.3f}",
+                "-" if b is None else f"{res['sumo']['mean_speed'] - b:+.3f}",
                 " / ".join("-" if a is None else f"{a:.3f}" for a in amp) if on_road else "-",
                 f"{res['sumo']['min_gap']:.2f}",
                 res["collisions"],
@@ -338,11 +373,15 @@ def stage_road(cfg: PipelineConfig, out: Path, progress, twin_params: dict) -> d
         rows,
     )
     atomic_write_text(out / "road_transfer.md", md + "\n")
+    failures = [f for p in parts for f in p["failures"]]
+    trained = next((p["road_params"] for p in parts if "road_params" in p), {})
     return {
-        **st.record(),
+        "passed": not failures,
+        "failures": failures,
+        "wall_s": sum(p["wall_s"] for p in parts),
         "road_md": md,
-        "road_params": {c: [float(x) for x in p] for c, p in road_params.items()},
-        "runs": {k: {f: v for f, v in r.items() if f != "table_md"} for k, r in runs.items()},
+        "road_params": trained,
+        "runs": runs,
     }
 
 
@@ -464,6 +503,56 @@ def report_md(res: dict) -> str:
 
 
 STAGES = ("reproduce", "validate", "transfer", "sensitivity", "road")
+# The work as tasks: (function, the tasks whose results it takes). The stages are tasks of their own, except the
+# road stage, whose three pieces start as soon as what each needs exists; on two cores that keeps both busy.
+TASKS: dict[str, tuple[Any, tuple[str, ...]]] = {
+    "reproduce": (stage_reproduce, ()),
+    "validate": (stage_validate, ()),
+    "sensitivity": (stage_sensitivity, ()),
+    "road_train": (road_train, ()),
+    "transfer": (stage_transfer, ("reproduce",)),
+    "road_to_twin": (road_to_twin, ("road_train",)),
+    "twin_to_road": (twin_to_road, ("validate",)),
+}
+ROAD_TASKS = ("road_train", "road_to_twin", "twin_to_road")
+
+
+def _worker_init() -> None:
+    """A pipeline worker: one thread for the compiled core. The workers already keep the cores busy; a
+    batched loss spreading over both cores as well oversubscribes them (measured: 61 s instead of 4x s)."""
+    import numba
+
+    ignore_sigint()
+    numba.set_num_threads(1)
+
+
+def _run_tasks(cfg: PipelineConfig, out: Path, progress, workers: int, done: dict) -> None:
+    """Every task of TASKS, each once the tasks it needs are done; results into ``done`` as they finish (an
+    interrupt leaves there what finished, and stops the running ones at once)."""
+    if workers <= 1:
+        for name, (fn, needs) in TASKS.items():  # listed in an order that runs
+            done[name] = fn(cfg, out, progress, *(done[n] for n in needs))
+        return
+    ctx = multiprocessing.get_context("spawn")  # fresh interpreters: no libsumo state is forked
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+    futures: dict = {}
+    try:
+        while len(done) < len(TASKS):
+            for name, (fn, needs) in TASKS.items():
+                if name not in futures and all(n in done for n in needs):
+                    futures[name] = ex.submit(fn, cfg, out, stderr_progress, *(done[n] for n in needs))
+            finished, _ = wait([f for k, f in futures.items() if k not in done], return_when=FIRST_COMPLETED)
+            for name, f in futures.items():
+                if f in finished:
+                    done[name] = f.result()
+    except KeyboardInterrupt:
+        for name, f in futures.items():  # keep what finished, then stop the running ones at once
+            if f.done() and not f.cancelled() and f.exception() is None:
+                done[name] = f.result()
+        terminate_children()
+        raise
+    finally:
+        ex.shutdown(cancel_futures=True)
 
 
 def _twin_params(validate: dict) -> dict:
@@ -503,46 +592,16 @@ def run_pipeline(
             atomic_write_text(d / f"scenario_{name}.toml", cfg.scenario(name).to_toml())
         res: dict[str, Any] = {"quick": quick}
         interrupted = None
-        futures: dict = {}
+        done: dict[str, Any] = {}
         try:
-            if workers <= 1:
-                res["reproduce"] = stage_reproduce(cfg, d, progress)
-                res["validate"] = stage_validate(cfg, d, progress)
-                res["transfer"] = stage_transfer(cfg, d, progress, res["reproduce"]["params"])
-                res["sensitivity"] = stage_sensitivity(cfg, d, progress)
-                res["road"] = stage_road(cfg, d, progress, _twin_params(res["validate"]))
-            else:
-                ctx = multiprocessing.get_context("spawn")  # fresh interpreters: no libsumo state is forked
-                ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=ignore_sigint)
-                try:
-                    futures["reproduce"] = ex.submit(stage_reproduce, cfg, d, stderr_progress)
-                    futures["validate"] = ex.submit(stage_validate, cfg, d, stderr_progress)
-                    futures["sensitivity"] = ex.submit(stage_sensitivity, cfg, d, stderr_progress)
-                    # each follow-up stage starts as soon as the stage it needs has finished
-                    follow = {
-                        "reproduce": ("transfer", stage_transfer, lambda r: r["params"]),
-                        "validate": ("road", stage_road, _twin_params),
-                    }
-                    while len(res) - 1 < len(STAGES):
-                        running = [f for k, f in futures.items() if k not in res]
-                        done, _ = wait(running, return_when=FIRST_COMPLETED)
-                        for k, f in list(futures.items()):
-                            if f in done:
-                                res[k] = f.result()
-                                if k in follow:
-                                    name, stage, needs = follow[k]
-                                    futures[name] = ex.submit(stage, cfg, d, stderr_progress, needs(res[k]))
-                except KeyboardInterrupt:
-                    # keep the stages that finished, then stop the running ones at once
-                    for k, f in futures.items():
-                        if f.done() and not f.cancelled() and f.exception() is None:
-                            res[k] = f.result()
-                    terminate_children()
-                    raise
-                finally:
-                    ex.shutdown(cancel_futures=True)
-        except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: results.json and the report keep what finished
+            _run_tasks(cfg, d, progress, workers, done)
+        except KeyboardInterrupt as e:
             interrupted = e
+        for k in ("reproduce", "validate", "transfer", "sensitivity"):
+            if k in done:
+                res[k] = done[k]
+        if all(k in done for k in ROAD_TASKS):
+            res["road"] = stage_road(d, [done[k] for k in ROAD_TASKS], done.get("validate"))
         res["wall_s"] = time.perf_counter() - t0
         res["interrupted"] = interrupted is not None
         res["interrupted_by"] = signal_name(interrupted) if interrupted is not None else None
