@@ -374,7 +374,7 @@ def stage_road(out: Path, parts: list, validate: dict | None) -> dict:
     )
     atomic_write_text(out / "road_transfer.md", md + "\n")
     failures = [f for p in parts for f in p["failures"]]
-    trained = next((p["road_params"] for p in parts if "road_params" in p), {})
+    trained: dict = next((p["road_params"] for p in parts if "road_params" in p), {})
     return {
         "passed": not failures,
         "failures": failures,
