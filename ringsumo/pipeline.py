@@ -327,6 +327,34 @@ def twin_to_road(cfg: PipelineConfig, out: Path, progress, validate: dict) -> di
     return _road_deploy(cfg, out, progress, jobs_list)
 
 
+PIPELINE_GIF_FRAMES = 100  # the pipeline's animation: README-sized, about 3 s of the pool's time (150 frames: 5 s)
+
+
+def animate_twin_fs(cfg: PipelineConfig, out: Path, progress, validate: dict) -> dict:
+    """An animated GIF of the ring under the FollowerStopper optimised on sumo-twin (the validate stage's run,
+    recomputed internally: the sumo flavour is SUMO's run to the bit), for the report and the README."""
+    import tempfile
+
+    from .animate import animate_npz
+    from .trajectories import write_npz
+
+    t0 = time.perf_counter()
+    sc = cfg.scenario("sumo-twin")
+    params = _twin_params(validate).get("fs")
+    if params is None:
+        return {"passed": True, "failures": [], "wall_s": 0.0, "gif": None}
+    r = run(sc, "fs", params)
+    with tempfile.TemporaryDirectory() as tmp:
+        npz = write_npz(
+            Path(tmp) / "trajectories.npz", r.ring_x, r.v, r.gaps, r.av_idx, sc.dt, sc.length, sc.warmup_steps,
+            sc.warmup_steps,
+        )  # fmt: skip
+        every = max(1, -(-sc.horizon_steps // (PIPELINE_GIF_FRAMES - 1)))
+        gif = animate_npz(npz, out / "twin_fs.gif", every=every, title="sumo-twin: FS optimised")
+    progress(f"  twin_fs.gif: {gif['frames']} frames, {gif['bytes'] / 1e6:.2f} MB")
+    return {"passed": True, "failures": [], "wall_s": time.perf_counter() - t0, "gif": Path(gif["path"]).name}
+
+
 def stage_road(out: Path, parts: list, validate: dict | None) -> dict:
     """The road stage's record and table from its pieces (sumo-twin's no-control run is the validate stage's)."""
     runs: dict = {}
@@ -463,6 +491,8 @@ def report_md(res: dict) -> str:
             "",
             "![FS on sumo-twin](twin_fs_spacetime_internal_vs_sumo.png)",
             "",
+            "![The ring under FS optimised on sumo-twin](twin_fs.gif)",
+            "",
         ]
     if "transfer" in res or "sensitivity" in res:
         lines += ["## 3. Transfer and integrator sensitivity", ""]
@@ -513,6 +543,7 @@ TASKS: dict[str, tuple[Any, tuple[str, ...]]] = {
     "transfer": (stage_transfer, ("reproduce",)),
     "road_to_twin": (road_to_twin, ("road_train",)),
     "twin_to_road": (twin_to_road, ("validate",)),
+    "animate": (animate_twin_fs, ("validate",)),
 }
 ROAD_TASKS = ("road_train", "road_to_twin", "twin_to_road")
 
@@ -600,6 +631,8 @@ def run_pipeline(
         for k in ("reproduce", "validate", "transfer", "sensitivity"):
             if k in done:
                 res[k] = done[k]
+        if "animate" in done:
+            res["animation"] = done["animate"]["gif"]
         if all(k in done for k in ROAD_TASKS):
             res["road"] = stage_road(d, [done[k] for k in ROAD_TASKS], done.get("validate"))
         res["wall_s"] = time.perf_counter() - t0

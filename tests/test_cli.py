@@ -306,6 +306,7 @@ def test_pipeline_quick(cli, tmp_path):
         "road_transfer.md",
         "road_fs_spacetime_internal_vs_sumo.png",
         "scenario_road.toml",
+        "twin_fs.gif",
     ):
         assert (out / f).exists(), f
     assert "| no control |" in p.stdout
