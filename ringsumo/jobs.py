@@ -63,7 +63,16 @@ def figures_for_run(out: Path, sc: Scenario, r, label: str, stem: str = ""):
     from . import plots
 
     title = f"{sc.name}: {label} (mean speed {r.v.mean():.2f} m/s)"
-    plots.spacetime(out / f"{stem}spacetime.png", r.ring_x, r.v, sc.length, r.av_idx, title, dt=sc.dt)
+    plots.spacetime(
+        out / f"{stem}spacetime.png",
+        r.ring_x,
+        r.v,
+        sc.length,
+        r.av_idx,
+        title,
+        dt=sc.dt,
+        ylabel=plots.position_label(sc),
+    )
     plots.timeseries(out / f"{stem}timeseries.png", r.v, r.gaps, sc.dt, list(r.av_idx), title)
 
 
@@ -356,6 +365,7 @@ def validate_scenario(
             ),
             t0=w,
             dt=sc.dt,
+            ylabel=plots.position_label(sc),
         )
     if trajectories:
         from .trajectories import write_npz

@@ -68,12 +68,19 @@ def _legend_above(ax, handles, ncol=1):
     )
 
 
-def _spacetime_axes(ax, X, ring_length, av_idx, title, t0=0, dt=None):
+RING_LABEL, ROAD_LABEL = "position on ring [m]", "position along the road [m]"
+
+
+def position_label(scenario) -> str:
+    return ROAD_LABEL if getattr(scenario, "is_road", False) else RING_LABEL
+
+
+def _spacetime_axes(ax, X, ring_length, av_idx, title, t0=0, dt=None, ylabel=RING_LABEL):
     """Set up the axes of a space-time diagram; returns the colour mapping (for the colour bar)."""
     scale, label = _time_scale(dt)
     steps = X.shape[0]
     ax.set_xlabel(label)
-    ax.set_ylabel("position on ring [m]")
+    ax.set_ylabel(ylabel)
     ax.set_ylim(0, ring_length)
     ax.set_xlim(t0 * scale, (t0 + steps - 1) * scale)
     ax.set_title(title, fontsize=10, loc="left")
@@ -125,19 +132,19 @@ def _draw_spacetime(fig, panels, ring_length, av_idx, mapping):
     fig.set_layout_engine("none")
 
 
-def spacetime_figure(X, V, ring_length, av_idx=(), title="", t0=0, dt=None):
+def spacetime_figure(X, V, ring_length, av_idx=(), title="", t0=0, dt=None, ylabel=RING_LABEL):
     """Trajectories: time on x (seconds with ``dt``), ring position on y, coloured by speed 0-25 m/s; AVs as
     black lines."""
     fig, ax = plt.subplots(figsize=(9, 4.2), dpi=DPI, layout="constrained")
-    mapping = _spacetime_axes(ax, X, ring_length, av_idx, title, t0, dt)
+    mapping = _spacetime_axes(ax, X, ring_length, av_idx, title, t0, dt, ylabel)
     fig.colorbar(mapping, ax=ax, label="speed [m/s]")
     _draw_spacetime(fig, [(ax, X, V)], ring_length, av_idx, mapping)
     return fig
 
 
-def spacetime(path, X, V, ring_length, av_idx=(), title="", t0=0, dt=None):
+def spacetime(path, X, V, ring_length, av_idx=(), title="", t0=0, dt=None, ylabel=RING_LABEL):
     """Write :func:`spacetime_figure` to ``path`` (PNG)."""
-    return _save(spacetime_figure(X, V, ring_length, av_idx, title, t0, dt), path)
+    return _save(spacetime_figure(X, V, ring_length, av_idx, title, t0, dt, ylabel), path)
 
 
 def ring_difference(a, b, ring_length):
@@ -176,7 +183,9 @@ def _difference_panel(ax, t, D, av_idx, what, symbol, unit, time_label):
     _legend_above(ax, handles, ncol=len(handles))
 
 
-def spacetime_pair_figure(left, right, ring_length, av_idx=(), titles=("", ""), t0=0, dt=None, difference=True):
+def spacetime_pair_figure(
+    left, right, ring_length, av_idx=(), titles=("", ""), t0=0, dt=None, difference=True, ylabel=RING_LABEL
+):
     """Two space-time diagrams side by side (internal simulator | SUMO), same colour scale; below them (with
     ``difference``) SUMO minus internal, position (on the ring) and speed of every vehicle over time."""
     rows = 2 if difference else 1
@@ -192,7 +201,7 @@ def spacetime_pair_figure(left, right, ring_length, av_idx=(), titles=("", ""), 
     top = axes[0]
     top[1].sharey(top[0])
     for ax, (X, _), title in zip(top, (left, right), titles, strict=True):
-        mapping = _spacetime_axes(ax, X, ring_length, av_idx, title, t0, dt)
+        mapping = _spacetime_axes(ax, X, ring_length, av_idx, title, t0, dt, ylabel)
     top[1].set_ylabel("")
     top[1].tick_params(labelleft=False)
     fig.colorbar(mapping, ax=list(top), label="speed [m/s]", pad=0.01, aspect=25)
@@ -209,9 +218,11 @@ def spacetime_pair_figure(left, right, ring_length, av_idx=(), titles=("", ""), 
     return fig
 
 
-def spacetime_pair(path, left, right, ring_length, av_idx=(), titles=("", ""), t0=0, dt=None, difference=True):
+def spacetime_pair(
+    path, left, right, ring_length, av_idx=(), titles=("", ""), t0=0, dt=None, difference=True, ylabel=RING_LABEL
+):
     """Write :func:`spacetime_pair_figure` to ``path`` (PNG)."""
-    return _save(spacetime_pair_figure(left, right, ring_length, av_idx, titles, t0, dt, difference), path)
+    return _save(spacetime_pair_figure(left, right, ring_length, av_idx, titles, t0, dt, difference, ylabel), path)
 
 
 def timeseries_figure(V, G, dt, av_idx=(), title="", t0=0):
