@@ -173,11 +173,16 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress) -> dict:
 
     netgen.write_scenario_files(sc, out / "sumo", sc.name)
     results = {}
-    base = jobs.validate_scenario(sc, "none", np.zeros(0), out, progress, stem="twin_none_", sumo_dir=sumo_dir)
+    # figures: only the ones the report shows (each costs about 0.6 s of the pipeline's 45)
+    base = jobs.validate_scenario(
+        sc, "none", np.zeros(0), out, progress, figures=False, stem="twin_none_", sumo_dir=sumo_dir
+    )
     results["none"] = base
     for c in OPTIMISED:
         o = cfg.optimize(sc, c, progress)
-        res = jobs.validate_scenario(sc, c, o.params, out, progress, stem=f"twin_{c}_", sumo_dir=sumo_dir)
+        res = jobs.validate_scenario(
+            sc, c, o.params, out, progress, figures=c == "fs", stem=f"twin_{c}_", sumo_dir=sumo_dir
+        )
         res["optimisation"] = o.to_dict()
         results[c] = res
     rows = []
@@ -244,7 +249,9 @@ def stage_transfer(cfg: PipelineConfig, out: Path, progress, reproduce: dict) ->
     netgen.write_scenario_files(sc, out / "sumo", sc.name)
     results = {}
     for c, p in [("none", np.zeros(0))] + [(c, np.asarray(paper_params[c])) for c in OPTIMISED if c in paper_params]:
-        res = jobs.validate_scenario(sc, c, p, out, progress, stem=f"transfer_{c}_", sumo_dir=sumo_dir)
+        res = jobs.validate_scenario(
+            sc, c, p, out, progress, figures=c == "fs", stem=f"transfer_{c}_", sumo_dir=sumo_dir
+        )
         st.check(res["passed"], f"paper in SUMO, {c}: " + "; ".join(res.get("failures", [])))
         results[c] = res
     rows = [
