@@ -505,8 +505,9 @@ def cmd_warm(args):
 def cmd_scenarios(args):
     for name in builtin_names():
         sc = load_scenario(name)
+        where = f"road {sc.length:g} m, leader {sc.leader_profile}" if sc.is_road else f"ring L={sc.length:.3f} m"
         print(
-            f"{name:10s} n={sc.n_vehicles} L={sc.length:.3f} m v_eq={sc.equilibrium_speed:.3f} m/s "
+            f"{name:10s} n={sc.n_vehicles} {where} v_eq={sc.equilibrium_speed:.3f} m/s "
             f"a={sc.human.a} flavour={sc.flavour} dt={sc.dt} warm-up {sc.warmup_steps} steps "
             f"({sc.warmup_steps * sc.dt:g} s), horizon {sc.horizon_steps} steps ({sc.horizon_steps * sc.dt:g} s) "
             f"AVs={sc.n_av} ({sc.av_placement}, {sc.av_policy} parameters)"
@@ -741,6 +742,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt as e:
         print(f"ringsumo {args.command}: interrupted by {signal_name(e)}; no partial output left", file=sys.stderr)
         return 128 + signal_of(e)
+    except BrokenPipeError:  # the reader went away (`ringsumo scenarios | head`): nothing left to say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
     except Exception as e:  # a bug or an environment problem: one line; the traceback on request
         if os.environ.get("RINGSUMO_DEBUG"):
             raise

@@ -158,3 +158,23 @@ def test_netgen_writes_a_straight_road_of_the_scenarios_length(tmp_path):
     assert len(lanes) == 1 and lanes[0].getLength() == sc.length
     (x0, y0), (x1, y1) = lanes[0].getShape()[0], lanes[0].getShape()[-1]
     assert y0 == y1 and x1 - x0 == pytest.approx(sc.length)
+
+
+def test_road_through_the_python_api_and_a_sweep(tmp_path):
+    import ringsumo
+    from ringsumo.sweep import run_sweep
+
+    sc = ringsumo.load_scenario("road", horizon_steps=240, leader_cruise_s=5.0)
+    r = ringsumo.simulate(sc, "pi")
+    assert r.collisions == 0 and r.v.shape == (241, 41)
+    g = ringsumo.gradient(sc, "pi")
+    assert np.all(np.isfinite(g.grad)) and g.param_names[0] == "U"
+    f = tmp_path / "road.toml"
+    f.write_text(
+        '[sweep]\nscenario = "road"\ncontrollers = ["fs", "pi"]\nn_av = [1, 2]\nmode = "evaluate"\nworkers = 1\n'
+        f"[sweep.params]\nfs = {list(CONTROLLERS['fs'].default_params)}\n"
+        f"pi = {list(CONTROLLERS['pi'].default_params)}\n"
+        "[sweep.grid]\nhorizon_steps = [240]\n"
+    )
+    summary = run_sweep(f, tmp_path / "s", progress=lambda m: None)
+    assert summary["ok"] == 4 and not summary["failed"]
