@@ -56,6 +56,7 @@ def _av_patch(frame):
     return ys.size, (xs.mean(), ys.mean()) if ys.size else (np.nan, np.nan)
 
 
+@pytest.mark.slow  # a long run of the real commands: CI's slow suite, not the quick one
 def test_animate_a_run(run_dir, cli):
     p = cli("animate", run_dir)
     assert p.returncode == 0, p.stderr

@@ -194,6 +194,7 @@ def test_optimize_writes_results(cli, tmp_path):
     assert "iter" in p.stderr and res["method"] == "local"
 
 
+@pytest.mark.slow  # a long run of the real commands: CI's slow suite, not the quick one
 def test_optimize_global_is_the_default_and_reproducible(cli, tmp_path):
     """The default method: CMA-ES over batched rollouts, then adjoint L-BFGS-B; progress per generation; the
     same seed gives the same parameters to the bit, another seed other ones."""
@@ -288,6 +289,7 @@ def test_validate_collision_exits_1(cli, tmp_path):
     assert json.loads((out / "results.json").read_text())["passed"] is False
 
 
+@pytest.mark.slow  # a long run of the real commands: CI's slow suite, not the quick one
 def test_pipeline_quick(cli, tmp_path):
     out = tmp_path / "pipe"
     p = cli("pipeline", "--quick", "--out", out)
@@ -386,6 +388,7 @@ def test_scenarios_lists_start_values_bounds_and_horizons(cli):
     assert "v0       [m/s]  default 33.33  start 33.33  bounds [15, 35]" in p.stdout
 
 
+@pytest.mark.slow  # a long run of the real commands: CI's slow suite, not the quick one
 def test_optimizer_that_does_not_converge_says_so_on_stderr(cli, tmp_path):
     p = cli("optimize", "--controller", "idm", "--method", "local", "--maxiter", "2", *SHORT, "--out", tmp_path / "a")
     assert p.returncode == 0, p.stderr  # the result is valid, only not converged

@@ -61,6 +61,7 @@ def test_bad_ensembles(tmp_path, text, field):
         load_ensemble(_file(tmp_path, text))
 
 
+@pytest.mark.slow  # a long run of the real commands: CI's slow suite, not the quick one
 def test_optimize_and_validate_an_ensemble(cli, tmp_path):
     f = _file(tmp_path)
     out = tmp_path / "opt"

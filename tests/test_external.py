@@ -41,6 +41,7 @@ def test_installed_controller_is_listed_with_its_parameters(site):
     assert "controller ctg" in p.stdout and "k_gap" in p.stdout and "[1/s^2]" in p.stdout
 
 
+@pytest.mark.slow  # a long run of the real commands: CI's slow suite, not the quick one
 def test_installed_controller_through_simulate_gradient_optimize_validate(site, tmp_path):
     p = _run("simulate", "--controller", "ctg", *SHORT, "--no-figures", "--out", tmp_path / "s", path=[site])
     assert p.returncode == 0, p.stderr

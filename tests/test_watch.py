@@ -130,6 +130,7 @@ def _ring_and_red(path: Path):
     return drawn.sum(), band.mean(), sectors.size, red.sum(), red_r, extent, r0, min(h, w)
 
 
+@pytest.mark.slow  # a long run of the real commands: CI's slow suite, not the quick one
 def test_watch_screenshot_shows_the_ring_and_the_av(tmp_path, display, cli, monkeypatch):
     monkeypatch.setenv("DISPLAY", display)
     shot = tmp_path / "shot.png"
@@ -146,6 +147,7 @@ def test_watch_screenshot_shows_the_ring_and_the_av(tmp_path, display, cli, monk
     assert red > 20 and extent < 0.1 * r0 and np.all(np.abs(red_r - 1) < 0.06), (red, extent, red_r)
 
 
+@pytest.mark.slow  # a long run of the real commands: CI's slow suite, not the quick one
 def test_watch_before_the_horizon_has_no_red_av(tmp_path, display, cli, monkeypatch):
     """Under warm-up the AV drives as a human and is coloured like one: the red is the controller's."""
     monkeypatch.setenv("DISPLAY", display)
@@ -195,6 +197,7 @@ def test_bad_input_is_one_line(tmp_path, cli, args, words):
     assert (tmp_path / "there.png").read_bytes() == b"keep"
 
 
+@pytest.mark.slow  # a long run of the real commands: CI's slow suite, not the quick one
 def test_closing_the_window_ends_the_watch(display):
     """The user quits sumo-gui mid-run (Ctrl+Q, as xdotool types it): the command ends too, exit 0, saying when."""
     if shutil.which("xdotool") is None:
