@@ -178,3 +178,21 @@ def test_road_through_the_python_api_and_a_sweep(tmp_path):
     )
     summary = run_sweep(f, tmp_path / "s", progress=lambda m: None)
     assert summary["ok"] == 4 and not summary["failed"]
+
+
+def test_per_av_parameters_on_the_road_match_complex_step():
+    sc = _road(n_av=2, av_policy="per-av", horizon_steps=200, leader_cruise_s=5.0)
+    problem = horizon_problem(sc, "pi")
+    assert problem.spec.param_names[0] == "U@11" and problem.spec.n_params == 16
+    p = np.tile(np.array(CONTROLLERS["pi"].x0), 2) * np.linspace(0.99, 1.02, 16)
+    p[7] = p[15] = 1.0  # gentle gains, away from the acceleration clamp's kinks
+    g = loss_and_grad(problem, p)
+    cs = np.zeros(len(p))
+    for j in range(len(p)):
+        pc = p.astype(complex)
+        pc[j] += 1e-30j
+        X, V = rollout(problem, pc)
+        cs[j] = objective(V, problem.system.gaps(X)).imag / 1e-30
+    np.testing.assert_allclose(g.grad, cs, rtol=1e-9, atol=1e-9 * np.abs(cs).max())
+    # each AV's parameters act on their own AV: the two halves of the gradient differ
+    assert not np.allclose(g.grad[:8], g.grad[8:])
