@@ -196,3 +196,11 @@ def test_per_av_parameters_on_the_road_match_complex_step():
     np.testing.assert_allclose(g.grad, cs, rtol=1e-9, atol=1e-9 * np.abs(cs).max())
     # each AV's parameters act on their own AV: the two halves of the gradient differ
     assert not np.allclose(g.grad[:8], g.grad[8:])
+
+
+def test_road_too_short_on_the_command_line_is_one_line(cli, tmp_path):
+    p = cli("simulate", "--scenario", "road", "--set", "road_length=1500", "--out", tmp_path / "o")
+    lines = [l for l in p.stderr.splitlines() if l.strip()]
+    assert p.returncode == 2 and len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+    assert "scenario.road_length: must be >=" in lines[0] and "for this run" in lines[0]
+    assert not (tmp_path / "o").exists()
