@@ -189,7 +189,7 @@ def cmd_simulate(args):
 def cmd_gradient(args):
     sc = scenario_from_args(args)
     if args.controller == "none":
-        raise ConfigError("controller", "'none' has no parameters; choose fs, linear or idm")
+        raise ConfigError("controller", "'none' has no parameters; choose one that has (ringsumo scenarios)")
     if not args.fd_step > 0:
         raise ConfigError("fd-step", f"must be > 0 (got {args.fd_step})")
     p = params_from_args(sc, args.controller, args.params, params_from=args.params_from)
@@ -216,7 +216,7 @@ CS_CHECK_TOL = 1e-6  # adjoint against complex step: they agree to ~1e-9 whereve
 def cmd_optimize(args):
     sc = scenario_from_args(args)
     if args.controller == "none":
-        raise ConfigError("controller", "'none' has no parameters; choose fs, linear or idm")
+        raise ConfigError("controller", "'none' has no parameters; choose one that has (ringsumo scenarios)")
     if args.maxiter < 1:
         raise ConfigError("maxiter", f"must be an integer >= 1 (got {args.maxiter})")
     if args.restarts < 0:

@@ -270,8 +270,7 @@ class RingSystem:
                 a[b],
                 g[b],
                 far,
-                # the road's leader: the kernels' lead_accel, in the same arithmetic
-                (args[10][1] - v2[b, 0]) / self.dt if self.geometry.code >= kernels.ROAD else 0.0 * v2[b, 0],
+                self.lead_accel(v2[b, 0], t),
                 args[11],
             )
         return a.reshape(np.shape(x)) if np.ndim(x) == 1 and a.shape[0] == 1 else a
@@ -295,6 +294,11 @@ class RingSystem:
             np.asarray(vl, float),
             external_functions(self.controller, "real")[0],
         )
+
+    def lead_accel(self, v0, t: int):
+        """A road's first vehicle's acceleration at step t of the run from speed v0 (0 on a ring): the kernels'
+        own function, so the SUMO coupling hands SUMO the leader's command in the internal arithmetic."""
+        return kernels.lead_accel(self.geometry.code, self.geometry.lead, t, v0, self.dt)
 
     def command_speed(self, v, a):
         """The speed the flavour's step gives for accelerations a (what SUMO's setSpeed is handed)."""

@@ -297,10 +297,9 @@ class SumoRing:
         on_lanes = RingSystem.from_scenario(sc, geometry=RingSystem.geometry_of(sc, lanes=True))
         lane_length = sc.length / sc.sumo_lanes
         collisions = ls.simulation.getCollidingVehiclesNumber()
-        # a road's first car drives its profile: the acceleration of ringsumo.kernels.lead_accel, stepped by the
-        # flavour like an AV's command and handed to setSpeed, in the internal simulator's arithmetic
-        road_lead = sc.leader_speeds() if sc.is_road else None
-        if road_lead is not None:
+        # a road's first car drives its profile: its acceleration stepped by the flavour like an AV's command and
+        # handed to setSpeed, in the internal simulator's arithmetic
+        if sc.is_road:
             ls.vehicle.setSpeedMode(self.ids[0], AV_SPEED_MODE)
         teleports = 0
         av_idx = np.asarray(av_idx, dtype=int)
@@ -311,8 +310,8 @@ class SumoRing:
         leader_diff = 0.0
         t_start = time.perf_counter()
         for t in range(steps):
-            if road_lead is not None:
-                a0 = np.array([(road_lead[t + 1] - V[t, 0]) / sc.dt])
+            if sc.is_road:
+                a0 = np.array([system.lead_accel(V[t, 0], t)])
                 ls.vehicle.setSpeed(self.ids[0], float(system.command_speed(V[t, :1], a0)[0]))
             if controlled and t >= warmup_steps:
                 if t == warmup_steps:
