@@ -8,17 +8,34 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_cli(*args, cwd=None):
-    """Run the real command line in a fresh interpreter (exit codes and stderr as a user sees them)."""
+def cli_env(path=()):
+    """The environment of a command run from the tests: this checkout first on the path (then ``path``)."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *map(str, path), env.get("PYTHONPATH", "")])
+    return env
+
+
+def run_cli(*args, cwd=None, path=()):
+    """Run the real command line in a fresh interpreter (exit codes and stderr as a user sees them)."""
     return subprocess.run(
         [sys.executable, "-m", "ringsumo", *map(str, args)],
         capture_output=True,
         text=True,
         cwd=cwd or ROOT,
-        env=env,
+        env=cli_env(path),
         timeout=900,
+    )
+
+
+def start_cli(*args, cwd=None):
+    """The real command started in a fresh interpreter, its output piped (for tests that signal or wait)."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "ringsumo", *map(str, args)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=cwd or ROOT,
+        env=cli_env(),
     )
 
 

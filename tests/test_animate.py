@@ -1,15 +1,13 @@
 """``ringsumo animate``: a GIF of a run's trajectories.npz, the cars moving round the ring and the AV marked red;
 small, never over an existing file, nothing left behind when it fails or is interrupted."""
 
-import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import start_cli
 from PIL import Image
 
 from ringsumo.animate import AV_RGB, animate_npz, default_every, frame_indices
@@ -19,23 +17,10 @@ ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["--set", "warmup_steps=400", "--set", "horizon_steps=400"]
 
 
-def _start(*args, cwd=ROOT):
-    """The real command in a fresh interpreter, as a user starts it."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.Popen(
-        [sys.executable, "-m", "ringsumo", *map(str, args)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=cwd,
-        env=env,
-    )
-
-
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("animate") / "run"
-    p = _start("simulate", "--scenario", "sumo-twin", *SHORT, "--trajectories", "--no-figures", "--out", d)
+    p = start_cli("simulate", "--scenario", "sumo-twin", *SHORT, "--trajectories", "--no-figures", "--out", d)
     _, err = p.communicate(timeout=300)
     assert p.returncode == 0, err
     return d
@@ -139,7 +124,7 @@ def test_interrupted_animate_leaves_nothing(run_dir, tmp_path):
     src = tmp_path / "run"
     src.mkdir()
     (src / "trajectories.npz").write_bytes((run_dir / "trajectories.npz").read_bytes())
-    p = _start("animate", src, "--every", "1", cwd=tmp_path)  # 401 frames: seconds of drawing
+    p = start_cli("animate", src, "--every", "1", cwd=tmp_path)  # 401 frames: seconds of drawing
     t0 = time.monotonic()
     while not [f for f in src.iterdir() if f.name.endswith(".tmp.gif")]:
         assert p.poll() is None and time.monotonic() - t0 < 60, "the animation never started"

@@ -2,12 +2,12 @@
 run through the commands, found by its entry point; a module path; wrong partials caught by gradient --check."""
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["--set", "warmup_steps=6000", "--set", "horizon_steps=300"]
@@ -27,34 +27,26 @@ def site(tmp_path_factory):
     return target
 
 
-def _run(*args, path=(), cwd=None):
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *map(str, path), env.get("PYTHONPATH", "")])
-    return subprocess.run(
-        [sys.executable, "-m", "ringsumo", *map(str, args)], capture_output=True, text=True, cwd=cwd or ROOT, env=env
-    )
-
-
 def test_installed_controller_is_listed_with_its_parameters(site):
-    p = _run("scenarios", path=[site])
+    p = run_cli("scenarios", path=[site])
     assert p.returncode == 0, p.stderr
     assert "controller ctg" in p.stdout and "k_gap" in p.stdout and "[1/s^2]" in p.stdout
 
 
 @pytest.mark.slow  # a long run of the real commands: CI's slow suite, not the quick one
 def test_installed_controller_through_simulate_gradient_optimize_validate(site, tmp_path):
-    p = _run("simulate", "--controller", "ctg", *SHORT, "--no-figures", "--out", tmp_path / "s", path=[site])
+    p = run_cli("simulate", "--controller", "ctg", *SHORT, "--no-figures", "--out", tmp_path / "s", path=[site])
     assert p.returncode == 0, p.stderr
     sim = json.loads((tmp_path / "s" / "results.json").read_text())
     assert sim["controller"] == "ctg" and sim["collisions"]["count"] == 0
 
-    p = _run("gradient", "--controller", "ctg", *SHORT, "--check", path=[site])
+    p = run_cli("gradient", "--controller", "ctg", *SHORT, "--check", path=[site])
     assert p.returncode == 0, p.stderr
     g = json.loads(p.stdout)
     assert g["check"] == "complex_step" and g["relative_error_norm"] < 1e-8
     assert g["loss"] == sim["objective"]  # the same run, the same controller code
 
-    p = _run(
+    p = run_cli(
         "optimize", "--controller", "ctg", "--method", "local", "--maxiter", "5", *SHORT, "--no-figures",
         "--out", tmp_path / "o", path=[site],
     )  # fmt: skip
@@ -63,7 +55,7 @@ def test_installed_controller_through_simulate_gradient_optimize_validate(site, 
     assert opt["objective"] <= sim["objective"]
     assert opt["optimization"]["param_names"] == ["s0", "h", "k_gap", "k_speed"]
 
-    p = _run(
+    p = run_cli(
         "validate", "--scenario", "sumo-twin", "--controller", "ctg", "--params-from", tmp_path / "o", *SHORT,
         "--no-figures", "--out", tmp_path / "v", path=[site],
     )  # fmt: skip
@@ -74,7 +66,7 @@ def test_installed_controller_through_simulate_gradient_optimize_validate(site, 
 
 def test_module_path_without_installing(tmp_path):
     src = ROOT / "examples" / "my_controller" / "src"
-    p = _run("gradient", "--controller", "my_controller:CONTROLLER", *SHORT, "--check", path=[src])
+    p = run_cli("gradient", "--controller", "my_controller:CONTROLLER", *SHORT, "--check", path=[src])
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["param_names"] == ["s0", "h", "k_gap", "k_speed"]
 
@@ -98,7 +90,7 @@ CONTROLLER = ExternalController("wrong", accel, partials, ("k1", "k2"), ("1/s^2"
 
 def test_gradient_check_names_the_parameter_whose_partial_is_wrong(tmp_path):
     (tmp_path / "wrong_ctrl.py").write_text(WRONG)
-    p = _run("gradient", "--controller", "wrong_ctrl:CONTROLLER", *SHORT, "--check", path=[tmp_path])
+    p = run_cli("gradient", "--controller", "wrong_ctrl:CONTROLLER", *SHORT, "--check", path=[tmp_path])
     assert p.returncode == 1, p.stderr
     lines = [l for l in p.stderr.splitlines() if l.strip()]
     assert len(lines) == 1 and "Traceback" not in p.stderr
@@ -107,6 +99,6 @@ def test_gradient_check_names_the_parameter_whose_partial_is_wrong(tmp_path):
 
 def test_an_object_that_is_not_a_controller_is_one_line(tmp_path):
     (tmp_path / "notctrl.py").write_text("CONTROLLER = 42\n")
-    p = _run("simulate", "--controller", "notctrl:CONTROLLER", "--out", tmp_path / "o", path=[tmp_path])
+    p = run_cli("simulate", "--controller", "notctrl:CONTROLLER", "--out", tmp_path / "o", path=[tmp_path])
     lines = [l for l in p.stderr.splitlines() if l.strip()]
     assert p.returncode == 2 and len(lines) == 1 and "not a ringsumo ExternalController" in lines[0], p.stderr

@@ -2,7 +2,6 @@
 no hidden partial folder, and an interrupted optimize, sweep or pipeline keeps what finished."""
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -10,21 +9,9 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import start_cli
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _start(*args, cwd):
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    return subprocess.Popen(
-        [sys.executable, "-m", "ringsumo", *map(str, args)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=cwd,
-        env=env,
-    )
 
 
 def _signal_when(p, marker: str, sig, timeout: float = 300.0):
@@ -55,7 +42,7 @@ def _no_partial(folder: Path):
 
 
 def test_sigterm_optimize_keeps_the_best_so_far(tmp_path):
-    p = _start("optimize", "--scenario", "paper", "--controller", "fs", "--out", "o", "--no-figures", cwd=tmp_path)
+    p = start_cli("optimize", "--scenario", "paper", "--controller", "fs", "--out", "o", "--no-figures", cwd=tmp_path)
     out, err = _signal_when(p, "generation   10", signal.SIGTERM)
     assert p.returncode == 143, err
     assert "interrupted by SIGTERM" in _last_line(err) and "o/results.json" in _last_line(err)
@@ -77,7 +64,7 @@ def test_sigterm_optimize_keeps_the_best_so_far(tmp_path):
 
 
 def test_sigint_local_optimize_keeps_the_best_so_far(tmp_path):
-    p = _start(
+    p = start_cli(
         "optimize", "--scenario", "paper", "--controller", "idm", "--method", "local", "--out", "o", cwd=tmp_path
     )
     _, err = _signal_when(p, "iter   2", signal.SIGINT)
@@ -91,7 +78,7 @@ def test_sigint_local_optimize_keeps_the_best_so_far(tmp_path):
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_interrupted_validate_leaves_nothing(tmp_path, sig, code):
-    p = _start("validate", "--scenario", "sumo-twin", "--controller", "fs", "--out", "v", cwd=tmp_path)
+    p = start_cli("validate", "--scenario", "sumo-twin", "--controller", "fs", "--out", "v", cwd=tmp_path)
     _, err = _signal_when(p, "step 5000/", sig)  # SUMO is running
     assert p.returncode == code, err
     assert f"interrupted by {signal.Signals(sig).name}" in _last_line(err)
@@ -108,7 +95,7 @@ def test_sigterm_sweep_keeps_finished_points_and_resumes(tmp_path):
         "starts = 1\nmaxiter = 30\nworkers = 1\n"
         "[sweep.grid]\nhorizon_steps = [2000]\n"
     )
-    p = _start("sweep", f, "--out", "s", cwd=tmp_path)
+    p = start_cli("sweep", f, "--out", "s", cwd=tmp_path)
     _, err = _signal_when(p, "[1/6]", signal.SIGTERM)
     assert p.returncode == 143, err
     assert "resume" in _last_line(err)
@@ -121,7 +108,7 @@ def test_sigterm_sweep_keeps_finished_points_and_resumes(tmp_path):
 
 @pytest.mark.slow
 def test_sigterm_pipeline_keeps_finished_stages(tmp_path):
-    p = _start("pipeline", "--quick", "--out", "p", cwd=tmp_path)
+    p = start_cli("pipeline", "--quick", "--out", "p", cwd=tmp_path)
     _, err = _signal_when(p, "== stage: transfer", signal.SIGTERM)  # reproduce has finished by then
     assert p.returncode == 143, err
     assert "stages that finished" in _last_line(err)

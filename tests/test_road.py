@@ -16,6 +16,17 @@ from ringsumo.scenario import BUILTINS, load_scenario
 SHORT = {"horizon_steps": 480, "leader_cruise_s": 20.0}  # one slow-down within 120 s
 
 
+def _complex_step(problem, p, h=1e-30):
+    """dF/dp by complex step: the very kernels, compiled for complex numbers, rolled out once per parameter."""
+    cs = np.zeros(len(p))
+    for j in range(len(p)):
+        pc = p.astype(complex)
+        pc[j] += 1j * h
+        X, V = rollout(problem, pc)
+        cs[j] = objective(V, problem.system.gaps(X)).imag / h
+    return cs
+
+
 def _road(**changes):
     return BUILTINS["road"].replace(**{**SHORT, **changes})
 
@@ -96,12 +107,7 @@ def test_road_adjoint_matches_complex_step(flavour, controller):
     problem = horizon_problem(sc, controller)
     p = np.array(CONTROLLERS[controller].x0) * 1.013
     g = loss_and_grad(problem, p)
-    cs = np.zeros(len(p))
-    for j in range(len(p)):
-        pc = p.astype(complex)
-        pc[j] += 1e-30j
-        X, V = rollout(problem, pc)
-        cs[j] = objective(V, problem.system.gaps(X)).imag / 1e-30
+    cs = _complex_step(problem, p)
     assert np.any(cs != 0)
     np.testing.assert_allclose(g.grad, cs, rtol=1e-9, atol=1e-9 * np.abs(cs).max())
 
@@ -187,12 +193,7 @@ def test_per_av_parameters_on_the_road_match_complex_step():
     p = np.tile(np.array(CONTROLLERS["pi"].x0), 2) * np.linspace(0.99, 1.02, 16)
     p[7] = p[15] = 1.0  # gentle gains, away from the acceleration clamp's kinks
     g = loss_and_grad(problem, p)
-    cs = np.zeros(len(p))
-    for j in range(len(p)):
-        pc = p.astype(complex)
-        pc[j] += 1e-30j
-        X, V = rollout(problem, pc)
-        cs[j] = objective(V, problem.system.gaps(X)).imag / 1e-30
+    cs = _complex_step(problem, p)
     np.testing.assert_allclose(g.grad, cs, rtol=1e-9, atol=1e-9 * np.abs(cs).max())
     # each AV's parameters act on their own AV: the two halves of the gradient differ
     assert not np.allclose(g.grad[:8], g.grad[8:])
