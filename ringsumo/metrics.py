@@ -60,3 +60,29 @@ def platoon(V, G) -> dict:
         "min_gap": float(gaps.min()),
         "min_ttc_s": min_ttc if math.isfinite(min_ttc) else None,
     }
+
+
+HARD_BRAKE_MPS2 = 4.5  # [m/s^2]: SUMO's default passenger-car decel, the braking it calls comfortable at most
+
+
+def safety(V, G, leader, dt: float, skip_leader: bool = False) -> dict:
+    """Surrogate safety measures of a recorded run: the least time-to-collision and the hard brakings.
+
+    ``leader``: each vehicle's leader index, (n,) for all states or (steps+1, n) per state (several lanes;
+    -1: no leader). ``min_ttc_s``: the least gap / closing speed over every follower and state where it closes
+    in (None: nobody ever does). ``hard_brakings``: events (runs of consecutive steps) in which a vehicle
+    decelerates harder than HARD_BRAKE_MPS2. ``skip_leader``: vehicle 0 drives a profile (a road's leader)."""
+    V, G = np.asarray(V, dtype=float), np.asarray(G, dtype=float)
+    leader = np.asarray(leader)
+    L = np.broadcast_to(leader, V.shape)
+    has = L >= 0
+    vl = np.take_along_axis(V, np.where(has, L, 0), axis=1)
+    closing = np.where(has, V - vl, 0.0)
+    if skip_leader:
+        closing[:, 0] = 0.0
+    ttc = np.divide(G, closing, out=np.full_like(G, np.inf), where=closing > 0)
+    min_ttc = float(ttc.min()) if ttc.size else math.inf
+    decel = -np.diff(V, axis=0) / dt
+    hard = decel > HARD_BRAKE_MPS2
+    starts = hard & ~np.vstack([np.zeros((1, V.shape[1]), bool), hard[:-1]])
+    return {"min_ttc_s": min_ttc if math.isfinite(min_ttc) else None, "hard_brakings": int(starts.sum())}

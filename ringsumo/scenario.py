@@ -19,6 +19,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .io import read_toml
+from .sumo_settings import SumoSettings, check_against_scenario, settings_from_dict, to_toml_lines
 
 FLAVOURS = ("forward-euler", "sumo", "sumo-ballistic")
 GEOMETRIES = ("ring", "road")
@@ -94,6 +95,8 @@ class Scenario:
     leader_brake: float = 1.0  # stop-and-go: its deceleration [m/s^2]
     leader_hold_s: float = 10.0  # stop-and-go: time at the low speed [s]
     leader_accel: float = 0.5  # stop-and-go: its acceleration back to v_eq [m/s^2]
+    # -- how SUMO drives the humans ([sumo] table, ringsumo.sumo_settings); the defaults are the twin --
+    sumo: SumoSettings = field(default_factory=SumoSettings)
 
     def __post_init__(self):
         _validate(self)
@@ -199,7 +202,7 @@ class Scenario:
         lines = ["# resolved ringsumo scenario: ringsumo simulate --scenario THIS_FILE ..."]
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if f.name == "human" or v is None:
+            if f.name in ("human", "sumo") or v is None:
                 continue
             if f.name == "human_variation":
                 lines.append("human_variation = {" + ", ".join(f"{k} = {val(r)}" for k, r in v) + "}")
@@ -208,12 +211,14 @@ class Scenario:
         lines.append("")
         lines.append("[human]")
         lines += [f"{f.name} = {val(getattr(self.human, f.name))}" for f in dataclasses.fields(IDMParams)]
+        lines += to_toml_lines(self.sumo)
         return "\n".join(lines) + "\n"
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["av_indices"] = list(self.av_indices)
         d["human_variation"] = dict(self.human_variation)
+        d["sumo"]["seeds"] = list(self.sumo.seeds)
         d["resolved_ring_length"] = self.length
         d["resolved_equilibrium_speed"] = self.equilibrium_speed
         return d
@@ -331,6 +336,8 @@ def _validate(s: Scenario) -> None:
         "lane_speed",
         f"must be >= the largest human v0 = {v0_max:g} m/s so that v0 is the desired speed (got {s.lane_speed!r})",
     )
+    need(isinstance(s.sumo, SumoSettings), "sumo", "must be a table of SUMO settings (ringsumo.sumo_settings)")
+    check_against_scenario(s.sumo, s.dt, s.geometry)
     if s.is_road:
         _validate_road(s, need)
 
@@ -518,6 +525,8 @@ def scenario_from_dict(d: dict, base: Scenario | None = None) -> Scenario:
             raise ConfigError(f"scenario.human.{bad[0]}", f"unknown field; allowed: {', '.join(sorted(_IDM_FIELDS))}")
         human = {k: _coerce_float(f"human.{k}", v) for k, v in human.items()}
         d["human"] = dataclasses.replace(base.human, **human)
+    if "sumo" in d:
+        d["sumo"] = settings_from_dict(d["sumo"], base.sumo)
     for k in (
         "vehicle_length",
         "ring_length",

@@ -17,6 +17,7 @@ from ..errors import SimulationError
 from ..lanes import ring_to_lanes
 from ..ring import initial_ring_state
 from ..scenario import Scenario
+from ..sumo_settings import SL2015_LATERAL_RESOLUTION
 from . import vtypes
 
 NET_NAME = "ring"
@@ -69,7 +70,7 @@ def nodes_xml(L: float, n_edges: int) -> str:
     return "<nodes>\n" + "\n".join(rows) + "\n</nodes>\n"
 
 
-def edges_xml(L: float, n_edges: int, lane_speed: float, points_per_edge: int = 24) -> str:
+def edges_xml(L: float, n_edges: int, lane_speed: float, points_per_edge: int = 24, num_lanes: int = 1) -> str:
     R = L / (2 * math.pi)
     rows = []
     for j in range(n_edges):
@@ -80,7 +81,7 @@ def edges_xml(L: float, n_edges: int, lane_speed: float, points_per_edge: int = 
             for k in range(points_per_edge + 1)
         )
         rows.append(
-            f'    <edge id="{edge_id(j)}" from="n{j}" to="n{(j + 1) % n_edges}" numLanes="1" '
+            f'    <edge id="{edge_id(j)}" from="n{j}" to="n{(j + 1) % n_edges}" numLanes="{num_lanes}" '
             f'speed="{_fmt(lane_speed)}" length="{_fmt(L / n_edges)}" shape="{shape}"/>'
         )
     return "<edges>\n" + "\n".join(rows) + "\n</edges>\n"
@@ -106,7 +107,7 @@ def routes_xml(sc: Scenario) -> str:
     for i in range(sc.n_vehicles):
         rows.append(
             f'    <vehicle id="{vehicle_id(i)}" type="{vtypes.vtype_id(sc, i)}" route="r{edge[i]}" depart="0" '
-            f'departLane="0" departPos="{_fmt(pos[i])}" departSpeed="{_fmt(v[i])}" insertionChecks="none"/>'
+            f'departLane="{i % sc.sumo.lanes}" departPos="{_fmt(pos[i])}" departSpeed="{_fmt(v[i])}" insertionChecks="none"/>'
         )
     return "<routes>\n" + "\n".join(rows) + "\n</routes>\n"
 
@@ -125,9 +126,13 @@ def sumo_options(sc: Scenario) -> list[tuple[str, str]]:
         ("collision.check-junctions", "true"),
         ("no-step-log", "true"),
         ("default.speeddev", "0"),
+        ("seed", str(sc.sumo.seed)),
     ]
-    if sc.flavour == "sumo-ballistic":
+    # SUMO switches to the ballistic update itself when a reaction time is set (with a warning): said here
+    if sc.flavour == "sumo-ballistic" or sc.sumo.action_step_length is not None:
         opts.append(("step-method.ballistic", "true"))
+    if sc.sumo.lanes > 1 and sc.sumo.lc_model == "SL2015":
+        opts.append(("lateral-resolution", _fmt(SL2015_LATERAL_RESOLUTION)))
     return opts
 
 
@@ -169,7 +174,7 @@ def write_scenario_files(sc: Scenario, root, subdir: str | None = None) -> dict[
         _write(files["edges"], road_edges_xml(sc.length, sc.lane_speed))
     else:
         _write(files["nodes"], nodes_xml(sc.length, sc.sumo_edges))
-        _write(files["edges"], edges_xml(sc.length, sc.sumo_edges, sc.lane_speed))
+        _write(files["edges"], edges_xml(sc.length, sc.sumo_edges, sc.lane_speed, num_lanes=sc.sumo.lanes))
     cmd = [
         binary("netconvert"),
         "--node-files",

@@ -20,7 +20,7 @@ import numpy as np
 
 from .. import lanes
 from ..errors import SimulationError
-from ..ring import RingSystem
+from ..ring import RingSystem, initial_ring_state, place_avs
 from ..scenario import Scenario
 from . import netgen
 
@@ -95,6 +95,14 @@ class SumoRun:
     wall_s: float = 0.0
     step_us: float = 0.0
     leader_gap_max_diff_m: float = 0.0  # |getLeader gap + minGap - ringsumo.lanes.leader_gap| over AV steps
+    lane: np.ndarray | None = None  # (steps+1, n) lane index of every vehicle (several lanes only)
+    leader: np.ndarray | None = None  # (steps+1, n) index of each vehicle's leader on its lane (several lanes)
+    av_idx: np.ndarray | None = None  # the AVs the run controlled
+
+    @property
+    def ring_coordinates(self) -> bool:
+        """x holds ring positions (several lanes), not lane positions."""
+        return self.lane is not None
 
 
 class SumoRing:
@@ -122,6 +130,7 @@ class SumoRing:
         self.ls = self.module  # what the run calls: the libsumo module, or the traci connection once started
         self.process: subprocess.Popen | None = None
         self.ids = [netgen.vehicle_id(i) for i in range(sc.n_vehicles)]
+        self.index = {vid: i for i, vid in enumerate(self.ids)}
         self._started = False
         self._bind_getters()
 
@@ -131,6 +140,8 @@ class SumoRing:
         raw = getattr(self.ls, "_libsumo", None)
         self._lane_position = getattr(raw, "vehicle_getLanePosition", None) or self.ls.vehicle.getLanePosition
         self._speed = getattr(raw, "vehicle_getSpeed", None) or self.ls.vehicle.getSpeed
+        self._distance = getattr(raw, "vehicle_getDistance", None) or self.ls.vehicle.getDistance
+        self._lane_index = getattr(raw, "vehicle_getLaneIndex", None) or self.ls.vehicle.getLaneIndex
 
     def __enter__(self):
         cfg = self.dir / f"{netgen.NET_NAME}.sumocfg"
@@ -272,17 +283,35 @@ class SumoRing:
         progress=None,
         on_step=None,
     ) -> SumoRun:
-        """Run warm-up on SUMO's IDM from the inserted initial state, then hand the AVs to the controller of
-        ``system`` for the horizon. Returns SUMO's own lane positions and speeds.
+        """Run warm-up on SUMO's humans from the inserted initial state, then hand the AVs to the controller of
+        ``system`` for the horizon. Returns SUMO's own lane positions and speeds (one lane), or ring positions
+        and lane indices (several lanes).
+
+        ``av_idx=None``: the AVs are placed by the scenario's rule on SUMO's own state at the end of the warm-up
+        (its drivers need not be the internal ones), and ``system`` is rebuilt on them.
 
         ``on_step(t, x, v)``: called after every step with the step reached and its lane positions and speeds
         (t = 0: the inserted state), e.g. to colour the vehicles in sumo-gui; it must not move them."""
-        ls, sc = self.ls, self.sc
-        n = sc.n_vehicles
-        steps = warmup_steps + horizon_steps
-        X = np.empty((steps + 1, n))
-        V = np.empty_like(X)
-        ls.simulationStep()  # inserts every vehicle at its departPos / departSpeed; nobody has moved yet
+        rec = _Recorder(self, warmup_steps + horizon_steps)
+        self.insert(rec)
+        if on_step is not None:
+            on_step(0, rec.X[0], rec.V[0])
+        t_start = time.perf_counter()
+        self.drive(rec, 0, warmup_steps, progress=progress, on_step=on_step)
+        if av_idx is None:
+            av_idx = place_avs(self.sc, rec.V[warmup_steps])
+            system = RingSystem.from_scenario(self.sc, system.controller.name, av_idx)
+        self.drive(rec, warmup_steps, horizon_steps, system, params, av_idx, progress, on_step)
+        wall = time.perf_counter() - t_start
+        if self.reader == "subscriptions":
+            for vid in self.ids:
+                self.ls.vehicle.unsubscribe(vid)
+        return rec.finish(wall, av_idx)
+
+    def insert(self, rec: "_Recorder"):
+        """The first step: SUMO inserts every vehicle at its departPos / departSpeed; nobody has moved yet."""
+        ls = self.ls
+        ls.simulationStep()
         present = set(ls.vehicle.getIDList())
         missing = [v for v in self.ids if v not in present]
         if missing:
@@ -290,43 +319,88 @@ class SumoRing:
         if self.reader == "subscriptions":
             self._subscribe()
             ls.simulation.step(ls.simulation.getTime())  # refresh subscription results without moving
-        X[0], V[0] = self.read()
-        if on_step is not None:
-            on_step(0, X[0], V[0])
-        # SUMO's positions are lane positions, whatever the flavour compared with: gaps as SUMO computes them
-        on_lanes = RingSystem.from_scenario(sc, geometry=RingSystem.geometry_of(sc, lanes=True))
-        lane_length = sc.length / sc.sumo_lanes
-        collisions = ls.simulation.getCollidingVehiclesNumber()
-        # a road's first car drives its profile: its acceleration stepped by the flavour like an AV's command and
-        # handed to setSpeed, in the internal simulator's arithmetic
-        if sc.is_road:
+        if self.multilane:
+            self._x0 = initial_ring_state(self.sc)[0]  # ring positions at the odometer's zero
+        rec.record(0)
+        rec.collisions += ls.simulation.getCollidingVehiclesNumber()
+        if self.sc.is_road:  # a road's first car drives its profile from the start
             ls.vehicle.setSpeedMode(self.ids[0], AV_SPEED_MODE)
-        teleports = 0
+
+    def skip(self, steps: int):
+        """Advance ``steps`` steps without recording or control (a warm-up SUMO runs on its own: one call).
+        Only collisions and teleports are counted, by SUMO's own tally over the skipped steps."""
+        ls = self.ls
+        if self.sc.is_road:
+            raise SimulationError("a road's leader is driven every step: record its warm-up")
+        if steps <= 0:
+            return
+        before = ls.simulation.getTime()
+        ls.simulationStep(before + steps * self.sc.dt)
+
+    def save_state(self, path: Path):
+        """SUMO's whole state (vehicles, random number generators) at full precision, to ``path``."""
+        self.ls.simulation.saveState(str(path))
+
+    def load_state(self, path: Path, rec: "_Recorder", step: int):
+        """Back to a state saved by :meth:`save_state`; its positions become ``rec``'s state ``step``."""
+        self.ls.simulation.loadState(str(path))
+        if self.reader == "subscriptions":
+            self._subscribe()
+            self.ls.simulation.step(self.ls.simulation.getTime())
+        rec.record(step)
+
+    def drive(
+        self,
+        rec: "_Recorder",
+        t0: int,
+        steps: int,
+        system: RingSystem | None = None,
+        params=None,
+        av_idx=(),
+        progress=None,
+        on_step=None,
+    ):
+        """Steps t0 .. t0 + steps - 1, recorded into ``rec`` (state t0 must be there): the AVs ``av_idx`` under
+        the controller of ``system`` (none: humans only), a road's first car on its profile."""
+        ls, sc = self.ls, self.sc
+        n = sc.n_vehicles
+        X, V = rec.X, rec.V
+        lane_length = sc.length / sc.sumo_lanes
         av_idx = np.asarray(av_idx, dtype=int)
+        controlled = system is not None and system.has_controller and av_idx.size > 0
+        lead_system = system or RingSystem.from_scenario(sc)
         av_ids = [self.ids[i] for i in av_idx]
         lead_ids = [self.ids[(i - 1) % n] for i in av_idx]
-        controlled = system.has_controller
         min_gap = sc.human_table()[:, 2]  # getLeader's gap excludes the follower's own minGap (its vType's)
-        leader_diff = 0.0
-        t_start = time.perf_counter()
-        for t in range(steps):
+        keep_lane = self.multilane and not sc.sumo.av_lane_change
+        if controlled:
+            for vid in av_ids:
+                ls.vehicle.setSpeedMode(vid, AV_SPEED_MODE)
+                ls.vehicle.setMaxSpeed(vid, sc.lane_speed)
+                ls.vehicle.setColor(vid, AV_COLOR)
+                if keep_lane:
+                    ls.vehicle.setLaneChangeMode(vid, 0)  # no lane change of its own, nor to cooperate
+        gap = np.empty(len(av_ids))
+        vl = np.empty(len(av_ids))
+        for t in range(t0, t0 + steps):
             if sc.is_road:
-                a0 = np.array([system.lead_accel(V[t, 0], t)])
-                ls.vehicle.setSpeed(self.ids[0], float(system.command_speed(V[t, :1], a0)[0]))
-            if controlled and t >= warmup_steps:
-                if t == warmup_steps:
-                    for vid in av_ids:
-                        ls.vehicle.setSpeedMode(vid, AV_SPEED_MODE)
-                        ls.vehicle.setMaxSpeed(vid, sc.lane_speed)
-                        ls.vehicle.setColor(vid, AV_COLOR)
-                gap = np.empty(len(av_ids))
-                vl = np.empty(len(av_ids))
+                a0 = np.array([lead_system.lead_accel(V[t, 0], t)])
+                ls.vehicle.setSpeed(self.ids[0], float(lead_system.command_speed(V[t, :1], a0)[0]))
+            if controlled:
+                assert system is not None
                 for k, (vid, lid) in enumerate(zip(av_ids, lead_ids, strict=True)):
                     lead = ls.vehicle.getLeader(vid, sc.length)
+                    if self.multilane:  # whoever leads on the AV's own lane now
+                        if lead and lead[0]:
+                            gap[k] = lead[1] + min_gap[av_idx[k]]
+                            vl[k] = V[t, self.index[lead[0]]]
+                        else:  # alone on its lane: a free road
+                            gap[k], vl[k] = sc.length, V[t, av_idx[k]]
+                        continue
                     if not lead or lead[0] != lid:
                         raise SimulationError(
                             f"AV {vid} no longer follows {lid} at step {t} (SUMO reports {lead[0] if lead else None}) "
-                            f"after {collisions} collision(s): vehicles passed through each other"
+                            f"after {rec.collisions} collision(s): vehicles passed through each other"
                         )
                     gap[k] = lead[1] + min_gap[av_idx[k]]
                     vl[k] = V[t, (av_idx[k] - 1) % n]
@@ -335,23 +409,103 @@ class SumoRing:
                 v_cmd = system.command_speed(v_av, a)
                 for vid, vc in zip(av_ids, v_cmd, strict=True):
                     ls.vehicle.setSpeed(vid, float(vc))
-                for k, i in enumerate(av_idx):
-                    mine = lanes.leader_gap(X[t, i], X[t, i - 1], lane_length, sc.vehicle_length, min_gap[i])
-                    leader_diff = max(leader_diff, abs(mine - gap[k]))
+                if not self.multilane:
+                    for k, i in enumerate(av_idx):
+                        mine = lanes.leader_gap(X[t, i], X[t, i - 1], lane_length, sc.vehicle_length, min_gap[i])
+                        rec.leader_diff = max(rec.leader_diff, abs(mine - gap[k]))
             ls.simulationStep()
-            collisions += ls.simulation.getCollidingVehiclesNumber()
-            teleports += ls.simulation.getStartingTeleportNumber()
-            X[t + 1], V[t + 1] = self.read()
+            rec.collisions += ls.simulation.getCollidingVehiclesNumber()
+            rec.teleports += ls.simulation.getStartingTeleportNumber()
+            rec.record(t + 1)
             if on_step is not None:
                 on_step(t + 1, X[t + 1], V[t + 1])
             if progress and (t + 1) % 5000 == 0:
-                progress(f"  [sumo {sc.name}] step {t + 1}/{steps}")
-        wall = time.perf_counter() - t_start
-        if self.reader == "subscriptions":
-            for vid in self.ids:
-                ls.vehicle.unsubscribe(vid)
-        gaps = on_lanes.gaps(X)
-        return SumoRun(X, V, gaps, int(collisions), int(teleports), wall, 1e6 * wall / max(steps, 1), leader_diff)
+                progress(f"  [sumo {sc.name}] step {t + 1}/{rec.steps}")
+
+    @property
+    def multilane(self) -> bool:
+        return self.sc.sumo.lanes > 1
+
+    def read_state(self):
+        """(positions, speeds, lane indices or None) now: lane positions on one lane; on several lanes ring
+        positions (the start position plus SUMO's odometer: lane changes keep it) and each vehicle's lane."""
+        if not self.multilane:
+            x, v = self.read()
+            return x, v, None
+        try:
+            d = np.array(list(map(self._distance, self.ids)))
+            v = np.array(list(map(self._speed, self.ids)))
+            lane = np.array(list(map(self._lane_index, self.ids)), dtype=np.int64)
+        except self.module.TraCIException as e:
+            raise SimulationError(f"a vehicle was lost from the SUMO network: {e}") from None
+        return self._x0 + d, v, lane
+
+
+class _Recorder:
+    """The states of one SUMO run as they come (positions, speeds, lanes), and its tallies."""
+
+    def __init__(self, ring: SumoRing, steps: int):
+        self.ring, self.steps = ring, steps
+        n = ring.sc.n_vehicles
+        self.X = np.full((steps + 1, n), np.nan)
+        self.V = np.full_like(self.X, np.nan)
+        self.lane = np.zeros((steps + 1, n), dtype=np.int64) if ring.multilane else None
+        self.collisions = 0
+        self.teleports = 0
+        self.leader_diff = 0.0
+
+    def record(self, t: int):
+        x, v, lane = self.ring.read_state()
+        self.X[t], self.V[t] = x, v
+        if self.lane is not None:
+            self.lane[t] = lane
+
+    def finish(self, wall: float, av_idx, first: int = 0) -> SumoRun:
+        """The run from state ``first`` on (the states before it were not recorded)."""
+        sc = self.ring.sc
+        X, V = self.X[first:], self.V[first:]
+        lane = None if self.lane is None else self.lane[first:]
+        if lane is None:
+            on_lanes = RingSystem.from_scenario(sc, geometry=RingSystem.geometry_of(sc, lanes=True))
+            gaps, leader = on_lanes.gaps(X), None
+        else:
+            gaps, leader = multilane_gaps(X, lane, sc.length, sc.vehicle_length)
+        steps = max(X.shape[0] - 1, 1)
+        return SumoRun(
+            X,
+            V,
+            gaps,
+            int(self.collisions),
+            int(self.teleports),
+            wall,
+            1e6 * wall / steps,
+            self.leader_diff,
+            lane=lane,
+            leader=leader,
+            av_idx=np.asarray(av_idx, dtype=int),
+        )
+
+
+def multilane_gaps(X, lane, L: float, length: float):
+    """Bumper gaps on a ring of several lanes: each vehicle to the next one ahead on its own lane, from ring
+    positions X (steps+1, n) and lane indices; and that leader's index (-1: alone on its lane, gap L - length)."""
+    T, n = X.shape
+    G = np.empty_like(X)
+    leader = np.full((T, n), -1, dtype=np.int64)
+    pos = np.mod(X, L)
+    for t in range(T):
+        order = np.lexsort((pos[t], lane[t]))  # by lane, then position along the ring
+        ln, p = lane[t, order], pos[t, order]
+        nxt = np.roll(np.arange(n), -1)
+        same = ln[nxt] == ln
+        # the vehicle ahead of a lane's frontmost one is that lane's rearmost (around the ring)
+        first_of = {int(v): int(np.flatnonzero(ln == v)[0]) for v in np.unique(ln)}
+        ahead = np.where(same, nxt, [first_of[int(v)] for v in ln])
+        d = np.mod(p[ahead] - p, L)
+        alone = ahead == np.arange(n)
+        G[t, order] = np.where(alone, L, d) - length
+        leader[t, order] = np.where(alone, -1, order[ahead])
+    return G, leader
 
 
 def lap_length(sc: Scenario, files_dir: Path, max_steps: int = 2000) -> float:

@@ -51,15 +51,22 @@ def validate(
     X, V, av_idx, system = internal_full_run(sc, controller, params)
     internal_wall = time.perf_counter() - t0
     failures = []
+    twin = sc.sumo.is_twin
     try:
         with SumoRing(sc, files_dir, reader, sumo_options) as ring:
-            sr = ring.run(system, params, av_idx, sc.warmup_steps, sc.horizon_steps, progress)
+            # SUMO's own drivers (not the twin) form their own jam: the AVs are placed on SUMO's state
+            sr = ring.run(
+                system, params, av_idx if twin else None, sc.warmup_steps, sc.horizon_steps, progress
+            )
     except SimulationError as e:
         return {"passed": False, "failures": [str(e)], "scenario": sc.name, "controller": controller}
     w = sc.warmup_steps
     G = system.gaps(X)
     Xr = system.ring_positions(X)
-    Sr = sr.x if sc.is_road else lanes.lanes_to_ring(sr.x, sc.length / sc.sumo_edges, sc.sumo_edges)
+    if sr.ring_coordinates or sc.is_road:
+        Sr = np.mod(sr.x, sc.length) if not sc.is_road else sr.x
+    else:
+        Sr = lanes.lanes_to_ring(sr.x, sc.length / sc.sumo_edges, sc.sumo_edges)
     internal = summarize(V[w:], G[w:], sc.flow_length, sc.n_vehicles)
     sumo = summarize(sr.v[w:], sr.gaps[w:], sc.flow_length, sc.n_vehicles)
     if sc.is_road:
@@ -77,6 +84,9 @@ def validate(
         "flavour": sc.flavour,
         "params": [float(p) for p in params],
         "av_indices": [int(i) for i in av_idx],
+        "sumo_av_indices": [int(i) for i in sr.av_idx] if sr.av_idx is not None else [],
+        "sumo_settings": sc.sumo.label(),
+        "sumo_seed": sc.sumo.seed,
         "sumo_version": ".".join(map(str, sumo_version())),
         "internal": internal,
         "sumo": sumo,
@@ -110,9 +120,21 @@ def validate(
     # two separate verdicts: safe = no collision, teleport or lost vehicle in SUMO; agree = the trajectories
     # agree within the tolerance, judged only where the flavour is meant to reproduce SUMO
     res["safe"] = not failures
-    res["agree"] = res["trajectories_agree"] if sc.flavour in MATCHING_FLAVOURS else None
+    res["agree"] = res["trajectories_agree"] if (sc.flavour in MATCHING_FLAVOURS and twin) else None
+    res["agreement_not_expected_because"] = (
+        None
+        if res["agree"] is not None
+        else "forward Euler is not SUMO's step"
+        if sc.flavour not in MATCHING_FLAVOURS
+        else f"SUMO's drivers are not the internal IDM ({sc.sumo.label()})"
+    )
     # the whole runs (warm-up and horizon) in ring coordinates, for the figures and the trajectory files
-    res["_trajectories"] = {"internal": (Xr, V, G), "sumo": (Sr, sr.v, sr.gaps), "av_idx": av_idx}
+    res["_trajectories"] = {
+        "internal": (Xr, V, G),
+        "sumo": (Sr, sr.v, sr.gaps),
+        "av_idx": av_idx,
+        "sumo_av_idx": sr.av_idx if sr.av_idx is not None else av_idx,
+    }
     return res
 
 
@@ -143,7 +165,8 @@ def summary_line(res: dict) -> str:
     )
     safe = "safe: no collision, teleport or lost vehicle" if res["safe"] else "UNSAFE: " + "; ".join(res["failures"])
     if res["agree"] is None:
-        agree = "agreement not expected (forward Euler is not SUMO's step)"
+        why = res.get("agreement_not_expected_because") or "forward Euler is not SUMO's step"
+        agree = f"agreement not expected ({why})"
     else:
         agree = (
             f"the simulators agree (within {res['agreement_tol']:g})"

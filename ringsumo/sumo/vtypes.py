@@ -12,11 +12,20 @@ Why each attribute:
 - heterogeneous drivers (Scenario.human_variation): one vType per vehicle, human000, human001, ..., each with
   that vehicle's row of Scenario.human_table(), written at full precision: the values the internal simulator
   uses, to the bit.
+
+SUMO-side settings (the scenario's ``[sumo]`` table, ringsumo.sumo_settings) change the humans' type and only
+what they name: another carFollowModel on the same accel / decel / tau / minGap (delta and stepping for the
+IDM family only), sigma, a speed-factor distribution, an actionStepLength, a lane-change model, the
+driver-state device as vType params. With speed_dev > 0 the desired speed is min(maxSpeed, speedFactor x
+min(lane speed, desiredMaxSpeed)) in SUMO, so desiredMaxSpeed carries v0 and maxSpeed rises to the largest
+factor's v0: each human then wants v0 times its own factor. The rest stays as in the twin, EMERGENCY_DECEL
+included, so that a setting changes the drivers it names and nothing else.
 """
 
 from __future__ import annotations
 
 from ..scenario import Scenario
+from ..sumo_settings import SPEED_FACTOR_CUTOFF, SumoSettings
 
 HUMAN_TYPE = "human"
 EMERGENCY_DECEL = 1.0e4  # [m/s^2]: v - EMERGENCY_DECEL dt < 0 for every speed a ring vehicle reaches
@@ -39,9 +48,37 @@ def human_vtypes_xml(sc: Scenario) -> list[str]:
 
 
 def _vtype_xml(sc: Scenario, type_id: str, v0, T, s0, a, b, delta) -> str:
-    return (
-        f'    <vType id="{type_id}" vClass="passenger" carFollowModel="IDM" accel="{_f(a)}" decel="{_f(b)}" '
-        f'emergencyDecel="{_f(EMERGENCY_DECEL)}" apparentDecel="{_f(b)}" tau="{_f(T)}" minGap="{_f(s0)}" '
-        f'delta="{_f(delta)}" stepping="{_f(sc.dt)}" length="{_f(sc.vehicle_length)}" maxSpeed="{_f(v0)}" '
-        f'speedFactor="1" speedDev="0" sigma="0" collisionMinGapFactor="0" color="0.6,0.6,0.6"/>'
+    st: SumoSettings = sc.sumo
+    model = st.model
+    family = f'delta="{_f(delta)}" stepping="{_f(sc.dt)}" ' if model.idm_family else ""
+    if st.speed_dev > 0:
+        lo, hi = SPEED_FACTOR_CUTOFF
+        speed = (
+            f'maxSpeed="{_f(v0 * hi)}" desiredMaxSpeed="{_f(v0)}" '
+            f'speedFactor="normc(1,{_f(st.speed_dev)},{_f(lo)},{_f(hi)})" '
+        )
+    else:
+        speed = f'maxSpeed="{_f(v0)}" speedFactor="1" speedDev="0" '
+    extra = ""
+    if st.action_step_length is not None:
+        extra += f'actionStepLength="{_f(st.action_step_length)}" '
+    if st.lanes > 1:
+        extra += f'laneChangeModel="{st.lc_model}" '
+    head = (
+        f'    <vType id="{type_id}" vClass="passenger" carFollowModel="{model.sumo_name}" accel="{_f(a)}" '
+        f'decel="{_f(b)}" emergencyDecel="{_f(EMERGENCY_DECEL)}" apparentDecel="{_f(b)}" tau="{_f(T)}" '
+        f'minGap="{_f(s0)}" {family}length="{_f(sc.vehicle_length)}" {speed}sigma="{_f(st.sigma) if st.sigma else 0}" {extra}'
+        f'collisionMinGapFactor="0" color="0.6,0.6,0.6"'
     )
+    if not st.driver_state:
+        return head + "/>"
+    params = {
+        "has.driverstate.device": "true",
+        "device.driverstate.initialAwareness": _f(st.driver_awareness),
+        "device.driverstate.errorTimeScaleCoefficient": _f(st.driver_error_time_scale),
+        "device.driverstate.errorNoiseIntensityCoefficient": _f(st.driver_error_noise),
+        "device.driverstate.speedDifferenceErrorCoefficient": _f(st.driver_speed_difference_error),
+        "device.driverstate.headwayErrorCoefficient": _f(st.driver_headway_error),
+    }
+    rows = [f'        <param key="{k}" value="{v}"/>' for k, v in params.items()]
+    return head + ">\n" + "\n".join(rows) + "\n    </vType>"

@@ -1,0 +1,66 @@
+"""Independent tasks on a local process pool or a Dask scheduler, results as they finish.
+
+One place for the choice, used by the SUMO replications (ringsumo.sumo.replicate). Workers are fresh
+interpreters (spawn): libsumo allows one simulation a process, and no libsumo state may be forked.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any
+
+from .errors import ConfigError, ignore_sigint, terminate_children
+
+
+def map_unordered(
+    fn: Callable[[Any], Any], items: Iterable[Any], workers: int = 1, scheduler: str = "", field: str = "scheduler"
+) -> Iterator[Any]:
+    """fn(item) for every item: in this process (workers = 1, no scheduler), on ``workers`` processes, or on
+    the Dask scheduler at ``scheduler`` (an address such as tcp://127.0.0.1:8786). Results come in completion
+    order; fn must be importable by name (a module-level function)."""
+    items = list(items)
+    if scheduler:
+        yield from _dask(fn, items, scheduler, field)
+        return
+    if workers <= 1 or len(items) <= 1:
+        for it in items:
+            yield fn(it)
+        return
+    import multiprocessing
+
+    ex = ProcessPoolExecutor(
+        max_workers=min(workers, len(items)),
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=ignore_sigint,
+    )
+    interrupted = False
+    try:
+        futs = [ex.submit(fn, it) for it in items]
+        for f in as_completed(futs):
+            yield f.result()
+    except KeyboardInterrupt:
+        interrupted = True
+        terminate_children()
+        raise
+    finally:
+        if not interrupted:
+            ex.shutdown(cancel_futures=True)
+
+
+def _dask(fn, items, scheduler: str, field: str):
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+    except ImportError:
+        raise ConfigError(field, "needs Dask: pip install 'ringsumo[dask]'") from None
+    try:
+        client = Client(scheduler, timeout="20s")
+    except (OSError, TimeoutError, ValueError) as e:
+        raise ConfigError(field, f"cannot reach Dask scheduler {scheduler}: {e}") from None
+    try:
+        futs = [client.submit(fn, it, pure=False) for it in items]
+        for f in dask_completed(futs):
+            yield f.result()
+    finally:
+        client.close()

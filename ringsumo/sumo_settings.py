@@ -1,0 +1,239 @@
+"""SUMO-side driver settings: the ``[sumo]`` table of a scenario, read only by the SUMO coupling.
+
+The defaults give the bit-exact twin: SUMO's humans run exactly the IDM step of the ``sumo`` flavours. Every
+other value makes SUMO's drivers differ from the model a controller was optimised on, so that a validation
+can fail: another car-following model, dawdling, desired speeds that differ, a reaction time, perception
+errors, several lanes with lane changes, replications over SUMO's random seed. The internal simulator does
+not reproduce any of these (it has one lane and the IDM); validate says so and still compares the runs.
+
+``HUMAN_MODELS`` is the registry of the car-following models the humans can run in SUMO 1.28. Supported are
+the models that take the scenario's human table as they are (accel = a, decel = b, tau = T, minGap = s0, and
+delta for the IDM family), so that a setting changes the model and nothing else:
+
+- ``idm``: SUMO's IDM (the twin);
+- ``idmm``: Treiber's IDM with memory (SUMO's IDMM: the time headway adapts to the traffic state, adaptFactor
+  and adaptTime at SUMO's defaults);
+- ``eidm``: the Extended IDM (Salles et al. 2020: reaction time, estimation errors, jerk limits; its own
+  parameters at SUMO's defaults; stochastic);
+- ``krauss``: SUMO's default model (Krauss 1998), safe-speed with dawdling ``sigma``.
+
+Not supported: ACC and CACC (automated controllers, not human drivers), W99 / Wiedemann / BKerner /
+PWagner2009 / SmartSK / Daniel1 (their parameters have no counterpart in the human table: they would be other
+drivers, not the scenario's under another model), KraussPS / KraussOrig1 / KraussX (variants of Krauss that
+differ from it only on slopes or in details a ring does not show), Rail and CC.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from .errors import ConfigError
+
+
+@dataclass(frozen=True)
+class HumanModel:
+    sumo_name: str  # SUMO's carFollowModel attribute
+    idm_family: bool  # takes delta and stepping (the IDM's integration sub-steps) from the human table
+    uses_sigma: bool  # dawdles by sigma
+    stochastic: bool  # draws random numbers whatever the other settings (so seeds matter)
+
+
+HUMAN_MODELS = {
+    "idm": HumanModel("IDM", idm_family=True, uses_sigma=False, stochastic=False),
+    "idmm": HumanModel("IDMM", idm_family=True, uses_sigma=False, stochastic=False),
+    "eidm": HumanModel("EIDM", idm_family=True, uses_sigma=False, stochastic=True),
+    "krauss": HumanModel("Krauss", idm_family=False, uses_sigma=True, stochastic=False),
+}
+LC_MODELS = ("LC2013", "SL2015")  # SUMO's lane-change models for a multi-lane ring
+MAX_LANES = 4
+SPEED_FACTOR_CUTOFF = (0.2, 2.0)  # SUMO's default truncation of the speed-factor distribution normc(1, dev, lo, hi)
+SUMO_DEFAULT_SEED = 23423  # SUMO's own default --seed: a scenario without [sumo] runs what plain sumo runs
+SL2015_LATERAL_RESOLUTION = 0.8  # [m] sublane width SL2015 needs (without --lateral-resolution it is LC2013)
+
+
+@dataclass(frozen=True)
+class SumoSettings:
+    """How SUMO drives the humans (and the AVs' lanes). The defaults are the twin of the ``sumo`` flavours."""
+
+    human_model: str = "idm"  # car-following model of the humans in SUMO: one of HUMAN_MODELS
+    sigma: float = 0.0  # driver imperfection (Krauss dawdling) [-], in [0, 1]; krauss only
+    speed_dev: float = 0.0  # std of each human's desired-speed factor, drawn by SUMO from normc(1, dev, 0.2, 2) [-]
+    action_step_length: float | None = None  # reaction time [s], a multiple of dt; None: every step (dt)
+    # SUMO's driver-state device on every human: perception errors of gap and speed difference, an
+    # Ornstein-Uhlenbeck error process whose size grows as the awareness falls (SUMO's defaults beside)
+    driver_state: bool = False
+    driver_awareness: float = 0.5  # initialAwareness [-], in [0.1, 1]; 1 means no error (SUMO's default is 1)
+    driver_error_time_scale: float = 100.0  # errorTimeScaleCoefficient [s] (SUMO: 100)
+    driver_error_noise: float = 0.2  # errorNoiseIntensityCoefficient [-] (SUMO: 0.2)
+    driver_speed_difference_error: float = 0.15  # speedDifferenceErrorCoefficient [-] (SUMO: 0.15)
+    driver_headway_error: float = 0.75  # headwayErrorCoefficient [-] (SUMO: 0.75)
+    lanes: int = 1  # lanes of the SUMO ring; with 2 or more, vehicle i starts on lane i mod lanes
+    lc_model: str = "LC2013"  # lane-change model with lanes > 1: one of LC_MODELS
+    av_lane_change: bool = False  # may the AVs change lanes (by lc_model)? by default they keep theirs
+    seed: int = SUMO_DEFAULT_SEED  # SUMO's random seed (--seed)
+    seeds: tuple[int, ...] = ()  # replications: validate runs SUMO once per seed (validate --seeds N: 0 .. N-1)
+
+    def __post_init__(self):
+        _validate(self)
+
+    @property
+    def model(self) -> HumanModel:
+        return HUMAN_MODELS[self.human_model]
+
+    @property
+    def is_twin(self) -> bool:
+        """SUMO's humans are the internal IDM to the bit: only the seed (and the replications) may differ."""
+        return dataclasses.replace(self, seed=SUMO_DEFAULT_SEED, seeds=()) == SumoSettings()
+
+    @property
+    def stochastic(self) -> bool:
+        """Whether SUMO draws random numbers in these settings: only then do different seeds differ."""
+        return (
+            self.model.stochastic
+            or (self.model.uses_sigma and self.sigma > 0)
+            or self.speed_dev > 0
+            or self.driver_state
+        )
+
+    def differences(self) -> list[str]:
+        """The settings that differ from the twin's, as KEY=VALUE (seed and seeds left out)."""
+        base = SumoSettings()
+        return [
+            f"{f.name}={getattr(self, f.name)!r}"
+            for f in dataclasses.fields(self)
+            if f.name not in ("seed", "seeds") and getattr(self, f.name) != getattr(base, f.name)
+        ]
+
+    def label(self) -> str:
+        """A short name for tables: 'twin' or the differences."""
+        return "twin" if self.is_twin else ", ".join(d.replace("'", "") for d in self.differences())
+
+
+FIELDS = {f.name for f in dataclasses.fields(SumoSettings)}
+
+
+def _validate(s: SumoSettings) -> None:
+    def need(cond: bool, fld: str, msg: str):
+        if not cond:
+            raise ConfigError(f"scenario.sumo.{fld}", msg)
+
+    need(
+        s.human_model in HUMAN_MODELS,
+        "human_model",
+        f"must be one of {', '.join(HUMAN_MODELS)} (got {s.human_model!r})",
+    )
+    need(_num(s.sigma) and 0.0 <= s.sigma <= 1.0, "sigma", f"must be in [0, 1] (got {s.sigma!r})")
+    need(
+        s.sigma == 0 or HUMAN_MODELS[s.human_model].uses_sigma,
+        "sigma",
+        f"applies to {', '.join(k for k, m in HUMAN_MODELS.items() if m.uses_sigma)} only "
+        f"({s.human_model} does not dawdle); leave it 0",
+    )
+    need(_num(s.speed_dev) and 0.0 <= s.speed_dev <= 0.5, "speed_dev", f"must be in [0, 0.5] (got {s.speed_dev!r})")
+    if s.action_step_length is not None:
+        need(
+            _num(s.action_step_length) and s.action_step_length > 0,
+            "action_step_length",
+            f"must be a positive multiple of dt in s (got {s.action_step_length!r})",
+        )
+    need(isinstance(s.driver_state, bool), "driver_state", f"must be true or false (got {s.driver_state!r})")
+    need(
+        _num(s.driver_awareness) and 0.1 <= s.driver_awareness <= 1.0,
+        "driver_awareness",
+        f"must be in [0.1, 1] (got {s.driver_awareness!r})",
+    )
+    for f in ("driver_error_time_scale", "driver_error_noise", "driver_speed_difference_error", "driver_headway_error"):
+        v = getattr(s, f)
+        need(_num(v) and v >= 0, f, f"must be a number >= 0 (got {v!r})")
+    need(
+        _int(s.lanes) and 1 <= s.lanes <= MAX_LANES, "lanes", f"must be an integer in [1, {MAX_LANES}] (got {s.lanes!r})"
+    )
+    need(s.lc_model in LC_MODELS, "lc_model", f"must be one of {', '.join(LC_MODELS)} (got {s.lc_model!r})")
+    need(isinstance(s.av_lane_change, bool), "av_lane_change", f"must be true or false (got {s.av_lane_change!r})")
+    need(_int(s.seed) and 0 <= s.seed < 2**31, "seed", f"must be an integer in [0, 2^31) (got {s.seed!r})")
+    need(
+        isinstance(s.seeds, tuple) and all(_int(k) and 0 <= k < 2**31 for k in s.seeds),
+        "seeds",
+        f"must be a list of integers in [0, 2^31) (got {s.seeds!r})",
+    )
+    need(len(set(s.seeds)) == len(s.seeds), "seeds", f"must not repeat a seed (got {list(s.seeds)!r})")
+
+
+def check_against_scenario(s: SumoSettings, dt: float, geometry: str) -> None:
+    """The checks that need the scenario: the reaction time on the step grid, lanes on a ring only."""
+    if s.action_step_length is not None:
+        k = s.action_step_length / dt
+        if not (abs(k - round(k)) <= 1e-9 * max(1.0, k) and round(k) >= 1):
+            raise ConfigError(
+                "scenario.sumo.action_step_length",
+                f"must be a positive multiple of dt = {dt:g} s (got {s.action_step_length!r})",
+            )
+    if s.lanes > 1 and geometry != "ring":
+        raise ConfigError("scenario.sumo.lanes", f"several lanes apply to a ring only (geometry {geometry!r})")
+
+
+def settings_from_dict(d, base: SumoSettings | None = None) -> SumoSettings:
+    """The ``[sumo]`` table (or ``--set sumo.KEY=VALUE``), over ``base`` (the defaults unless given)."""
+    if isinstance(d, SumoSettings):
+        return d
+    if not isinstance(d, dict):
+        raise ConfigError("scenario.sumo", f"must be a table of SUMO settings (got {d!r})")
+    unknown = sorted(set(d) - FIELDS)
+    if unknown:
+        raise ConfigError(f"scenario.sumo.{unknown[0]}", f"unknown field; allowed: {', '.join(sorted(FIELDS))}")
+    d = dict(d)
+    for k in (
+        "sigma",
+        "speed_dev",
+        "action_step_length",
+        "driver_awareness",
+        "driver_error_time_scale",
+        "driver_error_noise",
+        "driver_speed_difference_error",
+        "driver_headway_error",
+    ):
+        if k in d and d[k] is not None:
+            v = d[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConfigError(f"scenario.sumo.{k}", f"must be a number (got {v!r})")
+            d[k] = float(v)
+    if "seeds" in d:
+        v = d["seeds"]
+        if _int(v):  # seeds = N: the seeds 0 .. N-1
+            if v < 1:
+                raise ConfigError("scenario.sumo.seeds", f"must be >= 1 seed (got {v!r})")
+            v = list(range(v))
+        if not isinstance(v, (list, tuple)) or not v:
+            raise ConfigError("scenario.sumo.seeds", f"must be a count >= 1 or a non-empty list of seeds (got {v!r})")
+        d["seeds"] = tuple(v)
+    return dataclasses.replace(base or SumoSettings(), **d)
+
+
+def to_toml_lines(s: SumoSettings) -> list[str]:
+    """The ``[sumo]`` table of a scenario file (only the fields that differ from the defaults)."""
+    base = SumoSettings()
+    rows = []
+    for f in dataclasses.fields(s):
+        v = getattr(s, f.name)
+        if v == getattr(base, f.name) or v is None:
+            continue
+        if isinstance(v, bool):
+            text = "true" if v else "false"
+        elif isinstance(v, str):
+            text = f'"{v}"'
+        elif isinstance(v, tuple):
+            text = "[" + ", ".join(str(x) for x in v) + "]"
+        else:
+            text = repr(v)
+        rows.append(f"{f.name} = {text}")
+    return ["", "[sumo]", *rows] if rows else []
+
+
+def _num(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _int(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
