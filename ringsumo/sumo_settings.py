@@ -148,7 +148,9 @@ def _validate(s: SumoSettings) -> None:
         v = getattr(s, f)
         need(_num(v) and v >= 0, f, f"must be a number >= 0 (got {v!r})")
     need(
-        _int(s.lanes) and 1 <= s.lanes <= MAX_LANES, "lanes", f"must be an integer in [1, {MAX_LANES}] (got {s.lanes!r})"
+        _int(s.lanes) and 1 <= s.lanes <= MAX_LANES,
+        "lanes",
+        f"must be an integer in [1, {MAX_LANES}] (got {s.lanes!r})",
     )
     need(s.lc_model in LC_MODELS, "lc_model", f"must be one of {', '.join(LC_MODELS)} (got {s.lc_model!r})")
     need(isinstance(s.av_lane_change, bool), "av_lane_change", f"must be true or false (got {s.av_lane_change!r})")

@@ -107,7 +107,8 @@ def routes_xml(sc: Scenario) -> str:
     for i in range(sc.n_vehicles):
         rows.append(
             f'    <vehicle id="{vehicle_id(i)}" type="{vtypes.vtype_id(sc, i)}" route="r{edge[i]}" depart="0" '
-            f'departLane="{i % sc.sumo.lanes}" departPos="{_fmt(pos[i])}" departSpeed="{_fmt(v[i])}" insertionChecks="none"/>'
+            f'departLane="{i % sc.sumo.lanes}" departPos="{_fmt(pos[i])}" departSpeed="{_fmt(v[i])}" '
+            'insertionChecks="none"/>'
         )
     return "<routes>\n" + "\n".join(rows) + "\n</routes>\n"
 

@@ -187,7 +187,7 @@ def summarize(results: list[SeedResult], controller: str, deterministic: bool) -
     base = {r.seed: r for r in results if r.controller == "none"}
     ok = sorted(k for k in mine if mine[k].ok and k in base and base[k].ok)
     failed = sorted(k for k in mine if k not in ok)
-    gains = np.array([mine[k].mean_speed - base[k].mean_speed for k in ok], dtype=float)  # type: ignore[operator]
+    gains = np.array([float(mine[k].mean_speed or 0.0) - float(base[k].mean_speed or 0.0) for k in ok])
     n = len(gains)
     mean = float(gains.mean()) if n else None
     std = float(gains.std(ddof=1)) if n > 1 else (0.0 if n and deterministic else None)
@@ -256,9 +256,7 @@ def seed_tasks(sc: Scenario, controllers: dict, files_dir: Path, seeds) -> tuple
     """The tasks of one setting: one a seed, or only the first seed's where SUMO draws no random number."""
     deterministic = not sc.sumo.stochastic
     run_seeds = list(seeds)[:1] if deterministic else list(seeds)
-    ctrl = tuple(
-        (c, tuple(float(x) for x in resolve_params(sc, c, p))) for c, p in controllers.items() if c != "none"
-    )
+    ctrl = tuple((c, tuple(float(x) for x in resolve_params(sc, c, p))) for c, p in controllers.items() if c != "none")
     return [SeedTask(sc, int(k), ctrl, str(files_dir)) for k in run_seeds], deterministic
 
 

@@ -55,9 +55,7 @@ def validate(
     try:
         with SumoRing(sc, files_dir, reader, sumo_options) as ring:
             # SUMO's own drivers (not the twin) form their own jam: the AVs are placed on SUMO's state
-            sr = ring.run(
-                system, params, av_idx if twin else None, sc.warmup_steps, sc.horizon_steps, progress
-            )
+            sr = ring.run(system, params, av_idx if twin else None, sc.warmup_steps, sc.horizon_steps, progress)
     except SimulationError as e:
         return {"passed": False, "failures": [str(e)], "scenario": sc.name, "controller": controller}
     w = sc.warmup_steps

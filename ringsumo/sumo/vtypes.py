@@ -59,6 +59,7 @@ def _vtype_xml(sc: Scenario, type_id: str, v0, T, s0, a, b, delta) -> str:
         )
     else:
         speed = f'maxSpeed="{_f(v0)}" speedFactor="1" speedDev="0" '
+    sigma = _f(st.sigma) if st.sigma else "0"
     extra = ""
     if st.action_step_length is not None:
         extra += f'actionStepLength="{_f(st.action_step_length)}" '
@@ -67,7 +68,7 @@ def _vtype_xml(sc: Scenario, type_id: str, v0, T, s0, a, b, delta) -> str:
     head = (
         f'    <vType id="{type_id}" vClass="passenger" carFollowModel="{model.sumo_name}" accel="{_f(a)}" '
         f'decel="{_f(b)}" emergencyDecel="{_f(EMERGENCY_DECEL)}" apparentDecel="{_f(b)}" tau="{_f(T)}" '
-        f'minGap="{_f(s0)}" {family}length="{_f(sc.vehicle_length)}" {speed}sigma="{_f(st.sigma) if st.sigma else 0}" {extra}'
+        f'minGap="{_f(s0)}" {family}length="{_f(sc.vehicle_length)}" {speed}sigma="{sigma}" {extra}'
         f'collisionMinGapFactor="0" color="0.6,0.6,0.6"'
     )
     if not st.driver_state:
