@@ -351,6 +351,13 @@ def cmd_validate(args):
 
         fcd_period = DEFAULT_PERIOD if args.fcd_period is None else args.fcd_period
         period_steps(sc, fcd_period)  # a bad period fails before any output exists
+    seeds = None
+    if args.seeds is not None:
+        if args.seeds < 1:
+            raise ConfigError("seeds", f"must be an integer >= 1 (got {args.seeds})")
+        seeds = list(range(args.seeds))
+    if args.workers < 1:
+        raise ConfigError("workers", f"must be an integer >= 1 (got {args.workers})")
     with OutputDir(args.out) as out:
         res = jobs.validate_job(
             sc,
@@ -361,6 +368,9 @@ def cmd_validate(args):
             progress=progress,
             trajectories=args.trajectories,
             fcd_period=fcd_period,
+            seeds=seeds,
+            workers=args.workers,
+            scheduler=args.scheduler or "",
         )
     print(res["table_md"])
     if not res["passed"]:
@@ -642,6 +652,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SECONDS",
         help="seconds between the states written with --fcd, a multiple of dt (default 1)",
     )
+    p.add_argument(
+        "--seeds",
+        type=int,
+        metavar="N",
+        help="also run SUMO once per seed 0 .. N-1, the controller and no control paired on each seed "
+        "(default: the scenario's sumo.seeds, if any)",
+    )
+    p.add_argument("--workers", type=int, default=2, help="processes for the seeds (default 2)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run the seeds on this Dask scheduler instead")
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("pipeline", help="reproduce Table 1, validate on sumo-twin in SUMO, transfer and sensitivity")

@@ -452,10 +452,36 @@ def validate_job(
     progress=None,
     trajectories: bool = False,
     fcd_period: float | None = None,
+    seeds=None,
+    workers: int = 1,
+    scheduler: str = "",
 ) -> dict:
+    """validate: both simulators on the scenario; with ``seeds`` (or the scenario's sumo.seeds) also SUMO once
+    per seed, the controller and no control paired on each (ringsumo.sumo.replicate)."""
     res = validate_scenario(
         sc, controller, params, out, progress, figures, trajectories=trajectories, fcd_period=fcd_period
     )
+    seeds = list(seeds) if seeds else list(sc.sumo.seeds)
+    if seeds and "internal" in res:
+        from .sumo import replicate as rp
+
+        sumo_dir = out / "sumo"
+        rp.write_seed_configs(sc, sumo_dir, seeds)
+        ctrl = {controller: params} if controller != "none" else {}
+        rep = rp.replicate(sc, ctrl, sumo_dir, seeds, workers, scheduler, progress)
+        res["replications"] = rep.to_json()
+        how = (
+            " (deterministic: SUMO draws no random number in these settings, one run stands for every seed)"
+            if rep.deterministic
+            else ""
+        )
+        res["table_md"] += f"\n\nSUMO over {len(seeds)} seed(s), paired with no control{how}:\n\n{rp.table_md(rep)}"
+        failed = [f"seed {r.seed} ({r.controller}): {r.error}" for r in rep.runs if not r.ok]
+        res["replications"]["failures"] = failed
+        if figures and ctrl:
+            from . import plots
+
+            plots.gain_intervals(out / "gain_by_seed.png", rp.figure_cells(rep), f"{controller} on {sc.name}")
     write_config(out, sc, controller, params)
     (out / "table.md").write_text(res["table_md"] + "\n")
     write_json(out / "results.json", res)

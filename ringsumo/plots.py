@@ -364,3 +364,47 @@ def robustness_figure(M, labels, title):
 def robustness_matrix(path, M, labels, title):
     """Write :func:`robustness_figure` to ``path`` (PNG)."""
     return _save(robustness_figure(M, labels, title), path)
+
+
+def gain_intervals_figure(cells, title=""):
+    """The paired gain over no control in SUMO [m/s] per setting (x) and controller (colour): every seed a
+    dot, the mean with its confidence interval a bar; a red cross above a cell with collisions.
+
+    ``cells``: dicts with setting, controller, gains (one per seed), mean, lo, hi (None: no interval),
+    collisions, deterministic."""
+    settings = list(dict.fromkeys(c["setting"] for c in cells))
+    controllers = list(dict.fromkeys(c["controller"] for c in cells))
+    width = 0.8 / max(len(controllers), 1)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.3 * len(settings) + 2), 4.2), dpi=DPI, layout="constrained")
+    colours = plt.get_cmap("tab10")
+    ax.axhline(0.0, color="0.3", lw=0.8)
+    top = max([max(c["gains"] or [0.0]) for c in cells] + [0.0])
+    for c in cells:
+        j, k = settings.index(c["setting"]), controllers.index(c["controller"])
+        x = j - 0.4 + width * (k + 0.5)
+        colour = colours(k % 10)
+        g = np.asarray(c["gains"], dtype=float)
+        if g.size:
+            jitter = np.linspace(-0.25, 0.25, g.size) * width if g.size > 1 else np.zeros(1)
+            ax.plot(x + jitter, g, "o", ms=3, color=colour, alpha=0.5, mec="none")
+        if c["mean"] is not None:
+            lo = c["lo"] if c["lo"] is not None else c["mean"]
+            hi = c["hi"] if c["hi"] is not None else c["mean"]
+            ax.errorbar(
+                x, c["mean"], yerr=[[c["mean"] - lo], [hi - c["mean"]]], fmt="s", ms=5, color=colour, capsize=3, lw=1.4
+            )
+        if c["collisions"]:
+            ax.plot(x, top * 1.05 + 0.05, "x", color="red", ms=8, mew=2)
+    handles = [Line2D([], [], marker="s", ls="", color=colours(k % 10), label=n) for k, n in enumerate(controllers)]
+    handles.append(Line2D([], [], marker="x", ls="", color="red", mew=2, label="collisions"))
+    ax.legend(handles=handles, fontsize=8, frameon=False, loc="best")
+    ax.set_xlim(-0.5, len(settings) - 0.5)
+    ax.set_xticks(range(len(settings)))
+    ax.set_xticklabels(settings, rotation=20, ha="right", fontsize=8)
+    ax.set_ylabel("gain over no control in SUMO [m/s]")
+    ax.set_title(title or "paired gain per seed (dots) and mean with 95 % interval (bars)", fontsize=9)
+    return fig
+
+
+def gain_intervals(path, cells, title=""):
+    return _save(gain_intervals_figure(cells, title), path)

@@ -3,7 +3,8 @@ warm-up (paired), and what SUMO says about them with intervals.
 
 For each seed, SUMO's warm-up (humans only, under the scenario's ``[sumo]`` settings) runs once; its state is
 saved at full precision with the random number generators (``--save-state.precision 17``,
-``--save-state.rng``) and loaded again for each controller's horizon, so no control and every controller
+``--save-state.rng``) and loaded by a fresh SUMO session (``--load-state``) for each controller's horizon, so
+no control and every controller
 start from the very same state and draw from the same random streams (tests/test_replicate.py: a run from the
 loaded state equals one straight through, to the bit, on the twin). The AVs are placed on SUMO's own state at
 the end of that warm-up by the scenario's rule: SUMO's drivers need not form the internal simulator's jam.
@@ -81,41 +82,59 @@ def run_seed(task: SeedTask) -> list[SeedResult]:
     params = dict(task.controllers)
     t0 = time.perf_counter()
     try:
-        with tempfile.TemporaryDirectory() as tmp, SumoRing(sc, Path(task.files_dir), options=_state_options()) as ring:
+        with tempfile.TemporaryDirectory() as tmp:
             state = Path(tmp) / "warmup.xml"
-            rec = _Recorder(ring, w + h)
-            ring.insert(rec)
-            if sc.is_road:  # a road's leader drives its profile every step
-                ring.drive(rec, 0, w)
-            else:
-                ring.skip(w)
-                rec.record(w)
-            ring.save_state(state)
+            files = Path(task.files_dir)
+            with SumoRing(sc, files, options=_state_options()) as ring:
+                rec = _Recorder(ring, w + h)
+                _warm_up(ring, rec, w)
+                ring.save_state(state)
             av_idx = place_avs(sc, rec.V[w])
-            warm = (rec.collisions, rec.teleports)
             for name in names:
                 t1 = time.perf_counter()
-                rec.collisions, rec.teleports = warm
-                ring.load_state(state, rec, w)
-                if name == "none":
-                    ring.drive(rec, w, h)
-                else:
-                    system = RingSystem.from_scenario(sc, name, av_idx)
-                    p = resolve_params(sc, name, params[name])
-                    ring.drive(rec, w, h, system, p, av_idx)
+                shared = shares_warmup(sc)
+                with SumoRing(sc, files, options=["--load-state", str(state)] if shared else ()) as ring:
+                    rec = _Recorder(ring, w + h)
+                    if shared:
+                        ring.resume(rec, w)
+                    else:  # the same seed gives the same warm-up: run it again
+                        _warm_up(ring, rec, w)
+                    if name == "none":
+                        ring.drive(rec, w, h)
+                    else:
+                        system = RingSystem.from_scenario(sc, name, av_idx)
+                        p = resolve_params(sc, name, params[name])
+                        ring.drive(rec, w, h, system, p, av_idx)
                 run = rec.finish(time.perf_counter() - t1, av_idx if name != "none" else (), first=w)
-                out.append(_result(sc, name, task.seed, run, rec))
+                out.append(_result(sc, name, task.seed, run))
     except SimulationError as e:
         done = {r.controller for r in out}
         out += [SeedResult(c, task.seed, error=str(e), wall_s=time.perf_counter() - t0) for c in names if c not in done]
     return out
 
 
+def shares_warmup(sc: Scenario) -> bool:
+    """Whether the controllers' runs can start from the saved warm-up. SUMO 1.28's saved state does not hold
+    the driver-state device's error processes (measured: a run from the loaded state parts from the one
+    straight through within the first steps), so with the device each run drives the warm-up itself; the
+    same seed gives the same warm-up, so the runs stay paired."""
+    return not sc.sumo.driver_state
+
+
+def _warm_up(ring: SumoRing, rec: _Recorder, w: int):
+    ring.insert(rec)
+    if ring.sc.is_road:  # a road's leader drives its profile every step
+        ring.drive(rec, 0, w)
+    else:  # SUMO on its own, in one call
+        ring.skip(w)
+        rec.record(w)
+
+
 def _state_options() -> list[str]:
     return ["--save-state.precision", str(STATE_PRECISION), "--save-state.rng", "true"]
 
 
-def _result(sc: Scenario, name: str, seed: int, run, rec) -> SeedResult:
+def _result(sc: Scenario, name: str, seed: int, run) -> SeedResult:
     V, G = run.v, run.gaps
     leader = run.leader if run.leader is not None else (np.arange(sc.n_vehicles) - 1) % sc.n_vehicles
     s = safety(V, G, leader, sc.dt, skip_leader=sc.is_road)
@@ -324,3 +343,25 @@ def _f(x, digits: int, sign: bool = False) -> str:
     if x is None:
         return "-"
     return f"{x:+.{digits}f}" if sign else f"{x:.{digits}f}"
+
+
+def figure_cells(rep: Replication, setting: str | None = None) -> list[dict]:
+    """The cells of plots.gain_intervals for one replication: one a controller."""
+    out = []
+    for c, s in rep.summaries.items():
+        mine = {r.seed: r for r in rep.runs if r.controller == c and r.ok}
+        base = {r.seed: r for r in rep.runs if r.controller == "none" and r.ok}
+        gains = [mine[k].mean_speed - base[k].mean_speed for k in sorted(mine) if k in base]  # type: ignore[operator]
+        out.append(
+            {
+                "setting": setting or rep.scenario.sumo.label(),
+                "controller": c,
+                "gains": gains,
+                "mean": s.mean_gain,
+                "lo": s.ci_low,
+                "hi": s.ci_high,
+                "collisions": s.collisions,
+                "deterministic": s.deterministic,
+            }
+        )
+    return out

@@ -20,7 +20,7 @@ import numpy as np
 
 from .. import lanes
 from ..errors import SimulationError
-from ..ring import RingSystem, initial_ring_state, place_avs
+from ..ring import RingSystem, place_avs
 from ..scenario import Scenario
 from . import netgen
 
@@ -140,7 +140,7 @@ class SumoRing:
         raw = getattr(self.ls, "_libsumo", None)
         self._lane_position = getattr(raw, "vehicle_getLanePosition", None) or self.ls.vehicle.getLanePosition
         self._speed = getattr(raw, "vehicle_getSpeed", None) or self.ls.vehicle.getSpeed
-        self._distance = getattr(raw, "vehicle_getDistance", None) or self.ls.vehicle.getDistance
+        self._road_id = getattr(raw, "vehicle_getRoadID", None) or self.ls.vehicle.getRoadID
         self._lane_index = getattr(raw, "vehicle_getLaneIndex", None) or self.ls.vehicle.getLaneIndex
 
     def __enter__(self):
@@ -319,8 +319,6 @@ class SumoRing:
         if self.reader == "subscriptions":
             self._subscribe()
             ls.simulation.step(ls.simulation.getTime())  # refresh subscription results without moving
-        if self.multilane:
-            self._x0 = initial_ring_state(self.sc)[0]  # ring positions at the odometer's zero
         rec.record(0)
         rec.collisions += ls.simulation.getCollidingVehiclesNumber()
         if self.sc.is_road:  # a road's first car drives its profile from the start
@@ -341,9 +339,15 @@ class SumoRing:
         """SUMO's whole state (vehicles, random number generators) at full precision, to ``path``."""
         self.ls.simulation.saveState(str(path))
 
-    def load_state(self, path: Path, rec: "_Recorder", step: int):
-        """Back to a state saved by :meth:`save_state`; its positions become ``rec``'s state ``step``."""
-        self.ls.simulation.loadState(str(path))
+    def resume(self, rec: "_Recorder", step: int):
+        """A session started from a saved state (``options=["--load-state", FILE]``): its vehicles are there
+        already; their state becomes ``rec``'s state ``step``. (A fresh session, not simulation.loadState in a
+        running one: only a fresh start re-seeds SUMO's random number generators to the saved draw counts, so
+        that two runs from one state draw the same numbers.)"""
+        present = set(self.ls.vehicle.getIDList())
+        missing = [v for v in self.ids if v not in present]
+        if missing:
+            raise SimulationError(f"the saved state lacks {len(missing)} vehicle(s), first {missing[0]}")
         if self.reader == "subscriptions":
             self._subscribe()
             self.ls.simulation.step(self.ls.simulation.getTime())
@@ -428,17 +432,19 @@ class SumoRing:
 
     def read_state(self):
         """(positions, speeds, lane indices or None) now: lane positions on one lane; on several lanes ring
-        positions (the start position plus SUMO's odometer: lane changes keep it) and each vehicle's lane."""
+        positions in [0, L) (the edge's start plus the lane position, both exact after a saved state is
+        loaded, which SUMO's odometer is not) and each vehicle's lane index."""
         if not self.multilane:
             x, v = self.read()
             return x, v, None
         try:
-            d = np.array(list(map(self._distance, self.ids)))
+            p = np.array(list(map(self._lane_position, self.ids)))
+            edge = np.array([int(r[1:]) for r in map(self._road_id, self.ids)])  # edges e0, e1, ...
             v = np.array(list(map(self._speed, self.ids)))
             lane = np.array(list(map(self._lane_index, self.ids)), dtype=np.int64)
         except self.module.TraCIException as e:
             raise SimulationError(f"a vehicle was lost from the SUMO network: {e}") from None
-        return self._x0 + d, v, lane
+        return edge * (self.sc.length / self.sc.sumo_edges) + p, v, lane
 
 
 class _Recorder:

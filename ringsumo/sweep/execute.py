@@ -79,6 +79,25 @@ def run_point(point: GridPoint | dict) -> dict:
                 files = netgen.write_scenario_files(sc, d, "net")
                 v = validate(sc, spec.name, params, files["sumocfg"].parent)
                 vb = validate(sc, "none", np.zeros(0), files["sumocfg"].parent)
+                if sc.sumo.seeds:  # SUMO over the seeds, paired: the gain with its interval (in this worker)
+                    from ..sumo.replicate import replicate
+
+                    rep = replicate(sc, {spec.name: params}, files["sumocfg"].parent, sc.sumo.seeds)
+                    g = rep.summaries[spec.name]
+                    row.update(
+                        sumo_setting=sc.sumo.label(),
+                        sumo_seeds=len(sc.sumo.seeds),
+                        sumo_deterministic=rep.deterministic,
+                        sumo_gain_mean=g.mean_gain,
+                        sumo_gain_ci_low=g.ci_low,
+                        sumo_gain_ci_high=g.ci_high,
+                        sumo_gain_worst=g.worst_gain,
+                        sumo_min_gap=g.min_gap,
+                        sumo_min_ttc_s=g.min_ttc_s,
+                        sumo_seed_collisions=g.collisions,
+                        sumo_hard_brakings=g.hard_brakings,
+                        sumo_verdict=g.verdict,
+                    )
             row.update(
                 sumo_mean_speed=v.get("sumo", {}).get("mean_speed"),
                 sumo_baseline_mean_speed=vb.get("sumo", {}).get("mean_speed"),
