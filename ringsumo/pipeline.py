@@ -5,6 +5,7 @@ Part of the CLI layer. Every stage records whether it passed and why not; the co
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import sys
 import time
@@ -362,6 +363,126 @@ def animate_twin_fs(cfg: PipelineConfig, out: Path, progress, validate: dict) ->
     return {"passed": True, "failures": [], "wall_s": time.perf_counter() - t0, "gif": Path(gif["path"]).name}
 
 
+# -- the stress matrix: the controllers optimised on sumo-twin under SUMO drivers that are not the twin ----------
+# (label, overrides of sumo-twin). The two-lane ring holds 82 vehicles on sumo-twin's ring length: 41 a lane,
+# the twin's density on each lane.
+STRESS_SETTINGS: tuple[tuple[str, dict], ...] = (
+    ("twin", {}),
+    ("IDM, speed_dev 0.1", {"sumo": {"speed_dev": 0.1}}),
+    ("IDM, reaction 0.5 s", {"sumo": {"action_step_length": 0.5}}),
+    ("EIDM", {"sumo": {"human_model": "eidm"}}),
+    ("Krauss, sigma 0.5", {"sumo": {"human_model": "krauss", "sigma": 0.5}}),
+    ("2 lanes, LC2013", {"sumo": {"lanes": 2, "lc_model": "LC2013"}, "n_vehicles": 82}),
+)
+STRESS_CONTROLLERS = ("fs", "linear", "idm", "pi")
+STRESS_SEEDS = {False: 3, True: 2}  # seeds a stochastic setting runs (full run, quick run)
+
+
+def stress_scenario(cfg: PipelineConfig, overrides: dict) -> Scenario:
+    from .scenario import scenario_from_dict
+
+    twin = cfg.scenario("sumo-twin")
+    if "n_vehicles" in overrides:  # the same ring length, more vehicles
+        overrides = {**overrides, "ring_length": twin.length}
+    return scenario_from_dict(overrides, twin)
+
+
+def twin_pi(cfg: PipelineConfig, out: Path, progress) -> dict:
+    """PI with saturation optimised on sumo-twin, for the stress matrix (the validate stage has fs, linear, idm)."""
+    t0 = time.perf_counter()
+    o = cfg.optimize(cfg.scenario("sumo-twin"), "pi", progress)
+    return {"passed": True, "failures": [], "wall_s": time.perf_counter() - t0, "params": [float(x) for x in o.params]}
+
+
+def stress_setting(index: int, cfg: PipelineConfig, out: Path, progress, validate: dict, pi: dict) -> dict:
+    """One setting of the stress matrix: every twin-optimised controller and no control over its seeds."""
+    from .sumo import netgen
+    from .sumo.replicate import replicate, write_seed_configs
+
+    t0 = time.perf_counter()
+    label, overrides = STRESS_SETTINGS[index]
+    sc = stress_scenario(cfg, overrides).replace(name=f"stress{index}")
+    params = {**_twin_params(validate), "pi": pi["params"]}
+    controllers = {c: params[c] for c in STRESS_CONTROLLERS if c in params}
+    sumo_dir = netgen.write_scenario_files(sc, out / "sumo", f"stress{index}")["sumocfg"].parent
+    seeds = list(range(STRESS_SEEDS[cfg.quick]))
+    write_seed_configs(sc, sumo_dir, seeds)
+    rep = replicate(sc, controllers, sumo_dir, seeds, progress=progress)
+    failures = [f"{label}, seed {r.seed}, {r.controller}: {r.error}" for r in rep.runs if not r.ok]
+    # a controller failing under a setting is a finding of the table, not a failure of the stage; a SUMO run
+    # that did not finish is recorded and the others go on
+    return {
+        "passed": True,
+        "failures": [],
+        "errors": failures,
+        "label": label,
+        "wall_s": time.perf_counter() - t0,
+        "replication": rep.to_json(),
+        "cells": _cells(rep, label),
+    }
+
+
+def _cells(rep, label):
+    from .sumo.replicate import figure_cells
+
+    return figure_cells(rep, label)
+
+
+def stage_stress(out: Path, parts: list) -> dict:
+    """The stress matrix's table, figure and record from its settings."""
+    rows = []
+    cells = []
+    for part in parts:
+        cells += part["cells"]
+        rep = part["replication"]
+        for c, s in rep["summary"].items():
+            interval = "-" if s["ci_low"] is None else f"[{s['ci_low']:+.3f}, {s['ci_high']:+.3f}]"
+            rows.append(
+                (
+                    part["label"],
+                    c,
+                    f"{s['n_seeds']}" + (" (det.)" if s["deterministic"] else ""),
+                    "-" if s["baseline_mean_speed"] is None else f"{s['baseline_mean_speed']:.3f}",
+                    "-" if s["mean_gain"] is None else f"{s['mean_gain']:+.3f}",
+                    interval,
+                    "-" if s["min_gap"] is None else f"{s['min_gap']:.2f}",
+                    "-" if s["min_ttc_s"] is None else f"{s['min_ttc_s']:.2f}",
+                    s["collisions"],
+                    s["hard_brakings"],
+                    s["lane_changes"],
+                    s["verdict"],
+                )
+            )
+    md = _md_table(
+        [
+            "SUMO drivers",
+            "controller",
+            "seeds",
+            "no control [m/s]",
+            "gain [m/s]",
+            "95 % interval",
+            "min gap [m]",
+            "min TTC [s]",
+            "collisions",
+            "hard brakings",
+            "lane changes",
+            "verdict",
+        ],
+        rows,
+    )
+    atomic_write_text(out / "stress.md", md + "\n")
+    plots.gain_intervals(out / "stress_gains.png", cells, "controllers optimised on sumo-twin, SUMO's drivers varied")
+    errors = [e for p in parts for e in p["errors"]]
+    return {
+        "passed": True,
+        "failures": [],
+        "errors": errors,
+        "stress_md": md,
+        "settings": [{"label": p["label"], **p["replication"]} for p in parts],
+        "wall_s": sum(p["wall_s"] for p in parts),
+    }
+
+
 def stage_road(out: Path, parts: list, validate: dict | None) -> dict:
     """The road stage's record and table from its pieces (sumo-twin's no-control run is the validate stage's)."""
     runs: dict = {}
@@ -533,13 +654,31 @@ def report_md(res: dict) -> str:
             "![FS optimised on sumo-twin, on the road](road_fs_spacetime_internal_vs_sumo.png)",
             "",
         ]
+    if "stress" in res:
+        lines += [
+            "## 5. Stress: SUMO's drivers are not the model the controllers were optimised on",
+            "",
+            "The controllers optimised on `sumo-twin` (fs, linear, idm from stage 2, pi), deployed in SUMO under"
+            " other driver settings, each over seeds, every controller paired with no control on the same seed"
+            " and the same saved warm-up. Gain: mean over seeds of (controller minus no control) [m/s], with its"
+            " 95 % interval (Student's t). A deterministic setting (SUMO draws no random number) runs once."
+            " Verdict: `gain` (interval above 0), `no clear gain` (interval includes 0), `LOSS`, or `FAILS`"
+            " (collisions).",
+            "",
+            res["stress"]["stress_md"],
+            "",
+            "![gains under each setting](stress_gains.png)",
+            "",
+        ]
+        if res["stress"]["errors"]:
+            lines += ["SUMO runs that did not finish: " + "; ".join(res["stress"]["errors"]), ""]
     for name in STAGES:
         if name in res and res[name]["failures"]:
             lines += [f"**Stage {name} failed:** " + "; ".join(res[name]["failures"]), ""]
     return "\n".join(lines)
 
 
-STAGES = ("reproduce", "validate", "transfer", "sensitivity", "road")
+STAGES = ("reproduce", "validate", "transfer", "sensitivity", "road", "stress")
 # The work as tasks: (function, the tasks whose results it takes). The stages are tasks of their own, except the
 # road stage, whose three pieces start as soon as what each needs exists; on two cores that keeps both busy.
 TASKS: dict[str, tuple[Any, tuple[str, ...]]] = {
@@ -551,8 +690,12 @@ TASKS: dict[str, tuple[Any, tuple[str, ...]]] = {
     "road_to_twin": (road_to_twin, ("road_train",)),
     "twin_to_road": (twin_to_road, ("validate",)),
     "animate": (animate_twin_fs, ("validate",)),
+    "twin_pi": (twin_pi, ()),
 }
+for _i in range(len(STRESS_SETTINGS)):
+    TASKS[f"stress_{_i}"] = (functools.partial(stress_setting, _i), ("validate", "twin_pi"))
 ROAD_TASKS = ("road_train", "road_to_twin", "twin_to_road")
+STRESS_TASKS = tuple(f"stress_{i}" for i in range(len(STRESS_SETTINGS)))
 
 
 def _worker_init() -> None:
@@ -642,6 +785,8 @@ def run_pipeline(
             res["animation"] = done["animate"]["gif"]
         if all(k in done for k in ROAD_TASKS):
             res["road"] = stage_road(d, [done[k] for k in ROAD_TASKS], done.get("validate"))
+        if all(k in done for k in STRESS_TASKS):
+            res["stress"] = stage_stress(d, [done[k] for k in STRESS_TASKS])
         res["wall_s"] = time.perf_counter() - t0
         res["interrupted"] = interrupted is not None
         res["interrupted_by"] = signal_name(interrupted) if interrupted is not None else None
@@ -657,6 +802,7 @@ def run_pipeline(
         ("transfer", "transfer_md"),
         ("sensitivity", "sensitivity_md"),
         ("road", "road_md"),
+        ("stress", "stress_md"),
     ):
         print(res[k][key])
         print()
