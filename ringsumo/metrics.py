@@ -80,7 +80,8 @@ def safety(V, G, leader, dt: float, skip_leader: bool = False) -> dict:
     closing = np.where(has, V - vl, 0.0)
     if skip_leader:
         closing[:, 0] = 0.0
-    ttc = np.divide(G, closing, out=np.full_like(G, np.inf), where=closing > 0)
+    # an overlap (gap <= 0) is a collision, counted as one; the time to collide is taken before it
+    ttc = np.divide(G, closing, out=np.full_like(G, np.inf), where=(closing > 0) & (G > 0))
     min_ttc = float(ttc.min()) if ttc.size else math.inf
     decel = -np.diff(V, axis=0) / dt
     hard = decel > HARD_BRAKE_MPS2

@@ -418,6 +418,7 @@ def stress_setting(index: int, cfg: PipelineConfig, out: Path, progress, validat
         "label": label,
         "wall_s": time.perf_counter() - t0,
         "replication": rep.to_json(),
+        "params": {c: [float(x) for x in p] for c, p in controllers.items()},
         "cells": _cells(rep, label),
     }
 
@@ -479,6 +480,7 @@ def stage_stress(out: Path, parts: list) -> dict:
         "errors": errors,
         "stress_md": md,
         "settings": [{"label": p["label"], **p["replication"]} for p in parts],
+        "params": parts[0]["params"] if parts else {},
         "wall_s": sum(p["wall_s"] for p in parts),
     }
 
