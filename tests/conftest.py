@@ -5,6 +5,21 @@ from pathlib import Path
 
 import pytest
 
+STRICT_XML_HINT = "a file the project writes must be well-formed XML (sumolib.xml.parse and SUMO's tools parse it)"
+
+
+def parse_xml_strictly(path):
+    """The root element of an XML file, read by a strict, validating-free parser (ElementTree): unlike
+    sumolib.xml.parse_fast, which matches lines by regular expression, it rejects a file that is not well-formed
+    (a "--" inside a comment, a forbidden character, an unclosed element)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        return ET.parse(path).getroot()
+    except ET.ParseError as e:
+        raise AssertionError(f"{path}: {e}; {STRICT_XML_HINT}") from None
+
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

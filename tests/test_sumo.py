@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import parse_xml_strictly
 
 from ringsumo.errors import SimulationError
 from ringsumo.models.controllers import CONTROLLERS
@@ -21,6 +22,8 @@ SHORT = dict(warmup_steps=6000, horizon_steps=600)
 @pytest.mark.parametrize("name", list(BUILTINS))
 def test_committed_nets_are_fresh(name, tmp_path):
     files = netgen.write_scenario_files(BUILTINS[name], tmp_path)
+    roots = {k: parse_xml_strictly(f).tag for k, f in files.items()}  # nodes, edges, net, routes and sumocfg
+    assert roots == {"nodes": "nodes", "edges": "edges", "net": "net", "routes": "routes", "sumocfg": "configuration"}
     for f in files.values():
         committed = ROOT / "sumo_nets" / name / f.name
         assert committed.exists(), f"{committed} missing: {REFRESH}"

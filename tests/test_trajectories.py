@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import parse_xml_strictly
 
 SHORT = ["--set", "warmup_steps=400", "--set", "horizon_steps=200"]
 
@@ -43,6 +44,9 @@ def test_validate_fcd_both_simulators_in_sumos_format(cli, tmp_path):
         "--fcd", "--fcd-period", "2", "--trajectories", "--no-figures", "--out", out,
     )  # fmt: skip
     assert p.returncode == 0, p.stderr
+    for name in ("fcd_sumo.xml", "fcd_internal.xml"):  # well-formed: what sumolib.xml.parse and SUMO's tools need
+        root = parse_xml_strictly(out / name)
+        assert root.tag == "fcd-export" and len(root.findall("timestep")) == 600 // 8 + 1
     attrs = ["id", "x", "y", "angle", "type", "speed", "pos", "lane"]
     sumo = list(sumolib.xml.parse_fast(str(out / "fcd_sumo.xml"), "vehicle", attrs))
     internal = list(sumolib.xml.parse_fast(str(out / "fcd_internal.xml"), "vehicle", attrs))
@@ -70,3 +74,20 @@ def test_bad_fcd_period_is_one_line(cli, tmp_path, extra, field):
     out = tmp_path / "v"
     _one_line_error(cli("validate", "--scenario", "sumo-twin", *SHORT, *extra, "--out", out), field)
     assert not any(Path(tmp_path).iterdir())
+
+
+def test_internal_fcd_is_well_formed_whatever_the_scenario_name(tmp_path):
+    """The scenario's name is the user's text and goes into the file's comment: dashes ("--" is not allowed in an
+    XML comment, nor a "-" before its end) and characters XML forbids must not break the file."""
+    from ringsumo.ring import initial_ring_state
+    from ringsumo.scenario import BUILTINS
+    from ringsumo.sumo import fcd, netgen
+
+    name = "my--ring\x01 -"
+    sc = BUILTINS["sumo-twin"].replace(name=name, warmup_steps=0, horizon_steps=4)
+    net = netgen.write_scenario_files(sc, tmp_path, "net")["net"]
+    x, v = initial_ring_state(sc)
+    f = fcd.write_internal(tmp_path / "fcd.xml", sc, net, np.tile(x, (5, 1)), np.tile(v, (5, 1)), period=sc.dt)
+    root = parse_xml_strictly(f)
+    assert len(root.findall("timestep")) == 5 and len(root.findall("timestep/vehicle")) == 5 * sc.n_vehicles
+    assert "my- -ring" in f.read_text()  # the name is still there for a reader, its dashes apart

@@ -15,16 +15,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 import traci
+from conftest import parse_xml_strictly
 
 from ringsumo.ring import RingSystem, resolve_params, warmup
 from ringsumo.scenario import BUILTINS
 from ringsumo.sumo import netgen
 from ringsumo.sumo.runner import AV_COLOR, SumoRing
-from ringsumo.sumo.watch import COLOUR_BINS, SPEED_RANGE, SpeedColours
+from ringsumo.sumo.watch import COLOUR_BINS, SETTINGS, SPEED_RANGE, VEHICLE_EXAGGERATION, SpeedColours
 
 SHORT = ["--set", "warmup_steps=400", "--set", "horizon_steps=400"]  # 100 s of warm-up, 100 s with the AV
 SC = BUILTINS["sumo-twin"].replace(warmup_steps=400, horizon_steps=400)
 AV_RGB = np.array(AV_COLOR[:3])
+
+
+def test_gui_settings_file_is_well_formed(tmp_path):
+    """watch hands sumo-gui this file (--gui-settings-file); sumo-gui refuses one that is not well-formed XML."""
+    f = tmp_path / "gui-settings.xml"
+    f.write_text(SETTINGS)
+    vehicles = parse_xml_strictly(f).find("scheme/vehicles")
+    assert vehicles is not None and float(vehicles.get("vehicle_exaggeration")) == VEHICLE_EXAGGERATION
 
 
 @pytest.fixture(scope="module")

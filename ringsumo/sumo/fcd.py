@@ -1,5 +1,6 @@
 """Floating car data (FCD) XML: SUMO's own ``--fcd-output`` for the SUMO run, and the internal run written in the
-same format, so that both open with ``sumolib.xml.parse_fast`` and SUMO's tools (traceExporter, plotXMLAttributes).
+same format, so that both open with ``sumolib.xml.parse_fast``, any strict XML parser and SUMO's tools
+(traceExporter, plotXMLAttributes).
 
 The internal run is placed on the lanes of the scenario's generated net, as SUMO places a vehicle:
 
@@ -14,6 +15,7 @@ Both files are written every ``period`` seconds with ``PRECISION`` decimals (SUM
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +36,21 @@ def period_steps(sc: Scenario, period: float) -> int:
     if not (period > 0 and k >= 1 and abs(k * sc.dt - period) <= 1e-9 * max(1.0, period)):
         raise ConfigError("fcd-period", f"must be a positive multiple of the step dt = {sc.dt:g} s (got {period:g})")
     return int(k)
+
+
+# the characters XML 1.0 forbids everywhere (control characters but tab and newlines, surrogates, U+FFFE/F)
+_NOT_XML = re.compile("[^\t\n\r\u0020-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
+
+
+def xml_comment(text: str) -> str:
+    """``text`` as an XML comment. XML forbids "--" inside a comment and a "-" before its closing "-->": such a
+    file is not well-formed, and strict parsers (ElementTree, sumolib.xml.parse) reject it. A scenario's name is
+    the user's text (any TOML string), so dashes are broken up and forbidden characters replaced rather than
+    trusted to be absent."""
+    text = _NOT_XML.sub("?", text)
+    while "--" in text:
+        text = text.replace("--", "- -")
+    return f"<!-- {text.rstrip('-')} -->"
 
 
 def sumo_options(path: Path, period: float) -> list[str]:
@@ -89,8 +106,9 @@ def write_internal(path, sc: Scenario, net_file: Path, ring_x, v, av_idx=(), per
     V = V + 0.0  # -0.0 (a stopped car) prints as 0 in SUMO's files
     lines = [
         '<?xml version="1.0" encoding="UTF-8"?>',
-        f"<!-- ringsumo internal simulator, flavour {sc.flavour}, scenario {sc.name}: the format of SUMO's "
-        "--fcd-output -->",
+        xml_comment(
+            f"ringsumo internal simulator, flavour {sc.flavour}, scenario {sc.name}: the format of SUMO's FCD output"
+        ),
         '<fcd-export xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" '
         'xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/fcd_file.xsd">',
     ]
