@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from io import BytesIO
 from pathlib import Path
 
 import numpy as np
 
 from .errors import ConfigError
-from .io import FILE_MODE
+from .io import new_temp_file
 
 TRAJECTORY_KEYS = ("t_s", "position_m", "speed_mps", "av_index", "dt_s", "ring_length_m", "warmup_steps")
 SPEED_RANGE = (0.0, 25.0)  # colour scale [m/s]: the figures' (ringsumo.plots)
@@ -187,14 +186,13 @@ def animate_npz(
 
     fig, draw = _figure(data, title)
     writer = _palette_writer(fps)
-    fd, tmp = tempfile.mkstemp(dir=gif_path.parent, prefix=f".{gif_path.name}.", suffix=".tmp.gif")
+    fd, tmp = new_temp_file(gif_path.parent, prefix=f".{gif_path.name}.", suffix=".tmp.gif")
     os.close(fd)
     try:
         with writer.saving(fig, tmp, dpi):
             for i in idx:
                 draw(int(i))
                 writer.grab_frame()
-        os.chmod(tmp, FILE_MODE)
         try:
             os.link(tmp, gif_path)  # unlike a rename, fails if the name was taken meanwhile
         except FileExistsError:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import secrets
 import shutil
 import sys
-import tempfile
 import tomllib
 from pathlib import Path
 
@@ -45,20 +45,41 @@ def to_json(obj) -> str:
     return json.dumps(_clean(obj), indent=2, sort_keys=False) + "\n"
 
 
-# The process's umask, read once: mkstemp and mkdtemp create private (0600 / 0700) entries, and outputs are
-# for colleagues too, so they get the modes a plain open() or mkdir() would give.
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-FILE_MODE, DIR_MODE = 0o666 & ~_UMASK, 0o777 & ~_UMASK
+# Temporary entries are created the way a plain open() or mkdir() creates a file or folder: the kernel takes the
+# process's umask off 0o666 / 0o777, so outputs are readable by colleagues wherever the umask allows it.
+# (tempfile's mkstemp / mkdtemp make private 0600 / 0700 entries; reading the umask to widen them afterwards
+# means setting it, os.umask being its only getter, which races with any thread or Dask task creating files.)
+_NEW_FILE = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_BINARY", 0)
+_ATTEMPTS = 100  # names tried before giving up: with 48 random bits a name, even a second try is rare
+
+
+def _unique(parent: Path, prefix: str, suffix: str, create):
+    for _ in range(_ATTEMPTS):
+        path = Path(parent) / f"{prefix}{secrets.token_hex(6)}{suffix}"
+        try:
+            return create(path), path
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name {prefix}*{suffix} in {parent}")
+
+
+def new_temp_file(parent, prefix: str, suffix: str = ".tmp") -> tuple[int, str]:
+    """``(fd, path)`` of a new file in ``parent`` opened for writing, with the mode open() would give it."""
+    fd, path = _unique(Path(parent), prefix, suffix, lambda p: os.open(p, _NEW_FILE, 0o666))
+    return fd, str(path)
+
+
+def new_temp_dir(parent, prefix: str) -> Path:
+    """A new folder in ``parent``, with the mode mkdir() would give it."""
+    return _unique(Path(parent), prefix, "", lambda p: os.mkdir(p, 0o777))[1]
 
 
 def atomic_write_text(path, text: str):
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = new_temp_file(path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as f:
             f.write(text)
-        os.chmod(tmp, FILE_MODE)
         os.replace(tmp, path)
     except BaseException:  # an interrupt too: no hidden temporary file is left behind
         if os.path.exists(tmp):
@@ -103,10 +124,9 @@ class OutputDir:
         except OSError as e:  # also a file standing where a directory should be
             raise ConfigError(field, f"cannot create {parent}: {e.strerror}") from None
         try:
-            self.path = Path(tempfile.mkdtemp(dir=parent, prefix=f".{self.final.name}.partial-"))
+            self.path = new_temp_dir(parent, prefix=f".{self.final.name}.partial-")
         except OSError as e:
             raise ConfigError(field, f"cannot write in {parent}: {e.strerror}") from None
-        os.chmod(self.path, DIR_MODE)
 
     def __enter__(self):
         return self

@@ -16,12 +16,11 @@ Keys (docs/results.md lists them too), T + 1 recorded states of n vehicles:
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from .io import FILE_MODE
+from .io import new_temp_file
 
 
 def unwrap(ring_x, ring_length: float) -> np.ndarray:
@@ -52,11 +51,10 @@ def write_npz(path, ring_x, v, gaps, av_idx, dt: float, ring_length: float, firs
         "ring_length_m": np.float64(ring_length),
         "warmup_steps": np.int64(warmup_steps),
     }
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = new_temp_file(path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
             np.savez_compressed(f, **arrays)
-        os.chmod(tmp, FILE_MODE)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, SimulationError
-from ..io import FILE_MODE
 from ..ring import RingSystem, resolve_params, warmup
 from ..scenario import Scenario
 from . import netgen
@@ -85,7 +84,7 @@ def place_screenshot(tmp: str, shot: Path):
     """Move the screenshot sumo-gui wrote under a temporary name to ``shot``, never over an existing file."""
     if not os.path.exists(tmp) or os.path.getsize(tmp) == 0:
         raise SimulationError(f"sumo-gui did not write the screenshot {shot}")
-    os.chmod(tmp, FILE_MODE)
+    # (no chmod: sumo-gui created the file itself, with the mode the umask gives any new file)
     try:
         os.link(tmp, shot)  # unlike a rename, fails if the name was taken meanwhile
     except FileExistsError:
