@@ -220,6 +220,7 @@ def optimize(
     u = unit.to_unit(p0)
     rng = np.random.default_rng(seed)
     interrupted = None
+    n_iter = 0  # over every restart: each run of L-BFGS-B counts its own iterations only
     try:
         for attempt in range(restarts + 1):
             res = minimize(
@@ -231,6 +232,7 @@ def optimize(
                 callback=callback,
                 options={"maxiter": maxiter},
             )
+            n_iter += int(res.nit)
             if attempt == restarts:
                 break
             U = np.clip(res.x + rng.normal(0.0, probe_sigma, (probe, len(res.x))), 0.0, 1.0)
@@ -250,7 +252,7 @@ def optimize(
         n_iter, success = len(history), False
     else:
         x = unit.from_unit(res.x)
-        message, n_iter, success = str(res.message), int(res.nit), bool(res.success)
+        message, success = str(res.message), bool(res.success)
     final = horizon_loss(problem, x)
     if jac and fun.n_overflows:
         message += (

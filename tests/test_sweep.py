@@ -177,6 +177,8 @@ def test_probe_restarts_never_worse():
     plain = optimize(problem, maxiter=15)
     more = optimize(problem, maxiter=15, restarts=2, probe=16)
     assert more.objective <= plain.objective
+    # the iterations of every restart (here the last restart's L-BFGS-B stops at once: it counted 0)
+    assert more.n_iter == len(more.history) >= plain.n_iter == len(plain.history)
     lo, hi = np.array(CONTROLLERS["fs"].bounds).T
     assert np.all(more.params >= lo) and np.all(more.params <= hi)
 
