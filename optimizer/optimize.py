@@ -10,7 +10,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ringsumo.errors import ConfigError, signal_name
-from ringsumo.models.controllers import ControllerSpec
+from ringsumo.models.controllers import ControllerSpec, with_parameters
 from ringsumo.ring import Horizon
 
 from .adjoint import DEFAULT_MEMORY_BUDGET_MB, GradientResult, loss_and_grad
@@ -83,7 +83,11 @@ def check_start(spec: ControllerSpec, x0=None, bounds=None):
         raise ConfigError("bounds", "must be a list of (low, high) pairs") from None
     n = spec.n_params
     if n == 0:
-        raise ConfigError("controller", "'none' has no parameters to optimise; choose fs, linear or idm")
+        raise ConfigError(
+            "controller",
+            f"'{spec.name}' has no parameters to optimise; choose one of {', '.join(with_parameters())} "
+            "or module:attribute of an ExternalController",
+        )
     if x0.ndim != 1 or x0.size != n:
         raise ConfigError(
             "x0", f"controller '{spec.name}' takes {n} parameters ({', '.join(spec.param_names)}), got {x0.size}"

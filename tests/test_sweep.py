@@ -1,6 +1,7 @@
 """Several AVs, batched scenarios and parameter sets, lockstep multi-start, and the sweep command."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from ringsumo.scenario import BUILTINS, IDMParams
 from ringsumo.sweep import run_point
 
 STEPS = 200
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.parametrize("flavour", ["forward-euler", "sumo"])
@@ -168,6 +170,37 @@ def test_bad_sweep_file(cli, tmp_path, old, new, field):
     f.write_text(SWEEP.format(extra="").replace(old, new))
     p = cli("sweep", f, "--out", tmp_path / "o")
     assert p.returncode == 2 and field in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
+def test_sweep_takes_every_controller_the_commands_take(tmp_path, monkeypatch):
+    """pi and external controllers (here by module:attribute) as for --controller; 'none' refused with the list
+    of the controllers that have parameters, read from the registry."""
+    from ringsumo.errors import ConfigError
+    from ringsumo.models.controllers import with_parameters
+    from ringsumo.sweep import load_sweep
+
+    monkeypatch.syspath_prepend(str(ROOT / "examples" / "my_controller" / "src"))
+    f = tmp_path / "s.toml"
+    both = 'controllers = ["pi", "my_controller:CONTROLLER"]'
+    f.write_text(SWEEP.format(extra="").replace('controllers = ["idm"]', both))
+    assert load_sweep(f).controllers == ("pi", "my_controller:CONTROLLER")
+    f.write_text(SWEEP.format(extra="").replace('controllers = ["idm"]', 'controllers = ["none"]'))
+    with pytest.raises(ConfigError) as e:
+        load_sweep(f)
+    assert e.value.field == "sweep.controllers" and "'none' has no parameters" in e.value.message
+    assert set(CONTROLLERS) - {"none"} <= set(with_parameters())
+    assert all(name in e.value.message for name in with_parameters())
+
+
+def test_optimising_none_lists_the_controllers_that_have_parameters():
+    from ringsumo.errors import ConfigError
+    from ringsumo.models.controllers import with_parameters
+    from ringsumo.optimizer.optimize import check_start
+
+    with pytest.raises(ConfigError) as e:
+        check_start(CONTROLLERS["none"])
+    assert e.value.field == "controller" and all(name in e.value.message for name in with_parameters())
+    assert "pi" in e.value.message
 
 
 def test_probe_restarts_never_worse():

@@ -213,6 +213,14 @@ def get_controller(name: str) -> ControllerSpec:
     return _EXTERNAL[name][0]
 
 
+def with_parameters() -> list[str]:
+    """The controllers an optimiser can tune, for messages: the built-ins that have parameters, then the installed
+    ones (any ``module:attribute`` of an ExternalController works too)."""
+    from . import external
+
+    return [name for name, spec in CONTROLLERS.items() if spec.n_params] + external.installed()
+
+
 def external_functions(spec: ControllerSpec, kind: str) -> tuple:
     """The (accel, partials) function values the kernels are handed for ``spec``, compiled for "real" or
     "complex" numbers: the external controller's own, or placeholders for a built-in."""

@@ -5,7 +5,7 @@ Part of the CLI layer. The sweep file:
 
     [sweep]
     scenario = "sumo-twin"          # built-in or TOML file: the base of every point
-    controllers = ["fs", "idm"]
+    controllers = ["fs", "idm"]     # any with parameters, as for --controller: built-in, installed, module:attr
     n_av = [1, 2, 4, 8]             # AVs per ring (penetration = n_av / n_vehicles)
     av_placement = "even"           # even | random (av_seed) | tail-of-jam (one AV; with more, even)
     mode = "optimize"               # optimize | evaluate

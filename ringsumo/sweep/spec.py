@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..errors import ConfigError
 from ..io import read_toml
-from ..models.controllers import CONTROLLERS, get_controller
+from ..models.controllers import get_controller, with_parameters
 from ..scenario import load_scenario
 
 SWEEP_KEYS = {
@@ -109,9 +109,16 @@ def load_sweep(path) -> SweepSpec:
     if not isinstance(s.get("seed", 0), int) or isinstance(s.get("seed", 0), bool):
         _err("seed", f"must be an integer (got {s.get('seed')!r})")
     ctrls = tuple(s.get("controllers", ["fs"]))
-    for c in ctrls:
-        if c not in CONTROLLERS or c == "none":
-            _err("controllers", f"each must be one of fs, linear, idm (got {c!r})")
+    for c in ctrls:  # built-in or external (installed, or module:attribute), as for --controller
+        choice = f"each must be one of {', '.join(with_parameters())} or module:attribute of an ExternalController"
+        if not isinstance(c, str):
+            _err("controllers", f"{choice} (got {c!r})")
+        try:
+            controller = get_controller(c)
+        except ConfigError as e:
+            _err("controllers", e.message)
+        if not controller.n_params:  # (every point reports the uncontrolled ring as its baseline already)
+            _err("controllers", f"'{c}' has no parameters; {choice}")
     n_av = tuple(s.get("n_av", [1]))
     if not n_av or not all(isinstance(k, int) and k >= 1 for k in n_av):
         _err("n_av", f"must be a list of integers >= 1 (got {list(n_av)!r})")
