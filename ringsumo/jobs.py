@@ -10,17 +10,13 @@ import numpy as np
 from ringsumo.optimizer.adjoint import loss_and_grad
 from ringsumo.optimizer.loss import objective
 
+from . import __version__
 from .io import atomic_write_text, write_json
 from .metrics import platoon, summarize
 from .ring import horizon_problem, run, scenario_spec
 from .scenario import Scenario
 
-try:
-    from importlib.metadata import version as _version
-
-    CODE_VERSION = _version("ringsumo")
-except Exception:  # running from a source tree that was never installed
-    CODE_VERSION = "unknown"
+CODE_VERSION = __version__  # what results record as ringsumo_version: the one definition, ringsumo.__version__
 
 
 def config_record(sc: Scenario, controller: str, params, **extra) -> dict:

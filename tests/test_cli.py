@@ -142,6 +142,8 @@ def test_version_negative_numbers_and_params_from(cli, tmp_path):
     )
     assert p.returncode == 0, p.stderr
     assert json.loads((tmp_path / "neg" / "results.json").read_text())["params"][0] == -1.0
+    config = json.loads((tmp_path / "neg" / "config.json").read_text())
+    assert config["ringsumo_version"] == __version__  # the version --version prints: one definition
     p = cli(
         "optimize",
         "--controller",
