@@ -10,7 +10,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ringsumo.errors import ConfigError, signal_name
-from ringsumo.models.controllers import ControllerSpec
+from ringsumo.models.controllers import ControllerSpec, with_parameters
 from ringsumo.ring import Horizon
 
 from .adjoint import DEFAULT_MEMORY_BUDGET_MB, GradientResult, loss_and_grad
@@ -83,7 +83,11 @@ def check_start(spec: ControllerSpec, x0=None, bounds=None):
         raise ConfigError("bounds", "must be a list of (low, high) pairs") from None
     n = spec.n_params
     if n == 0:
-        raise ConfigError("controller", "'none' has no parameters to optimise; choose fs, linear or idm")
+        raise ConfigError(
+            "controller",
+            f"'{spec.name}' has no parameters to optimise; choose one of {', '.join(with_parameters())} "
+            "or module:attribute of an ExternalController",
+        )
     if x0.ndim != 1 or x0.size != n:
         raise ConfigError(
             "x0", f"controller '{spec.name}' takes {n} parameters ({', '.join(spec.param_names)}), got {x0.size}"
@@ -220,6 +224,7 @@ def optimize(
     u = unit.to_unit(p0)
     rng = np.random.default_rng(seed)
     interrupted = None
+    n_iter = 0  # over every restart: each run of L-BFGS-B counts its own iterations only
     try:
         for attempt in range(restarts + 1):
             res = minimize(
@@ -231,6 +236,7 @@ def optimize(
                 callback=callback,
                 options={"maxiter": maxiter},
             )
+            n_iter += int(res.nit)
             if attempt == restarts:
                 break
             U = np.clip(res.x + rng.normal(0.0, probe_sigma, (probe, len(res.x))), 0.0, 1.0)
@@ -250,7 +256,7 @@ def optimize(
         n_iter, success = len(history), False
     else:
         x = unit.from_unit(res.x)
-        message, n_iter, success = str(res.message), int(res.nit), bool(res.success)
+        message, success = str(res.message), bool(res.success)
     final = horizon_loss(problem, x)
     if jac and fun.n_overflows:
         message += (
