@@ -234,3 +234,17 @@ def test_toml_round_trip(tmp_path):
     f.write_text(sc.to_toml())
     back = load_scenario(str(f))
     assert back.sumo == sc.sumo and "[sumo]" in f.read_text()
+
+
+def test_a_run_that_fails_is_recorded_and_the_others_go_on(tmp_path):
+    """A linear controller whose jam distance is negative drives into its leader: SUMO's AV passes through it,
+    the coupling stops that run with its reason; no control on the same seeds finishes."""
+    sc = short(human_model="krauss", sigma=0.5)
+    d = files_for(sc, tmp_path)["sumocfg"].parent
+    rep = replicate(sc, {"linear": [-60.0, 0.8, 22.0, 0.4, 0.6, 10.0, 50.0]}, d, [0, 1], workers=2)
+    by = {(r.controller, r.seed): r for r in rep.runs}
+    for k in (0, 1):
+        assert by[("none", k)].ok and by[("none", k)].mean_speed > 0
+        assert "no longer follows" in by[("linear", k)].error
+    s = rep.summaries["linear"]
+    assert s.failed_seeds == [0, 1] and s.mean_gain is None and s.verdict.startswith("FAILED")
