@@ -6,7 +6,7 @@ interpreters (spawn): libsumo allows one simulation a process, and no libsumo st
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Generator, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
@@ -14,23 +14,30 @@ from .errors import ConfigError, ignore_sigint, terminate_children
 
 
 def map_unordered(
-    fn: Callable[[Any], Any], items: Iterable[Any], workers: int = 1, scheduler: str = "", field: str = "scheduler"
-) -> Iterator[Any]:
+    fn: Callable[[Any], Any],
+    items: Iterable[Any],
+    workers: int = 1,
+    scheduler: str = "",
+    field: str = "scheduler",
+    pool_for_one: bool = False,
+) -> Generator[Any, None, None]:
     """fn(item) for every item: in this process (workers = 1, no scheduler), on ``workers`` processes, or on
     the Dask scheduler at ``scheduler`` (an address such as tcp://127.0.0.1:8786). Results come in completion
-    order; fn must be importable by name (a module-level function)."""
+    order; fn must be importable by name (a module-level function). ``pool_for_one``: a worker process even for
+    one worker or one item (a sweep keeps its points out of the calling process). Closing the iterator early (an
+    interrupt in the caller) stops the running workers at once."""
     items = list(items)
     if scheduler:
         yield from _dask(fn, items, scheduler, field)
         return
-    if workers <= 1 or len(items) <= 1:
+    if not items or (not pool_for_one and (workers <= 1 or len(items) <= 1)):
         for it in items:
             yield fn(it)
         return
     import multiprocessing
 
     ex = ProcessPoolExecutor(
-        max_workers=min(workers, len(items)),
+        max_workers=max(1, min(workers, len(items))),
         mp_context=multiprocessing.get_context("spawn"),
         initializer=ignore_sigint,
     )
@@ -39,7 +46,7 @@ def map_unordered(
         futs = [ex.submit(fn, it) for it in items]
         for f in as_completed(futs):
             yield f.result()
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, GeneratorExit):  # interrupted here, or closed early by the caller
         interrupted = True
         terminate_children()
         raise

@@ -7,17 +7,17 @@ import json
 import os
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, ignore_sigint, signal_name, terminate_children
+from ..errors import ConfigError, signal_name
 from ..io import stderr_progress, to_json, write_json
 from ..models.controllers import get_controller
+from ..parallel import map_unordered
 from .grid import GridPoint, points, scenario_of
 from .outputs import plot_penetration, robustness, write_table
-from .spec import SweepSpec, load_sweep
+from .spec import load_sweep
 
 
 def run_point(point: GridPoint | dict) -> dict:
@@ -140,47 +140,6 @@ def _terminate_partial_line(jsonl: Path):
                 f.write(b"\n")
 
 
-def _executor(spec: SweepSpec, workers: int | None):
-    """``(results(todo), close(interrupted))``: finished rows in completion order, and the shutdown."""
-    if spec.scheduler:
-        try:
-            from distributed import Client
-        except ImportError:
-            raise ConfigError("sweep.scheduler", "needs Dask: pip install 'ringsumo[dask]'") from None
-        try:
-            client = Client(spec.scheduler, timeout="20s")
-        except (OSError, TimeoutError, ValueError) as e:
-            raise ConfigError("sweep.scheduler", f"cannot reach Dask scheduler {spec.scheduler}: {e}") from None
-        return (lambda todo: _dask_results(client, todo)), (lambda interrupted: client.close())
-    import multiprocessing
-
-    ex = ProcessPoolExecutor(
-        max_workers=workers or spec.workers,
-        mp_context=multiprocessing.get_context("spawn"),
-        initializer=ignore_sigint,
-    )
-
-    def results(todo):
-        futs = [ex.submit(run_point, p) for p in todo]
-        for f in as_completed(futs):
-            yield f.result()
-
-    def close(interrupted: bool):
-        if interrupted:
-            terminate_children()
-        ex.shutdown(cancel_futures=True)
-
-    return results, close
-
-
-def _dask_results(client, todo):
-    from distributed import as_completed as dask_completed
-
-    futs = [client.submit(run_point, p, pure=False) for p in todo]
-    for f in dask_completed(futs):
-        yield f.result()
-
-
 def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
     progress = progress or stderr_progress
     spec = load_sweep(path)
@@ -206,10 +165,12 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
     rows = list(done.values())
     interrupted = None
     if todo:
-        results, close = _executor(spec, workers)
+        results = map_unordered(
+            run_point, todo, workers or spec.workers, spec.scheduler, field="sweep.scheduler", pool_for_one=True
+        )
         try:
             with open(jsonl, "a") as f:
-                for row in results(todo):
+                for row in results:
                     f.write(json.dumps(json.loads(to_json(row))) + "\n")
                     f.flush()
                     os.fsync(f.fileno())
@@ -221,7 +182,7 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
         except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: stop the points, then write what finished
             interrupted = e
         finally:
-            close(interrupted is not None)
+            results.close()  # stops the workers still running (an interrupt) or closes the Dask client
     wall = time.perf_counter() - t0
     latest = _rows(jsonl)  # the latest row of a point supersedes a failed earlier attempt
     rows = [latest[p.id] for p in all_points if p.id in latest]
