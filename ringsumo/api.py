@@ -92,7 +92,8 @@ def optimize(
     budget: int | None = None,
     seed: int = 0,
 ):
-    """Optimise the controller on the scenario (``method`` global or local, as ``ringsumo optimize``).
+    """Optimise the controller on the scenario (``method`` global, local or
+    multistart: ``ringsumo.optimizer.METHODS``, as ``ringsumo optimize``).
 
     Returns a ``scipy.optimize.OptimizeResult``: ``x``, ``fun``, ``nfev`` (loss evaluations: rollouts and
     gradients), ``nit`` (generations or iterations), ``success``, ``message``, and ``mean_speed``,

@@ -132,8 +132,10 @@ def method_args(p, budget=None):
         choices=METHODS,
         default=DEFAULT_METHOD,
         help="global: CMA-ES over batched rollouts, then adjoint L-BFGS-B from the best points and from "
-        "x0 (default); local: adjoint L-BFGS-B from x0 (the paper's method)",
+        "x0 (default); local: adjoint L-BFGS-B from x0 (the paper's method); multistart: adjoint L-BFGS-B "
+        "from --starts points at once (x0 and random ones)",
     )
+    p.add_argument("--starts", type=int, default=2, help="multistart: starting points, x0 first (default 2)")
     p.add_argument(
         "--budget",
         type=int,
@@ -153,6 +155,10 @@ def check_method_args(args):
         )
     if args.seed < 0:
         raise ConfigError("seed", f"must be an integer >= 0 (got {args.seed})")
+    if args.starts < 1:
+        raise ConfigError("starts", f"must be an integer >= 1 (got {args.starts})")
+    if args.starts != 2 and args.method != "multistart":
+        raise ConfigError("starts", "applies to --method multistart only")
 
 
 # -- subcommands -------------------------------------------------------------------------------------
@@ -242,6 +248,7 @@ def cmd_optimize(args):
         x0=x0,
         bounds=bounds,
         restarts=args.restarts,
+        starts=args.starts,
         keep_best_on_interrupt=True,  # Ctrl-C / SIGTERM: results.json keeps the best so far, marked interrupted
     )
     if ens is not None:

@@ -145,7 +145,8 @@ def gradient_job(sc: Scenario, controller: str, params, check: str | None = None
     return out
 
 
-METHODS = ("global", "local")  # optimize --method: CMA-ES then adjoint L-BFGS-B | adjoint L-BFGS-B from x0
+# optimize --method: the optimiser registry's names (ringsumo.optimizer.METHODS), one meaning each everywhere
+METHODS = ("global", "local", "multistart")
 DEFAULT_METHOD = "global"
 
 
@@ -166,9 +167,10 @@ class OptimizeOptions:
         bounds=None,
         restarts: int = 0,
         keep_best_on_interrupt: bool = False,
+        starts: int = 2,
     ):
         self.method, self.budget, self.seed, self.maxiter = method, budget, seed, maxiter
-        self.x0, self.bounds, self.restarts = x0, bounds, restarts
+        self.x0, self.bounds, self.restarts, self.starts = x0, bounds, restarts, starts
         self.keep_best_on_interrupt = keep_best_on_interrupt
 
     def record(self, spec) -> dict:
@@ -179,6 +181,7 @@ class OptimizeOptions:
             "seed": self.seed,
             "maxiter": self.maxiter,
             "restarts": self.restarts,
+            "starts": self.starts,
             "x0": [float(v) for v in np.ravel(self.x0 if self.x0 is not None else spec.x0)],
             "bounds": [list(b) for b in (self.bounds or spec.bounds)],
         }
@@ -186,8 +189,8 @@ class OptimizeOptions:
 
 def optimize_problem(problem, tag: str, opts: OptimizeOptions, progress=None):
     """Optimise a horizon problem (or a MeanOf of them) as ``opts`` says; progress lines under ``tag``."""
-    from ringsumo.optimizer.global_search import DEFAULT_BUDGET, global_optimize
-    from ringsumo.optimizer.optimize import optimize  # scipy: imported by the commands that optimise
+    from ringsumo.optimizer import minimize, options_of  # scipy, pycma: imported by the commands that optimise
+    from ringsumo.optimizer.global_search import DEFAULT_BUDGET
 
     def per_iteration(it, f, m):
         progress(f"{tag} iter {it:3d}  objective {f:.6e}  mean speed {m:.4f} m/s")
@@ -196,27 +199,19 @@ def optimize_problem(problem, tag: str, opts: OptimizeOptions, progress=None):
         if gen == 1 or gen % 10 == 0:
             progress(f"{tag} generation {gen:4d}  rollouts {n:5d}  best objective {f:.6e}  mean speed {m:.4f} m/s")
 
-    if opts.method == "global":
-        return global_optimize(
-            problem,
-            x0=opts.x0,
-            bounds=opts.bounds,
-            budget=opts.budget or DEFAULT_BUDGET,
-            seed=opts.seed,
-            maxiter=opts.maxiter,
-            progress=per_generation if progress else None,
-            keep_best_on_interrupt=opts.keep_best_on_interrupt,
-        )
-    return optimize(
-        problem,
-        x0=opts.x0,
-        bounds=opts.bounds,
-        maxiter=opts.maxiter,
-        restarts=opts.restarts,
-        seed=opts.seed,
-        progress=per_iteration if progress else None,
-        keep_best_on_interrupt=opts.keep_best_on_interrupt,
-    )
+    options = {
+        "x0": opts.x0,
+        "bounds": opts.bounds,
+        "maxiter": opts.maxiter,
+        "seed": opts.seed,
+        "budget": opts.budget or DEFAULT_BUDGET,
+        "restarts": opts.restarts,
+        "starts": opts.starts,
+        "keep_best_on_interrupt": opts.keep_best_on_interrupt,
+        "progress": (per_generation if opts.method == "global" else per_iteration) if progress else None,
+    }
+    takes = options_of(opts.method)
+    return minimize(problem, opts.method, **{k: v for k, v in options.items() if k in takes})
 
 
 def optimize_scenario(sc: Scenario, controller: str, opts: OptimizeOptions | None = None, progress=None, **options):

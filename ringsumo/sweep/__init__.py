@@ -9,8 +9,9 @@ Part of the CLI layer. The sweep file:
     n_av = [1, 2, 4, 8]             # AVs per ring (penetration = n_av / n_vehicles)
     av_placement = "even"           # even | random (av_seed) | tail-of-jam (one AV; with more, even)
     mode = "optimize"               # optimize | evaluate
-    method = "local"                # local: multi-start L-BFGS-B | global: CMA-ES then L-BFGS-B (as `optimize`)
-    starts = 2                      # local: the paper's x0 plus random starts, run in lockstep
+    method = "multistart"           # multistart: L-BFGS-B from `starts` points | global: CMA-ES, then L-BFGS-B
+                                    # ("local", as older files say, is read as multistart)
+    starts = 2                      # multistart: the paper's x0 plus random starts, run in lockstep
     budget = 2000                   # global: rollouts per point
     maxiter = 60
     seed = 0

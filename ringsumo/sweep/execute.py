@@ -26,8 +26,6 @@ def run_point(point: GridPoint | dict) -> dict:
     pt = point if isinstance(point, GridPoint) else GridPoint.from_dict(point)
     row = {"id": pt.id, "controller": pt.controller, "n_av": pt.n_av, **pt.fields, "config": pt.to_dict()}
     try:
-        from ringsumo.optimizer.multistart import multistart, random_starts
-
         from ..metrics import summarize
         from ..ring import horizon_problem, run, warmup
 
@@ -45,14 +43,11 @@ def run_point(point: GridPoint | dict) -> dict:
             warmup_first_collision=w.first_collision,
         )
         if pt.mode == "optimize":
-            problem = horizon_problem(sc, spec.name, w.av_idx)
-            if pt.method == "global":
-                from ringsumo.optimizer.global_search import global_optimize
+            from ringsumo.optimizer import minimize
 
-                best = global_optimize(problem, budget=pt.budget, seed=pt.seed, maxiter=pt.maxiter)
-            else:
-                starts = random_starts(problem.spec.bounds, pt.starts, pt.seed, problem.spec.x0)
-                best, _ = multistart(problem, starts, maxiter=pt.maxiter)
+            problem = horizon_problem(sc, spec.name, w.av_idx)
+            options = {"budget": pt.budget} if pt.method == "global" else {"starts": pt.starts}
+            best = minimize(problem, pt.method, seed=pt.seed, maxiter=pt.maxiter, **options)
             params = best.params
             row.update(objective=best.objective, n_evals=best.n_evals, optimizer_message=best.message)
         else:

@@ -28,7 +28,7 @@ class GridPoint:
     seed: int
     params: list | None  # evaluate: the controller's parameters
     validate: bool  # also run in SUMO
-    method: str = "local"
+    method: str = "multistart"
     budget: int = 2000
     id: str = ""  # a digest of everything above: what resuming recognises a finished point by
 
@@ -37,10 +37,10 @@ class GridPoint:
         return json.dumps(self.fields, sort_keys=True)
 
     def to_dict(self) -> dict:
-        """The record kept with each row (points.jsonl "config"); method and budget only where not local, so
-        local sweeps keep the ids they had before the method switch existed."""
+        """The record kept with each row (points.jsonl "config"); method and budget only where not multistart,
+        so those sweeps (called 'local' before) keep the ids they had before the method switch existed."""
         d = {k: v for k, v in dataclasses.asdict(self).items() if k not in ("method", "budget", "id")}
-        if self.method != "local":
+        if self.method != "multistart":
             d.update(method=self.method, budget=self.budget)
         d["scenario_key"] = self.scenario_key
         if self.id:

@@ -41,7 +41,7 @@ class SweepSpec:
     n_av: tuple[int, ...]
     av_placement: str = "even"
     mode: str = "optimize"
-    method: str = "local"
+    method: str = "multistart"
     budget: int = 2000
     starts: int = 2
     maxiter: int = 60
@@ -72,7 +72,7 @@ class SweepSpec:
                 "params",
             )
         }
-        if self.method != "local":  # (local sweeps keep the digest they had before the switch existed)
+        if self.method != "multistart":  # (multistart sweeps keep the digest they had as 'local' sweeps)
             d.update(method=self.method, budget=self.budget)
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=list).encode()).hexdigest()[:16]
 
@@ -139,9 +139,13 @@ def load_sweep(path) -> SweepSpec:
             _err(f"grid.{k}", "must be a non-empty list of values")
     val = s.get("validate", False)
     validate = n_av if val is True else () if val is False else tuple(val)
-    method = s.get("method", "local")
-    if method not in ("local", "global"):
-        _err("method", f"must be local or global (got {method!r})")
+    method = s.get("method", "multistart")
+    if method == "local":
+        # what sweeps called 'local' before one optimiser entry existed: L-BFGS-B from `starts` points, which is
+        # multistart everywhere now ('local' alone is L-BFGS-B from x0); such files run as they always did
+        method = "multistart"
+    if method not in ("multistart", "global"):
+        _err("method", f"must be multistart or global (got {method!r}; 'local' is read as multistart)")
     for key, lo in (("starts", 1), ("maxiter", 1), ("workers", 1), ("budget", 24)):
         v = s.get(key, DEFAULTS[key])
         if not isinstance(v, int) or v < lo:
