@@ -20,7 +20,8 @@ def problem():
 
 def test_registry_names_every_method():
     assert set(METHODS) == {"local", "global", "multistart"}
-    assert "budget" in options_of("global") and "restarts" in options_of("local") and "starts" in options_of("multistart")
+    assert "budget" in options_of("global") and "restarts" in options_of("local")
+    assert "starts" in options_of("multistart")
 
 
 def test_unknown_method_and_option_raise_with_the_allowed_ones(problem):
