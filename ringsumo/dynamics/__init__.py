@@ -3,8 +3,10 @@
 Each flavour lives in its own module: NAME, IDM_FORM, LANES (whether positions are SUMO lane positions, with
 SUMO's gap arithmetic: ringsumo.lanes), and compiled scalar functions command_speed(v, a, dt) -> v',
 step(x, v, a, dt) -> (x', v') and vjp_coeffs(v, a, dt), the transposed step Jacobian as four coefficients.
-The kernels call them through :func:`step` / :func:`command_speed` / :func:`vjp_coeffs` with the flavour's
-integer CODE.
+
+ringsumo.kernels.advance calls each flavour module's step itself, in one loop per flavour (the choice is made
+once a step, not once a vehicle). :func:`command_speed` (kernels.command_speeds: the speed the SUMO coupling
+commands) and :func:`vjp_coeffs` (the adjoint) dispatch here, on the flavour's integer CODE.
 """
 
 from types import ModuleType
@@ -28,15 +30,6 @@ def command_speed(code, v, a, dt):
     if code == FORWARD_EULER:
         return forward_euler.command_speed(v, a, dt)
     return sumo_euler.command_speed(v, a, dt)  # the ballistic step has the same speed law
-
-
-@njit(inline="always")
-def step(code, x, v, a, dt):
-    if code == FORWARD_EULER:
-        return forward_euler.step(x, v, a, dt)
-    if code == SUMO_EULER:
-        return sumo_euler.step(x, v, a, dt)
-    return sumo_ballistic.step(x, v, a, dt)
 
 
 @njit(inline="always")
