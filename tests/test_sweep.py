@@ -255,7 +255,17 @@ def test_sweep_with_per_av_parameters(cli, tmp_path):
     assert sorted(len(r["params"]) for r in rows) == [5, 5, 10, 10]
     groups = json.loads((out / "summary.json").read_text())["robustness"]
     assert sorted(groups) == ["idm/2", "idm/2_per-av_0-20"]
-    assert all(np.shape(g["mean_speed"]) == (2, 2) for g in groups.values())
+    assert all(np.shape(g["mean_speed"]) == np.shape(g["objective"]) == (2, 2) for g in groups.values())
+    # the matrix's objective is the one the optimiser minimised: on the diagonal, each point's own result
+    by_key = {r["config"]["scenario_key"]: r for r in rows}
+    for g in groups.values():
+        F = np.array(g["objective"])
+        own = [by_key[key] for key in g["labels"]]
+        assert [F[i, i] for i in range(2)] == [r["objective"] for r in own]
+        assert [F[i, i] for i in range(2)] != [F[1 - i, i] for i in range(2)]  # another point's parameters differ
+        assert g["own_optimum_best"] == [bool(F[j, j] == F[:, j].min()) for j in range(2)]
+    table = (out / "robustness.csv").read_text().splitlines()
+    assert table[0].split(",")[-2:] == ["mean_speed", "objective"] and len(table) == 1 + 2 * 4
 
 
 def test_evaluate_mode_gives_every_av_the_sweep_parameters():

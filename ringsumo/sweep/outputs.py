@@ -78,7 +78,12 @@ def _grid_order(row: dict) -> list:
 
 def robustness(rows: list[dict], out: Path) -> dict:
     """Parameters optimised at each scenario point, evaluated at every other (same controller and n_av), in one
-    batched rollout per target scenario."""
+    batched rollout per target scenario: the mean speed, and the objective the optimiser minimised (the paper's
+    loss). By the objective, a point's own optimum should be the best of its column; by the mean speed alone it
+    need not be (the loss also punishes speed oscillation), which the objective lets a reader tell apart from
+    an optimiser that stopped short."""
+    from ringsumo.optimizer.loss import objective
+
     from ..plots import overrides_label, point_fields, robustness_matrix, varying_keys
     from ..ring import horizon_problem
 
@@ -97,10 +102,12 @@ def robustness(rows: list[dict], out: Path) -> dict:
         rs = sorted(rs, key=_grid_order)  # rows and columns in grid order, whichever point finished first
         P = np.array([r["params"] for r in rs])
         M = np.empty((len(rs), len(rs)))
+        F = np.empty_like(M)
         for j, target in enumerate(rs):
-            sc = scenario_of(target["config"])
-            # all source parameter sets at once
-            M[:, j] = horizon_problem(sc, c).rollout(P)[1].mean(axis=(0, 2))
+            problem = horizon_problem(scenario_of(target["config"]), c)
+            X, V = problem.rollout(P)  # all source parameter sets at once, states (steps + 1, sources, n)
+            M[:, j] = V.mean(axis=(0, 2))
+            F[:, j] = objective(V, problem.system.gaps(X))  # the loss of the recorded states, to the bit
         # the data keep the points' scenario keys (JSON, machine-readable); the figure names each point by the
         # overrides that tell the points apart, the ones they share in its title
         labels = [target["config"]["scenario_key"] for target in rs]
@@ -116,13 +123,21 @@ def robustness(rows: list[dict], out: Path) -> dict:
                         "optimised_on": labels[i],
                         "evaluated_on": labels[j],
                         "mean_speed": M[i, j],
+                        "objective": F[i, j],
                     }
                 )
         name = f"robustness_{c}_nav{k}{tag}.png"
         title = f"{c}, {k} AV(s){', per-AV parameters' if tag else ''}: mean speed [m/s]"
         ticks = [overrides_label(f, vary) or "base scenario" for f in fields]
         robustness_matrix(out / name, M, ticks, title + (f"\n{shared}" if shared else ""))
-        result[f"{c}/{k}{tag}"] = {"labels": labels, "mean_speed": M.tolist(), "figure": name}
+        result[f"{c}/{k}{tag}"] = {
+            "labels": labels,
+            "mean_speed": M.tolist(),
+            "objective": F.tolist(),
+            # per column (evaluation point): whether the point's own parameters have the lowest objective there
+            "own_optimum_best": [bool(F[j, j] <= F[:, j].min()) for j in range(len(rs))],
+            "figure": name,
+        }
     if csv_rows:
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=list(csv_rows[0]))
