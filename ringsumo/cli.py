@@ -26,10 +26,13 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parse_value(text: str):
+    """A TOML value (30, 0.8, "sumo", [1, 2], {v0 = 0.1}), or else the text itself, as a string. Text that
+    parses only as more than one value (``30\nhuman = 5``) is the text too: the rest was silently dropped."""
     try:
-        return tomllib.loads(f"v = {text}")["v"]
+        doc = tomllib.loads(f"v = {text}")
     except tomllib.TOMLDecodeError:
         return text
+    return doc["v"] if list(doc) == ["v"] else text
 
 
 def overrides_from_args(pairs) -> dict:
@@ -72,7 +75,10 @@ def params_from_run(path: str, controller: str) -> list[float]:
         raise ConfigError(
             "params-from", f"{f} holds parameters of controller '{res['controller']}', not '{controller}'"
         )
-    return [float(v) for v in res["params"]]
+    values = res["params"]
+    if not isinstance(values, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+        raise ConfigError("params-from", f"{f}: params must be a list of numbers (got {values!r:.60})")
+    return [float(v) for v in values]
 
 
 def params_from_args(sc, controller: str, text: str | None, field: str = "params", params_from: str | None = None):

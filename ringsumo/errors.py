@@ -1,17 +1,28 @@
 """The errors a user sees: bad input, an untrustworthy run, an interrupt."""
 
+import re
 import signal
+
+# Line breaks (all that str.splitlines knows) and the other control characters but tab: escaped in a message, as
+# repr escapes them. A field's name or a value quoted in a message is the user's text (a TOML key, a --set key,
+# a file name) and may hold any of them.
+_CONTROL = re.compile("[\x00-\x08\x0a-\x1f\x7f\x85\u2028\u2029]")
+
+
+def one_line(text: str) -> str:
+    return _CONTROL.sub(lambda m: repr(m.group())[1:-1], text)
 
 
 class ConfigError(ValueError):
     """Bad user input. ``str(err)`` is a single line that names the field and the allowed values.
 
-    The CLI turns it into that line on stderr and exit status 2, with no traceback.
+    The CLI turns it into that line on stderr and exit status 2, with no traceback. ``field`` and ``message``
+    keep the text as given; ``str(err)`` escapes the control characters in it, so that it stays one line.
     """
 
     def __init__(self, field: str, message: str):
         self.field, self.message = field, message
-        super().__init__(f"{field}: {message}")
+        super().__init__(one_line(f"{field}: {message}"))
 
 
 class SimulationError(RuntimeError):

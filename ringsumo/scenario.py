@@ -11,6 +11,7 @@ import csv
 import dataclasses
 import functools
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,9 @@ FLAVOURS = ("forward-euler", "sumo", "sumo-ballistic")
 GEOMETRIES = ("ring", "road")
 LEADER_PROFILES = ("stop-and-go",)  # built-in leader profiles on a road; or the path of a CSV time_s,speed_mps
 ROAD_MARGIN = 200.0  # [m] of road left ahead of the leader at the end of the run (SUMO's look-ahead stays on it)
+# [-] the most warm-up or horizon steps: 29 days at 0.25 s. Recorded runs hold every state (41 vehicles: 6.6 GB
+# at this many), and a road's leader profile is an array over the run, built when the scenario is checked.
+MAX_STEPS = 10_000_000
 AV_PLACEMENTS = ("tail-of-jam", "even", "random", "indices")
 AV_POLICIES = ("shared", "per-av")
 HUMAN_FIELDS = ("v0", "T", "s0", "a", "b", "delta")  # the IDM parameters, in the order of a per-vehicle table
@@ -41,8 +45,10 @@ class IDMParams:
     delta: float = 4.0  # free-road acceleration exponent [-]
 
     def equilibrium_gap(self, v: float) -> float:
-        """Bumper-to-bumper gap s_eq at which a follower at speed v behind a leader at v has zero acceleration."""
-        return (self.s0 + self.T * v) / math.sqrt(1.0 - (v / self.v0) ** self.delta)
+        """Bumper-to-bumper gap s_eq at which a follower at speed v behind a leader at v has zero acceleration;
+        inf where (v / v0)^delta rounds to 1 (v next to v0, or a tiny delta): the gap grows without bound there."""
+        rest = 1.0 - (v / self.v0) ** self.delta
+        return (self.s0 + self.T * v) / math.sqrt(rest) if rest > 0 else math.inf
 
 
 @dataclass(frozen=True)
@@ -190,8 +196,12 @@ class Scenario:
         def val(v):
             if isinstance(v, bool):
                 return "true" if v else "false"
-            if isinstance(v, str):
-                return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+            if isinstance(v, str):  # a TOML basic string: quotes, backslashes and control characters escaped
+                return (
+                    '"'
+                    + "".join(_TOML_ESCAPES.get(c) or (f"\\u{ord(c):04x}" if c < " " or c == "\x7f" else c) for c in v)
+                    + '"'
+                )
             if isinstance(v, (tuple, list)):
                 return "[" + ", ".join(val(x) for x in v) + "]"
             return repr(v)
@@ -219,6 +229,9 @@ class Scenario:
         return d
 
 
+_TOML_ESCAPES = {'"': '\\"', "\\": "\\\\"}
+
+
 def _validate(s: Scenario) -> None:
     def need(cond: bool, fld: str, msg: str):
         if not cond:
@@ -227,6 +240,11 @@ def _validate(s: Scenario) -> None:
     need(s.geometry in GEOMETRIES, "geometry", f"must be one of {', '.join(GEOMETRIES)} (got {s.geometry!r})")
 
     need(isinstance(s.name, str) and s.name != "", "name", "must be a non-empty string")
+    need(  # netgen and the pipeline write a scenario's files in a folder of this name: it must stay one folder
+        s.name not in (".", "..") and not any(c in s.name for c in "/\\\0"),
+        "name",
+        f"must be usable as a folder name: no '/', '\\' or NUL, not '.' or '..' (got {s.name!r})",
+    )
     need(_is_int(s.n_vehicles) and s.n_vehicles >= 2, "n_vehicles", f"must be an integer >= 2 (got {s.n_vehicles!r})")
     need(_pos(s.vehicle_length), "vehicle_length", f"must be > 0 m (got {s.vehicle_length!r})")
     h = s.human
@@ -236,6 +254,8 @@ def _validate(s: Scenario) -> None:
     need(_pos(s.dt) and s.dt <= 2.0, "dt", f"must be in (0, 2] s (got {s.dt!r})")
     need(s.flavour in FLAVOURS, "flavour", f"must be one of {', '.join(FLAVOURS)} (got {s.flavour!r})")
     if s.ring_length is not None:
+        # (checked here, not with the road's fields below: the checks in between need the road's v_eq)
+        need(not s.is_road, "ring_length", "a road has no ring; give v_eq (the platoon's speed) and road_length")
         need(s.v_eq is None, "v_eq", "give either v_eq or ring_length, not both")
         need(_num(s.ring_length), "ring_length", f"must be a number (got {s.ring_length!r})")
         jam = s.n_vehicles * (s.vehicle_length + h.s0)
@@ -250,6 +270,14 @@ def _validate(s: Scenario) -> None:
             s.v_eq is not None and _num(s.v_eq) and 0 < s.v_eq < h.v0,
             "v_eq",
             f"must be in (0, human.v0 = {h.v0:g}) m/s (got {s.v_eq!r})",
+        )
+        assert s.v_eq is not None
+        gap = h.equilibrium_gap(s.v_eq)
+        need(
+            math.isfinite(n_gap := s.n_vehicles * (gap + s.vehicle_length)),
+            "v_eq",
+            f"gives no finite ring length ({n_gap:g} m): the IDM's equilibrium gap at {s.v_eq!r} m/s is {gap:g} m; "
+            f"lower v_eq below human.v0 = {h.v0:g} or raise human.delta = {h.delta:g}",
         )
     need(
         _is_int(s.perturb_vehicle) and -s.n_vehicles <= s.perturb_vehicle < s.n_vehicles,
@@ -274,20 +302,33 @@ def _validate(s: Scenario) -> None:
         "(SUMO starts from the positions)",
     )
     need(
-        _is_int(s.warmup_steps) and s.warmup_steps >= 0,
+        _is_int(s.warmup_steps) and 0 <= s.warmup_steps <= MAX_STEPS,
         "warmup_steps",
-        f"must be an integer >= 0 (got {s.warmup_steps!r})",
+        f"must be an integer in [0, {MAX_STEPS}] (got {s.warmup_steps!r})",
     )
     need(
-        _is_int(s.horizon_steps) and s.horizon_steps >= 1,
+        _is_int(s.horizon_steps) and 1 <= s.horizon_steps <= MAX_STEPS,
         "horizon_steps",
-        f"must be an integer >= 1 (got {s.horizon_steps!r})",
+        f"must be an integer in [1, {MAX_STEPS}] (got {s.horizon_steps!r})",
     )
     need(s.av_policy in AV_POLICIES, "av_policy", f"must be one of {', '.join(AV_POLICIES)} (got {s.av_policy!r})")
     need(
         s.av_placement in AV_PLACEMENTS,
         "av_placement",
         f"must be one of {', '.join(AV_PLACEMENTS)} (got {s.av_placement!r})",
+    )
+    # the types of the fields a choice leaves unread too (n_av beside indices, a ring's leader_profile): a
+    # scenario is written back to TOML whole (to_toml, results.json), and its hash reads every field
+    need(_is_int(s.n_av), "n_av", f"must be an integer (got {s.n_av!r})")
+    need(
+        isinstance(s.av_indices, tuple) and all(_is_int(i) for i in s.av_indices),
+        "av_indices",
+        f"must be a list of vehicle indices (got {s.av_indices!r})",
+    )
+    need(
+        isinstance(s.leader_profile, str),
+        "leader_profile",
+        f"must be one of {', '.join(LEADER_PROFILES)} or a .csv file of time_s,speed_mps (got {s.leader_profile!r})",
     )
     if s.av_placement == "indices":
         idx = s.av_indices
@@ -418,10 +459,17 @@ def read_profile_csv(path) -> tuple[np.ndarray, np.ndarray]:
     speeds >= 0 [m/s]. A bad file is a one-line ConfigError naming the line."""
     field = "scenario.leader_profile"
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_text(encoding="utf-8-sig")  # (-sig: the byte-order mark spreadsheets write)
     except OSError as e:
         raise ConfigError(field, f"cannot read {path}: {e.strerror}") from None
-    rows = list(csv.reader(text.splitlines()))
+    except UnicodeDecodeError as e:
+        raise ConfigError(field, f"{path} is not UTF-8 text (byte {e.start})") from None
+    try:
+        # lines end at \n, \r\n or \r only, as a CSV reader ends them (str.splitlines also splits at \f, \x1c,
+        # U+2028, ..., which joined two rows into one line number or split a cell)
+        rows = list(csv.reader(re.split(r"\r\n|\r|\n", text)))
+    except csv.Error as e:  # a field beyond the csv module's size limit
+        raise ConfigError(field, f"{path}: {e}") from None
     if not rows or [c.strip() for c in rows[0]] != ["time_s", "speed_mps"]:
         raise ConfigError(field, f"{path} line 1: the header must be time_s,speed_mps")
     times: list[float] = []
@@ -500,7 +548,7 @@ def scenario_from_dict(d: dict, base: Scenario | None = None) -> Scenario:
     d = dict(d)
     if "base" in d:
         name = d.pop("base")
-        if name not in BUILTINS:
+        if not isinstance(name, str) or name not in BUILTINS:
             raise ConfigError("scenario.base", f"must be one of {', '.join(BUILTINS)} (got {name!r})")
         base = BUILTINS[name]
     base = base or BUILTINS["paper"]
@@ -539,8 +587,10 @@ def scenario_from_dict(d: dict, base: Scenario | None = None) -> Scenario:
         var = d["human_variation"]
         if not isinstance(var, (dict, tuple, list)):
             raise ConfigError("scenario.human_variation", f"must be a table of relative spreads (got {var!r})")
-        items = var.items() if isinstance(var, dict) else var
-        d["human_variation"] = tuple(sorted((str(k), _coerce_float(f"human_variation.{k}", r)) for k, r in items))
+        items = list(var.items() if isinstance(var, dict) else var)
+        if not all(isinstance(kv, (tuple, list)) and len(kv) == 2 and isinstance(kv[0], str) for kv in items):
+            raise ConfigError("scenario.human_variation", f"must be a table of relative spreads (got {var!r})")
+        d["human_variation"] = tuple(sorted((k, _coerce_float(f"human_variation.{k}", r)) for k, r in items))
     if "av_indices" in d:
         if not isinstance(d["av_indices"], (list, tuple)):
             raise ConfigError("scenario.av_indices", f"must be a list of vehicle indices (got {d['av_indices']!r})")

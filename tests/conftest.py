@@ -4,6 +4,16 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
+
+# Property-based tests (tests/test_inputs.py): a bounded number of examples each, no per-example deadline (the
+# machine is shared and a first call may compile), so the quick suite stays about a minute. HYPOTHESIS_PROFILE=
+# thorough runs many more examples, for a search before a release: python -m pytest tests/test_inputs.py.
+settings.register_profile(
+    "quick", max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True
+)
+settings.register_profile("thorough", parent=settings.get_profile("quick"), max_examples=2000)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "quick"))
 
 STRICT_XML_HINT = "a file the project writes must be well-formed XML (sumolib.xml.parse and SUMO's tools parse it)"
 
