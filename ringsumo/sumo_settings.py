@@ -120,7 +120,7 @@ def _validate(s: SumoSettings) -> None:
             raise ConfigError(f"scenario.sumo.{fld}", msg)
 
     need(
-        s.human_model in HUMAN_MODELS,
+        isinstance(s.human_model, str) and s.human_model in HUMAN_MODELS,
         "human_model",
         f"must be one of {', '.join(HUMAN_MODELS)} (got {s.human_model!r})",
     )
@@ -152,7 +152,11 @@ def _validate(s: SumoSettings) -> None:
         "lanes",
         f"must be an integer in [1, {MAX_LANES}] (got {s.lanes!r})",
     )
-    need(s.lc_model in LC_MODELS, "lc_model", f"must be one of {', '.join(LC_MODELS)} (got {s.lc_model!r})")
+    need(
+        isinstance(s.lc_model, str) and s.lc_model in LC_MODELS,
+        "lc_model",
+        f"must be one of {', '.join(LC_MODELS)} (got {s.lc_model!r})",
+    )
     need(isinstance(s.av_lane_change, bool), "av_lane_change", f"must be true or false (got {s.av_lane_change!r})")
     need(_int(s.seed) and 0 <= s.seed < 2**31, "seed", f"must be an integer in [0, 2^31) (got {s.seed!r})")
     need(

@@ -368,3 +368,35 @@ def test_bad_input_through_the_command_is_one_line_exit_2(tmp_path, args, files,
     lines = [line for line in p.stderr.splitlines() if line.strip()]
     assert p.returncode == 2 and len(lines) == 1 and field in lines[0] and "Traceback" not in p.stderr, p.stderr
     assert not (tmp_path / "out").exists() and not (tmp_path / "elsewhere").exists()
+
+
+# -- the [sumo] table (ringsumo.sumo_settings) --------------------------------------------------------------
+SUMO_KEYS = sorted(__import__("ringsumo.sumo_settings", fromlist=["FIELDS"]).FIELDS) + ["colour"]
+any_toml = st.one_of(
+    st.booleans(),
+    st.integers(-5, 2**40),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=8),
+    st.lists(st.integers(-3, 30), max_size=4),
+    st.lists(st.text(max_size=3), max_size=2),
+    st.sampled_from(["idm", "eidm", "krauss", "idmm", "LC2013", "SL2015"]),
+    st.sampled_from([0.25, 0.5, 0.3, 1, 2, 0.1]),
+)
+
+
+@given(st.dictionaries(st.sampled_from(SUMO_KEYS), any_toml, max_size=4))
+@example({"human_model": ["idm"]})
+@example({"lc_model": {"a": 1}})
+@example({"seeds": [True]})
+def test_sumo_table_loads_or_names_the_field(table):
+    with tempfile.TemporaryDirectory() as d:
+        f = Path(d) / "s.toml"
+        f.write_text('base = "sumo-twin"\n' + toml_document({}, {"sumo": table}))
+        try:
+            sc = load_scenario(str(f))
+        except ConfigError as e:
+            assert str(e).startswith("scenario.sumo") and "\n" not in str(e), str(e)
+            return
+        g = Path(d) / "back.toml"
+        g.write_text(sc.to_toml())
+        assert load_scenario(str(g)).sumo == sc.sumo
