@@ -5,6 +5,7 @@
     g = ringsumo.gradient(sc, "fs")                             # .loss .grad .param_names
     o = ringsumo.optimize(sc, "idm", maxiter=5)                 # scipy.optimize.OptimizeResult
     v = ringsumo.validate(sc, "fs")                             # .safe .agree .max_position_diff_m ...
+    v = ringsumo.validate(sc, "fs", seeds=5)                    # ... and .replication: SUMO over seeds, paired
 
 Part of the CLI layer (it joins the simulator, the optimiser and SUMO); everything heavy is imported when a
 function runs, so ``import ringsumo`` stays light.
@@ -132,6 +133,7 @@ class ValidationResult:
         self.max_speed_diff_mps = record.get("max_speed_diff_mps")
         self.internal: dict | None = record.get("internal")
         self.sumo: dict | None = record.get("sumo")
+        self.replication = None  # with seeds: a ringsumo.sumo.replicate.Replication (.summaries, .runs)
 
     def __repr__(self) -> str:
         return (
@@ -140,15 +142,31 @@ class ValidationResult:
         )
 
 
-def validate(sc: Scenario, controller: str = "none", params=None) -> ValidationResult:
-    """Run the scenario in the internal simulator and in SUMO (libsumo, generated files in a temporary folder)."""
+def validate(
+    sc: Scenario, controller: str = "none", params=None, seeds=None, workers: int = 1, scheduler: str = ""
+) -> ValidationResult:
+    """Run the scenario in the internal simulator and in SUMO (libsumo, generated files in a temporary folder).
+
+    ``seeds`` (a count N for 0 .. N-1, or a list; default the scenario's sumo.seeds): SUMO also once per seed,
+    the controller and no control paired on each (``.replication``: its ``summaries[controller]`` holds the
+    mean gain and its 95 % interval), on ``workers`` processes or a Dask ``scheduler``."""
     from .ring import resolve_params
     from .sumo import netgen
     from .sumo.validate import validate as _validate
 
     p = resolve_params(sc, controller, params)
+    seeds = list(range(seeds)) if isinstance(seeds, int) else list(seeds or sc.sumo.seeds)
     with tempfile.TemporaryDirectory() as d:
         files = netgen.write_scenario_files(sc, d, "net")
         res = _validate(sc, controller, p, files["sumocfg"].parent)
+        rep = None
+        if seeds:
+            from .sumo.replicate import replicate
+
+            ctrl = {controller: p} if controller != "none" else {}
+            rep = replicate(sc, ctrl, files["sumocfg"].parent, seeds, workers, scheduler)
+            res["replications"] = rep.to_json()
     res.pop("_trajectories", None)
-    return ValidationResult(res)
+    out = ValidationResult(res)
+    out.replication = rep
+    return out

@@ -248,3 +248,13 @@ def test_a_run_that_fails_is_recorded_and_the_others_go_on(tmp_path):
         assert "no longer follows" in by[("linear", k)].error
     s = rep.summaries["linear"]
     assert s.failed_seeds == [0, 1] and s.mean_gain is None and s.verdict.startswith("FAILED")
+
+
+def test_api_validate_with_seeds():
+    import ringsumo
+
+    sc = ringsumo.load_scenario("sumo-twin", warmup_steps=1200, horizon_steps=300, **{"sumo.speed_dev": 0.1})
+    v = ringsumo.validate(sc, "fs", seeds=2)
+    s = v.replication.summaries["fs"]
+    assert v.agree is None and v.safe and s.n_seeds == 2 and s.ci_low <= s.mean_gain <= s.ci_high
+    assert v.record["replications"]["summary"]["fs"]["mean_gain"] == s.mean_gain
