@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -133,7 +134,7 @@ class ValidationResult:
         self.max_speed_diff_mps = record.get("max_speed_diff_mps")
         self.internal: dict | None = record.get("internal")
         self.sumo: dict | None = record.get("sumo")
-        self.replication = None  # with seeds: a ringsumo.sumo.replicate.Replication (.summaries, .runs)
+        self.replication: Any = None  # with seeds: a ringsumo.sumo.replicate.Replication (.summaries, .runs)
 
     def __repr__(self) -> str:
         return (
