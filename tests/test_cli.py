@@ -431,7 +431,7 @@ def test_an_unexpected_error_is_one_line_with_the_traceback_on_request(monkeypat
     def broken(args):
         raise RuntimeError("disk on fire\nsecond line")
 
-    monkeypatch.setattr(cli_module, "cmd_scenarios", broken)
+    monkeypatch.setattr(cli_module.scenarios, "run", broken)
     monkeypatch.delenv("RINGSUMO_DEBUG", raising=False)
     assert cli_module.main(["scenarios"]) == 1
     err = capsys.readouterr().err

@@ -15,7 +15,13 @@ MODEL_LAYER = (
     "ringsumo._jit",
     "ringsumo.errors",
     "ringsumo.metrics",
+    "ringsumo.sumo_settings",  # the [sumo] table: plain data, read by the SUMO coupling, imports no SUMO
 )
+
+
+def within(mod, packages) -> bool:
+    """``mod`` is one of ``packages`` or inside one (ringsumo.sumo_settings is not inside ringsumo.sumo)."""
+    return any(mod == p or mod.startswith(p + ".") for p in packages)
 
 
 def _imports(path: Path, package: str):
@@ -25,9 +31,9 @@ def _imports(path: Path, package: str):
             for a in node.names:
                 yield a.name
         elif isinstance(node, ast.ImportFrom):
-            if node.level:
+            if node.level:  # relative to ``package``, the module's own name ("pkg.x" for a module x of pkg)
                 base = package.split(".")
-                base = base[: len(base) - node.level + 1]
+                base = base[: len(base) - node.level]
                 yield ".".join(base + ([node.module] if node.module else []))
             else:
                 yield node.module
@@ -36,8 +42,8 @@ def _imports(path: Path, package: str):
 def test_optimizer_imports_only_the_model_layer():
     for f in (ROOT / "optimizer").glob("*.py"):
         for mod in _imports(f, "ringsumo.optimizer.x"):
-            if mod.startswith("ringsumo") and not mod.startswith("ringsumo.optimizer"):
-                assert mod.startswith(MODEL_LAYER), f"{f.name} imports {mod}"
+            if within(mod, ("ringsumo",)) and not within(mod, ("ringsumo.optimizer",)):
+                assert within(mod, MODEL_LAYER), f"{f.name} imports {mod}"
 
 
 def test_nothing_imports_a_top_level_optimizer():
@@ -48,6 +54,27 @@ def test_nothing_imports_a_top_level_optimizer():
                 assert mod is None or mod.split(".")[0] != "optimizer", f"{f} imports {mod}"
 
 
+APPLICATION_LAYER = ("ringsumo.cli", "ringsumo.jobs", "ringsumo.pipeline", "ringsumo.sweep", "ringsumo.api")
+
+
+def _modules(folder: Path, package: str):
+    """(file, its module name, the package its relative imports start from) for every module under a folder."""
+    for f in folder.rglob("*.py"):
+        parts = f.relative_to(folder).with_suffix("").parts
+        inner = parts[:-1] if parts[-1] == "__init__" else parts
+        yield f, ".".join((package, *inner)), ".".join((package, *parts[:-1], "x"))
+
+
+def test_only_the_application_layer_imports_the_cli():
+    """Folders, not file lists: anything in ringsumo/ outside the application layer never imports the CLI,
+    the jobs, the pipeline or the sweeps (they join the simulator, the optimiser and SUMO)."""
+    for f, here, pkg in _modules(ROOT / "ringsumo", "ringsumo"):
+        if within(here, APPLICATION_LAYER) or here in ("ringsumo", "ringsumo.__main__"):
+            continue  # the package's front door (the API) and `python -m ringsumo` open onto the CLI layer
+        for mod in _imports(f, pkg):
+            assert not within(mod or "", APPLICATION_LAYER), f"{f.relative_to(ROOT)} imports {mod}"
+
+
 def test_model_layer_imports_no_sumo_optimizer_or_cli():
     for name in MODEL_LAYER:
         p = ROOT / name.replace(".", "/")
@@ -55,7 +82,8 @@ def test_model_layer_imports_no_sumo_optimizer_or_cli():
         for f in files:
             pkg = name + ".x" if p.is_dir() else name
             for mod in _imports(f, pkg):
-                assert not mod.startswith(
+                assert not within(
+                    mod,
                     (
                         "ringsumo.optimizer",
                         "optimizer",
@@ -64,7 +92,7 @@ def test_model_layer_imports_no_sumo_optimizer_or_cli():
                         "ringsumo.jobs",
                         "ringsumo.pipeline",
                         "libsumo",
-                    )
+                    ),
                 ), f"{f} imports {mod}"
 
 
