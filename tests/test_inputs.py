@@ -359,6 +359,7 @@ def test_any_params_from_file_loads_or_names_the_field(controller, results):
         ),
         (["netgen", "--set", "name=../elsewhere"], {}, "scenario.name"),
         (["simulate", "--params-from", "results.json"], {"results.json": '{"params": [1, null]}'}, "params-from"),
+        (["simulate", "--controller", ":x"], {}, "controller"),  # ValueError: Empty module name
     ],
 )
 def test_bad_input_through_the_command_is_one_line_exit_2(tmp_path, args, files, field):
@@ -368,3 +369,72 @@ def test_bad_input_through_the_command_is_one_line_exit_2(tmp_path, args, files,
     lines = [line for line in p.stderr.splitlines() if line.strip()]
     assert p.returncode == 2 and len(lines) == 1 and field in lines[0] and "Traceback" not in p.stderr, p.stderr
     assert not (tmp_path / "out").exists() and not (tmp_path / "elsewhere").exists()
+
+
+# -- sweep files ----------------------------------------------------------------------------------------------
+SWEEP_VALUES = {
+    "scenario": st.sampled_from(["sumo-twin", "paper"]),
+    "controllers": st.lists(st.sampled_from(["fs", "idm", "pi", "none", "mpc"]), min_size=1, max_size=2),
+    "n_av": st.lists(st.integers(0, 3), min_size=1, max_size=2),
+    "mode": st.sampled_from(["optimize", "evaluate"]),
+    "method": st.sampled_from(["local", "global", "multistart"]),
+    "validate": st.one_of(st.booleans(), st.lists(st.integers(1, 3), max_size=2)),
+    "params": st.dictionaries(st.sampled_from(["fs", "idm", "pi"]), st.lists(near_valid_numbers, max_size=8)),
+    "grid": st.dictionaries(
+        st.sampled_from(["human.a", "horizon_steps", "v_eq", "x"]), st.lists(near_valid_numbers, max_size=2)
+    ),
+}
+SWEEP_KEYS = sorted(SWEEP_VALUES) + ["starts", "budget", "maxiter", "seed", "workers", "scheduler", "robustness"]
+
+
+@given(
+    st.lists(st.sampled_from(SWEEP_KEYS), max_size=4, unique=True).flatmap(
+        lambda ks: st.fixed_dictionaries({k: st.one_of(SWEEP_VALUES.get(k, near_valid_numbers), anything) for k in ks})
+    )
+)
+@example({"mode": "evaluate", "controllers": ["fs"], "params": {"fs": "x"}})
+@example({"mode": "evaluate", "controllers": ["fs"], "params": {"fs": [[1.0]]}})
+@example({"controllers": [1]})
+@example({"controllers": [":x"]})
+@example({"n_av": [True]})
+@example({"robustness": "no"})
+@example({"budget": True})
+@example({"validate": [1.5]})
+@example({"scheduler": 5})
+@example({"av_placement": 5})
+@example({"grid": {"human.a": [[0.8]]}})
+def test_any_sweep_file_loads_or_names_the_field(table):
+    from ringsumo.sweep import load_sweep
+
+    with tempfile.TemporaryDirectory() as d:
+        f = Path(d) / "s.toml"
+        f.write_text(toml_document({}, {"sweep": table}))
+        try:
+            spec = load_sweep(f)
+        except ConfigError as e:
+            _one_line(e, "sweep", "scenario", "controller")
+            return
+        assert spec.controllers and all(k >= 1 for k in spec.n_av)
+
+
+@pytest.mark.parametrize(
+    "table, field",
+    [
+        ({"controllers": []}, "sweep.controllers"),  # a sweep of no points
+        ({"controllers": [":x"]}, "sweep.controllers"),  # ValueError from importlib
+        ({"mode": "evaluate", "controllers": ["fs"], "params": {"fs": "x"}}, "sweep.params.fs"),  # ValueError
+        ({"n_av": [True]}, "sweep.n_av"),  # true is no AV count
+        ({"validate": [1.5]}, "sweep.validate"),  # validated nothing, silently
+        ({"robustness": "no"}, "sweep.robustness"),  # bool("no") is True
+        ({"scheduler": 5}, "sweep.scheduler"),
+    ],
+)
+def test_sweep_values_once_taken_or_crashing_are_one_line(tmp_path, table, field):
+    from ringsumo.sweep import load_sweep
+
+    f = tmp_path / "s.toml"
+    f.write_text(toml_document({}, {"sweep": table}))
+    with pytest.raises(ConfigError) as e:
+        load_sweep(f)
+    _one_line(e.value, "sweep")
+    assert e.value.field == field

@@ -197,6 +197,10 @@ def get_controller(name: str) -> ControllerSpec:
                 f"must be one of {', '.join(list(CONTROLLERS) + more)}, or module:attribute of an "
                 f"ExternalController (got {name!r})",
             ) from None
+        except ConfigError:
+            raise
+        except (ValueError, TypeError) as e:  # importlib on a module name that is none (":x", ".x:y")
+            raise ConfigError("controller", f"cannot load {name}: {e}") from None
         spec = ControllerSpec(
             name,
             ext.description,

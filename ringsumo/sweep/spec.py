@@ -81,6 +81,14 @@ class SweepSpec:
 DEFAULTS = {f.name: f.default for f in dataclasses.fields(SweepSpec) if f.default is not dataclasses.MISSING}
 
 
+def _is_int(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
 def _err(fld, msg):
     raise ConfigError(f"sweep.{fld}", msg)
 
@@ -109,6 +117,8 @@ def load_sweep(path) -> SweepSpec:
     if not isinstance(s.get("seed", 0), int) or isinstance(s.get("seed", 0), bool):
         _err("seed", f"must be an integer (got {s.get('seed')!r})")
     ctrls = tuple(s.get("controllers", ["fs"]))
+    if not ctrls:
+        _err("controllers", "must name at least one controller")
     for c in ctrls:  # built-in or external (installed, or module:attribute), as for --controller
         choice = f"each must be one of {', '.join(with_parameters())} or module:attribute of an ExternalController"
         if not isinstance(c, str):
@@ -120,7 +130,7 @@ def load_sweep(path) -> SweepSpec:
         if not controller.n_params:  # (every point reports the uncontrolled ring as its baseline already)
             _err("controllers", f"'{c}' has no parameters; {choice}")
     n_av = tuple(s.get("n_av", [1]))
-    if not n_av or not all(isinstance(k, int) and k >= 1 for k in n_av):
+    if not n_av or not all(_is_int(k) and k >= 1 for k in n_av):
         _err("n_av", f"must be a list of integers >= 1 (got {list(n_av)!r})")
     mode = s.get("mode", "optimize")
     if mode not in ("optimize", "evaluate"):
@@ -130,6 +140,8 @@ def load_sweep(path) -> SweepSpec:
         for c in ctrls:
             if c not in params:
                 _err(f"params.{c}", "mode = 'evaluate' needs the parameters of every controller")
+            if not isinstance(params[c], list) or not all(_is_number(x) for x in params[c]):
+                _err(f"params.{c}", f"must be a list of numbers (got {params[c]!r})")
             get_controller(c).check_params(params[c], f"sweep.params.{c}")
     grid = s.get("grid", {})
     if not isinstance(grid, dict):
@@ -139,13 +151,19 @@ def load_sweep(path) -> SweepSpec:
             _err(f"grid.{k}", "must be a non-empty list of values")
     val = s.get("validate", False)
     validate = n_av if val is True else () if val is False else tuple(val)
+    if not all(_is_int(k) for k in validate):  # (an n_av value that is not one validates nothing, silently)
+        _err("validate", f"must be true, false or a list of n_av values (got {val!r})")
     method = s.get("method", "local")
     if method not in ("local", "global"):
         _err("method", f"must be local or global (got {method!r})")
     for key, lo in (("starts", 1), ("maxiter", 1), ("workers", 1), ("budget", 24)):
         v = s.get(key, DEFAULTS[key])
-        if not isinstance(v, int) or v < lo:
+        if not _is_int(v) or v < lo:
             _err(key, f"must be an integer >= {lo} (got {v!r})")
+    if not isinstance(s.get("scheduler", ""), str):
+        _err("scheduler", f'must be a Dask scheduler address such as "tcp://127.0.0.1:8786" (got {s["scheduler"]!r})')
+    if not isinstance(s.get("robustness", True), bool):  # (bool("no") is True)
+        _err("robustness", f"must be true or false (got {s['robustness']!r})")
     spec = SweepSpec(
         base=str(base),
         controllers=ctrls,
