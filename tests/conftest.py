@@ -19,7 +19,7 @@ STRICT_XML_HINT = "a file the project writes must be well-formed XML (sumolib.xm
 
 
 def parse_xml_strictly(path):
-    """The root element of an XML file, read by a strict, validating-free parser (ElementTree): unlike
+    """The root element of an XML file, read by a strict (non-validating) parser, ElementTree: unlike
     sumolib.xml.parse_fast, which matches lines by regular expression, it rejects a file that is not well-formed
     (a "--" inside a comment, a forbidden character, an unclosed element)."""
     import xml.etree.ElementTree as ET

@@ -47,6 +47,7 @@ def test_validate_fcd_both_simulators_in_sumos_format(cli, tmp_path):
     for name in ("fcd_sumo.xml", "fcd_internal.xml"):  # well-formed: what sumolib.xml.parse and SUMO's tools need
         root = parse_xml_strictly(out / name)
         assert root.tag == "fcd-export" and len(root.findall("timestep")) == 600 // 8 + 1
+        assert len(list(sumolib.xml.parse(str(out / name), "timestep"))) == 600 // 8 + 1  # what a user calls
     attrs = ["id", "x", "y", "angle", "type", "speed", "pos", "lane"]
     sumo = list(sumolib.xml.parse_fast(str(out / "fcd_sumo.xml"), "vehicle", attrs))
     internal = list(sumolib.xml.parse_fast(str(out / "fcd_internal.xml"), "vehicle", attrs))
