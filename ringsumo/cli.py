@@ -30,7 +30,7 @@ def _parse_value(text: str):
     parses only as more than one value (``30\nhuman = 5``) is the text too: the rest was silently dropped."""
     try:
         doc = tomllib.loads(f"v = {text}")
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):  # (tomllib recurses once per level of nested arrays)
         return text
     return doc["v"] if list(doc) == ["v"] else text
 
@@ -67,7 +67,7 @@ def params_from_run(path: str, controller: str) -> list[float]:
     f = f / "results.json" if f.is_dir() else f
     try:
         res = json.loads(f.read_text())
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, RecursionError) as e:  # (json recurses once per level of nesting)
         raise ConfigError("params-from", f"cannot read the results of a run from {f}: {e}") from None
     if not isinstance(res, dict) or "params" not in res:
         raise ConfigError("params-from", f"{f} holds no parameters (is it a ringsumo results.json?)")

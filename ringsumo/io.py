@@ -96,6 +96,8 @@ def read_toml(path, field: str) -> dict:
         raise ConfigError(field, f"file {path} not found") from None
     except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise ConfigError(field, f"cannot read TOML file {path}: {str(e).splitlines()[0]}") from None
+    except RecursionError:  # tomllib recurses once per level of nested arrays or tables: a few hundred is all
+        raise ConfigError(field, f"cannot read TOML file {path}: arrays or tables nested too deeply") from None
 
 
 def write_json(path, obj):

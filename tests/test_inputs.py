@@ -193,6 +193,24 @@ def test_unreadable_scenario_file_is_one_line(tmp_path):
     _one_line(e.value, "scenario")
 
 
+DEEP = "[" * 600 + "]" * 600  # nested beyond what tomllib's and json's recursion can read
+
+
+def test_deeply_nested_input_is_one_line(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text(f"n_vehicles = {DEEP}\n")
+    with pytest.raises(ConfigError) as e:
+        load_scenario(f)
+    _one_line(e.value, "scenario")
+    with pytest.raises(ConfigError) as e:  # the text kept as it is, then refused by the field
+        load_scenario("paper", overrides_from_args([f"n_vehicles={DEEP}"]))
+    assert e.value.field == "scenario.n_vehicles"
+    (tmp_path / "results.json").write_text(DEEP)
+    with pytest.raises(ConfigError) as e:
+        params_from_run(str(tmp_path), "fs")
+    _one_line(e.value, "params-from")
+
+
 # -- ensembles ----------------------------------------------------------------------------------------------
 member_keys = SCENARIO_FIELDS + [f"human.{k}" for k in HUMAN_FIELDS] + ["human.x", "human", "human.a.b", ""]
 members = st.lists(st.one_of(changes(member_keys, 2), anything), max_size=3)
