@@ -166,7 +166,23 @@ def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
     }
 
 
-def stage_validate(cfg: PipelineConfig, out: Path, progress) -> dict:
+def twin_optimise(controller: str, cfg: PipelineConfig, out: Path, progress) -> dict:
+    """One controller optimised on sumo-twin: a task of its own, so that the validate stage and the stress
+    settings start as soon as the optimisations they need are done (and the two workers share them)."""
+    t0 = time.perf_counter()
+    o = cfg.optimize(cfg.scenario("sumo-twin"), controller, progress)
+    return {
+        "passed": True,
+        "failures": [],
+        "wall_s": time.perf_counter() - t0,
+        "controller": controller,
+        "params": [float(x) for x in o.params],
+        "optimisation": o.to_dict(),
+    }
+
+
+def stage_validate(cfg: PipelineConfig, out: Path, progress, *optimised: dict) -> dict:
+    """The controllers optimised on sumo-twin (``optimised``: the twin_optimise records) in both simulators."""
     st = Stage("validate on `sumo-twin` in SUMO (flavour sumo)", progress)
     sc = cfg.scenario("sumo-twin")
     sumo_dir = out / "sumo" / sc.name
@@ -179,12 +195,12 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress) -> dict:
         sc, "none", np.zeros(0), out, progress, figures=False, stem="twin_none_", sumo_dir=sumo_dir
     )
     results["none"] = base
-    for c in OPTIMISED:
-        o = cfg.optimize(sc, c, progress)
+    for o in optimised:
+        c = o["controller"]
         res = jobs.validate_scenario(
-            sc, c, o.params, out, progress, figures=c == "fs", stem=f"twin_{c}_", sumo_dir=sumo_dir
+            sc, c, np.asarray(o["params"]), out, progress, figures=c == "fs", stem=f"twin_{c}_", sumo_dir=sumo_dir
         )
-        res["optimisation"] = o.to_dict()
+        res["optimisation"] = o["optimisation"]
         results[c] = res
     rows = []
     b_int = base.get("internal", {}).get("mean_speed", float("nan"))
@@ -387,14 +403,7 @@ def stress_scenario(cfg: PipelineConfig, overrides: dict) -> Scenario:
     return scenario_from_dict(overrides, twin)
 
 
-def twin_pi(cfg: PipelineConfig, out: Path, progress) -> dict:
-    """PI with saturation optimised on sumo-twin, for the stress matrix (the validate stage has fs, linear, idm)."""
-    t0 = time.perf_counter()
-    o = cfg.optimize(cfg.scenario("sumo-twin"), "pi", progress)
-    return {"passed": True, "failures": [], "wall_s": time.perf_counter() - t0, "params": [float(x) for x in o.params]}
-
-
-def stress_setting(index: int, cfg: PipelineConfig, out: Path, progress, validate: dict, pi: dict) -> dict:
+def stress_setting(index: int, cfg: PipelineConfig, out: Path, progress, *optimised: dict) -> dict:
     """One setting of the stress matrix: every twin-optimised controller and no control over its seeds."""
     from .sumo import netgen
     from .sumo.replicate import replicate, write_seed_configs
@@ -402,7 +411,7 @@ def stress_setting(index: int, cfg: PipelineConfig, out: Path, progress, validat
     t0 = time.perf_counter()
     label, overrides = STRESS_SETTINGS[index]
     sc = stress_scenario(cfg, overrides).replace(name=f"stress{index}")
-    params = {**_twin_params(validate), "pi": pi["params"]}
+    params = {o["controller"]: o["params"] for o in optimised}
     controllers = {c: params[c] for c in STRESS_CONTROLLERS if c in params}
     sumo_dir = netgen.write_scenario_files(sc, out / "sumo", f"stress{index}")["sumocfg"].parent
     seeds = list(range(STRESS_SEEDS[cfg.quick]))
@@ -683,19 +692,19 @@ def report_md(res: dict) -> str:
 STAGES = ("reproduce", "validate", "transfer", "sensitivity", "road", "stress")
 # The work as tasks: (function, the tasks whose results it takes). The stages are tasks of their own, except the
 # road stage, whose three pieces start as soon as what each needs exists; on two cores that keeps both busy.
+TWIN_TASKS = tuple(f"twin_{c}" for c in STRESS_CONTROLLERS)  # OPTIMISED's first, then pi (stress only)
 TASKS: dict[str, tuple[Any, tuple[str, ...]]] = {
+    **{f"twin_{c}": (functools.partial(twin_optimise, c), ()) for c in STRESS_CONTROLLERS},
     "reproduce": (stage_reproduce, ()),
-    "validate": (stage_validate, ()),
+    "validate": (stage_validate, tuple(f"twin_{c}" for c in OPTIMISED)),
     "sensitivity": (stage_sensitivity, ()),
     "road_train": (road_train, ()),
     "transfer": (stage_transfer, ("reproduce",)),
     "road_to_twin": (road_to_twin, ("road_train",)),
     "twin_to_road": (twin_to_road, ("validate",)),
     "animate": (animate_twin_fs, ("validate",)),
-    "twin_pi": (twin_pi, ()),
+    **{f"stress_{i}": (functools.partial(stress_setting, i), TWIN_TASKS) for i in range(len(STRESS_SETTINGS))},
 }
-for _i in range(len(STRESS_SETTINGS)):
-    TASKS[f"stress_{_i}"] = (functools.partial(stress_setting, _i), ("validate", "twin_pi"))
 ROAD_TASKS = ("road_train", "road_to_twin", "twin_to_road")
 STRESS_TASKS = tuple(f"stress_{i}" for i in range(len(STRESS_SETTINGS)))
 
