@@ -60,10 +60,8 @@ def segment_length(problem, steps: int | None = None, memory_budget_mb: float = 
 
 
 @njit
-def _forward(
-    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, ext_a, ext_p, P, x, v, t0, t1, K, seg, s1, s2, CX, CV
-):
-    """States t0 .. t1 of one ring from (x, v) at t0, in place.
+def _forward(rings, b, x, v, t0, t1, K, seg, s1, s2, CX, CV):
+    """States t0 .. t1 of ring b from (x, v) at t0, in place.
 
     With ``seg`` (the segment's buffers XS, VS, A, DG, DV, DVL, REF, DP; rows when wanted) every state and the
     partials of its accelerations are stored, for the backward pass: the partials give the accelerations too,
@@ -81,81 +79,36 @@ def _forward(
     for t in range(t0, t1):
         if CX.shape[0] and t % K == 0:
             CX[t // K], CV[t // K] = x, v
-        a_lead = lead_accel(geo, lead, t, v[0], dt)
+        a_lead = lead_accel(rings, t, v[0])
         if store:
             j = t - t0
             XS[j], VS[j] = x, v
-            accel_partials(
-                form,
-                geo,
-                ctrl,
-                L,
-                lane,
-                length,
-                hp,
-                av,
-                P,
-                x,
-                v,
-                A[j],
-                g,
-                DG[j],
-                DV[j],
-                DVL[j],
-                REF[j],
-                DP[j],
-                far,
-                a_lead,
-                ext_p,
-            )
+            accel_partials(rings, b, x, v, A[j], g, DG[j], DV[j], DVL[j], REF[j], DP[j], far, a_lead)
             a[:] = A[j]
         else:
-            accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far, a_lead, ext_a)
+            accelerations(rings, b, x, v, a, g, far, a_lead)
         if s1.shape[0]:
             pen += accumulate(v, g, s1, s2)
             for i in range(n):
                 mg = min(mg, g[i])
-        advance(flavour, geo, dt, L, lane, x, v, a)
+        advance(rings, b, x, v, a)
     if store:
         XS[t1 - t0], VS[t1 - t0] = x, v
     return pen, mg
 
 
 @njit
-def _ring_loss_and_grad(
-    flavour,
-    form,
-    geo,
-    ctrl,
-    dt,
-    length,
-    L,
-    lane,
-    hp,
-    av,
-    lead,
-    ext_a,
-    ext_p,
-    P,
-    x0,
-    v0,
-    steps,
-    K,
-    b,
-    F,
-    mean_speed,
-    min_gap,
-    grad,
-):
-    """F, dF/dp (into grad[b]) and what the forward pass measures, for ring b of a batch."""
+def _ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad):
+    """F, dF/dp (into grad[b]) and what the forward pass measures, for ring b of a batch (``rings``:
+    ringsumo.kernels.Rings)."""
     n = x0.shape[1]
-    k, n_p = av.shape[0], P.shape[2]
+    av, flavour, dt = rings.av, rings.flavour, rings.dt
+    k, n_p = av.shape[0], rings.P.shape[2]
     n_states = steps + 1
     n_seg = (steps + K - 1) // K
     stored = K >= steps
     empty, none = np.empty((0, n)), np.empty(0)  # "not wanted" for _forward's optional outputs
     no_seg = (empty, empty, empty, empty, empty, empty, np.empty((0, n), np.int64), np.empty((0, k, n_p)))
-    Lb, lb, hpb, Pb = L[b], lane[b], hp[b], P[b]
     seg = (
         np.empty((K + 1, n)),
         np.empty((K + 1, n)),
@@ -171,63 +124,13 @@ def _ring_loss_and_grad(
     x, v = x0[b].copy(), v0[b].copy()
     s1, s2 = np.zeros(n), np.zeros(n)
     if stored:
-        pen, mg = _forward(
-            flavour,
-            form,
-            geo,
-            ctrl,
-            dt,
-            length,
-            Lb,
-            lb,
-            hpb,
-            av,
-            lead,
-            ext_a,
-            ext_p,
-            Pb,
-            x,
-            v,
-            0,
-            steps,
-            K,
-            seg,
-            s1,
-            s2,
-            empty,
-            empty,
-        )
+        pen, mg = _forward(rings, b, x, v, 0, steps, K, seg, s1, s2, empty, empty)
     else:
         CX, CV = np.empty((n_seg, n)), np.empty((n_seg, n))
-        pen, mg = _forward(
-            flavour,
-            form,
-            geo,
-            ctrl,
-            dt,
-            length,
-            Lb,
-            lb,
-            hpb,
-            av,
-            lead,
-            ext_a,
-            ext_p,
-            Pb,
-            x,
-            v,
-            0,
-            steps,
-            K,
-            no_seg,
-            s1,
-            s2,
-            CX,
-            CV,
-        )
+        pen, mg = _forward(rings, b, x, v, 0, steps, K, no_seg, s1, s2, CX, CV)
     gN = np.empty(n)
     for i in range(n):
-        gN[i] = leader_gap(geo, x, i, Lb, lb, length, hpb[i, 2])
+        gN[i] = leader_gap(rings, b, x, i)
     pen += accumulate(v, gN, s1, s2)
     for i in range(n):
         mg = min(mg, gN[i])
@@ -249,37 +152,12 @@ def _ring_loss_and_grad(
         t1 = min(t0 + K, steps)
         if not stored:
             x, v = CX[s].copy(), CV[s].copy()
-            _forward(
-                flavour,
-                form,
-                geo,
-                ctrl,
-                dt,
-                length,
-                Lb,
-                lb,
-                hpb,
-                av,
-                lead,
-                ext_a,
-                ext_p,
-                Pb,
-                x,
-                v,
-                t0,
-                t1,
-                K,
-                seg,
-                none,
-                none,
-                empty,
-                empty,
-            )
+            _forward(rings, b, x, v, t0, t1, K, seg, none, none, empty, empty)
         for t in range(t1 - 1, t0 - 1, -1):
             j = t - t0
             xs, vs, a, dg, dv, dvl, ref = XS[j], VS[j], A[j], DG[j], DV[j], DVL[j], REF[j]
             for i in range(n):
-                g[i] = leader_gap(geo, xs, i, Lb, lb, length, hpb[i, 2])
+                g[i] = leader_gap(rings, b, xs, i)
                 pg[i] = penalty_grad(g[i])
             # one step, transposed: la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i + c)
             #   lx = lx' + scatter_ref(lg) - lg + dl/dx
@@ -302,110 +180,16 @@ def _ring_loss_and_grad(
 
 
 @njit
-def _loss_and_grad(
-    flavour,
-    form,
-    geo,
-    ctrl,
-    dt,
-    length,
-    L,
-    lane,
-    hp,
-    av,
-    lead,
-    ext_a,
-    ext_p,
-    P,
-    x0,
-    v0,
-    steps,
-    K,
-    F,
-    mean_speed,
-    min_gap,
-    grad,
-):
+def _loss_and_grad(rings, x0, v0, steps, K, F, mean_speed, min_gap, grad):
     for b in range(x0.shape[0]):
-        _ring_loss_and_grad(
-            flavour,
-            form,
-            geo,
-            ctrl,
-            dt,
-            length,
-            L,
-            lane,
-            hp,
-            av,
-            lead,
-            ext_a,
-            ext_p,
-            P,
-            x0,
-            v0,
-            steps,
-            K,
-            b,
-            F,
-            mean_speed,
-            min_gap,
-            grad,
-        )
+        _ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad)
 
 
 @njit(parallel=True)
-def _loss_and_grad_parallel(
-    flavour,
-    form,
-    geo,
-    ctrl,
-    dt,
-    length,
-    L,
-    lane,
-    hp,
-    av,
-    lead,
-    ext_a,
-    ext_p,
-    P,
-    x0,
-    v0,
-    steps,
-    K,
-    F,
-    mean_speed,
-    min_gap,
-    grad,
-):
+def _loss_and_grad_parallel(rings, x0, v0, steps, K, F, mean_speed, min_gap, grad):
     """The same, the rings of a batch shared by the cores (each ring's arithmetic unchanged: bit-equal)."""
     for b in prange(x0.shape[0]):
-        _ring_loss_and_grad(
-            flavour,
-            form,
-            geo,
-            ctrl,
-            dt,
-            length,
-            L,
-            lane,
-            hp,
-            av,
-            lead,
-            ext_a,
-            ext_p,
-            P,
-            x0,
-            v0,
-            steps,
-            K,
-            b,
-            F,
-            mean_speed,
-            min_gap,
-            grad,
-        )
+        _ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad)
 
 
 def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> GradientResult:
@@ -430,14 +214,14 @@ def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
     if np.iscomplexobj(p):
         raise TypeError("loss_and_grad is real-valued; differentiate rollouts for a complex-step check")
     batched = problem.batched or (p is not None and np.ndim(p) == 2)
-    args, P, x0, v0 = problem.kernel_args(p)
+    rings, x0, v0 = problem.kernel_input(p)
     B = x0.shape[0]
     steps = problem.steps
     K = segment_length(problem, steps, memory_budget_mb)
     F, ms, mg = np.empty(B), np.empty(B), np.empty(B)
-    grad = np.zeros(P.shape)
+    grad = np.zeros(rings.P.shape)
     kernel = _loss_and_grad_parallel if B >= PARALLEL_MIN_BATCH else _loss_and_grad
-    kernel(*args, P, x0, v0, steps, K, F, ms, mg, grad)
+    kernel(rings, x0, v0, steps, K, F, ms, mg, grad)
     g = system.layout.reduce(grad)
     n_seg = -(-steps // K)
     mb = (_bytes_per_step(problem) * (K + 1) + (16 * system.n * n_seg if K < steps else 0)) / 2**20

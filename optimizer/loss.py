@@ -111,31 +111,10 @@ def objective(V, G):
 
 
 @njit
-def _ring_loss(
-    flavour,
-    form,
-    geo,
-    ctrl,
-    dt,
-    length,
-    L,
-    lane,
-    hp,
-    av,
-    lead,
-    ext_a,
-    ext_p,
-    P,
-    x0,
-    v0,
-    steps,
-    b,
-    F,
-    mean_speed,
-    min_gap,
-):
-    """F, mean speed and minimum gap of ring b's horizon from (x0[b], v0[b]), by one forward pass that keeps
-    nothing but the running sums: what a population method or finite differences call."""
+def _ring_loss(rings, x0, v0, steps, b, F, mean_speed, min_gap):
+    """F, mean speed and minimum gap of ring b's horizon from (x0[b], v0[b]) (``rings``: ringsumo.kernels.Rings),
+    by one forward pass that keeps nothing but the running sums: what a population method or finite
+    differences call."""
     n = x0.shape[1]
     x, v = x0[b].copy(), v0[b].copy()
     a, g = np.empty_like(x), np.empty_like(x)
@@ -145,50 +124,25 @@ def _ring_loss(
     mg = np.inf
     for t in range(steps + 1):
         if t < steps:
-            a_lead = lead_accel(geo, lead, t, v[0], dt)
-            accelerations(form, geo, ctrl, L[b], lane[b], length, hp[b], av, P[b], x, v, a, g, far, a_lead, ext_a)
+            accelerations(rings, b, x, v, a, g, far, lead_accel(rings, t, v[0]))
         else:
             for i in range(n):
-                g[i] = leader_gap(geo, x, i, L[b], lane[b], length, hp[b, i, 2])
+                g[i] = leader_gap(rings, b, x, i)
         pen += accumulate(v, g, s1, s2)
         for i in range(n):
             mg = min(mg, re(g[i]))
         if t < steps:
-            advance(flavour, geo, dt, L[b], lane[b], x, v, a)
+            advance(rings, b, x, v, a)
     F[b] = finish(s1, s2, pen, steps + 1)
     mean_speed[b] = re(s1.sum()) / ((steps + 1) * n)
     min_gap[b] = mg
 
 
 @njit
-def horizon_loss(
-    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, ext_a, ext_p, P, x0, v0, steps, F, mean_speed, min_gap
-):
+def horizon_loss(rings, x0, v0, steps, F, mean_speed, min_gap):
     """The loss of each ring of a batch (see _ring_loss), one ring after the other."""
     for b in range(x0.shape[0]):
-        _ring_loss(
-            flavour,
-            form,
-            geo,
-            ctrl,
-            dt,
-            length,
-            L,
-            lane,
-            hp,
-            av,
-            lead,
-            ext_a,
-            ext_p,
-            P,
-            x0,
-            v0,
-            steps,
-            b,
-            F,
-            mean_speed,
-            min_gap,
-        )
+        _ring_loss(rings, x0, v0, steps, b, F, mean_speed, min_gap)
 
 
 # The rings of a batch are independent: on a batch (a population, probes, several starts) the cores share
@@ -196,33 +150,9 @@ def horizon_loss(
 # losses equal unbatched ones to the bit. (A separate function, not a second compilation of the one above:
 # numba's disk cache keys on the function, not on its compiler flags.)
 @njit(parallel=True)
-def horizon_loss_parallel(
-    flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, ext_a, ext_p, P, x0, v0, steps, F, mean_speed, min_gap
-):
+def horizon_loss_parallel(rings, x0, v0, steps, F, mean_speed, min_gap):
     for b in prange(x0.shape[0]):
-        _ring_loss(
-            flavour,
-            form,
-            geo,
-            ctrl,
-            dt,
-            length,
-            L,
-            lane,
-            hp,
-            av,
-            lead,
-            ext_a,
-            ext_p,
-            P,
-            x0,
-            v0,
-            steps,
-            b,
-            F,
-            mean_speed,
-            min_gap,
-        )
+        _ring_loss(rings, x0, v0, steps, b, F, mean_speed, min_gap)
 
 
 PARALLEL_MIN_BATCH = 4  # below this the thread pool's start costs more than it saves
@@ -246,11 +176,11 @@ def loss(problem, p=None) -> LossResult:
             np.min([r.min_gap for r in rs], axis=0),
         )
     _, p_batched = problem.system.layout.expand(p if problem.system.has_controller else None)
-    args, P, x0, v0 = problem.kernel_args(p)
+    rings, x0, v0 = problem.kernel_input(p)
     B = x0.shape[0]
     F, ms, mg = np.empty(B, x0.dtype), np.empty(B), np.empty(B)
     kernel = horizon_loss_parallel if B >= PARALLEL_MIN_BATCH else horizon_loss
-    kernel(*args, P, x0, v0, problem.steps, F, ms, mg)
+    kernel(rings, x0, v0, problem.steps, F, ms, mg)
     if problem.batched or p_batched:
         return LossResult(F, ms, mg)
     return LossResult(F[0] if np.iscomplexobj(F) else float(F[0]), float(ms[0]), float(mg[0]))

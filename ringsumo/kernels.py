@@ -2,23 +2,12 @@
 recorded rollout, the gaps of recorded states. Everything here is numba-compiled and runs on float64 and on
 complex128 (the complex-step check differentiates this very code).
 
-One ring of a batch is described by
-
-    flavour, form, geo, ctrl   integer codes: the integrator (ringsumo.dynamics), the humans' IDM form
-                               (ringsumo.models.idm), the geometry (RING / LANES / ROAD / ROAD_LANES) and
-                               the AV controller (ringsumo.models.controllers)
-    dt [s], length [m]         step and vehicle length
-    L [m], lane [m]            ring (road) length and SUMO lane length (LANES geometry)
-    hp (n, 6)                  each vehicle's IDM parameters v0, T, s0, a, b, delta
-    av (k,), P (k, P)          the AVs' indices and each AV's controller parameters
-    ext_a, ext_p               an external controller's compiled accel and partials (placeholders otherwise)
-    lead (S,)                  ROAD geometries: the first vehicle's prescribed speed at every step of the
-                               horizon, from its start (empty on a ring)
-
-and its state by two arrays x (positions [m]) and v (speeds [m/s]) of shape (n,). Vehicle i follows vehicle
-i - 1; vehicle 0 follows n - 1 across the seam. Batched kernels take (B, n) states and (B, ...) descriptions
-and run the rings one after the other (rings are independent; see benchmarks/bench_simulator.py for the
-measured effect of running them in parallel).
+A batch of B rings reaches every kernel as one record, :class:`Rings` (built in one place,
+``ringsumo.ring.RingSystem.rings``); a kernel of one ring takes the record and the ring's index b. Its state is
+two arrays x (positions [m]) and v (speeds [m/s]) of shape (n,), or (B, n) for the batch. Vehicle i follows
+vehicle i - 1; vehicle 0 follows n - 1 across the seam. Batched kernels run the rings one after the other
+(rings are independent; see benchmarks/bench_simulator.py for the measured effect of running them in
+parallel).
 
 Geometry. RING: positions are unwrapped ring coordinates, the gap is a plain difference (plus L across the
 seam) and the whole ring shifts back by L once its last vehicle has done a lap. LANES (the sumo flavours):
@@ -35,7 +24,12 @@ ROAD uses the plain gap difference (forward Euler), ROAD_LANES SUMO's arithmetic
 
 from __future__ import annotations
 
+from typing import Any, NamedTuple
+
+import numba
 import numpy as np
+from numba.core import types
+from numba.core.types import WrapperAddressProtocol
 
 from . import lanes
 from ._jit import check_cache, njit
@@ -49,11 +43,61 @@ NO_LEADER_GAP = 1.0e6  # [m]: the road's first vehicle sees nothing ahead (a gap
 # the loss's penalty, 0 x gap, and for complex steps)
 
 
+class Rings(NamedTuple):
+    """B rings as the kernels take them: what travels together from the system to every kernel, in one record
+    (a new input is one field here and one value where ringsumo.ring.RingSystem.rings builds it).
+
+    A NamedTuple rather than a numba structref: numba passes it by value, so inside the kernels its fields are
+    plain values, as separate arguments were (measured: the same speed); it caches like them and cannot be
+    changed behind a kernel's back. (A structref is a mutable heap object, built through a compiled
+    constructor on every call, whose fields the kernels load through memory.)"""
+
+    flavour: int  # the integrator (ringsumo.dynamics, the module's CODE)
+    form: int  # the humans' IDM form (ringsumo.models.idm: PAPER, SUMO)
+    geo: int  # the geometry: RING, LANES, ROAD, ROAD_LANES
+    ctrl: int  # the AVs' controller (ringsumo.models.controllers, ControllerSpec.code)
+    dt: float  # [s] step
+    length: float  # [m] vehicle length
+    L: np.ndarray  # (B,) [m] ring (road) length
+    lane: np.ndarray  # (B,) [m] SUMO's lane length (LANES geometry)
+    hp: np.ndarray  # (B, n, 6) each vehicle's IDM parameters v0, T, s0, a, b, delta
+    av: np.ndarray  # (k,) int64: the AVs' indices (empty: every vehicle drives as a human)
+    P: np.ndarray  # (B, k, P) each AV's controller parameters; complex128 for a complex step
+    lead: np.ndarray  # (S,) [m/s] ROAD geometries: the first vehicle's speed at every step from the record's t = 0
+    ext_a: Any  # an external controller's compiled accel, for P's number type (a placeholder otherwise)
+    ext_p: Any  # its compiled partials
+
+    @property
+    def _numba_type_(self):
+        """numba's type of the record. numba cannot fingerprint a function value (ext_a, ext_p), so without
+        this it would type the whole record in Python on every kernel call (measured: 60 us, longer than a
+        short horizon runs); numba's dispatcher asks a value for ``_numba_type_`` first. The type is computed
+        once per combination of what numba's type depends on: each array's class, dtype, dimensions,
+        contiguity and writeability, each function value's signature, each scalar's class."""
+        key = tuple(map(_type_key, self))
+        t = _RECORD_TYPES.get(key)
+        if t is None:
+            t = _RECORD_TYPES[key] = types.NamedTuple([numba.typeof(v) for v in self], Rings)
+        return t
+
+
+_RECORD_TYPES: dict = {}
+
+
+def _type_key(v):
+    if isinstance(v, np.ndarray):
+        f = v.flags
+        return type(v), v.dtype, v.ndim, f.c_contiguous, f.f_contiguous, f.writeable
+    if isinstance(v, WrapperAddressProtocol):
+        return type(v), v.signature()
+    return type(v)
+
+
 @njit(inline="always")
-def lead_accel(geo, lead, t, v0, dt):
+def lead_accel(rings, t, v0):
     """The acceleration that takes the road's first vehicle from speed v0 at step t to lead[t + 1]."""
-    if geo >= ROAD:
-        return (lead[t + 1] - v0) / dt
+    if rings.geo >= ROAD:
+        return (rings.lead[t + 1] - v0) / rings.dt
     return 0.0 * v0
 
 
@@ -66,104 +110,116 @@ def ring_gap(x, i, L, length):
 
 
 @njit(inline="always")
-def leader_gap(geo, x, i, L, lane, length, s0):
-    """The gap vehicle i sees to its leader: what the AV's controller is fed and what the loss penalises."""
+def leader_gap(rings, b, x, i):
+    """The gap vehicle i of ring b sees to its leader: what the AV's controller is fed and what the loss
+    penalises."""
+    geo, length = rings.geo, rings.length
     if geo == RING:
-        return ring_gap(x, i, L, length)
+        return ring_gap(x, i, rings.L[b], length)
     if geo >= ROAD:
         if i == 0:
             return NO_LEADER_GAP + 0.0 * x[0]
         if geo == ROAD:
             return (x[i - 1] - x[i]) - length
+        s0 = rings.hp[b, i, 2]
         return (((x[i - 1] - length) - x[i]) - s0) + s0  # SUMO: back of the leader minus front, minGap off and on
     n = x.shape[0]
-    return lanes.leader_gap(x[i], x[i - 1 if i > 0 else n - 1], lane, length, s0)
+    return lanes.leader_gap(x[i], x[i - 1 if i > 0 else n - 1], rings.lane[b], length, rings.hp[b, i, 2])
 
 
 @njit(inline="always")
-def accelerations(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, far, a_lead, ext_a):
-    """a[i]: every vehicle's acceleration at state (x, v); g[i]: its leader gap. ``far`` is (n,) int scratch;
-    ``a_lead`` the road's first vehicle's acceleration (:func:`lead_accel`); ``ext_a`` an external controller's
-    accel (ringsumo.models.external)."""
+def accelerations(rings, b, x, v, a, g, far, a_lead):
+    """a[i]: every vehicle's acceleration at state (x, v) of ring b; g[i]: its leader gap. ``far`` is (n,) int
+    scratch; ``a_lead`` the road's first vehicle's acceleration (:func:`lead_accel`)."""
     n = x.shape[0]
+    form, geo, hp, P = rings.form, rings.geo, rings.hp[b], rings.P[b]
     if geo >= ROAD:
-        g[0] = leader_gap(geo, x, 0, L, lane, length, hp[0, 2])
+        g[0] = leader_gap(rings, b, x, 0)
         a[0] = a_lead
         for i in range(1, n):
-            gi = leader_gap(geo, x, i, L, lane, length, hp[i, 2])
+            gi = leader_gap(rings, b, x, i)
             g[i] = gi
             a[i] = idm(form, gi, v[i], v[i - 1], hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
     elif geo == RING:
+        L, length = rings.L[b], rings.length
         for i in range(n):
             j = i - 1 if i > 0 else n - 1
             gi = ring_gap(x, i, L, length)
             g[i] = gi
             a[i] = idm(form, gi, v[i], v[j], hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
     else:
+        lane, length = rings.lane[b], rings.length
         lanes.next_lane_rearmost(x, far)
         for i in range(n):
             j = i - 1 if i > 0 else n - 1
-            v0, T, s0, aa, b, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
+            v0, T, s0, aa, bb, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
             g[i] = lanes.leader_gap(x[i], x[j], lane, length, s0)
             free = free_term(v[i], v0, delta)  # the same for both leaders
             m = far[i]
-            a_next = idm_sumo(lanes.next_lane_gap(x[i], x[m], lane, length, s0), v[i], v[m], v0, T, s0, aa, b, free)
+            a_next = idm_sumo(lanes.next_lane_gap(x[i], x[m], lane, length, s0), v[i], v[m], v0, T, s0, aa, bb, free)
             g_own, has_own = lanes.own_lane_gap(x[i], x[j], lane, length, s0)
             if has_own:
-                a[i] = minimum(idm_sumo(g_own, v[i], v[j], v0, T, s0, aa, b, free), a_next)
+                a[i] = minimum(idm_sumo(g_own, v[i], v[j], v0, T, s0, aa, bb, free), a_next)
             else:
                 a[i] = a_next
+    av = rings.av
     for q in range(av.shape[0]):
         i = av[q]
         j = i - 1 if i > 0 else n - 1
-        a[i] = controllers.accel(ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q], ext_a)
+        a[i] = controllers.accel(rings.ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q], rings.ext_a)
 
 
 @njit
-def accel_partials(form, geo, ctrl, L, lane, length, hp, av, P, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead, ext_p):
-    """Partials of the accelerations at state (x, v): a, g as in :func:`accelerations`; da/dgap, da/dv,
-    da/dv_ref; dP[q] = da/dp of AV q.
+def accel_partials(rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead):
+    """Partials of the accelerations at state (x, v) of ring b: a, g as in :func:`accelerations`; da/dgap,
+    da/dv, da/dv_ref; dP[q] = da/dp of AV q.
 
     Each vehicle's acceleration depends on one reference vehicle ahead, ref[i]: its leader, or, for SUMO's
     humans, the next lane's rearmost vehicle where that branch of the minimum is active. Every gap is
     x_ref - x_i plus a constant (piecewise), so d gap / d x_ref = 1 = - d gap / d x_i.
     """
     n = x.shape[0]
+    form, geo, hp, P = rings.form, rings.geo, rings.hp[b], rings.P[b]
     for i in range(n):
         j = i - 1 if i > 0 else n - 1
-        v0, T, s0, aa, b, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
-        g[i] = leader_gap(geo, x, i, L, lane, length, s0)
+        v0, T, s0, aa, bb, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
+        g[i] = leader_gap(rings, b, x, i)
         ref[i] = j
         if geo == RING or (geo >= ROAD and i > 0):
-            a[i], dg[i], dv[i], dvl[i] = idm_partials(form, g[i], v[i], v[j], v0, T, s0, aa, b, delta)[:4]
+            a[i], dg[i], dv[i], dvl[i] = idm_partials(form, g[i], v[i], v[j], v0, T, s0, aa, bb, delta)[:4]
         elif geo >= ROAD:  # the road's first vehicle: prescribed, independent of every parameter
             a[i], dg[i], dv[i], dvl[i], ref[i] = a_lead, 0.0 * a_lead, 0.0 * a_lead, 0.0 * a_lead, 0
     if geo == LANES:
+        lane, length = rings.lane[b], rings.length
         lanes.next_lane_rearmost(x, far)
         for i in range(n):
             j = i - 1 if i > 0 else n - 1
-            v0, T, s0, aa, b, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
+            v0, T, s0, aa, bb, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
             free = free_term(v[i], v0, delta)
             m = far[i]
             gn = lanes.next_lane_gap(x[i], x[m], lane, length, s0)
-            an, dgn, dvn, dvln = idm_sumo_partials(gn, v[i], v[m], v0, T, s0, aa, b, free, delta)[:4]
+            an, dgn, dvn, dvln = idm_sumo_partials(gn, v[i], v[m], v0, T, s0, aa, bb, free, delta)[:4]
             g_own, has_own = lanes.own_lane_gap(x[i], x[j], lane, length, s0)
-            ao, dgo, dvo, dvlo = idm_sumo_partials(g_own, v[i], v[j], v0, T, s0, aa, b, free, delta)[:4]
+            ao, dgo, dvo, dvlo = idm_sumo_partials(g_own, v[i], v[j], v0, T, s0, aa, bb, free, delta)[:4]
             if (not has_own) or re(an) < re(ao):
                 a[i], dg[i], dv[i], dvl[i], ref[i] = an, dgn, dvn, dvln, m
             else:
                 a[i], dg[i], dv[i], dvl[i] = ao, dgo, dvo, dvlo
+    av = rings.av
     for q in range(av.shape[0]):
         i = av[q]
         j = i - 1 if i > 0 else n - 1
         ref[i] = j
-        a[i], dg[i], dv[i], dvl[i] = controllers.partials(ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q], dP[q], ext_p)
+        a[i], dg[i], dv[i], dvl[i] = controllers.partials(
+            rings.ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q], dP[q], rings.ext_p
+        )
 
 
 @njit(inline="always")
-def advance(flavour, geo, dt, L, lane, x, v, a):
-    """One step from accelerations a, in place; then the geometry's shift (see the module docstring)."""
+def advance(rings, b, x, v, a):
+    """One step of ring b from accelerations a, in place; then the geometry's shift (see the module docstring)."""
     n = x.shape[0]
+    flavour, geo, dt = rings.flavour, rings.geo, rings.dt
     # one loop per flavour: the choice is made once a step, not once a vehicle
     if flavour == forward_euler.CODE:
         for i in range(n):
@@ -175,25 +231,27 @@ def advance(flavour, geo, dt, L, lane, x, v, a):
         for i in range(n):
             x[i], v[i] = sumo_ballistic.step(x[i], v[i], a[i], dt)
     if geo == RING:
+        L = rings.L[b]
         if re(x[n - 1]) >= L:
             for i in range(n):
                 x[i] = x[i] - L
     elif geo == LANES:
+        lane = rings.lane[b]
         for i in range(n):
             x[i] = lanes.wrap(x[i], lane)
 
 
 @njit
-def advance_with(flavour, geo, dt, L, lane, x, v, a):
-    """(x, v) one step on under given accelerations a, as new arrays."""
+def advance_with(rings, b, x, v, a):
+    """(x, v) of ring b one step on under given accelerations a, as new arrays."""
     x1, v1 = x.copy(), v.copy()
-    advance(flavour, geo, dt, L, lane, x1, v1, a)
+    advance(rings, b, x1, v1, a)
     return x1, v1
 
 
 @njit
-def rollout(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, ext_a, ext_p, P, x0, v0, steps, X, V):
-    """``steps`` steps of B rings from (x0, v0) (B, n). X, V (steps+1, B, n) receive every state; with
+def rollout(rings, x0, v0, steps, X, V):
+    """``steps`` steps of the B rings from (x0, v0) (B, n). X, V (steps+1, B, n) receive every state; with
     X.shape[0] == 1 only the final one."""
     B, n = x0.shape
     record = X.shape[0] > 1
@@ -205,9 +263,8 @@ def rollout(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, ext_a, 
         if record:
             X[0, b], V[0, b] = x, v
         for t in range(steps):
-            a_lead = lead_accel(geo, lead, t, v[0], dt)
-            accelerations(form, geo, ctrl, L[b], lane[b], length, hp[b], av, P[b], x, v, a, g, far, a_lead, ext_a)
-            advance(flavour, geo, dt, L[b], lane[b], x, v, a)
+            accelerations(rings, b, x, v, a, g, far, lead_accel(rings, t, v[0]))
+            advance(rings, b, x, v, a)
             if record:
                 X[t + 1, b], V[t + 1, b] = x, v
         if not record:
@@ -215,30 +272,32 @@ def rollout(flavour, form, geo, ctrl, dt, length, L, lane, hp, av, lead, ext_a, 
 
 
 @njit
-def gaps(geo, length, L, lane, hp, X, G):
+def gaps(rings, X, G):
     """G[t, b, i]: the leader gap of every recorded state X (T, B, n)."""
     T, B, n = X.shape
     for t in range(T):
         for b in range(B):
             for i in range(n):
-                G[t, b, i] = leader_gap(geo, X[t, b], i, L[b], lane[b], length, hp[b, i, 2])
+                G[t, b, i] = leader_gap(rings, b, X[t, b], i)
 
 
 @njit
-def controller_accel(form, ctrl, hp, av, P, gap, v, vl, ext_a):
-    """The AVs' accelerations from the gap, own and leader speed given from outside (the SUMO coupling)."""
+def controller_accel(rings, gap, v, vl):
+    """The AVs' accelerations on ring 0 from the gap, own and leader speed given from outside (the SUMO
+    coupling)."""
     out = np.empty_like(gap)
+    av, hp, P = rings.av, rings.hp[0], rings.P[0]
     for q in range(av.shape[0]):
-        out[q] = controllers.accel(ctrl, form, hp[av[q], 5], gap[q], v[q], vl[q], P[q], ext_a)
+        out[q] = controllers.accel(rings.ctrl, rings.form, hp[av[q], 5], gap[q], v[q], vl[q], P[q], rings.ext_a)
     return out
 
 
 @njit
-def command_speeds(flavour, dt, v, a):
+def command_speeds(rings, v, a):
     """The speeds the flavour's step gives for accelerations a: what the SUMO coupling hands to setSpeed."""
     out = np.empty_like(v)
     for i in range(v.shape[0]):
-        out[i] = command_speed(flavour, v[i], a[i], dt)
+        out[i] = command_speed(rings.flavour, v[i], a[i], rings.dt)
     return out
 
 

@@ -8,6 +8,8 @@ follows vehicle i-1; vehicle 0 follows n-1 across the ring seam. Every step runs
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from . import kernels, lanes
@@ -195,26 +197,41 @@ class RingSystem:
             first.av_policy == "per-av",
         )
 
-    # -- the kernels' inputs -------------------------------------------------------------------------------
-    def kernel_args(self, B: int, t0: int = 0):
-        """The ring description the kernels take (see ringsumo.kernels), for B rings, from step t0 of the run
-        (where a road's leader profile starts)."""
-        L = np.broadcast_to(self.geometry.ring_length, (B,)).copy()
-        lane = np.broadcast_to(self.geometry.lane_length, (B,)).copy()
-        hp = _array(np.broadcast_to(self.humans, (B,) + self.humans.shape[1:]))
-        return (
-            self.flavour.CODE,
-            self.form,
-            self.geometry.code,
-            self.controller.code,
-            self.dt,
-            self.vehicle_length,
-            L,
-            lane,
-            hp,
-            self._av,
-            _array(self.geometry.lead[t0:] if self.geometry.lead.size else self.geometry.lead),
+    # -- the kernels' input: one record ----------------------------------------------------------------------
+    def rings(self, P, t0: int = 0) -> kernels.Rings:
+        """The record every kernel takes (ringsumo.kernels.Rings) for B = P.shape[0] rings under the AVs'
+        parameter rows P (B, k, P), from step t0 of the run (where a road's leader profile starts): the one
+        place it is built. Complex where P is (a complex step), with an external controller's functions
+        compiled for complex numbers."""
+        B = P.shape[0]
+        accel, partials = external_functions(self.controller, "complex" if np.iscomplexobj(P) else "real")
+        return kernels.Rings(
+            flavour=self.flavour.CODE,
+            form=self.form,
+            geo=self.geometry.code,
+            ctrl=self.controller.code,
+            dt=self.dt,
+            length=self.vehicle_length,
+            L=_array(np.broadcast_to(self.geometry.ring_length, (B,))),
+            lane=_array(np.broadcast_to(self.geometry.lane_length, (B,))),
+            hp=_array(np.broadcast_to(self.humans, (B,) + self.humans.shape[1:])),
+            av=self._av,
+            P=P,
+            lead=_array(self.geometry.lead[t0:]),
+            ext_a=accel,
+            ext_p=partials,
         )
+
+    def _no_params(self, B: int, dtype=float):
+        """Parameter rows for kernels that read none (gaps, command speeds, the leader): empty, of the
+        computation's number type, so that they share the record type of the rollouts."""
+        return np.zeros((B, self.layout.k, 0), dtype)
+
+    @functools.cached_property
+    def _one_ring(self) -> kernels.Rings:
+        """Ring 0's record, real, from step 0, without parameters: built once, for the calls made once a step
+        (the SUMO coupling's) and the warm-up's first step."""
+        return self.rings(self._no_params(1))
 
     def _batch_size(self, *arrays) -> int:
         sizes = {a.shape[0] for a in arrays if a.shape[0] > 1} | ({self.humans.shape[0]} if self.batched else set())
@@ -233,46 +250,30 @@ class RingSystem:
         X3 = X.reshape((-1, 1, self.n)) if single_ring else (X[None] if X.ndim == 2 else X)
         dtype = complex if np.iscomplexobj(X) else float
         X3 = _array(X3, dtype)
-        args = self.kernel_args(X3.shape[1])
         G = np.empty_like(X3)
-        kernels.gaps(args[2], args[5], args[6], args[7], args[8], X3, G)
+        kernels.gaps(self.rings(self._no_params(X3.shape[1], dtype)), X3, G)
         return G.reshape(X.shape)
 
-    def _state(self, x, v, p, t0: int = 0):
+    def kernel_input(self, x, v, p, t0: int = 0):
+        """(record, x (B, n), v (B, n)) for the kernels: state and parameters broadcast to one batch size B
+        and to one number type (complex where any of them is)."""
         P, _ = self.layout.expand(p if self.has_controller else None)
         dtype = complex if np.iscomplexobj(P) or np.iscomplexobj(x) or np.iscomplexobj(v) else float
         x2, v2 = (np.atleast_2d(np.asarray(a, dtype=dtype)) for a in (x, v))
         B = self._batch_size(x2, P)
         x2, v2 = (_array(np.broadcast_to(a, (B, self.n)), dtype) for a in (x2, v2))
         P = _array(np.broadcast_to(P, (B,) + P.shape[1:]), dtype)
-        ext = external_functions(self.controller, "complex" if dtype is complex else "real")
-        return self.kernel_args(B, t0) + ext, P, x2, v2
+        return self.rings(P, t0), x2, v2
 
     def accel(self, x, v, p=None, t: int = 0):
         """Every vehicle's acceleration [m/s^2] at state (x, v) (shape (n,) or (B, n)) at step t of the run."""
-        args, P, x2, v2 = self._state(x, v, p, t)
+        rings, x2, v2 = self.kernel_input(x, v, p, t)
         a = np.empty_like(x2)
         g = np.empty_like(x2)
         far = np.empty(self.n, np.int64)
         for b in range(x2.shape[0]):
-            kernels.accelerations(
-                args[1],
-                args[2],
-                args[3],
-                args[6][b],
-                args[7][b],
-                args[5],
-                args[8][b],
-                args[9],
-                P[b],
-                x2[b],
-                v2[b],
-                a[b],
-                g[b],
-                far,
-                self.lead_accel(v2[b, 0], t),
-                args[11],
-            )
+            a_lead = kernels.lead_accel(rings, 0, v2[b, 0])  # the record's leader profile starts at step t
+            kernels.accelerations(rings, b, x2[b], v2[b], a[b], g[b], far, a_lead)
         return a.reshape(np.shape(x)) if np.ndim(x) == 1 and a.shape[0] == 1 else a
 
     def ring_positions(self, X):
@@ -283,26 +284,17 @@ class RingSystem:
         """The AVs' accelerations from gap, own and leader speed (arrays (k,)), parameters p in the system's
         layout: the very controller code the internal simulator runs."""
         P, _ = self.layout.expand(p)
-        return kernels.controller_accel(
-            self.form,
-            self.controller.code,
-            self.humans[0],
-            self.av_idx,
-            P[0],
-            np.asarray(gap, float),
-            np.asarray(v, float),
-            np.asarray(vl, float),
-            external_functions(self.controller, "real")[0],
-        )
+        rings = self._one_ring._replace(P=_array(P[:1]))
+        return kernels.controller_accel(rings, np.asarray(gap, float), np.asarray(v, float), np.asarray(vl, float))
 
     def lead_accel(self, v0, t: int):
         """A road's first vehicle's acceleration at step t of the run from speed v0 (0 on a ring): the kernels'
         own function, so the SUMO coupling hands SUMO the leader's command in the internal arithmetic."""
-        return kernels.lead_accel(self.geometry.code, self.geometry.lead, t, v0, self.dt)
+        return kernels.lead_accel(self._one_ring, t, v0)
 
     def command_speed(self, v, a):
         """The speed the flavour's step gives for accelerations a (what SUMO's setSpeed is handed)."""
-        return kernels.command_speeds(self.flavour.CODE, self.dt, _array(v), _array(a))
+        return kernels.command_speeds(self._one_ring, _array(v), _array(a))
 
 
 class Horizon:
@@ -326,11 +318,10 @@ class Horizon:
     def spec(self) -> ControllerSpec:
         return self.system.spec
 
-    def kernel_args(self, P):
-        """(ring description, P (B, k, P), x0 (B, n), v0 (B, n)) for the kernels, broadcast to one batch size
-        B and to one dtype (complex where P is)."""
-        args, P, x0, v0 = self.system._state(self.x0, self.v0, P if self.system.has_controller else None, self.t0)
-        return args, P, x0, v0
+    def kernel_input(self, p):
+        """(record (ringsumo.kernels.Rings), x0 (B, n), v0 (B, n)) for the kernels under parameters p,
+        broadcast to one batch size B and to one number type (complex where p is)."""
+        return self.system.kernel_input(self.x0, self.v0, p, self.t0)
 
     def _shape(self, out, p_batched):
         return out if (self.batched or p_batched) else out[:, 0] if out.ndim == 3 else out[0]
@@ -341,11 +332,11 @@ class Horizon:
         modulo L, or use the system's ring_positions."""
         _, p_batched = self.system.layout.expand(p if self.system.has_controller else None)
         p_batched = p_batched or (p is not None and np.ndim(p) == 2)
-        args, P, x0, v0 = self.kernel_args(p)
+        rings, x0, v0 = self.kernel_input(p)
         T = self.steps + 1 if record else 1
         X = np.empty((T,) + x0.shape, x0.dtype)
         V = np.empty_like(X)
-        kernels.rollout(*args, P, x0, v0, self.steps, X, V)
+        kernels.rollout(rings, x0, v0, self.steps, X, V)
         if not record:
             X, V = X[0], V[0]
             return (X, V) if (self.batched or p_batched) else (X[0], V[0])
@@ -451,8 +442,7 @@ def warmup_rollout(sc: Scenario, record: bool = False):
         g = system.gaps(x)[f] - sc.perturb_position
         h = system.humans[0, f]
         a[f] = idm(system.form, g, v[f], v[f - 1], *h)
-    args = system.kernel_args(1)
-    x1, v1 = kernels.advance_with(args[0], args[2], sc.dt, args[6][0], args[7][0], x, v, a)
+    x1, v1 = kernels.advance_with(system._one_ring, 0, x, v, a)
     rest = Horizon(system, x1, v1, sc.warmup_steps - 1, t0=1)
     if not record:
         return rest.rollout(record=False)
