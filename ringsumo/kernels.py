@@ -93,11 +93,16 @@ def _type_key(v):
     return type(v)
 
 
+# Reading the record. An inlined helper binds the record it is handed, which counts a reference to every array
+# in it, and gives them back where the record is last used; where that is the helper's first block, LLVM drops
+# both (measured: otherwise some 40 ns a step). So each helper below reads the fields it needs at its top and
+# does not touch the record after a branch.
 @njit(inline="always")
 def lead_accel(rings, t, v0):
     """The acceleration that takes the road's first vehicle from speed v0 at step t to lead[t + 1]."""
-    if rings.geo >= ROAD:
-        return (rings.lead[t + 1] - v0) / rings.dt
+    geo, lead, dt = rings.geo, rings.lead, rings.dt
+    if geo >= ROAD:
+        return (lead[t + 1] - v0) / dt
     return 0.0 * v0
 
 
@@ -110,21 +115,25 @@ def ring_gap(x, i, L, length):
 
 
 @njit(inline="always")
-def leader_gap(rings, b, x, i):
-    """The gap vehicle i of ring b sees to its leader: what the AV's controller is fed and what the loss
-    penalises."""
-    geo, length = rings.geo, rings.length
+def _gap(geo, x, i, L, lane, length, s0):
+    """:func:`leader_gap` from the ring's fields (geometry, ring and lane length, vehicle length, minGap s0)."""
     if geo == RING:
-        return ring_gap(x, i, rings.L[b], length)
+        return ring_gap(x, i, L, length)
     if geo >= ROAD:
         if i == 0:
             return NO_LEADER_GAP + 0.0 * x[0]
         if geo == ROAD:
             return (x[i - 1] - x[i]) - length
-        s0 = rings.hp[b, i, 2]
         return (((x[i - 1] - length) - x[i]) - s0) + s0  # SUMO: back of the leader minus front, minGap off and on
     n = x.shape[0]
-    return lanes.leader_gap(x[i], x[i - 1 if i > 0 else n - 1], rings.lane[b], length, rings.hp[b, i, 2])
+    return lanes.leader_gap(x[i], x[i - 1 if i > 0 else n - 1], lane, length, s0)
+
+
+@njit(inline="always")
+def leader_gap(rings, b, x, i):
+    """The gap vehicle i of ring b sees to its leader: what the AV's controller is fed and what the loss
+    penalises."""
+    return _gap(rings.geo, x, i, rings.L[b], rings.lane[b], rings.length, rings.hp[b, i, 2])
 
 
 @njit(inline="always")
@@ -132,23 +141,22 @@ def accelerations(rings, b, x, v, a, g, far, a_lead):
     """a[i]: every vehicle's acceleration at state (x, v) of ring b; g[i]: its leader gap. ``far`` is (n,) int
     scratch; ``a_lead`` the road's first vehicle's acceleration (:func:`lead_accel`)."""
     n = x.shape[0]
-    form, geo, hp, P = rings.form, rings.geo, rings.hp[b], rings.P[b]
+    form, geo, ctrl, length, L, lane = rings.form, rings.geo, rings.ctrl, rings.length, rings.L[b], rings.lane[b]
+    hp, av, P, ext_a = rings.hp[b], rings.av, rings.P[b], rings.ext_a
     if geo >= ROAD:
-        g[0] = leader_gap(rings, b, x, 0)
+        g[0] = _gap(geo, x, 0, L, lane, length, hp[0, 2])
         a[0] = a_lead
         for i in range(1, n):
-            gi = leader_gap(rings, b, x, i)
+            gi = _gap(geo, x, i, L, lane, length, hp[i, 2])
             g[i] = gi
             a[i] = idm(form, gi, v[i], v[i - 1], hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
     elif geo == RING:
-        L, length = rings.L[b], rings.length
         for i in range(n):
             j = i - 1 if i > 0 else n - 1
             gi = ring_gap(x, i, L, length)
             g[i] = gi
             a[i] = idm(form, gi, v[i], v[j], hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
     else:
-        lane, length = rings.lane[b], rings.length
         lanes.next_lane_rearmost(x, far)
         for i in range(n):
             j = i - 1 if i > 0 else n - 1
@@ -162,11 +170,10 @@ def accelerations(rings, b, x, v, a, g, far, a_lead):
                 a[i] = minimum(idm_sumo(g_own, v[i], v[j], v0, T, s0, aa, bb, free), a_next)
             else:
                 a[i] = a_next
-    av = rings.av
     for q in range(av.shape[0]):
         i = av[q]
         j = i - 1 if i > 0 else n - 1
-        a[i] = controllers.accel(rings.ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q], rings.ext_a)
+        a[i] = controllers.accel(ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q], ext_a)
 
 
 @njit
@@ -179,18 +186,18 @@ def accel_partials(rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead):
     x_ref - x_i plus a constant (piecewise), so d gap / d x_ref = 1 = - d gap / d x_i.
     """
     n = x.shape[0]
-    form, geo, hp, P = rings.form, rings.geo, rings.hp[b], rings.P[b]
+    form, geo, ctrl, length, L, lane = rings.form, rings.geo, rings.ctrl, rings.length, rings.L[b], rings.lane[b]
+    hp, av, P, ext_p = rings.hp[b], rings.av, rings.P[b], rings.ext_p
     for i in range(n):
         j = i - 1 if i > 0 else n - 1
         v0, T, s0, aa, bb, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
-        g[i] = leader_gap(rings, b, x, i)
+        g[i] = _gap(geo, x, i, L, lane, length, s0)
         ref[i] = j
         if geo == RING or (geo >= ROAD and i > 0):
             a[i], dg[i], dv[i], dvl[i] = idm_partials(form, g[i], v[i], v[j], v0, T, s0, aa, bb, delta)[:4]
         elif geo >= ROAD:  # the road's first vehicle: prescribed, independent of every parameter
             a[i], dg[i], dv[i], dvl[i], ref[i] = a_lead, 0.0 * a_lead, 0.0 * a_lead, 0.0 * a_lead, 0
     if geo == LANES:
-        lane, length = rings.lane[b], rings.length
         lanes.next_lane_rearmost(x, far)
         for i in range(n):
             j = i - 1 if i > 0 else n - 1
@@ -205,21 +212,18 @@ def accel_partials(rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead):
                 a[i], dg[i], dv[i], dvl[i], ref[i] = an, dgn, dvn, dvln, m
             else:
                 a[i], dg[i], dv[i], dvl[i] = ao, dgo, dvo, dvlo
-    av = rings.av
     for q in range(av.shape[0]):
         i = av[q]
         j = i - 1 if i > 0 else n - 1
         ref[i] = j
-        a[i], dg[i], dv[i], dvl[i] = controllers.partials(
-            rings.ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q], dP[q], rings.ext_p
-        )
+        a[i], dg[i], dv[i], dvl[i] = controllers.partials(ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q], dP[q], ext_p)
 
 
 @njit(inline="always")
 def advance(rings, b, x, v, a):
     """One step of ring b from accelerations a, in place; then the geometry's shift (see the module docstring)."""
     n = x.shape[0]
-    flavour, geo, dt = rings.flavour, rings.geo, rings.dt
+    flavour, geo, dt, L, lane = rings.flavour, rings.geo, rings.dt, rings.L[b], rings.lane[b]
     # one loop per flavour: the choice is made once a step, not once a vehicle
     if flavour == forward_euler.CODE:
         for i in range(n):
@@ -231,12 +235,10 @@ def advance(rings, b, x, v, a):
         for i in range(n):
             x[i], v[i] = sumo_ballistic.step(x[i], v[i], a[i], dt)
     if geo == RING:
-        L = rings.L[b]
         if re(x[n - 1]) >= L:
             for i in range(n):
                 x[i] = x[i] - L
     elif geo == LANES:
-        lane = rings.lane[b]
         for i in range(n):
             x[i] = lanes.wrap(x[i], lane)
 
