@@ -27,7 +27,7 @@ from numba import prange
 
 from ringsumo._jit import check_cache, njit
 from ringsumo.dynamics import vjp_coeffs
-from ringsumo.kernels import accel_partials, accelerations, advance, lead_accel, leader_gap
+from ringsumo.kernels import accel_partials, accelerations, advance, check_codes, lead_accel, leader_gap
 from ringsumo.ring import MeanOf
 
 from .loss import PARALLEL_MIN_BATCH, accumulate, finish, penalty_grad, speed_grad
@@ -188,6 +188,7 @@ def _loss_and_grad(rings, x0, v0, steps, K, F, mean_speed, min_gap, grad):
 @njit(parallel=True)
 def _loss_and_grad_parallel(rings, x0, v0, steps, K, F, mean_speed, min_gap, grad):
     """The same, the rings of a batch shared by the cores (each ring's arithmetic unchanged: bit-equal)."""
+    check_codes(rings, x0, v0)  # an unknown code raises here, not lost in the parallel loop
     for b in prange(x0.shape[0]):
         _ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad)
 

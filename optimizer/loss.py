@@ -31,7 +31,7 @@ import numpy as np
 from numba import prange
 
 from ringsumo._jit import check_cache, njit
-from ringsumo.kernels import accelerations, advance, lead_accel, leader_gap
+from ringsumo.kernels import accelerations, advance, check_codes, lead_accel, leader_gap
 from ringsumo.models._piecewise import re
 from ringsumo.ring import MeanOf
 
@@ -151,6 +151,7 @@ def horizon_loss(rings, x0, v0, steps, F, mean_speed, min_gap):
 # numba's disk cache keys on the function, not on its compiler flags.)
 @njit(parallel=True)
 def horizon_loss_parallel(rings, x0, v0, steps, F, mean_speed, min_gap):
+    check_codes(rings, x0, v0)  # an unknown code raises here, not lost in the parallel loop
     for b in prange(x0.shape[0]):
         _ring_loss(rings, x0, v0, steps, b, F, mean_speed, min_gap)
 

@@ -101,7 +101,7 @@ def _type_key(v):
 def lead_accel(rings, t, v0):
     """The acceleration that takes the road's first vehicle from speed v0 at step t to lead[t + 1]."""
     geo, lead, dt = rings.geo, rings.lead, rings.dt
-    if geo >= ROAD:
+    if geo == ROAD or geo == ROAD_LANES:
         return (lead[t + 1] - v0) / dt
     return 0.0 * v0
 
@@ -119,14 +119,16 @@ def _gap(geo, x, i, L, lane, length, s0):
     """:func:`leader_gap` from the ring's fields (geometry, ring and lane length, vehicle length, minGap s0)."""
     if geo == RING:
         return ring_gap(x, i, L, length)
-    if geo >= ROAD:
+    if geo == ROAD or geo == ROAD_LANES:
         if i == 0:
             return NO_LEADER_GAP + 0.0 * x[0]
         if geo == ROAD:
             return (x[i - 1] - x[i]) - length
         return (((x[i - 1] - length) - x[i]) - s0) + s0  # SUMO: back of the leader minus front, minGap off and on
-    n = x.shape[0]
-    return lanes.leader_gap(x[i], x[i - 1 if i > 0 else n - 1], lane, length, s0)
+    if geo == LANES:
+        n = x.shape[0]
+        return lanes.leader_gap(x[i], x[i - 1 if i > 0 else n - 1], lane, length, s0)
+    raise ValueError("a geometry code with no branch in ringsumo.kernels")
 
 
 @njit(inline="always")
@@ -143,7 +145,7 @@ def accelerations(rings, b, x, v, a, g, far, a_lead):
     n = x.shape[0]
     form, geo, ctrl, length, L, lane = rings.form, rings.geo, rings.ctrl, rings.length, rings.L[b], rings.lane[b]
     hp, av, P, ext_a = rings.hp[b], rings.av, rings.P[b], rings.ext_a
-    if geo >= ROAD:
+    if geo == ROAD or geo == ROAD_LANES:
         g[0] = _gap(geo, x, 0, L, lane, length, hp[0, 2])
         a[0] = a_lead
         for i in range(1, n):
@@ -156,7 +158,7 @@ def accelerations(rings, b, x, v, a, g, far, a_lead):
             gi = ring_gap(x, i, L, length)
             g[i] = gi
             a[i] = idm(form, gi, v[i], v[j], hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
-    else:
+    elif geo == LANES:
         lanes.next_lane_rearmost(x, far)
         for i in range(n):
             j = i - 1 if i > 0 else n - 1
@@ -170,6 +172,8 @@ def accelerations(rings, b, x, v, a, g, far, a_lead):
                 a[i] = minimum(idm_sumo(g_own, v[i], v[j], v0, T, s0, aa, bb, free), a_next)
             else:
                 a[i] = a_next
+    else:
+        raise ValueError("a geometry code with no branch in ringsumo.kernels")
     for q in range(av.shape[0]):
         i = av[q]
         j = i - 1 if i > 0 else n - 1
@@ -231,9 +235,11 @@ def advance(rings, b, x, v, a):
     elif flavour == sumo_euler.CODE:
         for i in range(n):
             x[i], v[i] = sumo_euler.step(x[i], v[i], a[i], dt)
-    else:
+    elif flavour == sumo_ballistic.CODE:
         for i in range(n):
             x[i], v[i] = sumo_ballistic.step(x[i], v[i], a[i], dt)
+    else:
+        raise ValueError("a flavour code with no branch in ringsumo.kernels.advance")
     if geo == RING:
         if re(x[n - 1]) >= L:
             for i in range(n):
@@ -271,6 +277,19 @@ def rollout(rings, x0, v0, steps, X, V):
                 X[t + 1, b], V[t + 1, b] = x, v
         if not record:
             X[0, b], V[0, b] = x, v
+
+
+@njit
+def check_codes(rings, x0, v0):
+    """One step of ring 0 from (x0[0], v0[0]), thrown away: it raises where the record holds a code with no
+    branch (every dispatch raises on one rather than run another model). The parallel kernels call it before
+    their parallel loop, since numba loses an exception raised inside one (numba issue 9673) and the kernel
+    would return whatever the loop left."""
+    x, v = x0[0].copy(), v0[0].copy()
+    n = x.shape[0]
+    a, g = np.empty_like(x), np.empty_like(x)
+    accelerations(rings, 0, x, v, a, g, np.empty(n, np.int64), 0.0 * v[0])
+    advance(rings, 0, x, v, a)
 
 
 @njit

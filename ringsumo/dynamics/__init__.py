@@ -23,11 +23,14 @@ def get_flavour(name: str) -> ModuleType:
     return FLAVOURS[name]
 
 
+# A code without a branch raises: it must not run another integrator.
 @njit(inline="always")
 def command_speed(code, v, a, dt):
     if code == FORWARD_EULER:
         return forward_euler.command_speed(v, a, dt)
-    return sumo_euler.command_speed(v, a, dt)  # the ballistic step has the same speed law
+    if code == SUMO_EULER or code == SUMO_BALLISTIC:
+        return sumo_euler.command_speed(v, a, dt)  # the ballistic step has the same speed law
+    raise ValueError("a flavour code with no branch in ringsumo.dynamics.command_speed")
 
 
 @njit(inline="always")
@@ -36,7 +39,9 @@ def step(code, x, v, a, dt):
         return forward_euler.step(x, v, a, dt)
     if code == SUMO_EULER:
         return sumo_euler.step(x, v, a, dt)
-    return sumo_ballistic.step(x, v, a, dt)
+    if code == SUMO_BALLISTIC:
+        return sumo_ballistic.step(x, v, a, dt)
+    raise ValueError("a flavour code with no branch in ringsumo.dynamics.step")
 
 
 @njit(inline="always")
@@ -45,4 +50,6 @@ def vjp_coeffs(code, v, a, dt):
         return forward_euler.vjp_coeffs(v, a, dt)
     if code == SUMO_EULER:
         return sumo_euler.vjp_coeffs(v, a, dt)
-    return sumo_ballistic.vjp_coeffs(v, a, dt)
+    if code == SUMO_BALLISTIC:
+        return sumo_ballistic.vjp_coeffs(v, a, dt)
+    raise ValueError("a flavour code with no branch in ringsumo.dynamics.vjp_coeffs")

@@ -1,5 +1,5 @@
 """The AV controllers: one registry, each with named parameters, the paper's start values and bounds, and the
-compiled dispatch the kernels call.
+compiled dispatch the kernels call (a code without a branch raises: it must not run another controller).
 
 A controller maps (gap [m], own speed [m/s], leader speed [m/s], parameters p (P,)) to an acceleration
 [m/s^2]; ``partials`` also gives (da/dgap, da/dv, da/dvl) and writes da/dp into an array. The kernels call
@@ -50,7 +50,9 @@ def accel(code, form, delta, gap, v, vl, p, ext):
         return linear_cav.accel(gap, v, vl, p)
     if code == PI:
         return pi_saturation.accel(gap, v, vl, p)
-    return idm_controller_accel(form, delta, gap, v, vl, p)
+    if code == IDM:
+        return idm_controller_accel(form, delta, gap, v, vl, p)
+    raise ValueError("a controller code with no branch in ringsumo.models.controllers.accel")
 
 
 @njit
@@ -65,7 +67,9 @@ def partials(code, form, delta, gap, v, vl, p, dp, ext):
         return linear_cav.partials(gap, v, vl, p, dp)
     if code == PI:
         return pi_saturation.partials(gap, v, vl, p, dp)
-    return idm_controller_partials(form, delta, gap, v, vl, p, dp)
+    if code == IDM:
+        return idm_controller_partials(form, delta, gap, v, vl, p, dp)
+    raise ValueError("a controller code with no branch in ringsumo.models.controllers.partials")
 
 
 @dataclass(frozen=True)

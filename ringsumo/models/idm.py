@@ -158,11 +158,15 @@ def idm(form, gap, v, vl, v0, T, s0, a, b, delta):
     """The IDM of ``form`` (PAPER or SUMO)."""
     if form == PAPER:
         return idm_paper(gap, v, vl, v0, T, s0, a, b, delta)
-    return idm_sumo(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta))
+    if form == SUMO:
+        return idm_sumo(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta))
+    raise ValueError("an IDM form code with no branch in ringsumo.models.idm.idm")
 
 
 @njit(inline="always")
 def idm_partials(form, gap, v, vl, v0, T, s0, a, b, delta):
     if form == PAPER:
         return idm_paper_partials(gap, v, vl, v0, T, s0, a, b, delta)
-    return idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta), delta)
+    if form == SUMO:
+        return idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta), delta)
+    raise ValueError("an IDM form code with no branch in ringsumo.models.idm.idm_partials")
