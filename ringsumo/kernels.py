@@ -48,9 +48,11 @@ class Rings(NamedTuple):
     (a new input is one field here and one value where ringsumo.ring.RingSystem.rings builds it).
 
     A NamedTuple rather than a numba structref: numba passes it by value, so inside the kernels its fields are
-    plain values, as separate arguments were (measured: the same speed); it caches like them and cannot be
-    changed behind a kernel's back. (A structref is a mutable heap object, built through a compiled
-    constructor on every call, whose fields the kernels load through memory.)"""
+    plain values, as separate arguments were (rollouts and gradients measured as fast as before), it caches
+    like them, and it cannot change behind a kernel's back. A structref (a mutable heap object whose fields
+    the kernels load through memory) is handed to a kernel faster, 0.6 us against 2 us without function
+    values and 30 us with them (measured), but is built by a compiled constructor that types its function
+    values in Python: 140 us a record, against 1 us, and a record is built for every call."""
 
     flavour: int  # the integrator (ringsumo.dynamics, the module's CODE)
     form: int  # the humans' IDM form (ringsumo.models.idm: PAPER, SUMO)
@@ -64,16 +66,17 @@ class Rings(NamedTuple):
     av: np.ndarray  # (k,) int64: the AVs' indices (empty: every vehicle drives as a human)
     P: np.ndarray  # (B, k, P) each AV's controller parameters; complex128 for a complex step
     lead: np.ndarray  # (S,) [m/s] ROAD geometries: the first vehicle's speed at every step from the record's t = 0
-    ext_a: Any  # an external controller's compiled accel, for P's number type (a placeholder otherwise)
+    ext_a: Any  # an external controller's compiled accel, for P's number type (a placeholder otherwise; None
+    # for a kernel that calls no controller function, see RingSystem._one_ring)
     ext_p: Any  # its compiled partials
 
     @property
     def _numba_type_(self):
-        """numba's type of the record. numba cannot fingerprint a function value (ext_a, ext_p), so without
-        this it would type the whole record in Python on every kernel call (measured: 60 us, longer than a
-        short horizon runs); numba's dispatcher asks a value for ``_numba_type_`` first. The type is computed
-        once per combination of what numba's type depends on: each array's class, dtype, dimensions,
-        contiguity and writeability, each function value's signature, each scalar's class."""
+        """numba's type of the record. numba's dispatcher cannot fingerprint a function value (ext_a, ext_p);
+        for such a value it asks for ``_numba_type_`` before typing it in Python, which for the whole record
+        takes 60 us a kernel call (measured; longer than a short horizon runs). The type is computed once per
+        combination of what numba's type depends on: each array's class, dtype, dimensions, contiguity and
+        writeability, each function value's signature, each scalar's class."""
         key = tuple(map(_type_key, self))
         t = _RECORD_TYPES.get(key)
         if t is None:

@@ -3,7 +3,8 @@ problem (system, start state, steps), and the runs built from a scenario: warm-u
 
 State is two arrays, positions x [m] and speeds v [m/s], of shape (n,) or (B, n) for a batch. Vehicle i
 follows vehicle i-1; vehicle 0 follows n-1 across the ring seam. Every step runs in the compiled core
-(ringsumo.kernels); this module prepares its inputs once per system and hands them over.
+(ringsumo.kernels); this module builds their one input, the record of the rings (RingSystem.rings), and hands
+it over.
 """
 
 from __future__ import annotations
@@ -229,9 +230,11 @@ class RingSystem:
 
     @functools.cached_property
     def _one_ring(self) -> kernels.Rings:
-        """Ring 0's record, real, from step 0, without parameters: built once, for the calls made once a step
-        (the SUMO coupling's) and the warm-up's first step."""
-        return self.rings(self._no_params(1))
+        """Ring 0's record, real, from step 0, without parameters and without the controller's functions: built
+        once, for the calls made once a step (the SUMO coupling's) and the warm-up's first step, which call no
+        controller function. numba types a function value in Python on every call (measured: about 30 us a
+        call for the two); a record without one is handed over in about 2 us."""
+        return self.rings(self._no_params(1))._replace(ext_a=None, ext_p=None)
 
     def _batch_size(self, *arrays) -> int:
         sizes = {a.shape[0] for a in arrays if a.shape[0] > 1} | ({self.humans.shape[0]} if self.batched else set())
@@ -284,7 +287,7 @@ class RingSystem:
         """The AVs' accelerations from gap, own and leader speed (arrays (k,)), parameters p in the system's
         layout: the very controller code the internal simulator runs."""
         P, _ = self.layout.expand(p)
-        rings = self._one_ring._replace(P=_array(P[:1]))
+        rings = self._one_ring._replace(P=_array(P[:1]), ext_a=external_functions(self.controller, "real")[0])
         return kernels.controller_accel(rings, np.asarray(gap, float), np.asarray(v, float), np.asarray(vl, float))
 
     def lead_accel(self, v0, t: int):

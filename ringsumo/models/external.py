@@ -18,7 +18,8 @@ and makes it known either as an entry point of the group ``ringsumo.controllers`
 
 How it runs: the functions are compiled with numba for float64 and for complex128 (the complex-step check
 differentiates the very code that runs, as for the built-ins), and the kernels call them through first-class
-function values of a fixed signature (ControllerSpec.code == EXTERNAL). Comparisons must look at real parts
+function values of a fixed signature, carried in their record (ringsumo.kernels.Rings: ext_a, ext_p) and
+called where ControllerSpec.code == EXTERNAL. Comparisons must look at real parts
 (``re``, ``minimum``, ``maximum`` here), so that the same code compiles for complex numbers.
 """
 
@@ -48,8 +49,8 @@ SIGNATURES = {"real": _signatures(types.float64), "complex": _signatures(types.c
 
 
 # The functions the kernels are handed when the controller is a built-in: never called (the kernels branch on
-# the controller code first), present so that every kernel has one signature. (Compiled with explicit
-# signatures below; they call nothing, so numba's own per-file cache check is enough for them.)
+# the controller code first), present so that the kernels' record has one type whatever the controller.
+# (Compiled with explicit signatures below; they call nothing, so numba's own per-file cache check is enough.)
 def _no_accel(gap, v, vl, p):
     return 0.0 * gap
 
