@@ -357,6 +357,7 @@ def validate_scenario(
             t0=w,
             dt=sc.dt,
             ylabel=plots.position_label(sc),
+            right_av_idx=traj["sumo_av_idx"],
         )
     if trajectories:
         from .trajectories import write_npz
@@ -365,7 +366,8 @@ def validate_scenario(
             (f"{stem}trajectories.npz", (Xi, Vi, Gi)),
             (f"{stem}trajectories_sumo.npz", (Xs, Vs, Gs)),
         ):
-            write_npz(out / name, X, V, G, traj["av_idx"], sc.dt, sc.length, 0, sc.warmup_steps)
+            av = traj["sumo_av_idx"] if name.endswith("_sumo.npz") else traj["av_idx"]
+            write_npz(out / name, X, V, G, av, sc.dt, sc.length, 0, sc.warmup_steps)
     if fcd_period is not None:
         net = sumo_dir / f"{netgen.NET_NAME}.net.xml"
         av = traj["av_idx"] if controller != "none" else ()

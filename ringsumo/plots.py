@@ -124,9 +124,10 @@ def _draw_spacetime(fig, panels, ring_length, av_idx, mapping):
     """Lay the figure out, then draw each (ax, X, V) as an image of the axes' final pixel size (no resampling),
     and freeze the layout so that saving does not move the axes under the images."""
     fig.draw_without_rendering()
-    for ax, X, V in panels:
+    for ax, X, V, *own in panels:  # (ax, X, V) or (ax, X, V, that panel's AVs)
         box = ax.get_window_extent()
-        img = _rasterise(X, V, ring_length, av_idx, int(round(box.width)), int(round(box.height)), mapping)
+        av = own[0] if own else av_idx
+        img = _rasterise(X, V, ring_length, av, int(round(box.width)), int(round(box.height)), mapping)
         x0, x1 = ax.get_xlim()
         ax.imshow(img, origin="lower", aspect="auto", interpolation="nearest", extent=(x0, x1, 0, ring_length))
     fig.set_layout_engine("none")
@@ -184,10 +185,21 @@ def _difference_panel(ax, t, D, av_idx, what, symbol, unit, time_label):
 
 
 def spacetime_pair_figure(
-    left, right, ring_length, av_idx=(), titles=("", ""), t0=0, dt=None, difference=True, ylabel=RING_LABEL
+    left,
+    right,
+    ring_length,
+    av_idx=(),
+    titles=("", ""),
+    t0=0,
+    dt=None,
+    difference=True,
+    ylabel=RING_LABEL,
+    right_av_idx=None,
 ):
     """Two space-time diagrams side by side (internal simulator | SUMO), same colour scale; below them (with
-    ``difference``) SUMO minus internal, position (on the ring) and speed of every vehicle over time."""
+    ``difference``) SUMO minus internal, position (on the ring) and speed of every vehicle over time.
+    ``right_av_idx``: the right panel's AVs where they are not the left's (SUMO's own drivers jam elsewhere)."""
+    right_av = av_idx if right_av_idx is None else right_av_idx
     rows = 2 if difference else 1
     fig, axes = plt.subplots(
         rows,
@@ -200,8 +212,8 @@ def spacetime_pair_figure(
     )
     top = axes[0]
     top[1].sharey(top[0])
-    for ax, (X, _), title in zip(top, (left, right), titles, strict=True):
-        mapping = _spacetime_axes(ax, X, ring_length, av_idx, title, t0, dt, ylabel)
+    for ax, (X, _), title, av in zip(top, (left, right), titles, (av_idx, right_av), strict=True):
+        mapping = _spacetime_axes(ax, X, ring_length, av, title, t0, dt, ylabel)
     top[1].set_ylabel("")
     top[1].tick_params(labelleft=False)
     fig.colorbar(mapping, ax=list(top), label="speed [m/s]", pad=0.01, aspect=25)
@@ -212,17 +224,27 @@ def spacetime_pair_figure(
         av = [int(i) for i in av_idx]
         _difference_panel(axes[1, 0], t, ring_difference(Xs, Xi, ring_length), av, "position", "\u0394x", "m", label)
         _difference_panel(axes[1, 1], t, np.asarray(Vs) - np.asarray(Vi), av, "speed", "\u0394v", "m/s", label)
-    _draw_spacetime(
-        fig, [(ax, X, V) for ax, (X, V) in zip(top, (left, right), strict=True)], ring_length, av_idx, mapping
-    )
+    panels = [(ax, X, V, av) for ax, (X, V), av in zip(top, (left, right), (av_idx, right_av), strict=True)]
+    _draw_spacetime(fig, panels, ring_length, av_idx, mapping)
     return fig
 
 
 def spacetime_pair(
-    path, left, right, ring_length, av_idx=(), titles=("", ""), t0=0, dt=None, difference=True, ylabel=RING_LABEL
+    path,
+    left,
+    right,
+    ring_length,
+    av_idx=(),
+    titles=("", ""),
+    t0=0,
+    dt=None,
+    difference=True,
+    ylabel=RING_LABEL,
+    right_av_idx=None,
 ):
     """Write :func:`spacetime_pair_figure` to ``path`` (PNG)."""
-    return _save(spacetime_pair_figure(left, right, ring_length, av_idx, titles, t0, dt, difference, ylabel), path)
+    fig = spacetime_pair_figure(left, right, ring_length, av_idx, titles, t0, dt, difference, ylabel, right_av_idx)
+    return _save(fig, path)
 
 
 def timeseries_figure(V, G, dt, av_idx=(), title="", t0=0):
