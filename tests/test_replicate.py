@@ -258,3 +258,13 @@ def test_api_validate_with_seeds():
     s = v.replication.summaries["fs"]
     assert v.agree is None and v.safe and s.n_seeds == 2 and s.ci_low <= s.mean_gain <= s.ci_high
     assert v.record["replications"]["summary"]["fs"]["mean_gain"] == s.mean_gain
+
+
+def test_a_run_that_ends_in_the_warm_up_never_hands_the_avs_over(tmp_path):
+    """No horizon: the AVs are never handed to the controller (nor coloured), whatever the controller."""
+    sc = short()
+    d = files_for(sc, tmp_path)["sumocfg"].parent
+    with SumoRing(sc, d) as ring:
+        r = ring.run(RingSystem.from_scenario(sc, "fs", [5]), resolve_params(sc, "fs"), [5], 200, 0)
+        assert ring.ls.vehicle.getSpeedMode("veh005") != 0 and ring.ls.vehicle.getColor("veh005") != (220, 30, 30, 255)
+    assert r.x.shape == (201, sc.n_vehicles)

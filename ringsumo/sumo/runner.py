@@ -366,6 +366,8 @@ class SumoRing:
     ):
         """Steps t0 .. t0 + steps - 1, recorded into ``rec`` (state t0 must be there): the AVs ``av_idx`` under
         the controller of ``system`` (none: humans only), a road's first car on its profile."""
+        if steps <= 0:  # (a watch that ends within the warm-up: the AVs are not handed over, nor coloured)
+            return
         ls, sc = self.ls, self.sc
         n = sc.n_vehicles
         X, V = rec.X, rec.V
