@@ -229,22 +229,9 @@ def spacetime_pair_figure(
     return fig
 
 
-def spacetime_pair(
-    path,
-    left,
-    right,
-    ring_length,
-    av_idx=(),
-    titles=("", ""),
-    t0=0,
-    dt=None,
-    difference=True,
-    ylabel=RING_LABEL,
-    right_av_idx=None,
-):
-    """Write :func:`spacetime_pair_figure` to ``path`` (PNG)."""
-    fig = spacetime_pair_figure(left, right, ring_length, av_idx, titles, t0, dt, difference, ylabel, right_av_idx)
-    return _save(fig, path)
+def spacetime_pair(path, *args, **kwargs):
+    """Write :func:`spacetime_pair_figure` (the same arguments after ``path``) to ``path`` (PNG)."""
+    return _save(spacetime_pair_figure(*args, **kwargs), path)
 
 
 def timeseries_figure(V, G, dt, av_idx=(), title="", t0=0):
