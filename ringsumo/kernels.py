@@ -183,7 +183,7 @@ def accelerations(rings, b, x, v, a, g, far, a_lead):
         a[i] = controllers.accel(ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q], ext_a)
 
 
-@njit
+@njit(inline="always")  # a call would count a reference to each of the record's arrays, every step
 def accel_partials(rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead):
     """Partials of the accelerations at state (x, v) of ring b: a, g as in :func:`accelerations`; da/dgap,
     da/dv, da/dv_ref; dP[q] = da/dp of AV q.
