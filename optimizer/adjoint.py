@@ -189,8 +189,8 @@ def _loss_and_grad(rings, x0, v0, steps, K, F, mean_speed, min_gap, grad):
 def _loss_and_grad_parallel(rings, x0, v0, steps, K, F, mean_speed, min_gap, grad):
     """The same, the rings of a batch shared by the cores (each ring's arithmetic unchanged: bit-equal)."""
     check_codes(rings, x0, v0)  # an unknown code raises here, not lost in the parallel loop
-    for b in prange(x0.shape[0]):
-        _ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad)
+    for b in prange(x0.shape[0]):  # prange counts unsigned: signed b, so the serial variant's compiled code serves
+        _ring_loss_and_grad(rings, x0, v0, steps, K, np.int64(b), F, mean_speed, min_gap, grad)
 
 
 def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> GradientResult:

@@ -152,8 +152,8 @@ def horizon_loss(rings, x0, v0, steps, F, mean_speed, min_gap):
 @njit(parallel=True)
 def horizon_loss_parallel(rings, x0, v0, steps, F, mean_speed, min_gap):
     check_codes(rings, x0, v0)  # an unknown code raises here, not lost in the parallel loop
-    for b in prange(x0.shape[0]):
-        _ring_loss(rings, x0, v0, steps, b, F, mean_speed, min_gap)
+    for b in prange(x0.shape[0]):  # prange counts unsigned: signed b, so the serial variant's compiled code serves
+        _ring_loss(rings, x0, v0, steps, np.int64(b), F, mean_speed, min_gap)
 
 
 PARALLEL_MIN_BATCH = 4  # below this the thread pool's start costs more than it saves
