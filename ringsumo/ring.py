@@ -14,6 +14,7 @@ import functools
 import numpy as np
 
 from . import kernels, lanes
+from ._jit import specialised
 from .dynamics import get_flavour
 from .errors import ConfigError
 from .models.controllers import ControllerSpec, external_functions, get_controller
@@ -286,9 +287,16 @@ class RingSystem:
     def controller_accel(self, gap, v, vl, p):
         """The AVs' accelerations from gap, own and leader speed (arrays (k,)), parameters p in the system's
         layout: the very controller code the internal simulator runs."""
-        P, _ = self.layout.expand(p)
-        rings = self._one_ring._replace(P=_array(P[:1]), ext_a=external_functions(self.controller, "real")[0])
-        return kernels.controller_accel(rings, np.asarray(gap, float), np.asarray(v, float), np.asarray(vl, float))
+        # a run of the coupling calls this every step with the same parameters: their record, and the kernel's
+        # specialisation for it, are made once
+        gap, v, vl = (_array(a) for a in (gap, v, vl))  # the types the specialisation is for
+        key = np.asarray(p, dtype=float).tobytes()
+        cached = self.__dict__.get("_controller_call")
+        if cached is None or cached[0] != key:
+            P, _ = self.layout.expand(p)
+            rings = self._one_ring._replace(P=_array(P[:1]), ext_a=external_functions(self.controller, "real")[0])
+            cached = self._controller_call = (key, rings, specialised(kernels.controller_accel, rings, gap, v, vl))
+        return cached[2](cached[1], gap, v, vl)
 
     def lead_accel(self, v0, t: int):
         """A road's first vehicle's acceleration at step t of the run from speed v0 (0 on a ring): the kernels'
@@ -297,7 +305,11 @@ class RingSystem:
 
     def command_speed(self, v, a):
         """The speed the flavour's step gives for accelerations a (what SUMO's setSpeed is handed)."""
-        return kernels.command_speeds(self._one_ring, _array(v), _array(a))
+        v, a = _array(v), _array(a)
+        call = self.__dict__.get("_command_call")
+        if call is None:
+            call = self._command_call = specialised(kernels.command_speeds, self._one_ring, v, a)
+        return call(self._one_ring, v, a)
 
 
 class Horizon:
