@@ -406,7 +406,7 @@ def stress_scenario(cfg: PipelineConfig, overrides: dict) -> Scenario:
 def stress_setting(index: int, cfg: PipelineConfig, out: Path, progress, *optimised: dict) -> dict:
     """One setting of the stress matrix: every twin-optimised controller and no control over its seeds."""
     from .sumo import netgen
-    from .sumo.replicate import replicate, write_seed_configs
+    from .sumo.replicate import figure_cells, replicate, write_seed_configs
 
     t0 = time.perf_counter()
     label, overrides = STRESS_SETTINGS[index]
@@ -428,14 +428,8 @@ def stress_setting(index: int, cfg: PipelineConfig, out: Path, progress, *optimi
         "wall_s": time.perf_counter() - t0,
         "replication": rep.to_json(),
         "params": {c: [float(x) for x in p] for c, p in controllers.items()},
-        "cells": _cells(rep, label),
+        "cells": figure_cells(rep, label),
     }
-
-
-def _cells(rep, label):
-    from .sumo.replicate import figure_cells
-
-    return figure_cells(rep, label)
 
 
 def stage_stress(out: Path, parts: list) -> dict:

@@ -162,7 +162,7 @@ def test_replications_paired_on_pool_and_dask(tmp_path):
         - next(r for r in serial.runs if r.seed == k and r.controller == "none").mean_speed
         for k in (0, 1, 2)
     ]
-    assert s.n_seeds == 3 and s.mean_gain == pytest.approx(np.mean(gains))
+    assert s.n_seeds == 3 and s.gains == gains and s.mean_gain == pytest.approx(np.mean(gains))
     assert s.ci_low < s.mean_gain < s.ci_high and s.worst_gain == min(gains)
     assert len({r.mean_speed for r in serial.runs if r.controller == "none"}) == 3  # the seeds differ
 

@@ -178,6 +178,7 @@ class GainSummary:
     hard_brakings: int
     lane_changes: int
     failed_seeds: list[int]
+    gains: list[float] = field(default_factory=list)  # [m/s] the paired gain of each finished seed, in seed order
 
     @property
     def verdict(self) -> str:
@@ -243,6 +244,7 @@ def summarize(results: list[SeedResult], controller: str, deterministic: bool) -
         hard_brakings=sum(r.hard_brakings for r in finished),
         lane_changes=sum(r.lane_changes for r in finished),
         failed_seeds=failed,
+        gains=[float(g) for g in gains],
     )
 
 
@@ -349,14 +351,11 @@ def figure_cells(rep: Replication, setting: str | None = None) -> list[dict]:
     """The cells of plots.gain_intervals for one replication: one a controller."""
     out = []
     for c, s in rep.summaries.items():
-        mine = {r.seed: r for r in rep.runs if r.controller == c and r.ok}
-        base = {r.seed: r for r in rep.runs if r.controller == "none" and r.ok}
-        gains = [mine[k].mean_speed - base[k].mean_speed for k in sorted(mine) if k in base]  # type: ignore[operator]
         out.append(
             {
                 "setting": setting or rep.scenario.sumo.label(),
                 "controller": c,
-                "gains": gains,
+                "gains": s.gains,
                 "mean": s.mean_gain,
                 "lo": s.ci_low,
                 "hi": s.ci_high,
