@@ -20,7 +20,7 @@ recomputes a segment's states and partials before pulling the adjoint through it
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import prange
@@ -36,7 +36,25 @@ DEFAULT_MEMORY_BUDGET_MB = 512.0
 
 
 @dataclass(frozen=True)
+class GradientCheck:
+    """The adjoint gradient against an independent derivative (:func:`check_gradient`)."""
+
+    method: str  # "complex_step" or "finite_difference"
+    reference: np.ndarray  # the independent dF/dp
+    relative_error: np.ndarray  # per parameter |adjoint - reference| / |reference|
+    relative_error_norm: float  # ||adjoint - reference|| / ||reference||
+    worst: int  # the parameter that disagrees most
+
+    CAVEAT = (
+        "central finite differences of the long-horizon loss do not settle as the step shrinks "
+        "(kinks at every scale); trust them on short horizons only, complex step otherwise"
+    )
+
+
+@dataclass(frozen=True)
 class GradientResult:
+    """The loss of a horizon and its exact gradient (``ringsumo gradient``, ``ringsumo.gradient``)."""
+
     loss: float | np.ndarray  # F (shape (B,) for a batch)
     grad: np.ndarray  # dF/dp, shape (P,) or (B, P)
     mean_speed: float | np.ndarray  # over all vehicles and states of the horizon [m/s]
@@ -44,6 +62,70 @@ class GradientResult:
     segment_steps: int  # steps per checkpoint segment (= steps when nothing was recomputed)
     stored_mb: float  # peak memory of one ring's stored states and partials [MB] (a batch: one ring per core)
     grad_finite: bool = True  # False: the adjoint overflowed (see loss_and_grad)
+    param_names: tuple[str, ...] = ()
+    params: np.ndarray | None = None  # where the gradient is taken
+    check: GradientCheck | None = None  # with an independent derivative (check_gradient)
+
+    def to_json(self) -> dict:
+        """One parameter vector's result, as ``ringsumo gradient`` prints it (docs/results.md)."""
+        out = {
+            "param_names": list(self.param_names),
+            "params": [float(v) for v in np.ravel(self.params)] if self.params is not None else [],
+            "loss": float(self.loss),
+            "gradient": [float(v) for v in np.ravel(self.grad)],
+            "grad_finite": self.grad_finite,
+            "mean_speed": float(self.mean_speed),
+            "min_gap": float(self.min_gap),
+            "stored_mb": self.stored_mb,
+            "segment_steps": self.segment_steps,
+        }
+        c = self.check
+        if c is not None:
+            rel = [float(v) for v in c.relative_error]
+            out.update(
+                {
+                    "check": c.method,
+                    c.method: [float(v) for v in c.reference],
+                    "relative_error": rel,
+                    "relative_error_norm": c.relative_error_norm,
+                    "worst_parameter": {"name": self.param_names[c.worst], "relative_error": rel[c.worst]},
+                }
+            )
+            if c.method == "finite_difference":
+                out["caveat"] = GradientCheck.CAVEAT
+        return out
+
+
+def check_gradient(problem, p, method: str = "cs", fd_step: float = 1e-5) -> GradientResult:
+    """The adjoint gradient at p with an independent derivative beside it (``.check``): ``cs``, complex step
+    through the very kernels compiled for complex numbers (it agrees with the adjoint to rounding), or ``fd``,
+    central finite differences with relative step ``fd_step`` (on short horizons only: see GradientCheck)."""
+    from .loss import objective
+
+    p = np.asarray(p, dtype=float)
+    g = loss_and_grad(problem, p)
+    ref = np.zeros(len(p))
+    for j in range(len(p)):
+        if method == "cs":
+            pc = p.astype(complex)
+            pc[j] += 1e-30j
+            X, V = problem.rollout(pc)
+            ref[j] = objective(V, problem.system.gaps(X)).imag / 1e-30
+        else:
+            h = fd_step * max(1.0, abs(p[j]))
+            e = np.zeros(len(p))
+            e[j] = h
+            ref[j] = (loss_and_grad(problem, p + e).loss - loss_and_grad(problem, p - e).loss) / (2 * h)
+    grad = np.asarray(g.grad)
+    rel = np.abs(grad - ref) / np.maximum(np.abs(ref), 1e-300)
+    check = GradientCheck(
+        method="complex_step" if method == "cs" else "finite_difference",
+        reference=ref,
+        relative_error=rel,
+        relative_error_norm=float(np.linalg.norm(grad - ref)) / max(float(np.linalg.norm(ref)), 1e-300),
+        worst=int(np.argmax(rel)),
+    )
+    return replace(g, check=check)
 
 
 def _bytes_per_step(problem) -> int:
@@ -210,6 +292,8 @@ def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
             segment_steps=min(r.segment_steps for r in rs),
             stored_mb=max(r.stored_mb for r in rs),
             grad_finite=all(r.grad_finite for r in rs),
+            param_names=rs[0].param_names,
+            params=rs[0].params,
         )
     system = problem.system
     if np.iscomplexobj(p):
@@ -236,6 +320,8 @@ def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
         segment_steps=K,
         stored_mb=float(mb),
         grad_finite=bool(np.all(np.isfinite(g))),
+        param_names=tuple(problem.spec.param_names),
+        params=None if p is None else np.asarray(p, dtype=float),
     )
 
 

@@ -152,7 +152,24 @@ class OptimizeResult:
     def interrupted(self) -> bool:
         return self.interrupted_by is not None
 
-    def to_dict(self) -> dict:
+    # scipy.optimize.OptimizeResult's names, for callers who know scipy's
+    @property
+    def x(self) -> np.ndarray:
+        return self.params
+
+    @property
+    def fun(self) -> float:
+        return self.objective
+
+    @property
+    def nfev(self) -> int:
+        return self.n_evals
+
+    @property
+    def nit(self) -> int:
+        return self.n_iter
+
+    def to_json(self) -> dict:
         return {
             "controller": self.controller,
             "params": [float(p) for p in self.params],

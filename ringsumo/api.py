@@ -2,8 +2,8 @@
 
     sc = ringsumo.load_scenario("paper", horizon_steps=300)    # a built-in or a TOML file, field overrides
     r = ringsumo.simulate(sc, "fs")                             # .mean_speed .objective .min_gap .collisions .x .v
-    g = ringsumo.gradient(sc, "fs")                             # .loss .grad .param_names
-    o = ringsumo.optimize(sc, "idm", maxiter=5)                 # scipy.optimize.OptimizeResult
+    g = ringsumo.gradient(sc, "fs", check="cs")                 # .loss .grad .param_names .check
+    o = ringsumo.optimize(sc, "idm", maxiter=5)                 # .x .fun .nfev .nit (scipy's names) .mean_speed
     v = ringsumo.validate(sc, "fs")                             # .safe .agree .max_position_diff_m ...
     v = ringsumo.validate(sc, "fs", seeds=5)                    # ... and .replication: SUMO over seeds, paired
 
@@ -15,13 +15,18 @@ from __future__ import annotations
 
 import tempfile
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from .ensemble import nest
 from .scenario import Scenario
 from .scenario import load_scenario as _load
+
+if TYPE_CHECKING:  # loaded when a function runs: ``import ringsumo`` stays light
+    from ringsumo.optimizer.adjoint import GradientResult
+    from ringsumo.optimizer.optimize import OptimizeResult
+
+    from .jobs import SimulationRecord
+    from .sumo.validate import ValidationResult
 
 
 def load_scenario(spec: str | Path | Scenario, **overrides) -> Scenario:
@@ -34,54 +39,21 @@ def load_scenario(spec: str | Path | Scenario, **overrides) -> Scenario:
     return _load(spec, nest(overrides, "scenario") if overrides else None)
 
 
-class SimulationResult:
-    """A horizon in the internal simulator: metrics, the loss, and the recorded states (steps+1, n)."""
-
-    def __init__(self, run, metrics: dict, objective: float):
-        self.run = run
-        self.metrics = metrics
-        self.mean_speed: float = metrics["mean_speed"]
-        self.min_gap: float = metrics["min_gap"]
-        self.collisions: int = metrics["collisions"]["count"]
-        self.objective = objective
-        self.x, self.v, self.gaps, self.av_idx = run.ring_x, run.v, run.gaps, run.av_idx
-        self.params = run.params
-
-    def __repr__(self) -> str:
-        return (
-            f"SimulationResult(mean_speed={self.mean_speed:.6g}, objective={self.objective:.9g}, "
-            f"min_gap={self.min_gap:.4g}, collisions={self.collisions})"
-        )
-
-
-def simulate(sc: Scenario, controller: str = "none", params=None) -> SimulationResult:
+def simulate(sc: Scenario, controller: str = "none", params=None) -> SimulationRecord:
     """Warm-up, AV placement and horizon under ``controller`` (``params``: its defaults when None)."""
-    from ringsumo.optimizer.loss import objective
+    from .jobs import simulate as _simulate
+    from .ring import resolve_params
 
-    from .metrics import summarize
-    from .ring import resolve_params, run
-
-    r = run(sc, controller, resolve_params(sc, controller, params))
-    return SimulationResult(r, summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles), float(objective(r.v, r.gaps)))
+    return _simulate(sc, controller, resolve_params(sc, controller, params))
 
 
-class GradientResult:
-    def __init__(self, loss: float, grad: np.ndarray, param_names: tuple[str, ...], finite: bool):
-        self.loss, self.grad, self.param_names, self.finite = loss, grad, param_names, finite
+def gradient(sc: Scenario, controller: str, params=None, check: str | None = None) -> GradientResult:
+    """The loss of the horizon and its exact (adjoint) gradient with respect to the controller parameters;
+    ``check`` "cs" (complex step) or "fd" (finite differences) adds an independent derivative (``.check``)."""
+    from .jobs import gradient_job
+    from .ring import resolve_params
 
-    def __repr__(self) -> str:
-        return f"GradientResult(loss={self.loss:.9g}, grad={np.array2string(self.grad, precision=4)})"
-
-
-def gradient(sc: Scenario, controller: str, params=None) -> GradientResult:
-    """The loss of the horizon and its exact (adjoint) gradient with respect to the controller parameters."""
-    from ringsumo.optimizer.adjoint import loss_and_grad
-
-    from .ring import horizon_problem, resolve_params
-
-    problem = horizon_problem(sc, controller)
-    r = loss_and_grad(problem, resolve_params(sc, controller, params))
-    return GradientResult(float(r.loss), np.asarray(r.grad), problem.spec.param_names, r.grad_finite)
+    return gradient_job(sc, controller, resolve_params(sc, controller, params), check)
 
 
 def optimize(
@@ -93,54 +65,17 @@ def optimize(
     maxiter: int = 200,
     budget: int | None = None,
     seed: int = 0,
-):
+) -> OptimizeResult:
     """Optimise the controller on the scenario (``method`` global, local or
     multistart: ``ringsumo.optimizer.METHODS``, as ``ringsumo optimize``).
 
-    Returns a ``scipy.optimize.OptimizeResult``: ``x``, ``fun``, ``nfev`` (loss evaluations: rollouts and
-    gradients), ``nit`` (generations or iterations), ``success``, ``message``, and ``mean_speed``,
-    ``param_names``, ``method``, ``wall_s``."""
-    from scipy.optimize import OptimizeResult
-
+    Returns a ``ringsumo.optimizer.OptimizeResult``, with scipy's names: ``x``, ``fun``, ``nfev`` (loss
+    evaluations: rollouts and gradients), ``nit`` (generations or iterations), ``success``, ``message``; and
+    ``mean_speed``, ``param_names``, ``method``, ``wall_s``, ``history``, ``to_json()``."""
     from .jobs import OptimizeOptions, optimize_scenario
 
     opts = OptimizeOptions(method=method, budget=budget, seed=seed, maxiter=maxiter, x0=x0, bounds=bounds)
-    o = optimize_scenario(sc, controller, opts)
-    return OptimizeResult(
-        x=np.asarray(o.params),
-        fun=o.objective,
-        nfev=o.n_evals,
-        nit=o.n_iter,
-        success=o.success,
-        message=o.message,
-        mean_speed=o.mean_speed,
-        param_names=o.param_names,
-        method=o.method,
-        wall_s=o.wall_s,
-    )
-
-
-class ValidationResult:
-    """Both simulators from the same state. ``safe``: no collision, teleport or lost vehicle in SUMO;
-    ``agree``: the trajectories agree within tolerance (None where the flavour is not meant to match SUMO,
-    forward Euler); ``record``: everything ``ringsumo validate`` writes to results.json."""
-
-    def __init__(self, record: dict):
-        self.record = record
-        self.safe: bool = bool(record.get("safe", record["passed"]))
-        self.failures: list[str] = record["failures"]
-        self.agree: bool | None = record.get("agree")
-        self.max_position_diff_m = record.get("max_position_diff_m")
-        self.max_speed_diff_mps = record.get("max_speed_diff_mps")
-        self.internal: dict | None = record.get("internal")
-        self.sumo: dict | None = record.get("sumo")
-        self.replication: Any = None  # with seeds: a ringsumo.sumo.replicate.Replication (.summaries, .runs)
-
-    def __repr__(self) -> str:
-        return (
-            f"ValidationResult(safe={self.safe}, agree={self.agree}, "
-            f"max_position_diff_m={self.max_position_diff_m}, max_speed_diff_mps={self.max_speed_diff_mps})"
-        )
+    return optimize_scenario(sc, controller, opts)
 
 
 def validate(
@@ -160,14 +95,9 @@ def validate(
     with tempfile.TemporaryDirectory() as d:
         files = netgen.write_scenario_files(sc, d, "net")
         res = _validate(sc, controller, p, files["sumocfg"].parent)
-        rep = None
-        if seeds:
+        if seeds and res.compared:
             from .sumo.replicate import replicate
 
             ctrl = {controller: p} if controller != "none" else {}
-            rep = replicate(sc, ctrl, files["sumocfg"].parent, seeds, workers, scheduler)
-            res["replications"] = rep.to_json()
-    res.pop("_trajectories", None)
-    out = ValidationResult(res)
-    out.replication = rep
-    return out
+            res.replication = replicate(sc, ctrl, files["sumocfg"].parent, seeds, workers, scheduler)
+    return res

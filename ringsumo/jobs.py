@@ -3,11 +3,13 @@ the one place where the simulator, the optimiser and SUMO meet."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ringsumo.optimizer.adjoint import loss_and_grad
+from ringsumo.optimizer.adjoint import check_gradient, loss_and_grad
 from ringsumo.optimizer.loss import objective
 
 from . import __version__
@@ -15,6 +17,9 @@ from .io import atomic_write_text, write_json
 from .metrics import platoon, summarize
 from .ring import horizon_problem, run, scenario_spec
 from .scenario import Scenario
+
+if TYPE_CHECKING:  # the SUMO coupling loads when a command validates
+    from .sumo.validate import ValidationResult
 
 CODE_VERSION = __version__  # what results record as ringsumo_version: the one definition, ringsumo.__version__
 
@@ -38,10 +43,12 @@ def write_config(out: Path, sc: Scenario, controller: str, params, **extra):
     atomic_write_text(out / "scenario.toml", sc.to_toml())
 
 
-def run_record(sc: Scenario, r) -> dict:
-    m = summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles)
-    if sc.is_road:
-        m["platoon"] = platoon(r.v, r.gaps)
+def run_record(sc: Scenario, r, m: dict | None = None) -> dict:
+    """The metrics, loss, AVs and warm-up of a horizon run (``m``: its metrics, when already summarised)."""
+    if m is None:
+        m = summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles)
+        if sc.is_road:
+            m["platoon"] = platoon(r.v, r.gaps)
     return {
         "metrics": m,
         "objective": float(objective(r.v, r.gaps)),
@@ -81,68 +88,94 @@ def write_run_trajectories(out: Path, sc: Scenario, r) -> None:
     )
 
 
+@dataclass
+class SimulationRecord:
+    """A horizon in the internal simulator (``ringsumo simulate``, ``ringsumo.simulate``): its metrics
+    (ringsumo.metrics.summarize), the loss, and the recorded states; ``to_json()`` is what results.json holds."""
+
+    scenario: Scenario
+    controller: str
+    run: Any = field(repr=False)  # ringsumo.ring.Run: the recorded states (steps+1, n) and the warm-up's record
+    metrics: dict
+    objective: float
+
+    @property
+    def params(self) -> np.ndarray:
+        return self.run.params
+
+    @property
+    def mean_speed(self) -> float:
+        return self.metrics["mean_speed"]
+
+    @property
+    def min_gap(self) -> float:
+        return self.metrics["min_gap"]
+
+    @property
+    def collisions(self) -> int:
+        """Collision steps over the horizon (``metrics["collisions"]`` holds the first ones too)."""
+        return self.metrics["collisions"]["count"]
+
+    @property
+    def x(self) -> np.ndarray:
+        """Positions [m] in ring (road) coordinates."""
+        return self.run.ring_x
+
+    @property
+    def v(self) -> np.ndarray:
+        return self.run.v
+
+    @property
+    def gaps(self) -> np.ndarray:
+        return self.run.gaps
+
+    @property
+    def av_idx(self) -> np.ndarray:
+        return self.run.av_idx
+
+    def to_json(self) -> dict:
+        m = self.metrics
+        return {
+            "scenario": self.scenario.name,
+            "controller": self.controller,
+            "params": [float(v) for v in self.params],
+            **run_record(self.scenario, self.run, m),
+            "mean_speed": m["mean_speed"],
+            "flow_veh_per_h": m["flow_veh_per_h"],
+            "min_gap": m["min_gap"],
+            "collisions": m["collisions"],
+        }
+
+
+def simulate(sc: Scenario, controller: str, params) -> SimulationRecord:
+    r = run(sc, controller, params)
+    m = summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles)
+    if sc.is_road:
+        m["platoon"] = platoon(r.v, r.gaps)
+    return SimulationRecord(sc, controller, r, m, float(objective(r.v, r.gaps)))
+
+
 def simulate_job(
     sc: Scenario, controller: str, params, out: Path, figures: bool = True, trajectories: bool = False
-) -> dict:
-    r = run(sc, controller, params)
-    res = {"scenario": sc.name, "controller": controller, "params": [float(v) for v in r.params], **run_record(sc, r)}
-    res["mean_speed"] = res["metrics"]["mean_speed"]
-    res["flow_veh_per_h"] = res["metrics"]["flow_veh_per_h"]
-    res["min_gap"] = res["metrics"]["min_gap"]
-    res["collisions"] = res["metrics"]["collisions"]
-    write_config(out, sc, controller, r.params)
+) -> SimulationRecord:
+    rec = simulate(sc, controller, params)
+    write_config(out, sc, controller, rec.params)
     if figures:
-        figures_for_run(out, sc, r, controller)
+        figures_for_run(out, sc, rec.run, controller)
     if trajectories:
-        write_run_trajectories(out, sc, r)
-    write_json(out / "results.json", res)
-    return res
+        write_run_trajectories(out, sc, rec.run)
+    write_json(out / "results.json", rec.to_json())
+    return rec
 
 
-def gradient_job(sc: Scenario, controller: str, params, check: str | None = None, fd_step: float = 1e-5) -> dict:
-    """Loss and adjoint gradient; ``check`` "cs" adds complex-step derivatives (the very kernels, compiled for
-    complex numbers: they agree with the adjoint to rounding), "fd" central finite differences."""
+def gradient_job(sc: Scenario, controller: str, params, check: str | None = None, fd_step: float = 1e-5):
+    """Loss and adjoint gradient (ringsumo.optimizer.adjoint.GradientResult); ``check`` "cs" adds complex-step
+    derivatives (the very kernels, compiled for complex numbers: they agree with the adjoint to rounding),
+    "fd" central finite differences."""
     problem = horizon_problem(sc, controller)
-    g = loss_and_grad(problem, params)
-    spec = problem.spec
-    out = {
-        "scenario": sc.name,
-        "controller": controller,
-        "param_names": list(spec.param_names),
-        "params": [float(v) for v in params],
-        "loss": float(g.loss),
-        "gradient": [float(v) for v in g.grad],
-        "mean_speed": float(g.mean_speed),
-        "stored_mb": g.stored_mb,
-        "segment_steps": g.segment_steps,
-    }
     if check:
-        ref = np.zeros(len(params))
-        for j in range(len(params)):
-            if check == "cs":
-                pc = np.asarray(params, dtype=complex)
-                pc[j] += 1e-30j
-                X, V = problem.rollout(pc)
-                ref[j] = objective(V, problem.system.gaps(X)).imag / 1e-30
-            else:
-                h = fd_step * max(1.0, abs(params[j]))
-                e = np.zeros(len(params))
-                e[j] = h
-                ref[j] = (loss_and_grad(problem, params + e).loss - loss_and_grad(problem, params - e).loss) / (2 * h)
-        key = "complex_step" if check == "cs" else "finite_difference"
-        out["check"] = key
-        out[key] = [float(v) for v in ref]
-        rel = [float(abs(a - b) / max(abs(b), 1e-300)) for a, b in zip(g.grad, ref, strict=True)]
-        out["relative_error"] = rel
-        out["relative_error_norm"] = float(np.linalg.norm(g.grad - ref)) / max(float(np.linalg.norm(ref)), 1e-300)
-        worst = int(np.argmax(rel))
-        out["worst_parameter"] = {"name": spec.param_names[worst], "relative_error": rel[worst]}
-        if check == "fd":
-            out["caveat"] = (
-                "central finite differences of the long-horizon loss do not settle as the step shrinks "
-                "(kinks at every scale); trust them on short horizons only, complex step otherwise"
-            )
-    return out
+        return check_gradient(problem, params, check, fd_step)
+    return loss_and_grad(problem, params)
 
 
 # optimize --method: the optimiser registry's names (ringsumo.optimizer.METHODS), one meaning each everywhere
@@ -222,7 +255,7 @@ def optimize_scenario(sc: Scenario, controller: str, opts: OptimizeOptions | Non
 
 def _optimisation_record(o) -> dict:
     return {
-        "optimization": o.to_dict(),
+        "optimization": o.to_json(),
         "params": [float(v) for v in o.params],
         "objective": o.objective,
         "mean_speed": o.mean_speed,
@@ -321,12 +354,12 @@ def validate_scenario(
     sumo_dir: Path | None = None,
     trajectories: bool = False,
     fcd_period: float | None = None,
-) -> dict:
+) -> ValidationResult:
     """Generate the SUMO files for ``sc`` (into out/sumo unless given), run both simulators, draw the pair.
     ``trajectories``: trajectories.npz (internal) and trajectories_sumo.npz; ``fcd_period`` [s]: fcd_sumo.xml
     (SUMO's own --fcd-output) and fcd_internal.xml (the internal run in the same format)."""
     from .sumo import fcd, netgen
-    from .sumo.validate import table_md, validate
+    from .sumo.validate import validate
 
     if sumo_dir is None:
         sumo_dir = netgen.write_scenario_files(sc, out, "sumo")["sumocfg"].parent
@@ -335,11 +368,11 @@ def validate_scenario(
         fcd.period_steps(sc, fcd_period)  # checked before SUMO starts
         options = fcd.sumo_options((out / f"{stem}fcd_sumo.xml").resolve(), fcd_period)
     res = validate(sc, controller, params, sumo_dir, progress=progress, sumo_options=options)
-    traj = res.pop("_trajectories", None)
-    res["table_md"] = table_md(res)
+    traj = res.trajectories
     if traj is None:  # SUMO failed before it produced trajectories
         return res
-    (Xi, Vi, Gi), (Xs, Vs, Gs) = traj["internal"], traj["sumo"]
+    assert res.internal is not None and res.sumo is not None
+    (Xi, Vi, Gi), (Xs, Vs, Gs) = traj.internal, traj.sumo
     if figures:
         from . import plots
 
@@ -349,29 +382,28 @@ def validate_scenario(
             (Xi[w:], Vi[w:]),
             (Xs[w:], Vs[w:]),
             sc.length,
-            traj["av_idx"],
+            traj.av_idx,
             (
-                f"internal ({sc.flavour}): {res['internal']['mean_speed']:.2f} m/s",
-                f"SUMO {res['sumo_version']}: {res['sumo']['mean_speed']:.2f} m/s",
+                f"internal ({sc.flavour}): {res.internal['mean_speed']:.2f} m/s",
+                f"SUMO {res.sumo_version}: {res.sumo['mean_speed']:.2f} m/s",
             ),
             t0=w,
             dt=sc.dt,
             ylabel=plots.position_label(sc),
-            right_av_idx=traj["sumo_av_idx"],
+            right_av_idx=traj.sumo_av_idx,
         )
     if trajectories:
         from .trajectories import write_npz
 
-        for name, (X, V, G) in (
-            (f"{stem}trajectories.npz", (Xi, Vi, Gi)),
-            (f"{stem}trajectories_sumo.npz", (Xs, Vs, Gs)),
+        for name, (X, V, G), av in (
+            (f"{stem}trajectories.npz", (Xi, Vi, Gi), traj.av_idx),
+            (f"{stem}trajectories_sumo.npz", (Xs, Vs, Gs), traj.sumo_av_idx),
         ):
-            av = traj["sumo_av_idx"] if name.endswith("_sumo.npz") else traj["av_idx"]
             write_npz(out / name, X, V, G, av, sc.dt, sc.length, 0, sc.warmup_steps)
     if fcd_period is not None:
         net = sumo_dir / f"{netgen.NET_NAME}.net.xml"
-        av = traj["av_idx"] if controller != "none" else ()
-        fcd.write_internal(out / f"{stem}fcd_internal.xml", sc, net, Xi, Vi, av, fcd_period)
+        fcd_av = traj.av_idx if controller != "none" else ()
+        fcd.write_internal(out / f"{stem}fcd_internal.xml", sc, net, Xi, Vi, fcd_av, fcd_period)
     return res
 
 
@@ -385,27 +417,27 @@ def validate_ensemble_job(ens, controller: str, params, out: Path, figures: bool
         base = validate_scenario(
             m.scenario, "none", np.zeros(0), d, progress, figures=False, stem="none_", sumo_dir=d / "sumo"
         )
-        rec = {
+        rec: dict = {
             "split": m.split,
             "index": m.index,
             "overrides": m.overrides,
-            "passed": res["passed"],
-            "failures": res["failures"],
-            "agree": res.get("agree"),
-            "safe": res.get("safe", False),
+            "failures": res.failures,
+            "agree": res.agree,
+            "safe": res.safe,
         }
-        if "sumo" in res and "sumo" in base:
+        if res.compared and base.compared:
+            assert res.internal and res.sumo and base.internal and base.sumo
             rec.update(
-                internal_mean_speed=res["internal"]["mean_speed"],
-                sumo_mean_speed=res["sumo"]["mean_speed"],
-                sumo_baseline_mean_speed=base["sumo"]["mean_speed"],
-                sumo_gain=res["sumo"]["mean_speed"] - base["sumo"]["mean_speed"],
-                internal_gain=res["internal"]["mean_speed"] - base["internal"]["mean_speed"],
-                max_position_diff_m=res["max_position_diff_m"],
-                collisions=res["collisions"],
-                teleports=res["teleports"],
+                internal_mean_speed=res.internal["mean_speed"],
+                sumo_mean_speed=res.sumo["mean_speed"],
+                sumo_baseline_mean_speed=base.sumo["mean_speed"],
+                sumo_gain=res.sumo["mean_speed"] - base.sumo["mean_speed"],
+                internal_gain=res.internal["mean_speed"] - base.internal["mean_speed"],
+                max_position_diff_m=res.max_position_diff_m,
+                collisions=res.collisions,
+                teleports=res.teleports,
             )
-        failures += [f"{m.split}{m.index} ({m.label}): {f}" for f in res["failures"]]
+        failures += [f"{m.split}{m.index} ({m.label}): {f}" for f in res.failures]
         members.append(rec)
     holdout = [r["sumo_gain"] for r in members if r["split"] == "holdout" and "sumo_gain" in r]
     rows = [
@@ -419,7 +451,7 @@ def validate_ensemble_job(ens, controller: str, params, out: Path, figures: bool
                 f"{r['sumo_gain']:+.3f} | {r['internal_gain']:+.3f} | {r['max_position_diff_m']:.3g} | "
                 f"{r['collisions']} |"
             )
-    res = {
+    record = {
         "scenario": ens.base.name,
         "controller": controller,
         "params": [float(v) for v in np.ravel(params)],
@@ -427,13 +459,13 @@ def validate_ensemble_job(ens, controller: str, params, out: Path, figures: bool
         "members": members,
         "worst_holdout_sumo_gain": min(holdout, default=None),
         "failures": failures,
-        "passed": not failures,
+        "safe": not failures,
         "table_md": "\n".join(rows),
     }
     write_config(out, ens.base, controller, params, ensemble=ens.to_dict())
-    (out / "table.md").write_text(res["table_md"] + "\n")
-    write_json(out / "results.json", res)
-    return res
+    (out / "table.md").write_text(record["table_md"] + "\n")
+    write_json(out / "results.json", record)
+    return record
 
 
 def validate_job(
@@ -448,34 +480,27 @@ def validate_job(
     seeds=None,
     workers: int = 1,
     scheduler: str = "",
-) -> dict:
+) -> ValidationResult:
     """validate: both simulators on the scenario; with ``seeds`` (or the scenario's sumo.seeds) also SUMO once
     per seed, the controller and no control paired on each (ringsumo.sumo.replicate)."""
     res = validate_scenario(
         sc, controller, params, out, progress, figures, trajectories=trajectories, fcd_period=fcd_period
     )
     seeds = list(seeds) if seeds else list(sc.sumo.seeds)
-    if seeds and "internal" in res:
+    if seeds and res.compared:
         from .sumo import replicate as rp
 
         sumo_dir = out / "sumo"
         rp.write_seed_configs(sc, sumo_dir, seeds)
         ctrl = {controller: params} if controller != "none" else {}
-        rep = rp.replicate(sc, ctrl, sumo_dir, seeds, workers, scheduler, progress)
-        res["replications"] = rep.to_json()
-        how = (
-            " (deterministic: SUMO draws no random number in these settings, one run stands for every seed)"
-            if rep.deterministic
-            else ""
-        )
-        res["table_md"] += f"\n\nSUMO over {len(seeds)} seed(s), paired with no control{how}:\n\n{rp.table_md(rep)}"
-        failed = [f"seed {r.seed} ({r.controller}): {r.error}" for r in rep.runs if not r.ok]
-        res["replications"]["failures"] = failed
+        res.replication = rp.replicate(sc, ctrl, sumo_dir, seeds, workers, scheduler, progress)
         if figures and ctrl:
             from . import plots
 
-            plots.gain_intervals(out / "gain_by_seed.png", rp.figure_cells(rep), f"{controller} on {sc.name}")
+            plots.gain_intervals(
+                out / "gain_by_seed.png", rp.figure_cells(res.replication), f"{controller} on {sc.name}"
+            )
     write_config(out, sc, controller, params)
-    (out / "table.md").write_text(res["table_md"] + "\n")
-    write_json(out / "results.json", res)
+    (out / "table.md").write_text(res.table_md() + "\n")
+    write_json(out / "results.json", res.to_json())
     return res

@@ -102,7 +102,7 @@ def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
     optim = {}
     for c in OPTIMISED:
         o = cfg.optimize(sc, c, progress)
-        optim[c] = o.to_dict()
+        optim[c] = o.to_json()
         params[c] = o.params
         rows[f"{'FS' if c == 'fs' else 'linear' if c == 'linear' else 'IDM'} optimised"] = o.mean_speed
         progress(f"  {c}: {o.mean_speed:.4f} m/s after {o.n_evals} evaluations, {o.wall_s:.1f} s")
@@ -177,7 +177,7 @@ def twin_optimise(controller: str, cfg: PipelineConfig, out: Path, progress) -> 
         "wall_s": time.perf_counter() - t0,
         "controller": controller,
         "params": [float(x) for x in o.params],
-        "optimisation": o.to_dict(),
+        "optimisation": o.to_json(),
     }
 
 
@@ -194,22 +194,22 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress, *optimised: dict) -
     base = jobs.validate_scenario(
         sc, "none", np.zeros(0), out, progress, figures=False, stem="twin_none_", sumo_dir=sumo_dir
     )
-    results["none"] = base
+    results = {"none": base}
+    records = {"none": base.to_json()}
     for o in optimised:
         c = o["controller"]
-        res = jobs.validate_scenario(
+        results[c] = jobs.validate_scenario(
             sc, c, np.asarray(o["params"]), out, progress, figures=c == "fs", stem=f"twin_{c}_", sumo_dir=sumo_dir
         )
-        res["optimisation"] = o["optimisation"]
-        results[c] = res
+        records[c] = {**results[c].to_json(), "optimisation": o["optimisation"]}
     rows = []
-    b_int = base.get("internal", {}).get("mean_speed", float("nan"))
-    b_sumo = base.get("sumo", {}).get("mean_speed", float("nan"))
+    b_int = base.internal["mean_speed"] if base.internal else float("nan")
+    b_sumo = base.sumo["mean_speed"] if base.sumo else float("nan")
     for c, res in results.items():
-        st.check(res["passed"], f"sumo-twin {c}: " + "; ".join(res.get("failures", [])))
-        if "internal" not in res:
+        st.check(res.safe, f"sumo-twin {c}: " + "; ".join(res.failures))
+        if res.internal is None or res.sumo is None:
             continue
-        mi, ms = res["internal"]["mean_speed"], res["sumo"]["mean_speed"]
+        mi, ms = res.internal["mean_speed"], res.sumo["mean_speed"]
         # the same dynamics: SUMO must confirm the internal result (trajectory agreement itself is reported)
         st.check(
             abs(mi - ms) <= TWIN_MEAN_SPEED_TOL,
@@ -223,16 +223,17 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress, *optimised: dict) -
                 f"{ms:.4f}",
                 f"{mi - b_int:+.3f}",
                 f"{ms - b_sumo:+.3f}",
-                f"{res['max_position_diff_m']:.2e}",
-                f"{res['max_speed_diff_mps']:.2e}",
-                res["collisions"],
-                res["teleports"],
+                f"{res.max_position_diff_m:.2e}",
+                f"{res.max_speed_diff_mps:.2e}",
+                res.collisions,
+                res.teleports,
             )
         )
-    if not cfg.quick and "fs" in results and "sumo" in results["fs"]:
+    fs_sumo = results["fs"].sumo if "fs" in results else None
+    if not cfg.quick and fs_sumo is not None:
         st.check(
-            results["fs"]["sumo"]["mean_speed"] >= TWIN_FS_SUMO_MIN,
-            f"sumo-twin FS optimised gives {results['fs']['sumo']['mean_speed']:.3f} m/s in SUMO < {TWIN_FS_SUMO_MIN}",
+            fs_sumo["mean_speed"] >= TWIN_FS_SUMO_MIN,
+            f"sumo-twin FS optimised gives {fs_sumo['mean_speed']:.3f} m/s in SUMO < {TWIN_FS_SUMO_MIN}",
         )
     md = _md_table(
         [
@@ -252,7 +253,7 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress, *optimised: dict) -
     return {
         **st.record(),
         "table_md": md,
-        "results": {c: {k: v for k, v in r.items() if k != "table_md"} for c, r in results.items()},
+        "results": {c: {k: v for k, v in r.items() if k != "table_md"} for c, r in records.items()},
     }
 
 
@@ -269,8 +270,8 @@ def stage_transfer(cfg: PipelineConfig, out: Path, progress, reproduce: dict) ->
         res = jobs.validate_scenario(
             sc, c, p, out, progress, figures=c == "fs", stem=f"transfer_{c}_", sumo_dir=sumo_dir
         )
-        st.check(res["passed"], f"paper in SUMO, {c}: " + "; ".join(res.get("failures", [])))
-        results[c] = res
+        st.check(res.safe, f"paper in SUMO, {c}: " + "; ".join(res.failures))
+        results[c] = res.to_json()
     rows = [
         (
             c,
@@ -281,7 +282,7 @@ def stage_transfer(cfg: PipelineConfig, out: Path, progress, reproduce: dict) ->
             r["collisions"],
         )
         for c, r in results.items()
-        if "internal" in r
+        if r["internal"] is not None
     ]
     md_transfer = _md_table(
         [
@@ -317,9 +318,9 @@ def _road_deploy(cfg: PipelineConfig, out: Path, progress, jobs_list) -> dict:
         res = jobs.validate_scenario(
             sc, c, params, out, progress, figures=stem == "road_fs_", stem=stem, sumo_dir=sumo_dir
         )
-        st.check("internal" in res and bool(res.get("agree")), f"{sc.name} {c} ({trained_on}): simulators disagree")
-        res["trained_on"] = trained_on
-        runs[f"{c}, trained on {trained_on}, on {sc.name}"] = {k: v for k, v in res.items() if k != "table_md"}
+        st.check(res.compared and bool(res.agree), f"{sc.name} {c} ({trained_on}): simulators disagree")
+        record = {k: v for k, v in res.to_json().items() if k != "table_md"}
+        runs[f"{c}, trained on {trained_on}, on {sc.name}"] = {**record, "trained_on": trained_on}
     return {**st.record(), "runs": runs}
 
 
@@ -495,7 +496,11 @@ def stage_road(out: Path, parts: list, validate: dict | None) -> dict:
         runs.update(part["runs"])
     if validate is not None and "none" in validate["results"]:
         runs["none, trained on -, on sumo-twin"] = {**validate["results"]["none"], "trained_on": "-"}
-    base = {r["scenario"]: r["sumo"]["mean_speed"] for k, r in runs.items() if k.startswith("none,") and "sumo" in r}
+    base = {
+        r["scenario"]: r["sumo"]["mean_speed"]
+        for k, r in runs.items()
+        if k.startswith("none,") and r.get("sumo") is not None
+    }
 
     def rank(label: str):  # no control first, then the controllers in their usual order
         c = label.split(",")[0]
@@ -505,7 +510,7 @@ def stage_road(out: Path, parts: list, validate: dict | None) -> dict:
     rows = []
     for label in order:
         res = runs[label]
-        if "internal" not in res:
+        if res.get("internal") is None:
             continue
         on_road = bool(res["internal"].get("platoon"))
         amp = [res[k].get("platoon", {}).get("amplification") for k in ("internal", "sumo")]

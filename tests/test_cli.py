@@ -263,7 +263,7 @@ def test_validate_command(cli, tmp_path):
     p = cli("validate", "--scenario", "sumo-twin", "--controller", "idm", *SHORT, "--out", out)
     assert p.returncode == 0, p.stderr
     res = json.loads((out / "results.json").read_text())
-    assert res["passed"] and res["max_position_diff_m"] <= 1e-6
+    assert res["safe"] and res["max_position_diff_m"] <= 1e-6
     for k in ("internal", "sumo", "max_position_diff_m", "max_speed_diff_mps", "collisions", "teleports"):
         assert k in res
     assert (out / "table.md").exists() and (out / "sumo" / "ring.net.xml").exists()
@@ -288,7 +288,7 @@ def test_validate_collision_exits_1(cli, tmp_path):
     )
     assert p.returncode == 1
     assert "FAILED" in p.stderr and "collision" in p.stderr
-    assert json.loads((out / "results.json").read_text())["passed"] is False
+    assert json.loads((out / "results.json").read_text())["safe"] is False
 
 
 @pytest.mark.slow  # a long run of the real commands: CI's slow suite, not the quick one

@@ -52,9 +52,11 @@ def _check_npz(path: Path, doc: set[str]):
 def test_simulate_results_are_documented(tmp_path):
     doc = _documented()
     sc = _short("paper")
-    res = jobs.simulate_job(
+    rec = jobs.simulate_job(
         sc, "fs", np.array(CONTROLLERS["fs"].default_params), tmp_path, **_with_trajectories(jobs.simulate_job)
     )
+    res = json.loads((tmp_path / "results.json").read_text())
+    assert res == json.loads(json.dumps(rec.to_json()))  # the file is the typed record's to_json()
     assert {"scenario", "metrics", "objective", "warmup"} <= set(res)
     assert _undocumented(res, doc) == []
     assert _undocumented(res["metrics"], doc) == []
@@ -69,10 +71,11 @@ def test_simulate_results_are_documented(tmp_path):
 def test_validate_results_are_documented(tmp_path):
     doc = _documented()
     sc = _short("sumo-twin")
-    res = jobs.validate_job(
+    v = jobs.validate_job(
         sc, "fs", np.array(CONTROLLERS["fs"].default_params), tmp_path, **_with_trajectories(jobs.validate_job)
     )
-    assert res["passed"] and "max_position_diff_m" in res
+    res = json.loads((tmp_path / "results.json").read_text())
+    assert v.safe and res["safe"] and "max_position_diff_m" in res and "passed" not in res  # one verdict
     assert _undocumented(res, doc) == []
     assert _undocumented(res["internal"], doc) == [] and _undocumented(res["sumo"], doc) == []
     assert _undocumented(res["sumo_warmup"], doc) == []
@@ -93,8 +96,34 @@ def test_optimize_and_gradient_results_are_documented(tmp_path):
     assert _undocumented(res["optimization"]["history"][0], doc) == []
     assert _undocumented(_files(tmp_path), doc) == []
     assert _undocumented(json.loads((tmp_path / "config.json").read_text()), doc) == []
-    g = jobs.gradient_job(sc, "idm", np.array(CONTROLLERS["idm"].x0), check="cs")
+    g = jobs.gradient_job(sc, "idm", np.array(CONTROLLERS["idm"].x0), check="cs").to_json()
     assert g["check"] == "complex_step" and _undocumented(g, doc) == []
+
+
+def test_typed_results_are_documented_field_by_field():
+    """Every field of the typed results that reaches results.json has its line in docs/results.md, whether or
+    not a short run above happened to fill it."""
+    import dataclasses
+
+    from ringsumo.optimizer.optimize import OptimizeResult
+    from ringsumo.sumo.validate import ValidationResult
+
+    doc = _documented()
+    not_written = {"trajectories", "replication", "history", "x0", "params"}
+    for cls in (ValidationResult, OptimizeResult):
+        names = [f.name for f in dataclasses.fields(cls) if f.name not in not_written]
+        assert _undocumented(names, doc) == [], cls.__name__
+
+
+def test_old_validation_results_still_read(tmp_path):
+    """results.json files written before the one verdict say `passed`: they read back as `safe`."""
+    from ringsumo.sumo.validate import ValidationResult
+
+    old = {"scenario": "sumo-twin", "controller": "fs", "passed": True, "failures": [], "agree": True, "steps": 9}
+    v = ValidationResult.from_json(old)
+    assert v.safe and v.agree is True and v.steps == 9
+    bad = ValidationResult.from_json({"scenario": "s", "controller": "fs", "passed": False})
+    assert not bad.safe and bad.failures
 
 
 def _readme_commands():
@@ -125,3 +154,14 @@ def test_readme_commands_parse():
         for value in vars(parsed).values():  # a file named in a command exists in the repository
             if isinstance(value, str) and value.endswith(".toml") and "/" in value:
                 assert (ROOT / value).exists(), value
+
+
+@pytest.mark.slow  # optimises and runs SUMO through a whole warm-up: CI's slow suite
+def test_readme_python_block_runs(capsys):
+    """The README's "From Python" example runs as printed, and its verdicts hold."""
+    text = (ROOT / "README.md").read_text().split("## From Python", 1)[1]
+    block = re.search(r"```python\n(.*?)```", text, flags=re.S)
+    assert block is not None
+    exec(compile(block.group(1), "README.md", "exec"), {})
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[-2] == "True True 0.0"  # safe, agree, max position difference

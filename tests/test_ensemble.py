@@ -93,7 +93,7 @@ def test_optimize_and_validate_an_ensemble(cli, tmp_path):
     v = cli("validate", "--scenario", f, "--controller", "fs", "--params", params, "--out", tmp_path / "val")
     assert v.returncode == 0, v.stderr
     val = json.loads((tmp_path / "val" / "results.json").read_text())
-    assert len(val["members"]) == 3 and all(m["agree"] and m["passed"] for m in val["members"])
+    assert len(val["members"]) == 3 and all(m["agree"] and m["safe"] for m in val["members"])
     # the internal gains of optimize and the internal side of validate are the same runs
     for a, b in zip(res["members"], val["members"], strict=True):
         assert a["mean_speed"] == b["internal_mean_speed"]

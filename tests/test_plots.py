@@ -52,9 +52,9 @@ def _both_simulators(name, tmp_path):
     sc = _short(name)
     files = netgen.write_scenario_files(sc, tmp_path, name)
     res = validate(sc, "fs", np.array(CONTROLLERS["fs"].default_params), files["sumocfg"].parent)
-    tr, w = res["_trajectories"], sc.warmup_steps
-    (Xi, Vi, _), (Xs, Vs, _) = tr["internal"], tr["sumo"]  # (positions, speeds, gaps)
-    return sc, res, (Xi[w:], Vi[w:]), (Xs[w:], Vs[w:]), tr["av_idx"]
+    tr, w = res.trajectories, sc.warmup_steps
+    (Xi, Vi, _), (Xs, Vs, _) = tr.internal, tr.sumo  # (positions, speeds, gaps)
+    return sc, res, (Xi[w:], Vi[w:]), (Xs[w:], Vs[w:]), tr.av_idx
 
 
 def test_spacetime_in_seconds_with_the_av_in_the_legend(paper_run, tmp_path):
@@ -89,7 +89,7 @@ def test_pair_of_agreeing_runs_has_flat_difference_on_an_honest_axis(tmp_path):
     """sumo-twin: the simulators agree to the bit, so every difference is exactly 0 and the panels show a
     flat line at 0 on a readable, symmetric axis whose span says how close that is."""
     sc, res, left, right, av = _both_simulators("sumo-twin", tmp_path)
-    assert res["max_position_diff_horizon_m"] == 0.0 and res["max_speed_diff_horizon_mps"] == 0.0
+    assert res.max_position_diff_horizon_m == 0.0 and res.max_speed_diff_horizon_mps == 0.0
     w = sc.warmup_steps
     fig = plots.spacetime_pair_figure(left, right, sc.length, av, ("internal", "SUMO"), t0=w, dt=sc.dt)
     diff = [a for a in fig.axes if DIFF_LABEL in a.get_ylabel()]
@@ -116,7 +116,7 @@ def test_pair_of_parting_runs_shows_the_whole_difference(tmp_path):
     sc, res, left, right, av = _both_simulators("paper", tmp_path)
     fig = plots.spacetime_pair_figure(left, right, sc.length, av, dt=sc.dt, t0=sc.warmup_steps)
     dx_ax, dv_ax = (a for a in fig.axes if DIFF_LABEL in a.get_ylabel())
-    for ax, peak in ((dx_ax, res["max_position_diff_horizon_m"]), (dv_ax, res["max_speed_diff_horizon_mps"])):
+    for ax, peak in ((dx_ax, res.max_position_diff_horizon_m), (dv_ax, res.max_speed_diff_horizon_mps)):
         assert peak > 0.01
         data = np.abs(np.concatenate([line.get_ydata() for line in ax.lines]))
         assert data.max() == pytest.approx(peak)

@@ -41,8 +41,8 @@ def test_twin_stays_exact_with_default_table_and_a_seed(tmp_path, sumo):
     sc = short(**sumo)
     d = files_for(sc, tmp_path)["sumocfg"].parent
     res = validate(sc, "fs", None, d)
-    assert res["agree"] is True and res["max_position_diff_m"] == 0.0 and res["max_speed_diff_mps"] == 0.0
-    assert res["sumo_av_indices"] == res["av_indices"]
+    assert res.agree is True and res.max_position_diff_m == 0.0 and res.max_speed_diff_mps == 0.0
+    assert res.sumo_av_indices == res.av_indices
 
 
 # one SUMO-side setting each, and an attribute the files SUMO ran with must then carry
@@ -257,7 +257,7 @@ def test_api_validate_with_seeds():
     v = ringsumo.validate(sc, "fs", seeds=2)
     s = v.replication.summaries["fs"]
     assert v.agree is None and v.safe and s.n_seeds == 2 and s.ci_low <= s.mean_gain <= s.ci_high
-    assert v.record["replications"]["summary"]["fs"]["mean_gain"] == s.mean_gain
+    assert v.to_json()["replications"]["summary"]["fs"]["mean_gain"] == s.mean_gain
 
 
 def test_a_run_that_ends_in_the_warm_up_never_hands_the_avs_over(tmp_path):

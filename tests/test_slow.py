@@ -34,16 +34,16 @@ def test_sumo_twin_fs_optimised_holds_in_sumo(tmp_path):
     o = jobs.optimize_scenario(sc, "fs")
     d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
     res = validate(sc, "fs", o.params, d)
-    assert res["passed"], res["failures"]
-    assert res["sumo"]["mean_speed"] >= TWIN_FS_SUMO_MIN
-    assert res["collisions"] == 0 and res["teleports"] == 0
+    assert res.safe, res.failures
+    assert res.sumo["mean_speed"] >= TWIN_FS_SUMO_MIN
+    assert res.collisions == 0 and res.teleports == 0
 
 
 @pytest.mark.parametrize("controller", ["none", "linear", "idm"])
 def test_full_run_agreement_sumo_flavour(controller, tmp_path):
     sc = BUILTINS["sumo-twin"]
     res = validate(sc, controller, np.array(CONTROLLERS[controller].default_params), ROOT_NETS / sc.name)
-    assert res["max_position_diff_m"] <= 1e-6 and res["max_speed_diff_mps"] <= 1e-6
+    assert res.max_position_diff_m <= 1e-6 and res.max_speed_diff_mps <= 1e-6
 
 
 def test_global_default_finds_the_better_fs_optimum():

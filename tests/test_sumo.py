@@ -76,11 +76,11 @@ def test_sumo_flavours_reproduce_sumo(flavour, controller, tmp_path):
     sc = BUILTINS["sumo-twin"].replace(flavour=flavour, **SHORT)
     d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
     res = validate(sc, controller, np.array(CONTROLLERS[controller].default_params), d)
-    assert res["passed"], res["failures"]
+    assert res.safe, res.failures
     # the sumo flavours do SUMO's arithmetic: the same trajectories to the bit
-    assert res["max_position_diff_m"] == 0.0 and res["max_speed_diff_mps"] == 0.0
-    assert res["collisions"] == 0 and res["teleports"] == 0
-    assert res["internal"]["mean_speed"] == res["sumo"]["mean_speed"]
+    assert res.max_position_diff_m == 0.0 and res.max_speed_diff_mps == 0.0
+    assert res.collisions == 0 and res.teleports == 0
+    assert res.internal["mean_speed"] == res.sumo["mean_speed"]
 
 
 def test_collision_fails_validation(tmp_path):
@@ -89,11 +89,11 @@ def test_collision_fails_validation(tmp_path):
     d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
     rammer = np.array([-50.0, 5.0, 22.0, 0.4, 0.3, 1.0, 2.0])
     res = validate(sc, "linear", rammer, d)
-    assert not res["passed"]
+    assert not res.safe
     import re
 
-    counts = [int(m) for f in res["failures"] for m in re.findall(r"(\d+) collision", f)]
-    assert counts and max(counts) > 0, res["failures"]
+    counts = [int(m) for f in res.failures for m in re.findall(r"(\d+) collision", f)]
+    assert counts and max(counts) > 0, res.failures
 
 
 def test_missing_files_are_a_clear_error(tmp_path):
@@ -112,10 +112,10 @@ def test_per_av_parameters_reproduce_sumo(tmp_path):
         [base, base * [1, 1, 1, 0.9, 0.9, 0.9, 1.1, 0.8], base * [1, 1, 1, 1.2, 1.2, 1.2, 0.95, 1.3]]
     )
     res = validate(sc, "fs", params, d)
-    assert res["passed"], res["failures"]
-    assert res["max_position_diff_m"] == 0.0 and res["max_speed_diff_mps"] == 0.0
+    assert res.safe, res.failures
+    assert res.max_position_diff_m == 0.0 and res.max_speed_diff_mps == 0.0
     shared = validate(sc.replace(av_policy="shared"), "fs", base, d)
-    assert res["sumo"]["mean_speed"] != shared["sumo"]["mean_speed"]
+    assert res.sumo["mean_speed"] != shared.sumo["mean_speed"]
 
 
 def test_heterogeneous_drivers_reproduce_sumo(tmp_path):
@@ -134,12 +134,12 @@ def test_heterogeneous_drivers_reproduce_sumo(tmp_path):
     d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
     assert (d / "ring.rou.xml").read_text().count("<vType") == 41
     res = validate(sc, "fs", np.array(CONTROLLERS["fs"].default_params), d)
-    assert res["passed"], res["failures"]
-    assert res["max_position_diff_m"] == 0.0 and res["max_speed_diff_mps"] == 0.0
+    assert res.safe, res.failures
+    assert res.max_position_diff_m == 0.0 and res.max_speed_diff_mps == 0.0
     same = validate(
         sc.replace(human_variation=()),
         "fs",
         np.array(CONTROLLERS["fs"].default_params),
         netgen.write_scenario_files(sc.replace(human_variation=()), tmp_path, "same")["sumocfg"].parent,
     )
-    assert same["sumo"]["mean_speed"] != res["sumo"]["mean_speed"]
+    assert same.sumo["mean_speed"] != res.sumo["mean_speed"]

@@ -122,7 +122,7 @@ def test_sweep_runs_resumes_and_tabulates(cli, tmp_path):
     rows = [json.loads(l) for l in (out / "points.jsonl").read_text().splitlines()]
     assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
     validated = [r for r in rows if r["n_av"] == 3]
-    assert all(r["sumo_passed"] and r["sumo_collisions"] == 0 for r in validated)
+    assert all(r["sumo_safe"] and r["sumo_collisions"] == 0 for r in validated)
     assert all(abs(r["sumo_mean_speed"] - r["mean_speed"]) < 1e-3 for r in validated)
     header = (out / "points.csv").read_text().splitlines()[0].split(",")
     for col in ("controller", "n_av", "penetration", "human.a", "mean_speed", "baseline_mean_speed", "config"):

@@ -37,7 +37,8 @@ def run(args):
     p = params_from_args(sc, args.controller, args.params, params_from=args.params_from)
     from .. import jobs
 
-    out = jobs.gradient_job(sc, args.controller, p, check=args.check, fd_step=args.fd_step)
+    g = jobs.gradient_job(sc, args.controller, p, check=args.check, fd_step=args.fd_step)
+    out = {"scenario": sc.name, "controller": args.controller, **g.to_json()}
     sys.stdout.write(to_json(out))
     if args.check == "cs" and not out["relative_error_norm"] <= CS_CHECK_TOL:
         # complex step differentiates the controller's own accel: a disagreement means its partials are wrong

@@ -24,11 +24,11 @@ def run(args):
         res = jobs.simulate_job(
             sc, args.controller, p, out.path, figures=not args.no_figures, trajectories=args.trajectories
         )
-    m = res["metrics"]
+    m = res.metrics
     print(
         f"{sc.name}  controller={args.controller}  mean speed {m['mean_speed']:.4f} m/s  "
         f"flow {m['flow_veh_per_h']:.1f} veh/h  min gap {m['min_gap']:.3f} m  "
-        f"collisions {m['collisions']['count']}  objective {res['objective']!r}"
+        f"collisions {m['collisions']['count']}  objective {res.objective!r}"
     )
     print(f"wrote {args.out}/results.json")
     if m["collisions"]["count"]:

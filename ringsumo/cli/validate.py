@@ -55,10 +55,10 @@ def run(args):
     if ens is not None:
         _no_ensemble_files(args)
         with OutputDir(args.out) as out:
-            res = jobs.validate_ensemble_job(ens, args.controller, p, out.path, progress=progress)
-        print(res["table_md"])
-        if res["failures"]:
-            print("validation FAILED: " + "; ".join(res["failures"]), file=sys.stderr)
+            members = jobs.validate_ensemble_job(ens, args.controller, p, out.path, progress=progress)
+        print(members["table_md"])
+        if members["failures"]:
+            print("validation FAILED: " + "; ".join(members["failures"]), file=sys.stderr)
             return 1
         return 0
 
@@ -91,14 +91,14 @@ def run(args):
             workers=args.workers,
             scheduler=args.scheduler or "",
         )
-    print(res["table_md"])
-    if not res["passed"]:
-        print("validation FAILED: " + "; ".join(res["failures"]), file=sys.stderr)
+    print(res.table_md())
+    if not res.safe:
+        print("validation FAILED: " + "; ".join(res.failures), file=sys.stderr)
         return 1
-    if res.get("agree") is False:
+    if res.agree is False:
         print(
             "warning: the simulators disagree although the flavour reproduces SUMO's step "
-            f"(first at step {res['first_divergence_step']}); see results.json",
+            f"(first at step {res.first_divergence_step}); see results.json",
             file=sys.stderr,
         )
     return 0

@@ -270,6 +270,7 @@ class Replication:
             "per_seed": [r.to_json() for r in sorted(self.runs, key=lambda r: (r.seed, r.controller))],
             "summary": {c: s.to_json() for c, s in self.summaries.items()},
             "wall_s": self.wall_s,
+            "failures": [f"seed {r.seed} ({r.controller}): {r.error}" for r in self.runs if not r.ok],
         }
 
 

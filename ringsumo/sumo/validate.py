@@ -4,7 +4,9 @@ in SUMO, compared state by state over warm-up and horizon."""
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -35,6 +37,103 @@ def ring_difference(a, b, L):
     return np.mod(a - b + 0.5 * L, L) - 0.5 * L
 
 
+@dataclass
+class ValidationTrajectories:
+    """The whole runs (warm-up and horizon) in ring (road) coordinates, for the figures and trajectory files: each
+    of ``internal`` and ``sumo`` is (positions [m], speeds [m/s], gaps [m]), shape (steps+1, n) each."""
+
+    internal: tuple[np.ndarray, np.ndarray, np.ndarray]
+    sumo: tuple[np.ndarray, np.ndarray, np.ndarray]
+    av_idx: np.ndarray  # the internal run's AVs
+    sumo_av_idx: np.ndarray  # SUMO's (placed on SUMO's own state where its drivers are not the twin)
+
+
+@dataclass
+class ValidationResult:
+    """Both simulators from the same state, compared (docs/results.md, "validate", documents every field).
+
+    Two verdicts, each once: ``safe`` (no collision, teleport or lost vehicle in SUMO, and SUMO's leader gap
+    checked against its positions) and ``agree`` (the trajectories agree within ``agreement_tol``, judged only
+    where the flavour is meant to reproduce SUMO and SUMO's drivers are the twin; None otherwise, and
+    ``agreement_not_expected_because`` says why). Where SUMO failed before it produced a run, the fields of
+    the comparison are None and ``failures`` says why. ``to_json()`` is what results.json holds."""
+
+    scenario: str
+    controller: str
+    failures: list[str]
+    flavour: str | None = None
+    params: list[float] = field(default_factory=list)
+    av_indices: list[int] = field(default_factory=list)
+    sumo_av_indices: list[int] = field(default_factory=list)
+    sumo_settings: str | None = None
+    sumo_seed: int | None = None
+    sumo_version: str | None = None
+    internal: dict | None = None  # ringsumo.metrics.summarize of the horizon (and "platoon" on a road)
+    sumo: dict | None = None
+    sumo_warmup: dict | None = None
+    max_position_diff_m: float | None = None
+    max_speed_diff_mps: float | None = None
+    max_position_diff_horizon_m: float | None = None
+    max_speed_diff_horizon_mps: float | None = None
+    first_divergence_step: int | None = None
+    trajectories_agree: bool | None = None
+    agreement_tol: float = AGREEMENT_TOL
+    collisions: int | None = None
+    sumo_reported_collisions: int | None = None
+    teleports: int | None = None
+    leader_gap_check_max_diff_m: float | None = None
+    sumo_wall_s: float | None = None
+    sumo_us_per_step: float | None = None
+    reader: str | None = None
+    internal_wall_s: float | None = None
+    steps: int | None = None
+    agree: bool | None = None
+    agreement_not_expected_because: str | None = None
+    trajectories: ValidationTrajectories | None = field(default=None, repr=False)  # not in results.json
+    replication: Any = None  # ringsumo.sumo.replicate.Replication: SUMO over seeds, paired (validate --seeds)
+
+    @property
+    def safe(self) -> bool:
+        return not self.failures
+
+    @property
+    def compared(self) -> bool:
+        """Both simulators ran (False: SUMO failed first; ``failures`` says why)."""
+        return self.internal is not None and self.sumo is not None
+
+    def table_md(self) -> str:
+        md = table_md(self)
+        if self.replication is not None:
+            from .replicate import table_md as seeds_md
+
+            rep = self.replication
+            how = (
+                " (deterministic: SUMO draws no random number in these settings, one run stands for every seed)"
+                if rep.deterministic
+                else ""
+            )
+            md += f"\n\nSUMO over {len(rep.seeds)} seed(s), paired with no control{how}:\n\n{seeds_md(rep)}"
+        return md
+
+    def to_json(self) -> dict:
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("trajectories", "replication")}
+        out["safe"] = self.safe
+        if self.replication is not None:
+            out["replications"] = self.replication.to_json()
+        out["table_md"] = self.table_md()
+        return out
+
+    @classmethod
+    def from_json(cls, d: dict) -> ValidationResult:
+        """A results.json read back. Files written before the one verdict say ``passed`` where they now say
+        ``safe`` (the same verdict): read either; ``replications`` stay in the file (their runs are not kept)."""
+        names = {f.name for f in fields(cls)} - {"trajectories", "replication"}
+        kept = {k: v for k, v in d.items() if k in names}
+        if "failures" not in kept:
+            kept["failures"] = [] if d.get("safe", d.get("passed")) else ["unsafe (no reason recorded)"]
+        return cls(**kept)
+
+
 def validate(
     sc: Scenario,
     controller: str,
@@ -43,21 +142,19 @@ def validate(
     reader: str = "getters",
     progress=None,
     sumo_options=(),
-) -> dict:
-    """Run both simulators; returns a dict with both summaries, the differences and the pass/fail verdict.
-    ``sumo_options``: more options for the SUMO run (an --fcd-output)."""
+) -> ValidationResult:
+    """Run both simulators and compare them. ``sumo_options``: more options for the SUMO run (an --fcd-output)."""
     params = resolve_params(sc, controller, params)
     t0 = time.perf_counter()
     X, V, av_idx, system = internal_full_run(sc, controller, params)
     internal_wall = time.perf_counter() - t0
-    failures = []
     twin = sc.sumo.is_twin
     try:
         with SumoRing(sc, files_dir, reader, sumo_options) as ring:
             # SUMO's own drivers (not the twin) form their own jam: the AVs are placed on SUMO's state
             sr = ring.run(system, params, av_idx if twin else None, sc.warmup_steps, sc.horizon_steps, progress)
     except SimulationError as e:
-        return {"passed": False, "failures": [str(e)], "scenario": sc.name, "controller": controller}
+        return ValidationResult(sc.name, controller, [str(e)], flavour=sc.flavour, params=[float(p) for p in params])
     w = sc.warmup_steps
     G = system.gaps(X)
     Xr = system.ring_positions(X)
@@ -76,70 +173,61 @@ def validate(
     dv = np.abs(sr.v - V)
     # the first step at which the two runs part by more than the tolerance, if they do
     apart = np.flatnonzero((dx.max(axis=1) > AGREEMENT_TOL) | (dv.max(axis=1) > AGREEMENT_TOL))
-    res = {
-        "scenario": sc.name,
-        "controller": controller,
-        "flavour": sc.flavour,
-        "params": [float(p) for p in params],
-        "av_indices": [int(i) for i in av_idx],
-        "sumo_av_indices": [int(i) for i in sr.av_idx] if sr.av_idx is not None else [],
-        "sumo_settings": sc.sumo.label(),
-        "sumo_seed": sc.sumo.seed,
-        "sumo_version": ".".join(map(str, sumo_version())),
-        "internal": internal,
-        "sumo": sumo,
-        "sumo_warmup": {"min_gap": float(warm_gaps.min()) if w else None, "collisions": warm_collisions},
-        "max_position_diff_m": float(dx.max()),
-        "max_speed_diff_mps": float(dv.max()),
-        "max_position_diff_horizon_m": float(dx[w:].max()),
-        "max_speed_diff_horizon_mps": float(dv[w:].max()),
-        "first_divergence_step": int(apart[0]) if apart.size else None,
-        "trajectories_agree": bool(not apart.size),
-        "agreement_tol": AGREEMENT_TOL,
-        # SUMO's own count, or the overlaps seen in its positions if SUMO missed any
-        "collisions": max(sr.collisions, sumo["collisions"]["count"] + warm_collisions["count"]),
-        "sumo_reported_collisions": sr.collisions,
-        "teleports": sr.teleports,
-        "leader_gap_check_max_diff_m": sr.leader_gap_max_diff_m,
-        "sumo_wall_s": sr.wall_s,
-        "sumo_us_per_step": sr.step_us,
-        "reader": reader,
-        "internal_wall_s": internal_wall,
-        "steps": sc.warmup_steps + sc.horizon_steps,
-    }
-    if res["collisions"]:
-        failures.append(f"{res['collisions']} collision(s) in SUMO")
+    # SUMO's own count, or the overlaps seen in its positions if SUMO missed any
+    collisions = max(sr.collisions, sumo["collisions"]["count"] + warm_collisions["count"])
+    failures = []
+    if collisions:
+        failures.append(f"{collisions} collision(s) in SUMO")
     if sr.teleports:
         failures.append(f"{sr.teleports} teleport(s) in SUMO")
     if sr.leader_gap_max_diff_m > 1e-6:
         failures.append(f"SUMO's leader gap differs from the positions by {sr.leader_gap_max_diff_m:.3g} m")
-    res["failures"] = failures
-    res["passed"] = not failures  # (kept: what earlier results.json files call it)
-    # two separate verdicts: safe = no collision, teleport or lost vehicle in SUMO; agree = the trajectories
-    # agree within the tolerance, judged only where the flavour is meant to reproduce SUMO
-    res["safe"] = not failures
-    res["agree"] = res["trajectories_agree"] if (sc.flavour in MATCHING_FLAVOURS and twin) else None
-    res["agreement_not_expected_because"] = (
-        None
-        if res["agree"] is not None
+    agree = bool(not apart.size) if (sc.flavour in MATCHING_FLAVOURS and twin) else None
+    sumo_av = sr.av_idx if sr.av_idx is not None else av_idx
+    return ValidationResult(
+        scenario=sc.name,
+        controller=controller,
+        failures=failures,
+        flavour=sc.flavour,
+        params=[float(p) for p in params],
+        av_indices=[int(i) for i in av_idx],
+        sumo_av_indices=[int(i) for i in sr.av_idx] if sr.av_idx is not None else [],
+        sumo_settings=sc.sumo.label(),
+        sumo_seed=sc.sumo.seed,
+        sumo_version=".".join(map(str, sumo_version())),
+        internal=internal,
+        sumo=sumo,
+        sumo_warmup={"min_gap": float(warm_gaps.min()) if w else None, "collisions": warm_collisions},
+        max_position_diff_m=float(dx.max()),
+        max_speed_diff_mps=float(dv.max()),
+        max_position_diff_horizon_m=float(dx[w:].max()),
+        max_speed_diff_horizon_mps=float(dv[w:].max()),
+        first_divergence_step=int(apart[0]) if apart.size else None,
+        trajectories_agree=bool(not apart.size),
+        collisions=collisions,
+        sumo_reported_collisions=sr.collisions,
+        teleports=sr.teleports,
+        leader_gap_check_max_diff_m=sr.leader_gap_max_diff_m,
+        sumo_wall_s=sr.wall_s,
+        sumo_us_per_step=sr.step_us,
+        reader=reader,
+        internal_wall_s=internal_wall,
+        steps=sc.warmup_steps + sc.horizon_steps,
+        agree=agree,
+        agreement_not_expected_because=None
+        if agree is not None
         else "forward Euler is not SUMO's step"
         if sc.flavour not in MATCHING_FLAVOURS
-        else f"SUMO's drivers are not the internal IDM ({sc.sumo.label()})"
+        else f"SUMO's drivers are not the internal IDM ({sc.sumo.label()})",
+        trajectories=ValidationTrajectories((Xr, V, G), (Sr, sr.v, sr.gaps), av_idx, sumo_av),
     )
-    # the whole runs (warm-up and horizon) in ring coordinates, for the figures and the trajectory files
-    res["_trajectories"] = {
-        "internal": (Xr, V, G),
-        "sumo": (Sr, sr.v, sr.gaps),
-        "av_idx": av_idx,
-        "sumo_av_idx": sr.av_idx if sr.av_idx is not None else av_idx,
-    }
-    return res
 
 
-def table_md(res: dict) -> str:
-    if "internal" not in res:
-        return f"validation of {res.get('controller')} on {res.get('scenario')} failed: {'; '.join(res['failures'])}"
-    i, s = res["internal"], res["sumo"]
+def table_md(res: ValidationResult) -> str:
+    if not res.compared:
+        return f"validation of {res.controller} on {res.scenario} failed: {'; '.join(res.failures)}"
+    i, s = res.internal, res.sumo
+    assert i is not None and s is not None
     rows = [
         "| quantity | internal | SUMO |",
         "|---|---|---|",
@@ -147,29 +235,27 @@ def table_md(res: dict) -> str:
         f"| flow [veh/h] | {i['flow_veh_per_h']:.1f} | {s['flow_veh_per_h']:.1f} |",
         f"| min gap [m] | {i['min_gap']:.3f} | {s['min_gap']:.3f} |",
         f"| speed std [m/s] | {i['speed_std']:.4f} | {s['speed_std']:.4f} |",
-        f"| collisions | {i['collisions']['count']} | {res['collisions']} |",
-        f"| teleports | - | {res['teleports']} |",
+        f"| collisions | {i['collisions']['count']} | {res.collisions} |",
+        f"| teleports | - | {res.teleports} |",
     ]
     rows.append("")
     rows.append(summary_line(res))
     return "\n".join(rows)
 
 
-def summary_line(res: dict) -> str:
+def summary_line(res: ValidationResult) -> str:
     """The verdicts in words: safe or not, and whether the two simulators agree (or were not meant to)."""
     diff = (
-        f"max position difference {res['max_position_diff_m']:.3g} m, max speed difference "
-        f"{res['max_speed_diff_mps']:.3g} m/s over {res['steps']} steps (flavour {res['flavour']})"
+        f"max position difference {res.max_position_diff_m:.3g} m, max speed difference "
+        f"{res.max_speed_diff_mps:.3g} m/s over {res.steps} steps (flavour {res.flavour})"
     )
-    safe = "safe: no collision, teleport or lost vehicle" if res["safe"] else "UNSAFE: " + "; ".join(res["failures"])
-    if res["agree"] is None:
-        why = res.get("agreement_not_expected_because") or "forward Euler is not SUMO's step"
-        agree = f"agreement not expected ({why})"
+    safe = "safe: no collision, teleport or lost vehicle" if res.safe else "UNSAFE: " + "; ".join(res.failures)
+    if res.agree is None:
+        agree = f"agreement not expected ({res.agreement_not_expected_because})"
     else:
         agree = (
-            f"the simulators agree (within {res['agreement_tol']:g})"
-            if res["agree"]
-            else f"the simulators DISAGREE (beyond {res['agreement_tol']:g}, first at step "
-            f"{res['first_divergence_step']})"
+            f"the simulators agree (within {res.agreement_tol:g})"
+            if res.agree
+            else f"the simulators DISAGREE (beyond {res.agreement_tol:g}, first at step {res.first_divergence_step})"
         )
     return f"{diff}; {safe}; {agree}"

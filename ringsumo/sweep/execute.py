@@ -94,16 +94,16 @@ def run_point(point: GridPoint | dict) -> dict:
                         sumo_verdict=g.verdict,
                     )
             row.update(
-                sumo_mean_speed=v.get("sumo", {}).get("mean_speed"),
-                sumo_baseline_mean_speed=vb.get("sumo", {}).get("mean_speed"),
-                sumo_collisions=v.get("collisions"),
-                sumo_teleports=v.get("teleports"),
-                sumo_passed=v["passed"],
-                sumo_failures=v["failures"],
-                sumo_max_position_diff_m=v.get("max_position_diff_m"),
+                sumo_mean_speed=v.sumo["mean_speed"] if v.sumo else None,
+                sumo_baseline_mean_speed=vb.sumo["mean_speed"] if vb.sumo else None,
+                sumo_collisions=v.collisions,
+                sumo_teleports=v.teleports,
+                sumo_safe=v.safe,
+                sumo_failures=v.failures,
+                sumo_max_position_diff_m=v.max_position_diff_m,
             )
         # a point whose result crashed (internally or in SUMO) is kept in the table but not in the curves
-        row["valid"] = row["collisions"] == 0 and row.get("sumo_passed", True)
+        row["valid"] = row["collisions"] == 0 and row.get("sumo_safe", True)
         row["status"] = "ok"
     except Exception as e:  # recorded, the sweep goes on
         row.update(status="error", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(limit=3))

@@ -35,7 +35,7 @@ COLUMNS = [
     "sumo_baseline_mean_speed",
     "sumo_collisions",
     "sumo_teleports",
-    "sumo_passed",
+    "sumo_safe",
     "sumo_setting",
     "sumo_seeds",
     "sumo_deterministic",
