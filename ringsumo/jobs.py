@@ -14,7 +14,7 @@ from ringsumo.optimizer.loss import objective
 
 from . import __version__
 from .io import atomic_write_text, write_json
-from .metrics import platoon, summarize
+from .metrics import summarize
 from .ring import horizon_problem, run, scenario_spec
 from .scenario import Scenario
 
@@ -46,9 +46,7 @@ def write_config(out: Path, sc: Scenario, controller: str, params, **extra):
 def run_record(sc: Scenario, r, m: dict | None = None) -> dict:
     """The metrics, loss, AVs and warm-up of a horizon run (``m``: its metrics, when already summarised)."""
     if m is None:
-        m = summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles)
-        if sc.is_road:
-            m["platoon"] = platoon(r.v, r.gaps)
+        m = summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles) | sc.geo.extra_metrics(r.v, r.gaps)
     return {
         "metrics": m,
         "objective": float(objective(r.v, r.gaps)),
@@ -149,9 +147,7 @@ class SimulationRecord:
 
 def simulate(sc: Scenario, controller: str, params) -> SimulationRecord:
     r = run(sc, controller, params)
-    m = summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles)
-    if sc.is_road:
-        m["platoon"] = platoon(r.v, r.gaps)
+    m = summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles) | sc.geo.extra_metrics(r.v, r.gaps)
     return SimulationRecord(sc, controller, r, m, float(objective(r.v, r.gaps)))
 
 

@@ -39,6 +39,14 @@ OPTIMISED = ("fs", "linear", "idm")
 SENSITIVITY_DT = (0.05, 0.1, 0.25)
 
 
+# --quick: each geometry's short run. A ring's is long enough for a wave to form, short enough for a smoke run;
+# a road's holds one slow-down of the leader.
+QUICK: dict[str, dict[str, float]] = {
+    "ring": {"warmup_steps": 8000, "horizon_steps": 800},
+    "road": {"horizon_steps": 480, "leader_cruise_s": 20.0},
+}
+
+
 @dataclass(frozen=True)
 class PipelineConfig:
     quick: bool = False
@@ -54,11 +62,7 @@ class PipelineConfig:
 
     def scenario(self, name: str) -> Scenario:
         sc = BUILTINS[name]
-        if self.quick and sc.is_road:  # one slow-down of the leader
-            sc = sc.replace(horizon_steps=480, leader_cruise_s=20.0)
-        elif self.quick:  # long enough for a wave to form, short enough for a smoke run
-            sc = sc.replace(warmup_steps=8000, horizon_steps=800)
-        return sc
+        return sc.replace(**QUICK[sc.geometry]) if self.quick else sc
 
     @property
     def sensitivity_dts(self):

@@ -18,6 +18,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
+from .geometry import GEOMETRIES  # noqa: E402
+
 SPEED_RANGE = (0.0, 25.0)  # colour scale [m/s], as in the paper
 # figures are laid out and saved at the same resolution, so a space-time raster made at the axes' pixel size
 # lands in the PNG pixel for pixel
@@ -68,11 +70,11 @@ def _legend_above(ax, handles, ncol=1):
     )
 
 
-RING_LABEL, ROAD_LABEL = "position on ring [m]", "position along the road [m]"
+RING_LABEL = GEOMETRIES["ring"].position_label  # the default axis label (figures of a ring)
 
 
 def position_label(scenario) -> str:
-    return ROAD_LABEL if getattr(scenario, "is_road", False) else RING_LABEL
+    return scenario.geo.position_label
 
 
 def _spacetime_axes(ax, X, ring_length, av_idx, title, t0=0, dt=None, ylabel=RING_LABEL):

@@ -151,10 +151,7 @@ class RingSystem:
     def geometry_of(sc: Scenario, ring_length=None, lanes: bool | None = None) -> Ring:
         """The scenario's geometry: SUMO's lanes for the sumo flavours (or lanes=True: SUMO's own positions)."""
         L = sc.length if ring_length is None else ring_length
-        lanes = get_flavour(sc.flavour).LANES if lanes is None else lanes
-        if sc.is_road:
-            return RoadLanes(L, sc.leader_speeds()) if lanes else Road(L, sc.leader_speeds())
-        return Lanes(L, sc.sumo_edges) if lanes else Ring(L)
+        return sc.geo.kernel_geometry(sc, L, get_flavour(sc.flavour).LANES if lanes is None else lanes)
 
     @classmethod
     def from_scenario(
@@ -183,7 +180,8 @@ class RingSystem:
                     raise ConfigError(
                         f"scenario.{f}", f"must be the same in a batch ({getattr(sc, f)!r} vs {getattr(first, f)!r})"
                     )
-        if first.is_road and any(not np.array_equal(sc.leader_speeds(), first.leader_speeds()) for sc in scenarios):
+        lead = first.geo.lead_profile(first)
+        if lead is not None and any(not np.array_equal(sc.geo.lead_profile(sc), lead) for sc in scenarios):
             raise ConfigError("scenario.leader_profile", "must be the same in a batch (one leader drives them all)")
         hp = np.stack([sc.human_table() for sc in scenarios])
         geo = cls.geometry_of(first, [sc.length for sc in scenarios])
@@ -387,25 +385,13 @@ def initial_state(sc: Scenario):
     """The initial state in the flavour's coordinates: ring coordinates, or lane positions for the sumo
     flavours (the very values written into SUMO's routes as departPos)."""
     x, v = initial_ring_state(sc)
-    if get_flavour(sc.flavour).LANES and not sc.is_road:  # the road's one lane starts at 0: the same values
-        _, x = lanes.ring_to_lanes(x, sc.length, sc.sumo_edges)
-    return x, v
+    return (sc.geo.flavour_positions(sc, x) if get_flavour(sc.flavour).LANES else x), v
 
 
 def initial_ring_state(sc: Scenario):
-    """Equilibrium spacing, vehicle i at (L/n)(n-1-i), all at the equilibrium speed; then the perturbation.
-    On a road: the same spacing behind the leader, no perturbation (the leader's profile is the disturbance),
-    the leader at its profile's first speed."""
-    n = sc.n_vehicles
-    x = sc.spacing * (n - 1 - np.arange(n, dtype=float))
-    v = np.full(n, sc.equilibrium_speed)
-    if sc.is_road:
-        v[0] = sc.leader_speeds()[0]
-        return x, v
-    j = sc.perturb_vehicle % n
-    x[j] += sc.perturb_position
-    v[j] += sc.perturb_speed
-    return x, v
+    """The geometry's initial state in ring (road) coordinates (ringsumo.geometry: the equilibrium spacing and
+    speed, then the ring's perturbation, or the road's leader at its profile's first speed)."""
+    return sc.geo.initial_state(sc)
 
 
 def place_avs(sc: Scenario, v_end_of_warmup) -> np.ndarray:
@@ -414,24 +400,16 @@ def place_avs(sc: Scenario, v_end_of_warmup) -> np.ndarray:
     tail-of-jam: among the slowest vehicles at the end of warm-up, the one with the highest index
     (furthest upstream in the initial order), as in Keane & Gao's experiment.
     """
-    n = sc.n_vehicles
     if sc.av_placement == "indices":
         return np.array(sorted(sc.av_indices), dtype=int)
     if sc.av_placement == "tail-of-jam":
         v = np.asarray(v_end_of_warmup)
         slowest = np.flatnonzero(v <= v.min() + 1e-9)
         return np.array([slowest.max()], dtype=int)
-    if sc.is_road:  # among the followers 1 .. n-1: vehicle 0 leads on its profile
-        if sc.av_placement == "even":  # the middle of n_av equal blocks of followers
-            return np.array(sorted({1 + (2 * j + 1) * (n - 1) // (2 * sc.n_av) for j in range(sc.n_av)}), dtype=int)
-        if sc.av_placement == "random":
-            rng = np.random.default_rng(sc.av_seed)
-            return np.sort(1 + rng.choice(n - 1, size=sc.n_av, replace=False)).astype(int)
-    if sc.av_placement == "even":
-        return np.array(sorted({int(round(j * n / sc.n_av)) % n for j in range(sc.n_av)}), dtype=int)
+    if sc.av_placement == "even":  # spread over the vehicles the geometry's model drives (not the road's leader)
+        return sc.geo.even_avs(sc)
     if sc.av_placement == "random":
-        rng = np.random.default_rng(sc.av_seed)
-        return np.sort(rng.choice(n, size=sc.n_av, replace=False)).astype(int)
+        return sc.geo.random_avs(sc)
     raise ConfigError("scenario.av_placement", f"unknown placement {sc.av_placement!r}")
 
 

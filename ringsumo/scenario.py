@@ -19,13 +19,12 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigError
+from .geometry import GEOMETRIES, Geometry
 from .io import read_toml
 from .sumo_settings import SumoSettings, check_against_scenario, settings_from_dict, to_toml_lines
 
 FLAVOURS = ("forward-euler", "sumo", "sumo-ballistic")
-GEOMETRIES = ("ring", "road")
 LEADER_PROFILES = ("stop-and-go",)  # built-in leader profiles on a road; or the path of a CSV time_s,speed_mps
-ROAD_MARGIN = 200.0  # [m] of road left ahead of the leader at the end of the run (SUMO's look-ahead stays on it)
 # [-] the most warm-up or horizon steps: 29 days at 0.25 s. Recorded runs hold every state (41 vehicles: 6.6 GB
 # at this many), and a road's leader profile is an array over the run, built when the scenario is checked.
 MAX_STEPS = 10_000_000
@@ -109,27 +108,19 @@ class Scenario:
 
     # -- derived quantities -------------------------------------------------------------------
     @property
+    def geo(self) -> Geometry:
+        """The geometry object (ringsumo.geometry): everything that depends on the shape asks it."""
+        return GEOMETRIES[self.geometry]
+
+    @property
     def is_road(self) -> bool:
-        return self.geometry == "road"
+        """A prescribed leader drives at the front (geometry "road")."""
+        return bool(self.geo.driven)
 
     @property
     def length(self) -> float:
-        """Ring length L [m], from ring_length or from the equilibrium at v_eq, rounded to 1e-9 m.
-
-        The rounding lets SUMO's network file (lane lengths with 10 decimals) hold the same ring exactly,
-        so the two simulators do not differ by a ring 5e-11 m longer or shorter.
-
-        On a road: the road's length, road_length or the length the run needs (:meth:`road_length_needed`)
-        rounded up to 10 m.
-        """
-        if self.is_road:
-            if self.road_length is not None:
-                return round(float(self.road_length), 9)
-            return float(10.0 * math.ceil(self.road_length_needed() / 10.0))
-        if self.ring_length is not None:
-            return round(float(self.ring_length), 9)
-        assert self.v_eq is not None  # validated: a scenario gives v_eq or ring_length
-        return round(self.n_vehicles * (self.human.equilibrium_gap(self.v_eq) + self.vehicle_length), 9)
+        """Ring length L [m], or the road's length (ringsumo.geometry: RingGeometry.length, RoadGeometry.length)."""
+        return self.geo.length(self)
 
     @property
     def equilibrium_speed(self) -> float:
@@ -149,32 +140,22 @@ class Scenario:
     @property
     def spacing(self) -> float:
         """Equilibrium distance front bumper to front bumper [m]: L/n on a ring, s_eq(v_eq) + length on a road."""
-        if self.is_road:
-            assert self.v_eq is not None
-            return self.human.equilibrium_gap(self.v_eq) + self.vehicle_length
-        return self.length / self.n_vehicles
+        return self.geo.spacing(self)
 
     @property
     def flow_length(self) -> float:
         """The length over which the flow's density is taken [m]: the ring, or the platoon's initial extent
         (n equilibrium spacings) on a road."""
-        return self.n_vehicles * self.spacing if self.is_road else self.length
+        return self.geo.flow_length(self)
 
     @property
     def sumo_lanes(self) -> int:
         """Lanes of SUMO's network: the ring's arcs, or the road's one lane."""
-        return 1 if self.is_road else self.sumo_edges
+        return self.geo.sumo_lanes(self)
 
     def leader_speeds(self) -> np.ndarray:
         """Road: the first vehicle's speed at every step 0 .. warmup_steps + horizon_steps [m/s]."""
         return _leader_speeds(self)
-
-    def road_length_needed(self) -> float:
-        """The road the run needs [m]: the platoon's extent, the leader's distance over the run, a margin."""
-        v = self.leader_speeds()
-        # forward Euler moves by the old speeds, SUMO's Euler by the new ones, ballistic by their mean
-        travelled = max(float(np.sum(v[1:])), float(np.sum(v[:-1]))) * self.dt
-        return (self.n_vehicles - 1) * self.spacing + travelled + ROAD_MARGIN
 
     def human_table(self) -> np.ndarray:
         """(n, 6) IDM parameters of every vehicle, columns HUMAN_FIELDS: the base values, spread by
@@ -242,7 +223,11 @@ def _validate(s: Scenario) -> None:
         if not cond:
             raise ConfigError(f"scenario.{fld}", msg)
 
-    need(s.geometry in GEOMETRIES, "geometry", f"must be one of {', '.join(GEOMETRIES)} (got {s.geometry!r})")
+    need(
+        isinstance(s.geometry, str) and s.geometry in GEOMETRIES,
+        "geometry",
+        f"must be one of {', '.join(GEOMETRIES)} (got {s.geometry!r})",
+    )
 
     need(isinstance(s.name, str) and s.name != "", "name", "must be a non-empty string")
     need(  # netgen and the pipeline write a scenario's files in a folder of this name: it must stay one folder
@@ -251,18 +236,18 @@ def _validate(s: Scenario) -> None:
         f"must be usable as a folder name: no '/', '\\' or NUL, not '.' or '..' (got {s.name!r})",
     )
     need(_is_int(s.n_vehicles) and s.n_vehicles >= 2, "n_vehicles", f"must be an integer >= 2 (got {s.n_vehicles!r})")
-    need(_pos(s.vehicle_length), "vehicle_length", f"must be > 0 m (got {s.vehicle_length!r})")
+    need(positive(s.vehicle_length), "vehicle_length", f"must be > 0 m (got {s.vehicle_length!r})")
     h = s.human
     need(isinstance(h, IDMParams), "human", "must be a table of IDM parameters v0, T, s0, a, b, delta")
     for name in ("v0", "T", "s0", "a", "b", "delta"):
-        need(_pos(getattr(h, name)), f"human.{name}", f"must be > 0 (got {getattr(h, name)!r})")
-    need(_pos(s.dt) and s.dt <= 2.0, "dt", f"must be in (0, 2] s (got {s.dt!r})")
+        need(positive(getattr(h, name)), f"human.{name}", f"must be > 0 (got {getattr(h, name)!r})")
+    need(positive(s.dt) and s.dt <= 2.0, "dt", f"must be in (0, 2] s (got {s.dt!r})")
     need(s.flavour in FLAVOURS, "flavour", f"must be one of {', '.join(FLAVOURS)} (got {s.flavour!r})")
     if s.ring_length is not None:
         # (checked here, not with the road's fields below: the checks in between need the road's v_eq)
-        need(not s.is_road, "ring_length", "a road has no ring; give v_eq (the platoon's speed) and road_length")
+        need(s.geometry == "ring", "ring_length", "a road has no ring; give v_eq (the platoon's speed) and road_length")
         need(s.v_eq is None, "v_eq", "give either v_eq or ring_length, not both")
-        need(_num(s.ring_length), "ring_length", f"must be a number (got {s.ring_length!r})")
+        need(number(s.ring_length), "ring_length", f"must be a number (got {s.ring_length!r})")
         jam = s.n_vehicles * (s.vehicle_length + h.s0)
         need(
             s.ring_length > jam,
@@ -272,7 +257,7 @@ def _validate(s: Scenario) -> None:
     else:
         need(s.v_eq is not None, "v_eq", "give either v_eq or ring_length")
         need(
-            s.v_eq is not None and _num(s.v_eq) and 0 < s.v_eq < h.v0,
+            s.v_eq is not None and number(s.v_eq) and 0 < s.v_eq < h.v0,
             "v_eq",
             f"must be in (0, human.v0 = {h.v0:g}) m/s (got {s.v_eq!r})",
         )
@@ -290,12 +275,12 @@ def _validate(s: Scenario) -> None:
         f"must be an integer in [{-s.n_vehicles}, {s.n_vehicles - 1}] (got {s.perturb_vehicle!r})",
     )
     need(
-        _num(s.perturb_position) and abs(s.perturb_position) < s.spacing - s.vehicle_length - 1e-9,
+        number(s.perturb_position) and abs(s.perturb_position) < s.spacing - s.vehicle_length - 1e-9,
         "perturb_position",
         f"must be smaller in size than the equilibrium gap {s.spacing - s.vehicle_length:g} m",
     )
     need(
-        _num(s.perturb_speed) and s.perturb_speed >= -s.equilibrium_speed,
+        number(s.perturb_speed) and s.perturb_speed >= -s.equilibrium_speed,
         "perturb_speed",
         f"must be >= -{s.equilibrium_speed:g} m/s so the initial speed is not negative",
     )
@@ -369,63 +354,17 @@ def _validate(s: Scenario) -> None:
     )
     for k, r in var:
         need(k in HUMAN_FIELDS, f"human_variation.{k}", f"unknown IDM parameter; allowed: {', '.join(HUMAN_FIELDS)}")
-        need(_num(r) and 0.0 <= r < 1.0, f"human_variation.{k}", f"must be a relative spread in [0, 1) (got {r!r})")
+        need(number(r) and 0.0 <= r < 1.0, f"human_variation.{k}", f"must be a relative spread in [0, 1) (got {r!r})")
     need(_is_int(s.human_seed) and s.human_seed >= 0, "human_seed", f"must be an integer >= 0 (got {s.human_seed!r})")
     v0_max = h.v0 * (1.0 + dict(var).get("v0", 0.0))
     need(
-        _num(s.lane_speed) and s.lane_speed >= v0_max,
+        number(s.lane_speed) and s.lane_speed >= v0_max,
         "lane_speed",
         f"must be >= the largest human v0 = {v0_max:g} m/s so that v0 is the desired speed (got {s.lane_speed!r})",
     )
     need(isinstance(s.sumo, SumoSettings), "sumo", "must be a table of SUMO settings (ringsumo.sumo_settings)")
     check_against_scenario(s.sumo, s.dt, s.geometry)
-    if s.is_road:
-        _validate_road(s, need)
-
-
-def _validate_road(s: Scenario, need) -> None:
-    need(s.ring_length is None, "ring_length", "a road has no ring; give v_eq (the platoon's speed) and road_length")
-    need(
-        not s.stale_initial_headway, "stale_initial_headway", "reproduces the paper's ring start only; set it to false"
-    )
-    need(
-        s.av_placement != "indices" or 0 not in s.av_indices,
-        "av_indices",
-        "vehicle 0 leads the road on its speed profile; the AVs are among vehicles 1 ..",
-    )
-    if s.leader_profile in LEADER_PROFILES:
-        for f, lo in (("leader_cruise_s", 0.0), ("leader_hold_s", 0.0)):
-            need(_num(getattr(s, f)) and getattr(s, f) >= lo, f, f"must be >= 0 s (got {getattr(s, f)!r})")
-        for f in ("leader_brake", "leader_accel"):
-            need(_pos(getattr(s, f)), f, f"must be > 0 m/s^2 (got {getattr(s, f)!r})")
-        assert s.v_eq is not None
-        need(
-            _num(s.leader_low_speed) and 0.0 <= s.leader_low_speed < s.v_eq,
-            "leader_low_speed",
-            f"must be in [0, v_eq = {s.v_eq:g}) m/s (got {s.leader_low_speed!r})",
-        )
-    else:
-        need(
-            isinstance(s.leader_profile, str) and s.leader_profile.endswith(".csv"),
-            "leader_profile",
-            f"must be one of {', '.join(LEADER_PROFILES)} or a .csv file of time_s,speed_mps "
-            f"(got {s.leader_profile!r})",
-        )
-        top = max(float(np.max(s.leader_speeds())), 0.0)
-        need(
-            top <= s.lane_speed,
-            "leader_profile",
-            f"{s.leader_profile}: speeds must not exceed lane_speed = {s.lane_speed:g} m/s (got {top:g})",
-        )
-    if s.road_length is not None:
-        need(_num(s.road_length), "road_length", f"must be a number (got {s.road_length!r})")
-        needed = s.road_length_needed()
-        need(
-            s.road_length >= needed,
-            "road_length",
-            f"must be >= {needed:.1f} m for this run: the platoon, the leader's distance over the "
-            f"{s.warmup_steps + s.horizon_steps} steps and {ROAD_MARGIN:g} m ahead (got {s.road_length!r})",
-        )
+    s.geo.check(s, need)
 
 
 @functools.lru_cache(maxsize=32)
@@ -511,12 +450,12 @@ def _is_int(x) -> bool:
     return isinstance(x, int) and not isinstance(x, bool)
 
 
-def _num(x) -> bool:
+def number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
-def _pos(x) -> bool:
-    return _num(x) and x > 0
+def positive(x) -> bool:
+    return number(x) and x > 0
 
 
 # -- built-ins ------------------------------------------------------------------------------------

@@ -39,7 +39,7 @@ from ringsumo.scenario import (
 SCENARIO_FIELDS = sorted(Scenario.__dataclass_fields__)
 CHOICES = {
     "flavour": FLAVOURS,
-    "geometry": GEOMETRIES,
+    "geometry": tuple(GEOMETRIES),
     "av_placement": AV_PLACEMENTS,
     "av_policy": AV_POLICIES,
     "leader_profile": LEADER_PROFILES,

@@ -15,6 +15,7 @@ MODEL_LAYER = (
     "ringsumo._jit",
     "ringsumo.errors",
     "ringsumo.metrics",
+    "ringsumo.geometry",  # ring or road: what depends on the shape, chosen once (imports no SUMO)
     "ringsumo.sumo_settings",  # the [sumo] table: plain data, read by the SUMO coupling, imports no SUMO
 )
 
@@ -118,3 +119,16 @@ def test_every_kernel_file_has_its_own_cache_stamp():
         stem = Path(d.py_func.__code__.co_filename).stem
         if os.access(folder, os.W_OK):
             assert (folder / f"ringsumo-core-{stem}-{digest}.stamp").exists(), d.py_func.__qualname__
+
+
+def test_geometry_is_asked_not_branched_on():
+    """What depends on the shape (ring or road) is the geometry object's (ringsumo.geometry, Scenario.geo):
+    no module branches on the geometry's name or on ``is_road``; each geometry has its SUMO network."""
+    from ringsumo.geometry import GEOMETRIES
+    from ringsumo.sumo.netgen import NETWORKS
+
+    assert set(NETWORKS) == set(GEOMETRIES)
+    for f in (ROOT / "ringsumo").rglob("*.py"):
+        text = f.read_text()
+        assert ".is_road" not in text, f"{f.relative_to(ROOT)} branches on is_road: ask sc.geo"
+        assert 'geometry == "road"' not in text, f"{f.relative_to(ROOT)} branches on the geometry's name"

@@ -15,7 +15,7 @@ def add_parser(sub):
 def run(args):
     for name in builtin_names():
         sc = load_scenario(name)
-        where = f"road {sc.length:g} m, leader {sc.leader_profile}" if sc.is_road else f"ring L={sc.length:.3f} m"
+        where = sc.geo.describe(sc)
         print(
             f"{name:10s} n={sc.n_vehicles} {where} v_eq={sc.equilibrium_speed:.3f} m/s "
             f"a={sc.human.a} flavour={sc.flavour} dt={sc.dt} warm-up {sc.warmup_steps} steps "

@@ -11,7 +11,9 @@ from __future__ import annotations
 import math
 import os
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 from ..errors import SimulationError
 from ..lanes import ring_to_lanes
@@ -92,17 +94,43 @@ def route_laps(sc: Scenario) -> int:
     return int(math.ceil(sc.lane_speed * sc.dt * (sc.warmup_steps + sc.horizon_steps + 2) / sc.length)) + 2
 
 
+def ring_routes(sc: Scenario) -> list[str]:
+    """One route a starting edge, each going round the ring's edges for as many laps as the run needs."""
+    laps = route_laps(sc)
+    rows = []
+    for j in range(sc.sumo_edges):
+        edges = " ".join(edge_id((j + k) % sc.sumo_edges) for k in range(sc.sumo_edges))
+        rows.append(f'    <route id="r{j}" edges="{edges}" repeat="{laps}"/>')
+    return rows
+
+
+class Network(NamedTuple):
+    """SUMO's network of one geometry (ringsumo.geometry.GEOMETRIES, by the same name): its plain-XML nodes
+    and edges for netconvert, and the routes the vehicles take (route r<j> starts on edge j)."""
+
+    nodes: Callable[[Scenario], str]
+    edges: Callable[[Scenario], str]
+    routes: Callable[[Scenario], list[str]]
+
+
+NETWORKS = {
+    "ring": Network(
+        nodes=lambda sc: nodes_xml(sc.length, sc.sumo_edges),
+        edges=lambda sc: edges_xml(sc.length, sc.sumo_edges, sc.lane_speed, num_lanes=sc.sumo.lanes),
+        routes=ring_routes,
+    ),
+    "road": Network(
+        nodes=lambda sc: road_nodes_xml(sc.length),
+        edges=lambda sc: road_edges_xml(sc.length, sc.lane_speed),
+        routes=lambda sc: [f'    <route id="r0" edges="{edge_id(0)}"/>'],
+    ),
+}
+
+
 def routes_xml(sc: Scenario) -> str:
     x, v = initial_ring_state(sc)
     edge, pos = ring_to_lanes(x, sc.length, sc.sumo_lanes)
-    rows = vtypes.human_vtypes_xml(sc)
-    if sc.is_road:
-        rows.append(f'    <route id="r0" edges="{edge_id(0)}"/>')
-    else:
-        laps = route_laps(sc)
-        for j in range(sc.sumo_edges):
-            edges = " ".join(edge_id((j + k) % sc.sumo_edges) for k in range(sc.sumo_edges))
-            rows.append(f'    <route id="r{j}" edges="{edges}" repeat="{laps}"/>')
+    rows = vtypes.human_vtypes_xml(sc) + NETWORKS[sc.geometry].routes(sc)
     # SUMO inserts in order of the departure list; vehicle i follows i-1, so list the leader first.
     for i in range(sc.n_vehicles):
         rows.append(
@@ -170,12 +198,9 @@ def write_scenario_files(sc: Scenario, root, subdir: str | None = None) -> dict[
         "routes": d / f"{NET_NAME}.rou.xml",
         "sumocfg": d / f"{NET_NAME}.sumocfg",
     }
-    if sc.is_road:
-        _write(files["nodes"], road_nodes_xml(sc.length))
-        _write(files["edges"], road_edges_xml(sc.length, sc.lane_speed))
-    else:
-        _write(files["nodes"], nodes_xml(sc.length, sc.sumo_edges))
-        _write(files["edges"], edges_xml(sc.length, sc.sumo_edges, sc.lane_speed, num_lanes=sc.sumo.lanes))
+    net = NETWORKS[sc.geometry]
+    _write(files["nodes"], net.nodes(sc))
+    _write(files["edges"], net.edges(sc))
     cmd = [
         binary("netconvert"),
         "--node-files",

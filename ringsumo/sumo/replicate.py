@@ -123,7 +123,7 @@ def shares_warmup(sc: Scenario) -> bool:
 
 def _warm_up(ring: SumoRing, rec: _Recorder, w: int):
     ring.insert(rec)
-    if ring.sc.is_road:  # a road's leader drives its profile every step
+    if ring.sc.geo.driven:  # a road's leader drives its profile every step
         ring.drive(rec, 0, w)
     else:  # SUMO on its own, in one call
         ring.skip(w)
@@ -137,7 +137,7 @@ def _state_options() -> list[str]:
 def _result(sc: Scenario, name: str, seed: int, run) -> SeedResult:
     V, G = run.v, run.gaps
     leader = run.leader if run.leader is not None else (np.arange(sc.n_vehicles) - 1) % sc.n_vehicles
-    s = safety(V, G, leader, sc.dt, skip_leader=sc.is_road)
+    s = safety(V, G, leader, sc.dt, skip_leader=bool(sc.geo.driven))
     lane_changes = int(np.count_nonzero(np.diff(run.lane, axis=0))) if run.lane is not None else 0
     overlaps = int(np.count_nonzero(G <= 0))
     return SeedResult(

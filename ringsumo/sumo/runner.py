@@ -321,14 +321,14 @@ class SumoRing:
             ls.simulation.step(ls.simulation.getTime())  # refresh subscription results without moving
         rec.record(0)
         rec.collisions += ls.simulation.getCollidingVehiclesNumber()
-        if self.sc.is_road:  # a road's first car drives its profile from the start
-            ls.vehicle.setSpeedMode(self.ids[0], AV_SPEED_MODE)
+        for i in self.sc.geo.driven:  # a road's first car drives its profile from the start
+            ls.vehicle.setSpeedMode(self.ids[i], AV_SPEED_MODE)
 
     def skip(self, steps: int):
         """Advance ``steps`` steps without recording or control (a warm-up SUMO runs on its own: one call).
         Only collisions and teleports are counted, by SUMO's own tally over the skipped steps."""
         ls = self.ls
-        if self.sc.is_road:
+        if self.sc.geo.driven:
             raise SimulationError("a road's leader is driven every step: record its warm-up")
         if steps <= 0:
             return
@@ -388,10 +388,11 @@ class SumoRing:
                     ls.vehicle.setLaneChangeMode(vid, 0)  # no lane change of its own, nor to cooperate
         gap = np.empty(len(av_ids))
         vl = np.empty(len(av_ids))
+        driven = sc.geo.driven  # SUMO is handed the speed the flavour gives their profile, every step
         for t in range(t0, t0 + steps):
-            if sc.is_road:
-                a0 = np.array([lead_system.lead_accel(V[t, 0], t)])
-                ls.vehicle.setSpeed(self.ids[0], float(lead_system.command_speed(V[t, :1], a0)[0]))
+            for i in driven:
+                a0 = np.array([lead_system.lead_accel(V[t, i], t)])
+                ls.vehicle.setSpeed(self.ids[i], float(lead_system.command_speed(V[t, i : i + 1], a0)[0]))
             if controlled:
                 assert system is not None
                 for k, (vid, lid) in enumerate(zip(av_ids, lead_ids, strict=True)):

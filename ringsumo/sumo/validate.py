@@ -10,10 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import lanes
 from ..errors import SimulationError
 from ..metrics import collisions as metrics_collisions
-from ..metrics import platoon, summarize
+from ..metrics import summarize
 from ..ring import Horizon, RingSystem, place_avs, resolve_params, warmup_rollout
 from ..scenario import Scenario
 from .runner import SumoRing, sumo_version
@@ -158,15 +157,9 @@ def validate(
     w = sc.warmup_steps
     G = system.gaps(X)
     Xr = system.ring_positions(X)
-    if sr.ring_coordinates or sc.is_road:
-        Sr = np.mod(sr.x, sc.length) if not sc.is_road else sr.x
-    else:
-        Sr = lanes.lanes_to_ring(sr.x, sc.length / sc.sumo_edges, sc.sumo_edges)
-    internal = summarize(V[w:], G[w:], sc.flow_length, sc.n_vehicles)
-    sumo = summarize(sr.v[w:], sr.gaps[w:], sc.flow_length, sc.n_vehicles)
-    if sc.is_road:
-        internal["platoon"] = platoon(V[w:], G[w:])
-        sumo["platoon"] = platoon(sr.v[w:], sr.gaps[w:])
+    Sr = sc.geo.sumo_positions(sc, sr.x, sr.ring_coordinates)
+    internal = summarize(V[w:], G[w:], sc.flow_length, sc.n_vehicles) | sc.geo.extra_metrics(V[w:], G[w:])
+    sumo = summarize(sr.v[w:], sr.gaps[w:], sc.flow_length, sc.n_vehicles) | sc.geo.extra_metrics(sr.v[w:], sr.gaps[w:])
     warm_gaps = sr.gaps[:w]  # state w belongs to the horizon
     warm_collisions = metrics_collisions(warm_gaps) if w else {"count": 0, "first": []}
     dx = np.abs(ring_difference(Sr, Xr, sc.length))
