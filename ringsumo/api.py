@@ -6,6 +6,7 @@
     o = ringsumo.optimize(sc, "idm", maxiter=5)                 # scipy.optimize.OptimizeResult
     v = ringsumo.validate(sc, "fs")                             # .safe .agree .max_position_diff_m ...
     v = ringsumo.validate(sc, "fs", seeds=5)                    # ... and .replication: SUMO over seeds, paired
+    s = ringsumo.stability(sc, "fs")                            # .stable .growth_rate_per_s .wave_number ...
 
 Part of the CLI layer (it joins the simulator, the optimiser and SUMO); everything heavy is imported when a
 function runs, so ``import ringsumo`` stays light.
@@ -171,3 +172,14 @@ def validate(
     out = ValidationResult(res)
     out.replication = rep
     return out
+
+
+def stability(sc: Scenario, controller: str = "none", params=None):
+    """The linear stability of the scenario's uniform flow under ``controller`` (its defaults unless
+    ``params``), as ``ringsumo stability``: a ``ringsumo.linear_stability.StabilityResult`` (``.stable``,
+    ``.growth_rate_per_s``, ``.wave_number``, ``.eigenvalues``, ``.continuous_eigenvalues``, ``.equilibrium``,
+    on a road ``.transfer``; ``.to_json()`` the results.json record). Refuses (ConfigError) where the
+    controller has no uniform-flow equilibrium."""
+    from .linear_stability import analyse
+
+    return analyse(sc, controller, params)

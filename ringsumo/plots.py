@@ -417,3 +417,55 @@ def gain_intervals_figure(cells, title=""):
 
 def gain_intervals(path, cells, title=""):
     return _save(gain_intervals_figure(cells, title), path)
+
+
+def eigenvalues_figure(mu, least, title=""):
+    """A step's eigenvalues in the complex plane with the unit circle (outside it a mode grows), and a close-up
+    around the least stable one (``least``), where a ring's long waves crowd near 1."""
+    mu = np.asarray(mu)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.6))
+    t = np.linspace(0.0, 2.0 * np.pi, 721)
+    for ax, zoom in zip(axes, (False, True), strict=True):
+        ax.plot(np.cos(t), np.sin(t), color="0.6", lw=1, label="unit circle")
+        ax.scatter(mu.real, mu.imag, s=12, color="tab:blue", label="eigenvalues of one step")
+        ax.scatter([least.real], [least.imag], s=60, facecolors="none", edgecolors="red", label="least stable")
+        ax.set_xlabel("Re mu")
+        ax.set_ylabel("Im mu")
+        if zoom:
+            half = max(4.0 * abs(abs(least) - 1.0), 2.0 * abs(least.imag), 1e-4)
+            ax.set_xlim(least.real - half, least.real + half)
+            ax.set_ylim(-(abs(least.imag) + half), abs(least.imag) + half)  # both of a conjugate pair
+            ax.set_title("close-up of the least stable mode", fontsize=9)
+        else:
+            ax.set_aspect("equal")
+            ax.legend(loc="lower left", fontsize=8, frameon=False)
+            ax.set_title("eigenvalues of one step", fontsize=9)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def eigenvalues(path, mu, least, title=""):
+    return _save(eigenvalues_figure(mu, least, title), path)
+
+
+def transfer_figure(omega, gain, title=""):
+    """A road's head-to-tail |G(omega)| = |V_last / V_leader| over frequency, with the line |G| = 1 above which
+    the platoon amplifies the leader's oscillation."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.loglog(omega, gain, color="tab:blue", label="|G|, head to tail")
+    ax.axhline(1.0, color="0.4", lw=1, ls="--", label="|G| = 1")
+    j = int(np.argmax(gain))
+    ax.scatter([omega[j]], [gain[j]], color="red", zorder=3, label=f"max {gain[j]:.3f} at {omega[j]:.3g} rad/s")
+    ax.set_xlabel("frequency omega [rad/s]")
+    ax.set_ylabel("|V_last / V_leader|")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8, frameon=False)
+    fig.tight_layout()
+    return fig
+
+
+def transfer(path, omega, gain, title=""):
+    return _save(transfer_figure(omega, gain, title), path)

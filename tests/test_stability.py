@@ -1,4 +1,4 @@
-"""ringsumo.stability against theory (the classical string-stability criterion of the IDM) and against the
+"""ringsumo.linear_stability against theory (the classical string-stability criterion of the IDM) and against the
 simulator (a small perturbation's growth; a road's amplification of a small sinusoidal leader)."""
 
 import math
@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ringsumo import stability as S
+from ringsumo import linear_stability as S
 from ringsumo.errors import ConfigError
 from ringsumo.ring import Horizon, RingSystem
 from ringsumo.scenario import load_scenario

@@ -18,6 +18,7 @@ from . import (
     pipeline,
     scenarios,
     simulate,
+    stability,
     sweep,
     validate,
     warm,
@@ -34,7 +35,20 @@ from .options import (  # noqa: F401  (the helpers tests and callers import from
 )
 
 # the commands, in the order `ringsumo --help` lists them: each a module with add_parser(sub) and run(args)
-COMMANDS = (simulate, gradient, optimize, netgen, validate, pipeline, sweep, watch, animate, scenarios, warm)
+COMMANDS = (
+    simulate,
+    gradient,
+    optimize,
+    netgen,
+    validate,
+    stability,
+    pipeline,
+    sweep,
+    watch,
+    animate,
+    scenarios,
+    warm,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

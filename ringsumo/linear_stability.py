@@ -1,5 +1,6 @@
 """Linear stability of a scenario's uniform flow: why a ring or a platoon forms a wave, and what a controller
-does to it. No SUMO: the simulator's own compiled partials, linearised at the equilibrium.
+does to it. No SUMO: the simulator's own compiled partials, linearised at the equilibrium. (The module is
+``linear_stability``: ``ringsumo.stability`` is the API's function, ringsumo.api.)
 
 **Equilibrium.** Every vehicle drives at one speed v_e with zero acceleration. A human's gap is the IDM's
 s_h(v) = (s0 + v T) / sqrt(1 - (v / v0)^delta) (both IDM forms: at equal speeds SUMO's max(0, .) is
@@ -228,10 +229,18 @@ def _solve_ring_speed(sc: Scenario, hp, av_idx, controller, P) -> tuple[float, l
     left = room - (float(np.sum(human_gaps(humans, lo))) if humans.size else 0.0)
     raise ConfigError(
         "controller",
-        f"{controller}: no uniform flow on this ring: near {lo:.6g} m/s the humans leave "
-        f"{left / max(1, len(av_idx)):.4g} m per AV, outside the gaps at which it holds its speed "
-        f"({DEFINITIONS.get(controller, controller)})",
+        f"{controller}: no uniform flow on this ring: at {lo:.6g} m/s the humans leave "
+        f"{left / max(1, len(av_idx)):.4g} m per AV, {_why_not(controller, P[0], lo)}",
     )
+
+
+def _why_not(controller: str, p: np.ndarray, v: float) -> str:
+    """Why an AV has no equilibrium near speed v [m/s], for the refusal's one line."""
+    if controller == "fs" and not p[3] <= p[4] < p[5]:
+        return f"and below U FollowerStopper holds no gap (it needs dx1 <= dx2 < dx3; got {p[3]:g}, {p[4]:g}, {p[5]:g})"
+    if controller == "pi" and v <= p[0]:
+        return f"and below U = {p[0]:g} m/s PI has no isolated equilibrium (it copies its leader at any gap <= dxs_min)"
+    return f"outside the gaps at which it holds its speed ({DEFINITIONS.get(controller, controller)})"
 
 
 def equilibrium(sc: Scenario, controller: str, params, av_idx) -> Equilibrium:
