@@ -125,3 +125,18 @@ def test_readme_commands_parse():
         for value in vars(parsed).values():  # a file named in a command exists in the repository
             if isinstance(value, str) and value.endswith(".toml") and "/" in value:
                 assert (ROOT / value).exists(), value
+
+
+def test_stability_results_are_documented(tmp_path):
+    from ringsumo.cli.stability import stability_job
+
+    doc = _documented()
+    for name in ("paper", "road"):
+        out = tmp_path / name
+        out.mkdir()
+        res = stability_job(load_scenario(name), "fs", np.array(CONTROLLERS["fs"].default_params), out)
+        assert {"stable", "growth_rate_per_s", "wave_number", "eigenvalues"} <= set(res)
+        assert _undocumented(res, doc) == [] and _undocumented(res["equilibrium"], doc) == []
+        if name == "road":
+            assert _undocumented(res["transfer"], doc) == [] and "transfer.png" in _files(out)
+        assert _undocumented(_files(out), doc) == []

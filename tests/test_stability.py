@@ -200,3 +200,32 @@ def test_fs_at_U_has_a_marginal_gap_mode():
     r = S.analyse(sc, "fs", fs)
     assert r.equilibrium.speed_mps == 14.0 and r.equilibrium.av_gap_m[0] > 6.0
     assert r.stable
+
+
+def test_command_writes_results_and_refuses_bad_input_in_one_line(tmp_path, capsys):
+    import json
+
+    from ringsumo.cli import main
+
+    out = tmp_path / "ring"
+    assert main(["stability", "--scenario", "paper", "--controller", "none", "--out", str(out)]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["stable"] is False and res["wave_number"] == 1 and res["growth_rate_per_s"] > 0
+    assert len(res["eigenvalues"]) == 2 * 41 - 1 and (out / "eigenvalues.png").exists()
+    assert "UNSTABLE" in capsys.readouterr().out
+    bad = tmp_path / "bad"
+    args = ["stability", "--scenario", "paper", "--controller", "fs", "--params", "1.5,1,0.5,6,5,7,16.4,1"]
+    assert main([*args, "--out", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "dx1 <= dx2 < dx3" in err[0] and not bad.exists()
+    assert main(["stability", "--scenario", "paper", "--set", "dt=3", "--out", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "scenario.dt" in err[0] and not bad.exists()
+
+
+def test_api_returns_the_typed_result():
+    import ringsumo
+
+    r = ringsumo.stability(ringsumo.load_scenario("sumo-twin"), "fs")
+    assert isinstance(r, S.StabilityResult) and r.to_json()["controller"] == "fs"
+    assert r.equilibrium.av_gap_m == [5.25]  # FollowerStopper's dx2
