@@ -229,3 +229,53 @@ def test_api_returns_the_typed_result():
     r = ringsumo.stability(ringsumo.load_scenario("sumo-twin"), "fs")
     assert isinstance(r, S.StabilityResult) and r.to_json()["controller"] == "fs"
     assert r.equilibrium.av_gap_m == [5.25]  # FollowerStopper's dx2
+
+
+def _sinusoidal_leader(tmp_path, omega, amplitude, seconds, v_eq=15.0, dt=0.25):
+    """A leader profile file with the speeds v_eq + amplitude sin(omega t) at every step (so the simulator's
+    interpolation is exact). One file a frequency: scenarios with the same profile path share their speeds."""
+    t = np.arange(int(seconds / dt) + 2) * dt
+    path = tmp_path / f"leader_{omega:g}.csv"
+    rows = "".join(f"{a!r},{v_eq + amplitude * math.sin(omega * a)!r}\n" for a in t.tolist())
+    path.write_text("time_s,speed_mps\n" + rows)
+    return str(path)
+
+
+ROAD_SECONDS = 900.0  # [s]: the start-up transient (the leader's mean position offset) has left the platoon
+FIT_PERIODS = 5  # periods at the end the amplitudes are fitted over
+
+
+@pytest.mark.parametrize(
+    "controller,omega,rtol",
+    [("none", 0.119, 1e-3), ("none", 0.4, 1e-3), ("idm", 0.119, 1e-3), ("fs", 0.119, 1e-2)],
+)
+def test_road_transfer_matches_a_small_sinusoidal_leader(tmp_path, controller, omega, rtol):
+    """The road's 41 vehicles (sumo-twin's drivers, one AV in the middle) behind a leader oscillating by
+    0.01 m/s at omega (0.119 rad/s is near the largest amplification, 1.83; at 0.4 rad/s the platoon damps it
+    to 0.004): the last vehicle's speed amplitude over the leader's, fitted over the last 5 periods of 900 s,
+    is the predicted |G(omega)|, and its phase is G's.
+
+    Tolerance 1e-3 relative for smooth controllers: the nonlinearity of a 0.01 m/s oscillation is of that
+    order over the speeds' scale (measured 5e-6). FollowerStopper 1e-2: its equilibrium sits on its kink at
+    gap dx2 (module docstring), which the oscillating gap crosses every period, so the one-sided
+    linearisation is not the whole story (measured 0.34 % off)."""
+    from ringsumo.ring import run
+
+    lead = _sinusoidal_leader(tmp_path, omega, 0.01, ROAD_SECONDS)
+    sc = load_scenario("road", {"leader_profile": lead, "horizon_steps": int(ROAD_SECONDS / 0.25)})
+    r = S.analyse(sc, controller)
+    sp = S.step_partials(sc, controller, r.params, r.av_indices, r.equilibrium)
+    G = S.transfer_function(sp, sc.dt, np.array([omega]))[0]
+    if omega == 0.119 and controller == "none":
+        assert r.transfer.max_amplification == pytest.approx(abs(G), rel=2e-2)  # near the peak of the grid
+    V = run(sc, controller).v
+    t = np.arange(V.shape[0]) * sc.dt
+    w = t >= t[-1] - FIT_PERIODS * 2 * math.pi / omega
+    M = np.stack([np.sin(omega * t[w]), np.cos(omega * t[w]), np.ones(w.sum())], axis=1)
+    last = np.linalg.lstsq(M, V[w, -1], rcond=None)[0]
+    first = np.linalg.lstsq(M, V[w, 0], rcond=None)[0]
+    ratio = complex(last[0], last[1]) / complex(
+        first[0], first[1]
+    )  # c sin + d cos = R sin(. + phi), R e^{i phi} = c + i d
+    assert abs(ratio) == pytest.approx(abs(G), rel=rtol)
+    assert abs(np.angle(ratio.conjugate() * G)) < 10 * rtol  # the phase lag too
