@@ -585,6 +585,97 @@ def stage_sensitivity(cfg: PipelineConfig, out: Path, progress) -> dict:
     return {**st.record(), "sensitivity_md": md_sens, "sensitivity": sens}
 
 
+def stage_stability(cfg: PipelineConfig, out: Path, reproduce: dict) -> dict:
+    """Linear stability of the paper ring's uniform flow (ringsumo.linear_stability): no control and each
+    controller optimised on it (the reproduce stage's), and no control under each flavour and step of the
+    sensitivity stage (what the integrator does to the growth of a small perturbation). Instant: no run."""
+    from . import linear_stability
+    from .errors import ConfigError
+
+    t0 = time.perf_counter()
+    sc = cfg.scenario("paper")
+    controllers: dict = {}
+    rows = []
+    for c, p in [("none", None)] + [(c, reproduce["params"][c]) for c in OPTIMISED if c in reproduce["params"]]:
+        try:
+            r = linear_stability.analyse(sc, c, p)
+        except ConfigError as e:  # no uniform flow under this controller: a finding for the table
+            controllers[c] = {"refused": str(e)}
+            rows.append((c, "-", "-", "no equilibrium", "-", "-", "-"))
+            continue
+        controllers[c] = r.to_json()
+        if c == "none":
+            plots.eigenvalues(
+                out / "stability_eigenvalues.png", r.eigenvalues, r.least_stable_eigenvalue, "paper, no control"
+            )
+        rows.append(
+            (
+                "no control" if c == "none" else f"{c} optimised",
+                f"{r.equilibrium.speed_mps:.4f}",
+                " ".join(f"{g:.3f}" for g in r.equilibrium.av_gap_m) or "-",
+                "stable" if r.stable else "unstable",
+                f"{r.growth_rate_per_s:+.3e}",
+                str(r.wave_number),
+                f"{r.continuous_growth_rate_per_s:+.3e}",
+            )
+        )
+    integrator = []
+    for flavour in FLAVOURS:
+        for dt in SENSITIVITY_DT:
+            s2 = sc.replace(flavour=flavour, dt=dt, stale_initial_headway=False)
+            r = linear_stability.analyse(s2, "none")
+            integrator.append(
+                {
+                    "flavour": flavour,
+                    "dt": dt,
+                    "stable": r.stable,
+                    "growth_rate_per_s": r.growth_rate_per_s,
+                    "continuous_growth_rate_per_s": r.continuous_growth_rate_per_s,
+                    "wave_number": r.wave_number,
+                }
+            )
+    md = _md_table(
+        ["controller", "equilibrium [m/s]", "AV gap [m]", "verdict", "growth [1/s]", "waves", "ODE growth [1/s]"],
+        rows,
+    )
+    by = {(i["flavour"], i["dt"]): i["growth_rate_per_s"] for i in integrator}
+    md_int = _md_table(
+        ["flavour"] + [f"dt {dt:g} s" for dt in SENSITIVITY_DT],
+        [(f, *(f"{by[f, dt]:+.3e}" for dt in SENSITIVITY_DT)) for f in FLAVOURS],
+    )
+    ode = integrator[0]["continuous_growth_rate_per_s"]
+    report = "\n".join(
+        [
+            "## 6. Linear stability of the paper ring",
+            "",
+            "The uniform flow at equilibrium linearised through the simulator's own partials (`ringsumo stability`):"
+            " the growth rate of the least stable mode of one step (above 0: a small perturbation grows) and the"
+            " number of waves around the ring of that mode; the controllers are the reproduce stage's optima.",
+            "",
+            md,
+            "",
+            f"No control under each flavour and step: growth rate [1/s] of the least stable mode (the ODE's"
+            f" {ode:+.3e}; every flavour tends to it as dt -> 0):",
+            "",
+            md_int,
+            "",
+            "![eigenvalues, paper, no control](stability_eigenvalues.png)",
+            "",
+        ]
+    )
+    atomic_write_text(out / "stability.md", md + "\n\n" + md_int + "\n")
+    return {
+        "passed": True,
+        "failures": [],
+        "wall_s": time.perf_counter() - t0,
+        "controllers": controllers,
+        "integrator": integrator,
+        "stability_md": md,
+        "integrator_md": md_int,
+        "report_md": report,
+    }
+
+
 def report_md(res: dict) -> str:
     """The report of the stages that finished (all of them, unless the run was interrupted)."""
     status = "PASSED" if res["passed"] else "FAILED"
@@ -677,6 +768,8 @@ def report_md(res: dict) -> str:
         ]
         if res["stress"]["errors"]:
             lines += ["SUMO runs that did not finish: " + "; ".join(res["stress"]["errors"]), ""]
+    if "stability" in res:
+        lines += [res["stability"]["report_md"]]
     for name in STAGES:
         if name in res and res[name]["failures"]:
             lines += [f"**Stage {name} failed:** " + "; ".join(res[name]["failures"]), ""]
@@ -786,6 +879,8 @@ def run_pipeline(
         for k in ("reproduce", "validate", "transfer", "sensitivity"):
             if k in done:
                 res[k] = done[k]
+        if "reproduce" in done:  # instant: in this process, from Table 1's optima
+            res["stability"] = stage_stability(cfg, d, done["reproduce"])
         if "animate" in done:
             res["animation"] = done["animate"]["gif"]
         if all(k in done for k in ROAD_TASKS):

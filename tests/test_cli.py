@@ -322,6 +322,8 @@ def test_pipeline_quick(cli, tmp_path):
     on_road = [r for r in runs.values() if r["scenario"] == "road"]
     assert all(r["sumo"]["platoon"]["amplification"] > 0 for r in on_road)
     assert "amplification" in report and "Beyond the ring" in report
+    assert "Linear stability" in report and (out / "stability_eigenvalues.png").exists()
+    assert set(res["stability"]["controllers"]) == {"none", "fs", "linear", "idm"}
 
 
 def test_help_and_module_entry(cli):

@@ -279,3 +279,19 @@ def test_road_transfer_matches_a_small_sinusoidal_leader(tmp_path, controller, o
     )  # c sin + d cos = R sin(. + phi), R e^{i phi} = c + i d
     assert abs(ratio) == pytest.approx(abs(G), rel=rtol)
     assert abs(np.angle(ratio.conjugate() * G)) < 10 * rtol  # the phase lag too
+
+
+def test_pipeline_section(tmp_path):
+    """The pipeline's section from Table 1's parameters (here the defaults): every controller analysed or
+    refused, the integrator table, the figure; forward Euler at 0.25 s grows faster than the ODE and SUMO's
+    step slower (the integrator artefact the README reports)."""
+    from ringsumo import pipeline
+    from ringsumo.models.controllers import CONTROLLERS
+
+    reproduce = {"params": {c: list(CONTROLLERS[c].default_params) for c in pipeline.OPTIMISED}}
+    rec = pipeline.stage_stability(pipeline.PipelineConfig(), tmp_path, reproduce)
+    assert set(rec["controllers"]) == {"none", "fs", "linear", "idm"}
+    assert "## 6. Linear stability" in rec["report_md"] and (tmp_path / "stability_eigenvalues.png").exists()
+    g = {(i["flavour"], i["dt"]): i for i in rec["integrator"]}
+    ode = g["forward-euler", 0.25]["continuous_growth_rate_per_s"]
+    assert g["forward-euler", 0.25]["growth_rate_per_s"] > 2 * ode > 2 * g["sumo", 0.25]["growth_rate_per_s"]
