@@ -345,6 +345,7 @@ def test_readme_python_example_runs_as_written():
     assert r.collisions == 0 and r.v.shape == (301, 41)
     assert v.safe and v.agree and v.max_position_diff_m == 0.0
     assert o.success and len(o.x) == 5 and o.nfev >= 240
+    assert namespace["s"].wave_number == 1 and not namespace["s"].stable
 
 
 def test_validate_reports_safe_and_agree_apart(cli, tmp_path):
