@@ -47,8 +47,8 @@ the continuous-time eigenvalues (the limit dt -> 0 of (mu - 1)/dt).
 
 **Homogeneous rings** (every vehicle the same partials: no AV, no spread of the humans) are circulant: the
 mode exp(i theta j), theta = 2 pi m / n, reduces the map to a 2x2 block per m, whose eigenvalues are exact.
-Otherwise the (2n - 1)-square Jacobian is solved densely, and the wave number of a mode is the dominant
-spatial Fourier component of its speed eigenvector.
+Otherwise the (2n - 1)-square Jacobian is solved densely (O(n^3): see benchmarks/bench_stability.py), and
+the wave number of a mode is the dominant spatial Fourier component of its speed eigenvector.
 
 **Road.** The platoon is a chain: each follower's transfer from its leader's (x, v) to its own, at
 z = exp(i omega dt), is (zI - D_i)^-1 C_i; the leader's position follows its speed by the flavour's step
@@ -496,6 +496,20 @@ def _circulant(sp: StepPartials) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return mu, lam, m
 
 
+def _eigenvector(M: np.ndarray, mu: complex) -> np.ndarray:
+    """M's eigenvector of eigenvalue mu, by inverse iteration with the sparse M (the shift a hair off mu)."""
+    import scipy.sparse as sps
+    import scipy.sparse.linalg as spl
+
+    shift = mu + 1e-10 * max(1.0, abs(mu))
+    lu = spl.splu(sps.csc_matrix(M - shift * np.eye(M.shape[0]), dtype=complex))
+    x = np.ones(M.shape[0], complex)
+    for _ in range(3):
+        x = lu.solve(x)
+        x /= np.linalg.norm(x)
+    return x
+
+
 def _wave_number(vec_v: np.ndarray) -> int:
     """The dominant spatial Fourier component of a mode's speeds, folded to 0 .. n/2."""
     n = vec_v.size
@@ -560,11 +574,12 @@ def analyse(sc: Scenario, controller: str = "none", params=None, av_idx=None) ->
         lam = lam2[~np.isnan(lam2)]
     else:
         J, A = jacobian(sp)
-        w, vecs = np.linalg.eig(without_translation(J))
+        Jr = without_translation(J)
+        w = np.linalg.eigvals(Jr)  # without eigenvectors: a third of the time; the one needed comes next
         lam = np.linalg.eigvals(without_translation(A))
         k = int(np.argmax(np.abs(w)))
         least, mu, method = w[k], w, "dense"
-        wave = _wave_number(vecs[n - 1 :, k])
+        wave = _wave_number(_eigenvector(Jr, w[k])[n - 1 :])
     growth = math.log(abs(least)) / sc.dt
     result = StabilityResult(
         scenario=sc.name,
