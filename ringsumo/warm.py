@@ -39,4 +39,7 @@ def warm() -> float:
             objective(V, problem.system.gaps(X))
             problem.system.controller_accel(np.ones(1), np.ones(1), np.ones(1), p)
             problem.system.command_speed(np.ones(1), np.ones(1))
+    from .linear_stability import analyse  # `ringsumo stability` calls the partials kernel from Python
+
+    analyse(BUILTINS["paper"].replace(n_vehicles=6, warmup_steps=3, horizon_steps=3), "idm")
     return time.perf_counter() - t0
