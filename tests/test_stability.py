@@ -295,3 +295,14 @@ def test_pipeline_section(tmp_path):
     g = {(i["flavour"], i["dt"]): i for i in rec["integrator"]}
     ode = g["forward-euler", 0.25]["continuous_growth_rate_per_s"]
     assert g["forward-euler", 0.25]["growth_rate_per_s"] > 2 * ode > 2 * g["sumo", 0.25]["growth_rate_per_s"]
+
+
+def test_sweep_point_fields():
+    """What a sweep records per point: the verdict and growth rate, or a note where there is no equilibrium."""
+    from ringsumo.sweep.execute import stability_fields
+
+    sc = load_scenario("paper")
+    f = stability_fields(sc, "fs", np.array([1.5, 1.0, 0.5, 4.5, 5.25, 6.0, 16.4, 1.0]), np.array([21]))
+    assert f["stable"] is False and f["growth_rate_per_s"] > 0 and f["wave_number"] == 1
+    f = stability_fields(sc, "fs", np.array([1.5, 1.0, 0.5, 6.0, 5.0, 7.0, 16.4, 1.0]), np.array([21]))
+    assert f["stable"] is None and "dx1 <= dx2 < dx3" in f["stability_note"]

@@ -127,6 +127,8 @@ def test_sweep_runs_resumes_and_tabulates(cli, tmp_path):
     header = (out / "points.csv").read_text().splitlines()[0].split(",")
     for col in ("controller", "n_av", "penetration", "human.a", "mean_speed", "baseline_mean_speed", "config"):
         assert col in header
+    assert "growth_rate_per_s" in header  # the linear stability of each point (ringsumo.linear_stability)
+    assert all(isinstance(r["stable"], bool) or r.get("stability_note") for r in rows)
     assert (out / "penetration.png").exists() and (out / "robustness.csv").exists()
     # interrupted after two points: the rerun does only the other two
     lines = (out / "points.jsonl").read_text().splitlines()

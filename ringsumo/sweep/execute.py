@@ -19,6 +19,24 @@ from .grid import GridPoint, points, scenario_of
 from .outputs import plot_penetration, robustness, write_table
 from .spec import load_sweep
 
+STABILITY_MAX_N = 300  # [-] beyond this a ring with AVs needs dense eigenvalues, O(n^3): not per point
+
+
+def stability_fields(sc, controller: str, params, av_idx) -> dict:
+    """The linear stability of the point's uniform flow (ringsumo.linear_stability): verdict, growth rate and
+    wave number of the least stable mode, or why there is none (no equilibrium under the controller)."""
+    from ..errors import ConfigError
+    from ..linear_stability import analyse
+
+    none = {"stable": None, "growth_rate_per_s": None, "wave_number": None}
+    if sc.n_vehicles > STABILITY_MAX_N and controller != "none":
+        return {**none, "stability_note": f"not analysed: {sc.n_vehicles} vehicles with AVs (dense, O(n^3))"}
+    try:
+        r = analyse(sc, controller, params, av_idx)
+    except ConfigError as e:
+        return {**none, "stability_note": str(e)}
+    return {"stable": r.stable, "growth_rate_per_s": r.growth_rate_per_s, "wave_number": r.wave_number}
+
 
 def run_point(point: GridPoint | dict) -> dict:
     """Optimise or evaluate one grid point (and validate it in SUMO if asked). Never raises: errors become rows."""
@@ -64,6 +82,7 @@ def run_point(point: GridPoint | dict) -> dict:
             collisions=m["collisions"]["count"],
             gain_mps=m["mean_speed"] - row["baseline_mean_speed"],
         )
+        row.update(stability_fields(sc, spec.name, params, w.av_idx))
         if pt.validate:
             import tempfile
 

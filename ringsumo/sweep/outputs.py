@@ -29,6 +29,9 @@ COLUMNS = [
     "gain_mps",
     "min_gap",
     "collisions",
+    "stable",
+    "growth_rate_per_s",
+    "wave_number",
     "objective",
     "n_evals",
     "sumo_mean_speed",
@@ -66,6 +69,7 @@ def write_table(path: Path, rows: list[dict]):
             "warmup_first_collision",
             "sumo_failures",
             "sumo_max_position_diff_m",
+            "stability_note",
         }
     )
     cols = COLUMNS[:5] + extra + COLUMNS[5:]
