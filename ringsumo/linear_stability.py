@@ -73,6 +73,7 @@ from .scenario import Scenario
 
 STABLE_TOL = 1e-9  # [1/s]: growth rates within this of 0 are rounding (a marginal mode), counted as stable
 EQUILIBRIUM_RESIDUAL_TOL = 1e-8  # [m/s^2]: the compiled acceleration at the equilibrium must vanish to this
+NUDGE_ATTEMPTS = 64  # [-] ulp steps that bring an AV's computed gap onto its equilibrium gap or above
 HOMOGENEOUS_RTOL = 1e-9  # [-] partials this close are one vehicle's (rounding of the gaps); the circulant
 # eigenvalues then differ from the dense ones by about as much
 N_FREQUENCIES = 400  # points of |G(omega)| on a road, log-spaced up to the step's Nyquist frequency pi / dt
@@ -334,13 +335,17 @@ def step_partials(sc: Scenario, controller: str, params, av_idx, eq: Equilibrium
     a, g, dg, dv, dvl = (np.empty(n) for _ in range(5))
     ref, far = np.empty(n, np.int64), np.empty(n, np.int64)
     dP = np.zeros(rings.P.shape[1:])
-    for _ in range(8):
+    for attempt in range(NUDGE_ATTEMPTS):
         kernels.accel_partials(rings, 0, x, v, a, g, dg, dv, dvl, ref, dP, far, 0.0)
-        short = [i for i in system._av if g[i] < eq.gaps_m[i]]
+        # FollowerStopper's equilibrium gap dx2 is a boundary of its regions: it must be met from above
+        short = [i for i in system._av if g[i] < eq.gaps_m[i]] if controller == "fs" else []
         if not short:
             break
-        for i in short:  # move its leader forward by an ulp
-            x[i - 1 if i > 0 else n - 1] = np.nextafter(x[i - 1 if i > 0 else n - 1], np.inf)
+        if attempt == NUDGE_ATTEMPTS - 1:  # never linearise a piecewise controller on the wrong branch silently
+            raise RuntimeError(f"the AVs' gaps {g[short]} stay below their equilibrium {eq.gaps_m[short]}")
+        for i in short:  # move its leader forward by the gap's deficit, then an ulp at a time
+            j = i - 1 if i > 0 else n - 1
+            x[j] = np.nextafter(x[j] + (eq.gaps_m[i] - g[i]) * (attempt == 0), np.inf)
     coeffs = np.array([vjp_coeffs(system.flavour.CODE, v[i], a[i], sc.dt) for i in range(n)])
     if sc.is_road:  # the leader is prescribed: no partials (its state is the input of the chain)
         dg[0] = dv[0] = dvl[0] = 0.0
@@ -538,6 +543,162 @@ def transfer_function(sp: StepPartials, dt: float, omega: np.ndarray) -> np.ndar
     return V
 
 
+# -- a large ring of few kinds of vehicles: its loop transfer ------------------------------------------------
+LOOP_MIN_N = 200  # [-] rings with more vehicles than this, not homogeneous, of few kinds, use the loop solver
+LOOP_MAX_KINDS = 16  # [-] distinct (vehicle, follower) pairs the loop solver takes (its cost grows with them)
+LOOP_STEPS = 24  # homotopy steps from the homogeneous reference ring to the scenario's
+LOOP_NEWTON = 6  # Newton iterations a step (twice as many at the end)
+LOOP_TOL = 1e-9  # [-] the roots must satisfy the loop equation and the trace identities to this
+LOOP_MAX_MISSING = 6  # [-] roots left after following and the localised ones, found from the power sums
+
+
+def _power_traces(M: np.ndarray, p_max: int) -> list[float]:
+    """trace(M^p), p = 1 .. p_max, with the sparse M (a ring's Jacobian: each power stays banded)."""
+    import scipy.sparse as sps
+
+    Ms = sps.csr_matrix(M)
+    P = Ms
+    out = [float(P.diagonal().sum().real)]
+    for _ in range(p_max - 1):
+        P = P @ Ms
+        out.append(float(P.diagonal().sum().real))
+    return out
+
+
+def _blocks(cols, continuous: bool):
+    """(D (T, 2, 2), c (T, 2), k (T, 2)) of vehicles with scalars cols (T, 9) = (g, h, q, alpha, beta, gamma,
+    eps) and the follower's (g, q): own dynamics, how the acceleration enters, how the follower reads them."""
+    g, h, q, al, be, ga, ep, gf, qf = (cols[:, j] for j in range(9))
+    one, zero = np.ones_like(g), np.zeros_like(g)
+    if continuous:
+        D = np.stack([np.stack([zero, one], -1), np.stack([-g, h], -1)], -2)
+        c = np.stack([zero, one], -1)
+    else:
+        D = np.stack([np.stack([1.0 - ga * g, al + ga * h], -1), np.stack([-ep * g, be + ep * h], -1)], -2)
+        c = np.stack([ga, ep], -1)
+    return D, c, np.stack([gf, qf], -1)
+
+
+def _loop_h(mu, D, c, k):
+    """h(mu) = k^T (mu I - D)^-1 c, its derivative, and det(mu I - D), for roots mu (R, 1) and kinds (T, ...)."""
+    m11, m12 = mu - D[:, 0, 0], -D[:, 0, 1]
+    m21, m22 = -D[:, 1, 0], mu - D[:, 1, 1]
+    det = m11 * m22 - m12 * m21
+    y1 = (m22 * c[:, 0] - m12 * c[:, 1]) / det
+    y2 = (-m21 * c[:, 0] + m11 * c[:, 1]) / det
+    z1 = (m22 * y1 - m12 * y2) / det  # (mu I - D)^-2 c
+    z2 = (-m21 * y1 + m11 * y2) / det
+    return k[:, 0] * y1 + k[:, 1] * y2, -(k[:, 0] * z1 + k[:, 1] * z2), det
+
+
+def loop_eigenvalues(sp: StepPartials, continuous: bool = False):
+    """(every eigenvalue, translation removed; each one's number of waves) of a ring whose vehicles each react
+    to the one ahead and are of few kinds; None where the solver cannot vouch for its roots.
+
+    Vehicle j reacts to its leader through one scalar, its acceleration input u_j = k_j . y_{j-1}, so an
+    eigenvalue mu makes the loop's transfer one: prod_j h_j(mu) = 1, h_j = k_{j+1}^T (mu I - D_j)^-1 c_j, i.e.
+    sum_j log h_j(mu) = 2 pi i m. On a homogeneous ring the roots are the circulant ones, each log h_j =
+    2 pi i m / n. Each of the 2n roots is followed (Newton, every log h_j carried on by continuity) while every
+    vehicle's partials move in LOOP_STEPS steps from the ring's median vehicle to its own. A vehicle kind whose
+    own modes stand apart from the ring's (an AV's block) has modes localised on it, within rounding of its
+    block's eigenvalues, that no followed root reaches: they are found from those eigenvalues, by Newton on
+    det(mu I - D_t) - adj-numerator x (the other vehicles' transfer) (one root per c-th root of unity for c
+    vehicles of the kind), and replace the followed roots that fell onto another's. Up to LOOP_MAX_MISSING
+    roots still missing come from the power sums trace(J^p) the whole set must make up (Newton's identities).
+    The roots are vouched for when their power sums match trace(J^p) for three powers beyond those used (the
+    characteristic polynomial's coefficients)."""
+    n = sp.ref.size
+    if not np.all(sp.ref == (np.arange(n) - 1) % n):
+        return None
+    cols = np.stack([sp.f_gap, sp.f_v, sp.f_vref, sp.alpha, sp.beta, sp.gamma, sp.eps], axis=1)
+    pair = np.concatenate([cols, cols[(np.arange(n) + 1) % n][:, [0, 2]]], axis=1)
+    kinds, count = np.unique(pair, axis=0, return_counts=True)
+    if kinds.shape[0] > LOOP_MAX_KINDS:
+        return None
+    ref7 = np.median(cols, axis=0)
+    ref = np.concatenate([ref7, ref7[[0, 2]]])[None, :]
+    m = np.arange(n)
+    m_signed = np.where(m <= n // 2, m, m - n)
+    w = np.exp(-2j * np.pi * m / n)
+    Dr, cr, kr = _blocks(ref, continuous)
+    A = Dr[0][None] + np.einsum("i,j->ij", cr[0], kr[0])[None] * w[:, None, None]
+    tr, dt_ = A[:, 0, 0] + A[:, 1, 1], A[:, 0, 0] * A[:, 1, 1] - A[:, 0, 1] * A[:, 1, 0]
+    disc = np.sqrt(tr * tr - 4.0 * dt_ + 0j)
+    mu = np.concatenate([0.5 * (tr + disc), 0.5 * (tr - disc)])[:, None]  # (2n, 1)
+    modes = np.concatenate([m_signed, m_signed])
+    target = 2j * np.pi * modes
+    logs = np.repeat(target[:, None] / n, kinds.shape[0], axis=1)
+    h_prev = _loop_h(mu, *_blocks(np.repeat(ref, kinds.shape[0], axis=0), continuous))[0]
+    with np.errstate(all="ignore"):
+        for step in range(1, LOOP_STEPS + 1):
+            s = step / LOOP_STEPS
+            D, c, k = _blocks((1.0 - s) * ref + s * kinds, continuous)
+            for _ in range(LOOP_NEWTON * (2 if step == LOOP_STEPS else 1)):
+                h, dh, _ = _loop_h(mu, D, c, k)
+                logs = logs + np.log(h / h_prev)  # each log carried on from its last value
+                h_prev = h
+                mu = mu - ((logs @ count - target) / ((dh / h) @ count))[:, None]
+            h = _loop_h(mu, D, c, k)[0]
+            logs, h_prev = logs + np.log(h / h_prev), h
+        roots = mu[:, 0]
+        good = np.isfinite(roots) & (np.abs(logs @ count - target) <= LOOP_TOL * n)
+        scale = max(1.0, float(np.max(np.abs(roots[good])))) if good.any() else 1.0
+        # roots that fell onto another's: keep one of each
+        order = np.argsort(~good, kind="stable")
+        kept: list[int] = []
+        for i in order:
+            if good[i] and all(abs(roots[i] - roots[j]) > 1e-7 * scale for j in kept):
+                kept.append(i)
+        found = list(roots[kept])
+        waves = list(np.abs(modes[kept]))
+        # the modes localised on a kind of vehicle: from its block's eigenvalues
+        D, c, k = _blocks(kinds, continuous)
+        for t in range(kinds.shape[0]):
+            if len(found) >= 2 * n or np.allclose(kinds[t], ref[0], rtol=1e-9, atol=0.0):
+                continue
+            others = np.arange(kinds.shape[0]) != t
+            for e in np.linalg.eigvals(D[t]):
+                for r in range(int(count[t])):
+                    z = complex(e)
+                    omega = np.exp(2j * np.pi * r / count[t])
+                    for _ in range(60):
+                        h, dh, det = _loop_h(np.array([[z]]), D, c, k)
+                        rest = np.exp((np.log(h[0, others]) @ count[others]) / count[t]) * omega
+                        num = h[0, t] * det[0, t]  # the adjugate numerator of h_t, linear in mu
+                        f = det[0, t] - num * rest
+                        dlog_rest = (dh[0, others] / h[0, others]) @ count[others] / count[t]
+                        ddet = 2.0 * z - (D[t, 0, 0] + D[t, 1, 1])
+                        dnum = dh[0, t] * det[0, t] + h[0, t] * ddet
+                        df = ddet - (dnum + num * dlog_rest) * rest
+                        step_ = f / df
+                        z = z - step_
+                        if abs(step_) <= 1e-15 * max(1.0, abs(z)):
+                            break
+                    if np.isfinite(z) and all(abs(z - f0) > 1e-7 * scale for f0 in found):
+                        found.append(z)
+                        waves.append(0)
+    J, Ac = jacobian(sp)
+    traces = _power_traces(Ac if continuous else J, LOOP_MAX_MISSING + 3)
+    roots = np.array(found)
+    missing = 2 * n - roots.size
+    if not 0 <= missing <= LOOP_MAX_MISSING or not np.all(np.isfinite(roots)):
+        return None
+    if missing:  # the rest from the power sums they must make up (Newton's identities)
+        p_sums = [traces[p - 1] - (roots**p).sum() for p in range(1, missing + 1)]
+        e = [1.0 + 0j]
+        for k in range(1, missing + 1):
+            e.append(sum((-1) ** (i - 1) * e[k - i] * p_sums[i - 1] for i in range(1, k + 1)) / k)
+        roots = np.concatenate([roots, np.roots([(-1) ** k * e[k] for k in range(missing + 1)])])
+        waves += [0] * missing
+    for p in range(1, missing + 4):  # and three more power sums than were used
+        if not abs((roots**p).sum() - traces[p - 1]) <= LOOP_TOL * n * scale**p:
+            return None
+    trans = 0.0 if continuous else 1.0
+    drop = int(np.argmin(np.abs(roots - trans)))
+    keep = np.arange(roots.size) != drop
+    return roots[keep], np.array(waves)[keep]
+
+
 def analyse(sc: Scenario, controller: str = "none", params=None, av_idx=None) -> StabilityResult:
     """The stability of ``sc``'s uniform flow under ``controller`` (its defaults unless params) with the AVs
     where the scenario places them (or at av_idx)."""
@@ -572,6 +733,15 @@ def analyse(sc: Scenario, controller: str = "none", params=None, av_idx=None) ->
         least, wave, method = mu2[r, c], int(min(m[r], n - m[r])), "circulant"
         mu = mu2[~np.isnan(mu2)]
         lam = lam2[~np.isnan(lam2)]
+    elif (
+        n > LOOP_MIN_N
+        and (loop := loop_eigenvalues(sp)) is not None
+        and (cont := loop_eigenvalues(sp, continuous=True)) is not None
+    ):
+        mu, waves = loop
+        lam = cont[0]
+        k = int(np.argmax(np.abs(mu)))
+        least, wave, method = mu[k], int(waves[k]), "loop"
     else:
         J, A = jacobian(sp)
         Jr = without_translation(J)

@@ -306,3 +306,15 @@ def test_sweep_point_fields():
     assert f["stable"] is False and f["growth_rate_per_s"] > 0 and f["wave_number"] == 1
     f = stability_fields(sc, "fs", np.array([1.5, 1.0, 0.5, 6.0, 5.0, 7.0, 16.4, 1.0]), np.array([21]))
     assert f["stable"] is None and "dx1 <= dx2 < dx3" in f["stability_note"]
+
+
+def test_fs_is_linearised_above_its_kink_wherever_it_sits():
+    """FollowerStopper sits at the gap dx2, a boundary of its regions; the gap computed from positions must meet
+    it from above wherever the AV is (vehicle 0 reads its gap across the seam; on a longer ring the positions'
+    rounding is larger): on the region below, its gap gain is 20 times larger and the ring falsely explodes."""
+    for n_av in (1, 3):
+        sc = load_scenario(
+            "paper", {"n_vehicles": 120, "n_av": n_av, "av_placement": "even", "stale_initial_headway": False}
+        )
+        r = S.analyse(sc, "fs")
+        assert 0 in r.av_indices and 0 < r.growth_rate_per_s < 0.003
