@@ -47,8 +47,11 @@ the continuous-time eigenvalues (the limit dt -> 0 of (mu - 1)/dt).
 
 **Homogeneous rings** (every vehicle the same partials: no AV, no spread of the humans) are circulant: the
 mode exp(i theta j), theta = 2 pi m / n, reduces the map to a 2x2 block per m, whose eigenvalues are exact.
-Otherwise the (2n - 1)-square Jacobian is solved densely (O(n^3): see benchmarks/bench_stability.py), and
-the wave number of a mode is the dominant spatial Fourier component of its speed eigenvector.
+A ring of more than LOOP_MIN_N vehicles of few kinds (identical humans and a few AVs) is solved through its
+loop transfer (:func:`loop_eigenvalues`; each mode's number of waves is the one of the homogeneous ring's mode
+it is followed from, 0 for the modes localised on an AV), where its roots can be vouched for. Otherwise the
+(2n - 1)-square Jacobian is solved densely (O(n^3): see benchmarks/bench_stability.py), and the wave number
+of a mode is the dominant spatial Fourier component of its speed eigenvector.
 
 **Road.** The platoon is a chain: each follower's transfer from its leader's (x, v) to its own, at
 z = exp(i omega dt), is (zI - D_i)^-1 C_i; the leader's position follows its speed by the flavour's step
@@ -430,7 +433,7 @@ class StabilityResult:
     least_stable_eigenvalue: complex
     continuous_growth_rate_per_s: float  # max Re lambda [1/s]
     wave_number: int  # waves around the ring of the least stable mode (0 on a road)
-    method: str  # "circulant" or "dense"
+    method: str  # "circulant", "loop" or "dense"
     transfer: Transfer | None = None  # road only
     wall_s: float = 0.0
     extra: dict = field(default_factory=dict)
@@ -549,7 +552,15 @@ LOOP_MAX_KINDS = 16  # [-] distinct (vehicle, follower) pairs the loop solver ta
 LOOP_STEPS = 24  # homotopy steps from the homogeneous reference ring to the scenario's
 LOOP_NEWTON = 6  # Newton iterations a step (twice as many at the end)
 LOOP_TOL = 1e-9  # [-] the roots must satisfy the loop equation and the trace identities to this
-LOOP_MAX_MISSING = 6  # [-] roots left after following and the localised ones, found from the power sums
+LOOP_MAX_MISSING = 12  # [-] roots left after following and the localised ones, found from the power sums
+
+
+def _loop_residual(z: complex, D, c, k, count) -> float:
+    """How far mu = z is from a root of the loop: |prod_j h_j(z) - 1|, through the logs (inf where not finite)."""
+    h = _loop_h(np.array([[z]]), D, c, k)[0][0]
+    total = np.log(h) @ count
+    r = abs(np.exp(1j * total.imag) * np.exp(total.real) - 1.0) if np.isfinite(total) else np.inf
+    return float(r) if np.isfinite(r) else np.inf
 
 
 def _power_traces(M: np.ndarray, p_max: int) -> list[float]:
@@ -612,9 +623,13 @@ def loop_eigenvalues(sp: StepPartials, continuous: bool = False):
         return None
     cols = np.stack([sp.f_gap, sp.f_v, sp.f_vref, sp.alpha, sp.beta, sp.gamma, sp.eps], axis=1)
     pair = np.concatenate([cols, cols[(np.arange(n) + 1) % n][:, [0, 2]]], axis=1)
-    kinds, count = np.unique(pair, axis=0, return_counts=True)
-    if kinds.shape[0] > LOOP_MAX_KINDS:
+    # identical vehicles differ in their partials at rounding level (their gaps are differences of positions)
+    colscale = np.maximum(np.max(np.abs(pair), axis=0), 1e-300)
+    key = np.round(pair / colscale / HOMOGENEOUS_RTOL)
+    _, first, inverse, count = np.unique(key, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    if first.size > LOOP_MAX_KINDS:
         return None
+    kinds = pair[first]
     ref7 = np.median(cols, axis=0)
     ref = np.concatenate([ref7, ref7[[0, 2]]])[None, :]
     m = np.arange(n)
@@ -637,24 +652,28 @@ def loop_eigenvalues(sp: StepPartials, continuous: bool = False):
                 h, dh, _ = _loop_h(mu, D, c, k)
                 logs = logs + np.log(h / h_prev)  # each log carried on from its last value
                 h_prev = h
-                mu = mu - ((logs @ count - target) / ((dh / h) @ count))[:, None]
+                # (elementwise sums: a matmul with 3 columns goes through BLAS's threads, 50x slower here)
+                mu = mu - (((logs * count).sum(1) - target) / ((dh / h * count).sum(1)))[:, None]
             h = _loop_h(mu, D, c, k)[0]
             logs, h_prev = logs + np.log(h / h_prev), h
         roots = mu[:, 0]
-        good = np.isfinite(roots) & (np.abs(logs @ count - target) <= LOOP_TOL * n)
+        good = np.isfinite(roots) & (np.abs((logs * count).sum(1) - target) <= LOOP_TOL * n)
         scale = max(1.0, float(np.max(np.abs(roots[good])))) if good.any() else 1.0
         # roots that fell onto another's: keep one of each
-        order = np.argsort(~good, kind="stable")
-        kept: list[int] = []
-        for i in order:
-            if good[i] and all(abs(roots[i] - roots[j]) > 1e-7 * scale for j in kept):
-                kept.append(i)
+        from scipy.spatial import cKDTree
+
+        idx = np.flatnonzero(good)
+        drop: set[int] = set()
+        for pa, pb in sorted(cKDTree(np.c_[roots[idx].real, roots[idx].imag]).query_pairs(1e-7 * scale)):
+            if pa not in drop:
+                drop.add(pb)
+        kept = [int(idx[i]) for i in range(idx.size) if i not in drop]
         found = list(roots[kept])
         waves = list(np.abs(modes[kept]))
         # the modes localised on a kind of vehicle: from its block's eigenvalues
         D, c, k = _blocks(kinds, continuous)
         for t in range(kinds.shape[0]):
-            if len(found) >= 2 * n or np.allclose(kinds[t], ref[0], rtol=1e-9, atol=0.0):
+            if len(found) >= 2 * n or np.all(np.abs(kinds[t] - ref[0]) <= 1e-6 * colscale):  # the reference's kind
                 continue
             others = np.arange(kinds.shape[0]) != t
             for e in np.linalg.eigvals(D[t]):
@@ -674,7 +693,12 @@ def loop_eigenvalues(sp: StepPartials, continuous: bool = False):
                         z = z - step_
                         if abs(step_) <= 1e-15 * max(1.0, abs(z)):
                             break
-                    if np.isfinite(z) and all(abs(z - f0) > 1e-7 * scale for f0 in found):
+                    # (c vehicles of a kind: c nearly equal roots, one per branch; only the followed ones may
+                    # already hold it)
+                    if (
+                        _loop_residual(z, D, c, k, count) <= LOOP_TOL * n
+                        and np.min(np.abs(roots[kept] - z), initial=np.inf) > 1e-7 * scale
+                    ):
                         found.append(z)
                         waves.append(0)
     J, Ac = jacobian(sp)
@@ -694,8 +718,8 @@ def loop_eigenvalues(sp: StepPartials, continuous: bool = False):
         if not abs((roots**p).sum() - traces[p - 1]) <= LOOP_TOL * n * scale**p:
             return None
     trans = 0.0 if continuous else 1.0
-    drop = int(np.argmin(np.abs(roots - trans)))
-    keep = np.arange(roots.size) != drop
+    translation = int(np.argmin(np.abs(roots - trans)))
+    keep = np.arange(roots.size) != translation
     return roots[keep], np.array(waves)[keep]
 
 

@@ -318,3 +318,44 @@ def test_fs_is_linearised_above_its_kink_wherever_it_sits():
         )
         r = S.analyse(sc, "fs")
         assert 0 in r.av_indices and 0 < r.growth_rate_per_s < 0.003
+
+
+def _set_distance(a, b):
+    """The largest distance from a point of either set to the other set."""
+    return max(
+        np.max(np.min(np.abs(a[:, None] - b[None, :]), axis=1)), np.max(np.min(np.abs(b[:, None] - a[None, :]), axis=1))
+    )
+
+
+@pytest.mark.parametrize(
+    "controller,params",
+    [("fs", None), ("linear", None), ("pi", None), ("idm", [20.0, 0.8, 2.0, 1.5, 2.0])],
+)
+def test_loop_solver_gives_the_dense_eigenvalues(controller, params):
+    """The loop-transfer solver on the paper ring with one AV: every eigenvalue of the step and of the ODE is a
+    dense one (to 1e-9) and the other way round; the AV's localised modes and the power sums included."""
+    sc = load_scenario("paper")
+    p = np.array(params if params is not None else S.get_controller(controller).default_params)
+    av = np.array([21])
+    eq = S.equilibrium(sc, controller, p, av)
+    sp = S.step_partials(sc, controller, p, av, eq)
+    J, A = S.jacobian(sp)
+    for M, continuous in ((J, False), (A, True)):
+        got = S.loop_eigenvalues(sp, continuous=continuous)
+        assert got is not None
+        assert _set_distance(got[0], np.linalg.eigvals(S.without_translation(M))) < 1e-9
+
+
+def test_large_ring_with_an_av_uses_the_loop_solver():
+    """210 vehicles, one FollowerStopper: the analysis goes through the loop transfer, and its least stable
+    mode is the dense solver's; humans whose parameters all differ are too many kinds, and go dense."""
+    sc = load_scenario("paper", {"n_vehicles": 210, "av_placement": "even", "stale_initial_headway": False})
+    r = S.analyse(sc, "fs")
+    assert r.method == "loop" and r.eigenvalues.size == 2 * 210 - 1
+    sp = S.step_partials(sc, "fs", r.params, r.av_indices, r.equilibrium)
+    dense = np.linalg.eigvals(S.without_translation(S.jacobian(sp)[0]))
+    assert r.growth_rate_per_s == pytest.approx(math.log(np.abs(dense).max()) / sc.dt, rel=1e-9)
+    varied = sc.replace(human_variation=(("T", 0.1),))
+    none = np.zeros(0), np.zeros(0, np.int64)
+    sp = S.step_partials(varied, "none", *none, S.equilibrium(varied, "none", *none))
+    assert S.loop_eigenvalues(sp) is None

@@ -19,7 +19,7 @@ from .grid import GridPoint, points, scenario_of
 from .outputs import plot_penetration, robustness, write_table
 from .spec import load_sweep
 
-STABILITY_MAX_N = 300  # [-] beyond this a ring with AVs needs dense eigenvalues, O(n^3): not per point
+STABILITY_MAX_N = 300  # [-] beyond this a ring with AVs may need dense eigenvalues, O(n^3): not per point
 
 
 def stability_fields(sc, controller: str, params, av_idx) -> dict:
