@@ -7,8 +7,9 @@
    FollowerStopper (dense: one AV breaks the symmetry), and the road (41 vehicles, dense, with |G| at 400
    frequencies): the first call in a fresh process (loading the cached partials kernel, and for the AV the
    tail-of-jam warm-up that places it), then the median of --repeat calls in that process;
-2. a 1,000-vehicle ring (same density, v_eq 15 m/s) without control (circulant) and, unless
-   --skip-dense-1000, with one FollowerStopper (dense (2n - 1)-square eigenvalues: O(n^3)).
+2. a 1,000-vehicle ring (same density, v_eq 15 m/s) without control (circulant), with one FollowerStopper
+   (the loop-transfer solver), and unless --skip-dense-1000 the same through the dense (2n - 1)-square
+   eigenvalues (O(n^3); minutes on a loaded machine) for comparison.
 """
 
 import argparse
@@ -27,13 +28,18 @@ CASES = {
     "road41-fs": ("road", "fs", {}),
     "ring1000-none": ("paper", "none", {"n_vehicles": 1000, "stale_initial_headway": False}),
     "ring1000-fs": ("paper", "fs", {"n_vehicles": 1000, "stale_initial_headway": False, "av_placement": "even"}),
+    "ring1000-fs-dense": ("paper", "fs", {"n_vehicles": 1000, "stale_initial_headway": False, "av_placement": "even"}),
 }
 
 
 def one(case: str, repeat: int) -> tuple[float, float, str]:
     """(first call [s], median of the repeats [s], method) of a case, in this process."""
     import ringsumo
+    from ringsumo import linear_stability
     from ringsumo.linear_stability import analyse
+
+    if case.endswith("-dense"):
+        linear_stability.LOOP_MIN_N = 10**9  # the dense path, for comparison
 
     name, controller, overrides = CASES[case]
     sc = ringsumo.load_scenario(name, **overrides)
@@ -60,9 +66,9 @@ def main():
         return
     print(f"{'case':16s} {'method':10s} {'first call [s]':>15s} {'repeat (median) [s]':>20s}")
     for case in CASES:
-        if case == "ring1000-fs" and args.skip_dense_1000:
+        if case.endswith("-dense") and args.skip_dense_1000:
             continue
-        repeat = 1 if case == "ring1000-fs" else args.repeat
+        repeat = 1 if case.endswith("-dense") else args.repeat
         env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
         p = subprocess.run(
             [sys.executable, __file__, "--case", case, "--repeat", str(repeat)],
