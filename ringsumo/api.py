@@ -6,6 +6,7 @@
     o = ringsumo.optimize(sc, "idm", maxiter=5)                 # .x .fun .nfev .nit (scipy's names) .mean_speed
     v = ringsumo.validate(sc, "fs")                             # .safe .agree .max_position_diff_m ...
     v = ringsumo.validate(sc, "fs", seeds=5)                    # ... and .replication: SUMO over seeds, paired
+    s = ringsumo.stability(sc, "fs")                            # .stable .growth_rate_per_s .wave_number ...
 
 Part of the CLI layer (it joins the simulator, the optimiser and SUMO); everything heavy is imported when a
 function runs, so ``import ringsumo`` stays light.
@@ -26,6 +27,7 @@ if TYPE_CHECKING:  # loaded when a function runs: ``import ringsumo`` stays ligh
     from ringsumo.optimizer.optimize import OptimizeResult
 
     from .jobs import SimulationRecord
+    from .linear_stability import StabilityResult
     from .sumo.validate import ValidationResult
 
 
@@ -101,3 +103,14 @@ def validate(
             ctrl = {controller: p} if controller != "none" else {}
             res.replication = replicate(sc, ctrl, files["sumocfg"].parent, seeds, workers, scheduler)
     return res
+
+
+def stability(sc: Scenario, controller: str = "none", params=None) -> StabilityResult:
+    """The linear stability of the scenario's uniform flow under ``controller`` (its defaults unless
+    ``params``), as ``ringsumo stability``: a ``ringsumo.linear_stability.StabilityResult`` (``.stable``,
+    ``.growth_rate_per_s``, ``.wave_number``, ``.eigenvalues``, ``.continuous_eigenvalues``, ``.equilibrium``,
+    on a road ``.transfer``; ``.to_json()`` the results.json record). Refuses (ConfigError) where the
+    controller has no uniform-flow equilibrium."""
+    from .linear_stability import analyse
+
+    return analyse(sc, controller, params)

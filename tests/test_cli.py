@@ -322,6 +322,8 @@ def test_pipeline_quick(cli, tmp_path):
     on_road = [r for r in runs.values() if r["scenario"] == "road"]
     assert all(r["sumo"]["platoon"]["amplification"] > 0 for r in on_road)
     assert "amplification" in report and "Beyond the ring" in report
+    assert "Linear stability" in report and (out / "stability_eigenvalues.png").exists()
+    assert set(res["stability"]["controllers"]) == {"none", "fs", "linear", "idm"}
 
 
 def test_help_and_module_entry(cli):
@@ -343,6 +345,7 @@ def test_readme_python_example_runs_as_written():
     assert r.collisions == 0 and r.v.shape == (301, 41)
     assert v.safe and v.agree and v.max_position_diff_m == 0.0
     assert o.success and len(o.x) == 5 and o.nfev >= 240
+    assert namespace["s"].wave_number == 1 and not namespace["s"].stable
 
 
 def test_validate_reports_safe_and_agree_apart(cli, tmp_path):

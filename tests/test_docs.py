@@ -164,4 +164,19 @@ def test_readme_python_block_runs(capsys):
     assert block is not None
     exec(compile(block.group(1), "README.md", "exec"), {})
     lines = capsys.readouterr().out.splitlines()
-    assert lines[-2] == "True True 0.0"  # safe, agree, max position difference
+    assert "True True 0.0" in lines  # validate: safe, agree, max position difference
+
+
+def test_stability_results_are_documented(tmp_path):
+    from ringsumo.cli.stability import stability_job
+
+    doc = _documented()
+    for name in ("paper", "road"):
+        out = tmp_path / name
+        out.mkdir()
+        res = stability_job(load_scenario(name), "fs", np.array(CONTROLLERS["fs"].default_params), out)
+        assert {"stable", "growth_rate_per_s", "wave_number", "eigenvalues"} <= set(res)
+        assert _undocumented(res, doc) == [] and _undocumented(res["equilibrium"], doc) == []
+        if name == "road":
+            assert _undocumented(res["transfer"], doc) == [] and "transfer.png" in _files(out)
+        assert _undocumented(_files(out), doc) == []
