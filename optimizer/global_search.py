@@ -21,8 +21,7 @@ from ringsumo.errors import signal_name
 from ringsumo.ring import Horizon
 
 from .adjoint import DEFAULT_MEMORY_BUDGET_MB
-from .loss import loss as horizon_loss
-from .optimize import OptimizeResult, UnitBox, check_start, optimize
+from .optimize import LBFGSB_FTOL, LBFGSB_GTOL, OptimizeResult, UnitBox, check_start, evaluate_loss, optimize
 
 DEFAULT_BUDGET = 6000  # rollouts the population search may spend
 DEFAULT_POPSIZE = 24  # per generation: large enough to see past the kinks, one batched call on two cores
@@ -42,11 +41,14 @@ def global_optimize(
     progress: Callable[[int, float, float, int], None] | None = None,
     memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB,
     keep_best_on_interrupt: bool = False,
+    ftol: float = LBFGSB_FTOL,
+    gtol: float = LBFGSB_GTOL,
 ) -> OptimizeResult:
     """CMA-ES from ``x0`` (the controller's start by default) in ``bounds``, at most ``budget`` rollouts, then
     L-BFGS-B with the adjoint from the ``polish`` best distinct points found and from ``x0`` itself, so that
     the result is never worse than the local method's. ``progress(generation, best objective, its mean
-    speed, rollouts so far)`` after every generation.
+    speed, rollouts so far)`` after every generation. ``ftol``, ``gtol``: the polish's stopping tests
+    (:func:`~ringsumo.optimizer.optimize.optimize`).
 
     ``keep_best_on_interrupt``: as in :func:`~ringsumo.optimizer.optimize.optimize`, an interrupt ends the
     search with the best point evaluated so far (population members and polishing steps alike)."""
@@ -76,7 +78,7 @@ def global_optimize(
     try:
         while not es.stop() and n_rollouts + popsize <= budget:
             U = np.clip(np.asarray(es.ask()), 0.0, 1.0)
-            r = horizon_loss(problem, unit.from_unit(U))
+            r = evaluate_loss(problem, unit.from_unit(U))
             F = np.where(np.isfinite(r.loss), r.loss, np.inf)
             es.tell(list(U), list(F))
             n_rollouts += len(U)
@@ -94,7 +96,7 @@ def global_optimize(
             raise
         interrupted = signal_name(e)
     if not seen_u:  # interrupted before the first generation finished: the start is all there is
-        r = horizon_loss(problem, p0)
+        r = evaluate_loss(problem, p0)
         seen_u, seen_f, seen_m = [unit.to_unit(p0)[None]], [np.atleast_1d(r.loss)], [np.atleast_1d(r.mean_speed)]
     U_all, F_all = np.concatenate(seen_u), np.concatenate(seen_f)
     order = np.argsort(F_all)
@@ -131,6 +133,8 @@ def global_optimize(
             maxiter=maxiter,
             memory_budget_mb=memory_budget_mb,
             keep_best_on_interrupt=keep_best_on_interrupt,
+            ftol=ftol,
+            gtol=gtol,
         )
         n_gradients += o.n_evals
         polished.append(o)
@@ -140,7 +144,7 @@ def global_optimize(
             interrupted = o.interrupted_by
             break
     wall = time.perf_counter() - t0
-    final = horizon_loss(problem, best.params)
+    final = evaluate_loss(problem, best.params)
     stop = ", ".join(f"{k}" for k in es.stop()) or ("interrupted" if interrupted and not polished else "budget spent")
     message = (
         f"CMA-ES: {len(history)} generations of {popsize}, {n_rollouts} rollouts ({stop}); best "

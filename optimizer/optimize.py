@@ -18,6 +18,23 @@ from .loss import LossResult
 from .loss import loss as horizon_loss
 
 
+def evaluate_loss(problem, p):
+    """The loss of ``problem`` at p: a Horizon's (optimizer.loss), or that of a problem which evaluates itself
+    (``fit_loss``: the calibration's, optimizer.calibration), so that one set of optimisers serves both."""
+    own = getattr(problem, "fit_loss", None)
+    return own(p) if own is not None else horizon_loss(problem, p)
+
+
+def evaluate_gradient(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB):
+    """The loss and its exact gradient at p (see :func:`evaluate_loss`)."""
+    own = getattr(problem, "fit_loss_and_grad", None)
+    return own(p, memory_budget_mb) if own is not None else loss_and_grad(problem, p, memory_budget_mb)
+
+
+LBFGSB_FTOL = 2.220446049250313e-09  # scipy's defaults for L-BFGS-B (factr 1e7 times the machine epsilon)
+LBFGSB_GTOL = 1e-5
+
+
 class AdjointFun:
     """``fun(p) -> (F, dF/dp)`` for ``scipy.optimize.minimize(fun, p0, jac=True)``.
 
@@ -35,7 +52,7 @@ class AdjointFun:
         self.best_f = np.inf
 
     def __call__(self, p) -> tuple[float, np.ndarray]:
-        r = loss_and_grad(self.problem, p, self.memory_budget_mb)
+        r = evaluate_gradient(self.problem, p, self.memory_budget_mb)
         self.last = r
         self.n_evals += 1
         self.n_overflows += not r.grad_finite
@@ -57,7 +74,7 @@ class LossFun:
         self.best_f = np.inf
 
     def __call__(self, p) -> float:
-        r = horizon_loss(self.problem, np.asarray(p, dtype=float))
+        r = evaluate_loss(self.problem, np.asarray(p, dtype=float))
         self.last = r
         self.n_evals += 1
         if r.loss < self.best_f:
@@ -191,6 +208,8 @@ def optimize(
     probe_sigma: float = 0.08,
     seed: int = 0,
     keep_best_on_interrupt: bool = False,
+    ftol: float = LBFGSB_FTOL,
+    gtol: float = LBFGSB_GTOL,
 ) -> OptimizeResult:
     """Minimise the paper's loss over the controller parameters with L-BFGS-B from ``x0`` inside ``bounds``.
 
@@ -201,6 +220,10 @@ def optimize(
     jumps (crossed thresholds), so L-BFGS-B stops in the local minimum of one smooth piece. After each run,
     ``probe`` normal perturbations (``probe_sigma`` of each parameter's range) are evaluated in one batched
     rollout; if one is better, L-BFGS-B starts again from it, up to ``restarts`` times.
+
+    ``ftol``, ``gtol``: L-BFGS-B's stopping tests (scipy's defaults): a relative reduction of the loss (absolute
+    below 1) and the largest projected gradient component in the unit box. A calibration, whose loss falls
+    towards 0 at an exact fit, sets them far lower.
 
     ``keep_best_on_interrupt``: a KeyboardInterrupt (or :class:`ringsumo.errors.Interrupted`) ends the run
     with the best point evaluated so far, marked ``interrupted_by``, instead of propagating (the CLI's choice:
@@ -234,13 +257,13 @@ def optimize(
                 method="L-BFGS-B",
                 bounds=unit.bounds,
                 callback=callback,
-                options={"maxiter": maxiter},
+                options={"maxiter": maxiter, "ftol": ftol, "gtol": gtol},
             )
             n_iter += int(res.nit)
             if attempt == restarts:
                 break
             U = np.clip(res.x + rng.normal(0.0, probe_sigma, (probe, len(res.x))), 0.0, 1.0)
-            F = horizon_loss(problem, unit.from_unit(U)).loss
+            F = evaluate_loss(problem, unit.from_unit(U)).loss
             k = int(np.argmin(F))
             if not F[k] < res.fun:
                 break
@@ -257,7 +280,7 @@ def optimize(
     else:
         x = unit.from_unit(res.x)
         message, success = str(res.message), bool(res.success)
-    final = horizon_loss(problem, x)
+    final = evaluate_loss(problem, x)
     if jac and fun.n_overflows:
         message += (
             f" (the adjoint gradient overflowed at {fun.n_overflows} of {fun.n_evals} evaluations: "
