@@ -88,6 +88,11 @@ class Scenario:
     # internal simulator, the adjoint and SUMO (one vType per vehicle) all use the same per-vehicle values.
     human_variation: tuple[tuple[str, float], ...] = ()
     human_seed: int = 0
+    # Per-vehicle IDM values given outright (a calibration's result, ringsumo calibrate's calibrated.toml): for
+    # each named parameter (HUMAN_FIELDS, units of IDMParams) one value per vehicle, by vehicle index. A column
+    # given here replaces that parameter for every vehicle; human_variation may spread the other parameters.
+    # TOML: human_per_vehicle = { T = [1.1, 1.3, ...], a = [...] }
+    human_per_vehicle: tuple[tuple[str, tuple[float, ...]], ...] = ()
     lane_speed: float = 50.0  # SUMO lane speed limit [m/s]; must be >= human.v0 so v0 is the desired speed
     sumo_edges: int = 2  # lanes (arcs) of the SUMO ring; with 2 their length L/2 is exact in the net file
     # -- the open road (geometry = "road"); the ring ignores these fields --
@@ -111,6 +116,11 @@ class Scenario:
     @property
     def is_road(self) -> bool:
         return self.geometry == "road"
+
+    @property
+    def heterogeneous(self) -> bool:
+        """The drivers differ from vehicle to vehicle (spread by human_variation or given per vehicle)."""
+        return bool(self.human_variation or self.human_per_vehicle)
 
     @property
     def length(self) -> float:
@@ -179,7 +189,8 @@ class Scenario:
     def human_table(self) -> np.ndarray:
         """(n, 6) IDM parameters of every vehicle, columns HUMAN_FIELDS: the base values, spread by
         human_variation (the same draw wherever it is asked for: a generator seeded by human_seed, one uniform
-        number per vehicle and varied field, fields in HUMAN_FIELDS order)."""
+        number per vehicle and varied field, fields in HUMAN_FIELDS order); then the columns human_per_vehicle
+        gives."""
         base = np.array([getattr(self.human, f) for f in HUMAN_FIELDS], dtype=float)
         table = np.tile(base, (self.n_vehicles, 1))
         spread = dict(self.human_variation)
@@ -188,6 +199,8 @@ class Scenario:
             for j, f in enumerate(HUMAN_FIELDS):
                 if f in spread:
                     table[:, j] *= 1.0 + rng.uniform(-spread[f], spread[f], self.n_vehicles)
+        for f, values in self.human_per_vehicle:
+            table[:, HUMAN_FIELDS.index(f)] = values
         return table
 
     def replace(self, **changes: Any) -> "Scenario":
@@ -217,6 +230,10 @@ class Scenario:
             if f.name == "human_variation":
                 lines.append("human_variation = {" + ", ".join(f"{k} = {val(r)}" for k, r in v) + "}")
                 continue
+            if f.name == "human_per_vehicle":
+                if v:
+                    lines.append("human_per_vehicle = {" + ", ".join(f"{k} = {val(list(c))}" for k, c in v) + "}")
+                continue
             lines.append(f"{f.name} = {val(v)}")
         lines.append("")
         lines.append("[human]")
@@ -228,6 +245,7 @@ class Scenario:
         d = dataclasses.asdict(self)
         d["av_indices"] = list(self.av_indices)
         d["human_variation"] = dict(self.human_variation)
+        d["human_per_vehicle"] = {k: list(c) for k, c in self.human_per_vehicle}
         d["sumo"]["seeds"] = list(self.sumo.seeds)
         d["resolved_ring_length"] = self.length
         d["resolved_equilibrium_speed"] = self.equilibrium_speed
@@ -372,6 +390,26 @@ def _validate(s: Scenario) -> None:
         need(_num(r) and 0.0 <= r < 1.0, f"human_variation.{k}", f"must be a relative spread in [0, 1) (got {r!r})")
     need(_is_int(s.human_seed) and s.human_seed >= 0, "human_seed", f"must be an integer >= 0 (got {s.human_seed!r})")
     v0_max = h.v0 * (1.0 + dict(var).get("v0", 0.0))
+    per = s.human_per_vehicle
+    need(
+        isinstance(per, tuple) and all(isinstance(kc, tuple) and len(kc) == 2 for kc in per),
+        "human_per_vehicle",
+        "must be a table of per-vehicle values, e.g. { T = [1.1, 1.3, ...] } with one value per vehicle",
+    )
+    for k, col in per:
+        fld = f"human_per_vehicle.{k}"
+        need(k in HUMAN_FIELDS, fld, f"unknown IDM parameter; allowed: {', '.join(HUMAN_FIELDS)}")
+        need(k not in dict(var), fld, f"is also spread by human_variation.{k}; give it in one of the two")
+        need(
+            isinstance(col, tuple) and len(col) == s.n_vehicles,
+            fld,
+            f"must list one value per vehicle: {s.n_vehicles} (got {len(col) if isinstance(col, tuple) else col!r})",
+        )
+        for i, x in enumerate(col):
+            need(_pos(x), f"{fld}[{i}]", f"must be a finite number > 0 (got {x!r})")
+        if k == "v0":  # the column replaces every vehicle's v0
+            v0_max = max(col)
+    need(len({k for k, _ in per}) == len(per), "human_per_vehicle", "names a parameter twice")
     need(
         _num(s.lane_speed) and s.lane_speed >= v0_max,
         "lane_speed",
@@ -600,6 +638,19 @@ def scenario_from_dict(d: dict, base: Scenario | None = None) -> Scenario:
         if not all(isinstance(kv, (tuple, list)) and len(kv) == 2 and isinstance(kv[0], str) for kv in items):
             raise ConfigError("scenario.human_variation", f"must be a table of relative spreads (got {var!r})")
         d["human_variation"] = tuple(sorted((k, _coerce_float(f"human_variation.{k}", r)) for k, r in items))
+    if "human_per_vehicle" in d:
+        per = d["human_per_vehicle"]
+        if not isinstance(per, dict):
+            raise ConfigError(
+                "scenario.human_per_vehicle", f"must be a table of lists, one value per vehicle (got {per!r})"
+            )
+        cols = []
+        for k, col in per.items():
+            if not isinstance(col, (list, tuple)):
+                raise ConfigError(f"scenario.human_per_vehicle.{k}", f"must be a list of numbers (got {col!r})")
+            cols.append((k, tuple(_coerce_float(f"human_per_vehicle.{k}[{i}]", x) for i, x in enumerate(col))))
+        order = {f: j for j, f in enumerate(HUMAN_FIELDS)}
+        d["human_per_vehicle"] = tuple(sorted(cols, key=lambda kc: (order.get(kc[0], len(order)), str(kc[0]))))
     if "av_indices" in d:
         if not isinstance(d["av_indices"], (list, tuple)):
             raise ConfigError("scenario.av_indices", f"must be a list of vehicle indices (got {d['av_indices']!r})")

@@ -118,6 +118,15 @@ def value_for(field: str):
             st.lists(st.lists(st.one_of(st.sampled_from(HUMAN_FIELDS), near_valid_numbers), max_size=3), max_size=2),
             anything,
         )
+    if field == "human_per_vehicle":
+        return st.one_of(
+            st.dictionaries(
+                st.sampled_from(HUMAN_FIELDS + ("x",)),
+                st.one_of(st.lists(near_valid_numbers, min_size=40, max_size=42), anything),
+                max_size=2,
+            ),
+            anything,
+        )
     if field == "av_indices":
         return st.one_of(st.lists(st.integers(-2, 45), max_size=4), anything)
     return st.one_of(near_valid_numbers, anything)

@@ -9,9 +9,9 @@ Why each attribute:
   in MSCFModel::finalizeSpeed (v - emergencyDecel dt) is below 0 and never clamps; decel = b is then not a bound
   either, because finalizeSpeed lets a follow speed below v - decel dt through when emergency braking allows it.
 - sigma 0: no dawdling (IDM ignores it anyway).
-- heterogeneous drivers (Scenario.human_variation): one vType per vehicle, human000, human001, ..., each with
-  that vehicle's row of Scenario.human_table(), written at full precision: the values the internal simulator
-  uses, to the bit.
+- heterogeneous drivers (Scenario.human_variation or human_per_vehicle): one vType per vehicle, human000,
+  human001, ..., each with that vehicle's row of Scenario.human_table(), written at full precision: the values
+  the internal simulator uses, to the bit.
 
 SUMO-side settings (the scenario's ``[sumo]`` table, ringsumo.sumo_settings) change the humans' type and only
 what they name: another carFollowModel on the same accel / decel / tau / minGap (delta and stepping for the
@@ -37,13 +37,13 @@ def _f(x) -> str:
 
 def vtype_id(sc: Scenario, i: int) -> str:
     """The vType of vehicle i: the one shared type, or its own when the drivers differ."""
-    return f"{HUMAN_TYPE}{i:03d}" if sc.human_variation else HUMAN_TYPE
+    return f"{HUMAN_TYPE}{i:03d}" if sc.heterogeneous else HUMAN_TYPE
 
 
 def human_vtypes_xml(sc: Scenario) -> list[str]:
     """The vType rows of the routes file: one, or one per vehicle (see the module docstring)."""
     table = sc.human_table()
-    rows = range(sc.n_vehicles) if sc.human_variation else range(1)
+    rows = range(sc.n_vehicles) if sc.heterogeneous else range(1)
     return [_vtype_xml(sc, vtype_id(sc, i), *table[i]) for i in rows]
 
 
