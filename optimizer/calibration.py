@@ -126,13 +126,14 @@ def _lead(i, n, ring):
 
 
 @njit
-def _fit(flavour, form, dt, length, L, ring, hp, sim, obs_lead, XO, VO, GO, w, K, want_grad, grad, SV, SG, SS):
+def _fit(flavour, form, dt, length, L, ring, hp, sim, obs_lead, XO, VO, GO, w, K, want_grad, grad, SV, SG, SS, XF, VF):
     """The loss of every segment, and with ``want_grad`` its gradient with respect to hp[:, :5] into grad
     (n, 5). hp (n, 6): every vehicle's IDM parameters (real, or complex for a complex step); sim (n,): the
     fitted (simulated) vehicles; obs_lead (n,): whose leader is replayed from the data; XO, VO, GO (T+1, n):
     the observed positions, speeds and gaps; w [1/s^2] the spacing weight; K steps per segment. SV, SG, SS (n,)
-    receive each vehicle's sums of squared speed and gap errors and of its simulated speeds. Returns the
-    loss."""
+    receive each vehicle's sums of squared speed and gap errors and of its simulated speeds; XF, VF (T+1, n),
+    when they have rows, every simulated state (the data's where a vehicle is replayed or a segment starts).
+    Returns the loss."""
     T1, n = XO.shape
     steps = T1 - 1
     zero = 0.0 * hp[0, 0]  # the number type of the computation
@@ -153,6 +154,8 @@ def _fit(flavour, form, dt, length, L, ring, hp, sim, obs_lead, XO, VO, GO, w, K
         for i in range(n):
             x[i], v[i] = XO[t0, i] + zero, VO[t0, i] + zero
         XS[0], VS[0] = x, v
+        if XF.shape[0]:
+            XF[t0], VF[t0] = x, v
         # -- forward: states t0 + 1 .. t1 and the partials of every acceleration on the way ------------------
         for t in range(t0, t1):
             j = t - t0
@@ -171,6 +174,8 @@ def _fit(flavour, form, dt, length, L, ring, hp, sim, obs_lead, XO, VO, GO, w, K
                 else:
                     x[i], v[i] = XO[t + 1, i] + zero, VO[t + 1, i] + zero
             XS[j + 1], VS[j + 1] = x, v
+            if XF.shape[0]:
+                XF[t + 1], VF[t + 1] = x, v
             for i in range(n):
                 if sim[i]:
                     m, seam = _lead(i, n, ring)
@@ -349,13 +354,15 @@ class CalibrationProblem:
             hp[np.ix_(self.vehicles, self.cols)] = p[None, :]
         return hp
 
-    def _run(self, p, want_grad: bool):
+    def _run(self, p, want_grad: bool, record: bool = False):
         hp = self.table(p)
         n = self.observed.n
         dtype = hp.dtype
         grad = np.zeros((n, 5), dtype)
         SV, SG, SS = np.zeros(n, dtype), np.zeros(n, dtype), np.zeros(n, dtype)
         o = self.observed
+        rows = o.steps + 1 if record else 0
+        XF, VF = np.zeros((rows, n), dtype), np.zeros((rows, n), dtype)
         F = _fit(
             self.flavour,
             self.form,
@@ -376,8 +383,16 @@ class CalibrationProblem:
             SV,
             SG,
             SS,
+            XF,
+            VF,
         )
-        return F, grad, SV, SG, SS
+        return F, grad, SV, SG, SS, XF, VF
+
+    def simulate(self, p) -> tuple[np.ndarray, np.ndarray]:
+        """(X, V) (T+1, n): the states the loss compares with the data at parameters p, segment by segment
+        (each segment's first state and every replayed vehicle's are the data's)."""
+        r = self._run(np.asarray(p, dtype=float), False, record=True)
+        return r[5], r[6]
 
     def reduce(self, grad) -> np.ndarray:
         """dF/dp from the kernel's (n, 5) table of dF/d(v0, T, s0, a, b) per vehicle."""
@@ -400,7 +415,7 @@ class CalibrationProblem:
         """The loss and its exact gradient at p (P,) (``memory_budget_mb``: the optimisers' keyword; the
         segment's buffers are what is stored, K steps of n vehicles)."""
         p = np.asarray(p, dtype=float)
-        F, grad, _, _, SS = self._run(p, True)
+        F, grad, _, _, SS, _, _ = self._run(p, True)
         g = self.reduce(grad)
         return FitGradient(float(F), g, float(SS.sum() / self.n_states), bool(np.all(np.isfinite(g))))
 

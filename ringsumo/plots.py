@@ -417,3 +417,56 @@ def gain_intervals_figure(cells, title=""):
 
 def gain_intervals(path, cells, title=""):
     return _save(gain_intervals_figure(cells, title), path)
+
+
+# -- calibration ------------------------------------------------------------------------------------
+def calibration_figure(observed, before, after, res, title="", shown: int = 3):
+    """Observed against simulated speeds and gaps over time for ``shown`` fitted vehicles (the worst fit after
+    calibration first, then others spread over the ring): the data black, the start's simulation grey dashed,
+    the fit's red. ``before`` / ``after``: (V, X) (T+1, n) as the loss compares them (segments restarted from
+    the data)."""
+    from ringsumo.optimizer.calibration import Observed
+
+    def gaps(X):
+        return Observed(X, observed.v, observed.dt, observed.vehicle_length, observed.ring_length).gaps()
+
+    fitted = np.asarray(res.vehicles)
+    worst = int(fitted[np.nanargmax(res.rmse_speed_mps[fitted])])
+    picks = [worst] + [int(i) for i in fitted[np.linspace(0, fitted.size - 1, shown + 1).astype(int)] if i != worst]
+    picks = list(dict.fromkeys(picks))[:shown]
+    t = (observed.t_s if observed.t_s.size else np.arange(observed.steps + 1) * observed.dt) - 0.0
+    G = observed.gaps()
+    G0, G1 = gaps(before[1]), gaps(after[1])
+    fig, axes = plt.subplots(
+        2, len(picks), figsize=(4.2 * len(picks), 5.5), dpi=DPI, layout="constrained", squeeze=False
+    )
+    for c, i in enumerate(picks):
+        a1, a2 = axes[0, c], axes[1, c]
+        a1.plot(t, observed.v[:, i], color="k", lw=1.0)
+        a1.plot(t, before[0][:, i], color="0.6", lw=0.8, ls="--")
+        a1.plot(t, after[0][:, i], color="tab:red", lw=0.8)
+        a2.plot(t, G[:, i], color="k", lw=1.0)
+        a2.plot(t, G0[:, i], color="0.6", lw=0.8, ls="--")
+        a2.plot(t, G1[:, i], color="tab:red", lw=0.8)
+        a1.set_title(
+            f"vehicle {i}: speed RMSE {res.rmse_speed_before_mps[i]:.3g} -> {res.rmse_speed_mps[i]:.3g} m/s",
+            fontsize=9,
+            loc="left",
+        )
+        a2.set_xlabel("time [s]")
+        a1.set_xlim(t[0], t[-1])
+    axes[0, 0].set_ylabel("speed [m/s]")
+    axes[1, 0].set_ylabel("gap [m]")
+    handles = [
+        Line2D([], [], color="k", lw=1.0, label="observed"),
+        Line2D([], [], color="0.6", lw=0.8, ls="--", label="scenario's drivers (start)"),
+        Line2D([], [], color="tab:red", lw=0.8, label=f"calibrated ({res.mode})"),
+    ]
+    fig.suptitle(title, fontsize=10, x=0.01, ha="left")
+    fig.legend(handles=handles, loc="outside lower center", ncol=3, frameon=False, fontsize=8)
+    return fig
+
+
+def calibration(path, observed, before, after, res, title=""):
+    """Write :func:`calibration_figure` to ``path`` (PNG)."""
+    return _save(calibration_figure(observed, before, after, res, title), path)

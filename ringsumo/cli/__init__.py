@@ -12,6 +12,7 @@ import sys
 from ..errors import ConfigError, Interrupted, SimulationError, signal_name, signal_of
 from . import (
     animate,
+    calibrate,
     gradient,
     netgen,
     optimize,
@@ -34,7 +35,7 @@ from .options import (  # noqa: F401  (the helpers tests and callers import from
 )
 
 # the commands, in the order `ringsumo --help` lists them: each a module with add_parser(sub) and run(args)
-COMMANDS = (simulate, gradient, optimize, netgen, validate, pipeline, sweep, watch, animate, scenarios, warm)
+COMMANDS = (simulate, gradient, optimize, calibrate, netgen, validate, pipeline, sweep, watch, animate, scenarios, warm)
 
 
 def build_parser() -> argparse.ArgumentParser:

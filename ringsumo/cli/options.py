@@ -230,3 +230,88 @@ def params_args(p):
     p.add_argument(
         "--params-from", metavar="RUN", help="the parameters of an earlier run: its directory or results.json"
     )
+
+
+def calibration_args(p):
+    """What ``calibrate`` takes besides --scenario / --set / --out (and what a pipeline stage would share)."""
+    from ringsumo.optimizer.calibration import DEFAULT_SPACING_WEIGHT, FIT_NAMES, MODES
+
+    from ..calibration import DEFAULT_BUDGET
+
+    p.add_argument(
+        "--trajectories",
+        required=True,
+        metavar="FILE",
+        help="observed trajectories: ringsumo's trajectories.npz, a CSV of vehicle_id,time_s,position_m,speed_mps "
+        "(positions along the scenario's ring or road) or SUMO FCD XML (with --net)",
+    )
+    p.add_argument("--net", metavar="FILE", help="the SUMO net an FCD file was recorded on (FCD input only)")
+    p.add_argument(
+        "--mode",
+        choices=MODES,
+        default="leader-replay",
+        help="leader-replay: each vehicle follows its observed leader, fitted on its own (default); platoon: "
+        "the ring (road) simulated from the observed state, AVs and the road's leader replayed",
+    )
+    p.add_argument(
+        "--fit",
+        default=",".join(FIT_NAMES),
+        help=f"comma-separated IDM parameters to fit, of {','.join(FIT_NAMES)} (default all; delta never)",
+    )
+    p.add_argument("--per-vehicle", action="store_true", help="each vehicle its own values (default: shared)")
+    p.add_argument(
+        "--segment-s",
+        type=float,
+        metavar="SECONDS",
+        help="restart the simulation from the observed state every SECONDS, a multiple of dt (default: never)",
+    )
+    p.add_argument(
+        "--spacing-weight",
+        type=float,
+        default=DEFAULT_SPACING_WEIGHT,
+        metavar="W",
+        help=f"weight of the squared spacing error against the squared speed error [1/s^2] "
+        f"(default {DEFAULT_SPACING_WEIGHT:g})",
+    )
+    p.add_argument("--from-s", type=float, metavar="T", help="fit the rows from time T [s] of the file on")
+    p.add_argument("--to-s", type=float, metavar="T", help="fit the rows up to time T [s] of the file")
+    p.add_argument("--av-index", metavar="I,J", help="vehicles to replay, not fit (default: the AVs the file records)")
+    p.add_argument(
+        "--method",
+        choices=("global", "local"),
+        default="global",
+        help="global: CMA-ES, then adjoint L-BFGS-B from the best points and the start (default); local: "
+        "adjoint L-BFGS-B from the scenario's drivers",
+    )
+    p.add_argument(
+        "--budget",
+        type=int,
+        default=DEFAULT_BUDGET,
+        help=f"global: rollouts of the population search per fit (default {DEFAULT_BUDGET})",
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed of the global search (default 0)")
+
+
+def calibration_options_from_args(args):
+    from ..calibration import CalibrationOptions
+
+    fit = tuple(f.strip() for f in args.fit.split(",") if f.strip())
+    av = None
+    if args.av_index is not None:
+        try:
+            av = tuple(int(t) for t in args.av_index.split(",") if t.strip())
+        except ValueError:
+            raise ConfigError("av-index", f"must be comma-separated vehicle indices (got {args.av_index!r})") from None
+    return CalibrationOptions(
+        mode=args.mode,
+        fit=fit,
+        per_vehicle=args.per_vehicle,
+        segment_s=args.segment_s,
+        spacing_weight=args.spacing_weight,
+        method=args.method,
+        budget=args.budget,
+        seed=args.seed,
+        t_from=args.from_s,
+        t_to=args.to_s,
+        av_index=av,
+    )

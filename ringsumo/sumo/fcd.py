@@ -127,3 +127,79 @@ def write_internal(path, sc: Scenario, net_file: Path, ring_x, v, av_idx=(), per
         lines.append("    </timestep>")
     lines.append("</fcd-export>")
     return atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def read_fcd(path: Path, net_file: Path, sc: Scenario):
+    """SUMO FCD XML back to (times (T,), ring or road positions (T, n), speeds (T, n), vehicle ids, AV indices):
+    a vehicle's front-bumper ``pos`` on lane ``lane`` plus the length of the edges before it (read from
+    ``net_file``, the net SUMO ran on; on a ring edge j starts where edge j - 1 ends). AVs are the vehicles
+    whose type SUMO lists as a private copy (``TYPE@ID``, see :func:`write_internal`). A bad file is a
+    ConfigError naming the line and the attribute."""
+    import xml.etree.ElementTree as ET
+
+    import sumolib
+
+    field = "trajectories"
+    try:
+        net = sumolib.net.readNet(str(net_file))
+    except Exception as e:  # sumolib raises what its SAX parser raises
+        raise ConfigError("net", f"{net_file}: cannot read it as a SUMO net: {e}") from None
+    offset: dict[str, float] = {}
+    start = 0.0
+    for j in range(sc.sumo_lanes):
+        edge = netgen.edge_id(j)
+        if not net.hasEdge(edge):
+            raise ConfigError("net", f"{net_file} has no edge {edge!r}: not the net of this scenario")
+        offset[edge] = start
+        start += net.getEdge(edge).getLength()
+    times: list[float] = []
+    rows: list[dict] = []
+    avs: set[str] = set()
+    try:
+        parser = ET.XMLPullParser(events=("start",))
+        with open(path, "rb") as f:
+            for lineno, line in enumerate(f, start=1):
+                parser.feed(line)
+                for _, el in parser.read_events():
+                    if el.tag == "timestep":
+                        times.append(_number(el, "time", path, lineno))
+                        rows.append({})
+                    elif el.tag == "vehicle":
+                        if not rows:
+                            raise ConfigError(field, f"{path.name}: line {lineno}: a vehicle outside a timestep")
+                        vid = el.get("id")
+                        lane = el.get("lane") or ""
+                        edge = lane.rsplit("_", 1)[0]
+                        if vid is None or edge not in offset:
+                            raise ConfigError(
+                                field,
+                                f"{path.name}: line {lineno}: vehicle without an id or a lane of the net ({lane!r})",
+                            )
+                        pos = _number(el, "pos", path, lineno)
+                        rows[-1][vid] = (offset[edge] + pos, _number(el, "speed", path, lineno))
+                        if "@" in (el.get("type") or ""):
+                            avs.add(vid)
+                    el.clear()
+        parser.close()
+    except ET.ParseError as e:
+        raise ConfigError(field, f"{path.name}: not well-formed XML: {e}") from None
+    if not rows:
+        raise ConfigError(field, f"{path.name}: no timestep (a SUMO FCD file?)")
+    ids = sorted(rows[0])
+    for t, r in zip(times, rows, strict=True):
+        if sorted(r) != ids:
+            missing = sorted(set(ids) ^ set(r))[0]
+            raise ConfigError(field, f"{path.name}: at time {t:g} s vehicle {missing} is missing or new")
+    x = np.array([[r[i][0] for i in ids] for r in rows])
+    v = np.array([[r[i][1] for i in ids] for r in rows])
+    return np.array(times), x, v, ids, tuple(k for k, i in enumerate(ids) if i in avs)
+
+
+def _number(el, name: str, path: Path, lineno: int) -> float:
+    text = el.get(name)
+    try:
+        return float(text)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ConfigError(
+            "trajectories", f"{path.name}: line {lineno}: {el.tag} {name}={text!r} is not a number"
+        ) from None
