@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -156,7 +157,7 @@ def read_fcd(path: Path, net_file: Path, sc: Scenario):
     rows: list[dict] = []
     avs: set[str] = set()
     try:
-        parser = ET.XMLPullParser(events=("start",))
+        parser: Any = ET.XMLPullParser(events=("start",))  # (typeshed types its events for every event kind)
         with open(path, "rb") as f:
             for lineno, line in enumerate(f, start=1):
                 parser.feed(line)
@@ -196,9 +197,9 @@ def read_fcd(path: Path, net_file: Path, sc: Scenario):
 
 
 def _number(el, name: str, path: Path, lineno: int) -> float:
-    text = el.get(name)
+    text: Any = el.get(name)
     try:
-        return float(text)  # type: ignore[arg-type]
+        return float(text)
     except (TypeError, ValueError):
         raise ConfigError(
             "trajectories", f"{path.name}: line {lineno}: {el.tag} {name}={text!r} is not a number"
