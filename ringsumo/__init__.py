@@ -41,7 +41,7 @@ try:
 except _metadata.PackageNotFoundError:  # a source tree that was never installed
     __version__ = "unknown"
 
-__all__ = ["__version__", "load_scenario", "simulate", "gradient", "optimize", "validate"]
+__all__ = ["__version__", "load_scenario", "simulate", "gradient", "optimize", "validate", "calibrate"]
 
 
 def __getattr__(name):  # the API is imported when first used: `import ringsumo` loads nothing heavy

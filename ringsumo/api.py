@@ -6,6 +6,7 @@
     o = ringsumo.optimize(sc, "idm", maxiter=5)                 # scipy.optimize.OptimizeResult
     v = ringsumo.validate(sc, "fs")                             # .safe .agree .max_position_diff_m ...
     v = ringsumo.validate(sc, "fs", seeds=5)                    # ... and .replication: SUMO over seeds, paired
+    c = ringsumo.calibrate("fcd.xml", sc, net="net.xml")        # .scenario (fitted drivers) .params .record
 
 Part of the CLI layer (it joins the simulator, the optimiser and SUMO); everything heavy is imported when a
 function runs, so ``import ringsumo`` stays light.
@@ -171,3 +172,51 @@ def validate(
     out = ValidationResult(res)
     out.replication = rep
     return out
+
+
+class CalibrateResult:
+    """A calibration: ``scenario`` the scenario with the fitted drivers (what ``calibrated.toml`` holds),
+    ``params`` / ``param_names`` at full precision, ``record`` everything ``ringsumo calibrate`` writes to
+    results.json, ``result`` the ringsumo.optimizer.calibration.CalibrationResult."""
+
+    def __init__(self, run):
+        self.scenario: Scenario = run.calibrated
+        self.result = run.result
+        self.record: dict = run.record
+        self.params: np.ndarray = run.result.params
+        self.param_names: tuple[str, ...] = run.result.param_names
+        self.loss_before: float = run.result.loss_before
+        self.loss_after: float = run.result.loss_after
+
+    def __repr__(self) -> str:
+        r = self.record["rmse"]
+        return (
+            f"CalibrateResult(mode={self.record['mode']!r}, loss {self.loss_before:.6g} -> {self.loss_after:.6g}, "
+            f"speed RMSE {r['speed_mps']['before']:.4g} -> {r['speed_mps']['after']:.4g} m/s)"
+        )
+
+
+def calibrate(
+    trajectories,
+    sc: Scenario,
+    mode: str = "leader-replay",
+    fit=("v0", "T", "s0", "a", "b"),
+    per_vehicle: bool = False,
+    segment_s: float | None = None,
+    net=None,
+    out=None,
+    **options,
+) -> CalibrateResult:
+    """Fit the scenario's human IDM to observed ``trajectories`` (trajectories.npz, CSV or SUMO FCD XML with
+    its ``net``), as ``ringsumo calibrate``; ``options``: the other fields of ringsumo.calibration
+    .CalibrationOptions (spacing_weight, method, budget, seed, t_from, t_to, av_index). With ``out`` (a new
+    or empty directory) the command's files are written there too."""
+    from .calibration import CalibrationOptions, check_options, run_calibration
+    from .io import OutputDir
+
+    o = CalibrationOptions(mode=mode, fit=tuple(fit), per_vehicle=per_vehicle, segment_s=segment_s, **options)
+    check_options(sc, o)
+    if out is None:
+        return CalibrateResult(run_calibration(sc, trajectories, o, None, net=net))
+    with OutputDir(out) as d:
+        return CalibrateResult(run_calibration(sc, trajectories, o, d.path, net=net))
