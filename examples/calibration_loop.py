@@ -97,13 +97,15 @@ def main(argv=None) -> int:
         print(f"FS on the {name} scenario: {dict(zip(o.param_names, np.round(o.x, 4), strict=True))}", flush=True)
 
     # 4. both validated in the observed SUMO setting over the same seeds
-    reps = {}
+    reps, per_seed = {}, {}
     for name, o in fits.items():
         v = ringsumo.validate(sc, "fs", o.x, seeds=list(range(seeds)))
         reps[name] = v.replication.summaries["fs"]
+        runs = {(r.seed, r.controller): r for r in v.replication.runs if r.ok}
+        per_seed[name] = {k: runs[k, "fs"].mean_speed - runs[k, "none"].mean_speed for k, c in runs if c == "fs"}
         print(f"  {name}: gain {reps[name].mean_gain:+.4f} m/s [{reps[name].ci_low}, {reps[name].ci_high}]", flush=True)
-    g_cal, g_twin = (np.array(reps[k].gains) for k in ("calibrated", "uncalibrated twin"))
-    diff = t_interval(g_cal - g_twin)
+    both = sorted(set(per_seed["calibrated"]) & set(per_seed["uncalibrated twin"]))  # seeds both finished
+    diff = t_interval([per_seed["calibrated"][k] - per_seed["uncalibrated twin"][k] for k in both])
     rows = []
     for name, s in reps.items():
         m, lo, hi = t_interval(s.gains)
@@ -123,7 +125,7 @@ def main(argv=None) -> int:
             "|---|---|---|---|---|---|",
             *rows,
             "",
-            f"Paired difference (calibrated minus uncalibrated), per seed: {diff[0]:+.3f} m/s "
+            f"Paired difference (calibrated minus uncalibrated) over the {len(both)} seeds: {diff[0]:+.3f} m/s "
             f"[{diff[1]:+.3f}, {diff[2]:+.3f}]: the {better} scenario's FS gains more"
             + ("" if clear else " (the interval includes 0: not a clear difference)")
             + ".",
@@ -144,7 +146,7 @@ def main(argv=None) -> int:
         "calibration": {k: cal[k] for k in ("param_names", "params", "rmse", "loss_before", "loss_after")},
         "fs": {k: {"params": [float(x) for x in o.x], "objective": float(o.fun)} for k, o in fits.items()},
         "validation": {k: s.to_json() for k, s in reps.items()},
-        "difference_mps": {"mean": diff[0], "ci_low": diff[1], "ci_high": diff[2]},
+        "difference_mps": {"mean": diff[0], "ci_low": diff[1], "ci_high": diff[2], "seeds": both},
     }
     (out / "loop.json").write_text(json.dumps(record, indent=2) + "\n")
     print(table)

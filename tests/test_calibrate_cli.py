@@ -2,7 +2,9 @@
 calibrated.toml that the other commands take, the figure), and bad trajectory files failing in one line."""
 
 import json
+import re
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +15,7 @@ from ringsumo.ring import run
 from ringsumo.scenario import BUILTINS, scenario_from_dict
 from ringsumo.trajectories import read_observed, write_npz
 
+ROOT = Path(__file__).resolve().parents[1]
 SPREAD = (("T", 0.1), ("a", 0.1), ("b", 0.1), ("s0", 0.1), ("v0", 0.1))
 
 
@@ -80,6 +83,12 @@ def test_calibrate_writes_a_scenario_the_commands_take(recorded, tmp_path, capsy
     np.testing.assert_array_equal(table[3:], BUILTINS["paper"].human_table()[3:])  # replayed: the scenario's
     assert cal.length == sc.length  # the observed ring, whatever length the new drivers' equilibrium would give
     assert scenario_from_dict(tomllib.loads((out / "calibrated.toml").read_text())) == cal
+    # every key of results.json is documented (docs/results.md, as tests/test_docs.py checks the others)
+    spans = re.findall(r"`([^`\n]+)`", (ROOT / "docs" / "results.md").read_text())
+    doc = set(spans) | {q for span in spans for q in re.findall(r'"([^"]+)"', span)}
+    for keys in (res, res["vehicles"][0], res["observed"], res["rmse"], res["rmse"]["speed_mps"]):
+        assert sorted(set(keys) - doc) == []
+    assert {p.name for p in out.iterdir()} <= doc
     # the API gives the same fit; calibrate takes its own output as a scenario
     api = ringsumo.calibrate(
         d / "obs.csv", cal, per_vehicle=True, segment_s=10.0, fit=("T", "a", "b"), method="local", av_index=range(3, 41)
