@@ -146,3 +146,20 @@ def test_bad_options_are_one_line_exit_2(recorded, tmp_path, capsys, args, field
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and field in err, err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_calibrated_drivers_reproduce_sumo_to_the_bit(tmp_path):
+    """The fitted per-vehicle drivers of calibrated.toml reach SUMO as one vType per vehicle: on the twin the
+    sumo flavour and SUMO agree to the bit with them, an AV under control."""
+    sc = BUILTINS["sumo-twin"].replace(warmup_steps=1200, horizon_steps=200)
+    r = run(sc)
+    write_npz(tmp_path / "t.npz", r.ring_x, r.v, r.gaps, (), sc.dt, sc.length, sc.warmup_steps, sc.warmup_steps)
+    data = sc.replace(human_variation=(("T", 0.05),))  # the start differs from the data: the fit moves T and a
+    c = ringsumo.calibrate(
+        tmp_path / "t.npz", data, per_vehicle=True, fit=("T", "a"), method="local", av_index=range(3, 41)
+    )
+    assert c.scenario.human_per_vehicle and len({row[1] for row in c.scenario.human_table()}) > 1
+    v = ringsumo.validate(c.scenario, "fs")
+    assert v.safe and v.agree, v.failures
+    assert v.max_position_diff_m == 0.0 and v.max_speed_diff_mps == 0.0
