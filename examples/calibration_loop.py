@@ -67,13 +67,18 @@ def main(argv=None) -> int:
     ap.add_argument("--human-model", default="eidm", help="SUMO's humans (sumo.human_model; default eidm)")
     ap.add_argument("--seeds", type=int, default=8, help="SUMO seeds of the validation (default 8)")
     ap.add_argument("--budget", type=int, default=480, help="rollouts of FS's global search (default 480)")
+    ap.add_argument("--reaction-s", type=float, help="sumo.action_step_length of the humans [s] (default none)")
+    ap.add_argument("--mode", default="leader-replay", help="calibrate --mode (default leader-replay)")
+    ap.add_argument("--segment-s", type=float, default=20.0, help="calibrate --segment-s (default 20)")
     ap.add_argument("--quick", action="store_true", help="short runs: 2 seeds, a small search")
     a = ap.parse_args(argv)
     warmup, horizon = (4000, 1200) if a.quick else (8000, 2400)  # [steps of 0.25 s]
     seeds, budget = (2, 48) if a.quick else (a.seeds, a.budget)
     out: Path = a.out
     out.mkdir(parents=True, exist_ok=False)
-    sc = observed_scenario(a.human_model, warmup, horizon, seed=1000)  # observation seed: not a validation seed
+    sc = observed_scenario(
+        a.human_model, warmup, horizon, seed=1000, reaction_s=a.reaction_s
+    )  # observation seed: not a validation seed
     (out / "observed.toml").write_text(sc.to_toml())
 
     # 1. the observation: SUMO, no control, FCD every step
@@ -84,8 +89,8 @@ def main(argv=None) -> int:
 
     # 2. the calibration: the last half of the warm-up and the horizon (the wave has formed by then)
     t_from = 0.5 * warmup * sc.dt
-    cli("calibrate", "--trajectories", fcd, "--net", net, "--scenario", out / "observed.toml", "--mode",
-        "leader-replay", "--segment-s", 20, "--from-s", t_from, "--out", out / "calibration")  # fmt: skip
+    cli("calibrate", "--trajectories", fcd, "--net", net, "--scenario", out / "observed.toml", "--mode", a.mode,
+        "--segment-s", a.segment_s, "--from-s", t_from, "--out", out / "calibration")  # fmt: skip
     calibrated = ringsumo.load_scenario(out / "calibration" / "calibrated.toml")
     cal = json.loads((out / "calibration" / "results.json").read_text())
 
@@ -117,7 +122,7 @@ def main(argv=None) -> int:
     clear = diff[1] > 0 or diff[2] < 0
     table = "\n".join(
         [
-            f'SUMO humans: {a.human_model} (`[sumo] human_model = "{a.human_model}"`), {seeds} seeds, horizon '
+            f"SUMO humans: {sc.sumo.label()}, {seeds} seeds, horizon "
             f"{horizon * sc.dt:g} s after a {warmup * sc.dt:g} s warm-up; mean speeds [m/s] over the seeds, "
             f"gains paired with no control on the same seed, 95 % t intervals.",
             "",
@@ -130,16 +135,27 @@ def main(argv=None) -> int:
             + ("" if clear else " (the interval includes 0: not a clear difference)")
             + ".",
             "",
-            f"Calibration (leader-replay, shared, {cal['observed']['steps']} steps of {cal['observed']['n_vehicles']} "
-            f"vehicles): "
+            f"Calibration ({a.mode}, shared, segments of {a.segment_s:g} s, {cal['observed']['steps']} steps of "
+            f"{cal['observed']['n_vehicles']} vehicles): "
             + ", ".join(f"{n} = {v:.4g}" for n, v in zip(cal["param_names"], cal["params"], strict=True))
             + f"; speed RMSE {cal['rmse']['speed_mps']['before']:.3f} -> {cal['rmse']['speed_mps']['after']:.3f} m/s, "
             f"spacing RMSE {cal['rmse']['gap_m']['before']:.3f} -> {cal['rmse']['gap_m']['after']:.3f} m.",
         ]
     )
     (out / "loop.md").write_text(table + "\n")
+    # what the fitted model predicts without control, beside what SUMO's drivers did (the wave or none)
+    none = {k: ringsumo.simulate(s, "none").mean_speed for k, s in (("calibrated", calibrated), ("twin", sc))}
+    table += (
+        f"\n\nWithout control the internal simulator predicts {none['calibrated']:.3f} m/s on the calibrated "
+        f"scenario and {none['twin']:.3f} m/s on the twin; SUMO's drivers ({sc.sumo.label()}) drove "
+        f"{reps['calibrated'].baseline_mean_speed:.3f} m/s."
+    )
+    (out / "loop.md").write_text(table + "\n")
     record = {
         "human_model": a.human_model,
+        "mode": a.mode,
+        "segment_s": a.segment_s,
+        "no_control_internal_mps": none,
         "seeds": seeds,
         "warmup_steps": warmup,
         "horizon_steps": horizon,

@@ -13,6 +13,7 @@ import numpy as np
 def warm() -> float:
     """Run each kernel once on a tiny ring; returns the wall time [s] (the cold compile when the cache was empty)."""
     from ringsumo.optimizer.adjoint import loss_and_grad
+    from ringsumo.optimizer.calibration import CalibrationProblem, Observed
     from ringsumo.optimizer.loss import loss, objective
 
     from .models.controllers import CONTROLLERS
@@ -27,7 +28,11 @@ def warm() -> float:
             r = run(sc, c)
             objective(r.v, r.gaps)
             r.ring_x  # noqa: B018  (lane positions to ring coordinates)
-            if c == "none":
+            if c == "none":  # the calibration's kernel: loss, gradient and the complex-step forward
+                obs = Observed.from_positions(r.ring_x, r.v, sc.dt, sc.vehicle_length, sc.length)
+                cp = CalibrationProblem(obs, r.system.flavour.CODE, r.system.form, sc.human_table(), "platoon")
+                cp.fit_loss_and_grad(cp.spec.x0)
+                cp.fit_loss(cp.spec.x0 + 0j)
                 continue
             problem = horizon_problem(sc, c)
             p = np.array(CONTROLLERS[c].x0)
