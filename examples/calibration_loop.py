@@ -34,12 +34,16 @@ from ringsumo.scenario import BUILTINS
 CONFIDENCE = 0.95
 
 
-def observed_scenario(human_model: str, warmup_steps: int, horizon_steps: int, seed: int):
+def observed_scenario(human_model: str, warmup_steps: int, horizon_steps: int, seed: int, reaction_s=None):
     """The ring SUMO is observed on: the sumo-twin's ring and drivers' parameters, SUMO's humans under another
-    car-following model."""
+    car-following model (and, with ``reaction_s``, an action step: they update their speed that seldom)."""
     base = BUILTINS["sumo-twin"]
-    sumo = ringsumo.load_scenario(base, **{"sumo.human_model": human_model, "sumo.seed": seed}).sumo
-    return base.replace(name=f"ring-{human_model}", warmup_steps=warmup_steps, horizon_steps=horizon_steps, sumo=sumo)
+    fields = {"sumo.human_model": human_model, "sumo.seed": seed}
+    if reaction_s:
+        fields["sumo.action_step_length"] = reaction_s
+    sumo = ringsumo.load_scenario(base, **fields).sumo
+    name = f"ring-{human_model}" + (f"-reaction{reaction_s:g}s" if reaction_s else "")
+    return base.replace(name=name, warmup_steps=warmup_steps, horizon_steps=horizon_steps, sumo=sumo)
 
 
 def cli(*args) -> None:
