@@ -394,6 +394,28 @@ class CalibrationProblem:
         r = self._run(np.asarray(p, dtype=float), False, record=True)
         return r[5], r[6]
 
+    def pair(self, i: int) -> "CalibrationProblem":
+        """Vehicle i's own fit in leader-replay: its loss depends on its parameters, its data and its leader's
+        data alone, so the problem of two columns (the leader replayed, as a road's first vehicle, shifted by a
+        lap across the ring's seam; then vehicle i) has the same loss and gradient and costs 2 / n of a step."""
+        o = self.observed
+        lead = (i - 1) % o.n
+        xl = o.x[:, lead] + (o.ring_length if (i == 0 and o.ring_length is not None) else 0.0)
+        two = Observed(np.stack([xl, o.x[:, i]], axis=1), o.v[:, [lead, i]], o.dt, o.vehicle_length, None)
+        return CalibrationProblem(
+            two,
+            self.flavour,
+            self.form,
+            self.humans[[lead, i]],
+            self.mode,
+            self.fit,
+            True,
+            self.K,
+            self.w,
+            dict(zip(self.fit, self.spec.bounds[: len(self.fit)], strict=True)),
+            vehicles=[1],
+        )
+
     def reduce(self, grad) -> np.ndarray:
         """dF/dp from the kernel's (n, 5) table of dF/d(v0, T, s0, a, b) per vehicle."""
         G = grad[np.ix_(self.vehicles, self.cols)]
@@ -473,22 +495,7 @@ def calibrate(problem: CalibrationProblem, method: str = "global", **options) ->
         raise ConfigError("method", "must be global or local for a calibration (got 'multistart')")
     t0 = time.perf_counter()
     if problem.mode == "leader-replay" and problem.per_vehicle and problem.vehicles.size > 1:
-        parts = [
-            CalibrationProblem(
-                problem.observed,
-                problem.flavour,
-                problem.form,
-                problem.humans,
-                problem.mode,
-                problem.fit,
-                True,
-                problem.K,
-                problem.w,
-                dict(zip(problem.fit, problem.spec.bounds[: len(problem.fit)], strict=True)),
-                vehicles=[i],
-            )
-            for i in problem.vehicles
-        ]
+        parts = [problem.pair(i) for i in problem.vehicles]
     else:
         parts = [problem]
     options = {"ftol": FIT_FTOL, "gtol": FIT_GTOL, "maxiter": FIT_MAXITER, **options}

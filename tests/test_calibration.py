@@ -125,3 +125,18 @@ def test_a_steady_ring_identifies_one_combination():
     assert s[1] < 1e-6 * s[0], s
     # the one direction it sees: the change of s_eq; along a and b nothing at all
     assert np.abs(H[3:, :]).max() < 1e-9 * s[0]
+
+
+def test_a_vehicle_with_its_leader_alone_is_the_same_leader_replay_fit():
+    """calibrate's per-vehicle leader-replay fits run on two columns (the leader and the vehicle): the same loss
+    and gradient as the vehicle's part of the whole ring's, across the seam too (vehicle 0)."""
+    sc = BUILTINS["paper"].replace(warmup_steps=6000, horizon_steps=200, human_variation=SPREAD)
+    obs, system = _observed(sc)
+    start = BUILTINS["paper"].human_table()
+    for i in (0, 17):
+        whole = _problem(obs, system, start, per_vehicle=True, segment_steps=50, vehicles=[i])
+        two = _problem(obs, system, start, per_vehicle=True, segment_steps=50).pair(i)
+        p = whole.spec.x0 * 1.02
+        a, b = whole.fit_loss_and_grad(p), two.fit_loss_and_grad(p)
+        assert a.loss > 0 and b.loss == pytest.approx(a.loss, rel=1e-12)
+        np.testing.assert_allclose(b.grad, a.grad, rtol=1e-10)
