@@ -42,7 +42,7 @@ import numpy as np
 from ringsumo._jit import check_cache, njit
 from ringsumo.dynamics import forward_euler, sumo_ballistic, sumo_euler, vjp_coeffs
 from ringsumo.errors import ConfigError
-from ringsumo.models.idm import idm_partials
+from ringsumo.models.idm import idm, idm_partials
 
 MODES = ("leader-replay", "platoon")
 FIT_NAMES = ("v0", "T", "s0", "a", "b")  # the fittable IDM parameters: columns 0..4 of the human table
@@ -165,6 +165,9 @@ def _fit(flavour, form, dt, length, L, ring, hp, sim, obs_lead, XO, VO, GO, w, K
                 m, seam = _lead(i, n, ring)
                 xl, vl = (XO[t, m], VO[t, m]) if obs_lead[i] else (XS[j, m], VS[j, m])
                 gap = xl + seam * L - XS[j, i] - length
+                if not want_grad:  # the loss alone: the bare acceleration (the partials give it, to the bit)
+                    A[j, i] = idm(form, gap, VS[j, i], vl, hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
+                    continue
                 r = idm_partials(form, gap, VS[j, i], vl, hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
                 A[j, i], DG[j, i], DV[j, i], DVL[j, i] = r[0], r[1], r[2], r[3]
                 DP[j, i, 0], DP[j, i, 1], DP[j, i, 2], DP[j, i, 3], DP[j, i, 4] = r[4], r[5], r[6], r[7], r[8]

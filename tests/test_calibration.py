@@ -54,7 +54,7 @@ def test_gradient_equals_complex_step(case, mode, per_vehicle):
     p = problem.spec.x0 * 1.031  # off the data's parameters: a nonzero residual in every term
     g = problem.fit_loss_and_grad(p)
     cs = _complex_step(problem, p)
-    assert g.loss == pytest.approx(float(problem.fit_loss(p).loss.real), rel=1e-13)
+    assert g.loss == problem.fit_loss(p).loss  # the loss alone runs the bare IDM: the same number to the bit
     assert np.all(cs != 0.0)
     np.testing.assert_allclose(g.grad, cs, rtol=1e-9, atol=1e-9 * np.abs(cs).max())
 
