@@ -31,14 +31,18 @@ def main():
     r = run(sc)
     obs = Observed.from_positions(r.ring_x, r.v, sc.dt, sc.vehicle_length, sc.length)
     start = BUILTINS["paper"].human_table()
-    print(f"{'mode':14s} {'params':>6s} {'loss [ms]':>10s} {'gradient [ms]':>14s} {'/loss':>6s}")
-    for mode in ("leader-replay", "platoon"):
-        for per_vehicle in (False, True):
-            q = CalibrationProblem(obs, r.system.flavour.CODE, r.system.form, start, mode, per_vehicle=per_vehicle)
-            p = q.spec.x0
-            tl = best(lambda q=q, p=p: q.fit_loss(p), a.repeat)
-            tg = best(lambda q=q, p=p: q.fit_loss_and_grad(p), a.repeat)
-            print(f"{mode:14s} {len(p):6d} {1e3 * tl:10.2f} {1e3 * tg:14.2f} {tg / tl:6.2f}")
+    print(f"{'mode':14s} {'segment':>8s} {'params':>6s} {'loss [ms]':>10s} {'gradient [ms]':>14s} {'/loss':>6s}")
+    for K in (None, 40):  # one segment of 1,000 s; segments of 10 s
+        for mode in ("leader-replay", "platoon"):
+            for pv in (False, True):
+                q = CalibrationProblem(
+                    obs, r.system.flavour.CODE, r.system.form, start, mode, per_vehicle=pv, segment_steps=K
+                )
+                p = q.spec.x0
+                tl = best(lambda q=q, p=p: q.fit_loss(p), a.repeat)
+                tg = best(lambda q=q, p=p: q.fit_loss_and_grad(p), a.repeat)
+                seg = f"{q.K * sc.dt:g} s"
+                print(f"{mode:14s} {seg:>8s} {len(p):6d} {1e3 * tl:10.2f} {1e3 * tg:14.2f} {tg / tl:6.2f}")
     for method, opts in (("local", {}), ("global", {"budget": 48})):
         q = CalibrationProblem(obs, r.system.flavour.CODE, r.system.form, start, per_vehicle=True, segment_steps=40)
         t0 = time.perf_counter()

@@ -142,10 +142,11 @@ def _fit(flavour, form, dt, length, L, ring, hp, sim, obs_lead, XO, VO, GO, w, K
     XS = np.zeros((K + 1, n)) + zero
     VS = np.zeros((K + 1, n)) + zero
     A = np.zeros((K, n)) + zero
-    DG = np.zeros((K, n)) + zero
-    DV = np.zeros((K, n)) + zero
-    DVL = np.zeros((K, n)) + zero
-    DP = np.zeros((K, n, 5)) + zero
+    Kp = K if want_grad else 0  # the partials are stored for the backward pass only
+    DG = np.zeros((Kp, n)) + zero
+    DV = np.zeros((Kp, n)) + zero
+    DVL = np.zeros((Kp, n)) + zero
+    DP = np.zeros((Kp, n, 5)) + zero
     lx, lv = np.zeros(n) + zero, np.zeros(n) + zero
     nlx, nlv = np.zeros(n) + zero, np.zeros(n) + zero
     F = zero
