@@ -86,6 +86,14 @@ class Geometry:
     def describe(self, sc: Scenario) -> str:
         raise NotImplementedError
 
+    def seam(self, sc: Scenario) -> float | None:
+        """The length [m] at which positions wrap (a ring's), None where they do not."""
+        return None
+
+    def pinned_length(self, sc: Scenario) -> dict:
+        """The fields that give this scenario's length outright (a derived scenario keeps its road or ring)."""
+        raise NotImplementedError
+
     def check(self, sc: Scenario, need) -> None:
         """The fields that must hold for this geometry (``need(ok, field, why)`` raises a ConfigError)."""
 
@@ -153,6 +161,12 @@ class RingGeometry(Geometry):
     def describe(self, sc):
         return f"ring L={sc.length:.3f} m"
 
+    def seam(self, sc):
+        return sc.length
+
+    def pinned_length(self, sc):
+        return {"ring_length": sc.length, "v_eq": None}
+
 
 class RoadGeometry(Geometry):
     """An open road of one straight lane: vehicle 0 leads, driving the speed profile ``leader_speeds`` (the
@@ -218,6 +232,9 @@ class RoadGeometry(Geometry):
 
     def describe(self, sc):
         return f"road {sc.length:g} m, leader {sc.leader_profile}"
+
+    def pinned_length(self, sc):
+        return {"road_length": sc.length}
 
     def check(self, sc, need):
         from .scenario import LEADER_PROFILES, number, positive

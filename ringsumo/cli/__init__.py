@@ -12,6 +12,7 @@ import sys
 from ..errors import ConfigError, Interrupted, SimulationError, signal_name, signal_of
 from . import (
     animate,
+    calibrate,
     gradient,
     netgen,
     optimize,
@@ -39,6 +40,7 @@ COMMANDS = (
     simulate,
     gradient,
     optimize,
+    calibrate,
     netgen,
     validate,
     stability,
