@@ -50,6 +50,7 @@ LC_MODELS = ("LC2013", "SL2015")  # SUMO's lane-change models for a multi-lane r
 MAX_LANES = 4
 SPEED_FACTOR_CUTOFF = (0.2, 2.0)  # SUMO's default truncation of the speed-factor distribution normc(1, dev, lo, hi)
 SUMO_DEFAULT_SEED = 23423  # SUMO's own default --seed: a scenario without [sumo] runs what plain sumo runs
+MAX_SEEDS = 10_000  # replications a count may ask for (each a SUMO run of the scenario per controller)
 SL2015_LATERAL_RESOLUTION = 0.8  # [m] sublane width SL2015 needs (without --lateral-resolution it is LC2013)
 
 
@@ -208,8 +209,8 @@ def settings_from_dict(d, base: SumoSettings | None = None) -> SumoSettings:
     if "seeds" in d:
         v = d["seeds"]
         if _int(v):  # seeds = N: the seeds 0 .. N-1
-            if v < 1:
-                raise ConfigError("scenario.sumo.seeds", f"must be >= 1 seed (got {v!r})")
+            if not 1 <= v <= MAX_SEEDS:
+                raise ConfigError("scenario.sumo.seeds", f"must be a count in [1, {MAX_SEEDS}] (got {v!r})")
             v = list(range(v))
         if not isinstance(v, (list, tuple)) or not v:
             raise ConfigError("scenario.sumo.seeds", f"must be a count >= 1 or a non-empty list of seeds (got {v!r})")

@@ -497,3 +497,13 @@ def test_sweep_values_once_taken_or_crashing_are_one_line(tmp_path, table, field
         load_sweep(f)
     _one_line(e.value, "sweep")
     assert e.value.field == field
+
+
+def test_a_huge_seed_count_names_the_field():
+    """Found by Hypothesis: `seeds = N` expanded 0 .. N-1 before any bound, and a huge N ran out of memory."""
+    from ringsumo.errors import ConfigError
+    from ringsumo.sumo_settings import MAX_SEEDS, settings_from_dict
+
+    with pytest.raises(ConfigError, match=r"scenario\.sumo\.seeds.*\[1, 10000\]"):
+        settings_from_dict({"seeds": 10**15})
+    assert len(settings_from_dict({"seeds": MAX_SEEDS}).seeds) == MAX_SEEDS

@@ -72,8 +72,10 @@ def run(args):
         period_steps(sc, fcd_period)  # a bad period fails before any output exists
     seeds = None
     if args.seeds is not None:
-        if args.seeds < 1:
-            raise ConfigError("seeds", f"must be an integer >= 1 (got {args.seeds})")
+        from ..sumo_settings import MAX_SEEDS
+
+        if not 1 <= args.seeds <= MAX_SEEDS:
+            raise ConfigError("seeds", f"must be an integer in [1, {MAX_SEEDS}] (got {args.seeds})")
         seeds = list(range(args.seeds))
     if args.workers < 1:
         raise ConfigError("workers", f"must be an integer >= 1 (got {args.workers})")
