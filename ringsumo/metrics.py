@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -87,3 +88,98 @@ def safety(V, G, leader, dt: float, skip_leader: bool = False) -> dict:
     hard = decel > HARD_BRAKE_MPS2
     starts = hard & ~np.vstack([np.zeros((1, V.shape[1]), bool), hard[:-1]])
     return {"min_ttc_s": min_ttc if math.isfinite(min_ttc) else None, "hard_brakings": int(starts.sum())}
+
+
+@dataclass(frozen=True)
+class Energy:
+    """Fuel and CO2 of a recorded horizon, per vehicle: the steps 1 .. T - 1 of its states 0 .. T - 1, each
+    step's emission E(v, a) dt at the speed it ended in and its acceleration (ringsumo.models.energy: SUMO's
+    HBEFA4 model, and what SUMO's emission device adds up). Built by :func:`energy` (the internal model on
+    recorded speeds) or :func:`sumo_energy` (SUMO's own per-step values): the one place both are summed."""
+
+    emission_class: str
+    fuel_g: np.ndarray  # (n,) [g] each vehicle's fuel over the horizon
+    co2_g: np.ndarray  # (n,) [g] each vehicle's CO2
+    distance_m: np.ndarray  # (n,) [m] each vehicle's distance over the same steps, sum of v dt
+    av_idx: tuple[int, ...]
+    density_g_per_l: float  # SUMO's density of the class's fuel, for litres
+
+    def _groups(self) -> dict:
+        n = self.fuel_g.shape[0]
+        av = np.zeros(n, bool)
+        av[list(self.av_idx)] = True
+        return {"all": np.ones(n, bool), "humans": ~av, "avs": av}
+
+    def fuel_l_per_100km(self, group: str = "all") -> float | None:
+        m = self._groups()[group]
+        if not m.any():
+            return None
+        return float(self.fuel_g[m].sum() / self.density_g_per_l / (self.distance_m[m].sum() / 1e5))
+
+    def co2_g_per_km(self, group: str = "all") -> float | None:
+        m = self._groups()[group]
+        if not m.any():
+            return None
+        return float(self.co2_g[m].sum() / (self.distance_m[m].sum() / 1e3))
+
+    def to_dict(self, baseline: "Energy | None" = None) -> dict:
+        """results.json's ``energy`` (docs/results.md); ``baseline``: the same horizon without control, for the
+        saving (the relative drop of fuel per 100 km and CO2 per km over all vehicles)."""
+        groups = ("all", "humans", "avs")
+        saving = None
+        if baseline is not None:
+            f0, c0 = baseline.fuel_l_per_100km(), baseline.co2_g_per_km()
+            f1, c1 = self.fuel_l_per_100km(), self.co2_g_per_km()
+            assert f0 is not None and c0 is not None and f1 is not None and c1 is not None
+            saving = {"fuel_percent": 100.0 * (1.0 - f1 / f0), "co2_percent": 100.0 * (1.0 - c1 / c0)}
+        return {
+            "emission_class": self.emission_class,
+            "fuel_l_per_100km": {g: self.fuel_l_per_100km(g) for g in groups},
+            "co2_g_per_km": {g: self.co2_g_per_km(g) for g in groups},
+            "fuel_g": float(self.fuel_g.sum()),
+            "co2_g": float(self.co2_g.sum()),
+            "distance_km": float(self.distance_m.sum() / 1e3),
+            "fuel_g_per_vehicle": [float(f) for f in self.fuel_g],
+            "saving_vs_no_control": saving,
+        }
+
+
+def _step_sums(R, dt: float) -> np.ndarray:
+    """(n,) sum over t = 1 .. T - 1 of R[t] dt, in time order (the order trajectory_totals adds in)."""
+    s = np.zeros(R.shape[1])
+    for t in range(1, R.shape[0]):
+        s += R[t] * dt
+    return s
+
+
+def energy(V, dt: float, emission_class: str, av_idx=()) -> Energy:
+    """The internal model's fuel and CO2 of recorded speeds V (T, n) [m/s] at step dt [s]."""
+    from .models import energy as model
+
+    cls = model.get_class(emission_class)
+    V = np.ascontiguousarray(V, dtype=float)
+    out = np.empty((V.shape[1], cls.table.shape[0]))
+    model.trajectory_totals(V, float(dt), cls.table, out)
+    return Energy(
+        emission_class,
+        out[:, model.FUEL] / 1e3,
+        out[:, model.CO2] / 1e3,
+        _step_sums(V, dt),
+        tuple(int(i) for i in av_idx),
+        cls.density,
+    )
+
+
+def sumo_energy(fuel_rate, co2_rate, V, dt: float, emission_class: str, av_idx=()) -> Energy:
+    """SUMO's own fuel and CO2 from its per-step values [mg/s] (T, n) (ringsumo.sumo.runner.SumoRun; row 0,
+    the state before the first step, is not read), with its recorded speeds V for the distance."""
+    from .models import energy as model
+
+    return Energy(
+        emission_class,
+        _step_sums(np.asarray(fuel_rate), dt) / 1e3,
+        _step_sums(np.asarray(co2_rate), dt) / 1e3,
+        _step_sums(np.asarray(V, dtype=float), dt),
+        tuple(int(i) for i in av_idx),
+        model.get_class(emission_class).density,
+    )

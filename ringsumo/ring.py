@@ -470,7 +470,8 @@ _WARMUP_CACHE: dict = {}
 
 def warmup(sc: Scenario) -> Warmup:
     """Run (and memoise: it does not depend on the controller) the human-only warm-up of a scenario."""
-    key = sc.replace(av_policy="shared", horizon_steps=1)  # fields the warm-up does not read
+    # fields the warm-up does not read (the energy fields only weigh and report the horizon)
+    key = sc.replace(av_policy="shared", horizon_steps=1, energy_weight=0.0, emission_class=Scenario.emission_class)
     if key in _WARMUP_CACHE:
         return _WARMUP_CACHE[key]
     X, V = warmup_rollout(sc, record=True)

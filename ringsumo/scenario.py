@@ -20,6 +20,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .io import read_toml
+from .models.energy import CLASSES as EMISSION_CLASSES
 from .sumo_settings import SumoSettings, check_against_scenario, settings_from_dict, to_toml_lines
 
 FLAVOURS = ("forward-euler", "sumo", "sumo-ballistic")
@@ -101,6 +102,11 @@ class Scenario:
     leader_brake: float = 1.0  # stop-and-go: its deceleration [m/s^2]
     leader_hold_s: float = 10.0  # stop-and-go: time at the low speed [s]
     leader_accel: float = 0.5  # stop-and-go: its acceleration back to v_eq [m/s^2]
+    # -- energy (ringsumo.models.energy): every car's emission class, in both simulators (SUMO's vType
+    # emissionClass), and the weight of the fuel in the loss (optimizer.loss): F + energy_weight x the ring's
+    # fuel over the horizon in g; 0 leaves the paper's loss as it is --
+    emission_class: str = "HBEFA4/PC_petrol_Euro-4"  # one of ringsumo.models.energy.CLASSES (SUMO 1.28's default)
+    energy_weight: float = 0.0  # [1/g] >= 0
     # -- how SUMO drives the humans ([sumo] table, ringsumo.sumo_settings); the defaults are the twin --
     sumo: SumoSettings = field(default_factory=SumoSettings)
 
@@ -315,6 +321,16 @@ def _validate(s: Scenario) -> None:
         _is_int(s.horizon_steps) and 1 <= s.horizon_steps <= MAX_STEPS,
         "horizon_steps",
         f"must be an integer in [1, {MAX_STEPS}] (got {s.horizon_steps!r})",
+    )
+    need(
+        s.emission_class in EMISSION_CLASSES,
+        "emission_class",
+        f"must be one of {', '.join(EMISSION_CLASSES)} (got {s.emission_class!r})",
+    )
+    need(
+        _num(s.energy_weight) and 0.0 <= s.energy_weight < math.inf,
+        "energy_weight",
+        f"must be a number >= 0 [1/g] (got {s.energy_weight!r})",
     )
     need(s.av_policy in AV_POLICIES, "av_policy", f"must be one of {', '.join(AV_POLICIES)} (got {s.av_policy!r})")
     need(
@@ -589,6 +605,7 @@ def scenario_from_dict(d: dict, base: Scenario | None = None) -> Scenario:
         "leader_brake",
         "leader_hold_s",
         "leader_accel",
+        "energy_weight",
     ):
         if k in d and d[k] is not None:
             d[k] = _coerce_float(k, d[k])

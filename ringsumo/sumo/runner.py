@@ -98,6 +98,10 @@ class SumoRun:
     lane: np.ndarray | None = None  # (steps+1, n) lane index of every vehicle (several lanes only)
     leader: np.ndarray | None = None  # (steps+1, n) index of each vehicle's leader on its lane (several lanes)
     av_idx: np.ndarray | None = None  # the AVs the run controlled
+    # SUMO's own fuel and CO2 of every vehicle and state [mg/s] (vehicle.getFuelConsumption, getCO2Emission: the
+    # step that ended in the state), read in the controlled horizon only; NaN elsewhere (ringsumo.metrics.energy)
+    fuel_rate: np.ndarray | None = None
+    co2_rate: np.ndarray | None = None
 
     @property
     def ring_coordinates(self) -> bool:
@@ -142,6 +146,8 @@ class SumoRing:
         self._speed = getattr(raw, "vehicle_getSpeed", None) or self.ls.vehicle.getSpeed
         self._road_id = getattr(raw, "vehicle_getRoadID", None) or self.ls.vehicle.getRoadID
         self._lane_index = getattr(raw, "vehicle_getLaneIndex", None) or self.ls.vehicle.getLaneIndex
+        self._fuel = getattr(raw, "vehicle_getFuelConsumption", None) or self.ls.vehicle.getFuelConsumption
+        self._co2 = getattr(raw, "vehicle_getCO2Emission", None) or self.ls.vehicle.getCO2Emission
 
     def __enter__(self):
         cfg = self.dir / f"{netgen.NET_NAME}.sumocfg"
@@ -423,6 +429,9 @@ class SumoRing:
             rec.collisions += ls.simulation.getCollidingVehiclesNumber()
             rec.teleports += ls.simulation.getStartingTeleportNumber()
             rec.record(t + 1)
+            if system is not None:  # the horizon: SUMO's emissions of the step, 0.3 us a value (measured)
+                rec.fuel[t + 1] = list(map(self._fuel, self.ids))
+                rec.co2[t + 1] = list(map(self._co2, self.ids))
             if on_step is not None:
                 on_step(t + 1, X[t + 1], V[t + 1])
             if progress and (t + 1) % 5000 == 0:
@@ -457,6 +466,8 @@ class _Recorder:
         n = ring.sc.n_vehicles
         self.X = np.full((steps + 1, n), np.nan)
         self.V = np.full_like(self.X, np.nan)
+        self.fuel = np.full_like(self.X, np.nan)  # [mg/s] SUMO's, in the horizon (SumoRun.fuel_rate)
+        self.co2 = np.full_like(self.X, np.nan)
         self.lane = np.zeros((steps + 1, n), dtype=np.int64) if ring.multilane else None
         self.collisions = 0
         self.teleports = 0
@@ -491,6 +502,8 @@ class _Recorder:
             lane=lane,
             leader=leader,
             av_idx=np.asarray(av_idx, dtype=int),
+            fuel_rate=self.fuel[first:],
+            co2_rate=self.co2[first:],
         )
 
 

@@ -10,9 +10,9 @@ import numpy as np
 
 from .. import lanes
 from ..errors import SimulationError
+from ..metrics import Energy, energy, platoon, summarize, sumo_energy
 from ..metrics import collisions as metrics_collisions
-from ..metrics import platoon, summarize
-from ..ring import Horizon, RingSystem, place_avs, resolve_params, warmup_rollout
+from ..ring import Horizon, RingSystem, place_avs, resolve_params, run, warmup_rollout
 from ..scenario import Scenario
 from .runner import SumoRing, sumo_version
 
@@ -70,6 +70,7 @@ def validate(
     if sc.is_road:
         internal["platoon"] = platoon(V[w:], G[w:])
         sumo["platoon"] = platoon(sr.v[w:], sr.gaps[w:])
+    e_internal, e_sumo, e_base = _energies(sc, controller, V[w:], sr, av_idx, system.has_controller)
     warm_gaps = sr.gaps[:w]  # state w belongs to the horizon
     warm_collisions = metrics_collisions(warm_gaps) if w else {"count": 0, "first": []}
     dx = np.abs(ring_difference(Sr, Xr, sc.length))
@@ -101,6 +102,7 @@ def validate(
         "sumo_reported_collisions": sr.collisions,
         "teleports": sr.teleports,
         "leader_gap_check_max_diff_m": sr.leader_gap_max_diff_m,
+        "energy": energy_comparison(e_internal, e_sumo, e_base),
         "sumo_wall_s": sr.wall_s,
         "sumo_us_per_step": sr.step_us,
         "reader": reader,
@@ -136,10 +138,37 @@ def validate(
     return res
 
 
+def _energies(sc: Scenario, controller: str, V, sr, av_idx, controlled: bool):
+    """The horizon's energy in the internal simulator (from its speeds V), in SUMO (SUMO's own per-step values),
+    and the internal run without control (for the saving; SUMO's is the pipeline's, from its none row)."""
+    e_internal = energy(V, sc.dt, sc.emission_class, av_idx if controlled else ())
+    sumo_av = (sr.av_idx if sr.av_idx is not None else av_idx) if controlled else ()
+    w = sc.warmup_steps
+    e_sumo = sumo_energy(sr.fuel_rate[w:], sr.co2_rate[w:], sr.v[w:], sc.dt, sc.emission_class, sumo_av)
+    e_base = energy(run(sc, "none").v, sc.dt, sc.emission_class) if controlled and controller != "none" else None
+    return e_internal, e_sumo, e_base
+
+
+def energy_comparison(internal: Energy, sumo: Energy, baseline: Energy | None) -> dict:
+    """validate's ``energy``: both simulators' energy, and how far apart each vehicle's fuel and CO2 are."""
+    df = np.abs(internal.fuel_g - sumo.fuel_g)
+    dc = np.abs(internal.co2_g - sumo.co2_g)
+    return {
+        "internal": internal.to_dict(baseline),
+        "sumo": sumo.to_dict(),
+        "fuel_max_abs_diff_g": float(df.max()),
+        "fuel_max_rel_diff": float((df / np.abs(sumo.fuel_g)).max()),
+        "co2_max_abs_diff_g": float(dc.max()),
+        "co2_max_rel_diff": float((dc / np.abs(sumo.co2_g)).max()),
+        "fuel_equal_vehicles": int((df == 0).sum()),
+    }
+
+
 def table_md(res: dict) -> str:
     if "internal" not in res:
         return f"validation of {res.get('controller')} on {res.get('scenario')} failed: {'; '.join(res['failures'])}"
     i, s = res["internal"], res["sumo"]
+    ei, es = res["energy"]["internal"], res["energy"]["sumo"]
     rows = [
         "| quantity | internal | SUMO |",
         "|---|---|---|",
@@ -147,6 +176,8 @@ def table_md(res: dict) -> str:
         f"| flow [veh/h] | {i['flow_veh_per_h']:.1f} | {s['flow_veh_per_h']:.1f} |",
         f"| min gap [m] | {i['min_gap']:.3f} | {s['min_gap']:.3f} |",
         f"| speed std [m/s] | {i['speed_std']:.4f} | {s['speed_std']:.4f} |",
+        f"| fuel [l/100 km] | {ei['fuel_l_per_100km']['all']:.4f} | {es['fuel_l_per_100km']['all']:.4f} |",
+        f"| CO2 [g/km] | {ei['co2_g_per_km']['all']:.2f} | {es['co2_g_per_km']['all']:.2f} |",
         f"| collisions | {i['collisions']['count']} | {res['collisions']} |",
         f"| teleports | - | {res['teleports']} |",
     ]

@@ -9,6 +9,8 @@ Why each attribute:
   in MSCFModel::finalizeSpeed (v - emergencyDecel dt) is below 0 and never clamps; decel = b is then not a bound
   either, because finalizeSpeed lets a follow speed below v - decel dt through when emergency braking allows it.
 - sigma 0: no dawdling (IDM ignores it anyway).
+- emissionClass = Scenario.emission_class, the class the internal energy model uses (ringsumo.models.energy):
+  SUMO's own default, written out so that the files say it. It changes no trajectory.
 - heterogeneous drivers (Scenario.human_variation): one vType per vehicle, human000, human001, ..., each with
   that vehicle's row of Scenario.human_table(), written at full precision: the values the internal simulator
   uses, to the bit.
@@ -69,7 +71,7 @@ def _vtype_xml(sc: Scenario, type_id: str, v0, T, s0, a, b, delta) -> str:
         f'    <vType id="{type_id}" vClass="passenger" carFollowModel="{model.sumo_name}" accel="{_f(a)}" '
         f'decel="{_f(b)}" emergencyDecel="{_f(EMERGENCY_DECEL)}" apparentDecel="{_f(b)}" tau="{_f(T)}" '
         f'minGap="{_f(s0)}" {family}length="{_f(sc.vehicle_length)}" {speed}sigma="{sigma}" {extra}'
-        f'collisionMinGapFactor="0" color="0.6,0.6,0.6"'
+        f'collisionMinGapFactor="0" emissionClass="{sc.emission_class}" color="0.6,0.6,0.6"'
     )
     if not st.driver_state:
         return head + "/>"

@@ -1,5 +1,5 @@
 <routes>
-    <vType id="human" vClass="passenger" carFollowModel="IDM" accel="0.8" decel="1.5" emergencyDecel="10000.0" apparentDecel="1.5" tau="1.2" minGap="2.0" delta="4.0" stepping="0.25" length="2.0" maxSpeed="33.33" speedFactor="1" speedDev="0" sigma="0" collisionMinGapFactor="0" color="0.6,0.6,0.6"/>
+    <vType id="human" vClass="passenger" carFollowModel="IDM" accel="0.8" decel="1.5" emergencyDecel="10000.0" apparentDecel="1.5" tau="1.2" minGap="2.0" delta="4.0" stepping="0.25" length="2.0" maxSpeed="33.33" speedFactor="1" speedDev="0" sigma="0" collisionMinGapFactor="0" emissionClass="HBEFA4/PC_petrol_Euro-4" color="0.6,0.6,0.6"/>
     <route id="r0" edges="e0 e1" repeat="410"/>
     <route id="r1" edges="e1 e0" repeat="410"/>
     <vehicle id="veh000" type="human" route="r1" depart="0" departLane="0" departPos="437.2542633448537" departSpeed="15.0" insertionChecks="none"/>

@@ -1,0 +1,105 @@
+"""The energy model (ringsumo.models.energy): its partials against complex step, and its fuel and CO2 against
+SUMO 1.28's own, per vehicle-step and per vehicle on the twin."""
+
+import numpy as np
+import pytest
+
+from ringsumo.metrics import energy
+from ringsumo.models import energy as en
+from ringsumo.scenario import BUILTINS
+from ringsumo.sumo import netgen
+from ringsumo.sumo.runner import SumoRing
+from ringsumo.sumo.validate import validate
+
+H = 1e-30
+TABLE = en.get_class(en.DEFAULT_CLASS).table
+# (v [m/s], a [m/s^2]) in every regime: driving, accelerating, just above the coasting line at high and at low
+# speed (below SPEED_DCEL_MIN), a car nearly stopped (the coasting rule does not apply, the polynomial is
+# positive), a hard stop (the polynomial negative: clipped to 0), coasting
+POINTS = [(15.0, 0.0), (14.2, 0.6), (30.0, -0.45), (2.0, -0.09), (0.3, -1.0), (0.2, -3.0), (12.0, -1.2)]
+
+
+@pytest.mark.parametrize("v,a", POINTS)
+@pytest.mark.parametrize("r", [en.FUEL, en.CO2])
+def test_partials_equal_complex_step(v, a, r):
+    c = TABLE[r]
+    e, de_dv, de_da = en.partials(v, a, c)
+    assert e == en.rate(v, a, c)
+    assert en.rate(complex(v, H), complex(a), c).imag / H == pytest.approx(de_dv, rel=1e-13, abs=1e-12)
+    assert en.rate(complex(v), complex(a, H), c).imag / H == pytest.approx(de_da, rel=1e-13, abs=1e-12)
+
+
+def test_regimes():
+    c = TABLE[en.FUEL]
+    assert en.rate(12.0, -1.2, c) == 0.0 and en.coasting(12.0, -1.2, c)  # coasting: engine off
+    assert en.rate(0.2, -3.0, c) == 0.0 and not en.coasting(0.2, -3.0, c)  # the polynomial clipped at 0
+    assert en.rate(0.0, 0.0, c) == c[0]  # idling at a standstill
+    assert en.rate(2.0, -0.09, c) > 0.0 and -0.09 > en.coasting_decel(2.0, c)  # just above the coasting line
+
+
+def test_step_energy_grad_equals_complex_step():
+    c, dt = TABLE[en.FUEL], 0.25
+    for vb, v in [(14.0, 14.1), (3.0, 2.9), (0.4, 0.3), (15.0, 14.9)]:
+        gb, gv = en.step_energy_grad(vb, v, dt, c)
+        assert en.step_energy(complex(vb, H), complex(v), dt, c).imag / H == pytest.approx(gb, rel=1e-13, abs=1e-12)
+        assert en.step_energy(complex(vb), complex(v, H), dt, c).imag / H == pytest.approx(gv, rel=1e-13, abs=1e-12)
+
+
+def test_sumo_default_class_and_every_step_to_the_bit(tmp_path):
+    """Every vehicle driven at random speeds by setSpeed (stops, crawling about ZERO_SPEED_ACCURACY, jumps): SUMO's
+    fuel and CO2 of each step equal the model's on SUMO's own speed and acceleration, to the bit."""
+    sc = BUILTINS["sumo-twin"].replace(warmup_steps=10, horizon_steps=10)
+    d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
+    rng = np.random.default_rng(7)
+    n_steps, n = 150, sc.n_vehicles
+    with SumoRing(sc, d) as ring:
+        ls = ring.ls
+        ls.simulationStep()
+        assert ls.vehicletype.getEmissionClass("DEFAULT_VEHTYPE") == en.DEFAULT_CLASS  # SUMO's own default
+        assert ls.vehicle.getEmissionClass(ring.ids[0]) == sc.emission_class == en.DEFAULT_CLASS
+        for vid in ring.ids:
+            ls.vehicle.setSpeedMode(vid, 0)
+        v_old = np.array([ls.vehicle.getSpeed(i) for i in ring.ids])
+        coasts = clipped = 0
+        for _ in range(n_steps):
+            slow = rng.random(n) < 0.5
+            for vid, s in zip(ring.ids, np.where(slow, rng.uniform(0, 1, n), rng.uniform(0, 25, n)), strict=True):
+                ls.vehicle.setSpeed(vid, float(s))
+            ls.simulationStep()
+            for i, vid in enumerate(ring.ids):
+                v = ls.vehicle.getSpeed(vid)
+                a = (v - v_old[i]) / sc.dt
+                assert ls.vehicle.getAcceleration(vid) == a
+                assert ls.vehicle.getFuelConsumption(vid) == en.rate(v, a, TABLE[en.FUEL]), (v, a)
+                assert ls.vehicle.getCO2Emission(vid) == en.rate(v, a, TABLE[en.CO2]), (v, a)
+                coasts += en.coasting(v, a, TABLE[en.FUEL])
+                clipped += en.rate(v, a, TABLE[en.FUEL]) == 0.0 and not en.coasting(v, a, TABLE[en.FUEL])
+                v_old[i] = v
+    assert coasts > 100 and clipped > 100  # both zero branches were exercised
+
+
+def test_twin_fuel_per_vehicle_equals_sumo(tmp_path):
+    """validate on the twin: each vehicle's fuel and CO2 over the horizon, internal and SUMO's, are equal."""
+    sc = BUILTINS["sumo-twin"].replace(warmup_steps=3000, horizon_steps=600)
+    d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
+    res = validate(sc, "fs", None, d)
+    e = res["energy"]
+    assert res["trajectories_agree"]
+    assert e["fuel_max_abs_diff_g"] == 0.0 and e["co2_max_abs_diff_g"] == 0.0
+    assert e["fuel_equal_vehicles"] == sc.n_vehicles
+    assert e["internal"]["fuel_g_per_vehicle"] == e["sumo"]["fuel_g_per_vehicle"]
+    assert 3.0 < e["sumo"]["fuel_l_per_100km"]["all"] < 15.0  # a petrol car on a ring at 11-15 m/s
+    assert e["internal"]["fuel_l_per_100km"]["avs"] is not None and e["sumo"]["saving_vs_no_control"] is None
+    assert e["internal"]["saving_vs_no_control"]["fuel_percent"] != 0.0
+
+
+def test_energy_sums_steps_after_the_first_state():
+    V = np.array([[10.0, 0.0], [10.0, 0.0], [11.0, 0.0]])
+    e = energy(V, 0.5, en.DEFAULT_CLASS, av_idx=[1])
+    c = TABLE[en.FUEL]
+    expect = (en.rate(10.0, 0.0, c) * 0.5 + en.rate(11.0, 2.0, c) * 0.5) / 1e3
+    assert e.fuel_g[0] == expect
+    assert e.fuel_g[1] == 2 * en.rate(0.0, 0.0, c) * 0.5 / 1e3  # idling
+    assert e.distance_m.tolist() == [10.5, 0.0]
+    assert e.fuel_l_per_100km("humans") == pytest.approx(expect / 742.0 / (10.5 / 1e5))
+    assert e.co2_g_per_km("all") == pytest.approx(e.co2_g.sum() / (10.5 / 1e3))
