@@ -12,7 +12,7 @@ from ringsumo.optimizer.loss import objective
 
 from . import __version__
 from .io import atomic_write_text, write_json
-from .metrics import platoon, summarize
+from .metrics import platoon, run_energy, summarize
 from .ring import horizon_problem, run, scenario_spec
 from .scenario import Scenario
 
@@ -42,8 +42,10 @@ def run_record(sc: Scenario, r) -> dict:
     m = summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles)
     if sc.is_road:
         m["platoon"] = platoon(r.v, r.gaps)
+    base = r if r.controller == "none" else run(sc, "none")
     return {
         "metrics": m,
+        "energy": run_energy(r, base),
         "objective": float(objective(r.v, r.gaps)),
         "av_indices": [int(i) for i in r.av_idx],
         "warmup": {

@@ -183,3 +183,12 @@ def sumo_energy(fuel_rate, co2_rate, V, dt: float, emission_class: str, av_idx=(
         tuple(int(i) for i in av_idx),
         model.get_class(emission_class).density,
     )
+
+
+def run_energy(r, baseline=None) -> dict:
+    """results.json's ``energy`` of a horizon run (ringsumo.ring.Run), with the saving over ``baseline`` (the
+    same scenario's run without control; None: no saving given)."""
+    sc = r.scenario
+    e = energy(r.v, sc.dt, sc.emission_class, r.av_idx if r.system.has_controller else ())
+    b = None if baseline is None else energy(baseline.v, sc.dt, sc.emission_class)
+    return e.to_dict(b)

@@ -43,6 +43,14 @@ def _with_trajectories(job) -> dict:
     return {"trajectories": True} if "trajectories" in inspect.signature(job).parameters else {}
 
 
+def _check_energy(e: dict, doc: set[str]):
+    """The energy block and the small objects inside it."""
+    assert _undocumented(e, doc) == []
+    assert _undocumented(e["fuel_l_per_100km"], doc) == [] and _undocumented(e["co2_g_per_km"], doc) == []
+    if e["saving_vs_no_control"] is not None:
+        assert _undocumented(e["saving_vs_no_control"], doc) == []
+
+
 def _check_npz(path: Path, doc: set[str]):
     with np.load(path) as z:
         assert _undocumented(z.files, doc) == []
@@ -59,6 +67,8 @@ def test_simulate_results_are_documented(tmp_path):
     assert _undocumented(res, doc) == []
     assert _undocumented(res["metrics"], doc) == []
     assert _undocumented(res["warmup"], doc) == []
+    _check_energy(res["energy"], doc)
+    assert res["energy"]["saving_vs_no_control"] is not None
     assert _undocumented(_files(tmp_path), doc) == []
     config = json.loads((tmp_path / "config.json").read_text())
     assert _undocumented(config, doc) == [] and _undocumented(config["scenario"], doc) == []
@@ -76,6 +86,9 @@ def test_validate_results_are_documented(tmp_path):
     assert _undocumented(res, doc) == []
     assert _undocumented(res["internal"], doc) == [] and _undocumented(res["sumo"], doc) == []
     assert _undocumented(res["sumo_warmup"], doc) == []
+    assert _undocumented(res["energy"], doc) == []
+    _check_energy(res["energy"]["internal"], doc)
+    _check_energy(res["energy"]["sumo"], doc)
     assert "spacetime_internal_vs_sumo.png" in _files(tmp_path)
     assert _undocumented(_files(tmp_path), doc) == []
     for name in ("trajectories.npz", "trajectories_sumo.npz"):
@@ -90,6 +103,7 @@ def test_optimize_and_gradient_results_are_documented(tmp_path):
     res = jobs.optimize_job(sc, "idm", tmp_path, opts, figures=False)
     assert _undocumented(res, doc) == []
     assert _undocumented(res["optimization"], doc) == []
+    _check_energy(res["energy"], doc)
     assert _undocumented(res["optimization"]["history"][0], doc) == []
     assert _undocumented(_files(tmp_path), doc) == []
     assert _undocumented(json.loads((tmp_path / "config.json").read_text()), doc) == []

@@ -12,6 +12,7 @@ from .options import (
     _no_ensemble_files,
     bounds_from_args,
     check_method_args,
+    energy_line,
     method_args,
     overrides_from_args,
     params_from_args,
@@ -104,6 +105,7 @@ def run(args):
         f"{sc.name}  {args.controller} optimised ({o['method']}): mean speed {o['mean_speed']:.4f} m/s  objective "
         f"{o['objective']!r}  evals {o['n_evals']}  {o['wall_s']:.1f} s  ({o['message']})"
     )
+    print(energy_line(res["energy"]))
     # full precision (repr): printed parameters re-run to the same objective; or use --params-from RUN
     print("params " + ", ".join(f"{n}={v!r}" for n, v in zip(o["param_names"], o["params"], strict=True)))
     if res["interrupted"]:

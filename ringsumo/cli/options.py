@@ -230,3 +230,13 @@ def params_args(p):
     p.add_argument(
         "--params-from", metavar="RUN", help="the parameters of an earlier run: its directory or results.json"
     )
+
+
+def energy_line(e: dict) -> str:
+    """The energy block of a results.json in one line (simulate, optimize)."""
+    f, saving = e["fuel_l_per_100km"], e["saving_vs_no_control"]
+    avs = "" if f["avs"] is None else f" (humans {f['humans']:.3f}, AVs {f['avs']:.3f})"
+    line = f"fuel {f['all']:.3f} l/100 km{avs}  CO2 {e['co2_g_per_km']['all']:.1f} g/km  [{e['emission_class']}]"
+    if saving is not None:
+        line += f"  fuel saving over no control {saving['fuel_percent']:+.2f} %"
+    return line

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 
 from ..io import OutputDir
-from .options import params_args, params_from_args, scenario_args, scenario_from_args
+from .options import energy_line, params_args, params_from_args, scenario_args, scenario_from_args
 
 
 def add_parser(sub):
@@ -30,6 +30,7 @@ def run(args):
         f"flow {m['flow_veh_per_h']:.1f} veh/h  min gap {m['min_gap']:.3f} m  "
         f"collisions {m['collisions']['count']}  objective {res['objective']!r}"
     )
+    print(energy_line(res["energy"]))
     print(f"wrote {args.out}/results.json")
     if m["collisions"]["count"]:
         c = m["collisions"]

@@ -26,7 +26,7 @@ def run_point(point: GridPoint | dict) -> dict:
     pt = point if isinstance(point, GridPoint) else GridPoint.from_dict(point)
     row = {"id": pt.id, "controller": pt.controller, "n_av": pt.n_av, **pt.fields, "config": pt.to_dict()}
     try:
-        from ..metrics import summarize
+        from ..metrics import run_energy, summarize
         from ..ring import horizon_problem, run, warmup
 
         sc = scenario_of(pt)
@@ -56,6 +56,7 @@ def run_point(point: GridPoint | dict) -> dict:
                 params = np.tile(params, len(w.av_idx))
         r = run(sc, spec.name, params)
         m = summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles)
+        e = run_energy(r, base)
         row.update(
             params=[float(x) for x in params],
             mean_speed=m["mean_speed"],
@@ -63,6 +64,8 @@ def run_point(point: GridPoint | dict) -> dict:
             min_gap=m["min_gap"],
             collisions=m["collisions"]["count"],
             gain_mps=m["mean_speed"] - row["baseline_mean_speed"],
+            fuel_l_per_100km=e["fuel_l_per_100km"]["all"],
+            fuel_saving_percent=e["saving_vs_no_control"]["fuel_percent"],
         )
         if pt.validate:
             import tempfile
@@ -95,6 +98,7 @@ def run_point(point: GridPoint | dict) -> dict:
                     )
             row.update(
                 sumo_mean_speed=v.get("sumo", {}).get("mean_speed"),
+                sumo_fuel_l_per_100km=v["energy"]["sumo"]["fuel_l_per_100km"]["all"] if "energy" in v else None,
                 sumo_baseline_mean_speed=vb.get("sumo", {}).get("mean_speed"),
                 sumo_collisions=v.get("collisions"),
                 sumo_teleports=v.get("teleports"),
