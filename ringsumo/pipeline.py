@@ -19,6 +19,7 @@ import numpy as np
 from . import jobs, plots
 from .errors import ignore_sigint, signal_name, terminate_children
 from .io import OutputDir, atomic_write_text, stderr_progress, write_json
+from .metrics import run_energy
 from .models.controllers import CONTROLLERS
 from .ring import run
 from .scenario import BUILTINS, FLAVOURS, Scenario
@@ -107,6 +108,10 @@ def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
         rows[f"{'FS' if c == 'fs' else 'linear' if c == 'linear' else 'IDM'} optimised"] = o.mean_speed
         progress(f"  {c}: {o.mean_speed:.4f} m/s after {o.n_evals} evaluations, {o.wall_s:.1f} s")
     r_opt = run(sc, "fs", params["fs"])
+    # the fuel column (issue 23): each row's run, its fuel over the horizon (ringsumo.metrics.run_energy)
+    runs = {"no control": r_none, "FS default": r_def, "FS optimised": r_opt}
+    runs.update({f"{'linear' if c == 'linear' else 'IDM'} optimised": run(sc, c, params[c]) for c in ("linear", "idm")})
+    fuel = {k: run_energy(r, r_none)["fuel_l_per_100km"]["all"] for k, r in runs.items()}
     plots.spacetime(
         out / "fig1_no_control.png",
         r_none.ring_x,
@@ -150,10 +155,27 @@ def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
                     ours >= paper - OPTIMISED_SLACK,
                     f"Table 1 '{k}': {ours:.4f} m/s < paper {paper} - {OPTIMISED_SLACK}",
                 )
-        table.append({"row": k, "paper_mps": paper, "ours_mps": ours, "difference_mps": ours - paper})
+        table.append(
+            {
+                "row": k,
+                "paper_mps": paper,
+                "ours_mps": ours,
+                "difference_mps": ours - paper,
+                "fuel_l_per_100km": fuel[k],
+            }
+        )
     md = _md_table(
-        ["", "paper [m/s]", "ringsumo [m/s]", "difference"],
-        [(t["row"], f"{t['paper_mps']:.2f}", f"{t['ours_mps']:.4f}", f"{t['difference_mps']:+.4f}") for t in table],
+        ["", "paper [m/s]", "ringsumo [m/s]", "difference", "fuel [l/100 km]"],
+        [
+            (
+                t["row"],
+                f"{t['paper_mps']:.2f}",
+                f"{t['ours_mps']:.4f}",
+                f"{t['difference_mps']:+.4f}",
+                f"{fuel[t['row']]:.3f}",
+            )
+            for t in table
+        ],
     )
     atomic_write_text(out / "table1.md", md + "\n")
     write_json(out / "table1.json", {"scenario": sc.to_dict(), "rows": table, "optimisations": optim})
@@ -205,6 +227,8 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress, *optimised: dict) -
     rows = []
     b_int = base.get("internal", {}).get("mean_speed", float("nan"))
     b_sumo = base.get("sumo", {}).get("mean_speed", float("nan"))
+    # SUMO's own fuel (issue 23), and its saving over SUMO's none row
+    b_fuel = base.get("energy", {}).get("sumo", {}).get("fuel_l_per_100km", {}).get("all", float("nan"))
     for c, res in results.items():
         st.check(res["passed"], f"sumo-twin {c}: " + "; ".join(res.get("failures", [])))
         if "internal" not in res:
@@ -223,6 +247,8 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress, *optimised: dict) -
                 f"{ms:.4f}",
                 f"{mi - b_int:+.3f}",
                 f"{ms - b_sumo:+.3f}",
+                f"{res['energy']['sumo']['fuel_l_per_100km']['all']:.3f}",
+                f"{100.0 * (1.0 - res['energy']['sumo']['fuel_l_per_100km']['all'] / b_fuel):+.1f} %",
                 f"{res['max_position_diff_m']:.2e}",
                 f"{res['max_speed_diff_mps']:.2e}",
                 res["collisions"],
@@ -241,6 +267,8 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress, *optimised: dict) -
             "SUMO [m/s]",
             "gain internal",
             "gain SUMO",
+            "SUMO fuel [l/100 km]",
+            "fuel saving SUMO",
             "max |dx| [m]",
             "max |dv| [m/s]",
             "collisions",
