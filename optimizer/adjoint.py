@@ -30,7 +30,7 @@ from ringsumo.dynamics import vjp_coeffs
 from ringsumo.kernels import accel_partials, accelerations, advance, check_codes, lead_accel, leader_gap
 from ringsumo.ring import MeanOf
 
-from .loss import PARALLEL_MIN_BATCH, accumulate, finish, penalty_grad, speed_grad
+from .loss import PARALLEL_MIN_BATCH, accumulate, energy_term, energy_term_grad, finish, penalty_grad, speed_grad
 
 DEFAULT_MEMORY_BUDGET_MB = 512.0
 
@@ -76,6 +76,8 @@ def _forward(rings, b, x, v, t0, t1, K, seg, s1, s2, CX, CV):
     store = XS.shape[0] > 0
     pen = 0.0
     mg = np.inf
+    w_e, c_e, dt = rings.energy[0], rings.energy[1:], rings.dt  # the loss's energy term (optimizer.loss)
+    v_before = np.empty_like(v)
     for t in range(t0, t1):
         if CX.shape[0] and t % K == 0:
             CX[t // K], CV[t // K] = x, v
@@ -91,7 +93,11 @@ def _forward(rings, b, x, v, t0, t1, K, seg, s1, s2, CX, CV):
             pen += accumulate(v, g, s1, s2)
             for i in range(n):
                 mg = min(mg, g[i])
+        if s1.shape[0] and w_e != 0.0:
+            v_before[:] = v
         advance(rings, b, x, v, a)
+        if s1.shape[0] and w_e != 0.0:  # summed with the penalty: both enter F as they are
+            pen += energy_term(w_e, c_e, dt, v_before, v)
     if store:
         XS[t1 - t0], VS[t1 - t0] = x, v
     return pen, mg
@@ -103,6 +109,7 @@ def _ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad
     ringsumo.kernels.Rings)."""
     n = x0.shape[1]
     av, flavour, dt = rings.av, rings.flavour, rings.dt
+    w_e, c_e = rings.energy[0], rings.energy[1:]  # the loss's energy term (optimizer.loss)
     k, n_p = av.shape[0], rings.P.shape[2]
     n_states = steps + 1
     n_seg = (steps + K - 1) // K
@@ -147,6 +154,7 @@ def _ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad
     g, pg = np.empty(n), np.empty(n)
     nlx, nlv = np.empty(n), np.empty(n)
     la = np.empty(n)
+    le = np.zeros(n)  # the energy term's partials at state t (stay 0 without it)
     for s in range(n_seg - 1, -1, -1):
         t0 = s * K
         t1 = min(t0 + K, steps)
@@ -159,6 +167,12 @@ def _ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad
             for i in range(n):
                 g[i] = leader_gap(rings, b, xs, i)
                 pg[i] = penalty_grad(g[i])
+            if w_e != 0.0:
+                # the energy of step t -> t+1 has a partial at each end: the one at s_t+1 completes lambda_t+1
+                # before it is pulled back, the one at s_t is a direct term of lambda_t, like speed_grad
+                for i in range(n):
+                    le[i], d_next = energy_term_grad(w_e, c_e, dt, vs, VS[j + 1], i)
+                    lv[i] += d_next
             # one step, transposed: la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i + c)
             #   lx = lx' + scatter_ref(lg) - lg + dl/dx
             #   lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl) + dl/dv
@@ -166,7 +180,7 @@ def _ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad
                 alpha, beta, gamma, eps = vjp_coeffs(flavour, vs[i], a[i], dt)
                 la[i] = gamma * lx[i] + eps * lv[i]
                 nlx[i] = lx[i] - la[i] * dg[i] + (pg[i + 1 if i < n - 1 else 0] - pg[i])
-                nlv[i] = alpha * lx[i] + beta * lv[i] + la[i] * dv[i] + speed_grad(vs[i], vbar[i])
+                nlv[i] = alpha * lx[i] + beta * lv[i] + la[i] * dv[i] + speed_grad(vs[i], vbar[i]) + le[i]
             for i in range(n):
                 r = ref[i]
                 nlx[r] += la[i] * dg[i]

@@ -21,6 +21,16 @@ horizon, far below anything the optimiser resolves).
 
 Gradient w.r.t. the speeds: dF/dv_i,t = 2 (v_i,t - vbar_i) - 1 (the vbar-dependence of the first term sums to
 zero); w.r.t. the gaps: P'(gap).
+
+The energy term (issue 23; the scenario's ``energy_weight`` w [1/g], kernels.Rings.energy): with w > 0,
+
+    F_E = F + w sum_t sum_i E(v_i,t+1, (v_i,t+1 - v_i,t) / dt) dt / 1000,
+
+the ring's fuel over the horizon in g (ringsumo.models.energy: SUMO's model, E in mg/s, at the speed a step
+ends in and the step's acceleration, as SUMO's emission device and ringsumo.metrics.energy count it: the loss
+weighs the fuel that is reported). It depends on the recorded speeds alone, two consecutive states a step, so
+its gradient is two state partials a step (adjoint.py); the acceleration's own partials are not needed. With
+w = 0 nothing is computed and F is the paper's loss to the bit.
 """
 
 from __future__ import annotations
@@ -33,6 +43,7 @@ from numba import prange
 from ringsumo._jit import check_cache, njit
 from ringsumo.kernels import accelerations, advance, check_codes, lead_accel, leader_gap
 from ringsumo.models._piecewise import re
+from ringsumo.models.energy import ROW, step_energy, step_energy_grad
 from ringsumo.ring import MeanOf
 
 PENALTY_GAP = 0.2  # s_p [m]: below it the penalty starts
@@ -76,6 +87,22 @@ def accumulate(v, g, s1, s2):
 
 
 @njit(inline="always")
+def energy_term(w, c, dt, v_before, v):
+    """w x the ring's fuel [g] of the step that took speeds v_before to v (c: the fuel row of Rings.energy)."""
+    tot = 0.0 * v[0]
+    for i in range(v.shape[0]):
+        tot += step_energy(v_before[i], v[i], dt, c)
+    return w * (tot / 1000.0)
+
+
+@njit(inline="always")
+def energy_term_grad(w, c, dt, v_before, v, i):
+    """d energy_term / d v_before[i], d energy_term / d v[i]."""
+    gb, gv = step_energy_grad(v_before[i], v[i], dt, c)
+    return w * (gb / 1000.0), w * (gv / 1000.0)
+
+
+@njit(inline="always")
 def finish(s1, s2, pen, n_states):
     """F from the sums: sum_i (s2_i - s1_i vbar_i) - N sum_i vbar_i + penalty, vbar_i = s1_i / N."""
     sq = 0.0 * s1[0]
@@ -88,25 +115,32 @@ def finish(s1, s2, pen, n_states):
 
 
 @njit
-def objective_of(V, G, F):
-    """F[b] of recorded speeds V and gaps G (N+1, B, n)."""
+def objective_of(V, G, E, dt, F):
+    """F[b] of recorded speeds V and gaps G (N+1, B, n); E: the energy field of the record (Rings.energy), dt [s]
+    the step. Summed in the rollout's order (the energy of a step before the state it ends in)."""
     T, B, n = V.shape
     for b in range(B):
         s1 = np.zeros(n, V.dtype)
         s2 = np.zeros(n, V.dtype)
         pen = 0.0 * V[0, b, 0]
         for t in range(T):
+            if t > 0 and E[0] != 0.0:
+                pen += energy_term(E[0], E[1:], dt, V[t - 1, b], V[t, b])
             pen += accumulate(V[t, b], G[t, b], s1, s2)
         F[b] = finish(s1, s2, pen, T)
 
 
-def objective(V, G):
-    """F for recorded speeds V and gaps G of shape (N+1, n) or (N+1, B, n); returns a float or shape (B,)."""
+def objective(V, G, system=None):
+    """F for recorded speeds V and gaps G of shape (N+1, n) or (N+1, B, n); returns a float or shape (B,).
+    ``system`` (ringsumo.ring.RingSystem): the run's, for the energy term of its scenario (none: the paper's
+    loss)."""
     V, G = np.asarray(V), np.asarray(G)
     V3, G3 = (V[:, None], G[:, None]) if V.ndim == 2 else (V, G)
     dtype = np.result_type(V3, G3)
     F = np.empty(V3.shape[1], dtype)
-    objective_of(np.ascontiguousarray(V3, dtype), np.ascontiguousarray(G3, dtype), F)
+    E = system.energy if system is not None else np.zeros(1 + ROW)
+    dt = system.dt if system is not None else 1.0
+    objective_of(np.ascontiguousarray(V3, dtype), np.ascontiguousarray(G3, dtype), E, float(dt), F)
     return F[0] if V.ndim == 2 else F
 
 
@@ -122,6 +156,8 @@ def _ring_loss(rings, x0, v0, steps, b, F, mean_speed, min_gap):
     s1, s2 = np.zeros_like(x), np.zeros_like(x)
     pen = 0.0 * x[0]
     mg = np.inf
+    w_e, c_e, dt = rings.energy[0], rings.energy[1:], rings.dt  # the energy term (module docstring)
+    v_before = np.empty_like(v)
     for t in range(steps + 1):
         if t < steps:
             accelerations(rings, b, x, v, a, g, far, lead_accel(rings, t, v[0]))
@@ -132,7 +168,11 @@ def _ring_loss(rings, x0, v0, steps, b, F, mean_speed, min_gap):
         for i in range(n):
             mg = min(mg, re(g[i]))
         if t < steps:
+            if w_e != 0.0:
+                v_before[:] = v
             advance(rings, b, x, v, a)
+            if w_e != 0.0:  # added to the penalty's sum: both enter F as they are
+                pen += energy_term(w_e, c_e, dt, v_before, v)
     F[b] = finish(s1, s2, pen, steps + 1)
     mean_speed[b] = re(s1.sum()) / ((steps + 1) * n)
     min_gap[b] = mg

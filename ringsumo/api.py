@@ -62,7 +62,9 @@ def simulate(sc: Scenario, controller: str = "none", params=None) -> SimulationR
     from .ring import resolve_params, run
 
     r = run(sc, controller, resolve_params(sc, controller, params))
-    return SimulationResult(r, summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles), float(objective(r.v, r.gaps)))
+    return SimulationResult(
+        r, summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles), float(objective(r.v, r.gaps, r.system))
+    )
 
 
 class GradientResult:

@@ -46,7 +46,7 @@ def run_record(sc: Scenario, r) -> dict:
     return {
         "metrics": m,
         "energy": run_energy(r, base),
-        "objective": float(objective(r.v, r.gaps)),
+        "objective": float(objective(r.v, r.gaps, r.system)),
         "av_indices": [int(i) for i in r.av_idx],
         "warmup": {
             "min_gap": r.warmup.min_gap,
@@ -125,7 +125,7 @@ def gradient_job(sc: Scenario, controller: str, params, check: str | None = None
                 pc = np.asarray(params, dtype=complex)
                 pc[j] += 1e-30j
                 X, V = problem.rollout(pc)
-                ref[j] = objective(V, problem.system.gaps(X)).imag / 1e-30
+                ref[j] = objective(V, problem.system.gaps(X), problem.system).imag / 1e-30
             else:
                 h = fd_step * max(1.0, abs(params[j]))
                 e = np.zeros(len(params))
@@ -251,7 +251,7 @@ def member_record(m, controller: str, params) -> dict:
         "gain": ms["mean_speed"] - float(base.v.mean()),
         "min_gap": ms["min_gap"],
         "collisions": ms["collisions"]["count"],
-        "objective": float(objective(r.v, r.gaps)),
+        "objective": float(objective(r.v, r.gaps, r.system)),
     }
 
 

@@ -66,6 +66,9 @@ class Rings(NamedTuple):
     av: np.ndarray  # (k,) int64: the AVs' indices (empty: every vehicle drives as a human)
     P: np.ndarray  # (B, k, P) each AV's controller parameters; complex128 for a complex step
     lead: np.ndarray  # (S,) [m/s] ROAD geometries: the first vehicle's speed at every step from the record's t = 0
+    # the loss's energy term (optimizer.loss, issue 23): [weight 1/g, then the emission class's fuel row of
+    # ringsumo.models.energy]; weight 0: no energy term (the paper's loss, to the bit)
+    energy: np.ndarray  # (1 + ringsumo.models.energy.ROW,)
     ext_a: Any  # an external controller's compiled accel, for P's number type (a placeholder otherwise; None
     # for a kernel that calls no controller function, see RingSystem._one_ring)
     ext_p: Any  # its compiled partials

@@ -17,6 +17,7 @@ from . import kernels, lanes
 from ._jit import specialised
 from .dynamics import get_flavour
 from .errors import ConfigError
+from .models import energy as energy_model
 from .models.controllers import ControllerSpec, external_functions, get_controller
 from .models.idm import FORMS, idm
 from .scenario import Scenario
@@ -130,8 +131,15 @@ class RingSystem:
         av_idx=(),
         controller: str = "none",
         per_av: bool = False,
+        energy_weight: float = 0.0,
+        emission_class: str = energy_model.DEFAULT_CLASS,
     ):
+        """``energy_weight`` [1/g] and ``emission_class``: the loss's energy term (Scenario.energy_weight)."""
         self.n, self.dt, self.vehicle_length = int(n), float(dt), float(vehicle_length)
+        # the record's energy field (kernels.Rings.energy): the weight, then the class's fuel row
+        self.energy = _array(
+            np.concatenate([[energy_weight], energy_model.get_class(emission_class).table[energy_model.FUEL]])
+        )
         self.flavour = get_flavour(flavour)
         self.form = FORMS[self.flavour.IDM_FORM]
         self.geometry = geometry
@@ -170,6 +178,8 @@ class RingSystem:
             av_idx,
             controller,
             sc.av_policy == "per-av",
+            sc.energy_weight,
+            sc.emission_class,
         )
 
     @classmethod
@@ -178,7 +188,17 @@ class RingSystem:
         scenario; vehicle count, step, flavour, SUMO edges, AV policy and indices must be shared."""
         first = scenarios[0]
         for sc in scenarios[1:]:
-            for f in ("n_vehicles", "dt", "flavour", "vehicle_length", "sumo_edges", "av_policy", "geometry"):
+            for f in (
+                "n_vehicles",
+                "dt",
+                "flavour",
+                "vehicle_length",
+                "sumo_edges",
+                "av_policy",
+                "geometry",
+                "energy_weight",  # the loss's energy term is one for the batch (kernels.Rings.energy)
+                "emission_class",
+            ):
                 if getattr(sc, f) != getattr(first, f):
                     raise ConfigError(
                         f"scenario.{f}", f"must be the same in a batch ({getattr(sc, f)!r} vs {getattr(first, f)!r})"
@@ -197,6 +217,8 @@ class RingSystem:
             av_idx,
             controller,
             first.av_policy == "per-av",
+            first.energy_weight,
+            first.emission_class,
         )
 
     # -- the kernels' input: one record ----------------------------------------------------------------------
@@ -220,6 +242,7 @@ class RingSystem:
             av=self._av,
             P=P,
             lead=_array(self.geometry.lead[t0:]),
+            energy=self.energy,
             ext_a=accel,
             ext_p=partials,
         )

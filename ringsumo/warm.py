@@ -25,7 +25,7 @@ def warm() -> float:
         sc = base.replace(flavour=flavour, n_vehicles=6, warmup_steps=3, horizon_steps=3)
         for c in ("none", "fs", "linear", "idm"):
             r = run(sc, c)
-            objective(r.v, r.gaps)
+            objective(r.v, r.gaps, r.system)
             r.ring_x  # noqa: B018  (lane positions to ring coordinates)
             if c == "none":
                 continue
@@ -36,7 +36,7 @@ def warm() -> float:
             loss(problem, np.tile(p, (4, 1)))  # batches: the parallel kernels
             loss_and_grad(problem, np.tile(p, (4, 1)))
             X, V = problem.rollout(p.astype(complex))  # the complex-step checks' forward
-            objective(V, problem.system.gaps(X))
+            objective(V, problem.system.gaps(X), problem.system)
             problem.system.controller_accel(np.ones(1), np.ones(1), np.ones(1), p)
             problem.system.command_speed(np.ones(1), np.ones(1))
     return time.perf_counter() - t0

@@ -103,3 +103,56 @@ def test_energy_sums_steps_after_the_first_state():
     assert e.distance_m.tolist() == [10.5, 0.0]
     assert e.fuel_l_per_100km("humans") == pytest.approx(expect / 742.0 / (10.5 / 1e5))
     assert e.co2_g_per_km("all") == pytest.approx(e.co2_g.sum() / (10.5 / 1e3))
+
+
+# -- the loss's energy term ------------------------------------------------------------------------------------
+def _energy_problem(flavour: str, controller: str, weight: float, steps: int = 300):
+    from ringsumo.ring import horizon_problem
+
+    base = BUILTINS["paper"] if flavour == "forward-euler" else BUILTINS["sumo-twin"]
+    sc = base.replace(flavour=flavour, warmup_steps=9000, horizon_steps=steps, energy_weight=weight)
+    sc = sc.replace(stale_initial_headway=base.stale_initial_headway and flavour == "forward-euler")
+    from ringsumo.models.controllers import CONTROLLERS
+
+    return horizon_problem(sc, controller), np.array(CONTROLLERS[controller].x0) * 1.013
+
+
+@pytest.mark.parametrize("flavour", ["forward-euler", "sumo"])
+@pytest.mark.parametrize("controller", ["fs", "linear", "idm"])
+def test_energy_gradient_equals_complex_step(flavour, controller):
+    """The adjoint's gradient of the loss with the energy term against complex steps through the real kernels:
+    the forward-only loss kernel and the recorded rollout with the loss of its states."""
+    from ringsumo.optimizer.adjoint import loss_and_grad
+    from ringsumo.optimizer.loss import loss, objective
+
+    problem, p = _energy_problem(flavour, controller, weight=20.0)
+    g = loss_and_grad(problem, p)
+    plain, _ = _energy_problem(flavour, controller, weight=0.0)
+    g0 = loss_and_grad(plain, p)
+    cs_loss, cs_states = np.zeros(len(p)), np.zeros(len(p))
+    for j in range(len(p)):
+        pc = p.astype(complex)
+        pc[j] += 1e-30j
+        cs_loss[j] = loss(problem, pc).loss.imag / 1e-30
+        X, V = problem.rollout(pc)
+        cs_states[j] = objective(V, problem.system.gaps(X), problem.system).imag / 1e-30
+    scale = np.abs(cs_loss).max()
+    assert np.abs(g.grad - cs_loss).max() <= 1e-9 * scale
+    assert np.abs(g.grad - cs_states).max() <= 1e-9 * scale
+    assert np.abs(g.grad - g0.grad).max() > 1e-3 * scale  # the energy term moves the gradient
+
+
+def test_energy_term_is_the_reported_fuel():
+    """F with the energy term = the paper's loss + w x the ring's fuel in g that the energy block reports."""
+    from ringsumo.optimizer.adjoint import loss_and_grad
+    from ringsumo.optimizer.loss import loss, objective
+
+    w = 3.0
+    problem, p = _energy_problem("sumo", "fs", weight=w)
+    X, V = problem.rollout(p)
+    fuel = energy(V, problem.system.dt, en.DEFAULT_CLASS).fuel_g.sum()
+    paper = objective(V, problem.system.gaps(X))
+    assert loss(problem, p).loss == pytest.approx(paper + w * fuel, rel=1e-13)
+    assert (
+        loss_and_grad(problem, p).loss == loss(problem, p).loss == objective(V, problem.system.gaps(X), problem.system)
+    )
