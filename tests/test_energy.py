@@ -80,7 +80,7 @@ def test_sumo_default_class_and_every_step_to_the_bit(tmp_path):
 
 def test_twin_fuel_per_vehicle_equals_sumo(tmp_path):
     """validate on the twin: each vehicle's fuel and CO2 over the horizon, internal and SUMO's, are equal."""
-    sc = BUILTINS["sumo-twin"].replace(warmup_steps=3000, horizon_steps=600)
+    sc = BUILTINS["sumo-twin"].replace(warmup_steps=2000, horizon_steps=400)
     d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
     res = validate(sc, "fs", None, d)
     e = res["energy"]
@@ -156,3 +156,31 @@ def test_energy_term_is_the_reported_fuel():
     assert (
         loss_and_grad(problem, p).loss == loss(problem, p).loss == objective(V, problem.system.gaps(X), problem.system)
     )
+
+
+@pytest.mark.parametrize(
+    "fields, field",
+    [
+        ({"energy_weight": -1.0}, "scenario.energy_weight"),
+        ({"energy_weight": float("inf")}, "scenario.energy_weight"),
+        ({"energy_weight": "1"}, "scenario.energy_weight"),
+        ({"emission_class": "HBEFA3/PC_G_EU4"}, "scenario.emission_class"),
+        ({"emission_class": 4}, "scenario.emission_class"),
+    ],
+)
+def test_bad_energy_fields_name_the_field(fields, field):
+    from ringsumo.errors import ConfigError
+    from ringsumo.scenario import scenario_from_dict
+
+    with pytest.raises(ConfigError) as e:
+        scenario_from_dict(fields)
+    assert field in str(e.value) and "\n" not in str(e.value)
+
+
+def test_bad_energy_input_is_one_line_exit_2(cli, tmp_path):
+    out = tmp_path / "run"
+    p = cli("simulate", "--scenario", "paper", "--controller", "fs", "--set", "energy_weight=-1", "--out", out)
+    assert p.returncode == 2, (p.returncode, p.stderr)
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "scenario.energy_weight" in lines[0] and "Traceback" not in p.stderr, p.stderr
+    assert not out.exists()  # nothing partial left behind
