@@ -78,11 +78,13 @@ def test_sumo_default_class_and_every_step_to_the_bit(tmp_path):
     assert coasts > 100 and clipped > 100  # both zero branches were exercised
 
 
-def test_twin_fuel_per_vehicle_equals_sumo(tmp_path):
-    """validate on the twin: each vehicle's fuel and CO2 over the horizon, internal and SUMO's, are equal."""
-    sc = BUILTINS["sumo-twin"].replace(warmup_steps=2000, horizon_steps=400)
+@pytest.mark.parametrize("reader", ["getters", "subscriptions"])
+def test_twin_fuel_per_vehicle_equals_sumo(tmp_path, reader):
+    """validate on the twin: each vehicle's fuel and CO2 over the horizon, internal and SUMO's, are equal (SUMO's
+    values read by getters or by subscription, as sumo-gui's watch reads them)."""
+    sc = BUILTINS["sumo-twin"].replace(warmup_steps=1500, horizon_steps=300)
     d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
-    res = validate(sc, "fs", None, d)
+    res = validate(sc, "fs", None, d, reader=reader)
     e = res["energy"]
     assert res["trajectories_agree"]
     assert e["fuel_max_abs_diff_g"] == 0.0 and e["co2_max_abs_diff_g"] == 0.0
@@ -137,8 +139,8 @@ def test_energy_gradient_equals_complex_step(flavour, controller):
         X, V = problem.rollout(pc)
         cs_states[j] = objective(V, problem.system.gaps(X), problem.system).imag / 1e-30
     scale = np.abs(cs_loss).max()
-    assert np.abs(g.grad - cs_loss).max() <= 1e-9 * scale
-    assert np.abs(g.grad - cs_states).max() <= 1e-9 * scale
+    assert np.abs(g.grad - cs_loss).max() <= 1e-12 * scale  # measured: 2e-16 .. 1.5e-15
+    assert np.abs(g.grad - cs_states).max() <= 1e-12 * scale
     assert np.abs(g.grad - g0.grad).max() > 1e-3 * scale  # the energy term moves the gradient
 
 

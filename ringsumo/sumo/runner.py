@@ -257,7 +257,10 @@ class SumoRing:
     def _subscribe(self):
         tc = self.module.constants
         for vid in self.ids:
-            self.ls.vehicle.subscribe(vid, [tc.VAR_SPEED, tc.VAR_LANEPOSITION])
+            # fuel and CO2 too: the horizon reads them every step (read_energy), one message for all
+            self.ls.vehicle.subscribe(
+                vid, [tc.VAR_SPEED, tc.VAR_LANEPOSITION, tc.VAR_FUELCONSUMPTION, tc.VAR_CO2EMISSION]
+            )
         self._tc = tc
 
     def read(self):
@@ -277,6 +280,15 @@ class SumoRing:
             return np.array(list(map(self._lane_position, self.ids))), np.array(list(map(self._speed, self.ids)))
         except self.module.TraCIException as e:
             raise SimulationError(f"a vehicle was lost from the SUMO network: {e}") from None
+
+    def read_energy(self):
+        """SUMO's own fuel and CO2 of the step just made [mg/s] (HBEFA4, its emission class), every vehicle."""
+        if self.reader == "subscriptions":
+            res = self.ls.vehicle.getAllSubscriptionResults()
+            tc = self._tc
+            rows = [res[vid] for vid in self.ids]
+            return [r[tc.VAR_FUELCONSUMPTION] for r in rows], [r[tc.VAR_CO2EMISSION] for r in rows]
+        return list(map(self._fuel, self.ids)), list(map(self._co2, self.ids))
 
     # -- the run ---------------------------------------------------------------------------------------
     def run(
@@ -429,9 +441,8 @@ class SumoRing:
             rec.collisions += ls.simulation.getCollidingVehiclesNumber()
             rec.teleports += ls.simulation.getStartingTeleportNumber()
             rec.record(t + 1)
-            if system is not None:  # the horizon: SUMO's emissions of the step, 0.3 us a value (measured)
-                rec.fuel[t + 1] = list(map(self._fuel, self.ids))
-                rec.co2[t + 1] = list(map(self._co2, self.ids))
+            if system is not None:  # the horizon: SUMO's emissions of the step (libsumo: 0.3 us a value, measured)
+                rec.fuel[t + 1], rec.co2[t + 1] = self.read_energy()
             if on_step is not None:
                 on_step(t + 1, X[t + 1], V[t + 1])
             if progress and (t + 1) % 5000 == 0:
