@@ -6,6 +6,7 @@ them to values near the valid ranges and some to anything TOML can hold, so that
 ones are reached too. The number of examples is bounded by the profile in conftest.py.
 """
 
+import datetime
 import json
 import math
 import string
@@ -453,6 +454,7 @@ SWEEP_KEYS = sorted(SWEEP_VALUES) + ["starts", "budget", "maxiter", "seed", "wor
 @example({"scheduler": 5})
 @example({"av_placement": 5})
 @example({"grid": {"human.a": [[0.8]]}})
+@example({"grid": {"": [datetime.date(2000, 1, 1)]}})  # crashed the points' JSON digest
 def test_any_sweep_file_loads_or_names_the_field(table):
     from ringsumo.sweep import load_sweep
 

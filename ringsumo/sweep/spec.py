@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import datetime
 import hashlib
 import json
 from dataclasses import dataclass, field
@@ -89,6 +90,14 @@ def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
+def _has_date(v) -> bool:
+    if isinstance(v, (list, tuple)):
+        return any(_has_date(x) for x in v)
+    if isinstance(v, dict):
+        return any(_has_date(x) for x in v.values())
+    return isinstance(v, (datetime.date, datetime.time))  # (datetime.datetime is a date)
+
+
 def _err(fld, msg):
     raise ConfigError(f"sweep.{fld}", msg)
 
@@ -149,6 +158,8 @@ def load_sweep(path) -> SweepSpec:
     for k, vals in grid.items():
         if not isinstance(vals, list) or not vals:
             _err(f"grid.{k}", "must be a non-empty list of values")
+        if _has_date(vals):  # a TOML date: no scenario field takes one, and the points' JSON digest cannot hold it
+            _err(f"grid.{k}", "values must be numbers, strings, booleans or lists of them, not dates or times")
     val = s.get("validate", False)
     validate = n_av if val is True else () if val is False else tuple(val)
     if not all(_is_int(k) for k in validate):  # (an n_av value that is not one validates nothing, silently)
