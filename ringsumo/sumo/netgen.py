@@ -128,8 +128,9 @@ def sumo_options(sc: Scenario) -> list[tuple[str, str]]:
         ("no-step-log", "true"),
         ("default.speeddev", "0"),
         ("seed", str(sc.sumo.seed)),
-        # the emissions device on every vehicle: `sumo -c` with --tripinfo-output then writes each one's fuel
-        # and CO2 (the coupling reads SUMO's per-step values itself, ringsumo.sumo.runner)
+        # the emissions device on every vehicle: `sumo -c` with --tripinfo-output (and .write-unfinished: the
+        # ring never ends a trip) then writes each one's fuel and CO2 (the coupling reads SUMO's per-step values
+        # itself, ringsumo.sumo.runner)
         ("device.emissions.probability", "1"),
     ]
     # SUMO switches to the ballistic update itself when a reaction time is set (with a warning): said here
