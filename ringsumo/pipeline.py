@@ -40,6 +40,14 @@ OPTIMISED = ("fs", "linear", "idm")
 SENSITIVITY_DT = (0.05, 0.1, 0.25)
 
 
+# --quick: each geometry's short run. A ring's is long enough for a wave to form, short enough for a smoke run;
+# a road's holds one slow-down of the leader.
+QUICK: dict[str, dict[str, float]] = {
+    "ring": {"warmup_steps": 8000, "horizon_steps": 800},
+    "road": {"horizon_steps": 480, "leader_cruise_s": 20.0},
+}
+
+
 @dataclass(frozen=True)
 class PipelineConfig:
     quick: bool = False
@@ -55,11 +63,7 @@ class PipelineConfig:
 
     def scenario(self, name: str) -> Scenario:
         sc = BUILTINS[name]
-        if self.quick and sc.is_road:  # one slow-down of the leader
-            sc = sc.replace(horizon_steps=480, leader_cruise_s=20.0)
-        elif self.quick:  # long enough for a wave to form, short enough for a smoke run
-            sc = sc.replace(warmup_steps=8000, horizon_steps=800)
-        return sc
+        return sc.replace(**QUICK[sc.geometry]) if self.quick else sc
 
     @property
     def sensitivity_dts(self):
@@ -103,7 +107,7 @@ def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
     optim = {}
     for c in OPTIMISED:
         o = cfg.optimize(sc, c, progress)
-        optim[c] = o.to_dict()
+        optim[c] = o.to_json()
         params[c] = o.params
         rows[f"{'FS' if c == 'fs' else 'linear' if c == 'linear' else 'IDM'} optimised"] = o.mean_speed
         progress(f"  {c}: {o.mean_speed:.4f} m/s after {o.n_evals} evaluations, {o.wall_s:.1f} s")
@@ -199,7 +203,7 @@ def twin_optimise(controller: str, cfg: PipelineConfig, out: Path, progress) -> 
         "wall_s": time.perf_counter() - t0,
         "controller": controller,
         "params": [float(x) for x in o.params],
-        "optimisation": o.to_dict(),
+        "optimisation": o.to_json(),
     }
 
 
@@ -216,24 +220,25 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress, *optimised: dict) -
     base = jobs.validate_scenario(
         sc, "none", np.zeros(0), out, progress, figures=False, stem="twin_none_", sumo_dir=sumo_dir
     )
-    results["none"] = base
+    results = {"none": base}
+    records = {"none": base.to_json()}
     for o in optimised:
         c = o["controller"]
-        res = jobs.validate_scenario(
+        results[c] = jobs.validate_scenario(
             sc, c, np.asarray(o["params"]), out, progress, figures=c == "fs", stem=f"twin_{c}_", sumo_dir=sumo_dir
         )
-        res["optimisation"] = o["optimisation"]
-        results[c] = res
+        records[c] = {**results[c].to_json(), "optimisation": o["optimisation"]}
     rows = []
-    b_int = base.get("internal", {}).get("mean_speed", float("nan"))
-    b_sumo = base.get("sumo", {}).get("mean_speed", float("nan"))
+    b_int = base.internal["mean_speed"] if base.internal else float("nan")
+    b_sumo = base.sumo["mean_speed"] if base.sumo else float("nan")
     # SUMO's own fuel (issue 23), and its saving over SUMO's none row
-    b_fuel = base.get("energy", {}).get("sumo", {}).get("fuel_l_per_100km", {}).get("all", float("nan"))
+    b_fuel = base.energy["sumo"]["fuel_l_per_100km"]["all"] if base.energy else float("nan")
     for c, res in results.items():
-        st.check(res["passed"], f"sumo-twin {c}: " + "; ".join(res.get("failures", [])))
-        if "internal" not in res:
+        st.check(res.safe, f"sumo-twin {c}: " + "; ".join(res.failures))
+        if res.internal is None or res.sumo is None:
             continue
-        mi, ms = res["internal"]["mean_speed"], res["sumo"]["mean_speed"]
+        mi, ms = res.internal["mean_speed"], res.sumo["mean_speed"]
+        fuel = res.energy["sumo"]["fuel_l_per_100km"]["all"] if res.energy else float("nan")
         # the same dynamics: SUMO must confirm the internal result (trajectory agreement itself is reported)
         st.check(
             abs(mi - ms) <= TWIN_MEAN_SPEED_TOL,
@@ -247,18 +252,19 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress, *optimised: dict) -
                 f"{ms:.4f}",
                 f"{mi - b_int:+.3f}",
                 f"{ms - b_sumo:+.3f}",
-                f"{res['energy']['sumo']['fuel_l_per_100km']['all']:.3f}",
-                f"{100.0 * (1.0 - res['energy']['sumo']['fuel_l_per_100km']['all'] / b_fuel):+.1f} %",
-                f"{res['max_position_diff_m']:.2e}",
-                f"{res['max_speed_diff_mps']:.2e}",
-                res["collisions"],
-                res["teleports"],
+                f"{fuel:.3f}",
+                f"{100.0 * (1.0 - fuel / b_fuel):+.1f} %",
+                f"{res.max_position_diff_m:.2e}",
+                f"{res.max_speed_diff_mps:.2e}",
+                res.collisions,
+                res.teleports,
             )
         )
-    if not cfg.quick and "fs" in results and "sumo" in results["fs"]:
+    fs_sumo = results["fs"].sumo if "fs" in results else None
+    if not cfg.quick and fs_sumo is not None:
         st.check(
-            results["fs"]["sumo"]["mean_speed"] >= TWIN_FS_SUMO_MIN,
-            f"sumo-twin FS optimised gives {results['fs']['sumo']['mean_speed']:.3f} m/s in SUMO < {TWIN_FS_SUMO_MIN}",
+            fs_sumo["mean_speed"] >= TWIN_FS_SUMO_MIN,
+            f"sumo-twin FS optimised gives {fs_sumo['mean_speed']:.3f} m/s in SUMO < {TWIN_FS_SUMO_MIN}",
         )
     md = _md_table(
         [
@@ -280,7 +286,7 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress, *optimised: dict) -
     return {
         **st.record(),
         "table_md": md,
-        "results": {c: {k: v for k, v in r.items() if k != "table_md"} for c, r in results.items()},
+        "results": {c: {k: v for k, v in r.items() if k != "table_md"} for c, r in records.items()},
     }
 
 
@@ -297,8 +303,8 @@ def stage_transfer(cfg: PipelineConfig, out: Path, progress, reproduce: dict) ->
         res = jobs.validate_scenario(
             sc, c, p, out, progress, figures=c == "fs", stem=f"transfer_{c}_", sumo_dir=sumo_dir
         )
-        st.check(res["passed"], f"paper in SUMO, {c}: " + "; ".join(res.get("failures", [])))
-        results[c] = res
+        st.check(res.safe, f"paper in SUMO, {c}: " + "; ".join(res.failures))
+        results[c] = res.to_json()
     rows = [
         (
             c,
@@ -309,7 +315,7 @@ def stage_transfer(cfg: PipelineConfig, out: Path, progress, reproduce: dict) ->
             r["collisions"],
         )
         for c, r in results.items()
-        if "internal" in r
+        if r["internal"] is not None
     ]
     md_transfer = _md_table(
         [
@@ -345,9 +351,9 @@ def _road_deploy(cfg: PipelineConfig, out: Path, progress, jobs_list) -> dict:
         res = jobs.validate_scenario(
             sc, c, params, out, progress, figures=stem == "road_fs_", stem=stem, sumo_dir=sumo_dir
         )
-        st.check("internal" in res and bool(res.get("agree")), f"{sc.name} {c} ({trained_on}): simulators disagree")
-        res["trained_on"] = trained_on
-        runs[f"{c}, trained on {trained_on}, on {sc.name}"] = {k: v for k, v in res.items() if k != "table_md"}
+        st.check(res.compared and bool(res.agree), f"{sc.name} {c} ({trained_on}): simulators disagree")
+        record = {k: v for k, v in res.to_json().items() if k != "table_md"}
+        runs[f"{c}, trained on {trained_on}, on {sc.name}"] = {**record, "trained_on": trained_on}
     return {**st.record(), "runs": runs}
 
 
@@ -523,7 +529,11 @@ def stage_road(out: Path, parts: list, validate: dict | None) -> dict:
         runs.update(part["runs"])
     if validate is not None and "none" in validate["results"]:
         runs["none, trained on -, on sumo-twin"] = {**validate["results"]["none"], "trained_on": "-"}
-    base = {r["scenario"]: r["sumo"]["mean_speed"] for k, r in runs.items() if k.startswith("none,") and "sumo" in r}
+    base = {
+        r["scenario"]: r["sumo"]["mean_speed"]
+        for k, r in runs.items()
+        if k.startswith("none,") and r.get("sumo") is not None
+    }
 
     def rank(label: str):  # no control first, then the controllers in their usual order
         c = label.split(",")[0]
@@ -533,7 +543,7 @@ def stage_road(out: Path, parts: list, validate: dict | None) -> dict:
     rows = []
     for label in order:
         res = runs[label]
-        if "internal" not in res:
+        if res.get("internal") is None:
             continue
         on_road = bool(res["internal"].get("platoon"))
         amp = [res[k].get("platoon", {}).get("amplification") for k in ("internal", "sumo")]
@@ -611,6 +621,97 @@ def stage_sensitivity(cfg: PipelineConfig, out: Path, progress) -> dict:
     )
     atomic_write_text(out / "sensitivity.md", md_sens + "\n")
     return {**st.record(), "sensitivity_md": md_sens, "sensitivity": sens}
+
+
+def stage_stability(cfg: PipelineConfig, out: Path, reproduce: dict) -> dict:
+    """Linear stability of the paper ring's uniform flow (ringsumo.linear_stability): no control and each
+    controller optimised on it (the reproduce stage's), and no control under each flavour and step of the
+    sensitivity stage (what the integrator does to the growth of a small perturbation). Instant: no run."""
+    from . import linear_stability
+    from .errors import ConfigError
+
+    t0 = time.perf_counter()
+    sc = cfg.scenario("paper")
+    controllers: dict = {}
+    rows = []
+    for c, p in [("none", None)] + [(c, reproduce["params"][c]) for c in OPTIMISED if c in reproduce["params"]]:
+        try:
+            r = linear_stability.analyse(sc, c, p)
+        except ConfigError as e:  # no uniform flow under this controller: a finding for the table
+            controllers[c] = {"refused": str(e)}
+            rows.append((c, "-", "-", "no equilibrium", "-", "-", "-"))
+            continue
+        controllers[c] = r.to_json()
+        if c == "none":
+            plots.eigenvalues(
+                out / "stability_eigenvalues.png", r.eigenvalues, r.least_stable_eigenvalue, "paper, no control"
+            )
+        rows.append(
+            (
+                "no control" if c == "none" else f"{c} optimised",
+                f"{r.equilibrium.speed_mps:.4f}",
+                " ".join(f"{g:.3f}" for g in r.equilibrium.av_gap_m) or "-",
+                "stable" if r.stable else "unstable",
+                f"{r.growth_rate_per_s:+.3e}",
+                str(r.wave_number),
+                f"{r.continuous_growth_rate_per_s:+.3e}",
+            )
+        )
+    integrator = []
+    for flavour in FLAVOURS:
+        for dt in SENSITIVITY_DT:
+            s2 = sc.replace(flavour=flavour, dt=dt, stale_initial_headway=False)
+            r = linear_stability.analyse(s2, "none")
+            integrator.append(
+                {
+                    "flavour": flavour,
+                    "dt": dt,
+                    "stable": r.stable,
+                    "growth_rate_per_s": r.growth_rate_per_s,
+                    "continuous_growth_rate_per_s": r.continuous_growth_rate_per_s,
+                    "wave_number": r.wave_number,
+                }
+            )
+    md = _md_table(
+        ["controller", "equilibrium [m/s]", "AV gap [m]", "verdict", "growth [1/s]", "waves", "ODE growth [1/s]"],
+        rows,
+    )
+    by = {(i["flavour"], i["dt"]): i["growth_rate_per_s"] for i in integrator}
+    md_int = _md_table(
+        ["flavour"] + [f"dt {dt:g} s" for dt in SENSITIVITY_DT],
+        [(f, *(f"{by[f, dt]:+.3e}" for dt in SENSITIVITY_DT)) for f in FLAVOURS],
+    )
+    ode = integrator[0]["continuous_growth_rate_per_s"]
+    report = "\n".join(
+        [
+            "## 6. Linear stability of the paper ring",
+            "",
+            "The uniform flow at equilibrium linearised through the simulator's own partials (`ringsumo stability`):"
+            " the growth rate of the least stable mode of one step (above 0: a small perturbation grows) and the"
+            " number of waves around the ring of that mode; the controllers are the reproduce stage's optima.",
+            "",
+            md,
+            "",
+            f"No control under each flavour and step: growth rate [1/s] of the least stable mode (the ODE's"
+            f" {ode:+.3e}; every flavour tends to it as dt -> 0):",
+            "",
+            md_int,
+            "",
+            "![eigenvalues, paper, no control](stability_eigenvalues.png)",
+            "",
+        ]
+    )
+    atomic_write_text(out / "stability.md", md + "\n\n" + md_int + "\n")
+    return {
+        "passed": True,
+        "failures": [],
+        "wall_s": time.perf_counter() - t0,
+        "controllers": controllers,
+        "integrator": integrator,
+        "stability_md": md,
+        "integrator_md": md_int,
+        "report_md": report,
+    }
 
 
 def report_md(res: dict) -> str:
@@ -705,6 +806,8 @@ def report_md(res: dict) -> str:
         ]
         if res["stress"]["errors"]:
             lines += ["SUMO runs that did not finish: " + "; ".join(res["stress"]["errors"]), ""]
+    if "stability" in res:
+        lines += [res["stability"]["report_md"]]
     for name in STAGES:
         if name in res and res[name]["failures"]:
             lines += [f"**Stage {name} failed:** " + "; ".join(res[name]["failures"]), ""]
@@ -814,6 +917,8 @@ def run_pipeline(
         for k in ("reproduce", "validate", "transfer", "sensitivity"):
             if k in done:
                 res[k] = done[k]
+        if "reproduce" in done:  # instant: in this process, from Table 1's optima
+            res["stability"] = stage_stability(cfg, d, done["reproduce"])
         if "animate" in done:
             res["animation"] = done["animate"]["gif"]
         if all(k in done for k in ROAD_TASKS):

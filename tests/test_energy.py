@@ -85,8 +85,8 @@ def test_twin_fuel_per_vehicle_equals_sumo(tmp_path, reader):
     sc = BUILTINS["sumo-twin"].replace(warmup_steps=1500, horizon_steps=300)
     d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
     res = validate(sc, "fs", None, d, reader=reader)
-    e = res["energy"]
-    assert res["trajectories_agree"]
+    e = res.energy
+    assert res.trajectories_agree and e is not None
     assert e["fuel_max_abs_diff_g"] == 0.0 and e["co2_max_abs_diff_g"] == 0.0
     assert e["fuel_equal_vehicles"] == sc.n_vehicles
     assert e["internal"]["fuel_g_per_vehicle"] == e["sumo"]["fuel_g_per_vehicle"]

@@ -19,6 +19,24 @@ from .grid import GridPoint, points, scenario_of
 from .outputs import plot_penetration, robustness, write_table
 from .spec import load_sweep
 
+STABILITY_MAX_N = 300  # [-] beyond this a ring with AVs may need dense eigenvalues, O(n^3): not per point
+
+
+def stability_fields(sc, controller: str, params, av_idx) -> dict:
+    """The linear stability of the point's uniform flow (ringsumo.linear_stability): verdict, growth rate and
+    wave number of the least stable mode, or why there is none (no equilibrium under the controller)."""
+    from ..errors import ConfigError
+    from ..linear_stability import analyse
+
+    none = {"stable": None, "growth_rate_per_s": None, "wave_number": None}
+    if sc.n_vehicles > STABILITY_MAX_N and controller != "none":
+        return {**none, "stability_note": f"not analysed: {sc.n_vehicles} vehicles with AVs (dense, O(n^3))"}
+    try:
+        r = analyse(sc, controller, params, av_idx)
+    except ConfigError as e:
+        return {**none, "stability_note": str(e)}
+    return {"stable": r.stable, "growth_rate_per_s": r.growth_rate_per_s, "wave_number": r.wave_number}
+
 
 def run_point(point: GridPoint | dict) -> dict:
     """Optimise or evaluate one grid point (and validate it in SUMO if asked). Never raises: errors become rows."""
@@ -67,6 +85,7 @@ def run_point(point: GridPoint | dict) -> dict:
             fuel_l_per_100km=e["fuel_l_per_100km"]["all"],
             fuel_saving_percent=e["saving_vs_no_control"]["fuel_percent"],
         )
+        row.update(stability_fields(sc, spec.name, params, w.av_idx))
         if pt.validate:
             import tempfile
 
@@ -97,17 +116,17 @@ def run_point(point: GridPoint | dict) -> dict:
                         sumo_verdict=g.verdict,
                     )
             row.update(
-                sumo_mean_speed=v.get("sumo", {}).get("mean_speed"),
-                sumo_fuel_l_per_100km=v["energy"]["sumo"]["fuel_l_per_100km"]["all"] if "energy" in v else None,
-                sumo_baseline_mean_speed=vb.get("sumo", {}).get("mean_speed"),
-                sumo_collisions=v.get("collisions"),
-                sumo_teleports=v.get("teleports"),
-                sumo_passed=v["passed"],
-                sumo_failures=v["failures"],
-                sumo_max_position_diff_m=v.get("max_position_diff_m"),
+                sumo_mean_speed=v.sumo["mean_speed"] if v.sumo else None,
+                sumo_fuel_l_per_100km=v.energy["sumo"]["fuel_l_per_100km"]["all"] if v.energy else None,
+                sumo_baseline_mean_speed=vb.sumo["mean_speed"] if vb.sumo else None,
+                sumo_collisions=v.collisions,
+                sumo_teleports=v.teleports,
+                sumo_safe=v.safe,
+                sumo_failures=v.failures,
+                sumo_max_position_diff_m=v.max_position_diff_m,
             )
         # a point whose result crashed (internally or in SUMO) is kept in the table but not in the curves
-        row["valid"] = row["collisions"] == 0 and row.get("sumo_passed", True)
+        row["valid"] = row["collisions"] == 0 and row.get("sumo_safe", True)
         row["status"] = "ok"
     except Exception as e:  # recorded, the sweep goes on
         row.update(status="error", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(limit=3))

@@ -31,6 +31,9 @@ COLUMNS = [
     "fuel_saving_percent",
     "min_gap",
     "collisions",
+    "stable",
+    "growth_rate_per_s",
+    "wave_number",
     "objective",
     "n_evals",
     "sumo_mean_speed",
@@ -38,7 +41,7 @@ COLUMNS = [
     "sumo_fuel_l_per_100km",
     "sumo_collisions",
     "sumo_teleports",
-    "sumo_passed",
+    "sumo_safe",
     "sumo_setting",
     "sumo_seeds",
     "sumo_deterministic",
@@ -69,6 +72,7 @@ def write_table(path: Path, rows: list[dict]):
             "warmup_first_collision",
             "sumo_failures",
             "sumo_max_position_diff_m",
+            "stability_note",
         }
     )
     cols = COLUMNS[:5] + extra + COLUMNS[5:]
