@@ -3,6 +3,7 @@ the one place where the simulator, the optimiser and SUMO meet."""
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -14,7 +15,7 @@ from ringsumo.optimizer.loss import objective
 
 from . import __version__
 from .io import atomic_write_text, write_json
-from .metrics import summarize
+from .metrics import run_energy, summarize
 from .ring import horizon_problem, run, scenario_spec
 from .scenario import Scenario
 
@@ -43,13 +44,19 @@ def write_config(out: Path, sc: Scenario, controller: str, params, **extra):
     atomic_write_text(out / "scenario.toml", sc.to_toml())
 
 
-def run_record(sc: Scenario, r, m: dict | None = None) -> dict:
+def energy_of(sc: Scenario, r) -> dict:
+    """The energy block of a horizon run, with its saving over the same horizon without control."""
+    return run_energy(r, r if r.controller == "none" else run(sc, "none"))
+
+
+def run_record(sc: Scenario, r, m: dict | None = None, energy: dict | None = None) -> dict:
     """The metrics, loss, AVs and warm-up of a horizon run (``m``: its metrics, when already summarised)."""
     if m is None:
         m = summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles) | sc.geo.extra_metrics(r.v, r.gaps)
     return {
         "metrics": m,
-        "objective": float(objective(r.v, r.gaps)),
+        "energy": energy if energy is not None else energy_of(sc, r),
+        "objective": float(objective(r.v, r.gaps, r.system)),
         "av_indices": [int(i) for i in r.av_idx],
         "warmup": {
             "min_gap": r.warmup.min_gap,
@@ -131,13 +138,18 @@ class SimulationRecord:
     def av_idx(self) -> np.ndarray:
         return self.run.av_idx
 
+    @functools.cached_property
+    def energy(self) -> dict:
+        """results.json's energy block (ringsumo.metrics.run_energy), with the saving over no control."""
+        return energy_of(self.scenario, self.run)
+
     def to_json(self) -> dict:
         m = self.metrics
         return {
             "scenario": self.scenario.name,
             "controller": self.controller,
             "params": [float(v) for v in self.params],
-            **run_record(self.scenario, self.run, m),
+            **run_record(self.scenario, self.run, m, self.energy),
             "mean_speed": m["mean_speed"],
             "flow_veh_per_h": m["flow_veh_per_h"],
             "min_gap": m["min_gap"],
@@ -148,7 +160,7 @@ class SimulationRecord:
 def simulate(sc: Scenario, controller: str, params) -> SimulationRecord:
     r = run(sc, controller, params)
     m = summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles) | sc.geo.extra_metrics(r.v, r.gaps)
-    return SimulationRecord(sc, controller, r, m, float(objective(r.v, r.gaps)))
+    return SimulationRecord(sc, controller, r, m, float(objective(r.v, r.gaps, r.system)))
 
 
 def simulate_job(
@@ -278,7 +290,7 @@ def member_record(m, controller: str, params) -> dict:
         "gain": ms["mean_speed"] - float(base.v.mean()),
         "min_gap": ms["min_gap"],
         "collisions": ms["collisions"]["count"],
-        "objective": float(objective(r.v, r.gaps)),
+        "objective": float(objective(r.v, r.gaps, r.system)),
     }
 
 
