@@ -204,7 +204,7 @@ BAD = [
     ("sumo.speed_dev", "-0.1", "scenario.sumo.speed_dev: must be in [0, 0.5]"),
     ("sumo.action_step_length", "0.3", "scenario.sumo.action_step_length: must be a positive multiple of dt"),
     ("sumo.lanes", "0", "scenario.sumo.lanes: must be an integer in [1, 4]"),
-    ("sumo.seeds", "0", "scenario.sumo.seeds: must be >= 1 seed"),
+    ("sumo.seeds", "0", "scenario.sumo.seeds: must be a count in [1, 10000]"),
     ("sumo.colour", "1", "scenario.sumo.colour: unknown field"),
 ]
 
@@ -220,7 +220,7 @@ def test_bad_sumo_settings_one_line_exit_2_nothing_written(cli, tmp_path, key, v
 
 def test_bad_seeds_option(cli, tmp_path):
     r = cli("validate", "--scenario", "sumo-twin", "--seeds", "0", "--out", tmp_path / "v")
-    assert r.returncode == 2 and "seeds: must be an integer >= 1" in r.stderr and not (tmp_path / "v").exists()
+    assert r.returncode == 2 and "seeds: must be an integer in [1, 10000]" in r.stderr and not (tmp_path / "v").exists()
 
 
 def test_sigma_where_the_model_does_not_dawdle():
