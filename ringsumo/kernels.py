@@ -28,6 +28,7 @@ from typing import Any, NamedTuple
 
 import numba
 import numpy as np
+from numba import prange
 from numba.core import types
 from numba.core.types import WrapperAddressProtocol
 
@@ -280,6 +281,48 @@ def rollout(rings, x0, v0, steps, X, V):
                 X[t + 1, b], V[t + 1, b] = x, v
         if not record:
             X[0, b], V[0, b] = x, v
+
+
+@njit(inline="always")
+def _commanded_ring(rings, b, x, v, av, u, t, a, g, far, G):
+    """One step of ring b (x[b], v[b] in place) with the AVs av[b] driven by the accelerations u[b] [m/s^2], at
+    step t[b] of the record's leader profile; G[b] receives the new state's gaps."""
+    n = x.shape[1]
+    xb, vb = x[b], v[b]
+    # every vehicle as a human first (the record carries no AVs), then the commanded AVs: the same arithmetic as
+    # a controller's AV in :func:`accelerations`, with the controller's value replaced by the command
+    accelerations(rings, b, xb, vb, a, g, far, lead_accel(rings, t[b], vb[0]))
+    for q in range(av.shape[1]):
+        a[av[b, q]] = u[b, q]
+    advance(rings, b, xb, vb, a)
+    for i in range(n):
+        G[b, i] = leader_gap(rings, b, xb, i)
+
+
+@njit
+def step_commanded(rings, x, v, av, u, t, G):
+    """One step of B rings whose AVs take their accelerations from outside (the reinforcement-learning
+    environments, ringsumo.envs): x, v (B, n) advance in place; av (B, k) int64 each ring's AV indices, u (B, k)
+    their commanded accelerations [m/s^2], t (B,) int64 each ring's step in the record's leader profile;
+    G (B, n) receives the gaps of the new states. The record must carry no AVs (``av`` empty): its AVs are
+    these."""
+    B, n = x.shape
+    a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
+    far = np.empty(n, np.int64)
+    for b in range(B):
+        _commanded_ring(rings, b, x, v, av, u, t, a, g, far, G)
+
+
+@njit(parallel=True)
+def step_commanded_parallel(rings, x, v, av, u, t, G):
+    """:func:`step_commanded` with the rings shared among the cores (each ring's arithmetic is the same, so the
+    states equal the serial ones to the bit)."""
+    check_codes(rings, x, v)
+    B, n = x.shape
+    for b in prange(B):
+        a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
+        far = np.empty(n, np.int64)
+        _commanded_ring(rings, np.int64(b), x, v, av, u, t, a, g, far, G)
 
 
 @njit

@@ -1,0 +1,95 @@
+"""RingEnv: one ring (or road) as a gymnasium.Env, stepped by the compiled core or, with backend="sumo", by SUMO
+(see ringsumo.envs._rings for the episode, observations and rewards)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..errors import ConfigError
+from . import render
+from ._rings import EnvConfig, RingBatch, check_action
+
+BACKENDS = ("internal", "sumo")
+
+
+class RingEnv(gym.Env):
+    """A scenario's ring as a reinforcement-learning environment: the action is each AV's acceleration command
+    [m/s^2], the observation the AVs' own speed, gap and leader speed (``obs="local"``) or the whole ring
+    (``obs="global"``), the reward the paper's loss step by step, negated (``reward="loss"``) or Flow's
+    desired-velocity reward; an episode is the scenario's horizon after a warm-up perturbed from the seed of
+    ``reset``.
+
+    ``scenario``: a built-in name, a TOML file or a ringsumo.scenario.Scenario. ``backend="sumo"``: SUMO steps
+    the ring (libsumo, through the coupling `ringsumo validate` uses); a sumo flavour gives the same
+    observations and rewards to the bit. ``accel_bounds``: (low, high) [m/s^2] of the action's Box.
+    ``target_speed`` [m/s]: the desired-velocity reward's target."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        scenario: Any = "sumo-twin",
+        obs: str = "local",
+        reward: str = "loss",
+        accel_bounds=None,
+        target_speed=None,
+        backend: str = "internal",
+        render_mode: str | None = None,
+    ):
+        self.config = EnvConfig.make(scenario, obs, reward, accel_bounds, target_speed)
+        if backend not in BACKENDS:
+            raise ConfigError("backend", f"must be one of {', '.join(BACKENDS)} (got {backend!r})")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError("render_mode", f"must be one of {', '.join(self.metadata['render_modes'])} or None")
+        self.backend, self.render_mode = backend, render_mode
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.config.scenario.dt)}
+        cfg = self.config
+        self.action_space = spaces.Box(cfg.accel_low, cfg.accel_high, shape=(cfg.n_avs,), dtype=np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(cfg.obs_size,), dtype=np.float32)
+        self._batch = RingBatch(cfg, 1)
+        self._sumo = None
+        if backend == "sumo":
+            from .sumo_backend import SumoEpisode
+
+            self._sumo = SumoEpisode(cfg, self._batch)
+        self._needs_reset = True
+        self._u = np.zeros((1, cfg.n_avs))
+
+    @property
+    def scenario(self):
+        return self.config.scenario
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if self._sumo is not None:
+            self._sumo.start(self.np_random)
+        else:
+            self._batch.start(0, self.np_random)
+        self._needs_reset = False
+        return self._batch.observe()[0], self._batch.info(0)
+
+    def step(self, action):
+        if self._needs_reset:
+            raise gym.error.ResetNeeded("RingEnv: call reset() before step(), and again after an episode ends")
+        cfg = self.config
+        self._u[0] = check_action(action, cfg.n_avs, cfg.accel_low, cfg.accel_high)
+        if self._sumo is not None:
+            r, term, trunc = self._sumo.step(self._u)
+        else:
+            r, term, trunc = self._batch.step(self._u)
+        self._needs_reset = bool(term[0] or trunc[0])
+        return self._batch.observe()[0], float(r[0]), bool(term[0]), bool(trunc[0]), self._batch.info(0)
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        return render.ring_frame(self._batch, 0)
+
+    def close(self):
+        if self._sumo is not None:
+            self._sumo.close()
+        super().close()

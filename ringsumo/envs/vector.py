@@ -1,0 +1,99 @@
+"""RingVecEnv: N rings of one scenario as a gymnasium.vector.VectorEnv, all stepped by one compiled call
+(ringsumo.kernels.step_commanded; its parallel variant from PARALLEL_MIN_RINGS rings on).
+
+Autoreset is gymnasium's default, NEXT_STEP: the step after a ring's episode ended resets that ring (a new
+perturbation from its own generator, a new warm-up) and returns its first observation, reward 0, neither
+terminated nor truncated; the action given for it is ignored. ``reset(seed=s)`` seeds ring i with s + i."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ..errors import ConfigError
+from . import render
+from ._rings import EnvConfig, RingBatch, check_action
+
+
+class RingVecEnv(VectorEnv):
+    """``num_envs`` independent episodes of :class:`ringsumo.envs.RingEnv` (the same options), batched."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4, "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        scenario: Any = "sumo-twin",
+        num_envs: int = 1,
+        obs: str = "local",
+        reward: str = "loss",
+        accel_bounds=None,
+        target_speed=None,
+        render_mode: str | None = None,
+    ):
+        if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
+            raise ConfigError("num_envs", f"must be an integer >= 1 (got {num_envs!r})")
+        if render_mode is not None and render_mode != "rgb_array":
+            raise ConfigError("render_mode", "must be rgb_array or None")
+        self.config = cfg = EnvConfig.make(scenario, obs, reward, accel_bounds, target_speed)
+        self.num_envs = int(num_envs)
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / cfg.scenario.dt)}
+        self.single_action_space = spaces.Box(cfg.accel_low, cfg.accel_high, shape=(cfg.n_avs,), dtype=np.float32)
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(cfg.obs_size,), dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._batch = RingBatch(cfg, self.num_envs)
+        self._rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(self.num_envs)]
+        self._needs_reset = np.ones(self.num_envs, bool)  # ended last step: reset at this one (NEXT_STEP)
+        self._started = False
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        if seed is None or isinstance(seed, (int, np.integer)):
+            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed must be one int or {self.num_envs} of them, got {len(seeds)}")
+        for i, s in enumerate(seeds):
+            if s is not None or not self._started:
+                self._rngs[i], _ = seeding.np_random(s)
+            self._batch.start(i, self._rngs[i])
+        self._needs_reset[:] = False
+        self._started = True
+        return self._batch.observe(), self._infos()
+
+    def step(self, actions):
+        if not self._started:
+            raise gym.error.ResetNeeded("RingVecEnv: call reset() before step()")
+        cfg = self.config
+        u = check_action(actions, cfg.n_avs, cfg.accel_low, cfg.accel_high, batch=self.num_envs)
+        # the rings that start over are stepped too (one call steps all) and then overwritten; from step 0, so that
+        # a road's leader profile is read within its length
+        self._batch.t[self._needs_reset] = 0
+        reward, terminated, truncated = self._batch.step(u)
+        for i in np.flatnonzero(self._needs_reset):  # NEXT_STEP autoreset: these rings start over instead
+            self._batch.start(int(i), self._rngs[i])
+        fresh = self._needs_reset.copy()
+        reward[fresh], terminated[fresh], truncated[fresh] = 0.0, False, False
+        self._needs_reset = terminated | truncated
+        return self._batch.observe(), reward, terminated, truncated, self._infos()
+
+    def _infos(self) -> dict:
+        b = self._batch
+        return {
+            "step": b.t.copy(),
+            "mean_speed": b.v.mean(axis=1),
+            "min_gap": b.G.min(axis=1),
+            "loss": b.Q - (b.S**2).sum(axis=1) / (b.t + 1),
+        }
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        return tuple(render.ring_frame(self._batch, i) for i in range(self.num_envs))

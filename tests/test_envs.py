@@ -1,0 +1,197 @@
+"""The reinforcement-learning environments (ringsumo.envs): Gymnasium's and PettingZoo's API checks, the shared
+arithmetic with the simulator (an environment driven by a controller's commands is that controller's run, to
+the bit), the reward's return against the paper's loss, the vector environment against single ones, bad input."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils import seeding
+from gymnasium.utils.env_checker import check_env
+
+from ringsumo import kernels
+from ringsumo.envs import RingEnv, RingParallelEnv, make_vec
+from ringsumo.envs._rings import perturbed
+from ringsumo.optimizer.loss import loss
+from ringsumo.ring import Horizon, RingSystem, place_avs, resolve_params, warmup_rollout
+from ringsumo.scenario import load_scenario
+
+SHORT = dict(warmup_steps=2000, horizon_steps=120)  # a wave forms; episodes short enough for the quick suite
+
+
+def short(name="sumo-twin", **kw):
+    return load_scenario(name).replace(**{**SHORT, **kw})
+
+
+@pytest.mark.parametrize("obs", ["local", "global"])
+@pytest.mark.parametrize("reward", ["loss", "desired-velocity"])
+def test_check_env_passes(obs, reward):
+    env = RingEnv(short(), obs=obs, reward=reward, render_mode="rgb_array")
+    check_env(env, skip_render_check=False)
+    frame = env.render()
+    assert frame.shape == (256, 256, 3) and frame.dtype == np.uint8
+    assert (frame == (220, 30, 30)).all(axis=2).any()  # the AV is drawn
+
+
+def test_registered_ids():
+    import ringsumo.envs  # noqa: F401  (registers)
+
+    for env_id, n_avs in (("ringsumo/Ring-v0", 1), ("ringsumo/Road-v0", 1)):
+        env = gym.make(env_id)
+        assert env.action_space.shape == (n_avs,)
+        with pytest.raises(gym.error.ResetNeeded):
+            env.step(env.action_space.sample())
+        check_env(env.unwrapped)
+    road = gym.make("ringsumo/Road-v0").unwrapped
+    assert road.scenario.is_road
+    vec = gym.make_vec("ringsumo/Ring-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    assert vec.num_envs == 2
+
+
+def _fs_through_env(sc, seed, flavour_check=True):
+    """The FollowerStopper's run, once by the simulator and once through RingEnv with its accelerations as the
+    commands: (env states, simulator states, env return, simulator loss)."""
+    env = RingEnv(sc, accel_bounds=(-50.0, 50.0), obs="global")
+    env.reset(seed=seed)
+    psc = perturbed(sc, seeding.np_random(seed)[0])  # what reset drew
+    x0, v0 = warmup_rollout(psc, record=False)
+    av = place_avs(psc, v0)
+    system = RingSystem.from_scenario(psc, "fs", av)
+    p = resolve_params(psc, "fs")
+    problem = Horizon(system, x0, v0, psc.horizon_steps, t0=psc.warmup_steps)
+    X, V = problem.rollout(p)
+    b = env.unwrapped._batch
+    Xe, Ve, ret = [b.x[0].copy()], [b.v[0].copy()], 0.0
+    n = psc.n_vehicles
+    for _ in range(psc.horizon_steps):
+        g = b.G[0, av]
+        a = system.controller_accel(g, b.v[0, av], b.v[0, (av - 1) % n], p)
+        _, r, term, trunc, _ = env.step(a)
+        ret += r
+        Xe.append(b.x[0].copy())
+        Ve.append(b.v[0].copy())
+    assert trunc and not term
+    return np.array(Xe), np.array(Ve), X, V, ret, loss(problem, p).loss
+
+
+@pytest.mark.parametrize("name", ["sumo-twin", "paper", "road"])
+def test_commands_step_like_the_controller_and_the_return_is_minus_the_loss(name):
+    sc = short(name) if name != "road" else load_scenario("road").replace(horizon_steps=200)
+    Xe, Ve, X, V, ret, F = _fs_through_env(sc, seed=7)
+    assert np.array_equal(Xe, X) and np.array_equal(Ve, V)  # the same arithmetic, to the bit
+    assert ret == pytest.approx(-F, rel=1e-11, abs=1e-6)  # the return is the paper's loss, negated
+
+
+def test_seed_draws_the_perturbation():
+    env = RingEnv(short(), obs="global")
+    o1, i1 = env.reset(seed=3)
+    o2, _ = env.reset(seed=3)
+    o3, i3 = env.reset(seed=4)
+    assert np.array_equal(o1, o2) and not np.array_equal(o1, o3)
+
+
+def test_collision_terminates():
+    env = RingEnv(short(), accel_bounds=(-7.0, 10.0))
+    env.reset(seed=0)
+    for _ in range(200):  # full throttle into the leader
+        _, r, term, trunc, info = env.step(np.array([10.0]))
+        if term:
+            break
+    assert term and not trunc and info["min_gap"] <= 0.0
+    assert r < -1e3  # the headway penalty
+    with pytest.raises(gym.error.ResetNeeded):
+        env.step(np.array([0.0]))
+
+
+@pytest.mark.parametrize(
+    "action, match",
+    [
+        (np.zeros(2), r"shape \(1,\)"),
+        (np.array([np.nan]), "NaN"),
+        (np.array([3.5]), r"action space \[-7, 3\]"),
+        ("fast", "array of shape"),
+    ],
+)
+def test_bad_actions_raise_one_clear_error(action, match):
+    env = RingEnv(short())
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        env.step(action)
+
+
+def test_bad_options_name_the_field():
+    from ringsumo.errors import ConfigError
+
+    for kw, field in (
+        ({"obs": "pixels"}, "obs"),
+        ({"reward": "speed"}, "reward"),
+        ({"accel_bounds": (1, 2)}, "accel_bounds"),
+        ({"backend": "flow"}, "backend"),
+    ):
+        with pytest.raises(ConfigError, match=field):
+            RingEnv(short(), **kw)
+
+
+def test_vector_env_equals_single_envs_with_autoreset():
+    """make_vec against gymnasium's own SyncVectorEnv of RingEnvs, over two episodes of random actions (the
+    autoreset in between): the same observations, rewards and verdicts."""
+    sc = short(horizon_steps=30)
+    N = 3
+    vec = make_vec(sc, num_envs=N)
+    ref = gym.vector.SyncVectorEnv([lambda: RingEnv(sc) for _ in range(N)])
+    o, _ = vec.reset(seed=11)
+    oref, _ = ref.reset(seed=11)
+    assert np.array_equal(o, oref)
+    vec.action_space.seed(5)
+    resets = 0
+    for _ in range(70):
+        a = vec.action_space.sample()
+        o, r, te, tr, _ = vec.step(a)
+        oref, rref, teref, trref, _ = ref.step(a)
+        assert np.array_equal(o, oref) and np.array_equal(r, rref)
+        assert np.array_equal(te, teref) and np.array_equal(tr, trref)
+        resets += int(tr.sum())
+    assert resets == 2 * N
+
+
+def test_parallel_kernel_equals_serial():
+    sc = short()
+    B = 64
+    system = RingSystem.from_scenario(sc)
+    rings = system.rings(np.zeros((B, 0, 0)), t0=sc.warmup_steps)
+    x0, v0 = warmup_rollout(sc, record=False)
+    rng = np.random.default_rng(0)
+    runs = []
+    for step in (kernels.step_commanded, kernels.step_commanded_parallel):
+        x, v = np.tile(x0, (B, 1)), np.tile(v0, (B, 1))
+        G = np.empty_like(x)
+        av = np.full((B, 1), 5, np.int64)
+        t = np.zeros(B, np.int64)
+        rng = np.random.default_rng(0)
+        for _ in range(50):
+            step(rings, x, v, av, rng.uniform(-3, 2, (B, 1)), t, G)
+        runs.append((x, v, G))
+    for a, b in zip(*runs, strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_pettingzoo_parallel_api():
+    from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+    sc = short(n_av=3, av_placement="even", horizon_steps=60)
+    env = RingParallelEnv(sc)
+    parallel_api_test(env, num_cycles=100)
+    parallel_seed_test(lambda: RingParallelEnv(sc))
+    assert env.possible_agents == ["av0", "av14", "av27"]
+
+
+def test_pettingzoo_bad_input():
+    from ringsumo.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="av_placement"):
+        RingParallelEnv(short())
+    env = RingParallelEnv(short(n_av=2, av_placement="even"))
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step({"av0": np.zeros(1)})
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="missing"):
+        env.step({"av0": np.zeros(1)})
