@@ -378,20 +378,12 @@ class SumoRing:
         av_ids = [self.ids[i] for i in av_idx]
         lead_ids = [self.ids[(i - 1) % n] for i in av_idx]
         min_gap = sc.human_table()[:, 2]  # getLeader's gap excludes the follower's own minGap (its vType's)
-        keep_lane = self.multilane and not sc.sumo.av_lane_change
         if controlled:
-            for vid in av_ids:
-                ls.vehicle.setSpeedMode(vid, AV_SPEED_MODE)
-                ls.vehicle.setMaxSpeed(vid, sc.lane_speed)
-                ls.vehicle.setColor(vid, AV_COLOR)
-                if keep_lane:
-                    ls.vehicle.setLaneChangeMode(vid, 0)  # no lane change of its own, nor to cooperate
+            self.hand_over(av_idx)
         gap = np.empty(len(av_ids))
         vl = np.empty(len(av_ids))
         for t in range(t0, t0 + steps):
-            if sc.is_road:
-                a0 = np.array([lead_system.lead_accel(V[t, 0], t)])
-                ls.vehicle.setSpeed(self.ids[0], float(lead_system.command_speed(V[t, :1], a0)[0]))
+            self.lead(lead_system, V, t)
             if controlled:
                 assert system is not None
                 for k, (vid, lid) in enumerate(zip(av_ids, lead_ids, strict=True)):
@@ -411,22 +403,48 @@ class SumoRing:
                     gap[k] = lead[1] + min_gap[av_idx[k]]
                     vl[k] = V[t, (av_idx[k] - 1) % n]
                 v_av = V[t, av_idx]
-                a = system.controller_accel(gap, v_av, vl, params)
-                v_cmd = system.command_speed(v_av, a)
-                for vid, vc in zip(av_ids, v_cmd, strict=True):
-                    ls.vehicle.setSpeed(vid, float(vc))
+                self.command(system, av_ids, v_av, system.controller_accel(gap, v_av, vl, params))
                 if not self.multilane:
                     for k, i in enumerate(av_idx):
                         mine = lanes.leader_gap(X[t, i], X[t, i - 1], lane_length, sc.vehicle_length, min_gap[i])
                         rec.leader_diff = max(rec.leader_diff, abs(mine - gap[k]))
-            ls.simulationStep()
-            rec.collisions += ls.simulation.getCollidingVehiclesNumber()
-            rec.teleports += ls.simulation.getStartingTeleportNumber()
-            rec.record(t + 1)
+            self.advance(rec, t)
             if on_step is not None:
                 on_step(t + 1, X[t + 1], V[t + 1])
             if progress and (t + 1) % 5000 == 0:
                 progress(f"  [sumo {sc.name}] step {t + 1}/{rec.steps}")
+
+    # -- the pieces of a controlled step: also what the SUMO backend of ringsumo.envs drives -------------------
+    def hand_over(self, av_idx):
+        """The AVs ``av_idx`` from now on: their speeds set from outside as given, in the AVs' colour."""
+        keep_lane = self.multilane and not self.sc.sumo.av_lane_change
+        for i in av_idx:
+            vid = self.ids[int(i)]
+            self.ls.vehicle.setSpeedMode(vid, AV_SPEED_MODE)
+            self.ls.vehicle.setMaxSpeed(vid, self.sc.lane_speed)
+            self.ls.vehicle.setColor(vid, AV_COLOR)
+            if keep_lane:
+                self.ls.vehicle.setLaneChangeMode(vid, 0)  # no lane change of its own, nor to cooperate
+
+    def lead(self, system: RingSystem, V, t: int):
+        """A road's first car on its profile for step t (from its recorded speed V[t, 0]); nothing on a ring."""
+        if self.sc.is_road:
+            a0 = np.array([system.lead_accel(V[t, 0], t)])
+            self.ls.vehicle.setSpeed(self.ids[0], float(system.command_speed(V[t, :1], a0)[0]))
+
+    def command(self, system: RingSystem, av_ids, v_av, a):
+        """The AVs ``av_ids`` (at speeds v_av [m/s]) on the accelerations a [m/s^2] for the next step: the speed
+        the flavour's step gives, handed to setSpeed."""
+        for vid, vc in zip(av_ids, system.command_speed(v_av, a), strict=True):
+            self.ls.vehicle.setSpeed(vid, float(vc))
+
+    def advance(self, rec: "_Recorder", t: int):
+        """SUMO's step from state t; collisions and teleports counted, state t + 1 recorded."""
+        ls = self.ls
+        ls.simulationStep()
+        rec.collisions += ls.simulation.getCollidingVehiclesNumber()
+        rec.teleports += ls.simulation.getStartingTeleportNumber()
+        rec.record(t + 1)
 
     @property
     def multilane(self) -> bool:

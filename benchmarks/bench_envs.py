@@ -1,0 +1,142 @@
+"""The reinforcement-learning environments' speed (ringsumo.envs), side by side in one run (the machine is noisy:
+compare the ratios, quote two runs).
+
+    python benchmarks/bench_envs.py [--scenario sumo-twin] [--steps 2000] [--repeat 3]
+
+1. the vector environment (make_vec) for N = 1, 64, 1024 rings: environment steps a second (N steps of a ring
+   each vector step), random actions made beforehand, observations and rewards included, resets not (the
+   warm-up of a reset is 25,000 human-only steps: its cost is printed apart);
+2. a single RingEnv.step, and the bare kernel step under it (kernels.step_commanded, one ring);
+3. the same RingEnv with backend="sumo" (libsumo);
+4. a plain Python loop over the same ring (the humans' IDM and the commanded AV in Python floats, forward
+   Euler: the usual hand-written environment), the reference.
+
+Best of --repeat; everything is compiled (or loaded from the cache) and reset before it is timed.
+"""
+
+import argparse
+import math
+import time
+import timeit
+
+import numpy as np
+
+from ringsumo import kernels
+from ringsumo.envs import RingEnv, make_vec
+from ringsumo.scenario import load_scenario
+
+
+def best(f, repeat):
+    f()
+    return min(timeit.repeat(f, number=1, repeat=repeat))
+
+
+def python_ring_steps(x, v, L, length, human, av, u, dt, steps):
+    """``steps`` steps of a ring in plain Python: IDM humans (paper form), AV ``av`` on the command u [m/s^2]."""
+    v0, T, s0, a, b, delta = human
+    sab = 2.0 * math.sqrt(a * b)
+    n = len(x)
+    x, v = list(x), list(v)
+    acc = [0.0] * n
+    for _ in range(steps):
+        for i in range(n):
+            j = i - 1 if i > 0 else n - 1
+            g = x[j] - x[i] - length + (L if i == 0 else 0.0)
+            s = s0 + v[i] * T + v[i] * (v[i] - v[j]) / sab
+            acc[i] = a * (1.0 - (v[i] / v0) ** delta - (s / g) ** 2)
+        acc[av] = u
+        for i in range(n):
+            x[i] += dt * v[i]
+            v[i] = max(v[i] + dt * acc[i], 0.0)
+        if x[n - 1] >= L:
+            x = [xi - L for xi in x]
+    return x, v
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--scenario", default="sumo-twin")
+    ap.add_argument("--steps", type=int, default=2000, help="vector steps timed per run (fewer for N = 1024)")
+    ap.add_argument("--repeat", type=int, default=3)
+    a = ap.parse_args()
+    sc = load_scenario(a.scenario).replace(horizon_steps=10**6)  # no episode ends while timed
+    print(f"scenario {sc.name}: {sc.n_vehicles} vehicles, flavour {sc.flavour}; best of {a.repeat}")
+
+    rows = []
+    for N in (1, 64, 1024):
+        vec = make_vec(sc, num_envs=N)
+        t0 = time.perf_counter()
+        vec.reset(seed=0)
+        t_reset = time.perf_counter() - t0
+        steps = max(20, a.steps // max(1, N // 64))
+        acts = np.random.default_rng(0).uniform(-1.0, 1.0, (steps, N, vec.single_action_space.shape[0]))
+        acts = acts.astype(np.float32)
+
+        def run(vec=vec, acts=acts):
+            for u in acts:
+                vec.step(u)
+
+        t = best(run, a.repeat)
+        rows.append((N, steps * N / t, 1e6 * t / steps, t_reset / N))
+    print("\nvector environment (make_vec): observations and rewards included, resets apart")
+    print(f"{'N':>6} {'env steps/s':>14} {'us / vector step':>17} {'us / ring step':>15} {'reset s / ring':>15}")
+    for N, sps, us, rs in rows:
+        print(f"{N:>6} {sps:>14,.0f} {us:>17.1f} {us / N:>15.3f} {rs:>15.4f}")
+
+    env = RingEnv(sc)
+    env.reset(seed=0)
+    u = np.zeros(env.action_space.shape, np.float32)
+    n_single = 20000
+
+    def single():
+        for _ in range(n_single):
+            env.step(u)
+
+    t_env = best(single, a.repeat) / n_single
+    b = env._batch
+    uu = np.zeros((1, b.k))
+
+    def bare():
+        for _ in range(n_single):
+            kernels.step_commanded(b.rings, b.x, b.v, b.av, uu, b.t, b.G)
+
+    t_kernel = best(bare, a.repeat) / n_single
+
+    sumo_env = RingEnv(sc.replace(horizon_steps=3000), backend="sumo") if sc.flavour != "forward-euler" else None
+    t_sumo = math.nan
+    if sumo_env is not None:
+        sumo_env.reset(seed=0)
+        n_sumo = 2000
+
+        def sumo_steps():
+            for _ in range(n_sumo // a.repeat):
+                sumo_env.step(u)
+
+        t_sumo = best(sumo_steps, a.repeat) / (n_sumo // a.repeat)
+        sumo_env.close()
+
+    h = sc.human
+    human = (h.v0, h.T, h.s0, h.a, h.b, h.delta)
+    x0, v0 = b.x[0].copy(), b.v[0].copy()
+    n_py = 500
+    t_py = (
+        best(
+            lambda: python_ring_steps(x0, v0, sc.length, sc.vehicle_length, human, int(b.av[0, 0]), 0.0, sc.dt, n_py),
+            a.repeat,
+        )
+        / n_py
+    )
+
+    print("\none ring, one step")
+    print(f"  RingEnv.step (internal)           {1e6 * t_env:9.2f} us")
+    print(f"    of which the compiled step        {1e6 * t_kernel:9.2f} us")
+    print(f"  RingEnv.step (backend='sumo')     {1e6 * t_sumo:9.2f} us   ({t_sumo / t_env:.0f} x the internal step)")
+    print(f"  plain Python loop, same ring      {1e6 * t_py:9.2f} us   ({t_py / t_env:.0f} x the internal step)")
+    print(
+        f"  vector env at N = 1024 per ring   {rows[-1][2] / 1024:9.3f} us   "
+        f"({t_py / (1e-6 * rows[-1][2] / 1024):.0f} x faster than the Python loop)"
+    )
+
+
+if __name__ == "__main__":
+    main()
