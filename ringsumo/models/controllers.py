@@ -15,12 +15,12 @@ import numpy as np
 
 from .._jit import njit
 from ..errors import ConfigError
-from . import follower_stopper, linear_cav, pi_saturation
+from . import follower_stopper, linear_cav, mlp, pi_saturation
 from ._piecewise import maximum, minimum, re
 from .idm import idm, idm_partials
 
 IDM_A_MIN, IDM_A_MAX = -7.0, 3.0  # IDM-as-controller acceleration clamp [m/s^2]
-NONE, FS, LINEAR, IDM, PI, EXTERNAL = 0, 1, 2, 3, 4, 9  # controller codes, as the kernels know them
+NONE, FS, LINEAR, IDM, PI, MLP, EXTERNAL = 0, 1, 2, 3, 4, 5, 9  # controller codes, as the kernels know them
 
 
 @njit
@@ -52,6 +52,8 @@ def accel(code, form, delta, gap, v, vl, p, ext):
         return pi_saturation.accel(gap, v, vl, p)
     if code == IDM:
         return idm_controller_accel(form, delta, gap, v, vl, p)
+    if code == MLP:
+        return mlp.accel(gap, v, vl, p)
     raise ValueError("a controller code with no branch in ringsumo.models.controllers.accel")
 
 
@@ -69,6 +71,8 @@ def partials(code, form, delta, gap, v, vl, p, dp, ext):
         return pi_saturation.partials(gap, v, vl, p, dp)
     if code == IDM:
         return idm_controller_partials(form, delta, gap, v, vl, p, dp)
+    if code == MLP:
+        return mlp.partials(gap, v, vl, p, dp)
     raise ValueError("a controller code with no branch in ringsumo.models.controllers.partials")
 
 
@@ -182,6 +186,26 @@ CONTROLLERS: dict[str, ControllerSpec] = {
 }
 
 
+def mlp_spec(hidden: int) -> ControllerSpec:
+    """The ``mlp`` controller with ``hidden`` tanh units (ringsumo.models.mlp): 5 hidden + 1 weights."""
+    n = mlp.n_params(hidden)
+    start = mlp.start_weights(hidden)
+    return ControllerSpec(
+        "mlp" if hidden == mlp.DEFAULT_HIDDEN else f"mlp-{hidden}",
+        f"neural controller: one hidden layer of {hidden} tanh units, a = {mlp.A_MAX:g} tanh(.) m/s^2",
+        mlp.param_names(hidden),
+        ("-",) * n,
+        default_params=start,
+        x0=start,
+        bounds=((-5.0, 5.0),) * n,
+        code=MLP,
+    )
+
+
+CONTROLLERS["mlp"] = mlp_spec(mlp.DEFAULT_HIDDEN)
+MLP_MAX_HIDDEN = 256  # mlp-H: H in [1, MLP_MAX_HIDDEN]
+
+
 _EXTERNAL: dict[str, tuple] = {}  # name -> (ControllerSpec, ExternalController), loaded once per process
 
 
@@ -189,6 +213,13 @@ def get_controller(name: str) -> ControllerSpec:
     """A built-in, an installed controller (entry point group ringsumo.controllers) or ``module:attribute``."""
     if name in CONTROLLERS:
         return CONTROLLERS[name]
+    if name.startswith("mlp-"):
+        h = name[4:]
+        if not (h.isdigit() and 1 <= int(h) <= MLP_MAX_HIDDEN):
+            raise ConfigError(
+                "controller", f"mlp-H takes H hidden units, an integer in [1, {MLP_MAX_HIDDEN}] (got {h!r})"
+            )
+        return mlp_spec(int(h))
     if name not in _EXTERNAL:
         from . import external
 
