@@ -4,8 +4,8 @@ compare the ratios, quote two runs).
     python benchmarks/bench_envs.py [--scenario sumo-twin] [--steps 2000] [--repeat 3]
 
 1. the vector environment (make_vec) for N = 1, 64, 1024 rings: environment steps a second (N steps of a ring
-   each vector step), random actions made beforehand, observations and rewards included, resets not (the
-   warm-up of a reset is 25,000 human-only steps: its cost is printed apart);
+   each vector step) under a proportional headway policy (its own time left out), observations and rewards
+   included, resets not (the warm-up of a reset is 25,000 human-only steps: its cost is printed apart);
 2. a single RingEnv.step, and the bare kernel step under it (kernels.step_commanded, one ring);
 3. the same RingEnv with backend="sumo" (libsumo);
 4. a plain Python loop over the same ring (the humans' IDM and the commanded AV in Python floats, forward
@@ -24,6 +24,32 @@ import numpy as np
 from ringsumo import kernels
 from ringsumo.envs import RingEnv, make_vec
 from ringsumo.scenario import load_scenario
+
+
+def headway_policy(obs, v_scale, gap_scale):
+    """A plain proportional policy on the local observations (own speed, gap, leader speed): the AVs keep driving
+    and nothing collides, so no episode ends while timed (an AV held at one acceleration stops or runs into its
+    leader within a few hundred steps)."""
+    o = obs.reshape(obs.shape[:-1] + (-1, 3))
+    v, g, vl = o[..., 0] * v_scale, o[..., 1] * gap_scale, o[..., 2] * v_scale
+    return np.clip(0.3 * (g - 1.5 * v - 4.0) + 0.8 * (vl - v), -7.0, 3.0).astype(np.float32)
+
+
+def time_steps(env, obs, steps, repeat):
+    """Best over ``repeat`` runs of the seconds ``steps`` calls of env.step take (the policy's time left out)."""
+    cfg = env.config
+    runs = []
+    for _ in range(repeat):
+        spent = 0.0
+        for _ in range(steps):
+            u = headway_policy(obs, cfg.v_scale, cfg.gap_scale)
+            t0 = time.perf_counter()
+            obs, _, term, trunc, _ = env.step(u)
+            spent += time.perf_counter() - t0
+            if np.any(term) or np.any(trunc):
+                raise RuntimeError("an episode ended while timed: the figure would include a reset")
+        runs.append(spent)
+    return min(runs), obs
 
 
 def best(f, repeat):
@@ -66,17 +92,11 @@ def main():
     for N in (1, 64, 1024):
         vec = make_vec(sc, num_envs=N)
         t0 = time.perf_counter()
-        vec.reset(seed=0)
+        obs, _ = vec.reset(seed=0)
         t_reset = time.perf_counter() - t0
-        steps = max(20, a.steps // max(1, N // 64))
-        acts = np.random.default_rng(0).uniform(-1.0, 1.0, (steps, N, vec.single_action_space.shape[0]))
-        acts = acts.astype(np.float32)
-
-        def run(vec=vec, acts=acts):
-            for u in acts:
-                vec.step(u)
-
-        t = best(run, a.repeat)
+        steps = max(50, a.steps // max(1, N // 64))
+        _, obs = time_steps(vec, obs, 20, 1)  # compiled (or loaded) before timing
+        t, _ = time_steps(vec, obs, steps, a.repeat)
         rows.append((N, steps * N / t, 1e6 * t / steps, t_reset / N))
     print("\nvector environment (make_vec): observations and rewards included, resets apart")
     print(f"{'N':>6} {'env steps/s':>14} {'us / vector step':>17} {'us / ring step':>15} {'reset s / ring':>15}")
@@ -84,35 +104,25 @@ def main():
         print(f"{N:>6} {sps:>14,.0f} {us:>17.1f} {us / N:>15.3f} {rs:>15.4f}")
 
     env = RingEnv(sc)
-    env.reset(seed=0)
-    u = np.zeros(env.action_space.shape, np.float32)
-    n_single = 20000
-
-    def single():
-        for _ in range(n_single):
-            env.step(u)
-
-    t_env = best(single, a.repeat) / n_single
+    obs, _ = env.reset(seed=0)
+    n_single = 5000
+    _, obs = time_steps(env, obs, 100, 1)
+    t_env = time_steps(env, obs, n_single, a.repeat)[0] / n_single
     b = env._batch
-    uu = np.zeros((1, b.k))
+    u = np.zeros((1, b.k))
 
     def bare():
         for _ in range(n_single):
-            kernels.step_commanded(b.rings, b.x, b.v, b.av, uu, b.t, b.G)
+            kernels.step_commanded(b.rings, b.x, b.v, b.av, u, b.t, b.G)
 
     t_kernel = best(bare, a.repeat) / n_single
 
-    sumo_env = RingEnv(sc.replace(horizon_steps=3000), backend="sumo") if sc.flavour != "forward-euler" else None
     t_sumo = math.nan
-    if sumo_env is not None:
-        sumo_env.reset(seed=0)
-        n_sumo = 2000
-
-        def sumo_steps():
-            for _ in range(n_sumo // a.repeat):
-                sumo_env.step(u)
-
-        t_sumo = best(sumo_steps, a.repeat) / (n_sumo // a.repeat)
+    if sc.flavour != "forward-euler":
+        sumo_env = RingEnv(sc.replace(horizon_steps=3000), backend="sumo")
+        obs, _ = sumo_env.reset(seed=0)
+        n_sumo = 500
+        t_sumo = time_steps(sumo_env, obs, n_sumo, a.repeat)[0] / n_sumo
         sumo_env.close()
 
     h = sc.human

@@ -44,16 +44,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
+import numba
 import numpy as np
 
-from ringsumo.optimizer.loss import PENALTY_GAP, PENALTY_RATE, PENALTY_WEIGHT
-
-from .. import kernels
+from .._jit import specialised
 from ..errors import ConfigError
 from ..models.controllers import IDM_A_MAX, IDM_A_MIN
 from ..ring import RingSystem, place_avs, warmup_rollout
 from ..scenario import Scenario, load_scenario
+from . import _kernels
 
 OBSERVATIONS = ("local", "global")
 REWARDS = ("loss", "desired-velocity")
@@ -118,52 +119,63 @@ def perturbed(sc: Scenario, rng: np.random.Generator) -> Scenario:
     )
 
 
-def penalty(G):
-    """The paper's headway penalty P of every gap (optimizer.loss.penalty, on arrays)."""
-    G = np.asarray(G)
-    out = np.zeros_like(G)
-    close = G < PENALTY_GAP
-    out[close] = PENALTY_WEIGHT * (np.exp(-PENALTY_RATE * math.log(2.0) * (G[close] - PENALTY_GAP)) - 1.0)
-    return out
-
-
 def check_action(action, k: int, low: float, high: float, batch: int | None = None) -> np.ndarray:
-    """The action as float64 (k,) or (batch, k), or one ValueError that says what is wrong with it."""
+    """The action as an array (k,) or (batch, k) of numbers, or one ValueError that says what is wrong with it.
+    (Fast on the usual input, an array of the right shape: this runs every step.)"""
     want = (k,) if batch is None else (batch, k)
-    try:
-        a = np.asarray(action, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"action must be an array of shape {want} of accelerations [m/s^2]") from None
+    a = action
+    if not isinstance(a, np.ndarray) or a.dtype.kind not in "fiu":
+        try:
+            a = np.asarray(action, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be an array of shape {want} of accelerations [m/s^2]") from None
     if a.shape != want:
         raise ValueError(f"action must have shape {want} (each AV's acceleration [m/s^2]), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError("action must be finite accelerations [m/s^2], got NaN or inf")
-    if np.any(a < np.float32(low)) or np.any(a > np.float32(high)):  # the Box's own float32 bounds
-        raise ValueError(
-            f"action must lie in the action space [{low:g}, {high:g}] m/s^2, got {a.min():g} .. {a.max():g}"
-        )
+    lo, hi = a.min(), a.max()  # NaN propagates into both
+    if not (lo >= np.float32(low) and hi <= np.float32(high)):  # the Box's own float32 bounds
+        if np.isnan(lo) or np.isnan(hi) or not (np.isfinite(lo) and np.isfinite(hi)):
+            raise ValueError("action must be finite accelerations [m/s^2], got NaN or inf")
+        raise ValueError(f"action must lie in the action space [{low:g}, {high:g}] m/s^2, got {lo:g} .. {hi:g}")
     return a
 
 
 class RingBatch:
-    """B rings of one scenario, each in its own episode: state, AVs, step counter and the reward's running sums."""
+    """B rings of one scenario, each in its own episode: state, AVs, step counter, the reward's running sums, and
+    what the last step gave (obs, reward, verdicts), all written by the compiled step (ringsumo.envs._kernels)."""
 
     def __init__(self, cfg: EnvConfig, B: int):
         self.cfg, self.B = cfg, int(B)
         sc = cfg.scenario
         self.system = RingSystem.from_scenario(sc)  # humans only: the AVs come in as commands
         self.k, self.n = cfg.n_avs, sc.n_vehicles
-        # one record for every step (no controller, no AVs; its leader profile from the horizon's start)
-        self.rings = self.system.rings(np.zeros((self.B, 0, 0)), t0=sc.warmup_steps)
-        self.x = np.zeros((self.B, self.n))
-        self.v = np.zeros((self.B, self.n))
-        self.G = np.zeros((self.B, self.n))
-        self.av = np.zeros((self.B, self.k), np.int64)
-        self.t = np.zeros(self.B, np.int64)  # steps taken in the episode
-        self.S = np.zeros((self.B, self.n))  # running sums of every vehicle's speed, states 0 .. t
-        self.Q = np.zeros(self.B)  # running sum of sum_i (v^2 - v + P(gap)) over states 0 .. t
-        self.F = np.zeros(self.B)  # the paper's loss of states 0 .. t (0 at the start: see set_state)
-        self._u = np.zeros((self.B, self.k))
+        # one record for every step (no controller, no AVs; its leader profile from the horizon's start), without
+        # the partials' function value, which the step does not call (numba types a function value in Python on
+        # every call)
+        self.rings = self.system.rings(np.zeros((self.B, 0, 0)), t0=sc.warmup_steps)._replace(ext_p=None)
+        self.spec = (
+            _kernels.LOSS if cfg.reward == "loss" else _kernels.DESIRED_VELOCITY,
+            _kernels.LOCAL if cfg.obs == "local" else _kernels.GLOBAL,
+            int(sc.horizon_steps),
+            float(cfg.target_speed),
+            float(cfg.v_scale),
+            float(cfg.gap_scale),
+        )
+        B, n = self.B, self.n
+        self.x, self.v, self.G = np.zeros((B, n)), np.zeros((B, n)), np.zeros((B, n))
+        self.av = np.zeros((B, self.k), np.int64)
+        self.t = np.zeros(B, np.int64)  # steps taken in the episode
+        self.S = np.zeros((B, n))  # running sums of every vehicle's speed, states 0 .. t
+        self.Q = np.zeros(B)  # running sum of sum_i (v^2 - v + P(gap)) over states 0 .. t
+        self.F = np.zeros(B)  # the paper's loss of states 0 .. t (0 at the start: see set_state)
+        self.obs = np.zeros((B, cfg.obs_size), np.float32)
+        self.r, self.term, self.trunc = np.zeros(B), np.zeros(B, bool), np.zeros(B, bool)
+        self.stats = np.zeros((B, 2))  # each ring's mean speed [m/s] and minimum gap [m], this state
+        self._u = np.zeros((B, self.k))
+        kernel = _kernels.env_step_parallel if B >= PARALLEL_MIN_RINGS else _kernels.env_step
+        self._step: Any = kernel  # the dispatcher, then (after its first call) the compiled specialisation
+
+    def _out(self):
+        return self.spec, self.obs, self.r, self.term, self.trunc, self.stats
 
     # -- episodes --------------------------------------------------------------------------------------
     def start(self, b: int, rng: np.random.Generator) -> None:
@@ -178,65 +190,36 @@ class RingBatch:
         self.av[b] = av
         self.G[b] = self.system.gaps(self.x[b])
         self.t[b] = 0
-        self.S[b] = 0.0
-        self.Q[b] = 0.0
-        self._accumulate(np.array([b]))
+        self.S[b], self.Q[b], self.F[b] = 0.0, 0.0, 0.0
+        self.account(np.array([b]))
         # reset hands out no reward: the first step's reward carries the start state's terms (F_{-1} = 0)
         self.F[b] = 0.0
 
-    def _accumulate(self, rows) -> np.ndarray:
-        """Add state t of rings ``rows`` to the running sums; return F_{t-1} - F_t (the loss reward)."""
-        v, G = self.v[rows], self.G[rows]
-        self.S[rows] += v
-        self.Q[rows] += (v * v - v + penalty(G)).sum(axis=1)
-        F = self.Q[rows] - (self.S[rows] ** 2).sum(axis=1) / (self.t[rows] + 1)
-        r = self.F[rows] - F
-        self.F[rows] = F
-        return r
+    def account(self, rows) -> None:
+        """Rewards, verdicts and observations of rings ``rows`` from their states x, v, G and counters t (set from
+        outside: a reset, the SUMO backend): the compiled step's own code."""
+        _kernels.account(rows, self.v, self.G, self.av, self.t, self.S, self.Q, self.F, *self._out())
 
     def step(self, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every ring one step under the AVs' commands u (B, k) [m/s^2]: (reward, terminated, truncated) (B,)."""
+        """Every ring one step under the AVs' commands u (B, k) [m/s^2]: (reward, terminated, truncated) (B,),
+        new arrays."""
         self._u[:] = u
-        step = kernels.step_commanded_parallel if self.B >= PARALLEL_MIN_RINGS else kernels.step_commanded
-        step(self.rings, self.x, self.v, self.av, self._u, self.t, self.G)
-        return self.after_step()
-
-    def after_step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The step counters, running sums and verdicts once x, v, G hold the new states."""
-        self.t += 1
-        every = np.arange(self.B)
-        r_loss = self._accumulate(every)
-        terminated: np.ndarray = np.asarray((self.G <= 0.0).any(axis=1))
-        truncated = (self.t >= self.cfg.scenario.horizon_steps) & ~terminated
-        if self.cfg.reward == "loss":
-            return r_loss, terminated, truncated
-        target = self.cfg.target_speed
-        top = target * math.sqrt(self.n)
-        r = np.maximum(top - np.sqrt(((self.v - target) ** 2).sum(axis=1)), 0.0) / top
-        return np.where(terminated, 0.0, r), terminated, truncated
+        args = (self.rings, self.x, self.v, self.av, self._u, self.t, self.G, self.S, self.Q, self.F, *self._out())
+        if isinstance(self._step, numba.core.registry.CPUDispatcher):
+            self._step = specialised(self._step, *args)  # (makes this step)
+        else:
+            self._step(*args)
+        return self.r.copy(), self.term.copy(), self.trunc.copy()
 
     # -- what the agent sees ----------------------------------------------------------------------------
     def observe(self, rows=None) -> np.ndarray:
-        """(len(rows), obs_size) float32 observations (see the module docstring)."""
-        rows = np.arange(self.B) if rows is None else np.asarray(rows)
-        cfg = self.cfg
-        v, G = self.v[rows], self.G[rows]
-        if cfg.obs == "global":
-            out = np.concatenate([v / cfg.v_scale, G / cfg.gap_scale], axis=1)
-        else:
-            av = self.av[rows]
-            ahead = np.where(av > 0, av - 1, self.n - 1)
-            own = np.take_along_axis(v, av, axis=1)
-            lead = np.take_along_axis(v, ahead, axis=1)
-            gap = np.take_along_axis(G, av, axis=1)
-            out = np.stack([own / cfg.v_scale, gap / cfg.gap_scale, lead / cfg.v_scale], axis=2).reshape(len(rows), -1)
-        return out.astype(np.float32)
+        """(len(rows), obs_size) float32 observations (see the module docstring), a new array."""
+        return self.obs.copy() if rows is None else self.obs[rows]
 
     def info(self, b: int) -> dict:
         return {
             "step": int(self.t[b]),
-            "av_indices": self.av[b].copy(),
-            "mean_speed": float(self.v[b].mean()),  # [m/s] over every vehicle, this state
-            "min_gap": float(self.G[b].min()),  # [m] this state
-            "loss": float(self.Q[b] - (self.S[b] ** 2).sum() / (self.t[b] + 1)),  # the paper's loss of states 0 .. t
+            "mean_speed": float(self.stats[b, 0]),  # [m/s] over every vehicle, this state
+            "min_gap": float(self.stats[b, 1]),  # [m] this state
+            "loss": float(self.Q[b] - (self.S[b] @ self.S[b]) / (self.t[b] + 1)),  # the paper's loss, states 0 .. t
         }

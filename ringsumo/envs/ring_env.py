@@ -70,7 +70,9 @@ class RingEnv(gym.Env):
         else:
             self._batch.start(0, self.np_random)
         self._needs_reset = False
-        return self._batch.observe()[0], self._batch.info(0)
+        info = self._batch.info(0)
+        info["av_indices"] = self._batch.av[0].copy()  # the vehicles the action drives, in its order
+        return self._batch.observe()[0], info
 
     def step(self, action):
         if self._needs_reset:

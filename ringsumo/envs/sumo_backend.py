@@ -40,6 +40,7 @@ class SumoEpisode:
         self.ring: SumoRing | None = None
         self.rec: _Recorder | None = None
         self._av_ids: list[str] = []
+        self._row = np.zeros(1, np.int64)
 
     def start(self, rng: np.random.Generator) -> None:
         self._end_session()
@@ -68,7 +69,9 @@ class SumoEpisode:
         self._t = t + 1
         b.x[0], b.v[0] = rec.X[t + 1], rec.V[t + 1]
         b.G[0] = b.system.gaps(b.x[0])
-        return b.after_step()
+        b.t[0] += 1
+        b.account(self._row)
+        return b.r.copy(), b.term.copy(), b.trunc.copy()
 
     def _end_session(self) -> None:
         if self.ring is not None:

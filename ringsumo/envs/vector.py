@@ -88,9 +88,9 @@ class RingVecEnv(VectorEnv):
         b = self._batch
         return {
             "step": b.t.copy(),
-            "mean_speed": b.v.mean(axis=1),
-            "min_gap": b.G.min(axis=1),
-            "loss": b.Q - (b.S**2).sum(axis=1) / (b.t + 1),
+            "mean_speed": b.stats[:, 0].copy(),  # [m/s] each ring's, this state
+            "min_gap": b.stats[:, 1].copy(),  # [m]
+            "loss": b.Q - np.einsum("bi,bi->b", b.S, b.S) / (b.t + 1),  # the paper's loss of states 0 .. t
         }
 
     def render(self):

@@ -1,0 +1,101 @@
+"""The environments' compiled step: the core's commanded step (ringsumo.kernels) and, in the same call, each
+ring's reward, verdicts and observation (ringsumo.envs._rings documents them). One call for all B rings: the
+per-step work of an environment stays out of Python, which costs more than the ring itself (measured: the
+NumPy form of the reward and observation took some 60 us a step, the 41-car ring under 1 us).
+
+The SUMO backend calls :func:`account` on SUMO's states, the very code the internal step runs after it moves
+the ring, so the two backends' rewards and observations agree to the bit wherever their states do."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from ringsumo.optimizer.loss import penalty
+
+from .. import kernels
+from .._jit import check_cache, njit
+
+LOSS, DESIRED_VELOCITY = 0, 1  # reward kinds
+LOCAL, GLOBAL = 0, 1  # observation kinds
+
+
+@njit(inline="always")
+def _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info):
+    """State t[b] of ring b (speeds v[b], gaps G[b]) into the running sums; the reward of the step that reached
+    it into r[b] (the loss kind: F_{t-1} - F_t), the verdicts, the observation obs[b] and info[b] = (mean speed
+    [m/s], minimum gap [m]). ``spec`` = (reward kind, observation kind, horizon steps, target speed [m/s],
+    v_scale [m/s], gap_scale [m])."""
+    reward_kind, obs_kind, horizon, target, v_scale, gap_scale = spec
+    n = v.shape[1]
+    q, s2, dev, vsum, gmin = 0.0, 0.0, 0.0, 0.0, np.inf
+    for i in range(n):
+        vi, gi = v[b, i], G[b, i]
+        S[b, i] += vi
+        q += vi * vi - vi + penalty(gi)
+        s2 += S[b, i] * S[b, i]
+        dev += (vi - target) * (vi - target)
+        vsum += vi
+        gmin = min(gmin, gi)
+    Q[b] += q
+    f = Q[b] - s2 / (t[b] + 1)
+    crash = gmin <= 0.0
+    term[b] = crash
+    trunc[b] = (t[b] >= horizon) and not crash
+    if reward_kind == LOSS:
+        r[b] = F[b] - f
+    else:
+        top = target * np.sqrt(n)
+        r[b] = 0.0 if crash else max(top - np.sqrt(dev), 0.0) / top
+    F[b] = f
+    info[b, 0], info[b, 1] = vsum / n, gmin
+    if obs_kind == GLOBAL:
+        for i in range(n):
+            obs[b, i] = v[b, i] / v_scale
+            obs[b, n + i] = G[b, i] / gap_scale
+    else:
+        for q_ in range(av.shape[1]):
+            i = av[b, q_]
+            j = i - 1 if i > 0 else n - 1
+            obs[b, 3 * q_] = v[b, i] / v_scale
+            obs[b, 3 * q_ + 1] = G[b, i] / gap_scale
+            obs[b, 3 * q_ + 2] = v[b, j] / v_scale
+
+
+@njit
+def account(rows, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info):
+    """:func:`_account` of the rings ``rows`` (int64 array), whose states are set from outside (a reset, the
+    SUMO backend)."""
+    for k in range(rows.shape[0]):
+        _account(rows[k], v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info)
+
+
+@njit
+def env_step(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info):
+    """Every ring one step under the AVs' commands u (B, k) [m/s^2] (ringsumo.kernels.step_commanded), its step
+    counter t[b] on, then :func:`_account`."""
+    B, n = x.shape
+    a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
+    far = np.empty(n, np.int64)
+    for b in range(B):
+        kernels._commanded_ring(rings, b, x, v, av, u, t, a, g, far, G)
+        t[b] += 1
+        _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info)
+
+
+@njit(parallel=True)
+def env_step_parallel(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info):
+    """:func:`env_step` with the rings shared among the cores (each ring's arithmetic is the same: the results
+    equal the serial ones to the bit)."""
+    kernels.check_codes(rings, x, v)
+    B, n = x.shape
+    for b_ in prange(B):
+        b = np.int64(b_)
+        a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
+        far = np.empty(n, np.int64)
+        kernels._commanded_ring(rings, b, x, v, av, u, t, a, g, far, G)
+        t[b] += 1
+        _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info)
+
+
+check_cache()  # (see ringsumo._jit)
