@@ -23,6 +23,7 @@ import numpy as np
 
 from ringsumo import kernels
 from ringsumo.envs import RingEnv, make_vec
+from ringsumo.ring import Horizon, RingSystem, initial_state
 from ringsumo.scenario import load_scenario
 
 
@@ -88,20 +89,31 @@ def main():
     sc = load_scenario(a.scenario).replace(horizon_steps=10**6)  # no episode ends while timed
     print(f"scenario {sc.name}: {sc.n_vehicles} vehicles, flavour {sc.flavour}; best of {a.repeat}")
 
+    # the reference for the machine's load: the core's own humans-only rollout of this ring, per ring step
+    x0, v0 = initial_state(sc)
+    humans = Horizon(RingSystem.from_scenario(sc), x0, v0, 5000)
+    t_core = best(lambda: humans.rollout(record=False), a.repeat) / 5000
+    print(f"reference: the core's humans-only rollout of this ring, {1e6 * t_core:.3f} us a ring step")
+
     rows = []
     for N in (1, 64, 1024):
-        vec = make_vec(sc, num_envs=N)
-        t0 = time.perf_counter()
-        obs, _ = vec.reset(seed=0)
-        t_reset = time.perf_counter() - t0
-        steps = max(50, a.steps // max(1, N // 64))
-        _, obs = time_steps(vec, obs, 20, 1)  # compiled (or loaded) before timing
-        t, _ = time_steps(vec, obs, steps, a.repeat)
-        rows.append((N, steps * N / t, 1e6 * t / steps, t_reset / N))
+        for parallel in (False, True) if N > 1 else (False,):
+            vec = make_vec(sc, num_envs=N, parallel=parallel)
+            t0 = time.perf_counter()
+            obs, _ = vec.reset(seed=0)
+            t_reset = time.perf_counter() - t0
+            steps = max(50, a.steps // max(1, N // 64))
+            _, obs = time_steps(vec, obs, 20, 1)  # compiled (or loaded) before timing
+            t, _ = time_steps(vec, obs, steps, a.repeat)
+            rows.append((N, "parallel" if parallel else "serial", steps * N / t, 1e6 * t / steps, t_reset / N))
     print("\nvector environment (make_vec): observations and rewards included, resets apart")
-    print(f"{'N':>6} {'env steps/s':>14} {'us / vector step':>17} {'us / ring step':>15} {'reset s / ring':>15}")
-    for N, sps, us, rs in rows:
-        print(f"{N:>6} {sps:>14,.0f} {us:>17.1f} {us / N:>15.3f} {rs:>15.4f}")
+    print(
+        f"{'N':>6} {'kernel':>9} {'env steps/s':>14} {'us / vector step':>17} {'us / ring step':>15}"
+        f" {'reset s / ring':>15}"
+    )
+    for N, kind, sps, us, rs in rows:
+        print(f"{N:>6} {kind:>9} {sps:>14,.0f} {us:>17.1f} {us / N:>15.3f} {rs:>15.4f}")
+    best_1024 = min(r[3] for r in rows if r[0] == 1024) / 1024
 
     env = RingEnv(sc)
     obs, _ = env.reset(seed=0)
@@ -143,8 +155,8 @@ def main():
     print(f"  RingEnv.step (backend='sumo')     {1e6 * t_sumo:9.2f} us   ({t_sumo / t_env:.0f} x the internal step)")
     print(f"  plain Python loop, same ring      {1e6 * t_py:9.2f} us   ({t_py / t_env:.0f} x the internal step)")
     print(
-        f"  vector env at N = 1024 per ring   {rows[-1][2] / 1024:9.3f} us   "
-        f"({t_py / (1e-6 * rows[-1][2] / 1024):.0f} x faster than the Python loop)"
+        f"  vector env at N = 1024 per ring   {best_1024:9.3f} us   "
+        f"(the Python loop takes {t_py / (1e-6 * best_1024):.0f} x as long)"
     )
 
 

@@ -313,16 +313,23 @@ def step_commanded(rings, x, v, av, u, t, G):
         _commanded_ring(rings, b, x, v, av, u, t, a, g, far, G)
 
 
+@njit
+def commanded_ring(rings, b, x, v, av, u, t, G):
+    """:func:`_commanded_ring` with its own scratch, as a function: a parallel loop's body must be a call (numba
+    runs a loop whose body may raise, as the dispatches do on an unknown code, serially)."""
+    n = x.shape[1]
+    a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
+    far = np.empty(n, np.int64)
+    _commanded_ring(rings, b, x, v, av, u, t, a, g, far, G)
+
+
 @njit(parallel=True)
 def step_commanded_parallel(rings, x, v, av, u, t, G):
     """:func:`step_commanded` with the rings shared among the cores (each ring's arithmetic is the same, so the
     states equal the serial ones to the bit)."""
     check_codes(rings, x, v)
-    B, n = x.shape
-    for b in prange(B):
-        a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
-        far = np.empty(n, np.int64)
-        _commanded_ring(rings, np.int64(b), x, v, av, u, t, a, g, far, G)
+    for b in prange(x.shape[0]):
+        commanded_ring(rings, np.int64(b), x, v, av, u, t, G)
 
 
 @njit

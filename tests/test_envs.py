@@ -195,3 +195,16 @@ def test_pettingzoo_bad_input():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="missing"):
         env.step({"av0": np.zeros(1)})
+
+
+def test_readme_example_runs():
+    """The README's reinforcement-learning example, executed as it stands."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = [b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "ringsumo.envs" in b]
+    assert block, "the README has an example of the environments"
+    namespace: dict = {}
+    exec(compile(block[0], "README.md", "exec"), namespace)
+    assert namespace["obs"].shape == (64, 3) and namespace["agents"].possible_agents == ["av0", "av14", "av27"]

@@ -70,6 +70,13 @@ def account(rows, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info):
         _account(rows[k], v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info)
 
 
+@njit(inline="always")
+def _ring_step(rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far):
+    kernels._commanded_ring(rings, b, x, v, av, u, t, a, g, far, G)
+    t[b] += 1
+    _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info)
+
+
 @njit
 def env_step(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info):
     """Every ring one step under the AVs' commands u (B, k) [m/s^2] (ringsumo.kernels.step_commanded), its step
@@ -78,9 +85,17 @@ def env_step(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info)
     a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
     far = np.empty(n, np.int64)
     for b in range(B):
-        kernels._commanded_ring(rings, b, x, v, av, u, t, a, g, far, G)
-        t[b] += 1
-        _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info)
+        _ring_step(rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far)
+
+
+@njit
+def ring_step(rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info):
+    """One ring's :func:`env_step`, with its own scratch, as a function: the parallel loop's body must be a call
+    (numba runs a loop whose body may raise, as the dispatches do on an unknown code, serially)."""
+    n = x.shape[1]
+    a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
+    far = np.empty(n, np.int64)
+    _ring_step(rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far)
 
 
 @njit(parallel=True)
@@ -88,14 +103,8 @@ def env_step_parallel(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, tru
     """:func:`env_step` with the rings shared among the cores (each ring's arithmetic is the same: the results
     equal the serial ones to the bit)."""
     kernels.check_codes(rings, x, v)
-    B, n = x.shape
-    for b_ in prange(B):
-        b = np.int64(b_)
-        a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
-        far = np.empty(n, np.int64)
-        kernels._commanded_ring(rings, b, x, v, av, u, t, a, g, far, G)
-        t[b] += 1
-        _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info)
+    for b in prange(x.shape[0]):
+        ring_step(rings, np.int64(b), x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info)
 
 
 check_cache()  # (see ringsumo._jit)

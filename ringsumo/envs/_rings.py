@@ -59,7 +59,9 @@ from . import _kernels
 OBSERVATIONS = ("local", "global")
 REWARDS = ("loss", "desired-velocity")
 PERTURB_SCALE = (0.5, 1.0)  # the warm-up's perturbation: the scenario's offsets times U(0.5, 1) [-]
-PARALLEL_MIN_RINGS = 64  # below this the thread pool's start costs more than sharing the rings saves
+# below this the thread pool's start costs more than sharing the rings saves; on a machine whose cores are busy
+# with other work the parallel step is slower at any size (benchmarks/bench_envs.py): make_vec(parallel=False)
+PARALLEL_MIN_RINGS = 64
 
 
 @dataclass(frozen=True)
@@ -143,7 +145,8 @@ class RingBatch:
     """B rings of one scenario, each in its own episode: state, AVs, step counter, the reward's running sums, and
     what the last step gave (obs, reward, verdicts), all written by the compiled step (ringsumo.envs._kernels)."""
 
-    def __init__(self, cfg: EnvConfig, B: int):
+    def __init__(self, cfg: EnvConfig, B: int, parallel: bool | None = None):
+        """``parallel``: share the rings among the cores (None: from PARALLEL_MIN_RINGS rings on)."""
         self.cfg, self.B = cfg, int(B)
         sc = cfg.scenario
         self.system = RingSystem.from_scenario(sc)  # humans only: the AVs come in as commands
@@ -171,7 +174,8 @@ class RingBatch:
         self.r, self.term, self.trunc = np.zeros(B), np.zeros(B, bool), np.zeros(B, bool)
         self.stats = np.zeros((B, 2))  # each ring's mean speed [m/s] and minimum gap [m], this state
         self._u = np.zeros((B, self.k))
-        kernel = _kernels.env_step_parallel if B >= PARALLEL_MIN_RINGS else _kernels.env_step
+        parallel = B >= PARALLEL_MIN_RINGS if parallel is None else bool(parallel)
+        kernel = _kernels.env_step_parallel if parallel else _kernels.env_step
         self._step: Any = kernel  # the dispatcher, then (after its first call) the compiled specialisation
 
     def _out(self):

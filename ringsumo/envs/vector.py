@@ -35,7 +35,10 @@ class RingVecEnv(VectorEnv):
         accel_bounds=None,
         target_speed=None,
         render_mode: str | None = None,
+        parallel: bool | None = None,
     ):
+        """``parallel``: share the rings among the cores (None: from ringsumo.envs._rings.PARALLEL_MIN_RINGS
+        rings on); the results are the same to the bit either way."""
         if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
             raise ConfigError("num_envs", f"must be an integer >= 1 (got {num_envs!r})")
         if render_mode is not None and render_mode != "rgb_array":
@@ -48,7 +51,7 @@ class RingVecEnv(VectorEnv):
         self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(cfg.obs_size,), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self._batch = RingBatch(cfg, self.num_envs)
+        self._batch = RingBatch(cfg, self.num_envs, parallel)
         self._rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(self.num_envs)]
         self._needs_reset = np.ones(self.num_envs, bool)  # ended last step: reset at this one (NEXT_STEP)
         self._started = False
