@@ -6,7 +6,7 @@ compare the ratios, quote two runs).
 1. the vector environment (make_vec) for N = 1, 64, 1024 rings: environment steps a second (N steps of a ring
    each vector step) under a proportional headway policy (its own time left out), observations and rewards
    included, resets not (the warm-up of a reset is 25,000 human-only steps: its cost is printed apart);
-2. a single RingEnv.step, and the bare kernel step under it (kernels.step_commanded, one ring);
+2. a single RingEnv.step, and the compiled step under it (the environment's own call of envs._kernels.env_step);
 3. the same RingEnv with backend="sumo" (libsumo);
 4. a plain Python loop over the same ring (the humans' IDM and the commanded AV in Python floats, forward
    Euler: the usual hand-written environment), the reference.
@@ -21,7 +21,6 @@ import timeit
 
 import numpy as np
 
-from ringsumo import kernels
 from ringsumo.envs import RingEnv, make_vec
 from ringsumo.ring import Horizon, RingSystem, initial_state
 from ringsumo.scenario import load_scenario
@@ -121,13 +120,15 @@ def main():
     _, obs = time_steps(env, obs, 100, 1)
     t_env = time_steps(env, obs, n_single, a.repeat)[0] / n_single
     b = env._batch
+    x, v, t, G = b.x.copy(), b.v.copy(), b.t.copy(), b.G.copy()
     u = np.zeros((1, b.k))
 
-    def bare():
-        for _ in range(n_single):
-            kernels.step_commanded(b.rings, b.x, b.v, b.av, u, b.t, b.G)
+    def compiled():  # the environment's own call of its compiled step (its specialisation: no dispatcher)
+        b.x[:], b.v[:], b.t[:], b.G[:] = x, v, t, G  # from one state each run: no collision, no horizon
+        for _ in range(200):
+            b.step(u)
 
-    t_kernel = best(bare, a.repeat) / n_single
+    t_kernel = best(compiled, a.repeat * 5) / 200
 
     t_sumo = math.nan
     if sc.flavour != "forward-euler":
