@@ -79,3 +79,16 @@ def test_bad_input(tmp_path):
         mlp.load(tmp_path / "bad.npz")
     with pytest.raises(ConfigError, match="params"):
         mlp.load(tmp_path / "missing.npz")
+
+
+def test_params_from_an_npz(tmp_path):
+    from ringsumo.cli.options import params_from_args
+
+    sc = BUILTINS["paper"]
+    p = np.array(get_controller("mlp").default_params) * 0.9
+    path = mlp.save(tmp_path / "w.npz", p)
+    assert np.array_equal(params_from_args(sc, "mlp", None, params_from=str(path)), p)
+    with pytest.raises(ConfigError, match="params-from"):
+        params_from_args(sc, "mlp-4", None, params_from=str(path))  # 41 weights, mlp-4 takes 21
+    with pytest.raises(ConfigError, match="params-from"):
+        params_from_args(sc, "fs", None, params_from=str(path))

@@ -60,6 +60,12 @@ def params_from_run(path: str, controller: str) -> list[float]:
     from pathlib import Path
 
     f = Path(path)
+    if f.suffix == ".npz":  # a neural controller's weights (ringsumo.models.mlp.save)
+        if not (controller == "mlp" or controller.startswith("mlp-")):
+            raise ConfigError("params-from", f"an .npz holds mlp weights; controller '{controller}' takes a run")
+        from ..models import mlp
+
+        return [float(v) for v in mlp.load(f)]
     f = f / "results.json" if f.is_dir() else f
     try:
         res = json.loads(f.read_text())
@@ -228,5 +234,7 @@ def params_args(p):
     """--params and --params-from, the same on every command that runs a controller."""
     p.add_argument("--params", help="comma-separated controller parameters (default: the paper's defaults)")
     p.add_argument(
-        "--params-from", metavar="RUN", help="the parameters of an earlier run: its directory or results.json"
+        "--params-from",
+        metavar="RUN",
+        help="the parameters of an earlier run: its directory or results.json; for mlp also an .npz of its weights",
     )
