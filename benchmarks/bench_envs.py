@@ -92,7 +92,12 @@ def main():
     x0, v0 = initial_state(sc)
     humans = Horizon(RingSystem.from_scenario(sc), x0, v0, 5000)
     t_core = best(lambda: humans.rollout(record=False), a.repeat) / 5000
-    print(f"reference: the core's humans-only rollout of this ring, {1e6 * t_core:.3f} us a ring step")
+    batch = Horizon(RingSystem.from_scenario(sc), np.tile(x0, (1024, 1)), np.tile(v0, (1024, 1)), 50)
+    t_core_1024 = best(lambda: batch.rollout(record=False), a.repeat) / (50 * 1024)
+    print(
+        f"reference: the core's humans-only rollout of this ring, {1e6 * t_core:.3f} us a ring step alone, "
+        f"{1e6 * t_core_1024:.3f} us in a batch of 1024 (serial)"
+    )
 
     rows = []
     for N in (1, 64, 1024):

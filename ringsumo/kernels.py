@@ -289,6 +289,8 @@ def _commanded_ring(rings, b, x, v, av, u, t, a, g, far, G):
     step t[b] of the record's leader profile; G[b] receives the new state's gaps."""
     n = x.shape[1]
     xb, vb = x[b], v[b]
+    # the gap's fields read here, once, not by leader_gap in the loop below (see the comment above lead_accel)
+    geo, length, L, lane, hp = rings.geo, rings.length, rings.L[b], rings.lane[b], rings.hp[b]
     # every vehicle as a human first (the record carries no AVs), then the commanded AVs: the same arithmetic as
     # a controller's AV in :func:`accelerations`, with the controller's value replaced by the command
     accelerations(rings, b, xb, vb, a, g, far, lead_accel(rings, t[b], vb[0]))
@@ -296,7 +298,7 @@ def _commanded_ring(rings, b, x, v, av, u, t, a, g, far, G):
         a[av[b, q]] = u[b, q]
     advance(rings, b, xb, vb, a)
     for i in range(n):
-        G[b, i] = leader_gap(rings, b, xb, i)
+        G[b, i] = _gap(geo, xb, i, L, lane, length, hp[i, 2])
 
 
 @njit

@@ -39,4 +39,11 @@ def warm() -> float:
             objective(V, problem.system.gaps(X))
             problem.system.controller_accel(np.ones(1), np.ones(1), np.ones(1), p)
             problem.system.command_speed(np.ones(1), np.ones(1))
+        # the environments' steps (ringsumo.envs): serial and parallel, on the flavour's geometry
+        from .envs import make_vec
+
+        for parallel in (False, True):
+            vec = make_vec(sc, num_envs=2, parallel=parallel)
+            vec.reset(seed=0)
+            vec.step(np.zeros((2, 1), np.float32))
     return time.perf_counter() - t0

@@ -204,16 +204,15 @@ class RingBatch:
         outside: a reset, the SUMO backend): the compiled step's own code."""
         _kernels.account(rows, self.v, self.G, self.av, self.t, self.S, self.Q, self.F, *self._out())
 
-    def step(self, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every ring one step under the AVs' commands u (B, k) [m/s^2]: (reward, terminated, truncated) (B,),
-        new arrays."""
+    def step(self, u) -> None:
+        """Every ring one step under the AVs' commands u (B, k) [m/s^2]; the rewards, verdicts and observations
+        land in r, term, trunc and obs."""
         self._u[:] = u
         args = (self.rings, self.x, self.v, self.av, self._u, self.t, self.G, self.S, self.Q, self.F, *self._out())
         if isinstance(self._step, numba.core.registry.CPUDispatcher):
             self._step = specialised(self._step, *args)  # (makes this step)
         else:
             self._step(*args)
-        return self.r.copy(), self.term.copy(), self.trunc.copy()
 
     # -- what the agent sees ----------------------------------------------------------------------------
     def observe(self, rows=None) -> np.ndarray:

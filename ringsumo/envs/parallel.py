@@ -76,7 +76,9 @@ class RingParallelEnv(ParallelEnv):
                 raise ValueError(f"action of {a} must have shape (1,) (its acceleration [m/s^2]), got {x.shape}")
         cfg = self.config
         self._u[0] = check_action(np.concatenate(u), cfg.n_avs, cfg.accel_low, cfg.accel_high)
-        r, term, trunc = self._batch.step(self._u)
+        b = self._batch
+        b.step(self._u)
+        r, term, trunc = b.r, b.term, b.trunc
         obs = self._observations()
         info = self._batch.info(0)
         out = (

@@ -79,12 +79,14 @@ class RingEnv(gym.Env):
             raise gym.error.ResetNeeded("RingEnv: call reset() before step(), and again after an episode ends")
         cfg = self.config
         self._u[0] = check_action(action, cfg.n_avs, cfg.accel_low, cfg.accel_high)
+        b = self._batch
         if self._sumo is not None:
-            r, term, trunc = self._sumo.step(self._u)
+            self._sumo.step(self._u)
         else:
-            r, term, trunc = self._batch.step(self._u)
-        self._needs_reset = bool(term[0] or trunc[0])
-        return self._batch.observe()[0], float(r[0]), bool(term[0]), bool(trunc[0]), self._batch.info(0)
+            b.step(self._u)
+        term, trunc = bool(b.term[0]), bool(b.trunc[0])
+        self._needs_reset = term or trunc
+        return b.obs[0].copy(), float(b.r[0]), term, trunc, b.info(0)
 
     def render(self):
         if self.render_mode != "rgb_array":

@@ -59,7 +59,8 @@ class SumoEpisode:
         self._t = w
         self.batch.set_state(0, rec.X[w], rec.V[w], av)
 
-    def step(self, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def step(self, u) -> None:
+        """One SUMO step under the AVs' commands u (1, k) [m/s^2], accounted as RingBatch.step accounts its own."""
         ring, rec, b = self.ring, self.rec, self.batch
         assert ring is not None and rec is not None
         t = self._t
@@ -71,7 +72,6 @@ class SumoEpisode:
         b.G[0] = b.system.gaps(b.x[0])
         b.t[0] += 1
         b.account(self._row)
-        return b.r.copy(), b.term.copy(), b.trunc.copy()
 
     def _end_session(self) -> None:
         if self.ring is not None:

@@ -79,7 +79,9 @@ class RingVecEnv(VectorEnv):
         # the rings that start over are stepped too (one call steps all) and then overwritten; from step 0, so that
         # a road's leader profile is read within its length
         self._batch.t[self._needs_reset] = 0
-        reward, terminated, truncated = self._batch.step(u)
+        b = self._batch
+        b.step(u)
+        reward, terminated, truncated = b.r.copy(), b.term.copy(), b.trunc.copy()
         for i in np.flatnonzero(self._needs_reset):  # NEXT_STEP autoreset: these rings start over instead
             self._batch.start(int(i), self._rngs[i])
         fresh = self._needs_reset.copy()
