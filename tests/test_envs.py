@@ -41,7 +41,7 @@ def test_registered_ids():
         with pytest.raises(gym.error.ResetNeeded):
             env.step(env.action_space.sample())
         check_env(env.unwrapped)
-    road = gym.make("ringsumo/Road-v0").unwrapped
+    road = gym.make("ringsumo.envs:ringsumo/Road-v0").unwrapped  # (the module form imports ringsumo.envs)
     assert road.scenario.is_road
     vec = gym.make_vec("ringsumo/Ring-v0", num_envs=2, vectorization_mode="vector_entry_point")
     assert vec.num_envs == 2

@@ -4,9 +4,9 @@
 - :class:`RingVecEnv` (gymnasium.vector.VectorEnv), :func:`make_vec`: N rings in one compiled call, autoreset;
 - :class:`RingParallelEnv` (pettingzoo.ParallelEnv): the AVs of one ring as agents.
 
-Registered ids (on import of this module, and through gymnasium's plugin entry point once installed):
-``ringsumo/Ring-v0`` (the sumo-twin ring) and ``ringsumo/Road-v0`` (the road), for ``gymnasium.make`` and
-``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``. Episodes, observations, rewards and
+Registered ids (when this module is imported; ``gymnasium.make("ringsumo.envs:ringsumo/Ring-v0")`` imports it
+itself): ``ringsumo/Ring-v0`` (the sumo-twin ring) and ``ringsumo/Road-v0`` (the road), for ``gymnasium.make``
+and ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``. Episodes, observations, rewards and
 actions are documented in ringsumo.envs._rings.
 """
 
@@ -30,7 +30,7 @@ def make_vec(scenario: Any = "sumo-twin", num_envs: int = 1, **options: Any) -> 
 
 
 def register_envs() -> None:
-    """Register ENV_IDS with gymnasium (once; gymnasium's plugin entry point calls it too)."""
+    """Register ENV_IDS with gymnasium (once)."""
     for env_id, scenario in ENV_IDS.items():
         if env_id not in gym.registry:
             gym.register(
