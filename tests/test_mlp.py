@@ -59,6 +59,14 @@ def test_adjoint_gradient_over_all_weights_equals_complex_step(flavour):
     np.testing.assert_allclose(r.grad, cs, rtol=1e-9, atol=1e-9 * np.abs(cs).max())
 
 
+@pytest.mark.parametrize("name", ["paper", "sumo-twin"])
+def test_the_default_network_drives_the_full_horizon_safely(name):
+    from ringsumo.ring import run
+
+    r = run(BUILTINS[name], "mlp")
+    assert r.gaps.min() > 1.0 and r.v[:, r.av_idx[0]].max() > 5.0
+
+
 def test_npz_round_trip(tmp_path):
     p = np.array(get_controller("mlp").default_params) * 1.1
     path = mlp.save(tmp_path / "w", p)

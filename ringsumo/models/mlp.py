@@ -47,17 +47,19 @@ def param_names(hidden: int) -> tuple[str, ...]:
 
 
 def start_weights(hidden: int) -> tuple[float, ...]:
-    """The default and the optimiser's start: a network that drives. Unit 0 a headway term, tanh((gap - v 1 s -
-    10 m) / 20 m), unit 1 a closing-speed term, tanh(2 (vl - v) / 20 m/s), both weighted 1 in the output; every
-    other weight a fixed small draw (seed 0, N(0, 0.1^2)), so that no weight's gradient is zero by symmetry.
-    (A random network brakes the AV to a stop, or drives it into its leader.)"""
+    """The default and the optimiser's start: a network that drives, safely. Unit 0 a headway term,
+    tanh((gap - 2 s v - 10 m) / 20 m), weighted 1 in the output; unit 1 a closing-speed term,
+    tanh(4 (vl - v) / 20 m/s), weighted 2 (it brakes early: the output's bound leaves 3 m/s^2 of braking);
+    every other weight a fixed small draw (seed 0, N(0, 0.1^2)), so that no weight's gradient is zero by
+    symmetry. A random network brakes the AV to a stop or drives it into its leader; this one drives the
+    `paper` and `sumo-twin` horizons without a collision (tests/test_mlp.py)."""
     rng = np.random.default_rng(0)
     W1 = rng.normal(0.0, 0.1, (hidden, N_INPUTS))
     b1 = rng.normal(0.0, 0.1, hidden)
     w2 = rng.normal(0.0, 0.1, hidden)
-    W1[0], b1[0], w2[0] = (1.0, -1.0, 0.0), -0.5, 1.0
+    W1[0], b1[0], w2[0] = (1.0, -2.0, 0.0), -0.5, 1.0
     if hidden > 1:
-        W1[1], b1[1], w2[1] = (0.0, -2.0, 2.0), 0.0, 1.0
+        W1[1], b1[1], w2[1] = (0.0, -4.0, 4.0), 0.0, 2.0
     return tuple(float(x) for x in np.concatenate([W1.ravel(), b1, w2, [0.0]]))
 
 
