@@ -35,6 +35,9 @@ class Geometry:
     # vehicles driven by a prescribed speed profile instead of a model (the road's leader): SUMO is handed
     # their speed every step, the AVs are never among them, and the safety counts leave them out
     driven: tuple[int, ...] = ()
+    # the vehicles close on themselves (drawn on a circle); its perturbation starts the wave, which an
+    # environment's reset may redraw (ringsumo.envs), where an open road's wave comes from its leader's profile
+    periodic = True
 
     def length(self, sc: Scenario) -> float:
         raise NotImplementedError
@@ -175,6 +178,7 @@ class RoadGeometry(Geometry):
     name = "road"
     position_label = "position along the road [m]"
     driven = (0,)
+    periodic = False
 
     def length(self, sc):
         """road_length, or the length the run needs (:meth:`length_needed`) rounded up to 10 m."""

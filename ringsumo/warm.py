@@ -47,4 +47,11 @@ def warm() -> float:
     from .linear_stability import analyse  # `ringsumo stability` calls the partials kernel from Python
 
     analyse(BUILTINS["paper"].replace(n_vehicles=6, warmup_steps=3, horizon_steps=3), "idm")
+        # the environments' steps (ringsumo.envs): serial and parallel, on the flavour's geometry
+        from .envs import make_vec
+
+        for parallel in (False, True):
+            vec = make_vec(sc, num_envs=2, parallel=parallel)
+            vec.reset(seed=0)
+            vec.step(np.zeros((2, 1), np.float32))
     return time.perf_counter() - t0

@@ -396,21 +396,12 @@ class SumoRing:
         av_ids = [self.ids[i] for i in av_idx]
         lead_ids = [self.ids[(i - 1) % n] for i in av_idx]
         min_gap = sc.human_table()[:, 2]  # getLeader's gap excludes the follower's own minGap (its vType's)
-        keep_lane = self.multilane and not sc.sumo.av_lane_change
         if controlled:
-            for vid in av_ids:
-                ls.vehicle.setSpeedMode(vid, AV_SPEED_MODE)
-                ls.vehicle.setMaxSpeed(vid, sc.lane_speed)
-                ls.vehicle.setColor(vid, AV_COLOR)
-                if keep_lane:
-                    ls.vehicle.setLaneChangeMode(vid, 0)  # no lane change of its own, nor to cooperate
+            self.hand_over(av_idx)
         gap = np.empty(len(av_ids))
         vl = np.empty(len(av_ids))
-        driven = sc.geo.driven  # SUMO is handed the speed the flavour gives their profile, every step
         for t in range(t0, t0 + steps):
-            for i in driven:
-                a0 = np.array([lead_system.lead_accel(V[t, i], t)])
-                ls.vehicle.setSpeed(self.ids[i], float(lead_system.command_speed(V[t, i : i + 1], a0)[0]))
+            self.lead(lead_system, V, t)
             if controlled:
                 assert system is not None
                 for k, (vid, lid) in enumerate(zip(av_ids, lead_ids, strict=True)):
@@ -430,24 +421,52 @@ class SumoRing:
                     gap[k] = lead[1] + min_gap[av_idx[k]]
                     vl[k] = V[t, (av_idx[k] - 1) % n]
                 v_av = V[t, av_idx]
-                a = system.controller_accel(gap, v_av, vl, params)
-                v_cmd = system.command_speed(v_av, a)
-                for vid, vc in zip(av_ids, v_cmd, strict=True):
-                    ls.vehicle.setSpeed(vid, float(vc))
+                self.command(system, av_ids, v_av, system.controller_accel(gap, v_av, vl, params))
                 if not self.multilane:
                     for k, i in enumerate(av_idx):
                         mine = lanes.leader_gap(X[t, i], X[t, i - 1], lane_length, sc.vehicle_length, min_gap[i])
                         rec.leader_diff = max(rec.leader_diff, abs(mine - gap[k]))
-            ls.simulationStep()
-            rec.collisions += ls.simulation.getCollidingVehiclesNumber()
-            rec.teleports += ls.simulation.getStartingTeleportNumber()
-            rec.record(t + 1)
-            if system is not None:  # the horizon: SUMO's emissions of the step (libsumo: 0.3 us a value, measured)
-                rec.fuel[t + 1], rec.co2[t + 1] = self.read_energy()
+            self.advance(rec, t, energy=system is not None)
             if on_step is not None:
                 on_step(t + 1, X[t + 1], V[t + 1])
             if progress and (t + 1) % 5000 == 0:
                 progress(f"  [sumo {sc.name}] step {t + 1}/{rec.steps}")
+
+    # -- the pieces of a controlled step: also what the SUMO backend of ringsumo.envs drives -------------------
+    def hand_over(self, av_idx):
+        """The AVs ``av_idx`` from now on: their speeds set from outside as given, in the AVs' colour."""
+        keep_lane = self.multilane and not self.sc.sumo.av_lane_change
+        for i in av_idx:
+            vid = self.ids[int(i)]
+            self.ls.vehicle.setSpeedMode(vid, AV_SPEED_MODE)
+            self.ls.vehicle.setMaxSpeed(vid, self.sc.lane_speed)
+            self.ls.vehicle.setColor(vid, AV_COLOR)
+            if keep_lane:
+                self.ls.vehicle.setLaneChangeMode(vid, 0)  # no lane change of its own, nor to cooperate
+
+    def lead(self, system: RingSystem, V, t: int):
+        """The driven vehicles (a road's first car) on their profile for step t (from their recorded speeds V[t]):
+        SUMO is handed the speed the flavour gives; nothing on a ring."""
+        for i in self.sc.geo.driven:
+            a0 = np.array([system.lead_accel(V[t, i], t)])
+            self.ls.vehicle.setSpeed(self.ids[i], float(system.command_speed(V[t, i : i + 1], a0)[0]))
+
+    def command(self, system: RingSystem, av_ids, v_av, a):
+        """The AVs ``av_ids`` (at speeds v_av [m/s]) on the accelerations a [m/s^2] for the next step: the speed
+        the flavour's step gives, handed to setSpeed."""
+        for vid, vc in zip(av_ids, system.command_speed(v_av, a), strict=True):
+            self.ls.vehicle.setSpeed(vid, float(vc))
+
+    def advance(self, rec: "_Recorder", t: int, energy: bool = False):
+        """SUMO's step from state t; collisions and teleports counted, state t + 1 recorded (with ``energy``,
+        SUMO's fuel and CO2 of the step too: libsumo, 0.3 us a value, measured)."""
+        ls = self.ls
+        ls.simulationStep()
+        rec.collisions += ls.simulation.getCollidingVehiclesNumber()
+        rec.teleports += ls.simulation.getStartingTeleportNumber()
+        rec.record(t + 1)
+        if energy:
+            rec.fuel[t + 1], rec.co2[t + 1] = self.read_energy()
 
     @property
     def multilane(self) -> bool:

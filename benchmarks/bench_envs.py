@@ -1,0 +1,170 @@
+"""The reinforcement-learning environments' speed (ringsumo.envs), side by side in one run (the machine is noisy:
+compare the ratios, quote two runs).
+
+    python benchmarks/bench_envs.py [--scenario sumo-twin] [--steps 2000] [--repeat 3]
+
+1. the vector environment (make_vec) for N = 1, 64, 1024 rings: environment steps a second (N steps of a ring
+   each vector step) under a proportional headway policy (its own time left out), observations and rewards
+   included, resets not (the warm-up of a reset is 25,000 human-only steps: its cost is printed apart);
+2. a single RingEnv.step, and the compiled step under it (the environment's own call of envs._kernels.env_step);
+3. the same RingEnv with backend="sumo" (libsumo);
+4. a plain Python loop over the same ring (the humans' IDM and the commanded AV in Python floats, forward
+   Euler: the usual hand-written environment), the reference.
+
+Best of --repeat; everything is compiled (or loaded from the cache) and reset before it is timed.
+"""
+
+import argparse
+import math
+import time
+import timeit
+
+import numpy as np
+
+from ringsumo.envs import RingEnv, make_vec
+from ringsumo.ring import Horizon, RingSystem, initial_state
+from ringsumo.scenario import load_scenario
+
+
+def headway_policy(obs, v_scale, gap_scale):
+    """A plain proportional policy on the local observations (own speed, gap, leader speed): the AVs keep driving
+    and nothing collides, so no episode ends while timed (an AV held at one acceleration stops or runs into its
+    leader within a few hundred steps)."""
+    o = obs.reshape(obs.shape[:-1] + (-1, 3))
+    v, g, vl = o[..., 0] * v_scale, o[..., 1] * gap_scale, o[..., 2] * v_scale
+    return np.clip(0.3 * (g - 1.5 * v - 4.0) + 0.8 * (vl - v), -7.0, 3.0).astype(np.float32)
+
+
+def time_steps(env, obs, steps, repeat):
+    """Best over ``repeat`` runs of the seconds ``steps`` calls of env.step take (the policy's time left out)."""
+    cfg = env.config
+    runs = []
+    for _ in range(repeat):
+        spent = 0.0
+        for _ in range(steps):
+            u = headway_policy(obs, cfg.v_scale, cfg.gap_scale)
+            t0 = time.perf_counter()
+            obs, _, term, trunc, _ = env.step(u)
+            spent += time.perf_counter() - t0
+            if np.any(term) or np.any(trunc):
+                raise RuntimeError("an episode ended while timed: the figure would include a reset")
+        runs.append(spent)
+    return min(runs), obs
+
+
+def best(f, repeat):
+    f()
+    return min(timeit.repeat(f, number=1, repeat=repeat))
+
+
+def python_ring_steps(x, v, L, length, human, av, u, dt, steps):
+    """``steps`` steps of a ring in plain Python: IDM humans (paper form), AV ``av`` on the command u [m/s^2]."""
+    v0, T, s0, a, b, delta = human
+    sab = 2.0 * math.sqrt(a * b)
+    n = len(x)
+    x, v = list(x), list(v)
+    acc = [0.0] * n
+    for _ in range(steps):
+        for i in range(n):
+            j = i - 1 if i > 0 else n - 1
+            g = x[j] - x[i] - length + (L if i == 0 else 0.0)
+            s = s0 + v[i] * T + v[i] * (v[i] - v[j]) / sab
+            acc[i] = a * (1.0 - (v[i] / v0) ** delta - (s / g) ** 2)
+        acc[av] = u
+        for i in range(n):
+            x[i] += dt * v[i]
+            v[i] = max(v[i] + dt * acc[i], 0.0)
+        if x[n - 1] >= L:
+            x = [xi - L for xi in x]
+    return x, v
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--scenario", default="sumo-twin")
+    ap.add_argument("--steps", type=int, default=2000, help="vector steps timed per run (fewer for N = 1024)")
+    ap.add_argument("--repeat", type=int, default=3)
+    a = ap.parse_args()
+    sc = load_scenario(a.scenario).replace(horizon_steps=10**6)  # no episode ends while timed
+    print(f"scenario {sc.name}: {sc.n_vehicles} vehicles, flavour {sc.flavour}; best of {a.repeat}")
+
+    # the reference for the machine's load: the core's own humans-only rollout of this ring, per ring step
+    x0, v0 = initial_state(sc)
+    humans = Horizon(RingSystem.from_scenario(sc), x0, v0, 5000)
+    t_core = best(lambda: humans.rollout(record=False), a.repeat) / 5000
+    batch = Horizon(RingSystem.from_scenario(sc), np.tile(x0, (1024, 1)), np.tile(v0, (1024, 1)), 50)
+    t_core_1024 = best(lambda: batch.rollout(record=False), a.repeat) / (50 * 1024)
+    print(
+        f"reference: the core's humans-only rollout of this ring, {1e6 * t_core:.3f} us a ring step alone, "
+        f"{1e6 * t_core_1024:.3f} us in a batch of 1024 (serial)"
+    )
+
+    rows = []
+    for N in (1, 64, 1024):
+        for parallel in (False, True) if N > 1 else (False,):
+            vec = make_vec(sc, num_envs=N, parallel=parallel)
+            t0 = time.perf_counter()
+            obs, _ = vec.reset(seed=0)
+            t_reset = time.perf_counter() - t0
+            steps = max(50, a.steps // max(1, N // 64))
+            _, obs = time_steps(vec, obs, 20, 1)  # compiled (or loaded) before timing
+            t, _ = time_steps(vec, obs, steps, a.repeat)
+            rows.append((N, "parallel" if parallel else "serial", steps * N / t, 1e6 * t / steps, t_reset / N))
+    print("\nvector environment (make_vec): observations and rewards included, resets apart")
+    print(
+        f"{'N':>6} {'kernel':>9} {'env steps/s':>14} {'us / vector step':>17} {'us / ring step':>15}"
+        f" {'reset s / ring':>15}"
+    )
+    for N, kind, sps, us, rs in rows:
+        print(f"{N:>6} {kind:>9} {sps:>14,.0f} {us:>17.1f} {us / N:>15.3f} {rs:>15.4f}")
+    best_1024 = min(r[3] for r in rows if r[0] == 1024) / 1024
+
+    env = RingEnv(sc)
+    obs, _ = env.reset(seed=0)
+    n_single = 5000
+    _, obs = time_steps(env, obs, 100, 1)
+    t_env = time_steps(env, obs, n_single, a.repeat)[0] / n_single
+    b = env._batch
+    x, v, t, G = b.x.copy(), b.v.copy(), b.t.copy(), b.G.copy()
+    u = np.zeros((1, b.k))
+
+    def compiled():  # the environment's own call of its compiled step (its specialisation: no dispatcher)
+        b.x[:], b.v[:], b.t[:], b.G[:] = x, v, t, G  # from one state each run: no collision, no horizon
+        for _ in range(200):
+            b.step(u)
+
+    t_kernel = best(compiled, a.repeat * 5) / 200
+
+    t_sumo = math.nan
+    if sc.flavour != "forward-euler":
+        sumo_env = RingEnv(sc.replace(horizon_steps=3000), backend="sumo")
+        obs, _ = sumo_env.reset(seed=0)
+        n_sumo = 500
+        t_sumo = time_steps(sumo_env, obs, n_sumo, a.repeat)[0] / n_sumo
+        sumo_env.close()
+
+    h = sc.human
+    human = (h.v0, h.T, h.s0, h.a, h.b, h.delta)
+    x0, v0 = b.x[0].copy(), b.v[0].copy()
+    n_py = 500
+    t_py = (
+        best(
+            lambda: python_ring_steps(x0, v0, sc.length, sc.vehicle_length, human, int(b.av[0, 0]), 0.0, sc.dt, n_py),
+            a.repeat,
+        )
+        / n_py
+    )
+
+    print("\none ring, one step")
+    print(f"  RingEnv.step (internal)           {1e6 * t_env:9.2f} us")
+    print(f"    of which the compiled step        {1e6 * t_kernel:9.2f} us")
+    print(f"  RingEnv.step (backend='sumo')     {1e6 * t_sumo:9.2f} us   ({t_sumo / t_env:.0f} x the internal step)")
+    print(f"  plain Python loop, same ring      {1e6 * t_py:9.2f} us   ({t_py / t_env:.0f} x the internal step)")
+    print(
+        f"  vector env at N = 1024 per ring   {best_1024:9.3f} us   "
+        f"(the Python loop takes {t_py / (1e-6 * best_1024):.0f} x as long)"
+    )
+
+
+if __name__ == "__main__":
+    main()
