@@ -44,9 +44,6 @@ def warm() -> float:
             objective(V, problem.system.gaps(X), problem.system)
             problem.system.controller_accel(np.ones(1), np.ones(1), np.ones(1), p)
             problem.system.command_speed(np.ones(1), np.ones(1))
-    from .linear_stability import analyse  # `ringsumo stability` calls the partials kernel from Python
-
-    analyse(BUILTINS["paper"].replace(n_vehicles=6, warmup_steps=3, horizon_steps=3), "idm")
         # the environments' steps (ringsumo.envs): serial and parallel, on the flavour's geometry
         from .envs import make_vec
 
@@ -54,4 +51,7 @@ def warm() -> float:
             vec = make_vec(sc, num_envs=2, parallel=parallel)
             vec.reset(seed=0)
             vec.step(np.zeros((2, 1), np.float32))
+    from .linear_stability import analyse  # `ringsumo stability` calls the partials kernel from Python
+
+    analyse(BUILTINS["paper"].replace(n_vehicles=6, warmup_steps=3, horizon_steps=3), "idm")
     return time.perf_counter() - t0

@@ -323,6 +323,8 @@ def calibration_options_from_args(args):
         t_to=args.to_s,
         av_index=av,
     )
+
+
 def energy_line(e: dict) -> str:
     """The energy block of a results.json in one line (simulate, optimize)."""
     f, saving = e["fuel_l_per_100km"], e["saving_vs_no_control"]

@@ -11,9 +11,9 @@ Why each attribute:
 - sigma 0: no dawdling (IDM ignores it anyway).
 - emissionClass = Scenario.emission_class, the class the internal energy model uses (ringsumo.models.energy):
   SUMO's own default, written out so that the files say it. It changes no trajectory.
-- heterogeneous drivers (Scenario.human_variation or human_per_vehicle): one vType per vehicle, human000, human001, ..., each with
-  that vehicle's row of Scenario.human_table(), written at full precision: the values the internal simulator
-  uses, to the bit.
+- heterogeneous drivers (Scenario.human_variation or human_per_vehicle): one vType per vehicle, human000,
+  human001, ..., each with that vehicle's row of Scenario.human_table(), written at full precision: the values
+  the internal simulator uses, to the bit.
 
 SUMO-side settings (the scenario's ``[sumo]`` table, ringsumo.sumo_settings) change the humans' type and only
 what they name: another carFollowModel on the same accel / decel / tau / minGap (delta and stepping for the
