@@ -27,5 +27,6 @@ from ringsumo.sumo.netgen import binary
 from ringsumo.sumo.runner import check_version
 print("ringsumo install ok: SUMO", ".".join(map(str, check_version())), "netconvert at", binary("netconvert"))
 PY
-# compile the simulation core once into numba's disk cache (the cold compile; every later start loads it)
-(cd "$project" && "$py" -m ringsumo warm)
+# compile every kernel once into numba's disk cache, two processes side by side (the cold compile: the tests
+# call them all; a user's plain `ringsumo warm` compiles only what simulate and validate run)
+(cd "$project" && "$py" -m ringsumo warm --all)

@@ -457,3 +457,23 @@ def test_netgen_refuses_a_non_empty_out_and_takes_set(cli, tmp_path):
     p = cli("netgen", "--scenario", "paper", "--set", "n_vehicles=1", "--out", tmp_path / "n2")
     _one_line_error(p, "n_vehicles")
     assert not (tmp_path / "n2").exists()
+
+
+def test_warm_by_group_in_processes_side_by_side(cli):
+    """``warm --for`` compiles (here: loads) the named groups' units, the forward run first and the rest in
+    spawned processes; every unit of the groups is reported once."""
+    from ringsumo.warm import GROUPS
+
+    r = cli("warm", "--for", "stability,calibrate", "--jobs", "2")
+    assert r.returncode == 0, r.stderr
+    line = r.stdout.strip().splitlines()[-1]
+    assert "2 processes" in line
+    units = line.split("[s]: ")[1].rstrip(")").split("  ")
+    assert [u.split()[0] for u in units] == ["run", "calibration", "stability"]  # the longest first after run
+    assert set(GROUPS["stability"]) | set(GROUPS["calibrate"]) | {"run"} == {u.split()[0] for u in units}
+
+
+@pytest.mark.parametrize("args,field", [(["--for", "simulate,nope"], "for:"), (["--jobs", "0"], "jobs:")])
+def test_warm_bad_input_one_line_exit_2(cli, args, field):
+    r = cli("warm", *args)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and field in r.stderr, r.stderr
