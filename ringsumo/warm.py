@@ -125,15 +125,15 @@ def _stability(flavour: str) -> None:
 # Each group's units, by name: a unit compiles kernels no other unit compiles (numba compiles one kernel for
 # every flavour and controller, whose codes it reads at run time: splitting by flavour would compile the same
 # kernel in two processes; a batched kernel calls its one-ring function, so the two go in one unit). The
-# seconds are a cold compile of each on the reference machine (two cores, both busy compiling: ``ringsumo warm
-# --all`` prints them); they order the units, the longest first, so that the processes finish together.
+# seconds are a cold compile of each in .ci/run on a fresh clone (two cores, both busy compiling: ``ringsumo
+# warm --all`` prints them); they order the units, the longest first, so that the processes finish together.
 GROUPS: dict[str, dict[str, tuple[float, Callable[[str], None]]]] = {
-    "simulate": {"run": (55.0, _run)},
-    "optimize": {"loss": (36.0, _loss), "gradient": (183.0, _gradient)},
-    "check": {"complex-forward": (44.0, _check)},
-    "calibrate": {"calibration": (38.0, _calibrate)},
-    "envs": {"env-step": (60.0, _envs(False)), "env-step-parallel": (84.0, _envs(True))},
-    "stability": {"stability": (10.0, _stability)},
+    "simulate": {"run": (53.0, _run)},
+    "optimize": {"loss": (39.0, _loss), "gradient": (214.0, _gradient)},
+    "check": {"complex-forward": (58.0, _check)},
+    "calibrate": {"calibration": (40.0, _calibrate)},
+    "envs": {"env-step": (54.0, _envs(False)), "env-step-parallel": (123.0, _envs(True))},
+    "stability": {"stability": (15.0, _stability)},
 }
 # every other unit's set-up runs a scenario's warm-up: the forward run is compiled first, alone
 FIRST = ("simulate", "run")
