@@ -8,7 +8,6 @@ import pytest
 from gymnasium.utils import seeding
 from gymnasium.utils.env_checker import check_env
 
-from ringsumo import kernels
 from ringsumo.envs import RingEnv, RingParallelEnv, make_vec
 from ringsumo.envs._rings import perturbed
 from ringsumo.optimizer.loss import loss
@@ -153,25 +152,24 @@ def test_vector_env_equals_single_envs_with_autoreset():
     assert resets == 2 * N
 
 
-def test_parallel_kernel_equals_serial():
+def test_parallel_vector_env_equals_serial():
+    """The vector environment's parallel step (ringsumo.envs._kernels.env_step_parallel, the rings shared among
+    the cores) gives the serial step's observations, rewards and ends to the bit, over random actions."""
     sc = short()
-    B = 64
-    system = RingSystem.from_scenario(sc)
-    rings = system.rings(np.zeros((B, 0, 0)), t0=sc.warmup_steps)
-    x0, v0 = warmup_rollout(sc, record=False)
-    rng = np.random.default_rng(0)
     runs = []
-    for step in (kernels.step_commanded, kernels.step_commanded_parallel):
-        x, v = np.tile(x0, (B, 1)), np.tile(v0, (B, 1))
-        G = np.empty_like(x)
-        av = np.full((B, 1), 5, np.int64)
-        t = np.zeros(B, np.int64)
+    for parallel in (False, True):
+        vec = make_vec(sc, num_envs=8, parallel=parallel)
+        obs, _ = vec.reset(seed=3)
         rng = np.random.default_rng(0)
+        steps = [obs]
         for _ in range(50):
-            step(rings, x, v, av, rng.uniform(-3, 2, (B, 1)), t, G)
-        runs.append((x, v, G))
+            obs, r, term, trunc, _ = vec.step(rng.uniform(-3, 2, (8, 1)).astype(np.float32))
+            steps += [obs, r, term, trunc]
+        runs.append(steps)
+        vec.close()
     for a, b in zip(*runs, strict=True):
         assert np.array_equal(a, b)
+    assert not np.array_equal(runs[0][0][0], runs[0][0][1])  # the rings differ (each its own seed): a real batch
 
 
 def test_pettingzoo_parallel_api():
