@@ -82,10 +82,11 @@ def _gradient(flavour: str) -> None:
 
 
 def _check(flavour: str) -> None:
-    """``gradient --check cs`` and the tests: the complex128 forward of the complex-step checks."""
-    from ringsumo.optimizer.loss import objective
+    """``gradient --check cs`` and the tests: the complex128 forward and loss of the complex-step checks."""
+    from ringsumo.optimizer.loss import loss, objective
 
     for problem, p in _problems(flavour):
+        loss(problem, p.astype(complex))
         X, V = problem.rollout(p.astype(complex))
         objective(V, problem.system.gaps(X), problem.system)
 
