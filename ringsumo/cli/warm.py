@@ -39,5 +39,6 @@ def run(args):
     r = warm(groups, args.jobs)
     units = "  ".join(f"{name} {t:.1f}" for name, t in r.units)
     names = ", ".join(dict.fromkeys(groups))
-    print(f"compiled core cached: {names} ({r.seconds:.1f} s, {r.jobs} process{"es" if r.jobs > 1 else ""}; [s]: {units})")
+    procs = f"{r.jobs} process" + ("es" if r.jobs > 1 else "")
+    print(f"compiled core cached: {names} ({r.seconds:.1f} s, {procs}; [s]: {units})")
     return 0
