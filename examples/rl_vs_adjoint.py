@@ -15,7 +15,10 @@ min-max over the seeds), prints the table; --readme FILE replaces the table betw
 <!-- rl-study --> and <!-- /rl-study --> markers.
 
     pip install "ringsumo[rl]"
-    python examples/rl_vs_adjoint.py [--seeds 0,1,2] [--ppo-steps 200000] [--train-horizon 1000] [--budget 1000]
+    python examples/rl_vs_adjoint.py [--seeds 0,1,2] [--ppo-steps 200000] [--train-horizon 1000] [--budget 6000]
+
+At the defaults about 16.5 min on two cores (measured): per seed about 150 s of PPO, 60 s for each
+optimisation, a few seconds for each SUMO run. The README's table ("PPO against the adjoint") is its output.
 
 PPO is trained on the desired-velocity reward, not the environment's loss reward: the loss's per-step reward is
 about -(the vehicles' summed mean speed), some -500 a step, and an episode ending in a collision stops it, so
@@ -40,6 +43,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 import ringsumo
 from ringsumo.envs import make_vec
 from ringsumo.envs.sb3 import SB3VecEnv, mlp_controller, mlp_weights_from_sb3
+from ringsumo.models import mlp
 
 SCENARIO = "sumo-twin"
 HIDDEN = 8  # the policy's hidden units: the mlp controller's default
@@ -83,10 +87,19 @@ def adjoint(sc, controller: str, seed: int, budget: int) -> dict:
 def validated(sc, controller: str, params) -> dict:
     """The full scenario in both simulators (one SUMO run: the twin's SUMO draws no random number)."""
     v = ringsumo.validate(sc, controller, params=params, seeds=0)
-    if not v.compared:
-        return {"failures": v.failures, "sumo_mean_speed": None}
+    if not v.compared:  # SUMO stopped (its error in failures): the internal run's numbers only
+        r = ringsumo.simulate(sc, controller, params)
+        return {
+            "failures": v.failures,
+            "safe": False,
+            "sumo_mean_speed": None,
+            "internal_mean_speed": r.mean_speed,
+            "internal_min_gap": r.min_gap,
+            "internal_collisions": int(r.collisions),
+        }
     return {
         "internal_mean_speed": v.internal["mean_speed"],
+        "internal_collisions": int(v.internal["collisions"]["count"]),
         "sumo_mean_speed": v.sumo["mean_speed"],
         "sumo_min_gap": v.sumo["min_gap"],
         "collisions": v.collisions,
@@ -108,11 +121,11 @@ def spread(xs, fmt: str) -> str:
 def table(runs: dict, none: dict, seeds, a) -> str:
     v0 = none["sumo_mean_speed"]
     rows = [
-        "| method | SUMO mean speed [m/s] | gain over no control in SUMO [m/s] | internal [m/s] | collisions in SUMO "
-        "(runs) | SUMO min gap [m] | wall time to train [s] | used |",
+        "| method | SUMO mean speed [m/s] | gain over no control in SUMO [m/s] | internal [m/s] | runs with a "
+        "collision: SUMO / internal | SUMO min gap [m] | wall time to train [s] | used |",
         "|---|---|---|---|---|---|---|---|",
-        f"| no control | {v0:.4f} | - | {none['internal_mean_speed']:.4f} | {none['collisions']} | "
-        f"{none['sumo_min_gap']:.2f} | - | - |",
+        f"| no control | {v0:.4f} | - | {none['internal_mean_speed']:.4f} | {none['collisions']} / "
+        f"{none['internal_collisions']} | {none['sumo_min_gap']:.2f} | - | - |",
     ]
     labels = {
         "ppo": f"PPO, mlp shape (pi=[{HIDDEN}], tanh)",
@@ -123,13 +136,15 @@ def table(runs: dict, none: dict, seeds, a) -> str:
         rs = [runs[s][key] for s in seeds]
         speeds = [r["sumo_mean_speed"] for r in rs]
         crashed = sum(1 for r in rs if r.get("collisions") or not r.get("safe", False))
+        crashed_internal = sum(1 for r in rs if r.get("internal_collisions"))
         if key == "ppo":
             used = f"{spread([r['env_steps'] for r in rs], ',.0f')} env steps ({a.train_horizon}-step episodes)"
         else:
             used = f"{spread([r['rollouts'] for r in rs], ',.0f')} rollouts of {a.horizon} steps"
         rows.append(
             f"| {label} | {spread(speeds, '.3f')} | {spread([s - v0 for s in speeds if s is not None], '+.3f')} | "
-            f"{spread([r.get('internal_mean_speed') for r in rs], '.3f')} | {crashed} of {len(rs)} | "
+            f"{spread([r.get('internal_mean_speed') for r in rs], '.3f')} | "
+            f"{crashed} / {crashed_internal} of {len(rs)} | "
             f"{spread([r.get('sumo_min_gap') for r in rs], '.2f')} | {spread([r['wall_s'] for r in rs], '.0f')} | "
             f"{used} |"
         )
@@ -149,7 +164,7 @@ def main(argv=None) -> int:
     ap.add_argument("--ppo-steps", type=int, default=200_000, help="PPO's environment steps per seed")
     ap.add_argument("--train-horizon", type=int, default=1000, help="PPO's episode length [steps of 0.25 s]")
     ap.add_argument("--num-envs", type=int, default=16, help="rings stepped together for PPO")
-    ap.add_argument("--budget", type=int, default=1000, help="the global search's rollouts (then L-BFGS-B)")
+    ap.add_argument("--budget", type=int, default=6000, help="the global search's rollouts (optimize's default)")
     ap.add_argument("--horizon", type=int, default=None, help="the validation's horizon (default sumo-twin's)")
     ap.add_argument("--warmup", type=int, default=None, help="the warm-up steps (default sumo-twin's)")
     ap.add_argument("--out", default="runs/rl-study")
@@ -170,6 +185,7 @@ def main(argv=None) -> int:
     runs: dict = {}
     for s in seeds:
         ppo = train_ppo(sc_train, s, a.ppo_steps, a.num_envs)
+        mlp.save(out / f"ppo_seed{s}.npz", ppo["params"])  # (validate --params-from takes it)
         ppo.update(validated(sc, mlp_controller(ppo["params"]), ppo["params"]))
         fs = adjoint(sc, "fs", s, a.budget)
         fs.update(validated(sc, "fs", fs["params"]))
