@@ -28,7 +28,6 @@ from typing import Any, NamedTuple
 
 import numba
 import numpy as np
-from numba import prange
 from numba.core import types
 from numba.core.types import WrapperAddressProtocol
 
@@ -302,39 +301,6 @@ def _commanded_ring(rings, b, x, v, av, u, t, a, g, far, G):
     advance(rings, b, xb, vb, a)
     for i in range(n):
         G[b, i] = _gap(geo, xb, i, L, lane, length, hp[i, 2])
-
-
-@njit
-def step_commanded(rings, x, v, av, u, t, G):
-    """One step of B rings whose AVs take their accelerations from outside (the reinforcement-learning
-    environments, ringsumo.envs): x, v (B, n) advance in place; av (B, k) int64 each ring's AV indices, u (B, k)
-    their commanded accelerations [m/s^2], t (B,) int64 each ring's step in the record's leader profile;
-    G (B, n) receives the gaps of the new states. The record must carry no AVs (``av`` empty): its AVs are
-    these."""
-    B, n = x.shape
-    a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
-    far = np.empty(n, np.int64)
-    for b in range(B):
-        _commanded_ring(rings, b, x, v, av, u, t, a, g, far, G)
-
-
-@njit
-def commanded_ring(rings, b, x, v, av, u, t, G):
-    """:func:`_commanded_ring` with its own scratch, as a function: a parallel loop's body must be a call (numba
-    runs a loop whose body may raise, as the dispatches do on an unknown code, serially)."""
-    n = x.shape[1]
-    a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
-    far = np.empty(n, np.int64)
-    _commanded_ring(rings, b, x, v, av, u, t, a, g, far, G)
-
-
-@njit(parallel=True)
-def step_commanded_parallel(rings, x, v, av, u, t, G):
-    """:func:`step_commanded` with the rings shared among the cores (each ring's arithmetic is the same, so the
-    states equal the serial ones to the bit)."""
-    check_codes(rings, x, v)
-    for b in prange(x.shape[0]):
-        commanded_ring(rings, np.int64(b), x, v, av, u, t, G)
 
 
 @njit

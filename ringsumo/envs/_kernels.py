@@ -79,7 +79,7 @@ def _ring_step(rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, 
 
 @njit
 def env_step(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info):
-    """Every ring one step under the AVs' commands u (B, k) [m/s^2] (ringsumo.kernels.step_commanded), its step
+    """Every ring one step under the AVs' commands u (B, k) [m/s^2] (ringsumo.kernels._commanded_ring), its step
     counter t[b] on, then :func:`_account`."""
     B, n = x.shape
     a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)

@@ -1,5 +1,5 @@
 """What every environment of ringsumo.envs shares: the configuration, the episodes of B rings stepped by one
-compiled call (ringsumo.kernels.step_commanded), the observations and the rewards. RingEnv is B = 1, the
+compiled call (ringsumo.envs._kernels.env_step), the observations and the rewards. RingEnv is B = 1, the
 vector environment B = num_envs, the PettingZoo environment one ring whose AVs are the agents; the SUMO
 backend replaces only the stepping (ringsumo.envs.sumo_backend).
 
