@@ -128,13 +128,15 @@ def _stability(flavour: str) -> None:
 # kernel in two processes; a batched kernel calls its one-ring function, so the two go in one unit). The
 # seconds are a cold compile of each in .ci/run on a fresh clone (two cores, both busy compiling: ``ringsumo
 # warm --all`` prints them); they order the units, the longest first, so that the processes finish together.
-GROUPS: dict[str, dict[str, tuple[float, Callable[[str], None]]]] = {
-    "simulate": {"run": (53.0, _run)},
-    "optimize": {"loss": (39.0, _loss), "gradient": (214.0, _gradient)},
-    "check": {"complex-forward": (58.0, _check)},
-    "calibrate": {"calibration": (40.0, _calibrate)},
-    "envs": {"env-step": (54.0, _envs(False)), "env-step-parallel": (123.0, _envs(True))},
-    "stability": {"stability": (15.0, _stability)},
+ALL, ONE = FLAVOURS, FLAVOURS[:1]  # a unit's flavours: each (the kernels are flavour-generic, but their set-up
+# differs by flavour) or one (the analysis compiles the same partials kernel whatever the flavour)
+GROUPS: dict[str, dict[str, tuple[float, Callable[[str], None], tuple[str, ...]]]] = {
+    "simulate": {"run": (53.0, _run, ALL)},
+    "optimize": {"loss": (39.0, _loss, ALL), "gradient": (214.0, _gradient, ALL)},
+    "check": {"complex-forward": (58.0, _check, ALL)},
+    "calibrate": {"calibration": (40.0, _calibrate, ALL)},
+    "envs": {"env-step": (54.0, _envs(False), ALL), "env-step-parallel": (123.0, _envs(True), ALL)},
+    "stability": {"stability": (15.0, _stability, ONE)},
 }
 # every other unit's set-up runs a scenario's warm-up: the forward run is compiled first, alone
 FIRST = ("simulate", "run")
@@ -150,8 +152,8 @@ class WarmResult:
 
 def _unit(group: str, name: str) -> tuple[str, float]:
     t0 = time.perf_counter()
-    run = GROUPS[group][name][1]
-    for flavour in FLAVOURS if run is not _stability else FLAVOURS[:1]:
+    run, flavours = GROUPS[group][name][1:]
+    for flavour in flavours:
         run(flavour)
     return name, time.perf_counter() - t0
 

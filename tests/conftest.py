@@ -40,6 +40,17 @@ def cli_env(path=()):
     return env
 
 
+def run_readme_example(containing: str = "") -> dict:
+    """Execute the README's first Python example that contains ``containing``, as it stands; its namespace."""
+    import re
+
+    blocks = [b for b in re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), re.S) if containing in b]
+    assert blocks, f"the README has a Python example with {containing!r}"
+    namespace: dict = {}
+    exec(compile(blocks[0], "README.md", "exec"), namespace)
+    return namespace
+
+
 def run_cli(*args, cwd=None, path=()):
     """Run the real command line in a fresh interpreter (exit codes and stderr as a user sees them)."""
     return subprocess.run(

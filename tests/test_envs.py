@@ -5,6 +5,7 @@ the bit), the reward's return against the paper's loss, the vector environment a
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import run_readme_example
 from gymnasium.utils import seeding
 from gymnasium.utils.env_checker import check_env
 
@@ -197,12 +198,5 @@ def test_pettingzoo_bad_input():
 
 def test_readme_example_runs():
     """The README's reinforcement-learning example, executed as it stands."""
-    import re
-    from pathlib import Path
-
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    block = [b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "ringsumo.envs" in b]
-    assert block, "the README has an example of the environments"
-    namespace: dict = {}
-    exec(compile(block[0], "README.md", "exec"), namespace)
+    namespace = run_readme_example("ringsumo.envs")
     assert namespace["obs"].shape == (64, 3) and namespace["agents"].possible_agents == ["av0", "av14", "av27"]

@@ -8,6 +8,7 @@ pytest.importorskip("stable_baselines3")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from conftest import run_readme_example  # noqa: E402
 from gymnasium.utils import seeding  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.env_checker import check_env  # noqa: E402
@@ -222,12 +223,5 @@ def test_ppo_learns_on_the_vec_adapter():
 
 def test_readme_sb3_example_runs():
     """The README's stable-baselines3 example, executed as it stands."""
-    import re
-    from pathlib import Path
-
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    block = [b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "ringsumo.envs.sb3" in b]
-    assert block, "the README has an example of ringsumo.envs.sb3"
-    namespace: dict = {}
-    exec(compile(block[0], "README.md", "exec"), namespace)
+    namespace = run_readme_example("ringsumo.envs.sb3")
     assert namespace["model"].num_timesteps >= 1024 and namespace["w"].shape == (mlp.n_params(8),)
