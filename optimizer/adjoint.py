@@ -25,9 +25,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import prange
 
-from ringsumo._jit import check_cache, njit
+from ringsumo._jit import check_cache, specialise
 from ringsumo.dynamics import vjp_coeffs
-from ringsumo.kernels import accel_partials, accelerations, advance, check_codes, lead_accel, leader_gap
+from ringsumo.kernels import accel_partials, accelerations, advance, check_choice, lead_accel, leader_gap, put, put2
 from ringsumo.ring import MeanOf
 
 from .loss import PARALLEL_MIN_BATCH, accumulate, energy_term, energy_term_grad, finish, penalty_grad, speed_grad
@@ -141,152 +141,164 @@ def segment_length(problem, steps: int | None = None, memory_budget_mb: float = 
     return int(max(1, min(steps, (memory_budget_mb * 2**20) // _bytes_per_step(problem) - 1)))
 
 
-@njit
-def _forward(rings, b, x, v, t0, t1, K, seg, s1, s2, CX, CV):
-    """States t0 .. t1 of ring b from (x, v) at t0, in place.
+@specialise(check_choice, what="the adjoint's forward pass")
+def forward(flavour, form, geo):
+    def forward(rings, b, x, v, t0, t1, K, seg, s1, s2, CX, CV):
+        """States t0 .. t1 of ring b from (x, v) at t0, in place.
 
-    With ``seg`` (the segment's buffers XS, VS, A, DG, DV, DVL, REF, DP; rows when wanted) every state and the
-    partials of its accelerations are stored, for the backward pass: the partials give the accelerations too,
-    so a stored segment costs one evaluation a step. Without, the accelerations alone. The loss sums take
-    states t0 .. t1-1 (when s1 has rows), a checkpoint is kept every K steps (when CX has rows). Returns the
-    penalty and the minimum gap of the states summed."""
-    XS, VS, A, DG, DV, DVL, REF, DP = seg
-    n = x.shape[0]
-    g = np.empty_like(x)
-    a = np.empty_like(x)
-    far = np.empty(n, np.int64)
-    store = XS.shape[0] > 0
-    pen = 0.0
-    mg = np.inf
-    w_e, c_e, dt = rings.energy[0], rings.energy[1:], rings.dt  # the loss's energy term (optimizer.loss)
-    v_before = np.empty_like(v)
-    for t in range(t0, t1):
-        if CX.shape[0] and t % K == 0:
-            CX[t // K], CV[t // K] = x, v
-        a_lead = lead_accel(rings, t, v[0])
-        if store:
-            j = t - t0
-            XS[j], VS[j] = x, v
-            accel_partials(rings, b, x, v, A[j], g, DG[j], DV[j], DVL[j], REF[j], DP[j], far, a_lead)
-            a[:] = A[j]
-        else:
-            accelerations(rings, b, x, v, a, g, far, a_lead)
-        if s1.shape[0]:
-            pen += accumulate(v, g, s1, s2)
-            for i in range(n):
-                mg = min(mg, g[i])
-        if s1.shape[0] and w_e != 0.0:
-            v_before[:] = v
-        advance(rings, b, x, v, a)
-        if s1.shape[0] and w_e != 0.0:  # summed with the penalty: both enter F as they are
-            pen += energy_term(w_e, c_e, dt, v_before, v)
-    if store:
-        XS[t1 - t0], VS[t1 - t0] = x, v
-    return pen, mg
-
-
-@njit
-def _ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad):
-    """F, dF/dp (into grad[b]) and what the forward pass measures, for ring b of a batch (``rings``:
-    ringsumo.kernels.Rings)."""
-    n = x0.shape[1]
-    av, flavour, dt = rings.av, rings.flavour, rings.dt
-    w_e, c_e = rings.energy[0], rings.energy[1:]  # the loss's energy term (optimizer.loss)
-    k, n_p = av.shape[0], rings.P.shape[2]
-    n_states = steps + 1
-    n_seg = (steps + K - 1) // K
-    stored = K >= steps
-    empty, none = np.empty((0, n)), np.empty(0)  # "not wanted" for _forward's optional outputs
-    no_seg = (empty, empty, empty, empty, empty, empty, np.empty((0, n), np.int64), np.empty((0, k, n_p)))
-    seg = (
-        np.empty((K + 1, n)),
-        np.empty((K + 1, n)),
-        np.empty((K, n)),
-        np.empty((K, n)),
-        np.empty((K, n)),
-        np.empty((K, n)),
-        np.empty((K, n), np.int64),
-        np.zeros((K, k, n_p)),
-    )
-    XS, VS, A, DG, DV, DVL, REF, DP = seg
-    # -- forward: the loss sums, and the one segment stored, or one checkpoint per segment ---------------
-    x, v = x0[b].copy(), v0[b].copy()
-    s1, s2 = np.zeros(n), np.zeros(n)
-    if stored:
-        pen, mg = _forward(rings, b, x, v, 0, steps, K, seg, s1, s2, empty, empty)
-    else:
-        CX, CV = np.empty((n_seg, n)), np.empty((n_seg, n))
-        pen, mg = _forward(rings, b, x, v, 0, steps, K, no_seg, s1, s2, CX, CV)
-    gN = np.empty(n)
-    for i in range(n):
-        gN[i] = leader_gap(rings, b, x, i)
-    pen += accumulate(v, gN, s1, s2)
-    for i in range(n):
-        mg = min(mg, gN[i])
-    F[b] = finish(s1, s2, pen, n_states)
-    mean_speed[b] = s1.sum() / (n_states * n)
-    min_gap[b] = mg
-    vbar = s1 / n_states
-    # -- backward --------------------------------------------------------------------------------------
-    lx, lv = np.empty(n), np.empty(n)
-    for i in range(n):
-        j = i + 1 if i < n - 1 else 0  # vehicle i's follower: its gap grows with x_i
-        lx[i] = penalty_grad(gN[j]) - penalty_grad(gN[i])
-        lv[i] = speed_grad(v[i], vbar[i])
-    g, pg = np.empty(n), np.empty(n)
-    nlx, nlv = np.empty(n), np.empty(n)
-    la = np.empty(n)
-    le = np.zeros(n)  # the energy term's partials at state t (stay 0 without it)
-    for s in range(n_seg - 1, -1, -1):
-        t0 = s * K
-        t1 = min(t0 + K, steps)
-        if not stored:
-            x, v = CX[s].copy(), CV[s].copy()
-            _forward(rings, b, x, v, t0, t1, K, seg, none, none, empty, empty)
-        for t in range(t1 - 1, t0 - 1, -1):
-            j = t - t0
-            xs, vs, a, dg, dv, dvl, ref = XS[j], VS[j], A[j], DG[j], DV[j], DVL[j], REF[j]
-            for i in range(n):
-                g[i] = leader_gap(rings, b, xs, i)
-                pg[i] = penalty_grad(g[i])
-            if w_e != 0.0:
-                # the energy of step t -> t+1 has a partial at each end: the one at s_t+1 completes lambda_t+1
-                # before it is pulled back, the one at s_t is a direct term of lambda_t, like speed_grad
+        With ``seg`` (the segment's buffers XS, VS, A, DG, DV, DVL, REF, DP; rows when wanted) every state and the
+        partials of its accelerations are stored, for the backward pass: the partials give the accelerations too,
+        so a stored segment costs one evaluation a step. Without, the accelerations alone. The loss sums take
+        states t0 .. t1-1 (when s1 has rows), a checkpoint is kept every K steps (when CX has rows). Returns the
+        penalty and the minimum gap of the states summed."""
+        XS, VS, A, DG, DV, DVL, REF, DP = seg
+        n = x.shape[0]
+        g = np.empty_like(x)
+        a = np.empty_like(x)
+        far = np.empty(n, np.int64)
+        store = XS.shape[0] > 0
+        pen = 0.0
+        mg = np.inf
+        w_e, c_e, dt = rings.energy[0], rings.energy[1:], rings.dt  # the loss's energy term (optimizer.loss)
+        v_before = np.empty_like(v)
+        for t in range(t0, t1):
+            if CX.shape[0] and t % K == 0:
+                put2(CX[t // K], x, CV[t // K], v)
+            a_lead = lead_accel(geo, rings, t, v[0])
+            if store:
+                j = t - t0
+                put2(XS[j], x, VS[j], v)
+                accel_partials(form, geo, rings, b, x, v, A[j], g, DG[j], DV[j], DVL[j], REF[j], DP[j], far, a_lead)
+                put(a, A[j])
+            else:
+                accelerations(form, geo, rings, b, x, v, a, g, far, a_lead)
+            if s1.shape[0]:
+                pen += accumulate(v, g, s1, s2)
                 for i in range(n):
-                    le[i], d_next = energy_term_grad(w_e, c_e, dt, vs, VS[j + 1], i)
-                    lv[i] += d_next
-            # one step, transposed: la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i + c)
-            #   lx = lx' + scatter_ref(lg) - lg + dl/dx
-            #   lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl) + dl/dv
-            for i in range(n):
-                alpha, beta, gamma, eps = vjp_coeffs(flavour, vs[i], a[i], dt)
-                la[i] = gamma * lx[i] + eps * lv[i]
-                nlx[i] = lx[i] - la[i] * dg[i] + (pg[i + 1 if i < n - 1 else 0] - pg[i])
-                nlv[i] = alpha * lx[i] + beta * lv[i] + la[i] * dv[i] + speed_grad(vs[i], vbar[i]) + le[i]
-            for i in range(n):
-                r = ref[i]
-                nlx[r] += la[i] * dg[i]
-                nlv[r] += la[i] * dvl[i]
-            for q in range(k):
-                w = la[av[q]]
-                for m in range(n_p):
-                    grad[b, q, m] += w * DP[j, q, m]
-            lx, nlx = nlx, lx
-            lv, nlv = nlv, lv
+                    mg = min(mg, g[i])
+            if s1.shape[0] and w_e != 0.0:
+                put(v_before, v)
+            advance(flavour, geo, rings, b, x, v, a)
+            if s1.shape[0] and w_e != 0.0:  # summed with the penalty: both enter F as they are
+                pen += energy_term(w_e, c_e, dt, v_before, v)
+        if store:
+            put2(XS[t1 - t0], x, VS[t1 - t0], v)
+        return pen, mg
+
+    return forward
 
 
-@njit
-def _loss_and_grad(rings, x0, v0, steps, K, F, mean_speed, min_gap, grad):
-    for b in range(x0.shape[0]):
-        _ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad)
+@specialise(check_choice, calls={"forward": forward}, what="the adjoint")
+def ring_loss_and_grad(flavour, form, geo):
+    def ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad):
+        """F, dF/dp (into grad[b]) and what the forward pass measures, for ring b of a batch (``rings``:
+        ringsumo.kernels.Rings)."""
+        n = x0.shape[1]
+        av, dt = rings.av, rings.dt
+        w_e, c_e = rings.energy[0], rings.energy[1:]  # the loss's energy term (optimizer.loss)
+        k, n_p = av.shape[0], rings.P.shape[2]
+        n_states = steps + 1
+        n_seg = (steps + K - 1) // K
+        stored = K >= steps
+        empty, none = np.empty((0, n)), np.empty(0)  # "not wanted" for _forward's optional outputs
+        no_seg = (empty, empty, empty, empty, empty, empty, np.empty((0, n), np.int64), np.empty((0, k, n_p)))
+        seg = (
+            np.empty((K + 1, n)),
+            np.empty((K + 1, n)),
+            np.empty((K, n)),
+            np.empty((K, n)),
+            np.empty((K, n)),
+            np.empty((K, n)),
+            np.empty((K, n), np.int64),
+            np.zeros((K, k, n_p)),
+        )
+        XS, VS, A, DG, DV, DVL, REF, DP = seg
+        # -- forward: the loss sums, and the one segment stored, or one checkpoint per segment ---------------
+        x, v = x0[b].copy(), v0[b].copy()
+        s1, s2 = np.zeros(n), np.zeros(n)
+        if stored:
+            pen, mg = forward(rings, b, x, v, 0, steps, K, seg, s1, s2, empty, empty)
+        else:
+            CX, CV = np.empty((n_seg, n)), np.empty((n_seg, n))
+            pen, mg = forward(rings, b, x, v, 0, steps, K, no_seg, s1, s2, CX, CV)
+        gN = np.empty(n)
+        for i in range(n):
+            gN[i] = leader_gap(geo, rings, b, x, i)
+        pen += accumulate(v, gN, s1, s2)
+        for i in range(n):
+            mg = min(mg, gN[i])
+        F[b] = finish(s1, s2, pen, n_states)
+        mean_speed[b] = s1.sum() / (n_states * n)
+        min_gap[b] = mg
+        vbar = s1 / n_states
+        # -- backward --------------------------------------------------------------------------------------
+        lx, lv = np.empty(n), np.empty(n)
+        for i in range(n):
+            j = i + 1 if i < n - 1 else 0  # vehicle i's follower: its gap grows with x_i
+            lx[i] = penalty_grad(gN[j]) - penalty_grad(gN[i])
+            lv[i] = speed_grad(v[i], vbar[i])
+        g, pg = np.empty(n), np.empty(n)
+        nlx, nlv = np.empty(n), np.empty(n)
+        la = np.empty(n)
+        le = np.zeros(n)  # the energy term's partials at state t (stay 0 without it)
+        for s in range(n_seg - 1, -1, -1):
+            t0 = s * K
+            t1 = min(t0 + K, steps)
+            if not stored:
+                x, v = CX[s].copy(), CV[s].copy()
+                forward(rings, b, x, v, t0, t1, K, seg, none, none, empty, empty)
+            for t in range(t1 - 1, t0 - 1, -1):
+                j = t - t0
+                xs, vs, a, dg, dv, dvl, ref = XS[j], VS[j], A[j], DG[j], DV[j], DVL[j], REF[j]
+                for i in range(n):
+                    g[i] = leader_gap(geo, rings, b, xs, i)
+                    pg[i] = penalty_grad(g[i])
+                if w_e != 0.0:
+                    # the energy of step t -> t+1 has a partial at each end: the one at s_t+1 completes lambda_t+1
+                    # before it is pulled back, the one at s_t is a direct term of lambda_t, like speed_grad
+                    for i in range(n):
+                        le[i], d_next = energy_term_grad(w_e, c_e, dt, vs, VS[j + 1], i)
+                        lv[i] += d_next
+                # one step, transposed: la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i + c)
+                #   lx = lx' + scatter_ref(lg) - lg + dl/dx
+                #   lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl) + dl/dv
+                for i in range(n):
+                    alpha, beta, gamma, eps = vjp_coeffs(flavour, vs[i], a[i], dt)
+                    la[i] = gamma * lx[i] + eps * lv[i]
+                    nlx[i] = lx[i] - la[i] * dg[i] + (pg[i + 1 if i < n - 1 else 0] - pg[i])
+                    nlv[i] = alpha * lx[i] + beta * lv[i] + la[i] * dv[i] + speed_grad(vs[i], vbar[i]) + le[i]
+                for i in range(n):
+                    r = ref[i]
+                    nlx[r] += la[i] * dg[i]
+                    nlv[r] += la[i] * dvl[i]
+                for q in range(k):
+                    w = la[av[q]]
+                    for m in range(n_p):
+                        grad[b, q, m] += w * DP[j, q, m]
+                lx, nlx = nlx, lx
+                lv, nlv = nlv, lv
+
+    return ring_loss_and_grad
 
 
-@njit(parallel=True)
-def _loss_and_grad_parallel(rings, x0, v0, steps, K, F, mean_speed, min_gap, grad):
-    """The same, the rings of a batch shared by the cores (each ring's arithmetic unchanged: bit-equal)."""
-    check_codes(rings, x0, v0)  # an unknown code raises here, not lost in the parallel loop
-    for b in prange(x0.shape[0]):  # prange counts unsigned: signed b, so the serial variant's compiled code serves
-        _ring_loss_and_grad(rings, x0, v0, steps, K, np.int64(b), F, mean_speed, min_gap, grad)
+@specialise(check_choice, calls={"ring_loss_and_grad": ring_loss_and_grad}, what="the adjoint")
+def loss_and_grad_serial(flavour, form, geo):
+    def loss_and_grad_serial(rings, x0, v0, steps, K, F, mean_speed, min_gap, grad):
+        for b in range(x0.shape[0]):
+            ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad)
+
+    return loss_and_grad_serial
+
+
+@specialise(check_choice, calls={"ring_loss_and_grad": ring_loss_and_grad}, parallel=True, what="the batched adjoint")
+def loss_and_grad_parallel(flavour, form, geo):
+    def loss_and_grad_parallel(rings, x0, v0, steps, K, F, mean_speed, min_gap, grad):
+        """The same, the rings of a batch shared by the cores (each ring's arithmetic unchanged: bit-equal)."""
+        # prange counts unsigned: signed b, so the serial variant's compiled code serves
+        for b in prange(x0.shape[0]):
+            ring_loss_and_grad(rings, x0, v0, steps, K, np.int64(b), F, mean_speed, min_gap, grad)
+
+    return loss_and_grad_parallel
 
 
 def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> GradientResult:
@@ -319,9 +331,9 @@ def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
     K = segment_length(problem, steps, memory_budget_mb)
     F, ms, mg = np.empty(B), np.empty(B), np.empty(B)
     grad = np.zeros(rings.P.shape)
-    kernel = _loss_and_grad_parallel if B >= PARALLEL_MIN_BATCH else _loss_and_grad
-    kernel(rings, x0, v0, steps, K, F, ms, mg, grad)
-    g = system.layout.reduce(grad)
+    kernel = loss_and_grad_parallel if B >= PARALLEL_MIN_BATCH else loss_and_grad_serial
+    kernel[system.choice](rings, x0, v0, steps, K, F, ms, mg, grad)
+    g = system.layout.reduce(grad[..., : system.layout.P])  # (a row's appended inputs have no gradient)
     n_seg = -(-steps // K)
     mb = (_bytes_per_step(problem) * (K + 1) + (16 * system.n * n_seg if K < steps else 0)) / 2**20
     # Where the linearised dynamics grow fast (a stop-and-go wave, steep controller gains) the exact adjoint

@@ -39,9 +39,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ringsumo._jit import check_cache, njit
+from ringsumo._jit import check_cache, njit, specialise
 from ringsumo.dynamics import forward_euler, sumo_ballistic, sumo_euler, vjp_coeffs
 from ringsumo.errors import ConfigError
+from ringsumo.kernels import RING, check_choice, fill, put2
 from ringsumo.models.idm import idm, idm_partials
 
 MODES = ("leader-replay", "platoon")
@@ -125,107 +126,118 @@ def _lead(i, n, ring):
     return (i - 1, 0.0) if i > 0 else (n - 1, 1.0 if ring else 0.0)
 
 
-@njit
-def _fit(flavour, form, dt, length, L, ring, hp, sim, obs_lead, XO, VO, GO, w, K, want_grad, grad, SV, SG, SS, XF, VF):
-    """The loss of every segment, and with ``want_grad`` its gradient with respect to hp[:, :5] into grad
-    (n, 5). hp (n, 6): every vehicle's IDM parameters (real, or complex for a complex step); sim (n,): the
-    fitted (simulated) vehicles; obs_lead (n,): whose leader is replayed from the data; XO, VO, GO (T+1, n):
-    the observed positions, speeds and gaps; w [1/s^2] the spacing weight; K steps per segment. SV, SG, SS (n,)
-    receive each vehicle's sums of squared speed and gap errors and of its simulated speeds; XF, VF (T+1, n),
-    when they have rows, every simulated state (the data's where a vehicle is replayed or a segment starts).
-    Returns the loss."""
-    T1, n = XO.shape
-    steps = T1 - 1
-    zero = 0.0 * hp[0, 0]  # the number type of the computation
-    x = np.zeros(n) + zero
-    v = np.zeros(n) + zero
-    XS = np.zeros((K + 1, n)) + zero
-    VS = np.zeros((K + 1, n)) + zero
-    A = np.zeros((K, n)) + zero
-    Kp = K if want_grad else 0  # the partials are stored for the backward pass only
-    DG = np.zeros((Kp, n)) + zero
-    DV = np.zeros((Kp, n)) + zero
-    DVL = np.zeros((Kp, n)) + zero
-    DP = np.zeros((Kp, n, 5)) + zero
-    lx, lv = np.zeros(n) + zero, np.zeros(n) + zero
-    nlx, nlv = np.zeros(n) + zero, np.zeros(n) + zero
-    F = zero
-    for t0 in range(0, steps, K):
-        t1 = min(t0 + K, steps)
-        for i in range(n):
-            x[i], v[i] = XO[t0, i] + zero, VO[t0, i] + zero
-        XS[0], VS[0] = x, v
-        if XF.shape[0]:
-            XF[t0], VF[t0] = x, v
-        # -- forward: states t0 + 1 .. t1 and the partials of every acceleration on the way ------------------
-        for t in range(t0, t1):
-            j = t - t0
+def _check_fit(choice) -> str:
+    """The calibration kernel's choice (flavour, IDM form), checked like the core's (ringsumo.kernels.check_choice)."""
+    return check_choice((*choice, RING)).rsplit(", ", 1)[0]
+
+
+@specialise(_check_fit, what="the calibration's loss and gradient")
+def fit_kernel(flavour, form):
+    def fit_kernel(dt, length, L, ring, hp, sim, obs_lead, XO, VO, GO, w, K, want_grad, grad, SV, SG, SS, XF, VF):
+        """The loss of every segment, and with ``want_grad`` its gradient with respect to hp[:, :5] into grad
+        (n, 5). hp (n, 6): every vehicle's IDM parameters (real, or complex for a complex step); sim (n,): the
+        fitted (simulated) vehicles; obs_lead (n,): whose leader is replayed from the data; XO, VO, GO (T+1, n):
+        the observed positions, speeds and gaps; w [1/s^2] the spacing weight; K steps per segment. SV, SG, SS (n,)
+        receive each vehicle's sums of squared speed and gap errors and of its simulated speeds; XF, VF (T+1, n),
+        when they have rows, every simulated state (the data's where a vehicle is replayed or a segment starts).
+        Returns the loss."""
+        T1, n = XO.shape
+        steps = T1 - 1
+        zero = 0.0 * hp[0, 0]  # the number type of the computation
+        x = np.zeros(n) + zero
+        v = np.zeros(n) + zero
+        XS = np.zeros((K + 1, n)) + zero
+        VS = np.zeros((K + 1, n)) + zero
+        A = np.zeros((K, n)) + zero
+        Kp = K if want_grad else 0  # the partials are stored for the backward pass only
+        DG = np.zeros((Kp, n)) + zero
+        DV = np.zeros((Kp, n)) + zero
+        DVL = np.zeros((Kp, n)) + zero
+        DP = np.zeros((Kp, n, 5)) + zero
+        lx, lv = np.zeros(n) + zero, np.zeros(n) + zero
+        nlx, nlv = np.zeros(n) + zero, np.zeros(n) + zero
+        F = zero
+        for t0 in range(0, steps, K):
+            t1 = min(t0 + K, steps)
             for i in range(n):
-                if not sim[i]:
-                    continue
-                m, seam = _lead(i, n, ring)
-                xl, vl = (XO[t, m], VO[t, m]) if obs_lead[i] else (XS[j, m], VS[j, m])
-                gap = xl + seam * L - XS[j, i] - length
-                if not want_grad:  # the loss alone: the bare acceleration (the partials give it, to the bit)
-                    A[j, i] = idm(form, gap, VS[j, i], vl, hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
-                    continue
-                r = idm_partials(form, gap, VS[j, i], vl, hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
-                A[j, i], DG[j, i], DV[j, i], DVL[j, i] = r[0], r[1], r[2], r[3]
-                DP[j, i, 0], DP[j, i, 1], DP[j, i, 2], DP[j, i, 3], DP[j, i, 4] = r[4], r[5], r[6], r[7], r[8]
-            for i in range(n):
-                if sim[i]:
-                    x[i], v[i] = _step(flavour, XS[j, i], VS[j, i], A[j, i], dt)
-                else:
-                    x[i], v[i] = XO[t + 1, i] + zero, VO[t + 1, i] + zero
-            XS[j + 1], VS[j + 1] = x, v
+                x[i], v[i] = XO[t0, i] + zero, VO[t0, i] + zero
+            put2(XS[0], x, VS[0], v)
             if XF.shape[0]:
-                XF[t + 1], VF[t + 1] = x, v
-            for i in range(n):
-                if sim[i]:
+                put2(XF[t0], x, VF[t0], v)
+            # -- forward: states t0 + 1 .. t1 and the partials of every acceleration on the way ------------------
+            for t in range(t0, t1):
+                j = t - t0
+                for i in range(n):
+                    if not sim[i]:
+                        continue
                     m, seam = _lead(i, n, ring)
-                    xl = XO[t + 1, m] if obs_lead[i] else x[m]
-                    ev = v[i] - VO[t + 1, i]
-                    eg = (xl + seam * L - x[i] - length) - GO[t + 1, i]
-                    SV[i] += ev * ev
-                    SG[i] += eg * eg
-                    SS[i] += v[i]
-                    F += ev * ev + w * eg * eg
-        if not want_grad:
-            continue
-        # -- backward through the segment: the adjoint of state t1 down to state t0 + 1 -----------------------
-        lx[:] = 0.0
-        lv[:] = 0.0
-        for t in range(t1, t0, -1):
-            j = t - t0
-            for i in range(n):  # the loss at state t
-                if sim[i]:
-                    m, seam = _lead(i, n, ring)
-                    xl = XO[t, m] if obs_lead[i] else XS[j, m]
-                    eg = (xl + seam * L - XS[j, i] - length) - GO[t, i]
-                    lv[i] += 2.0 * (VS[j, i] - VO[t, i])
-                    lx[i] -= 2.0 * w * eg
+                    xl, vl = (XO[t, m], VO[t, m]) if obs_lead[i] else (XS[j, m], VS[j, m])
+                    gap = xl + seam * L - XS[j, i] - length
+                    if not want_grad:  # the loss alone: the bare acceleration (the partials give it, to the bit)
+                        A[j, i] = idm(
+                            form, gap, VS[j, i], vl, hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
+                        )
+                        continue
+                    r = idm_partials(
+                        form, gap, VS[j, i], vl, hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
+                    )
+                    A[j, i], DG[j, i], DV[j, i], DVL[j, i] = r[0], r[1], r[2], r[3]
+                    DP[j, i, 0], DP[j, i, 1], DP[j, i, 2], DP[j, i, 3], DP[j, i, 4] = r[4], r[5], r[6], r[7], r[8]
+                for i in range(n):
+                    if sim[i]:
+                        x[i], v[i] = _step(flavour, XS[j, i], VS[j, i], A[j, i], dt)
+                    else:
+                        x[i], v[i] = XO[t + 1, i] + zero, VO[t + 1, i] + zero
+                put2(XS[j + 1], x, VS[j + 1], v)
+                if XF.shape[0]:
+                    put2(XF[t + 1], x, VF[t + 1], v)
+                for i in range(n):
+                    if sim[i]:
+                        m, seam = _lead(i, n, ring)
+                        xl = XO[t + 1, m] if obs_lead[i] else x[m]
+                        ev = v[i] - VO[t + 1, i]
+                        eg = (xl + seam * L - x[i] - length) - GO[t + 1, i]
+                        SV[i] += ev * ev
+                        SG[i] += eg * eg
+                        SS[i] += v[i]
+                        F += ev * ev + w * eg * eg
+            if not want_grad:
+                continue
+            # -- backward through the segment: the adjoint of state t1 down to state t0 + 1 -----------------------
+            fill(lx, zero)
+            fill(lv, zero)
+            for t in range(t1, t0, -1):
+                j = t - t0
+                for i in range(n):  # the loss at state t
+                    if sim[i]:
+                        m, seam = _lead(i, n, ring)
+                        xl = XO[t, m] if obs_lead[i] else XS[j, m]
+                        eg = (xl + seam * L - XS[j, i] - length) - GO[t, i]
+                        lv[i] += 2.0 * (VS[j, i] - VO[t, i])
+                        lx[i] -= 2.0 * w * eg
+                        if not obs_lead[i]:
+                            lx[m] += 2.0 * w * eg
+                jj = j - 1  # the step from state t - 1 to t
+                fill(nlx, zero)
+                fill(nlv, zero)
+                for i in range(n):
+                    if not sim[i]:
+                        continue
+                    alpha, beta, gamma, eps = vjp_coeffs(flavour, VS[jj, i], A[jj, i], dt)
+                    la = gamma * lx[i] + eps * lv[i]
+                    for q in range(5):
+                        grad[i, q] += la * DP[jj, i, q]
+                    # gap_i = x_lead - x_i + const: d gap / d x_i = -1, d gap / d x_lead = +1 (a simulated leader)
+                    nlx[i] += lx[i] - la * DG[jj, i]
+                    nlv[i] += alpha * lx[i] + beta * lv[i] + la * DV[jj, i]
                     if not obs_lead[i]:
-                        lx[m] += 2.0 * w * eg
-            jj = j - 1  # the step from state t - 1 to t
-            nlx[:] = 0.0
-            nlv[:] = 0.0
-            for i in range(n):
-                if not sim[i]:
-                    continue
-                alpha, beta, gamma, eps = vjp_coeffs(flavour, VS[jj, i], A[jj, i], dt)
-                la = gamma * lx[i] + eps * lv[i]
-                for q in range(5):
-                    grad[i, q] += la * DP[jj, i, q]
-                # gap_i = x_lead - x_i + const: d gap / d x_i = -1, d gap / d x_lead = +1 (a simulated leader)
-                nlx[i] += lx[i] - la * DG[jj, i]
-                nlv[i] += alpha * lx[i] + beta * lv[i] + la * DV[jj, i]
-                if not obs_lead[i]:
-                    m, seam = _lead(i, n, ring)
-                    nlx[m] += la * DG[jj, i]
-                    nlv[m] += la * DVL[jj, i]
-            lx[:] = nlx
-            lv[:] = nlv
-    return F
+                        m, seam = _lead(i, n, ring)
+                        nlx[m] += la * DG[jj, i]
+                        nlv[m] += la * DVL[jj, i]
+                put2(lx, nlx, lv, nlv)
+        return F
+
+    return fit_kernel
 
 
 # -- the problem: parameters, their layout, the loss and its gradient ------------------------------------------
@@ -298,6 +310,7 @@ class CalibrationProblem:
         if mode not in MODES:
             raise ConfigError("mode", f"must be one of {', '.join(MODES)} (got {mode!r})")
         self.observed, self.flavour, self.form, self.mode = observed, int(flavour), int(form), mode
+        _check_fit((self.flavour, self.form))  # an unknown flavour or form fails here, before any compile
         self.fit = _check_names(fit)
         self.cols = np.array([FIT_NAMES.index(f) for f in self.fit], dtype=np.int64)
         n = observed.n
@@ -367,9 +380,7 @@ class CalibrationProblem:
         o = self.observed
         rows = o.steps + 1 if record else 0
         XF, VF = np.zeros((rows, n), dtype), np.zeros((rows, n), dtype)
-        F = _fit(
-            self.flavour,
-            self.form,
+        F = fit_kernel[self.flavour, self.form](
             o.dt,
             o.vehicle_length,
             self.L,

@@ -40,8 +40,8 @@ import math
 import numpy as np
 from numba import prange
 
-from ringsumo._jit import check_cache, njit
-from ringsumo.kernels import accelerations, advance, check_codes, lead_accel, leader_gap
+from ringsumo._jit import check_cache, njit, specialise
+from ringsumo.kernels import accelerations, advance, check_choice, lead_accel, leader_gap, put
 from ringsumo.models._piecewise import re
 from ringsumo.models.energy import ROW, step_energy, step_energy_grad
 from ringsumo.ring import MeanOf
@@ -52,27 +52,27 @@ PENALTY_WEIGHT = 1.0e4  # w
 _LN2 = math.log(2.0)
 
 
-@njit(inline="always")
+@njit
 def penalty(gap):
     if re(gap) < PENALTY_GAP:
         return PENALTY_WEIGHT * (np.exp(-PENALTY_RATE * _LN2 * (gap - PENALTY_GAP)) - 1.0)
     return 0.0 * gap
 
 
-@njit(inline="always")
+@njit
 def penalty_grad(gap):
     if re(gap) < PENALTY_GAP:
         return -PENALTY_WEIGHT * PENALTY_RATE * _LN2 * np.exp(-PENALTY_RATE * _LN2 * (gap - PENALTY_GAP))
     return 0.0 * gap
 
 
-@njit(inline="always")
+@njit
 def speed_grad(v, vbar):
     """dF/dv at one vehicle-state."""
     return 2.0 * (v - vbar) - 1.0
 
 
-@njit(inline="always")
+@njit
 def accumulate(v, g, s1, s2):
     """Add one state's speeds to the per-vehicle sums s1 (of v) and s2 (of v^2); return its penalty.
 
@@ -86,7 +86,7 @@ def accumulate(v, g, s1, s2):
     return pen
 
 
-@njit(inline="always")
+@njit
 def energy_term(w, c, dt, v_before, v):
     """w x the ring's fuel [g] of the step that took speeds v_before to v (c: the fuel row of Rings.energy)."""
     tot = 0.0 * v[0]
@@ -95,14 +95,14 @@ def energy_term(w, c, dt, v_before, v):
     return w * (tot / 1000.0)
 
 
-@njit(inline="always")
+@njit
 def energy_term_grad(w, c, dt, v_before, v, i):
     """d energy_term / d v_before[i], d energy_term / d v[i]."""
     gb, gv = step_energy_grad(v_before[i], v[i], dt, c)
     return w * (gb / 1000.0), w * (gv / 1000.0)
 
 
-@njit(inline="always")
+@njit
 def finish(s1, s2, pen, n_states):
     """F from the sums: sum_i (s2_i - s1_i vbar_i) - N sum_i vbar_i + penalty, vbar_i = s1_i / N."""
     sq = 0.0 * s1[0]
@@ -144,56 +144,65 @@ def objective(V, G, system=None):
     return F[0] if V.ndim == 2 else F
 
 
-@njit
-def _ring_loss(rings, x0, v0, steps, b, F, mean_speed, min_gap):
-    """F, mean speed and minimum gap of ring b's horizon from (x0[b], v0[b]) (``rings``: ringsumo.kernels.Rings),
-    by one forward pass that keeps nothing but the running sums: what a population method or finite
-    differences call."""
-    n = x0.shape[1]
-    x, v = x0[b].copy(), v0[b].copy()
-    a, g = np.empty_like(x), np.empty_like(x)
-    far = np.empty(n, np.int64)
-    s1, s2 = np.zeros_like(x), np.zeros_like(x)
-    pen = 0.0 * x[0]
-    mg = np.inf
-    w_e, c_e, dt = rings.energy[0], rings.energy[1:], rings.dt  # the energy term (module docstring)
-    v_before = np.empty_like(v)
-    for t in range(steps + 1):
-        if t < steps:
-            accelerations(rings, b, x, v, a, g, far, lead_accel(rings, t, v[0]))
-        else:
+@specialise(check_choice, what="the loss")
+def ring_loss(flavour, form, geo):
+    def ring_loss(rings, x0, v0, steps, b, F, mean_speed, min_gap):
+        """F, mean speed and minimum gap of ring b's horizon from (x0[b], v0[b]) (``rings``:
+        ringsumo.kernels.Rings), by one forward pass that keeps nothing but the running sums: what a population
+        method or finite differences call."""
+        n = x0.shape[1]
+        x, v = x0[b].copy(), v0[b].copy()
+        a, g = np.empty_like(x), np.empty_like(x)
+        far = np.empty(n, np.int64)
+        s1, s2 = np.zeros_like(x), np.zeros_like(x)
+        pen = 0.0 * x[0]
+        mg = np.inf
+        w_e, c_e, dt = rings.energy[0], rings.energy[1:], rings.dt  # the energy term (module docstring)
+        v_before = np.empty_like(v)
+        for t in range(steps + 1):
+            if t < steps:
+                accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]))
+            else:
+                for i in range(n):
+                    g[i] = leader_gap(geo, rings, b, x, i)
+            pen += accumulate(v, g, s1, s2)
             for i in range(n):
-                g[i] = leader_gap(rings, b, x, i)
-        pen += accumulate(v, g, s1, s2)
-        for i in range(n):
-            mg = min(mg, re(g[i]))
-        if t < steps:
-            if w_e != 0.0:
-                v_before[:] = v
-            advance(rings, b, x, v, a)
-            if w_e != 0.0:  # added to the penalty's sum: both enter F as they are
-                pen += energy_term(w_e, c_e, dt, v_before, v)
-    F[b] = finish(s1, s2, pen, steps + 1)
-    mean_speed[b] = re(s1.sum()) / ((steps + 1) * n)
-    min_gap[b] = mg
+                mg = min(mg, re(g[i]))
+            if t < steps:
+                if w_e != 0.0:
+                    put(v_before, v)
+                advance(flavour, geo, rings, b, x, v, a)
+                if w_e != 0.0:  # added to the penalty's sum: both enter F as they are
+                    pen += energy_term(w_e, c_e, dt, v_before, v)
+        F[b] = finish(s1, s2, pen, steps + 1)
+        mean_speed[b] = re(s1.sum()) / ((steps + 1) * n)
+        min_gap[b] = mg
+
+    return ring_loss
 
 
-@njit
-def horizon_loss(rings, x0, v0, steps, F, mean_speed, min_gap):
-    """The loss of each ring of a batch (see _ring_loss), one ring after the other."""
-    for b in range(x0.shape[0]):
-        _ring_loss(rings, x0, v0, steps, b, F, mean_speed, min_gap)
+@specialise(check_choice, calls={"ring_loss": ring_loss}, what="the loss")
+def horizon_loss(flavour, form, geo):
+    def horizon_loss(rings, x0, v0, steps, F, mean_speed, min_gap):
+        """The loss of each ring of a batch (see ring_loss), one ring after the other."""
+        for b in range(x0.shape[0]):
+            ring_loss(rings, x0, v0, steps, b, F, mean_speed, min_gap)
+
+    return horizon_loss
 
 
 # The rings of a batch are independent: on a batch (a population, probes, several starts) the cores share
 # them (benchmarks/bench_simulator.py measures it). Each ring's arithmetic is the same either way, so batched
 # losses equal unbatched ones to the bit. (A separate function, not a second compilation of the one above:
 # numba's disk cache keys on the function, not on its compiler flags.)
-@njit(parallel=True)
-def horizon_loss_parallel(rings, x0, v0, steps, F, mean_speed, min_gap):
-    check_codes(rings, x0, v0)  # an unknown code raises here, not lost in the parallel loop
-    for b in prange(x0.shape[0]):  # prange counts unsigned: signed b, so the serial variant's compiled code serves
-        _ring_loss(rings, x0, v0, steps, np.int64(b), F, mean_speed, min_gap)
+@specialise(check_choice, calls={"ring_loss": ring_loss}, parallel=True, what="the batched loss")
+def horizon_loss_parallel(flavour, form, geo):
+    def horizon_loss_parallel(rings, x0, v0, steps, F, mean_speed, min_gap):
+        # prange counts unsigned: signed b, so the serial variant's compiled code serves
+        for b in prange(x0.shape[0]):
+            ring_loss(rings, x0, v0, steps, np.int64(b), F, mean_speed, min_gap)
+
+    return horizon_loss_parallel
 
 
 PARALLEL_MIN_BATCH = 4  # below this the thread pool's start costs more than it saves
@@ -221,7 +230,7 @@ def loss(problem, p=None) -> LossResult:
     B = x0.shape[0]
     F, ms, mg = np.empty(B, x0.dtype), np.empty(B), np.empty(B)
     kernel = horizon_loss_parallel if B >= PARALLEL_MIN_BATCH else horizon_loss
-    kernel(rings, x0, v0, problem.steps, F, ms, mg)
+    kernel[problem.system.choice](rings, x0, v0, problem.steps, F, ms, mg)
     if problem.batched or p_batched:
         return LossResult(F, ms, mg)
     return LossResult(F[0] if np.iscomplexobj(F) else float(F[0]), float(ms[0]), float(mg[0]))

@@ -18,12 +18,21 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import os
+import re
+import sys
+import time
+import types
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numba
+from numba.core import event
+from numba.core.caching import FunctionCache
 
 _KERNELS: list = []  # every dispatcher made by njit below, for check_cache
+_SPECIALISED: list = []  # every kernel factory made by specialise below, for check_cache
 _PACKAGE = Path(__file__).resolve().parent
 # The files that define kernels (tests/test_layering.py checks that no kernel lives elsewhere), relative to the
 # ringsumo package and to the optimiser package (ringsumo.optimizer, wherever it was found).
@@ -60,12 +69,21 @@ def _digest() -> str:
     return h.hexdigest()[:16]
 
 
+def _cache_path(py_func: Any) -> Path | None:
+    """The folder numba keeps ``py_func``'s cache files in (beside the source, or under NUMBA_CACHE_DIR)."""
+    try:
+        return Path(FunctionCache(py_func)._cache_path)
+    except RuntimeError:  # no folder numba can write for this source
+        return None
+
+
 def check_cache() -> None:
     """Flush the disk cache of every core kernel if the core's sources changed since it was written.
 
     The stamp is kept per source file, not per cache folder: the kernels of one folder are registered file by
     file as their modules are imported, and a folder-wide stamp written after the first file would have kept
-    the next file's stale entries."""
+    the next file's stale entries. A source file's specialised kernels (:func:`specialise`) are made on first
+    use, after this check: their cache files are found by name (numba names them after the source file)."""
     digest = _digest()
     by_file: dict = {}
     for d in _KERNELS:
@@ -74,6 +92,10 @@ def check_cache() -> None:
         if path is not None:
             stem = Path(d.py_func.__code__.co_filename).stem
             by_file.setdefault((Path(path), stem), []).append(cache)
+    for factory in _SPECIALISED:
+        path = _cache_path(factory.build)
+        if path is not None:
+            by_file.setdefault((path, Path(factory.build.__code__.co_filename).stem), [])
     for (path, stem), caches in by_file.items():
         tag = f"ringsumo-core-{stem}-{digest}.stamp"
         if (path / tag).exists():
@@ -81,6 +103,8 @@ def check_cache() -> None:
         try:
             for c in caches:
                 c.flush()
+            for old in path.glob(f"{stem}.*__*-*.nb[ic]"):  # the specialised kernels' entries (their names: _name)
+                old.unlink()
             for old in path.glob(f"ringsumo-core-{stem}-*.stamp"):
                 old.unlink()
             for old in path.glob("ringsumo-core-????????????????.stamp"):  # the former folder-wide stamp
@@ -89,6 +113,114 @@ def check_cache() -> None:
             (path / tag).touch()
         except OSError:  # a cache folder we cannot write: numba will not write there either
             pass
+
+
+class Specialised:
+    """A kernel compiled per choice: ``factory[choice]`` is the numba dispatcher of ``build(*choice)``, made on
+    first use and kept; ``choice`` is a tuple of small integers (the flavour, IDM form and geometry codes of
+    ringsumo.kernels.Choice, say).
+
+    ``build`` returns the kernel's Python function for that choice, a closure over the choice's integers: numba
+    reads a closure's integers as constants and prunes every branch on them before it types anything (the
+    dispatches of ringsumo.kernels compare those constants), so each specialisation compiles its own path and
+    nothing else. The cache stays warm across processes: each specialisation gets its own name, hence its own
+    index file in numba's disk cache (numba keys an entry on the bytecode and the closure's values, which are
+    plain integers here). ``calls`` names the specialised kernels the function calls, by the global name it
+    calls them by: each specialisation sees that name bound to the callee's specialisation for the same choice.
+    They are bound as globals, not closed over, since numba keys its cache on a closure's contents and a
+    dispatcher's key is new in every process (numba's uuid), which would recompile it in every process.
+
+    ``check(choice)`` refuses an unknown choice in Python, before anything compiles (a ConfigError naming the
+    choices), and returns the choice in words, which name the specialisation; ``what`` names the kernel in the
+    line a compile prints (:class:`_CompileNotice`)."""
+
+    def __init__(self, build: Callable, check: Callable, calls: dict | None = None, what: str = "", **opts: Any):
+        self.build, self.check, self.calls, self.opts = build, check, dict(calls or {}), opts
+        self.what = what or build.__name__
+        self.__name__ = self.__qualname__ = build.__name__
+        self._made: dict = {}
+        _SPECIALISED.append(self)
+
+    def __getitem__(self, choice: tuple) -> Any:
+        d = self._made.get(choice)
+        if d is None:
+            d = self._made[choice] = self._make(tuple(choice))
+        return d
+
+    def _make(self, choice: tuple) -> Any:
+        words = self.check(choice)
+        name = re.sub(r"\W+", "_", words)
+        f = self.build(*choice)
+        if self.calls:
+            glob = dict(f.__globals__)
+            glob.update({g: callee[choice] for g, callee in self.calls.items()})
+            f = types.FunctionType(f.__code__, glob, f.__name__, f.__defaults__, f.__closure__)
+        f.__qualname__ = f"{self.build.__name__}__{name}"  # its own entry in the disk cache (see the class)
+        d = njit(**self.opts)(f)
+        _NOTICES[d] = (self, words)
+        return d
+
+    def __call__(self, *args: Any) -> Any:
+        """A kernel factory runs nothing itself: inside another specialised kernel its name is bound to the
+        callee's specialisation (``calls``); from Python, ``factory[choice](...)``."""
+        raise TypeError(f"{self.__name__} is compiled per choice: call {self.__name__}[choice](...)")
+
+    @property
+    def made(self) -> dict:
+        """The specialisations made in this process, by choice."""
+        return dict(self._made)
+
+
+def specialise(
+    check: Callable, calls: dict | None = None, what: str = "", **opts: Any
+) -> Callable[[Callable], Specialised]:
+    """Decorator: ``build`` (a function of the choice's integers returning the kernel's Python function) becomes
+    a :class:`Specialised` kernel factory; ``opts`` are njit's (``parallel=True``, say)."""
+
+    def wrap(build: Callable) -> Specialised:
+        return Specialised(build, check, calls, what, **opts)
+
+    return wrap
+
+
+_NOTICES: dict = {}  # specialised dispatcher -> (its factory, its choice in words)
+
+
+class _CompileNotice(event.Listener):
+    """Says on stderr, in one line, when a command has to compile a specialised kernel, before it does ("compiling
+    the adjoint for sumo, sumo IDM, lanes, once, about 20 s") and the time it took after. numba signals a compile
+    only where its disk cache has no entry: a cached kernel loads silently. The kernels it compiles inside
+    (its callees) are part of the line. The estimate is the kernel's cold compile measured by
+    benchmarks/bench_compile.py (ringsumo._compile_estimates). RINGSUMO_QUIET_COMPILE=1 silences it."""
+
+    def __init__(self) -> None:
+        self.depth = 0
+        self.outer: tuple | None = None
+
+    def on_start(self, ev: Any) -> None:
+        self.depth += 1
+        notice = _NOTICES.get(ev.data.get("dispatcher"))
+        if self.outer is None and notice is not None:
+            self.outer = (self.depth, notice, time.perf_counter())
+            if not os.environ.get("RINGSUMO_QUIET_COMPILE"):
+                from ._compile_estimates import ESTIMATES
+
+                factory, words = notice
+                est = ESTIMATES.get(factory.__name__)
+                about = f", about {est:.0f} s" if est else ""
+                print(f"ringsumo: compiling {factory.what} for {words}, once{about}", file=sys.stderr, flush=True)
+
+    def on_end(self, ev: Any) -> None:
+        if self.outer is not None and self.outer[0] == self.depth:
+            _, (factory, words), t0 = self.outer
+            self.outer = None
+            if not os.environ.get("RINGSUMO_QUIET_COMPILE"):
+                took = time.perf_counter() - t0
+                print(f"ringsumo: compiled {factory.what} for {words} in {took:.1f} s", file=sys.stderr, flush=True)
+        self.depth -= 1
+
+
+event.register("numba:compile", _CompileNotice())
 
 
 def specialised(dispatcher: Any, *args: Any) -> Any:

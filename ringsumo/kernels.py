@@ -2,6 +2,15 @@
 recorded rollout, the gaps of recorded states. Everything here is numba-compiled and runs on float64 and on
 complex128 (the complex-step check differentiates this very code).
 
+Compiled per choice. The integrator flavour, the humans' IDM form and the geometry shape every kernel; they are
+chosen once per system (:class:`Choice`, built in ringsumo.ring.RingSystem.choice) and each kernel is compiled
+for that choice alone (``rollout[choice]``, ringsumo._jit.Specialised): the helpers below take the choice's
+codes as their first arguments, and in a specialised kernel those are compile-time constants, so numba prunes
+every other branch before it types anything. A command compiles the path it runs and no other. The AVs'
+controller is not a choice of the kernels at all: every controller, built-in or external, reaches them as a
+pair of compiled function values in the record (ctrl_a, ctrl_p; ringsumo.models.controllers.functions), so a
+new controller compiles its own two small functions and no kernel.
+
 A batch of B rings reaches every kernel as one record, :class:`Rings` (built in one place,
 ``ringsumo.ring.RingSystem.rings``); a kernel of one ring takes the record and the ring's index b. Its state is
 two arrays x (positions [m]) and v (speeds [m/s]) of shape (n,), or (B, n) for the batch. Vehicle i follows
@@ -32,32 +41,73 @@ from numba.core import types
 from numba.core.types import WrapperAddressProtocol
 
 from . import lanes
-from ._jit import check_cache, njit
-from .dynamics import command_speed, forward_euler, sumo_ballistic, sumo_euler
-from .models import controllers
+from ._jit import check_cache, njit, specialise
+from .dynamics import FLAVOURS, command_speed, forward_euler, sumo_ballistic, sumo_euler
+from .errors import ConfigError
 from .models._piecewise import minimum, re
-from .models.idm import free_term, idm, idm_partials, idm_sumo, idm_sumo_partials
+from .models.idm import FORMS, free_term, idm, idm_partials, idm_sumo, idm_sumo_partials
 
 RING, LANES, ROAD, ROAD_LANES = 0, 1, 2, 3
+GEOMETRIES = {"ring": RING, "lanes": LANES, "road": ROAD, "road_lanes": ROAD_LANES}  # the kernels' geometry codes
 NO_LEADER_GAP = 1.0e6  # [m]: the road's first vehicle sees nothing ahead (a gap no model reacts to, finite for
 # the loss's penalty, 0 x gap, and for complex steps)
 
 
+class Choice(NamedTuple):
+    """What a kernel is compiled for: the integrator flavour (ringsumo.dynamics, the module's CODE), the humans'
+    IDM form (ringsumo.models.idm.FORMS) and the geometry (:data:`GEOMETRIES`). Chosen once per system
+    (ringsumo.ring.RingSystem.choice); ``kernel[choice]`` is the kernel compiled for it."""
+
+    flavour: int
+    form: int
+    geo: int
+
+
+_FLAVOUR_NAMES = {m.CODE: m.NAME for m in FLAVOURS.values()}
+_FORM_NAMES = {c: n for n, c in FORMS.items()}
+_GEO_NAMES = {c: n for n, c in GEOMETRIES.items()}
+
+
+def _name(codes: dict, code, what: str) -> str:
+    if code not in codes:
+        raise ConfigError(what, f"no kernels for code {code!r}: the choices are {', '.join(map(str, codes.values()))}")
+    return codes[code]
+
+
+def check_choice(choice) -> str:
+    """What a kernel choice (flavour, form, geometry codes: :class:`Choice`) is, in words ("sumo, sumo IDM,
+    lanes"); an unknown code is refused here, in Python, before anything compiles, naming the choices."""
+    if len(choice) != 3:
+        raise ConfigError("choice", f"a kernel choice is (flavour, form, geometry), got {choice!r}")
+    f, m, g = choice
+    flavour, form, geo = (
+        _name(_FLAVOUR_NAMES, f, "flavour"),
+        _name(_FORM_NAMES, m, "form"),
+        _name(_GEO_NAMES, g, "geometry"),
+    )
+    return f"{flavour}, {form} IDM, {geo}"
+
+
+def choose(flavour: str, form: str, geometry: str) -> Choice:
+    """The :class:`Choice` of the names (``"sumo"``, ``"sumo"``, ``"lanes"``), each checked against its choices."""
+    codes = {m.NAME: m.CODE for m in FLAVOURS.values()}
+    for what, name, known in (("flavour", flavour, codes), ("form", form, FORMS), ("geometry", geometry, GEOMETRIES)):
+        if name not in known:
+            raise ConfigError(what, f"must be one of {', '.join(known)} (got {name!r})")
+    return Choice(codes[flavour], FORMS[form], GEOMETRIES[geometry])
+
+
 class Rings(NamedTuple):
     """B rings as the kernels take them: what travels together from the system to every kernel, in one record
-    (a new input is one field here and one value where ringsumo.ring.RingSystem.rings builds it).
+    (a new input is one field here and one value where ringsumo.ring.RingSystem.rings builds it). What the
+    kernel is compiled for (:class:`Choice`) is not in it: that is the kernel's, not the data's.
 
     A NamedTuple rather than a numba structref: numba passes it by value, so inside the kernels its fields are
     plain values, as separate arguments were (rollouts and gradients measured as fast as before), it caches
     like them, and it cannot change behind a kernel's back. A structref (a mutable heap object whose fields
-    the kernels load through memory) is handed to a kernel faster, 0.6 us against 2 us without function
-    values and 30 us with them (measured), but is built by a compiled constructor that types its function
-    values in Python: 140 us a record, against 1 us, and a record is built for every call."""
+    the kernels load through memory) is handed to a kernel faster, but is built by a compiled constructor that
+    types its function values in Python, and a record is built for every call."""
 
-    flavour: int  # the integrator (ringsumo.dynamics, the module's CODE)
-    form: int  # the humans' IDM form (ringsumo.models.idm: PAPER, SUMO)
-    geo: int  # the geometry: RING, LANES, ROAD, ROAD_LANES
-    ctrl: int  # the AVs' controller (ringsumo.models.controllers, ControllerSpec.code)
     dt: float  # [s] step
     length: float  # [m] vehicle length
     L: np.ndarray  # (B,) [m] ring (road) length
@@ -69,16 +119,16 @@ class Rings(NamedTuple):
     # the loss's energy term (optimizer.loss, issue 23): [weight 1/g, then the emission class's fuel row of
     # ringsumo.models.energy]; weight 0: no energy term (the paper's loss, to the bit)
     energy: np.ndarray  # (1 + ringsumo.models.energy.ROW,)
-    ext_a: Any  # an external controller's compiled accel, for P's number type (a placeholder otherwise; None
-    # for a kernel that calls no controller function, see RingSystem._one_ring)
-    ext_p: Any  # its compiled partials
+    ctrl_a: Any  # the AVs' controller's compiled accel (gap, v, vl, p) -> a, for P's number type
+    # (ringsumo.models.controllers.functions; None for a kernel that calls no controller, see RingSystem._one_ring)
+    ctrl_p: Any  # its compiled partials (gap, v, vl, p, dp) -> (a, da/dgap, da/dv, da/dvl), da/dp into dp
 
     @property
     def _numba_type_(self):
-        """numba's type of the record. numba's dispatcher cannot fingerprint a function value (ext_a, ext_p);
+        """numba's type of the record. numba's dispatcher cannot fingerprint a function value (ctrl_a, ctrl_p);
         for such a value it asks for ``_numba_type_`` before typing it in Python, which for the whole record
-        takes 60 us a kernel call (measured; longer than a short horizon runs). The type is computed once per
-        combination of what numba's type depends on: each array's class, dtype, dimensions, contiguity and
+        takes tens of microseconds a kernel call (longer than a short horizon runs). The type is computed once
+        per combination of what numba's type depends on: each array's class, dtype, dimensions, contiguity and
         writeability, each function value's signature, each scalar's class."""
         key = tuple(map(_type_key, self))
         t = _RECORD_TYPES.get(key)
@@ -99,20 +149,45 @@ def _type_key(v):
     return type(v)
 
 
+# Copies between arrays as loops, not slice assignments (``X[t, b] = x``): numba compiles a slice assignment's
+# shape check and its error path anew at every one, about a second each (measured: 6 of a rollout's 14 s).
+@njit
+def put(dst, src):
+    """dst[i] = src[i] for every i of src (1-d)."""
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
+@njit
+def put2(dst1, src1, dst2, src2):
+    """:func:`put` of two pairs (a state's positions and speeds)."""
+    for i in range(src1.shape[0]):
+        dst1[i] = src1[i]
+        dst2[i] = src2[i]
+
+
+@njit
+def fill(dst, value):
+    """dst[i] = value for every i (1-d)."""
+    for i in range(dst.shape[0]):
+        dst[i] = value
+
+
+# -- the helpers: the choice's codes first, constants in every specialised kernel ------------------------------
 # Reading the record. An inlined helper binds the record it is handed, which counts a reference to every array
 # in it, and gives them back where the record is last used; where that is the helper's first block, LLVM drops
 # both (measured: otherwise some 40 ns a step). So each helper below reads the fields it needs at its top and
 # does not touch the record after a branch.
 @njit(inline="always")
-def lead_accel(rings, t, v0):
+def lead_accel(geo, rings, t, v0):
     """The acceleration that takes the road's first vehicle from speed v0 at step t to lead[t + 1]."""
-    geo, lead, dt = rings.geo, rings.lead, rings.dt
+    lead, dt = rings.lead, rings.dt
     if geo == ROAD or geo == ROAD_LANES:
         return (lead[t + 1] - v0) / dt
     return 0.0 * v0
 
 
-@njit(inline="always")
+@njit
 def ring_gap(x, i, L, length):
     """Bumper-to-bumper gap of vehicle i to its leader on a RING: leader's rear bumper minus own front."""
     n = x.shape[0]
@@ -138,19 +213,19 @@ def _gap(geo, x, i, L, lane, length, s0):
 
 
 @njit(inline="always")
-def leader_gap(rings, b, x, i):
+def leader_gap(geo, rings, b, x, i):
     """The gap vehicle i of ring b sees to its leader: what the AV's controller is fed and what the loss
     penalises."""
-    return _gap(rings.geo, x, i, rings.L[b], rings.lane[b], rings.length, rings.hp[b, i, 2])
+    return _gap(geo, x, i, rings.L[b], rings.lane[b], rings.length, rings.hp[b, i, 2])
 
 
 @njit(inline="always")
-def accelerations(rings, b, x, v, a, g, far, a_lead):
+def accelerations(form, geo, rings, b, x, v, a, g, far, a_lead):
     """a[i]: every vehicle's acceleration at state (x, v) of ring b; g[i]: its leader gap. ``far`` is (n,) int
     scratch; ``a_lead`` the road's first vehicle's acceleration (:func:`lead_accel`)."""
     n = x.shape[0]
-    form, geo, ctrl, length, L, lane = rings.form, rings.geo, rings.ctrl, rings.length, rings.L[b], rings.lane[b]
-    hp, av, P, ext_a = rings.hp[b], rings.av, rings.P[b], rings.ext_a
+    length, L, lane = rings.length, rings.L[b], rings.lane[b]
+    hp, av, P, ctrl_a = rings.hp[b], rings.av, rings.P[b], rings.ctrl_a
     if geo == ROAD or geo == ROAD_LANES:
         g[0] = _gap(geo, x, 0, L, lane, length, hp[0, 2])
         a[0] = a_lead
@@ -183,11 +258,11 @@ def accelerations(rings, b, x, v, a, g, far, a_lead):
     for q in range(av.shape[0]):
         i = av[q]
         j = i - 1 if i > 0 else n - 1
-        a[i] = controllers.accel(ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q], ext_a)
+        a[i] = ctrl_a(g[i], v[i], v[j], P[q])
 
 
 @njit(inline="always")  # a call would count a reference to each of the record's arrays, every step
-def accel_partials(rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead):
+def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead):
     """Partials of the accelerations at state (x, v) of ring b: a, g as in :func:`accelerations`; da/dgap,
     da/dv, da/dv_ref; dP[q] = da/dp of AV q.
 
@@ -196,8 +271,8 @@ def accel_partials(rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead):
     x_ref - x_i plus a constant (piecewise), so d gap / d x_ref = 1 = - d gap / d x_i.
     """
     n = x.shape[0]
-    form, geo, ctrl, length, L, lane = rings.form, rings.geo, rings.ctrl, rings.length, rings.L[b], rings.lane[b]
-    hp, av, P, ext_p = rings.hp[b], rings.av, rings.P[b], rings.ext_p
+    length, L, lane = rings.length, rings.L[b], rings.lane[b]
+    hp, av, P, ctrl_p = rings.hp[b], rings.av, rings.P[b], rings.ctrl_p
     for i in range(n):
         j = i - 1 if i > 0 else n - 1
         v0, T, s0, aa, bb, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
@@ -226,15 +301,14 @@ def accel_partials(rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead):
         i = av[q]
         j = i - 1 if i > 0 else n - 1
         ref[i] = j
-        a[i], dg[i], dv[i], dvl[i] = controllers.partials(ctrl, form, hp[i, 5], g[i], v[i], v[j], P[q], dP[q], ext_p)
+        a[i], dg[i], dv[i], dvl[i] = ctrl_p(g[i], v[i], v[j], P[q], dP[q])
 
 
 @njit(inline="always")
-def advance(rings, b, x, v, a):
+def advance(flavour, geo, rings, b, x, v, a):
     """One step of ring b from accelerations a, in place; then the geometry's shift (see the module docstring)."""
     n = x.shape[0]
-    flavour, geo, dt, L, lane = rings.flavour, rings.geo, rings.dt, rings.L[b], rings.lane[b]
-    # one loop per flavour: the choice is made once a step, not once a vehicle
+    dt, L, lane = rings.dt, rings.L[b], rings.lane[b]
     if flavour == forward_euler.CODE:
         for i in range(n):
             x[i], v[i] = forward_euler.step(x[i], v[i], a[i], dt)
@@ -255,94 +329,127 @@ def advance(rings, b, x, v, a):
             x[i] = lanes.wrap(x[i], lane)
 
 
-@njit
-def advance_with(rings, b, x, v, a):
-    """(x, v) of ring b one step on under given accelerations a, as new arrays."""
-    x1, v1 = x.copy(), v.copy()
-    advance(rings, b, x1, v1, a)
-    return x1, v1
-
-
-@njit
-def rollout(rings, x0, v0, steps, X, V):
-    """``steps`` steps of the B rings from (x0, v0) (B, n). X, V (steps+1, B, n) receive every state; with
-    X.shape[0] == 1 only the final one."""
-    B, n = x0.shape
-    record = X.shape[0] > 1
-    for b in range(B):
-        x, v = x0[b].copy(), v0[b].copy()
-        a = np.empty_like(x)
-        g = np.empty_like(x)
-        far = np.empty(n, np.int64)
-        if record:
-            X[0, b], V[0, b] = x, v
-        for t in range(steps):
-            accelerations(rings, b, x, v, a, g, far, lead_accel(rings, t, v[0]))
-            advance(rings, b, x, v, a)
-            if record:
-                X[t + 1, b], V[t + 1, b] = x, v
-        if not record:
-            X[0, b], V[0, b] = x, v
-
-
 @njit(inline="always")
-def _commanded_ring(rings, b, x, v, av, u, t, a, g, far, G):
+def commanded_ring(flavour, form, geo, rings, b, x, v, av, u, t, a, g, far, G):
     """One step of ring b (x[b], v[b] in place) with the AVs av[b] driven by the accelerations u[b] [m/s^2], at
     step t[b] of the record's leader profile; G[b] receives the new state's gaps."""
     n = x.shape[1]
     xb, vb = x[b], v[b]
     # the gap's fields read here, once, not by leader_gap in the loop below (see the comment above lead_accel)
-    geo, length, L, lane, hp = rings.geo, rings.length, rings.L[b], rings.lane[b], rings.hp[b]
+    length, L, lane, hp = rings.length, rings.L[b], rings.lane[b], rings.hp[b]
     # every vehicle as a human first (the record carries no AVs), then the commanded AVs: the same arithmetic as
     # a controller's AV in :func:`accelerations`, with the controller's value replaced by the command
-    accelerations(rings, b, xb, vb, a, g, far, lead_accel(rings, t[b], vb[0]))
+    accelerations(form, geo, rings, b, xb, vb, a, g, far, lead_accel(geo, rings, t[b], vb[0]))
     for q in range(av.shape[1]):
         a[av[b, q]] = u[b, q]
-    advance(rings, b, xb, vb, a)
+    advance(flavour, geo, rings, b, xb, vb, a)
     for i in range(n):
         G[b, i] = _gap(geo, xb, i, L, lane, length, hp[i, 2])
 
 
-@njit
-def check_codes(rings, x0, v0):
-    """One step of ring 0 from (x0[0], v0[0]), thrown away: it raises where the record holds a code with no
-    branch (every dispatch raises on one rather than run another model). The parallel kernels call it before
-    their parallel loop, since numba loses an exception raised inside one (numba issue 9673) and the kernel
-    would return whatever the loop left."""
-    x, v = x0[0].copy(), v0[0].copy()
-    n = x.shape[0]
-    a, g = np.empty_like(x), np.empty_like(x)
-    accelerations(rings, 0, x, v, a, g, np.empty(n, np.int64), 0.0 * v[0])
-    advance(rings, 0, x, v, a)
+# -- the kernels, one per choice -------------------------------------------------------------------------------
+@specialise(check_choice, what="the warm-up's first step")
+def advance_with(flavour, form, geo):
+    def advance_with(rings, b, x, v, a):
+        """(x, v) of ring b one step on under given accelerations a, as new arrays."""
+        x1, v1 = x.copy(), v.copy()
+        advance(flavour, geo, rings, b, x1, v1, a)
+        return x1, v1
+
+    return advance_with
 
 
-@njit
-def gaps(rings, X, G):
-    """G[t, b, i]: the leader gap of every recorded state X (T, B, n)."""
-    T, B, n = X.shape
-    for t in range(T):
+@specialise(check_choice, what="the rollout")
+def rollout(flavour, form, geo):
+    def rollout(rings, x0, v0, steps, X, V):
+        """``steps`` steps of the B rings from (x0, v0) (B, n). X, V (steps+1, B, n) receive every state; with
+        X.shape[0] == 1 only the final one."""
+        B, n = x0.shape
+        record = X.shape[0] > 1
         for b in range(B):
-            for i in range(n):
-                G[t, b, i] = leader_gap(rings, b, X[t, b], i)
+            x, v = x0[b].copy(), v0[b].copy()
+            a = np.empty_like(x)
+            g = np.empty_like(x)
+            far = np.empty(n, np.int64)
+            if record:
+                put2(X[0, b], x, V[0, b], v)
+            for t in range(steps):
+                accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]))
+                advance(flavour, geo, rings, b, x, v, a)
+                if record:
+                    put2(X[t + 1, b], x, V[t + 1, b], v)
+            if not record:
+                put2(X[0, b], x, V[0, b], v)
+
+    return rollout
+
+
+@specialise(check_choice, what="the accelerations")
+def accelerations_at(flavour, form, geo):
+    def accelerations_at(rings, x, v, t, a, g):
+        """a[b], g[b]: every vehicle's acceleration and gap at the states (x, v) (B, n), at step t of the record's
+        leader profile (RingSystem.accel)."""
+        n = x.shape[1]
+        far = np.empty(n, np.int64)
+        for b in range(x.shape[0]):
+            accelerations(form, geo, rings, b, x[b], v[b], a[b], g[b], far, lead_accel(geo, rings, t, v[b, 0]))
+
+    return accelerations_at
+
+
+@specialise(check_choice, what="the partials")
+def partials_at(flavour, form, geo):
+    def partials_at(rings, b, x, v, a, g, dg, dv, dvl, ref, dP):
+        """:func:`accel_partials` of ring b at state (x, v), the road's leader unaccelerated (the stability
+        analysis linearises at an equilibrium)."""
+        far = np.empty(x.shape[0], np.int64)
+        accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, 0.0 * v[0])
+
+    return partials_at
+
+
+@specialise(check_choice, what="the gaps")
+def gaps(flavour, form, geo):
+    def gaps(rings, X, G):
+        """G[t, b, i]: the leader gap of every recorded state X (T, B, n)."""
+        T, B, n = X.shape
+        for t in range(T):
+            for b in range(B):
+                for i in range(n):
+                    G[t, b, i] = leader_gap(geo, rings, b, X[t, b], i)
+
+    return gaps
+
+
+@specialise(check_choice, what="the SUMO coupling's command speeds")
+def command_speeds(flavour, form, geo):
+    def command_speeds(rings, v, a):
+        """The speeds the flavour's step gives for accelerations a: what the SUMO coupling hands to setSpeed."""
+        out = np.empty_like(v)
+        for i in range(v.shape[0]):
+            out[i] = command_speed(flavour, v[i], a[i], rings.dt)
+        return out
+
+    return command_speeds
+
+
+@specialise(check_choice, what="the road leader's command")
+def lead_accel_at(flavour, form, geo):
+    def lead_accel_at(rings, t, v0):
+        """:func:`lead_accel`, for the SUMO coupling (the road's leader's command in the internal arithmetic)."""
+        return lead_accel(geo, rings, t, v0)
+
+    return lead_accel_at
 
 
 @njit
 def controller_accel(rings, gap, v, vl):
     """The AVs' accelerations on ring 0 from the gap, own and leader speed given from outside (the SUMO
-    coupling)."""
+    coupling): the record's controller function, whatever the choice."""
     out = np.empty_like(gap)
-    av, hp, P = rings.av, rings.hp[0], rings.P[0]
-    for q in range(av.shape[0]):
-        out[q] = controllers.accel(rings.ctrl, rings.form, hp[av[q], 5], gap[q], v[q], vl[q], P[q], rings.ext_a)
-    return out
-
-
-@njit
-def command_speeds(rings, v, a):
-    """The speeds the flavour's step gives for accelerations a: what the SUMO coupling hands to setSpeed."""
-    out = np.empty_like(v)
-    for i in range(v.shape[0]):
-        out[i] = command_speed(rings.flavour, v[i], a[i], rings.dt)
+    P, ctrl_a = rings.P[0], rings.ctrl_a
+    for q in range(rings.av.shape[0]):
+        out[q] = ctrl_a(gap[q], v[q], vl[q], P[q])
     return out
 
 

@@ -30,7 +30,7 @@ def ring_to_lanes(x, ring_length, edges: int):
     return j, pos - j * seg
 
 
-@njit(inline="always")
+@njit
 def leader_gap(p, p_lead, lane_length, length, min_gap):
     """SUMO's vehicle.getLeader(...)[1] + minGap: the bumper gap the AV controller is fed in SUMO. A leader whose
     back is still on the own lane counts from its back position there; one fully on the next lane from the
@@ -53,7 +53,7 @@ def leader_gap(p, p_lead, lane_length, length, min_gap):
     return g
 
 
-@njit(inline="always")
+@njit
 def own_lane_gap(p, p_lead, lane_length, length, min_gap):
     """Gap to the leader seen on the own lane (MSVehicle::adaptToLeaders), as SUMO's IDM receives it
     (gap2pred + minGap); and whether there is one: a leader whose front is on the next lane still occupies
@@ -66,13 +66,13 @@ def own_lane_gap(p, p_lead, lane_length, length, min_gap):
     return ((back - p) - min_gap) + min_gap, (not cross) or partial
 
 
-@njit(inline="always")
+@njit
 def next_lane_gap(p, p_next, lane_length, length, min_gap):
     """Gap to the last vehicle of the next lane (planMoveInternal's look-ahead), as SUMO's IDM receives it."""
     return ((((p_next - length) + ((lane_length - p) + lane_length)) - lane_length) - min_gap) + min_gap
 
 
-@njit(inline="always")
+@njit
 def next_lane_rearmost(p, far):
     """far[i] = index of the rearmost vehicle on the lane after vehicle i's own lane.
 
@@ -91,7 +91,7 @@ def next_lane_rearmost(p, far):
         far[i] = front - 1 if front > 0 else n - 1
 
 
-@njit(inline="always")
+@njit
 def wrap(p, lane_length):
     """SUMO moves a vehicle past the end of its lane onto the next one (MSVehicle::executeMove)."""
     return p - lane_length if re(p) > lane_length else p

@@ -68,7 +68,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import kernels
-from .dynamics import vjp_coeffs
 from .errors import ConfigError
 from .models.controllers import EXTERNAL, get_controller
 from .ring import Ring, RingSystem, place_avs, resolve_params, warmup
@@ -336,10 +335,10 @@ def step_partials(sc: Scenario, controller: str, params, av_idx, eq: Equilibrium
     x, v = x2[0], v2[0]
     n = sc.n_vehicles
     a, g, dg, dv, dvl = (np.empty(n) for _ in range(5))
-    ref, far = np.empty(n, np.int64), np.empty(n, np.int64)
+    ref = np.empty(n, np.int64)
     dP = np.zeros(rings.P.shape[1:])
     for attempt in range(NUDGE_ATTEMPTS):
-        kernels.accel_partials(rings, 0, x, v, a, g, dg, dv, dvl, ref, dP, far, 0.0)
+        kernels.partials_at[system.choice](rings, 0, x, v, a, g, dg, dv, dvl, ref, dP)
         # FollowerStopper's equilibrium gap dx2 is a boundary of its regions: it must be met from above
         short = [i for i in system._av if g[i] < eq.gaps_m[i]] if controller == "fs" else []
         if not short:
@@ -349,7 +348,7 @@ def step_partials(sc: Scenario, controller: str, params, av_idx, eq: Equilibrium
         for i in short:  # move its leader forward by the gap's deficit, then an ulp at a time
             j = i - 1 if i > 0 else n - 1
             x[j] = np.nextafter(x[j] + (eq.gaps_m[i] - g[i]) * (attempt == 0), np.inf)
-    coeffs = np.array([vjp_coeffs(system.flavour.CODE, v[i], a[i], sc.dt) for i in range(n)])
+    coeffs = np.array([system.flavour.vjp_coeffs(v[i], a[i], sc.dt) for i in range(n)])
     for d in sc.geo.driven:  # the leader is prescribed: no partials (its state is the input of the chain)
         dg[d] = dv[d] = dvl[d] = 0.0
     worst = float(np.max(np.abs(np.delete(a, sc.geo.driven))))

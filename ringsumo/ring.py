@@ -18,8 +18,8 @@ from ._jit import specialised
 from .dynamics import get_flavour
 from .errors import ConfigError
 from .models import energy as energy_model
-from .models.controllers import ControllerSpec, external_functions, get_controller
-from .models.idm import FORMS, idm
+from .models.controllers import ControllerSpec, functions, get_controller
+from .models.idm import FORMS, human_accel
 from .scenario import Scenario
 
 
@@ -28,7 +28,7 @@ def _array(a, dtype=float):
     return np.require(a, dtype, ["C", "W"])
 
 
-# -- geometry: chosen once per system, handed to the kernels as a code ------------------------------------
+# -- geometry: chosen once per system, a compile-time fact of its kernels (kernels.Choice) -----------------
 class Ring:
     """A plain ring of length L: unwrapped ring coordinates, gaps are differences."""
 
@@ -154,6 +154,10 @@ class RingSystem:
         self.layout = ParamLayout(own.n_params, self.av_idx.size, per_av)
         # the kernels' AV list: empty without a controller, so that every vehicle drives as a human
         self._av = self.av_idx if self.has_controller else np.zeros(0, np.int64)
+        # what the kernels are compiled for (kernels.Choice): chosen here, once; every kernel call below runs
+        # the kernel of this choice (kernel[self.choice])
+        self.choice = kernels.Choice(self.flavour.CODE, self.form, geometry.code)
+        kernels.check_choice(self.choice)
 
     @staticmethod
     def geometry_of(sc: Scenario, ring_length=None, lanes: bool | None = None) -> Ring:
@@ -226,12 +230,12 @@ class RingSystem:
         place it is built. Complex where P is (a complex step), with an external controller's functions
         compiled for complex numbers."""
         B = P.shape[0]
-        accel, partials = external_functions(self.controller, "complex" if np.iscomplexobj(P) else "real")
+        accel, partials = functions(self.controller, self.form, "complex" if np.iscomplexobj(P) else "real")
+        if self.controller.appends_delta and self._av.size and P.shape[2] == self.layout.P:
+            # the controller's row ends with the humans' delta of the AV's vehicle (ControllerSpec.appends_delta)
+            delta = np.broadcast_to(self.humans[:, self._av, 5], (B, self._av.size))
+            P = _array(np.concatenate([P, delta[..., None].astype(P.dtype)], axis=2), P.dtype)
         return kernels.Rings(
-            flavour=self.flavour.CODE,
-            form=self.form,
-            geo=self.geometry.code,
-            ctrl=self.controller.code,
             dt=self.dt,
             length=self.vehicle_length,
             L=_array(np.broadcast_to(self.geometry.ring_length, (B,))),
@@ -241,8 +245,8 @@ class RingSystem:
             P=P,
             lead=_array(self.geometry.lead[t0:]),
             energy=self.energy,
-            ext_a=accel,
-            ext_p=partials,
+            ctrl_a=accel,
+            ctrl_p=partials,
         )
 
     def _no_params(self, B: int, dtype=float):
@@ -256,7 +260,7 @@ class RingSystem:
         once, for the calls made once a step (the SUMO coupling's) and the warm-up's first step, which call no
         controller function. numba types a function value in Python on every call (measured: about 30 us a
         call for the two); a record without one is handed over in about 2 us."""
-        return self.rings(self._no_params(1))._replace(ext_a=None, ext_p=None)
+        return self.rings(self._no_params(1))._replace(ctrl_a=None, ctrl_p=None)
 
     def _batch_size(self, *arrays) -> int:
         sizes = {a.shape[0] for a in arrays if a.shape[0] > 1} | ({self.humans.shape[0]} if self.batched else set())
@@ -276,7 +280,7 @@ class RingSystem:
         dtype = complex if np.iscomplexobj(X) else float
         X3 = _array(X3, dtype)
         G = np.empty_like(X3)
-        kernels.gaps(self.rings(self._no_params(X3.shape[1], dtype)), X3, G)
+        kernels.gaps[self.choice](self.rings(self._no_params(X3.shape[1], dtype)), X3, G)
         return G.reshape(X.shape)
 
     def kernel_input(self, x, v, p, t0: int = 0):
@@ -295,10 +299,7 @@ class RingSystem:
         rings, x2, v2 = self.kernel_input(x, v, p, t)
         a = np.empty_like(x2)
         g = np.empty_like(x2)
-        far = np.empty(self.n, np.int64)
-        for b in range(x2.shape[0]):
-            a_lead = kernels.lead_accel(rings, 0, v2[b, 0])  # the record's leader profile starts at step t
-            kernels.accelerations(rings, b, x2[b], v2[b], a[b], g[b], far, a_lead)
+        kernels.accelerations_at[self.choice](rings, x2, v2, 0, a, g)  # the record's leader profile starts at t
         return a.reshape(np.shape(x)) if np.ndim(x) == 1 and a.shape[0] == 1 else a
 
     def ring_positions(self, X):
@@ -315,21 +316,21 @@ class RingSystem:
         cached = self.__dict__.get("_controller_call")
         if cached is None or cached[0] != key:
             P, _ = self.layout.expand(p)
-            rings = self._one_ring._replace(P=_array(P[:1]), ext_a=external_functions(self.controller, "real")[0])
+            rings = self.rings(_array(P[:1]))._replace(ctrl_p=None)
             cached = self._controller_call = (key, rings, specialised(kernels.controller_accel, rings, gap, v, vl))
         return cached[2](cached[1], gap, v, vl)
 
     def lead_accel(self, v0, t: int):
         """A road's first vehicle's acceleration at step t of the run from speed v0 (0 on a ring): the kernels'
         own function, so the SUMO coupling hands SUMO the leader's command in the internal arithmetic."""
-        return kernels.lead_accel(self._one_ring, t, v0)
+        return kernels.lead_accel_at[self.choice](self._one_ring, t, v0)
 
     def command_speed(self, v, a):
         """The speed the flavour's step gives for accelerations a (what SUMO's setSpeed is handed)."""
         v, a = _array(v), _array(a)
         call = self.__dict__.get("_command_call")
         if call is None:
-            call = self._command_call = specialised(kernels.command_speeds, self._one_ring, v, a)
+            call = self._command_call = specialised(kernels.command_speeds[self.choice], self._one_ring, v, a)
         return call(self._one_ring, v, a)
 
 
@@ -372,7 +373,7 @@ class Horizon:
         T = self.steps + 1 if record else 1
         X = np.empty((T,) + x0.shape, x0.dtype)
         V = np.empty_like(X)
-        kernels.rollout(rings, x0, v0, self.steps, X, V)
+        kernels.rollout[self.system.choice](rings, x0, v0, self.steps, X, V)
         if not record:
             X, V = X[0], V[0]
             return (X, V) if (self.batched or p_batched) else (X[0], V[0])
@@ -457,8 +458,8 @@ def warmup_rollout(sc: Scenario, record: bool = False):
         f = (sc.perturb_vehicle + 1) % sc.n_vehicles
         g = system.gaps(x)[f] - sc.perturb_position
         h = system.humans[0, f]
-        a[f] = idm(system.form, g, v[f], v[f - 1], *h)
-    x1, v1 = kernels.advance_with(system._one_ring, 0, x, v, a)
+        a[f] = human_accel(system.form)(g, v[f], v[f - 1], *h)
+    x1, v1 = kernels.advance_with[system.choice](system._one_ring, 0, x, v, a)
     rest = Horizon(system, x1, v1, sc.warmup_steps - 1, t0=1)
     if not record:
         return rest.rollout(record=False)

@@ -1,12 +1,14 @@
 """Compile the kernels of the core into numba's disk cache, by what they serve (:data:`GROUPS`), in parallel.
 
 numba compiles a kernel the first time it is called and keeps the machine code on disk (``ringsumo._jit``), so
-a command that finds a kernel uncompiled pays for it then, once. ``ringsumo warm`` pays in advance for what the
-first commands need (:data:`DEFAULT`: every flavour and controller's forward run, the SUMO coupling and the
-energy model, what ``simulate`` and ``validate`` call); ``ringsumo warm --all`` for everything (the optimiser's
-loss and adjoint, serial and batched, the complex-step checks, calibration, the environments, the stability
-analysis), which docker/install.sh and .ci/run do after installing. The work is split in units (a group on one
-flavour) shared among processes: numba compiles on one core, and each process writes its own cache entries.
+a command that finds a kernel uncompiled pays for it then, once, and says so on stderr. The kernels are
+compiled per choice of flavour, IDM form and geometry (ringsumo.kernels.Choice): a command compiles the
+choices it runs and no others. ``ringsumo warm`` pays in advance for what the pipeline runs (:data:`DEFAULT`:
+the forward runs, the optimiser's loss and adjoint and the stability analysis on the pipeline's places);
+``ringsumo warm --all`` for everything the tests call too (the complex-step checks, calibration, the
+environments), which docker/install.sh and .ci/run do after installing. The work is split in units (a group's
+kernels on one place: :data:`PLACES`) shared among processes: numba compiles on one core, and each
+specialisation has its own cache entry, so processes compiling different places never compile the same kernel.
 Part of the CLI layer: it drives the optimizer's kernels too.
 """
 
@@ -15,7 +17,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -25,79 +27,86 @@ if TYPE_CHECKING:
     from .ring import Horizon
     from .scenario import Scenario
 
-FLAVOURS = ("forward-euler", "sumo", "sumo-ballistic")
 CONTROLLERS = ("fs", "linear", "idm")  # the built-in controllers the optimiser tunes (``none`` runs in each)
+# a place: (built-in scenario, flavour), one kernel choice each (flavour, its IDM form, the geometry)
+PLACES: dict[str, tuple[str, str]] = {
+    "paper": ("paper", "forward-euler"),  # forward Euler on a ring
+    "sumo-twin": ("sumo-twin", "sumo"),  # SUMO's step on its lanes
+    "sumo-ballistic": ("sumo-twin", "sumo-ballistic"),  # SUMO's ballistic step on its lanes
+    "road": ("road", "sumo"),  # SUMO's step on an open road
+}
 
 
-def _scenario(flavour: str) -> Scenario:
+def _scenario(place: str) -> Scenario:
     from .scenario import BUILTINS
 
-    base = BUILTINS["paper"] if flavour == "forward-euler" else BUILTINS["sumo-twin"]
-    return base.replace(flavour=flavour, n_vehicles=6, warmup_steps=3, horizon_steps=3)
+    name, flavour = PLACES[place]
+    base = BUILTINS[name].replace(flavour=flavour, n_vehicles=6, horizon_steps=3)
+    return base.replace(warmup_steps=3) if base.geo.periodic else base.replace(leader_cruise_s=0.5)
 
 
-def _problems(flavour: str) -> Iterator[tuple[Horizon, np.ndarray]]:
+def _problems(place: str) -> Iterator[tuple[Horizon, np.ndarray]]:
     from .models.controllers import CONTROLLERS as SPECS
     from .ring import horizon_problem
 
-    sc = _scenario(flavour)
+    sc = _scenario(place)
     for c in CONTROLLERS:
         yield horizon_problem(sc, c), np.array(SPECS[c].x0)
 
 
-def _run(flavour: str) -> None:
+def _run(place: str) -> None:
     """The forward run of each controller, its objective and energy, lane positions to ring coordinates, and
     the SUMO coupling's controller and command-speed kernels: what simulate and validate call."""
     from ringsumo.optimizer.loss import objective
 
     from .ring import run
 
-    sc = _scenario(flavour)
+    sc = _scenario(place)
     for c in ("none", *CONTROLLERS):
         r = run(sc, c)
         objective(r.v, r.gaps, r.system)
         r.ring_x  # noqa: B018  (lane positions to ring coordinates)
-    for problem, p in _problems(flavour):
+    for problem, p in _problems(place):
         problem.system.controller_accel(np.ones(1), np.ones(1), np.ones(1), p)
         problem.system.command_speed(np.ones(1), np.ones(1))
 
 
-def _loss(flavour: str) -> None:
+def _loss(place: str) -> None:
     """optimize, sweeps, the pipeline: the loss of one ring and of a batch (the global search's parallel
     kernel)."""
     from ringsumo.optimizer.loss import loss
 
-    for problem, p in _problems(flavour):
+    for problem, p in _problems(place):
         loss(problem, p)
         loss(problem, np.tile(p, (4, 1)))
 
 
-def _gradient(flavour: str) -> None:
+def _gradient(place: str) -> None:
     """optimize, sweeps, the pipeline: the adjoint gradient of one ring and of a batch (multistart)."""
     from ringsumo.optimizer.adjoint import loss_and_grad
 
-    for problem, p in _problems(flavour):
+    for problem, p in _problems(place):
         loss_and_grad(problem, p)
         loss_and_grad(problem, np.tile(p, (4, 1)))
 
 
-def _check(flavour: str) -> None:
+def _check(place: str) -> None:
     """``gradient --check cs`` and the tests: the complex128 forward and loss of the complex-step checks."""
     from ringsumo.optimizer.loss import loss, objective
 
-    for problem, p in _problems(flavour):
+    for problem, p in _problems(place):
         loss(problem, p.astype(complex))
         X, V = problem.rollout(p.astype(complex))
         objective(V, problem.system.gaps(X), problem.system)
 
 
-def _calibrate(flavour: str) -> None:
+def _calibrate(place: str) -> None:
     """calibrate: the calibration kernel's loss, gradient and complex-step forward."""
     from ringsumo.optimizer.calibration import CalibrationProblem, Observed
 
     from .ring import run
 
-    sc = _scenario(flavour)
+    sc = _scenario(place)
     r = run(sc, "none")
     obs = Observed.from_positions(r.ring_x, r.v, sc.dt, sc.vehicle_length, sc.length)
     cp = CalibrationProblem(obs, r.system.flavour.CODE, r.system.form, sc.human_table(), "platoon")
@@ -106,77 +115,98 @@ def _calibrate(flavour: str) -> None:
 
 
 def _envs(parallel: bool) -> Callable[[str], None]:
-    def f(flavour: str) -> None:
+    def f(place: str) -> None:
         from .envs import make_vec
 
-        vec = make_vec(_scenario(flavour), num_envs=2, parallel=parallel)
+        vec = make_vec(_scenario(place), num_envs=2, parallel=parallel)
         vec.reset(seed=0)
         vec.step(np.zeros((2, 1), np.float32))
 
     return f
 
 
-def _stability(flavour: str) -> None:
+def _stability(place: str) -> None:
     """ringsumo stability: the partials kernel called from Python."""
     from .linear_stability import analyse
 
-    analyse(_scenario(flavour), "idm")
+    analyse(_scenario(place), "idm")
 
 
-# Each group's units, by name: a unit compiles kernels no other unit compiles (numba compiles one kernel for
-# every flavour and controller, whose codes it reads at run time: splitting by flavour would compile the same
-# kernel in two processes; a batched kernel calls its one-ring function, so the two go in one unit). The
-# seconds are a cold compile of each in .ci/run on a fresh clone (two cores, both busy compiling: ``ringsumo
-# warm --all`` prints them); they order the units, the longest first, so that the processes finish together.
-ALL, ONE = FLAVOURS, FLAVOURS[:1]  # a unit's flavours: each (the kernels are flavour-generic, but their set-up
-# differs by flavour) or one (the analysis compiles the same partials kernel whatever the flavour)
-GROUPS: dict[str, dict[str, tuple[float, Callable[[str], None], tuple[str, ...]]]] = {
-    "simulate": {"run": (53.0, _run, ALL)},
-    "optimize": {"loss": (39.0, _loss, ALL), "gradient": (214.0, _gradient, ALL)},
-    "check": {"complex-forward": (58.0, _check, ALL)},
-    "calibrate": {"calibration": (40.0, _calibrate, ALL)},
-    "envs": {"env-step": (54.0, _envs(False), ALL), "env-step-parallel": (123.0, _envs(True), ALL)},
-    "stability": {"stability": (15.0, _stability, ONE)},
+# Each group's units, by name, with the places each runs on: a unit compiles its kernels for one place's choice
+# (a batched kernel calls its one-ring function, so the two go in one unit). Listed the longest first in each
+# group; the units run in that order (the processes finish together).
+RINGS, ALL = ("paper", "sumo-twin", "sumo-ballistic"), tuple(PLACES)
+GROUPS: dict[str, dict[str, tuple[Callable[[str], None], tuple[str, ...]]]] = {
+    "simulate": {"run": (_run, ALL)},
+    "optimize": {"gradient": (_gradient, ALL), "loss": (_loss, ALL)},
+    "check": {"complex-forward": (_check, ALL)},
+    "calibrate": {"calibration": (_calibrate, RINGS)},
+    "envs": {"env-step-parallel": (_envs(True), RINGS), "env-step": (_envs(False), RINGS)},
+    "stability": {"stability": (_stability, ("paper", "sumo-twin"))},
 }
-# every other unit's set-up runs a scenario's warm-up: the forward run is compiled first, alone
+# every other unit's set-up runs a scenario's warm-up: each place's forward run is compiled first
 FIRST = ("simulate", "run")
-DEFAULT = ("simulate",)
+DEFAULT = ("simulate", "optimize", "stability")  # what ``ringsumo pipeline`` runs
+ORDER = ("optimize", "envs", "check", "calibrate", "stability")  # the longest groups first
 
 
 @dataclass(frozen=True)
 class WarmResult:
     seconds: float  # wall time [s] of the whole warm (the cold compile when the cache was empty)
-    units: tuple[tuple[str, float], ...]  # (unit, seconds in its process) of each unit, in the order run
+    units: tuple[tuple[str, float], ...]  # ("unit on place", seconds in its process) of each unit, as finished
     jobs: int  # processes used
 
 
-def _unit(group: str, name: str) -> tuple[str, float]:
+def _unit(group: str, name: str, place: str) -> tuple[str, float]:
     t0 = time.perf_counter()
-    run, flavours = GROUPS[group][name][1:]
-    for flavour in flavours:
-        run(flavour)
-    return name, time.perf_counter() - t0
+    GROUPS[group][name][0](place)
+    return f"{name} on {place}", time.perf_counter() - t0
 
 
-def warm(groups: Sequence[str] = DEFAULT, jobs: int | None = None) -> WarmResult:
-    """Compile the kernels ``groups`` (names of :data:`GROUPS`) serve: the forward run in this process, then
-    the other units in ``jobs`` processes side by side (default: one a core; 1: all in this process)."""
+def units_of(groups: Sequence[str]) -> list[tuple[str, str, str]]:
+    """(group, unit, place) of every unit the groups compile, the forward runs first."""
+    first = [(*FIRST, p) for p in GROUPS[FIRST[0]][FIRST[1]][1]]
+    rest = [
+        (g, u, p)
+        for g in sorted(dict.fromkeys(groups), key=lambda g: ORDER.index(g) if g in ORDER else -1)
+        for u, (_, places) in GROUPS[g].items()
+        for p in places
+        if (g, u) != FIRST
+    ]
+    return first + rest
+
+
+def warm(
+    groups: Sequence[str] = DEFAULT, jobs: int | None = None, progress: Callable[[str], None] | None = None
+) -> WarmResult:
+    """Compile the kernels ``groups`` (names of :data:`GROUPS`) serve: each place's forward run, then the other
+    units, in ``jobs`` processes side by side (default: one a core; 1: all in this process). ``progress`` is
+    handed a line as each unit finishes."""
     unknown = [g for g in groups if g not in GROUPS]
     if unknown:
         raise ValueError(f"unknown warm group {unknown[0]!r}: choose from {', '.join(GROUPS)}")
     from . import kernels  # noqa: F401  (the cache guard runs here, once, before any process compiles)
 
-    units = [(g, u) for g in dict.fromkeys(groups) for u in GROUPS[g] if (g, u) != FIRST]
-    units.sort(key=lambda gu: -GROUPS[gu[0]][gu[1]][0])
-    jobs = max(1, min(len(units), jobs or os.cpu_count() or 1))
+    tasks = units_of(groups)
+    n_first = len(GROUPS[FIRST[0]][FIRST[1]][1])
+    jobs = max(1, min(len(tasks), jobs or os.cpu_count() or 1))
     t0 = time.perf_counter()
-    done = [_unit(*FIRST)]
+    done: list[tuple[str, float]] = []
+
+    def finished(r: tuple[str, float]) -> None:
+        done.append(r)
+        if progress is not None:
+            progress(f"warm: {r[0]} {r[1]:.1f} s ({len(done)}/{len(tasks)}, {time.perf_counter() - t0:.0f} s in all)")
+
     if jobs == 1:
-        done += [_unit(g, f) for g, f in units]
-    elif units:
+        for t in tasks:
+            finished(_unit(*t))
+    else:
         import multiprocessing as mp
 
         # spawn: a fresh interpreter (a fork would copy this process's numba state and threads)
         with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
-            done += list(pool.map(_unit, *zip(*units, strict=True)))
+            for phase in (tasks[:n_first], tasks[n_first:]):  # the forward runs first: every set-up runs one
+                for f in as_completed([pool.submit(_unit, *t) for t in phase]):
+                    finished(f.result())
     return WarmResult(time.perf_counter() - t0, tuple(done), jobs)

@@ -1,6 +1,7 @@
 """The command line as a user meets it: one-line errors with exit 2, atomic outputs, the subcommands."""
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -455,17 +456,21 @@ def test_netgen_refuses_a_non_empty_out_and_takes_set(cli, tmp_path):
 
 
 def test_warm_by_group_in_processes_side_by_side(cli):
-    """``warm --for`` compiles (here: loads) the named groups' units, the forward run first and the rest in
-    spawned processes; every unit of the groups is reported once."""
-    from ringsumo.warm import GROUPS
+    """``warm --for`` compiles (here: loads) the named groups' units, each place's forward run first and the rest
+    in spawned processes; every unit of the groups is reported once, on a progress line of its own."""
+    from ringsumo.warm import units_of
 
     r = cli("warm", "--for", "stability,calibrate", "--jobs", "2")
     assert r.returncode == 0, r.stderr
     line = r.stdout.strip().splitlines()[-1]
     assert "2 processes" in line
-    units = line.split("[s]: ")[1].rstrip(")").split("  ")
-    assert [u.split()[0] for u in units] == ["run", "calibration", "stability"]  # the longest first after run
-    assert set(GROUPS["stability"]) | set(GROUPS["calibrate"]) | {"run"} == {u.split()[0] for u in units}
+    progress = [ln for ln in r.stderr.splitlines() if ln.startswith("warm: ")]
+    expected = units_of(("stability", "calibrate"))
+    assert f"{len(expected)} units" in line and len(progress) == len(expected)
+    names = [re.match(r"warm: (.+) [0-9.]+ s \(\d+/\d+, ", ln).group(1) for ln in progress]
+    assert sorted(names) == sorted(f"{u} on {p}" for _, u, p in expected)
+    runs = sum(1 for _, u, _ in expected if u == "run")
+    assert all(n.startswith("run on ") for n in names[:runs])  # the forward runs first
 
 
 @pytest.mark.parametrize("args,field", [(["--for", "simulate,nope"], "for:"), (["--jobs", "0"], "jobs:")])

@@ -1,68 +1,113 @@
-"""A code the kernels have no branch for (a controller, flavour, IDM form or geometry added to a registry but
-not to the compiled dispatch) fails in every kernel that reads it, instead of running another model."""
+"""The kernels are compiled per choice (ringsumo.kernels.Choice: flavour, IDM form, geometry), and the controller
+reaches them as a function value: an unknown choice fails in Python, in one line naming the choices, before
+anything compiles; the kernels hold no run-time dispatch (the branches on a choice's codes are pruned before
+numba types them); one kernel serves every controller."""
 
-import dataclasses
-import types
+import subprocess
+import sys
+import textwrap
 
 import numpy as np
 import pytest
 
+from ringsumo import kernels
+from ringsumo.errors import ConfigError
 from ringsumo.models.controllers import CONTROLLERS
-from ringsumo.optimizer.adjoint import loss_and_grad
-from ringsumo.optimizer.loss import PARALLEL_MIN_BATCH, loss
-from ringsumo.ring import horizon_problem
+from ringsumo.optimizer import adjoint, loss
+from ringsumo.ring import Ring, RingSystem
 from ringsumo.scenario import BUILTINS
 
-UNKNOWN = 7  # no controller, flavour, IDM form or geometry has this code
-
-P = np.array(CONTROLLERS["fs"].x0)
-BATCH = np.tile(P, (PARALLEL_MIN_BATCH, 1))  # large enough for the parallel kernels
-ONE = np.ones(1)
-KERNELS = {
-    "rollout": lambda q: q.rollout(P),
-    "complex rollout": lambda q: q.rollout(P.astype(complex)),
-    "loss": lambda q: loss(q, P),
-    "batched loss": lambda q: loss(q, BATCH),
-    "gradient": lambda q: loss_and_grad(q, P),
-    "batched gradient": lambda q: loss_and_grad(q, BATCH),
-    "gaps": lambda q: q.system.gaps(q.x0),
-    "SUMO coupling: controller": lambda q: q.system.controller_accel(ONE, ONE, ONE, P),
-    "SUMO coupling: command speed": lambda q: q.system.command_speed(ONE, ONE),
-}
-STEPPING = ["rollout", "complex rollout", "loss", "batched loss", "gradient", "batched gradient"]
-READERS = {
-    "controller": STEPPING + ["SUMO coupling: controller"],
-    "flavour": STEPPING + ["SUMO coupling: command speed"],
-    "form": STEPPING,
-    "geometry": STEPPING + ["gaps"],
-}
+UNKNOWN = 7  # no flavour, IDM form or geometry has this code
+KNOWN = kernels.Choice(0, 0, kernels.RING)
+FACTORIES = [
+    kernels.rollout,
+    kernels.gaps,
+    kernels.advance_with,
+    kernels.command_speeds,
+    loss.horizon_loss,
+    loss.horizon_loss_parallel,
+    adjoint.loss_and_grad_serial,
+    adjoint.loss_and_grad_parallel,
+]
 
 
-def _problem():
-    return horizon_problem(BUILTINS["paper"].replace(warmup_steps=20, horizon_steps=20), "fs")
+@pytest.mark.parametrize("field", range(3))
+@pytest.mark.parametrize("factory", FACTORIES, ids=lambda f: f.__name__)
+def test_an_unknown_choice_fails_before_compiling_naming_the_choices(factory, field):
+    choice = list(KNOWN)
+    choice[field] = UNKNOWN
+    with pytest.raises(ConfigError, match="the choices are") as e:
+        factory[tuple(choice)]
+    assert "\n" not in str(e.value)
+    assert tuple(choice) not in factory.made  # nothing was made for it
 
 
-def _unknown(field):
-    problem = _problem()
-    system = problem.system
-    if field == "controller":
-        system.controller = dataclasses.replace(system.controller, code=UNKNOWN)
-    elif field == "flavour":
-        system.flavour = types.SimpleNamespace(CODE=UNKNOWN)
-    elif field == "form":
-        system.form = UNKNOWN
-    else:
-        system.geometry.code = UNKNOWN
-    return problem
+def test_a_system_refuses_an_unknown_geometry_when_it_is_built():
+    class Odd(Ring):
+        code = UNKNOWN
+
+    with pytest.raises(ConfigError, match="geometry: no kernels for code 7"):
+        RingSystem(4, 0.1, 5.0, "forward-euler", Odd(100.0), np.tile([30, 1, 2, 1, 1.5, 4], (4, 1)))
 
 
-@pytest.mark.parametrize("field, kernel", [(f, k) for f, ks in READERS.items() for k in ks])
-def test_an_unknown_code_fails_in_every_kernel_that_reads_it(field, kernel):
-    with pytest.raises(ValueError, match="no branch"):
-        KERNELS[kernel](_unknown(field))
+def test_the_cli_names_an_unknown_flavour_in_one_line_with_status_2(tmp_path):
+    out = tmp_path / "run"
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ringsumo",
+            "simulate",
+            "--scenario",
+            "paper",
+            "--set",
+            "flavour=rk4",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "flavour" in lines[0] and "forward-euler" in lines[0], r.stderr
+    assert not out.exists()  # nothing partial left behind
 
 
-def test_the_known_codes_run_in_every_kernel():
-    problem = _problem()
-    for run in KERNELS.values():
-        run(problem)
+_PRUNED = textwrap.dedent(
+    """
+    import numpy as np
+    from ringsumo import kernels, lanes
+    from ringsumo.dynamics import sumo_ballistic, sumo_euler
+    from ringsumo.models import idm
+    from ringsumo.ring import run
+    from ringsumo.scenario import BUILTINS
+    r = run(BUILTINS["paper"].replace(warmup_steps=5, horizon_steps=5), "fs")
+    d = kernels.rollout[r.system.choice]
+    ir = "".join(d.inspect_llvm(s) for s in d.signatures)
+    # what the ring on forward Euler does not run was never typed, compiled nor linked in
+    never = [lanes.leader_gap, lanes.next_lane_rearmost, lanes.wrap, idm.idm_sumo, sumo_euler.step, sumo_ballistic.step]
+    print(sum(len(f.overloads) for f in never), "no branch" in ir)
+    """
+)
+
+
+def test_a_specialised_kernel_compiles_only_its_choice():
+    """The forward-Euler ring's rollout, compiled in a fresh process: the lanes' arithmetic, SUMO's IDM form and
+    the other flavours' steps are never compiled (their branches were pruned before typing), and the IR holds
+    no "no branch" fallback."""
+    r = subprocess.run([sys.executable, "-c", _PRUNED], capture_output=True, text=True, check=True)
+    assert r.stdout.split() == ["0", "False"], r.stdout + r.stderr
+
+
+def test_one_kernel_serves_every_controller():
+    """Controllers are function values in the record: fs, linear, idm, pi and none run through the very same
+    compiled rollout (one specialisation, one signature)."""
+    sc = BUILTINS["paper"].replace(warmup_steps=10, horizon_steps=10)
+    from ringsumo.ring import run
+
+    for c in ("none", "fs", "linear", "idm", "pi"):
+        run(sc, c)
+    d = kernels.rollout[kernels.Choice(0, 0, kernels.RING)]
+    assert len([s for s in d.signatures if "float64" in str(s[1])]) == 1
+    assert set(CONTROLLERS) >= {"fs", "linear", "idm", "pi"}

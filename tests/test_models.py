@@ -8,10 +8,14 @@ import pytest
 from ringsumo.models import follower_stopper as fs
 from ringsumo.models import linear_cav as lin
 from ringsumo.models import pi_saturation as pi
-from ringsumo.models.controllers import CONTROLLERS, idm_controller_accel, idm_controller_partials
+from ringsumo.models.controllers import (
+    CONTROLLERS,
+    idm_paper_accel,
+    idm_paper_partials_of,
+    idm_sumo_accel,
+    idm_sumo_partials_of,
+)
 from ringsumo.models.idm import (
-    PAPER,
-    SUMO,
     free_term,
     free_term_paper,
     idm_paper,
@@ -136,7 +140,7 @@ class TestIDM:
 
     def test_controller_clamp(self):
         p = np.array([33.33, 1.2, 2.0, 1.1, 1.5])
-        assert idm_controller_accel(PAPER, 4.0, 0.5, 20.0, 0.0, p) == -7.0
+        assert idm_paper_accel(0.5, 20.0, 0.0, np.append(p, 4.0)) == -7.0  # (the humans' delta appended)
 
     def test_sumo_form_uses_c_pow_and_paper_form_rounds_correctly(self):
         # SUMO calls C's pow: the sumo form must too, to the bit
@@ -195,13 +199,19 @@ def test_controller_partials_match_complex_step(name):
         # a small gain keeps most samples off the acceleration clamp, so every branch's partials are tested
         accel, partials, p = pi.accel, pi.partials, PI_P * np.array([1, 1, 1, 1, 1, 1, 1, 0.1]) * 1.013
     else:
-        form = PAPER if name == "idm-paper" else SUMO
+        # the kernels' functions of the form, the humans' delta appended to the row (ControllerSpec.appends_delta)
+        own_a, own_p = (
+            (idm_paper_accel, idm_paper_partials_of) if name == "idm-paper" else (idm_sumo_accel, idm_sumo_partials_of)
+        )
 
         def accel(g, v_, l_, p_):
-            return idm_controller_accel(form, 4.0, g, v_, l_, p_)
+            return own_a(g, v_, l_, np.append(p_, 4.0))
 
         def partials(g, v_, l_, p_, dp):
-            return idm_controller_partials(form, 4.0, g, v_, l_, p_, dp)
+            d6 = np.zeros(6, dp.dtype)
+            r = own_p(g, v_, l_, np.append(p_, 4.0), d6)
+            dp[:] = d6[:5]
+            return r
 
         p = np.array(CONTROLLERS["idm"].x0)
     _complex_step_check(partials, accel, gap, v, vl, p, len(p))

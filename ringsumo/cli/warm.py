@@ -20,9 +20,9 @@ def add_parser(sub):
         metavar="GROUPS",
         default=",".join(DEFAULT),
         help=f"comma-separated groups of kernels, of {', '.join(GROUPS)} (default {','.join(DEFAULT)}: what "
-        "simulate and validate run)",
+        "the pipeline runs)",
     )
-    p.add_argument("--all", action="store_true", help="every group (what docker/install.sh and CI compile)")
+    p.add_argument("--all", action="store_true", help="every group (what the tests run; docker/install.sh and CI)")
     p.add_argument("--jobs", type=int, metavar="N", help="processes compiling side by side (default: one a core)")
     p.set_defaults(func=run)
 
@@ -36,9 +36,10 @@ def run(args):
         raise ConfigError("for", f"must name groups of {', '.join(GROUPS)} (got {args.groups!r})")
     if args.jobs is not None and args.jobs < 1:
         raise ConfigError("jobs", f"must be an integer >= 1 (got {args.jobs})")
-    r = warm(groups, args.jobs)
-    units = "  ".join(f"{name} {t:.1f}" for name, t in r.units)
+    import sys
+
+    r = warm(groups, args.jobs, progress=lambda line: print(line, file=sys.stderr, flush=True))
     names = ", ".join(dict.fromkeys(groups))
     procs = f"{r.jobs} process" + ("es" if r.jobs > 1 else "")
-    print(f"compiled core cached: {names} ({r.seconds:.1f} s, {procs}; [s]: {units})")
+    print(f"compiled core cached: {names} ({r.seconds:.1f} s, {procs}, {len(r.units)} units)")
     return 0

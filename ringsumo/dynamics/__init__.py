@@ -4,9 +4,11 @@ Each flavour lives in its own module: NAME, IDM_FORM, LANES (whether positions a
 SUMO's gap arithmetic: ringsumo.lanes), and compiled scalar functions command_speed(v, a, dt) -> v',
 step(x, v, a, dt) -> (x', v') and vjp_coeffs(v, a, dt), the transposed step Jacobian as four coefficients.
 
-ringsumo.kernels.advance calls each flavour module's step itself, in one loop per flavour (the choice is made
-once a step, not once a vehicle). :func:`command_speed` (kernels.command_speeds: the speed the SUMO coupling
-commands) and :func:`vjp_coeffs` (the adjoint) dispatch here, on the flavour's integer CODE.
+The flavour is a compile-time choice of the kernels (ringsumo.kernels.Choice): ringsumo.kernels.advance and
+the dispatches here (:func:`command_speed`, what the SUMO coupling commands; :func:`vjp_coeffs`, the adjoint)
+compare the flavour's CODE, which in a specialised kernel is a constant, so numba keeps the chosen flavour's
+functions and prunes the others before it types anything. The scalar functions are plain compiled functions
+(not inlined by numba: each is compiled once and shared by every kernel; LLVM inlines them where they run).
 """
 
 from types import ModuleType

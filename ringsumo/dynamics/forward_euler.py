@@ -13,18 +13,18 @@ IDM_FORM = "paper"
 LANES = False  # ring coordinates; humans react to their leader only
 
 
-@njit(inline="always")
+@njit
 def command_speed(v, a, dt):
     """The next speed for acceleration a (for an AV in SUMO, the value handed to vehicle.setSpeed)."""
     return maximum(v + dt * a, 0.0)
 
 
-@njit(inline="always")
+@njit
 def step(x, v, a, dt):
     return x + dt * v, command_speed(v, a, dt)
 
 
-@njit(inline="always")
+@njit
 def vjp_coeffs(v, a, dt):
     """(alpha, beta, gamma, eps) with dF/dx = dF/dx', dF/dv = alpha dF/dx' + beta dF/dv',
     dF/da = gamma dF/dx' + eps dF/dv' -- the transposed Jacobian of one step (active branch of the floor)."""

@@ -18,14 +18,14 @@ IDM_FORM = "sumo"
 LANES = True
 
 
-@njit(inline="always")
+@njit
 def step(x, v, a, dt):
     v1 = command_speed(v, a, dt)
     acc = (v1 - v) / dt  # SUMO's order of operations (MSVehicle::executeMove), for rounding-level agreement
     return x + (v + 0.5 * (acc * dt)) * dt, v1
 
 
-@njit(inline="always")
+@njit
 def vjp_coeffs(v, a, dt):
     """dx'/dv = dt/2 (1 + m), dx'/da = dt^2 m / 2, dv'/dv = m, dv'/da = dt m."""
     m = 1.0 if re(v + dt * a) >= speed_floor(dt) else 0.0

@@ -17,26 +17,26 @@ IDM_FORM = "sumo"
 LANES = True
 
 
-@njit(inline="always")
+@njit
 def speed_floor(dt):
     """Speeds below this become 0 in SUMO's executeMove (NUMERICAL_EPS_SPEED)."""
     return 0.1 * SUMO_NUMERICAL_EPS * dt
 
 
-@njit(inline="always")
+@njit
 def command_speed(v, a, dt):
     """The next speed for acceleration a; for an AV it is the value handed to SUMO's vehicle.setSpeed."""
     v1 = v + dt * a
     return 0.0 * v1 if re(v1) < speed_floor(dt) else v1
 
 
-@njit(inline="always")
+@njit
 def step(x, v, a, dt):
     v1 = command_speed(v, a, dt)
     return x + dt * v1, v1
 
 
-@njit(inline="always")
+@njit
 def vjp_coeffs(v, a, dt):
     """See forward_euler.vjp_coeffs. Here v' feeds x', so dF/dv' picks up dt dF/dx'."""
     m = 1.0 if re(v + dt * a) >= speed_floor(dt) else 0.0

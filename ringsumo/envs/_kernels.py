@@ -3,7 +3,8 @@ ring's reward, verdicts and observation (ringsumo.envs._rings documents them). O
 per-step work of an environment stays out of Python, which costs more than the ring itself (measured: the
 NumPy form of the reward and observation took some 60 us a step, the 41-car ring under 1 us).
 
-The SUMO backend calls :func:`account` on SUMO's states, the very code the internal step runs after it moves
+The steps are compiled per choice of flavour, IDM form and geometry (ringsumo.kernels.Choice), like the core's
+kernels. The SUMO backend calls :func:`account` on SUMO's states, the very code the internal step runs after it moves
 the ring, so the two backends' rewards and observations agree to the bit wherever their states do."""
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from numba import prange
 from ringsumo.optimizer.loss import penalty
 
 from .. import kernels
-from .._jit import check_cache, njit
+from .._jit import check_cache, njit, specialise
 
 LOSS, DESIRED_VELOCITY = 0, 1  # reward kinds
 LOCAL, GLOBAL = 0, 1  # observation kinds
@@ -71,40 +72,50 @@ def account(rows, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info):
 
 
 @njit(inline="always")
-def _ring_step(rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far):
-    kernels._commanded_ring(rings, b, x, v, av, u, t, a, g, far, G)
+def _ring_step(flavour, form, geo, rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far):
+    kernels.commanded_ring(flavour, form, geo, rings, b, x, v, av, u, t, a, g, far, G)
     t[b] += 1
     _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info)
 
 
-@njit
-def env_step(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info):
-    """Every ring one step under the AVs' commands u (B, k) [m/s^2] (ringsumo.kernels._commanded_ring), its step
-    counter t[b] on, then :func:`_account`."""
-    B, n = x.shape
-    a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
-    far = np.empty(n, np.int64)
-    for b in range(B):
-        _ring_step(rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far)
+@specialise(kernels.check_choice, what="the environment step")
+def env_step(flavour, form, geo):
+    def env_step(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info):
+        """Every ring one step under the AVs' commands u (B, k) [m/s^2] (ringsumo.kernels.commanded_ring), its
+        step counter t[b] on, then :func:`_account`."""
+        B, n = x.shape
+        a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
+        far = np.empty(n, np.int64)
+        for b in range(B):
+            _ring_step(
+                flavour, form, geo, rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far
+            )
+
+    return env_step
 
 
-@njit
-def ring_step(rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info):
-    """One ring's :func:`env_step`, with its own scratch, as a function: the parallel loop's body must be a call
-    (numba runs a loop whose body may raise, as the dispatches do on an unknown code, serially)."""
-    n = x.shape[1]
-    a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
-    far = np.empty(n, np.int64)
-    _ring_step(rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far)
+@specialise(kernels.check_choice, what="the environment step")
+def ring_step(flavour, form, geo):
+    def ring_step(rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info):
+        """One ring's :func:`env_step`, with its own scratch, as a function: the parallel loop's body is a call,
+        compiled once."""
+        n = x.shape[1]
+        a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
+        far = np.empty(n, np.int64)
+        _ring_step(flavour, form, geo, rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far)
+
+    return ring_step
 
 
-@njit(parallel=True)
-def env_step_parallel(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info):
-    """:func:`env_step` with the rings shared among the cores (each ring's arithmetic is the same: the results
-    equal the serial ones to the bit)."""
-    kernels.check_codes(rings, x, v)
-    for b in prange(x.shape[0]):
-        ring_step(rings, np.int64(b), x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info)
+@specialise(kernels.check_choice, calls={"ring_step": ring_step}, parallel=True, what="the parallel environment step")
+def env_step_parallel(flavour, form, geo):
+    def env_step_parallel(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info):
+        """:func:`env_step` with the rings shared among the cores (each ring's arithmetic is the same: the results
+        equal the serial ones to the bit)."""
+        for b in prange(x.shape[0]):
+            ring_step(rings, np.int64(b), x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info)
+
+    return env_step_parallel
 
 
 check_cache()  # (see ringsumo._jit)

@@ -154,7 +154,7 @@ class RingBatch:
         # one record for every step (no controller, no AVs; its leader profile from the horizon's start), without
         # the partials' function value, which the step does not call (numba types a function value in Python on
         # every call)
-        self.rings = self.system.rings(np.zeros((self.B, 0, 0)), t0=sc.warmup_steps)._replace(ext_p=None)
+        self.rings = self.system.rings(np.zeros((self.B, 0, 0)), t0=sc.warmup_steps)._replace(ctrl_p=None)
         self.spec = (
             _kernels.LOSS if cfg.reward == "loss" else _kernels.DESIRED_VELOCITY,
             _kernels.LOCAL if cfg.obs == "local" else _kernels.GLOBAL,
@@ -175,7 +175,7 @@ class RingBatch:
         self.stats = np.zeros((B, 2))  # each ring's mean speed [m/s] and minimum gap [m], this state
         self._u = np.zeros((B, self.k))
         parallel = B >= PARALLEL_MIN_RINGS if parallel is None else bool(parallel)
-        kernel = _kernels.env_step_parallel if parallel else _kernels.env_step
+        kernel = (_kernels.env_step_parallel if parallel else _kernels.env_step)[self.system.choice]
         self._step: Any = kernel  # the dispatcher, then (after its first call) the compiled specialisation
 
     def _out(self):

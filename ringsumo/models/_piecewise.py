@@ -9,17 +9,17 @@ branches as the real one.
 from .._jit import njit
 
 
-@njit(inline="always")
+@njit
 def re(z):
     """The real part (a float is its own)."""
     return z.real
 
 
-@njit(inline="always")
+@njit
 def minimum(a, b):
     return a if re(a) <= re(b) else b
 
 
-@njit(inline="always")
+@njit
 def maximum(a, b):
     return a if re(a) >= re(b) else b

@@ -1,9 +1,11 @@
 """The AV controllers: one registry, each with named parameters, the paper's start values and bounds, and the
-compiled dispatch the kernels call (a code without a branch raises: it must not run another controller).
+compiled functions the kernels call.
 
 A controller maps (gap [m], own speed [m/s], leader speed [m/s], parameters p (P,)) to an acceleration
-[m/s^2]; ``partials`` also gives (da/dgap, da/dv, da/dvl) and writes da/dp into an array. The kernels call
-:func:`accel` / :func:`partials` with the controller's integer code (``ControllerSpec.code``).
+[m/s^2]; its partials also give (da/dgap, da/dv, da/dvl) and write da/dp into an array. The kernels are not
+compiled per controller: every controller, built-in or external, reaches them as two compiled function values
+of one signature (:func:`functions`, carried in ringsumo.kernels.Rings as ctrl_a and ctrl_p), so that a new
+controller compiles its own two small functions and makes no kernel bigger.
 """
 
 from __future__ import annotations
@@ -17,63 +19,58 @@ from .._jit import njit
 from ..errors import ConfigError
 from . import follower_stopper, linear_cav, mlp, pi_saturation
 from ._piecewise import maximum, minimum, re
-from .idm import idm, idm_partials
+from .idm import PAPER, SUMO, free_term, idm_paper, idm_paper_partials, idm_sumo, idm_sumo_partials
 
 IDM_A_MIN, IDM_A_MAX = -7.0, 3.0  # IDM-as-controller acceleration clamp [m/s^2]
-NONE, FS, LINEAR, IDM, PI, MLP, EXTERNAL = 0, 1, 2, 3, 4, 5, 9  # controller codes, as the kernels know them
+NONE, FS, LINEAR, IDM, PI, MLP, EXTERNAL = 0, 1, 2, 3, 4, 5, 9  # the controllers' codes (ControllerSpec.code)
 
 
+# The IDM as a controller, one function pair per IDM form (the flavour's), with the humans' delta of the AV's
+# vehicle appended to its parameters by the record (ControllerSpec.appends_delta): p = (v0, T, s0, a, b, delta).
 @njit
-def idm_controller_accel(form, delta, gap, v, vl, p):
-    """The IDM (the flavour's form, the humans' delta) with parameters p = (v0, T, s0, a, b), clipped."""
-    raw = idm(form, gap, v, vl, p[0], p[1], p[2], p[3], p[4], delta)
+def _clip(raw):
     return minimum(maximum(raw, IDM_A_MIN), IDM_A_MAX)
 
 
 @njit
-def idm_controller_partials(form, delta, gap, v, vl, p, dp):
-    raw, dg, dv, dvl, dv0, dT, ds0, da, db = idm_partials(form, gap, v, vl, p[0], p[1], p[2], p[3], p[4], delta)
+def _clip_partials(r, dp):
+    raw, dg, dv, dvl, dv0, dT, ds0, da, db = r
     m = 1.0 if (re(raw) > IDM_A_MIN and IDM_A_MAX > re(raw)) else 0.0
-    dp[0], dp[1], dp[2], dp[3], dp[4] = m * dv0, m * dT, m * ds0, m * da, m * db
-    return minimum(maximum(raw, IDM_A_MIN), IDM_A_MAX), m * dg, m * dv, m * dvl
+    dp[0], dp[1], dp[2], dp[3], dp[4], dp[5] = m * dv0, m * dT, m * ds0, m * da, m * db, 0.0 * dv0
+    return _clip(raw), m * dg, m * dv, m * dvl
 
 
 @njit
-def accel(code, form, delta, gap, v, vl, p, ext):
-    """The acceleration of controller ``code``; ``form`` and ``delta`` serve the IDM controller, ``ext`` is an
-    external controller's compiled accel (ringsumo.models.external)."""
-    if code == EXTERNAL:
-        return ext(gap, v, vl, p)
-    if code == FS:
-        return follower_stopper.accel(gap, v, vl, p)
-    if code == LINEAR:
-        return linear_cav.accel(gap, v, vl, p)
-    if code == PI:
-        return pi_saturation.accel(gap, v, vl, p)
-    if code == IDM:
-        return idm_controller_accel(form, delta, gap, v, vl, p)
-    if code == MLP:
-        return mlp.accel(gap, v, vl, p)
-    raise ValueError("a controller code with no branch in ringsumo.models.controllers.accel")
+def idm_paper_accel(gap, v, vl, p):
+    """The IDM of the paper's form with parameters p = (v0, T, s0, a, b, delta), clipped."""
+    return _clip(idm_paper(gap, v, vl, p[0], p[1], p[2], p[3], p[4], p[5]))
 
 
 @njit
-def partials(code, form, delta, gap, v, vl, p, dp, ext):
-    """(a, da/dgap, da/dv, da/dvl) of controller ``code``; da/dp written into ``dp``; ``ext`` an external
-    controller's compiled partials."""
-    if code == EXTERNAL:
-        return ext(gap, v, vl, p, dp)
-    if code == FS:
-        return follower_stopper.partials(gap, v, vl, p, dp)
-    if code == LINEAR:
-        return linear_cav.partials(gap, v, vl, p, dp)
-    if code == PI:
-        return pi_saturation.partials(gap, v, vl, p, dp)
-    if code == IDM:
-        return idm_controller_partials(form, delta, gap, v, vl, p, dp)
-    if code == MLP:
-        return mlp.partials(gap, v, vl, p, dp)
-    raise ValueError("a controller code with no branch in ringsumo.models.controllers.partials")
+def idm_paper_partials_of(gap, v, vl, p, dp):
+    return _clip_partials(idm_paper_partials(gap, v, vl, p[0], p[1], p[2], p[3], p[4], p[5]), dp)
+
+
+@njit
+def idm_sumo_accel(gap, v, vl, p):
+    """The IDM of SUMO's form with parameters p = (v0, T, s0, a, b, delta), clipped."""
+    return _clip(idm_sumo(gap, v, vl, p[0], p[1], p[2], p[3], p[4], free_term(v, p[0], p[5])))
+
+
+@njit
+def idm_sumo_partials_of(gap, v, vl, p, dp):
+    free = free_term(v, p[0], p[5])
+    return _clip_partials(idm_sumo_partials(gap, v, vl, p[0], p[1], p[2], p[3], p[4], free, p[5]), dp)
+
+
+# code -> (accel, partials), or code -> {IDM form: (accel, partials)} where the controller depends on the form
+_BUILTIN_FUNCTIONS: dict = {
+    FS: (follower_stopper.accel, follower_stopper.partials),
+    LINEAR: (linear_cav.accel, linear_cav.partials),
+    PI: (pi_saturation.accel, pi_saturation.partials),
+    MLP: (mlp.accel, mlp.partials),
+    IDM: {PAPER: (idm_paper_accel, idm_paper_partials_of), SUMO: (idm_sumo_accel, idm_sumo_partials_of)},
+}
 
 
 @dataclass(frozen=True)
@@ -88,6 +85,9 @@ class ControllerSpec:
     positive: tuple[str, ...] = ()  # parameters that must be > 0 for the controller to be defined
     code: int = NONE  # the kernels' name for it
     ordered: tuple[tuple[str, str], ...] = ()  # (lo, hi) pairs of parameters that must satisfy lo < hi
+    # the record appends the humans' delta of each AV's vehicle to its parameter row (the IDM controller's
+    # free-road exponent is the humans', not a tuned parameter)
+    appends_delta: bool = False
 
     @property
     def n_params(self) -> int:
@@ -168,6 +168,7 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         bounds=((15, 35), (0.5, 1.8), (1, 3), (0.5, 3), (0.5, 3)),
         positive=("v0", "T", "a", "b"),
         code=IDM,
+        appends_delta=True,
     ),
     "pi": ControllerSpec(
         "pi",
@@ -260,12 +261,24 @@ def with_parameters() -> list[str]:
     return [name for name, spec in CONTROLLERS.items() if spec.n_params] + external.installed()
 
 
-def external_functions(spec: ControllerSpec, kind: str) -> tuple:
-    """The (accel, partials) function values the kernels are handed for ``spec``, compiled for "real" or
-    "complex" numbers: the external controller's own, or placeholders for a built-in."""
+_FUNCTIONS: dict = {}  # (code, form, kind) -> the built-ins' function values, made once per process
+
+
+def functions(spec: ControllerSpec, form: int, kind: str) -> tuple:
+    """The (accel, partials) function values the kernels are handed for ``spec`` under the humans' IDM ``form``
+    (ringsumo.models.idm.FORMS), compiled for "real" or "complex" numbers (ringsumo.models.external): the
+    controller's own, whether built in or external; a no-op pair for ``none`` (whose kernels have no AVs)."""
     from . import external
 
     if spec.code == EXTERNAL:
         get_controller(spec.name)
         return _EXTERNAL[spec.name][1].compiled(kind)
-    return external.no_external(kind)
+    if spec.code == NONE:
+        return external.no_external(kind)
+    key = (spec.code, form, kind)
+    if key not in _FUNCTIONS:
+        pair = _BUILTIN_FUNCTIONS[spec.code]
+        if isinstance(pair, dict):
+            pair = pair[form]
+        _FUNCTIONS[key] = external.from_dispatchers(pair[0], pair[1], kind)
+    return _FUNCTIONS[key]

@@ -95,12 +95,12 @@ def get_class(name: str) -> EmissionClass:
     return EmissionClass(name, "petrol", np.stack([row(fuel), row(co2)]))
 
 
-@njit(inline="always")
+@njit
 def _coasting_line(v, incl, m_term):
     return minimum(0.0 * v, incl * v + m_term + -0.38347107 - 20.0 * incl)
 
 
-@njit(inline="always")
+@njit
 def coasting_decel(v, c):
     """[m/s^2] (<= 0): below it the car coasts and burns nothing (SUMO's getCoastingDecel, slope 0)."""
     incl, m_term = c[7], c[8]
@@ -109,7 +109,7 @@ def coasting_decel(v, c):
     return _coasting_line(v, incl, m_term)
 
 
-@njit(inline="always")
+@njit
 def coasting(v, a, c):
     return re(v) > ZERO_SPEED_ACCURACY and re(a) < re(coasting_decel(v, c))
 
@@ -135,14 +135,14 @@ def partials(v, a, c):
     return e, de_dv, de_da
 
 
-@njit(inline="always")
+@njit
 def step_energy(v_before, v, dt, c):
     """[mg] one step's emission of one vehicle, ending at speed v [m/s] from v_before: E(v, a) dt with a the
     step's acceleration (v - v_before) / dt, as SUMO's emission device adds it up."""
     return rate(v, (v - v_before) / dt, c) * dt
 
 
-@njit(inline="always")
+@njit
 def step_energy_grad(v_before, v, dt, c):
     """d step_energy / d v_before, d step_energy / d v."""
     _, de_dv, de_da = partials(v, (v - v_before) / dt, c)

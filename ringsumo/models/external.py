@@ -18,8 +18,8 @@ and makes it known either as an entry point of the group ``ringsumo.controllers`
 
 How it runs: the functions are compiled with numba for float64 and for complex128 (the complex-step check
 differentiates the very code that runs, as for the built-ins), and the kernels call them through first-class
-function values of a fixed signature, carried in their record (ringsumo.kernels.Rings: ext_a, ext_p) and
-called where ControllerSpec.code == EXTERNAL. Comparisons must look at real parts
+function values of a fixed signature, carried in their record (ringsumo.kernels.Rings: ctrl_a, ctrl_p), the
+very path every built-in controller takes (ringsumo.models.controllers.functions). Comparisons must look at real parts
 (``re``, ``minimum``, ``maximum`` here), so that the same code compiles for complex numbers.
 """
 
@@ -48,8 +48,8 @@ def _signatures(dtype):
 SIGNATURES = {"real": _signatures(types.float64), "complex": _signatures(types.complex128)}
 
 
-# The functions the kernels are handed when the controller is a built-in: never called (the kernels branch on
-# the controller code first), present so that the kernels' record has one type whatever the controller.
+# The functions the kernels are handed when there is no controller (``none``: the record lists no AVs, so they
+# are never called), present so that the kernels' record has one type whatever the controller.
 # (Compiled with explicit signatures below; they call nothing, so numba's own per-file cache check is enough.)
 def _no_accel(gap, v, vl, p):
     return 0.0 * gap
@@ -67,8 +67,14 @@ class CompiledFunction(WrapperAddressProtocol):
     in every process, never from the disk cache (measured: 50 s a command). As a function value of a fixed
     signature (numba's wrapper address protocol) the kernels are compiled once, cached, and call it by address."""
 
-    def __init__(self, py_func, sig, cache: bool):
-        self.dispatcher = numba.njit(sig, cache=cache)(py_func)
+    def __init__(self, py_func, sig, cache: bool, dispatcher=None):
+        """``py_func`` compiled for ``sig``; or, with ``dispatcher`` (an njit dispatcher of the core, whose
+        settings and cache entries it keeps), that dispatcher's specialisation for ``sig``."""
+        if dispatcher is None:
+            self.dispatcher = numba.njit(sig, cache=cache)(py_func)
+        else:
+            self.dispatcher = dispatcher
+            dispatcher.compile(sig)
         self.sig = sig
         cres = self.dispatcher.get_compile_result(sig)
         self._address = cres.library.get_pointer_to_function(cres.fndesc.llvm_cfunc_wrapper_name)
@@ -86,6 +92,13 @@ class CompiledFunction(WrapperAddressProtocol):
 def _compile(py_accel, py_partials, kind: str, cache: bool):
     sig_a, sig_p = SIGNATURES[kind]
     return CompiledFunction(py_accel, sig_a, cache), CompiledFunction(py_partials, sig_p, cache)
+
+
+def from_dispatchers(accel, partials, kind: str) -> tuple:
+    """(accel, partials) function values of two compiled (njit) functions of the controller signature, for
+    "real" or "complex" numbers: the built-in controllers' (ringsumo.models.controllers.functions)."""
+    sig_a, sig_p = SIGNATURES[kind]
+    return CompiledFunction(None, sig_a, True, accel), CompiledFunction(None, sig_p, True, partials)
 
 
 _NONE: dict[str, tuple] = {}

@@ -25,13 +25,13 @@ from ._piecewise import maximum, re
 SUMO_NUMERICAL_EPS = 0.001
 
 
-@njit(inline="always")
+@njit
 def free_term(v, v0, delta):
     """(v / v0)^delta, with C's pow: what SUMO computes."""
     return (v / v0) ** delta
 
 
-@njit(inline="always")
+@njit
 def _two_product(a, b):
     """(p, e) with p + e = a b exactly (Dekker's product with Veltkamp's split; no FMA needed)."""
     p = a * b
@@ -44,7 +44,7 @@ def _two_product(a, b):
     return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
 
 
-@njit(inline="always")
+@njit
 def free_term_paper(v, v0, delta):
     """(v / v0)^delta for the paper's form: for delta = 4, u^4 evaluated in double-double and rounded once
     (correctly rounded: closer than libm's pow, which misrounds about 1 input in 1,200, and four times
@@ -58,7 +58,7 @@ def free_term_paper(v, v0, delta):
     return u**delta
 
 
-@njit(inline="always")
+@njit
 def free_term_dv(v, v0, delta, free):
     """d/dv of (v/v0)^delta = delta (v/v0)^(delta-1) / v0 = delta free / v, from the free term already computed."""
     if re(v) != 0.0:
@@ -66,7 +66,7 @@ def free_term_dv(v, v0, delta, free):
     return delta * (v / v0) ** (delta - 1.0) / v0
 
 
-@njit(inline="always")
+@njit
 def idm_paper(gap, v, vl, v0, T, s0, a, b, delta):
     """Keane & Gao eq. (1): s* = s0 + v T + v (v - vl) / (2 sqrt(a b)); a (1 - (v/v0)^delta - (s*/gap)^2)."""
     s_star = s0 + v * T + v * (v - vl) / (2.0 * np.sqrt(a * b))
@@ -77,7 +77,7 @@ def idm_paper(gap, v, vl, v0, T, s0, a, b, delta):
 # The partials are inlined where they are used: the kernels use the parameter partials of the IDM controller
 # only, and the compiler drops them for the humans. acc is computed with the very operations of the forward
 # step (the adjoint's branch choices must see the same acceleration); the derivatives multiply by reciprocals.
-@njit(inline="always")
+@njit
 def idm_paper_partials(gap, v, vl, v0, T, s0, a, b, delta):
     sab = 2.0 * np.sqrt(a * b)
     inter = v * (v - vl) / sab
@@ -103,7 +103,7 @@ def idm_paper_partials(gap, v, vl, v0, T, s0, a, b, delta):
     )  # b
 
 
-@njit(inline="always")
+@njit
 def idm_sumo(gap, v, vl, v0, T, s0, a, b, free):
     """SUMO's MSCFModel_IDM::_v with one iteration (stepping = dt): s* = s0 + max(0, v T + v (v - vl)/(2 sqrt(a b))).
 
@@ -118,7 +118,7 @@ def idm_sumo(gap, v, vl, v0, T, s0, a, b, free):
     return a * (1.0 - free - (s * s) / (g * g))
 
 
-@njit(inline="always")
+@njit
 def idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, free, delta):
     sab = 2.0 * np.sqrt(a * b)
     inter = v * (v - vl) / sab
@@ -151,6 +151,24 @@ def idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, free, delta):
 
 PAPER, SUMO = 0, 1  # the IDM forms, as the kernels know them
 FORMS = {"paper": PAPER, "sumo": SUMO}
+
+
+@njit
+def idm_paper_value(gap, v, vl, v0, T, s0, a, b, delta):
+    """:func:`idm_paper`, to call from Python."""
+    return idm_paper(gap, v, vl, v0, T, s0, a, b, delta)
+
+
+@njit
+def idm_sumo_value(gap, v, vl, v0, T, s0, a, b, delta):
+    """:func:`idm_sumo` of the parameters (delta, not the free term), to call from Python."""
+    return idm_sumo(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta))
+
+
+def human_accel(form: int):
+    """The compiled IDM of ``form`` (PAPER or SUMO), (gap, v, vl, v0, T, s0, a, b, delta) -> acceleration, to call
+    from Python (one vehicle at a time: the warm-up's first step)."""
+    return {PAPER: idm_paper_value, SUMO: idm_sumo_value}[form]
 
 
 @njit(inline="always")
