@@ -24,8 +24,13 @@ _CHILD = r"""
 import json, sys, time
 t0 = time.perf_counter()
 from ringsumo import warm, _jit
+import inspect
 group, unit = sys.argv[1], sys.argv[2]
-warm._unit(group, unit)
+if len(inspect.signature(warm._unit).parameters) == 3:  # a unit per place: all its places, as one unit was
+    for place in warm.GROUPS[group][unit][-1]:
+        warm._unit(group, unit, place)
+else:  # ringsumo before kernels were compiled per choice: a unit ran every flavour itself
+    warm._unit(group, unit)
 wall = time.perf_counter() - t0
 rows = []
 for d in _jit._KERNELS:

@@ -23,14 +23,13 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from numba import prange
 
-from ringsumo._jit import check_cache, specialise
+from ringsumo._jit import check_cache, over_rings, specialise
 from ringsumo.dynamics import vjp_coeffs
 from ringsumo.kernels import accel_partials, accelerations, advance, check_choice, lead_accel, leader_gap, put, put2
 from ringsumo.ring import MeanOf
 
-from .loss import PARALLEL_MIN_BATCH, accumulate, energy_term, energy_term_grad, finish, penalty_grad, speed_grad
+from .loss import accumulate, energy_term, energy_term_grad, finish, penalty_grad, speed_grad
 
 DEFAULT_MEMORY_BUDGET_MB = 512.0
 
@@ -217,10 +216,10 @@ def ring_loss_and_grad(flavour, form, geo):
         x, v = x0[b].copy(), v0[b].copy()
         s1, s2 = np.zeros(n), np.zeros(n)
         if stored:
-            pen, mg = forward(rings, b, x, v, 0, steps, K, seg, s1, s2, empty, empty)
+            pen, mg = forward(rings, b, x, v, np.int64(0), steps, K, seg, s1, s2, empty, empty)
         else:
             CX, CV = np.empty((n_seg, n)), np.empty((n_seg, n))
-            pen, mg = forward(rings, b, x, v, 0, steps, K, no_seg, s1, s2, CX, CV)
+            pen, mg = forward(rings, b, x, v, np.int64(0), steps, K, no_seg, s1, s2, CX, CV)
         gN = np.empty(n)
         for i in range(n):
             gN[i] = leader_gap(geo, rings, b, x, i)
@@ -282,23 +281,14 @@ def ring_loss_and_grad(flavour, form, geo):
 
 
 @specialise(check_choice, calls={"ring_loss_and_grad": ring_loss_and_grad}, what="the adjoint")
-def loss_and_grad_serial(flavour, form, geo):
-    def loss_and_grad_serial(rings, x0, v0, steps, K, F, mean_speed, min_gap, grad):
-        for b in range(x0.shape[0]):
+def loss_and_grad_rings(flavour, form, geo):
+    def loss_and_grad_rings(rings, x0, v0, steps, K, F, mean_speed, min_gap, grad, b0, b1):
+        """Rings b0 .. b1 - 1 of a batch, one after the other; a batch shares its rings among the cores in
+        blocks (ringsumo._jit.over_rings), each by this kernel (each ring's arithmetic unchanged: bit-equal)."""
+        for b in range(b0, b1):
             ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad)
 
-    return loss_and_grad_serial
-
-
-@specialise(check_choice, calls={"ring_loss_and_grad": ring_loss_and_grad}, parallel=True, what="the batched adjoint")
-def loss_and_grad_parallel(flavour, form, geo):
-    def loss_and_grad_parallel(rings, x0, v0, steps, K, F, mean_speed, min_gap, grad):
-        """The same, the rings of a batch shared by the cores (each ring's arithmetic unchanged: bit-equal)."""
-        # prange counts unsigned: signed b, so the serial variant's compiled code serves
-        for b in prange(x0.shape[0]):
-            ring_loss_and_grad(rings, x0, v0, steps, K, np.int64(b), F, mean_speed, min_gap, grad)
-
-    return loss_and_grad_parallel
+    return loss_and_grad_rings
 
 
 def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> GradientResult:
@@ -331,8 +321,7 @@ def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
     K = segment_length(problem, steps, memory_budget_mb)
     F, ms, mg = np.empty(B), np.empty(B), np.empty(B)
     grad = np.zeros(rings.P.shape)
-    kernel = loss_and_grad_parallel if B >= PARALLEL_MIN_BATCH else loss_and_grad_serial
-    kernel[system.choice](rings, x0, v0, steps, K, F, ms, mg, grad)
+    over_rings(loss_and_grad_rings[system.choice], B, rings, x0, v0, steps, K, F, ms, mg, grad)
     g = system.layout.reduce(grad[..., : system.layout.P])  # (a row's appended inputs have no gradient)
     n_seg = -(-steps // K)
     mb = (_bytes_per_step(problem) * (K + 1) + (16 * system.n * n_seg if K < steps else 0)) / 2**20

@@ -38,9 +38,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import prange
 
-from ringsumo._jit import check_cache, njit, specialise
+from ringsumo._jit import PARALLEL_MIN_RINGS, check_cache, njit, over_rings, specialise
 from ringsumo.kernels import accelerations, advance, check_choice, lead_accel, leader_gap, put
 from ringsumo.models._piecewise import re
 from ringsumo.models.energy import ROW, step_energy, step_energy_grad
@@ -183,29 +182,18 @@ def ring_loss(flavour, form, geo):
 
 @specialise(check_choice, calls={"ring_loss": ring_loss}, what="the loss")
 def horizon_loss(flavour, form, geo):
-    def horizon_loss(rings, x0, v0, steps, F, mean_speed, min_gap):
-        """The loss of each ring of a batch (see ring_loss), one ring after the other."""
-        for b in range(x0.shape[0]):
+    def horizon_loss(rings, x0, v0, steps, F, mean_speed, min_gap, b0, b1):
+        """The loss of rings b0 .. b1 - 1 of a batch (see ring_loss), one ring after the other. A batch (a
+        population, probes, several starts) shares its rings among the cores in blocks of rings
+        (ringsumo._jit.over_rings), each block by this very kernel, so batched losses equal unbatched ones to
+        the bit (benchmarks/bench_simulator.py measures what the cores gain)."""
+        for b in range(b0, b1):
             ring_loss(rings, x0, v0, steps, b, F, mean_speed, min_gap)
 
     return horizon_loss
 
 
-# The rings of a batch are independent: on a batch (a population, probes, several starts) the cores share
-# them (benchmarks/bench_simulator.py measures it). Each ring's arithmetic is the same either way, so batched
-# losses equal unbatched ones to the bit. (A separate function, not a second compilation of the one above:
-# numba's disk cache keys on the function, not on its compiler flags.)
-@specialise(check_choice, calls={"ring_loss": ring_loss}, parallel=True, what="the batched loss")
-def horizon_loss_parallel(flavour, form, geo):
-    def horizon_loss_parallel(rings, x0, v0, steps, F, mean_speed, min_gap):
-        # prange counts unsigned: signed b, so the serial variant's compiled code serves
-        for b in prange(x0.shape[0]):
-            ring_loss(rings, x0, v0, steps, np.int64(b), F, mean_speed, min_gap)
-
-    return horizon_loss_parallel
-
-
-PARALLEL_MIN_BATCH = 4  # below this the thread pool's start costs more than it saves
+PARALLEL_MIN_BATCH = PARALLEL_MIN_RINGS  # below this the threads cost more than they save
 
 
 class LossResult:
@@ -229,8 +217,7 @@ def loss(problem, p=None) -> LossResult:
     rings, x0, v0 = problem.kernel_input(p)
     B = x0.shape[0]
     F, ms, mg = np.empty(B, x0.dtype), np.empty(B), np.empty(B)
-    kernel = horizon_loss_parallel if B >= PARALLEL_MIN_BATCH else horizon_loss
-    kernel[problem.system.choice](rings, x0, v0, problem.steps, F, ms, mg)
+    over_rings(horizon_loss[problem.system.choice], B, rings, x0, v0, problem.steps, F, ms, mg)
     if problem.batched or p_batched:
         return LossResult(F, ms, mg)
     return LossResult(F[0] if np.iscomplexobj(F) else float(F[0]), float(ms[0]), float(mg[0]))

@@ -7,7 +7,10 @@ Every kernel is ``numba.njit`` with
   site-packages is read-only, under ``NUMBA_CACHE_DIR`` (default: the user's cache folder);
 - no ``fastmath``: IEEE arithmetic in the order written, which the agreement with SUMO to the bit needs;
 - ``error_model="numpy"``: a division by zero gives inf/nan as in NumPy instead of raising, and the kernels
-  need no zero checks in their inner loops.
+  need no zero checks in their inner loops;
+- ``nogil=True``: a kernel releases Python's lock while it runs, so that :func:`over_rings` shares a batch's
+  rings among the cores with threads, each calling the very kernel the serial run calls (no second, parallel
+  compilation of any kernel, and batched results equal to the serial ones to the bit).
 
 numba invalidates a cached function only when *its own* source file changes, not when a kernel it calls (in
 another file) does. :func:`check_cache` therefore flushes every core kernel's cache entries when any core
@@ -53,7 +56,7 @@ def njit(fn: Any = None, **opts: Any) -> Any:
     """numba.njit with the core's settings (see the module docstring); usable as @njit or @njit(inline=...)."""
 
     def wrap(f: Any) -> Any:
-        d = numba.njit(cache=True, error_model="numpy", **opts)(f)
+        d = numba.njit(cache=True, error_model="numpy", nogil=True, **opts)(f)
         _KERNELS.append(d)
         return d
 
@@ -208,7 +211,8 @@ class _CompileNotice(event.Listener):
                 factory, words = notice
                 est = ESTIMATES.get(factory.__name__)
                 about = f", about {est:.0f} s" if est else ""
-                print(f"ringsumo: compiling {factory.what} for {words}, once{about}", file=sys.stderr, flush=True)
+                cx = " (complex numbers: a complex-step check)" if "complex" in str(ev.data.get("args")) else ""
+                print(f"ringsumo: compiling {factory.what} for {words}{cx}, once{about}", file=sys.stderr, flush=True)
 
     def on_end(self, ev: Any) -> None:
         if self.outer is not None and self.outer[0] == self.depth:
@@ -221,6 +225,47 @@ class _CompileNotice(event.Listener):
 
 
 event.register("numba:compile", _CompileNotice())
+
+
+PARALLEL_MIN_RINGS = 4  # below this the threads cost more than they save
+_POOL: list = []  # the threads over_rings shares rings among, made on first use
+
+
+def cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def over_rings(kernel: Any, B: int, *args: Any, parallel: bool | None = None) -> None:
+    """``kernel(*args, b0, b1)`` (a dispatcher, or a compiled specialisation: ``specialised``) over the rings
+    b0 .. b1 - 1 of a batch of B: in one call, or (``parallel``;
+    None: from PARALLEL_MIN_RINGS rings on, where there is more than one core) in one contiguous block of
+    rings a core, side by side in threads (the kernels release Python's lock: ``nogil``). Each ring's
+    arithmetic is the same either way, and no two blocks write the same ring's outputs."""
+    n = cores()
+    if parallel is None:
+        parallel = B >= PARALLEL_MIN_RINGS and n > 1
+    if not parallel or n == 1 or B < 2:
+        kernel(*args, 0, B)
+        return
+    if not _POOL:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL.append(ThreadPoolExecutor(n, thread_name_prefix="ringsumo-rings"))
+    k = min(n, B)
+    edges = [B * j // k for j in range(k + 1)]
+
+    def others() -> list:
+        return [_POOL[0].submit(kernel, *args, edges[j], edges[j + 1]) for j in range(1, k)]
+
+    # the first block runs in this thread; a kernel never called yet compiles there before the others start
+    rest = others() if getattr(kernel, "signatures", True) else []
+    kernel(*args, edges[0], edges[1])
+    for f in rest or others():
+        f.result()
 
 
 def specialised(dispatcher: Any, *args: Any) -> Any:

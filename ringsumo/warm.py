@@ -82,7 +82,8 @@ def _loss(place: str) -> None:
 
 
 def _gradient(place: str) -> None:
-    """optimize, sweeps, the pipeline: the adjoint gradient of one ring and of a batch (multistart)."""
+    """optimize, sweeps, the pipeline: the adjoint gradient of one ring and of a batch (multistart; one kernel
+    serves both, the batch's rings shared among threads)."""
     from ringsumo.optimizer.adjoint import loss_and_grad
 
     for problem, p in _problems(place):
@@ -114,15 +115,13 @@ def _calibrate(place: str) -> None:
     cp.fit_loss(cp.spec.x0 + 0j)
 
 
-def _envs(parallel: bool) -> Callable[[str], None]:
-    def f(place: str) -> None:
-        from .envs import make_vec
+def _envs(place: str) -> None:
+    """The environments' step (one kernel serves one ring and many: ringsumo._jit.over_rings)."""
+    from .envs import make_vec
 
-        vec = make_vec(_scenario(place), num_envs=2, parallel=parallel)
-        vec.reset(seed=0)
-        vec.step(np.zeros((2, 1), np.float32))
-
-    return f
+    vec = make_vec(_scenario(place), num_envs=2)
+    vec.reset(seed=0)
+    vec.step(np.zeros((2, 1), np.float32))
 
 
 def _stability(place: str) -> None:
@@ -141,7 +140,7 @@ GROUPS: dict[str, dict[str, tuple[Callable[[str], None], tuple[str, ...]]]] = {
     "optimize": {"gradient": (_gradient, ALL), "loss": (_loss, ALL)},
     "check": {"complex-forward": (_check, ALL)},
     "calibrate": {"calibration": (_calibrate, RINGS)},
-    "envs": {"env-step-parallel": (_envs(True), RINGS), "env-step": (_envs(False), RINGS)},
+    "envs": {"env-step": (_envs, RINGS)},
     "stability": {"stability": (_stability, ("paper", "sumo-twin"))},
 }
 # every other unit's set-up runs a scenario's warm-up: each place's forward run is compiled first
@@ -158,9 +157,17 @@ class WarmResult:
 
 
 def _unit(group: str, name: str, place: str) -> tuple[str, float]:
-    t0 = time.perf_counter()
-    GROUPS[group][name][0](place)
-    return f"{name} on {place}", time.perf_counter() - t0
+    quiet = os.environ.get("RINGSUMO_QUIET_COMPILE")
+    os.environ["RINGSUMO_QUIET_COMPILE"] = "1"  # warm says what it compiles a unit at a time (``progress``)
+    try:
+        t0 = time.perf_counter()
+        GROUPS[group][name][0](place)
+        return f"{name} on {place}", time.perf_counter() - t0
+    finally:
+        if quiet is None:
+            del os.environ["RINGSUMO_QUIET_COMPILE"]
+        else:
+            os.environ["RINGSUMO_QUIET_COMPILE"] = quiet
 
 
 def units_of(groups: Sequence[str]) -> list[tuple[str, str, str]]:

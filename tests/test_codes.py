@@ -25,9 +25,7 @@ FACTORIES = [
     kernels.advance_with,
     kernels.command_speeds,
     loss.horizon_loss,
-    loss.horizon_loss_parallel,
-    adjoint.loss_and_grad_serial,
-    adjoint.loss_and_grad_parallel,
+    adjoint.loss_and_grad_rings,
 ]
 
 

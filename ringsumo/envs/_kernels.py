@@ -10,7 +10,6 @@ the ring, so the two backends' rewards and observations agree to the bit whereve
 from __future__ import annotations
 
 import numpy as np
-from numba import prange
 
 from ringsumo.optimizer.loss import penalty
 
@@ -80,42 +79,19 @@ def _ring_step(flavour, form, geo, rings, b, x, v, av, u, t, G, S, Q, F, spec, o
 
 @specialise(kernels.check_choice, what="the environment step")
 def env_step(flavour, form, geo):
-    def env_step(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info):
-        """Every ring one step under the AVs' commands u (B, k) [m/s^2] (ringsumo.kernels.commanded_ring), its
-        step counter t[b] on, then :func:`_account`."""
-        B, n = x.shape
+    def env_step(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, b0, b1):
+        """Rings b0 .. b1 - 1 one step under the AVs' commands u (B, k) [m/s^2] (ringsumo.kernels.commanded_ring),
+        each ring's step counter t[b] on, then :func:`_account`. Many rings share the cores in blocks of rings
+        (ringsumo._jit.over_rings), each block by this kernel: the results equal the serial ones to the bit."""
+        n = x.shape[1]
         a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
         far = np.empty(n, np.int64)
-        for b in range(B):
+        for b in range(b0, b1):
             _ring_step(
                 flavour, form, geo, rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far
             )
 
     return env_step
-
-
-@specialise(kernels.check_choice, what="the environment step")
-def ring_step(flavour, form, geo):
-    def ring_step(rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info):
-        """One ring's :func:`env_step`, with its own scratch, as a function: the parallel loop's body is a call,
-        compiled once."""
-        n = x.shape[1]
-        a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
-        far = np.empty(n, np.int64)
-        _ring_step(flavour, form, geo, rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far)
-
-    return ring_step
-
-
-@specialise(kernels.check_choice, calls={"ring_step": ring_step}, parallel=True, what="the parallel environment step")
-def env_step_parallel(flavour, form, geo):
-    def env_step_parallel(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info):
-        """:func:`env_step` with the rings shared among the cores (each ring's arithmetic is the same: the results
-        equal the serial ones to the bit)."""
-        for b in prange(x.shape[0]):
-            ring_step(rings, np.int64(b), x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info)
-
-    return env_step_parallel
 
 
 check_cache()  # (see ringsumo._jit)

@@ -49,7 +49,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from .._jit import specialised
+from .._jit import cores, over_rings, specialised
 from ..errors import ConfigError
 from ..models.controllers import IDM_A_MAX, IDM_A_MIN
 from ..ring import RingSystem, place_avs, warmup_rollout
@@ -174,9 +174,8 @@ class RingBatch:
         self.r, self.term, self.trunc = np.zeros(B), np.zeros(B, bool), np.zeros(B, bool)
         self.stats = np.zeros((B, 2))  # each ring's mean speed [m/s] and minimum gap [m], this state
         self._u = np.zeros((B, self.k))
-        parallel = B >= PARALLEL_MIN_RINGS if parallel is None else bool(parallel)
-        kernel = (_kernels.env_step_parallel if parallel else _kernels.env_step)[self.system.choice]
-        self._step: Any = kernel  # the dispatcher, then (after its first call) the compiled specialisation
+        self.parallel = (B >= PARALLEL_MIN_RINGS and cores() > 1) if parallel is None else bool(parallel)
+        self._step: Any = _kernels.env_step[self.system.choice]  # then (after its first call) its specialisation
 
     def _out(self):
         return self.spec, self.obs, self.r, self.term, self.trunc, self.stats
@@ -210,9 +209,9 @@ class RingBatch:
         self._u[:] = u
         args = (self.rings, self.x, self.v, self.av, self._u, self.t, self.G, self.S, self.Q, self.F, *self._out())
         if isinstance(self._step, numba.core.registry.CPUDispatcher):
-            self._step = specialised(self._step, *args)  # (makes this step)
+            self._step = specialised(self._step, *args, 0, self.B)  # (makes this step, all rings in this thread)
         else:
-            self._step(*args)
+            over_rings(self._step, self.B, *args, parallel=self.parallel)
 
     # -- what the agent sees ----------------------------------------------------------------------------
     def observe(self, rows=None) -> np.ndarray:
