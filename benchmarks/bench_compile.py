@@ -68,6 +68,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--units", nargs="*", help="units of ringsumo.warm.GROUPS (default: all)")
     ap.add_argument("--json", help="write the figures here too")
+    ap.add_argument(
+        "--write-estimates",
+        action="store_true",
+        help="write ringsumo/_compile_estimates.py: each specialised kernel's median cold compile over its choices, "
+        "the estimate the line a compile prints gives",
+    )
     args = ap.parse_args()
     units = [(g, u) for g in GROUPS for u in GROUPS[g] if not args.units or u in args.units]
     results = []
@@ -93,6 +99,35 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(results, fh, indent=1)
+    if args.write_estimates:
+        write_estimates(results)
+
+
+def write_estimates(results: list[dict]) -> None:
+    """The median compile [s] of each specialised kernel (``name__choice``) over the choices measured, in the
+    first signature it compiled (a kernel compiled inside another is counted in its caller's figure too)."""
+    import statistics
+    from pathlib import Path
+
+    by: dict[str, list[float]] = {}
+    for r in results:
+        for k in r["kernels"]:
+            name = k["kernel"].split(".", 1)[1]
+            if "__" in name:
+                by.setdefault(name.split("__", 1)[0], []).append(k["total_s"])
+    lines = [f"    {n!r}: {statistics.median(v):.1f}," for n, v in sorted(by.items())]
+    path = Path(__file__).resolve().parents[1] / "ringsumo" / "_compile_estimates.py"
+    path.write_text(
+        '''"""Each specialised kernel's cold compile [s], for the line a compile prints (ringsumo._jit._CompileNotice).
+Written by ``python benchmarks/bench_compile.py --write-estimates`` (the median over the choices it compiled);
+do not edit by hand."""
+
+ESTIMATES: dict[str, float] = {
+'''
+        + "\n".join(lines)
+        + "\n}\n"
+    )
+    print(f"wrote {path}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -5,14 +5,17 @@ same label put together with its ratio.
     python benchmarks/compare.py --before /venv-old/bin/python:/src-old --after .venv/bin/python:. \\
         --rounds 2 bench_simulator.py bench_gradient.py "bench_envs.py --steps 500" bench_calibration.py
 
-A build is ``PYTHON:SOURCE_TREE``: the interpreter whose environment has that build installed, and the tree
-whose benchmarks/ it runs. Each figure is the best (least disturbed) over the rounds: the smallest for a time
-(a label with ms, us or s), the largest for a rate (/s, x); ``after / before`` below 1 is faster for a time.
+A build is ``PYTHON:SOURCE_TREE[:NUMBA_CACHE_DIR]``: the interpreter whose environment has that build
+installed, the tree whose benchmarks/ it runs, and where its numba cache is (warm it first: the benchmarks time
+compiled kernels, and a cold one compiles in the first round). Each figure is the best (least disturbed) over
+the rounds: the smallest for a time (a label with ms, us or s), the largest for a rate (/s, x);
+``after / before`` below 1 is faster for a time.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import shlex
 import subprocess
@@ -23,12 +26,16 @@ NUMBER = re.compile(r"-?\d[\d,]*\.?\d*(?:e[-+]?\d+)?")
 
 
 def run(build: str, bench: str) -> list[str]:
-    python, tree = build.split(":", 1)
+    python, tree, *cache = build.split(":")
     script, *args = shlex.split(bench)
+    env = dict(
+        os.environ, MPLBACKEND="Agg", RINGSUMO_QUIET_COMPILE="1", **({"NUMBA_CACHE_DIR": cache[0]} if cache else {})
+    )
     with tempfile.TemporaryDirectory() as cwd:  # not the tree: its ringsumo/ folder is not what is installed
         out = subprocess.run(
             [python, str(Path(tree).resolve() / "benchmarks" / script), *args],
             cwd=cwd,
+            env=env,
             capture_output=True,
             text=True,
             check=True,
@@ -52,10 +59,12 @@ def parse(lines: list[str]) -> dict[str, list[float]]:
 
 
 def kind(label: str) -> str:
-    if "/s" in label or label.rstrip(")").endswith("x") or "x " in label:
-        return "rate"
-    if re.search(r"\b(ms|us|s)\b", label):
+    """ "time" (ms, us, us/step, s: the smaller the better), "rate" (steps/s, a speed-up #x: the larger the
+    better) or "other" (counts, ratios of mixed columns: the smaller taken)."""
+    if re.search(r"\b(ms|us)\b|us/step|\[ms\]|# s\b", label):
         return "time"
+    if re.search(r"steps/s|#x", label):
+        return "rate"
     return "other"
 
 

@@ -19,6 +19,7 @@ source file differs from the one the cache was built from (a digest kept beside 
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.util
 import os
@@ -231,6 +232,7 @@ PARALLEL_MIN_RINGS = 4  # below this the threads cost more than they save
 _POOL: list = []  # the threads over_rings shares rings among, made on first use
 
 
+@functools.cache
 def cores() -> int:
     """The cores this process may run on."""
     try:

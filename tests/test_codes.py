@@ -3,9 +3,12 @@ reaches them as a function value: an unknown choice fails in Python, in one line
 anything compiles; the kernels hold no run-time dispatch (the branches on a choice's codes are pruned before
 numba types them); one kernel serves every controller."""
 
+import os
+import re
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -109,3 +112,54 @@ def test_one_kernel_serves_every_controller():
     d = kernels.rollout[kernels.Choice(0, 0, kernels.RING)]
     assert len([s for s in d.signatures if "float64" in str(s[1])]) == 1
     assert set(CONTROLLERS) >= {"fs", "linear", "idm", "pi"}
+
+
+_COMMAND_SPEED = textwrap.dedent(
+    """
+    import numpy as np
+    from ringsumo.ring import RingSystem
+    from ringsumo.scenario import BUILTINS
+    s = RingSystem.from_scenario(BUILTINS["sumo-twin"])
+    print(s.command_speed(np.ones(2), np.ones(2)))
+    """
+)
+
+
+def test_a_compile_says_what_and_how_long_and_a_cached_kernel_says_nothing(tmp_path):
+    """The first use of a kernel in an empty cache prints one line before it compiles (what, for which choice)
+    and one after (how long); the next process loads it from the cache and prints nothing."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    env.pop("RINGSUMO_QUIET_COMPILE", None)
+    first = subprocess.run([sys.executable, "-c", _COMMAND_SPEED], capture_output=True, text=True, env=env, check=True)
+    lines = [ln for ln in first.stderr.splitlines() if ln.startswith("ringsumo: compil")]
+    what = "the SUMO coupling's command speeds for sumo, sumo IDM, lanes"
+    assert lines[0].startswith(f"ringsumo: compiling {what}, once"), first.stderr
+    assert re.fullmatch(rf"ringsumo: compiled {what} in \d+\.\d s", lines[1]), first.stderr
+    again = subprocess.run([sys.executable, "-c", _COMMAND_SPEED], capture_output=True, text=True, env=env, check=True)
+    assert "ringsumo: compil" not in again.stderr and again.stdout == first.stdout
+
+
+_EXTERNAL_SAME_KERNEL = textwrap.dedent(
+    """
+    import sys
+    sys.path.insert(0, sys.argv[1])
+    from ringsumo import kernels
+    from ringsumo.ring import run
+    from ringsumo.scenario import BUILTINS
+    sc = BUILTINS["sumo-twin"].replace(warmup_steps=10, horizon_steps=10)
+    a = run(sc, "fs")
+    d = kernels.rollout[a.system.choice]
+    before = (len(d.signatures), d.inspect_llvm(d.signatures[0]))
+    b = run(sc, "my_controller:CONTROLLER")  # an external controller: its own two functions, the same kernel
+    print(before[0], len(d.signatures), before[1] == d.inspect_llvm(d.signatures[0]), b.v.shape == a.v.shape)
+    """
+)
+
+
+def test_an_external_controller_runs_the_built_ins_kernel():
+    """A controller from outside (examples/my_controller, by module path) compiles its own two functions and runs
+    through the very compiled rollout FollowerStopper ran: no new signature, the same machine code."""
+    src = Path(__file__).resolve().parents[1] / "examples" / "my_controller" / "src"
+    r = subprocess.run([sys.executable, "-c", _EXTERNAL_SAME_KERNEL, str(src)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["1", "1", "True", "True"], r.stdout

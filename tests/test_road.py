@@ -100,7 +100,16 @@ def test_csv_profile_drives_the_leader(tmp_path):
     assert r.gaps[:, 1:].min() > 0
 
 
-@pytest.mark.parametrize("flavour", ["forward-euler", "sumo", "sumo-ballistic"])
+# the road built-in's flavour in the quick suite; the other two compile kernels of their own (a choice each, real
+# and complex) that nothing else in the quick suite runs, so they carry the slow mark
+@pytest.mark.parametrize(
+    "flavour",
+    [
+        pytest.param("forward-euler", marks=pytest.mark.slow),
+        "sumo",
+        pytest.param("sumo-ballistic", marks=pytest.mark.slow),
+    ],
+)
 @pytest.mark.parametrize("controller", ["fs", "pi"])
 def test_road_adjoint_matches_complex_step(flavour, controller):
     sc = _road(flavour=flavour, horizon_steps=240, leader_cruise_s=5.0)

@@ -210,8 +210,10 @@ class RingBatch:
         args = (self.rings, self.x, self.v, self.av, self._u, self.t, self.G, self.S, self.Q, self.F, *self._out())
         if isinstance(self._step, numba.core.registry.CPUDispatcher):
             self._step = specialised(self._step, *args, 0, self.B)  # (makes this step, all rings in this thread)
-        else:
-            over_rings(self._step, self.B, *args, parallel=self.parallel)
+        elif self.parallel:
+            over_rings(self._step, self.B, *args, parallel=True)
+        else:  # (the call itself: a step of one ring is a few microseconds)
+            self._step(*args, 0, self.B)
 
     # -- what the agent sees ----------------------------------------------------------------------------
     def observe(self, rows=None) -> np.ndarray:

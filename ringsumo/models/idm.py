@@ -149,6 +149,16 @@ def idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, free, delta):
     )
 
 
+# numba-inlined twins of the four models (the same source, inlined into the kernel's IR), for the calibration's
+# kernel (idm_inline, idm_partials_inline): as plain calls, LLVM kept the partials (a 9-tuple) out of line
+# there (measured: its fits slower, see docs/benchmarks.md). The core's kernels call the plain compiled
+# functions, shared by every kernel, which LLVM inlines there: inlined by numba, each kernel compiled several
+# seconds longer.
+idm_paper_inline = njit(inline="always")(idm_paper.py_func)
+idm_paper_partials_inline = njit(inline="always")(idm_paper_partials.py_func)
+idm_sumo_inline = njit(inline="always")(idm_sumo.py_func)
+idm_sumo_partials_inline = njit(inline="always")(idm_sumo_partials.py_func)
+
 PAPER, SUMO = 0, 1  # the IDM forms, as the kernels know them
 FORMS = {"paper": PAPER, "sumo": SUMO}
 
@@ -188,3 +198,23 @@ def idm_partials(form, gap, v, vl, v0, T, s0, a, b, delta):
     if form == SUMO:
         return idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta), delta)
     raise ValueError("an IDM form code with no branch in ringsumo.models.idm.idm_partials")
+
+
+@njit(inline="always")
+def idm_inline(form, gap, v, vl, v0, T, s0, a, b, delta):
+    """:func:`idm` through the inlined twins (the calibration's kernel)."""
+    if form == PAPER:
+        return idm_paper_inline(gap, v, vl, v0, T, s0, a, b, delta)
+    if form == SUMO:
+        return idm_sumo_inline(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta))
+    raise ValueError("an IDM form code with no branch in ringsumo.models.idm.idm_inline")
+
+
+@njit(inline="always")
+def idm_partials_inline(form, gap, v, vl, v0, T, s0, a, b, delta):
+    """:func:`idm_partials` through the inlined twins (the calibration's kernel)."""
+    if form == PAPER:
+        return idm_paper_partials_inline(gap, v, vl, v0, T, s0, a, b, delta)
+    if form == SUMO:
+        return idm_sumo_partials_inline(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta), delta)
+    raise ValueError("an IDM form code with no branch in ringsumo.models.idm.idm_partials_inline")
