@@ -38,3 +38,41 @@ def test_an_installed_wheel_holds_no_top_level_optimizer():
         pytest.skip("editable install: the wheel's contents are checked by a regular install (CI)")
     assert "ringsumo/optimizer/adjoint.py" in files
     assert not [f for f in files if f.startswith("optimizer/")]
+
+
+SUMO_PACKAGES = ("eclipse-sumo", "libsumo", "sumolib", "traci")
+
+
+def test_the_sumo_pin_and_the_run_time_check_agree():
+    """pyproject.toml pins every SUMO package to the release line check_version accepts (runner.SUMO_PIN)."""
+    import re
+
+    from ringsumo.sumo.runner import SUMO_PIN, SUPPORTED_SUMO
+
+    deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    pins = {}
+    for d in deps:
+        m = re.fullmatch(r"([A-Za-z0-9_.-]+)\s*(.*)", d)
+        assert m is not None, d
+        pins[m.group(1).lower()] = m.group(2).replace(" ", "")
+    assert {p: pins.get(p) for p in SUMO_PACKAGES} == dict.fromkeys(SUMO_PACKAGES, SUMO_PIN)
+    assert SUMO_PIN == "~={}.{}.0".format(*SUPPORTED_SUMO)
+
+
+def test_check_version_accepts_exactly_the_pinned_release_line(monkeypatch):
+    import pytest
+
+    from ringsumo.errors import SimulationError
+    from ringsumo.sumo import runner
+
+    for ok in ((1, 28, 0), (1, 28, 5)):
+        monkeypatch.setattr(runner, "sumo_version", lambda ok=ok: ok)
+        assert runner.check_version() == ok
+    for bad in ((1, 27, 9), (1, 29, 0), (1, 20, 0), (2, 0, 0)):
+        monkeypatch.setattr(runner, "sumo_version", lambda bad=bad: bad)
+        with pytest.raises(SimulationError) as e:
+            runner.check_version()
+        message = str(e.value)
+        assert "\n" not in message
+        assert f"SUMO {'.'.join(map(str, bad))} is installed" in message
+        assert "supports SUMO 1.28.x only (>= 1.28.0, < 1.29)" in message

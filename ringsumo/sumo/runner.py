@@ -24,7 +24,11 @@ from ..ring import RingSystem, place_avs
 from ..scenario import Scenario
 from . import netgen
 
-SUPPORTED_SUMO = ((1, 20), (2, 0))  # [min, max) of SUMO versions this coupling was written against
+# The one SUMO release line this coupling supports: the committed nets and the agreement to the bit are checked on
+# it. pyproject.toml pins eclipse-sumo, libsumo, sumolib and traci to SUMO_PIN (tests/test_packaging.py checks the
+# two agree), and check_version refuses any other SUMO at run time.
+SUPPORTED_SUMO = (1, 28)  # (major, minor): every 1.28.x release
+SUMO_PIN = f"~={SUPPORTED_SUMO[0]}.{SUPPORTED_SUMO[1]}.0"  # >= 1.28.0, == 1.28.*
 AV_SPEED_MODE = 0  # setSpeed is applied as given: no safe-speed, accel or decel checks by SUMO
 AV_COLOR = (220, 30, 30, 255)  # the AVs from the start of the horizon on (sumo-gui, ringsumo watch)
 CONNECT_TIMEOUT_S = 60.0  # a traci SUMO process must listen within this (sumo-gui takes about a second)
@@ -73,12 +77,16 @@ def sumo_version() -> tuple[int, ...]:
     return tuple(parts + [0] * (3 - len(parts)))
 
 
-def check_version():
+def check_version() -> tuple[int, ...]:
+    """The installed SUMO's version, if it is of the release line pyproject.toml pins (SUMO_PIN); else a
+    one-line SimulationError naming the installed version and the supported range."""
     v = sumo_version()
-    lo, hi = SUPPORTED_SUMO
-    if not (lo <= v[:2] < hi):
+    if v[:2] != SUPPORTED_SUMO:
+        major, minor = SUPPORTED_SUMO
+        pins = " ".join(f"'{p}{SUMO_PIN}'" for p in ("eclipse-sumo", "libsumo", "sumolib", "traci"))
         raise SimulationError(
-            f"SUMO {'.'.join(map(str, v))} is not supported (need >= {lo[0]}.{lo[1]}, < {hi[0]}.{hi[1]})"
+            f"SUMO {'.'.join(map(str, v))} is installed; ringsumo supports SUMO {major}.{minor}.x only "
+            f"(>= {major}.{minor}.0, < {major}.{minor + 1}): pip install {pins}"
         )
     return v
 
