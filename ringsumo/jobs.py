@@ -13,7 +13,7 @@ import numpy as np
 from ringsumo.optimizer.adjoint import check_gradient, loss_and_grad
 from ringsumo.optimizer.loss import objective
 
-from . import __version__
+from . import __version__, provenance
 from .io import atomic_write_text, write_json
 from .metrics import run_energy, summarize
 from .ring import horizon_problem, run, scenario_spec
@@ -25,11 +25,16 @@ if TYPE_CHECKING:  # the SUMO coupling loads when a command validates
 CODE_VERSION = __version__  # what results record as ringsumo_version: the one definition, ringsumo.__version__
 
 
+def code_record() -> dict:
+    """Which code wrote a run, for config.json: the installed version and the git commit (None off a checkout)."""
+    return {"ringsumo_version": CODE_VERSION, "ringsumo_commit": provenance.git_commit()}
+
+
 def config_record(sc: Scenario, controller: str, params, **extra) -> dict:
     """Everything needed to re-run exactly: the resolved scenario, the controller and its parameters."""
     spec = scenario_spec(sc, controller)
     return {
-        "ringsumo_version": CODE_VERSION,
+        **code_record(),
         "scenario": sc.to_dict(),
         "controller": controller,
         "param_names": list(spec.param_names),

@@ -896,7 +896,7 @@ def run_pipeline(
         write_json(
             d / "config.json",
             {
-                "ringsumo_version": jobs.CODE_VERSION,
+                **jobs.code_record(),
                 "quick": quick,
                 "method": method,
                 "budget": budget,

@@ -194,3 +194,12 @@ def test_stability_results_are_documented(tmp_path):
         if name == "road":
             assert _undocumented(res["transfer"], doc) == [] and "transfer.png" in _files(out)
         assert _undocumented(_files(out), doc) == []
+
+
+def test_config_json_is_documented_without_a_run(tmp_path):
+    """config.json's keys (the version and the commit among them) have their lines, checked with no simulation."""
+    doc = _documented()
+    jobs.write_config(tmp_path, _short("paper"), "fs", np.array(CONTROLLERS["fs"].default_params))
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert {"ringsumo_version", "ringsumo_commit"} <= set(config)
+    assert _undocumented(config, doc) == [] and _undocumented(config["scenario"], doc) == []
