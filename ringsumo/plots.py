@@ -3,7 +3,11 @@ its difference panels, speed/gap time series and the sweep figures. PNG.
 
 Each figure has a builder returning the matplotlib Figure (``*_figure``: what the tests inspect) and a
 function that builds and writes it (the name the jobs call). Time axes are in seconds when the caller gives
-the step ``dt``; without it they fall back to steps and say so in the label."""
+the step ``dt``; without it they fall back to steps and say so in the label.
+
+The figures are built without pyplot (a ``matplotlib.figure.Figure`` on its own Agg canvas): importing this
+module or drawing with it never changes matplotlib's backend, and pyplot's list of open figures is untouched.
+A notebook shows a returned Figure inline as it shows any other."""
 
 from __future__ import annotations
 
@@ -11,14 +15,15 @@ import json
 import os
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import Normalize
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-
-from .geometry import GEOMETRIES  # noqa: E402
+from .geometry import GEOMETRIES
 
 SPEED_RANGE = (0.0, 25.0)  # colour scale [m/s], as in the paper
 # figures are laid out and saved at the same resolution, so a space-time raster made at the axes' pixel size
@@ -30,11 +35,18 @@ DPI = 110
 DIFF_FLOOR = {"position": 0.01, "speed": 0.01}
 
 
+def _subplots(*args, figsize=None, dpi=None, layout=None, **kwargs):
+    """pyplot.subplots without pyplot: a Figure on its own Agg canvas, so that drawing and saving need no GUI
+    and leave the caller's backend and pyplot's figure list alone (a notebook keeps its inline plots)."""
+    fig = Figure(figsize=figsize, dpi=dpi, layout=layout)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(*args, **kwargs)
+
+
 def _save(fig, path):
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     fig.savefig(tmp, dpi=DPI, format="png")
-    plt.close(fig)
     os.replace(tmp, path)
     return path
 
@@ -89,7 +101,7 @@ def _spacetime_axes(ax, X, ring_length, av_idx, title, t0=0, dt=None, ylabel=RIN
     if len(av_idx):
         # the AVs are drawn into the raster image, which has no legend of its own: a proxy line stands for them
         _legend_above(ax, [Line2D([], [], color="k", lw=2.5, label=_av_label(av_idx))])
-    return plt.cm.ScalarMappable(norm=plt.Normalize(*SPEED_RANGE), cmap=plt.get_cmap("RdYlGn"))
+    return ScalarMappable(norm=Normalize(*SPEED_RANGE), cmap=colormaps["RdYlGn"])
 
 
 def _rasterise(X, V, ring_length, av_idx, width, height, mapping):
@@ -138,7 +150,7 @@ def _draw_spacetime(fig, panels, ring_length, av_idx, mapping):
 def spacetime_figure(X, V, ring_length, av_idx=(), title="", t0=0, dt=None, ylabel=RING_LABEL):
     """Trajectories: time on x (seconds with ``dt``), ring position on y, coloured by speed 0-25 m/s; AVs as
     black lines."""
-    fig, ax = plt.subplots(figsize=(9, 4.2), dpi=DPI, layout="constrained")
+    fig, ax = _subplots(figsize=(9, 4.2), dpi=DPI, layout="constrained")
     mapping = _spacetime_axes(ax, X, ring_length, av_idx, title, t0, dt, ylabel)
     fig.colorbar(mapping, ax=ax, label="speed [m/s]")
     _draw_spacetime(fig, [(ax, X, V)], ring_length, av_idx, mapping)
@@ -203,7 +215,7 @@ def spacetime_pair_figure(
     ``right_av_idx``: the right panel's AVs where they are not the left's (SUMO's own drivers jam elsewhere)."""
     right_av = av_idx if right_av_idx is None else right_av_idx
     rows = 2 if difference else 1
-    fig, axes = plt.subplots(
+    fig, axes = _subplots(
         rows,
         2,
         figsize=(14, 7.4 if difference else 4.2),
@@ -239,7 +251,7 @@ def spacetime_pair(path, *args, **kwargs):
 def timeseries_figure(V, G, dt, av_idx=(), title="", t0=0):
     """Speeds and gaps over time [s]: humans grey, AVs red, the ring mean black."""
     t = _times(V.shape[0], t0, dt)
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, dpi=DPI, layout="constrained")
+    fig, (a1, a2) = _subplots(2, 1, figsize=(9, 5.5), sharex=True, dpi=DPI, layout="constrained")
     humans = np.setdiff1d(np.arange(V.shape[1]), av_idx)
     a1.plot(t, V[:, humans], color="0.75", lw=0.4)
     a2.plot(t, G[:, humans], color="0.75", lw=0.4)
@@ -304,7 +316,7 @@ def penetration_figure(rows):
     no-control baseline dashed and SUMO's mean speed as open markers where a point was validated. Legends
     name a line by its controller and the overrides that differ between the lines; the overrides shared by
     every point go in the figure's title."""
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.4), dpi=DPI, layout="constrained")
+    fig, (a1, a2) = _subplots(1, 2, figsize=(12, 4.4), dpi=DPI, layout="constrained")
     groups: dict[tuple, list] = {}
     fields: dict[str, dict] = {}
     for r in rows:
@@ -357,7 +369,7 @@ def penetration_curves(path, rows):
 def robustness_figure(M, labels, title):
     """Rows: the scenario the parameters were optimised on; columns: where they were evaluated."""
     n = len(labels)
-    fig, ax = plt.subplots(figsize=(1.3 * n + 3.2, 1.0 * n + 2.2), dpi=DPI, layout="constrained")
+    fig, ax = _subplots(figsize=(1.3 * n + 3.2, 1.0 * n + 2.2), dpi=DPI, layout="constrained")
     im = ax.imshow(M, cmap="RdYlGn", vmin=SPEED_RANGE[0], vmax=max(SPEED_RANGE[1] * 0.7, float(np.nanmax(M))))
     for i in range(M.shape[0]):
         for j in range(M.shape[1]):
@@ -386,8 +398,8 @@ def gain_intervals_figure(cells, title=""):
     settings = list(dict.fromkeys(c["setting"] for c in cells))
     controllers = list(dict.fromkeys(c["controller"] for c in cells))
     width = 0.8 / max(len(controllers), 1)
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.3 * len(settings) + 2), 4.2), dpi=DPI, layout="constrained")
-    colours = plt.get_cmap("tab10")
+    fig, ax = _subplots(figsize=(max(6.0, 1.3 * len(settings) + 2), 4.2), dpi=DPI, layout="constrained")
+    colours = colormaps["tab10"]
     ax.axhline(0.0, color="0.3", lw=0.8)
     top = max([max(c["gains"] or [0.0]) for c in cells] + [0.0])
     for c in cells:
@@ -425,7 +437,7 @@ def eigenvalues_figure(mu, least, title=""):
     """A step's eigenvalues in the complex plane with the unit circle (outside it a mode grows), and a close-up
     around the least stable one (``least``), where a ring's long waves crowd near 1."""
     mu = np.asarray(mu)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.6))
+    fig, axes = _subplots(1, 2, figsize=(10, 4.6))
     t = np.linspace(0.0, 2.0 * np.pi, 721)
     for ax, zoom in zip(axes, (False, True), strict=True):
         ax.plot(np.cos(t), np.sin(t), color="0.6", lw=1, label="unit circle")
@@ -455,7 +467,7 @@ def eigenvalues(path, mu, least, title=""):
 def transfer_figure(omega, gain, title=""):
     """A road's head-to-tail |G(omega)| = |V_last / V_leader| over frequency, with the line |G| = 1 above which
     the platoon amplifies the leader's oscillation."""
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = _subplots(figsize=(7, 4))
     ax.loglog(omega, gain, color="tab:blue", label="|G|, head to tail")
     ax.axhline(1.0, color="0.4", lw=1, ls="--", label="|G| = 1")
     j = int(np.argmax(gain))
@@ -491,9 +503,7 @@ def calibration_figure(observed, before, after, res, title="", shown: int = 3):
     t = (observed.t_s if observed.t_s.size else np.arange(observed.steps + 1) * observed.dt) - 0.0
     G = observed.gaps()
     G0, G1 = gaps(before[1]), gaps(after[1])
-    fig, axes = plt.subplots(
-        2, len(picks), figsize=(4.2 * len(picks), 5.5), dpi=DPI, layout="constrained", squeeze=False
-    )
+    fig, axes = _subplots(2, len(picks), figsize=(4.2 * len(picks), 5.5), dpi=DPI, layout="constrained", squeeze=False)
     for c, i in enumerate(picks):
         a1, a2 = axes[0, c], axes[1, c]
         a1.plot(t, observed.v[:, i], color="k", lw=1.0)

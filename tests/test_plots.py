@@ -203,3 +203,30 @@ def test_robustness_figure_labels_and_the_data_keep_their_keys(sweep_rows, tmp_p
     assert [t.get_text() for t in ax.get_xticklabels()] == ["human.a=0.8", "human.a=0.9"]
     assert [t.get_text() for t in ax.texts] == [f"{v:.2f}" for v in M.ravel()]
     assert _written(real(tmp_path / "r.png", M, *drawn[0]))
+
+
+@pytest.mark.parametrize("backend", ["svg", "pdf"])
+def test_importing_and_drawing_leave_the_callers_backend_alone(backend, tmp_path):
+    """A caller's matplotlib backend (a notebook's inline one) survives importing ringsumo.plots and drawing
+    and saving a figure with it; pyplot's figure list stays empty. In a fresh interpreter, MPLBACKEND unset."""
+    import os
+    import subprocess
+    import sys
+
+    code = f"""
+import matplotlib
+matplotlib.use({backend!r})
+import numpy as np
+import ringsumo.plots as plots
+assert matplotlib.get_backend().lower() == {backend!r}, ("import", matplotlib.get_backend())
+fig = plots.robustness_figure(np.full((2, 2), 7.5), ["a", "b"], "t")
+plots.robustness_matrix({str(tmp_path / "r.png")!r}, np.full((2, 2), 7.5), ["a", "b"], "t")
+assert matplotlib.get_backend().lower() == {backend!r}, ("draw", matplotlib.get_backend())
+import matplotlib.pyplot as plt
+assert plt.get_fignums() == [], plt.get_fignums()
+print("ok")
+"""
+    env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0 and p.stdout.strip() == "ok", p.stderr
+    assert (tmp_path / "r.png").read_bytes()[:8] == PNG
