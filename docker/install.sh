@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # The image's install steps, kept here so CI runs them too (no Docker engine runs in CI).
 #   docker/install.sh [PROJECT_DIR] [EXTRAS]    e.g.  docker/install.sh /app     or   docker/install.sh . test
+# With the rl extra among EXTRAS (docker/install.sh /app rl), torch is installed first as its CPU build from
+# TORCH_INDEX_URL (default PyTorch's CPU wheel index; a mirror of it works too), so the extra's torch>=2.2 is
+# already met and pip never pulls the multi-GB CUDA build; the install fails if a CUDA torch ends up there.
 # PYTHON selects the interpreter (default python3); SUMO comes from PyPI wheels. From apt (Debian) only a virtual
 # X display for sumo-gui (`xvfb-run ringsumo watch`, tests/test_watch.py), skipped when Xvfb is there already.
 set -euo pipefail
@@ -19,7 +22,15 @@ if ! command -v Xvfb >/dev/null || ! command -v xauth >/dev/null; then
         xvfb xauth libgl1 libglx-mesa0 libgl1-mesa-dri libxext6 libxrender1 >/dev/null
 fi
 "$py" -m pip install --no-cache-dir --upgrade pip >/dev/null
+rl=0
+[[ ",$extras," == *",rl,"* ]] && rl=1
+if [ "$rl" = 1 ]; then
+    "$py" -m pip install --no-cache-dir torch --index-url "${TORCH_INDEX_URL:-https://download.pytorch.org/whl/cpu}"
+fi
 "$py" -m pip install --no-cache-dir "$spec"
+if [ "$rl" = 1 ]; then
+    "$py" -c 'import sys, torch; sys.exit(f"torch {torch.__version__} is a CUDA build" if torch.version.cuda else 0)'
+fi
 # smoke check: the console script, numpy/scipy, and SUMO's wheel, netconvert and libsumo all load
 "$py" - <<'PY'
 import libsumo, sumo, numpy, scipy, matplotlib  # noqa: F401

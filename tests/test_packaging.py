@@ -76,3 +76,16 @@ def test_check_version_accepts_exactly_the_pinned_release_line(monkeypatch):
         assert "\n" not in message
         assert f"SUMO {'.'.join(map(str, bad))} is installed" in message
         assert "supports SUMO 1.28.x only (>= 1.28.0, < 1.29)" in message
+
+
+def test_the_image_holds_the_examples_and_installs_the_rl_extra_on_a_cpu_torch():
+    """docker/Dockerfile (no Docker engine in CI, so read, not built): examples/ copied in; the rl extra behind
+    a build argument that is off by default; install.sh puts a CPU torch in before the project, so the extra's
+    torch requirement is met before pip could reach for a CUDA build, and refuses a CUDA torch afterwards."""
+    dockerfile = (ROOT / "docker" / "Dockerfile").read_text()
+    assert "COPY examples ./examples" in dockerfile
+    assert "ARG RL=0" in dockerfile and "--build-arg RL=1" in dockerfile
+    assert "ARG TORCH_INDEX_URL=https://download.pytorch.org/whl/cpu" in dockerfile
+    install = (ROOT / "docker" / "install.sh").read_text()
+    torch_first = install.index("pip install --no-cache-dir torch --index-url")
+    assert torch_first < install.index('pip install --no-cache-dir "$spec"') < install.index("torch.version.cuda")
