@@ -26,7 +26,17 @@ import numpy as np
 
 from ringsumo._jit import check_cache, over_rings, specialise
 from ringsumo.dynamics import vjp_coeffs
-from ringsumo.kernels import accel_partials, accelerations, advance, check_choice, lead_accel, leader_gap, put, put2
+from ringsumo.kernels import (
+    accel_partials,
+    accelerations,
+    advance,
+    check_choice,
+    get_row,
+    lead_accel,
+    leader_gap,
+    put,
+    put_rows,
+)
 from ringsumo.ring import MeanOf
 
 from .loss import accumulate, energy_term, energy_term_grad, finish, penalty_grad, speed_grad
@@ -162,13 +172,13 @@ def forward(flavour, form, geo):
         v_before = np.empty_like(v)
         for t in range(t0, t1):
             if CX.shape[0] and t % K == 0:
-                put2(CX[t // K], x, CV[t // K], v)
+                put_rows(CX, CV, t // K, x, v)
             a_lead = lead_accel(geo, rings, t, v[0])
             if store:
                 j = t - t0
-                put2(XS[j], x, VS[j], v)
+                put_rows(XS, VS, j, x, v)
                 accel_partials(form, geo, rings, b, x, v, A[j], g, DG[j], DV[j], DVL[j], REF[j], DP[j], far, a_lead)
-                put(a, A[j])
+                get_row(a, A, j)
             else:
                 accelerations(form, geo, rings, b, x, v, a, g, far, a_lead)
             if s1.shape[0]:
@@ -181,7 +191,7 @@ def forward(flavour, form, geo):
             if s1.shape[0] and w_e != 0.0:  # summed with the penalty: both enter F as they are
                 pen += energy_term(w_e, c_e, dt, v_before, v)
         if store:
-            put2(XS[t1 - t0], x, VS[t1 - t0], v)
+            put_rows(XS, VS, t1 - t0, x, v)
         return pen, mg
 
     return forward

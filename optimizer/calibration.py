@@ -42,7 +42,7 @@ import numpy as np
 from ringsumo._jit import check_cache, njit, specialise
 from ringsumo.dynamics import forward_euler, sumo_ballistic, sumo_euler, vjp_coeffs
 from ringsumo.errors import ConfigError
-from ringsumo.kernels import RING, check_choice, fill, put2
+from ringsumo.kernels import RING, check_choice, fill, put2, put_rows
 from ringsumo.models.idm import idm_inline as idm
 from ringsumo.models.idm import idm_partials_inline as idm_partials
 
@@ -162,9 +162,9 @@ def fit_kernel(flavour, form):
             t1 = min(t0 + K, steps)
             for i in range(n):
                 x[i], v[i] = XO[t0, i] + zero, VO[t0, i] + zero
-            put2(XS[0], x, VS[0], v)
+            put_rows(XS, VS, 0, x, v)
             if XF.shape[0]:
-                put2(XF[t0], x, VF[t0], v)
+                put_rows(XF, VF, t0, x, v)
             # -- forward: states t0 + 1 .. t1 and the partials of every acceleration on the way ------------------
             for t in range(t0, t1):
                 j = t - t0
@@ -189,9 +189,9 @@ def fit_kernel(flavour, form):
                         x[i], v[i] = _step(flavour, XS[j, i], VS[j, i], A[j, i], dt)
                     else:
                         x[i], v[i] = XO[t + 1, i] + zero, VO[t + 1, i] + zero
-                put2(XS[j + 1], x, VS[j + 1], v)
+                put_rows(XS, VS, j + 1, x, v)
                 if XF.shape[0]:
-                    put2(XF[t + 1], x, VF[t + 1], v)
+                    put_rows(XF, VF, t + 1, x, v)
                 for i in range(n):
                     if sim[i]:
                         m, seam = _lead(i, n, ring)

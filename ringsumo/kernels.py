@@ -149,24 +149,49 @@ def _type_key(v):
     return type(v)
 
 
-# Copies between arrays as loops, not slice assignments (``X[t, b] = x``): numba compiles a slice assignment's
-# shape check and its error path anew at every one, about a second each (measured: 6 of a rollout's 14 s).
-@njit
+# Copies between arrays as indexed loops, not slice assignments (``X[t, b] = x``): numba compiles a slice
+# assignment's shape check and its error path anew at every one, about a second each (measured: 6 of a
+# rollout's 14 s). Indexed, not through views of a row (a view a step costs its reference counts; measured: a
+# two-vehicle calibration fit 28 % slower).
+@njit(inline="always")
 def put(dst, src):
     """dst[i] = src[i] for every i of src (1-d)."""
     for i in range(src.shape[0]):
         dst[i] = src[i]
 
 
-@njit
+@njit(inline="always")
 def put2(dst1, src1, dst2, src2):
-    """:func:`put` of two pairs (a state's positions and speeds)."""
+    """:func:`put` of two pairs."""
     for i in range(src1.shape[0]):
         dst1[i] = src1[i]
         dst2[i] = src2[i]
 
 
-@njit
+@njit(inline="always")
+def put_rows(D, E, r, x, v):
+    """D[r, i] = x[i], E[r, i] = v[i]: a state (positions, speeds) into row r of two records."""
+    for i in range(x.shape[0]):
+        D[r, i] = x[i]
+        E[r, i] = v[i]
+
+
+@njit(inline="always")
+def put_rows3(D, E, t, b, x, v):
+    """D[t, b, i] = x[i], E[t, b, i] = v[i]: ring b's state at step t of a recorded batch."""
+    for i in range(x.shape[0]):
+        D[t, b, i] = x[i]
+        E[t, b, i] = v[i]
+
+
+@njit(inline="always")
+def get_row(dst, D, r):
+    """dst[i] = D[r, i]."""
+    for i in range(dst.shape[0]):
+        dst[i] = D[r, i]
+
+
+@njit(inline="always")
 def fill(dst, value):
     """dst[i] = value for every i (1-d)."""
     for i in range(dst.shape[0]):
@@ -372,14 +397,14 @@ def rollout(flavour, form, geo):
             g = np.empty_like(x)
             far = np.empty(n, np.int64)
             if record:
-                put2(X[0, b], x, V[0, b], v)
+                put_rows3(X, V, 0, b, x, v)
             for t in range(steps):
                 accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]))
                 advance(flavour, geo, rings, b, x, v, a)
                 if record:
-                    put2(X[t + 1, b], x, V[t + 1, b], v)
+                    put_rows3(X, V, t + 1, b, x, v)
             if not record:
-                put2(X[0, b], x, V[0, b], v)
+                put_rows3(X, V, 0, b, x, v)
 
     return rollout
 
