@@ -50,7 +50,7 @@ def parse(lines: list[str]) -> dict[str, list[float]]:
         nums = [float(m.replace(",", "")) for m in NUMBER.findall(line)]
         if not nums:
             continue
-        label = NUMBER.sub("#", line).strip()
+        label = re.sub(r"\s+", " ", NUMBER.sub("#", line)).strip()  # (numbers of other widths pad otherwise)
         key, k = label, 2
         while key in found:
             key, k = f"{label} ({k})", k + 1

@@ -176,6 +176,7 @@ class RingBatch:
         self._u = np.zeros((B, self.k))
         self.parallel = (B >= PARALLEL_MIN_RINGS and cores() > 1) if parallel is None else bool(parallel)
         self._step: Any = _kernels.env_step[self.system.choice]  # then (after its first call) its specialisation
+        self._args: tuple | None = None
 
     def _out(self):
         return self.spec, self.obs, self.r, self.term, self.trunc, self.stats
@@ -207,7 +208,10 @@ class RingBatch:
         """Every ring one step under the AVs' commands u (B, k) [m/s^2]; the rewards, verdicts and observations
         land in r, term, trunc and obs."""
         self._u[:] = u
-        args = (self.rings, self.x, self.v, self.av, self._u, self.t, self.G, self.S, self.Q, self.F, *self._out())
+        args = self._args  # the step's arrays, built once (the step writes into them in place)
+        if args is None:
+            args = (self.rings, self.x, self.v, self.av, self._u, self.t, self.G, self.S, self.Q, self.F, *self._out())
+            self._args = args
         if isinstance(self._step, numba.core.registry.CPUDispatcher):
             self._step = specialised(self._step, *args, 0, self.B)  # (makes this step, all rings in this thread)
         elif self.parallel:

@@ -149,11 +149,11 @@ def idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, free, delta):
     )
 
 
-# numba-inlined twins of the four models (the same source, inlined into the kernel's IR), for the calibration's
-# kernel (idm_inline, idm_partials_inline): as plain calls, LLVM kept the partials (a 9-tuple) out of line
-# there (measured: its fits slower, see docs/benchmarks.md). The core's kernels call the plain compiled
-# functions, shared by every kernel, which LLVM inlines there: inlined by numba, each kernel compiled several
-# seconds longer.
+# numba-inlined twins of the four models (the same source, inlined into the kernel's IR), for the partials in
+# the adjoint's forward pass (kernels.accel_partials) and the calibration's kernel (idm_inline,
+# idm_partials_inline): as plain calls, LLVM kept the partials (a 9-tuple) out of line there (measured: the
+# paper's gradient 13 % slower, docs/benchmarks.md). The accelerations call the plain compiled functions,
+# shared by every kernel, which LLVM inlines: inlined by numba, each kernel compiled seconds longer.
 idm_paper_inline = njit(inline="always")(idm_paper.py_func)
 idm_paper_partials_inline = njit(inline="always")(idm_paper_partials.py_func)
 idm_sumo_inline = njit(inline="always")(idm_sumo.py_func)
