@@ -14,9 +14,9 @@ new controller compiles its own two small functions and no kernel.
 A batch of B rings reaches every kernel as one record, :class:`Rings` (built in one place,
 ``ringsumo.ring.RingSystem.rings``); a kernel of one ring takes the record and the ring's index b. Its state is
 two arrays x (positions [m]) and v (speeds [m/s]) of shape (n,), or (B, n) for the batch. Vehicle i follows
-vehicle i - 1; vehicle 0 follows n - 1 across the seam. Batched kernels run the rings one after the other
-(rings are independent; see benchmarks/bench_simulator.py for the measured effect of running them in
-parallel).
+vehicle i - 1; vehicle 0 follows n - 1 across the seam. Batched kernels run the rings b0 .. b1 - 1 one after
+the other; a batch shares blocks of its rings among the cores by threads calling the same kernel
+(ringsumo._jit.over_rings; rings are independent, so the results equal the serial run's to the bit).
 
 Geometry. RING: positions are unwrapped ring coordinates, the gap is a plain difference (plus L across the
 seam) and the whole ring shifts back by L once its last vehicle has done a lap. LANES (the sumo flavours):
