@@ -115,7 +115,7 @@ def write_estimates(results: list[dict]) -> None:
             name = k["kernel"].split(".", 1)[1]
             if "__" in name:
                 by.setdefault(name.split("__", 1)[0], []).append(k["total_s"])
-    lines = [f"    {n!r}: {statistics.median(v):.1f}," for n, v in sorted(by.items())]
+    lines = [f"    {json.dumps(n)}: {statistics.median(v):.1f}," for n, v in sorted(by.items())]
     path = Path(__file__).resolve().parents[1] / "ringsumo" / "_compile_estimates.py"
     path.write_text(
         '''"""Each specialised kernel's cold compile [s], for the line a compile prints (ringsumo._jit._CompileNotice).

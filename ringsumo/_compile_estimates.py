@@ -2,4 +2,18 @@
 Written by ``python benchmarks/bench_compile.py --write-estimates`` (the median over the choices it compiled);
 do not edit by hand."""
 
-ESTIMATES: dict[str, float] = {}
+ESTIMATES: dict[str, float] = {
+    "accelerations_at": 1.8,
+    "advance_with": 0.7,
+    "command_speeds": 0.2,
+    "env_step": 5.7,
+    "fit_kernel": 4.5,
+    "forward": 13.2,
+    "gaps": 0.4,
+    "horizon_loss": 3.0,
+    "loss_and_grad_rings": 17.4,
+    "partials_at": 2.4,
+    "ring_loss": 2.5,
+    "ring_loss_and_grad": 16.1,
+    "rollout": 2.1,
+}

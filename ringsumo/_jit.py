@@ -211,7 +211,7 @@ class _CompileNotice(event.Listener):
 
                 factory, words = notice
                 est = ESTIMATES.get(factory.__name__)
-                about = f", about {est:.0f} s" if est else ""
+                about = (f", about {est:.0f} s" if est >= 1.0 else ", under a second") if est else ""
                 cx = " (complex numbers: a complex-step check)" if "complex" in str(ev.data.get("args")) else ""
                 print(f"ringsumo: compiling {factory.what} for {words}{cx}, once{about}", file=sys.stderr, flush=True)
 
