@@ -1,6 +1,6 @@
 """RingVecEnv: N rings of one scenario as a gymnasium.vector.VectorEnv, all stepped by one compiled call
-(ringsumo.envs._kernels.env_step, each ring's step ringsumo.kernels._commanded_ring; its parallel variant
-from PARALLEL_MIN_RINGS rings on).
+(ringsumo.envs._kernels.env_step, each ring's step ringsumo.kernels.commanded_ring; from PARALLEL_MIN_RINGS
+rings on, blocks of rings share the cores by threads calling the same kernel).
 
 Autoreset is gymnasium's default, NEXT_STEP: the step after a ring's episode ended resets that ring (a new
 perturbation from its own generator, a new warm-up) and returns its first observation, reward 0, neither
