@@ -155,7 +155,8 @@ def test_vector_env_equals_single_envs_with_autoreset():
 
 def test_parallel_vector_env_equals_serial():
     """The vector environment's parallel step (ringsumo.envs._kernels.env_step over blocks of rings, shared among
-    the cores by threads: ringsumo._jit.over_rings) gives the serial step's observations, rewards and ends to the bit, over random actions."""
+    the cores by threads: ringsumo._jit.over_rings) gives the serial step's observations, rewards and ends to
+    the bit, over random actions."""
     sc = short()
     runs = []
     for parallel in (False, True):
