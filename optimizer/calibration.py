@@ -44,7 +44,7 @@ from ringsumo.dynamics import forward_euler, sumo_ballistic, sumo_euler, vjp_coe
 from ringsumo.errors import ConfigError
 from ringsumo.kernels import RING, check_choice, fill, put2, put_rows
 from ringsumo.models.idm import idm_inline as idm
-from ringsumo.models.idm import idm_partials_inline as idm_partials
+from ringsumo.models.idm import idm_partials
 
 MODES = ("leader-replay", "platoon")
 FIT_NAMES = ("v0", "T", "s0", "a", "b")  # the fittable IDM parameters: columns 0..4 of the human table

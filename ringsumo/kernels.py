@@ -45,7 +45,7 @@ from ._jit import check_cache, njit, specialise
 from .dynamics import FLAVOURS, command_speed, forward_euler, sumo_ballistic, sumo_euler
 from .errors import ConfigError
 from .models._piecewise import minimum, re
-from .models.idm import FORMS, free_term, idm, idm_partials_inline, idm_sumo, idm_sumo_partials_inline
+from .models.idm import FORMS, free_term, idm, idm_partials, idm_sumo, idm_sumo_partials_inline
 
 RING, LANES, ROAD, ROAD_LANES = 0, 1, 2, 3
 GEOMETRIES = {"ring": RING, "lanes": LANES, "road": ROAD, "road_lanes": ROAD_LANES}  # the kernels' geometry codes
@@ -304,7 +304,7 @@ def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a
         g[i] = _gap(geo, x, i, L, lane, length, s0)
         ref[i] = j
         if geo == RING or (geo >= ROAD and i > 0):
-            a[i], dg[i], dv[i], dvl[i] = idm_partials_inline(form, g[i], v[i], v[j], v0, T, s0, aa, bb, delta)[:4]
+            a[i], dg[i], dv[i], dvl[i] = idm_partials(form, g[i], v[i], v[j], v0, T, s0, aa, bb, delta)[:4]
         elif geo >= ROAD:  # the road's first vehicle: prescribed, independent of every parameter
             a[i], dg[i], dv[i], dvl[i], ref[i] = a_lead, 0.0 * a_lead, 0.0 * a_lead, 0.0 * a_lead, 0
     if geo == LANES:

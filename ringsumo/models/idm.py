@@ -149,9 +149,9 @@ def idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, free, delta):
     )
 
 
-# numba-inlined twins of the four models (the same source, inlined into the kernel's IR), for the partials in
-# the adjoint's forward pass (kernels.accel_partials) and the calibration's kernel (idm_inline,
-# idm_partials_inline): as plain calls, LLVM kept the partials (a 9-tuple) out of line there (measured: the
+# numba-inlined twins of the four models (the same source, inlined into the kernel's IR), for the partials
+# (idm_partials: the adjoint's forward pass and the calibration's kernel) and the calibration's accelerations
+# (idm_inline): as plain calls, LLVM kept the partials (a 9-tuple) out of line there (measured: the
 # paper's gradient 13 % slower, docs/benchmarks.md). The accelerations call the plain compiled functions,
 # shared by every kernel, which LLVM inlines: inlined by numba, each kernel compiled seconds longer.
 idm_paper_inline = njit(inline="always")(idm_paper.py_func)
@@ -193,10 +193,10 @@ def idm(form, gap, v, vl, v0, T, s0, a, b, delta):
 
 @njit(inline="always")
 def idm_partials(form, gap, v, vl, v0, T, s0, a, b, delta):
-    if form == PAPER:
-        return idm_paper_partials(gap, v, vl, v0, T, s0, a, b, delta)
+    if form == PAPER:  # the numba-inlined twins (see above): every kernel that takes partials wants them inline
+        return idm_paper_partials_inline(gap, v, vl, v0, T, s0, a, b, delta)
     if form == SUMO:
-        return idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta), delta)
+        return idm_sumo_partials_inline(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta), delta)
     raise ValueError("an IDM form code with no branch in ringsumo.models.idm.idm_partials")
 
 
@@ -208,13 +208,3 @@ def idm_inline(form, gap, v, vl, v0, T, s0, a, b, delta):
     if form == SUMO:
         return idm_sumo_inline(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta))
     raise ValueError("an IDM form code with no branch in ringsumo.models.idm.idm_inline")
-
-
-@njit(inline="always")
-def idm_partials_inline(form, gap, v, vl, v0, T, s0, a, b, delta):
-    """:func:`idm_partials` through the inlined twins (the calibration's kernel)."""
-    if form == PAPER:
-        return idm_paper_partials_inline(gap, v, vl, v0, T, s0, a, b, delta)
-    if form == SUMO:
-        return idm_sumo_partials_inline(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta), delta)
-    raise ValueError("an IDM form code with no branch in ringsumo.models.idm.idm_partials_inline")
