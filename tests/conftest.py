@@ -75,6 +75,35 @@ def start_cli(*args, cwd=None):
     )
 
 
+def run_cli_here(*args, cwd=None, path=()):
+    """The command line's ``main`` called in this process, its exit status and output captured as a user would see
+    them (``main`` is written to be called from Python: it returns the status, prints one line on an error and
+    leaves the caller's signal handlers as they were). A fresh interpreter costs a second or more a call (imports,
+    loading the cached kernels again); the tests that need one (signals, the module entry, a first compile, the
+    import path) call :func:`run_cli`. With ``path`` (an import path for a plug-in) this is :func:`run_cli`."""
+    import contextlib
+    import io
+
+    if path:
+        return run_cli(*args, cwd=cwd, path=path)
+    from ringsumo.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    here = os.getcwd()
+    os.chdir(cwd or ROOT)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                status = main([str(a) for a in args])
+            except SystemExit as e:  # argparse's usage errors (2), --help and --version (0)
+                status = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+                if isinstance(e.code, str):
+                    print(e.code, file=sys.stderr)
+    finally:
+        os.chdir(here)
+    return subprocess.CompletedProcess(["ringsumo", *map(str, args)], status, out.getvalue(), err.getvalue())
+
+
 @pytest.fixture
 def cli():
-    return run_cli
+    return run_cli_here

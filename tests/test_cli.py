@@ -5,7 +5,7 @@ import re
 from pathlib import Path
 
 import pytest
-from conftest import run_readme_example
+from conftest import run_cli, run_readme_example
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["--set", "warmup_steps=6000", "--set", "horizon_steps=300"]
@@ -329,6 +329,8 @@ def test_pipeline_quick(cli, tmp_path):
 
 
 def test_help_and_module_entry(cli):
+    p = run_cli("--help")  # `python -m ringsumo` in a fresh interpreter: the module entry itself
+    assert p.returncode == 0 and "usage" in p.stdout and "pipeline" in p.stdout
     for sub in ("simulate", "gradient", "optimize", "netgen", "validate", "pipeline"):
         p = cli(sub, "--help")
         assert p.returncode == 0 and "usage" in p.stdout

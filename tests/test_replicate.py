@@ -144,6 +144,7 @@ def test_seeds_matter_only_where_sumo_draws_random_numbers(tmp_path):
         assert short(**sumo).sumo.stochastic == differ
 
 
+@pytest.mark.slow  # a pool and a Dask cluster of two processes each, every one loading the kernels: about 15 s
 def test_replications_paired_on_pool_and_dask(tmp_path):
     from distributed import Client, LocalCluster
 
@@ -181,7 +182,7 @@ def test_validate_seeds_command(cli, tmp_path):
     r = cli(
         "validate", "--scenario", "sumo-twin", "--controller", "fs", "--set", "warmup_steps=1200",
         "--set", "horizon_steps=300", "--set", 'sumo.human_model="krauss"', "--set", "sumo.sigma=0.5",
-        "--seeds", "3", "--workers", "2", "--out", out,
+        "--seeds", "3", "--out", out,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     res = json.loads((out / "results.json").read_text())

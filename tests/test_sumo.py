@@ -16,7 +16,10 @@ from ringsumo.sumo.runner import SumoRing, lap_length
 from ringsumo.sumo.validate import validate
 
 ROOT = Path(__file__).resolve().parents[1]
-SHORT = dict(warmup_steps=6000, horizon_steps=600)
+# 500 s of warm-up and 150 s controlled on sumo-twin (dt 0.25 s): the stop-and-go wave is growing (speeds spread
+# 0.8 m/s at the hand-over, 2.4 m/s at the end without control), so the runs cross every regime of the IDM; the
+# sumo flavours agree to the bit over every step of it. The full horizons are in the slow suite (test_slow.py).
+SHORT = dict(warmup_steps=2000, horizon_steps=600)
 
 
 @pytest.mark.parametrize("name", list(BUILTINS))
