@@ -1,0 +1,82 @@
+# The documentation site: `pip install -e ".[docs]"`, then `mkdocs serve` to read it, `mkdocs build --strict`
+# as .ci/run does (a broken link, a stale API reference or a tutorial that fails stops the build).
+site_name: ringsumo
+site_description: Optimise autonomous-vehicle controllers on a ring road with an exact adjoint, validate them in SUMO
+docs_dir: docs
+site_dir: site
+strict: true
+# the hooks are the build's own code, not pages
+exclude_docs: |
+  hooks/
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - content.code.copy
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+  - pymdownx.highlight
+validation:
+  # every kind of link problem is a warning, and --strict turns warnings into a failed build
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+hooks:
+  - docs/hooks/reference.py
+  - docs/hooks/execute.py
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: null
+            show_source: false
+            show_root_heading: true
+            members_order: source
+            merge_init_into_class: true
+            separate_signature: true
+            show_signature_annotations: true
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Tutorials:
+      - First steps in Python (executed): tutorials/first-steps.md
+  - Guides:
+      - Writing a scenario: guide/scenarios.md
+      - Your own controller: guide/controllers.md
+      - Finding the best controller: guide/optimisation.md
+      - Sweeps: guide/sweeps.md
+      - Validation in SUMO over seeds: guide/validation.md
+      - Calibrating the drivers: guide/calibration.md
+      - Reinforcement learning: guide/rl.md
+      - Watching runs: watch.md
+      - Contributing and tests: guide/contributing.md
+  - Reference:
+      - Python API: reference/api.md
+      - Command line: reference/cli.md
+      - Scenario fields: reference/scenario.md
+      - What the commands write: results.md
+      - Code layout: reference/layout.md
+  - Explanation:
+      - The adjoint and its checks: explanation/adjoint.md
+      - Why SUMO agrees to the bit: explanation/sumo-agreement.md
+      - The integrator finding: explanation/integrator.md
+      - Linear stability: explanation/stability.md
+      - Energy in both simulators: explanation/energy.md
+  - Results:
+      - The pipeline: results/pipeline.md
+      - Energy against speed: results/energy.md
+      - Robustness and ensembles: results/robustness.md
+      - Calibration studies: results/calibration.md
+      - PPO against the adjoint: results/rl.md
+      - Robustness study, its output: robustness_study.md
+      - Gradient growth: gradient_growth.md
+      - Benchmarks: benchmarks.md
