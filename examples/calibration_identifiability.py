@@ -3,7 +3,7 @@ five parameters differ by up to 10 % from vehicle to vehicle (the scenario's het
 human_variation); per-vehicle calibration from the scenario's base values recovers them, without noise and
 with Gaussian speed noise of 0.1 m/s on the observed speeds (positions as recorded).
 
-    python examples/calibration_identifiability.py            # the table in README.md
+    python examples/calibration_identifiability.py            # the table in docs/results/calibration.md
 
 For each mode and noise level: the largest and the median relative error of each parameter over the 41
 vehicles, the speed RMSE after the fit, and the wall time (the machine is shared: noisy).

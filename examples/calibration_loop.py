@@ -10,7 +10,7 @@ controller on the fit, validate where the observation came from.
    no control on the same seed; the table gives each gain over no control and the paired difference between
    the two, with 95 % intervals (Student's t over the seeds).
 
-    python examples/calibration_loop.py --out /tmp/loop            # the README's table
+    python examples/calibration_loop.py --out /tmp/loop            # the table in docs/results/calibration.md
     python examples/calibration_loop.py --out /tmp/loop --quick    # a smaller run, to see it work
 
 Everything it ran is in OUT: the observation (validate's folder, with fcd_sumo.xml and SUMO's files), the

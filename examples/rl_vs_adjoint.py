@@ -18,7 +18,8 @@ min-max over the seeds), prints the table; --readme FILE replaces the table betw
     python examples/rl_vs_adjoint.py [--seeds 0,1,2] [--ppo-steps 200000] [--train-horizon 1000] [--budget 6000]
 
 At the defaults about 16.5 min on two cores (measured): per seed about 150 s of PPO, 60 s for each
-optimisation, a few seconds for each SUMO run. The README's table ("PPO against the adjoint") is its output.
+optimisation, a few seconds for each SUMO run. The table of docs/results/rl.md is its output
+(--readme docs/results/rl.md writes it there).
 
 PPO is trained on the desired-velocity reward, not the environment's loss reward: the loss's per-step reward is
 about -(the vehicles' summed mean speed), some -500 a step, and an episode ending in a collision stops it, so

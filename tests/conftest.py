@@ -40,14 +40,15 @@ def cli_env(path=()):
     return env
 
 
-def run_readme_example(containing: str = "") -> dict:
-    """Execute the README's first Python example that contains ``containing``, as it stands; its namespace."""
+def run_doc_example(containing: str = "", doc: str = "README.md") -> dict:
+    """Execute the first Python example of ``doc`` (the README, or a page of docs/) that contains
+    ``containing``, as it stands; its namespace."""
     import re
 
-    blocks = [b for b in re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), re.S) if containing in b]
-    assert blocks, f"the README has a Python example with {containing!r}"
+    blocks = [b for b in re.findall(r"```python\n(.*?)```", (ROOT / doc).read_text(), re.S) if containing in b]
+    assert blocks, f"{doc} has a Python example with {containing!r}"
     namespace: dict = {}
-    exec(compile(blocks[0], "README.md", "exec"), namespace)
+    exec(compile(blocks[0], doc, "exec"), namespace)
     return namespace
 
 

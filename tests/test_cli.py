@@ -5,7 +5,7 @@ import re
 from pathlib import Path
 
 import pytest
-from conftest import run_readme_example
+from conftest import run_doc_example
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["--set", "warmup_steps=6000", "--set", "horizon_steps=300"]
@@ -336,7 +336,7 @@ def test_help_and_module_entry(cli):
 
 def test_readme_python_example_runs_as_written():
     """The README's Python example, executed as it stands."""
-    namespace = run_readme_example()
+    namespace = run_doc_example()
     r, v, o = namespace["r"], namespace["v"], namespace["o"]
     assert r.collisions == 0 and r.v.shape == (301, 41)
     assert v.safe and v.agree and v.max_position_diff_m == 0.0

@@ -1,6 +1,9 @@
-"""docs/results.md against what the commands really write, and the README's commands against the command line,
-so that neither can rot silently: a key or file added to a run without a line in the doc fails here."""
+"""docs/results.md against what the commands really write, the commands of the README and the site's pages
+against the command line, the README's outputs against the commands' and its links against the files, the
+generated references against the code, and the wall times kept in one place: so that none can rot silently
+(a key or file added to a run without a line in the doc fails here)."""
 
+import importlib.util
 import inspect
 import json
 import re
@@ -140,9 +143,13 @@ def test_old_validation_results_still_read(tmp_path):
     assert not bad.safe and bad.failures
 
 
-def _readme_commands():
-    """The `ringsumo ...` commands of the README's shell blocks, each as an argument list."""
-    text = (ROOT / "README.md").read_text()
+# the documents a user reads: the README and the site's pages (the hooks that build it are code, not pages)
+DOCS = [ROOT / "README.md", *sorted(p for p in (ROOT / "docs").rglob("*.md") if "hooks" not in p.parts)]
+
+
+def _commands(path: Path):
+    """The `ringsumo ...` commands of a document's shell blocks, each as an argument list."""
+    text = path.read_text()
     cmds = []
     for block in re.findall(r"```bash\n(.*?)```", text, flags=re.S):
         for line in block.replace("\\\n", " ").splitlines():
@@ -153,18 +160,21 @@ def _readme_commands():
     return cmds
 
 
-def test_readme_commands_parse():
-    """Every command the README shows in a shell block is one the command line accepts as written."""
+def test_documented_commands_parse():
+    """Every command the README or a page of the site shows in a shell block is one the command line accepts as
+    written (the README's set-up commands among them)."""
     from ringsumo.cli import build_parser
 
-    cmds = _readme_commands()
-    assert {"simulate", "pipeline"} <= {c[0] for c in cmds}
+    assert {"simulate", "pipeline"} <= {c[0] for c in _commands(ROOT / "README.md")}
+    cmds = [(path, c) for path in DOCS for c in _commands(path)]
+    # the commands the README used to show before they moved into the site: still shown, and still checked
+    assert {"calibrate", "sweep", "watch", "animate", "gradient", "validate", "stability"} <= {c[0] for _, c in cmds}
     parser = build_parser()
-    for args in cmds:
+    for path, args in cmds:
         try:
             parsed = parser.parse_args(args)
         except SystemExit as e:  # argparse reports a bad option or choice by exiting
-            pytest.fail(f"README: ringsumo {' '.join(args)} does not parse ({e})")
+            pytest.fail(f"{path.relative_to(ROOT)}: ringsumo {' '.join(args)} does not parse ({e})")
         for value in vars(parsed).values():  # a file named in a command exists in the repository
             if isinstance(value, str) and value.endswith(".toml") and "/" in value:
                 assert (ROOT / value).exists(), value
@@ -203,3 +213,172 @@ def test_config_json_is_documented_without_a_run(tmp_path):
     config = json.loads((tmp_path / "config.json").read_text())
     assert {"ringsumo_version", "ringsumo_commit"} <= set(config)
     assert _undocumented(config, doc) == [] and _undocumented(config["scenario"], doc) == []
+
+
+# -- the README: its outputs, its numbers, its links ----------------------------------------------------------
+
+
+def _readme_outputs() -> list[tuple[list[str], str]]:
+    """The README's commands shown with their output: a shell block of one command, then a text block."""
+    text = (ROOT / "README.md").read_text()
+    pairs = re.findall(r"```bash\n(ringsumo [^\n]*)\n```\n\n```text\n(.*?)\n```", text, flags=re.S)
+    return [(shlex.split(cmd)[1:], out) for cmd, out in pairs]
+
+
+def _readme_output_cases():
+    # validate runs SUMO over the whole warm-up and horizon: CI's slow suite; the others take a second or two
+    return [
+        pytest.param(args, out, id=args[0], marks=[pytest.mark.slow] if args[0] == "validate" else [])
+        for args, out in _readme_outputs()
+    ]
+
+
+def test_readme_shows_three_commands_with_their_output():
+    assert [args[0] for args, _ in _readme_outputs()] == ["simulate", "validate", "stability"]
+
+
+@pytest.mark.parametrize(("args", "shown"), _readme_output_cases())
+def test_readme_output_is_what_the_command_prints(args, shown, tmp_path, monkeypatch, capsys):
+    """Each command the README shows with its output prints exactly that, every digit (run in a fresh folder,
+    so that its relative --out is new)."""
+    from ringsumo.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(args) == 0
+    assert capsys.readouterr().out.strip() == shown.strip()
+
+
+def _prose(text: str) -> str:
+    """Markdown without its code blocks, code spans and link targets: the words a reader takes as stated."""
+    text = re.sub(r"```.*?```", "", text, flags=re.S)
+    text = re.sub(r"`[^`]*`", "", text)  # (a span may run over a line break)
+    return re.sub(r"\]\([^)]*\)", "]", text)
+
+
+def test_every_number_in_the_readme_prose_is_checked():
+    """The README states no figure of its own outside the blocks checked above: each number left in its prose
+    is one this test derives from the code (the paper's ring, the Python the package requires) or one of the
+    checked outputs."""
+    import tomllib
+
+    from ringsumo.scenario import BUILTINS
+
+    text = (ROOT / "README.md").read_text()
+    paper = BUILTINS["paper"]
+    requires = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["requires-python"]
+    derived = {str(paper.n_vehicles), f"{paper.v_eq:g}", requires.removeprefix(">=")}
+    shown = set(re.findall(r"\d+(?:\.\d+)?", " ".join(out for _, out in _readme_outputs())))
+    prose = _prose(text).replace("Table 1", "")  # the paper's table, by its name
+    numbers = set(re.findall(r"(?<![\w.])\d+(?:[.,]\d+)*", prose))
+    assert numbers, "the README's prose has its ring's numbers"
+    assert sorted(numbers - derived - shown) == []
+    assert f"{paper.n_vehicles} IDM cars" in prose and f"{paper.v_eq:g} m/s equilibrium" in prose
+
+
+def _slug(heading: str) -> str:
+    """The anchor MkDocs (and GitHub) give a heading."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def test_readme_links_resolve():
+    """Every relative link of the README names a file of the repository, and an anchor a heading in it."""
+    links = re.findall(r"\]\(([^)\s]+)\)", _prose_links((ROOT / "README.md").read_text()))
+    local = [u for u in links if "://" not in u]
+    assert len(local) >= 20
+    for link in local:
+        path, _, anchor = link.partition("#")
+        target = ROOT / path
+        assert target.is_file(), link
+        if anchor:
+            headings = re.findall(r"^#+ (.+)$", target.read_text(), flags=re.M)
+            assert anchor in {_slug(h) for h in headings}, link
+
+
+def _prose_links(text: str) -> str:
+    return re.sub(r"```.*?```", "", text, flags=re.S)
+
+
+# -- the wall times: in one place ------------------------------------------------------------------------------
+
+# a duration of wall time or simulated time, as prose states one (15 s, 2.5 minutes)
+DURATION = re.compile(r"(?<![\w.])\d+(?:[.,]\d+)?\s?(?:s|ms|min|minutes?|seconds?|hours?)\b")
+
+
+def test_wall_times_live_in_the_benchmarks_page():
+    """How long the commands, the suites and CI take is stated once, in docs/benchmarks.md ("What a new user
+    waits for"): the documents a newcomer reads first state none (they used to disagree: the quick suite was
+    "about a minute" in one, "about 5 minutes" in another), and CI's script points there too."""
+    newcomer = [ROOT / "README.md", ROOT / "CONTRIBUTING.md", ROOT / "docs" / "getting-started.md"]
+    newcomer.append(ROOT / "docs" / "guide" / "contributing.md")
+    for path in newcomer:
+        assert DURATION.findall(_prose(path.read_text())) == [], path.name
+    comments = "\n".join(line for line in (ROOT / ".ci" / "run").read_text().splitlines() if line.startswith("#"))
+    assert DURATION.findall(comments) == []
+    table = (ROOT / "docs" / "benchmarks.md").read_text().split("## What a new user waits for", 1)[1]
+    assert DURATION.findall(table.split("\n## ", 1)[0]), "the benchmarks page has the figures"
+
+
+# -- the generated references ----------------------------------------------------------------------------------
+
+
+def _reference_hook():
+    spec = importlib.util.spec_from_file_location("docs_reference_hook", ROOT / "docs" / "hooks" / "reference.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_cli_reference_has_every_command_and_option():
+    """The generated CLI page holds every command of the parser and every option of each."""
+    import argparse
+
+    from ringsumo.cli import COMMANDS, build_parser
+
+    md = _reference_hook().cli_markdown()
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert len(sub.choices) == len(COMMANDS)
+    for name, parser in sub.choices.items():
+        section = md.split(f"\n## {name}\n", 1)[1].split("\n## ", 1)[0]
+        for action in parser._actions:
+            for option in action.option_strings:
+                if option not in ("-h", "--help"):
+                    assert f"`{option}`" in section, (name, option)
+    assert "`multistart`" in md.split("\n## optimize\n", 1)[1].split("\n## ", 1)[0]  # --method's choices
+
+
+def _rows(md: str, prefix: str) -> dict[str, list[str]]:
+    rows = {}
+    for line in md.splitlines():
+        m = re.match(rf"\| `{re.escape(prefix)}(\w+)` \|(.*)\|$", line)
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", m.group(2))] if m else []
+        if len(cells) == 5:  # a field's row (type, default, unit, allowed, what it is), not a built-in's
+            rows[m.group(1)] = cells
+    return rows
+
+
+def test_scenario_reference_has_every_field_with_its_default_unit_and_check():
+    """The generated scenario page lists every field of Scenario, its human table and its [sumo] table, with
+    the default the dataclass has, the unit its comment gives, and the bounds its check enforces."""
+    import dataclasses
+
+    from ringsumo.scenario import IDMParams, Scenario
+    from ringsumo.sumo_settings import SumoSettings
+
+    md = _reference_hook().scenario_markdown()
+    tables = {"": Scenario, "human.": IDMParams, "sumo.": SumoSettings}
+    for prefix, cls in tables.items():
+        rows = _rows(md, prefix)
+        for f in dataclasses.fields(cls):
+            assert f.name in rows, f"{prefix}{f.name}"
+            if isinstance(f.default, float | int) and not isinstance(f.default, bool):
+                assert rows[f.name][1] == f"`{f.default}`", f"{prefix}{f.name}"
+    scenario_rows = _rows(md, "")
+    assert scenario_rows["dt"][2] == "s" and "(0, 2] s" in scenario_rows["dt"][3]  # unit, and _validate's range
+    assert scenario_rows["v_eq"][2] == "m/s" and scenario_rows["energy_weight"][2] == "1/g"
+    assert "[0, 10000000]" in scenario_rows["warmup_steps"][3]  # MAX_STEPS, evaluated from the module
+    assert "road: " in scenario_rows["leader_brake"][3]  # the road's own check (RoadGeometry.check)
+    assert "[0, 0.5]" in _rows(md, "sumo.")["speed_dev"][3]
+    assert "multiple of dt = 0.25 s" in _rows(md, "sumo.")["action_step_length"][3]  # check_against_scenario
+    unchecked = sorted(k for k, v in scenario_rows.items() if not v[3])
+    assert unchecked == []

@@ -5,7 +5,7 @@ the bit), the reward's return against the paper's loss, the vector environment a
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import run_readme_example
+from conftest import run_doc_example
 from gymnasium.utils import seeding
 from gymnasium.utils.env_checker import check_env
 
@@ -198,6 +198,6 @@ def test_pettingzoo_bad_input():
 
 
 def test_readme_example_runs():
-    """The README's reinforcement-learning example, executed as it stands."""
-    namespace = run_readme_example("ringsumo.envs")
+    """The reinforcement-learning guide's example (docs/guide/rl.md), executed as it stands."""
+    namespace = run_doc_example("ringsumo.envs", "docs/guide/rl.md")
     assert namespace["obs"].shape == (64, 3) and namespace["agents"].possible_agents == ["av0", "av14", "av27"]

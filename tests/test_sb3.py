@@ -8,7 +8,7 @@ pytest.importorskip("stable_baselines3")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from conftest import run_readme_example  # noqa: E402
+from conftest import run_doc_example  # noqa: E402
 from gymnasium.utils import seeding  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.env_checker import check_env  # noqa: E402
@@ -222,6 +222,6 @@ def test_ppo_learns_on_the_vec_adapter():
 
 
 def test_readme_sb3_example_runs():
-    """The README's stable-baselines3 example, executed as it stands."""
-    namespace = run_readme_example("ringsumo.envs.sb3")
+    """The reinforcement-learning guide's stable-baselines3 example (docs/guide/rl.md), executed as it stands."""
+    namespace = run_doc_example("ringsumo.envs.sb3", "docs/guide/rl.md")
     assert namespace["model"].num_timesteps >= 1024 and namespace["w"].shape == (mlp.n_params(8),)
