@@ -89,3 +89,19 @@ def test_the_image_holds_the_examples_and_installs_the_rl_extra_on_a_cpu_torch()
     install = (ROOT / "docker" / "install.sh").read_text()
     torch_first = install.index("pip install --no-cache-dir torch --index-url")
     assert torch_first < install.index('pip install --no-cache-dir "$spec"') < install.index("torch.version.cuda")
+
+
+def test_the_version_is_written_once_and_said_alike():
+    """pyproject.toml's version is the one definition: the installed package reports it (ringsumo.__version__
+    reads the package metadata), and the files that cannot read pyproject, CITATION.cff and the changelog's
+    latest release, say the same. A stale editable install fails here: reinstall it."""
+    import re
+
+    import ringsumo
+
+    version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    assert ringsumo.__version__ == metadata.version("ringsumo") == version
+    assert re.search(r"^version: (\S+)$", (ROOT / "CITATION.cff").read_text(), re.M).group(1) == version
+    releases = re.findall(r"^## \[(\d[^\]]*)\]", (ROOT / "CHANGELOG.md").read_text(), re.M)
+    assert releases[0] == version  # the latest release heading, above the older ones
+    assert "Unreleased" not in (ROOT / "CHANGELOG.md").read_text().split(f"## [{version}]", 1)[0]
