@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 
 import ringsumo
-from ringsumo.scenario import BUILTINS
 
 CONFIDENCE = 0.95
 
@@ -37,7 +36,7 @@ CONFIDENCE = 0.95
 def observed_scenario(human_model: str, warmup_steps: int, horizon_steps: int, seed: int, reaction_s=None):
     """The ring SUMO is observed on: the sumo-twin's ring and drivers' parameters, SUMO's humans under another
     car-following model (and, with ``reaction_s``, an action step: they update their speed that seldom)."""
-    base = BUILTINS["sumo-twin"]
+    base = ringsumo.load_scenario("sumo-twin")
     fields = {"sumo.human_model": human_model, "sumo.seed": seed}
     if reaction_s:
         fields["sumo.action_step_length"] = reaction_s

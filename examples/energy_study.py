@@ -1,7 +1,7 @@
 """Speed against fuel: FollowerStopper optimised on sumo-twin for the paper's loss (energy_weight 0) and for the
 loss with the energy term at several weights, each validated in SUMO: SUMO's mean speed and SUMO's own fuel
 (HBEFA4/PC_petrol_Euro-4, per step through libsumo), against no control. Writes OUT/energy.md and each
-run's validate results to OUT/w<weight>/.
+run's validate record (results.json) to OUT/w<weight>/. Uses only the public API (import ringsumo).
 
     python examples/energy_study.py [--out runs/energy-study] [--weights 0,100,1000,10000] [--budget 6000]
 
@@ -13,10 +13,15 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
+import ringsumo
 
-from ringsumo import jobs
-from ringsumo.scenario import BUILTINS
+
+def validated(sc, controller, params, out: Path) -> dict:
+    """Both simulators (ringsumo.validate); the record a `ringsumo validate` run writes, kept in out/results.json."""
+    v = ringsumo.validate(sc, controller, params).to_json()
+    out.mkdir(exist_ok=True)
+    (out / "results.json").write_text(json.dumps(v, indent=1))
+    return v
 
 
 def main():
@@ -27,10 +32,8 @@ def main():
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    base = BUILTINS["sumo-twin"]
-    none_dir = out / "none"
-    none_dir.mkdir(exist_ok=True)
-    none = jobs.validate_scenario(base, "none", np.zeros(0), none_dir, figures=False)
+    base = ringsumo.load_scenario("sumo-twin")
+    none = validated(base, "none", None, out / "none")
     f0 = none["energy"]["sumo"]["fuel_l_per_100km"]["all"]
     lines = [
         "| FS optimised for | SUMO mean speed [m/s] | SUMO fuel [l/100 km] | fuel saving over no control | "
@@ -42,17 +45,15 @@ def main():
     record = {"none": {k: none[k] for k in ("sumo", "energy")}}
     for w in (float(x) for x in a.weights.split(",")):
         sc = base.replace(energy_weight=w)
-        o = jobs.optimize_scenario(sc, "fs", budget=a.budget)
-        d = out / f"w{w:g}"
-        d.mkdir(exist_ok=True)
-        v = jobs.validate_scenario(sc, "fs", o.params, d, figures=False)
+        o = ringsumo.optimize(sc, "fs", budget=a.budget)
+        v = validated(sc, "fs", o.x, out / f"w{w:g}")
         f = v["energy"]["sumo"]["fuel_l_per_100km"]["all"]
         label = "the paper's loss" if w == 0 else f"the loss + {w:g} x fuel [g]"
         lines.append(
             f"| {label} | {v['sumo']['mean_speed']:.4f} | {f:.4f} | {100 * (1 - f / f0):+.2f} % | "
             f"{v['energy']['sumo']['co2_g_per_km']['all']:.2f} | {v['energy']['fuel_equal_vehicles']} |"
         )
-        record[f"{w:g}"] = {"params": [float(p) for p in o.params], "objective": o.objective, "energy": v["energy"]}
+        record[f"{w:g}"] = {"params": [float(p) for p in o.x], "objective": o.fun, "energy": v["energy"]}
         record[f"{w:g}"]["sumo"] = v["sumo"]
     (out / "energy.md").write_text("\n".join(lines) + "\n")
     (out / "energy.json").write_text(json.dumps(record, indent=1))

@@ -12,9 +12,11 @@ import argparse
 import json
 from pathlib import Path
 
+import ringsumo
+
+# validating every member of an ensemble in SUMO, with and without control, has no public entry yet: it is the
+# job `ringsumo validate FILE.toml` runs (files per member under its folder), called here as the command does
 from ringsumo import jobs
-from ringsumo.ensemble import load_ensemble
-from ringsumo.scenario import BUILTINS
 
 HERE = Path(__file__).resolve().parent
 
@@ -26,15 +28,15 @@ def main():
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    ens = load_ensemble(HERE / "ensemble.toml")
-    single = jobs.optimize_scenario(BUILTINS["sumo-twin"], "fs", budget=a.budget)
-    robust = jobs.optimize_ensemble(ens, "fs", budget=a.budget)
+    ens = ringsumo.load_ensemble(HERE / "ensemble.toml")
+    single = ringsumo.optimize(ringsumo.load_scenario("sumo-twin"), "fs", budget=a.budget)
+    robust = ringsumo.optimize(ens, "fs", budget=a.budget)
     rows = {}
     for label, o in (("trained on sumo-twin", single), ("trained on the ensemble", robust)):
         d = out / label.replace(" ", "_")
         d.mkdir(exist_ok=True)
-        rows[label] = jobs.validate_ensemble_job(ens, "fs", o.params, d)
-        rows[label]["params"] = [float(v) for v in o.params]
+        rows[label] = jobs.validate_ensemble_job(ens, "fs", o.x, d)
+        rows[label]["params"] = [float(v) for v in o.x]
     members = ens.members
     lines = [
         "| member | split | " + " | ".join(f"gain in SUMO, FS {k} [m/s]" for k in rows) + " |",

@@ -9,15 +9,10 @@ import argparse
 import json
 from pathlib import Path
 
-import matplotlib
+# a Figure saved on its own (matplotlib picks the Agg canvas for a PNG): no backend is chosen for the caller
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from ringsumo import jobs  # noqa: E402
-from ringsumo.ensemble import load_ensemble  # noqa: E402
-from ringsumo.ring import run  # noqa: E402
-from ringsumo.scenario import BUILTINS  # noqa: E402
+import ringsumo
 
 HERE = Path(__file__).resolve().parent
 SPEEDS = [5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 13.0, 14.0]
@@ -30,21 +25,23 @@ def main():
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    ens = load_ensemble(HERE / "veq_ensemble.toml")
-    robust = jobs.optimize_ensemble(ens, "idm", budget=a.budget)
-    per_speed = {v: jobs.optimize_scenario(BUILTINS["paper"].replace(v_eq=v), "idm", budget=a.budget) for v in SPEEDS}
+    ens = ringsumo.load_ensemble(HERE / "veq_ensemble.toml")
+    robust = ringsumo.optimize(ens, "idm", budget=a.budget)
+    paper = ringsumo.load_scenario("paper")
+    per_speed = {v: ringsumo.optimize(paper.replace(v_eq=v), "idm", budget=a.budget) for v in SPEEDS}
     rows = []
     for v in SPEEDS:
-        sc = BUILTINS["paper"].replace(v_eq=v)
-        none = float(run(sc, "none").v.mean())
-        own = float(run(sc, "idm", per_speed[v].params).v.mean())
-        ens_v = float(run(sc, "idm", robust.params).v.mean())
-        at14 = float(run(sc, "idm", per_speed[14.0].params).v.mean())
+        sc = paper.replace(v_eq=v)
+        none = float(ringsumo.simulate(sc, "none").v.mean())
+        own = float(ringsumo.simulate(sc, "idm", per_speed[v].x).v.mean())
+        ens_v = float(ringsumo.simulate(sc, "idm", robust.x).v.mean())
+        at14 = float(ringsumo.simulate(sc, "idm", per_speed[14.0].x).v.mean())
         split = next((m.split for m in ens.members if m.scenario.equilibrium_speed == v), "-")
         rows.append(
             {"v_eq": v, "split": split, "no_control": none, "reoptimised": own, "ensemble": ens_v, "tuned_at_14": at14}
         )
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = Figure(figsize=(7, 4))
+    ax = fig.subplots()
     V = [r["v_eq"] for r in rows]
     ax.plot(V, [r["no_control"] for r in rows], "k--", label="no control")
     ax.plot(V, [r["reoptimised"] for r in rows], "o-", label="IDM re-optimised at each speed")
@@ -71,8 +68,8 @@ def main():
         json.dumps(
             {
                 "rows": rows,
-                "ensemble_params": list(map(float, robust.params)),
-                "per_speed_params": {str(v): list(map(float, o.params)) for v, o in per_speed.items()},
+                "ensemble_params": list(map(float, robust.x)),
+                "per_speed_params": {str(v): list(map(float, o.x)) for v, o in per_speed.items()},
             },
             indent=1,
         )

@@ -41,7 +41,17 @@ try:
 except _metadata.PackageNotFoundError:  # a source tree that was never installed
     __version__ = "unknown"
 
-__all__ = ["__version__", "load_scenario", "simulate", "gradient", "optimize", "validate", "stability", "calibrate"]
+__all__ = [
+    "__version__",
+    "load_scenario",
+    "load_ensemble",
+    "simulate",
+    "gradient",
+    "optimize",
+    "validate",
+    "stability",
+    "calibrate",
+]
 
 
 def __getattr__(name):  # the API is imported when first used: `import ringsumo` loads nothing heavy

@@ -81,16 +81,20 @@ def _palette_writer(fps: int):
 
 
 def _figure(data: dict, title: str | None):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # a Figure on its own Agg canvas, not pyplot's: drawing a GIF leaves the caller's backend (a notebook's
+    # inline one) and pyplot's list of figures as they were, as ringsumo.plots does
+    from matplotlib import colormaps
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+    from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
     n = data["position_m"].shape[1]
     av = np.asarray(data["av_index"], dtype=int)
     L = float(data["ring_length_m"])
-    fig = plt.figure(figsize=FIGSIZE, dpi=DEFAULT_DPI)
+    fig = Figure(figsize=FIGSIZE, dpi=DEFAULT_DPI)
+    FigureCanvasAgg(fig)
     ax = fig.add_axes((0.02, 0.16, 0.96, 0.74))
     ax.set_aspect("equal")
     ax.set_xlim(-1.25, 1.25)
@@ -98,8 +102,8 @@ def _figure(data: dict, title: str | None):
     ax.axis("off")
     th = np.linspace(0, 2 * np.pi, 361)
     ax.plot(np.cos(th), np.sin(th), color="0.85", lw=6, zorder=0)  # the road
-    norm = plt.Normalize(*SPEED_RANGE)
-    cmap = plt.get_cmap(CMAP)
+    norm = Normalize(*SPEED_RANGE)
+    cmap = colormaps[CMAP]
     humans = np.setdiff1d(np.arange(n), av)
     dots = ax.scatter(
         np.zeros(humans.size),
@@ -125,7 +129,7 @@ def _figure(data: dict, title: str | None):
     if av.size:
         ax.legend(handles=handles, loc="upper right", fontsize=8, frameon=False, bbox_to_anchor=(1.0, 1.08))
     cax = fig.add_axes((0.15, 0.09, 0.7, 0.025))
-    fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), cax=cax, orientation="horizontal")
+    fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), cax=cax, orientation="horizontal")
     cax.set_xlabel("speed [m/s]", fontsize=9, labelpad=1)
     cax.tick_params(labelsize=8)
     fig.text(0.5, 0.965, title or f"ring of {n} vehicles, {L:.0f} m", ha="center", va="center", fontsize=11)
@@ -182,8 +186,6 @@ def animate_npz(
     every = every or default_every(states, float(data["dt_s"]))
     idx = frame_indices(states, every)
 
-    import matplotlib.pyplot as plt
-
     fig, draw = _figure(data, title)
     writer = _palette_writer(fps)
     fd, tmp = new_temp_file(gif_path.parent, prefix=f".{gif_path.name}.", suffix=".tmp.gif")
@@ -200,7 +202,6 @@ def animate_npz(
         except OSError:  # a file system without hard links: a rename, after the check above
             os.replace(tmp, gif_path)
     finally:
-        plt.close(fig)
         if os.path.exists(tmp):
             os.unlink(tmp)
     return {

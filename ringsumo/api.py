@@ -7,6 +7,8 @@
     v = ringsumo.validate(sc, "fs")                             # .safe .agree .max_position_diff_m ...
     v = ringsumo.validate(sc, "fs", seeds=5)                    # ... and .replication: SUMO over seeds, paired
     s = ringsumo.stability(sc, "fs")                            # .stable .growth_rate_per_s .wave_number ...
+    e = ringsumo.load_ensemble("examples/ensemble.toml")        # train / holdout members of a scenario file
+    o = ringsumo.optimize(e, "fs")                              # ... the mean loss over its train members
     c = ringsumo.calibrate("fcd.xml", sc, net="net.xml")        # .scenario (fitted drivers) .params .record
 
 Part of the CLI layer (it joins the simulator, the optimiser and SUMO); everything heavy is imported when a
@@ -19,7 +21,7 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .ensemble import nest
+from .ensemble import Ensemble, nest
 from .scenario import Scenario
 from .scenario import load_scenario as _load
 
@@ -44,6 +46,19 @@ def load_scenario(spec: str | Path | Scenario, **overrides) -> Scenario:
     return _load(spec, nest(overrides, "scenario") if overrides else None)
 
 
+def load_ensemble(path: str | Path, **overrides) -> Ensemble:
+    """The ensemble of a scenario file with an ``[ensemble]`` table (its train and held-out members, each the
+    file's scenario with some fields overridden; ``overrides`` apply to the file's scenario first, as in
+    :func:`load_scenario`). A file without the table is refused (ConfigError): load it with ``load_scenario``."""
+    from .ensemble import load_ensemble as _load_ensemble
+    from .errors import ConfigError
+
+    ens = _load_ensemble(path, nest(overrides, "scenario") if overrides else None)
+    if ens is None:
+        raise ConfigError("ensemble", f"{path} has no [ensemble] table; load it with load_scenario")
+    return ens
+
+
 def simulate(sc: Scenario, controller: str = "none", params=None) -> SimulationRecord:
     """Warm-up, AV placement and horizon under ``controller`` (``params``: its defaults when None)."""
     from .jobs import simulate as _simulate
@@ -62,7 +77,7 @@ def gradient(sc: Scenario, controller: str, params=None, check: str | None = Non
 
 
 def optimize(
-    sc: Scenario,
+    sc: Scenario | Ensemble,
     controller: str,
     method: str = "global",
     x0=None,
@@ -72,14 +87,17 @@ def optimize(
     seed: int = 0,
 ) -> OptimizeResult:
     """Optimise the controller on the scenario (``method`` global, local or
-    multistart: ``ringsumo.optimizer.METHODS``, as ``ringsumo optimize``).
+    multistart: ``ringsumo.optimizer.METHODS``, as ``ringsumo optimize``); on an ensemble
+    (:func:`load_ensemble`), the mean loss over its train members, each after its own warm-up.
 
     Returns a ``ringsumo.optimizer.OptimizeResult``, with scipy's names: ``x``, ``fun``, ``nfev`` (loss
     evaluations: rollouts and gradients), ``nit`` (generations or iterations), ``success``, ``message``; and
     ``mean_speed``, ``param_names``, ``method``, ``wall_s``, ``history``, ``to_json()``."""
-    from .jobs import OptimizeOptions, optimize_scenario
+    from .jobs import OptimizeOptions, optimize_ensemble, optimize_scenario
 
     opts = OptimizeOptions(method=method, budget=budget, seed=seed, maxiter=maxiter, x0=x0, bounds=bounds)
+    if isinstance(sc, Ensemble):
+        return optimize_ensemble(sc, controller, opts)
     return optimize_scenario(sc, controller, opts)
 
 

@@ -135,3 +135,34 @@ def test_interrupted_animate_leaves_nothing(run_dir, tmp_path):
     assert p.returncode == 130, err
     assert "interrupted by SIGINT" in err and "Traceback" not in err
     assert sorted(f.name for f in src.iterdir()) == ["trajectories.npz"]
+
+
+def test_making_a_gif_leaves_the_callers_backend_alone(tmp_path):
+    """A caller's matplotlib backend (a notebook's inline one) survives importing ringsumo.animate and making a
+    GIF; pyplot's figure list stays empty. In a fresh interpreter, MPLBACKEND unset, on synthetic trajectories
+    (no simulation: the drawing is what is tested)."""
+    import os
+    import subprocess
+    import sys
+
+    code = f"""
+import matplotlib
+matplotlib.use("svg")
+import numpy as np
+from ringsumo.animate import animate_npz
+assert matplotlib.get_backend().lower() == "svg", ("import", matplotlib.get_backend())
+t = np.arange(9) * 0.25
+x = (np.arange(6)[None, :] * 40.0 + 10.0 * t[:, None]) % 240.0
+np.savez({str(tmp_path / "t.npz")!r}, t_s=t, position_m=x, speed_mps=np.full_like(x, 10.0), av_index=np.array([2]),
+         dt_s=0.25, ring_length_m=240.0, warmup_steps=4)
+info = animate_npz({str(tmp_path / "t.npz")!r}, {str(tmp_path / "t.gif")!r}, every=4)
+assert matplotlib.get_backend().lower() == "svg", ("draw", matplotlib.get_backend())
+import matplotlib.pyplot as plt
+assert plt.get_fignums() == [], plt.get_fignums()
+print(info["frames"])
+"""
+    env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert p.returncode == 0 and p.stdout.strip() == "3", p.stderr  # states 0, 4 and the last, 8
+    frames, _ = _frames(tmp_path / "t.gif")
+    assert len(frames) == 3 and max(_av_patch(f)[0] for f in frames) > 40  # drawn, the AV in red

@@ -113,3 +113,19 @@ def test_example_files_load():
     assert [m.scenario.equilibrium_speed for m in veq.split("train")] == [5.0, 8.0, 11.0, 14.0]
     spec = load_sweep(ex / "veq_study.toml")
     assert spec.method == "global" and len(points(spec)) == 10
+
+
+def test_the_python_api_loads_and_optimises_an_ensemble(tmp_path):
+    """ringsumo.load_ensemble and ringsumo.optimize on it minimise the mean loss of the train members (what
+    `ringsumo optimize FILE.toml` does); a file without [ensemble] is refused in one line."""
+    import ringsumo
+
+    ens = ringsumo.load_ensemble(_file(tmp_path), horizon_steps=100)
+    assert [m.scenario.horizon_steps for m in ens.members] == [100, 100, 100]  # the override reaches each member
+    o = ringsumo.optimize(ens, "idm", method="local", maxiter=2)
+    problems = [horizon_problem(m.scenario, "idm") for m in ens.split("train")]
+    assert o.fun == pytest.approx(loss(MeanOf(problems), o.x).loss, rel=1e-12)
+    assert o.fun < loss(MeanOf(problems), np.array(CONTROLLERS["idm"].x0)).loss
+    plain = _file(tmp_path, 'base = "paper"\n')
+    with pytest.raises(ConfigError, match="no \\[ensemble\\] table"):
+        ringsumo.load_ensemble(plain)
