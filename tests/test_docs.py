@@ -218,18 +218,26 @@ def test_config_json_is_documented_without_a_run(tmp_path):
 # -- the README: its outputs, its numbers, its links ----------------------------------------------------------
 
 
-def _readme_outputs() -> list[tuple[list[str], str]]:
-    """The README's commands shown with their output: a shell block of one command, then a text block."""
-    text = (ROOT / "README.md").read_text()
-    pairs = re.findall(r"```bash\n(ringsumo [^\n]*)\n```\n\n```text\n(.*?)\n```", text, flags=re.S)
+def _outputs(path: Path = ROOT / "README.md") -> list[tuple[list[str], str]]:
+    """A document's commands shown with their output: a shell block of one command, then a text block."""
+    pairs = re.findall(r"```bash\n(ringsumo [^\n]*)\n```\n\n```text\n(.*?)\n```", path.read_text(), flags=re.S)
     return [(shlex.split(cmd)[1:], out) for cmd, out in pairs]
 
 
-def _readme_output_cases():
+def _readme_outputs() -> list[tuple[list[str], str]]:
+    return _outputs()
+
+
+def _output_cases():
+    """Every command shown with its output in the README or a page of the site, each distinct one once."""
+    seen: dict[tuple[str, str], list[str]] = {}
+    for path in DOCS:
+        for args, out in _outputs(path):
+            seen.setdefault((shlex.join(args), out), args)
     # validate runs SUMO over the whole warm-up and horizon: CI's slow suite; the others take a second or two
     return [
-        pytest.param(args, out, id=args[0], marks=[pytest.mark.slow] if args[0] == "validate" else [])
-        for args, out in _readme_outputs()
+        pytest.param(args, out, id=f"{args[0]}-{k}", marks=[pytest.mark.slow] if args[0] == "validate" else [])
+        for k, ((_, out), args) in enumerate(seen.items())
     ]
 
 
@@ -237,10 +245,10 @@ def test_readme_shows_three_commands_with_their_output():
     assert [args[0] for args, _ in _readme_outputs()] == ["simulate", "validate", "stability"]
 
 
-@pytest.mark.parametrize(("args", "shown"), _readme_output_cases())
-def test_readme_output_is_what_the_command_prints(args, shown, tmp_path, monkeypatch, capsys):
-    """Each command the README shows with its output prints exactly that, every digit (run in a fresh folder,
-    so that its relative --out is new)."""
+@pytest.mark.parametrize(("args", "shown"), _output_cases())
+def test_shown_output_is_what_the_command_prints(args, shown, tmp_path, monkeypatch, capsys):
+    """Each command the README or a page shows with its output prints exactly that, every digit (run in a fresh
+    folder, so that its relative --out is new)."""
     from ringsumo.cli import main
 
     monkeypatch.chdir(tmp_path)
