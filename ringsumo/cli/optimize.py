@@ -23,7 +23,7 @@ from .options import (
 
 
 def add_parser(sub):
-    p = sub.add_parser("optimize", help="L-BFGS-B with the adjoint gradient")
+    p = sub.add_parser("optimize", help="optimise the controller: global search, then adjoint L-BFGS-B (--method)")
     scenario_args(p)
     p.add_argument("--x0", help="comma-separated start (default: the paper's)")
     p.add_argument("--bounds", help="low:high pairs, comma-separated (default: the paper's)")
