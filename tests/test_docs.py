@@ -390,3 +390,9 @@ def test_scenario_reference_has_every_field_with_its_default_unit_and_check():
     assert "multiple of dt = 0.25 s" in _rows(md, "sumo.")["action_step_length"][3]  # check_against_scenario
     unchecked = sorted(k for k, v in scenario_rows.items() if not v[3])
     assert unchecked == []
+
+
+def test_results_doc_names_every_builtin_controller():
+    """docs/results.md's `controller` line lists every built-in (it once left out pi and mlp)."""
+    line = next(x for x in RESULTS_DOC.read_text().splitlines() if x.startswith("| `controller` |"))
+    assert [c for c in CONTROLLERS if f"`{c}`" not in line] == []
