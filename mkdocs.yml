@@ -20,6 +20,11 @@ markdown_extensions:
   - toc:
       permalink: true
   - pymdownx.superfences
+  # one copy of a text shared by two pages (the README's intro on the home page, a study's table): a missing
+  # file or section fails the build
+  - pymdownx.snippets:
+      base_path: ["."]
+      check_paths: true
   - pymdownx.highlight
 validation:
   # every kind of link problem is a warning, and --strict turns warnings into a failed build

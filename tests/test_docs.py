@@ -257,8 +257,10 @@ def test_shown_output_is_what_the_command_prints(args, shown, tmp_path, monkeypa
 
 
 def _prose(text: str) -> str:
-    """Markdown without its code blocks, code spans and link targets: the words a reader takes as stated."""
+    """Markdown without its code blocks, code spans, link targets and comments (the site's snippet markers): the
+    words a reader takes as stated."""
     text = re.sub(r"```.*?```", "", text, flags=re.S)
+    text = re.sub(r"<!--.*?-->", "", text, flags=re.S)
     text = re.sub(r"`[^`]*`", "", text)  # (a span may run over a line break)
     return re.sub(r"\]\([^)]*\)", "]", text)
 
