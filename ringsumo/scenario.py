@@ -59,7 +59,7 @@ class Scenario:
     With ``geometry = "road"``: one straight lane instead; vehicle 0 leads, driving the speed profile
     ``leader_profile``, and the n - 1 others follow it from the IDM equilibrium at v_eq."""
 
-    name: str = "paper"
+    name: str = "paper"  # names the run in outputs, and the folder netgen and the pipeline write its files to
     n_vehicles: int = 41  # number of vehicles on the ring, AVs included [-]
     vehicle_length: float = 2.0  # vehicle length [m]
     human: IDMParams = field(default_factory=IDMParams)
@@ -87,7 +87,7 @@ class Scenario:
     # (relative spread [-], e.g. {v0 = 0.1, T = 0.1, a = 0.1}), drawn once per vehicle from human_seed. The
     # internal simulator, the adjoint and SUMO (one vType per vehicle) all use the same per-vehicle values.
     human_variation: tuple[tuple[str, float], ...] = ()
-    human_seed: int = 0
+    human_seed: int = 0  # seed of the per-vehicle draws of human_variation
     # Per-vehicle IDM values given outright (a calibration's result, ringsumo calibrate's calibrated.toml): for
     # each named parameter (HUMAN_FIELDS, units of IDMParams) one value per vehicle, by vehicle index. A column
     # given here replaces that parameter for every vehicle; human_variation may spread the other parameters.

@@ -381,6 +381,7 @@ def test_scenario_reference_has_every_field_with_its_default_unit_and_check():
         rows = _rows(md, prefix)
         for f in dataclasses.fields(cls):
             assert f.name in rows, f"{prefix}{f.name}"
+            assert rows[f.name][4], f"{prefix}{f.name}: says what it is"  # from its comment in the source
             if isinstance(f.default, float | int) and not isinstance(f.default, bool):
                 assert rows[f.name][1] == f"`{f.default}`", f"{prefix}{f.name}"
     scenario_rows = _rows(md, "")

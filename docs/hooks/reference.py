@@ -272,6 +272,8 @@ def _field_table(cls, prefix: str, rules: dict[str, list[str]]) -> list[str]:
     rows = ["| field | type | default | unit | allowed (the check's message) | what it is |", "|---" * 6 + "|"]
     for f in dataclasses.fields(cls):
         comment = comments.get(f.name, "")
+        if not comment and f.default_factory is not dataclasses.MISSING:  # a nested table: its class says what
+            comment = (inspect.getdoc(f.default_factory) or "").split("\n\n")[0].replace("\n", " ")
         allowed = "; ".join(rules.get(f.name, []))
         rows.append(
             f"| `{prefix}{f.name}` | {_cell(_type_name(hints.get(f.name, f.type)))} | {_cell(_default(f))} | "
