@@ -331,12 +331,28 @@ def test_wall_times_live_in_the_benchmarks_page():
 # -- the generated references ----------------------------------------------------------------------------------
 
 
-def _reference_hook():
-    spec = importlib.util.spec_from_file_location("docs_reference_hook", ROOT / "docs" / "hooks" / "reference.py")
+def _hook(name: str):
+    """One of the site's build hooks (docs/hooks/NAME.py), imported as the build imports it."""
+    spec = importlib.util.spec_from_file_location(f"docs_hook_{name}", ROOT / "docs" / "hooks" / f"{name}.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def _reference_hook():
+    return _hook("reference")
+
+
+def test_executed_pages_show_what_each_block_printed_and_stop_the_build_on_an_error():
+    execute = _hook("execute")
+    page = "Text.\n\n```python\nx = 6 * 7\nprint(x)\n```\n\nMore.\n\n```python\nprint(x + 1)\n```\n"
+    out = execute.execute(page, "t.md")
+    assert out == page.replace("print(x)\n```\n", "print(x)\n```\n\n```text\n42\n```\n").replace(
+        "print(x + 1)\n```\n", "print(x + 1)\n```\n\n```text\n43\n```\n"
+    )  # one namespace for the page, each output under its block
+    with pytest.raises(execute.TutorialError, match="t.md: block 2 failed: NameError"):
+        execute.execute("```python\nx = 1\n```\n\n```python\nprint(y)\n```\n", "t.md")
 
 
 def test_cli_reference_has_every_command_and_option():
