@@ -10,7 +10,7 @@ controller on the fit, validate where the observation came from.
    no control on the same seed; the table gives each gain over no control and the paired difference between
    the two, with 95 % intervals (Student's t over the seeds).
 
-    python examples/calibration_loop.py --out /tmp/loop            # the README's table
+    python examples/calibration_loop.py --out /tmp/loop            # the table in docs/results/calibration.md
     python examples/calibration_loop.py --out /tmp/loop --quick    # a smaller run, to see it work
 
 Everything it ran is in OUT: the observation (validate's folder, with fcd_sumo.xml and SUMO's files), the
@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 
 import ringsumo
-from ringsumo.scenario import BUILTINS
 
 CONFIDENCE = 0.95
 
@@ -37,7 +36,7 @@ CONFIDENCE = 0.95
 def observed_scenario(human_model: str, warmup_steps: int, horizon_steps: int, seed: int, reaction_s=None):
     """The ring SUMO is observed on: the sumo-twin's ring and drivers' parameters, SUMO's humans under another
     car-following model (and, with ``reaction_s``, an action step: they update their speed that seldom)."""
-    base = BUILTINS["sumo-twin"]
+    base = ringsumo.load_scenario("sumo-twin")
     fields = {"sumo.human_model": human_model, "sumo.seed": seed}
     if reaction_s:
         fields["sumo.action_step_length"] = reaction_s
