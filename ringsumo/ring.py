@@ -9,6 +9,7 @@ it over.
 
 from __future__ import annotations
 
+import copy
 import functools
 
 import numpy as np
@@ -133,8 +134,12 @@ class RingSystem:
         per_av: bool = False,
         energy_weight: float = 0.0,
         emission_class: str = energy_model.DEFAULT_CLASS,
+        safety: tuple[float, float, float] | None = None,
     ):
-        """``energy_weight`` [1/g] and ``emission_class``: the loss's energy term (Scenario.energy_weight)."""
+        """``energy_weight`` [1/g] and ``emission_class``: the loss's energy term (Scenario.energy_weight).
+        ``safety``: (b [m/s^2], s [m], tau [s]) of the safety layer round the controller (Scenario.safety,
+        ringsumo.models.safety), or None."""
+        self.safety = None if safety is None else tuple(float(x) for x in safety)
         self.n, self.dt, self.vehicle_length = int(n), float(dt), float(vehicle_length)
         # the record's energy field (kernels.Rings.energy): the weight, then the class's fuel row
         self.energy = _array(
@@ -181,6 +186,7 @@ class RingSystem:
             sc.av_policy == "per-av",
             sc.energy_weight,
             sc.emission_class,
+            sc.safety_numbers,
         )
 
     @classmethod
@@ -199,6 +205,7 @@ class RingSystem:
                 "geometry",
                 "energy_weight",  # the loss's energy term is one for the batch (kernels.Rings.energy)
                 "emission_class",
+                "safety_numbers",  # one controller function for the batch
             ):
                 if getattr(sc, f) != getattr(first, f):
                     raise ConfigError(
@@ -221,6 +228,7 @@ class RingSystem:
             first.av_policy == "per-av",
             first.energy_weight,
             first.emission_class,
+            first.safety_numbers,
         )
 
     # -- the kernels' input: one record ----------------------------------------------------------------------
@@ -230,11 +238,17 @@ class RingSystem:
         place it is built. Complex where P is (a complex step), with an external controller's functions
         compiled for complex numbers."""
         B = P.shape[0]
-        accel, partials = functions(self.controller, self.form, "complex" if np.iscomplexobj(P) else "real")
-        if self.controller.appends_delta and self._av.size and P.shape[2] == self.layout.P:
-            # the controller's row ends with the humans' delta of the AV's vehicle (ControllerSpec.appends_delta)
-            delta = np.broadcast_to(self.humans[:, self._av, 5], (B, self._av.size))
-            P = _array(np.concatenate([P, delta[..., None].astype(P.dtype)], axis=2), P.dtype)
+        kind = "complex" if np.iscomplexobj(P) else "real"
+        safe = self.safety is not None and self._av.size > 0
+        accel, partials = functions(self.controller, self.form, kind, safe)
+        if self._av.size and P.shape[2] == self.layout.P:  # the row's appended inputs, not tuned
+            more = []
+            if self.controller.appends_delta:  # the humans' delta of the AV's vehicle (ControllerSpec.appends_delta)
+                more.append(np.broadcast_to(self.humans[:, self._av, 5], (B, self._av.size))[..., None])
+            if safe:  # the safety layer's (b, s, tau), after the controller's own inputs
+                more.append(np.broadcast_to(np.asarray(self.safety), (B, self._av.size, 3)))
+            if more:
+                P = _array(np.concatenate([P, *(m.astype(P.dtype) for m in more)], axis=2), P.dtype)
         return kernels.Rings(
             dt=self.dt,
             length=self.vehicle_length,
@@ -319,6 +333,30 @@ class RingSystem:
             rings = self.rings(_array(P[:1]))._replace(ctrl_p=None)
             cached = self._controller_call = (key, rings, specialised(kernels.controller_accel, rings, gap, v, vl))
         return cached[2](cached[1], gap, v, vl)
+
+    def safety_binds(self, G, V, p, leader=None) -> float | None:
+        """The share of the AVs' steps [-] in which the safety layer held the command below the controller's,
+        over the states G, V (T, n) (bumper gaps and speeds; ``leader``: each vehicle's leader index (T, n),
+        -1 for none, or None for the vehicle ahead on the ring); None without the layer or a controller."""
+        if self.safety is None or not self.has_controller:
+            return None
+        from .models.safety import cap_numpy
+
+        base = copy.copy(self)  # the same controller, outside the layer
+        base.safety = None
+        base.__dict__.pop("_controller_call", None)
+        av = self.av_idx
+        ahead = (av - 1) % self.n
+        binds = total = 0
+        for t in range(G.shape[0] - 1):  # the commands made in states 0 .. T-2
+            lead = ahead if leader is None else leader[t, av]
+            has = lead >= 0
+            vl = np.where(has, V[t, np.maximum(lead, 0)], V[t, av])
+            gap = np.where(has, G[t, av], float(self.geometry.ring_length[0]))  # alone on its lane: the coupling's
+            a = base.controller_accel(gap, V[t, av], vl, p)
+            binds += int(np.count_nonzero(cap_numpy(gap, V[t, av], vl, *self.safety) < a))
+            total += av.size
+        return binds / total if total else 0.0
 
     def lead_accel(self, v0, t: int):
         """A road's first vehicle's acceleration at step t of the run from speed v0 (0 on a ring): the kernels'

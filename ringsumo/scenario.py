@@ -111,6 +111,12 @@ class Scenario:
     # fuel over the horizon in g; 0 leaves the paper's loss as it is --
     emission_class: str = "HBEFA4/PC_petrol_Euro-4"  # one of ringsumo.models.energy.CLASSES (SUMO 1.28's default)
     energy_weight: float = 0.0  # [1/g] >= 0
+    # -- the safety layer (ringsumo.models.safety), in both simulators: each AV's command capped so that it can
+    # still stop behind its leader, both braking at safety_decel after safety_tau, keeping safety_gap --
+    safety: bool = False  # true: every controller runs inside the layer
+    safety_decel: float = 4.5  # the deceleration b both are assumed to brake at [m/s^2] (SUMO's default decel)
+    safety_gap: float = 2.0  # the distance s kept at a standstill [m] (the humans' s0 in the built-ins)
+    safety_tau: float = 1.0  # the time tau within which the AV reaches the safe speed [s] (Krauss' tau)
     # -- how SUMO drives the humans ([sumo] table, ringsumo.sumo_settings); the defaults are the twin --
     sumo: SumoSettings = field(default_factory=SumoSettings)
 
@@ -122,6 +128,11 @@ class Scenario:
     def geo(self) -> Geometry:
         """The geometry object (ringsumo.geometry): everything that depends on the shape asks it."""
         return GEOMETRIES[self.geometry]
+
+    @property
+    def safety_numbers(self) -> tuple[float, float, float] | None:
+        """(b [m/s^2], s [m], tau [s]) of the safety layer, None without it (ringsumo.ring.RingSystem)."""
+        return (self.safety_decel, self.safety_gap, self.safety_tau) if self.safety else None
 
     @property
     def is_road(self) -> bool:
@@ -335,6 +346,18 @@ def _validate(s: Scenario) -> None:
         "energy_weight",
         f"must be a number >= 0 [1/g] (got {s.energy_weight!r})",
     )
+    need(isinstance(s.safety, bool), "safety", f"must be true or false (got {s.safety!r})")
+    need(
+        positive(s.safety_decel) and s.safety_decel <= 20.0,
+        "safety_decel",
+        f"must be in (0, 20] m/s^2 (got {s.safety_decel!r})",
+    )
+    need(
+        number(s.safety_gap) and 0.0 <= s.safety_gap <= 50.0,
+        "safety_gap",
+        f"must be in [0, 50] m (got {s.safety_gap!r})",
+    )
+    need(positive(s.safety_tau) and s.safety_tau <= 10.0, "safety_tau", f"must be in (0, 10] s (got {s.safety_tau!r})")
     need(s.av_policy in AV_POLICIES, "av_policy", f"must be one of {', '.join(AV_POLICIES)} (got {s.av_policy!r})")
     need(
         s.av_placement in AV_PLACEMENTS,
@@ -583,6 +606,9 @@ def scenario_from_dict(d: dict, base: Scenario | None = None) -> Scenario:
         "leader_hold_s",
         "leader_accel",
         "energy_weight",
+        "safety_decel",
+        "safety_gap",
+        "safety_tau",
     ):
         if k in d and d[k] is not None:
             d[k] = _coerce_float(k, d[k])

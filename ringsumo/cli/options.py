@@ -51,7 +51,10 @@ def overrides_from_args(pairs) -> dict:
 
 
 def scenario_from_args(args):
-    return load_scenario(args.scenario, overrides_from_args(args.set))
+    overrides = overrides_from_args(args.set)
+    if getattr(args, "safety", False):
+        overrides["safety"] = True
+    return load_scenario(args.scenario, overrides)
 
 
 def params_from_run(path: str, controller: str) -> list[float]:
@@ -219,6 +222,12 @@ def scenario_args(p, controller=True, out=True):
             default="fs",
             help=f"AV controller: {', '.join(CONTROLLERS)}, a controller another package installs (entry "
             "point group ringsumo.controllers), or module:attribute of a ringsumo ExternalController",
+        )
+        p.add_argument(
+            "--safety",
+            action="store_true",
+            help="the controller inside the safety layer: its command capped by the speed from which it still stops "
+            "behind its leader (as --set safety=true; safety_decel, safety_gap, safety_tau set its numbers)",
         )
     if out:
         p.add_argument("--out", required=True, help="output directory (must be new or empty)")

@@ -261,24 +261,36 @@ def with_parameters() -> list[str]:
     return [name for name, spec in CONTROLLERS.items() if spec.n_params] + external.installed()
 
 
-_FUNCTIONS: dict = {}  # (code, form, kind) -> the built-ins' function values, made once per process
+_FUNCTIONS: dict = {}  # (code, form, kind, safety) -> the built-ins' function values, made once per process
 
 
-def functions(spec: ControllerSpec, form: int, kind: str) -> tuple:
+def functions(spec: ControllerSpec, form: int, kind: str, safety: bool = False) -> tuple:
     """The (accel, partials) function values the kernels are handed for ``spec`` under the humans' IDM ``form``
     (ringsumo.models.idm.FORMS), compiled for "real" or "complex" numbers (ringsumo.models.external): the
-    controller's own, whether built in or external; a no-op pair for ``none`` (whose kernels have no AVs)."""
+    controller's own, whether built in or external; a no-op pair for ``none`` (whose kernels have no AVs).
+    ``safety``: the controller inside the safety layer (ringsumo.models.safety), which reads its three numbers
+    after the controller's inputs in each row."""
     from . import external
+    from . import safety as layer
 
-    if spec.code == EXTERNAL:
-        get_controller(spec.name)
-        return _EXTERNAL[spec.name][1].compiled(kind)
     if spec.code == NONE:
         return external.no_external(kind)
-    key = (spec.code, form, kind)
+    if spec.code == EXTERNAL:
+        get_controller(spec.name)
+        pair = _EXTERNAL[spec.name][1].compiled(kind)
+        if not safety:
+            return pair
+        # the external's code is not ringsumo's: its safe wrapper is compiled in each process, not cached
+        safe = layer.wrap(pair[0].dispatcher, pair[1].dispatcher, spec.n_params, f"{spec.name}_{kind}", cache=False)
+        return external.from_dispatchers(safe[0], safe[1], kind)
+    key = (spec.code, form, kind, safety)
     if key not in _FUNCTIONS:
         pair = _BUILTIN_FUNCTIONS[spec.code]
         if isinstance(pair, dict):
             pair = pair[form]
+        if safety:
+            n = spec.n_params + (1 if spec.appends_delta else 0)
+            name = spec.name if spec.code != MLP else "mlp"  # mlp-H: one name, its size is the wrapper's n
+            pair = layer.wrap(pair[0], pair[1], n, f"{name}_{form}" if spec.appends_delta else name)
         _FUNCTIONS[key] = external.from_dispatchers(pair[0], pair[1], kind)
     return _FUNCTIONS[key]

@@ -52,6 +52,7 @@ class SeedResult:
     hard_brakings: int = 0  # braking events beyond metrics.HARD_BRAKE_MPS2
     lane_changes: int = 0  # over the horizon, all vehicles
     av_indices: list[int] = field(default_factory=list)
+    safety_binds: float | None = None  # share of the AVs' steps the safety layer capped (a "+safety" name)
     error: str | None = None  # why the run did not finish (the other seeds go on)
     wall_s: float = 0.0
 
@@ -92,25 +93,50 @@ def run_seed(task: SeedTask) -> list[SeedResult]:
             av_idx = place_avs(sc, rec.V[w])
             for name in names:
                 t1 = time.perf_counter()
-                shared = shares_warmup(sc)
-                with SumoRing(sc, files, options=["--load-state", str(state)] if shared else ()) as ring:
-                    rec = _Recorder(ring, w + h)
-                    if shared:
-                        ring.resume(rec, w)
-                    else:  # the same seed gives the same warm-up: run it again
-                        _warm_up(ring, rec, w)
-                    if name == "none":
-                        ring.drive(rec, w, h)
-                    else:
-                        system = RingSystem.from_scenario(sc, name, av_idx)
-                        p = resolve_params(sc, name, params[name])
-                        ring.drive(rec, w, h, system, p, av_idx)
-                run = rec.finish(time.perf_counter() - t1, av_idx if name != "none" else (), first=w)
-                out.append(_result(sc, name, task.seed, run))
+                try:
+                    out.append(_run_from_state(sc, task, name, params, state, w, h, av_idx))
+                except SimulationError as e:  # this controller's run only: the others start from the state too
+                    out.append(SeedResult(name, task.seed, error=str(e), wall_s=time.perf_counter() - t1))
     except SimulationError as e:
         done = {r.controller for r in out}
         out += [SeedResult(c, task.seed, error=str(e), wall_s=time.perf_counter() - t0) for c in names if c not in done]
     return out
+
+
+def _run_from_state(sc: Scenario, task: SeedTask, name: str, params: dict, state: Path, w: int, h: int, av_idx):
+    """One controller's (or no control's) horizon from the seed's saved warm-up, in a SUMO session of its own."""
+    t1 = time.perf_counter()
+    files = Path(task.files_dir)
+    shared = shares_warmup(sc)
+    system = p = None
+    with SumoRing(sc, files, options=["--load-state", str(state)] if shared else ()) as ring:
+        rec = _Recorder(ring, w + h)
+        if shared:
+            ring.resume(rec, w)
+        else:  # the same seed gives the same warm-up: run it again
+            _warm_up(ring, rec, w)
+        if name == "none":
+            ring.drive(rec, w, h)
+        else:
+            controller, safe = split_safety(name)
+            system = RingSystem.from_scenario(sc.replace(safety=safe or sc.safety), controller, av_idx)
+            p = resolve_params(sc, controller, params[name])
+            ring.drive(rec, w, h, system, p, av_idx)
+    run = rec.finish(time.perf_counter() - t1, av_idx if name != "none" else (), first=w)
+    result = _result(sc, name, task.seed, run)
+    if system is not None and system.safety is not None:
+        result.safety_binds = system.safety_binds(run.gaps, run.v, p, run.leader)
+    return result
+
+
+SAFETY_SUFFIX = "+safety"  # a controller's name with it: the controller inside the safety layer (Scenario.safety)
+
+
+def split_safety(name: str) -> tuple[str, bool]:
+    """(controller, inside the safety layer) of a replication's controller name ("fs", "fs+safety")."""
+    if name.endswith(SAFETY_SUFFIX):
+        return name[: -len(SAFETY_SUFFIX)], True
+    return name, False
 
 
 def shares_warmup(sc: Scenario) -> bool:
@@ -179,6 +205,7 @@ class GainSummary:
     lane_changes: int
     failed_seeds: list[int]
     gains: list[float] = field(default_factory=list)  # [m/s] the paired gain of each finished seed, in seed order
+    safety_binds: float | None = None  # mean share of the AVs' steps the safety layer capped (None: no layer)
 
     @property
     def verdict(self) -> str:
@@ -197,6 +224,12 @@ class GainSummary:
 
     def to_json(self) -> dict:
         return {**dataclasses.asdict(self), "verdict": self.verdict, "confidence": CONFIDENCE}
+
+
+def mean_of(vals) -> float | None:
+    """The mean of the values that are not None; None where none is."""
+    got = [float(v) for v in vals if v is not None]
+    return float(np.mean(got)) if got else None
 
 
 def summarize(results: list[SeedResult], controller: str, deterministic: bool) -> GainSummary:
@@ -245,6 +278,7 @@ def summarize(results: list[SeedResult], controller: str, deterministic: bool) -
         lane_changes=sum(r.lane_changes for r in finished),
         failed_seeds=failed,
         gains=[float(g) for g in gains],
+        safety_binds=mean_of(r.safety_binds for r in finished),
     )
 
 
@@ -278,7 +312,11 @@ def seed_tasks(sc: Scenario, controllers: dict, files_dir: Path, seeds) -> tuple
     """The tasks of one setting: one a seed, or only the first seed's where SUMO draws no random number."""
     deterministic = not sc.sumo.stochastic
     run_seeds = list(seeds)[:1] if deterministic else list(seeds)
-    ctrl = tuple((c, tuple(float(x) for x in resolve_params(sc, c, p))) for c, p in controllers.items() if c != "none")
+    ctrl = tuple(
+        (c, tuple(float(x) for x in resolve_params(sc, split_safety(c)[0], p)))
+        for c, p in controllers.items()
+        if c != "none"
+    )
     return [SeedTask(sc, int(k), ctrl, str(files_dir)) for k in run_seeds], deterministic
 
 

@@ -82,6 +82,7 @@ class ValidationResult:
     teleports: int | None = None
     leader_gap_check_max_diff_m: float | None = None
     energy: dict | None = None  # both simulators' fuel and CO2 over the horizon (energy_comparison, issue 23)
+    safety: dict | None = None  # the safety layer's numbers and how often it capped the AVs (None: no layer)
     sumo_wall_s: float | None = None
     sumo_us_per_step: float | None = None
     reader: str | None = None
@@ -204,6 +205,7 @@ def validate(
         teleports=sr.teleports,
         leader_gap_check_max_diff_m=sr.leader_gap_max_diff_m,
         energy=energy_comparison(e_internal, e_sumo, e_base),
+        safety=_safety(sc, controller, params, system, G[w:], V[w:], sr, sumo_av, w),
         sumo_wall_s=sr.wall_s,
         sumo_us_per_step=sr.step_us,
         reader=reader,
@@ -217,6 +219,22 @@ def validate(
         else f"SUMO's drivers are not the internal IDM ({sc.sumo.label()})",
         trajectories=ValidationTrajectories((Xr, V, G), (Sr, sr.v, sr.gaps), av_idx, sumo_av),
     )
+
+
+def _safety(sc: Scenario, controller: str, params, system: RingSystem, G, V, sr, sumo_av, w: int) -> dict | None:
+    """The safety layer's numbers and the share of the AVs' horizon steps it capped, in each simulator."""
+    if system.safety is None or not system.has_controller:
+        return None
+    same = np.array_equal(np.asarray(sumo_av), system.av_idx)
+    in_sumo = system if same else RingSystem.from_scenario(sc, controller, sumo_av)
+    b, s, tau = system.safety
+    return {
+        "decel_mps2": b,
+        "gap_m": s,
+        "tau_s": tau,
+        "binds_internal": system.safety_binds(G, V, params),
+        "binds_sumo": in_sumo.safety_binds(sr.gaps[w:], sr.v[w:], params, None if sr.leader is None else sr.leader[w:]),
+    }
 
 
 def _energies(sc: Scenario, controller: str, V, sr, av_idx, controlled: bool):
@@ -264,6 +282,11 @@ def table_md(res: ValidationResult) -> str:
         f"| collisions | {i['collisions']['count']} | {res.collisions} |",
         f"| teleports | - | {res.teleports} |",
     ]
+    if res.safety is not None:  # the layer's share of the AVs' steps: how much of the driving was the cap's
+        sf = res.safety
+        rows.append(
+            f"| safety layer capped [% of AV steps] | {100 * sf['binds_internal']:.1f} | {100 * sf['binds_sumo']:.1f} |"
+        )
     rows.append("")
     rows.append(summary_line(res))
     return "\n".join(rows)
