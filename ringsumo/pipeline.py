@@ -440,13 +440,16 @@ def stress_scenario(cfg: PipelineConfig, overrides: dict) -> Scenario:
 def stress_setting(index: int, cfg: PipelineConfig, out: Path, progress, *optimised: dict) -> dict:
     """One setting of the stress matrix: every twin-optimised controller and no control over its seeds."""
     from .sumo import netgen
-    from .sumo.replicate import figure_cells, replicate, write_seed_configs
+    from .sumo.replicate import SAFETY_SUFFIX, figure_cells, replicate, write_seed_configs
 
     t0 = time.perf_counter()
     label, overrides = STRESS_SETTINGS[index]
     sc = stress_scenario(cfg, overrides).replace(name=f"stress{index}")
     params = {o["controller"]: o["params"] for o in optimised}
+    # every controller as tuned, and the same parameters inside the safety layer (ringsumo.models.safety): the
+    # layer must not be the only thing that keeps a controller safe, so both are reported
     controllers = {c: params[c] for c in STRESS_CONTROLLERS if c in params}
+    controllers |= {f"{c}{SAFETY_SUFFIX}": p for c, p in list(controllers.items())}
     sumo_dir = netgen.write_scenario_files(sc, out / "sumo", f"stress{index}")["sumocfg"].parent
     seeds = list(range(STRESS_SEEDS[cfg.quick]))
     write_seed_configs(sc, sumo_dir, seeds)
@@ -488,6 +491,7 @@ def stage_stress(out: Path, parts: list) -> dict:
                     s["collisions"],
                     s["hard_brakings"],
                     s["lane_changes"],
+                    "-" if s.get("safety_binds") is None else f"{100 * s['safety_binds']:.1f}",
                     s["verdict"],
                 )
             )
@@ -504,6 +508,7 @@ def stage_stress(out: Path, parts: list) -> dict:
             "collisions",
             "hard brakings",
             "lane changes",
+            "cap held [% AV steps]",
             "verdict",
         ],
         rows,

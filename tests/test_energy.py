@@ -95,6 +95,31 @@ def test_twin_fuel_per_vehicle_equals_sumo(tmp_path, reader):
     assert e["internal"]["saving_vs_no_control"]["fuel_percent"] != 0.0
 
 
+def test_sessions_run_without_the_emissions_device_and_read_the_same_fuel(tmp_path):
+    """The coupling's SUMO sessions leave the emissions device out (it costs SUMO 40 % of a step) and read the
+    same fuel and CO2, to the bit, as a session with it; the .sumocfg keeps it for `sumo -c` runs."""
+    import xml.etree.ElementTree as ET
+
+    from ringsumo.ring import resolve_params
+    from ringsumo.sumo.validate import internal_full_run
+
+    sc = BUILTINS["sumo-twin"].replace(warmup_steps=400, horizon_steps=200)
+    d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
+    cfg = {e.tag: e.get("value") for e in ET.parse(d / f"{netgen.NET_NAME}.sumocfg").getroot().iter()}
+    assert cfg["device.emissions.probability"] == "1"
+    p = resolve_params(sc, "fs", None)
+    _, _, av, system = internal_full_run(sc, "fs", p)
+    runs, devices = [], []
+    for extra in ((), ("--device.emissions.probability", "1")):
+        with SumoRing(sc, d, options=extra) as ring:
+            runs.append(ring.run(system, p, av, sc.warmup_steps, sc.horizon_steps))
+            devices.append(ring.ls.vehicle.getParameter(ring.ids[0], "has.emissions.device"))
+    assert devices == ["false", "true"]
+    assert np.array_equal(runs[0].x, runs[1].x) and np.isfinite(runs[0].fuel_rate[sc.warmup_steps + 1 :]).all()
+    assert np.array_equal(runs[0].fuel_rate, runs[1].fuel_rate, equal_nan=True)
+    assert np.array_equal(runs[0].co2_rate, runs[1].co2_rate, equal_nan=True)
+
+
 def test_energy_sums_steps_after_the_first_state():
     V = np.array([[10.0, 0.0], [10.0, 0.0], [11.0, 0.0]])
     e = energy(V, 0.5, en.DEFAULT_CLASS, av_idx=[1])

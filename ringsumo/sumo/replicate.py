@@ -72,6 +72,7 @@ class SeedTask:
     seed: int
     controllers: tuple[tuple[str, tuple[float, ...]], ...]  # (name, params); "none" is always run first
     files_dir: str
+    sumo_options: tuple[str, ...] = ()  # more SUMO command-line options for every session of the seed
 
 
 def run_seed(task: SeedTask) -> list[SeedResult]:
@@ -86,7 +87,7 @@ def run_seed(task: SeedTask) -> list[SeedResult]:
         with tempfile.TemporaryDirectory() as tmp:
             state = Path(tmp) / "warmup.xml"
             files = Path(task.files_dir)
-            with SumoRing(sc, files, options=_state_options()) as ring:
+            with SumoRing(sc, files, options=[*_state_options(), *task.sumo_options]) as ring:
                 rec = _Recorder(ring, w + h)
                 _warm_up(ring, rec, w)
                 ring.save_state(state)
@@ -109,7 +110,8 @@ def _run_from_state(sc: Scenario, task: SeedTask, name: str, params: dict, state
     files = Path(task.files_dir)
     shared = shares_warmup(sc)
     system = p = None
-    with SumoRing(sc, files, options=["--load-state", str(state)] if shared else ()) as ring:
+    load = ["--load-state", str(state)] if shared else []
+    with SumoRing(sc, files, options=[*load, *task.sumo_options]) as ring:
         rec = _Recorder(ring, w + h)
         if shared:
             ring.resume(rec, w)
@@ -308,7 +310,7 @@ class Replication:
         }
 
 
-def seed_tasks(sc: Scenario, controllers: dict, files_dir: Path, seeds) -> tuple[list[SeedTask], bool]:
+def seed_tasks(sc: Scenario, controllers: dict, files_dir: Path, seeds, sumo_options=()) -> tuple[list[SeedTask], bool]:
     """The tasks of one setting: one a seed, or only the first seed's where SUMO draws no random number."""
     deterministic = not sc.sumo.stochastic
     run_seeds = list(seeds)[:1] if deterministic else list(seeds)
@@ -317,7 +319,8 @@ def seed_tasks(sc: Scenario, controllers: dict, files_dir: Path, seeds) -> tuple
         for c, p in controllers.items()
         if c != "none"
     )
-    return [SeedTask(sc, int(k), ctrl, str(files_dir)) for k in run_seeds], deterministic
+    extra = tuple(str(o) for o in sumo_options)
+    return [SeedTask(sc, int(k), ctrl, str(files_dir), extra) for k in run_seeds], deterministic
 
 
 def replicate(
@@ -328,12 +331,14 @@ def replicate(
     workers: int = 1,
     scheduler: str = "",
     progress=None,
+    sumo_options=(),
 ) -> Replication:
     """Run ``controllers`` ({name: params}) and no control in SUMO over ``seeds``, paired, on ``workers``
-    processes or a Dask scheduler; SUMO's files for ``sc`` must be in ``files_dir`` (netgen)."""
+    processes or a Dask scheduler; SUMO's files for ``sc`` must be in ``files_dir`` (netgen). ``sumo_options``:
+    more SUMO options for every session (the emissions device back on, say: ringsumo.sumo.runner)."""
     t0 = time.perf_counter()
     seeds = [int(k) for k in seeds]
-    tasks, deterministic = seed_tasks(sc, controllers, files_dir, seeds)
+    tasks, deterministic = seed_tasks(sc, controllers, files_dir, seeds, sumo_options)
     runs: list[SeedResult] = []
     for res in map_unordered(run_seed, tasks, workers, scheduler, field="scheduler"):
         runs += res

@@ -161,9 +161,17 @@ class SumoRing:
         cfg = self.dir / f"{netgen.NET_NAME}.sumocfg"
         if not cfg.exists():
             raise SimulationError(f"SUMO files missing: {cfg} (run `ringsumo netgen`)")
+        # no emissions device in the coupling's sessions unless ``options`` asks for one: it costs SUMO 40 % of a
+        # ring step (141 against 85 us on sumo-twin, measured) and the coupling reads SUMO's fuel and CO2 through
+        # the getters, which compute them alike without it (the same doubles, tests/test_energy.py); the .sumocfg
+        # keeps it for `sumo -c` runs (--tripinfo-output)
+        device = "device.emissions.probability"
         opts = []
         for k, v in netgen.sumo_options(self.sc):
-            opts += [f"--{k}", v]
+            if k != device:
+                opts += [f"--{k}", v]
+        if f"--{device}" not in self.options:
+            opts += [f"--{device}", "0"]
         args = ["-c", str(cfg), "--no-warnings", "true", "--duration-log.disable", "true", *opts, *self.options]
         if self.remote:
             self._start_remote([self.binary or netgen.binary("sumo"), *args])
