@@ -5,9 +5,10 @@ site_description: Optimise autonomous-vehicle controllers on a ring road with an
 docs_dir: docs
 site_dir: site
 strict: true
-# the hooks are the build's own code, not pages
+# the hooks are the build's own code, not pages; notes/ holds developers' research notes (issue 29's SUMO drivers)
 exclude_docs: |
   hooks/
+  notes/
 theme:
   name: material
   features:
@@ -76,6 +77,7 @@ nav:
       - The integrator finding: explanation/integrator.md
       - Linear stability: explanation/stability.md
       - Energy in both simulators: explanation/energy.md
+      - The safety layer: explanation/safety.md
   - Results:
       - The pipeline: results/pipeline.md
       - Energy against speed: results/energy.md
