@@ -41,6 +41,7 @@ def _no_partial(folder: Path):
     assert not [p.name for p in folder.iterdir() if ".partial-" in p.name or p.name.endswith(".tmp")]
 
 
+@pytest.mark.slow  # a real optimisation in its own interpreter, stopped by a signal: 6-7 s
 def test_sigterm_optimize_keeps_the_best_so_far(tmp_path):
     p = start_cli("optimize", "--scenario", "paper", "--controller", "fs", "--out", "o", "--no-figures", cwd=tmp_path)
     out, err = _signal_when(p, "generation   10", signal.SIGTERM)
@@ -63,6 +64,7 @@ def test_sigterm_optimize_keeps_the_best_so_far(tmp_path):
     assert json.loads(q.stdout)["loss"] == res["objective"]
 
 
+@pytest.mark.slow  # as above, the local method and SIGINT: about 4 s
 def test_sigint_local_optimize_keeps_the_best_so_far(tmp_path):
     p = start_cli(
         "optimize", "--scenario", "paper", "--controller", "idm", "--method", "local", "--out", "o", cwd=tmp_path

@@ -84,6 +84,7 @@ def _same(a, b):
     assert (a.collisions, a.teleports) == (b.collisions, b.teleports) == (0, 0)
 
 
+@pytest.mark.slow  # SUMO as its own program over a socket, twice: 9 s
 @pytest.mark.parametrize("reader", ["getters", "subscriptions"])
 def test_traci_runner_is_libsumo_to_the_bit(files, setup, reference, reader):
     """The same coupling over a socket to the sumo program: positions and speeds equal to the last bit, and the
@@ -107,6 +108,7 @@ def test_traci_runner_is_libsumo_to_the_bit(files, setup, reference, reader):
     _same(r, reference)
 
 
+@pytest.mark.slow  # sumo-gui on a virtual screen: 3 s
 def test_sumo_gui_runner_is_libsumo_to_the_bit(files, setup, reference, display, monkeypatch):
     system, p, av = setup
     monkeypatch.setenv("DISPLAY", display)
