@@ -62,7 +62,7 @@ def _get(method: str) -> Callable[..., OptimizeResult]:
 
 
 def minimize(problem, method: str = DEFAULT_METHOD, **options: Any) -> OptimizeResult:
-    """Minimise the paper's loss of ``problem`` (a Horizon, or a MeanOf of them) over the controller's
+    """Minimise the paper's loss of ``problem`` (a Horizon, or a Members of them) over the controller's
     parameters by ``method`` (one of METHODS); ``options`` are the method's own keywords (``options_of``).
     An unknown method or an option the method does not take raises ConfigError naming the allowed ones."""
     fn = _get(method)

@@ -37,7 +37,7 @@ from ringsumo.kernels import (
     put,
     put_rows,
 )
-from ringsumo.ring import MeanOf
+from ringsumo.ring import Members
 
 from .loss import accumulate, energy_term, energy_term_grad, finish, penalty_grad, speed_grad
 
@@ -304,15 +304,16 @@ def loss_and_grad_rings(flavour, form, geo):
 def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> GradientResult:
     """F and dF/dp for the horizon ``problem`` (ringsumo.ring.Horizon) under controller parameters p
     ((P,) or a batch (B, P))."""
-    if isinstance(problem, MeanOf):  # ringsumo.ring.MeanOf: the mean over its problems
+    if isinstance(problem, Members):  # ringsumo.ring.Members: its members' losses joined (mean, worst, CVaR)
         rs = [loss_and_grad(q, p, memory_budget_mb) for q in problem.problems]
 
         def each(field: str) -> np.ndarray:
             return np.stack([np.asarray(getattr(r, field)) for r in rs])
 
+        W = problem.weights(each("loss"))
         return GradientResult(
-            loss=each("loss").mean(axis=0),
-            grad=each("grad").mean(axis=0),
+            loss=problem.join(each("loss"), W),
+            grad=problem.join(each("grad"), W),
             mean_speed=each("mean_speed").mean(axis=0),
             min_gap=each("min_gap").min(axis=0),
             segment_steps=min(r.segment_steps for r in rs),

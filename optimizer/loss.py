@@ -43,7 +43,7 @@ from ringsumo._jit import PARALLEL_MIN_RINGS, check_cache, njit, over_rings, spe
 from ringsumo.kernels import accelerations, advance, check_choice, lead_accel, leader_gap, put
 from ringsumo.models._piecewise import re
 from ringsumo.models.energy import ROW, step_energy, step_energy_grad
-from ringsumo.ring import MeanOf
+from ringsumo.ring import Members
 
 PENALTY_GAP = 0.2  # s_p [m]: below it the penalty starts
 PENALTY_RATE = 5.0  # [1/m] in 2^(-rate (s - s_p))
@@ -205,11 +205,13 @@ class LossResult:
 
 def loss(problem, p=None) -> LossResult:
     """F of the horizon ``problem`` (ringsumo.ring.Horizon) by one forward pass, nothing stored; of a
-    ringsumo.ring.MeanOf the mean over its problems (mean speed averaged, minimum gap the least)."""
-    if isinstance(problem, MeanOf):
+    ringsumo.ring.Members its members' losses joined as it says (mean speed averaged, minimum gap the least)."""
+    if isinstance(problem, Members):
         rs = [loss(q, p) for q in problem.problems]
-        return LossResult(  # (means of floats or of (B,) arrays alike)
-            np.mean([r.loss for r in rs], axis=0),
+        F = np.stack([np.asarray(r.loss) for r in rs])
+        joined = problem.join(F, problem.weights(F))
+        return LossResult(  # (floats or (B,) arrays alike)
+            joined if np.ndim(joined) else joined[()],
             np.mean([r.mean_speed for r in rs], axis=0),
             np.min([r.min_gap for r in rs], axis=0),
         )

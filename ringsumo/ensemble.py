@@ -10,7 +10,13 @@ A scenario file may hold an ``[ensemble]`` table beside its fields:
     holdout = [{ "human.a" = 0.8 }, { human_seed = 3 }, { v_eq = 12.0 }]
 
 Each member is the base with its overrides (dotted keys reach into [human]). `optimize` on such a file
-minimises the mean loss over the train members; `validate` runs every member in both simulators.
+minimises the train members' losses joined by ``aggregate`` (ringsumo.ring.Members: ``mean``, the default,
+``worst`` or ``cvar`` at ``level`` alpha in (0, 1]); `validate` runs every member in both simulators:
+
+    [ensemble]
+    aggregate = "cvar"
+    level = 0.25
+    train = [...]
 """
 
 from __future__ import annotations
@@ -50,14 +56,19 @@ class Member:
 
 
 class Ensemble:
-    def __init__(self, base: Scenario, members: list[Member]):
+    def __init__(self, base: Scenario, members: list[Member], aggregate: str = "mean", level: float = 1.0):
+        from .ring import check_aggregate
+
+        check_aggregate(aggregate, level)
         self.base, self.members = base, members
+        self.aggregate, self.level = aggregate, float(level)
 
     def split(self, name: str) -> list[Member]:
         return [m for m in self.members if m.split == name]
 
     def to_dict(self) -> dict:
-        return {s: [m.overrides for m in self.split(s)] for s in SPLITS}
+        splits = {s: [m.overrides for m in self.split(s)] for s in SPLITS}
+        return {**splits, "aggregate": self.aggregate, "level": self.level}
 
 
 def load_ensemble(spec: str | Path, overrides: dict | None = None) -> Ensemble | None:
@@ -71,9 +82,10 @@ def load_ensemble(spec: str | Path, overrides: dict | None = None) -> Ensemble |
         return None
     if not isinstance(table, dict):
         raise ConfigError("ensemble", "must be a table with train = [...] and holdout = [...]")
-    unknown = sorted(set(table) - set(SPLITS))
+    keys = (*SPLITS, "aggregate", "level")
+    unknown = sorted(set(table) - set(keys))
     if unknown:
-        raise ConfigError(f"ensemble.{unknown[0]}", f"unknown key; allowed: {', '.join(SPLITS)}")
+        raise ConfigError(f"ensemble.{unknown[0]}", f"unknown key; allowed: {', '.join(keys)}")
     base = load_scenario(spec, overrides)
     members = []
     for split in SPLITS:
@@ -88,4 +100,4 @@ def load_ensemble(spec: str | Path, overrides: dict | None = None) -> Ensemble |
             members.append(Member(split, j, dict(row), sc.replace(name=f"{base.name}-{split}{j}")))
     if not any(m.split == "train" for m in members):
         raise ConfigError("ensemble.train", "needs at least one member")
-    return Ensemble(base, members)
+    return Ensemble(base, members, table.get("aggregate", "mean"), table.get("level", 1.0))

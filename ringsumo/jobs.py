@@ -234,7 +234,7 @@ class OptimizeOptions:
 
 
 def optimize_problem(problem, tag: str, opts: OptimizeOptions, progress=None):
-    """Optimise a horizon problem (or a MeanOf of them) as ``opts`` says; progress lines under ``tag``."""
+    """Optimise a horizon problem (or a Members of them) as ``opts`` says; progress lines under ``tag``."""
     from ringsumo.optimizer import minimize, options_of  # scipy, pycma: imported by the commands that optimise
     from ringsumo.optimizer.global_search import DEFAULT_BUDGET
 
@@ -300,11 +300,13 @@ def member_record(m, controller: str, params) -> dict:
 
 
 def optimize_ensemble(ens, controller: str, opts: OptimizeOptions | None = None, progress=None, **options):
-    """Minimise the mean loss over the ensemble's train members (each member's horizon after its own warm-up)."""
-    from .ring import MeanOf
+    """Minimise the ensemble's train members' losses joined by its aggregate (mean, worst, CVaR; each member's
+    horizon after its own warm-up)."""
+    from .ring import Members
 
-    problem = MeanOf([horizon_problem(m.scenario, controller) for m in ens.split("train")])
-    tag = f"  [{ens.base.name}: mean of {len(problem.problems)} members, {controller}]"
+    problem = Members([horizon_problem(m.scenario, controller) for m in ens.split("train")], ens.aggregate, ens.level)
+    how = "mean" if ens.aggregate == "mean" else "worst" if ens.aggregate == "worst" else f"CVaR {ens.level:g}"
+    tag = f"  [{ens.base.name}: {how} of {len(problem.problems)} members, {controller}]"
     return optimize_problem(problem, tag, opts or OptimizeOptions(**options), progress)
 
 

@@ -418,11 +418,24 @@ class Horizon:
         return self._shape(X, p_batched), self._shape(V, p_batched)
 
 
-class MeanOf:
-    """Several horizon problems under one parameter vector, e.g. an ensemble's train members: the loss, its
-    gradient and the optimisers see the mean over them (optimizer.loss, optimizer.adjoint)."""
+AGGREGATES = ("mean", "worst", "cvar")  # how Members joins its problems' losses
 
-    def __init__(self, problems):
+
+class Members:
+    """Several horizon problems under one parameter vector, e.g. an ensemble's train members (they may differ
+    in anything but the controller's parameters: human parameters, the IDM form, the SUMO settings they
+    stand for), joined into one loss the optimisers minimise (optimizer.loss, optimizer.adjoint):
+
+    - ``mean``: the mean of the members' losses (the default);
+    - ``worst``: the largest;
+    - ``cvar``: CVaR at ``level`` alpha in (0, 1], the mean of the ceil(alpha M) largest of the M losses (alpha
+      = 1 is the mean; alpha <= 1/M the worst).
+
+    The joined loss is a weighted sum of the members' (:meth:`weights`), so its gradient is the same weighted
+    sum of theirs, exact wherever no two members tie at the edge of the chosen set (a kink, as everywhere in
+    these piecewise models)."""
+
+    def __init__(self, problems, aggregate: str = "mean", level: float = 1.0):
         self.problems = list(problems)
         names = {q.spec.param_names for q in self.problems}
         if len(names) != 1:
@@ -431,10 +444,41 @@ class MeanOf:
                 "every member needs the same controller parameters (the same AV "
                 "count, and with av_policy = per-av the same AVs)",
             )
+        check_aggregate(aggregate, level)
+        self.aggregate, self.level = aggregate, float(level)
         self.spec = self.problems[0].spec
         self.system = self.problems[0].system  # the layout every member shares
         self.steps = max(q.steps for q in self.problems)
         self.batched = False
+
+    def weights(self, F) -> np.ndarray:
+        """The weight of each member's loss in the joined one, from the losses F (M,) or (M, B): every column
+        sums to 1."""
+        F = np.real(np.asarray(F))
+        M = F.shape[0]
+        if self.aggregate == "mean":
+            return np.full(F.shape, 1.0 / M)
+        k = 1 if self.aggregate == "worst" else max(1, int(np.ceil(self.level * M - 1e-12)))
+        order = np.argsort(-F, axis=0, kind="stable")[:k]  # the k largest, ties to the first member
+        W = np.zeros(F.shape)
+        np.put_along_axis(W, order, 1.0 / k, axis=0)
+        return W
+
+    def join(self, values, W) -> np.ndarray:
+        """sum over members of W x values, values (M, ...) shaped like W in its leading axes; the mean as
+        NumPy takes it where the aggregate is the mean (the same doubles as before aggregates existed)."""
+        values = np.asarray(values)
+        if self.aggregate == "mean":
+            return np.mean(values, axis=0)
+        return np.sum(W.reshape(W.shape + (1,) * (values.ndim - W.ndim)) * values, axis=0)
+
+
+def check_aggregate(aggregate: str, level: float, field: str = "ensemble") -> None:
+    """Refuse an unknown aggregate or a CVaR level outside (0, 1], naming the field."""
+    if aggregate not in AGGREGATES:
+        raise ConfigError(f"{field}.aggregate", f"must be one of {', '.join(AGGREGATES)} (got {aggregate!r})")
+    if isinstance(level, bool) or not isinstance(level, (int, float)) or not 0.0 < level <= 1.0:
+        raise ConfigError(f"{field}.level", f"must be a number in (0, 1] (got {level!r})")
 
 
 def rollout(problem: Horizon, p=None, record: bool = True):
@@ -577,7 +621,7 @@ def run(sc: Scenario, controller: str = "none", params=None) -> Run:
 __all__ = [
     "RingSystem",
     "Horizon",
-    "MeanOf",
+    "Members",
     "Ring",
     "Lanes",
     "Road",

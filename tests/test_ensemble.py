@@ -11,7 +11,7 @@ from ringsumo.errors import ConfigError
 from ringsumo.models.controllers import CONTROLLERS
 from ringsumo.optimizer.adjoint import loss_and_grad
 from ringsumo.optimizer.loss import loss
-from ringsumo.ring import MeanOf, horizon_problem
+from ringsumo.ring import Members, horizon_problem
 
 FILE = """
 base = "sumo-twin"
@@ -37,7 +37,7 @@ def test_members_and_mean_loss(tmp_path):
     assert a.human.a == 0.75 and b.human_seed == 1 and h.human.a == 0.85 and h.human_seed == 2
     assert a.human_variation == (("T", 0.1), ("v0", 0.1)) and a.horizon_steps == 200
     problems = [horizon_problem(m.scenario, "fs") for m in ens.split("train")]
-    mean = MeanOf(problems)
+    mean = Members(problems)
     p = np.array(CONTROLLERS["fs"].x0)
     r = loss_and_grad(mean, p)
     each = [loss_and_grad(q, p) for q in problems]
@@ -45,6 +45,52 @@ def test_members_and_mean_loss(tmp_path):
     np.testing.assert_array_equal(r.grad, np.mean([e.grad for e in each], axis=0))
     P = np.stack([p, p * 1.05])
     np.testing.assert_array_equal(loss(mean, P).loss, [loss(mean, p).loss, loss(mean, p * 1.05).loss])
+
+
+def test_worst_and_cvar_join_the_members_losses_and_gradients(tmp_path):
+    """worst: the largest member loss and that member's gradient; CVaR at alpha: the mean of the ceil(alpha M)
+    largest and of their gradients; CVaR at 1 is the mean. The members mix the IDM forms (forward Euler with
+    the paper's IDM on a ring, SUMO's step and IDM on its lanes) and human parameters."""
+    text = FILE.replace(
+        'train = [{ "human.a" = 0.75 }, { human_seed = 1 }]',
+        'train = [{ "human.a" = 0.75 }, { human_seed = 1 }, { flavour = "forward-euler" }]',
+    )
+    ens = load_ensemble(_file(tmp_path, text))
+    problems = [horizon_problem(m.scenario, "fs") for m in ens.split("train")]
+    assert len({q.system.choice for q in problems}) == 2
+    p = np.array(CONTROLLERS["fs"].x0)
+    each = [loss_and_grad(q, p) for q in problems]
+    F = np.array([e.loss for e in each])
+    assert len(set(F)) == 3  # no tie: the sets below are unambiguous
+    order = np.argsort(-F)
+    worst = loss_and_grad(Members(problems, "worst"), p)
+    assert worst.loss == F.max() and np.array_equal(worst.grad, each[order[0]].grad)
+    assert loss(Members(problems, "worst"), p).loss == F.max()
+    cvar = loss_and_grad(Members(problems, "cvar", 0.5), p)  # ceil(0.5 x 3) = 2 members
+    assert cvar.loss == pytest.approx(F[order[:2]].mean(), rel=1e-15)
+    np.testing.assert_allclose(cvar.grad, (each[order[0]].grad + each[order[1]].grad) / 2, rtol=1e-15)
+    full = loss_and_grad(Members(problems, "cvar", 1.0), p)
+    assert full.loss == pytest.approx(F.mean(), rel=1e-15)
+    P = np.stack([p, p * 1.05])  # a batch: each parameter set joins its own members
+    np.testing.assert_array_equal(
+        loss(Members(problems, "worst"), P).loss, [loss(Members(problems, "worst"), x).loss for x in P]
+    )
+
+
+@pytest.mark.parametrize(
+    "extra, field, words",
+    [
+        ('aggregate = "median"', "ensemble.aggregate", "mean, worst, cvar"),
+        ('aggregate = "cvar"\nlevel = 0.0', "ensemble.level", "(0, 1]"),
+        ('aggregate = "cvar"\nlevel = 1.5', "ensemble.level", "(0, 1]"),
+    ],
+)
+def test_bad_aggregate_is_one_line_exit_2(cli, tmp_path, extra, field, words):
+    f = _file(tmp_path, FILE.replace("[ensemble]\n", f"[ensemble]\n{extra}\n"))
+    out = tmp_path / "o"
+    r = cli("optimize", "--scenario", f, "--controller", "fs", "--method", "local", "--maxiter", "1", "--out", out)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert field in r.stderr and words in r.stderr and not out.exists()
 
 
 @pytest.mark.parametrize(
@@ -124,8 +170,8 @@ def test_the_python_api_loads_and_optimises_an_ensemble(tmp_path):
     assert [m.scenario.horizon_steps for m in ens.members] == [100, 100, 100]  # the override reaches each member
     o = ringsumo.optimize(ens, "idm", method="local", maxiter=2)
     problems = [horizon_problem(m.scenario, "idm") for m in ens.split("train")]
-    assert o.fun == pytest.approx(loss(MeanOf(problems), o.x).loss, rel=1e-12)
-    assert o.fun < loss(MeanOf(problems), np.array(CONTROLLERS["idm"].x0)).loss
+    assert o.fun == pytest.approx(loss(Members(problems), o.x).loss, rel=1e-12)
+    assert o.fun < loss(Members(problems), np.array(CONTROLLERS["idm"].x0)).loss
     plain = _file(tmp_path, 'base = "paper"\n')
     with pytest.raises(ConfigError, match="no \\[ensemble\\] table"):
         ringsumo.load_ensemble(plain)
