@@ -39,7 +39,7 @@ from ringsumo.kernels import (
 )
 from ringsumo.ring import Members
 
-from .loss import accumulate, energy_term, energy_term_grad, finish, penalty_grad, speed_grad
+from .loss import accumulate, finish, has_step_terms, penalty_grad, speed_grad, step_terms, step_terms_grad
 
 DEFAULT_MEMORY_BUDGET_MB = 512.0
 
@@ -168,7 +168,8 @@ def forward(flavour, form, geo):
         store = XS.shape[0] > 0
         pen = 0.0
         mg = np.inf
-        w_e, c_e, dt = rings.energy[0], rings.energy[1:], rings.dt  # the loss's energy term (optimizer.loss)
+        E, dt = rings.energy, rings.dt  # the loss's terms of consecutive states (optimizer.loss)
+        terms = has_step_terms(E)
         v_before = np.empty_like(v)
         for t in range(t0, t1):
             if CX.shape[0] and t % K == 0:
@@ -185,11 +186,11 @@ def forward(flavour, form, geo):
                 pen += accumulate(v, g, s1, s2)
                 for i in range(n):
                     mg = min(mg, g[i])
-            if s1.shape[0] and w_e != 0.0:
+            if s1.shape[0] and terms:
                 put(v_before, v)
             advance(flavour, geo, rings, b, x, v, a)
-            if s1.shape[0] and w_e != 0.0:  # summed with the penalty: both enter F as they are
-                pen += energy_term(w_e, c_e, dt, v_before, v)
+            if s1.shape[0] and terms:  # summed with the penalty: both enter F as they are
+                pen += step_terms(E, dt, v_before, v)
         if store:
             put_rows(XS, VS, t1 - t0, x, v)
         return pen, mg
@@ -204,7 +205,8 @@ def ring_loss_and_grad(flavour, form, geo):
         ringsumo.kernels.Rings)."""
         n = x0.shape[1]
         av, dt = rings.av, rings.dt
-        w_e, c_e = rings.energy[0], rings.energy[1:]  # the loss's energy term (optimizer.loss)
+        E = rings.energy  # the loss's terms of consecutive states: energy, braking (optimizer.loss)
+        terms = has_step_terms(E)
         k, n_p = av.shape[0], rings.P.shape[2]
         n_states = steps + 1
         n_seg = (steps + K - 1) // K
@@ -262,11 +264,11 @@ def ring_loss_and_grad(flavour, form, geo):
                 for i in range(n):
                     g[i] = leader_gap(geo, rings, b, xs, i)
                     pg[i] = penalty_grad(g[i])
-                if w_e != 0.0:
-                    # the energy of step t -> t+1 has a partial at each end: the one at s_t+1 completes lambda_t+1
+                if terms:
+                    # a term of step t -> t+1 has a partial at each end: the one at s_t+1 completes lambda_t+1
                     # before it is pulled back, the one at s_t is a direct term of lambda_t, like speed_grad
                     for i in range(n):
-                        le[i], d_next = energy_term_grad(w_e, c_e, dt, vs, VS[j + 1], i)
+                        le[i], d_next = step_terms_grad(E, dt, vs, VS[j + 1], i)
                         lv[i] += d_next
                 # one step, transposed: la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i + c)
                 #   lx = lx' + scatter_ref(lg) - lg + dl/dx

@@ -31,6 +31,14 @@ ends in and the step's acceleration, as SUMO's emission device and ringsumo.metr
 weighs the fuel that is reported). It depends on the recorded speeds alone, two consecutive states a step, so
 its gradient is two state partials a step (adjoint.py); the acceleration's own partials are not needed. With
 w = 0 nothing is computed and F is the paper's loss to the bit.
+
+The hard-braking term (issue 29; the scenario's ``brake_weight`` w_h [s^4/m^2] and ``brake_decel`` a_h [m/s^2],
+after the fuel row in kernels.Rings.energy): with w_h > 0,
+
+    F_H = F + w_h sum_t sum_i max(0, (v_i,t - v_i,t+1) / dt - a_h)^2,
+
+every vehicle's braking beyond a_h in every step, squared: the stress matrix counts the brakings beyond 4.5
+m/s^2 as hard. Like the energy it is a term of two consecutive states (``step_terms``), with a partial at each.
 """
 
 from __future__ import annotations
@@ -102,6 +110,58 @@ def energy_term_grad(w, c, dt, v_before, v, i):
 
 
 @njit
+def braking_term(w, a_hard, dt, v_before, v):
+    """w x sum_i max(0, d_i - a_hard)^2, d_i = (v_before_i - v_i) / dt the step's deceleration [m/s^2]."""
+    tot = 0.0 * v[0]
+    for i in range(v.shape[0]):
+        e = (v_before[i] - v[i]) / dt - a_hard
+        if re(e) > 0.0:
+            tot += e * e
+    return w * tot
+
+
+@njit
+def braking_term_grad(w, a_hard, dt, v_before, v, i):
+    """d braking_term / d v_before[i], d braking_term / d v[i]."""
+    e = (v_before[i] - v[i]) / dt - a_hard
+    if re(e) > 0.0:
+        d = 2.0 * w * e / dt
+        return d, -d
+    z = 0.0 * e
+    return z, z
+
+
+@njit
+def has_step_terms(E):
+    """Whether the loss has a term of consecutive states (energy, hard braking): Rings.energy's weights."""
+    return E[0] != 0.0 or E[ROW + 1] != 0.0
+
+
+@njit
+def step_terms(E, dt, v_before, v):
+    """The loss's terms of the step v_before -> v: the fuel (weight E[0], the class's row E[1 : ROW + 1]) and the
+    hard braking (weight E[ROW + 1] beyond E[ROW + 2] m/s^2), each only where its weight is set."""
+    tot = 0.0 * v[0]
+    if E[0] != 0.0:
+        tot += energy_term(E[0], E[1 : ROW + 1], dt, v_before, v)
+    if E[ROW + 1] != 0.0:
+        tot += braking_term(E[ROW + 1], E[ROW + 2], dt, v_before, v)
+    return tot
+
+
+@njit
+def step_terms_grad(E, dt, v_before, v, i):
+    """d step_terms / d v_before[i], d step_terms / d v[i]."""
+    gb = gv = 0.0 * v[i]
+    if E[0] != 0.0:
+        gb, gv = energy_term_grad(E[0], E[1 : ROW + 1], dt, v_before, v, i)
+    if E[ROW + 1] != 0.0:
+        hb, hv = braking_term_grad(E[ROW + 1], E[ROW + 2], dt, v_before, v, i)
+        gb, gv = gb + hb, gv + hv
+    return gb, gv
+
+
+@njit
 def finish(s1, s2, pen, n_states):
     """F from the sums: sum_i (s2_i - s1_i vbar_i) - N sum_i vbar_i + penalty, vbar_i = s1_i / N."""
     sq = 0.0 * s1[0]
@@ -123,8 +183,8 @@ def objective_of(V, G, E, dt, F):
         s2 = np.zeros(n, V.dtype)
         pen = 0.0 * V[0, b, 0]
         for t in range(T):
-            if t > 0 and E[0] != 0.0:
-                pen += energy_term(E[0], E[1:], dt, V[t - 1, b], V[t, b])
+            if t > 0 and has_step_terms(E):
+                pen += step_terms(E, dt, V[t - 1, b], V[t, b])
             pen += accumulate(V[t, b], G[t, b], s1, s2)
         F[b] = finish(s1, s2, pen, T)
 
@@ -156,7 +216,8 @@ def ring_loss(flavour, form, geo):
         s1, s2 = np.zeros_like(x), np.zeros_like(x)
         pen = 0.0 * x[0]
         mg = np.inf
-        w_e, c_e, dt = rings.energy[0], rings.energy[1:], rings.dt  # the energy term (module docstring)
+        E, dt = rings.energy, rings.dt  # the terms of consecutive states: energy, braking (module docstring)
+        terms = has_step_terms(E)
         v_before = np.empty_like(v)
         for t in range(steps + 1):
             if t < steps:
@@ -168,11 +229,11 @@ def ring_loss(flavour, form, geo):
             for i in range(n):
                 mg = min(mg, re(g[i]))
             if t < steps:
-                if w_e != 0.0:
+                if terms:
                     put(v_before, v)
                 advance(flavour, geo, rings, b, x, v, a)
-                if w_e != 0.0:  # added to the penalty's sum: both enter F as they are
-                    pen += energy_term(w_e, c_e, dt, v_before, v)
+                if terms:  # added to the penalty's sum: both enter F as they are
+                    pen += step_terms(E, dt, v_before, v)
         F[b] = finish(s1, s2, pen, steps + 1)
         mean_speed[b] = re(s1.sum()) / ((steps + 1) * n)
         min_gap[b] = mg

@@ -135,15 +135,18 @@ class RingSystem:
         energy_weight: float = 0.0,
         emission_class: str = energy_model.DEFAULT_CLASS,
         safety: tuple[float, float, float] | None = None,
+        brake: tuple[float, float] = (0.0, 4.5),
     ):
         """``energy_weight`` [1/g] and ``emission_class``: the loss's energy term (Scenario.energy_weight).
         ``safety``: (b [m/s^2], s [m], tau [s]) of the safety layer round the controller (Scenario.safety,
-        ringsumo.models.safety), or None."""
+        ringsumo.models.safety), or None. ``brake``: (weight [s^4/m^2], deceleration [m/s^2]) of the loss's
+        hard-braking term (Scenario.brake_weight, brake_decel)."""
         self.safety = None if safety is None else tuple(float(x) for x in safety)
         self.n, self.dt, self.vehicle_length = int(n), float(dt), float(vehicle_length)
-        # the record's energy field (kernels.Rings.energy): the weight, then the class's fuel row
+        # the record's energy field (kernels.Rings.energy): the fuel's weight, the class's fuel row, then the
+        # hard-braking term's weight and deceleration (optimizer.loss.step_terms)
         self.energy = _array(
-            np.concatenate([[energy_weight], energy_model.get_class(emission_class).table[energy_model.FUEL]])
+            np.concatenate([[energy_weight], energy_model.get_class(emission_class).table[energy_model.FUEL], brake])
         )
         self.flavour = get_flavour(flavour)
         self.form = FORMS[self.flavour.IDM_FORM]
@@ -187,6 +190,7 @@ class RingSystem:
             sc.energy_weight,
             sc.emission_class,
             sc.safety_numbers,
+            (sc.brake_weight, sc.brake_decel),
         )
 
     @classmethod
@@ -206,6 +210,8 @@ class RingSystem:
                 "energy_weight",  # the loss's energy term is one for the batch (kernels.Rings.energy)
                 "emission_class",
                 "safety_numbers",  # one controller function for the batch
+                "brake_weight",
+                "brake_decel",
             ):
                 if getattr(sc, f) != getattr(first, f):
                     raise ConfigError(
@@ -229,6 +235,7 @@ class RingSystem:
             first.energy_weight,
             first.emission_class,
             first.safety_numbers,
+            (first.brake_weight, first.brake_decel),
         )
 
     # -- the kernels' input: one record ----------------------------------------------------------------------
@@ -554,8 +561,16 @@ _WARMUP_CACHE: dict = {}
 
 def warmup(sc: Scenario) -> Warmup:
     """Run (and memoise: it does not depend on the controller) the human-only warm-up of a scenario."""
-    # fields the warm-up does not read (the energy fields only weigh and report the horizon)
-    key = sc.replace(av_policy="shared", horizon_steps=1, energy_weight=0.0, emission_class=Scenario.emission_class)
+    # fields the warm-up does not read (the loss's terms weigh the horizon, the safety layer acts on AVs)
+    key = sc.replace(
+        av_policy="shared",
+        horizon_steps=1,
+        energy_weight=0.0,
+        emission_class=Scenario.emission_class,
+        brake_weight=0.0,
+        brake_decel=Scenario.brake_decel,
+        safety=False,
+    )
     if key in _WARMUP_CACHE:
         return _WARMUP_CACHE[key]
     X, V = warmup_rollout(sc, record=True)

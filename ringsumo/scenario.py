@@ -111,6 +111,10 @@ class Scenario:
     # fuel over the horizon in g; 0 leaves the paper's loss as it is --
     emission_class: str = "HBEFA4/PC_petrol_Euro-4"  # one of ringsumo.models.energy.CLASSES (SUMO 1.28's default)
     energy_weight: float = 0.0  # [1/g] >= 0
+    # the loss's hard-braking term (optimizer.loss): F + brake_weight x sum over steps and vehicles of
+    # max(0, deceleration - brake_decel)^2; 0 leaves the paper's loss as it is
+    brake_weight: float = 0.0  # [s^4/m^2] >= 0
+    brake_decel: float = 4.5  # [m/s^2] > 0: the braking it starts at (ringsumo.metrics.HARD_BRAKE_MPS2)
     # -- the safety layer (ringsumo.models.safety), in both simulators: each AV's command capped so that it can
     # still stop behind its leader, both braking at safety_decel after safety_tau, keeping safety_gap --
     safety: bool = False  # true: every controller runs inside the layer
@@ -345,6 +349,16 @@ def _validate(s: Scenario) -> None:
         number(s.energy_weight) and s.energy_weight >= 0.0,
         "energy_weight",
         f"must be a number >= 0 [1/g] (got {s.energy_weight!r})",
+    )
+    need(
+        number(s.brake_weight) and s.brake_weight >= 0.0,
+        "brake_weight",
+        f"must be a number >= 0 [s^4/m^2] (got {s.brake_weight!r})",
+    )
+    need(
+        positive(s.brake_decel) and s.brake_decel <= 20.0,
+        "brake_decel",
+        f"must be in (0, 20] m/s^2 (got {s.brake_decel!r})",
     )
     need(isinstance(s.safety, bool), "safety", f"must be true or false (got {s.safety!r})")
     need(
@@ -609,6 +623,8 @@ def scenario_from_dict(d: dict, base: Scenario | None = None) -> Scenario:
         "safety_decel",
         "safety_gap",
         "safety_tau",
+        "brake_weight",
+        "brake_decel",
     ):
         if k in d and d[k] is not None:
             d[k] = _coerce_float(k, d[k])

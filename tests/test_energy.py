@@ -193,6 +193,9 @@ def test_energy_term_is_the_reported_fuel():
         ({"energy_weight": "1"}, "scenario.energy_weight"),
         ({"emission_class": "HBEFA3/PC_G_EU4"}, "scenario.emission_class"),
         ({"emission_class": 4}, "scenario.emission_class"),
+        ({"brake_weight": -1.0}, "scenario.brake_weight"),
+        ({"brake_decel": 0.0}, "scenario.brake_decel"),
+        ({"brake_decel": 30.0}, "scenario.brake_decel"),
     ],
 )
 def test_bad_energy_fields_name_the_field(fields, field):
@@ -211,3 +214,21 @@ def test_bad_energy_input_is_one_line_exit_2(cli, tmp_path):
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "scenario.energy_weight" in lines[0] and "Traceback" not in p.stderr, p.stderr
     assert not out.exists()  # nothing partial left behind
+
+
+@pytest.mark.parametrize("flavour", ["forward-euler", "sumo"])
+def test_hard_braking_term_is_its_sum_and_its_gradient_complex_step(flavour):
+    """The loss's hard-braking term: brake_weight x the sum of max(0, deceleration - brake_decel)^2 over steps and
+    vehicles, added to F as simulated; its adjoint against complex step through the kernels."""
+    import ringsumo
+
+    base = ringsumo.load_scenario("sumo-twin", flavour=flavour, warmup_steps=2000, horizon_steps=160)
+    sc = base.replace(brake_weight=50.0, brake_decel=0.3)  # low enough that the jam's braking reaches it
+    r = ringsumo.simulate(sc, "fs")
+    decel = -np.diff(r.v, axis=0) / sc.dt
+    term = 50.0 * np.sum(np.maximum(decel - 0.3, 0.0) ** 2)
+    assert term > 0.0
+    with_term, without = ringsumo.gradient(sc, "fs", check="cs"), ringsumo.gradient(base, "fs")
+    assert with_term.loss - without.loss == pytest.approx(term, rel=1e-9)
+    assert with_term.check.relative_error_norm < 1e-9, with_term.check.relative_error
+    assert not np.allclose(with_term.grad, without.grad)
