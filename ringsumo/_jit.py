@@ -19,6 +19,7 @@ source file differs from the one the cache was built from (a digest kept beside 
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib.util
@@ -27,7 +28,7 @@ import re
 import sys
 import time
 import types
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -105,18 +106,39 @@ def check_cache() -> None:
         if (path / tag).exists():
             continue
         try:
-            for c in caches:
-                c.flush()
-            for old in path.glob(f"{stem}.*__*-*.nb[ic]"):  # the specialised kernels' entries (their names: _name)
-                old.unlink()
-            for old in path.glob(f"ringsumo-core-{stem}-*.stamp"):
-                old.unlink()
-            for old in path.glob("ringsumo-core-????????????????.stamp"):  # the former folder-wide stamp
-                old.unlink()
             path.mkdir(parents=True, exist_ok=True)
-            (path / tag).touch()
+            with _folder_lock(path):
+                # under the lock, again: processes that import the core at once (pytest's workers, a pool)
+                # flush once; a second flush would delete what the first process has compiled since
+                if (path / tag).exists():
+                    continue
+                for c in caches:
+                    c.flush()
+                for old in path.glob(f"{stem}.*__*-*.nb[ic]"):  # the specialised kernels' entries (their names: _name)
+                    old.unlink()
+                for old in path.glob(f"ringsumo-core-{stem}-*.stamp"):
+                    old.unlink()
+                for old in path.glob("ringsumo-core-????????????????.stamp"):  # the former folder-wide stamp
+                    old.unlink()
+                (path / tag).touch()
         except OSError:  # a cache folder we cannot write: numba will not write there either
             pass
+
+
+@contextlib.contextmanager
+def _folder_lock(path: Path) -> Iterator[None]:
+    """An exclusive lock on a cache folder among processes (an advisory lock file; none where fcntl is not)."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock
+        yield
+        return
+    with open(path / "ringsumo-core.lock", "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 class Specialised:
