@@ -48,7 +48,7 @@ import math
 import numpy as np
 
 from ringsumo._jit import PARALLEL_MIN_RINGS, check_cache, njit, over_rings, specialise
-from ringsumo.kernels import accelerations, advance, check_choice, lead_accel, leader_gap, put
+from ringsumo.kernels import LOSS_TERMS, accelerations, advance, check_choice, lead_accel, leader_gap, put
 from ringsumo.models._piecewise import re
 from ringsumo.models.energy import ROW, step_energy, step_energy_grad
 from ringsumo.ring import Members
@@ -197,7 +197,7 @@ def objective(V, G, system=None):
     V3, G3 = (V[:, None], G[:, None]) if V.ndim == 2 else (V, G)
     dtype = np.result_type(V3, G3)
     F = np.empty(V3.shape[1], dtype)
-    E = system.energy if system is not None else np.zeros(1 + ROW)
+    E = system.energy if system is not None else np.zeros(LOSS_TERMS)  # no term: every weight 0
     dt = system.dt if system is not None else 1.0
     objective_of(np.ascontiguousarray(V3, dtype), np.ascontiguousarray(G3, dtype), E, float(dt), F)
     return F[0] if V.ndim == 2 else F

@@ -45,9 +45,11 @@ from ._jit import check_cache, njit, specialise
 from .dynamics import FLAVOURS, command_speed, forward_euler, sumo_ballistic, sumo_euler
 from .errors import ConfigError
 from .models._piecewise import minimum, re
+from .models.energy import ROW as ENERGY_ROW
 from .models.idm import FORMS, free_term, idm, idm_partials, idm_sumo, idm_sumo_partials_inline
 
 RING, LANES, ROAD, ROAD_LANES = 0, 1, 2, 3
+LOSS_TERMS = 1 + ENERGY_ROW + 2  # the length of Rings.energy (its layout: the record's field comment)
 GEOMETRIES = {"ring": RING, "lanes": LANES, "road": ROAD, "road_lanes": ROAD_LANES}  # the kernels' geometry codes
 NO_LEADER_GAP = 1.0e6  # [m]: the road's first vehicle sees nothing ahead (a gap no model reacts to, finite for
 # the loss's penalty, 0 x gap, and for complex steps)
@@ -116,9 +118,10 @@ class Rings(NamedTuple):
     av: np.ndarray  # (k,) int64: the AVs' indices (empty: every vehicle drives as a human)
     P: np.ndarray  # (B, k, P) each AV's controller parameters; complex128 for a complex step
     lead: np.ndarray  # (S,) [m/s] ROAD geometries: the first vehicle's speed at every step from the record's t = 0
-    # the loss's energy term (optimizer.loss, issue 23): [weight 1/g, then the emission class's fuel row of
-    # ringsumo.models.energy]; weight 0: no energy term (the paper's loss, to the bit)
-    energy: np.ndarray  # (1 + ringsumo.models.energy.ROW,)
+    # the loss's terms of consecutive states (optimizer.loss.step_terms): [the fuel's weight 1/g, the emission
+    # class's fuel row of ringsumo.models.energy, the hard-braking term's weight s^4/m^2 and deceleration m/s^2];
+    # weights 0: no such term (the paper's loss, to the bit)
+    energy: np.ndarray  # (LOSS_TERMS,)
     ctrl_a: Any  # the AVs' controller's compiled accel (gap, v, vl, p) -> a, for P's number type
     # (ringsumo.models.controllers.functions; None for a kernel that calls no controller, see RingSystem._one_ring)
     ctrl_p: Any  # its compiled partials (gap, v, vl, p, dp) -> (a, da/dgap, da/dv, da/dvl), da/dp into dp

@@ -148,6 +148,7 @@ class RingSystem:
         self.energy = _array(
             np.concatenate([[energy_weight], energy_model.get_class(emission_class).table[energy_model.FUEL], brake])
         )
+        assert self.energy.shape == (kernels.LOSS_TERMS,)  # the kernels read it by position
         self.flavour = get_flavour(flavour)
         self.form = FORMS[self.flavour.IDM_FORM]
         self.geometry = geometry

@@ -232,3 +232,16 @@ def test_hard_braking_term_is_its_sum_and_its_gradient_complex_step(flavour):
     assert with_term.loss - without.loss == pytest.approx(term, rel=1e-9)
     assert with_term.check.relative_error_norm < 1e-9, with_term.check.relative_error
     assert not np.allclose(with_term.grad, without.grad)
+
+
+def test_objective_without_a_system_is_the_papers_loss():
+    """objective(V, G) with no system hands the kernels a terms field of every weight 0 and the full length
+    (kernels.LOSS_TERMS: a shorter one was read past its end, giving the complex step garbage)."""
+    import ringsumo
+    from ringsumo.optimizer.loss import objective
+
+    r = ringsumo.simulate(BUILTINS["sumo-twin"].replace(warmup_steps=400, horizon_steps=120), "fs")
+    plain = objective(r.v, r.gaps)
+    assert plain == objective(r.v, r.gaps, r.system)  # the scenario's weights are 0
+    z = objective(r.v.astype(complex), r.gaps.astype(complex))
+    assert z.real == plain and z.imag == 0.0
