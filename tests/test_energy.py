@@ -239,9 +239,11 @@ def test_objective_without_a_system_is_the_papers_loss():
     (kernels.LOSS_TERMS: a shorter one was read past its end, giving the complex step garbage)."""
     import ringsumo
     from ringsumo.optimizer.loss import objective
+    from ringsumo.ring import RingSystem
 
-    r = ringsumo.simulate(BUILTINS["sumo-twin"].replace(warmup_steps=400, horizon_steps=120), "fs")
+    sc = BUILTINS["sumo-twin"].replace(warmup_steps=400, horizon_steps=120)
+    r = ringsumo.simulate(sc, "fs")
     plain = objective(r.v, r.gaps)
-    assert plain == objective(r.v, r.gaps, r.system)  # the scenario's weights are 0
+    assert plain == objective(r.v, r.gaps, RingSystem.from_scenario(sc, "fs", r.av_idx))  # its weights are 0
     z = objective(r.v.astype(complex), r.gaps.astype(complex))
     assert z.real == plain and z.imag == 0.0
