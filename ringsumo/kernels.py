@@ -90,15 +90,6 @@ def check_choice(choice) -> str:
     return f"{flavour}, {form} IDM, {geo}"
 
 
-def choose(flavour: str, form: str, geometry: str) -> Choice:
-    """The :class:`Choice` of the names (``"sumo"``, ``"sumo"``, ``"lanes"``), each checked against its choices."""
-    codes = {m.NAME: m.CODE for m in FLAVOURS.values()}
-    for what, name, known in (("flavour", flavour, codes), ("form", form, FORMS), ("geometry", geometry, GEOMETRIES)):
-        if name not in known:
-            raise ConfigError(what, f"must be one of {', '.join(known)} (got {name!r})")
-    return Choice(codes[flavour], FORMS[form], GEOMETRIES[geometry])
-
-
 class Rings(NamedTuple):
     """B rings as the kernels take them: what travels together from the system to every kernel, in one record
     (a new input is one field here and one value where ringsumo.ring.RingSystem.rings builds it). What the
