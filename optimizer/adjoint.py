@@ -25,7 +25,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ringsumo._jit import check_cache, over_rings, specialise
-from ringsumo.dynamics import vjp_coeffs
 from ringsumo.kernels import (
     accel_partials,
     accelerations,
@@ -36,6 +35,7 @@ from ringsumo.kernels import (
     leader_gap,
     put,
     put_rows,
+    step_vjp,
 )
 from ringsumo.ring import Members
 
@@ -188,7 +188,7 @@ def forward(flavour, form, geo):
                     mg = min(mg, g[i])
             if s1.shape[0] and terms:
                 put(v_before, v)
-            advance(flavour, geo, rings, b, x, v, a)
+            advance(flavour, form, geo, rings, b, x, v, a)
             if s1.shape[0] and terms:  # summed with the penalty: both enter F as they are
                 pen += step_terms(E, dt, v_before, v)
         if store:
@@ -274,7 +274,7 @@ def ring_loss_and_grad(flavour, form, geo):
                 #   lx = lx' + scatter_ref(lg) - lg + dl/dx
                 #   lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl) + dl/dv
                 for i in range(n):
-                    alpha, beta, gamma, eps = vjp_coeffs(flavour, vs[i], a[i], dt)
+                    alpha, beta, gamma, eps = step_vjp(flavour, form, vs[i], a[i], dt)
                     la[i] = gamma * lx[i] + eps * lv[i]
                     nlx[i] = lx[i] - la[i] * dg[i] + (pg[i + 1 if i < n - 1 else 0] - pg[i])
                     nlv[i] = alpha * lx[i] + beta * lv[i] + la[i] * dv[i] + speed_grad(vs[i], vbar[i]) + le[i]

@@ -231,7 +231,7 @@ def ring_loss(flavour, form, geo):
             if t < steps:
                 if terms:
                     put(v_before, v)
-                advance(flavour, geo, rings, b, x, v, a)
+                advance(flavour, form, geo, rings, b, x, v, a)
                 if terms:  # added to the penalty's sum: both enter F as they are
                     pen += step_terms(E, dt, v_before, v)
         F[b] = finish(s1, s2, pen, steps + 1)

@@ -42,11 +42,12 @@ from numba.core.types import WrapperAddressProtocol
 
 from . import lanes
 from ._jit import check_cache, njit, specialise
-from .dynamics import FLAVOURS, command_speed, forward_euler, sumo_ballistic, sumo_euler
+from .dynamics import FLAVOURS, command_speed, forward_euler, sumo_ballistic, sumo_euler, vjp_coeffs
 from .errors import ConfigError
+from .models import krauss
 from .models._piecewise import minimum, re
 from .models.energy import ROW as ENERGY_ROW
-from .models.idm import FORMS, free_term, idm, idm_partials, idm_sumo, idm_sumo_partials_inline
+from .models.idm import FORMS, KRAUSS, free_term, idm, idm_partials, idm_sumo, idm_sumo_partials_inline
 
 RING, LANES, ROAD, ROAD_LANES = 0, 1, 2, 3
 LOSS_TERMS = 1 + ENERGY_ROW + 2  # the length of Rings.energy (its layout: the record's field comment)
@@ -87,7 +88,9 @@ def check_choice(choice) -> str:
         _name(_FORM_NAMES, m, "form"),
         _name(_GEO_NAMES, g, "geometry"),
     )
-    return f"{flavour}, {form} IDM, {geo}"
+    if m == KRAUSS and (f != sumo_euler.CODE or g != LANES):
+        raise ConfigError("humans", f"Krauss humans run on the sumo flavour's ring (lanes), not on {flavour}, {geo}")
+    return f"{flavour}, {form} IDM, {geo}" if m != KRAUSS else f"{flavour}, Krauss humans, {geo}"
 
 
 class Rings(NamedTuple):
@@ -243,7 +246,7 @@ def accelerations(form, geo, rings, b, x, v, a, g, far, a_lead):
     """a[i]: every vehicle's acceleration at state (x, v) of ring b; g[i]: its leader gap. ``far`` is (n,) int
     scratch; ``a_lead`` the road's first vehicle's acceleration (:func:`lead_accel`)."""
     n = x.shape[0]
-    length, L, lane = rings.length, rings.L[b], rings.lane[b]
+    length, L, lane, dt = rings.length, rings.L[b], rings.lane[b], rings.dt
     hp, av, P, ctrl_a = rings.hp[b], rings.av, rings.P[b], rings.ctrl_a
     if geo == ROAD or geo == ROAD_LANES:
         g[0] = _gap(geo, x, 0, L, lane, length, hp[0, 2])
@@ -258,6 +261,12 @@ def accelerations(form, geo, rings, b, x, v, a, g, far, a_lead):
             gi = ring_gap(x, i, L, length)
             g[i] = gi
             a[i] = idm(form, gi, v[i], v[j], hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
+    elif geo == LANES and form == KRAUSS:
+        lanes.next_lane_rearmost(x, far)
+        for i in range(n):
+            j = i - 1 if i > 0 else n - 1
+            g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
+            a[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt)[0]
     elif geo == LANES:
         lanes.next_lane_rearmost(x, far)
         for i in range(n):
@@ -278,6 +287,8 @@ def accelerations(form, geo, rings, b, x, v, a, g, far, a_lead):
         i = av[q]
         j = i - 1 if i > 0 else n - 1
         a[i] = ctrl_a(g[i], v[i], v[j], P[q])
+        if form == KRAUSS:  # the step takes speeds: the AV's is the one its command gives (what SUMO is handed)
+            a[i] = sumo_euler.command_speed(v[i], a[i], dt)
 
 
 @njit(inline="always")  # a call would count a reference to each of the record's arrays, every step
@@ -290,7 +301,7 @@ def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a
     x_ref - x_i plus a constant (piecewise), so d gap / d x_ref = 1 = - d gap / d x_i.
     """
     n = x.shape[0]
-    length, L, lane = rings.length, rings.L[b], rings.lane[b]
+    length, L, lane, dt = rings.length, rings.L[b], rings.lane[b], rings.dt
     hp, av, P, ctrl_p = rings.hp[b], rings.av, rings.P[b], rings.ctrl_p
     for i in range(n):
         j = i - 1 if i > 0 else n - 1
@@ -301,7 +312,12 @@ def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a
             a[i], dg[i], dv[i], dvl[i] = idm_partials(form, g[i], v[i], v[j], v0, T, s0, aa, bb, delta)[:4]
         elif geo >= ROAD:  # the road's first vehicle: prescribed, independent of every parameter
             a[i], dg[i], dv[i], dvl[i], ref[i] = a_lead, 0.0 * a_lead, 0.0 * a_lead, 0.0 * a_lead, 0
-    if geo == LANES:
+    if geo == LANES and form == KRAUSS:
+        lanes.next_lane_rearmost(x, far)
+        for i in range(n):
+            j = i - 1 if i > 0 else n - 1
+            a[i], dg[i], dv[i], dvl[i], ref[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt)
+    elif geo == LANES:
         lanes.next_lane_rearmost(x, far)
         for i in range(n):
             j = i - 1 if i > 0 else n - 1
@@ -321,14 +337,55 @@ def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a
         j = i - 1 if i > 0 else n - 1
         ref[i] = j
         a[i], dg[i], dv[i], dvl[i] = ctrl_p(g[i], v[i], v[j], P[q], dP[q])
+        if form == KRAUSS:  # the speed the command gives, v + dt a (0 below SUMO's floor), and its partials
+            s = sumo_euler.command_speed(v[i], a[i], dt)
+            m = dt if re(s) != 0.0 else 0.0
+            a[i], dg[i], dv[i], dvl[i] = s, m * dg[i], (m / dt) + m * dv[i], m * dvl[i]
+            for c in range(dP.shape[1]):
+                dP[q, c] = m * dP[q, c]
 
 
 @njit(inline="always")
-def advance(flavour, geo, rings, b, x, v, a):
-    """One step of ring b from accelerations a, in place; then the geometry's shift (see the module docstring)."""
+def krauss_lanes(x, v, hp, lane, length, i, j, m, dt):
+    """Krauss human i's next speed on SUMO's lanes (ringsumo.models.krauss): the smaller of its follow speeds
+    behind its own lane's leader j (when there is one on the lane) and the next lane's rearmost vehicle m,
+    finalised; with its partials by (gap, v, v_ref) and the reference vehicle ref whose follow speed is active."""
+    v0, T, s0, aa, bb = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4]
+    e = krauss.EMERGENCY_DECEL
+    gn = lanes.next_lane_gap2pred(x[i], x[m], lane, length, s0)
+    f, fg, fv, fl = krauss.follow_speed(gn, v[i], v[m], hp[m, 4], aa, bb, T, v0, e, dt)
+    ref = m
+    g_own, has_own = lanes.own_lane_gap2pred(x[i], x[j], lane, length, s0)
+    if has_own:
+        # planMoveInternal: the own lane's leader first, then the next lane's; MIN2 keeps the second on a tie
+        fo, fog, fov, fol = krauss.follow_speed(g_own, v[i], v[j], hp[j, 4], aa, bb, T, v0, e, dt)
+        if re(fo) < re(f):
+            f, fg, fv, fl, ref = fo, fog, fov, fol, j
+    s, sg, sv, sl = krauss.finalize(f, fg, fv, fl, v[i], aa, bb, v0, e, dt)
+    return s, sg, sv, sl, ref
+
+
+@njit(inline="always")
+def step_vjp(flavour, form, v, a, dt):
+    """The step's transposed Jacobian (dynamics.vjp_coeffs: dx'/dv, dv'/dv, dx'/da, dv'/da); with Krauss
+    humans a is the next speed itself (x' = x + dt a, v' = a)."""
+    if form == KRAUSS:
+        return 0.0, 0.0, dt, 1.0
+    return vjp_coeffs(flavour, v, a, dt)
+
+
+@njit(inline="always")
+def advance(flavour, form, geo, rings, b, x, v, a):
+    """One step of ring b from accelerations a, in place; then the geometry's shift (see the module docstring).
+    Krauss humans (``form``) plan speeds: then a holds every vehicle's next speed, and the step is SUMO's
+    x' = x + dt v'."""
     n = x.shape[0]
     dt, L, lane = rings.dt, rings.L[b], rings.lane[b]
-    if flavour == forward_euler.CODE:
+    if form == KRAUSS:
+        for i in range(n):
+            v[i] = a[i]
+            x[i] = x[i] + dt * a[i]
+    elif flavour == forward_euler.CODE:
         for i in range(n):
             x[i], v[i] = forward_euler.step(x[i], v[i], a[i], dt)
     elif flavour == sumo_euler.CODE:
@@ -360,8 +417,9 @@ def commanded_ring(flavour, form, geo, rings, b, x, v, av, u, t, a, g, far, G):
     # a controller's AV in :func:`accelerations`, with the controller's value replaced by the command
     accelerations(form, geo, rings, b, xb, vb, a, g, far, lead_accel(geo, rings, t[b], vb[0]))
     for q in range(av.shape[1]):
-        a[av[b, q]] = u[b, q]
-    advance(flavour, geo, rings, b, xb, vb, a)
+        i = av[b, q]
+        a[i] = u[b, q] if form != KRAUSS else sumo_euler.command_speed(vb[i], u[b, q], rings.dt)
+    advance(flavour, form, geo, rings, b, xb, vb, a)
     for i in range(n):
         G[b, i] = _gap(geo, xb, i, L, lane, length, hp[i, 2])
 
@@ -372,7 +430,7 @@ def advance_with(flavour, form, geo):
     def advance_with(rings, b, x, v, a):
         """(x, v) of ring b one step on under given accelerations a, as new arrays."""
         x1, v1 = x.copy(), v.copy()
-        advance(flavour, geo, rings, b, x1, v1, a)
+        advance(flavour, form, geo, rings, b, x1, v1, a)
         return x1, v1
 
     return advance_with
@@ -394,7 +452,7 @@ def rollout(flavour, form, geo):
                 put_rows3(X, V, 0, b, x, v)
             for t in range(steps):
                 accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]))
-                advance(flavour, geo, rings, b, x, v, a)
+                advance(flavour, form, geo, rings, b, x, v, a)
                 if record:
                     put_rows3(X, V, t + 1, b, x, v)
             if not record:

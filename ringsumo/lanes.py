@@ -54,22 +54,35 @@ def leader_gap(p, p_lead, lane_length, length, min_gap):
 
 
 @njit
-def own_lane_gap(p, p_lead, lane_length, length, min_gap):
-    """Gap to the leader seen on the own lane (MSVehicle::adaptToLeaders), as SUMO's IDM receives it
-    (gap2pred + minGap); and whether there is one: a leader whose front is on the next lane still occupies
-    the own lane while its back is there."""
+def own_lane_gap2pred(p, p_lead, lane_length, length, min_gap):
+    """SUMO's gap2pred (the bumper gap less the follower's minGap) to the leader seen on the own lane
+    (MSVehicle::adaptToLeaders), as the car-following models receive it; and whether there is one: a leader
+    whose front is on the next lane still occupies the own lane while its back is there."""
     back = p_lead - length
     cross = re(p_lead) < re(p)
     partial = cross and re(p_lead) < length
     if partial:
         back = back + lane_length
-    return ((back - p) - min_gap) + min_gap, (not cross) or partial
+    return (back - p) - min_gap, (not cross) or partial
+
+
+@njit
+def own_lane_gap(p, p_lead, lane_length, length, min_gap):
+    """:func:`own_lane_gap2pred` as SUMO's IDM uses it (it adds minGap back)."""
+    g, has = own_lane_gap2pred(p, p_lead, lane_length, length, min_gap)
+    return g + min_gap, has
+
+
+@njit
+def next_lane_gap2pred(p, p_next, lane_length, length, min_gap):
+    """gap2pred to the last vehicle of the next lane (planMoveInternal's look-ahead)."""
+    return (((p_next - length) + ((lane_length - p) + lane_length)) - lane_length) - min_gap
 
 
 @njit
 def next_lane_gap(p, p_next, lane_length, length, min_gap):
-    """Gap to the last vehicle of the next lane (planMoveInternal's look-ahead), as SUMO's IDM receives it."""
-    return ((((p_next - length) + ((lane_length - p) + lane_length)) - lane_length) - min_gap) + min_gap
+    """:func:`next_lane_gap2pred` as SUMO's IDM uses it (minGap added back)."""
+    return next_lane_gap2pred(p, p_next, lane_length, length, min_gap) + min_gap
 
 
 @njit

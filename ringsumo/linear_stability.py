@@ -726,6 +726,11 @@ def analyse(sc: Scenario, controller: str = "none", params=None, av_idx=None) ->
     """The stability of ``sc``'s uniform flow under ``controller`` (its defaults unless params) with the AVs
     where the scenario places them (or at av_idx)."""
     t0 = time.perf_counter()
+    if sc.human_model != "idm":  # the equilibria and partials below are the IDM's
+        raise ConfigError(
+            "scenario.sumo.human_model",
+            f"the stability analysis linearises IDM humans; this scenario's are {sc.human_model} (use idm)",
+        )
     p = resolve_params(sc, controller, params)
     if av_idx is None and get_controller(controller).name == "none":
         av_idx = np.zeros(0, np.int64)  # every vehicle a human: no warm-up needed to place the AVs

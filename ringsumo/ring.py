@@ -20,7 +20,7 @@ from .dynamics import get_flavour
 from .errors import ConfigError
 from .models import energy as energy_model
 from .models.controllers import ControllerSpec, functions, get_controller
-from .models.idm import FORMS, human_accel
+from .models.idm import FORMS, KRAUSS, human_accel
 from .scenario import Scenario
 
 
@@ -136,6 +136,7 @@ class RingSystem:
         emission_class: str = energy_model.DEFAULT_CLASS,
         safety: tuple[float, float, float] | None = None,
         brake: tuple[float, float] = (0.0, 4.5),
+        human_model: str = "idm",
     ):
         """``energy_weight`` [1/g] and ``emission_class``: the loss's energy term (Scenario.energy_weight).
         ``safety``: (b [m/s^2], s [m], tau [s]) of the safety layer round the controller (Scenario.safety,
@@ -150,7 +151,10 @@ class RingSystem:
         )
         assert self.energy.shape == (kernels.LOSS_TERMS,)  # the kernels read it by position
         self.flavour = get_flavour(flavour)
-        self.form = FORMS[self.flavour.IDM_FORM]
+        # the humans' model: the flavour's IDM form, or SUMO's Krauss (Scenario.human_model)
+        self.human_model = human_model
+        self.form = FORMS["krauss" if human_model == "krauss" else self.flavour.IDM_FORM]
+        self.idm_form = FORMS[self.flavour.IDM_FORM]  # the IDM an AV's "idm" controller drives
         self.geometry = geometry
         hp = np.asarray(humans, dtype=float)  # (n, 6) or (B, n, 6): v0, T, s0, a, b, delta per vehicle
         self.humans = _array(hp[None] if hp.ndim == 2 else hp)
@@ -192,6 +196,7 @@ class RingSystem:
             sc.emission_class,
             sc.safety_numbers,
             (sc.brake_weight, sc.brake_decel),
+            sc.human_model,
         )
 
     @classmethod
@@ -213,6 +218,7 @@ class RingSystem:
                 "safety_numbers",  # one controller function for the batch
                 "brake_weight",
                 "brake_decel",
+                "human_model",  # one kernel choice for the batch
             ):
                 if getattr(sc, f) != getattr(first, f):
                     raise ConfigError(
@@ -237,6 +243,7 @@ class RingSystem:
             first.emission_class,
             first.safety_numbers,
             (first.brake_weight, first.brake_decel),
+            first.human_model,
         )
 
     # -- the kernels' input: one record ----------------------------------------------------------------------
@@ -248,7 +255,7 @@ class RingSystem:
         B = P.shape[0]
         kind = "complex" if np.iscomplexobj(P) else "real"
         safe = self.safety is not None and self._av.size > 0
-        accel, partials = functions(self.controller, self.form, kind, safe)
+        accel, partials = functions(self.controller, self.idm_form, kind, safe)
         if self._av.size and P.shape[2] == self.layout.P:  # the row's appended inputs, not tuned
             more = []
             if self.controller.appends_delta:  # the humans' delta of the AV's vehicle (ControllerSpec.appends_delta)
@@ -317,7 +324,14 @@ class RingSystem:
         return self.rings(P, t0), x2, v2
 
     def accel(self, x, v, p=None, t: int = 0):
-        """Every vehicle's acceleration [m/s^2] at state (x, v) (shape (n,) or (B, n)) at step t of the run."""
+        """Every vehicle's acceleration [m/s^2] at state (x, v) (shape (n,) or (B, n)) at step t of the run;
+        with Krauss humans, the mean acceleration of the step, (v' - v) / dt."""
+        a = self.step_input(x, v, p, t)
+        return (a - np.asarray(v)) / self.dt if self.form == KRAUSS else a
+
+    def step_input(self, x, v, p=None, t: int = 0):
+        """What the kernels' step takes at state (x, v): every vehicle's acceleration, or with Krauss humans
+        (who plan speeds) every vehicle's next speed (ringsumo.kernels.advance)."""
         rings, x2, v2 = self.kernel_input(x, v, p, t)
         a = np.empty_like(x2)
         g = np.empty_like(x2)
@@ -542,7 +556,7 @@ def warmup_rollout(sc: Scenario, record: bool = False):
     x, v = initial_state(sc)
     if sc.warmup_steps == 0:
         return (x[None], v[None]) if record else (x, v)
-    a = system.accel(x, v)
+    a = system.step_input(x, v)
     if sc.stale_initial_headway:
         # the perturbed vehicle's follower still sees the equilibrium headway in the first step (see Scenario)
         f = (sc.perturb_vehicle + 1) % sc.n_vehicles

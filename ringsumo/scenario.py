@@ -139,6 +139,23 @@ class Scenario:
         return (self.safety_decel, self.safety_gap, self.safety_tau) if self.safety else None
 
     @property
+    def human_model(self) -> str:
+        """The internal simulator's human drivers: ``krauss`` (SUMO's Krauss, ringsumo.models.krauss, its
+        deterministic part: no dawdling) where the [sumo] table runs Krauss humans and the internal simulator
+        reproduces them (the ``sumo`` flavour on the ring), else ``idm`` (the flavour's IDM form)."""
+        if self.sumo.human_model == "krauss" and self.flavour == "sumo" and self.geometry == "ring":
+            return "krauss"
+        return "idm"
+
+    @property
+    def twin(self) -> bool:
+        """SUMO's humans drive exactly as the internal simulator's (seeds aside): SUMO's IDM with the twin's
+        settings, or Krauss with sigma 0 where the internal simulator runs Krauss (:attr:`human_model`)."""
+        if self.human_model == "krauss":
+            return self.sumo.sigma == 0 and dataclasses.replace(self.sumo, human_model="idm").is_twin
+        return self.sumo.is_twin
+
+    @property
     def is_road(self) -> bool:
         """A prescribed leader drives at the front (geometry "road")."""
         return bool(self.geo.driven)

@@ -159,8 +159,9 @@ idm_paper_partials_inline = njit(inline="always")(idm_paper_partials.py_func)
 idm_sumo_inline = njit(inline="always")(idm_sumo.py_func)
 idm_sumo_partials_inline = njit(inline="always")(idm_sumo_partials.py_func)
 
-PAPER, SUMO = 0, 1  # the IDM forms, as the kernels know them
-FORMS = {"paper": PAPER, "sumo": SUMO}
+PAPER, SUMO, KRAUSS = 0, 1, 2  # the humans' model, as the kernels know it: the IDM's two forms, or SUMO's Krauss
+# (ringsumo.models.krauss: a speed, not an acceleration; on SUMO's Euler step and lanes only, kernels.check_choice)
+FORMS = {"paper": PAPER, "sumo": SUMO, "krauss": KRAUSS}
 
 
 @njit

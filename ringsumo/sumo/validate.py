@@ -149,7 +149,7 @@ def validate(
     t0 = time.perf_counter()
     X, V, av_idx, system = internal_full_run(sc, controller, params)
     internal_wall = time.perf_counter() - t0
-    twin = sc.sumo.is_twin
+    twin = sc.twin  # SUMO drives its humans as the internal simulator does (IDM, or Krauss with sigma 0)
     try:
         with SumoRing(sc, files_dir, reader, sumo_options) as ring:
             # SUMO's own drivers (not the twin) form their own jam: the AVs are placed on SUMO's state

@@ -26,11 +26,11 @@ included, so that a setting changes the drivers it names and nothing else.
 
 from __future__ import annotations
 
+from ..models.krauss import EMERGENCY_DECEL
 from ..scenario import Scenario
 from ..sumo_settings import SPEED_FACTOR_CUTOFF, SumoSettings
 
 HUMAN_TYPE = "human"
-EMERGENCY_DECEL = 1.0e4  # [m/s^2]: v - EMERGENCY_DECEL dt < 0 for every speed a ring vehicle reaches
 
 
 def _f(x) -> str:
