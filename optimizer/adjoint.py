@@ -178,10 +178,10 @@ def forward(flavour, form, geo):
             if store:
                 j = t - t0
                 put_rows(XS, VS, j, x, v)
-                accel_partials(form, geo, rings, b, x, v, A[j], g, DG[j], DV[j], DVL[j], REF[j], DP[j], far, a_lead)
+                accel_partials(form, geo, rings, b, x, v, A[j], g, DG[j], DV[j], DVL[j], REF[j], DP[j], far, a_lead, t)
                 get_row(a, A, j)
             else:
-                accelerations(form, geo, rings, b, x, v, a, g, far, a_lead)
+                accelerations(form, geo, rings, b, x, v, a, g, far, a_lead, t)
             if s1.shape[0]:
                 pen += accumulate(v, g, s1, s2)
                 for i in range(n):

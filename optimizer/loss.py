@@ -221,7 +221,7 @@ def ring_loss(flavour, form, geo):
         v_before = np.empty_like(v)
         for t in range(steps + 1):
             if t < steps:
-                accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]))
+                accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]), t)
             else:
                 for i in range(n):
                     g[i] = leader_gap(geo, rings, b, x, i)

@@ -116,6 +116,9 @@ class Rings(NamedTuple):
     # class's fuel row of ringsumo.models.energy, the hard-braking term's weight s^4/m^2 and deceleration m/s^2];
     # weights 0: no such term (the paper's loss, to the bit)
     energy: np.ndarray  # (LOSS_TERMS,)
+    # (B, 3) Krauss humans' dawdling (ringsumo.models.krauss): sigma [-], the seed of its random numbers, and the
+    # run's step at the record's t = 0 (the numbers are drawn by run step: the same wherever a run is resumed)
+    dawdle: np.ndarray
     ctrl_a: Any  # the AVs' controller's compiled accel (gap, v, vl, p) -> a, for P's number type
     # (ringsumo.models.controllers.functions; None for a kernel that calls no controller, see RingSystem._one_ring)
     ctrl_p: Any  # its compiled partials (gap, v, vl, p, dp) -> (a, da/dgap, da/dv, da/dvl), da/dp into dp
@@ -242,9 +245,10 @@ def leader_gap(geo, rings, b, x, i):
 
 
 @njit(inline="always")
-def accelerations(form, geo, rings, b, x, v, a, g, far, a_lead):
-    """a[i]: every vehicle's acceleration at state (x, v) of ring b; g[i]: its leader gap. ``far`` is (n,) int
-    scratch; ``a_lead`` the road's first vehicle's acceleration (:func:`lead_accel`)."""
+def accelerations(form, geo, rings, b, x, v, a, g, far, a_lead, t):
+    """a[i]: every vehicle's acceleration at state (x, v) of ring b at the record's step t (Krauss humans: its
+    next speed); g[i]: its leader gap. ``far`` is (n,) int scratch; ``a_lead`` the road's first vehicle's
+    acceleration (:func:`lead_accel`)."""
     n = x.shape[0]
     length, L, lane, dt = rings.length, rings.L[b], rings.lane[b], rings.dt
     hp, av, P, ctrl_a = rings.hp[b], rings.av, rings.P[b], rings.ctrl_a
@@ -263,10 +267,12 @@ def accelerations(form, geo, rings, b, x, v, a, g, far, a_lead):
             a[i] = idm(form, gi, v[i], v[j], hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
     elif geo == LANES and form == KRAUSS:
         lanes.next_lane_rearmost(x, far)
+        sigma, seed, step = rings.dawdle[b, 0], rings.dawdle[b, 1], rings.dawdle[b, 2] + t
         for i in range(n):
             j = i - 1 if i > 0 else n - 1
             g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
-            a[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt)[0]
+            r = krauss.uniform(seed, step, i) if sigma > 0.0 else 0.0
+            a[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt, sigma, r)[0]
     elif geo == LANES:
         lanes.next_lane_rearmost(x, far)
         for i in range(n):
@@ -292,7 +298,7 @@ def accelerations(form, geo, rings, b, x, v, a, g, far, a_lead):
 
 
 @njit(inline="always")  # a call would count a reference to each of the record's arrays, every step
-def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead):
+def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead, t):
     """Partials of the accelerations at state (x, v) of ring b: a, g as in :func:`accelerations`; da/dgap,
     da/dv, da/dv_ref; dP[q] = da/dp of AV q.
 
@@ -314,9 +320,11 @@ def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a
             a[i], dg[i], dv[i], dvl[i], ref[i] = a_lead, 0.0 * a_lead, 0.0 * a_lead, 0.0 * a_lead, 0
     if geo == LANES and form == KRAUSS:
         lanes.next_lane_rearmost(x, far)
+        sigma, seed, step = rings.dawdle[b, 0], rings.dawdle[b, 1], rings.dawdle[b, 2] + t
         for i in range(n):
             j = i - 1 if i > 0 else n - 1
-            a[i], dg[i], dv[i], dvl[i], ref[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt)
+            r = krauss.uniform(seed, step, i) if sigma > 0.0 else 0.0
+            a[i], dg[i], dv[i], dvl[i], ref[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt, sigma, r)
     elif geo == LANES:
         lanes.next_lane_rearmost(x, far)
         for i in range(n):
@@ -346,7 +354,7 @@ def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a
 
 
 @njit(inline="always")
-def krauss_lanes(x, v, hp, lane, length, i, j, m, dt):
+def krauss_lanes(x, v, hp, lane, length, i, j, m, dt, sigma, r):
     """Krauss human i's next speed on SUMO's lanes (ringsumo.models.krauss): the smaller of its follow speeds
     behind its own lane's leader j (when there is one on the lane) and the next lane's rearmost vehicle m,
     finalised; with its partials by (gap, v, v_ref) and the reference vehicle ref whose follow speed is active."""
@@ -361,7 +369,7 @@ def krauss_lanes(x, v, hp, lane, length, i, j, m, dt):
         fo, fog, fov, fol = krauss.follow_speed(g_own, v[i], v[j], hp[j, 4], aa, bb, T, v0, e, dt)
         if re(fo) < re(f):
             f, fg, fv, fl, ref = fo, fog, fov, fol, j
-    s, sg, sv, sl = krauss.finalize(f, fg, fv, fl, v[i], aa, bb, v0, e, dt)
+    s, sg, sv, sl = krauss.finalize(f, fg, fv, fl, v[i], aa, bb, v0, e, dt, sigma, r)
     return s, sg, sv, sl, ref
 
 
@@ -415,7 +423,7 @@ def commanded_ring(flavour, form, geo, rings, b, x, v, av, u, t, a, g, far, G):
     length, L, lane, hp = rings.length, rings.L[b], rings.lane[b], rings.hp[b]
     # every vehicle as a human first (the record carries no AVs), then the commanded AVs: the same arithmetic as
     # a controller's AV in :func:`accelerations`, with the controller's value replaced by the command
-    accelerations(form, geo, rings, b, xb, vb, a, g, far, lead_accel(geo, rings, t[b], vb[0]))
+    accelerations(form, geo, rings, b, xb, vb, a, g, far, lead_accel(geo, rings, t[b], vb[0]), t[b])
     for q in range(av.shape[1]):
         i = av[b, q]
         a[i] = u[b, q] if form != KRAUSS else sumo_euler.command_speed(vb[i], u[b, q], rings.dt)
@@ -451,7 +459,7 @@ def rollout(flavour, form, geo):
             if record:
                 put_rows3(X, V, 0, b, x, v)
             for t in range(steps):
-                accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]))
+                accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]), t)
                 advance(flavour, form, geo, rings, b, x, v, a)
                 if record:
                     put_rows3(X, V, t + 1, b, x, v)
@@ -469,7 +477,7 @@ def accelerations_at(flavour, form, geo):
         n = x.shape[1]
         far = np.empty(n, np.int64)
         for b in range(x.shape[0]):
-            accelerations(form, geo, rings, b, x[b], v[b], a[b], g[b], far, lead_accel(geo, rings, t, v[b, 0]))
+            accelerations(form, geo, rings, b, x[b], v[b], a[b], g[b], far, lead_accel(geo, rings, t, v[b, 0]), t)
 
     return accelerations_at
 
@@ -480,7 +488,7 @@ def partials_at(flavour, form, geo):
         """:func:`accel_partials` of ring b at state (x, v), the road's leader unaccelerated (the stability
         analysis linearises at an equilibrium)."""
         far = np.empty(x.shape[0], np.int64)
-        accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, 0.0 * v[0])
+        accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, 0.0 * v[0], 0)
 
     return partials_at
 

@@ -137,6 +137,7 @@ class RingSystem:
         safety: tuple[float, float, float] | None = None,
         brake: tuple[float, float] = (0.0, 4.5),
         human_model: str = "idm",
+        dawdle=(0.0, 0.0),
     ):
         """``energy_weight`` [1/g] and ``emission_class``: the loss's energy term (Scenario.energy_weight).
         ``safety``: (b [m/s^2], s [m], tau [s]) of the safety layer round the controller (Scenario.safety,
@@ -155,6 +156,8 @@ class RingSystem:
         self.human_model = human_model
         self.form = FORMS["krauss" if human_model == "krauss" else self.flavour.IDM_FORM]
         self.idm_form = FORMS[self.flavour.IDM_FORM]  # the IDM an AV's "idm" controller drives
+        # Krauss humans' dawdling: (sigma, seed) of each ring, (2,) or (B, 2) (kernels.Rings.dawdle)
+        self.dawdle = np.atleast_2d(np.asarray(dawdle, dtype=float))
         self.geometry = geometry
         hp = np.asarray(humans, dtype=float)  # (n, 6) or (B, n, 6): v0, T, s0, a, b, delta per vehicle
         self.humans = _array(hp[None] if hp.ndim == 2 else hp)
@@ -197,6 +200,7 @@ class RingSystem:
             sc.safety_numbers,
             (sc.brake_weight, sc.brake_decel),
             sc.human_model,
+            sc.dawdle,
         )
 
     @classmethod
@@ -244,6 +248,7 @@ class RingSystem:
             first.safety_numbers,
             (first.brake_weight, first.brake_decel),
             first.human_model,
+            [sc.dawdle for sc in scenarios],
         )
 
     # -- the kernels' input: one record ----------------------------------------------------------------------
@@ -274,6 +279,7 @@ class RingSystem:
             P=P,
             lead=_array(self.geometry.lead[t0:]),
             energy=self.energy,
+            dawdle=_array(np.column_stack([np.broadcast_to(self.dawdle, (B, 2)), np.full(B, float(t0))])),
             ctrl_a=accel,
             ctrl_p=partials,
         )

@@ -140,12 +140,19 @@ class Scenario:
 
     @property
     def human_model(self) -> str:
-        """The internal simulator's human drivers: ``krauss`` (SUMO's Krauss, ringsumo.models.krauss, its
-        deterministic part: no dawdling) where the [sumo] table runs Krauss humans and the internal simulator
-        reproduces them (the ``sumo`` flavour on the ring), else ``idm`` (the flavour's IDM form)."""
+        """The internal simulator's human drivers: ``krauss`` (SUMO's Krauss, ringsumo.models.krauss, dawdling
+        by the [sumo] table's sigma: :attr:`dawdle`) where the [sumo] table runs Krauss humans and the internal
+        simulator reproduces them (the ``sumo`` flavour on the ring), else ``idm`` (the flavour's IDM form)."""
         if self.sumo.human_model == "krauss" and self.flavour == "sumo" and self.geometry == "ring":
             return "krauss"
         return "idm"
+
+    @property
+    def dawdle(self) -> tuple[float, float]:
+        """(sigma, seed) of the internal Krauss humans' dawdling (ringsumo.models.krauss): the [sumo] table's
+        sigma and seed, so that a seed names one run of each simulator (their random numbers differ: the two
+        agree in distribution); (0, seed) for IDM humans."""
+        return (float(self.sumo.sigma) if self.human_model == "krauss" else 0.0, float(self.sumo.seed))
 
     @property
     def twin(self) -> bool:

@@ -6,8 +6,8 @@ can fail: another car-following model, dawdling, desired speeds that differ, a r
 errors, several lanes with lane changes, replications over SUMO's random seed. The internal simulator
 reproduces one of these: ``human_model = "krauss"`` with sigma 0, which on the ``sumo`` flavour's ring makes
 its humans SUMO's Krauss drivers to the bit (ringsumo.models.krauss, Scenario.human_model; with sigma > 0 they
-are its deterministic part). The others it does not (it has one lane and the IDM); validate says so and still
-compares the runs.
+dawdle by random numbers of their own, seeded by ``seed``, and agree with SUMO's in distribution). The others
+it does not (it has one lane and the IDM); validate says so and still compares the runs.
 
 ``HUMAN_MODELS`` is the registry of the car-following models the humans can run in SUMO 1.28. Supported are
 the models that take the scenario's human table as they are (accel = a, decel = b, tau = T, minGap = s0, and

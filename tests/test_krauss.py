@@ -88,3 +88,45 @@ def test_stability_refuses_krauss_humans(cli, tmp_path):
         "this scenario's are krauss (use idm)"
     ]
     assert not (tmp_path / "s").exists()
+
+
+def noisy(seed: int, **changes):
+    return harsh(sumo={"human_model": "krauss", "sigma": 0.5, "seed": seed}, **changes)
+
+
+def test_dawdling_draws_common_random_numbers_per_seed():
+    a, b, c = (run(noisy(s), "none").v for s in (1, 1, 2))
+    assert np.array_equal(a, b)  # one seed, one run: the same numbers for every evaluation
+    assert not np.array_equal(a, c)
+    assert not np.array_equal(a, run(harsh(), "none").v)  # sigma 0.5 dawdles
+
+
+def test_dawdling_adjoint_equals_complex_step():
+    problem = horizon_problem(noisy(3, warmup_steps=300, horizon_steps=500), "fs")
+    g = check_gradient(problem, np.array(CONTROLLERS["fs"].default_params, dtype=float), "cs")
+    assert g.check.relative_error_norm < 1e-10, g.check.relative_error
+
+
+def test_dawdling_speeds_match_sumo_over_seeds(tmp_path):
+    # SUMO's Krauss at sigma 0.5 and the internal one, five seeds each: SUMO draws its own numbers, so the runs
+    # differ draw by draw; their mean speed and speed spread must agree within the seeds' standard errors
+    base = BUILTINS["sumo-twin"]
+    rows = []
+    for seed in range(5):
+        dawdling = {"human_model": "krauss", "sigma": 0.5, "seed": seed}
+        sc = scenario_from_dict({"sumo": dawdling, "warmup_steps": 1000, "horizon_steps": 1500}, base)
+        assert not sc.twin
+        d = netgen.write_scenario_files(sc, tmp_path / str(seed))["sumocfg"].parent
+        res = validate(sc, "none", np.zeros(0), d)
+        assert res.safe, res.failures
+        i, s = res.internal, res.sumo
+        rows.append([i["mean_speed"], s["mean_speed"], i["speed_std"], s["speed_std"]])
+    R = np.array(rows)
+    for k in (0, 2):
+        internal, sumo = R[:, k], R[:, k + 1]
+        se = np.sqrt(internal.var(ddof=1) / 5 + sumo.var(ddof=1) / 5)
+        assert abs(internal.mean() - sumo.mean()) <= 4 * se + 1e-9, (k, internal, sumo)
+    # and sigma 0.5 is not sigma 0: the dawdling slows the flow in both
+    calm = {"sumo": {"human_model": "krauss"}, "warmup_steps": 1000, "horizon_steps": 1500}
+    calm = run(scenario_from_dict(calm, base))
+    assert calm.v[1000:].mean() - R[:, 0].mean() > 10 * R[:, 0].std(ddof=1)

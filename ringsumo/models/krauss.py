@@ -1,11 +1,14 @@
-"""SUMO's Krauss model (MSCFModel_Krauss, SUMO's default driver) with sigma = 0, under SUMO's default step
+"""SUMO's Krauss model (MSCFModel_Krauss, SUMO's default driver) under SUMO's default step
 (semi-implicit Euler): a human's next speed from its gaps to the leaders SUMO sees, operation for operation as
 SUMO 1.28 computes it, with the partial derivatives of each piece beside it. Compiled scalar functions (numba).
 
 Unlike the IDM, Krauss plans a speed, not an acceleration: the next speed is the safe speed that lets the
 follower stop behind its leader braking at its own deceleration (MSCFModel::maximumSafeFollowSpeed), capped by
-what the vehicle can reach in one step and bounded by MSCFModel::finalizeSpeed. Sigma (dawdling) is 0: SUMO
-still draws its random number, and subtracts 0 x it, so the speed is exactly the bound.
+what the vehicle can reach in one step and bounded by MSCFModel::finalizeSpeed, less the dawdling: sigma x
+min(speed, accel) x r x dt for a random number r in [0, 1). With sigma = 0 SUMO still draws r and subtracts
+0 x it, so the speed is exactly the bound, and the two simulators agree to the bit. With sigma > 0 the
+internal drivers dawdle by numbers of their own (:func:`uniform`), drawn as SUMO draws them (one uniform per
+human and step) but not the same numbers: the two then agree in distribution.
 
 Parameters are the human table's: a = accel, b = decel (also the leader's apparentDecel, which ringsumo's
 vTypes set to the leader's decel), T = tau, s0 = minGap (SUMO hands Krauss the gap with minGap taken off:
@@ -111,11 +114,11 @@ def follow_speed(gap, v, vl, bl, a, b, tau, vmax, e, dt):
 
 
 @njit
-def finalize(vp, vpg, vpv, vpl, v, a, b, vmax, e, dt):
+def finalize(vp, vpg, vpv, vpl, v, a, b, vmax, e, dt, sigma=0.0, r=0.0):
     """MSCFModel::finalizeSpeed for the planned speed vp (its partials vpg, vpv, vpl) and the own speed v,
     then MSVehicle::executeMove's zeroing of tiny speeds and the Euler step's clamp at 0: the next speed
     and its partials. The lane's speed for the vehicle is vmax (speedFactor 1), the action step one step, no
-    stops, no friction, sigma 0 (the dawdle subtracts 0: the speed is the bound)."""
+    stops, no friction; the dawdle by sigma with the random number r (:func:`dawdle`)."""
     # vMin = MIN2(minNextSpeed(v), MAX2(vp, minNextSpeedEmergency(v)))
     lo, lov = v - b * dt, 1.0
     if not re(lo) > 0.0:
@@ -149,17 +152,50 @@ def finalize(vp, vpg, vpv, vpl, v, a, b, vmax, e, dt):
         mx, mxg, mxv, mxl = c2, 0.0 * c1g, c2v + 0.0 * c1v, 0.0 * c1l
     if re(vp) < re(mx):
         mx, mxg, mxv, mxl = vp, vpg, vpv, vpl
-    # vMax = MAX2(vMin, vMax); the dawdle: MAX2(vMin, MAX2(0, vMax - 0))
+    # vMax = MAX2(vMin, vMax); patchSpeedBeforeLC: MAX2(vMin, dawdle2(vMax))
     if re(mn) > re(mx):
         mx, mxg, mxv, mxl = mn, mng, mnv, mnl
-    if 0.0 > re(mx):
-        mx, mxg, mxv, mxl = 0.0 * mx, 0.0 * mxg, 0.0 * mxv, 0.0 * mxl
+    mx, mxg, mxv, mxl = dawdle(mx, mxg, mxv, mxl, sigma, a, r, dt)
     if re(mn) > re(mx):
         mx, mxg, mxv, mxl = mn, mng, mnv, mnl
     # executeMove: |v'| < NUMERICAL_EPS_SPEED becomes 0; the Euler step clamps at 0
     if abs(re(mx)) < 0.1 * NUMERICAL_EPS * dt or not re(mx) > 0.0:
         return 0.0 * mx, 0.0 * mxg, 0.0 * mxv, 0.0 * mxl
     return mx, mxg, mxv, mxl
+
+
+@njit
+def dawdle(s, sg, sv, sl, sigma, a, r, dt):
+    """MSCFModel_Krauss::dawdle2: the planned speed s (its partials) less sigma x min(s, accel) x r x dt for the
+    random number r in [0, 1), at least 0. With sigma 0 it subtracts 0: the speed to the bit."""
+    if re(s) < a:
+        k = 1.0 - (sigma * r) * dt
+        s = s - ((sigma * s) * r) * dt
+        sg, sv, sl = k * sg, k * sv, k * sl
+    else:
+        s = s - ((sigma * a) * r) * dt
+    if 0.0 > re(s):
+        return 0.0 * s, 0.0 * sg, 0.0 * sv, 0.0 * sl
+    return s, sg, sv, sl
+
+
+_M1, _M2, _M3 = np.uint64(0x9E3779B97F4A7C15), np.uint64(0xD1B54A32D192ED03), np.uint64(0xAEF17502108EF2D9)
+_F1, _F2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
+_S11, _S27, _S30, _S31 = np.uint64(11), np.uint64(27), np.uint64(30), np.uint64(31)
+
+
+@njit
+def uniform(seed, t, i):
+    """The random number in [0, 1) of vehicle i at step t of a run seeded by ``seed``: a counter-based draw
+    (splitmix64's finaliser of the three counters), so that every evaluation of a run under other controller
+    parameters sees the same numbers (common random numbers: the adjoint of a noisy run is the adjoint of
+    that run), and a run can start at any step without drawing the ones before. Not SUMO's stream: SUMO draws
+    from its own generators in its own order, so the two agree in distribution, not draw by draw."""
+    z = np.uint64(seed) * _M1 + np.uint64(t) * _M2 + np.uint64(i) * _M3
+    z = (z ^ (z >> _S30)) * _F1
+    z = (z ^ (z >> _S27)) * _F2
+    z = z ^ (z >> _S31)
+    return float(z >> _S11) * (1.0 / 9007199254740992.0)
 
 
 @njit
