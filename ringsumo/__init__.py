@@ -10,6 +10,7 @@ gradient, then validate it in SUMO through libsumo.
 See ringsumo.api for the functions and what they return.
 """
 
+import logging as _logging
 import sys as _sys
 from importlib import metadata as _metadata
 from importlib import util as _util
@@ -35,6 +36,9 @@ def _mount_optimizer() -> None:
 
 
 _mount_optimizer()
+
+# a library says nothing unless the program configures logging or asks (progress=True; ringsumo.progress)
+_logging.getLogger(__name__).addHandler(_logging.NullHandler())
 
 try:
     __version__ = _metadata.version("ringsumo")

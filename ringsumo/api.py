@@ -85,6 +85,7 @@ def optimize(
     maxiter: int = 200,
     budget: int | None = None,
     seed: int = 0,
+    progress: bool = False,
 ) -> OptimizeResult:
     """Optimise the controller on the scenario (``method`` global, local or
     multistart: ``ringsumo.optimizer.METHODS``, as ``ringsumo optimize``); on an ensemble
@@ -92,23 +93,42 @@ def optimize(
 
     Returns a ``ringsumo.optimizer.OptimizeResult``, with scipy's names: ``x``, ``fun``, ``nfev`` (loss
     evaluations: rollouts and gradients), ``nit`` (generations or iterations), ``success``, ``message``; and
-    ``mean_speed``, ``param_names``, ``method``, ``wall_s``, ``history``, ``to_json()``."""
+    ``mean_speed``, ``param_names``, ``method``, ``wall_s``, ``history``, ``to_json()``.
+
+    ``progress``: show the search's progress on stderr (a bar on a terminal, else lines); by default nothing
+    is printed, the lines go to the ``ringsumo`` logger only (ringsumo.progress)."""
     from .jobs import OptimizeOptions, optimize_ensemble, optimize_scenario
+    from .progress import shown
 
     opts = OptimizeOptions(method=method, budget=budget, seed=seed, maxiter=maxiter, x0=x0, bounds=bounds)
-    if isinstance(sc, Ensemble):
-        return optimize_ensemble(sc, controller, opts)
-    return optimize_scenario(sc, controller, opts)
+    with shown(progress):
+        if isinstance(sc, Ensemble):
+            return optimize_ensemble(sc, controller, opts)
+        return optimize_scenario(sc, controller, opts)
 
 
 def validate(
-    sc: Scenario, controller: str = "none", params=None, seeds=None, workers: int = 1, scheduler: str = ""
+    sc: Scenario,
+    controller: str = "none",
+    params=None,
+    seeds=None,
+    workers: int = 1,
+    scheduler: str = "",
+    progress: bool = False,
 ) -> ValidationResult:
     """Run the scenario in the internal simulator and in SUMO (libsumo, generated files in a temporary folder).
 
     ``seeds`` (a count N for 0 .. N-1, or a list; default the scenario's sumo.seeds): SUMO also once per seed,
     the controller and no control paired on each (``.replication``: its ``summaries[controller]`` holds the
-    mean gain and its 95 % interval), on ``workers`` processes or a Dask ``scheduler``."""
+    mean gain and its 95 % interval), on ``workers`` processes or a Dask ``scheduler``. ``progress``: SUMO's
+    steps and the seeds as they finish, on stderr (as :func:`optimize`)."""
+    from .progress import shown
+
+    with shown(progress):
+        return _validate_run(sc, controller, params, seeds, workers, scheduler)
+
+
+def _validate_run(sc: Scenario, controller: str, params, seeds, workers: int, scheduler: str) -> ValidationResult:
     from .ring import resolve_params
     from .sumo import netgen
     from .sumo.validate import validate as _validate
@@ -168,18 +188,22 @@ def calibrate(
     segment_s: float | None = None,
     net=None,
     out=None,
+    progress: bool = False,
     **options,
 ) -> CalibrateResult:
     """Fit the scenario's human IDM to observed ``trajectories`` (trajectories.npz, CSV or SUMO FCD XML with
     its ``net``), as ``ringsumo calibrate``; ``options``: the other fields of ringsumo.calibration
     .CalibrationOptions (spacing_weight, method, budget, seed, t_from, t_to, av_index). With ``out`` (a new
-    or empty directory) the command's files are written there too."""
+    or empty directory) the command's files are written there too. ``progress``: the fit's progress on
+    stderr (as :func:`optimize`)."""
     from .calibration import CalibrationOptions, check_options, run_calibration
     from .io import OutputDir
+    from .progress import shown
 
     o = CalibrationOptions(mode=mode, fit=tuple(fit), per_vehicle=per_vehicle, segment_s=segment_s, **options)
     check_options(sc, o)
-    if out is None:
-        return CalibrateResult(run_calibration(sc, trajectories, o, None, net=net))
-    with OutputDir(out) as d:
-        return CalibrateResult(run_calibration(sc, trajectories, o, d.path, net=net))
+    with shown(progress):
+        if out is None:
+            return CalibrateResult(run_calibration(sc, trajectories, o, None, net=net))
+        with OutputDir(out) as d:
+            return CalibrateResult(run_calibration(sc, trajectories, o, d.path, net=net))

@@ -5,6 +5,7 @@ fitted drivers, which every command takes as ``--scenario``."""
 from __future__ import annotations
 
 import dataclasses
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -12,6 +13,7 @@ import numpy as np
 
 from ringsumo.optimizer.calibration import (
     DEFAULT_SPACING_WEIGHT,
+    FIT_MAXITER,
     FIT_NAMES,
     FIT_UNITS,
     MODES,
@@ -23,11 +25,13 @@ from ringsumo.optimizer.calibration import (
 
 from .dynamics import get_flavour
 from .errors import ConfigError
-from .io import atomic_write_text, write_json
+from .io import atomic_write_text, write_results
 from .models.idm import FORMS
+from .progress import optimisation
 from .scenario import HUMAN_FIELDS, Scenario
 from .trajectories import read_observed
 
+_log = logging.getLogger(__name__)
 DEFAULT_BUDGET = 480  # [rollouts] of the global search per fit: five parameters need few generations
 CALIBRATED_FILE = "calibrated.toml"
 FIGURE_FILE = "calibration.png"
@@ -194,7 +198,10 @@ def run_calibration(
     observed = read_observed(trajectories, sc, net, o.av_index, o.t_from, o.t_to)
     problem = problem_for(sc, observed, o)
     options = {"budget": o.budget, "seed": o.seed} if o.method == "global" else {}
-    res = calibrate(problem, o.method, **options)
+    # per-vehicle leader replay fits each vehicle on its own (optimizer.calibration.calibrate): one total
+    fits = problem.vehicles.size if problem.mode == "leader-replay" and problem.per_vehicle else 1
+    with optimisation(_log, f"  [calibrate {sc.name}]", o.method, o.budget, FIT_MAXITER, max(1, fits)) as progress:
+        res = calibrate(problem, o.method, **options, progress=progress)
     calibrated = calibrated_scenario(sc, res)
     record = calibration_record(sc, observed, problem, res, o)
     record["trajectories"] = str(trajectories)
@@ -208,5 +215,5 @@ def run_calibration(
             X0, V0 = problem.simulate(problem.spec.x0)
             X1, V1 = problem.simulate(res.params)
             plots.calibration(out / FIGURE_FILE, observed, (V0, X0), (V1, X1), res, sc.name)
-        write_json(out / "results.json", record)
+        write_results(out, record)
     return CalibrationRun(sc, calibrated, observed, problem, res, record)

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import secrets
 import shutil
-import sys
 import tomllib
 from pathlib import Path
 
@@ -16,6 +16,7 @@ import numpy as np
 from .errors import ConfigError
 
 RESULT_FILE = "results.json"
+_log = logging.getLogger(__name__)
 
 
 def _clean(o):
@@ -33,11 +34,6 @@ def _clean(o):
     if isinstance(o, np.bool_):
         return bool(o)
     return o
-
-
-def stderr_progress(msg: str):
-    """Progress lines go to stderr, so stdout keeps only results (tables, JSON)."""
-    print(msg, file=sys.stderr, flush=True)
 
 
 def to_json(obj) -> str:
@@ -104,6 +100,16 @@ def write_json(path, obj):
     return atomic_write_text(path, to_json(obj))
 
 
+def write_results(out, record: dict, name: str = RESULT_FILE):
+    """A run's results file (results.json; a sweep's summary.json) with its ``provenance``: which software,
+    on which machine and by which command line wrote it (ringsumo.provenance.collect)."""
+    from .provenance import collect
+
+    path = write_json(Path(out) / name, {**record, "provenance": collect()})
+    _log.debug(f"wrote {path} with its provenance")
+    return path
+
+
 class OutputDir:
     """A run's output directory, filled in a hidden staging directory and moved into place when complete.
 
@@ -138,6 +144,8 @@ class OutputDir:
             if self.final.exists():
                 self.final.rmdir()  # empty, checked above
             os.replace(self.path, self.final)
+            _log.debug(f"moved the finished run from {self.path.name} into {self.final}")
         else:
             shutil.rmtree(self.path, ignore_errors=True)
+            _log.debug(f"removed the staging folder {self.path} ({exc_type.__name__})")
         return False

@@ -4,6 +4,7 @@ the one place where the simulator, the optimiser and SUMO meet."""
 from __future__ import annotations
 
 import functools
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -13,21 +14,23 @@ import numpy as np
 from ringsumo.optimizer.adjoint import check_gradient, loss_and_grad
 from ringsumo.optimizer.loss import objective
 
-from . import __version__, provenance
-from .io import atomic_write_text, write_json
+from . import provenance
+from .io import atomic_write_text, write_json, write_results
 from .metrics import run_energy, summarize
+from .progress import optimisation
 from .ring import horizon_problem, run, scenario_spec
 from .scenario import Scenario
 
 if TYPE_CHECKING:  # the SUMO coupling loads when a command validates
     from .sumo.validate import ValidationResult
 
-CODE_VERSION = __version__  # what results record as ringsumo_version: the one definition, ringsumo.__version__
+_log = logging.getLogger(__name__)
 
 
 def code_record() -> dict:
-    """Which code wrote a run, for config.json: the installed version and the git commit (None off a checkout)."""
-    return {"ringsumo_version": CODE_VERSION, "ringsumo_commit": provenance.git_commit()}
+    """Which code wrote a run, for config.json: the installed version and the git commit (None off a checkout);
+    results.json holds the whole record (ringsumo.provenance.collect)."""
+    return {"ringsumo_version": provenance.collect()["ringsumo_version"], "ringsumo_commit": provenance.git_commit()}
 
 
 def config_record(sc: Scenario, controller: str, params, **extra) -> dict:
@@ -177,7 +180,7 @@ def simulate_job(
         figures_for_run(out, sc, rec.run, controller)
     if trajectories:
         write_run_trajectories(out, sc, rec.run)
-    write_json(out / "results.json", rec.to_json())
+    write_results(out, rec.to_json())
     return rec
 
 
@@ -233,37 +236,33 @@ class OptimizeOptions:
         }
 
 
-def optimize_problem(problem, tag: str, opts: OptimizeOptions, progress=None):
-    """Optimise a horizon problem (or a Members of them) as ``opts`` says; progress lines under ``tag``."""
+def optimize_problem(problem, tag: str, opts: OptimizeOptions):
+    """Optimise a horizon problem (or a Members of them) as ``opts`` says; progress under ``tag``
+    (ringsumo.progress.optimisation, through the ``ringsumo.jobs`` logger)."""
     from ringsumo.optimizer import minimize, options_of  # scipy, pycma: imported by the commands that optimise
     from ringsumo.optimizer.global_search import DEFAULT_BUDGET
 
-    def per_iteration(it, f, m):
-        progress(f"{tag} iter {it:3d}  objective {f:.6e}  mean speed {m:.4f} m/s")
-
-    def per_generation(gen, f, m, n):
-        if gen == 1 or gen % 10 == 0:
-            progress(f"{tag} generation {gen:4d}  rollouts {n:5d}  best objective {f:.6e}  mean speed {m:.4f} m/s")
-
-    options = {
-        "x0": opts.x0,
-        "bounds": opts.bounds,
-        "maxiter": opts.maxiter,
-        "seed": opts.seed,
-        "budget": opts.budget or DEFAULT_BUDGET,
-        "restarts": opts.restarts,
-        "starts": opts.starts,
-        "keep_best_on_interrupt": opts.keep_best_on_interrupt,
-        "progress": (per_generation if opts.method == "global" else per_iteration) if progress else None,
-    }
-    takes = options_of(opts.method)
-    return minimize(problem, opts.method, **{k: v for k, v in options.items() if k in takes})
+    budget = opts.budget or DEFAULT_BUDGET
+    with optimisation(_log, tag, opts.method, budget, opts.maxiter * (opts.restarts + 1)) as progress:
+        options = {
+            "x0": opts.x0,
+            "bounds": opts.bounds,
+            "maxiter": opts.maxiter,
+            "seed": opts.seed,
+            "budget": budget,
+            "restarts": opts.restarts,
+            "starts": opts.starts,
+            "keep_best_on_interrupt": opts.keep_best_on_interrupt,
+            "progress": progress,
+        }
+        takes = options_of(opts.method)
+        return minimize(problem, opts.method, **{k: v for k, v in options.items() if k in takes})
 
 
-def optimize_scenario(sc: Scenario, controller: str, opts: OptimizeOptions | None = None, progress=None, **options):
+def optimize_scenario(sc: Scenario, controller: str, opts: OptimizeOptions | None = None, **options):
     """Optimise the controller's parameters on the scenario's horizon (``opts``, or its fields as keywords)."""
     opts = opts or OptimizeOptions(**options)
-    return optimize_problem(horizon_problem(sc, controller), f"  [{sc.name} {controller}]", opts, progress)
+    return optimize_problem(horizon_problem(sc, controller), f"  [{sc.name} {controller}]", opts)
 
 
 def _optimisation_record(o) -> dict:
@@ -299,7 +298,7 @@ def member_record(m, controller: str, params) -> dict:
     }
 
 
-def optimize_ensemble(ens, controller: str, opts: OptimizeOptions | None = None, progress=None, **options):
+def optimize_ensemble(ens, controller: str, opts: OptimizeOptions | None = None, **options):
     """Minimise the ensemble's train members' losses joined by its aggregate (mean, worst, CVaR; each member's
     horizon after its own warm-up)."""
     from .ring import Members
@@ -307,13 +306,11 @@ def optimize_ensemble(ens, controller: str, opts: OptimizeOptions | None = None,
     problem = Members([horizon_problem(m.scenario, controller) for m in ens.split("train")], ens.aggregate, ens.level)
     how = "mean" if ens.aggregate == "mean" else "worst" if ens.aggregate == "worst" else f"CVaR {ens.level:g}"
     tag = f"  [{ens.base.name}: {how} of {len(problem.problems)} members, {controller}]"
-    return optimize_problem(problem, tag, opts or OptimizeOptions(**options), progress)
+    return optimize_problem(problem, tag, opts or OptimizeOptions(**options))
 
 
-def optimize_ensemble_job(
-    ens, controller: str, out: Path, opts: OptimizeOptions, progress=None, figures: bool = True
-) -> dict:
-    o = optimize_ensemble(ens, controller, opts, progress)
+def optimize_ensemble_job(ens, controller: str, out: Path, opts: OptimizeOptions, figures: bool = True) -> dict:
+    o = optimize_ensemble(ens, controller, opts)
     members = [member_record(m, controller, o.params) for m in ens.members]
     first = ens.split("train")[0].scenario
     res = {
@@ -333,7 +330,7 @@ def optimize_ensemble_job(
         figures_for_run(
             out, first, run(first, controller, o.params), f"{controller} optimised on the ensemble (first train member)"
         )
-    write_json(out / "results.json", res)
+    write_results(out, res)
     return res
 
 
@@ -342,11 +339,10 @@ def optimize_job(
     controller: str,
     out: Path,
     opts: OptimizeOptions,
-    progress=None,
     figures: bool = True,
     trajectories: bool = False,
 ) -> dict:
-    o = optimize_scenario(sc, controller, opts, progress)
+    o = optimize_scenario(sc, controller, opts)
     r = run(sc, controller, o.params)
     res = {"scenario": sc.name, "controller": controller, **_optimisation_record(o), **run_record(sc, r)}
     write_config(out, sc, controller, o.params, **opts.record(scenario_spec(sc, controller)))
@@ -354,7 +350,7 @@ def optimize_job(
         figures_for_run(out, sc, r, f"{controller} optimised")
     if trajectories:
         write_run_trajectories(out, sc, r)
-    write_json(out / "results.json", res)
+    write_results(out, res)
     return res
 
 
@@ -363,7 +359,6 @@ def validate_scenario(
     controller: str,
     params,
     out: Path,
-    progress=None,
     figures: bool = True,
     stem: str = "",
     sumo_dir: Path | None = None,
@@ -382,7 +377,7 @@ def validate_scenario(
     if fcd_period is not None:
         fcd.period_steps(sc, fcd_period)  # checked before SUMO starts
         options = fcd.sumo_options((out / f"{stem}fcd_sumo.xml").resolve(), fcd_period)
-    res = validate(sc, controller, params, sumo_dir, progress=progress, sumo_options=options)
+    res = validate(sc, controller, params, sumo_dir, sumo_options=options)
     traj = res.trajectories
     if traj is None:  # SUMO failed before it produced trajectories
         return res
@@ -422,16 +417,14 @@ def validate_scenario(
     return res
 
 
-def validate_ensemble_job(ens, controller: str, params, out: Path, figures: bool = False, progress=None) -> dict:
+def validate_ensemble_job(ens, controller: str, params, out: Path, figures: bool = False) -> dict:
     """Every member in both simulators, under the controller and without control; the gains SUMO gives."""
     members, failures = [], []
     for m in ens.members:
         d = out / f"{m.split}{m.index}"
         d.mkdir(parents=True, exist_ok=True)
-        res = validate_scenario(m.scenario, controller, params, d, progress, figures)
-        base = validate_scenario(
-            m.scenario, "none", np.zeros(0), d, progress, figures=False, stem="none_", sumo_dir=d / "sumo"
-        )
+        res = validate_scenario(m.scenario, controller, params, d, figures)
+        base = validate_scenario(m.scenario, "none", np.zeros(0), d, figures=False, stem="none_", sumo_dir=d / "sumo")
         rec: dict = {
             "split": m.split,
             "index": m.index,
@@ -479,7 +472,7 @@ def validate_ensemble_job(ens, controller: str, params, out: Path, figures: bool
     }
     write_config(out, ens.base, controller, params, ensemble=ens.to_dict())
     (out / "table.md").write_text(record["table_md"] + "\n")
-    write_json(out / "results.json", record)
+    write_results(out, record)
     return record
 
 
@@ -489,7 +482,6 @@ def validate_job(
     params,
     out: Path,
     figures: bool = True,
-    progress=None,
     trajectories: bool = False,
     fcd_period: float | None = None,
     seeds=None,
@@ -498,9 +490,7 @@ def validate_job(
 ) -> ValidationResult:
     """validate: both simulators on the scenario; with ``seeds`` (or the scenario's sumo.seeds) also SUMO once
     per seed, the controller and no control paired on each (ringsumo.sumo.replicate)."""
-    res = validate_scenario(
-        sc, controller, params, out, progress, figures, trajectories=trajectories, fcd_period=fcd_period
-    )
+    res = validate_scenario(sc, controller, params, out, figures, trajectories=trajectories, fcd_period=fcd_period)
     seeds = list(seeds) if seeds else list(sc.sumo.seeds)
     if seeds and res.compared:
         from .sumo import replicate as rp
@@ -508,7 +498,7 @@ def validate_job(
         sumo_dir = out / "sumo"
         rp.write_seed_configs(sc, sumo_dir, seeds)
         ctrl = {controller: params} if controller != "none" else {}
-        res.replication = rp.replicate(sc, ctrl, sumo_dir, seeds, workers, scheduler, progress)
+        res.replication = rp.replicate(sc, ctrl, sumo_dir, seeds, workers, scheduler)
         if figures and ctrl:
             from . import plots
 
@@ -517,5 +507,5 @@ def validate_job(
             )
     write_config(out, sc, controller, params)
     (out / "table.md").write_text(res.table_md() + "\n")
-    write_json(out / "results.json", res.to_json())
+    write_results(out, res.to_json())
     return res

@@ -6,6 +6,7 @@ Part of the CLI layer. Every stage records whether it passed and why not; the co
 from __future__ import annotations
 
 import functools
+import logging
 import multiprocessing
 import sys
 import time
@@ -18,11 +19,14 @@ import numpy as np
 
 from . import jobs, plots
 from .errors import ignore_sigint, signal_name, terminate_children
-from .io import OutputDir, atomic_write_text, stderr_progress, write_json
+from .io import OutputDir, atomic_write_text, write_json, write_results
 from .metrics import run_energy
 from .models.controllers import CONTROLLERS
+from .progress import Task, from_workers, shown, worker_init
 from .ring import run
 from .scenario import BUILTINS, FLAVOURS, Scenario
+
+_log = logging.getLogger(__name__)
 
 # Keane & Gao, Table 1 and text: average speed [m/s]
 PAPER_TABLE1 = {
@@ -56,10 +60,10 @@ class PipelineConfig:
     budget: int | None = None  # rollouts of the global search
     seed: int = 0
 
-    def optimize(self, sc: Scenario, controller: str, progress):
+    def optimize(self, sc: Scenario, controller: str):
         budget = min(self.budget or 10**9, 120) if self.quick else self.budget  # quick: 5 generations
         opts = jobs.OptimizeOptions(method=self.method, budget=budget, seed=self.seed, maxiter=self.iterations)
-        return jobs.optimize_scenario(sc, controller, opts, progress)
+        return jobs.optimize_scenario(sc, controller, opts)
 
     def scenario(self, name: str) -> Scenario:
         sc = BUILTINS[name]
@@ -75,16 +79,16 @@ class PipelineConfig:
 
 
 class Stage:
-    def __init__(self, name: str, progress):
-        self.name, self.progress = name, progress
+    def __init__(self, name: str):
+        self.name = name
         self.failures: list[str] = []
         self.t0 = time.perf_counter()
-        progress(f"== stage: {name}")
+        _log.info(f"== stage: {name}")
 
     def check(self, ok: bool, why: str):
         if not ok:
             self.failures.append(why)
-            self.progress(f"  FAIL: {why}")
+            _log.warning(f"  FAIL: {why}")
 
     def record(self) -> dict:
         return {"passed": not self.failures, "failures": self.failures, "wall_s": time.perf_counter() - self.t0}
@@ -96,8 +100,8 @@ def _md_table(header, rows) -> str:
     return "\n".join(out)
 
 
-def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
-    st = Stage("reproduce Table 1 on `paper` (forward Euler, dt 0.25 s)", progress)
+def stage_reproduce(cfg: PipelineConfig, out: Path) -> dict:
+    st = Stage("reproduce Table 1 on `paper` (forward Euler, dt 0.25 s)")
     sc = cfg.scenario("paper")
     rows, params = {}, {}
     r_none = run(sc, "none")
@@ -106,11 +110,11 @@ def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
     rows["FS default"] = float(r_def.v.mean())
     optim = {}
     for c in OPTIMISED:
-        o = cfg.optimize(sc, c, progress)
+        o = cfg.optimize(sc, c)
         optim[c] = o.to_json()
         params[c] = o.params
         rows[f"{'FS' if c == 'fs' else 'linear' if c == 'linear' else 'IDM'} optimised"] = o.mean_speed
-        progress(f"  {c}: {o.mean_speed:.4f} m/s after {o.n_evals} evaluations, {o.wall_s:.1f} s")
+        _log.info(f"  {c}: {o.mean_speed:.4f} m/s after {o.n_evals} evaluations, {o.wall_s:.1f} s")
     r_opt = run(sc, "fs", params["fs"])
     # the fuel column (issue 23): each row's run, its fuel over the horizon (ringsumo.metrics.run_energy)
     runs = {"no control": r_none, "FS default": r_def, "FS optimised": r_opt}
@@ -192,11 +196,11 @@ def stage_reproduce(cfg: PipelineConfig, out: Path, progress) -> dict:
     }
 
 
-def twin_optimise(controller: str, cfg: PipelineConfig, out: Path, progress) -> dict:
+def twin_optimise(controller: str, cfg: PipelineConfig, out: Path) -> dict:
     """One controller optimised on sumo-twin: a task of its own, so that the validate stage and the stress
     settings start as soon as the optimisations they need are done (and the two workers share them)."""
     t0 = time.perf_counter()
-    o = cfg.optimize(cfg.scenario("sumo-twin"), controller, progress)
+    o = cfg.optimize(cfg.scenario("sumo-twin"), controller)
     return {
         "passed": True,
         "failures": [],
@@ -207,9 +211,9 @@ def twin_optimise(controller: str, cfg: PipelineConfig, out: Path, progress) -> 
     }
 
 
-def stage_validate(cfg: PipelineConfig, out: Path, progress, *optimised: dict) -> dict:
+def stage_validate(cfg: PipelineConfig, out: Path, *optimised: dict) -> dict:
     """The controllers optimised on sumo-twin (``optimised``: the twin_optimise records) in both simulators."""
-    st = Stage("validate on `sumo-twin` in SUMO (flavour sumo)", progress)
+    st = Stage("validate on `sumo-twin` in SUMO (flavour sumo)")
     sc = cfg.scenario("sumo-twin")
     sumo_dir = out / "sumo" / sc.name
     from .sumo import netgen
@@ -217,15 +221,13 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress, *optimised: dict) -
     netgen.write_scenario_files(sc, out / "sumo", sc.name)
     results = {}
     # figures: only the ones the report shows (each costs about 0.6 s of the pipeline's 45)
-    base = jobs.validate_scenario(
-        sc, "none", np.zeros(0), out, progress, figures=False, stem="twin_none_", sumo_dir=sumo_dir
-    )
+    base = jobs.validate_scenario(sc, "none", np.zeros(0), out, figures=False, stem="twin_none_", sumo_dir=sumo_dir)
     results = {"none": base}
     records = {"none": base.to_json()}
     for o in optimised:
         c = o["controller"]
         results[c] = jobs.validate_scenario(
-            sc, c, np.asarray(o["params"]), out, progress, figures=c == "fs", stem=f"twin_{c}_", sumo_dir=sumo_dir
+            sc, c, np.asarray(o["params"]), out, figures=c == "fs", stem=f"twin_{c}_", sumo_dir=sumo_dir
         )
         records[c] = {**results[c].to_json(), "optimisation": o["optimisation"]}
     rows = []
@@ -290,8 +292,8 @@ def stage_validate(cfg: PipelineConfig, out: Path, progress, *optimised: dict) -
     }
 
 
-def stage_transfer(cfg: PipelineConfig, out: Path, progress, reproduce: dict) -> dict:
-    st = Stage("transfer `paper`-optimised parameters to SUMO", progress)
+def stage_transfer(cfg: PipelineConfig, out: Path, reproduce: dict) -> dict:
+    st = Stage("transfer `paper`-optimised parameters to SUMO")
     paper_params = reproduce["params"]
     sc = cfg.scenario("paper")
     from .sumo import netgen
@@ -300,9 +302,7 @@ def stage_transfer(cfg: PipelineConfig, out: Path, progress, reproduce: dict) ->
     netgen.write_scenario_files(sc, out / "sumo", sc.name)
     results = {}
     for c, p in [("none", np.zeros(0))] + [(c, np.asarray(paper_params[c])) for c in OPTIMISED if c in paper_params]:
-        res = jobs.validate_scenario(
-            sc, c, p, out, progress, figures=c == "fs", stem=f"transfer_{c}_", sumo_dir=sumo_dir
-        )
+        res = jobs.validate_scenario(sc, c, p, out, figures=c == "fs", stem=f"transfer_{c}_", sumo_dir=sumo_dir)
         st.check(res.safe, f"paper in SUMO, {c}: " + "; ".join(res.failures))
         results[c] = res.to_json()
     rows = [
@@ -337,58 +337,55 @@ def stage_transfer(cfg: PipelineConfig, out: Path, progress, reproduce: dict) ->
 
 
 # -- the ring-road transfer: three pieces that run as soon as what they need exists, and their table --------
-def _road_deploy(cfg: PipelineConfig, out: Path, progress, jobs_list) -> dict:
+def _road_deploy(cfg: PipelineConfig, out: Path, jobs_list) -> dict:
     """Run (scenario, controller, params, trained_on, stem) in both simulators; the simulators must agree (the
     sumo flavour is SUMO's step); what a transfer does to safety is a finding for the table, not a failure."""
     from .sumo import netgen
 
-    st = Stage(f"road transfer: {len(jobs_list)} run(s) in both simulators", progress)
+    st = Stage(f"road transfer: {len(jobs_list)} run(s) in both simulators")
     runs = {}
     for sc, c, params, trained_on, stem in jobs_list:
         sumo_dir = out / "sumo" / f"road_stage_{sc.name}"
         if not (sumo_dir / f"{netgen.NET_NAME}.sumocfg").exists():
             netgen.write_scenario_files(sc, out / "sumo", f"road_stage_{sc.name}")
-        res = jobs.validate_scenario(
-            sc, c, params, out, progress, figures=stem == "road_fs_", stem=stem, sumo_dir=sumo_dir
-        )
+        res = jobs.validate_scenario(sc, c, params, out, figures=stem == "road_fs_", stem=stem, sumo_dir=sumo_dir)
         st.check(res.compared and bool(res.agree), f"{sc.name} {c} ({trained_on}): simulators disagree")
         record = {k: v for k, v in res.to_json().items() if k != "table_md"}
         runs[f"{c}, trained on {trained_on}, on {sc.name}"] = {**record, "trained_on": trained_on}
     return {**st.record(), "runs": runs}
 
 
-def road_train(cfg: PipelineConfig, out: Path, progress) -> dict:
+def road_train(cfg: PipelineConfig, out: Path) -> dict:
     """Optimise every controller on the open road; run no control and the road's own optima there."""
     road = cfg.scenario("road")
-    params = {c: cfg.optimize(road, c, progress).params for c in OPTIMISED}
+    params = {c: cfg.optimize(road, c).params for c in OPTIMISED}
     part = _road_deploy(
         cfg,
         out,
-        progress,
         [(road, "none", np.zeros(0), "-", "road_none_")]
         + [(road, c, params[c], road.name, f"road_{c}_own_") for c in OPTIMISED],
     )
     return {**part, "road_params": {c: [float(x) for x in p] for c, p in params.items()}}
 
 
-def road_to_twin(cfg: PipelineConfig, out: Path, progress, trained: dict) -> dict:
+def road_to_twin(cfg: PipelineConfig, out: Path, trained: dict) -> dict:
     """The road's optima deployed on sumo-twin."""
     twin = cfg.scenario("sumo-twin")
     jobs_list = [(twin, c, np.asarray(p), "road", f"road_{c}_to_twin_") for c, p in trained["road_params"].items()]
-    return _road_deploy(cfg, out, progress, jobs_list)
+    return _road_deploy(cfg, out, jobs_list)
 
 
-def twin_to_road(cfg: PipelineConfig, out: Path, progress, validate: dict) -> dict:
+def twin_to_road(cfg: PipelineConfig, out: Path, validate: dict) -> dict:
     """sumo-twin's optima (the validate stage's) deployed on the open road."""
     road = cfg.scenario("road")
     jobs_list = [(road, c, np.asarray(p), "sumo-twin", f"road_{c}_") for c, p in _twin_params(validate).items()]
-    return _road_deploy(cfg, out, progress, jobs_list)
+    return _road_deploy(cfg, out, jobs_list)
 
 
 PIPELINE_GIF_FRAMES = 100  # the pipeline's animation: README-sized, about 3 s of the pool's time (150 frames: 5 s)
 
 
-def animate_twin_fs(cfg: PipelineConfig, out: Path, progress, validate: dict) -> dict:
+def animate_twin_fs(cfg: PipelineConfig, out: Path, validate: dict) -> dict:
     """An animated GIF of the ring under the FollowerStopper optimised on sumo-twin (the validate stage's run,
     recomputed internally: the sumo flavour is SUMO's run to the bit), for the report and the README."""
     import tempfile
@@ -409,7 +406,7 @@ def animate_twin_fs(cfg: PipelineConfig, out: Path, progress, validate: dict) ->
         )  # fmt: skip
         every = max(1, -(-sc.horizon_steps // (PIPELINE_GIF_FRAMES - 1)))
         gif = animate_npz(npz, out / "twin_fs.gif", every=every, title="sumo-twin: FS optimised")
-    progress(f"  twin_fs.gif: {gif['frames']} frames, {gif['bytes'] / 1e6:.2f} MB")
+    _log.info(f"  twin_fs.gif: {gif['frames']} frames, {gif['bytes'] / 1e6:.2f} MB")
     return {"passed": True, "failures": [], "wall_s": time.perf_counter() - t0, "gif": Path(gif["path"]).name}
 
 
@@ -437,7 +434,7 @@ def stress_scenario(cfg: PipelineConfig, overrides: dict) -> Scenario:
     return scenario_from_dict(overrides, twin)
 
 
-def stress_setting(index: int, cfg: PipelineConfig, out: Path, progress, *optimised: dict) -> dict:
+def stress_setting(index: int, cfg: PipelineConfig, out: Path, *optimised: dict) -> dict:
     """One setting of the stress matrix: every twin-optimised controller and no control over its seeds."""
     from .sumo import netgen
     from .sumo.replicate import SAFETY_SUFFIX, figure_cells, replicate, write_seed_configs
@@ -453,7 +450,7 @@ def stress_setting(index: int, cfg: PipelineConfig, out: Path, progress, *optimi
     sumo_dir = netgen.write_scenario_files(sc, out / "sumo", f"stress{index}")["sumocfg"].parent
     seeds = list(range(STRESS_SEEDS[cfg.quick]))
     write_seed_configs(sc, sumo_dir, seeds)
-    rep = replicate(sc, controllers, sumo_dir, seeds, progress=progress)
+    rep = replicate(sc, controllers, sumo_dir, seeds)
     failures = [f"{label}, seed {r.seed}, {r.controller}: {r.error}" for r in rep.runs if not r.ok]
     # a controller failing under a setting is a finding of the table, not a failure of the stage; a SUMO run
     # that did not finish is recorded and the others go on
@@ -589,9 +586,9 @@ def stage_road(out: Path, parts: list, validate: dict | None) -> dict:
     }
 
 
-def stage_sensitivity(cfg: PipelineConfig, out: Path, progress) -> dict:
+def stage_sensitivity(cfg: PipelineConfig, out: Path) -> dict:
     """The paper's no-control baseline under each integrator and step, same physical warm-up and horizon."""
-    st = Stage("integrator / dt sensitivity of the paper's baseline", progress)
+    st = Stage("integrator / dt sensitivity of the paper's baseline")
     sc = cfg.scenario("paper")
     sens = []
     for flavour in FLAVOURS:
@@ -616,7 +613,7 @@ def stage_sensitivity(cfg: PipelineConfig, out: Path, progress) -> dict:
                 }
             )
             st.check(r.gaps.min() > 0, f"sensitivity {flavour} dt={dt}: collision (min gap {r.gaps.min():.3f} m)")
-            progress(f"  sensitivity {flavour:15s} dt={dt:<5g} mean speed {sens[-1]['mean_speed']:.4f} m/s")
+            _log.info(f"  sensitivity {flavour:15s} dt={dt:<5g} mean speed {sens[-1]['mean_speed']:.4f} m/s")
     md_sens = _md_table(
         ["flavour", "dt [s]", "mean speed [m/s]", "min speed [m/s]", "speed std [m/s]"],
         [
@@ -839,34 +836,44 @@ ROAD_TASKS = ("road_train", "road_to_twin", "twin_to_road")
 STRESS_TASKS = tuple(f"stress_{i}" for i in range(len(STRESS_SETTINGS)))
 
 
-def _worker_init() -> None:
-    """A pipeline worker: one thread for the compiled core. The workers already keep the cores busy; a
-    batched loss spreading over both cores as well oversubscribes them (measured: 61 s instead of 4x s)."""
+def _worker_init(logs, level: int) -> None:
+    """A pipeline worker: its log records go to the parent (ringsumo.progress.from_workers), and one thread
+    for the compiled core. The workers already keep the cores busy; a batched loss spreading over both cores
+    as well oversubscribes them (measured: 61 s instead of 4x s)."""
     import numba
 
     ignore_sigint()
+    worker_init(logs, level)
     numba.set_num_threads(1)
 
 
-def _run_tasks(cfg: PipelineConfig, out: Path, progress, workers: int, done: dict) -> None:
+def _run_tasks(cfg: PipelineConfig, out: Path, workers: int, done: dict) -> None:
     """Every task of TASKS, each once the tasks it needs are done; results into ``done`` as they finish (an
-    interrupt leaves there what finished, and stops the running ones at once)."""
-    if workers <= 1:
-        for name, (fn, needs) in TASKS.items():  # listed in an order that runs
-            done[name] = fn(cfg, out, progress, *(done[n] for n in needs))
-        return
-    ctx = multiprocessing.get_context("spawn")  # fresh interpreters: no libsumo state is forked
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+    interrupt leaves there what finished, and stops the running ones at once). Counted here, in the parent."""
+    with Task(_log, "pipeline", len(TASKS), "tasks") as task:
+        if workers <= 1:
+            for name, (fn, needs) in TASKS.items():  # listed in an order that runs
+                done[name] = fn(cfg, out, *(done[n] for n in needs))
+                task.update(len(done), f"pipeline: {name} done ({len(done)}/{len(TASKS)} tasks)")
+            return
+        ctx = multiprocessing.get_context("spawn")  # fresh interpreters: no libsumo state is forked
+        with from_workers(ctx) as logs:
+            _in_pool(cfg, out, workers, done, ctx, logs, task)
+
+
+def _in_pool(cfg: PipelineConfig, out: Path, workers: int, done: dict, ctx, logs, task: Task) -> None:
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=logs)
     futures: dict = {}
     try:
         while len(done) < len(TASKS):
             for name, (fn, needs) in TASKS.items():
                 if name not in futures and all(n in done for n in needs):
-                    futures[name] = ex.submit(fn, cfg, out, stderr_progress, *(done[n] for n in needs))
+                    futures[name] = ex.submit(fn, cfg, out, *(done[n] for n in needs))
             finished, _ = wait([f for k, f in futures.items() if k not in done], return_when=FIRST_COMPLETED)
             for name, f in futures.items():
                 if f in finished:
                     done[name] = f.result()
+                    task.update(len(done), f"pipeline: {name} done ({len(done)}/{len(TASKS)} tasks)")
     except KeyboardInterrupt:
         for name, f in futures.items():  # keep what finished, then stop the running ones at once
             if f.done() and not f.cancelled() and f.exception() is None:
@@ -885,15 +892,20 @@ def _twin_params(validate: dict) -> dict:
 def run_pipeline(
     out,
     quick: bool = False,
-    progress=None,
+    progress: bool = False,
     workers: int = 2,
     method: str = jobs.DEFAULT_METHOD,
     budget: int | None = None,
     seed: int = 0,
 ) -> int:
     """Run the five stages; with workers > 1 they share a process pool (the transfer to SUMO waits for Table 1,
-    the ring-road transfer for sumo-twin's optimised parameters)."""
-    progress = progress or stderr_progress
+    the ring-road transfer for sumo-twin's optimised parameters). Progress through the ``ringsumo.pipeline``
+    logger (``progress``: on stderr, ringsumo.progress.shown), the workers' in this process."""
+    with shown(progress):
+        return _run_pipeline(out, quick, workers, method, budget, seed)
+
+
+def _run_pipeline(out, quick: bool, workers: int, method: str, budget: int | None, seed: int) -> int:
     cfg = PipelineConfig(quick=quick, method=method, budget=budget, seed=seed)
     t0 = time.perf_counter()
     with OutputDir(out) as od:
@@ -916,7 +928,7 @@ def run_pipeline(
         interrupted = None
         done: dict[str, Any] = {}
         try:
-            _run_tasks(cfg, d, progress, workers, done)
+            _run_tasks(cfg, d, workers, done)
         except KeyboardInterrupt as e:
             interrupted = e
         for k in ("reproduce", "validate", "transfer", "sensitivity"):
@@ -936,7 +948,7 @@ def run_pipeline(
         res["stages_finished"] = [k for k in STAGES if k in res]
         res["passed"] = interrupted is None and all(res[k]["passed"] for k in STAGES)
         atomic_write_text(d / "report.md", report_md(res))
-        write_json(d / "results.json", res)
+        write_results(d, res)
     if interrupted is not None:
         raise interrupted  # the output holds the finished stages; the command still exits as interrupted
     for k, key in (

@@ -14,6 +14,7 @@ Part of the CLI layer: it drives the optimizer's kernels too.
 
 from __future__ import annotations
 
+import logging
 import os
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -23,10 +24,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .progress import Task, shown
+
 if TYPE_CHECKING:
     from .ring import Horizon
     from .scenario import Scenario
 
+_log = logging.getLogger(__name__)
 CONTROLLERS = ("fs", "linear", "idm")  # the built-in controllers the optimiser tunes (``none`` runs in each)
 # a place: (built-in scenario, flavour), one kernel choice each (flavour, its IDM form, the geometry)
 PLACES: dict[str, tuple[str, str]] = {
@@ -183,12 +187,15 @@ def units_of(groups: Sequence[str]) -> list[tuple[str, str, str]]:
     return first + rest
 
 
-def warm(
-    groups: Sequence[str] = DEFAULT, jobs: int | None = None, progress: Callable[[str], None] | None = None
-) -> WarmResult:
+def warm(groups: Sequence[str] = DEFAULT, jobs: int | None = None, progress: bool = False) -> WarmResult:
     """Compile the kernels ``groups`` (names of :data:`GROUPS`) serve: each place's forward run, then the other
-    units, in ``jobs`` processes side by side (default: one a core; 1: all in this process). ``progress`` is
-    handed a line as each unit finishes."""
+    units, in ``jobs`` processes side by side (default: one a core; 1: all in this process). A line as each
+    unit finishes, through the ``ringsumo.warm`` logger (``progress``: on stderr, ringsumo.progress.shown)."""
+    with shown(progress):
+        return _warm(groups, jobs)
+
+
+def _warm(groups: Sequence[str], jobs: int | None) -> WarmResult:
     unknown = [g for g in groups if g not in GROUPS]
     if unknown:
         raise ValueError(f"unknown warm group {unknown[0]!r}: choose from {', '.join(GROUPS)}")
@@ -199,21 +206,22 @@ def warm(
     jobs = max(1, min(len(tasks), jobs or os.cpu_count() or 1))
     t0 = time.perf_counter()
     done: list[tuple[str, float]] = []
+    with Task(_log, "warm", len(tasks), "units") as task:
 
-    def finished(r: tuple[str, float]) -> None:
-        done.append(r)
-        if progress is not None:
-            progress(f"warm: {r[0]} {r[1]:.1f} s ({len(done)}/{len(tasks)}, {time.perf_counter() - t0:.0f} s in all)")
+        def finished(r: tuple[str, float]) -> None:
+            done.append(r)
+            line = f"warm: {r[0]} {r[1]:.1f} s ({len(done)}/{len(tasks)}, {time.perf_counter() - t0:.0f} s in all)"
+            task.update(len(done), line)
 
-    if jobs == 1:
-        for t in tasks:
-            finished(_unit(*t))
-    else:
-        import multiprocessing as mp
+        if jobs == 1:
+            for t in tasks:
+                finished(_unit(*t))
+        else:
+            import multiprocessing as mp
 
-        # spawn: a fresh interpreter (a fork would copy this process's numba state and threads)
-        with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
-            for phase in (tasks[:n_first], tasks[n_first:]):  # the forward runs first: every set-up runs one
-                for f in as_completed([pool.submit(_unit, *t) for t in phase]):
-                    finished(f.result())
+            # spawn: a fresh interpreter (a fork would copy this process's numba state and threads)
+            with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
+                for phase in (tasks[:n_first], tasks[n_first:]):  # the forward runs first: every set-up runs one
+                    for f in as_completed([pool.submit(_unit, *t) for t in phase]):
+                        finished(f.result())
     return WarmResult(time.perf_counter() - t0, tuple(done), jobs)

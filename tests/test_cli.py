@@ -129,7 +129,7 @@ def test_version_negative_numbers_and_params_from(cli, tmp_path):
     from ringsumo import __version__
 
     p = cli("--version")
-    assert p.returncode == 0 and p.stdout.strip() == f"ringsumo {__version__}"
+    assert p.returncode == 0 and p.stdout.splitlines()[0] == f"ringsumo {__version__}"  # then the provenance
     # numbers that start with a minus sign are values, not options
     p = cli(
         "simulate",

@@ -67,7 +67,9 @@ def test_simulate_results_are_documented(tmp_path):
         sc, "fs", np.array(CONTROLLERS["fs"].default_params), tmp_path, **_with_trajectories(jobs.simulate_job)
     )
     res = json.loads((tmp_path / "results.json").read_text())
-    assert res == json.loads(json.dumps(rec.to_json()))  # the file is the typed record's to_json()
+    # the file is the typed record's to_json(), and which software wrote it (ringsumo.provenance)
+    assert {k: v for k, v in res.items() if k != "provenance"} == json.loads(json.dumps(rec.to_json()))
+    assert _undocumented(res["provenance"], doc) == []
     assert {"scenario", "metrics", "objective", "warmup"} <= set(res)
     assert _undocumented(res, doc) == []
     assert _undocumented(res["metrics"], doc) == []

@@ -191,7 +191,7 @@ def test_road_through_the_python_api_and_a_sweep(tmp_path):
         f"pi = {list(CONTROLLERS['pi'].default_params)}\n"
         "[sweep.grid]\nhorizon_steps = [240]\n"
     )
-    summary = run_sweep(f, tmp_path / "s", progress=lambda m: None)
+    summary = run_sweep(f, tmp_path / "s")
     assert summary["ok"] == 4 and not summary["failed"]
 
 

@@ -53,8 +53,11 @@ def test_simulate_is_bit_identical(tmp_path, cli):
             d,
         )
         assert p.returncode == 0, p.stderr
-        outs.append((d / "results.json").read_bytes())
-    assert outs[0] == outs[1]
-    res = json.loads(outs[0])
+        outs.append(json.loads((d / "results.json").read_text()))
+        assert outs[-1]["provenance"]["argv"][-1] == str(d)  # the command line that wrote it
+    for r in outs:
+        del r["provenance"]
+    assert outs[0] == outs[1]  # json reads the floats back exactly: the results agree to the bit
+    res = outs[0]
     for key in ("mean_speed", "flow_veh_per_h", "min_gap", "collisions", "objective"):
         assert key in res

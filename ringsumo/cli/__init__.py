@@ -5,10 +5,13 @@ place that joins the simulator, the optimiser and SUMO."""
 from __future__ import annotations
 
 import argparse
+import contextlib
+import logging
 import os
 import signal
 import sys
 
+from .. import progress, provenance
 from ..errors import ConfigError, Interrupted, SimulationError, signal_name, signal_of
 from . import (
     animate,
@@ -53,19 +56,72 @@ COMMANDS = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from .. import __version__
+class _Version(argparse.Action):
+    """``--version``: the package's version, then the rest of what results.json records of the software and
+    the machine (ringsumo.provenance.collect), one ``key: value`` a line."""
 
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        record = provenance.collect()
+        lines = [f"ringsumo {record['ringsumo_version']}"]
+        lines += [f"{k}: {'-' if v is None else v}" for k, v in record.items() if k not in ("ringsumo_version", "argv")]
+        print("\n".join(lines))
+        parser.exit(0)
+
+
+def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(
         prog="ringsumo",
         description="Optimise an AV controller on a ring road with an exact adjoint, "
         "then validate it in SUMO through libsumo.",
     )
-    ap.add_argument("--version", action="version", version=f"ringsumo {__version__}")
+    ap.add_argument(
+        "--version",
+        action=_Version,
+        help="the version, the git commit, numba's, numpy's, scipy's and SUMO's versions, the machine",
+    )
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for command in COMMANDS:
         command.add_parser(sub)
+    for p in sub.choices.values():  # every command, here once rather than in each command's module
+        verbosity_args(p)
     return ap
+
+
+def verbosity_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("output").add_mutually_exclusive_group()
+    g.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        help="no progress lines or bars, nor compile notices: warnings and errors only",
+    )
+    g.add_argument("-v", "--verbose", action="store_true", help="debug lines too (each names the module it comes from)")
+
+
+def _level(args) -> int:
+    return progress.QUIET if args.quiet else progress.VERBOSE if args.verbose else progress.NORMAL
+
+
+@contextlib.contextmanager
+def _quiet_compiles(quiet: bool):
+    """-q silences ringsumo._jit's compile notices too (RINGSUMO_QUIET_COMPILE, which the worker processes
+    inherit); the variable is put back as it was, for a caller that runs main() again."""
+    before = os.environ.get("RINGSUMO_QUIET_COMPILE")
+    if quiet:
+        os.environ["RINGSUMO_QUIET_COMPILE"] = "1"
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("RINGSUMO_QUIET_COMPILE", None)
+        else:
+            os.environ["RINGSUMO_QUIET_COMPILE"] = before
+
+
+_log = logging.getLogger(__name__)
 
 
 def _raise_interrupted(signum, frame):
@@ -80,10 +136,13 @@ def install_signal_handlers() -> dict:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(_join_negative_values(list(sys.argv[1:] if argv is None else argv)))
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(_join_negative_values(argv))
     previous = install_signal_handlers()
     try:
-        return int(args.func(args) or 0)
+        with progress.to_stderr(_level(args)), _quiet_compiles(args.quiet), provenance.command(argv):
+            _log.debug("%s", " ".join(f"{k}={v}" for k, v in provenance.collect().items() if k != "argv"))
+            return int(args.func(args) or 0)
     except ConfigError as e:
         print(f"ringsumo {args.command}: error: {e}", file=sys.stderr)
         return 2

@@ -16,7 +16,6 @@ from .options import (
     method_args,
     overrides_from_args,
     params_from_args,
-    progress,
     scenario_args,
     scenario_from_args,
 )
@@ -73,7 +72,7 @@ def run(args):
     if ens is not None:
         _no_ensemble_files(args)
         with OutputDir(args.out) as out:
-            res = jobs.optimize_ensemble_job(ens, args.controller, out.path, opts, progress, not args.no_figures)
+            res = jobs.optimize_ensemble_job(ens, args.controller, out.path, opts, not args.no_figures)
         print(
             f"{ens.base.name}  {args.controller} optimised on {len(ens.split('train'))} train members "
             f"({res['method']}): mean objective {res['objective']!r}  {res['wall_s']:.1f} s"
@@ -98,7 +97,7 @@ def run(args):
 
     with OutputDir(args.out) as out:
         res = jobs.optimize_job(
-            sc, args.controller, out.path, opts, progress, not args.no_figures, trajectories=args.trajectories
+            sc, args.controller, out.path, opts, not args.no_figures, trajectories=args.trajectories
         )
     o = res["optimization"]
     print(

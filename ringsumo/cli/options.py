@@ -11,7 +11,6 @@ import tomllib
 import numpy as np
 
 from ..errors import ConfigError
-from ..io import stderr_progress
 from ..models.controllers import CONTROLLERS
 from ..scenario import builtin_names, load_scenario
 
@@ -126,9 +125,6 @@ def bounds_from_args(text: str | None):
     if len(nums) % 2:
         raise ConfigError("bounds", "must be low:high pairs separated by commas")
     return [(nums[i], nums[i + 1]) for i in range(0, len(nums), 2)]
-
-
-progress = stderr_progress
 
 
 def method_args(p, budget=None):

@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 from ..errors import ConfigError, signal_name, signal_of
-from .options import check_method_args, method_args, progress
+from .options import check_method_args, method_args
 
 PIPELINE_BUDGET = 1000  # rollouts an optimisation in the pipeline: its nine optimisations within its 45 s target
 # (measured: 1,500 took 54.5 s with the road stage, 1,000 39.3 s, with Table 1 and sumo-twin as good)
@@ -35,7 +35,6 @@ def run(args):
         return pipeline.run_pipeline(
             out,
             quick=args.quick,
-            progress=progress,
             workers=args.workers,
             method=args.method,
             budget=args.budget,

@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from ..io import OutputDir, write_json
+from ..io import OutputDir, write_results
 from .options import params_args, params_from_args, scenario_args, scenario_from_args
 
 
@@ -61,7 +61,7 @@ def write_stability(r, sc, out: Path, figures: bool = True) -> dict:
         plots.eigenvalues(out / "eigenvalues.png", r.eigenvalues, r.least_stable_eigenvalue, label)
         if r.transfer is not None:
             plots.transfer(out / "transfer.png", r.transfer.omega_rad_per_s, r.transfer.gain, label)
-    write_json(out / "results.json", res)
+    write_results(out, res)
     return res
 
 

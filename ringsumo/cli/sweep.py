@@ -5,7 +5,6 @@ from __future__ import annotations
 import sys
 
 from ..errors import ConfigError, signal_name, signal_of
-from .options import progress
 
 
 def add_parser(sub):
@@ -24,7 +23,7 @@ def run(args):
     if args.workers is not None and args.workers < 1:
         raise ConfigError("workers", f"must be an integer >= 1 (got {args.workers})")
     try:
-        summary = sweep.run_sweep(args.file, args.out, workers=args.workers, progress=progress)
+        summary = sweep.run_sweep(args.file, args.out, workers=args.workers)
     except KeyboardInterrupt as e:  # run_sweep wrote the tables of what finished before passing it on
         print(
             f"ringsumo sweep: interrupted by {signal_name(e)}; the finished points are in {args.out}/points.jsonl "

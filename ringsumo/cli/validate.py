@@ -12,7 +12,6 @@ from .options import (
     overrides_from_args,
     params_args,
     params_from_args,
-    progress,
     scenario_args,
     scenario_from_args,
 )
@@ -55,7 +54,7 @@ def run(args):
     if ens is not None:
         _no_ensemble_files(args)
         with OutputDir(args.out) as out:
-            members = jobs.validate_ensemble_job(ens, args.controller, p, out.path, progress=progress)
+            members = jobs.validate_ensemble_job(ens, args.controller, p, out.path)
         print(members["table_md"])
         if members["failures"]:
             print("validation FAILED: " + "; ".join(members["failures"]), file=sys.stderr)
@@ -86,7 +85,6 @@ def run(args):
             p,
             out.path,
             figures=not args.no_figures,
-            progress=progress,
             trajectories=args.trajectories,
             fcd_period=fcd_period,
             seeds=seeds,

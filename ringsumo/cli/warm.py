@@ -36,9 +36,7 @@ def run(args):
         raise ConfigError("for", f"must name groups of {', '.join(GROUPS)} (got {args.groups!r})")
     if args.jobs is not None and args.jobs < 1:
         raise ConfigError("jobs", f"must be an integer >= 1 (got {args.jobs})")
-    import sys
-
-    r = warm(groups, args.jobs, progress=lambda line: print(line, file=sys.stderr, flush=True))
+    r = warm(groups, args.jobs)
     names = ", ".join(dict.fromkeys(groups))
     procs = f"{r.jobs} process" + ("es" if r.jobs > 1 else "")
     print(f"compiled core cached: {names} ({r.seconds:.1f} s, {procs}, {len(r.units)} units)")

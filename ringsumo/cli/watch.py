@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from .options import params_args, params_from_args, progress, scenario_args, scenario_from_args
+from .options import params_args, params_from_args, scenario_args, scenario_from_args
 
 
 def add_parser(sub):
@@ -27,7 +27,7 @@ def run(args):
     p = params_from_args(sc, args.controller, args.params, params_from=args.params_from)
     from ..sumo import watch
 
-    res = watch.watch(sc, args.controller, p, args.end, args.screenshot, progress)
+    res = watch.watch(sc, args.controller, p, args.end, args.screenshot)
     if "closed_at_s" in res:
         print(f"{sc.name}  controller={args.controller}: the SUMO window was closed at t = {res['closed_at_s']:g} s")
         return 0

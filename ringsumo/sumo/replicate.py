@@ -17,6 +17,7 @@ reported as deterministic (an interval of zero width stands for every seed, said
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import tempfile
 import time
@@ -28,10 +29,13 @@ import numpy as np
 from ..errors import SimulationError
 from ..metrics import safety
 from ..parallel import map_unordered
+from ..progress import Task
 from ..ring import RingSystem, place_avs, resolve_params
 from ..scenario import Scenario
 from . import netgen
 from .runner import SumoRing, _Recorder
+
+_log = logging.getLogger(__name__)
 
 CONFIDENCE = 0.95  # of the intervals of the paired gain (Student's t over the seeds)
 STATE_PRECISION = 17  # digits of SUMO's saved state: a double to the bit
@@ -330,7 +334,6 @@ def replicate(
     seeds,
     workers: int = 1,
     scheduler: str = "",
-    progress=None,
     sumo_options=(),
 ) -> Replication:
     """Run ``controllers`` ({name: params}) and no control in SUMO over ``seeds``, paired, on ``workers``
@@ -340,11 +343,12 @@ def replicate(
     seeds = [int(k) for k in seeds]
     tasks, deterministic = seed_tasks(sc, controllers, files_dir, seeds, sumo_options)
     runs: list[SeedResult] = []
-    for res in map_unordered(run_seed, tasks, workers, scheduler, field="scheduler"):
-        runs += res
-        if progress:
+    tag = f"  [sumo {sc.name} {sc.sumo.label()}]"
+    with Task(_log, tag, len(tasks), "seeds") as task:  # in this process, as each seed's task comes back
+        for k, res in enumerate(map_unordered(run_seed, tasks, workers, scheduler, field="scheduler"), 1):
+            runs += res
             r = res[0]
-            progress(f"  [sumo {sc.name} {sc.sumo.label()}] seed {r.seed} done" + (f": {r.error}" if r.error else ""))
+            task.update(k, f"{tag} seed {r.seed} done" + (f": {r.error}" if r.error else ""))
     names = [c for c in controllers if c != "none"]
     summaries = {c: summarize(runs, c, deterministic) for c in names}
     return Replication(sc, seeds, [t.seed for t in tasks], deterministic, runs, summaries, time.perf_counter() - t0)

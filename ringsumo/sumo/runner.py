@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import logging
 import subprocess
 import tempfile
 import time
@@ -20,6 +21,7 @@ import numpy as np
 
 from .. import lanes
 from ..errors import SimulationError
+from ..progress import Task
 from ..ring import RingSystem, place_avs
 from ..scenario import Scenario
 from . import netgen
@@ -31,6 +33,9 @@ SUPPORTED_SUMO = (1, 28)  # (major, minor): every 1.28.x release
 SUMO_PIN = f"~={SUPPORTED_SUMO[0]}.{SUPPORTED_SUMO[1]}.0"  # >= 1.28.0, == 1.28.*
 AV_SPEED_MODE = 0  # setSpeed is applied as given: no safe-speed, accel or decel checks by SUMO
 AV_COLOR = (220, 30, 30, 255)  # the AVs from the start of the horizon on (sumo-gui, ringsumo watch)
+PROGRESS_EVERY = 100  # [steps] between updates of a run's bar
+PROGRESS_LINE_EVERY = 5000  # [steps] between its plain lines (CI logs)
+_log = logging.getLogger(__name__)
 CONNECT_TIMEOUT_S = 60.0  # a traci SUMO process must listen within this (sumo-gui takes about a second)
 
 
@@ -314,7 +319,6 @@ class SumoRing:
         av_idx,
         warmup_steps: int,
         horizon_steps: int,
-        progress=None,
         on_step=None,
     ) -> SumoRun:
         """Run warm-up on SUMO's humans from the inserted initial state, then hand the AVs to the controller of
@@ -331,11 +335,12 @@ class SumoRing:
         if on_step is not None:
             on_step(0, rec.X[0], rec.V[0])
         t_start = time.perf_counter()
-        self.drive(rec, 0, warmup_steps, progress=progress, on_step=on_step)
-        if av_idx is None:
-            av_idx = place_avs(self.sc, rec.V[warmup_steps])
-            system = RingSystem.from_scenario(self.sc, system.controller.name, av_idx)
-        self.drive(rec, warmup_steps, horizon_steps, system, params, av_idx, progress, on_step)
+        with Task(_log, f"sumo {self.sc.name}", rec.steps, "steps") as task:
+            self.drive(rec, 0, warmup_steps, on_step=on_step, task=task)
+            if av_idx is None:
+                av_idx = place_avs(self.sc, rec.V[warmup_steps])
+                system = RingSystem.from_scenario(self.sc, system.controller.name, av_idx)
+            self.drive(rec, warmup_steps, horizon_steps, system, params, av_idx, on_step, task)
         wall = time.perf_counter() - t_start
         if self.reader == "subscriptions":
             for vid in self.ids:
@@ -395,11 +400,12 @@ class SumoRing:
         system: RingSystem | None = None,
         params=None,
         av_idx=(),
-        progress=None,
         on_step=None,
+        task: Task | None = None,
     ):
         """Steps t0 .. t0 + steps - 1, recorded into ``rec`` (state t0 must be there): the AVs ``av_idx`` under
-        the controller of ``system`` (none: humans only), a road's first car on its profile."""
+        the controller of ``system`` (none: humans only), a road's first car on its profile; ``task``: the
+        run's progress (ringsumo.progress.Task over every step of the run)."""
         if steps <= 0:  # (a watch that ends within the warm-up: the AVs are not handed over, nor coloured)
             return
         ls, sc = self.ls, self.sc
@@ -445,8 +451,9 @@ class SumoRing:
             self.advance(rec, t, energy=system is not None)
             if on_step is not None:
                 on_step(t + 1, X[t + 1], V[t + 1])
-            if progress and (t + 1) % 5000 == 0:
-                progress(f"  [sumo {sc.name}] step {t + 1}/{rec.steps}")
+            if task is not None and (t + 1) % PROGRESS_EVERY == 0:
+                line = f"  [sumo {sc.name}] step {t + 1}/{rec.steps}" if (t + 1) % PROGRESS_LINE_EVERY == 0 else None
+                task.update(t + 1, line)
 
     # -- the pieces of a controlled step: also what the SUMO backend of ringsumo.envs drives -------------------
     def hand_over(self, av_idx):

@@ -141,7 +141,6 @@ def validate(
     params,
     files_dir: Path,
     reader: str = "getters",
-    progress=None,
     sumo_options=(),
 ) -> ValidationResult:
     """Run both simulators and compare them. ``sumo_options``: more options for the SUMO run (an --fcd-output)."""
@@ -153,7 +152,7 @@ def validate(
     try:
         with SumoRing(sc, files_dir, reader, sumo_options) as ring:
             # SUMO's own drivers (not the twin) form their own jam: the AVs are placed on SUMO's state
-            sr = ring.run(system, params, av_idx if twin else None, sc.warmup_steps, sc.horizon_steps, progress)
+            sr = ring.run(system, params, av_idx if twin else None, sc.warmup_steps, sc.horizon_steps)
     except SimulationError as e:
         return ValidationResult(sc.name, controller, [str(e)], flavour=sc.flavour, params=[float(p) for p in params])
     w = sc.warmup_steps

@@ -5,6 +5,7 @@ trajectories to the bit. The humans are coloured by speed, the AVs red once thei
 
 from __future__ import annotations
 
+import logging
 import os
 import tempfile
 import time
@@ -17,6 +18,8 @@ from ..ring import RingSystem, resolve_params, warmup
 from ..scenario import Scenario
 from . import netgen
 from .runner import SumoRing, SumoStartError, exit_status, telling_line
+
+_log = logging.getLogger(__name__)
 
 VIEW = "View #0"  # sumo-gui's first (only) view
 SPEED_RANGE = (0.0, 25.0)  # colour scale [m/s], the figures' and the GIF's (ringsumo.animate)
@@ -127,7 +130,6 @@ def watch(
     params,
     end_s: float | None = None,
     screenshot=None,
-    progress=None,
 ) -> dict:
     """Run the scenario in sumo-gui for ``end_s`` seconds of simulated time (default: warm-up and horizon).
 
@@ -166,15 +168,15 @@ def watch(
                 cx, cy, r = 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * MARGIN * max(x1 - x0, y1 - y0)
                 ls.gui.setBoundary(VIEW, cx - r, cy - r, cx + r, cy + r)
                 colours = SpeedColours(ls, ring.ids, av_idx, w, system.has_controller)
-                run = ring.run(system, params, av_idx, w, steps - w, progress, on_step=colours)
+                run = ring.run(system, params, av_idx, w, steps - w, on_step=colours)
                 if shot is not None:
                     fd, shot_tmp = tempfile.mkstemp(dir=shot.parent, prefix=f".{shot.name}.", suffix=".tmp.png")
                     os.close(fd)
                     os.unlink(shot_tmp)  # SUMO writes the file itself
                     ls.gui.screenshot(VIEW, shot_tmp)  # at the view's own size: a round ring
                     ls.simulationStep()  # sumo-gui takes the screenshot when it draws the next step
-                elif progress:
-                    progress(f"ringsumo watch: the run ended at t = {steps * sc.dt:g} s; close the SUMO window")
+                else:
+                    _log.info(f"ringsumo watch: the run ended at t = {steps * sc.dt:g} s; close the SUMO window")
             # the context's exit waited for sumo-gui to quit: the screenshot is complete
             if shot is not None and shot_tmp is not None:
                 place_screenshot(shot_tmp, shot)

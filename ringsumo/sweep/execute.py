@@ -4,6 +4,7 @@ appending every finished point to points.jsonl so that an interrupted sweep resu
 from __future__ import annotations
 
 import json
+import logging
 import os
 import time
 import traceback
@@ -12,13 +13,15 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, signal_name
-from ..io import stderr_progress, to_json, write_json
+from ..io import to_json, write_json, write_results
 from ..models.controllers import get_controller
 from ..parallel import map_unordered
+from ..progress import Task, shown
 from .grid import GridPoint, points, scenario_of
 from .outputs import plot_penetration, robustness, write_table
 from .spec import load_sweep
 
+_log = logging.getLogger(__name__)
 STABILITY_MAX_N = 300  # [-] beyond this a ring with AVs may need dense eigenvalues, O(n^3): not per point
 
 
@@ -158,8 +161,14 @@ def _terminate_partial_line(jsonl: Path):
                 f.write(b"\n")
 
 
-def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
-    progress = progress or stderr_progress
+def run_sweep(path, out, workers: int | None = None, progress: bool = False) -> dict:
+    """Run the sweep file ``path`` into ``out`` (resuming the points a previous run there finished): the
+    summary, also written as summary.json. ``progress``: show it on stderr (ringsumo.progress.shown)."""
+    with shown(progress):
+        return _run_sweep(path, out, workers)
+
+
+def _run_sweep(path, out, workers: int | None) -> dict:
     spec = load_sweep(path)
     out = Path(out)
     try:
@@ -178,7 +187,7 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
     _terminate_partial_line(jsonl)
     all_points = points(spec)
     todo = [p for p in all_points if p.id not in done]
-    progress(f"sweep: {len(all_points)} points, {len(done)} already finished, {len(todo)} to run")
+    _log.info(f"sweep: {len(all_points)} points, {len(done)} already finished, {len(todo)} to run")
     t0 = time.perf_counter()
     rows = list(done.values())
     interrupted = None
@@ -187,15 +196,17 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
             run_point, todo, workers or spec.workers, spec.scheduler, field="sweep.scheduler", pool_for_one=True
         )
         try:
-            with open(jsonl, "a") as f:
+            with open(jsonl, "a") as f, Task(_log, "sweep", len(all_points), "points") as task:
+                task.update(len(rows))
                 for row in results:
                     f.write(json.dumps(json.loads(to_json(row))) + "\n")
                     f.flush()
                     os.fsync(f.fileno())
                     rows.append(row)
-                    progress(
+                    task.update(
+                        len(rows),
                         f"  [{len(rows)}/{len(all_points)}] {row['controller']} n_av={row['n_av']} "
-                        + (f"mean speed {row['mean_speed']:.3f} m/s" if row["status"] == "ok" else row["error"])
+                        + (f"mean speed {row['mean_speed']:.3f} m/s" if row["status"] == "ok" else row["error"]),
                     )
         except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: stop the points, then write what finished
             interrupted = e
@@ -231,7 +242,7 @@ def run_sweep(path, out, workers: int | None = None, progress=None) -> dict:
     if spec.robustness and spec.mode == "optimize":
         summary["robustness"] = robustness(rows, out)
     plot_penetration(rows, out / "penetration.png")
-    write_json(out / "summary.json", summary)
+    write_results(out, summary, "summary.json")
     if interrupted is not None:
         raise interrupted  # the tables hold what finished; the caller still learns that it was stopped
     return summary
