@@ -560,10 +560,12 @@ def warmup_rollout(sc: Scenario, record: bool = False):
 _WARMUP_CACHE: dict = {}
 
 
-def warmup(sc: Scenario) -> Warmup:
-    """Run (and memoise: it does not depend on the controller) the human-only warm-up of a scenario."""
-    # fields the warm-up does not read (the loss's terms weigh the horizon, the safety layer acts on AVs)
-    key = sc.replace(
+def warmup_key(sc: Scenario) -> Scenario:
+    """The scenario with the fields the warm-up and the AVs' placement do not read set to their defaults: equal
+    keys, equal warm-ups (what :func:`warmup` and the environments' start states, ringsumo.envs._rings, are
+    memoised by)."""
+    # the loss's terms weigh the horizon, the safety layer acts on AVs
+    return sc.replace(
         av_policy="shared",
         horizon_steps=1,
         energy_weight=0.0,
@@ -572,6 +574,11 @@ def warmup(sc: Scenario) -> Warmup:
         brake_decel=Scenario.brake_decel,
         safety=False,
     )
+
+
+def warmup(sc: Scenario) -> Warmup:
+    """Run (and memoise: it does not depend on the controller) the human-only warm-up of a scenario."""
+    key = warmup_key(sc)
     if key in _WARMUP_CACHE:
         return _WARMUP_CACHE[key]
     X, V = warmup_rollout(sc, record=True)
@@ -648,6 +655,7 @@ __all__ = [
     "place_avs",
     "rollout",
     "warmup",
+    "warmup_key",
     "run",
     "Run",
     "Warmup",

@@ -9,8 +9,8 @@ from conftest import run_doc_example
 from gymnasium.utils import seeding
 from gymnasium.utils.env_checker import check_env
 
-from ringsumo.envs import RingEnv, RingParallelEnv, make_vec
-from ringsumo.envs._rings import perturbed
+from ringsumo.envs import RingEnv, RingParallelEnv, _rings, make_vec
+from ringsumo.envs._rings import WARMUP_SEEDS, draw_warmup_seed, warmup_scenario
 from ringsumo.optimizer.loss import loss
 from ringsumo.ring import Horizon, RingSystem, place_avs, resolve_params, warmup_rollout
 from ringsumo.scenario import load_scenario
@@ -23,7 +23,7 @@ def short(name="sumo-twin", **kw):
 
 
 @pytest.mark.parametrize("obs", ["local", "global"])
-@pytest.mark.parametrize("reward", ["loss", "desired-velocity"])
+@pytest.mark.parametrize("reward", ["desired-velocity", "loss"])
 def test_check_env_passes(obs, reward):
     env = RingEnv(short(), obs=obs, reward=reward, render_mode="rgb_array")
     check_env(env, skip_render_check=False)
@@ -50,9 +50,11 @@ def test_registered_ids():
 def _fs_through_env(sc, seed, flavour_check=True):
     """The FollowerStopper's run, once by the simulator and once through RingEnv with its accelerations as the
     commands: (env states, simulator states, env return, simulator loss)."""
-    env = RingEnv(sc, accel_bounds=(-50.0, 50.0), obs="global")
-    env.reset(seed=seed)
-    psc = perturbed(sc, seeding.np_random(seed)[0])  # what reset drew
+    env = RingEnv(sc, accel_bounds=(-50.0, 50.0), obs="global", reward="loss")
+    _, info = env.reset(seed=seed)
+    w = draw_warmup_seed(seeding.np_random(seed)[0], WARMUP_SEEDS)  # what reset drew
+    assert info["warmup_seed"] == w
+    psc = warmup_scenario(sc, w)
     x0, v0 = warmup_rollout(psc, record=False)
     av = place_avs(psc, v0)
     system = RingSystem.from_scenario(psc, "fs", av)
@@ -73,9 +75,13 @@ def _fs_through_env(sc, seed, flavour_check=True):
     return np.array(Xe), np.array(Ve), X, V, ret, loss(problem, p).loss
 
 
-@pytest.mark.parametrize("name", ["sumo-twin", "paper", "road"])
+@pytest.mark.parametrize("name", ["sumo-twin", "paper", "road", "sumo-twin+safety"])
 def test_commands_step_like_the_controller_and_the_return_is_minus_the_loss(name):
-    sc = short(name) if name != "road" else load_scenario("road").replace(horizon_steps=200)
+    """FollowerStopper's accelerations as the commands give its run to the bit; with safety (the scenario's
+    field) the environment caps them as the layer caps the controller, so the run inside the layer."""
+    base, _, safety = name.partition("+")
+    sc = short(base) if base != "road" else load_scenario("road").replace(horizon_steps=200)
+    sc = sc.replace(safety=bool(safety))
     Xe, Ve, X, V, ret, F = _fs_through_env(sc, seed=7)
     assert np.array_equal(Xe, X) and np.array_equal(Ve, V)  # the same arithmetic, to the bit
     assert ret == pytest.approx(-F, rel=1e-11, abs=1e-6)  # the return is the paper's loss, negated
@@ -86,20 +92,103 @@ def test_seed_draws_the_perturbation():
     o1, i1 = env.reset(seed=3)
     o2, _ = env.reset(seed=3)
     o3, i3 = env.reset(seed=4)
+    assert i1["warmup_seed"] != i3["warmup_seed"]  # (seeds 3 and 4 draw different warm-ups of the 64)
     assert np.array_equal(o1, o2) and not np.array_equal(o1, o3)
+    one = RingEnv(short(), obs="global", warmup_seeds=1)  # a bank of one warm-up: every seed starts there
+    assert all(np.array_equal(one.reset(seed=s)[0], one.reset(seed=0)[0]) for s in (1, 2, 3))
+    many = RingEnv(short(), warmup_seeds=None)
+    assert max(many.reset(seed=s)[1]["warmup_seed"] for s in range(3)) > 2**40  # any 63-bit seed
 
 
-def test_collision_terminates():
-    env = RingEnv(short(), accel_bounds=(-7.0, 10.0))
-    env.reset(seed=0)
-    for _ in range(200):  # full throttle into the leader
-        _, r, term, trunc, info = env.step(np.array([10.0]))
-        if term:
+def _episode(env, seed, steps, action_seed=0):
+    """(observations, rewards, verdicts, states x and v) of one episode from reset(seed) under random actions."""
+    obs, _ = env.reset(seed=seed)
+    b = env.unwrapped._batch
+    env.action_space.seed(action_seed)
+    out = [obs, b.x[0].copy(), b.v[0].copy()]
+    for _ in range(steps):
+        obs, r, term, trunc, _ = env.step(env.action_space.sample())
+        out += [obs, np.float64(r), np.array([term, trunc]), b.x[0].copy(), b.v[0].copy()]
+        if term or trunc:
             break
-    assert term and not trunc and info["min_gap"] <= 0.0
-    assert r < -1e3  # the headway penalty
-    with pytest.raises(gym.error.ResetNeeded):
-        env.step(np.array([0.0]))
+    return out
+
+
+@pytest.mark.parametrize("name", ["sumo-twin", "road"])
+def test_cached_reset_gives_the_full_warmups_episode_to_the_bit(name):
+    """The first reset to a warm-up seed runs the warm-up; a later one (another environment, same process)
+    copies its end state from the cache: the episodes after both, and after the warm-up run here by hand, are
+    the same to the bit (observations, rewards, verdicts, states)."""
+    sc = short(name) if name != "road" else load_scenario("road").replace(horizon_steps=150)
+    seed = 5
+    w = draw_warmup_seed(seeding.np_random(seed)[0], WARMUP_SEEDS)
+    psc = warmup_scenario(sc, w)
+    _rings._STARTS.pop(_rings.warmup_key(psc), None)  # the first reset below runs the warm-up
+    first = _episode(RingEnv(sc), seed, 150)
+    assert _rings.warmup_key(psc) in _rings._STARTS
+    size = len(_rings._STARTS)
+    cached = _episode(RingEnv(sc), seed, 150)
+    assert len(_rings._STARTS) == size  # (the second reset ran no warm-up: it added nothing)
+    x0, v0 = warmup_rollout(psc, record=False)  # the full warm-up, run here
+    assert np.array_equal(first[1], x0) and np.array_equal(first[2], v0)
+    assert len(first) == len(cached) > 20
+    for a, b in zip(first, cached, strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_collision_terminates_with_the_penalty():
+    for reward in ("desired-velocity", "loss"):
+        env = RingEnv(short(), accel_bounds=(-7.0, 10.0), reward=reward, collision_penalty=42.0)
+        env.reset(seed=0)
+        for _ in range(200):  # full throttle into the leader
+            _, r, term, trunc, info = env.step(np.array([10.0]))
+            if term:
+                break
+        assert term and not trunc and info["min_gap"] <= 0.0
+        if reward == "loss":
+            assert r < -1e3  # the loss's own gap penalty
+        else:
+            assert r == -42.0
+        with pytest.raises(gym.error.ResetNeeded):
+            env.step(np.array([0.0]))
+
+
+def test_safety_layer_keeps_full_throttle_from_colliding():
+    """Full throttle collides within 200 steps (above); inside the safety layer (safety=True) it drives the
+    whole horizon, the layer holding the AV back."""
+    env = RingEnv(short(horizon_steps=400), accel_bounds=(-7.0, 10.0), safety=True)
+    assert env.scenario.safety
+    env.reset(seed=0)
+    b = env.unwrapped._batch
+    i = b.av[0, 0]
+    for _ in range(400):
+        v = b.v[0, i]
+        _, r, term, trunc, info = env.step(np.array([10.0]))
+        assert not term and info["min_gap"] > 0.0
+    assert trunc
+    assert b.v[0, i] - v < 10.0 * env.scenario.dt  # the last step's acceleration capped below the command
+
+
+def test_desired_velocity_reward_is_the_documented_formula():
+    """r = max(|v*| - |v - v*|, 0) / |v*| - headway_weight * mean over AVs of max(1 - h / headway_min, 0),
+    h = gap / speed, computed here from the states the steps reached."""
+    sc = short(n_av=2, av_placement="even")
+    env = RingEnv(sc, headway_min=3.0, headway_weight=0.5)  # a headway term that bites at this ring's spacing
+    env.reset(seed=1)
+    b = env.unwrapped._batch
+    rng = np.random.default_rng(0)
+    terms = []
+    for _ in range(60):
+        _, r, term, _, _ = env.step(rng.uniform(-1.0, 1.0, 2).astype(np.float32))
+        assert not term
+        v, g, av = b.v[0], b.G[0], b.av[0]
+        vstar = np.full_like(v, sc.equilibrium_speed)
+        top = np.linalg.norm(vstar)
+        h = g[av] / v[av]
+        cost = np.mean(np.maximum(1.0 - h / 3.0, 0.0))
+        assert r == pytest.approx(max(top - np.linalg.norm(v - vstar), 0.0) / top - 0.5 * cost, rel=1e-12, abs=1e-15)
+        terms.append(cost)
+    assert max(terms) > 0.0  # the headway term did cost
 
 
 @pytest.mark.parametrize(
@@ -126,9 +215,18 @@ def test_bad_options_name_the_field():
         ({"reward": "speed"}, "reward"),
         ({"accel_bounds": (1, 2)}, "accel_bounds"),
         ({"backend": "flow"}, "backend"),
+        ({"headway_min": -1.0}, "headway_min"),
+        ({"headway_weight": float("nan")}, "headway_weight"),
+        ({"collision_penalty": "big"}, "collision_penalty"),
+        ({"safety": "yes"}, "safety"),
+        ({"warmup_seeds": 0}, "warmup_seeds"),
+        ({"horizon": 10}, "horizon"),  # not an option: the scenario's horizon_steps is
     ):
-        with pytest.raises(ConfigError, match=field):
+        with pytest.raises(ConfigError, match=f"^{field}: ") as e:
             RingEnv(short(), **kw)
+        assert "\n" not in str(e.value)
+    with pytest.raises(ConfigError, match="the options are obs, reward"):
+        make_vec(short(), num_envs=2, horizon=10)
 
 
 def test_vector_env_equals_single_envs_with_autoreset():
@@ -151,6 +249,36 @@ def test_vector_env_equals_single_envs_with_autoreset():
         assert np.array_equal(te, teref) and np.array_equal(tr, trref)
         resets += int(tr.sum())
     assert resets == 2 * N
+
+
+def test_partial_reset_equals_gymnasiums_own():
+    """reset(options={"reset_mask": m}) against gymnasium's SyncVectorEnv of RingEnvs given the same mask: the
+    masked rings start over (their own generators; a seed restarts one), the others go on, to the bit."""
+    sc = short(horizon_steps=40)
+    N = 3
+    vec = make_vec(sc, num_envs=N)
+    ref = gym.vector.SyncVectorEnv([lambda: RingEnv(sc) for _ in range(N)])
+    vec.reset(seed=2)
+    ref.reset(seed=2)
+    rng = np.random.default_rng(4)
+    for k, mask in enumerate(([True, False, False], [False, True, True], [False, False, True])):
+        for _ in range(10):
+            a = rng.uniform(-1, 1, (N, 1)).astype(np.float32)
+            o, r, _, _, _ = vec.step(a)
+            oref, rref, _, _, _ = ref.step(a)
+            assert np.array_equal(o, oref) and np.array_equal(r, rref)
+        m = np.array(mask)
+        before = o.copy()
+        seed = [None, 9, None] if k == 1 else None
+        o, info = vec.reset(seed=seed, options={"reset_mask": m})
+        oref, _ = ref.reset(seed=seed, options={"reset_mask": m})
+        assert np.array_equal(o, oref)
+        assert np.array_equal(o[~m], before[~m]) and not np.array_equal(o[m], before[m])
+        assert np.all(info["step"][m] == 0) and np.all(info["step"][~m] > 0)
+    with pytest.raises(ValueError, match="reset_mask"):
+        vec.reset(options={"reset_mask": [True] * N})
+    with pytest.raises(ValueError, match="reset_mask only"):
+        vec.reset(options={"mask": np.ones(N, bool)})
 
 
 def test_parallel_vector_env_equals_serial():

@@ -10,19 +10,24 @@ from ringsumo.scenario import load_scenario
 
 
 @pytest.mark.parametrize(
-    "sc",
+    "sc, safety",
     [
-        load_scenario("sumo-twin").replace(warmup_steps=2000, horizon_steps=150),
-        load_scenario("road").replace(horizon_steps=150),
+        (load_scenario("sumo-twin").replace(warmup_steps=2000, horizon_steps=150), False),
+        (load_scenario("sumo-twin").replace(warmup_steps=2000, horizon_steps=150), True),
+        (load_scenario("road").replace(horizon_steps=150), False),
     ],
-    ids=["sumo-twin", "road"],
+    ids=["sumo-twin", "sumo-twin-safety", "road"],
 )
-def test_sumo_backend_equals_the_internal_one_to_the_bit(sc):
-    internal = RingEnv(sc, obs="global")
-    sumo = RingEnv(sc, obs="global", backend="sumo")
+def test_sumo_backend_equals_the_internal_one_to_the_bit(sc, safety):
+    """Three episodes; the third repeats the first's warm-up seed, so SUMO starts it from the state it saved at
+    the end of that warm-up (--load-state) instead of driving the warm-up again: the same to the bit too."""
+    internal = RingEnv(sc, obs="global", safety=safety)
+    sumo = RingEnv(sc, obs="global", backend="sumo", safety=safety)
     try:
-        for seed in (1, 2):  # two episodes: the second starts a new SUMO session
+        for k, seed in enumerate((1, 2, 1)):  # each episode a new SUMO session
             o1, i1 = internal.reset(seed=seed)
+            loaded = i1["warmup_seed"] in sumo._sumo._saved
+            assert loaded == (k == 2)
             o2, i2 = sumo.reset(seed=seed)
             assert np.array_equal(o1, o2) and np.array_equal(i1["av_indices"], i2["av_indices"])
             internal.action_space.seed(seed)

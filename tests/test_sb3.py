@@ -9,13 +9,12 @@ pytest.importorskip("stable_baselines3")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from conftest import run_doc_example  # noqa: E402
-from gymnasium.utils import seeding  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.env_checker import check_env  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecCheckNan, VecMonitor  # noqa: E402
 
 from ringsumo.envs import RingEnv, make_vec  # noqa: E402
-from ringsumo.envs._rings import EnvConfig, perturbed  # noqa: E402
+from ringsumo.envs._rings import EnvConfig, warmup_scenario  # noqa: E402
 from ringsumo.envs.sb3 import (  # noqa: E402
     LOCAL_TO_MLP,
     RAW_ACTION_BOUND,
@@ -113,7 +112,7 @@ def test_the_converted_policy_drives_the_same_run_in_the_simulator():
     np.testing.assert_allclose(w, start, rtol=1e-6, atol=1e-7)  # (float32 weights)
     seed = 7
     obs, info = env.reset(seed=seed)
-    psc = perturbed(sc, seeding.np_random(seed)[0])  # what reset drew
+    psc = warmup_scenario(sc, info["warmup_seed"])  # what reset drew
     x0, v0 = warmup_rollout(psc, record=False)
     av = place_avs(psc, v0)
     assert list(av) == list(info["av_indices"])

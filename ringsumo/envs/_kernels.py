@@ -1,7 +1,7 @@
 """The environments' compiled step: the core's commanded step (ringsumo.kernels) and, in the same call, each
 ring's reward, verdicts and observation (ringsumo.envs._rings documents them). One call for all B rings: the
-per-step work of an environment stays out of Python, which costs more than the ring itself (measured: the
-NumPy form of the reward and observation took some 60 us a step, the 41-car ring under 1 us).
+per-step work of an environment stays out of Python, which costs more than the ring itself (a NumPy form of
+the reward and observation was measured far slower than the 41-car ring's step).
 
 The steps are compiled per choice of flavour, IDM form and geometry (ringsumo.kernels.Choice), like the core's
 kernels. The SUMO backend calls :func:`account` on SUMO's states, the very code the internal step runs after it moves
@@ -15,6 +15,7 @@ from ringsumo.optimizer.loss import penalty
 
 from .. import kernels
 from .._jit import check_cache, njit, specialise
+from ..models.safety import cap
 
 LOSS, DESIRED_VELOCITY = 0, 1  # reward kinds
 LOCAL, GLOBAL = 0, 1  # observation kinds
@@ -25,8 +26,10 @@ def _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info):
     """State t[b] of ring b (speeds v[b], gaps G[b]) into the running sums; the reward of the step that reached
     it into r[b] (the loss kind: F_{t-1} - F_t), the verdicts, the observation obs[b] and info[b] = (mean speed
     [m/s], minimum gap [m]). ``spec`` = (reward kind, observation kind, horizon steps, target speed [m/s],
-    v_scale [m/s], gap_scale [m])."""
-    reward_kind, obs_kind, horizon, target, v_scale, gap_scale = spec
+    v_scale [m/s], gap_scale [m], headway_min [s], headway_weight [-], collision_penalty [-], then the safety
+    layer's on/off, b, s, tau, which :func:`_safe_commands` reads)."""
+    reward_kind, obs_kind, horizon, target, v_scale, gap_scale = spec[0], spec[1], spec[2], spec[3], spec[4], spec[5]
+    headway_min, headway_weight, collision_penalty = spec[6], spec[7], spec[8]
     n = v.shape[1]
     q, s2, dev, vsum, gmin = 0.0, 0.0, 0.0, 0.0, np.inf
     for i in range(n):
@@ -44,9 +47,18 @@ def _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info):
     trunc[b] = (t[b] >= horizon) and not crash
     if reward_kind == LOSS:
         r[b] = F[b] - f
+    elif crash:
+        r[b] = -collision_penalty
     else:
         top = target * np.sqrt(n)
-        r[b] = 0.0 if crash else max(top - np.sqrt(dev), 0.0) / top
+        short = 0.0  # the AVs' mean shortfall of time headway below headway_min, as a share of it
+        k = av.shape[1]
+        if headway_min > 0.0:
+            for q_ in range(k):
+                i = av[b, q_]
+                if v[b, i] > 0.0:  # (at a standstill no headway is short)
+                    short += max(1.0 - G[b, i] / (v[b, i] * headway_min), 0.0)
+        r[b] = max(top - np.sqrt(dev), 0.0) / top - headway_weight * short / max(k, 1)
     F[b] = f
     info[b, 0], info[b, 1] = vsum / n, gmin
     if obs_kind == GLOBAL:
@@ -71,7 +83,29 @@ def account(rows, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info):
 
 
 @njit(inline="always")
+def _safe_commands(b, v, G, av, u, spec):
+    """With the safety layer on (spec[9]), the commands u[b] capped as the layer caps a controller's output
+    (ringsumo.models.safety: min(command, cap)), on the state's gaps G[b], the AVs' and their leaders' speeds."""
+    if spec[9]:
+        n = v.shape[1]
+        for q in range(av.shape[1]):
+            i = av[b, q]
+            j = i - 1 if i > 0 else n - 1
+            c = cap(G[b, i], v[b, i], v[b, j], spec[10], spec[11], spec[12])
+            if not u[b, q] <= c:
+                u[b, q] = c
+
+
+@njit
+def safe_commands(rows, v, G, av, u, spec):
+    """:func:`_safe_commands` of the rings ``rows`` (the SUMO backend's commands, before they go to SUMO)."""
+    for k in range(rows.shape[0]):
+        _safe_commands(rows[k], v, G, av, u, spec)
+
+
+@njit(inline="always")
 def _ring_step(flavour, form, geo, rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far):
+    _safe_commands(b, v, G, av, u, spec)
     kernels.commanded_ring(flavour, form, geo, rings, b, x, v, av, u, t, a, g, far, G)
     t[b] += 1
     _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info)
@@ -80,7 +114,8 @@ def _ring_step(flavour, form, geo, rings, b, x, v, av, u, t, G, S, Q, F, spec, o
 @specialise(kernels.check_choice, what="the environment step")
 def env_step(flavour, form, geo):
     def env_step(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, b0, b1):
-        """Rings b0 .. b1 - 1 one step under the AVs' commands u (B, k) [m/s^2] (ringsumo.kernels.commanded_ring),
+        """Rings b0 .. b1 - 1 one step under the AVs' commands u (B, k) [m/s^2] (capped in place by the safety
+        layer when it is on, then ringsumo.kernels.commanded_ring),
         each ring's step counter t[b] on, then :func:`_account`. Many rings share the cores in blocks of rings
         (ringsumo._jit.over_rings), each block by this kernel: the results equal the serial ones to the bit."""
         n = x.shape[1]

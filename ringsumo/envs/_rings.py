@@ -3,18 +3,33 @@ compiled call (ringsumo.envs._kernels.env_step), the observations and the reward
 vector environment B = num_envs, the PettingZoo environment one ring whose AVs are the agents; the SUMO
 backend replaces only the stepping (ringsumo.envs.sumo_backend).
 
-An episode. ``reset(seed)`` draws the warm-up's perturbation from the environment's generator (seeded by
-``seed``): the perturbed vehicle uniformly among all, its position and speed offsets the scenario's
-perturb_position and perturb_speed times U(0.5, 1) each. The human-only warm-up (scenario.warmup_steps, the
-internal simulator's own, ringsumo.ring.warmup_rollout) then forms the wave, the AVs are placed by the
-scenario's rule (tail-of-jam: at the end of the jam, so which vehicle it is depends on the seed), and the
-horizon's horizon_steps steps are the episode: truncated after them, terminated at once when a gap is <= 0
-(a collision). A road has no perturbation (its leader's profile is the disturbance): its episodes do not
-depend on the seed.
+An episode. ``reset(seed)`` draws a warm-up seed w from the environment's generator (seeded by ``seed``):
+uniformly among 0 .. warmup_seeds - 1 (the bank of K = warmup_seeds warm-ups, default WARMUP_SEEDS), or among
+all 63-bit integers with ``warmup_seeds=None``. Warm-up seed w fixes the warm-up's perturbation, drawn from
+``numpy.random.default_rng(w)``: the perturbed vehicle uniformly among all, its position and speed offsets
+the scenario's perturb_position and perturb_speed times U(0.5, 1) each (:func:`perturbed`). The human-only
+warm-up (scenario.warmup_steps, the internal simulator's own, ringsumo.ring.warmup_rollout) then forms the
+wave, the AVs are placed by the scenario's rule (tail-of-jam: at the end of the jam, so which vehicle it is
+depends on the perturbation), and the horizon's horizon_steps steps are the episode: truncated after them,
+terminated at once when a gap is <= 0 (a collision). A road has no perturbation (its leader's profile is the
+disturbance): its episodes do not depend on the seed.
+
+The warm-up's end state (and the AVs placed on it) depends only on the perturbed scenario, so it is computed
+once per process and kept in memory (:func:`episode_start`, keyed by the perturbed scenario without the
+fields the warm-up does not read, ringsumo.ring.warmup_key): the first reset that draws a warm-up seed runs the
+warm-up, every later one copies its end state. The episode that follows is the same to the bit either way
+(tests/test_envs.py).
 
 Rewards (``reward=``):
 
-- ``"loss"`` (default): the paper's loss (ringsumo.optimizer.loss), negated, step by step. Its terms are
+- ``"desired-velocity"`` (default): Flow's wave-attenuation reward with a headway term and a collision
+  penalty. r = max(|v*| - |v - v*|, 0) / |v*| - headway_weight * c_h, with v the speeds of all vehicles, v*
+  the vector of target_speed [m/s] (default: the scenario's equilibrium speed) and |.| the Euclidean norm (1
+  when every vehicle drives at the target, 0 at or beyond a distance |v*|); c_h = the mean over the AVs of
+  max(1 - h / headway_min, 0), h = gap / speed [s] the AV's time headway (no cost at a standstill), so the
+  term lies in [-headway_weight, 0] and is 0 while every AV keeps headway_min or more (Flow's merge
+  environment's form). The step that ends in a collision gives r = -collision_penalty instead.
+- ``"loss"``: the paper's loss (ringsumo.optimizer.loss), negated, step by step. Its terms are
   l(s_t) = sum_i (v_i,t - vbar_i)^2 - vbar_i + P(gap_i,t) with vbar_i the mean over the whole horizon, which
   is not known at step t; so the reward of step t is the loss's increment, r_t = F_{t-1} - F_t, where F_t is
   the paper's loss of the states 0 .. t (vbar_i taken over those states; F_{-1} = 0, so the first reward holds
@@ -22,11 +37,9 @@ Rewards (``reward=``):
   F_t = sum_{s<=t} sum_i (v_i,s^2 - v_i,s + P(gap_i,s)) - sum_i S_i,t^2 / (t + 1),  S_i,t = sum_{s<=t} v_i,s,
   it is computed from running sums, and the undiscounted return of a full episode is exactly -F of the
   horizon, what the adjoint minimises (tests/test_envs.py checks it against optimizer.loss.objective). The
-  reward depends on the running sums S, not only on the observation.
-- ``"desired-velocity"``: Flow's wave-attenuation reward, max(|v*| - |v - v*|, 0) / |v*| with v the speeds of
-  all vehicles, v* the vector of target_speed [m/s] (default: the scenario's equilibrium speed) and |.| the
-  Euclidean norm: 1 when every vehicle drives at the target, 0 at or beyond a distance |v*|, and 0 on a
-  collision.
+  reward depends on the running sums S, not only on the observation; a collision costs the loss's own gap
+  penalty P (headway_weight and collision_penalty do not apply). PPO does not learn from it
+  (docs/results/rl.md): it is for comparing with the adjoint.
 
 Observations (``obs=``), float32:
 
@@ -37,12 +50,19 @@ Observations (``obs=``), float32:
 
 The action: each AV's acceleration command [m/s^2], a Box (k,) within ``accel_bounds`` (default the AV
 controllers' clamp, ringsumo.models.controllers.IDM_A_MIN .. IDM_A_MAX), stepped by the flavour exactly as an
-AV's controller output is (the kernels replace the controller's value by the command).
+AV's controller output is (the kernels replace the controller's value by the command). With ``safety=True``
+(the scenario's ``safety`` field, ringsumo.models.safety) the command is first capped by the safety layer, as
+a controller's output is: min(command, cap(gap, speed, leader speed)), with the scenario's safety_decel,
+safety_gap and safety_tau.
+
+Every option, its unit and default: :meth:`EnvConfig.make`.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
@@ -52,13 +72,14 @@ import numpy as np
 from .._jit import cores, over_rings, specialised
 from ..errors import ConfigError
 from ..models.controllers import IDM_A_MAX, IDM_A_MIN
-from ..ring import RingSystem, place_avs, warmup_rollout
+from ..ring import RingSystem, place_avs, warmup_key, warmup_rollout
 from ..scenario import Scenario, load_scenario
 from . import _kernels
 
 OBSERVATIONS = ("local", "global")
-REWARDS = ("loss", "desired-velocity")
+REWARDS = ("desired-velocity", "loss")
 PERTURB_SCALE = (0.5, 1.0)  # the warm-up's perturbation: the scenario's offsets times U(0.5, 1) [-]
+WARMUP_SEEDS = 64  # the default bank of warm-up seeds a reset draws from (see the module docstring)
 # below this the thread pool's start costs more than sharing the rings saves; on a machine whose cores are busy
 # with other work the parallel step is slower at any size (benchmarks/bench_envs.py): make_vec(parallel=False)
 PARALLEL_MIN_RINGS = 64
@@ -66,17 +87,56 @@ PARALLEL_MIN_RINGS = 64
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """An environment's settings, checked once (one-line ConfigError naming the field)."""
+    """An environment's settings, checked once (one-line ConfigError naming the field); every environment of
+    ringsumo.envs takes them as keywords (:meth:`make` documents each)."""
 
     scenario: Scenario
     obs: str = "local"
-    reward: str = "loss"
+    reward: str = "desired-velocity"
     accel_low: float = IDM_A_MIN  # [m/s^2] the action's lower bound
     accel_high: float = IDM_A_MAX  # [m/s^2] its upper bound
     target_speed: float = math.nan  # [m/s] desired-velocity reward's target; nan: the equilibrium speed
+    headway_min: float = 1.0  # [s] the AVs' time headway below which the desired-velocity reward costs
+    headway_weight: float = 0.1  # [-] weight of that headway term
+    collision_penalty: float = 100.0  # [-] the desired-velocity reward of the step that collides, negated
+    warmup_seeds: int | None = WARMUP_SEEDS  # the bank of warm-up seeds a reset draws from; None: unbounded
 
     @classmethod
-    def make(cls, scenario, obs="local", reward="loss", accel_bounds=None, target_speed=None) -> "EnvConfig":
+    def make(
+        cls,
+        scenario: Any = "sumo-twin",
+        obs: str = "local",
+        reward: str = "desired-velocity",
+        accel_bounds=None,
+        target_speed=None,
+        headway_min: float = 1.0,
+        headway_weight: float = 0.1,
+        collision_penalty: float = 100.0,
+        safety: bool | None = None,
+        warmup_seeds: int | None = WARMUP_SEEDS,
+        **unknown: Any,
+    ) -> "EnvConfig":
+        """The settings, each checked:
+
+        - ``scenario``: a built-in name, a TOML file or a ringsumo.scenario.Scenario (default ``sumo-twin``);
+        - ``obs``: ``"local"`` (default; each AV's speed, gap, leader speed) or ``"global"`` (the whole ring);
+        - ``reward``: ``"desired-velocity"`` (default) or ``"loss"`` (the module docstring defines both);
+        - ``accel_bounds``: (low, high) [m/s^2] of the action's Box, low < 0 < high (default the AV
+          controllers' clamp, -7 .. 3);
+        - ``target_speed`` [m/s] > 0: the desired-velocity reward's target (default the equilibrium speed);
+        - ``headway_min`` [s] >= 0: the AVs' time headway under which the desired-velocity reward's headway
+          term costs (default 1 s; 0 turns the term off);
+        - ``headway_weight`` [-] >= 0: that term's weight (default 0.1: at most 0.1 a step);
+        - ``collision_penalty`` [-] >= 0: the step that collides rewards -collision_penalty (default 100, a
+          hundred steps' best reward);
+        - ``safety``: True runs the AVs' commands through the safety layer (the scenario's ``safety`` field,
+          ringsumo.models.safety), False not; None (default) keeps the scenario's own;
+        - ``warmup_seeds``: K >= 1, the bank of warm-up seeds 0 .. K - 1 a reset draws from (default 64;
+          each one's end state is computed once per process), or None: any 63-bit seed (a new warm-up nearly
+          every reset)."""
+        if unknown:
+            name = next(iter(unknown))
+            raise ConfigError(name, f"is not an environment option; the options are {', '.join(OPTIONS)}")
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(str(scenario))
         if obs not in OBSERVATIONS:
             raise ConfigError("obs", f"must be one of {', '.join(OBSERVATIONS)} (got {obs!r})")
@@ -88,7 +148,33 @@ class EnvConfig:
         target = sc.equilibrium_speed if target_speed is None else float(target_speed)
         if not (math.isfinite(target) and target > 0):
             raise ConfigError("target_speed", f"must be a speed > 0 m/s (got {target_speed!r})")
-        return cls(sc, obs, reward, lo, hi, target)
+        for name, value, unit in (
+            ("headway_min", headway_min, "s"),
+            ("headway_weight", headway_weight, ""),
+            ("collision_penalty", collision_penalty, ""),
+        ):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0.0 <= value < math.inf):
+                raise ConfigError(name, f"must be a finite number >= 0{' ' + unit if unit else ''} (got {value!r})")
+        if safety is not None:
+            if not isinstance(safety, bool):
+                raise ConfigError("safety", f"must be True, False or None (the scenario's own) (got {safety!r})")
+            sc = sc.replace(safety=safety)
+        if warmup_seeds is not None and (
+            isinstance(warmup_seeds, bool) or not isinstance(warmup_seeds, (int, np.integer)) or warmup_seeds < 1
+        ):
+            raise ConfigError("warmup_seeds", f"must be an integer >= 1 or None (got {warmup_seeds!r})")
+        return cls(
+            sc,
+            obs,
+            reward,
+            lo,
+            hi,
+            target,
+            float(headway_min),
+            float(headway_weight),
+            float(collision_penalty),
+            None if warmup_seeds is None else int(warmup_seeds),
+        )
 
     @property
     def n_avs(self) -> int:
@@ -110,6 +196,9 @@ class EnvConfig:
         return self.scenario.spacing
 
 
+OPTIONS = tuple(inspect.signature(EnvConfig.make).parameters)[1:-1]  # the keywords make takes, scenario aside
+
+
 def perturbed(sc: Scenario, rng: np.random.Generator) -> Scenario:
     """The scenario with the warm-up's perturbation drawn from ``rng`` (see the module docstring)."""
     if not sc.geo.periodic:  # an open road: the leader's profile makes the wave
@@ -119,6 +208,38 @@ def perturbed(sc: Scenario, rng: np.random.Generator) -> Scenario:
     return sc.replace(
         perturb_vehicle=j, perturb_position=sc.perturb_position * float(dx), perturb_speed=sc.perturb_speed * float(dv)
     )
+
+
+def draw_warmup_seed(rng: np.random.Generator, warmup_seeds: int | None) -> int:
+    """The warm-up seed a reset draws from its generator: uniform in 0 .. warmup_seeds - 1 (None: 0 .. 2^63 - 1)."""
+    return int(rng.integers(2**63 - 1 if warmup_seeds is None else warmup_seeds))
+
+
+def warmup_scenario(sc: Scenario, warmup_seed: int) -> Scenario:
+    """The scenario perturbed as warm-up seed ``warmup_seed`` perturbs it."""
+    return perturbed(sc, np.random.default_rng(warmup_seed))
+
+
+START_CACHE_SIZE = 4096  # end states kept (one is 2 n doubles and the AVs: 41 cars, under 1 kB)
+_STARTS: OrderedDict = OrderedDict()  # warmup_key(perturbed scenario) -> (x, v, av), least recently used first
+
+
+def episode_start(psc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x, v, AVs) at the horizon's start of the perturbed scenario ``psc``: its human-only warm-up's end state
+    and the AVs placed on it, computed once per process and then copied (read-only arrays)."""
+    key = warmup_key(psc)
+    start = _STARTS.get(key)
+    if start is None:
+        x, v = warmup_rollout(psc, record=False)
+        start = (x, v, place_avs(psc, v))
+        for a in start:
+            a.setflags(write=False)
+        _STARTS[key] = start
+        if len(_STARTS) > START_CACHE_SIZE:
+            _STARTS.popitem(last=False)
+    else:
+        _STARTS.move_to_end(key)
+    return start
 
 
 def check_action(action, k: int, low: float, high: float, batch: int | None = None) -> np.ndarray:
@@ -155,6 +276,7 @@ class RingBatch:
         # the partials' function value, which the step does not call (numba types a function value in Python on
         # every call)
         self.rings = self.system.rings(np.zeros((self.B, 0, 0)), t0=sc.warmup_steps)._replace(ctrl_p=None)
+        safety = sc.safety_numbers
         self.spec = (
             _kernels.LOSS if cfg.reward == "loss" else _kernels.DESIRED_VELOCITY,
             _kernels.LOCAL if cfg.obs == "local" else _kernels.GLOBAL,
@@ -162,6 +284,11 @@ class RingBatch:
             float(cfg.target_speed),
             float(cfg.v_scale),
             float(cfg.gap_scale),
+            cfg.headway_min,
+            cfg.headway_weight,
+            cfg.collision_penalty,
+            safety is not None,
+            *(safety or (0.0, 0.0, 0.0)),  # the safety layer's (b [m/s^2], s [m], tau [s])
         )
         B, n = self.B, self.n
         self.x, self.v, self.G = np.zeros((B, n)), np.zeros((B, n)), np.zeros((B, n))
@@ -173,6 +300,8 @@ class RingBatch:
         self.obs = np.zeros((B, cfg.obs_size), np.float32)
         self.r, self.term, self.trunc = np.zeros(B), np.zeros(B, bool), np.zeros(B, bool)
         self.stats = np.zeros((B, 2))  # each ring's mean speed [m/s] and minimum gap [m], this state
+        self.warmup_seed = np.zeros(B, np.int64)  # the warm-up seed each ring's episode started from
+        self._starts: dict[int, tuple] = {}  # warm-up seed -> episode_start (skips the key's cost on a repeat)
         self._u = np.zeros((B, self.k))
         self.parallel = (B >= PARALLEL_MIN_RINGS and cores() > 1) if parallel is None else bool(parallel)
         self._step: Any = _kernels.env_step[self.system.choice]  # then (after its first call) its specialisation
@@ -183,10 +312,16 @@ class RingBatch:
 
     # -- episodes --------------------------------------------------------------------------------------
     def start(self, b: int, rng: np.random.Generator) -> None:
-        """A new episode on ring b: perturbation from rng, warm-up, AVs placed, running sums from state 0."""
-        sc = perturbed(self.cfg.scenario, rng)
-        x, v = warmup_rollout(sc, record=False)
-        self.set_state(b, x, v, place_avs(sc, v))
+        """A new episode on ring b: a warm-up seed from rng, that warm-up's end state (computed once:
+        :func:`episode_start`), the AVs on it, running sums from state 0."""
+        w = draw_warmup_seed(rng, self.cfg.warmup_seeds)
+        start = self._starts.get(w)
+        if start is None:
+            start = episode_start(warmup_scenario(self.cfg.scenario, w))
+            if self.cfg.warmup_seeds is not None:  # (a bounded bank: every entry may come again)
+                self._starts[w] = start
+        self.set_state(b, *start)
+        self.warmup_seed[b] = w
 
     def set_state(self, b: int, x, v, av) -> None:
         """Ring b at the horizon's start state (x, v) with AVs av (what the SUMO backend hands over)."""
@@ -230,4 +365,5 @@ class RingBatch:
             "mean_speed": float(self.stats[b, 0]),  # [m/s] over every vehicle, this state
             "min_gap": float(self.stats[b, 1]),  # [m] this state
             "loss": float(self.Q[b] - (self.S[b] @ self.S[b]) / (self.t[b] + 1)),  # the paper's loss, states 0 .. t
+            "warmup_seed": int(self.warmup_seed[b]),  # the warm-up this episode started from
         }

@@ -3,7 +3,7 @@
 Agent ``av<i>`` is the AV that is vehicle i (the placement does not depend on the seed unless it is
 tail-of-jam, which places one AV, or random, drawn from scenario.av_seed). Each agent observes its own speed,
 gap and leader speed (RingEnv's local observation, its three entries) and commands its own acceleration; all
-share the ring's reward (the AVs cooperate on one loss). The agents leave together when the episode ends.
+share the ring's reward (the AVs cooperate on one reward). The agents leave together when the episode ends.
 """
 
 from __future__ import annotations
@@ -25,10 +25,11 @@ from ._rings import EnvConfig, RingBatch, check_action
 class RingParallelEnv(ParallelEnv):
     metadata = {"render_modes": ["rgb_array"], "name": "ringsumo_ring_v0", "is_parallelizable": True}
 
-    def __init__(
-        self, scenario: Any = "sumo-twin", reward: str = "loss", accel_bounds=None, target_speed=None, render_mode=None
-    ):
-        self.config = cfg = EnvConfig.make(scenario, "local", reward, accel_bounds, target_speed)
+    def __init__(self, scenario: Any = "sumo-twin", render_mode=None, **options: Any):
+        """``options``: RingEnv's (:meth:`ringsumo.envs.EnvConfig.make`), the observation local."""
+        if options.get("obs", "local") != "local":
+            raise ConfigError("obs", "each agent observes its own AV: local only")
+        self.config = cfg = EnvConfig.make(scenario, **{**options, "obs": "local"})
         sc = cfg.scenario
         if sc.av_placement == "tail-of-jam":
             raise ConfigError(

@@ -19,28 +19,22 @@ BACKENDS = ("internal", "sumo")
 class RingEnv(gym.Env):
     """A scenario's ring as a reinforcement-learning environment: the action is each AV's acceleration command
     [m/s^2], the observation the AVs' own speed, gap and leader speed (``obs="local"``) or the whole ring
-    (``obs="global"``), the reward the paper's loss step by step, negated (``reward="loss"``) or Flow's
-    desired-velocity reward; an episode is the scenario's horizon after a warm-up perturbed from the seed of
-    ``reset``.
+    (``obs="global"``), the reward Flow's desired-velocity reward with a headway term and a collision penalty
+    (default) or the paper's loss step by step, negated (``reward="loss"``); an episode is the scenario's
+    horizon after a warm-up drawn from a bank of warm-up seeds by the seed of ``reset``.
 
     ``scenario``: a built-in name, a TOML file or a ringsumo.scenario.Scenario. ``backend="sumo"``: SUMO steps
     the ring (libsumo, through the coupling `ringsumo validate` uses); a sumo flavour gives the same
-    observations and rewards to the bit. ``accel_bounds``: (low, high) [m/s^2] of the action's Box.
-    ``target_speed`` [m/s]: the desired-velocity reward's target."""
+    observations and rewards to the bit. ``options``: the keywords of :meth:`ringsumo.envs.EnvConfig.make`
+    (obs, reward, accel_bounds [m/s^2], target_speed [m/s], headway_min [s], headway_weight,
+    collision_penalty, safety, warmup_seeds), each documented there with its unit and default."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(
-        self,
-        scenario: Any = "sumo-twin",
-        obs: str = "local",
-        reward: str = "loss",
-        accel_bounds=None,
-        target_speed=None,
-        backend: str = "internal",
-        render_mode: str | None = None,
+        self, scenario: Any = "sumo-twin", backend: str = "internal", render_mode: str | None = None, **options: Any
     ):
-        self.config = EnvConfig.make(scenario, obs, reward, accel_bounds, target_speed)
+        self.config = EnvConfig.make(scenario, **options)
         if backend not in BACKENDS:
             raise ConfigError("backend", f"must be one of {', '.join(BACKENDS)} (got {backend!r})")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:

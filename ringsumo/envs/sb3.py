@@ -155,32 +155,31 @@ class SB3VecEnv(VecEnv):
 
     def reset(self):
         # per ring: a seed restarts its generator, None keeps its stream (a fresh one on the first reset)
-        obs, _ = self.vec.reset(seed=list(self._seeds))
+        obs, info = self.vec.reset(seed=list(self._seeds))
         self._reset_seeds()
-        self._reset_options()  # (RingVecEnv takes no options)
-        self.reset_infos = self._infos(self.vec._infos())
+        self._reset_options()  # (RingVecEnv takes no options but the reset mask)
+        self.reset_infos = self._infos(info)
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = squash(actions) if self.tanh_actions else np.asarray(actions)
 
     def step_wait(self):
-        vec = self.vec
-        obs, reward, terminated, truncated, info = vec.step(self._actions)
+        obs, reward, terminated, truncated, info = self.vec.step(self._actions)
         dones = terminated | truncated
         infos = self._infos(info)
         for i in np.flatnonzero(dones):
             infos[i]["terminal_observation"] = obs[i].copy()
             infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-            # SB3 starts an ended episode over in the same step: what RingVecEnv's NEXT_STEP autoreset would do
-            # at the next step (the ring's own generator, a new perturbation and warm-up), done now, so that
-            # ring i's episodes are the same ones
-            vec._batch.start(int(i), vec._rngs[i])
-            vec._needs_reset[i] = False
-            obs[i] = vec._batch.obs[i]
-            self.reset_infos[i] = self._infos(vec._infos(), [int(i)])[0]
         for i in np.flatnonzero(~dones):
             infos[i]["TimeLimit.truncated"] = False
+        if dones.any():
+            # SB3 starts an ended episode over in the same step: the vector env's partial reset does now what its
+            # NEXT_STEP autoreset would do at the next step (the ring's own generator), so ring i's episodes are
+            # the same ones
+            obs, info = self.vec.reset(options={"reset_mask": dones})
+            for i in np.flatnonzero(dones):
+                self.reset_infos[i] = self._infos(info, [int(i)])[0]
         return obs, reward.astype(np.float32), dones, infos
 
     def _infos(self, info: dict, rows: Sequence[int] | None = None) -> list[dict[str, Any]]:

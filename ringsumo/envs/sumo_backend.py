@@ -1,12 +1,18 @@
 """``backend="sumo"``: RingEnv stepped by SUMO (libsumo) through the coupling `ringsumo validate` uses
-(ringsumo.sumo.runner.SumoRing): at reset the perturbed scenario's files are written, SUMO's humans drive the
-warm-up, the AVs are placed on SUMO's own state and handed over; each step commands them the speed the flavour's
-step gives for the action (SumoRing.command, the controllers' path) and SUMO moves everyone.
+(ringsumo.sumo.runner.SumoRing). A reset draws a warm-up seed as the internal backend does
+(ringsumo.envs._rings); the first time the episode's perturbed scenario comes, its files are written, SUMO's
+humans drive the warm-up and SUMO's whole state is saved at full precision with its random number generators
+(as the replications save it, ringsumo.sumo.replicate); every later reset to that warm-up starts a fresh SUMO
+session from the saved state (``--load-state``) instead of driving the warm-up again. The AVs are placed on
+SUMO's own state and handed over; each step commands them the speed the flavour's step gives for the action
+(SumoRing.command, the controllers' path; capped by the safety layer first when it is on) and SUMO moves
+everyone. With SUMO's driver-state device the saved state does not hold the drivers' error processes
+(replicate.shares_warmup): every reset drives the warm-up again.
 
 Observations and rewards come from SUMO's own positions and speeds, through the same gaps
 (RingSystem.gaps on lane positions, what SUMO's getLeader reports) and the same reward code as the internal
 backend (ringsumo.envs._rings.RingBatch): on a twin scenario of a sumo flavour the two backends give the same
-observations and rewards to the bit (tests/test_envs_sumo.py)."""
+observations and rewards to the bit, from a warm-up driven or loaded (tests/test_envs_sumo.py)."""
 
 from __future__ import annotations
 
@@ -19,9 +25,11 @@ import numpy as np
 from ..errors import ConfigError
 from ..ring import place_avs
 from ..sumo import netgen
+from ..sumo.replicate import _state_options, _warm_up, shares_warmup
 from ..sumo.runner import SumoRing, _Recorder
 from ..sumo.validate import MATCHING_FLAVOURS
-from ._rings import EnvConfig, RingBatch, perturbed
+from . import _kernels
+from ._rings import EnvConfig, RingBatch, draw_warmup_seed, warmup_scenario
 
 
 class SumoEpisode:
@@ -41,23 +49,39 @@ class SumoEpisode:
         self.rec: _Recorder | None = None
         self._av_ids: list[str] = []
         self._row = np.zeros(1, np.int64)
+        self._saved: dict[int, Path] = {}  # warm-up seed -> the folder of its files and saved state
 
     def start(self, rng: np.random.Generator) -> None:
         self._end_session()
-        sc = perturbed(self.cfg.scenario, rng)
-        netgen.write_scenario_files(sc, self.dir, subdir="episode")
-        ring = SumoRing(sc, self.dir / "episode")
-        ring.__enter__()
-        self.ring = ring
-        w = sc.warmup_steps
-        self.rec = rec = _Recorder(ring, w + sc.horizon_steps)
-        ring.insert(rec)
-        ring.drive(rec, 0, w)  # the humans alone (a road's leader on its profile)
-        av = place_avs(sc, rec.V[w])
+        w = draw_warmup_seed(rng, self.cfg.warmup_seeds)
+        sc = warmup_scenario(self.cfg.scenario, w)
+        folder = self._saved.get(w)
+        steps = sc.warmup_steps
+        if folder is not None:  # SUMO from the state saved at the end of this warm-up
+            ring = SumoRing(sc, folder, options=["--load-state", str(folder / "warmup.xml")])
+            ring.__enter__()
+            self.ring = ring
+            self.rec = rec = _Recorder(ring, steps + sc.horizon_steps)
+            ring.resume(rec, steps)
+        else:
+            # a bounded bank: this warm-up may come again, so its state is kept (an unbounded one: rarely)
+            save = shares_warmup(sc) and self.cfg.warmup_seeds is not None
+            folder = self.dir / (f"w{len(self._saved)}" if save else "episode")
+            netgen.write_scenario_files(sc, folder.parent, subdir=folder.name)
+            ring = SumoRing(sc, folder, options=_state_options() if save else ())
+            ring.__enter__()
+            self.ring = ring
+            self.rec = rec = _Recorder(ring, steps + sc.horizon_steps)
+            _warm_up(ring, rec, steps)  # the humans alone (a road's leader on its profile)
+            if save:
+                ring.save_state(folder / "warmup.xml")
+                self._saved[w] = folder
+        av = place_avs(sc, rec.V[steps])
         ring.hand_over(av)
         self._av_ids = [ring.ids[int(i)] for i in av]
-        self._t = w
-        self.batch.set_state(0, rec.X[w], rec.V[w], av)
+        self._t = steps
+        self.batch.set_state(0, rec.X[steps], rec.V[steps], av)
+        self.batch.warmup_seed[0] = w
 
     def step(self, u) -> None:
         """One SUMO step under the AVs' commands u (1, k) [m/s^2], accounted as RingBatch.step accounts its own."""
@@ -65,6 +89,7 @@ class SumoEpisode:
         assert ring is not None and rec is not None
         t = self._t
         ring.lead(b.system, rec.V, t)
+        _kernels.safe_commands(self._row, b.v, b.G, b.av, u, b.spec)  # (the internal step's own cap)
         ring.command(b.system, self._av_ids, rec.V[t, b.av[0]], u[0])
         ring.advance(rec, t)
         self._t = t + 1

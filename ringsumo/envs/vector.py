@@ -3,8 +3,11 @@
 rings on, blocks of rings share the cores by threads calling the same kernel).
 
 Autoreset is gymnasium's default, NEXT_STEP: the step after a ring's episode ended resets that ring (a new
-perturbation from its own generator, a new warm-up) and returns its first observation, reward 0, neither
-terminated nor truncated; the action given for it is ignored. ``reset(seed=s)`` seeds ring i with s + i."""
+warm-up seed from its own generator, that warm-up's end state) and returns its first observation, reward 0,
+neither terminated nor truncated; the action given for it is ignored. ``reset(seed=s)`` seeds ring i with
+s + i. ``reset(options={"reset_mask": mask})`` (gymnasium's partial reset, as its SyncVectorEnv takes it)
+starts over only the rings where the boolean (num_envs,) mask is True, now, and leaves the others' episodes
+alone: what a library with its own autoreset (stable-baselines3: ringsumo.envs.sb3) calls."""
 
 from __future__ import annotations
 
@@ -31,20 +34,18 @@ class RingVecEnv(VectorEnv):
         self,
         scenario: Any = "sumo-twin",
         num_envs: int = 1,
-        obs: str = "local",
-        reward: str = "loss",
-        accel_bounds=None,
-        target_speed=None,
         render_mode: str | None = None,
         parallel: bool | None = None,
+        **options: Any,
     ):
-        """``parallel``: share the rings among the cores (None: from ringsumo.envs._rings.PARALLEL_MIN_RINGS
-        rings on); the results are the same to the bit either way."""
+        """``options``: RingEnv's (:meth:`ringsumo.envs.EnvConfig.make`). ``parallel``: share the rings among the
+        cores (None: from ringsumo.envs._rings.PARALLEL_MIN_RINGS rings on); the results are the same to the bit
+        either way."""
         if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
             raise ConfigError("num_envs", f"must be an integer >= 1 (got {num_envs!r})")
         if render_mode is not None and render_mode != "rgb_array":
             raise ConfigError("render_mode", "must be rgb_array or None")
-        self.config = cfg = EnvConfig.make(scenario, obs, reward, accel_bounds, target_speed)
+        self.config = cfg = EnvConfig.make(scenario, **options)
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / cfg.scenario.dt)}
@@ -58,17 +59,31 @@ class RingVecEnv(VectorEnv):
         self._started = False
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        """Every ring starts a new episode, or, with ``options={"reset_mask": mask}``, the rings where mask is
+        True (the others go on). ``seed``: one int (ring i gets seed + i) or one per ring (None: the ring's
+        generator goes on; a fresh one at the first reset). Returns every ring's observations and infos."""
         if seed is None or isinstance(seed, (int, np.integer)):
             seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
         else:
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"seed must be one int or {self.num_envs} of them, got {len(seeds)}")
-        for i, s in enumerate(seeds):
+        mask = np.ones(self.num_envs, bool)
+        if options:
+            unknown = set(options) - {"reset_mask"}
+            if unknown:
+                raise ValueError(f"options takes reset_mask only, got {', '.join(sorted(map(str, unknown)))}")
+            mask = options["reset_mask"]
+            if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
+                raise ValueError(f"options['reset_mask'] must be a boolean numpy array of shape ({self.num_envs},)")
+            if not self._started and not mask.all():
+                raise ValueError("options['reset_mask']: the first reset starts every ring (the mask must be all True)")
+        for i in np.flatnonzero(mask):
+            s = seeds[i]
             if s is not None or not self._started:
                 self._rngs[i], _ = seeding.np_random(s)
-            self._batch.start(i, self._rngs[i])
-        self._needs_reset[:] = False
+            self._batch.start(int(i), self._rngs[i])
+        self._needs_reset[mask] = False
         self._started = True
         return self._batch.observe(), self._infos()
 
@@ -97,6 +112,7 @@ class RingVecEnv(VectorEnv):
             "mean_speed": b.stats[:, 0].copy(),  # [m/s] each ring's, this state
             "min_gap": b.stats[:, 1].copy(),  # [m]
             "loss": b.Q - np.einsum("bi,bi->b", b.S, b.S) / (b.t + 1),  # the paper's loss of states 0 .. t
+            "warmup_seed": b.warmup_seed.copy(),  # the warm-up each ring's episode started from
         }
 
     def render(self):
