@@ -11,7 +11,14 @@ compare the ratios, quote two runs).
 4. a plain Python loop over the same ring (the humans' IDM and the commanded AV in Python floats, forward
    Euler: the usual hand-written environment), the reference.
 
-Best of --repeat; everything is compiled (or loaded from the cache) and reset before it is timed.
+5. resets: RingEnv.reset the first time, over --resets seeds the first time, and over the same seeds again (from
+   the warm-up bank's cached end states: ringsumo.envs._rings.episode_start);
+6. the vector environment under uniformly random actions with its autoresets counted (--random-n rings,
+   episodes of --random-horizon steps, --random-steps vector steps; serial): what an RL library sees.
+
+Best of --repeat; everything is compiled (or loaded from the cache) and reset before it is timed (sections 5
+and 6 time the resets on purpose). ``--only resets`` runs sections 5 and 6 alone; they use only the API the
+environments had before the warm-up bank, so that benchmarks/compare.py can run them against the old code.
 """
 
 import argparse
@@ -79,14 +86,72 @@ def python_ring_steps(x, v, L, length, human, av, u, dt, steps):
     return x, v
 
 
+def reset_figures(sc, resets):
+    """RingEnv.reset: the first call, seeds 0 .. resets - 1 the first time, the same seeds again [ms]."""
+    env = RingEnv(sc)
+    t0 = time.perf_counter()
+    env.reset(seed=10**6)
+    first = time.perf_counter() - t0
+    passes = []
+    for _ in range(2):
+        spent = []
+        for s in range(resets):
+            t0 = time.perf_counter()
+            env.reset(seed=s)
+            spent.append(time.perf_counter() - t0)
+        passes.append(1e3 * np.array(spent))
+    print(f"\nRingEnv.reset ({sc.warmup_steps}-step warm-up)")
+    print(f"  the first reset                                  {1e3 * first:9.3f} ms")
+    for label, ms in zip(("the first time", "again"), passes, strict=True):
+        print(
+            f"  seeds 0..{resets - 1} {label + ':':<16} median {np.median(ms):9.3f} ms, max {ms.max():9.3f} ms, "
+            f"mean {ms.mean():9.3f} ms"
+        )
+
+
+def random_action_rate(sc, N, horizon, steps):
+    """Env steps a second of make_vec(N, serial) under uniformly random actions, autoresets included."""
+    sc = sc.replace(horizon_steps=horizon)
+    vec = make_vec(sc, num_envs=N, parallel=False)
+    vec.reset(seed=0)
+    space = vec.single_action_space
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(space.low, space.high, (steps + 20, N, space.shape[0])).astype(np.float32)
+    for u in actions[:20]:  # the step compiled (or loaded) before timing
+        vec.step(u)
+    ended = 0
+    t0 = time.perf_counter()
+    for u in actions[20:]:
+        _, _, term, trunc, _ = vec.step(u)
+        ended += int(np.count_nonzero(term | trunc))
+    t = time.perf_counter() - t0
+    return steps * N / t, ended
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenario", default="sumo-twin")
     ap.add_argument("--steps", type=int, default=2000, help="vector steps timed per run (fewer for N = 1024)")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--only", choices=["resets"], help="sections 5 and 6 only (resets; random actions)")
+    ap.add_argument("--resets", type=int, default=100, help="seeds of section 5")
+    ap.add_argument("--random-n", default="64,256", help="ring counts of section 6, comma-separated")
+    ap.add_argument("--random-horizon", type=int, default=200, help="episode length of section 6 [steps]")
+    ap.add_argument("--random-steps", type=int, default=400, help="vector steps timed in section 6")
     a = ap.parse_args()
-    sc = load_scenario(a.scenario).replace(horizon_steps=10**6)  # no episode ends while timed
-    print(f"scenario {sc.name}: {sc.n_vehicles} vehicles, flavour {sc.flavour}; best of {a.repeat}")
+    base = load_scenario(a.scenario)
+    reset_figures(base, a.resets)
+    print(
+        f"\nvector environment under random actions, autoresets included (serial; episodes of "
+        f"{a.random_horizon} steps, {a.random_steps} vector steps, {base.warmup_steps}-step warm-up)"
+    )
+    for N in (int(n) for n in a.random_n.split(",")):
+        rate, ended = random_action_rate(base, N, a.random_horizon, a.random_steps)
+        print(f"  random actions N = {N:<5} env steps/s {rate:14,.0f}   ({ended} episodes ended)")
+    if a.only == "resets":
+        return
+    sc = base.replace(horizon_steps=10**6)  # no episode ends while timed
+    print(f"\nscenario {sc.name}: {sc.n_vehicles} vehicles, flavour {sc.flavour}; best of {a.repeat}")
 
     # the reference for the machine's load: the core's own humans-only rollout of this ring, per ring step
     x0, v0 = initial_state(sc)
