@@ -12,7 +12,8 @@ compare the ratios, quote two runs).
    Euler: the usual hand-written environment), the reference.
 
 5. resets: RingEnv.reset the first time, over --resets seeds the first time, and over the same seeds again (from
-   the warm-up bank's cached end states: ringsumo.envs._rings.episode_start);
+   the warm-up bank's cached end states: ringsumo.envs._rings.episode_start); backend="sumo" the first time
+   and again (SUMO from its saved state);
 6. the vector environment under uniformly random actions with its autoresets counted (--random-n rings,
    episodes of --random-horizon steps, --random-steps vector steps; serial): what an RL library sees.
 
@@ -107,11 +108,39 @@ def reset_figures(sc, resets):
             f"  seeds 0..{resets - 1} {label + ':':<16} median {np.median(ms):9.3f} ms, max {ms.max():9.3f} ms, "
             f"mean {ms.mean():9.3f} ms"
         )
+    if sc.flavour == "forward-euler":
+        return
+    sumo = RingEnv(sc, backend="sumo")  # the same seed twice: the same warm-up (driven, then loaded if saved)
+    spent = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        sumo.reset(seed=0)
+        spent.append(time.perf_counter() - t0)
+    sumo.close()
+    print(f"  backend='sumo', seed 0 the first time          {1e3 * spent[0]:9.1f} ms")
+    print(f"  backend='sumo', seed 0 again (best of 2)       {1e3 * min(spent[1:]):9.1f} ms")
+
+
+def fill_bank(sc):
+    """Every warm-up of the bank computed (and timed, once a process), so that the rate below is the steady one:
+    a new warm-up seed drawn while timed would run its warm-up there. (Code from before the bank has none.)"""
+    try:
+        from ringsumo.envs._rings import WARMUP_SEEDS, episode_start, warmup_scenario
+    except ImportError:
+        return
+    t0 = time.perf_counter()
+    for w in range(WARMUP_SEEDS):
+        episode_start(warmup_scenario(sc, w))
+    if not getattr(fill_bank, "done", False):
+        took = time.perf_counter() - t0
+        print(f"  the rest of the bank of {WARMUP_SEEDS} warm-ups (those not drawn above) computed: {took:.2f} s")
+        fill_bank.done = True
 
 
 def random_action_rate(sc, N, horizon, steps):
     """Env steps a second of make_vec(N, serial) under uniformly random actions, autoresets included."""
     sc = sc.replace(horizon_steps=horizon)
+    fill_bank(sc)
     vec = make_vec(sc, num_envs=N, parallel=False)
     vec.reset(seed=0)
     space = vec.single_action_space

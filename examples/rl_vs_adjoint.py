@@ -3,8 +3,9 @@ validated in SUMO: for each seed
 
 - PPO (stable-baselines3, CPU) trained on the compiled vector environment (ringsumo.envs.make_vec through
   ringsumo.envs.sb3.SB3VecEnv), the policy the mlp's shape (one hidden layer of 8 tanh units, the output
-  3 tanh(.) m/s^2 by TanhAccel), Flow's desired-velocity reward, a budget of environment steps on episodes of
-  --train-horizon steps after the full warm-up (a new perturbation each episode); then its deterministic
+  3 tanh(.) m/s^2 by TanhAccel), the environment's default reward (Flow's desired-velocity reward with a
+  headway term and a collision penalty), a budget of environment steps on episodes of --train-horizon steps
+  after the full warm-up (one of the bank of 64 warm-ups each episode); then its deterministic
   network converted to mlp weights (mlp_weights_from_sb3), so the same network runs in both simulators;
 - FollowerStopper optimised by the adjoint (ringsumo.optimize: the global search, CMA-ES then L-BFGS-B);
 - the mlp optimised by the adjoint in the same way (all 41 weights);
@@ -23,8 +24,10 @@ optimisation, a few seconds for each SUMO run. The table of docs/results/rl.md i
 
 PPO is trained on the desired-velocity reward, not the environment's loss reward: the loss's per-step reward is
 about -(the vehicles' summed mean speed), some -500 a step, and an episode ending in a collision stops it, so
-for PPO (whose value of a terminal state is 0) a crash pays; the desired-velocity reward is in [0, 1] a step,
-0 on a collision. The adjoint minimises the paper's loss over the horizon.
+for PPO (whose value of a terminal state is 0) a crash pays; the desired-velocity reward is in [0, 1] a step
+less the headway term, -100 on a collision (ringsumo.envs._rings). The adjoint minimises the paper's loss over
+the horizon. (The table of docs/results/rl.md was made before the headway term, the collision penalty and the
+warm-up bank: 0 on a collision, a new perturbation each episode.)
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ HIDDEN = 8  # the policy's hidden units: the mlp controller's default
 def train_ppo(sc_train, seed: int, steps: int, num_envs: int) -> dict:
     """PPO on num_envs rings of sc_train; the trained network as mlp weights, wall time and steps."""
     torch.set_num_threads(1)  # an 8-unit network: threads cost more than they share
-    env = VecMonitor(SB3VecEnv(make_vec(sc_train, num_envs=num_envs, reward="desired-velocity", parallel=False)))
+    env = VecMonitor(SB3VecEnv(make_vec(sc_train, num_envs=num_envs, parallel=False)))
     model = PPO(
         "MlpPolicy",
         env,
