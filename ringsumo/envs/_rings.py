@@ -231,7 +231,7 @@ def episode_start(psc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     start = _STARTS.get(key)
     if start is None:
         x, v = warmup_rollout(psc, record=False)
-        start = (x, v, place_avs(psc, v))
+        start = (x, v, np.array(place_avs(psc, v), np.int64))  # (a copy: frozen below)
         for a in start:
             a.setflags(write=False)
         _STARTS[key] = start
@@ -288,7 +288,7 @@ class RingBatch:
             cfg.headway_weight,
             cfg.collision_penalty,
             safety is not None,
-            *(safety or (0.0, 0.0, 0.0)),  # the safety layer's (b [m/s^2], s [m], tau [s])
+            *(float(x) for x in safety or (0.0, 0.0, 0.0)),  # the safety layer's (b [m/s^2], s [m], tau [s])
         )
         B, n = self.B, self.n
         self.x, self.v, self.G = np.zeros((B, n)), np.zeros((B, n)), np.zeros((B, n))
