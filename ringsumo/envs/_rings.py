@@ -80,6 +80,10 @@ OBSERVATIONS = ("local", "global")
 REWARDS = ("desired-velocity", "loss")
 PERTURB_SCALE = (0.5, 1.0)  # the warm-up's perturbation: the scenario's offsets times U(0.5, 1) [-]
 WARMUP_SEEDS = 64  # the default bank of warm-up seeds a reset draws from (see the module docstring)
+# the defaults of the desired-velocity reward's safety terms (EnvConfig.make documents them)
+HEADWAY_MIN = 1.0  # [s] Flow's merge environment's t_min
+HEADWAY_WEIGHT = 0.1  # [-] Flow's merge environment's eta2
+COLLISION_PENALTY = 100.0  # [-] a hundred steps' best reward
 # below this the thread pool's start costs more than sharing the rings saves; on a machine whose cores are busy
 # with other work the parallel step is slower at any size (benchmarks/bench_envs.py): make_vec(parallel=False)
 PARALLEL_MIN_RINGS = 64
@@ -96,9 +100,9 @@ class EnvConfig:
     accel_low: float = IDM_A_MIN  # [m/s^2] the action's lower bound
     accel_high: float = IDM_A_MAX  # [m/s^2] its upper bound
     target_speed: float = math.nan  # [m/s] desired-velocity reward's target; nan: the equilibrium speed
-    headway_min: float = 1.0  # [s] the AVs' time headway below which the desired-velocity reward costs
-    headway_weight: float = 0.1  # [-] weight of that headway term
-    collision_penalty: float = 100.0  # [-] the desired-velocity reward of the step that collides, negated
+    headway_min: float = HEADWAY_MIN  # [s] the AVs' time headway below which the desired-velocity reward costs
+    headway_weight: float = HEADWAY_WEIGHT  # [-] weight of that headway term
+    collision_penalty: float = COLLISION_PENALTY  # [-] the desired-velocity reward of the colliding step, negated
     warmup_seeds: int | None = WARMUP_SEEDS  # the bank of warm-up seeds a reset draws from; None: unbounded
 
     @classmethod
@@ -109,9 +113,9 @@ class EnvConfig:
         reward: str = "desired-velocity",
         accel_bounds=None,
         target_speed=None,
-        headway_min: float = 1.0,
-        headway_weight: float = 0.1,
-        collision_penalty: float = 100.0,
+        headway_min: float = HEADWAY_MIN,
+        headway_weight: float = HEADWAY_WEIGHT,
+        collision_penalty: float = COLLISION_PENALTY,
         safety: bool | None = None,
         warmup_seeds: int | None = WARMUP_SEEDS,
         **unknown: Any,
