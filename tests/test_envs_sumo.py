@@ -15,8 +15,12 @@ from ringsumo.scenario import load_scenario
         (load_scenario("sumo-twin").replace(warmup_steps=2000, horizon_steps=150), False),
         (load_scenario("sumo-twin").replace(warmup_steps=2000, horizon_steps=150), True),
         (load_scenario("road").replace(horizon_steps=150), False),
+        (
+            load_scenario("sumo-twin", {"sumo": {"human_model": "krauss"}, "warmup_steps": 2000, "horizon_steps": 150}),
+            False,
+        ),
     ],
-    ids=["sumo-twin", "sumo-twin-safety", "road"],
+    ids=["sumo-twin", "sumo-twin-safety", "road", "sumo-twin-krauss"],
 )
 def test_sumo_backend_equals_the_internal_one_to_the_bit(sc, safety):
     """Three episodes; the third repeats the first's warm-up seed, so SUMO starts it from the state it saved at
