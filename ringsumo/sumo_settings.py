@@ -1,4 +1,5 @@
-"""SUMO-side driver settings: the ``[sumo]`` table of a scenario, read only by the SUMO coupling.
+"""SUMO-side driver settings: the ``[sumo]`` table of a scenario, read by the SUMO coupling, and by the
+internal simulator where it reproduces the drivers it names (Krauss: Scenario.human_model).
 
 The defaults give the bit-exact twin: SUMO's humans run exactly the IDM step of the ``sumo`` flavours. Every
 other value makes SUMO's drivers differ from the model a controller was optimised on, so that a validation

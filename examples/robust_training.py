@@ -1,0 +1,114 @@
+"""Controllers tuned on one driver model against controllers tuned across models, judged in SUMO.
+
+For each controller: (a) tuned on ``sumo-twin`` (the IDM twin), (b) tuned by the internal simulator on an
+ensemble that mixes human models: the twin, SUMO's Krauss with sigma 0 and Krauss dawdling at sigma 0.5 (two
+seeds of its own random numbers: ringsumo.models.krauss), with the loss's hard-braking term on. Both are then
+deployed in SUMO under the pipeline's stress settings and two held out of it (three lanes; EIDM with a 0.5 s
+reaction time), each with no control beside it on the same seeds, (b) also inside the safety layer. The table
+gives per setting, controller and method the gain over no control with its 95 % interval over the seeds, the
+least gap and time-to-collision, collisions and hard brakings; and each method's training wall time.
+
+    python examples/robust_training.py --out runs/robust            # fs, idm, pi; about half an hour
+    python examples/robust_training.py --out runs/robust-q --quick  # fs only, short budget, one seed less
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import ringsumo
+from ringsumo.ensemble import Ensemble, Member
+from ringsumo.pipeline import STRESS_SETTINGS, PipelineConfig, stress_scenario
+from ringsumo.sumo import netgen
+from ringsumo.sumo.replicate import SAFETY_SUFFIX, replicate, write_seed_configs
+
+HELD_OUT = (
+    ("3 lanes, LC2013", {"sumo": {"lanes": 3, "lc_model": "LC2013"}, "n_vehicles": 123}),
+    ("EIDM, reaction 0.5 s", {"sumo": {"human_model": "eidm", "action_step_length": 0.5}}),
+)
+KRAUSS = {"human_model": "krauss"}
+# the train members: the twin, Krauss without and with dawdling (the dawdling's own seeds, not SUMO's)
+DAWDLING = [{"sumo": {**KRAUSS, "sigma": 0.5, "seed": k}} for k in (0, 1)]
+MEMBERS = ({}, {"sumo": KRAUSS}, *DAWDLING)
+BRAKE_WEIGHT = 1.0e3  # [s^4/m^2] the loss's hard-braking term in (b) (Scenario.brake_weight)
+
+
+def robust_ensemble(base) -> Ensemble:
+    from ringsumo.scenario import scenario_from_dict
+
+    b = base.replace(brake_weight=BRAKE_WEIGHT)
+    members = [
+        Member("train", j, m, scenario_from_dict(m, b).replace(name=f"robust-train{j}")) for j, m in enumerate(MEMBERS)
+    ]
+    return Ensemble(b, members)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", required=True, type=Path)
+    ap.add_argument("--controllers", default="fs,idm,pi")
+    ap.add_argument("--budget", type=int, default=1000, help="rollouts of each global search (default 1000)")
+    ap.add_argument("--seeds", type=int, default=3, help="SUMO seeds of a stochastic setting (default 3)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--quick", action="store_true", help="fs only, budget 240, two seeds")
+    a = ap.parse_args()
+    if a.quick:
+        a.controllers, a.budget, a.seeds = "fs", 240, 2
+    a.out.mkdir(parents=True, exist_ok=False)
+    controllers = a.controllers.split(",")
+    cfg = PipelineConfig(quick=False)
+    twin = cfg.scenario("sumo-twin")
+    ens = robust_ensemble(twin)
+
+    tuned: dict[str, dict[str, list[float]]] = {"twin": {}, "robust": {}}
+    train_s: dict[str, dict[str, float]] = {"twin": {}, "robust": {}}
+    for c in controllers:
+        for method, target in (("twin", twin), ("robust", ens)):
+            t0 = time.perf_counter()
+            r = ringsumo.optimize(target, c, budget=a.budget, progress=True)
+            train_s[method][c] = time.perf_counter() - t0
+            tuned[method][c] = [float(x) for x in r.x]
+            print(f"{method} {c}: {train_s[method][c]:.1f} s, params {tuned[method][c]}", flush=True)
+
+    rows, record = [], []
+    for k, (label, overrides) in enumerate((*STRESS_SETTINGS, *HELD_OUT)):
+        sc = stress_scenario(cfg, overrides).replace(name=f"robust{k}")
+        d = netgen.write_scenario_files(sc, a.out / "sumo", f"robust{k}")["sumocfg"].parent
+        seeds = list(range(a.seeds if sc.sumo.stochastic else 1))
+        write_seed_configs(sc, d, seeds)
+        for method in ("twin", "robust"):
+            ctrl = dict(tuned[method])
+            if method == "robust":  # (b) also inside the safety layer
+                ctrl |= {f"{c}{SAFETY_SUFFIX}": p for c, p in tuned[method].items()}
+            rep = replicate(sc, ctrl, d, seeds, workers=a.workers).to_json()
+            for name, s in rep["summary"].items():
+                record.append({"setting": label, "method": method, "controller": name, **s})
+                ci = "-" if s["ci_low"] is None else f"[{s['ci_low']:+.3f}, {s['ci_high']:+.3f}]"
+                rows.append(
+                    f"| {label} | {name} | {method} | {s['n_seeds']} | "
+                    + ("-" if s["mean_gain"] is None else f"{s['mean_gain']:+.3f}")
+                    + f" | {ci} | "
+                    + ("-" if s["min_gap"] is None else f"{s['min_gap']:.2f}")
+                    + " | "
+                    + ("-" if s["min_ttc_s"] is None else f"{s['min_ttc_s']:.2f}")
+                    + f" | {s['collisions']} | {s['hard_brakings']} | {s['verdict']} |"
+                )
+            print(rows[-1], flush=True)
+    head = (
+        "| SUMO drivers | controller | tuned | seeds | gain [m/s] | 95 % interval | min gap [m] | min TTC [s] | "
+        "collisions | hard brakings | verdict |\n|---|---|---|---|---|---|---|---|---|---|---|"
+    )
+    wall = "\n".join(f"- {m}: " + ", ".join(f"{c} {s:.0f} s" for c, s in train_s[m].items()) for m in train_s)
+    md = f"{head}\n" + "\n".join(rows) + f"\n\nTraining wall time (budget {a.budget} rollouts a search):\n{wall}\n"
+    (a.out / "study.md").write_text(md)
+    (a.out / "study.json").write_text(
+        json.dumps({"budget": a.budget, "params": tuned, "train_s": train_s, "cells": record}, indent=1)
+    )
+    print(md)
+
+
+if __name__ == "__main__":
+    main()
