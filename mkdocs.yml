@@ -82,8 +82,10 @@ nav:
       - The pipeline: results/pipeline.md
       - Energy against speed: results/energy.md
       - Robustness and ensembles: results/robustness.md
+      - Training across driver models: results/robust-training.md
       - Calibration studies: results/calibration.md
       - PPO against the adjoint: results/rl.md
       - Robustness study, its output: robustness_study.md
+      - Training across driver models, its output: robust_training_study.md
       - Gradient growth: gradient_growth.md
       - Benchmarks: benchmarks.md

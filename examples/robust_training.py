@@ -8,7 +8,7 @@ reaction time), each with no control beside it on the same seeds, (b) also insid
 gives per setting, controller and method the gain over no control with its 95 % interval over the seeds, the
 least gap and time-to-collision, collisions and hard brakings; and each method's training wall time.
 
-    python examples/robust_training.py --out runs/robust            # fs, idm, pi; about half an hour
+    python examples/robust_training.py --out runs/robust            # fs, idm, pi
     python examples/robust_training.py --out runs/robust-q --quick  # fs only, short budget, one seed less
 """
 
