@@ -40,7 +40,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ringsumo._jit import check_cache, njit, specialise
-from ringsumo.dynamics import forward_euler, sumo_ballistic, sumo_euler, vjp_coeffs
+from ringsumo.dynamics import (
+    FORWARD_EULER,
+    SUMO_BALLISTIC,
+    SUMO_EULER,
+    forward_euler,
+    sumo_ballistic,
+    sumo_euler,
+    vjp_coeffs,
+)
 from ringsumo.errors import ConfigError
 from ringsumo.kernels import RING, check_choice, fill, put2, put_rows
 from ringsumo.models.idm import idm_inline as idm
@@ -112,11 +120,13 @@ class Observed:
 # -- the compiled forward and backward passes ----------------------------------------------------------------
 @njit(inline="always")
 def _step(flavour, x, v, a, dt):
-    if flavour == forward_euler.CODE:
+    # the codes as module globals, not module attributes: numba prunes a branch on a global constant before it
+    # types anything, but not one on an attribute of a module (it would type every flavour's step)
+    if flavour == FORWARD_EULER:
         return forward_euler.step(x, v, a, dt)
-    if flavour == sumo_euler.CODE:
+    if flavour == SUMO_EULER:
         return sumo_euler.step(x, v, a, dt)
-    if flavour == sumo_ballistic.CODE:
+    if flavour == SUMO_BALLISTIC:
         return sumo_ballistic.step(x, v, a, dt)
     raise ValueError("a flavour code with no branch in ringsumo.optimizer.calibration")
 

@@ -42,7 +42,17 @@ from numba.core.types import WrapperAddressProtocol
 
 from . import lanes
 from ._jit import check_cache, njit, specialise
-from .dynamics import FLAVOURS, command_speed, forward_euler, sumo_ballistic, sumo_euler, vjp_coeffs
+from .dynamics import (
+    FLAVOURS,
+    FORWARD_EULER,
+    SUMO_BALLISTIC,
+    SUMO_EULER,
+    command_speed,
+    forward_euler,
+    sumo_ballistic,
+    sumo_euler,
+    vjp_coeffs,
+)
 from .errors import ConfigError
 from .models import krauss
 from .models._piecewise import minimum, re
@@ -88,7 +98,7 @@ def check_choice(choice) -> str:
         _name(_FORM_NAMES, m, "form"),
         _name(_GEO_NAMES, g, "geometry"),
     )
-    if m == KRAUSS and (f != sumo_euler.CODE or g != LANES):
+    if m == KRAUSS and (f != SUMO_EULER or g != LANES):
         raise ConfigError("humans", f"Krauss humans run on the sumo flavour's ring (lanes), not on {flavour}, {geo}")
     return f"{flavour}, {form} IDM, {geo}" if m != KRAUSS else f"{flavour}, Krauss humans, {geo}"
 
@@ -353,7 +363,9 @@ def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a
                 dP[q, c] = m * dP[q, c]
 
 
-@njit(inline="always")
+# a plain call, not inlined by numba: inlined, its untyped code went into every kernel that inlines the
+# accelerations before the Krauss branch was pruned (measured: the IDM twin's kernels compiled seconds longer)
+@njit
 def krauss_lanes(x, v, hp, lane, length, i, j, m, dt, sigma, r):
     """Krauss human i's next speed on SUMO's lanes (ringsumo.models.krauss): the smaller of its follow speeds
     behind its own lane's leader j (when there is one on the lane) and the next lane's rearmost vehicle m,
@@ -393,13 +405,15 @@ def advance(flavour, form, geo, rings, b, x, v, a):
         for i in range(n):
             v[i] = a[i]
             x[i] = x[i] + dt * a[i]
-    elif flavour == forward_euler.CODE:
+    # the codes as module globals, not module attributes: numba prunes a branch on a global constant before it
+    # types anything, but not one on an attribute of a module (it typed every flavour's step)
+    elif flavour == FORWARD_EULER:
         for i in range(n):
             x[i], v[i] = forward_euler.step(x[i], v[i], a[i], dt)
-    elif flavour == sumo_euler.CODE:
+    elif flavour == SUMO_EULER:
         for i in range(n):
             x[i], v[i] = sumo_euler.step(x[i], v[i], a[i], dt)
-    elif flavour == sumo_ballistic.CODE:
+    elif flavour == SUMO_BALLISTIC:
         for i in range(n):
             x[i], v[i] = sumo_ballistic.step(x[i], v[i], a[i], dt)
     else:

@@ -80,32 +80,31 @@ _PRUNED = textwrap.dedent(
     import numpy as np
     from ringsumo import kernels, lanes
     from ringsumo.dynamics import sumo_ballistic, sumo_euler
-    from ringsumo.models import idm
+    from ringsumo.models import idm, krauss
     from ringsumo.ring import run
     from ringsumo.scenario import BUILTINS
     r = run(BUILTINS["paper"].replace(warmup_steps=5, horizon_steps=5), "fs")
     d = kernels.rollout[r.system.choice]
     ir = "".join(d.inspect_llvm(s) for s in d.signatures)
-    # what the ring on forward Euler does not run: the lanes' arithmetic and SUMO's IDM form never typed nor
-    # compiled; the other flavours' steps (numba types the callees of an inlined helper before it prunes the
-    # branches, a few small functions) never called from the kernel's code
-    never = [lanes.leader_gap, lanes.next_lane_rearmost, lanes.wrap, idm.idm_sumo]
-    others = ("sumo_euler", "sumo_ballistic")
+    # what the ring on forward Euler does not run, never typed nor compiled: the lanes' arithmetic, SUMO's IDM
+    # form, the other flavours' steps, the Krauss humans; and nothing of theirs called from the kernel's code
+    never = [lanes.leader_gap, lanes.next_lane_rearmost, lanes.wrap, idm.idm_sumo, sumo_euler.step,
+             sumo_ballistic.step, kernels.krauss_lanes, krauss.follow_speed, krauss.finalize]
+    others = ("sumo_euler", "sumo_ballistic", "krauss")
     calls = [ln for ln in ir.splitlines() if ("call " in ln or "invoke " in ln) and any(o in ln for o in others)]
-    print(sum(len(f.overloads) for f in never), len(calls), "no branch" in ir, len(sumo_euler.step.overloads))
+    print(sum(len(f.overloads) for f in never), len(calls), "no branch" in ir)
     """
 )
 
 
 def test_a_specialised_kernel_compiles_only_its_choice(tmp_path):
     """The forward-Euler ring's rollout, compiled in a fresh process from an empty cache of its own (a kernel
-    loaded from the cache compiles nothing, which would prove nothing): the lanes' arithmetic and SUMO's IDM
-    form are never compiled, the IR calls no other flavour's step and holds no "no branch" fallback. (numba does
-    type the other flavours' small step functions, the last figure: the dispatch in the inlined helper is
-    pruned after typing; left so, and said.)"""
+    loaded from the cache compiles nothing, which would prove nothing): the lanes' arithmetic, SUMO's IDM form,
+    the other flavours' steps and the Krauss humans are never compiled, the IR calls none of them and holds no
+    "no branch" fallback."""
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path), "RINGSUMO_QUIET_COMPILE": "1"}
     r = subprocess.run([sys.executable, "-c", _PRUNED], capture_output=True, text=True, check=True, env=env)
-    assert r.stdout.split() == ["0", "0", "False", "1"], r.stdout + r.stderr
+    assert r.stdout.split() == ["0", "0", "False"], r.stdout + r.stderr
 
 
 def test_one_kernel_serves_every_controller():
