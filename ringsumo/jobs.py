@@ -76,20 +76,11 @@ def run_record(sc: Scenario, r, m: dict | None = None, energy: dict | None = Non
 
 
 def figures_for_run(out: Path, sc: Scenario, r, label: str, stem: str = ""):
+    """spacetime.png and timeseries.png of a horizon run: the figures SimulationRecord.plot() returns."""
     from . import plots
 
-    title = f"{sc.name}: {label} (mean speed {r.v.mean():.2f} m/s)"
-    plots.spacetime(
-        out / f"{stem}spacetime.png",
-        r.ring_x,
-        r.v,
-        sc.length,
-        r.av_idx,
-        title,
-        dt=sc.dt,
-        ylabel=plots.position_label(sc),
-    )
-    plots.timeseries(out / f"{stem}timeseries.png", r.v, r.gaps, sc.dt, list(r.av_idx), title)
+    for kind in plots.RUN_FIGURES:
+        plots.save(plots.run_figure(sc, r, label, kind), out / f"{stem}{kind}.png")
 
 
 def write_run_trajectories(out: Path, sc: Scenario, r) -> None:
@@ -150,6 +141,36 @@ class SimulationRecord:
     def energy(self) -> dict:
         """results.json's energy block (ringsumo.metrics.run_energy), with the saving over no control."""
         return energy_of(self.scenario, self.run)
+
+    def plot(self, kind: str = "spacetime"):
+        """The figure ``ringsumo simulate`` writes, as a matplotlib Figure: ``kind`` "spacetime" (the horizon's
+        trajectories coloured by speed, the AVs black: spacetime.png) or "timeseries" (speeds and gaps over
+        time, humans grey, AVs red, the mean black: timeseries.png)."""
+        from .plots import run_figure
+
+        return run_figure(self.scenario, self.run, self.controller, kind)
+
+    def to_frame(self):
+        """The recorded horizon as a tidy pandas DataFrame (the "pandas" extra), one row per state and vehicle:
+        ``step`` (0 at the end of the warm-up), ``time_s`` (step * dt, the figures' time axis), ``vehicle``,
+        ``av`` (True for an AV), ``position_m`` (ring or road coordinates, as ``x``), ``speed_mps``, ``gap_m``
+        (to the leader, bumper to bumper)."""
+        from .frames import pandas
+
+        steps, n = self.v.shape
+        step = np.repeat(np.arange(steps), n)
+        vehicle = np.tile(np.arange(n), steps)
+        return pandas().DataFrame(
+            {
+                "step": step,
+                "time_s": step * self.scenario.dt,
+                "vehicle": vehicle,
+                "av": np.isin(vehicle, self.av_idx),
+                "position_m": self.x.ravel(),
+                "speed_mps": self.v.ravel(),
+                "gap_m": self.gaps.ravel(),
+            }
+        )
 
     def to_json(self) -> dict:
         m = self.metrics
@@ -386,22 +407,7 @@ def validate_scenario(
     if figures:
         from . import plots
 
-        w = sc.warmup_steps
-        plots.spacetime_pair(
-            out / f"{stem}spacetime_internal_vs_sumo.png",
-            (Xi[w:], Vi[w:]),
-            (Xs[w:], Vs[w:]),
-            sc.length,
-            traj.av_idx,
-            (
-                f"internal ({sc.flavour}): {res.internal['mean_speed']:.2f} m/s",
-                f"SUMO {res.sumo_version}: {res.sumo['mean_speed']:.2f} m/s",
-            ),
-            t0=w,
-            dt=sc.dt,
-            ylabel=plots.position_label(sc),
-            right_av_idx=traj.sumo_av_idx,
-        )
+        plots.save(plots.validation_figure(res), out / f"{stem}spacetime_internal_vs_sumo.png")
     if trajectories:
         from .trajectories import write_npz
 

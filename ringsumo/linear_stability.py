@@ -449,6 +449,35 @@ class StabilityResult:
     def length_m(self) -> float:
         return float(self.extra.get("length_m", math.nan))
 
+    def plot(self, kind: str = "eigenvalues"):
+        """The figure ``ringsumo stability`` writes, as a matplotlib Figure: ``kind`` "eigenvalues" (one step's
+        eigenvalues with the unit circle, and a close-up of the least stable: eigenvalues.png) or, on a road,
+        "transfer" (the head-to-tail gain over frequency: transfer.png)."""
+        from .plots import stability_figure
+
+        return stability_figure(self, kind)
+
+    def to_frame(self):
+        """One step's eigenvalues (``eigenvalues``: the figure's points) as a pandas DataFrame (the "pandas"
+        extra), one row each: ``eigenvalue`` (complex), ``modulus`` (|mu|; above 1 the mode grows),
+        ``growth_rate_per_s`` (ln|mu| / dt), ``least_stable`` (True for the one ``growth_rate_per_s`` and
+        ``wave_number`` describe). Sorted from the least stable down."""
+        from .frames import pandas
+
+        mu = np.asarray(self.eigenvalues, dtype=complex)
+        order = np.argsort(-np.abs(mu), kind="stable")
+        mu = mu[order]
+        least = np.zeros(mu.size, dtype=bool)
+        least[int(np.argmin(np.abs(mu - self.least_stable_eigenvalue)))] = True
+        return pandas().DataFrame(
+            {
+                "eigenvalue": mu,
+                "modulus": np.abs(mu),
+                "growth_rate_per_s": np.log(np.abs(mu)) / self.dt,
+                "least_stable": least,
+            }
+        )
+
     def to_json(self) -> dict:
         def pairs(z):
             return [[float(c.real), float(c.imag)] for c in np.asarray(z)]

@@ -2,15 +2,19 @@
 its difference panels, speed/gap time series and the sweep figures. PNG.
 
 Each figure has a builder returning the matplotlib Figure (``*_figure``: what the tests inspect) and a
-function that builds and writes it (the name the jobs call). Time axes are in seconds when the caller gives
-the step ``dt``; without it they fall back to steps and say so in the label.
+function that builds and writes it (the name the jobs call). The typed results' ``.plot()`` (a
+SimulationRecord, a ValidationResult, a StabilityResult, a sweep's table) return the figure their command
+writes, built by the ``*_figure`` of this module that the command uses (:func:`run_figure`,
+:func:`validation_figure`, :func:`stability_figure`, :func:`penetration_figure`). Time axes are in seconds
+when the caller gives the step ``dt``; without it they fall back to steps and say so in the label.
 
 The figures are built without pyplot (a ``matplotlib.figure.Figure`` on its own Agg canvas): importing this
 module or drawing with it never changes matplotlib's backend, and pyplot's list of open figures is untouched.
-A notebook shows a returned Figure inline as it shows any other."""
+A notebook shows a returned Figure inline, as the PNG :func:`save` writes (:class:`NotebookFigure`)."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 from pathlib import Path
@@ -35,15 +39,28 @@ DPI = 110
 DIFF_FLOOR = {"position": 0.01, "speed": 0.01}
 
 
+class NotebookFigure(Figure):
+    """A Figure that IPython (a notebook) displays as its PNG. IPython's own display of matplotlib figures is
+    set up only when pyplot loads its inline backend, which these figures never go through: without this a
+    session that never imported pyplot would show a returned figure as its text repr. Where pyplot has set
+    it up, IPython's display takes precedence, and shows the same figure."""
+
+    def _repr_png_(self) -> bytes:
+        buf = io.BytesIO()
+        self.savefig(buf, dpi=DPI, format="png")
+        return buf.getvalue()
+
+
 def _subplots(*args, figsize=None, dpi=None, layout=None, **kwargs):
     """pyplot.subplots without pyplot: a Figure on its own Agg canvas, so that drawing and saving need no GUI
     and leave the caller's backend and pyplot's figure list alone (a notebook keeps its inline plots)."""
-    fig = Figure(figsize=figsize, dpi=dpi, layout=layout)
+    fig = NotebookFigure(figsize=figsize, dpi=dpi, layout=layout)
     FigureCanvasAgg(fig)
     return fig, fig.subplots(*args, **kwargs)
 
 
-def _save(fig, path):
+def save(fig, path):
+    """Write a figure to ``path`` as PNG (through a temporary file, so a reader never sees half a file)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     fig.savefig(tmp, dpi=DPI, format="png")
@@ -159,7 +176,7 @@ def spacetime_figure(X, V, ring_length, av_idx=(), title="", t0=0, dt=None, ylab
 
 def spacetime(path, X, V, ring_length, av_idx=(), title="", t0=0, dt=None, ylabel=RING_LABEL):
     """Write :func:`spacetime_figure` to ``path`` (PNG)."""
-    return _save(spacetime_figure(X, V, ring_length, av_idx, title, t0, dt, ylabel), path)
+    return save(spacetime_figure(X, V, ring_length, av_idx, title, t0, dt, ylabel), path)
 
 
 def ring_difference(a, b, ring_length):
@@ -245,7 +262,7 @@ def spacetime_pair_figure(
 
 def spacetime_pair(path, *args, **kwargs):
     """Write :func:`spacetime_pair_figure` (the same arguments after ``path``) to ``path`` (PNG)."""
-    return _save(spacetime_pair_figure(*args, **kwargs), path)
+    return save(spacetime_pair_figure(*args, **kwargs), path)
 
 
 def timeseries_figure(V, G, dt, av_idx=(), title="", t0=0):
@@ -274,7 +291,7 @@ def timeseries_figure(V, G, dt, av_idx=(), title="", t0=0):
 
 def timeseries(path, V, G, dt, av_idx=(), title="", t0=0):
     """Write :func:`timeseries_figure` to ``path`` (PNG)."""
-    return _save(timeseries_figure(V, G, dt, av_idx, title, t0), path)
+    return save(timeseries_figure(V, G, dt, av_idx, title, t0), path)
 
 
 # -- sweeps -----------------------------------------------------------------------------------------
@@ -363,7 +380,7 @@ def penetration_figure(rows):
 
 def penetration_curves(path, rows):
     """Write :func:`penetration_figure` to ``path`` (PNG)."""
-    return _save(penetration_figure(rows), path)
+    return save(penetration_figure(rows), path)
 
 
 def robustness_figure(M, labels, title):
@@ -386,7 +403,7 @@ def robustness_figure(M, labels, title):
 
 def robustness_matrix(path, M, labels, title):
     """Write :func:`robustness_figure` to ``path`` (PNG)."""
-    return _save(robustness_figure(M, labels, title), path)
+    return save(robustness_figure(M, labels, title), path)
 
 
 def gain_intervals_figure(cells, title=""):
@@ -430,7 +447,7 @@ def gain_intervals_figure(cells, title=""):
 
 
 def gain_intervals(path, cells, title=""):
-    return _save(gain_intervals_figure(cells, title), path)
+    return save(gain_intervals_figure(cells, title), path)
 
 
 def eigenvalues_figure(mu, least, title=""):
@@ -461,7 +478,7 @@ def eigenvalues_figure(mu, least, title=""):
 
 
 def eigenvalues(path, mu, least, title=""):
-    return _save(eigenvalues_figure(mu, least, title), path)
+    return save(eigenvalues_figure(mu, least, title), path)
 
 
 def transfer_figure(omega, gain, title=""):
@@ -482,7 +499,7 @@ def transfer_figure(omega, gain, title=""):
 
 
 def transfer(path, omega, gain, title=""):
-    return _save(transfer_figure(omega, gain, title), path)
+    return save(transfer_figure(omega, gain, title), path)
 
 
 # -- calibration ------------------------------------------------------------------------------------
@@ -533,4 +550,62 @@ def calibration_figure(observed, before, after, res, title="", shown: int = 3):
 
 def calibration(path, observed, before, after, res, title=""):
     """Write :func:`calibration_figure` to ``path`` (PNG)."""
-    return _save(calibration_figure(observed, before, after, res, title), path)
+    return save(calibration_figure(observed, before, after, res, title), path)
+
+
+# -- the typed results' figures (.plot(), and the files their commands write) -------------------------------
+RUN_FIGURES = ("spacetime", "timeseries")  # a horizon run's figures: <kind>.png
+STABILITY_FIGURES = ("eigenvalues", "transfer")  # the stability figures: <kind>.png (transfer: a road only)
+
+
+def _kind(kind: str, kinds: tuple[str, ...]) -> str:
+    if kind not in kinds:
+        raise ValueError(f"kind: {kind!r} is not one of {', '.join(kinds)}")
+    return kind
+
+
+def run_figure(sc, r, label: str, kind: str = "spacetime"):
+    """A horizon run's figure (``r`` a ringsumo.ring.Run of scenario ``sc``, ``label`` its controller's words):
+    ``kind`` "spacetime" (:func:`spacetime_figure`) or "timeseries" (:func:`timeseries_figure`)."""
+    title = f"{sc.name}: {label} (mean speed {r.v.mean():.2f} m/s)"
+    if _kind(kind, RUN_FIGURES) == "spacetime":
+        return spacetime_figure(r.ring_x, r.v, sc.length, r.av_idx, title, dt=sc.dt, ylabel=position_label(sc))
+    return timeseries_figure(r.v, r.gaps, sc.dt, list(r.av_idx), title)
+
+
+def validation_figure(res):
+    """A validation's horizon in both simulators (:func:`spacetime_pair_figure`, with the difference panels),
+    from the trajectories a ringsumo.sumo.validate.ValidationResult holds."""
+    traj = res.trajectories
+    if traj is None:
+        raise ValueError(
+            "trajectories: this ValidationResult holds none (SUMO failed first, or it was read back from "
+            "results.json); run ringsumo.validate for its figure"
+        )
+    (Xi, Vi, _), (Xs, Vs, _) = traj.internal, traj.sumo
+    w = traj.warmup_steps
+    return spacetime_pair_figure(
+        (Xi[w:], Vi[w:]),
+        (Xs[w:], Vs[w:]),
+        traj.ring_length,
+        traj.av_idx,
+        (
+            f"internal ({res.flavour}): {res.internal['mean_speed']:.2f} m/s",
+            f"SUMO {res.sumo_version}: {res.sumo['mean_speed']:.2f} m/s",
+        ),
+        t0=w,
+        dt=traj.dt,
+        ylabel=traj.position_label,
+        right_av_idx=traj.sumo_av_idx,
+    )
+
+
+def stability_figure(r, kind: str = "eigenvalues"):
+    """A ringsumo.linear_stability.StabilityResult's figure: ``kind`` "eigenvalues" (:func:`eigenvalues_figure`)
+    or, on a road, "transfer" (:func:`transfer_figure`)."""
+    label = f"{r.scenario}, {r.controller}: {r.flavour}, dt {r.dt:g} s"
+    if _kind(kind, STABILITY_FIGURES) == "eigenvalues":
+        return eigenvalues_figure(r.eigenvalues, r.least_stable_eigenvalue, label)
+    if r.transfer is None:
+        raise ValueError(f"kind: 'transfer' is a road's head-to-tail gain; {r.scenario} is a {r.geometry}")
+    return transfer_figure(r.transfer.omega_rad_per_s, r.transfer.gain, label)

@@ -57,10 +57,8 @@ def write_stability(r, sc, out: Path, figures: bool = True) -> dict:
     res = r.to_json()
     write_config(out, sc, r.controller, r.params)
     if figures:
-        label = f"{sc.name}, {r.controller}: {sc.flavour}, dt {sc.dt:g} s"
-        plots.eigenvalues(out / "eigenvalues.png", r.eigenvalues, r.least_stable_eigenvalue, label)
-        if r.transfer is not None:
-            plots.transfer(out / "transfer.png", r.transfer.omega_rad_per_s, r.transfer.gain, label)
+        for kind in plots.STABILITY_FIGURES if r.transfer is not None else ("eigenvalues",):
+            plots.save(plots.stability_figure(r, kind), out / f"{kind}.png")
     write_results(out, res)
     return res
 

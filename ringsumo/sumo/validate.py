@@ -45,6 +45,12 @@ class ValidationTrajectories:
     sumo: tuple[np.ndarray, np.ndarray, np.ndarray]
     av_idx: np.ndarray  # the internal run's AVs
     sumo_av_idx: np.ndarray  # SUMO's (placed on SUMO's own state where its drivers are not the twin)
+    # what the figure needs of the scenario (ringsumo.plots.validation_figure): the horizon starts at state
+    # warmup_steps
+    ring_length: float  # [m]
+    dt: float  # [s]
+    warmup_steps: int
+    position_label: str
 
 
 @dataclass
@@ -115,6 +121,29 @@ class ValidationResult:
             )
             md += f"\n\nSUMO over {len(rep.seeds)} seed(s), paired with no control{how}:\n\n{seeds_md(rep)}"
         return md
+
+    def plot(self):
+        """The horizon in both simulators side by side, with SUMO minus internal below (the figure ``ringsumo
+        validate`` writes, spacetime_internal_vs_sumo.png): a matplotlib Figure. Needs the trajectories
+        (ValueError where there are none: SUMO failed first, or the result was read back from results.json)."""
+        from ..plots import validation_figure
+
+        return validation_figure(self)
+
+    def to_frame(self):
+        """The comparison table as a pandas DataFrame (the "pandas" extra): one row per quantity (the index,
+        named ``quantity``, as the table of results.json words it), columns ``internal`` and ``sumo`` (NaN
+        where a simulator has no such number). ValueError where SUMO failed before it produced a run."""
+        from ..frames import pandas
+
+        if not self.compared:
+            raise ValueError(f"no comparison: {'; '.join(self.failures)}")
+        rows = comparison(self)
+        return pandas().DataFrame(
+            {"internal": [r[1] for r in rows], "sumo": [r[2] for r in rows]},
+            index=pandas().Index([r[0] for r in rows], name="quantity"),
+            dtype=float,
+        )
 
     def to_json(self) -> dict:
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("trajectories", "replication")}
@@ -216,7 +245,9 @@ def validate(
         else "forward Euler is not SUMO's step"
         if sc.flavour not in MATCHING_FLAVOURS
         else f"SUMO's drivers are not the internal IDM ({sc.sumo.label()})",
-        trajectories=ValidationTrajectories((Xr, V, G), (Sr, sr.v, sr.gaps), av_idx, sumo_av),
+        trajectories=ValidationTrajectories(
+            (Xr, V, G), (Sr, sr.v, sr.gaps), av_idx, sumo_av, sc.length, sc.dt, w, sc.geo.position_label
+        ),
     )
 
 
@@ -262,30 +293,39 @@ def energy_comparison(internal: Energy, sumo: Energy, baseline: Energy | None) -
     }
 
 
-def table_md(res: ValidationResult) -> str:
-    if not res.compared:
-        return f"validation of {res.controller} on {res.scenario} failed: {'; '.join(res.failures)}"
+def comparison(res: ValidationResult) -> list[tuple[str, float | int | None, float | int | None, str]]:
+    """The quantities both simulators are compared on: (quantity, internal, SUMO, format); None where a
+    simulator has no such number (the internal one never teleports). The table of results.json
+    (:func:`table_md`) and ``ValidationResult.to_frame()`` are both made of these rows."""
     i, s = res.internal, res.sumo
     assert i is not None and s is not None
     assert res.energy is not None  # (set wherever both simulators ran)
     ei, es = res.energy["internal"], res.energy["sumo"]
-    rows = [
-        "| quantity | internal | SUMO |",
-        "|---|---|---|",
-        f"| mean speed [m/s] | {i['mean_speed']:.4f} | {s['mean_speed']:.4f} |",
-        f"| flow [veh/h] | {i['flow_veh_per_h']:.1f} | {s['flow_veh_per_h']:.1f} |",
-        f"| min gap [m] | {i['min_gap']:.3f} | {s['min_gap']:.3f} |",
-        f"| speed std [m/s] | {i['speed_std']:.4f} | {s['speed_std']:.4f} |",
-        f"| fuel [l/100 km] | {ei['fuel_l_per_100km']['all']:.4f} | {es['fuel_l_per_100km']['all']:.4f} |",
-        f"| CO2 [g/km] | {ei['co2_g_per_km']['all']:.2f} | {es['co2_g_per_km']['all']:.2f} |",
-        f"| collisions | {i['collisions']['count']} | {res.collisions} |",
-        f"| teleports | - | {res.teleports} |",
+    rows: list[tuple[str, float | int | None, float | int | None, str]] = [
+        ("mean speed [m/s]", i["mean_speed"], s["mean_speed"], ".4f"),
+        ("flow [veh/h]", i["flow_veh_per_h"], s["flow_veh_per_h"], ".1f"),
+        ("min gap [m]", i["min_gap"], s["min_gap"], ".3f"),
+        ("speed std [m/s]", i["speed_std"], s["speed_std"], ".4f"),
+        ("fuel [l/100 km]", ei["fuel_l_per_100km"]["all"], es["fuel_l_per_100km"]["all"], ".4f"),
+        ("CO2 [g/km]", ei["co2_g_per_km"]["all"], es["co2_g_per_km"]["all"], ".2f"),
+        ("collisions", i["collisions"]["count"], res.collisions, "d"),
+        ("teleports", None, res.teleports, "d"),
     ]
     if res.safety is not None:  # the layer's share of the AVs' steps: how much of the driving was the cap's
         sf = res.safety
-        rows.append(
-            f"| safety layer capped [% of AV steps] | {100 * sf['binds_internal']:.1f} | {100 * sf['binds_sumo']:.1f} |"
-        )
+        rows.append(("safety layer capped [% of AV steps]", 100 * sf["binds_internal"], 100 * sf["binds_sumo"], ".1f"))
+    return rows
+
+
+def table_md(res: ValidationResult) -> str:
+    if not res.compared:
+        return f"validation of {res.controller} on {res.scenario} failed: {'; '.join(res.failures)}"
+
+    def cell(x, fmt):
+        return "-" if x is None else format(x, fmt)
+
+    rows = ["| quantity | internal | SUMO |", "|---|---|---|"]
+    rows += [f"| {q} | {cell(a, fmt)} | {cell(b, fmt)} |" for q, a, b, fmt in comparison(res)]
     rows.append("")
     rows.append(summary_line(res))
     return "\n".join(rows)

@@ -32,10 +32,12 @@ parameters; evaluate-mode parameters are one controller vector, used by every AV
 Results: ``points.jsonl`` (one line per finished point, appended as points finish, so an interrupted sweep
 resumes without redoing them), ``points.csv`` (tidy: one row per point with the config that made it),
 ``robustness.csv`` and the plots. A point that fails is recorded with its error; the sweep goes on.
+``SweepTable.read(out)`` reads the points back: ``.plot()`` and ``.to_frame()`` for a notebook.
 """
 
 from .execute import run_point, run_sweep
 from .grid import GridPoint, points, scenario_of
+from .outputs import SweepTable
 from .spec import SweepSpec, load_sweep
 
-__all__ = ["GridPoint", "SweepSpec", "load_sweep", "points", "run_point", "run_sweep", "scenario_of"]
+__all__ = ["GridPoint", "SweepSpec", "SweepTable", "load_sweep", "points", "run_point", "run_sweep", "scenario_of"]

@@ -18,7 +18,7 @@ from ..models.controllers import get_controller
 from ..parallel import map_unordered
 from ..progress import Task, shown
 from .grid import GridPoint, points, scenario_of
-from .outputs import plot_penetration, robustness, write_table
+from .outputs import plot_penetration, read_rows, robustness, write_table
 from .spec import load_sweep
 
 _log = logging.getLogger(__name__)
@@ -137,19 +137,6 @@ def run_point(point: GridPoint | dict) -> dict:
     return row
 
 
-def _rows(jsonl: Path) -> dict:
-    """The latest row of every point in the results file; a line cut by an interruption is ignored."""
-    rows = {}
-    if jsonl.exists():
-        for line in jsonl.read_text().splitlines():
-            try:
-                r = json.loads(line)
-            except json.JSONDecodeError:
-                continue  # that point runs again
-            rows[r["id"]] = r
-    return rows
-
-
 def _terminate_partial_line(jsonl: Path):
     """An interrupted write leaves a line without its newline: end it, so the next row starts a line of its own."""
     if jsonl.exists() and jsonl.stat().st_size:
@@ -183,7 +170,7 @@ def _run_sweep(path, out, workers: int | None) -> dict:
     else:
         write_json(meta, {"digest": spec.digest(), "file": str(path), "spec": spec.to_dict()})
     jsonl = out / "points.jsonl"
-    done = {i: r for i, r in _rows(jsonl).items() if r.get("status") == "ok"}
+    done = {i: r for i, r in read_rows(jsonl).items() if r.get("status") == "ok"}
     _terminate_partial_line(jsonl)
     all_points = points(spec)
     todo = [p for p in all_points if p.id not in done]
@@ -213,7 +200,7 @@ def _run_sweep(path, out, workers: int | None) -> dict:
         finally:
             results.close()  # stops the workers still running (an interrupt) or closes the Dask client
     wall = time.perf_counter() - t0
-    latest = _rows(jsonl)  # the latest row of a point supersedes a failed earlier attempt
+    latest = read_rows(jsonl)  # the latest row of a point supersedes a failed earlier attempt
     rows = [latest[p.id] for p in all_points if p.id in latest]
     write_table(out / "points.csv", rows)
     failed = [{"id": r["id"], "error": r.get("error")} for r in rows if r["status"] != "ok"]

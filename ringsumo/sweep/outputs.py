@@ -61,21 +61,87 @@ COLUMNS = [
 ]
 
 
+# what a row holds beyond the table's columns (points.jsonl keeps them)
+NOT_TABULATED = {
+    "traceback",
+    "optimizer_message",
+    "av_indices",
+    "warmup_first_collision",
+    "sumo_failures",
+    "sumo_max_position_diff_m",
+    "stability_note",
+}
+
+
+def table_columns(rows: list[dict]) -> list[str]:
+    """points.csv's columns: COLUMNS, with the grid's own keys (the scenario fields swept, "human.a") after
+    the point's controller and n_av."""
+    extra = sorted({k for r in rows for k in r} - set(COLUMNS) - NOT_TABULATED)
+    return COLUMNS[:5] + extra + COLUMNS[5:]
+
+
+def read_rows(jsonl: Path) -> dict:
+    """The latest row of every point in points.jsonl, by id; a line cut by an interruption is ignored."""
+    rows = {}
+    if jsonl.exists():
+        for line in jsonl.read_text().splitlines():
+            try:
+                r = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # that point runs again
+            rows[r["id"]] = r
+    return rows
+
+
+def plotted(rows: list[dict]) -> list[dict]:
+    """The points the penetration figure draws: finished, and without a crash (internally or in SUMO)."""
+    return [r for r in rows if r["status"] == "ok" and r.get("valid", True)]
+
+
+class SweepTable:
+    """A sweep's points, one row (dict) each as points.jsonl holds them: ``SweepTable.read(out)`` for a sweep
+    directory. ``plot()`` is penetration.png's figure, ``to_frame()`` points.csv as a pandas DataFrame."""
+
+    def __init__(self, rows: list[dict]):
+        self.rows = list(rows)
+
+    @classmethod
+    def read(cls, out) -> SweepTable:
+        """The points a sweep wrote into the directory ``out`` (the latest row of each, in the file's order)."""
+        jsonl = Path(out) / "points.jsonl"
+        if not jsonl.exists():
+            raise FileNotFoundError(f"{jsonl}: no such file (is {out} a sweep's directory?)")
+        return cls(list(read_rows(jsonl).values()))
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    @property
+    def columns(self) -> list[str]:
+        return table_columns(self.rows)
+
+    def plot(self):
+        """Mean speed and flow against AV penetration (ringsumo.plots.penetration_figure) of the finished points
+        without a crash, as a matplotlib Figure; ValueError where there is none."""
+        from ..plots import penetration_figure
+
+        rows = plotted(self.rows)
+        if not rows:
+            raise ValueError("rows: no finished point without a crash to plot")
+        return penetration_figure(rows)
+
+    def to_frame(self):
+        """points.csv as a pandas DataFrame (the "pandas" extra): the same columns (``columns``) in the same
+        order, one row per point; lists and objects (``params``, ``config``) as Python values, not JSON text;
+        a column a row lacks is None there."""
+        from ..frames import pandas
+
+        cols = self.columns
+        return pandas().DataFrame([[r.get(c) for c in cols] for r in self.rows], columns=cols)
+
+
 def write_table(path: Path, rows: list[dict]):
-    extra = sorted(
-        {k for r in rows for k in r}
-        - set(COLUMNS)
-        - {
-            "traceback",
-            "optimizer_message",
-            "av_indices",
-            "warmup_first_collision",
-            "sumo_failures",
-            "sumo_max_position_diff_m",
-            "stability_note",
-        }
-    )
-    cols = COLUMNS[:5] + extra + COLUMNS[5:]
+    cols = table_columns(rows)
 
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore")
@@ -171,6 +237,6 @@ def robustness(rows: list[dict], out: Path) -> dict:
 def plot_penetration(rows: list[dict], path: Path):
     from ..plots import penetration_curves
 
-    ok = [r for r in rows if r["status"] == "ok" and r.get("valid", True)]
+    ok = plotted(rows)
     if ok:
         penetration_curves(path, ok)
