@@ -38,6 +38,14 @@ hooks:
   - docs/hooks/execute.py
 plugins:
   - search
+  # the one notebook, executed on every build (no cache: a notebook the code has broken fails the build, and
+  # allow_errors false makes an exception in a cell a build error); every other page is plain Markdown
+  - mkdocs-jupyter:
+      include: ["tutorials/notebook.ipynb"]
+      execute: true
+      allow_errors: false
+      cache: false
+      include_source: true
   - mkdocstrings:
       handlers:
         python:
@@ -55,6 +63,7 @@ nav:
   - Getting started: getting-started.md
   - Tutorials:
       - First steps in Python (executed): tutorials/first-steps.md
+      - First steps in a notebook (executed): tutorials/notebook.ipynb
   - Guides:
       - Writing a scenario: guide/scenarios.md
       - Your own controller: guide/controllers.md
