@@ -24,7 +24,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ringsumo._jit import check_cache, over_rings, specialise
+from ringsumo._jit import check_cache, njit, over_rings, specialise
 from ringsumo.kernels import (
     accel_partials,
     accelerations,
@@ -39,7 +39,18 @@ from ringsumo.kernels import (
 )
 from ringsumo.ring import Members
 
-from .loss import accumulate, finish, has_step_terms, penalty_grad, speed_grad, step_terms, step_terms_grad
+from .loss import (
+    TTC,
+    accumulate,
+    finish,
+    has_step_terms,
+    penalty_grad,
+    speed_grad,
+    state_terms,
+    step_terms,
+    step_terms_grad,
+    ttc_partials,
+)
 
 DEFAULT_MEMORY_BUDGET_MB = 512.0
 
@@ -150,6 +161,14 @@ def segment_length(problem, steps: int | None = None, memory_budget_mb: float = 
     return int(max(1, min(steps, (memory_budget_mb * 2**20) // _bytes_per_step(problem) - 1)))
 
 
+@njit
+def ttc_grads(w, tau, g, v, tg, tc):
+    """tg[i], tc[i]: the time-to-collision term's partials at a state by vehicle i's gap and closing speed."""
+    n = v.shape[0]
+    for i in range(n):
+        _, tg[i], tc[i] = ttc_partials(w, tau, g[i], v[i], v[i - 1 if i > 0 else n - 1])
+
+
 @specialise(check_choice, what="the adjoint's forward pass")
 def forward(flavour, form, geo):
     def forward(rings, b, x, v, t0, t1, K, seg, s1, s2, CX, CV):
@@ -184,6 +203,7 @@ def forward(flavour, form, geo):
                 accelerations(form, geo, rings, b, x, v, a, g, far, a_lead, t)
             if s1.shape[0]:
                 pen += accumulate(v, g, s1, s2)
+                pen += state_terms(E, v, g)
                 for i in range(n):
                     mg = min(mg, g[i])
             if s1.shape[0] and terms:
@@ -236,6 +256,7 @@ def ring_loss_and_grad(flavour, form, geo):
         for i in range(n):
             gN[i] = leader_gap(geo, rings, b, x, i)
         pen += accumulate(v, gN, s1, s2)
+        pen += state_terms(E, v, gN)
         for i in range(n):
             mg = min(mg, gN[i])
         F[b] = finish(s1, s2, pen, n_states)
@@ -248,6 +269,14 @@ def ring_loss_and_grad(flavour, form, geo):
             j = i + 1 if i < n - 1 else 0  # vehicle i's follower: its gap grows with x_i
             lx[i] = penalty_grad(gN[j]) - penalty_grad(gN[i])
             lv[i] = speed_grad(v[i], vbar[i])
+        w_t, tau_t = E[TTC], E[TTC + 1]  # the time-to-collision term (optimizer.loss.state_terms): 0, none
+        tg, tc = np.zeros(n), np.zeros(n)  # its partials at a state by each vehicle's gap and closing speed
+        if w_t != 0.0:
+            ttc_grads(w_t, tau_t, gN, v, tg, tc)
+            for i in range(n):
+                j = i + 1 if i < n - 1 else 0
+                lx[i] += tg[j] - tg[i]
+                lv[i] += tc[i] - tc[j]
         g, pg = np.empty(n), np.empty(n)
         nlx, nlv = np.empty(n), np.empty(n)
         la = np.empty(n)
@@ -264,6 +293,10 @@ def ring_loss_and_grad(flavour, form, geo):
                 for i in range(n):
                     g[i] = leader_gap(geo, rings, b, xs, i)
                     pg[i] = penalty_grad(g[i])
+                if w_t != 0.0:  # the gap's partial joins the penalty's, the speeds' join the direct terms below
+                    ttc_grads(w_t, tau_t, g, vs, tg, tc)
+                    for i in range(n):
+                        pg[i] += tg[i]
                 if terms:
                     # a term of step t -> t+1 has a partial at each end: the one at s_t+1 completes lambda_t+1
                     # before it is pulled back, the one at s_t is a direct term of lambda_t, like speed_grad
@@ -278,6 +311,7 @@ def ring_loss_and_grad(flavour, form, geo):
                     la[i] = gamma * lx[i] + eps * lv[i]
                     nlx[i] = lx[i] - la[i] * dg[i] + (pg[i + 1 if i < n - 1 else 0] - pg[i])
                     nlv[i] = alpha * lx[i] + beta * lv[i] + la[i] * dv[i] + speed_grad(vs[i], vbar[i]) + le[i]
+                    nlv[i] += tc[i] - tc[i + 1 if i < n - 1 else 0]  # as the closer, and as its follower's leader
                 for i in range(n):
                     r = ref[i]
                     nlx[r] += la[i] * dg[i]

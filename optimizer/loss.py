@@ -39,6 +39,15 @@ after the fuel row in kernels.Rings.energy): with w_h > 0,
 
 every vehicle's braking beyond a_h in every step, squared: the stress matrix counts the brakings beyond 4.5
 m/s^2 as hard. Like the energy it is a term of two consecutive states (``step_terms``), with a partial at each.
+
+The time-to-collision term (issue 29; ``ttc_weight`` w_T [m^2/s^4] and ``ttc_min`` tau [s], last in
+kernels.Rings.energy): with w_T > 0,
+
+    F_T = F + w_T sum_t sum_i max(0, tau - gap_i,t / (v_i,t - v_l(i),t))^2   where v_i,t > v_l(i),t,
+
+every vehicle closing in on its leader l(i) with less than tau seconds to collision, squared: a term of one
+state (``state_terms``), with partials by the gap, the own and the leader's speed. A negative gap (a collision)
+closing in counts as more than tau short.
 """
 
 from __future__ import annotations
@@ -91,6 +100,35 @@ def accumulate(v, g, s1, s2):
         s2[i] += v[i] * v[i]
         pen += penalty(g[i])
     return pen
+
+
+TTC = ROW + 3  # the time-to-collision term's weight in Rings.energy; its threshold follows
+
+
+@njit
+def ttc_partials(w, tau, g, v, vl):
+    """w max(0, tau - g / c)^2 of a vehicle closing in on its leader (c = v - vl > 0), and its partials by the
+    gap g and the closing speed c (by v: that, by vl: minus that)."""
+    c = v - vl
+    if re(c) > 0.0:
+        short = tau - g / c
+        if re(short) > 0.0:
+            return w * (short * short), (-2.0 * w) * short / c, (2.0 * w) * short * g / (c * c)
+    z = 0.0 * (g + c)
+    return z, z, z
+
+
+@njit
+def state_terms(E, v, g):
+    """The loss's terms of one state beyond the paper's: the time-to-collision term, where its weight is set
+    (vehicle i's leader is i - 1, vehicle 0's the last: a road's first vehicle has a gap nothing closes)."""
+    tot = 0.0 * v[0]
+    w = E[TTC]
+    if w != 0.0:
+        tau, n = E[TTC + 1], v.shape[0]
+        for i in range(n):
+            tot += ttc_partials(w, tau, g[i], v[i], v[i - 1 if i > 0 else n - 1])[0]
+    return tot
 
 
 @njit
@@ -186,6 +224,7 @@ def objective_of(V, G, E, dt, F):
             if t > 0 and has_step_terms(E):
                 pen += step_terms(E, dt, V[t - 1, b], V[t, b])
             pen += accumulate(V[t, b], G[t, b], s1, s2)
+            pen += state_terms(E, V[t, b], G[t, b])
         F[b] = finish(s1, s2, pen, T)
 
 
@@ -226,6 +265,7 @@ def ring_loss(flavour, form, geo):
                 for i in range(n):
                     g[i] = leader_gap(geo, rings, b, x, i)
             pen += accumulate(v, g, s1, s2)
+            pen += state_terms(E, v, g)
             for i in range(n):
                 mg = min(mg, re(g[i]))
             if t < steps:

@@ -23,9 +23,9 @@ import contextlib
 import functools
 import hashlib
 import importlib.util
+import logging
 import os
 import re
-import sys
 import time
 import types
 from collections.abc import Callable, Iterator
@@ -212,12 +212,17 @@ def specialise(
 _NOTICES: dict = {}  # specialised dispatcher -> (its factory, its choice in words)
 
 
+_log = logging.getLogger("ringsumo.compile")
+
+
 class _CompileNotice(event.Listener):
-    """Says on stderr, in one line, when a command has to compile a specialised kernel, before it does ("compiling
+    """Says, in one line, when a command has to compile a specialised kernel, before it does ("compiling
     the adjoint for sumo, sumo IDM, lanes, once, about 20 s") and the time it took after. numba signals a compile
     only where its disk cache has no entry: a cached kernel loads silently. The kernels it compiles inside
     (its callees) are part of the line. The estimate is the kernel's cold compile measured by
-    benchmarks/bench_compile.py (ringsumo._compile_estimates). RINGSUMO_QUIET_COMPILE=1 silences it."""
+    benchmarks/bench_compile.py (ringsumo._compile_estimates). The lines go to the ``ringsumo.compile`` logger
+    (ringsumo.progress): on stderr from the command line (not with -q), and from Python where logging is shown
+    (``progress=True``, or a handler of the caller's). RINGSUMO_QUIET_COMPILE=1 silences them."""
 
     def __init__(self) -> None:
         self.depth = 0
@@ -235,7 +240,7 @@ class _CompileNotice(event.Listener):
                 est = ESTIMATES.get(factory.__name__)
                 about = (f", about {est:.0f} s" if est >= 1.0 else ", under a second") if est else ""
                 cx = " (complex numbers: a complex-step check)" if "complex" in str(ev.data.get("args")) else ""
-                print(f"ringsumo: compiling {factory.what} for {words}{cx}, once{about}", file=sys.stderr, flush=True)
+                _log.info(f"ringsumo: compiling {factory.what} for {words}{cx}, once{about}")
 
     def on_end(self, ev: Any) -> None:
         if self.outer is not None and self.outer[0] == self.depth:
@@ -243,7 +248,7 @@ class _CompileNotice(event.Listener):
             self.outer = None
             if not os.environ.get("RINGSUMO_QUIET_COMPILE"):
                 took = time.perf_counter() - t0
-                print(f"ringsumo: compiled {factory.what} for {words} in {took:.1f} s", file=sys.stderr, flush=True)
+                _log.info(f"ringsumo: compiled {factory.what} for {words} in {took:.1f} s")
         self.depth -= 1
 
 

@@ -60,7 +60,7 @@ from .models.energy import ROW as ENERGY_ROW
 from .models.idm import FORMS, KRAUSS, free_term, idm, idm_partials, idm_sumo, idm_sumo_partials_inline
 
 RING, LANES, ROAD, ROAD_LANES = 0, 1, 2, 3
-LOSS_TERMS = 1 + ENERGY_ROW + 2  # the length of Rings.energy (its layout: the record's field comment)
+LOSS_TERMS = 1 + ENERGY_ROW + 4  # the length of Rings.energy (its layout: the record's field comment)
 GEOMETRIES = {"ring": RING, "lanes": LANES, "road": ROAD, "road_lanes": ROAD_LANES}  # the kernels' geometry codes
 NO_LEADER_GAP = 1.0e6  # [m]: the road's first vehicle sees nothing ahead (a gap no model reacts to, finite for
 # the loss's penalty, 0 x gap, and for complex steps)
@@ -122,9 +122,10 @@ class Rings(NamedTuple):
     av: np.ndarray  # (k,) int64: the AVs' indices (empty: every vehicle drives as a human)
     P: np.ndarray  # (B, k, P) each AV's controller parameters; complex128 for a complex step
     lead: np.ndarray  # (S,) [m/s] ROAD geometries: the first vehicle's speed at every step from the record's t = 0
-    # the loss's terms of consecutive states (optimizer.loss.step_terms): [the fuel's weight 1/g, the emission
-    # class's fuel row of ringsumo.models.energy, the hard-braking term's weight s^4/m^2 and deceleration m/s^2];
-    # weights 0: no such term (the paper's loss, to the bit)
+    # the loss's terms beyond the paper's (optimizer.loss): [the fuel's weight 1/g, the emission class's fuel row
+    # of ringsumo.models.energy, the hard-braking term's weight s^4/m^2 and deceleration m/s^2 (step_terms), the
+    # time-to-collision term's weight m^2/s^4 and threshold s (state_terms)]; weights 0: no such term (the
+    # paper's loss, to the bit)
     energy: np.ndarray  # (LOSS_TERMS,)
     # (B, 3) Krauss humans' dawdling (ringsumo.models.krauss): sigma [-], the seed of its random numbers, and the
     # run's step at the record's t = 0 (the numbers are drawn by run step: the same wherever a run is resumed)

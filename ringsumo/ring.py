@@ -138,17 +138,22 @@ class RingSystem:
         brake: tuple[float, float] = (0.0, 4.5),
         human_model: str = "idm",
         dawdle=(0.0, 0.0),
+        ttc: tuple[float, float] = (0.0, 1.5),
     ):
         """``energy_weight`` [1/g] and ``emission_class``: the loss's energy term (Scenario.energy_weight).
         ``safety``: (b [m/s^2], s [m], tau [s]) of the safety layer round the controller (Scenario.safety,
         ringsumo.models.safety), or None. ``brake``: (weight [s^4/m^2], deceleration [m/s^2]) of the loss's
-        hard-braking term (Scenario.brake_weight, brake_decel)."""
+        hard-braking term (Scenario.brake_weight, brake_decel); ``ttc``: (weight [m^2/s^4], threshold [s]) of its
+        time-to-collision term (Scenario.ttc_weight, ttc_min)."""
         self.safety = None if safety is None else tuple(float(x) for x in safety)
         self.n, self.dt, self.vehicle_length = int(n), float(dt), float(vehicle_length)
         # the record's energy field (kernels.Rings.energy): the fuel's weight, the class's fuel row, then the
-        # hard-braking term's weight and deceleration (optimizer.loss.step_terms)
+        # hard-braking term's weight and deceleration (optimizer.loss.step_terms), then the time-to-collision
+        # term's weight and threshold (optimizer.loss.state_terms)
         self.energy = _array(
-            np.concatenate([[energy_weight], energy_model.get_class(emission_class).table[energy_model.FUEL], brake])
+            np.concatenate(
+                [[energy_weight], energy_model.get_class(emission_class).table[energy_model.FUEL], brake, ttc]
+            )
         )
         assert self.energy.shape == (kernels.LOSS_TERMS,)  # the kernels read it by position
         self.flavour = get_flavour(flavour)
@@ -201,6 +206,7 @@ class RingSystem:
             (sc.brake_weight, sc.brake_decel),
             sc.human_model,
             sc.dawdle,
+            (sc.ttc_weight, sc.ttc_min),
         )
 
     @classmethod
@@ -222,6 +228,8 @@ class RingSystem:
                 "safety_numbers",  # one controller function for the batch
                 "brake_weight",
                 "brake_decel",
+                "ttc_weight",
+                "ttc_min",
                 "human_model",  # one kernel choice for the batch
             ):
                 if getattr(sc, f) != getattr(first, f):
@@ -249,6 +257,7 @@ class RingSystem:
             (first.brake_weight, first.brake_decel),
             first.human_model,
             [sc.dawdle for sc in scenarios],
+            (first.ttc_weight, first.ttc_min),
         )
 
     # -- the kernels' input: one record ----------------------------------------------------------------------
@@ -591,6 +600,7 @@ def warmup_key(sc: Scenario) -> Scenario:
         energy_weight=0.0,
         emission_class=Scenario.emission_class,
         brake_weight=0.0,
+        ttc_weight=0.0,
         brake_decel=Scenario.brake_decel,
         safety=False,
     )

@@ -115,6 +115,10 @@ class Scenario:
     # max(0, deceleration - brake_decel)^2; 0 leaves the paper's loss as it is
     brake_weight: float = 0.0  # [s^4/m^2] >= 0
     brake_decel: float = 4.5  # [m/s^2] > 0: the braking it starts at (ringsumo.metrics.HARD_BRAKE_MPS2)
+    # the loss's time-to-collision term (optimizer.loss): F + ttc_weight x sum over states and vehicles closing in
+    # on their leader of max(0, ttc_min - gap / closing speed)^2; 0 leaves the loss as it is
+    ttc_weight: float = 0.0  # [m^2/s^4] >= 0 (F's m^2/s^2 per s^2 of time-to-collision short of ttc_min)
+    ttc_min: float = 1.5  # [s] > 0: the time-to-collision below which it counts
     # -- the safety layer (ringsumo.models.safety), in both simulators: each AV's command capped so that it can
     # still stop behind its leader, both braking at safety_decel after safety_tau, keeping safety_gap --
     safety: bool = False  # true: every controller runs inside the layer
@@ -383,6 +387,16 @@ def _validate(s: Scenario) -> None:
         positive(s.brake_decel) and s.brake_decel <= 20.0,
         "brake_decel",
         f"must be in (0, 20] m/s^2 (got {s.brake_decel!r})",
+    )
+    need(
+        number(s.ttc_weight) and s.ttc_weight >= 0.0,
+        "ttc_weight",
+        f"must be a number >= 0 [m^2/s^4] (got {s.ttc_weight!r})",
+    )
+    need(
+        positive(s.ttc_min) and s.ttc_min <= 60.0,
+        "ttc_min",
+        f"must be in (0, 60] s (got {s.ttc_min!r})",
     )
     need(isinstance(s.safety, bool), "safety", f"must be true or false (got {s.safety!r})")
     need(

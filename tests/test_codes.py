@@ -122,6 +122,8 @@ def test_one_kernel_serves_every_controller():
 
 _COMMAND_SPEED = textwrap.dedent(
     """
+    import logging, sys
+    logging.basicConfig(stream=sys.stderr, level=logging.INFO, format="%(message)s")  # as a program shows them
     import numpy as np
     from ringsumo.ring import RingSystem
     from ringsumo.scenario import BUILTINS
