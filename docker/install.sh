@@ -39,5 +39,8 @@ from ringsumo.sumo.runner import check_version
 print("ringsumo install ok: SUMO", ".".join(map(str, check_version())), "netconvert at", binary("netconvert"))
 PY
 # compile every kernel once into numba's disk cache, two processes side by side (the cold compile: the tests
-# call them all; a user's plain `ringsumo warm` compiles only what simulate and validate run)
-(cd "$project" && "$py" -m ringsumo warm --all)
+# call them all; a user's plain `ringsumo warm` compiles only what simulate and validate run). RINGSUMO_NO_WARM=1
+# leaves it to the caller (.ci/run runs it beside another install)
+if [ -z "${RINGSUMO_NO_WARM:-}" ]; then
+    (cd "$project" && "$py" -m ringsumo warm --all)
+fi
