@@ -36,10 +36,10 @@ MEMBERS = ({}, {"sumo": KRAUSS}, *DAWDLING)
 BRAKE_WEIGHT = 1.0e3  # [s^4/m^2] the loss's hard-braking term in (b) (Scenario.brake_weight)
 
 
-def robust_ensemble(base) -> Ensemble:
+def robust_ensemble(base, brake_weight: float = BRAKE_WEIGHT, ttc_weight: float = 0.0) -> Ensemble:
     from ringsumo.scenario import scenario_from_dict
 
-    b = base.replace(brake_weight=BRAKE_WEIGHT)
+    b = base.replace(brake_weight=brake_weight, ttc_weight=ttc_weight)
     members = [
         Member("train", j, m, scenario_from_dict(m, b).replace(name=f"robust-train{j}")) for j, m in enumerate(MEMBERS)
     ]
@@ -54,6 +54,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3, help="SUMO seeds of a stochastic setting (default 3)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="fs only, budget 240, two seeds")
+    ap.add_argument("--brake-weight", type=float, default=BRAKE_WEIGHT, help="(b)'s brake_weight [s^4/m^2]")
+    ap.add_argument("--ttc-weight", type=float, default=0.0, help="(b)'s ttc_weight [m^2/s^4] (ttc_min 1.5 s)")
     a = ap.parse_args()
     if a.quick:
         a.controllers, a.budget, a.seeds = "fs", 240, 2
@@ -61,7 +63,7 @@ def main() -> None:
     controllers = a.controllers.split(",")
     cfg = PipelineConfig(quick=False)
     twin = cfg.scenario("sumo-twin")
-    ens = robust_ensemble(twin)
+    ens = robust_ensemble(twin, a.brake_weight, a.ttc_weight)
 
     tuned: dict[str, dict[str, list[float]]] = {"twin": {}, "robust": {}}
     train_s: dict[str, dict[str, float]] = {"twin": {}, "robust": {}}
@@ -102,10 +104,22 @@ def main() -> None:
         "collisions | hard brakings | verdict |\n|---|---|---|---|---|---|---|---|---|---|---|"
     )
     wall = "\n".join(f"- {m}: " + ", ".join(f"{c} {s:.0f} s" for c, s in train_s[m].items()) for m in train_s)
-    md = f"{head}\n" + "\n".join(rows) + f"\n\nTraining wall time (budget {a.budget} rollouts a search):\n{wall}\n"
+    terms = f"(b)'s loss terms: brake_weight {a.brake_weight:g} s^4/m^2, ttc_weight {a.ttc_weight:g} m^2/s^4"
+    budget = f"Training wall time (budget {a.budget} rollouts a search)"
+    md = f"{head}\n" + "\n".join(rows) + f"\n\n{terms}. {budget}:\n{wall}\n"
     (a.out / "study.md").write_text(md)
     (a.out / "study.json").write_text(
-        json.dumps({"budget": a.budget, "params": tuned, "train_s": train_s, "cells": record}, indent=1)
+        json.dumps(
+            {
+                "budget": a.budget,
+                "brake_weight": a.brake_weight,
+                "ttc_weight": a.ttc_weight,
+                "params": tuned,
+                "train_s": train_s,
+                "cells": record,
+            },
+            indent=1,
+        )
     )
     print(md)
 
