@@ -96,5 +96,6 @@ nav:
       - PPO against the adjoint: results/rl.md
       - Robustness study, its output: robustness_study.md
       - Training across driver models, its output: robust_training_study.md
+      - Training across driver models with the TTC term, its output: robust_training_ttc_study.md
       - Gradient growth: gradient_growth.md
       - Benchmarks: benchmarks.md
