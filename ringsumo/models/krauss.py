@@ -196,10 +196,3 @@ def uniform(seed, t, i):
     z = (z ^ (z >> _S27)) * _F2
     z = z ^ (z >> _S31)
     return float(z >> _S11) * (1.0 / 9007199254740992.0)
-
-
-@njit
-def next_speed_value(gap, v, vl, bl, v0, T, a, b, e, dt):
-    """One Krauss human's next speed behind one leader (gap2pred ``gap``), to call from Python."""
-    f, fg, fv, fl = follow_speed(gap, v, vl, bl, a, b, T, v0, e, dt)
-    return finalize(f, fg, fv, fl, v, a, b, v0, e, dt)[0]
