@@ -110,17 +110,22 @@ class Energy:
         av[list(self.av_idx)] = True
         return {"all": np.ones(n, bool), "humans": ~av, "avs": av}
 
-    def fuel_l_per_100km(self, group: str = "all") -> float | None:
+    def _distance(self, group: str) -> float | None:
+        """The group's distance [m], or None where the group is empty or did not move (a per-distance figure
+        is undefined there, reported as null / n/a, not as an infinity or a warning)."""
         m = self._groups()[group]
-        if not m.any():
-            return None
-        return float(self.fuel_g[m].sum() / self.density_g_per_l / (self.distance_m[m].sum() / 1e5))
+        d = float(self.distance_m[m].sum()) if m.any() else 0.0
+        return d if d > 0.0 else None
+
+    def fuel_l_per_100km(self, group: str = "all") -> float | None:
+        d = self._distance(group)
+        m = self._groups()[group]
+        return None if d is None else float(self.fuel_g[m].sum() / self.density_g_per_l / (d / 1e5))
 
     def co2_g_per_km(self, group: str = "all") -> float | None:
+        d = self._distance(group)
         m = self._groups()[group]
-        if not m.any():
-            return None
-        return float(self.co2_g[m].sum() / (self.distance_m[m].sum() / 1e3))
+        return None if d is None else float(self.co2_g[m].sum() / (d / 1e3))
 
     def to_dict(self, baseline: "Energy | None" = None) -> dict:
         """results.json's ``energy`` (docs/results.md); ``baseline``: the same horizon without control, for the
@@ -130,8 +135,8 @@ class Energy:
         if baseline is not None:
             f0, c0 = baseline.fuel_l_per_100km(), baseline.co2_g_per_km()
             f1, c1 = self.fuel_l_per_100km(), self.co2_g_per_km()
-            assert f0 is not None and c0 is not None and f1 is not None and c1 is not None
-            saving = {"fuel_percent": 100.0 * (1.0 - f1 / f0), "co2_percent": 100.0 * (1.0 - c1 / c0)}
+            if f0 and c0 and f1 is not None and c1 is not None:  # none where a ring did not move over the horizon
+                saving = {"fuel_percent": 100.0 * (1.0 - f1 / f0), "co2_percent": 100.0 * (1.0 - c1 / c0)}
         return {
             "emission_class": self.emission_class,
             "fuel_l_per_100km": {g: self.fuel_l_per_100km(g) for g in groups},

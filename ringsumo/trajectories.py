@@ -76,20 +76,26 @@ def _vehicle_order(ids) -> list:
         return sorted(ids)
 
 
-def _grid(field: str, times: np.ndarray, dt: float) -> np.ndarray:
-    """The rows' step numbers: the times must be consecutive multiples of the scenario's step."""
+def _grid(field: str, times: np.ndarray, dt: float, resolution: float = 1e-6) -> np.ndarray:
+    """The rows' step numbers: the times must be consecutive multiples of the scenario's step, each within
+    ``resolution`` [s] of its step's time (the file's own precision: 1e-6 s for CSV and npz, half a millisecond
+    for SUMO's FCD, whose times are whole milliseconds). A time off that grid fails, naming the first one, rather
+    than being rounded onto it: 0.3 s read as the step at 0.25 s would be data silently reinterpreted."""
     from .errors import ConfigError
 
     if times.size < 2:
         raise ConfigError(field, "needs at least two time steps")
-    steps = np.round((times - times[0]) / dt)
-    bad = np.flatnonzero(np.abs(steps - np.arange(times.size)) > 1e-6)
+    steps = np.arange(times.size, dtype=float)
+    off = np.abs(times - times[0] - steps * dt)
+    bad = np.flatnonzero(off > resolution + 1e-12 * np.abs(times))
     if bad.size:
         k = int(bad[0])
-        raise ConfigError(
-            field,
-            f"times must be every step dt = {dt:g} s of the scenario; after {times[k - 1]:g} s comes {times[k]:g} s",
-        )
+        on = times[0] + k * dt
+        if abs(times[k] - times[0]) < (k - 0.5) * dt or abs(times[k] - times[0]) > (k + 0.5) * dt:
+            why = f"after {times[k - 1]:g} s comes {times[k]:g} s"  # a step missing or repeated
+        else:
+            why = f"{times[k]:.9g} s is off the step grid (the step's time is {on:.9g} s, {off[k]:.3g} s away)"
+        raise ConfigError(field, f"times must be every step dt = {dt:g} s of the scenario; {why}")
     return steps
 
 
@@ -111,6 +117,7 @@ def read_observed(path, sc, net_file=None, av_index=None, t_from=None, t_to=None
     if not path.is_file():
         raise ConfigError(field, f"{path}: no such file")
     suffix = path.suffix.lower()
+    resolution = 1e-6
     if suffix == ".npz":
         t, x, v, ids, avs = _read_npz(path, sc)
     elif suffix == ".csv":
@@ -122,6 +129,7 @@ def read_observed(path, sc, net_file=None, av_index=None, t_from=None, t_to=None
         if net_file is None:
             raise ConfigError("net", "an FCD file needs the net SUMO ran on (--net FILE.net.xml)")
         t, x, v, ids, avs = read_fcd(path, Path(net_file), sc)
+        resolution = 5e-4 + 1e-9  # SUMO writes times in whole milliseconds
     else:
         raise ConfigError(field, f"{path}: must be a .npz, .csv or FCD .xml file (got {suffix or 'no suffix'})")
     keep = np.ones(t.size, dtype=bool)
@@ -130,7 +138,7 @@ def read_observed(path, sc, net_file=None, av_index=None, t_from=None, t_to=None
     if t_to is not None:
         keep &= t <= t_to + 1e-9
     t, x, v = t[keep], x[keep], v[keep]
-    _grid(field, t, sc.dt)
+    _grid(field, t, sc.dt, resolution)
     if x.shape[1] != sc.n_vehicles:
         raise ConfigError(
             field, f"{path.name} holds {x.shape[1]} vehicles; the scenario has n_vehicles = {sc.n_vehicles}"
@@ -160,6 +168,9 @@ def read_observed(path, sc, net_file=None, av_index=None, t_from=None, t_to=None
 
 
 def _read_npz(path, sc):
+    import zipfile
+    import zlib
+
     from .errors import ConfigError
 
     try:
@@ -174,7 +185,7 @@ def _read_npz(path, sc):
             v = np.asarray(z["speed_mps"], dtype=float)
             avs = tuple(int(i) for i in z["av_index"]) if "av_index" in z.files else ()
             ids = [str(i) for i in z["vehicle_id"]] if "vehicle_id" in z.files else [str(i) for i in range(x.shape[-1])]
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:  # a truncated file, a bad CRC
         raise ConfigError("trajectories", f"{path.name}: cannot read it as a .npz file: {e}") from None
     if x.ndim != 2 or v.shape != x.shape or t.shape != (x.shape[0],):
         raise ConfigError(

@@ -106,6 +106,11 @@ BAD = [
      "line 3: vehicle pos='x' is not a number"),
     ("fcd.xml", "<fcd-export><timestep", "not well-formed XML"),
     ("t.npz", b"not a zip file", "cannot read it as a .npz"),
+    # times 0, 0.3, 0.5, 0.75 s on the paper's step of 0.25 s: 0.3 is off the grid, not the step at 0.25
+    ("obs.csv", "vehicle_id,time_s,position_m,speed_mps\n"
+     + "".join(f"veh000,{t},{2.0 * t},2.0\n" for t in (0.0, 0.3, 0.5, 0.75)), "0.3 s is off the step grid"),
+    ("t.npz", "truncated", "cannot read it as a .npz"),  # a real .npz cut short: zipfile's BadZipFile
+    ("t.npz", "bad-crc", "cannot read it as a .npz"),  # a real .npz with bytes inside an array changed
     ("t.txt", "", "must be a .npz, .csv or FCD .xml file"),
 ]  # fmt: skip
 
@@ -113,7 +118,14 @@ BAD = [
 @pytest.mark.parametrize("name,content,message", BAD, ids=[b[2][:24] for b in BAD])
 def test_bad_trajectory_file_is_one_line_exit_2(tmp_path, capsys, name, content, message):
     f = tmp_path / name
-    f.write_bytes(content if isinstance(content, bytes) else content.encode())
+    if content in ("truncated", "bad-crc"):
+        n = BUILTINS["paper"].n_vehicles
+        write_npz(f, np.tile(np.arange(n) * 5.0, (50, 1)), np.ones((50, n)), np.ones((50, n)), (), 0.25, 260.0, 0, 0)
+        raw = bytearray(f.read_bytes())
+        raw = raw[: len(raw) // 2] if content == "truncated" else raw[:200] + b"x" * 64 + raw[264:]
+        f.write_bytes(bytes(raw))
+    else:
+        f.write_bytes(content if isinstance(content, bytes) else content.encode())
     net = ["--net", str(tmp_path / "none.net.xml")] if name.endswith(".xml") else []
     if net:
         from ringsumo.sumo import netgen

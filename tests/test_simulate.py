@@ -61,3 +61,16 @@ def test_simulate_is_bit_identical(tmp_path, cli):
     res = outs[0]
     for key in ("mean_speed", "flow_veh_per_h", "min_gap", "collisions", "objective"):
         assert key in res
+
+
+def test_a_horizon_the_av_does_not_move_in_says_n_a(tmp_path, cli):
+    """Ten steps: the FS AV starts stopped at the tail of the jam, so its fuel per distance is undefined: "n/a" on
+    the screen and null in results.json, with no numpy warning (a divide by a distance of 0) on stderr."""
+    d = tmp_path / "h10"
+    p = cli("simulate", "--controller", "fs", "--set", "horizon_steps=10", "--no-figures", "--out", d)
+    assert p.returncode == 0, p.stderr
+    assert "Warning" not in p.stderr and "divide" not in p.stderr, p.stderr
+    assert "AVs n/a" in p.stdout
+    e = json.loads((d / "results.json").read_text())["energy"]
+    assert e["fuel_l_per_100km"]["avs"] is None and e["co2_g_per_km"]["avs"] is None
+    assert e["fuel_l_per_100km"]["humans"] > 0

@@ -333,8 +333,14 @@ def calibration_options_from_args(args):
 def energy_line(e: dict) -> str:
     """The energy block of a results.json in one line (simulate, optimize)."""
     f, saving = e["fuel_l_per_100km"], e["saving_vs_no_control"]
-    avs = "" if f["avs"] is None else f" (humans {f['humans']:.3f}, AVs {f['avs']:.3f})"
-    line = f"fuel {f['all']:.3f} l/100 km{avs}  CO2 {e['co2_g_per_km']['all']:.1f} g/km  [{e['emission_class']}]"
+
+    def num(x, fmt: str) -> str:  # null: a group that did not move over the horizon (or no AVs)
+        return "n/a" if x is None else format(x, fmt)
+
+    has_avs = f["avs"] is not None or f["humans"] != f["all"]
+    avs = f" (humans {num(f['humans'], '.3f')}, AVs {num(f['avs'], '.3f')})" if has_avs else ""
+    co2 = num(e["co2_g_per_km"]["all"], ".1f")
+    line = f"fuel {num(f['all'], '.3f')} l/100 km{avs}  CO2 {co2} g/km  [{e['emission_class']}]"
     if saving is not None:
         line += f"  fuel saving over no control {saving['fuel_percent']:+.2f} %"
     return line
