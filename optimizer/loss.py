@@ -56,6 +56,7 @@ import math
 
 import numpy as np
 
+import ringsumo.soa as soa
 from ringsumo._jit import PARALLEL_MIN_RINGS, check_cache, njit, over_rings, specialise
 from ringsumo.kernels import LOSS_TERMS, accelerations, advance, check_choice, lead_accel, leader_gap, put
 from ringsumo.models._piecewise import re
@@ -294,6 +295,66 @@ def horizon_loss(flavour, form, geo):
     return horizon_loss
 
 
+@specialise(soa.check_soa, what="the SIMD loss")
+def soa_loss(flavour, form, geo):
+    def soa_loss(rings, x0, v0, steps, F, mean_speed, min_gap, b0, b1):
+        """:func:`horizon_loss` of rings b0 .. b1 - 1 laid out across rings for SIMD (ringsumo.soa): each ring's
+        sums in ring_loss's order, so the losses are the same to the bit. For records whose loss is the paper's
+        (no term beyond it: :func:`soa_applies`). The penalty's exponential is not vectorisable: the vector loop
+        adds 0 x gap, which is the penalty wherever the gap is at or above PENALTY_GAP, and a ring with a gap
+        below it in a state has that state's penalty summed again, ring by ring, in ring_loss's order."""
+        n, w = x0.shape[1], b1 - b0
+        X, V, A, G, HP, L = soa.block(n, w)
+        soa.load(rings, x0, v0, b0, b1, X, V, HP, L)
+        s1, s2 = np.zeros((n, w)), np.zeros((n, w))
+        pen, mg, pl = np.empty(w), np.full(w, np.inf), np.empty(w)
+        low = np.empty(w, np.bool_)
+        for c in range(w):
+            pen[c] = 0.0 * x0[b0 + c, 0]
+        for t in range(steps + 1):
+            if t < steps:
+                soa.accelerations(rings, b0, X, V, A, G, HP, L)
+            else:
+                soa.gaps(rings, X, G, L)
+            for c in range(w):  # accumulate: the state's penalty, starting at 0 x v_0
+                pl[c] = 0.0 * V[0, c]
+                low[c] = False
+            for i in range(n):
+                for c in range(w):
+                    vi, gi = V[i, c], G[i, c]
+                    s1[i, c] += vi
+                    s2[i, c] += vi * vi
+                    pl[c] += 0.0 * gi
+                    low[c] = low[c] | (gi < PENALTY_GAP)
+                    mg[c] = min(mg[c], gi)
+            for c in range(w):
+                if low[c]:  # (rare) the state's penalty again, vehicle by vehicle, with its exponentials
+                    q = 0.0 * V[0, c]
+                    for i in range(n):
+                        q += penalty(G[i, c])
+                    pl[c] = q
+                pen[c] += pl[c]
+                pen[c] += 0.0 * V[0, c]  # state_terms, with no weight: 0 x v_0
+            if t < steps:
+                soa.advance(rings, X, V, A, L)
+        c1, c2 = np.empty(n), np.empty(n)
+        for c in range(w):
+            for i in range(n):
+                c1[i], c2[i] = s1[i, c], s2[i, c]
+            F[b0 + c] = finish(c1, c2, pen[c], steps + 1)
+            mean_speed[b0 + c] = c1.sum() / ((steps + 1) * n)
+            min_gap[b0 + c] = mg[c]
+
+    return soa_loss
+
+
+def soa_applies(system, rings, B: int) -> bool:
+    """Whether a batch's loss runs :func:`soa_loss`: a batch laid out for SIMD (ringsumo.soa.applies) whose loss
+    is the paper's (no energy, braking or time-to-collision term)."""
+    E = rings.energy
+    return soa.applies(system.choice, rings, B) and not has_step_terms(E) and E[TTC] == 0.0
+
+
 PARALLEL_MIN_BATCH = PARALLEL_MIN_RINGS  # below this the threads cost more than they save
 
 
@@ -320,7 +381,9 @@ def loss(problem, p=None) -> LossResult:
     rings, x0, v0 = problem.kernel_input(p)
     B = x0.shape[0]
     F, ms, mg = np.empty(B, x0.dtype), np.empty(B), np.empty(B)
-    over_rings(horizon_loss[problem.system.choice], B, rings, x0, v0, problem.steps, F, ms, mg)
+    choice = problem.system.choice
+    kernel = soa_loss[choice] if soa_applies(problem.system, rings, B) else horizon_loss[choice]
+    over_rings(kernel, B, rings, x0, v0, problem.steps, F, ms, mg)
     if problem.batched or p_batched:
         return LossResult(F, ms, mg)
     return LossResult(F[0] if np.iscomplexobj(F) else float(F[0]), float(ms[0]), float(mg[0]))

@@ -41,7 +41,7 @@ _SPECIALISED: list = []  # every kernel factory made by specialise below, for ch
 _PACKAGE = Path(__file__).resolve().parent
 # The files that define kernels (tests/test_layering.py checks that no kernel lives elsewhere), relative to the
 # ringsumo package and to the optimiser package (ringsumo.optimizer, wherever it was found).
-CORE_SOURCES = ("_jit.py", "kernels.py", "lanes.py", "models/*.py", "dynamics/*.py", "envs/_kernels.py")
+CORE_SOURCES = ("_jit.py", "kernels.py", "lanes.py", "soa.py", "models/*.py", "dynamics/*.py", "envs/_kernels.py")
 OPTIMIZER_CORE_SOURCES = ("loss.py", "adjoint.py", "calibration.py")
 
 

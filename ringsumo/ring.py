@@ -14,7 +14,7 @@ import functools
 
 import numpy as np
 
-from . import kernels, lanes
+from . import kernels, lanes, soa
 from ._jit import specialised
 from .dynamics import get_flavour
 from .errors import ConfigError
@@ -448,7 +448,11 @@ class Horizon:
         T = self.steps + 1 if record else 1
         X = np.empty((T,) + x0.shape, x0.dtype)
         V = np.empty_like(X)
-        kernels.rollout[self.system.choice](rings, x0, v0, self.steps, X, V)
+        choice = self.system.choice
+        if soa.applies(choice, rings, x0.shape[0]):  # a batch laid out for SIMD: the same numbers, to the bit
+            soa.rollout[choice](rings, x0, v0, self.steps, X, V, 0, x0.shape[0])
+        else:
+            kernels.rollout[choice](rings, x0, v0, self.steps, X, V)
         if not record:
             X, V = X[0], V[0]
             return (X, V) if (self.batched or p_batched) else (X[0], V[0])

@@ -12,6 +12,7 @@ MODEL_LAYER = (
     "ringsumo.ring",
     "ringsumo.kernels",
     "ringsumo.lanes",
+    "ringsumo.soa",
     "ringsumo._jit",
     "ringsumo.errors",
     "ringsumo.metrics",

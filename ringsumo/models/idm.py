@@ -45,16 +45,22 @@ def _two_product(a, b):
 
 
 @njit
+def pow4(u):
+    """u^4 evaluated in double-double and rounded once (correctly rounded: closer than libm's pow, which
+    misrounds about 1 input in 1,200). Pure IEEE arithmetic without a call, the same on every machine, and
+    vectorisable across rings (ringsumo.soa)."""
+    p, e = _two_product(u, u)
+    q, f = _two_product(p, p)
+    return q + (f + (2.0 * p * e + e * e))
+
+
+@njit
 def free_term_paper(v, v0, delta):
-    """(v / v0)^delta for the paper's form: for delta = 4, u^4 evaluated in double-double and rounded once
-    (correctly rounded: closer than libm's pow, which misrounds about 1 input in 1,200, and four times
-    faster, which is most of a step's cost); C's pow otherwise. Pure IEEE arithmetic: the same on every
-    machine."""
+    """(v / v0)^delta for the paper's form: for delta = 4, :func:`pow4` (faster than pow, which is most of a
+    step's cost); C's pow otherwise."""
     u = v / v0
     if delta == 4.0 and re(u) == u:
-        p, e = _two_product(u, u)
-        q, f = _two_product(p, p)
-        return q + (f + (2.0 * p * e + e * e))
+        return pow4(u)
     return u**delta
 
 
@@ -67,11 +73,18 @@ def free_term_dv(v, v0, delta, free):
 
 
 @njit
+def idm_paper_given(gap, v, vl, T, s0, a, sab, free):
+    """:func:`idm_paper` with 2 sqrt(a b) and the free term (v/v0)^delta given: what the SIMD batches
+    (ringsumo.soa) call, with sab computed once per driver and :func:`pow4`."""
+    s_star = s0 + v * T + v * (v - vl) / sab
+    r = s_star / gap
+    return a * (1.0 - free - r * r)
+
+
+@njit
 def idm_paper(gap, v, vl, v0, T, s0, a, b, delta):
     """Keane & Gao eq. (1): s* = s0 + v T + v (v - vl) / (2 sqrt(a b)); a (1 - (v/v0)^delta - (s*/gap)^2)."""
-    s_star = s0 + v * T + v * (v - vl) / (2.0 * np.sqrt(a * b))
-    r = s_star / gap
-    return a * (1.0 - free_term_paper(v, v0, delta) - r * r)
+    return idm_paper_given(gap, v, vl, T, s0, a, 2.0 * np.sqrt(a * b), free_term_paper(v, v0, delta))
 
 
 # The partials are inlined where they are used: the kernels use the parameter partials of the IDM controller
