@@ -5,7 +5,9 @@
 1. compiled core: a `paper` horizon rollout (FS default on one AV) with every state recorded;
 2. the same rollout in plain vectorised NumPy (benchmarks/numpy_baseline.py), checked to agree first;
 3. libsumo: the same ring stepped in SUMO, alone and with the state of every vehicle read each step;
-4. the compiled core on the bit-exact `sumo` flavour; the loss alone, for one and for B parameter sets.
+4. the compiled core on the bit-exact `sumo` flavour; the loss alone, for one and for B parameter sets;
+5. the B parameter sets' loss and final state (a rollout recording nothing) by the batches laid out for SIMD
+   (ringsumo.soa, what loss() and Horizon.rollout run for them) against the per-ring kernels, both serial.
 Best of --repeat; the kernels are compiled (or loaded from the cache) before anything is timed.
 """
 
@@ -16,8 +18,9 @@ import timeit
 import numpy as np
 from numpy_baseline import paper_rollout
 
+from ringsumo import kernels
 from ringsumo.models.controllers import CONTROLLERS
-from ringsumo.optimizer.loss import loss
+from ringsumo.optimizer.loss import horizon_loss, loss, soa_loss
 from ringsumo.ring import Horizon, RingSystem, horizon_problem, initial_state, warmup
 from ringsumo.scenario import BUILTINS
 from ringsumo.sumo import netgen
@@ -61,6 +64,14 @@ def main():
     P = np.tile(p, (a.batch, 1)) * np.linspace(0.9, 1.1, a.batch)[:, None]
     t_loss = best(lambda: loss(problem, p), a.repeat)
     t_batch = best(lambda: loss(problem, P), max(1, a.repeat // 2))  # what a population method calls
+    rings, x0, v0 = problem.kernel_input(P)
+    B, choice = a.batch, problem.system.choice
+    F, ms, mg = np.empty(B), np.empty(B), np.empty(B)
+    XR, VR = np.empty((1, B, n)), np.empty((1, B, n))
+    t_loss_simd = best(lambda: soa_loss[choice](rings, x0, v0, a.steps, F, ms, mg, 0, B), a.repeat)
+    t_loss_rings = best(lambda: horizon_loss[choice](rings, x0, v0, a.steps, F, ms, mg, 0, B), a.repeat)
+    t_roll_simd = best(lambda: problem.rollout(P, record=False), a.repeat)
+    t_roll_rings = best(lambda: kernels.rollout[choice](rings, x0, v0, a.steps, XR, VR), a.repeat)
 
     import libsumo
 
@@ -105,12 +116,21 @@ def main():
     print(
         f"  libsumo, every vehicle's state read        {t_sumo_read * 1e3:8.2f} ms   ({us(t_sumo_read):7.2f} us/step)"
     )
+    for what, t in (
+        ("losses, SIMD batch, serial", t_loss_simd),
+        ("losses, per-ring kernel, serial", t_loss_rings),
+        ("rollouts, SIMD batch, serial", t_roll_simd),
+        ("rollouts, per-ring kernel, serial", t_roll_rings),
+    ):
+        print(f"  B={B} {what:34s} {t * 1e3:8.2f} ms   ({us(t, B):7.3f} us a ring step)")
     print("ratios (higher: the compiled core faster):")
     print(f"  paper rollout vs plain NumPy                    {t_np / t_int:7.1f}x   (target >= 25x)")
     print(f"  paper rollout vs libsumo stepping               {t_sumo_step / t_int:7.1f}x   (target >= 100x)")
     print(f"  paper rollout vs libsumo with state read        {t_sumo_read / t_int:7.1f}x")
     print(f"  sumo flavour vs libsumo stepping (same dynamics) {t_sumo_step / t_int_sumo:6.1f}x")
     print(f"  batched loss per parameter set vs single loss   {t_loss * a.batch / t_batch:7.2f}x")
+    print(f"  SIMD batch vs per-ring kernel, loss             {t_loss_rings / t_loss_simd:7.2f}x")
+    print(f"  SIMD batch vs per-ring kernel, rollout          {t_roll_rings / t_roll_simd:7.2f}x")
 
 
 if __name__ == "__main__":
