@@ -231,11 +231,18 @@ _STARTS: OrderedDict = OrderedDict()  # warmup_key(perturbed scenario) -> (x, v,
 def episode_start(psc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(x, v, AVs) at the horizon's start of the perturbed scenario ``psc``: its human-only warm-up's end state
     and the AVs placed on it, computed once per process and then copied (read-only arrays)."""
+    return episode_start_gaps(psc)[:3]
+
+
+def episode_start_gaps(psc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`episode_start` and the start state's gaps (what a reset hands the ring: computed with the state,
+    once, not at every reset)."""
     key = warmup_key(psc)
     start = _STARTS.get(key)
     if start is None:
         x, v = warmup_rollout(psc, record=False)
-        start = (x, v, np.array(place_avs(psc, v), np.int64))  # (a copy: frozen below)
+        g = RingSystem.from_scenario(psc).gaps(x)
+        start = (x, v, np.array(place_avs(psc, v), np.int64), g)  # (a copy: frozen below)
         for a in start:
             a.setflags(write=False)
         _STARTS[key] = start
@@ -318,25 +325,39 @@ class RingBatch:
     def start(self, b: int, rng: np.random.Generator) -> None:
         """A new episode on ring b: a warm-up seed from rng, that warm-up's end state (computed once:
         :func:`episode_start`), the AVs on it, running sums from state 0."""
-        w = draw_warmup_seed(rng, self.cfg.warmup_seeds)
-        start = self._starts.get(w)
-        if start is None:
-            start = episode_start(warmup_scenario(self.cfg.scenario, w))
-            if self.cfg.warmup_seeds is not None:  # (a bounded bank: every entry may come again)
-                self._starts[w] = start
-        self.set_state(b, *start)
-        self.warmup_seed[b] = w
+        self.start_many(np.array([b]), [rng])
+
+    def start_many(self, rows: np.ndarray, rngs) -> None:
+        """:meth:`start` of the rings ``rows`` (int array), each with its own generator (rngs[k] for rows[k]),
+        their states set at once and accounted by one compiled call (a vector environment's autoresets)."""
+        starts = []
+        for b, rng in zip(rows, rngs, strict=True):
+            w = draw_warmup_seed(rng, self.cfg.warmup_seeds)
+            start = self._starts.get(w)
+            if start is None:
+                start = episode_start_gaps(warmup_scenario(self.cfg.scenario, w))
+                if self.cfg.warmup_seeds is not None:  # (a bounded bank: every entry may come again)
+                    self._starts[w] = start
+            starts.append(start)
+            self.warmup_seed[b] = w
+        self._set_states(np.asarray(rows, np.int64), *(np.stack(a) for a in zip(*starts, strict=True)))
 
     def set_state(self, b: int, x, v, av) -> None:
         """Ring b at the horizon's start state (x, v) with AVs av (what the SUMO backend hands over)."""
-        self.x[b], self.v[b] = x, v
-        self.av[b] = av
-        self.G[b] = self.system.gaps(self.x[b])
-        self.t[b] = 0
-        self.S[b], self.Q[b], self.F[b] = 0.0, 0.0, 0.0
-        self.account(np.array([b]))
+        x = np.asarray(x, float)
+        self._set_states(
+            np.array([b]), x[None], np.asarray(v, float)[None], np.asarray(av)[None], self.system.gaps(x)[None]
+        )
+
+    def _set_states(self, rows: np.ndarray, x, v, av, G) -> None:
+        """Rings ``rows`` at the horizon's start states x, v (len(rows), n), AVs av, gaps G; running sums from
+        state 0."""
+        self.x[rows], self.v[rows], self.av[rows], self.G[rows] = x, v, av, G
+        self.t[rows] = 0
+        self.S[rows], self.Q[rows], self.F[rows] = 0.0, 0.0, 0.0
+        self.account(rows)
         # reset hands out no reward: the first step's reward carries the start state's terms (F_{-1} = 0)
-        self.F[b] = 0.0
+        self.F[rows] = 0.0
 
     def account(self, rows) -> None:
         """Rewards, verdicts and observations of rings ``rows`` from their states x, v, G and counters t (set from

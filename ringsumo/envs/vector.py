@@ -78,11 +78,12 @@ class RingVecEnv(VectorEnv):
                 raise ValueError(f"options['reset_mask'] must be a boolean numpy array of shape ({self.num_envs},)")
             if not self._started and not mask.all():
                 raise ValueError("options['reset_mask']: the first reset starts every ring (the mask must be all True)")
-        for i in np.flatnonzero(mask):
+        rows = np.flatnonzero(mask)
+        for i in rows:
             s = seeds[i]
             if s is not None or not self._started:
                 self._rngs[i], _ = seeding.np_random(s)
-            self._batch.start(int(i), self._rngs[i])
+        self._batch.start_many(rows, [self._rngs[i] for i in rows])
         self._needs_reset[mask] = False
         self._started = True
         return self._batch.observe(), self._infos()
@@ -98,9 +99,10 @@ class RingVecEnv(VectorEnv):
         b = self._batch
         b.step(u)
         reward, terminated, truncated = b.r.copy(), b.term.copy(), b.trunc.copy()
-        for i in np.flatnonzero(self._needs_reset):  # NEXT_STEP autoreset: these rings start over instead
-            self._batch.start(int(i), self._rngs[i])
         fresh = self._needs_reset.copy()
+        rows = np.flatnonzero(fresh)
+        if rows.size:  # NEXT_STEP autoreset: these rings start over instead, all in one call
+            self._batch.start_many(rows, [self._rngs[i] for i in rows])
         reward[fresh], terminated[fresh], truncated[fresh] = 0.0, False, False
         self._needs_reset = terminated | truncated
         return self._batch.observe(), reward, terminated, truncated, self._infos()
