@@ -204,7 +204,11 @@ def test_bad_actions_raise_one_clear_error(action, match):
     env = RingEnv(short())
     env.reset(seed=0)
     with pytest.raises(ValueError, match=match):
-        env.step(action)
+        env.step(action)  # (the step that compiles: Python checks the action)
+    env.step(np.zeros(1, np.float32))
+    with pytest.raises(ValueError, match=match):
+        env.step(action)  # (from then on the compiled step checks it, and refuses it without stepping)
+    assert env.step(np.zeros(1, np.float32))[4]["step"] == 2  # nothing was stepped by the refused actions
 
 
 def test_bad_options_name_the_field():

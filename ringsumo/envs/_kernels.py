@@ -25,9 +25,10 @@ LOCAL, GLOBAL = 0, 1  # observation kinds
 def _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info):
     """State t[b] of ring b (speeds v[b], gaps G[b]) into the running sums; the reward of the step that reached
     it into r[b] (the loss kind: F_{t-1} - F_t), the verdicts, the observation obs[b] and info[b] = (mean speed
-    [m/s], minimum gap [m]). ``spec`` = (reward kind, observation kind, horizon steps, target speed [m/s],
-    v_scale [m/s], gap_scale [m], headway_min [s], headway_weight [-], collision_penalty [-], then the safety
-    layer's on/off, b, s, tau, which :func:`_safe_commands` reads)."""
+    [m/s], minimum gap [m], the paper's loss of states 0 .. t). ``spec`` = (reward kind, observation kind,
+    horizon steps, target speed [m/s], v_scale [m/s], gap_scale [m], headway_min [s], headway_weight [-],
+    collision_penalty [-], then the safety layer's on/off, b, s, tau, which :func:`_safe_commands` reads, then
+    the action's bounds low, high [m/s^2], which :func:`env_step` checks)."""
     reward_kind, obs_kind, horizon, target, v_scale, gap_scale = spec[0], spec[1], spec[2], spec[3], spec[4], spec[5]
     headway_min, headway_weight, collision_penalty = spec[6], spec[7], spec[8]
     n = v.shape[1]
@@ -60,7 +61,7 @@ def _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info):
                     short += max(1.0 - G[b, i] / (v[b, i] * headway_min), 0.0)
         r[b] = max(top - np.sqrt(dev), 0.0) / top - headway_weight * short / max(k, 1)
     F[b] = f
-    info[b, 0], info[b, 1] = vsum / n, gmin
+    info[b, 0], info[b, 1], info[b, 2] = vsum / n, gmin, f
     if obs_kind == GLOBAL:
         for i in range(n):
             obs[b, i] = v[b, i] / v_scale
@@ -117,14 +118,23 @@ def env_step(flavour, form, geo):
         """Rings b0 .. b1 - 1 one step under the AVs' commands u (B, k) [m/s^2] (capped in place by the safety
         layer when it is on, then ringsumo.kernels.commanded_ring),
         each ring's step counter t[b] on, then :func:`_account`. Many rings share the cores in blocks of rings
-        (ringsumo._jit.over_rings), each block by this kernel: the results equal the serial ones to the bit."""
+        (ringsumo._jit.over_rings), each block by this kernel: the results equal the serial ones to the bit.
+
+        Returns 0, or, where a command of the block is outside the action's bounds (spec[13], spec[14]) or not a
+        number, 1 without stepping any ring (the environment then says what is wrong in Python)."""
         n = x.shape[1]
+        lo, hi = spec[13], spec[14]
+        for b in range(b0, b1):
+            for q in range(u.shape[1]):
+                if not (u[b, q] >= lo and u[b, q] <= hi):  # (NaN fails both)
+                    return 1
         a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
         far = np.empty(n, np.int64)
         for b in range(b0, b1):
             _ring_step(
                 flavour, form, geo, rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far
             )
+        return 0
 
     return env_step
 

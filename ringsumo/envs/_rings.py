@@ -300,6 +300,7 @@ class RingBatch:
             cfg.collision_penalty,
             safety is not None,
             *(float(x) for x in safety or (0.0, 0.0, 0.0)),  # the safety layer's (b [m/s^2], s [m], tau [s])
+            *self.action_bounds,
         )
         B, n = self.B, self.n
         self.x, self.v, self.G = np.zeros((B, n)), np.zeros((B, n)), np.zeros((B, n))
@@ -310,7 +311,8 @@ class RingBatch:
         self.F = np.zeros(B)  # the paper's loss of states 0 .. t (0 at the start: see set_state)
         self.obs = np.zeros((B, cfg.obs_size), np.float32)
         self.r, self.term, self.trunc = np.zeros(B), np.zeros(B, bool), np.zeros(B, bool)
-        self.stats = np.zeros((B, 2))  # each ring's mean speed [m/s] and minimum gap [m], this state
+        # each ring's mean speed [m/s], minimum gap [m] and the paper's loss of its states 0 .. t, this state
+        self.stats = np.zeros((B, 3))
         self.warmup_seed = np.zeros(B, np.int64)  # the warm-up seed each ring's episode started from
         self._starts: dict[int, tuple] = {}  # warm-up seed -> episode_start (skips the key's cost on a repeat)
         self._u = np.zeros((B, self.k))
@@ -364,20 +366,36 @@ class RingBatch:
         outside: a reset, the SUMO backend): the compiled step's own code."""
         _kernels.account(rows, self.v, self.G, self.av, self.t, self.S, self.Q, self.F, *self._out())
 
-    def step(self, u) -> None:
+    @property
+    def action_bounds(self) -> tuple[float, float]:
+        """The action Box's float32 bounds [m/s^2], as the commands (float64) are compared with them."""
+        return float(np.float32(self.cfg.accel_low)), float(np.float32(self.cfg.accel_high))
+
+    def in_bounds(self, u) -> bool:
+        lo, hi = self.action_bounds
+        return bool(u.min() >= lo and u.max() <= hi)  # (NaN fails both)
+
+    def step(self, u) -> bool:
         """Every ring one step under the AVs' commands u (B, k) [m/s^2]; the rewards, verdicts and observations
-        land in r, term, trunc and obs."""
+        land in r, term, trunc and obs. False, with nothing stepped, where a command is outside the action's
+        bounds or not a number (checked by the compiled step itself, except on the step that compiles it and
+        on the cores' blocks, where Python checks first: no block may step while another refuses)."""
         self._u[:] = u
         args = self._args  # the step's arrays, built once (the step writes into them in place)
         if args is None:
             args = (self.rings, self.x, self.v, self.av, self._u, self.t, self.G, self.S, self.Q, self.F, *self._out())
             self._args = args
         if isinstance(self._step, numba.core.registry.CPUDispatcher):
+            if not self.in_bounds(self._u):
+                return False
             self._step = specialised(self._step, *args, 0, self.B)  # (makes this step, all rings in this thread)
         elif self.parallel:
+            if not self.in_bounds(self._u):
+                return False
             over_rings(self._step, self.B, *args, parallel=True)
         else:  # (the call itself: a step of one ring is a few microseconds)
-            self._step(*args, 0, self.B)
+            return self._step(*args, 0, self.B) == 0
+        return True
 
     # -- what the agent sees ----------------------------------------------------------------------------
     def observe(self, rows=None) -> np.ndarray:
@@ -385,10 +403,11 @@ class RingBatch:
         return self.obs.copy() if rows is None else self.obs[rows]
 
     def info(self, b: int) -> dict:
+        mean_speed, min_gap, loss = self.stats[b].tolist()  # (the compiled step's: one conversion for the three)
         return {
             "step": int(self.t[b]),
-            "mean_speed": float(self.stats[b, 0]),  # [m/s] over every vehicle, this state
-            "min_gap": float(self.stats[b, 1]),  # [m] this state
-            "loss": float(self.Q[b] - (self.S[b] @ self.S[b]) / (self.t[b] + 1)),  # the paper's loss, states 0 .. t
+            "mean_speed": mean_speed,  # [m/s] over every vehicle, this state
+            "min_gap": min_gap,  # [m] this state
+            "loss": loss,  # the paper's loss of states 0 .. t
             "warmup_seed": int(self.warmup_seed[b]),  # the warm-up this episode started from
         }

@@ -72,12 +72,17 @@ class RingEnv(gym.Env):
         if self._needs_reset:
             raise gym.error.ResetNeeded("RingEnv: call reset() before step(), and again after an episode ends")
         cfg = self.config
-        self._u[0] = check_action(action, cfg.n_avs, cfg.accel_low, cfg.accel_high)
         b = self._batch
+        a = action
+        if self._sumo is None and type(a) is np.ndarray and a.shape == (cfg.n_avs,) and a.dtype.kind == "f":
+            self._u[0] = a  # the usual action: its bounds are checked by the compiled step
+        else:
+            self._u[0] = check_action(action, cfg.n_avs, cfg.accel_low, cfg.accel_high)
         if self._sumo is not None:
             self._sumo.step(self._u)
-        else:
-            b.step(self._u)
+        elif not b.step(self._u):  # refused, nothing stepped: say why in Python
+            check_action(action, cfg.n_avs, cfg.accel_low, cfg.accel_high)
+            raise ValueError(f"action must lie in the action space [{cfg.accel_low:g}, {cfg.accel_high:g}] m/s^2")
         term, trunc = bool(b.term[0]), bool(b.trunc[0])
         self._needs_reset = term or trunc
         return b.obs[0].copy(), float(b.r[0]), term, trunc, b.info(0)

@@ -113,7 +113,7 @@ class RingVecEnv(VectorEnv):
             "step": b.t.copy(),
             "mean_speed": b.stats[:, 0].copy(),  # [m/s] each ring's, this state
             "min_gap": b.stats[:, 1].copy(),  # [m]
-            "loss": b.Q - np.einsum("bi,bi->b", b.S, b.S) / (b.t + 1),  # the paper's loss of states 0 .. t
+            "loss": b.stats[:, 2].copy(),  # the paper's loss of states 0 .. t
             "warmup_seed": b.warmup_seed.copy(),  # the warm-up each ring's episode started from
         }
 
