@@ -315,7 +315,7 @@ def soa_loss(flavour, form, geo):
             if t < steps:
                 soa.accelerations(rings, b0, X, V, A, G, HP, L)
             else:
-                soa.gaps(rings, X, G, L)
+                soa.gaps(rings, X, G, L, w)
             for c in range(w):  # accumulate: the state's penalty, starting at 0 x v_0
                 pl[c] = 0.0 * V[0, c]
                 low[c] = False
@@ -336,7 +336,7 @@ def soa_loss(flavour, form, geo):
                 pen[c] += pl[c]
                 pen[c] += 0.0 * V[0, c]  # state_terms, with no weight: 0 x v_0
             if t < steps:
-                soa.advance(rings, X, V, A, L)
+                soa.advance(rings, X, V, A, L, w)
         c1, c2 = np.empty(n), np.empty(n)
         for c in range(w):
             for i in range(n):

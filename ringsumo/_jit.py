@@ -268,12 +268,13 @@ def cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def over_rings(kernel: Any, B: int, *args: Any, parallel: bool | None = None) -> None:
+def over_rings(kernel: Any, B: int, *args: Any, parallel: bool | None = None, align: int = 1) -> None:
     """``kernel(*args, b0, b1)`` (a dispatcher, or a compiled specialisation: ``specialised``) over the rings
     b0 .. b1 - 1 of a batch of B: in one call, or (``parallel``;
     None: from PARALLEL_MIN_RINGS rings on, where there is more than one core) in one contiguous block of
-    rings a core, side by side in threads (the kernels release Python's lock: ``nogil``). Each ring's
-    arithmetic is the same either way, and no two blocks write the same ring's outputs."""
+    rings a core, side by side in threads (the kernels release Python's lock: ``nogil``), each block starting
+    at a multiple of ``align`` rings. Each ring's arithmetic is the same either way, and no two blocks write
+    the same ring's outputs."""
     n = cores()
     if parallel is None:
         parallel = B >= PARALLEL_MIN_RINGS and n > 1
@@ -285,7 +286,8 @@ def over_rings(kernel: Any, B: int, *args: Any, parallel: bool | None = None) ->
 
         _POOL.append(ThreadPoolExecutor(n, thread_name_prefix="ringsumo-rings"))
     k = min(n, B)
-    edges = [B * j // k for j in range(k + 1)]
+    edges = sorted({min(B, -(-(B * j // k) // align) * align) for j in range(k + 1)})  # (ceil to align)
+    k = len(edges) - 1
 
     def others() -> list:
         return [_POOL[0].submit(kernel, *args, edges[j], edges[j + 1]) for j in range(1, k)]

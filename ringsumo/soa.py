@@ -29,6 +29,9 @@ from .models._piecewise import re
 from .models.idm import PAPER, idm_paper_given, pow4
 
 SOA_MIN_RINGS = 8  # below this a vector of rings is mostly empty: the per-ring kernels are as fast
+# rings laid out together at a time by the environments' step (ringsumo.envs._kernels.soa_env_step): a chunk's
+# arrays (n, CHUNK) stay in the core's cache
+CHUNK = 64
 CHOICE = kernels.Choice(forward_euler.CODE, PAPER, kernels.RING)  # the one choice laid out for SIMD
 
 
@@ -72,12 +75,16 @@ def load(rings, x0, v0, b0, b1, X, V, HP, L):
 
 
 @njit(inline="always")
-def accelerations(rings, b0, X, V, A, G, HP, L):
-    """Every vehicle's acceleration A and leader gap G (n, w): the humans' paper IDM, vehicle by vehicle, each a
-    loop over the block's rings; then the AVs' controllers, ring by ring (ringsumo.kernels.accelerations, for
-    the ring geometry)."""
-    n, w = X.shape
-    length, av, P, ctrl_a = rings.length, rings.av, rings.P, rings.ctrl_a
+def humans(rings, X, V, A, G, HP, L, w):
+    """Every vehicle's acceleration as a human A and its leader gap G (n, w) of a block of w rings: the paper's
+    IDM, vehicle by vehicle, each a loop over the rings (ringsumo.kernels.accelerations, for the ring geometry,
+    before its AVs); ring c's parameters in column c of HP (5, n, >= w) and L.
+
+    Every index is a loop's counter from 0: numba adds a negative index's wrap-around to any index it cannot
+    prove non-negative (an offset added to the counter), and that select on every load kept the loops from
+    vectorising (measured: scalar code, a third of the speed)."""
+    n = X.shape[0]
+    length = rings.length
     for i in range(n):
         j = i - 1 if i > 0 else n - 1
         if i == 0:  # the ring's seam: vehicle 0's leader is the last vehicle, a lap ahead (kernels.ring_gap)
@@ -92,6 +99,15 @@ def accelerations(rings, b0, X, V, A, G, HP, L):
                 G[i, c] = g
                 vi, T, s0, a, sab = V[i, c], HP[1, i, c], HP[2, i, c], HP[3, i, c], HP[4, i, c]
                 A[i, c] = idm_paper_given(g, vi, V[j, c], T, s0, a, sab, pow4(vi / HP[0, i, c]))
+
+
+@njit(inline="always")
+def accelerations(rings, b0, X, V, A, G, HP, L):
+    """Every vehicle's acceleration A and leader gap G (n, w) of a block: :func:`humans`, then the AVs'
+    controllers, ring by ring (ringsumo.kernels.accelerations, for the ring geometry)."""
+    n, w = X.shape
+    humans(rings, X, V, A, G, HP, L, w)
+    av, P, ctrl_a = rings.av, rings.P, rings.ctrl_a
     for q in range(av.shape[0]):
         i = av[q]
         j = i - 1 if i > 0 else n - 1
@@ -100,9 +116,9 @@ def accelerations(rings, b0, X, V, A, G, HP, L):
 
 
 @njit(inline="always")
-def gaps(rings, X, G, L):
-    """G (n, w): every vehicle's leader gap (kernels.ring_gap)."""
-    n, w = X.shape
+def gaps(rings, X, G, L, w):
+    """G (n, w): every vehicle's leader gap (kernels.ring_gap) of a block (ring c's length L[c])."""
+    n = X.shape[0]
     length = rings.length
     for c in range(w):
         G[0, c] = ((X[n - 1, c] - X[0, c]) - length) + L[c]
@@ -112,10 +128,10 @@ def gaps(rings, X, G, L):
 
 
 @njit(inline="always")
-def advance(rings, X, V, A, L):
-    """One forward-Euler step of every vehicle, then the ring's shift by a lap once its last vehicle has passed
-    the seam (kernels.advance)."""
-    n, w = X.shape
+def advance(rings, X, V, A, L, w):
+    """One forward-Euler step of every vehicle of a block, then each ring's shift by a lap once its last vehicle
+    has passed the seam (kernels.advance; ring c's length L[c])."""
+    n = X.shape[0]
     dt = rings.dt
     for i in range(n):
         for c in range(w):
@@ -155,7 +171,7 @@ def rollout(flavour, form, geo):
             put_state(X, V, XR, VR, 0, b0)
         for t in range(steps):
             accelerations(rings, b0, X, V, A, G, HP, L)
-            advance(rings, X, V, A, L)
+            advance(rings, X, V, A, L, b1 - b0)
             if record:
                 put_state(X, V, XR, VR, t + 1, b0)
         if not record:

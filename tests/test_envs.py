@@ -255,6 +255,45 @@ def test_vector_env_equals_single_envs_with_autoreset():
     assert resets == 2 * N
 
 
+@pytest.mark.parametrize("obs,reward,safety", [("local", "desired-velocity", False), ("global", "loss", True)])
+def test_simd_vector_env_equals_single_envs(obs, reward, safety):
+    """The paper's rings from ringsumo.soa.SOA_MIN_RINGS on are laid out across rings for SIMD
+    (ringsumo.envs._kernels.soa_env_step); single RingEnvs step one ring each, per ring. Over random actions
+    that collide (the penalty's branch, autoresets) and the episodes' ends: the same observations, rewards,
+    verdicts and infos to the bit, serial and in blocks on the cores."""
+    from ringsumo import soa
+
+    sc = short("paper", horizon_steps=60)
+    N = soa.SOA_MIN_RINGS + 3
+    lo = np.where(np.arange(N) % 2 == 0, 2.0, -7.0)[:, None]  # every other ring's AV at (nearly) full throttle
+    opts = dict(obs=obs, reward=reward, safety=safety)
+    ref = gym.vector.SyncVectorEnv([lambda: RingEnv(sc, **opts) for _ in range(N)])
+    oref, _ = ref.reset(seed=21)
+    runs = []
+    for parallel in (False, True):
+        vec = make_vec(sc, num_envs=N, parallel=parallel, **opts)
+        o, _ = vec.reset(seed=21)
+        assert np.array_equal(o, oref)
+        rng = np.random.default_rng(8)
+        runs.append([vec.step(rng.uniform(lo, 3.0, (N, 1)).astype(np.float32)) for _ in range(150)])
+    rng = np.random.default_rng(8)
+    ends = 0
+    for k in range(150):
+        want = ref.step(rng.uniform(lo, 3.0, (N, 1)).astype(np.float32))
+        for got in (runs[0][k], runs[1][k]):
+            for g, w in zip(got[:4], want[:4], strict=True):
+                assert np.array_equal(g, w), k
+            for key in ("mean_speed", "min_gap", "loss", "step"):
+                assert np.array_equal(got[4][key], want[4][key]), (k, key)
+        ends += int(want[2].sum() + want[3].sum())
+    collisions = sum(int(r[2].sum()) for r in runs[0])
+    assert ends >= N
+    if not safety:  # collisions, and the penalty's branch ran; the safety layer prevents them
+        assert collisions >= 3 and min(np.min(r[4]["min_gap"]) for r in runs[0]) < 0.2
+    else:
+        assert collisions == 0
+
+
 def test_partial_reset_equals_gymnasiums_own():
     """reset(options={"reset_mask": m}) against gymnasium's SyncVectorEnv of RingEnvs given the same mask: the
     masked rings start over (their own generators; a seed restarts one), the others go on, to the bit."""

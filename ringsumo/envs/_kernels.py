@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ringsumo.optimizer.loss import penalty
+from ringsumo.optimizer.loss import PENALTY_GAP, penalty
 
-from .. import kernels
+from .. import kernels, soa
 from .._jit import check_cache, njit, specialise
 from ..models.safety import cap
 
@@ -137,6 +137,121 @@ def env_step(flavour, form, geo):
         return 0
 
     return env_step
+
+
+@njit(inline="always")
+def _account_soa(b0, b1, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info):
+    """:func:`_account` of rings b0 .. b1 - 1 whose states are laid out across rings (v, G, S: (n, B);
+    ringsumo.soa): the per-vehicle sums vehicle by vehicle, each a loop over the rings, in _account's order for
+    every ring, so that everything it writes is the same to the bit. The penalty's
+    exponential is not vectorisable: the loop adds 0 x gap (the penalty wherever the gap is at or above the
+    penalty's threshold), and a ring with a gap below it has its sum again, ring by ring, in _account's order."""
+    reward_kind, obs_kind, horizon, target, v_scale, gap_scale = spec[0], spec[1], spec[2], spec[3], spec[4], spec[5]
+    headway_min, headway_weight, collision_penalty = spec[6], spec[7], spec[8]
+    n, w = v.shape[0], b1 - b0
+    # the sums in arrays of the kernel's own (ringsumo.soa.humans says why)
+    qs, s2s, devs, vsums, gmins = np.zeros(w), np.zeros(w), np.zeros(w), np.zeros(w), np.full(w, np.inf)
+    Sb = np.empty(w)
+    for i in range(n):
+        for c in range(w):
+            Sb[c] = S[i, b0 + c] + v[i, b0 + c]
+        for c in range(w):
+            S[i, b0 + c] = Sb[c]
+        for c in range(w):
+            vi, gi = v[i, b0 + c], G[i, b0 + c]
+            qs[c] += vi * vi - vi + 0.0 * gi
+            s2s[c] += Sb[c] * Sb[c]
+            devs[c] += (vi - target) * (vi - target)
+            vsums[c] += vi
+            gmins[c] = min(gmins[c], gi)
+    for b in range(b0, b1):
+        c = b - b0
+        q, s2, dev, vsum, gmin = qs[c], s2s[c], devs[c], vsums[c], gmins[c]
+        if gmin < PENALTY_GAP:  # (rare: a gap below it) the sum again with the penalty's exponentials
+            q = 0.0
+            for i in range(n):
+                q += v[i, b] * v[i, b] - v[i, b] + penalty(G[i, b])
+        Q[b] += q
+        f = Q[b] - s2 / (t[b] + 1)
+        crash = gmin <= 0.0
+        term[b] = crash
+        trunc[b] = (t[b] >= horizon) and not crash
+        if reward_kind == LOSS:
+            r[b] = F[b] - f
+        elif crash:
+            r[b] = -collision_penalty
+        else:
+            top = target * np.sqrt(n)
+            short = 0.0
+            k = av.shape[1]
+            if headway_min > 0.0:
+                for q_ in range(k):
+                    i = av[b, q_]
+                    if v[i, b] > 0.0:
+                        short += max(1.0 - G[i, b] / (v[i, b] * headway_min), 0.0)
+            r[b] = max(top - np.sqrt(dev), 0.0) / top - headway_weight * short / max(k, 1)
+        F[b] = f
+        info[b, 0], info[b, 1], info[b, 2] = vsum / n, gmin, f
+        if obs_kind == GLOBAL:
+            for i in range(n):
+                obs[b, i] = v[i, b] / v_scale
+                obs[b, n + i] = G[i, b] / gap_scale
+        else:
+            for q_ in range(av.shape[1]):
+                i = av[b, q_]
+                j = i - 1 if i > 0 else n - 1
+                obs[b, 3 * q_] = v[i, b] / v_scale
+                obs[b, 3 * q_ + 1] = G[i, b] / gap_scale
+                obs[b, 3 * q_ + 2] = v[j, b] / v_scale
+
+
+@specialise(soa.check_soa, what="the SIMD environment step")
+def soa_env_step(flavour, form, geo):
+    def soa_env_step(rings, HP, L, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, b0, b1):
+        """:func:`env_step` of the paper's rings laid out across rings (x, v, G, S: (n, B); HP (K, 5, n, CHUNK), L
+        (K, CHUNK): the humans' parameters and ring lengths as ringsumo.soa.load lays them out, chunk by chunk of
+        ringsumo.soa.CHUNK rings; b0 a multiple of CHUNK), the same numbers to the bit: the
+        safety layer's cap ring by ring, the humans vehicle by vehicle across the rings (ringsumo.soa.humans),
+        the AVs' commands, the forward-Euler step, the new gaps, then :func:`_account_soa`."""
+        n = x.shape[0]
+        lo, hi = spec[13], spec[14]
+        for b in range(b0, b1):
+            for q in range(u.shape[1]):
+                if not (u[b, q] >= lo and u[b, q] <= hi):  # (NaN fails both)
+                    return 1
+        if spec[9]:  # the safety layer (:func:`_safe_commands`), on the state's gaps
+            for b in range(b0, b1):
+                for q in range(av.shape[1]):
+                    i = av[b, q]
+                    j = i - 1 if i > 0 else n - 1
+                    c = cap(G[i, b], v[i, b], v[j, b], spec[10], spec[11], spec[12])
+                    if not u[b, q] <= c:
+                        u[b, q] = c
+        # chunk by chunk of rings (ringsumo.soa.CHUNK; the batch's first ring starts a chunk), each in arrays of
+        # its own, indexed from 0 (ringsumo.soa.humans says why), and back
+        X, V, A, Gb = soa.block(n, soa.CHUNK)[:4]
+        C = soa.CHUNK
+        for e0 in range(b0, b1, C):
+            w, k = min(C, b1 - e0), e0 // C
+            HPk, Lk = HP[k], L[k]
+            for i in range(n):
+                for c in range(w):
+                    X[i, c], V[i, c] = x[i, e0 + c], v[i, e0 + c]
+            soa.humans(rings, X, V, A, Gb, HPk, Lk, w)
+            for c in range(w):
+                for q in range(av.shape[1]):
+                    A[av[e0 + c, q], c] = u[e0 + c, q]
+            soa.advance(rings, X, V, A, Lk, w)
+            soa.gaps(rings, X, Gb, Lk, w)
+            for i in range(n):
+                for c in range(w):
+                    x[i, e0 + c], v[i, e0 + c], G[i, e0 + c] = X[i, c], V[i, c], Gb[i, c]
+        for b in range(b0, b1):
+            t[b] += 1
+        _account_soa(b0, b1, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info)
+        return 0
+
+    return soa_env_step
 
 
 check_cache()  # (see ringsumo._jit)

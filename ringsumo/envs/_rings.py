@@ -69,6 +69,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from .. import soa
 from .._jit import cores, over_rings, specialised
 from ..errors import ConfigError
 from ..models.controllers import IDM_A_MAX, IDM_A_MIN
@@ -277,8 +278,10 @@ class RingBatch:
     """B rings of one scenario, each in its own episode: state, AVs, step counter, the reward's running sums, and
     what the last step gave (obs, reward, verdicts), all written by the compiled step (ringsumo.envs._kernels)."""
 
-    def __init__(self, cfg: EnvConfig, B: int, parallel: bool | None = None):
-        """``parallel``: share the rings among the cores (None: from PARALLEL_MIN_RINGS rings on)."""
+    def __init__(self, cfg: EnvConfig, B: int, parallel: bool | None = None, simd: bool | None = None):
+        """``parallel``: share the rings among the cores (None: from PARALLEL_MIN_RINGS rings on). ``simd``:
+        False steps the rings one by one even where they could be laid out for SIMD (None: where
+        ringsumo.soa.applies; the same numbers either way)."""
         self.cfg, self.B = cfg, int(B)
         sc = cfg.scenario
         self.system = RingSystem.from_scenario(sc)  # humans only: the AVs come in as commands
@@ -303,10 +306,29 @@ class RingBatch:
             *self.action_bounds,
         )
         B, n = self.B, self.n
-        self.x, self.v, self.G = np.zeros((B, n)), np.zeros((B, n)), np.zeros((B, n))
+        # the paper's rings, from SOA_MIN_RINGS on, are laid out across rings for SIMD (ringsumo.soa): x, v, G and
+        # S are then (B, n) views of (n, B) arrays, which the compiled step takes as they are
+        self.soa = soa.applies(self.system.choice, self.rings, B) and simd is not False
+        if self.soa:
+            XT, VT, GT, ST = (np.zeros((n, B)) for _ in range(4))
+            self.x, self.v, self.G, self.S = XT.T, VT.T, GT.T, ST.T
+            # the humans' parameters and ring lengths as ringsumo.soa.load lays them out, chunk by chunk of rings
+            K, C = -(-B // soa.CHUNK), soa.CHUNK
+            hp = np.zeros((K * C, n, 6))
+            hp[:B] = self.rings.hp
+            hp[B:, :, 0] = 1.0  # (padding beyond the batch: never stepped)
+            HP = np.empty((5, n, K * C))
+            HP[:4] = hp[..., :4].transpose(2, 1, 0)
+            HP[4] = (2.0 * np.sqrt(hp[..., 3] * hp[..., 4])).T
+            HP = np.ascontiguousarray(HP.reshape(5, n, K, C).transpose(2, 0, 1, 3))
+            L = np.zeros(K * C)
+            L[:B] = self.rings.L
+            self._soa_in = (HP, L.reshape(K, C), XT, VT, GT, ST)
+        else:
+            self.x, self.v, self.G = np.zeros((B, n)), np.zeros((B, n)), np.zeros((B, n))
+            self.S = np.zeros((B, n))  # running sums of every vehicle's speed, states 0 .. t
         self.av = np.zeros((B, self.k), np.int64)
         self.t = np.zeros(B, np.int64)  # steps taken in the episode
-        self.S = np.zeros((B, n))  # running sums of every vehicle's speed, states 0 .. t
         self.Q = np.zeros(B)  # running sum of sum_i (v^2 - v + P(gap)) over states 0 .. t
         self.F = np.zeros(B)  # the paper's loss of states 0 .. t (0 at the start: see set_state)
         self.obs = np.zeros((B, cfg.obs_size), np.float32)
@@ -317,7 +339,8 @@ class RingBatch:
         self._starts: dict[int, tuple] = {}  # warm-up seed -> episode_start (skips the key's cost on a repeat)
         self._u = np.zeros((B, self.k))
         self.parallel = (B >= PARALLEL_MIN_RINGS and cores() > 1) if parallel is None else bool(parallel)
-        self._step: Any = _kernels.env_step[self.system.choice]  # then (after its first call) its specialisation
+        kernel = _kernels.soa_env_step if self.soa else _kernels.env_step
+        self._step: Any = kernel[self.system.choice]  # then (after its first call) its specialisation
         self._args: tuple | None = None
 
     def _out(self):
@@ -383,7 +406,12 @@ class RingBatch:
         self._u[:] = u
         args = self._args  # the step's arrays, built once (the step writes into them in place)
         if args is None:
-            args = (self.rings, self.x, self.v, self.av, self._u, self.t, self.G, self.S, self.Q, self.F, *self._out())
+            if self.soa:
+                HP, L, XT, VT, GT, ST = self._soa_in
+                args = (self.rings, HP, L, XT, VT, self.av, self._u, self.t, GT, ST, self.Q, self.F, *self._out())
+            else:
+                args = (self.rings, self.x, self.v, self.av, self._u, self.t, self.G, self.S, self.Q, self.F)
+                args += self._out()
             self._args = args
         if isinstance(self._step, numba.core.registry.CPUDispatcher):
             if not self.in_bounds(self._u):
@@ -392,7 +420,7 @@ class RingBatch:
         elif self.parallel:
             if not self.in_bounds(self._u):
                 return False
-            over_rings(self._step, self.B, *args, parallel=True)
+            over_rings(self._step, self.B, *args, parallel=True, align=soa.CHUNK if self.soa else 1)
         else:  # (the call itself: a step of one ring is a few microseconds)
             return self._step(*args, 0, self.B) == 0
         return True
