@@ -9,6 +9,12 @@ label) instead of branching on the name. The TOML files are unchanged: the geome
 road) stay in the flat scenario table. SUMO's network of each geometry is written by
 ``ringsumo.sumo.netgen`` (``NETWORKS``, keyed by the same names): this module imports nothing of SUMO.
 
+One hierarchy in two levels: the shapes (:class:`Geometry`: ring, road), which a scenario asks, and the
+kernels' geometries (:class:`Ring` and kin: a ring's or road's lengths, its code for the compiled kernels, a
+road's leader profile), which a shape builds for the kernels (:meth:`Geometry.kernel_geometry`) and which
+ringsumo.ring's systems hold. The dependencies run one way: ringsumo.scenario and ringsumo.ring import this
+module; it imports neither (only the kernels' codes and the lane arithmetic below them).
+
 Adding a geometry: a subclass with each method below, an entry in GEOMETRIES, its network in netgen's
 NETWORKS, and the kernels' code if its gaps differ (CONTRIBUTING.md, "Adding a geometry").
 """
@@ -20,11 +26,72 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from . import kernels, lanes
+from .checks import number, positive
+
 if TYPE_CHECKING:
-    from .ring import Ring
     from .scenario import Scenario
 
 ROAD_MARGIN = 200.0  # [m] of road left ahead of the leader at the end of the run (SUMO's look-ahead stays on it)
+LEADER_PROFILES = ("stop-and-go",)  # built-in leader profiles on a road; or the path of a CSV time_s,speed_mps
+
+
+# -- the kernels' geometries: chosen once per system, a compile-time fact of its kernels (kernels.Choice) ----
+class Ring:
+    """A plain ring of length L: unwrapped ring coordinates, gaps are differences."""
+
+    code = kernels.RING
+    edges = 0
+    lead = np.zeros(0)  # no prescribed leader on a ring
+
+    def __init__(self, ring_length):
+        self.ring_length = np.atleast_1d(np.asarray(ring_length, dtype=float))  # (B,) [m]
+        self.lane_length = np.zeros_like(self.ring_length)  # unused by the RING kernels
+
+    def ring_positions(self, X):
+        """Recorded positions as ring coordinates in [0, L), for plots and comparisons."""
+        return np.mod(X, self.ring_length[0] if self.ring_length.size == 1 else self.ring_length[:, None])
+
+
+class Lanes(Ring):
+    """SUMO's ring of ``edges`` equal lanes: lane positions and SUMO's gap arithmetic (ringsumo.lanes)."""
+
+    code = kernels.LANES
+
+    def __init__(self, ring_length, edges: int):
+        super().__init__(ring_length)
+        self.edges = int(edges)
+        self.lane_length = self.ring_length / self.edges  # (B,) [m]
+
+    def ring_positions(self, X):
+        if self.ring_length.size != 1:
+            raise ValueError("ring positions of lane positions need one ring")
+        return lanes.lanes_to_ring(X, float(self.lane_length[0]), self.edges)
+
+
+class Road(Ring):
+    """An open road of one straight lane: positions along it, plain gap differences, no seam. Vehicle 0 leads
+    on the prescribed speeds ``lead`` (one per step of the whole run, warm-up included)."""
+
+    code = kernels.ROAD
+
+    def __init__(self, road_length, lead):
+        super().__init__(road_length)
+        self.lane_length = self.ring_length.copy()
+        self.lead = np.ascontiguousarray(lead, dtype=float)
+
+    def ring_positions(self, X):
+        return np.asarray(X)  # a road has no wrap: positions are positions
+
+
+class RoadLanes(Road):
+    """The road as SUMO holds it: its one lane, SUMO's arithmetic of a gap on the own lane."""
+
+    code = kernels.ROAD_LANES
+    edges = 1
+
+
+# -- the shapes: what a scenario asks ----------------------------------------------------------------------
 
 
 class Geometry:
@@ -59,7 +126,7 @@ class Geometry:
         return None
 
     def kernel_geometry(self, sc: Scenario, length, lanes: bool) -> Ring:
-        """The kernels' geometry (ringsumo.ring.Ring and kin) for ring lengths ``length`` ((B,) or a number);
+        """The kernels' geometry (:class:`Ring` and kin) for ring lengths ``length`` ((B,) or a number);
         ``lanes``: in SUMO's lane positions and gap arithmetic (the sumo flavours)."""
         raise NotImplementedError
 
@@ -127,8 +194,6 @@ class RingGeometry(Geometry):
         return sc.sumo_edges
 
     def kernel_geometry(self, sc, length, lanes):
-        from .ring import Lanes, Ring
-
         return Lanes(length, sc.sumo_edges) if lanes else Ring(length)
 
     def initial_state(self, sc):
@@ -142,15 +207,11 @@ class RingGeometry(Geometry):
         return x, v
 
     def flavour_positions(self, sc, x):
-        from . import lanes
-
         return lanes.ring_to_lanes(x, sc.length, sc.sumo_edges)[1]
 
     def sumo_positions(self, sc, x, ring_coordinates):
         if ring_coordinates:
             return np.mod(x, sc.length)
-        from . import lanes
-
         return lanes.lanes_to_ring(x, sc.length / sc.sumo_edges, sc.sumo_edges)
 
     def even_avs(self, sc):
@@ -208,8 +269,6 @@ class RoadGeometry(Geometry):
         return sc.leader_speeds()
 
     def kernel_geometry(self, sc, length, lanes):
-        from .ring import Road, RoadLanes
-
         return RoadLanes(length, sc.leader_speeds()) if lanes else Road(length, sc.leader_speeds())
 
     def initial_state(self, sc):
@@ -241,8 +300,6 @@ class RoadGeometry(Geometry):
         return {"road_length": sc.length}
 
     def check(self, sc, need):
-        from .scenario import LEADER_PROFILES, number, positive
-
         need(
             sc.ring_length is None, "ring_length", "a road has no ring; give v_eq (the platoon's speed) and road_length"
         )

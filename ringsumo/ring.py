@@ -14,10 +14,11 @@ import functools
 
 import numpy as np
 
-from . import kernels, lanes
+from . import kernels
 from ._jit import specialised
 from .dynamics import get_flavour
 from .errors import ConfigError
+from .geometry import Lanes, Ring, Road, RoadLanes  # the kernels' geometries, beside the shapes that build them
 from .models import energy as energy_model
 from .models.controllers import ControllerSpec, functions, get_controller
 from .models.idm import FORMS, KRAUSS, human_accel
@@ -27,61 +28,6 @@ from .scenario import Scenario
 def _array(a, dtype=float):
     """A C-contiguous, writeable array: the one memory layout the kernels are compiled for."""
     return np.require(a, dtype, ["C", "W"])
-
-
-# -- geometry: chosen once per system, a compile-time fact of its kernels (kernels.Choice) -----------------
-class Ring:
-    """A plain ring of length L: unwrapped ring coordinates, gaps are differences."""
-
-    code = kernels.RING
-    edges = 0
-    lead = np.zeros(0)  # no prescribed leader on a ring
-
-    def __init__(self, ring_length):
-        self.ring_length = np.atleast_1d(np.asarray(ring_length, dtype=float))  # (B,) [m]
-        self.lane_length = np.zeros_like(self.ring_length)  # unused by the RING kernels
-
-    def ring_positions(self, X):
-        """Recorded positions as ring coordinates in [0, L), for plots and comparisons."""
-        return np.mod(X, self.ring_length[0] if self.ring_length.size == 1 else self.ring_length[:, None])
-
-
-class Lanes(Ring):
-    """SUMO's ring of ``edges`` equal lanes: lane positions and SUMO's gap arithmetic (ringsumo.lanes)."""
-
-    code = kernels.LANES
-
-    def __init__(self, ring_length, edges: int):
-        super().__init__(ring_length)
-        self.edges = int(edges)
-        self.lane_length = self.ring_length / self.edges  # (B,) [m]
-
-    def ring_positions(self, X):
-        if self.ring_length.size != 1:
-            raise ValueError("ring positions of lane positions need one ring")
-        return lanes.lanes_to_ring(X, float(self.lane_length[0]), self.edges)
-
-
-class Road(Ring):
-    """An open road of one straight lane: positions along it, plain gap differences, no seam. Vehicle 0 leads
-    on the prescribed speeds ``lead`` (one per step of the whole run, warm-up included)."""
-
-    code = kernels.ROAD
-
-    def __init__(self, road_length, lead):
-        super().__init__(road_length)
-        self.lane_length = self.ring_length.copy()
-        self.lead = np.ascontiguousarray(lead, dtype=float)
-
-    def ring_positions(self, X):
-        return np.asarray(X)  # a road has no wrap: positions are positions
-
-
-class RoadLanes(Road):
-    """The road as SUMO holds it: its one lane, SUMO's arithmetic of a gap on the own lane."""
-
-    code = kernels.ROAD_LANES
-    edges = 1
 
 
 # -- the parameter layout: one place that knows shared, per-AV and batched parameter vectors ---------------

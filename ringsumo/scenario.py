@@ -18,14 +18,14 @@ from typing import Any
 
 import numpy as np
 
+from .checks import integer, number, positive
 from .errors import ConfigError
-from .geometry import GEOMETRIES, Geometry
+from .geometry import GEOMETRIES, LEADER_PROFILES, Geometry
 from .io import read_toml
 from .models.energy import CLASSES as EMISSION_CLASSES
 from .sumo_settings import SumoSettings, check_against_scenario, settings_from_dict, to_toml_lines
 
 FLAVOURS = ("forward-euler", "sumo", "sumo-ballistic")
-LEADER_PROFILES = ("stop-and-go",)  # built-in leader profiles on a road; or the path of a CSV time_s,speed_mps
 # [-] the most warm-up or horizon steps: 29 days at 0.25 s. Recorded runs hold every state (41 vehicles: 6.6 GB
 # at this many), and a road's leader profile is an array over the run, built when the scenario is checked.
 MAX_STEPS = 10_000_000
@@ -302,7 +302,7 @@ def _validate(s: Scenario) -> None:
         "name",
         f"must be usable as a folder name: no '/', '\\' or NUL, not '.' or '..' (got {s.name!r})",
     )
-    need(_is_int(s.n_vehicles) and s.n_vehicles >= 2, "n_vehicles", f"must be an integer >= 2 (got {s.n_vehicles!r})")
+    need(integer(s.n_vehicles) and s.n_vehicles >= 2, "n_vehicles", f"must be an integer >= 2 (got {s.n_vehicles!r})")
     need(positive(s.vehicle_length), "vehicle_length", f"must be > 0 m (got {s.vehicle_length!r})")
     h = s.human
     need(isinstance(h, IDMParams), "human", "must be a table of IDM parameters v0, T, s0, a, b, delta")
@@ -337,7 +337,7 @@ def _validate(s: Scenario) -> None:
             f"lower v_eq below human.v0 = {h.v0:g} or raise human.delta = {h.delta:g}",
         )
     need(
-        _is_int(s.perturb_vehicle) and -s.n_vehicles <= s.perturb_vehicle < s.n_vehicles,
+        integer(s.perturb_vehicle) and -s.n_vehicles <= s.perturb_vehicle < s.n_vehicles,
         "perturb_vehicle",
         f"must be an integer in [{-s.n_vehicles}, {s.n_vehicles - 1}] (got {s.perturb_vehicle!r})",
     )
@@ -359,12 +359,12 @@ def _validate(s: Scenario) -> None:
         "(SUMO starts from the positions)",
     )
     need(
-        _is_int(s.warmup_steps) and 0 <= s.warmup_steps <= MAX_STEPS,
+        integer(s.warmup_steps) and 0 <= s.warmup_steps <= MAX_STEPS,
         "warmup_steps",
         f"must be an integer in [0, {MAX_STEPS}] (got {s.warmup_steps!r})",
     )
     need(
-        _is_int(s.horizon_steps) and 1 <= s.horizon_steps <= MAX_STEPS,
+        integer(s.horizon_steps) and 1 <= s.horizon_steps <= MAX_STEPS,
         "horizon_steps",
         f"must be an integer in [1, {MAX_STEPS}] (got {s.horizon_steps!r})",
     )
@@ -418,9 +418,9 @@ def _validate(s: Scenario) -> None:
     )
     # the types of the fields a choice leaves unread too (n_av beside indices, a ring's leader_profile): a
     # scenario is written back to TOML whole (to_toml, results.json), and its hash reads every field
-    need(_is_int(s.n_av), "n_av", f"must be an integer (got {s.n_av!r})")
+    need(integer(s.n_av), "n_av", f"must be an integer (got {s.n_av!r})")
     need(
-        isinstance(s.av_indices, tuple) and all(_is_int(i) for i in s.av_indices),
+        isinstance(s.av_indices, tuple) and all(integer(i) for i in s.av_indices),
         "av_indices",
         f"must be a list of vehicle indices (got {s.av_indices!r})",
     )
@@ -433,14 +433,14 @@ def _validate(s: Scenario) -> None:
         idx = s.av_indices
         need(len(idx) >= 1, "av_indices", "must list at least one vehicle index when av_placement = 'indices'")
         need(
-            all(_is_int(i) and 0 <= i < s.n_vehicles for i in idx),
+            all(integer(i) and 0 <= i < s.n_vehicles for i in idx),
             "av_indices",
             f"must be integers in [0, {s.n_vehicles - 1}] (got {list(idx)!r})",
         )
         need(len(set(idx)) == len(idx), "av_indices", f"must not repeat an index (got {list(idx)!r})")
     else:
         need(
-            _is_int(s.n_av) and 1 <= s.n_av <= s.n_vehicles - 1,
+            integer(s.n_av) and 1 <= s.n_av <= s.n_vehicles - 1,
             "n_av",
             f"must be an integer in [1, {s.n_vehicles - 1}] (got {s.n_av!r})",
         )
@@ -449,9 +449,9 @@ def _validate(s: Scenario) -> None:
             "n_av",
             "av_placement 'tail-of-jam' places exactly one AV; use 'even', 'random' or 'indices' for more",
         )
-    need(_is_int(s.av_seed), "av_seed", f"must be an integer (got {s.av_seed!r})")
+    need(integer(s.av_seed), "av_seed", f"must be an integer (got {s.av_seed!r})")
     need(
-        _is_int(s.sumo_edges) and 2 <= s.sumo_edges <= 64,
+        integer(s.sumo_edges) and 2 <= s.sumo_edges <= 64,
         "sumo_edges",
         f"must be an integer in [2, 64] (got {s.sumo_edges!r})",
     )
@@ -464,7 +464,7 @@ def _validate(s: Scenario) -> None:
     for k, r in var:
         need(k in HUMAN_FIELDS, f"human_variation.{k}", f"unknown IDM parameter; allowed: {', '.join(HUMAN_FIELDS)}")
         need(number(r) and 0.0 <= r < 1.0, f"human_variation.{k}", f"must be a relative spread in [0, 1) (got {r!r})")
-    need(_is_int(s.human_seed) and s.human_seed >= 0, "human_seed", f"must be an integer >= 0 (got {s.human_seed!r})")
+    need(integer(s.human_seed) and s.human_seed >= 0, "human_seed", f"must be an integer >= 0 (got {s.human_seed!r})")
     v0_max = h.v0 * (1.0 + dict(var).get("v0", 0.0))
     per = s.human_per_vehicle
     need(
@@ -573,18 +573,6 @@ def read_profile_csv(path) -> tuple[np.ndarray, np.ndarray]:
     if not times:
         raise ConfigError(field, f"{path}: no rows after the header")
     return np.array(times), np.array(speeds)
-
-
-def _is_int(x) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool)
-
-
-def number(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-
-
-def positive(x) -> bool:
-    return number(x) and x > 0
 
 
 # -- built-ins ------------------------------------------------------------------------------------

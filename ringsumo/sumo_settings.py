@@ -30,9 +30,9 @@ differ from it only on slopes or in details a ring does not show), Rail and CC.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 
+from .checks import integer, number
 from .errors import ConfigError
 
 
@@ -129,31 +129,31 @@ def _validate(s: SumoSettings) -> None:
         "human_model",
         f"must be one of {', '.join(HUMAN_MODELS)} (got {s.human_model!r})",
     )
-    need(_num(s.sigma) and 0.0 <= s.sigma <= 1.0, "sigma", f"must be in [0, 1] (got {s.sigma!r})")
+    need(number(s.sigma) and 0.0 <= s.sigma <= 1.0, "sigma", f"must be in [0, 1] (got {s.sigma!r})")
     need(
         s.sigma == 0 or HUMAN_MODELS[s.human_model].uses_sigma,
         "sigma",
         f"applies to {', '.join(k for k, m in HUMAN_MODELS.items() if m.uses_sigma)} only "
         f"({s.human_model} does not dawdle); leave it 0",
     )
-    need(_num(s.speed_dev) and 0.0 <= s.speed_dev <= 0.5, "speed_dev", f"must be in [0, 0.5] (got {s.speed_dev!r})")
+    need(number(s.speed_dev) and 0.0 <= s.speed_dev <= 0.5, "speed_dev", f"must be in [0, 0.5] (got {s.speed_dev!r})")
     if s.action_step_length is not None:
         need(
-            _num(s.action_step_length) and s.action_step_length > 0,
+            number(s.action_step_length) and s.action_step_length > 0,
             "action_step_length",
             f"must be a positive multiple of dt in s (got {s.action_step_length!r})",
         )
     need(isinstance(s.driver_state, bool), "driver_state", f"must be true or false (got {s.driver_state!r})")
     need(
-        _num(s.driver_awareness) and 0.1 <= s.driver_awareness <= 1.0,
+        number(s.driver_awareness) and 0.1 <= s.driver_awareness <= 1.0,
         "driver_awareness",
         f"must be in [0.1, 1] (got {s.driver_awareness!r})",
     )
     for f in ("driver_error_time_scale", "driver_error_noise", "driver_speed_difference_error", "driver_headway_error"):
         v = getattr(s, f)
-        need(_num(v) and v >= 0, f, f"must be a number >= 0 (got {v!r})")
+        need(number(v) and v >= 0, f, f"must be a number >= 0 (got {v!r})")
     need(
-        _int(s.lanes) and 1 <= s.lanes <= MAX_LANES,
+        integer(s.lanes) and 1 <= s.lanes <= MAX_LANES,
         "lanes",
         f"must be an integer in [1, {MAX_LANES}] (got {s.lanes!r})",
     )
@@ -163,9 +163,9 @@ def _validate(s: SumoSettings) -> None:
         f"must be one of {', '.join(LC_MODELS)} (got {s.lc_model!r})",
     )
     need(isinstance(s.av_lane_change, bool), "av_lane_change", f"must be true or false (got {s.av_lane_change!r})")
-    need(_int(s.seed) and 0 <= s.seed < 2**31, "seed", f"must be an integer in [0, 2^31) (got {s.seed!r})")
+    need(integer(s.seed) and 0 <= s.seed < 2**31, "seed", f"must be an integer in [0, 2^31) (got {s.seed!r})")
     need(
-        isinstance(s.seeds, tuple) and all(_int(k) and 0 <= k < 2**31 for k in s.seeds),
+        isinstance(s.seeds, tuple) and all(integer(k) and 0 <= k < 2**31 for k in s.seeds),
         "seeds",
         f"must be a list of integers in [0, 2^31) (got {s.seeds!r})",
     )
@@ -212,7 +212,7 @@ def settings_from_dict(d, base: SumoSettings | None = None) -> SumoSettings:
             d[k] = float(v)
     if "seeds" in d:
         v = d["seeds"]
-        if _int(v):  # seeds = N: the seeds 0 .. N-1
+        if integer(v):  # seeds = N: the seeds 0 .. N-1
             if not 1 <= v <= MAX_SEEDS:
                 raise ConfigError("scenario.sumo.seeds", f"must be a count in [1, {MAX_SEEDS}] (got {v!r})")
             v = list(range(v))
@@ -240,11 +240,3 @@ def to_toml_lines(s: SumoSettings) -> list[str]:
             text = repr(v)
         rows.append(f"{f.name} = {text}")
     return ["", "[sumo]", *rows] if rows else []
-
-
-def _num(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-
-
-def _int(x) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool)
