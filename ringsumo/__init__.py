@@ -12,9 +12,10 @@ See ringsumo.api for the functions and what they return.
 
 import logging as _logging
 import sys as _sys
-from importlib import metadata as _metadata
 from importlib import util as _util
 from pathlib import Path as _Path
+
+from .version import VERSION as __version__
 
 
 def _mount_optimizer() -> None:
@@ -39,11 +40,6 @@ _mount_optimizer()
 
 # a library says nothing unless the program configures logging or asks (progress=True; ringsumo.progress)
 _logging.getLogger(__name__).addHandler(_logging.NullHandler())
-
-try:
-    __version__ = _metadata.version("ringsumo")
-except _metadata.PackageNotFoundError:  # a source tree that was never installed
-    __version__ = "unknown"
 
 __all__ = [
     "__version__",

@@ -19,6 +19,8 @@ from collections.abc import Iterator, Sequence
 from importlib import metadata
 from pathlib import Path
 
+from .version import VERSION
+
 # the folder that holds the ringsumo package: a checkout's top level when the package runs from one
 SOURCE_ROOT = Path(__file__).resolve().parent.parent
 GIT_TIMEOUT_S = 10.0
@@ -95,14 +97,12 @@ def _usable_cpus() -> int | None:
 @functools.cache
 def _static() -> dict[str, object]:
     """The part of the record that does not change while the process runs (git and the packages, asked once)."""
-    from . import __version__
-
     state = checkout_of(SOURCE_ROOT)
     # SUMO as the coupling reads it (ringsumo.sumo.runner.sumo_version: libsumo's distribution), here without
     # importing libsumo or checking the pin, so that a run without SUMO still records the rest
     sumo = _version("libsumo") or _version("eclipse-sumo")
     return {
-        "ringsumo_version": __version__,
+        "ringsumo_version": VERSION,
         "git_commit": None if state is None else state[0],
         "git_dirty": None if state is None else state[1],
         "numba_version": _version("numba"),
