@@ -7,10 +7,13 @@ import hashlib
 import itertools
 import json
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from ..ensemble import nest
 from ..scenario import Scenario, load_scenario, scenario_from_dict
-from .spec import SweepSpec
+
+if TYPE_CHECKING:  # (spec.py reads the file and checks its points here: spec imports grid, not the reverse)
+    from .spec import SweepSpec
 
 
 @dataclass

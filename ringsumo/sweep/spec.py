@@ -9,10 +9,12 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..checks import integer
 from ..errors import ConfigError
 from ..io import read_toml
 from ..models.controllers import get_controller, with_parameters
 from ..scenario import load_scenario
+from .grid import points, scenario_of  # (the grid knows a SweepSpec as a type only)
 
 SWEEP_KEYS = {
     "scenario",
@@ -82,10 +84,6 @@ class SweepSpec:
 DEFAULTS = {f.name: f.default for f in dataclasses.fields(SweepSpec) if f.default is not dataclasses.MISSING}
 
 
-def _is_int(x) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool)
-
-
 def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
@@ -139,7 +137,7 @@ def load_sweep(path) -> SweepSpec:
         if not controller.n_params:  # (every point reports the uncontrolled ring as its baseline already)
             _err("controllers", f"'{c}' has no parameters; {choice}")
     n_av = tuple(s.get("n_av", [1]))
-    if not n_av or not all(_is_int(k) and k >= 1 for k in n_av):
+    if not n_av or not all(integer(k) and k >= 1 for k in n_av):
         _err("n_av", f"must be a list of integers >= 1 (got {list(n_av)!r})")
     mode = s.get("mode", "optimize")
     if mode not in ("optimize", "evaluate"):
@@ -162,7 +160,7 @@ def load_sweep(path) -> SweepSpec:
             _err(f"grid.{k}", "values must be numbers, strings, booleans or lists of them, not dates or times")
     val = s.get("validate", False)
     validate = n_av if val is True else () if val is False else tuple(val)
-    if not all(_is_int(k) for k in validate):  # (an n_av value that is not one validates nothing, silently)
+    if not all(integer(k) for k in validate):  # (an n_av value that is not one validates nothing, silently)
         _err("validate", f"must be true, false or a list of n_av values (got {val!r})")
     method = s.get("method", "multistart")
     if method == "local":
@@ -173,7 +171,7 @@ def load_sweep(path) -> SweepSpec:
         _err("method", f"must be multistart or global (got {method!r}; 'local' is read as multistart)")
     for key, lo in (("starts", 1), ("maxiter", 1), ("workers", 1), ("budget", 24)):
         v = s.get(key, DEFAULTS[key])
-        if not _is_int(v) or v < lo:
+        if not integer(v) or v < lo:
             _err(key, f"must be an integer >= {lo} (got {v!r})")
     if not isinstance(s.get("scheduler", ""), str):
         _err("scheduler", f'must be a Dask scheduler address such as "tcp://127.0.0.1:8786" (got {s["scheduler"]!r})')
@@ -197,8 +195,6 @@ def load_sweep(path) -> SweepSpec:
         grid=tuple((k, tuple(v)) for k, v in grid.items()),
         params=params,
     )
-    from .grid import points, scenario_of
-
     for p in points(spec):  # every grid point must be a valid scenario: fail now, not in a worker
         scenario_of(p)
     return spec
