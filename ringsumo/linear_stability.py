@@ -340,7 +340,7 @@ def step_partials(sc: Scenario, controller: str, params, av_idx, eq: Equilibrium
     for attempt in range(NUDGE_ATTEMPTS):
         kernels.partials_at[system.choice](rings, 0, x, v, a, g, dg, dv, dvl, ref, dP)
         # FollowerStopper's equilibrium gap dx2 is a boundary of its regions: it must be met from above
-        short = [i for i in system._av if g[i] < eq.gaps_m[i]] if controller == "fs" else []
+        short = [i for i in system.controlled_avs if g[i] < eq.gaps_m[i]] if controller == "fs" else []
         if not short:
             break
         if attempt == NUDGE_ATTEMPTS - 1:  # never linearise a piecewise controller on the wrong branch silently

@@ -119,8 +119,9 @@ class RingSystem:
         self.controller = own
         self.spec: ControllerSpec = own.per_av(self.av_idx) if (self.has_controller and per_av) else own
         self.layout = ParamLayout(own.n_params, self.av_idx.size, per_av)
-        # the kernels' AV list: empty without a controller, so that every vehicle drives as a human
-        self._av = self.av_idx if self.has_controller else np.zeros(0, np.int64)
+        # the AVs the controller drives (the kernels' AV list): empty without a controller, so that every
+        # vehicle drives as a human
+        self.controlled_avs = self.av_idx if self.has_controller else np.zeros(0, np.int64)
         # what the kernels are compiled for (kernels.Choice): chosen here, once; every kernel call below runs
         # the kernel of this choice (kernel[self.choice])
         self.choice = kernels.Choice(self.flavour.CODE, self.form, geometry.code)
@@ -213,15 +214,16 @@ class RingSystem:
         place it is built. Complex where P is (a complex step), with an external controller's functions
         compiled for complex numbers."""
         B = P.shape[0]
+        av = self.controlled_avs
         kind = "complex" if np.iscomplexobj(P) else "real"
-        safe = self.safety is not None and self._av.size > 0
+        safe = self.safety is not None and av.size > 0
         accel, partials = functions(self.controller, self.idm_form, kind, safe)
-        if self._av.size and P.shape[2] == self.layout.P:  # the row's appended inputs, not tuned
+        if av.size and P.shape[2] == self.layout.P:  # the row's appended inputs, not tuned
             more = []
             if self.controller.appends_delta:  # the humans' delta of the AV's vehicle (ControllerSpec.appends_delta)
-                more.append(np.broadcast_to(self.humans[:, self._av, 5], (B, self._av.size))[..., None])
+                more.append(np.broadcast_to(self.humans[:, av, 5], (B, av.size))[..., None])
             if safe:  # the safety layer's (b, s, tau), after the controller's own inputs
-                more.append(np.broadcast_to(np.asarray(self.safety), (B, self._av.size, 3)))
+                more.append(np.broadcast_to(np.asarray(self.safety), (B, av.size, 3)))
             if more:
                 P = _array(np.concatenate([P, *(m.astype(P.dtype) for m in more)], axis=2), P.dtype)
         return kernels.Rings(
@@ -230,7 +232,7 @@ class RingSystem:
             L=_array(np.broadcast_to(self.geometry.ring_length, (B,))),
             lane=_array(np.broadcast_to(self.geometry.lane_length, (B,))),
             hp=_array(np.broadcast_to(self.humans, (B,) + self.humans.shape[1:])),
-            av=self._av,
+            av=av,
             P=P,
             lead=_array(self.geometry.lead[t0:]),
             energy=self.energy,

@@ -29,9 +29,9 @@ from . import (
     watch,
 )
 from .options import (  # noqa: F401  (the helpers tests and callers import from ringsumo.cli)
-    _join_negative_values,
-    _Parser,
+    Parser,
     bounds_from_args,
+    join_negative_values,
     overrides_from_args,
     params_from_args,
     params_from_run,
@@ -72,7 +72,7 @@ class _Version(argparse.Action):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = _Parser(
+    ap = Parser(
         prog="ringsumo",
         description="Optimise an AV controller on a ring road with an exact adjoint, "
         "then validate it in SUMO through libsumo.",
@@ -82,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
         action=_Version,
         help="the version, the git commit, numba's, numpy's, scipy's and SUMO's versions, the machine",
     )
-    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=Parser)
     for command in COMMANDS:
         command.add_parser(sub)
     for p in sub.choices.values():  # every command, here once rather than in each command's module
@@ -137,7 +137,7 @@ def install_signal_handlers() -> dict:
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(_join_negative_values(argv))
+    args = build_parser().parse_args(join_negative_values(argv))
     previous = install_signal_handlers()
     try:
         with progress.to_stderr(_level(args)), _quiet_compiles(args.quiet), provenance.command(argv):

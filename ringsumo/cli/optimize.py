@@ -8,12 +8,12 @@ from ..ensemble import load_ensemble
 from ..errors import ConfigError
 from ..io import OutputDir
 from .options import (
-    _interrupted_exit,
-    _no_ensemble_files,
     bounds_from_args,
     check_method_args,
     energy_line,
+    interrupted_exit,
     method_args,
+    no_ensemble_files,
     overrides_from_args,
     params_from_args,
     scenario_args,
@@ -70,7 +70,7 @@ def run(args):
         keep_best_on_interrupt=True,  # Ctrl-C / SIGTERM: results.json keeps the best so far, marked interrupted
     )
     if ens is not None:
-        _no_ensemble_files(args)
+        no_ensemble_files(args)
         with OutputDir(args.out) as out:
             res = jobs.optimize_ensemble_job(ens, args.controller, out.path, opts, not args.no_figures)
         print(
@@ -85,7 +85,7 @@ def run(args):
         names = res["optimization"]["param_names"]
         print("params " + ", ".join(f"{n}={v!r}" for n, v in zip(names, res["params"], strict=True)))
         if res["interrupted"]:
-            return _interrupted_exit(args, res["interrupted_by"])
+            return interrupted_exit(args, res["interrupted_by"])
         if res["collisions"]:
             print(
                 f"ringsumo optimize: failed: {res['collisions']} collision step(s) over the members under the "
@@ -108,7 +108,7 @@ def run(args):
     # full precision (repr): printed parameters re-run to the same objective; or use --params-from RUN
     print("params " + ", ".join(f"{n}={v!r}" for n, v in zip(o["param_names"], o["params"], strict=True)))
     if res["interrupted"]:
-        return _interrupted_exit(args, res["interrupted_by"])
+        return interrupted_exit(args, res["interrupted_by"])
     if not o["success"]:
         hint = (
             "raise --maxiter"

@@ -15,7 +15,7 @@ from ..models.controllers import CONTROLLERS
 from ..scenario import builtin_names, load_scenario
 
 
-class _Parser(argparse.ArgumentParser):
+class Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2, like every other bad input
         self.exit(2, f"{self.prog}: error: {message}\n")
 
@@ -164,7 +164,7 @@ def check_method_args(args):
         raise ConfigError("starts", "applies to --method multistart only")
 
 
-def _no_ensemble_files(args):
+def no_ensemble_files(args):
     for flag in ("trajectories", "fcd"):
         if getattr(args, flag, False):
             raise ConfigError(
@@ -172,7 +172,7 @@ def _no_ensemble_files(args):
             )
 
 
-def _interrupted_exit(args, by: str) -> int:
+def interrupted_exit(args, by: str) -> int:
     """An optimisation stopped by a signal kept its best point: say so, exit as the signal asks (130 / 143)."""
     print(
         f"ringsumo {args.command}: interrupted by {by}; kept the best parameters found so far in "
@@ -189,7 +189,7 @@ def _is_negative_number(v: str | None) -> bool:
     return v is not None and v[:1] == "-" and (v[1:2].isdigit() or v[1:2] == ".")
 
 
-def _join_negative_values(argv: list[str]) -> list[str]:
+def join_negative_values(argv: list[str]) -> list[str]:
     """argparse reads ``--params -1,2`` as two options; hand such a value over as ``--params=-1,2``."""
     out: list[str] = []
     i = 0

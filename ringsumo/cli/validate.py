@@ -8,7 +8,7 @@ from ..ensemble import load_ensemble
 from ..errors import ConfigError
 from ..io import OutputDir
 from .options import (
-    _no_ensemble_files,
+    no_ensemble_files,
     overrides_from_args,
     params_args,
     params_from_args,
@@ -52,7 +52,7 @@ def run(args):
     from .. import jobs
 
     if ens is not None:
-        _no_ensemble_files(args)
+        no_ensemble_files(args)
         with OutputDir(args.out) as out:
             members = jobs.validate_ensemble_job(ens, args.controller, p, out.path)
         print(members["table_md"])
