@@ -19,7 +19,7 @@ from ringsumo.ring import RingSystem, resolve_params
 from ringsumo.scenario import load_scenario
 from ringsumo.sumo import netgen
 from ringsumo.sumo.replicate import SeedTask, run_seed
-from ringsumo.sumo.runner import SumoRing, _Recorder
+from ringsumo.sumo.runner import Recorder, SumoRing
 
 SETTINGS = {"twin": {}, "krauss": {"human_model": "krauss", "sigma": 0.5}, "eidm": {"human_model": "eidm"}}
 
@@ -46,7 +46,7 @@ def main():
 
         def warm(one_call):
             with SumoRing(sc, files) as ring:
-                rec = _Recorder(ring, w + h)
+                rec = Recorder(ring, w + h)
                 ring.insert(rec)
                 if one_call:
                     ring.skip(w)

@@ -33,7 +33,7 @@ from ..progress import Task
 from ..ring import RingSystem, place_avs, resolve_params
 from ..scenario import Scenario
 from . import netgen
-from .runner import SumoRing, _Recorder
+from .runner import Recorder, SumoRing
 
 _log = logging.getLogger(__name__)
 
@@ -91,9 +91,9 @@ def run_seed(task: SeedTask) -> list[SeedResult]:
         with tempfile.TemporaryDirectory() as tmp:
             state = Path(tmp) / "warmup.xml"
             files = Path(task.files_dir)
-            with SumoRing(sc, files, options=[*_state_options(), *task.sumo_options]) as ring:
-                rec = _Recorder(ring, w + h)
-                _warm_up(ring, rec, w)
+            with SumoRing(sc, files, options=[*state_options(), *task.sumo_options]) as ring:
+                rec = Recorder(ring, w + h)
+                warm_up(ring, rec, w)
                 ring.save_state(state)
             av_idx = place_avs(sc, rec.V[w])
             for name in names:
@@ -116,11 +116,11 @@ def _run_from_state(sc: Scenario, task: SeedTask, name: str, params: dict, state
     system = p = None
     load = ["--load-state", str(state)] if shared else []
     with SumoRing(sc, files, options=[*load, *task.sumo_options]) as ring:
-        rec = _Recorder(ring, w + h)
+        rec = Recorder(ring, w + h)
         if shared:
             ring.resume(rec, w)
         else:  # the same seed gives the same warm-up: run it again
-            _warm_up(ring, rec, w)
+            warm_up(ring, rec, w)
         if name == "none":
             ring.drive(rec, w, h)
         else:
@@ -153,7 +153,8 @@ def shares_warmup(sc: Scenario) -> bool:
     return not sc.sumo.driver_state
 
 
-def _warm_up(ring: SumoRing, rec: _Recorder, w: int):
+def warm_up(ring: SumoRing, rec: Recorder, w: int):
+    """Insert the vehicles and drive the humans alone for ``w`` steps (a road's leader on its profile)."""
     ring.insert(rec)
     if ring.sc.geo.driven:  # a road's leader drives its profile every step
         ring.drive(rec, 0, w)
@@ -162,8 +163,13 @@ def _warm_up(ring: SumoRing, rec: _Recorder, w: int):
         rec.record(w)
 
 
-def _state_options() -> list[str]:
+def state_options() -> list[str]:
+    """SUMO's options for a run whose state is saved (the warm-up the controllers' runs start from)."""
     return ["--save-state.precision", str(STATE_PRECISION), "--save-state.rng", "true"]
+
+
+# their former names, which ringsumo/envs/sumo_backend.py still imports
+_warm_up, _state_options = warm_up, state_options
 
 
 def _result(sc: Scenario, name: str, seed: int, run) -> SeedResult:

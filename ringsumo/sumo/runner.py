@@ -330,7 +330,7 @@ class SumoRing:
 
         ``on_step(t, x, v)``: called after every step with the step reached and its lane positions and speeds
         (t = 0: the inserted state), e.g. to colour the vehicles in sumo-gui; it must not move them."""
-        rec = _Recorder(self, warmup_steps + horizon_steps)
+        rec = Recorder(self, warmup_steps + horizon_steps)
         self.insert(rec)
         if on_step is not None:
             on_step(0, rec.X[0], rec.V[0])
@@ -347,7 +347,7 @@ class SumoRing:
                 self.ls.vehicle.unsubscribe(vid)
         return rec.finish(wall, av_idx)
 
-    def insert(self, rec: "_Recorder"):
+    def insert(self, rec: "Recorder"):
         """The first step: SUMO inserts every vehicle at its departPos / departSpeed; nobody has moved yet."""
         ls = self.ls
         ls.simulationStep()
@@ -378,7 +378,7 @@ class SumoRing:
         """SUMO's whole state (vehicles, random number generators) at full precision, to ``path``."""
         self.ls.simulation.saveState(str(path))
 
-    def resume(self, rec: "_Recorder", step: int):
+    def resume(self, rec: "Recorder", step: int):
         """A session started from a saved state (``options=["--load-state", FILE]``): its vehicles are there
         already; their state becomes ``rec``'s state ``step``. (A fresh session, not simulation.loadState in a
         running one: only a fresh start re-seeds SUMO's random number generators to the saved draw counts, so
@@ -394,7 +394,7 @@ class SumoRing:
 
     def drive(
         self,
-        rec: "_Recorder",
+        rec: "Recorder",
         t0: int,
         steps: int,
         system: RingSystem | None = None,
@@ -480,7 +480,7 @@ class SumoRing:
         for vid, vc in zip(av_ids, system.command_speed(v_av, a), strict=True):
             self.ls.vehicle.setSpeed(vid, float(vc))
 
-    def advance(self, rec: "_Recorder", t: int, energy: bool = False):
+    def advance(self, rec: "Recorder", t: int, energy: bool = False):
         """SUMO's step from state t; collisions and teleports counted, state t + 1 recorded (with ``energy``,
         SUMO's fuel and CO2 of the step too: libsumo, 0.3 us a value, measured)."""
         ls = self.ls
@@ -512,7 +512,7 @@ class SumoRing:
         return edge * (self.sc.length / self.sc.sumo_edges) + p, v, lane
 
 
-class _Recorder:
+class Recorder:
     """The states of one SUMO run as they come (positions, speeds, lanes), and its tallies."""
 
     def __init__(self, ring: SumoRing, steps: int):
@@ -559,6 +559,10 @@ class _Recorder:
             fuel_rate=self.fuel[first:],
             co2_rate=self.co2[first:],
         )
+
+
+# its former name, which ringsumo/envs/sumo_backend.py and tests/test_replicate.py still import
+_Recorder = Recorder
 
 
 def multilane_gaps(X, lane, L: float, length: float):
