@@ -190,3 +190,134 @@ def test_no_import_cycles():
         steps = [f"{a} (line {graph[a][b]})" for a, b in zip(path, path[1:], strict=False)]
         cycles.append(" -> ".join([*steps, path[-1]]) + f"  [{len(comp)} modules in the cycle: {', '.join(comp)}]")
     assert not cycles, "import cycles:\n" + "\n".join(cycles)
+
+
+# -- private names --------------------------------------------------------------------------------------------
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+# Uses of another module's private names that ringsumo/envs/ still makes: that folder is being reworked on
+# another branch, which moves them to the public names beside them (Recorder, warm_up, state_options). Each
+# entry must still occur (the list only shrinks).
+PENDING = {
+    ("ringsumo.envs.sumo_backend", "ringsumo.sumo.replicate._state_options"),
+    ("ringsumo.envs.sumo_backend", "ringsumo.sumo.replicate._warm_up"),
+    ("ringsumo.envs.sumo_backend", "ringsumo.sumo.runner._Recorder"),
+}
+
+
+def _defined(t: ast.Module) -> frozenset[str]:
+    """The private names a module defines: functions, classes, names and attributes it assigns, arguments."""
+    out = set()
+    for node in ast.walk(t):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            out.add(node.name)
+        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            out.add(node.id)
+        elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store):
+            out.add(node.attr)
+        elif isinstance(node, ast.arg):
+            out.add(node.arg)
+        elif isinstance(node, ast.alias):
+            out.add((node.asname or node.name).split(".")[0])
+    return frozenset(n for n in out if _private(n))
+
+
+def _module_aliases(mod: Module, t: ast.Module) -> dict[str, str]:
+    """Local name -> the module of ours it is bound to, by any import in the module."""
+    mods = modules()
+    bound = {}
+    for node in ast.walk(t):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if _known(a.name):
+                    # import a.b.c binds a (whose attribute chain the checker follows); as x binds x to a.b.c
+                    bound[a.asname or a.name.split(".")[0]] = a.name if a.asname else a.name.split(".")[0]
+        elif isinstance(node, ast.ImportFrom):
+            base = _absolute(mod, node)
+            for a in node.names:
+                if f"{base}.{a.name}" in mods:
+                    bound[a.asname or a.name] = f"{base}.{a.name}"
+    return bound
+
+
+def _dotted(node: ast.AST) -> str | None:
+    if isinstance(node, ast.Name):
+        return node.id
+    if isinstance(node, ast.Attribute):
+        head = _dotted(node.value)
+        return None if head is None else f"{head}.{node.attr}"
+    return None
+
+
+def private_uses(trees: dict[str, ast.Module]) -> list[tuple[str, str, int]]:
+    """(module, what it reaches into, line) for each use of another module's private name, in ``trees`` (module
+    name -> its source's tree): ``from m import _x``; ``m._x`` on a module m of ours; and ``obj._x`` where
+    ``_x`` is defined in another module of ours and not in this one (an object of that module's, as
+    ``system._av``). A module whose own name is private (ringsumo._jit, models._piecewise, envs._kernels) is
+    the package's internals, importable inside it: what is held here are the names a module defines."""
+    mods = modules()
+    defined = {n: _defined(t) for n, t in trees.items()}
+    ours_private = set().union(*defined.values())
+    found = []
+    for name, t in trees.items():
+        mod = mods[name]
+        aliases = _module_aliases(mod, t)
+        for node in ast.walk(t):
+            if isinstance(node, ast.ImportFrom):
+                base = _absolute(mod, node)
+                target = _known(base)
+                for a in node.names:
+                    if target and target != name and _private(a.name) and f"{base}.{a.name}" not in mods:
+                        found.append((name, f"{target}.{a.name}", node.lineno))
+            elif isinstance(node, ast.Attribute) and _private(node.attr):
+                base = node.value
+                if isinstance(base, ast.Name) and base.id in ("self", "cls"):
+                    continue
+                dotted = _dotted(base)
+                head = dotted.split(".")[0] if dotted else ""
+                if dotted and head in aliases:  # m._x, or a.b._x, on a module of ours
+                    target = aliases[head] + dotted[len(head) :]
+                    if f"{target}.{node.attr}" not in mods and target != name:
+                        found.append((name, f"{target}.{node.attr}", node.lineno))
+                elif node.attr in ours_private and node.attr not in defined[name]:
+                    owners = sorted(n for n, d in defined.items() if node.attr in d)
+                    found.append((name, f"{ast.unparse(node)} (defined in {', '.join(owners)})", node.lineno))
+    return found
+
+
+def test_private_names_are_found():
+    """The checker finds each form (a test of the checker, on code written for it beside the real modules)."""
+    fake = "ringsumo.cli.fake"
+    modules()[fake] = Module(fake, ROOT / "ringsumo" / "cli" / "fake.py", False)
+    src = """
+from ringsumo.kernels import _gap
+from .. import kernels
+import ringsumo.ring as r
+import ringsumo.lanes
+from .. import _jit  # a private module: the package's internals, not a name
+kernels._x
+r._array
+ringsumo.lanes._y
+system._one_ring
+self._own
+rings._replace(P=None)  # a NamedTuple's public method: defined in no module of ours
+"""
+    try:
+        trees = {n: tree(n) for n in modules() if n != fake} | {fake: ast.parse(src)}
+        hits = {what.split(" ")[0] for n, what, _ in private_uses(trees) if n == fake}
+    finally:
+        del modules()[fake]
+    expected = {"ringsumo.kernels._gap", "ringsumo.kernels._x", "ringsumo.ring._array", "ringsumo.lanes._y"}
+    assert hits == expected | {"system._one_ring"}
+
+
+def test_no_module_uses_another_modules_private_names():
+    """What a module needs of another is public (named without a leading underscore); its private names it
+    may change without reading anyone else's code."""
+    uses = private_uses({n: tree(n) for n in modules()})
+    pending = {(n, what) for n, what, _ in uses if (n, what) in PENDING}
+    bad = [f"{modules()[n].where}:{line}: {what}" for n, what, line in uses if (n, what) not in PENDING]
+    assert not bad, "private names used from another module:\n" + "\n".join(bad)
+    assert pending == PENDING, f"no longer used, remove from PENDING: {sorted(PENDING - pending)}"
