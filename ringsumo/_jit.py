@@ -300,9 +300,9 @@ def over_rings(kernel: Any, B: int, *args: Any, parallel: bool | None = None) ->
 def specialised(dispatcher: Any, *args: Any) -> Any:
     """The compiled specialisation of ``dispatcher`` for the types of ``args``, callable with arguments of
     those types: for a call made once a step from Python (the SUMO coupling), where the dispatcher's typing of
-    every argument costs several times the kernel (measured: 17 us a call through the dispatcher, 3 us
-    through the specialisation, for the controller's acceleration). The call is made once here, so that the
-    specialisation exists; without one that matches the types exactly, the dispatcher itself is returned."""
+    every argument costs several times the kernel (for the controller's acceleration). The call is made once
+    here, so that the specialisation exists; without one that matches the types exactly, the dispatcher itself
+    is returned."""
     dispatcher(*args)
     sig = tuple(numba.typeof(a) for a in args)
     result = dispatcher.overloads.get(sig)

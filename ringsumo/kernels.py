@@ -109,7 +109,7 @@ class Rings(NamedTuple):
     kernel is compiled for (:class:`Choice`) is not in it: that is the kernel's, not the data's.
 
     A NamedTuple rather than a numba structref: numba passes it by value, so inside the kernels its fields are
-    plain values, as separate arguments were (rollouts and gradients measured as fast as before), it caches
+    plain values, as separate arguments were (rollouts and gradients as fast as before), it caches
     like them, and it cannot change behind a kernel's back. A structref (a mutable heap object whose fields
     the kernels load through memory) is handed to a kernel faster, but is built by a compiled constructor that
     types its function values in Python, and a record is built for every call."""
@@ -138,7 +138,7 @@ class Rings(NamedTuple):
     def _numba_type_(self):
         """numba's type of the record. numba's dispatcher cannot fingerprint a function value (ctrl_a, ctrl_p);
         for such a value it asks for ``_numba_type_`` before typing it in Python, which for the whole record
-        takes tens of microseconds a kernel call (longer than a short horizon runs). The type is computed once
+        costs more a kernel call than a short horizon takes to run. The type is computed once
         per combination of what numba's type depends on: each array's class, dtype, dimensions, contiguity and
         writeability, each function value's signature, each scalar's class."""
         key = tuple(map(_type_key, self))
@@ -161,9 +161,9 @@ def _type_key(v):
 
 
 # Copies between arrays as indexed loops, not slice assignments (``X[t, b] = x``): numba compiles a slice
-# assignment's shape check and its error path anew at every one, about a second each (measured: 6 of a
-# rollout's 14 s). Indexed, not through views of a row (a view a step costs its reference counts; measured: a
-# two-vehicle calibration fit 28 % slower).
+# assignment's shape check and its error path anew at every one, which made up much of a rollout's compile.
+# Indexed, not through views of a row (a view a step costs its reference counts: a small calibration fit ran
+# markedly slower).
 @njit(inline="always")
 def put(dst, src):
     """dst[i] = src[i] for every i of src (1-d)."""
@@ -212,7 +212,7 @@ def fill(dst, value):
 # -- the helpers: the choice's codes first, constants in every specialised kernel ------------------------------
 # Reading the record. An inlined helper binds the record it is handed, which counts a reference to every array
 # in it, and gives them back where the record is last used; where that is the helper's first block, LLVM drops
-# both (measured: otherwise some 40 ns a step). So each helper below reads the fields it needs at its top and
+# both (otherwise every step pays for them). So each helper below reads the fields it needs at its top and
 # does not touch the record after a branch.
 @njit(inline="always")
 def lead_accel(geo, rings, t, v0):
@@ -365,7 +365,7 @@ def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a
 
 
 # a plain call, not inlined by numba: inlined, its untyped code went into every kernel that inlines the
-# accelerations before the Krauss branch was pruned (measured: the IDM twin's kernels compiled seconds longer)
+# accelerations before the Krauss branch was pruned (the IDM twin's kernels compiled longer)
 @njit
 def krauss_lanes(x, v, hp, lane, length, i, j, m, dt, sigma, r):
     """Krauss human i's next speed on SUMO's lanes (ringsumo.models.krauss): the smaller of its follow speeds

@@ -680,7 +680,7 @@ def loop_eigenvalues(sp: StepPartials, continuous: bool = False):
                 h, dh, _ = _loop_h(mu, D, c, k)
                 logs = logs + np.log(h / h_prev)  # each log carried on from its last value
                 h_prev = h
-                # (elementwise sums: a matmul with 3 columns goes through BLAS's threads, 50x slower here)
+                # (elementwise sums: a matmul with 3 columns goes through BLAS's threads, far slower here)
                 mu = mu - (((logs * count).sum(1) - target) / ((dh / h * count).sum(1)))[:, None]
             h = _loop_h(mu, D, c, k)[0]
             logs, h_prev = logs + np.log(h / h_prev), h

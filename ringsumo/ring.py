@@ -250,8 +250,8 @@ class RingSystem:
     def _one_ring(self) -> kernels.Rings:
         """Ring 0's record, real, from step 0, without parameters and without the controller's functions: built
         once, for the calls made once a step (the SUMO coupling's) and the warm-up's first step, which call no
-        controller function. numba types a function value in Python on every call (measured: about 30 us a
-        call for the two); a record without one is handed over in about 2 us."""
+        controller function. numba types a function value in Python on every call, which costs many times what
+        handing over a record without one does (docs/benchmarks.md)."""
         return self.rings(self._no_params(1))._replace(ctrl_a=None, ctrl_p=None)
 
     def _batch_size(self, *arrays) -> int:

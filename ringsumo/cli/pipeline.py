@@ -9,8 +9,9 @@ from pathlib import Path
 from ..errors import ConfigError, signal_name, signal_of
 from .options import check_method_args, method_args
 
-PIPELINE_BUDGET = 1000  # rollouts an optimisation in the pipeline: its nine optimisations within its 45 s target
-# (measured: 1,500 took 54.5 s with the road stage, 1,000 39.3 s, with Table 1 and sumo-twin as good)
+# rollouts an optimisation in the pipeline: few enough for its nine optimisations to keep within the pipeline's
+# time target with the road stage, as many as keep Table 1 and sumo-twin as good as more did (docs/benchmarks.md)
+PIPELINE_BUDGET = 1000
 
 
 def add_parser(sub):

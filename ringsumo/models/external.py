@@ -64,7 +64,7 @@ class CompiledFunction(WrapperAddressProtocol):
     """A function compiled for one signature, handed to the kernels as a first-class function value.
 
     Passed as a plain numba dispatcher, every kernel would be specialised on that very function: compiled anew
-    in every process, never from the disk cache (measured: 50 s a command). As a function value of a fixed
+    in every process, never from the disk cache (a cold compile every command). As a function value of a fixed
     signature (numba's wrapper address protocol) the kernels are compiled once, cached, and call it by address."""
 
     def __init__(self, py_func, sig, cache: bool, dispatcher=None):

@@ -47,8 +47,8 @@ def _two_product(a, b):
 @njit
 def free_term_paper(v, v0, delta):
     """(v / v0)^delta for the paper's form: for delta = 4, u^4 evaluated in double-double and rounded once
-    (correctly rounded: closer than libm's pow, which misrounds about 1 input in 1,200, and four times
-    faster, which is most of a step's cost); C's pow otherwise. Pure IEEE arithmetic: the same on every
+    (correctly rounded: closer than libm's pow, which misrounds about 1 input in 1,200, and faster, where
+    pow is most of a step's cost); C's pow otherwise. Pure IEEE arithmetic: the same on every
     machine."""
     u = v / v0
     if delta == 4.0 and re(u) == u:
@@ -151,9 +151,9 @@ def idm_sumo_partials(gap, v, vl, v0, T, s0, a, b, free, delta):
 
 # numba-inlined twins of the four models (the same source, inlined into the kernel's IR), for the partials
 # (idm_partials: the adjoint's forward pass and the calibration's kernel) and the calibration's accelerations
-# (idm_inline): as plain calls, LLVM kept the partials (a 9-tuple) out of line there (measured: the
-# paper's gradient 13 % slower, docs/benchmarks.md). The accelerations call the plain compiled functions,
-# shared by every kernel, which LLVM inlines: inlined by numba, each kernel compiled seconds longer.
+# (idm_inline): as plain calls, LLVM kept the partials (a 9-tuple) out of line there, and the paper's
+# gradient was slower (docs/benchmarks.md). The accelerations call the plain compiled functions, shared by
+# every kernel, which LLVM inlines: inlined by numba, each kernel compiled longer.
 idm_paper_inline = njit(inline="always")(idm_paper.py_func)
 idm_paper_partials_inline = njit(inline="always")(idm_paper_partials.py_func)
 idm_sumo_inline = njit(inline="always")(idm_sumo.py_func)

@@ -166,10 +166,10 @@ class SumoRing:
         cfg = self.dir / f"{netgen.NET_NAME}.sumocfg"
         if not cfg.exists():
             raise SimulationError(f"SUMO files missing: {cfg} (run `ringsumo netgen`)")
-        # no emissions device in the coupling's sessions unless ``options`` asks for one: it costs SUMO 40 % of a
-        # ring step (141 against 85 us on sumo-twin, measured) and the coupling reads SUMO's fuel and CO2 through
-        # the getters, which compute them alike without it (the same doubles, tests/test_energy.py); the .sumocfg
-        # keeps it for `sumo -c` runs (--tripinfo-output)
+        # no emissions device in the coupling's sessions unless ``options`` asks for one: it makes SUMO's ring step
+        # much slower (docs/benchmarks.md) and the coupling reads SUMO's fuel and CO2 through the getters, which
+        # compute them alike without it (the same doubles, tests/test_energy.py); the .sumocfg keeps it for
+        # `sumo -c` runs (--tripinfo-output)
         device = "device.emissions.probability"
         opts = []
         for k, v in netgen.sumo_options(self.sc):
@@ -482,7 +482,7 @@ class SumoRing:
 
     def advance(self, rec: "Recorder", t: int, energy: bool = False):
         """SUMO's step from state t; collisions and teleports counted, state t + 1 recorded (with ``energy``,
-        SUMO's fuel and CO2 of the step too: libsumo, 0.3 us a value, measured)."""
+        SUMO's fuel and CO2 of the step too, through libsumo's getters: cheap beside the step)."""
         ls = self.ls
         ls.simulationStep()
         rec.collisions += ls.simulation.getCollidingVehiclesNumber()
