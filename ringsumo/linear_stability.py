@@ -4,8 +4,8 @@ does to it. No SUMO: the simulator's own compiled partials, linearised at the eq
 
 **Equilibrium.** Every vehicle drives at one speed v_e with zero acceleration. A human's gap is the IDM's
 s_h(v) = (s0 + v T) / sqrt(1 - (v / v0)^delta) (both IDM forms: at equal speeds SUMO's max(0, .) is
-inactive). An AV's equilibrium gaps at speed v (:func:`av_gaps`, from its controller's formulas and checked
-against the compiled acceleration, which must vanish there):
+inactive). An AV's equilibrium gaps at speed v (:func:`av_gaps`: its controller's, ``ControllerSpec.equilibria``,
+ringsumo.models.equilibrium; checked against the compiled acceleration, which must vanish there):
 
 - ``none``: the AV drives as a human.
 - ``idm`` (v0, T, s0, a, b): the IDM's gap with the AV's parameters (and the humans' delta), for v < v0.
@@ -20,7 +20,8 @@ against the compiled acceleration, which must vanish there):
   [dxs_min, g_l], between U and U + v_catch the one gap where the ramp gives v, at U + v_catch every gap
   >= g_u. Below U the only equilibria are gaps <= dxs_min at any speed, where PI copies its leader's speed:
   no isolated equilibrium; refused.
-- an external controller: no definition; refused.
+- an external controller: its ExternalController's ``equilibria``, where it gives one; else refused.
+- any other (``mlp``): no definition; refused.
 
 On a ring the gaps must fill it: sum_i s_i = L - n * vehicle_length. The speed solves that (bisection on a
 residual that is monotone in v); where an AV's gaps form an interval, the AVs share what the humans leave.
@@ -69,7 +70,8 @@ import numpy as np
 
 from . import kernels
 from .errors import ConfigError
-from .models.controllers import EXTERNAL, get_controller
+from .models.controllers import CONTROLLERS, EXTERNAL, get_controller
+from .models.equilibrium import Equilibria
 from .ring import Ring, RingSystem, place_avs, resolve_params, warmup
 from .scenario import Scenario
 
@@ -92,59 +94,24 @@ def human_gaps(hp, v: float) -> np.ndarray:
         return np.where(rest > 0, (hp[:, 2] + hp[:, 1] * v) / np.sqrt(np.maximum(rest, 0.0)), np.inf)
 
 
-_POINT_ABOVE = (math.inf, math.inf)  # no equilibrium at this speed: the speed must fall
-_POINT_BELOW = (-math.inf, -math.inf)  # no equilibrium at this speed: the speed must rise
+NO_AV = "no AV: every vehicle at the IDM's equilibrium gap"  # the definition where no AV is controlled
+
+
+def equilibria_of(controller: str) -> Equilibria:
+    """The controller's uniform-flow equilibrium (ControllerSpec.equilibria); a one-line ConfigError where it
+    defines none."""
+    eq = get_controller(controller).equilibria
+    if eq is None:
+        defined = ["none", *(name for name, spec in CONTROLLERS.items() if spec.equilibria is not None)]
+        raise ConfigError("controller", f"'{controller}' has no defined equilibrium (defined for {', '.join(defined)})")
+    return eq
 
 
 def av_gaps(controller: str, p: np.ndarray, delta: float, v: float) -> tuple[float, float]:
     """(lo, hi) [m]: the gaps at which an AV of ``controller`` (parameters p, the humans' IDM exponent delta)
     is at rest relative to a leader at its own speed v [m/s] (module docstring). lo == hi: one gap; inf/inf:
     none, the speed must be lower; -inf/-inf: none, the speed must be higher."""
-    if controller == "idm":
-        v0, T, s0 = p[0], p[1], p[2]
-        if v >= v0:
-            return _POINT_ABOVE
-        s = (s0 + T * v) / math.sqrt(1.0 - (v / v0) ** delta)
-        return s, s
-    if controller == "fs":
-        dx1, dx2, dx3, U = p[3], p[4], p[5], p[6]
-        if v < U:
-            return (dx2, dx2) if dx1 <= dx2 < dx3 else _POINT_BELOW
-        return (max(dx1, dx2), math.inf) if v == U else _POINT_ABOVE
-    if controller == "linear":
-        s_jam, kappa, v_max = p[0], p[1], p[2]
-        if not kappa > 0:
-            raise ConfigError(
-                "params.kappa", f"linear: the range policy needs kappa > 0 for an equilibrium (got {kappa})"
-            )
-        s = s_jam + v / kappa
-        if v < v_max:
-            return s, s
-        return (s, math.inf) if v == v_max else _POINT_ABOVE
-    if controller == "pi":
-        U, v_catch, g_l, g_u, dxs_min = p[0], p[1], p[2], p[3], p[5]
-        if v < U:
-            return _POINT_BELOW
-        if v == U:
-            return dxs_min, g_l
-        if v < U + v_catch:
-            s = g_l + (g_u - g_l) * (v - U) / v_catch
-            return s, s
-        return (g_u, math.inf) if v == U + v_catch else _POINT_ABOVE
-    raise ConfigError(
-        "controller", f"'{controller}' has no defined equilibrium (defined for none, idm, fs, linear, pi)"
-    )
-
-
-def _breakpoints(controller: str, p: np.ndarray) -> list[float]:
-    """Speeds [m/s] at which an AV's equilibrium gaps jump to an interval (checked exactly by the solver)."""
-    if controller == "fs":
-        return [float(p[6])]
-    if controller == "linear":
-        return [float(p[2])]
-    if controller == "pi":
-        return [float(p[0]), float(p[0] + p[1])]
-    return []
+    return equilibria_of(controller).gaps(p, delta, v)
 
 
 @dataclass(frozen=True)
@@ -166,18 +133,6 @@ class Equilibrium:
         }
 
 
-DEFINITIONS = {
-    "none": "no AV: every vehicle at the IDM's equilibrium gap",
-    "idm": "the AV at the IDM's equilibrium gap with its own parameters",
-    "fs": "FollowerStopper below U at the gap dx2, where its command equals the leader's speed (one-sided: the "
-    "region above dx2); at v = U at any gap >= max(dx1, dx2)",
-    "linear": "the linear controller below v_max at s_jam + v / kappa, where its range policy gives v; at v_max "
-    "beyond it",
-    "pi": "PI with saturation where its target speed equals v: at U any gap in [dxs_min, g_l], above U on its "
-    "catch-up ramp",
-}
-
-
 def _solve_ring_speed(sc: Scenario, hp, av_idx, controller, P) -> tuple[float, list[float]]:
     """(v_e, the AVs' gaps): the ring's uniform flow."""
     n = sc.n_vehicles
@@ -187,17 +142,16 @@ def _solve_ring_speed(sc: Scenario, hp, av_idx, controller, P) -> tuple[float, l
     humans = hp[~is_av]
     delta = [float(hp[i, 5]) for i in av_idx]
     v_top = float(np.min(hp[~is_av, 0])) if humans.size else math.inf
-    for q in range(len(av_idx)):
-        if controller == "idm":
-            v_top = min(v_top, float(P[q, 0]))
+    law = equilibria_of(controller) if len(av_idx) else None  # (None: no AV)
+    v_top = min([v_top, *(law.top_speed(P[q]) for q in range(len(av_idx)))]) if law else v_top
 
     def split(v):
         """(residual [m], the AVs' gaps [m]): what the humans leave beyond the AVs' admissible gaps at v (0
         inside them), and the AVs' gaps, what is left shared by those whose gap is not fixed."""
         left = room - (float(np.sum(human_gaps(humans, v))) if humans.size else 0.0)
-        if not len(av_idx):
+        if law is None:
             return left, []
-        ivs = [av_gaps(controller, P[q], delta[q], v) for q in range(len(av_idx))]
+        ivs = [law.gaps(P[q], delta[q], v) for q in range(len(av_idx))]
         lo, hi = sum(i[0] for i in ivs), sum(i[1] for i in ivs)
         residual = left - hi if left > hi else left - lo if left < lo else 0.0
         gaps = [i[0] for i in ivs]
@@ -222,7 +176,7 @@ def _solve_ring_speed(sc: Scenario, hp, av_idx, controller, P) -> tuple[float, l
         if hi - lo <= 4e-16 * max(1.0, hi):
             break
     # where the AVs' gaps open to an interval (a controller's cap) the crossing is at that speed exactly
-    breaks = [b for q in range(len(av_idx)) for b in _breakpoints(controller, P[q])]
+    breaks = [b for q in range(len(av_idx)) for b in law.breakpoints(P[q])] if law else []
     candidates = [b for b in breaks if abs(b - lo) <= 1e-9 * max(1.0, b)] + [lo, hi]
     tol = 1e-9 * max(1.0, room) / max(1, n)  # [m]: a continuous crossing's residual at the bisection's end
     for v in candidates:
@@ -239,17 +193,14 @@ def _solve_ring_speed(sc: Scenario, hp, av_idx, controller, P) -> tuple[float, l
 
 def _why_not(controller: str, p: np.ndarray, v: float) -> str:
     """Why an AV has no equilibrium near speed v [m/s], for the refusal's one line."""
-    if controller == "fs" and not p[3] <= p[4] < p[5]:
-        return f"and below U FollowerStopper holds no gap (it needs dx1 <= dx2 < dx3; got {p[3]:g}, {p[4]:g}, {p[5]:g})"
-    if controller == "pi" and v <= p[0]:
-        return f"and below U = {p[0]:g} m/s PI has no isolated equilibrium (it copies its leader at any gap <= dxs_min)"
-    return f"outside the gaps at which it holds its speed ({DEFINITIONS.get(controller, controller)})"
+    law = equilibria_of(controller)
+    return law.why_not(p, v) or f"outside the gaps at which it holds its speed ({law.definition})"
 
 
 def equilibrium(sc: Scenario, controller: str, params, av_idx) -> Equilibrium:
     """The scenario's uniform flow (module docstring) with the AVs av_idx under ``controller`` and params."""
     spec = get_controller(controller)
-    if spec.code == EXTERNAL:
+    if spec.code == EXTERNAL and spec.equilibria is None:
         raise ConfigError("controller", f"'{controller}' is external: its equilibrium is not defined here")
     hp = sc.human_table()
     n = sc.n_vehicles
@@ -267,10 +218,8 @@ def equilibrium(sc: Scenario, controller: str, params, av_idx) -> Equilibrium:
         for q, i in enumerate(av):
             lo, hi = av_gaps(controller, P[q], float(hp[i, 5]), v)
             if not math.isfinite(lo):
-                raise ConfigError(
-                    "controller",
-                    f"{controller}: no equilibrium at the road's v_eq = {v:g} m/s ({DEFINITIONS[controller]})",
-                )
+                why = equilibria_of(controller).definition
+                raise ConfigError("controller", f"{controller}: no equilibrium at the road's v_eq = {v:g} m/s ({why})")
             gaps[i] = lo  # an interval: its lower end
             av_gap.append(lo)
     else:
@@ -283,7 +232,7 @@ def equilibrium(sc: Scenario, controller: str, params, av_idx) -> Equilibrium:
         gaps_m=gaps,
         av_gap_m=[float(g) for g in av_gap],
         human_gap_m=float(np.mean(gaps[humans])) if humans.size else math.nan,
-        definition=DEFINITIONS["none" if not k else controller],
+        definition=NO_AV if not k else equilibria_of(controller).definition,
     )
 
 
@@ -337,10 +286,12 @@ def step_partials(sc: Scenario, controller: str, params, av_idx, eq: Equilibrium
     a, g, dg, dv, dvl = (np.empty(n) for _ in range(5))
     ref = np.empty(n, np.int64)
     dP = np.zeros(rings.P.shape[1:])
+    law = system.controller.equilibria if system.controlled_avs.size else None
+    from_above = law is not None and law.from_above
     for attempt in range(NUDGE_ATTEMPTS):
         kernels.partials_at[system.choice](rings, 0, x, v, a, g, dg, dv, dvl, ref, dP)
-        # FollowerStopper's equilibrium gap dx2 is a boundary of its regions: it must be met from above
-        short = [i for i in system.controlled_avs if g[i] < eq.gaps_m[i]] if controller == "fs" else []
+        # an equilibrium gap on a boundary of the law's regions (FollowerStopper's dx2) is met from above
+        short = [i for i in system.controlled_avs if g[i] < eq.gaps_m[i]] if from_above else []
         if not short:
             break
         if attempt == NUDGE_ATTEMPTS - 1:  # never linearise a piecewise controller on the wrong branch silently

@@ -31,7 +31,6 @@ if TYPE_CHECKING:
     from .scenario import Scenario
 
 _log = logging.getLogger(__name__)
-CONTROLLERS = ("fs", "linear", "idm")  # the built-in controllers the optimiser tunes (``none`` runs in each)
 # a place: (built-in scenario, flavour), one kernel choice each (flavour, its IDM form, the geometry)
 PLACES: dict[str, tuple[str, str]] = {
     "paper": ("paper", "forward-euler"),  # forward Euler on a ring
@@ -50,12 +49,12 @@ def _scenario(place: str) -> Scenario:
 
 
 def _problems(place: str) -> Iterator[tuple[Horizon, np.ndarray]]:
-    from .models.controllers import CONTROLLERS as SPECS
+    from .models.controllers import CONTROLLERS, PAPER_CONTROLLERS
     from .ring import horizon_problem
 
     sc = _scenario(place)
-    for c in CONTROLLERS:
-        yield horizon_problem(sc, c), np.array(SPECS[c].x0)
+    for c in PAPER_CONTROLLERS:  # the controllers the pipeline optimises (``none`` runs in each)
+        yield horizon_problem(sc, c), np.array(CONTROLLERS[c].x0)
 
 
 def _run(place: str) -> None:
@@ -63,10 +62,11 @@ def _run(place: str) -> None:
     the SUMO coupling's controller and command-speed kernels: what simulate and validate call."""
     from ringsumo.optimizer.loss import objective
 
+    from .models.controllers import PAPER_CONTROLLERS
     from .ring import run
 
     sc = _scenario(place)
-    for c in ("none", *CONTROLLERS):
+    for c in ("none", *PAPER_CONTROLLERS):
         r = run(sc, c)
         objective(r.v, r.gaps, r.system)
         r.ring_x  # noqa: B018  (lane positions to ring coordinates)

@@ -192,6 +192,34 @@ def test_no_equilibrium_is_refused_in_one_line(monkeypatch):
         S.equilibrium(sc, "my_controller:CONTROLLER", np.zeros(0), np.zeros(0, np.int64))
 
 
+def test_an_external_controller_that_gives_its_equilibrium_is_analysed(monkeypatch):
+    """An ExternalController with ``equilibria`` (ringsumo.models.equilibrium) is analysed as a built-in is:
+    the example's constant time-gap law holds its leader's speed at the gap s0 + h v."""
+    from ringsumo.models.external import Equilibria, ExternalController
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "examples" / "my_controller" / "src"))
+    import my_controller
+
+    ctg = my_controller.CONTROLLER
+
+    def gaps(p, delta, v):
+        s = p[0] + p[1] * v
+        return s, s
+
+    law = Equilibria(gaps, "the constant time gap s0 + h v")
+    with_law = ExternalController(
+        "ctg-law", ctg.accel, ctg.partials, ctg.param_names, ctg.param_units, ctg.default_params, ctg.bounds,
+        equilibria=law,
+    )  # fmt: skip
+    monkeypatch.setattr(my_controller, "WITH_EQUILIBRIA", with_law, raising=False)
+    sc = load_scenario("paper")
+    r = S.analyse(sc, "my_controller:WITH_EQUILIBRIA")
+    p = np.asarray(ctg.default_params)
+    assert r.equilibrium.definition == law.definition
+    assert r.equilibrium.av_gap_m[0] == pytest.approx(p[0] + p[1] * r.equilibrium.speed_mps, rel=1e-12)
+    assert np.isfinite(r.growth_rate_per_s)
+
+
 def test_fs_at_U_has_a_marginal_gap_mode():
     """FollowerStopper with U below the humans' ring speed sits at U with whatever gap the humans leave: it
     ignores its leader there (third region), so the ring is a platoon behind it and no mode grows."""

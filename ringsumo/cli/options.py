@@ -11,7 +11,7 @@ import tomllib
 import numpy as np
 
 from ..errors import ConfigError
-from ..models.controllers import CONTROLLERS
+from ..models.controllers import CONTROLLERS, get_controller
 from ..scenario import builtin_names, load_scenario
 
 
@@ -63,11 +63,10 @@ def params_from_run(path: str, controller: str) -> list[float]:
 
     f = Path(path)
     if f.suffix == ".npz":  # a neural controller's weights (ringsumo.models.mlp.save)
-        if not (controller == "mlp" or controller.startswith("mlp-")):
+        load = get_controller(controller).load_params
+        if load is None:
             raise ConfigError("params-from", f"an .npz holds mlp weights; controller '{controller}' takes a run")
-        from ..models import mlp
-
-        return [float(v) for v in mlp.load(f)]
+        return [float(v) for v in load(f)]
     f = f / "results.json" if f.is_dir() else f
     try:
         res = json.loads(f.read_text())

@@ -6,11 +6,18 @@ A controller maps (gap [m], own speed [m/s], leader speed [m/s], parameters p (P
 compiled per controller: every controller, built-in or external, reaches them as two compiled function values
 of one signature (:func:`functions`, carried in ringsumo.kernels.Rings as ctrl_a and ctrl_p), so that a new
 controller compiles its own two small functions and makes no kernel bigger.
+
+What the rest of the package needs to know of a controller is on its spec, asked rather than branched on by
+name: its uniform-flow equilibrium (``equilibria``, ringsumo.linear_stability), whether it is one of the
+paper's (``paper``: the pipeline optimises them, ``ringsumo warm`` compiles them), and how its parameters are
+read from a file of weights (``load_params``). :data:`CONTROLLERS` is the one registry of the built-ins.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +26,7 @@ from .._jit import njit
 from ..errors import ConfigError
 from . import follower_stopper, linear_cav, mlp, pi_saturation
 from ._piecewise import maximum, minimum, re
+from .equilibrium import SLOWER, Equilibria
 from .idm import PAPER, SUMO, free_term, idm_paper, idm_paper_partials, idm_sumo, idm_sumo_partials
 
 IDM_A_MIN, IDM_A_MAX = -7.0, 3.0  # IDM-as-controller acceleration clamp [m/s^2]
@@ -63,6 +71,24 @@ def idm_sumo_partials_of(gap, v, vl, p, dp):
     return _clip_partials(idm_sumo_partials(gap, v, vl, p[0], p[1], p[2], p[3], p[4], free, p[5]), dp)
 
 
+def _idm_gaps(p, delta: float, v: float) -> tuple[float, float]:
+    """The IDM's equilibrium gap with the AV's parameters (and the humans' delta), for v < v0."""
+    v0, T, s0 = p[0], p[1], p[2]
+    if v >= v0:
+        return SLOWER
+    s = (s0 + T * v) / math.sqrt(1.0 - (v / v0) ** delta)
+    return s, s
+
+
+def _idm_top_speed(p) -> float:
+    return float(p[0])
+
+
+IDM_EQUILIBRIA = Equilibria(
+    _idm_gaps, "the AV at the IDM's equilibrium gap with its own parameters", top_speed=_idm_top_speed
+)
+
+
 # code -> (accel, partials), or code -> {IDM form: (accel, partials)} where the controller depends on the form
 _BUILTIN_FUNCTIONS: dict = {
     FS: (follower_stopper.accel, follower_stopper.partials),
@@ -88,6 +114,12 @@ class ControllerSpec:
     # the record appends the humans' delta of each AV's vehicle to its parameter row (the IDM controller's
     # free-road exponent is the humans', not a tuned parameter)
     appends_delta: bool = False
+    # its uniform-flow equilibrium, for the stability analysis (ringsumo.models.equilibrium); None: not defined
+    equilibria: Equilibria | None = None
+    # one of Keane & Gao's controllers (their Table 1): the pipeline optimises them, ringsumo warm compiles them
+    paper: bool = False
+    # reads its parameter vector from a file of weights (--params-from an .npz); None: it has no such file
+    load_params: Callable[..., np.ndarray] | None = None
 
     @property
     def n_params(self) -> int:
@@ -147,6 +179,8 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         bounds=((0.4, 2), (0.4, 2), (0.4, 2), (3, 7), (3, 7), (3, 7), (15, 22), (0.4, 2)),
         positive=("d1", "d2", "d3", "U", "k"),
         code=FS,
+        equilibria=follower_stopper.EQUILIBRIA,
+        paper=True,
     ),
     "linear": ControllerSpec(
         "linear",
@@ -157,6 +191,8 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         x0=(1.0, 0.6, 16.0, 0.2, 0.4, 30.0, 70.0),
         bounds=((0.5, 5), (0.4, 0.8), (15, 22), (0.15, 0.4), (0.3, 0.6), (10, 70), (50, 200)),
         code=LINEAR,
+        equilibria=linear_cav.EQUILIBRIA,
+        paper=True,
     ),
     "idm": ControllerSpec(
         "idm",
@@ -169,6 +205,8 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         positive=("v0", "T", "a", "b"),
         code=IDM,
         appends_delta=True,
+        equilibria=IDM_EQUILIBRIA,
+        paper=True,
     ),
     "pi": ControllerSpec(
         "pi",
@@ -182,6 +220,7 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         positive=("U", "gamma", "dxs_min", "t_s", "k"),
         code=PI,
         ordered=(("g_l", "g_u"),),
+        equilibria=pi_saturation.EQUILIBRIA,
     ),
     "none": ControllerSpec("none", "no control: the AV drives as a human", (), (), (), (), ()),
 }
@@ -200,10 +239,12 @@ def mlp_spec(hidden: int) -> ControllerSpec:
         x0=start,
         bounds=((-5.0, 5.0),) * n,
         code=MLP,
+        load_params=mlp.load,
     )
 
 
 CONTROLLERS["mlp"] = mlp_spec(mlp.DEFAULT_HIDDEN)
+PAPER_CONTROLLERS = tuple(name for name, spec in CONTROLLERS.items() if spec.paper)  # fs, linear, idm
 MLP_MAX_HIDDEN = 256  # mlp-H: H in [1, MLP_MAX_HIDDEN]
 
 
@@ -248,6 +289,7 @@ def get_controller(name: str) -> ControllerSpec:
             positive=ext.positive,
             code=EXTERNAL,
             ordered=ext.ordered,
+            equilibria=ext.equilibria,
         )
         _EXTERNAL[name] = (spec, ext)
     return _EXTERNAL[name][0]

@@ -34,6 +34,7 @@ from numba.core.types import WrapperAddressProtocol
 
 from ..errors import ConfigError
 from ._piecewise import maximum, minimum, re
+from .equilibrium import FASTER, SLOWER, Equilibria
 
 ENTRY_POINT_GROUP = "ringsumo.controllers"
 
@@ -115,7 +116,9 @@ class ExternalController:
     """A controller defined outside ringsumo. ``accel`` and ``partials`` as the built-ins' (ringsumo.models:
     follower_stopper is an example), every parameter named with its unit, the default parameters, the
     optimiser's start ``x0`` (default: the defaults) and ``bounds``; ``positive`` names the parameters that
-    must be > 0, ``ordered`` (lo, hi) pairs that must satisfy lo < hi."""
+    must be > 0, ``ordered`` (lo, hi) pairs that must satisfy lo < hi. ``equilibria``: its uniform-flow
+    equilibrium (an :class:`Equilibria`: the gaps at which it holds a leader's speed), with which ``ringsumo
+    stability`` analyses it; without one the analysis refuses it."""
 
     def __init__(
         self,
@@ -130,6 +133,7 @@ class ExternalController:
         positive=(),
         ordered=(),
         description: str = "",
+        equilibria: Equilibria | None = None,
     ):
         self.name, self.accel, self.partials = str(name), accel, partials
         self.param_names, self.param_units = tuple(param_names), tuple(param_units)
@@ -138,12 +142,15 @@ class ExternalController:
         self.bounds = tuple((float(lo), float(hi)) for lo, hi in bounds)
         self.positive, self.ordered = tuple(positive), tuple(tuple(o) for o in ordered)
         self.description = description or f"external controller {self.name}"
+        self.equilibria = equilibria
         n = len(self.param_names)
         field = f"controller.{self.name}"
         if not n or {len(self.param_units), len(self.default_params), len(self.x0), len(self.bounds)} != {n}:
             raise ConfigError(field, "param_names, param_units, default_params, x0 and bounds must have one entry each")
         if any(not lo < hi for lo, hi in self.bounds):
             raise ConfigError(field, "every bound must be (low, high) with low < high")
+        if equilibria is not None and not isinstance(equilibria, Equilibria):
+            raise ConfigError(field, f"equilibria must be a ringsumo Equilibria (got {type(equilibria).__name__})")
         if not callable(accel) or not callable(partials):
             raise ConfigError(field, "accel and partials must be functions (gap, v, vl, p) and (gap, v, vl, p, dp)")
         self._compiled: dict[str, tuple] = {}
@@ -191,4 +198,15 @@ def installed() -> list[str]:
     return sorted(ep.name for ep in metadata.entry_points(group=ENTRY_POINT_GROUP))
 
 
-__all__ = ["ExternalController", "load_external", "installed", "re", "minimum", "maximum", "ENTRY_POINT_GROUP"]
+__all__ = [
+    "ExternalController",
+    "Equilibria",
+    "SLOWER",
+    "FASTER",
+    "load_external",
+    "installed",
+    "re",
+    "minimum",
+    "maximum",
+    "ENTRY_POINT_GROUP",
+]

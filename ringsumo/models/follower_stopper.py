@@ -20,8 +20,11 @@ Compiled scalar functions: ``accel(gap, v, vl, p)`` and ``partials(gap, v, vl, p
 da/dp into ``dp`` and returns (a, da/dgap, da/dv, da/dvl), each taking the derivative of the active branch.
 """
 
+import math
+
 from .._jit import njit
 from ._piecewise import maximum, minimum, re
+from .equilibrium import FASTER, SLOWER, Equilibria
 
 PARAM_NAMES = ("d1", "d2", "d3", "dx1", "dx2", "dx3", "U", "k")
 PARAM_UNITS = ("m/s^2", "m/s^2", "m/s^2", "m", "m", "m", "m/s", "1/s")
@@ -93,3 +96,34 @@ def partials(gap, v, vl, p, dp):
     dp[6] = km * (c_U + c_vbar * vbar_U)
     dp[7] = m * (v_cmd - v)
     return a, km * c_gap, km * (-sum_dx - 1.0), km * (c_vbar * vbar_vl + sum_dx)
+
+
+# -- its uniform flow (ringsumo.linear_stability) --------------------------------------------------------
+def equilibrium_gaps(p, delta: float, v: float) -> tuple[float, float]:
+    """Below U its command equals the leader's speed at the one gap dx2 (the start of its third region, where
+    v_cmd = min(v_l, U)), which needs dx1 <= dx2 < dx3; at v = U every gap >= max(dx1, dx2) commands U; above
+    U none."""
+    dx1, dx2, dx3, U = p[3], p[4], p[5], p[6]
+    if v < U:
+        return (dx2, dx2) if dx1 <= dx2 < dx3 else FASTER
+    return (max(dx1, dx2), math.inf) if v == U else SLOWER
+
+
+def _breakpoints(p) -> tuple[float, ...]:
+    return (float(p[6]),)
+
+
+def _why_not(p, v: float) -> str | None:
+    if not p[3] <= p[4] < p[5]:
+        return f"and below U FollowerStopper holds no gap (it needs dx1 <= dx2 < dx3; got {p[3]:g}, {p[4]:g}, {p[5]:g})"
+    return None
+
+
+EQUILIBRIA = Equilibria(
+    equilibrium_gaps,
+    "FollowerStopper below U at the gap dx2, where its command equals the leader's speed (one-sided: the "
+    "region above dx2); at v = U at any gap >= max(dx1, dx2)",
+    breakpoints=_breakpoints,
+    why_not=_why_not,
+    from_above=True,  # dx2 starts its third region, whose partials are the ones taken there
+)

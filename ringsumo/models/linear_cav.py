@@ -19,8 +19,12 @@ No acceleration clamp beyond the integrator's speed floor: the paper's controlle
 Compiled scalar functions with the same contract as ``follower_stopper``.
 """
 
+import math
+
 from .._jit import njit
+from ..errors import ConfigError
 from ._piecewise import maximum, minimum, re
+from .equilibrium import SLOWER, Equilibria
 
 # s_short >= s_long (the paper's bounds overlap) leaves no ramp region; the floor keeps the unused branch finite
 _MIN_WIDTH = 1e-12
@@ -76,3 +80,27 @@ def partials(gap, v, vl, p, dp):
     dp[5] = (W - v) * midf * beta0 * (s_long - gap) / (width * width)  # s_short
     dp[6] = (W - v) * midf * beta0 * (gap - s_short) / (width * width)  # s_long
     return a, A * v_on * kappa + (W - v) * dB_dgap, -(A + B), B * w_on
+
+
+# -- its uniform flow (ringsumo.linear_stability) --------------------------------------------------------
+def equilibrium_gaps(p, delta: float, v: float) -> tuple[float, float]:
+    """Below v_max its range policy gives v at s = s_jam + v / kappa (kappa > 0); at v = v_max every gap beyond
+    that; above v_max none."""
+    s_jam, kappa, v_max = p[0], p[1], p[2]
+    if not kappa > 0:
+        raise ConfigError("params.kappa", f"linear: the range policy needs kappa > 0 for an equilibrium (got {kappa})")
+    s = s_jam + v / kappa
+    if v < v_max:
+        return s, s
+    return (s, math.inf) if v == v_max else SLOWER
+
+
+def _breakpoints(p) -> tuple[float, ...]:
+    return (float(p[2]),)
+
+
+EQUILIBRIA = Equilibria(
+    equilibrium_gaps,
+    "the linear controller below v_max at s_jam + v / kappa, where its range policy gives v; at v_max beyond it",
+    breakpoints=_breakpoints,
+)

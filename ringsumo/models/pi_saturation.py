@@ -30,8 +30,11 @@ Compiled scalar functions ``accel(gap, v, vl, p)`` and ``partials(gap, v, vl, p,
 returns (a, da/dgap, da/dv, da/dvl)), each the derivative of the active branch of every clip.
 """
 
+import math
+
 from .._jit import njit
 from ._piecewise import maximum, minimum, re
+from .equilibrium import FASTER, SLOWER, Equilibria
 
 PARAM_NAMES = ("U", "v_catch", "g_l", "g_u", "gamma", "dxs_min", "t_s", "k")
 PARAM_UNITS = ("m/s", "m/s", "m", "m", "m", "m", "s", "1/s")
@@ -93,3 +96,38 @@ def partials(gap, v, vl, p, dp):
     dp[6] = km * c_alpha * (-da_gap) * (dv if by_speed else 0.0 * dv)
     dp[7] = m * (v_cmd - v)
     return a, km * d_gap, km * d_v, km * d_vl
+
+
+# -- its uniform flow (ringsumo.linear_stability) --------------------------------------------------------
+def equilibrium_gaps(p, delta: float, v: float) -> tuple[float, float]:
+    """Its target speed U + v_catch clip((gap - g_l)/(g_u - g_l), 0, 1) equals v: at v = U any gap in
+    [dxs_min, g_l], between U and U + v_catch the one gap where the ramp gives v, at U + v_catch every gap >=
+    g_u. Below U the only equilibria are gaps <= dxs_min at any speed, where it copies its leader's speed: no
+    isolated equilibrium."""
+    U, v_catch, g_l, g_u, dxs_min = p[0], p[1], p[2], p[3], p[5]
+    if v < U:
+        return FASTER
+    if v == U:
+        return dxs_min, g_l
+    if v < U + v_catch:
+        s = g_l + (g_u - g_l) * (v - U) / v_catch
+        return s, s
+    return (g_u, math.inf) if v == U + v_catch else SLOWER
+
+
+def _breakpoints(p) -> tuple[float, ...]:
+    return (float(p[0]), float(p[0] + p[1]))
+
+
+def _why_not(p, v: float) -> str | None:
+    if v <= p[0]:
+        return f"and below U = {p[0]:g} m/s PI has no isolated equilibrium (it copies its leader at any gap <= dxs_min)"
+    return None
+
+
+EQUILIBRIA = Equilibria(
+    equilibrium_gaps,
+    "PI with saturation where its target speed equals v: at U any gap in [dxs_min, g_l], above U on its catch-up ramp",
+    breakpoints=_breakpoints,
+    why_not=_why_not,
+)
