@@ -19,13 +19,14 @@ from typing import Any
 import numpy as np
 
 from .checks import integer, number, positive
+from .dynamics import FLAVOURS as _FLAVOUR_MODULES
 from .errors import ConfigError
 from .geometry import GEOMETRIES, LEADER_PROFILES, Geometry
 from .io import read_toml
 from .models.energy import CLASSES as EMISSION_CLASSES
 from .sumo_settings import SumoSettings, check_against_scenario, settings_from_dict, to_toml_lines
 
-FLAVOURS = ("forward-euler", "sumo", "sumo-ballistic")
+FLAVOURS = tuple(_FLAVOUR_MODULES)  # the flavours' names, from their one registry (ringsumo.dynamics)
 # [-] the most warm-up or horizon steps: 29 days at 0.25 s. Recorded runs hold every state (41 vehicles: 6.6 GB
 # at this many), and a road's leader profile is an array over the run, built when the scenario is checked.
 MAX_STEPS = 10_000_000

@@ -1,8 +1,10 @@
 """Dynamics flavours: an integrator step, its exact adjoint, and the IDM form the humans use under it.
 
 Each flavour lives in its own module: NAME, IDM_FORM, LANES (whether positions are SUMO lane positions, with
-SUMO's gap arithmetic: ringsumo.lanes), and compiled scalar functions command_speed(v, a, dt) -> v',
-step(x, v, a, dt) -> (x', v') and vjp_coeffs(v, a, dt), the transposed step Jacobian as four coefficients.
+SUMO's gap arithmetic: ringsumo.lanes), MATCHES_SUMO (whether it reproduces SUMO's step, so that its runs are
+checked against SUMO's), BALLISTIC (SUMO runs it with --step-method.ballistic), and compiled scalar functions
+command_speed(v, a, dt) -> v', step(x, v, a, dt) -> (x', v') and vjp_coeffs(v, a, dt), the transposed step
+Jacobian as four coefficients.
 
 The flavour is a compile-time choice of the kernels (ringsumo.kernels.Choice): ringsumo.kernels.advance and
 the dispatches here (:func:`command_speed`, what the SUMO coupling commands; :func:`vjp_coeffs`, the adjoint)
@@ -17,6 +19,7 @@ from .._jit import njit
 from ..errors import ConfigError
 from . import forward_euler, sumo_ballistic, sumo_euler
 
+# the one registry of the flavours, by name (the scenario's choices, the SUMO checks' matching flavours)
 FLAVOURS: dict[str, ModuleType] = {m.NAME: m for m in (forward_euler, sumo_euler, sumo_ballistic)}
 FORWARD_EULER, SUMO_EULER, SUMO_BALLISTIC = forward_euler.CODE, sumo_euler.CODE, sumo_ballistic.CODE
 

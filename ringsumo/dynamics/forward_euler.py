@@ -11,6 +11,8 @@ NAME = "forward-euler"
 CODE = 0
 IDM_FORM = "paper"
 LANES = False  # ring coordinates; humans react to their leader only
+MATCHES_SUMO = False  # its step is not SUMO's: its runs are not expected to agree with SUMO's
+BALLISTIC = False
 
 
 @njit

@@ -16,6 +16,8 @@ CODE = 2
 IDM_FORM = "sumo"
 # positions are lane positions and SUMO's gap arithmetic applies, next lane's last car included (ringsumo.lanes)
 LANES = True
+MATCHES_SUMO = True
+BALLISTIC = True
 
 
 @njit
@@ -32,4 +34,4 @@ def vjp_coeffs(v, a, dt):
     return 0.5 * dt * (1.0 + m), m, 0.5 * dt * dt * m, dt * m
 
 
-__all__ = ["NAME", "CODE", "IDM_FORM", "LANES", "step", "vjp_coeffs", "command_speed"]
+__all__ = ["NAME", "CODE", "IDM_FORM", "LANES", "MATCHES_SUMO", "BALLISTIC", "step", "vjp_coeffs", "command_speed"]

@@ -15,6 +15,8 @@ CODE = 1
 IDM_FORM = "sumo"
 # positions are lane positions and SUMO's gap arithmetic applies, next lane's last car included (ringsumo.lanes)
 LANES = True
+MATCHES_SUMO = True
+BALLISTIC = False
 
 
 @njit

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
 
+from ..dynamics import get_flavour
 from ..errors import SimulationError
 from ..lanes import ring_to_lanes
 from ..ring import initial_ring_state
@@ -162,7 +163,7 @@ def sumo_options(sc: Scenario) -> list[tuple[str, str]]:
         ("device.emissions.probability", "1"),
     ]
     # SUMO switches to the ballistic update itself when a reaction time is set (with a warning): said here
-    if sc.flavour == "sumo-ballistic" or sc.sumo.action_step_length is not None:
+    if get_flavour(sc.flavour).BALLISTIC or sc.sumo.action_step_length is not None:
         opts.append(("step-method.ballistic", "true"))
     if sc.sumo.lanes > 1 and sc.sumo.lc_model == "SL2015":
         opts.append(("lateral-resolution", _fmt(SL2015_LATERAL_RESOLUTION)))

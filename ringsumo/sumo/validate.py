@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from ..dynamics import FLAVOURS
 from ..errors import SimulationError
 from ..metrics import Energy, energy, summarize, sumo_energy
 from ..metrics import collisions as metrics_collisions
@@ -17,7 +18,8 @@ from ..ring import Horizon, RingSystem, place_avs, resolve_params, run, warmup_r
 from ..scenario import Scenario
 from .runner import SumoRing, sumo_version
 
-MATCHING_FLAVOURS = ("sumo", "sumo-ballistic")  # the flavours that reproduce SUMO's step; forward Euler does not
+# the flavours that reproduce SUMO's step (forward Euler does not), from their registry
+MATCHING_FLAVOURS = tuple(name for name, flavour in FLAVOURS.items() if flavour.MATCHES_SUMO)
 AGREEMENT_TOL = 1e-6  # [m] and [m/s]: what "the same trajectories" means for the sumo flavours
 
 
