@@ -1,9 +1,12 @@
-"""The shape of the code, read from its source with ``ast`` (nothing is imported): no import cycles between
-modules, and no module using another module's private names."""
+"""The shape of the code, read from its source (nothing is imported): no import cycles between modules, no module
+using another module's private names, no benchmark figures in comments."""
 
 from __future__ import annotations
 
 import ast
+import io
+import re
+import tokenize
 from collections import deque
 from dataclasses import dataclass
 from functools import cache
@@ -321,3 +324,48 @@ def test_no_module_uses_another_modules_private_names():
     bad = [f"{modules()[n].where}:{line}: {what}" for n, what, line in uses if (n, what) not in PENDING]
     assert not bad, "private names used from another module:\n" + "\n".join(bad)
     assert pending == PENDING, f"no longer used, remove from PENDING: {sorted(PENDING - pending)}"
+
+
+# -- comments say why, not how fast ----------------------------------------------------------------------------
+# a figure of a benchmark as a comment or a docstring states it: a time in us or ns, "13 % slower", "50x faster",
+# "measured: 50 s a command". They went stale as the code changed; docs/benchmarks.md has them, with their runs.
+TIMING = re.compile(
+    r"\d+(?:[.,]\d+)?\s?(?:us|µs|ns)\b"
+    r"|\d+(?:[.,]\d+)?\s?(?:%|x|times)\s(?:slower|faster)"
+    r"|measured[^.;)]*?\d+(?:[.,]\d+)?\s?(?:ms|s|min|minutes|seconds)\b"
+)
+# ringsumo/pipeline.py is to be split into a package (the split takes its comments along): until then, its one
+TIMING_PENDING = {("ringsumo/pipeline.py", "measured: 61 s")}
+
+
+def _comments_and_strings(path: Path):
+    """(line, text) of every string and of every run of comment lines (joined: a figure may span a break)."""
+    run: list[str] = []
+    start = last = 0
+    for tok in tokenize.generate_tokens(io.StringIO(path.read_text()).readline):
+        if tok.type == tokenize.COMMENT:
+            if run and tok.start[0] != last + 1:
+                yield start, " ".join(run)
+                run = []
+            if not run:
+                start = tok.start[0]
+            run.append(tok.string.lstrip("# "))
+            last = tok.start[0]
+        elif tok.type == tokenize.STRING:
+            yield tok.start[0], tok.string
+    if run:
+        yield start, " ".join(run)
+
+
+def test_comments_carry_no_benchmark_figures():
+    found = set()
+    bad = []
+    for mod in modules().values():
+        for line, text in _comments_and_strings(mod.path):
+            for m in TIMING.finditer(text):
+                if (mod.where, m.group(0)) in TIMING_PENDING:
+                    found.add((mod.where, m.group(0)))
+                else:
+                    bad.append(f"{mod.where}:{line}: {m.group(0)!r}")
+    assert not bad, "benchmark figures in comments (say why; the figure goes to docs/benchmarks.md):\n" + "\n".join(bad)
+    assert found == TIMING_PENDING, f"no longer there, remove from TIMING_PENDING: {sorted(TIMING_PENDING - found)}"
