@@ -14,10 +14,11 @@ import functools
 
 import numpy as np
 
-from . import kernels, lanes, soa
+from . import kernels, soa
 from ._jit import specialised
 from .dynamics import get_flavour
 from .errors import ConfigError
+from .geometry import Lanes, Ring, Road, RoadLanes  # the kernels' geometries, beside the shapes that build them
 from .models import energy as energy_model
 from .models.controllers import ControllerSpec, functions, get_controller
 from .models.idm import FORMS, KRAUSS, human_accel
@@ -27,61 +28,6 @@ from .scenario import Scenario
 def _array(a, dtype=float):
     """A C-contiguous, writeable array: the one memory layout the kernels are compiled for."""
     return np.require(a, dtype, ["C", "W"])
-
-
-# -- geometry: chosen once per system, a compile-time fact of its kernels (kernels.Choice) -----------------
-class Ring:
-    """A plain ring of length L: unwrapped ring coordinates, gaps are differences."""
-
-    code = kernels.RING
-    edges = 0
-    lead = np.zeros(0)  # no prescribed leader on a ring
-
-    def __init__(self, ring_length):
-        self.ring_length = np.atleast_1d(np.asarray(ring_length, dtype=float))  # (B,) [m]
-        self.lane_length = np.zeros_like(self.ring_length)  # unused by the RING kernels
-
-    def ring_positions(self, X):
-        """Recorded positions as ring coordinates in [0, L), for plots and comparisons."""
-        return np.mod(X, self.ring_length[0] if self.ring_length.size == 1 else self.ring_length[:, None])
-
-
-class Lanes(Ring):
-    """SUMO's ring of ``edges`` equal lanes: lane positions and SUMO's gap arithmetic (ringsumo.lanes)."""
-
-    code = kernels.LANES
-
-    def __init__(self, ring_length, edges: int):
-        super().__init__(ring_length)
-        self.edges = int(edges)
-        self.lane_length = self.ring_length / self.edges  # (B,) [m]
-
-    def ring_positions(self, X):
-        if self.ring_length.size != 1:
-            raise ValueError("ring positions of lane positions need one ring")
-        return lanes.lanes_to_ring(X, float(self.lane_length[0]), self.edges)
-
-
-class Road(Ring):
-    """An open road of one straight lane: positions along it, plain gap differences, no seam. Vehicle 0 leads
-    on the prescribed speeds ``lead`` (one per step of the whole run, warm-up included)."""
-
-    code = kernels.ROAD
-
-    def __init__(self, road_length, lead):
-        super().__init__(road_length)
-        self.lane_length = self.ring_length.copy()
-        self.lead = np.ascontiguousarray(lead, dtype=float)
-
-    def ring_positions(self, X):
-        return np.asarray(X)  # a road has no wrap: positions are positions
-
-
-class RoadLanes(Road):
-    """The road as SUMO holds it: its one lane, SUMO's arithmetic of a gap on the own lane."""
-
-    code = kernels.ROAD_LANES
-    edges = 1
 
 
 # -- the parameter layout: one place that knows shared, per-AV and batched parameter vectors ---------------
@@ -173,8 +119,9 @@ class RingSystem:
         self.controller = own
         self.spec: ControllerSpec = own.per_av(self.av_idx) if (self.has_controller and per_av) else own
         self.layout = ParamLayout(own.n_params, self.av_idx.size, per_av)
-        # the kernels' AV list: empty without a controller, so that every vehicle drives as a human
-        self._av = self.av_idx if self.has_controller else np.zeros(0, np.int64)
+        # the AVs the controller drives (the kernels' AV list): empty without a controller, so that every
+        # vehicle drives as a human
+        self.controlled_avs = self.av_idx if self.has_controller else np.zeros(0, np.int64)
         # what the kernels are compiled for (kernels.Choice): chosen here, once; every kernel call below runs
         # the kernel of this choice (kernel[self.choice])
         self.choice = kernels.Choice(self.flavour.CODE, self.form, geometry.code)
@@ -267,15 +214,16 @@ class RingSystem:
         place it is built. Complex where P is (a complex step), with an external controller's functions
         compiled for complex numbers."""
         B = P.shape[0]
+        av = self.controlled_avs
         kind = "complex" if np.iscomplexobj(P) else "real"
-        safe = self.safety is not None and self._av.size > 0
+        safe = self.safety is not None and av.size > 0
         accel, partials = functions(self.controller, self.idm_form, kind, safe)
-        if self._av.size and P.shape[2] == self.layout.P:  # the row's appended inputs, not tuned
+        if av.size and P.shape[2] == self.layout.P:  # the row's appended inputs, not tuned
             more = []
             if self.controller.appends_delta:  # the humans' delta of the AV's vehicle (ControllerSpec.appends_delta)
-                more.append(np.broadcast_to(self.humans[:, self._av, 5], (B, self._av.size))[..., None])
+                more.append(np.broadcast_to(self.humans[:, av, 5], (B, av.size))[..., None])
             if safe:  # the safety layer's (b, s, tau), after the controller's own inputs
-                more.append(np.broadcast_to(np.asarray(self.safety), (B, self._av.size, 3)))
+                more.append(np.broadcast_to(np.asarray(self.safety), (B, av.size, 3)))
             if more:
                 P = _array(np.concatenate([P, *(m.astype(P.dtype) for m in more)], axis=2), P.dtype)
         return kernels.Rings(
@@ -284,7 +232,7 @@ class RingSystem:
             L=_array(np.broadcast_to(self.geometry.ring_length, (B,))),
             lane=_array(np.broadcast_to(self.geometry.lane_length, (B,))),
             hp=_array(np.broadcast_to(self.humans, (B,) + self.humans.shape[1:])),
-            av=self._av,
+            av=av,
             P=P,
             lead=_array(self.geometry.lead[t0:]),
             energy=self.energy,
@@ -302,8 +250,8 @@ class RingSystem:
     def _one_ring(self) -> kernels.Rings:
         """Ring 0's record, real, from step 0, without parameters and without the controller's functions: built
         once, for the calls made once a step (the SUMO coupling's) and the warm-up's first step, which call no
-        controller function. numba types a function value in Python on every call (measured: about 30 us a
-        call for the two); a record without one is handed over in about 2 us."""
+        controller function. numba types a function value in Python on every call, which costs many times what
+        handing over a record without one does (docs/benchmarks.md)."""
         return self.rings(self._no_params(1))._replace(ctrl_a=None, ctrl_p=None)
 
     def _batch_size(self, *arrays) -> int:
