@@ -13,7 +13,7 @@ from ringsumo.ring import RingSystem, place_avs, resolve_params
 from ringsumo.scenario import load_scenario
 from ringsumo.sumo import netgen
 from ringsumo.sumo.replicate import SeedTask, replicate, run_seed, shares_warmup
-from ringsumo.sumo.runner import SumoRing, _Recorder
+from ringsumo.sumo.runner import Recorder, SumoRing
 from ringsumo.sumo.validate import validate
 
 SHORT = {"warmup_steps": 1200, "horizon_steps": 300}
@@ -106,7 +106,7 @@ def _straight_and_loaded(sc, tmp_path, controller="fs"):
     task = SeedTask(sc, sc.sumo.seed, ((controller, tuple(resolve_params(sc, controller))),), str(d))
     # from the saved state: the replications' path (warm-up skipped in one call, saved, loaded per controller)
     with SumoRing(sc, d, options=["--save-state.precision", "17", "--save-state.rng", "true"]) as ring:
-        rec = _Recorder(ring, w + h)
+        rec = Recorder(ring, w + h)
         ring.insert(rec)
         ring.skip(w)
         rec.record(w)
@@ -114,7 +114,7 @@ def _straight_and_loaded(sc, tmp_path, controller="fs"):
         ring.drive(rec, w, 10)  # on past the saved state: what follows must not depend on it
         assert list(place_avs(sc, rec.V[w])) == list(av)
     with SumoRing(sc, d, options=["--load-state", str(tmp_path / "state.xml")]) as ring:
-        rec = _Recorder(ring, w + h)
+        rec = Recorder(ring, w + h)
         ring.resume(rec, w)
         ring.drive(rec, w, h, RingSystem.from_scenario(sc, controller, av), resolve_params(sc, controller), av)
     return straight, rec, task

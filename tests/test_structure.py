@@ -200,14 +200,9 @@ def _private(name: str) -> bool:
     return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
 
 
-# Uses of another module's private names that ringsumo/envs/ still makes: that folder is being reworked on
-# another branch, which moves them to the public names beside them (Recorder, warm_up, state_options). Each
-# entry must still occur (the list only shrinks).
-PENDING = {
-    ("ringsumo.envs.sumo_backend", "ringsumo.sumo.replicate._state_options"),
-    ("ringsumo.envs.sumo_backend", "ringsumo.sumo.replicate._warm_up"),
-    ("ringsumo.envs.sumo_backend", "ringsumo.sumo.runner._Recorder"),
-}
+# Uses of another module's private names still to be moved to public ones: each entry must still occur (the
+# list only shrinks; it is empty now).
+PENDING: set[tuple[str, str]] = set()
 
 
 def _defined(t: ast.Module) -> frozenset[str]:

@@ -25,8 +25,8 @@ import numpy as np
 from ..errors import ConfigError
 from ..ring import place_avs
 from ..sumo import netgen
-from ..sumo.replicate import _state_options, _warm_up, shares_warmup
-from ..sumo.runner import SumoRing, _Recorder
+from ..sumo.replicate import shares_warmup, state_options, warm_up
+from ..sumo.runner import Recorder, SumoRing
 from ..sumo.validate import MATCHING_FLAVOURS
 from . import _kernels
 from ._rings import EnvConfig, RingBatch, draw_warmup_seed, warmup_scenario
@@ -46,7 +46,7 @@ class SumoEpisode:
         self.cfg, self.batch = cfg, batch
         self.dir = Path(tempfile.mkdtemp(prefix="ringsumo-env-"))
         self.ring: SumoRing | None = None
-        self.rec: _Recorder | None = None
+        self.rec: Recorder | None = None
         self._av_ids: list[str] = []
         self._row = np.zeros(1, np.int64)
         self._saved: dict[int, Path] = {}  # warm-up seed -> the folder of its files and saved state
@@ -61,18 +61,18 @@ class SumoEpisode:
             ring = SumoRing(sc, folder, options=["--load-state", str(folder / "warmup.xml")])
             ring.__enter__()
             self.ring = ring
-            self.rec = rec = _Recorder(ring, steps + sc.horizon_steps)
+            self.rec = rec = Recorder(ring, steps + sc.horizon_steps)
             ring.resume(rec, steps)
         else:
             # a bounded bank: this warm-up may come again, so its state is kept (an unbounded one: rarely)
             save = shares_warmup(sc) and self.cfg.warmup_seeds is not None
             folder = self.dir / (f"w{len(self._saved)}" if save else "episode")
             netgen.write_scenario_files(sc, folder.parent, subdir=folder.name)
-            ring = SumoRing(sc, folder, options=_state_options() if save else ())
+            ring = SumoRing(sc, folder, options=state_options() if save else ())
             ring.__enter__()
             self.ring = ring
-            self.rec = rec = _Recorder(ring, steps + sc.horizon_steps)
-            _warm_up(ring, rec, steps)  # the humans alone (a road's leader on its profile)
+            self.rec = rec = Recorder(ring, steps + sc.horizon_steps)
+            warm_up(ring, rec, steps)  # the humans alone (a road's leader on its profile)
             if save:
                 ring.save_state(folder / "warmup.xml")
                 self._saved[w] = folder

@@ -168,10 +168,6 @@ def state_options() -> list[str]:
     return ["--save-state.precision", str(STATE_PRECISION), "--save-state.rng", "true"]
 
 
-# their former names, which ringsumo/envs/sumo_backend.py still imports
-_warm_up, _state_options = warm_up, state_options
-
-
 def _result(sc: Scenario, name: str, seed: int, run) -> SeedResult:
     V, G = run.v, run.gaps
     leader = run.leader if run.leader is not None else (np.arange(sc.n_vehicles) - 1) % sc.n_vehicles

@@ -561,10 +561,6 @@ class Recorder:
         )
 
 
-# its former name, which ringsumo/envs/sumo_backend.py and tests/test_replicate.py still import
-_Recorder = Recorder
-
-
 def multilane_gaps(X, lane, L: float, length: float):
     """Bumper gaps on a ring of several lanes: each vehicle to the next one ahead on its own lane, from ring
     positions X (steps+1, n) and lane indices; and that leader's index (-1: alone on its lane, gap L - length)."""
