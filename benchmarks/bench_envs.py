@@ -15,7 +15,9 @@ compare the ratios, quote two runs).
    the warm-up bank's cached end states: ringsumo.envs._rings.episode_start); backend="sumo" the first time
    and again (SUMO from its saved state);
 6. the vector environment under uniformly random actions with its autoresets counted (--random-n rings,
-   episodes of --random-horizon steps, --random-steps vector steps; serial): what an RL library sees.
+   episodes of --random-horizon steps, --random-steps vector steps; serial): what an RL library sees;
+7. the `paper` scenario's 1024 rings stepped laid out for SIMD (ringsumo.soa, what make_vec runs for them)
+   against one ring after the other (RingBatch(simd=False)), serial and on the cores, side by side.
 
 Best of --repeat; everything is compiled (or loaded from the cache) and reset before it is timed (sections 5
 and 6 time the resets on purpose). ``--only resets`` runs sections 5 and 6 alone; they use only the API the
@@ -30,6 +32,7 @@ import timeit
 import numpy as np
 
 from ringsumo.envs import RingEnv, make_vec
+from ringsumo.envs._rings import EnvConfig, RingBatch
 from ringsumo.ring import Horizon, RingSystem, initial_state
 from ringsumo.scenario import load_scenario
 
@@ -157,17 +160,48 @@ def random_action_rate(sc, N, horizon, steps):
     return steps * N / t, ended
 
 
+def simd_figures(repeat, N=1024, steps=100):
+    """Section 7: us a ring step of the paper's N rings, laid out for SIMD or one by one, serial and parallel."""
+    cfg = EnvConfig.make("paper")
+    u = np.zeros((N, cfg.n_avs))
+    runs = {}
+    for parallel in (False, True):
+        for simd in (True, False):
+            b = RingBatch(cfg, N, parallel=parallel, simd=simd)
+            rng = np.random.default_rng(0)
+            b.start_many(np.arange(N), [rng] * N)
+            b.step(u)  # (compiled or loaded)
+            runs[parallel, simd] = b
+
+    def run(b):
+        for _ in range(steps):
+            b.step(u)
+
+    t = {key: best(lambda b=b: run(b), repeat) / (steps * N) for key, b in runs.items()}
+    print(f"\nthe paper's {N} rings, zero commands (no episode ends), best of {repeat}")
+    for parallel in (False, True):
+        mode = "parallel" if parallel else "serial"
+        simd, rings = t[parallel, True], t[parallel, False]
+        print(
+            f"  {mode:<8} laid out for SIMD {1e6 * simd:7.3f} us a ring step, one by one {1e6 * rings:7.3f} us"
+            f"   ({rings / simd:.2f}x)   {1 / simd:14,.0f} env steps/s"
+        )
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenario", default="sumo-twin")
     ap.add_argument("--steps", type=int, default=2000, help="vector steps timed per run (fewer for N = 1024)")
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--only", choices=["resets"], help="sections 5 and 6 only (resets; random actions)")
+    ap.add_argument("--only", choices=["resets", "simd"], help="sections 5 and 6 only (resets; random actions), or 7")
     ap.add_argument("--resets", type=int, default=100, help="seeds of section 5")
     ap.add_argument("--random-n", default="64,256", help="ring counts of section 6, comma-separated")
     ap.add_argument("--random-horizon", type=int, default=200, help="episode length of section 6 [steps]")
     ap.add_argument("--random-steps", type=int, default=400, help="vector steps timed in section 6")
     a = ap.parse_args()
+    if a.only == "simd":
+        simd_figures(a.repeat)
+        return
     base = load_scenario(a.scenario)
     reset_figures(base, a.resets)
     print(
@@ -258,6 +292,7 @@ def main():
         f"  vector env at N = 1024 per ring   {best_1024:9.3f} us   "
         f"(the Python loop takes {t_py / (1e-6 * best_1024):.0f} x as long)"
     )
+    simd_figures(a.repeat)
 
 
 if __name__ == "__main__":
