@@ -77,12 +77,16 @@ def _run(place: str) -> None:
 
 def _loss(place: str) -> None:
     """optimize, sweeps, the pipeline: the loss of one ring and of a batch (the global search's parallel
-    kernel)."""
+    kernel; a population of SOA_MIN_RINGS or more on the paper's ring laid out for SIMD, and its rollout)."""
     from ringsumo.optimizer.loss import loss
+
+    from .soa import SOA_MIN_RINGS
 
     for problem, p in _problems(place):
         loss(problem, p)
         loss(problem, np.tile(p, (4, 1)))
+        loss(problem, np.tile(p, (SOA_MIN_RINGS, 1)))  # the paper's batch laid out for SIMD (ringsumo.soa)
+        problem.rollout(np.tile(p, (SOA_MIN_RINGS, 1)), record=False)
 
 
 def _gradient(place: str) -> None:
@@ -122,10 +126,12 @@ def _calibrate(place: str) -> None:
 def _envs(place: str) -> None:
     """The environments' step (one kernel serves one ring and many: ringsumo._jit.over_rings)."""
     from .envs import make_vec
+    from .soa import SOA_MIN_RINGS
 
-    vec = make_vec(_scenario(place), num_envs=2)
-    vec.reset(seed=0)
-    vec.step(np.zeros((2, 1), np.float32))
+    for N in (2, SOA_MIN_RINGS):  # (the paper's SOA_MIN_RINGS rings step laid out for SIMD)
+        vec = make_vec(_scenario(place), num_envs=N)
+        vec.reset(seed=0)
+        vec.step(np.zeros((N, 1), np.float32))
 
 
 def _stability(place: str) -> None:
