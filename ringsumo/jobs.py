@@ -1,4 +1,4 @@
-"""One function per CLI job: run, measure, write the files. Part of the CLI layer (with cli/ and pipeline.py),
+"""One function per CLI job: run, measure, write the files. Part of the CLI layer (with cli/ and pipeline/),
 the one place where the simulator, the optimiser and SUMO meet."""
 
 from __future__ import annotations

@@ -316,8 +316,8 @@ def test_pipeline_section(tmp_path):
     from ringsumo import pipeline
     from ringsumo.models.controllers import CONTROLLERS
 
-    reproduce = {"params": {c: list(CONTROLLERS[c].default_params) for c in pipeline.OPTIMISED}}
-    rec = pipeline.stage_stability(pipeline.PipelineConfig(), tmp_path, reproduce)
+    params = {c: list(CONTROLLERS[c].default_params) for c in pipeline.OPTIMISED}  # as Table 1's would be
+    rec = pipeline.stage_stability(pipeline.PipelineConfig(), tmp_path, params).to_json()
     assert set(rec["controllers"]) == {"none", "fs", "linear", "idm"}
     assert "## 6. Linear stability" in rec["report_md"] and (tmp_path / "stability_eigenvalues.png").exists()
     g = {(i["flavour"], i["dt"]): i for i in rec["integrator"]}

@@ -329,8 +329,8 @@ TIMING = re.compile(
     r"|\d+(?:[.,]\d+)?\s?(?:%|x|times)\s(?:slower|faster)"
     r"|measured[^.;)]*?\d+(?:[.,]\d+)?\s?(?:ms|s|min|minutes|seconds)\b"
 )
-# ringsumo/pipeline.py is to be split into a package (the split takes its comments along): until then, its one
-TIMING_PENDING = {("ringsumo/pipeline.py", "measured: 61 s")}
+# (module, figure) left to move out: none
+TIMING_PENDING: set[tuple[str, str]] = set()
 
 
 def _comments_and_strings(path: Path):
