@@ -1,0 +1,73 @@
+"""The pipeline as a package: its registry of stages, and a quick run's results.json and report.md as the
+stage results' own to_json() and sections."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from ringsumo import pipeline
+from ringsumo.io import to_json
+
+# results.json's sections, key for key: what the docs, the notebooks and the tests read (issue 32: equal before
+# and after the split into a package)
+SECTION_KEYS = {
+    "reproduce": {"passed", "failures", "wall_s", "table", "table_md", "optimisations", "params"},
+    "validate": {"passed", "failures", "wall_s", "table_md", "results"},
+    "transfer": {"passed", "failures", "wall_s", "transfer_md", "transfer"},
+    "sensitivity": {"passed", "failures", "wall_s", "sensitivity_md", "sensitivity"},
+    "stability": {
+        "passed",
+        "failures",
+        "wall_s",
+        "controllers",
+        "integrator",
+        "stability_md",
+        "integrator_md",
+        "report_md",
+    },
+    "road": {"passed", "failures", "wall_s", "road_md", "road_params", "runs"},
+    "stress": {"passed", "failures", "errors", "stress_md", "settings", "params", "wall_s"},
+}
+TOP_KEYS = {"quick", "wall_s", "interrupted", "interrupted_by", "stages_finished", "passed", "provenance"}
+HEADERS = [f"## {i}. " for i in range(1, 7)]
+
+
+def test_the_registry_runs_in_its_order():
+    """Every task a stage needs is a task; listed in turn they run (what --workers 1 does); every stage's
+    name once; the judged stages are today's six."""
+    seen: set[str] = set()
+    for name, (_, needs) in pipeline.TASKS.items():
+        assert set(needs) <= seen, f"{name} needs {set(needs) - seen} before it"
+        seen.add(name)
+    for s in pipeline.REGISTRY:
+        assert set(s.after) <= seen, s.name
+    names = [s.name for s in pipeline.REGISTRY]
+    assert len(names) == len(set(names))
+    assert pipeline.STAGES == ("reproduce", "validate", "transfer", "sensitivity", "road", "stress")
+    assert {s.name for s in pipeline.REGISTRY if s.recorded} == set(SECTION_KEYS) | {"animation"}
+
+
+@pytest.mark.slow  # a quick pipeline run: CI's slow suite
+def test_quick_run_writes_its_stage_results(tmp_path):
+    out = tmp_path / "p"
+    run = pipeline.run_stages(out, pipeline.PipelineConfig(quick=True), workers=2)
+    res = json.loads((out / "results.json").read_text())
+    assert res["passed"] and res["quick"] and res["stages_finished"] == list(pipeline.STAGES)
+    assert set(res) == TOP_KEYS | set(run.stages)
+    assert set(run.stages) == set(SECTION_KEYS) | {"animation"}
+    for name, stage in run.stages.items():
+        record = json.loads(to_json(stage.to_json()))  # through the file's JSON: NaN as null
+        assert res[name] == record, name
+        if name in SECTION_KEYS:
+            assert set(record) == SECTION_KEYS[name], name
+    assert res["animation"] == "twin_fs.gif" and (out / "twin_fs.gif").exists()
+    report = (out / "report.md").read_text()
+    assert report == pipeline.report_md(run)
+    assert [h for h in HEADERS if h in report] == HEADERS
+    assert report.index("## 1. ") < report.index("## 3. ") < report.index("## 6. ")
+    for name in pipeline.STAGES:  # every stage's table, as its own file too
+        assert run.stages[name].table_md in report, name
+    assert run.stages["stability"].to_json()["report_md"] in report
+    assert (out / "table1.md").read_text() == run.stages["reproduce"].table_md + "\n"
