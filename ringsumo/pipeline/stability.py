@@ -12,6 +12,7 @@ from .. import plots
 from ..io import atomic_write_text
 from ..scenario import FLAVOURS
 from .config import OPTIMISED, SENSITIVITY_DT, PipelineConfig
+from .report import stability_section
 from .stage import Row, StageResult, StageSpec, md_table, status
 
 
@@ -36,8 +37,6 @@ class Stability(StageResult):
         )
 
     def to_json(self) -> dict:
-        from .report import stability_section
-
         return {
             **self.status_json(),
             "controllers": self.controllers,
