@@ -220,9 +220,15 @@ def forward(flavour, form, geo):
 
 @specialise(check_choice, calls={"forward": forward}, what="the adjoint")
 def ring_loss_and_grad(flavour, form, geo):
+    """The adjoint of one ring for a choice (better whole: the builder of the one kernel below)."""
+
     def ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad):
         """F, dF/dp (into grad[b]) and what the forward pass measures, for ring b of a batch (``rings``:
-        ringsumo.kernels.Rings)."""
+        ringsumo.kernels.Rings).
+
+        Better whole: a compiled kernel whose forward pass, checkpoints and backward recursion share the
+        segment's stored states and partials and the adjoint vectors; split, each part would take those buffers
+        as a dozen more arguments."""
         n = x0.shape[1]
         av, dt = rings.av, rings.dt
         E = rings.energy  # the loss's terms of consecutive states: energy, braking (optimizer.loss)

@@ -144,6 +144,8 @@ def _check_fit(choice) -> str:
 
 @specialise(_check_fit, what="the calibration's loss and gradient")
 def fit_kernel(flavour, form):
+    """The calibration's kernel for a flavour and IDM form (better whole: the builder of the one kernel below)."""
+
     def fit_kernel(dt, length, L, ring, hp, sim, obs_lead, XO, VO, GO, w, K, want_grad, grad, SV, SG, SS, XF, VF):
         """The loss of every segment, and with ``want_grad`` its gradient with respect to hp[:, :5] into grad
         (n, 5). hp (n, 6): every vehicle's IDM parameters (real, or complex for a complex step); sim (n,): the
@@ -151,7 +153,10 @@ def fit_kernel(flavour, form):
         the observed positions, speeds and gaps; w [1/s^2] the spacing weight; K steps per segment. SV, SG, SS (n,)
         receive each vehicle's sums of squared speed and gap errors and of its simulated speeds; XF, VF (T+1, n),
         when they have rows, every simulated state (the data's where a vehicle is replayed or a segment starts).
-        Returns the loss."""
+        Returns the loss.
+
+        Better whole: a compiled kernel whose forward and backward sweeps of a segment share its state, partials
+        and adjoint buffers; split, each part would take those buffers as a dozen more arguments."""
         T1, n = XO.shape
         steps = T1 - 1
         zero = 0.0 * hp[0, 0]  # the number type of the computation

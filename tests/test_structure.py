@@ -364,3 +364,49 @@ def test_comments_carry_no_benchmark_figures():
                     bad.append(f"{mod.where}:{line}: {m.group(0)!r}")
     assert not bad, "benchmark figures in comments (say why; the figure goes to docs/benchmarks.md):\n" + "\n".join(bad)
     assert found == TIMING_PENDING, f"no longer there, remove from TIMING_PENDING: {sorted(TIMING_PENDING - found)}"
+
+
+# -- function length -------------------------------------------------------------------------------------------
+LONGEST = 80  # lines, its def to its last line
+# Functions longer than LONGEST still to be split (issue 32, part 4: the validators become a table the validator
+# walks; the orchestrators their steps). Each must still be too long: the list only shrinks.
+LONG_PENDING = {
+    ("ringsumo/scenario.py", "_validate"),
+    ("ringsumo/scenario.py", "scenario_from_dict"),
+    ("ringsumo/linear_stability.py", "loop_eigenvalues"),
+    ("ringsumo/sweep/spec.py", "load_sweep"),
+    ("ringsumo/sweep/execute.py", "run_point"),
+    ("ringsumo/sumo/watch.py", "watch"),
+    ("ringsumo/sumo/validate.py", "validate"),
+    ("ringsumo/cli/optimize.py", "run"),
+    ("optimizer/global_search.py", "global_optimize"),
+    ("optimizer/optimize.py", "optimize"),
+    ("optimizer/multistart.py", "multistart"),
+}
+
+
+def long_functions() -> list[tuple[str, str, int, str]]:
+    """(file, function, lines, docstring) of every function longer than LONGEST lines."""
+    found = []
+    for mod in modules().values():
+        for node in ast.walk(tree(mod.name)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                lines = (node.end_lineno or node.lineno) - node.lineno + 1
+                if lines > LONGEST:
+                    found.append((mod.where, node.name, lines, ast.get_docstring(node) or ""))
+    return found
+
+
+def test_no_function_is_longer_than_80_lines_unless_it_says_why_it_is_better_whole():
+    """A function longer than LONGEST lines says in its docstring why it is better whole ("better whole: ..."),
+    a compiled kernel for instance, whose loops share a dozen buffers; the others are split, or pending."""
+    found = long_functions()
+    assert found, "the function lengths were not read"
+    bad = [
+        f"{where}: {name} ({lines} lines)"
+        for where, name, lines, doc in found
+        if (where, name) not in LONG_PENDING and "better whole" not in doc.lower()
+    ]
+    assert not bad, "longer than 80 lines without saying why it is better whole: " + "; ".join(bad)
+    still = {(where, name) for where, name, _, _ in found}
+    assert LONG_PENDING <= still, f"no longer too long, remove from LONG_PENDING: {sorted(LONG_PENDING - still)}"
