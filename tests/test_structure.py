@@ -376,7 +376,6 @@ LONG_PENDING = {
     ("ringsumo/linear_stability.py", "loop_eigenvalues"),
     ("ringsumo/sweep/spec.py", "load_sweep"),
     ("ringsumo/sweep/execute.py", "run_point"),
-    ("ringsumo/sumo/watch.py", "watch"),
     ("ringsumo/sumo/validate.py", "validate"),
     ("ringsumo/cli/optimize.py", "run"),
     ("optimizer/global_search.py", "global_optimize"),

@@ -124,6 +124,32 @@ class SpeedColours:
         self.bins = bins
 
 
+def gui_options(folder, shot) -> list[str]:
+    """sumo-gui's options: its view settings (written into ``folder``), the window's size, and with a
+    screenshot wanted, quit at the end."""
+    settings = folder / "gui-settings.xml"
+    settings.write_text(SETTINGS)
+    options = [
+        "--start",  # sumo-gui waits for its play button otherwise, before it answers TraCI
+        "--gui-settings-file",
+        str(settings),
+        "--window-size",
+        f"{WINDOW[0]},{WINDOW[1]}",
+    ]
+    return options + (["--quit-on-end", "true"] if shot is not None else [])
+
+
+def request_screenshot(ls, shot) -> str:
+    """Ask sumo-gui for its view as a temporary file beside ``shot`` (the caller moves it in place once the
+    window has closed); returns that file's name."""
+    fd, shot_tmp = tempfile.mkstemp(dir=shot.parent, prefix=f".{shot.name}.", suffix=".tmp.png")
+    os.close(fd)
+    os.unlink(shot_tmp)  # SUMO writes the file itself
+    ls.gui.screenshot(VIEW, shot_tmp)  # at the view's own size: a round ring
+    ls.simulationStep()  # sumo-gui takes the screenshot when it draws the next step
+    return shot_tmp
+
+
 def watch(
     sc: Scenario,
     controller: str,
@@ -146,18 +172,7 @@ def watch(
 
     with tempfile.TemporaryDirectory(prefix="ringsumo-watch-") as tmp:
         d = netgen.write_scenario_files(sc, tmp, "sumo")["sumocfg"].parent
-        settings = d / "gui-settings.xml"
-        settings.write_text(SETTINGS)
-        options = [
-            "--start",  # sumo-gui waits for its play button otherwise, before it answers TraCI
-            "--gui-settings-file",
-            str(settings),
-            "--window-size",
-            f"{WINDOW[0]},{WINDOW[1]}",
-        ]
-        if shot is not None:
-            options += ["--quit-on-end", "true"]
-        ring = SumoRing(sc, d, "subscriptions", options, module=traci, binary=netgen.binary("sumo-gui"))
+        ring = SumoRing(sc, d, "subscriptions", gui_options(d, shot), module=traci, binary=netgen.binary("sumo-gui"))
         colours = None
         shot_tmp = None
         t0 = time.perf_counter()
@@ -170,11 +185,7 @@ def watch(
                 colours = SpeedColours(ls, ring.ids, av_idx, w, system.has_controller)
                 run = ring.run(system, params, av_idx, w, steps - w, on_step=colours)
                 if shot is not None:
-                    fd, shot_tmp = tempfile.mkstemp(dir=shot.parent, prefix=f".{shot.name}.", suffix=".tmp.png")
-                    os.close(fd)
-                    os.unlink(shot_tmp)  # SUMO writes the file itself
-                    ls.gui.screenshot(VIEW, shot_tmp)  # at the view's own size: a round ring
-                    ls.simulationStep()  # sumo-gui takes the screenshot when it draws the next step
+                    shot_tmp = request_screenshot(ls, shot)
                 else:
                     _log.info(f"ringsumo watch: the run ended at t = {steps * sc.dt:g} s; close the SUMO window")
             # the context's exit waited for sumo-gui to quit: the screenshot is complete
