@@ -604,6 +604,66 @@ _SCENARIO_FIELDS = {f.name for f in dataclasses.fields(Scenario)}
 _IDM_FIELDS = {f.name for f in dataclasses.fields(IDMParams)}
 
 
+# the scenario's fields a TOML file may give as integers, read as floats
+_FLOAT_FIELDS = (
+    "vehicle_length",
+    "ring_length",
+    "v_eq",
+    "dt",
+    "perturb_position",
+    "perturb_speed",
+    "lane_speed",
+    "road_length",
+    "leader_cruise_s",
+    "leader_low_speed",
+    "leader_brake",
+    "leader_hold_s",
+    "leader_accel",
+    "energy_weight",
+    "safety_decel",
+    "safety_gap",
+    "safety_tau",
+    "brake_weight",
+    "brake_decel",
+)
+
+
+def _human_from_dict(human, base: IDMParams) -> IDMParams:
+    """The ``[human]`` table: the IDM parameters it gives, the others ``base``'s."""
+    if not isinstance(human, dict):
+        raise ConfigError("scenario.human", "must be a table of IDM parameters v0, T, s0, a, b, delta")
+    bad = sorted(set(human) - _IDM_FIELDS)
+    if bad:
+        raise ConfigError(f"scenario.human.{bad[0]}", f"unknown field; allowed: {', '.join(sorted(_IDM_FIELDS))}")
+    return dataclasses.replace(base, **{k: _coerce_float(f"human.{k}", v) for k, v in human.items()})
+
+
+def _variation_from_dict(var) -> tuple[tuple[str, float], ...]:
+    """``human_variation``: a table (or pairs) of relative spreads, as sorted (name, spread) pairs."""
+    if not isinstance(var, (dict, tuple, list)):
+        raise ConfigError("scenario.human_variation", f"must be a table of relative spreads (got {var!r})")
+    items = list(var.items() if isinstance(var, dict) else var)
+    if not all(isinstance(kv, (tuple, list)) and len(kv) == 2 and isinstance(kv[0], str) for kv in items):
+        raise ConfigError("scenario.human_variation", f"must be a table of relative spreads (got {var!r})")
+    return tuple(sorted((k, _coerce_float(f"human_variation.{k}", r)) for k, r in items))
+
+
+def _per_vehicle_from_dict(per) -> tuple:
+    """``human_per_vehicle``: a table of lists (one value a vehicle), as (name, values) pairs in HUMAN_FIELDS'
+    order."""
+    if not isinstance(per, dict):
+        raise ConfigError(
+            "scenario.human_per_vehicle", f"must be a table of lists, one value per vehicle (got {per!r})"
+        )
+    cols = []
+    for k, col in per.items():
+        if not isinstance(col, (list, tuple)):
+            raise ConfigError(f"scenario.human_per_vehicle.{k}", f"must be a list of numbers (got {col!r})")
+        cols.append((k, tuple(_coerce_float(f"human_per_vehicle.{k}[{i}]", x) for i, x in enumerate(col))))
+    order = {f: j for j, f in enumerate(HUMAN_FIELDS)}
+    return tuple(sorted(cols, key=lambda kc: (order.get(kc[0], len(order)), str(kc[0]))))
+
+
 def scenario_from_dict(d: dict, base: Scenario | None = None) -> Scenario:
     """Build a scenario from a (TOML-shaped) dict; keys override ``base`` (the ``paper`` built-in by default).
 
@@ -623,59 +683,16 @@ def scenario_from_dict(d: dict, base: Scenario | None = None) -> Scenario:
         raise ConfigError(f"scenario.{unknown[0]}", f"unknown field; allowed: {', '.join(sorted(_SCENARIO_FIELDS))}")
     human = d.pop("human", None)
     if human is not None:
-        if not isinstance(human, dict):
-            raise ConfigError("scenario.human", "must be a table of IDM parameters v0, T, s0, a, b, delta")
-        bad = sorted(set(human) - _IDM_FIELDS)
-        if bad:
-            raise ConfigError(f"scenario.human.{bad[0]}", f"unknown field; allowed: {', '.join(sorted(_IDM_FIELDS))}")
-        human = {k: _coerce_float(f"human.{k}", v) for k, v in human.items()}
-        d["human"] = dataclasses.replace(base.human, **human)
+        d["human"] = _human_from_dict(human, base.human)
     if "sumo" in d:
         d["sumo"] = settings_from_dict(d["sumo"], base.sumo)
-    for k in (
-        "vehicle_length",
-        "ring_length",
-        "v_eq",
-        "dt",
-        "perturb_position",
-        "perturb_speed",
-        "lane_speed",
-        "road_length",
-        "leader_cruise_s",
-        "leader_low_speed",
-        "leader_brake",
-        "leader_hold_s",
-        "leader_accel",
-        "energy_weight",
-        "safety_decel",
-        "safety_gap",
-        "safety_tau",
-        "brake_weight",
-        "brake_decel",
-    ):
+    for k in _FLOAT_FIELDS:
         if k in d and d[k] is not None:
             d[k] = _coerce_float(k, d[k])
     if "human_variation" in d:
-        var = d["human_variation"]
-        if not isinstance(var, (dict, tuple, list)):
-            raise ConfigError("scenario.human_variation", f"must be a table of relative spreads (got {var!r})")
-        items = list(var.items() if isinstance(var, dict) else var)
-        if not all(isinstance(kv, (tuple, list)) and len(kv) == 2 and isinstance(kv[0], str) for kv in items):
-            raise ConfigError("scenario.human_variation", f"must be a table of relative spreads (got {var!r})")
-        d["human_variation"] = tuple(sorted((k, _coerce_float(f"human_variation.{k}", r)) for k, r in items))
+        d["human_variation"] = _variation_from_dict(d["human_variation"])
     if "human_per_vehicle" in d:
-        per = d["human_per_vehicle"]
-        if not isinstance(per, dict):
-            raise ConfigError(
-                "scenario.human_per_vehicle", f"must be a table of lists, one value per vehicle (got {per!r})"
-            )
-        cols = []
-        for k, col in per.items():
-            if not isinstance(col, (list, tuple)):
-                raise ConfigError(f"scenario.human_per_vehicle.{k}", f"must be a list of numbers (got {col!r})")
-            cols.append((k, tuple(_coerce_float(f"human_per_vehicle.{k}[{i}]", x) for i, x in enumerate(col))))
-        order = {f: j for j, f in enumerate(HUMAN_FIELDS)}
-        d["human_per_vehicle"] = tuple(sorted(cols, key=lambda kc: (order.get(kc[0], len(order)), str(kc[0]))))
+        d["human_per_vehicle"] = _per_vehicle_from_dict(d["human_per_vehicle"])
     if "av_indices" in d:
         if not isinstance(d["av_indices"], (list, tuple)):
             raise ConfigError("scenario.av_indices", f"must be a list of vehicle indices (got {d['av_indices']!r})")

@@ -372,7 +372,6 @@ LONGEST = 80  # lines, its def to its last line
 # walks; the orchestrators their steps). Each must still be too long: the list only shrinks.
 LONG_PENDING = {
     ("ringsumo/scenario.py", "_validate"),
-    ("ringsumo/scenario.py", "scenario_from_dict"),
     ("ringsumo/linear_stability.py", "loop_eigenvalues"),
     ("ringsumo/sweep/spec.py", "load_sweep"),
     ("ringsumo/sweep/execute.py", "run_point"),
