@@ -374,7 +374,6 @@ LONG_PENDING = {
     ("ringsumo/scenario.py", "_validate"),
     ("ringsumo/linear_stability.py", "loop_eigenvalues"),
     ("ringsumo/sweep/spec.py", "load_sweep"),
-    ("ringsumo/sweep/execute.py", "run_point"),
     ("ringsumo/sumo/validate.py", "validate"),
     ("ringsumo/cli/optimize.py", "run"),
     ("optimizer/global_search.py", "global_optimize"),

@@ -90,50 +90,58 @@ def run_point(point: GridPoint | dict) -> dict:
         )
         row.update(stability_fields(sc, spec.name, params, w.av_idx))
         if pt.validate:
-            import tempfile
-
-            from ..sumo import netgen
-            from ..sumo.validate import validate
-
-            with tempfile.TemporaryDirectory() as d:
-                files = netgen.write_scenario_files(sc, d, "net")
-                v = validate(sc, spec.name, params, files["sumocfg"].parent)
-                vb = validate(sc, "none", np.zeros(0), files["sumocfg"].parent)
-                if sc.sumo.seeds:  # SUMO over the seeds, paired: the gain with its interval (in this worker)
-                    from ..sumo.replicate import replicate
-
-                    rep = replicate(sc, {spec.name: params}, files["sumocfg"].parent, sc.sumo.seeds)
-                    g = rep.summaries[spec.name]
-                    row.update(
-                        sumo_setting=sc.sumo.label(),
-                        sumo_seeds=len(sc.sumo.seeds),
-                        sumo_deterministic=rep.deterministic,
-                        sumo_gain_mean=g.mean_gain,
-                        sumo_gain_ci_low=g.ci_low,
-                        sumo_gain_ci_high=g.ci_high,
-                        sumo_gain_worst=g.worst_gain,
-                        sumo_min_gap=g.min_gap,
-                        sumo_min_ttc_s=g.min_ttc_s,
-                        sumo_seed_collisions=g.collisions,
-                        sumo_hard_brakings=g.hard_brakings,
-                        sumo_verdict=g.verdict,
-                    )
-            row.update(
-                sumo_mean_speed=v.sumo["mean_speed"] if v.sumo else None,
-                sumo_fuel_l_per_100km=v.energy["sumo"]["fuel_l_per_100km"]["all"] if v.energy else None,
-                sumo_baseline_mean_speed=vb.sumo["mean_speed"] if vb.sumo else None,
-                sumo_collisions=v.collisions,
-                sumo_teleports=v.teleports,
-                sumo_safe=v.safe,
-                sumo_failures=v.failures,
-                sumo_max_position_diff_m=v.max_position_diff_m,
-            )
+            row.update(sumo_fields(sc, spec.name, params))
         # a point whose result crashed (internally or in SUMO) is kept in the table but not in the curves
         row["valid"] = row["collisions"] == 0 and row.get("sumo_safe", True)
         row["status"] = "ok"
     except Exception as e:  # recorded, the sweep goes on
         row.update(status="error", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(limit=3))
     row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def sumo_fields(sc, controller: str, params) -> dict:
+    """A validated point's SUMO columns: the controller and no control validated in SUMO and, where the
+    scenario's [sumo] table gives seeds, SUMO over them, paired, the gain with its interval (in this worker)."""
+    import tempfile
+
+    from ..sumo import netgen
+    from ..sumo.validate import validate
+
+    row: dict = {}
+    with tempfile.TemporaryDirectory() as d:
+        files = netgen.write_scenario_files(sc, d, "net")
+        v = validate(sc, controller, params, files["sumocfg"].parent)
+        vb = validate(sc, "none", np.zeros(0), files["sumocfg"].parent)
+        if sc.sumo.seeds:
+            from ..sumo.replicate import replicate
+
+            rep = replicate(sc, {controller: params}, files["sumocfg"].parent, sc.sumo.seeds)
+            g = rep.summaries[controller]
+            row.update(
+                sumo_setting=sc.sumo.label(),
+                sumo_seeds=len(sc.sumo.seeds),
+                sumo_deterministic=rep.deterministic,
+                sumo_gain_mean=g.mean_gain,
+                sumo_gain_ci_low=g.ci_low,
+                sumo_gain_ci_high=g.ci_high,
+                sumo_gain_worst=g.worst_gain,
+                sumo_min_gap=g.min_gap,
+                sumo_min_ttc_s=g.min_ttc_s,
+                sumo_seed_collisions=g.collisions,
+                sumo_hard_brakings=g.hard_brakings,
+                sumo_verdict=g.verdict,
+            )
+    row.update(
+        sumo_mean_speed=v.sumo["mean_speed"] if v.sumo else None,
+        sumo_fuel_l_per_100km=v.energy["sumo"]["fuel_l_per_100km"]["all"] if v.energy else None,
+        sumo_baseline_mean_speed=vb.sumo["mean_speed"] if vb.sumo else None,
+        sumo_collisions=v.collisions,
+        sumo_teleports=v.teleports,
+        sumo_safe=v.safe,
+        sumo_failures=v.failures,
+        sumo_max_position_diff_m=v.max_position_diff_m,
+    )
     return row
 
 
