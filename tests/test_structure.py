@@ -373,7 +373,6 @@ LONGEST = 80  # lines, its def to its last line
 LONG_PENDING = {
     ("ringsumo/scenario.py", "_validate"),
     ("ringsumo/linear_stability.py", "loop_eigenvalues"),
-    ("ringsumo/sweep/spec.py", "load_sweep"),
     ("ringsumo/sumo/validate.py", "validate"),
     ("ringsumo/cli/optimize.py", "run"),
     ("optimizer/global_search.py", "global_optimize"),

@@ -100,7 +100,52 @@ def _err(fld, msg):
     raise ConfigError(f"sweep.{fld}", msg)
 
 
+def _controllers(s: dict) -> tuple[str, ...]:
+    """[sweep] controllers: built-in or external (installed, or module:attribute), as for --controller, each
+    with parameters to tune (every point reports the uncontrolled ring as its baseline already)."""
+    ctrls = tuple(s.get("controllers", ["fs"]))
+    if not ctrls:
+        _err("controllers", "must name at least one controller")
+    for c in ctrls:
+        choice = f"each must be one of {', '.join(with_parameters())} or module:attribute of an ExternalController"
+        if not isinstance(c, str):
+            _err("controllers", f"{choice} (got {c!r})")
+        try:
+            controller = get_controller(c)
+        except ConfigError as e:
+            _err("controllers", e.message)
+        if not controller.n_params:
+            _err("controllers", f"'{c}' has no parameters; {choice}")
+    return ctrls
+
+
+def _check_evaluated(ctrls, params: dict) -> None:
+    """mode = 'evaluate': every controller's parameters given, a list of numbers its spec accepts."""
+    for c in ctrls:
+        if c not in params:
+            _err(f"params.{c}", "mode = 'evaluate' needs the parameters of every controller")
+        if not isinstance(params[c], list) or not all(_is_number(x) for x in params[c]):
+            _err(f"params.{c}", f"must be a list of numbers (got {params[c]!r})")
+        get_controller(c).check_params(params[c], f"sweep.params.{c}")
+
+
+def _grid(s: dict) -> dict:
+    """[sweep.grid]: field = [values], each list non-empty and free of TOML dates (no scenario field takes one,
+    and the points' JSON digest cannot hold it)."""
+    grid = s.get("grid", {})
+    if not isinstance(grid, dict):
+        _err("grid", "must be a table of field = [values]")
+    for k, vals in grid.items():
+        if not isinstance(vals, list) or not vals:
+            _err(f"grid.{k}", "must be a non-empty list of values")
+        if _has_date(vals):
+            _err(f"grid.{k}", "values must be numbers, strings, booleans or lists of them, not dates or times")
+    return grid
+
+
 def load_sweep(path) -> SweepSpec:
+    """The sweep file at ``path``, every key checked (a ConfigError naming it), every grid point a valid
+    scenario."""
     path = Path(path)
     data = read_toml(path, "sweep")
     s = data.get("sweep")
@@ -123,19 +168,7 @@ def load_sweep(path) -> SweepSpec:
         _err("validate", f"must be true, false or a list of n_av values (got {s['validate']!r})")
     if not isinstance(s.get("seed", 0), int) or isinstance(s.get("seed", 0), bool):
         _err("seed", f"must be an integer (got {s.get('seed')!r})")
-    ctrls = tuple(s.get("controllers", ["fs"]))
-    if not ctrls:
-        _err("controllers", "must name at least one controller")
-    for c in ctrls:  # built-in or external (installed, or module:attribute), as for --controller
-        choice = f"each must be one of {', '.join(with_parameters())} or module:attribute of an ExternalController"
-        if not isinstance(c, str):
-            _err("controllers", f"{choice} (got {c!r})")
-        try:
-            controller = get_controller(c)
-        except ConfigError as e:
-            _err("controllers", e.message)
-        if not controller.n_params:  # (every point reports the uncontrolled ring as its baseline already)
-            _err("controllers", f"'{c}' has no parameters; {choice}")
+    ctrls = _controllers(s)
     n_av = tuple(s.get("n_av", [1]))
     if not n_av or not all(integer(k) and k >= 1 for k in n_av):
         _err("n_av", f"must be a list of integers >= 1 (got {list(n_av)!r})")
@@ -144,20 +177,8 @@ def load_sweep(path) -> SweepSpec:
         _err("mode", f"must be optimize or evaluate (got {mode!r})")
     params = dict(s.get("params", {}))
     if mode == "evaluate":
-        for c in ctrls:
-            if c not in params:
-                _err(f"params.{c}", "mode = 'evaluate' needs the parameters of every controller")
-            if not isinstance(params[c], list) or not all(_is_number(x) for x in params[c]):
-                _err(f"params.{c}", f"must be a list of numbers (got {params[c]!r})")
-            get_controller(c).check_params(params[c], f"sweep.params.{c}")
-    grid = s.get("grid", {})
-    if not isinstance(grid, dict):
-        _err("grid", "must be a table of field = [values]")
-    for k, vals in grid.items():
-        if not isinstance(vals, list) or not vals:
-            _err(f"grid.{k}", "must be a non-empty list of values")
-        if _has_date(vals):  # a TOML date: no scenario field takes one, and the points' JSON digest cannot hold it
-            _err(f"grid.{k}", "values must be numbers, strings, booleans or lists of them, not dates or times")
+        _check_evaluated(ctrls, params)
+    grid = _grid(s)
     val = s.get("validate", False)
     validate = n_av if val is True else () if val is False else tuple(val)
     if not all(integer(k) for k in validate):  # (an n_av value that is not one validates nothing, silently)
