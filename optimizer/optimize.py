@@ -212,6 +212,70 @@ class OptimizeResult:
         return next((w for _, f, _, w in self.history if f <= target), None)
 
 
+def _local_result(problem, fun, res, unit, p0, history, n_iter, wall, jac, interrupted) -> OptimizeResult:
+    """:func:`optimize`'s result: L-BFGS-B's last point (``res``), or after an interrupt the best point evaluated,
+    re-evaluated once for its loss and mean speed."""
+    spec = problem.spec
+    if interrupted:
+        x = fun.best_p if fun.best_p is not None else p0
+        message = f"interrupted by {interrupted} after {fun.n_evals} evaluations: the best point evaluated so far"
+        n_iter, success = len(history), False
+    else:
+        x = unit.from_unit(res.x)
+        message, success = str(res.message), bool(res.success)
+    final = evaluate_loss(problem, x)
+    if jac and fun.n_overflows:
+        message += (
+            f" (the adjoint gradient overflowed at {fun.n_overflows} of {fun.n_evals} evaluations: "
+            "the loss is that sensitive there)"
+        )
+    return OptimizeResult(
+        controller=spec.name,
+        params=x,
+        param_names=spec.param_names,
+        objective=float(final.loss),
+        mean_speed=float(final.mean_speed),
+        n_evals=fun.n_evals,
+        n_iter=n_iter,
+        wall_s=wall,
+        message=message,
+        success=success,
+        x0=p0,
+        history=history,
+        method="local",
+        n_rollouts=0 if jac else fun.n_evals,
+        n_gradients=fun.n_evals if jac else 0,
+        interrupted_by=interrupted,
+    )
+
+
+def _restarted(problem, ufun, unit, u, jac, callback, options, restarts, probe, probe_sigma, seed):
+    """L-BFGS-B from the unit-box point u, then up to ``restarts`` times from the best of ``probe`` perturbations
+    of its result where one is better (:func:`optimize`); the last run's result and the iterations of all."""
+    rng = np.random.default_rng(seed)
+    n_iter = 0  # over every restart: each run of L-BFGS-B counts its own iterations only
+    for attempt in range(restarts + 1):
+        res = minimize(
+            ufun,
+            u,
+            jac=True if jac else None,
+            method="L-BFGS-B",
+            bounds=unit.bounds,
+            callback=callback,
+            options=options,
+        )
+        n_iter += int(res.nit)
+        if attempt == restarts:
+            break
+        U = np.clip(res.x + rng.normal(0.0, probe_sigma, (probe, len(res.x))), 0.0, 1.0)
+        F = evaluate_loss(problem, unit.from_unit(U)).loss
+        k = int(np.argmin(F))
+        if not F[k] < res.fun:
+            break
+        u = U[k]
+    return res, n_iter
+
+
 def optimize(
     problem: Horizon,
     x0=None,
@@ -261,63 +325,16 @@ def optimize(
     unit = UnitBox(box)
     ufun = unit.wrap(fun) if jac else (lambda u: fun(unit.from_unit(u)))
     t = time.perf_counter()
-    u = unit.to_unit(p0)
-    rng = np.random.default_rng(seed)
     interrupted = None
-    n_iter = 0  # over every restart: each run of L-BFGS-B counts its own iterations only
+    options = {"maxiter": maxiter, "ftol": ftol, "gtol": gtol}
+    res, n_iter = None, 0
     try:
-        for attempt in range(restarts + 1):
-            res = minimize(
-                ufun,
-                u,
-                jac=True if jac else None,
-                method="L-BFGS-B",
-                bounds=unit.bounds,
-                callback=callback,
-                options={"maxiter": maxiter, "ftol": ftol, "gtol": gtol},
-            )
-            n_iter += int(res.nit)
-            if attempt == restarts:
-                break
-            U = np.clip(res.x + rng.normal(0.0, probe_sigma, (probe, len(res.x))), 0.0, 1.0)
-            F = evaluate_loss(problem, unit.from_unit(U)).loss
-            k = int(np.argmin(F))
-            if not F[k] < res.fun:
-                break
-            u = U[k]
+        res, n_iter = _restarted(
+            problem, ufun, unit, unit.to_unit(p0), jac, callback, options, restarts, probe, probe_sigma, seed
+        )
     except KeyboardInterrupt as e:
         if not keep_best_on_interrupt:
             raise
         interrupted = signal_name(e)
     wall = time.perf_counter() - t
-    if interrupted:
-        x = fun.best_p if fun.best_p is not None else p0
-        message = f"interrupted by {interrupted} after {fun.n_evals} evaluations: the best point evaluated so far"
-        n_iter, success = len(history), False
-    else:
-        x = unit.from_unit(res.x)
-        message, success = str(res.message), bool(res.success)
-    final = evaluate_loss(problem, x)
-    if jac and fun.n_overflows:
-        message += (
-            f" (the adjoint gradient overflowed at {fun.n_overflows} of {fun.n_evals} evaluations: "
-            "the loss is that sensitive there)"
-        )
-    return OptimizeResult(
-        controller=spec.name,
-        params=x,
-        param_names=spec.param_names,
-        objective=float(final.loss),
-        mean_speed=float(final.mean_speed),
-        n_evals=fun.n_evals,
-        n_iter=n_iter,
-        wall_s=wall,
-        message=message,
-        success=success,
-        x0=p0,
-        history=history,
-        method="local",
-        n_rollouts=0 if jac else fun.n_evals,
-        n_gradients=fun.n_evals if jac else 0,
-        interrupted_by=interrupted,
-    )
+    return _local_result(problem, fun, res, unit, p0, history, n_iter, wall, jac, interrupted)
