@@ -32,6 +32,66 @@ def random_starts(bounds, n: int, seed: int = 0, include=None) -> np.ndarray:
     return starts
 
 
+class _Lockstep:
+    """L-BFGS-B runs in threads, one a start, stepped together: each run's request for a loss and gradient
+    waits until every active run has asked, then one batched adjoint call (:func:`loss_and_grad` of all the
+    points) answers them all."""
+
+    def __init__(self, problem: Horizon, B: int, memory_budget_mb: float):
+        self.problem, self.memory_budget_mb = problem, memory_budget_mb
+        self.lock = threading.Condition()
+        self.requests: dict[int, np.ndarray] = {}
+        self.answers: dict[int, tuple] = {}
+        self.active = set(range(B))
+        self.evals = [0] * B
+        self.results: list = [None] * B
+        self.errors: list = []
+
+    def fun_for(self, b: int):
+        """Run b's objective: its request, answered when the batch is."""
+
+        def fun(p):
+            with self.lock:
+                self.requests[b] = np.array(p, dtype=float)
+                self.lock.notify_all()
+                while b not in self.answers:
+                    self.lock.wait()
+                f, g = self.answers.pop(b)
+            self.evals[b] += 1
+            return f, g
+
+        return fun
+
+    def run(self, b: int, fun, u0, bounds, maxiter: int) -> None:
+        """Thread b: L-BFGS-B from u0 (unit box); an error is kept for the caller."""
+        try:
+            self.results[b] = minimize(
+                fun, u0, jac=True, method="L-BFGS-B", bounds=bounds, options={"maxiter": maxiter}
+            )
+        except BaseException as e:  # surfaced to the caller by multistart
+            self.errors.append(e)
+        finally:
+            with self.lock:
+                self.active.discard(b)
+                self.lock.notify_all()
+
+    def serve(self) -> None:
+        """Answer the runs' requests batch by batch until every run has ended."""
+        while True:
+            with self.lock:
+                while self.active and not set(self.active) <= set(self.requests):
+                    self.lock.wait()
+                if not self.active:
+                    return
+                ids = sorted(self.requests)
+                P = np.stack([self.requests.pop(b) for b in ids])
+            r = loss_and_grad(self.problem, P, self.memory_budget_mb)
+            with self.lock:
+                for k, b in enumerate(ids):
+                    self.answers[b] = (float(np.asarray(r.loss)[k]), np.array(np.asarray(r.grad)[k]))
+                self.lock.notify_all()
+
+
 def multistart(
     problem: Horizon, starts, bounds=None, maxiter: int = 200, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
 ) -> tuple[OptimizeResult, list[OptimizeResult]]:
@@ -43,87 +103,42 @@ def multistart(
         _, box = check_start(spec, s, bounds)
     B = len(starts)
     unit = UnitBox(box)
-    lock = threading.Condition()
-    requests: dict[int, np.ndarray] = {}
-    answers: dict[int, tuple] = {}
-    active = set(range(B))
-    evals = [0] * B
-    n_batches = [0]
-    results: list = [None] * B
-    errors: list = []
-
-    def fun_for(b):
-        def fun(p):
-            with lock:
-                requests[b] = np.array(p, dtype=float)
-                lock.notify_all()
-                while b not in answers:
-                    lock.wait()
-                f, g = answers.pop(b)
-            evals[b] += 1
-            return f, g
-
-        return fun
-
-    def worker(b):
-        try:
-            results[b] = minimize(
-                unit.wrap(fun_for(b)),
-                unit.to_unit(starts[b]),
-                jac=True,
-                method="L-BFGS-B",
-                bounds=unit.bounds,
-                options={"maxiter": maxiter},
-            )
-        except BaseException as e:  # surfaced to the caller below
-            errors.append(e)
-        finally:
-            with lock:
-                active.discard(b)
-                lock.notify_all()
-
+    steps = _Lockstep(problem, B, memory_budget_mb)
     t0 = time.perf_counter()
-    threads = [threading.Thread(target=worker, args=(b,), daemon=True) for b in range(B)]
+    threads = [
+        threading.Thread(
+            target=steps.run,
+            args=(b, unit.wrap(steps.fun_for(b)), unit.to_unit(starts[b]), unit.bounds, maxiter),
+            daemon=True,
+        )
+        for b in range(B)
+    ]
     for t in threads:
         t.start()
-    while True:
-        with lock:
-            while active and not set(active) <= set(requests):
-                lock.wait()
-            if not active:
-                break
-            ids = sorted(requests)
-            P = np.stack([requests.pop(b) for b in ids])
-        r = loss_and_grad(problem, P, memory_budget_mb)
-        n_batches[0] += 1
-        with lock:
-            for k, b in enumerate(ids):
-                answers[b] = (float(np.asarray(r.loss)[k]), np.array(np.asarray(r.grad)[k]))
-            lock.notify_all()
+    steps.serve()
     for t in threads:
         t.join()
-    if errors:
-        raise errors[0]
+    if steps.errors:
+        raise steps.errors[0]
     wall = time.perf_counter() - t0
-    xs = np.stack([unit.from_unit(res.x) for res in results])
+    xs = np.stack([unit.from_unit(res.x) for res in steps.results])
     final = horizon_loss(problem, xs)
-    out = []
-    for b, res in enumerate(results):
-        out.append(
-            OptimizeResult(
-                controller=spec.name,
-                params=xs[b],
-                param_names=spec.param_names,
-                objective=float(final.loss[b]),
-                mean_speed=float(final.mean_speed[b]),
-                n_evals=evals[b],
-                n_iter=int(res.nit),
-                wall_s=wall,
-                message=str(res.message),
-                success=bool(res.success),
-                x0=starts[b],
-                history=[],
-            )
+    out = [
+        OptimizeResult(
+            controller=spec.name,
+            params=xs[b],
+            param_names=spec.param_names,
+            objective=float(final.loss[b]),
+            mean_speed=float(final.mean_speed[b]),
+            n_evals=steps.evals[b],
+            n_iter=int(res.nit),
+            wall_s=wall,
+            message=str(res.message),
+            success=bool(res.success),
+            x0=starts[b],
+            history=[],
         )
+        for b, res in enumerate(steps.results)
+    ]
     best = min(out, key=lambda o: o.objective)
     return best, out

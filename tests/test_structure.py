@@ -376,7 +376,6 @@ LONG_PENDING = {
     ("ringsumo/sumo/validate.py", "validate"),
     ("ringsumo/cli/optimize.py", "run"),
     ("optimizer/global_search.py", "global_optimize"),
-    ("optimizer/multistart.py", "multistart"),
 }
 
 
