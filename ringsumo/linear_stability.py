@@ -611,6 +611,25 @@ def loop_eigenvalues(sp: StepPartials, continuous: bool = False):
     kinds = pair[first]
     ref7 = np.median(cols, axis=0)
     ref = np.concatenate([ref7, ref7[[0, 2]]])[None, :]
+    with np.errstate(all="ignore"):
+        roots, good, modes = _followed_roots(kinds, count, ref, n, continuous)
+        found, waves, scale = _localised_roots(roots, good, modes, kinds, count, ref, colscale, n, continuous)
+    J, Ac = jacobian(sp)
+    traces = _power_traces(Ac if continuous else J, LOOP_MAX_MISSING + 3)
+    done = _completed(np.array(found), waves, traces, n, scale)
+    if done is None:
+        return None
+    roots, waves = done
+    trans = 0.0 if continuous else 1.0
+    translation = int(np.argmin(np.abs(roots - trans)))
+    keep = np.arange(roots.size) != translation
+    return roots[keep], np.array(waves)[keep]
+
+
+def _followed_roots(kinds, count, ref, n: int, continuous: bool):
+    """:func:`loop_eigenvalues`' 2n roots followed from the homogeneous ring of the reference vehicle to the
+    ring's kinds (Newton on sum_j log h_j = 2 pi i m, each log carried on by continuity): (roots, which of them
+    converged, each one's wave number m)."""
     m = np.arange(n)
     m_signed = np.where(m <= n // 2, m, m - n)
     w = np.exp(-2j * np.pi * m / n)
@@ -623,83 +642,91 @@ def loop_eigenvalues(sp: StepPartials, continuous: bool = False):
     target = 2j * np.pi * modes
     logs = np.repeat(target[:, None] / n, kinds.shape[0], axis=1)
     h_prev = _loop_h(mu, *_blocks(np.repeat(ref, kinds.shape[0], axis=0), continuous))[0]
-    with np.errstate(all="ignore"):
-        for step in range(1, LOOP_STEPS + 1):
-            s = step / LOOP_STEPS
-            D, c, k = _blocks((1.0 - s) * ref + s * kinds, continuous)
-            for _ in range(LOOP_NEWTON * (2 if step == LOOP_STEPS else 1)):
-                h, dh, _ = _loop_h(mu, D, c, k)
-                logs = logs + np.log(h / h_prev)  # each log carried on from its last value
-                h_prev = h
-                # (elementwise sums: a matmul with 3 columns goes through BLAS's threads, far slower here)
-                mu = mu - (((logs * count).sum(1) - target) / ((dh / h * count).sum(1)))[:, None]
-            h = _loop_h(mu, D, c, k)[0]
-            logs, h_prev = logs + np.log(h / h_prev), h
-        roots = mu[:, 0]
-        good = np.isfinite(roots) & (np.abs((logs * count).sum(1) - target) <= LOOP_TOL * n)
-        scale = max(1.0, float(np.max(np.abs(roots[good])))) if good.any() else 1.0
-        # roots that fell onto another's: keep one of each
-        from scipy.spatial import cKDTree
+    for step in range(1, LOOP_STEPS + 1):
+        s = step / LOOP_STEPS
+        D, c, k = _blocks((1.0 - s) * ref + s * kinds, continuous)
+        for _ in range(LOOP_NEWTON * (2 if step == LOOP_STEPS else 1)):
+            h, dh, _ = _loop_h(mu, D, c, k)
+            logs = logs + np.log(h / h_prev)  # each log carried on from its last value
+            h_prev = h
+            # (elementwise sums: a matmul with 3 columns goes through BLAS's threads, far slower here)
+            mu = mu - (((logs * count).sum(1) - target) / ((dh / h * count).sum(1)))[:, None]
+        h = _loop_h(mu, D, c, k)[0]
+        logs, h_prev = logs + np.log(h / h_prev), h
+    roots = mu[:, 0]
+    good = np.isfinite(roots) & (np.abs((logs * count).sum(1) - target) <= LOOP_TOL * n)
+    return roots, good, modes
 
-        idx = np.flatnonzero(good)
-        drop: set[int] = set()
-        for pa, pb in sorted(cKDTree(np.c_[roots[idx].real, roots[idx].imag]).query_pairs(1e-7 * scale)):
-            if pa not in drop:
-                drop.add(pb)
-        kept = [int(idx[i]) for i in range(idx.size) if i not in drop]
-        found = list(roots[kept])
-        waves = list(np.abs(modes[kept]))
-        # the modes localised on a kind of vehicle: from its block's eigenvalues
-        D, c, k = _blocks(kinds, continuous)
-        for t in range(kinds.shape[0]):
-            if len(found) >= 2 * n or np.all(np.abs(kinds[t] - ref[0]) <= 1e-6 * colscale):  # the reference's kind
-                continue
-            others = np.arange(kinds.shape[0]) != t
-            for e in np.linalg.eigvals(D[t]):
-                for r in range(int(count[t])):
-                    z = complex(e)
-                    omega = np.exp(2j * np.pi * r / count[t])
-                    for _ in range(60):
-                        h, dh, det = _loop_h(np.array([[z]]), D, c, k)
-                        rest = np.exp((np.log(h[0, others]) @ count[others]) / count[t]) * omega
-                        num = h[0, t] * det[0, t]  # the adjugate numerator of h_t, linear in mu
-                        f = det[0, t] - num * rest
-                        dlog_rest = (dh[0, others] / h[0, others]) @ count[others] / count[t]
-                        ddet = 2.0 * z - (D[t, 0, 0] + D[t, 1, 1])
-                        dnum = dh[0, t] * det[0, t] + h[0, t] * ddet
-                        df = ddet - (dnum + num * dlog_rest) * rest
-                        step_ = f / df
-                        z = z - step_
-                        if abs(step_) <= 1e-15 * max(1.0, abs(z)):
-                            break
-                    # (c vehicles of a kind: c nearly equal roots, one per branch; only the followed ones may
-                    # already hold it)
-                    if (
-                        _loop_residual(z, D, c, k, count) <= LOOP_TOL * n
-                        and np.min(np.abs(roots[kept] - z), initial=np.inf) > 1e-7 * scale
-                    ):
-                        found.append(z)
-                        waves.append(0)
-    J, Ac = jacobian(sp)
-    traces = _power_traces(Ac if continuous else J, LOOP_MAX_MISSING + 3)
-    roots = np.array(found)
+
+def _localised_roots(roots, good, modes, kinds, count, ref, colscale, n: int, continuous: bool):
+    """The followed roots that converged, one of each where two fell together, and the modes localised on a kind
+    of vehicle, found from its block's eigenvalues (:func:`loop_eigenvalues`): (roots, wave numbers, the
+    roots' scale)."""
+    from scipy.spatial import cKDTree
+
+    scale = max(1.0, float(np.max(np.abs(roots[good])))) if good.any() else 1.0
+    idx = np.flatnonzero(good)
+    drop: set[int] = set()
+    for pa, pb in sorted(cKDTree(np.c_[roots[idx].real, roots[idx].imag]).query_pairs(1e-7 * scale)):
+        if pa not in drop:
+            drop.add(pb)
+    kept = [int(idx[i]) for i in range(idx.size) if i not in drop]
+    found = list(roots[kept])
+    waves = list(np.abs(modes[kept]))
+    D, c, k = _blocks(kinds, continuous)
+    for t in range(kinds.shape[0]):
+        if len(found) >= 2 * n or np.all(np.abs(kinds[t] - ref[0]) <= 1e-6 * colscale):  # the reference's kind
+            continue
+        others = np.arange(kinds.shape[0]) != t
+        for e in np.linalg.eigvals(D[t]):
+            for r in range(int(count[t])):
+                z = _localised_root(complex(e), np.exp(2j * np.pi * r / count[t]), t, others, D, c, k, count)
+                # (c vehicles of a kind: c nearly equal roots, one per branch; only the followed ones may
+                # already hold it)
+                if (
+                    _loop_residual(z, D, c, k, count) <= LOOP_TOL * n
+                    and np.min(np.abs(roots[kept] - z), initial=np.inf) > 1e-7 * scale
+                ):
+                    found.append(z)
+                    waves.append(0)
+    return found, waves, scale
+
+
+def _localised_root(z, omega, t, others, D, c, k, count):
+    """Newton from z on det(mu I - D_t) - adj-numerator x (the other vehicles' transfer) x omega, for kind t."""
+    for _ in range(60):
+        h, dh, det = _loop_h(np.array([[z]]), D, c, k)
+        rest = np.exp((np.log(h[0, others]) @ count[others]) / count[t]) * omega
+        num = h[0, t] * det[0, t]  # the adjugate numerator of h_t, linear in mu
+        f = det[0, t] - num * rest
+        dlog_rest = (dh[0, others] / h[0, others]) @ count[others] / count[t]
+        ddet = 2.0 * z - (D[t, 0, 0] + D[t, 1, 1])
+        dnum = dh[0, t] * det[0, t] + h[0, t] * ddet
+        df = ddet - (dnum + num * dlog_rest) * rest
+        step_ = f / df
+        z = z - step_
+        if abs(step_) <= 1e-15 * max(1.0, abs(z)):
+            break
+    return z
+
+
+def _completed(roots, waves, traces, n: int, scale: float):
+    """All 2n roots: up to LOOP_MAX_MISSING missing ones from the power sums trace(J^p) the set must make up
+    (Newton's identities), vouched for by three more power sums than were used; None where they do not match."""
     missing = 2 * n - roots.size
     if not 0 <= missing <= LOOP_MAX_MISSING or not np.all(np.isfinite(roots)):
         return None
-    if missing:  # the rest from the power sums they must make up (Newton's identities)
+    if missing:
         p_sums = [traces[p - 1] - (roots**p).sum() for p in range(1, missing + 1)]
         e = [1.0 + 0j]
         for k in range(1, missing + 1):
             e.append(sum((-1) ** (i - 1) * e[k - i] * p_sums[i - 1] for i in range(1, k + 1)) / k)
         roots = np.concatenate([roots, np.roots([(-1) ** k * e[k] for k in range(missing + 1)])])
-        waves += [0] * missing
-    for p in range(1, missing + 4):  # and three more power sums than were used
+        waves = waves + [0] * missing
+    for p in range(1, missing + 4):
         if not abs((roots**p).sum() - traces[p - 1]) <= LOOP_TOL * n * scale**p:
             return None
-    trans = 0.0 if continuous else 1.0
-    translation = int(np.argmin(np.abs(roots - trans)))
-    keep = np.arange(roots.size) != translation
-    return roots[keep], np.array(waves)[keep]
+    return roots, waves
 
 
 def analyse(sc: Scenario, controller: str = "none", params=None, av_idx=None) -> StabilityResult:
