@@ -372,7 +372,6 @@ LONGEST = 80  # lines, its def to its last line
 # walks; the orchestrators their steps). Each must still be too long: the list only shrinks.
 LONG_PENDING = {
     ("ringsumo/scenario.py", "_validate"),
-    ("ringsumo/sumo/validate.py", "validate"),
     ("ringsumo/cli/optimize.py", "run"),
     ("optimizer/global_search.py", "global_optimize"),
 }

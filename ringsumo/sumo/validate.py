@@ -166,6 +166,25 @@ class ValidationResult:
         return cls(**kept)
 
 
+def _failures(collisions: int, sr) -> list[str]:
+    """What makes a SUMO run unsafe or untrustworthy: collisions, teleports, a leader gap unlike the positions."""
+    failures = []
+    if collisions:
+        failures.append(f"{collisions} collision(s) in SUMO")
+    if sr.teleports:
+        failures.append(f"{sr.teleports} teleport(s) in SUMO")
+    if sr.leader_gap_max_diff_m > 1e-6:
+        failures.append(f"SUMO's leader gap differs from the positions by {sr.leader_gap_max_diff_m:.3g} m")
+    return failures
+
+
+def _why_no_agreement(sc: Scenario) -> str:
+    """Why the two simulators are not expected to agree to the bit on this scenario."""
+    if sc.flavour not in MATCHING_FLAVOURS:
+        return "forward Euler is not SUMO's step"
+    return f"SUMO's drivers are not the internal IDM ({sc.sumo.label()})"
+
+
 def validate(
     sc: Scenario,
     controller: str,
@@ -201,13 +220,7 @@ def validate(
     apart = np.flatnonzero((dx.max(axis=1) > AGREEMENT_TOL) | (dv.max(axis=1) > AGREEMENT_TOL))
     # SUMO's own count, or the overlaps seen in its positions if SUMO missed any
     collisions = max(sr.collisions, sumo["collisions"]["count"] + warm_collisions["count"])
-    failures = []
-    if collisions:
-        failures.append(f"{collisions} collision(s) in SUMO")
-    if sr.teleports:
-        failures.append(f"{sr.teleports} teleport(s) in SUMO")
-    if sr.leader_gap_max_diff_m > 1e-6:
-        failures.append(f"SUMO's leader gap differs from the positions by {sr.leader_gap_max_diff_m:.3g} m")
+    failures = _failures(collisions, sr)
     agree = bool(not apart.size) if (sc.flavour in MATCHING_FLAVOURS and twin) else None
     sumo_av = sr.av_idx if sr.av_idx is not None else av_idx
     return ValidationResult(
@@ -242,11 +255,7 @@ def validate(
         internal_wall_s=internal_wall,
         steps=sc.warmup_steps + sc.horizon_steps,
         agree=agree,
-        agreement_not_expected_because=None
-        if agree is not None
-        else "forward Euler is not SUMO's step"
-        if sc.flavour not in MATCHING_FLAVOURS
-        else f"SUMO's drivers are not the internal IDM ({sc.sumo.label()})",
+        agreement_not_expected_because=None if agree is not None else _why_no_agreement(sc),
         trajectories=ValidationTrajectories(
             (Xr, V, G), (Sr, sr.v, sr.gaps), av_idx, sumo_av, sc.length, sc.dt, w, sc.geo.position_label
         ),
