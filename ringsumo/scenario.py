@@ -287,10 +287,21 @@ _TOML_ESCAPES = {'"': '\\"', "\\": "\\\\"}
 
 
 def _validate(s: Scenario) -> None:
+    """Every field of ``s`` checked, a ConfigError naming the first one that is not allowed: the parts of
+    SCENARIO_CHECKS in order (a later part relies on the fields an earlier one checked). The documentation's
+    field reference reads each field's allowed range from its ``need(...)`` call (docs/hooks/reference.py)."""
+
     def need(cond: bool, fld: str, msg: str):
         if not cond:
             raise ConfigError(f"scenario.{fld}", msg)
 
+    for check in SCENARIO_CHECKS:
+        check(s, need)
+
+
+def _check_ring(s: Scenario, need) -> None:
+    """:func:`_validate`'s checks of the geometry, the name, the vehicles, the humans' IDM, the step, the
+    flavour, and the ring's size (ring_length or v_eq)."""
     need(
         isinstance(s.geometry, str) and s.geometry in GEOMETRIES,
         "geometry",
@@ -337,6 +348,11 @@ def _validate(s: Scenario) -> None:
             f"gives no finite ring length ({n_gap:g} m): the IDM's equilibrium gap at {s.v_eq!r} m/s is {gap:g} m; "
             f"lower v_eq below human.v0 = {h.v0:g} or raise human.delta = {h.delta:g}",
         )
+
+
+def _check_start(s: Scenario, need) -> None:
+    """:func:`_validate`'s checks of the start: the perturbation, the paper's stale headway, the warm-up and
+    the horizon."""
     need(
         integer(s.perturb_vehicle) and -s.n_vehicles <= s.perturb_vehicle < s.n_vehicles,
         "perturb_vehicle",
@@ -369,6 +385,10 @@ def _validate(s: Scenario) -> None:
         "horizon_steps",
         f"must be an integer in [1, {MAX_STEPS}] (got {s.horizon_steps!r})",
     )
+
+
+def _check_loss(s: Scenario, need) -> None:
+    """:func:`_validate`'s checks of the loss's terms beyond the paper's and the safety layer."""
     need(
         s.emission_class in EMISSION_CLASSES,
         "emission_class",
@@ -411,6 +431,10 @@ def _validate(s: Scenario) -> None:
         f"must be in [0, 50] m (got {s.safety_gap!r})",
     )
     need(positive(s.safety_tau) and s.safety_tau <= 10.0, "safety_tau", f"must be in (0, 10] s (got {s.safety_tau!r})")
+
+
+def _check_avs(s: Scenario, need) -> None:
+    """:func:`_validate`'s checks of the AVs: policy, placement, their number or indices, the seed, and SUMO's edges."""
     need(s.av_policy in AV_POLICIES, "av_policy", f"must be one of {', '.join(AV_POLICIES)} (got {s.av_policy!r})")
     need(
         s.av_placement in AV_PLACEMENTS,
@@ -456,6 +480,12 @@ def _validate(s: Scenario) -> None:
         "sumo_edges",
         f"must be an integer in [2, 64] (got {s.sumo_edges!r})",
     )
+
+
+def _check_humans(s: Scenario, need) -> None:
+    """:func:`_validate`'s checks of the drivers' spread (human_variation, human_per_vehicle), the lane's speed,
+    the [sumo] table and the geometry's own checks."""
+    h = s.human
     var = s.human_variation
     need(
         isinstance(var, tuple) and all(isinstance(kv, tuple) and len(kv) == 2 for kv in var),
@@ -495,6 +525,9 @@ def _validate(s: Scenario) -> None:
     need(isinstance(s.sumo, SumoSettings), "sumo", "must be a table of SUMO settings (ringsumo.sumo_settings)")
     check_against_scenario(s.sumo, s.dt, s.geometry)
     s.geo.check(s, need)
+
+
+SCENARIO_CHECKS = (_check_ring, _check_start, _check_loss, _check_avs, _check_humans)  # _validate's parts, in order
 
 
 @functools.lru_cache(maxsize=32)

@@ -371,7 +371,6 @@ LONGEST = 80  # lines, its def to its last line
 # Functions longer than LONGEST still to be split (issue 32, part 4: the validators become a table the validator
 # walks; the orchestrators their steps). Each must still be too long: the list only shrinks.
 LONG_PENDING = {
-    ("ringsumo/scenario.py", "_validate"),
     ("ringsumo/cli/optimize.py", "run"),
     ("optimizer/global_search.py", "global_optimize"),
 }

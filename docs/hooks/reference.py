@@ -5,7 +5,7 @@
 - ``reference/scenario.md`` from the code that defines and validates a scenario: every field of
   ``Scenario``, its ``human`` table (``IDMParams``) and its ``[sumo]`` table (``SumoSettings``) with its type,
   default and unit (the unit is the ``[...]`` of the field's comment in the source), and its allowed values:
-  the messages of the ``need(...)`` checks that validate the field (``scenario._validate``, the road's
+  the messages of the ``need(...)`` checks that validate the field (``scenario._validate``'s parts, the road's
   ``RoadGeometry.check``, ``sumo_settings._validate``), so a range changed in the code changes here.
 
 tests/test_docs.py imports this file to check that every field and every command is listed.
@@ -288,7 +288,9 @@ def scenario_rules() -> tuple[dict[str, list[str]], dict[str, list[str]]]:
 
     sc, settings = scenario.Scenario(), sumo_settings.SumoSettings()
     env = {**vars(scenario), "s": sc, "sc": sc, "h": sc.human}
-    rules = checks(scenario._validate, env)
+    rules: dict[str, list[str]] = {}
+    for part in scenario.SCENARIO_CHECKS:  # scenario._validate's parts, in its order
+        _merge(rules, checks(part, env))
     _merge(rules, checks(geometry.RoadGeometry.check, {**vars(geometry), **env}, "road: "))
     sumo_env = {**vars(sumo_settings), "s": settings, "dt": sc.dt, "geometry": sc.geometry}
     sumo_rules = checks(sumo_settings._validate, sumo_env)
