@@ -29,8 +29,7 @@ def _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info):
     horizon steps, target speed [m/s], v_scale [m/s], gap_scale [m], headway_min [s], headway_weight [-],
     collision_penalty [-], then the safety layer's on/off, b, s, tau, which :func:`_safe_commands` reads, then
     the action's bounds low, high [m/s^2], which :func:`env_step` checks)."""
-    reward_kind, obs_kind, horizon, target, v_scale, gap_scale = spec[0], spec[1], spec[2], spec[3], spec[4], spec[5]
-    headway_min, headway_weight, collision_penalty = spec[6], spec[7], spec[8]
+    target = spec[3]
     n = v.shape[1]
     q, s2, dev, vsum, gmin = 0.0, 0.0, 0.0, 0.0, np.inf
     for i in range(n):
@@ -41,6 +40,17 @@ def _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info):
         dev += (vi - target) * (vi - target)
         vsum += vi
         gmin = min(gmin, gi)
+    _verdicts(b, q, s2, dev, vsum, gmin, v[b], G[b], av, t, Q, F, spec, obs, r, term, trunc, info)
+
+
+@njit(inline="always")
+def _verdicts(b, q, s2, dev, vsum, gmin, vb, Gb, av, t, Q, F, spec, obs, r, term, trunc, info):
+    """What :func:`_account` (and :func:`_account_soa`) make of ring b's sums of its state (q, s2, dev, vsum,
+    gmin; vb, Gb its speeds and gaps, a row or a column): the running loss, the verdicts, the reward, the info
+    and the observation."""
+    reward_kind, obs_kind, horizon, target, v_scale, gap_scale = spec[0], spec[1], spec[2], spec[3], spec[4], spec[5]
+    headway_min, headway_weight, collision_penalty = spec[6], spec[7], spec[8]
+    n = vb.shape[0]
     Q[b] += q
     f = Q[b] - s2 / (t[b] + 1)
     crash = gmin <= 0.0
@@ -57,22 +67,22 @@ def _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info):
         if headway_min > 0.0:
             for q_ in range(k):
                 i = av[b, q_]
-                if v[b, i] > 0.0:  # (at a standstill no headway is short)
-                    short += max(1.0 - G[b, i] / (v[b, i] * headway_min), 0.0)
+                if vb[i] > 0.0:  # (at a standstill no headway is short)
+                    short += max(1.0 - Gb[i] / (vb[i] * headway_min), 0.0)
         r[b] = max(top - np.sqrt(dev), 0.0) / top - headway_weight * short / max(k, 1)
     F[b] = f
     info[b, 0], info[b, 1], info[b, 2] = vsum / n, gmin, f
     if obs_kind == GLOBAL:
         for i in range(n):
-            obs[b, i] = v[b, i] / v_scale
-            obs[b, n + i] = G[b, i] / gap_scale
+            obs[b, i] = vb[i] / v_scale
+            obs[b, n + i] = Gb[i] / gap_scale
     else:
         for q_ in range(av.shape[1]):
             i = av[b, q_]
             j = i - 1 if i > 0 else n - 1
-            obs[b, 3 * q_] = v[b, i] / v_scale
-            obs[b, 3 * q_ + 1] = G[b, i] / gap_scale
-            obs[b, 3 * q_ + 2] = v[b, j] / v_scale
+            obs[b, 3 * q_] = vb[i] / v_scale
+            obs[b, 3 * q_ + 1] = Gb[i] / gap_scale
+            obs[b, 3 * q_ + 2] = vb[j] / v_scale
 
 
 @njit
@@ -146,8 +156,7 @@ def _account_soa(b0, b1, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info):
     every ring, so that everything it writes is the same to the bit. The penalty's
     exponential is not vectorisable: the loop adds 0 x gap (the penalty wherever the gap is at or above the
     penalty's threshold), and a ring with a gap below it has its sum again, ring by ring, in _account's order."""
-    reward_kind, obs_kind, horizon, target, v_scale, gap_scale = spec[0], spec[1], spec[2], spec[3], spec[4], spec[5]
-    headway_min, headway_weight, collision_penalty = spec[6], spec[7], spec[8]
+    target = spec[3]
     n, w = v.shape[0], b1 - b0
     # the sums in arrays of the kernel's own (ringsumo.soa.humans says why)
     qs, s2s, devs, vsums, gmins = np.zeros(w), np.zeros(w), np.zeros(w), np.zeros(w), np.full(w, np.inf)
@@ -171,38 +180,7 @@ def _account_soa(b0, b1, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info):
             q = 0.0
             for i in range(n):
                 q += v[i, b] * v[i, b] - v[i, b] + penalty(G[i, b])
-        Q[b] += q
-        f = Q[b] - s2 / (t[b] + 1)
-        crash = gmin <= 0.0
-        term[b] = crash
-        trunc[b] = (t[b] >= horizon) and not crash
-        if reward_kind == LOSS:
-            r[b] = F[b] - f
-        elif crash:
-            r[b] = -collision_penalty
-        else:
-            top = target * np.sqrt(n)
-            short = 0.0
-            k = av.shape[1]
-            if headway_min > 0.0:
-                for q_ in range(k):
-                    i = av[b, q_]
-                    if v[i, b] > 0.0:
-                        short += max(1.0 - G[i, b] / (v[i, b] * headway_min), 0.0)
-            r[b] = max(top - np.sqrt(dev), 0.0) / top - headway_weight * short / max(k, 1)
-        F[b] = f
-        info[b, 0], info[b, 1], info[b, 2] = vsum / n, gmin, f
-        if obs_kind == GLOBAL:
-            for i in range(n):
-                obs[b, i] = v[i, b] / v_scale
-                obs[b, n + i] = G[i, b] / gap_scale
-        else:
-            for q_ in range(av.shape[1]):
-                i = av[b, q_]
-                j = i - 1 if i > 0 else n - 1
-                obs[b, 3 * q_] = v[i, b] / v_scale
-                obs[b, 3 * q_ + 1] = G[i, b] / gap_scale
-                obs[b, 3 * q_ + 2] = v[j, b] / v_scale
+        _verdicts(b, q, s2, dev, vsum, gmin, v[:, b], G[:, b], av, t, Q, F, spec, obs, r, term, trunc, info)
 
 
 @specialise(soa.check_soa, what="the SIMD environment step")
