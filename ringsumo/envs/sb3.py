@@ -184,7 +184,8 @@ class SB3VecEnv(VecEnv):
 
     def _infos(self, info: dict, rows: Sequence[int] | None = None) -> list[dict[str, Any]]:
         rows = range(self.num_envs) if rows is None else rows
-        return [{key: value[i].item() for key, value in info.items()} for i in rows]
+        cols = {key: value.tolist() for key, value in info.items()}  # (Python numbers, one conversion a key)
+        return [{key: col[i] for key, col in cols.items()} for i in rows]
 
     def close(self) -> None:
         self.vec.close()
