@@ -1,17 +1,23 @@
-"""The pipeline's stress stage (ringsumo.pipeline.STRESS_SETTINGS) with and without SUMO's emissions device,
-measured side by side, setting by setting, in one run (compare the ratios; the machine is noisy).
+"""The pipeline's stress stage (ringsumo.pipeline.STRESS_SETTINGS) timed two ways side by side, setting by
+setting, in one run (compare the ratios; the machine is noisy):
 
     python benchmarks/bench_stress.py [--params-from RUN] [--seeds 3] [--workers 2] [--no-safety]
+    python benchmarks/bench_stress.py --against /work/venv/bin/python [--params-from RUN] ...
 
 Each setting's replication as the stage runs it (full horizons; no control, every controller as tuned and
-inside the safety layer): once with the emissions device on every vehicle (how every SUMO session ran before:
-the .sumocfg's option), once without (the coupling's sessions now: ringsumo.sumo.runner), alternating which goes
-first. ``--params-from``: a pipeline run's directory (its stress parameters, the twin-tuned ones); by default the
-controllers' own defaults. The two must give the same runs: the script checks every mean speed.
+inside the safety layer). By default: once with SUMO's emissions device on every vehicle (how every SUMO
+session ran before issue 29: the .sumocfg's option), once without (the coupling's sessions now:
+ringsumo.sumo.runner). ``--against PYTHON``: once under this interpreter's ringsumo and once under PYTHON's
+(another build, e.g. another checkout's venv), each setting in a fresh process of either, alternating which
+goes first; only the replication is timed, not the interpreter's start. ``--params-from``: a pipeline run's
+directory (its stress parameters, the twin-tuned ones); by default the controllers' own defaults. The two must
+give the same runs: the script checks every mean speed.
 """
 
 import argparse
 import json
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -24,12 +30,24 @@ from ringsumo.sumo.replicate import SAFETY_SUFFIX, replicate
 DEVICE = ("--device.emissions.probability", "1")
 
 
+def one_setting(i: int, controllers: dict, seeds: int, workers: int, options, tmp: Path):
+    """(wall [s], every run's (seed, controller, mean speed)) of setting i's replication."""
+    label, overrides = STRESS_SETTINGS[i]
+    sc = stress_scenario(PipelineConfig(), overrides).replace(name=f"stress{i}")
+    d = netgen.write_scenario_files(sc, tmp, f"stress{i}")["sumocfg"].parent
+    t = time.perf_counter()
+    rep = replicate(sc, controllers, d, range(seeds), workers=workers, sumo_options=options)
+    return time.perf_counter() - t, sorted((r.seed, r.controller, r.mean_speed) for r in rep.runs)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--params-from", help="a pipeline run's directory: its stress stage's parameters")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-safety", action="store_true", help="leave out the controllers inside the safety layer")
+    ap.add_argument("--against", metavar="PYTHON", help="time this build against PYTHON's (another ringsumo)")
+    ap.add_argument("--child", type=int, help=argparse.SUPPRESS)  # one setting, its figures as JSON on stdout
     a = ap.parse_args()
     if a.params_from:
         params = json.loads((Path(a.params_from) / "results.json").read_text())["stress"]["params"]
@@ -38,29 +56,48 @@ def main():
     controllers = dict(params)
     if not a.no_safety:
         controllers |= {f"{c}{SAFETY_SUFFIX}": p for c, p in params.items()}
-    cfg = PipelineConfig()
-    total = {"with device": 0.0, "without": 0.0}
-    print("| setting | with the device [s] | without [s] | ratio |\n|---|---|---|---|")
+    if a.child is not None:
+        with tempfile.TemporaryDirectory() as tmp:
+            wall, speeds = one_setting(a.child, controllers, a.seeds, a.workers, (), Path(tmp))
+        print(json.dumps({"wall": wall, "speeds": speeds}))
+        return
+    if a.against:
+        names = (f"{a.against}", "this build")  # before, after: the ratio is this build's time over the other's
+        argv = ["--seeds", str(a.seeds), "--workers", str(a.workers)]
+        argv += (["--params-from", a.params_from] if a.params_from else []) + (["--no-safety"] if a.no_safety else [])
+
+        def run(name, i, tmp):
+            py = sys.executable if name == "this build" else a.against
+            cmd = [py, str(Path(__file__).resolve()), *argv, "--child", str(i)]
+            out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+            r = json.loads(out.strip().splitlines()[-1])
+            return r["wall"], [tuple(x) for x in r["speeds"]]
+    else:
+        names = ("with device", "without")
+
+        def run(name, i, tmp):
+            opts = DEVICE if name == "with device" else ()
+            return one_setting(i, controllers, a.seeds, a.workers, opts, tmp)
+
+    total = dict.fromkeys(names, 0.0)
+    print(f"| setting | {names[0]} [s] | {names[1]} [s] | ratio |\n|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
-        for i, (label, overrides) in enumerate(STRESS_SETTINGS):
-            sc = stress_scenario(cfg, overrides).replace(name=f"stress{i}")
-            d = netgen.write_scenario_files(sc, Path(tmp), f"stress{i}")["sumocfg"].parent
+        for i, (label, _) in enumerate(STRESS_SETTINGS):
             walls, speeds = {}, {}
-            for name, opts in sorted((("with device", DEVICE), ("without", ())), reverse=bool(i % 2)):
-                t = time.perf_counter()
-                rep = replicate(sc, controllers, d, range(a.seeds), workers=a.workers, sumo_options=opts)
-                walls[name] = time.perf_counter() - t
-                speeds[name] = sorted((r.seed, r.controller, r.mean_speed) for r in rep.runs)
-            if speeds["with device"] != speeds["without"]:
-                raise SystemExit(f"{label}: the runs differ with and without the device")
+            for name in names if i % 2 == 0 else names[::-1]:
+                walls[name], speeds[name] = run(name, i, Path(tmp))
+            if speeds[names[0]] != speeds[names[1]]:
+                raise SystemExit(f"{label}: the runs differ between {names[0]} and {names[1]}")
             for k in walls:
                 total[k] += walls[k]
-            w, wo = walls["with device"], walls["without"]
+            w, wo = walls[names[0]], walls[names[1]]
             print(f"| {label} | {w:.1f} | {wo:.1f} | {wo / w:.2f} |", flush=True)
-    w, wo = total["with device"], total["without"]
+    w, wo = total[names[0]], total[names[1]]
     print(f"| **all six** | **{w:.1f}** | **{wo:.1f}** | **{wo / w:.2f}** |")
+    against = f"; against: {a.against}" if a.against else ""
     print(
-        f"\n{len(controllers)} controllers and no control, {a.seeds} seed(s) where SUMO is random, {a.workers} workers"
+        f"\n{len(controllers)} controllers and no control, {a.seeds} seed(s) where SUMO is random, "
+        f"{a.workers} workers{against}"
     )
 
 

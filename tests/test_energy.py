@@ -111,13 +111,33 @@ def test_sessions_run_without_the_emissions_device_and_read_the_same_fuel(tmp_pa
     _, _, av, system = internal_full_run(sc, "fs", p)
     runs, devices = [], []
     for extra in ((), ("--device.emissions.probability", "1")):
-        with SumoRing(sc, d, options=extra) as ring:
+        with SumoRing(sc, d, options=extra, energy=True) as ring:
             runs.append(ring.run(system, p, av, sc.warmup_steps, sc.horizon_steps))
             devices.append(ring.ls.vehicle.getParameter(ring.ids[0], "has.emissions.device"))
     assert devices == ["false", "true"]
     assert np.array_equal(runs[0].x, runs[1].x) and np.isfinite(runs[0].fuel_rate[sc.warmup_steps + 1 :]).all()
     assert np.array_equal(runs[0].fuel_rate, runs[1].fuel_rate, equal_nan=True)
     assert np.array_equal(runs[0].co2_rate, runs[1].co2_rate, equal_nan=True)
+
+
+@pytest.mark.parametrize("reader", ["getters", "subscriptions"])
+def test_sessions_read_fuel_only_when_asked(tmp_path, reader):
+    """SUMO's fuel is read only by a session that reports it (``energy``: validate's energy block); any other
+    session (replications, the stress stage, a search in SUMO) skips the getters and runs the same states."""
+    from ringsumo.ring import resolve_params
+    from ringsumo.sumo.validate import internal_full_run
+
+    sc = BUILTINS["sumo-twin"].replace(warmup_steps=300, horizon_steps=100)
+    d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
+    p = resolve_params(sc, "fs", None)
+    _, _, av, system = internal_full_run(sc, "fs", p)
+    runs = []
+    for energy_on in (True, False):
+        with SumoRing(sc, d, reader, energy=energy_on) as ring:
+            runs.append(ring.run(system, p, av, sc.warmup_steps, sc.horizon_steps))
+    assert np.array_equal(runs[0].x, runs[1].x) and np.array_equal(runs[0].v, runs[1].v)
+    assert np.isfinite(runs[0].fuel_rate[sc.warmup_steps + 1 :]).all()
+    assert np.isnan(runs[1].fuel_rate).all() and np.isnan(runs[1].co2_rate).all()
 
 
 def test_energy_sums_steps_after_the_first_state():

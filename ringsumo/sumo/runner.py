@@ -112,7 +112,8 @@ class SumoRun:
     leader: np.ndarray | None = None  # (steps+1, n) index of each vehicle's leader on its lane (several lanes)
     av_idx: np.ndarray | None = None  # the AVs the run controlled
     # SUMO's own fuel and CO2 of every vehicle and state [mg/s] (vehicle.getFuelConsumption, getCO2Emission: the
-    # step that ended in the state), read in the controlled horizon only; NaN elsewhere (ringsumo.metrics.energy)
+    # step that ended in the state), read in the controlled horizon of a session with ``energy`` only (validate);
+    # NaN elsewhere (ringsumo.metrics.energy)
     fuel_rate: np.ndarray | None = None
     co2_rate: np.ndarray | None = None
 
@@ -130,12 +131,25 @@ class SumoRing:
     same code on either, and gives the same trajectories to the bit.
     """
 
-    def __init__(self, sc: Scenario, files_dir: Path, reader: str = "getters", options=(), module=None, binary=None):
-        """``options``: more SUMO command-line options for this session (e.g. an --fcd-output)."""
+    def __init__(
+        self,
+        sc: Scenario,
+        files_dir: Path,
+        reader: str = "getters",
+        options=(),
+        module=None,
+        binary=None,
+        energy: bool = False,
+    ):
+        """``options``: more SUMO command-line options for this session (e.g. an --fcd-output). ``energy``: read
+        SUMO's own fuel and CO2 of every vehicle in the controlled horizon (SumoRun.fuel_rate, co2_rate: what
+        validate's energy block reports); off, they stay NaN and the session skips two getters a vehicle and
+        step (a fifth of a coupled step on sumo-twin, measured: docs/benchmarks.md)."""
         if reader not in ("subscriptions", "getters"):
             raise ValueError(reader)
         self.sc = sc
         self.reader = reader
+        self.energy = bool(energy)
         self.dir = Path(files_dir)
         self.options = [str(o) for o in options]
         check_version()
@@ -277,11 +291,13 @@ class SumoRing:
     # -- reading state ---------------------------------------------------------------------------------
     def _subscribe(self):
         tc = self.module.constants
+        # fuel and CO2 too where the session reads them (``energy``: every step of the horizon, read_energy), one
+        # message for all
+        names = [tc.VAR_SPEED, tc.VAR_LANEPOSITION]
+        if self.energy:
+            names += [tc.VAR_FUELCONSUMPTION, tc.VAR_CO2EMISSION]
         for vid in self.ids:
-            # fuel and CO2 too: the horizon reads them every step (read_energy), one message for all
-            self.ls.vehicle.subscribe(
-                vid, [tc.VAR_SPEED, tc.VAR_LANEPOSITION, tc.VAR_FUELCONSUMPTION, tc.VAR_CO2EMISSION]
-            )
+            self.ls.vehicle.subscribe(vid, names)
         self._tc = tc
 
     def read(self):
@@ -448,7 +464,7 @@ class SumoRing:
                     for k, i in enumerate(av_idx):
                         mine = lanes.leader_gap(X[t, i], X[t, i - 1], lane_length, sc.vehicle_length, min_gap[i])
                         rec.leader_diff = max(rec.leader_diff, abs(mine - gap[k]))
-            self.advance(rec, t, energy=system is not None)
+            self.advance(rec, t, energy=self.energy and system is not None)
             if on_step is not None:
                 on_step(t + 1, X[t + 1], V[t + 1])
             if task is not None and (t + 1) % PROGRESS_EVERY == 0:

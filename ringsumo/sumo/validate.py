@@ -179,7 +179,7 @@ def validate(
     internal_wall = time.perf_counter() - t0
     twin = sc.twin  # SUMO drives its humans as the internal simulator does (IDM, or Krauss with sigma 0)
     try:
-        with SumoRing(sc, files_dir, reader, sumo_options) as ring:
+        with SumoRing(sc, files_dir, reader, sumo_options, energy=True) as ring:  # its energy block: SUMO's fuel
             # SUMO's own drivers (not the twin) form their own jam: the AVs are placed on SUMO's state
             sr = ring.run(system, params, av_idx if twin else None, sc.warmup_steps, sc.horizon_steps)
     except SimulationError as e:
