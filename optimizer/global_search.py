@@ -12,7 +12,9 @@ to the bit however the population is batched.
 
 from __future__ import annotations
 
+import math
 import time
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -26,6 +28,138 @@ from .optimize import LBFGSB_FTOL, LBFGSB_GTOL, OptimizeResult, UnitBox, check_s
 DEFAULT_BUDGET = 6000  # rollouts the population search may spend
 DEFAULT_POPSIZE = 24  # per generation: large enough to see past the kinks, one batched call on two cores
 DEFAULT_SIGMA0 = 0.25  # initial step size, in units of each parameter's range
+
+
+def default_popsize(n_params: int) -> int:
+    """pycma's own population size for ``n_params`` parameters: 4 + floor(3 ln n)."""
+    return 4 + int(3 * np.log(n_params))
+
+
+@dataclass
+class Population:
+    """What a population search evaluated: every point (in the unit box), its objective and mean speed, and per
+    generation the best so far; ``stop``: why it ended; ``interrupted``: the signal that ended it, if one did."""
+
+    U: list = field(default_factory=list)  # per generation, (popsize, n) points in the unit box
+    F: list = field(default_factory=list)  # per generation, (popsize,) objectives (+inf: not finite)
+    M: list = field(default_factory=list)  # per generation, (popsize,) mean speeds
+    history: list = field(default_factory=list)  # (generation, best objective, its mean speed, wall_s so far)
+    n_evals: int = 0
+    stop: str = ""
+    interrupted: str | None = None
+
+
+def population_search(
+    evaluate: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    p0,
+    box,
+    budget: int,
+    popsize: int,
+    sigma0: float = DEFAULT_SIGMA0,
+    seed: int = 0,
+    progress: Callable[[int, float, float, int], None] | None = None,
+    keep_best_on_interrupt: bool = False,
+) -> Population:
+    """CMA-ES (pycma) on the unit box of ``box`` from ``p0``: generations of ``popsize`` points while the next
+    one fits in ``budget`` evaluations. ``evaluate(P)`` takes a generation's parameters (popsize, n) and returns
+    their objectives (to minimise; a non-finite one counts as +inf) and mean speeds. ``progress(generation, best
+    objective, its mean speed, evaluations so far)`` after every generation. ``keep_best_on_interrupt``: an
+    interrupt (KeyboardInterrupt, SIGTERM through ringsumo.errors) ends the search with what it evaluated."""
+    import cma  # pycma, the well-kept reference implementation
+
+    unit = UnitBox(box)
+    t0 = time.perf_counter()
+    es = cma.CMAEvolutionStrategy(
+        unit.to_unit(p0),
+        sigma0,
+        {
+            "bounds": [0.0, 1.0],
+            "popsize": popsize,
+            "seed": seed + 1,  # pycma reads seed 0 as "from the clock"
+            "maxfevals": budget,
+            "verbose": -9,
+        },
+    )
+    pop = Population()
+    best_f, best_m = np.inf, np.nan
+    try:
+        while not es.stop() and pop.n_evals + popsize <= budget:
+            U = np.clip(np.asarray(es.ask()), 0.0, 1.0)
+            f, m = evaluate(unit.from_unit(U))
+            F = np.where(np.isfinite(f), f, np.inf)
+            es.tell(list(U), list(F))
+            pop.n_evals += len(U)
+            pop.U.append(U)
+            pop.F.append(F)
+            pop.M.append(np.asarray(m, dtype=float))
+            k = int(np.argmin(F))
+            if F[k] < best_f or not pop.history:
+                best_f, best_m = float(F[k]), float(pop.M[-1][k])
+            pop.history.append((len(pop.history) + 1, best_f, best_m, time.perf_counter() - t0))
+            if progress:
+                progress(len(pop.history), best_f, best_m, pop.n_evals)
+    except KeyboardInterrupt as e:
+        if not keep_best_on_interrupt:
+            raise
+        pop.interrupted = signal_name(e)
+    pop.stop = ", ".join(f"{k}" for k in es.stop()) or ("interrupted" if pop.interrupted else "budget spent")
+    return pop
+
+
+def cma_search(
+    evaluate: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    x0,
+    bounds,
+    controller: str,
+    param_names,
+    budget: int,
+    popsize: int | None = None,
+    sigma0: float = DEFAULT_SIGMA0,
+    seed: int = 0,
+    progress: Callable[[int, float, float, int], None] | None = None,
+    keep_best_on_interrupt: bool = False,
+) -> OptimizeResult:
+    """The global search's CMA-ES alone, on any objective: ``evaluate`` as in :func:`population_search` (a
+    simulator this package does not know, say: ``ringsumo optimize --in sumo`` hands SUMO runs), no gradient and
+    so no polish. ``popsize``: pycma's default (:func:`default_popsize`) if None, at most ``budget``. The result:
+    the best point evaluated, its objective and mean speed as ``evaluate`` gave them (``x0`` with a NaN
+    objective if an interrupt came before the first generation)."""
+    p0 = np.asarray(x0, dtype=float)
+    box = tuple((float(lo), float(hi)) for lo, hi in bounds)
+    popsize = min(popsize or default_popsize(p0.size), budget)
+    if popsize < 2:
+        raise ValueError(f"a generation needs at least 2 points (budget {budget}, popsize {popsize})")
+    unit = UnitBox(box)
+    t0 = time.perf_counter()
+    pop = population_search(evaluate, p0, box, budget, popsize, sigma0, seed, progress, keep_best_on_interrupt)
+    if pop.U:
+        U_all, F_all, M_all = np.concatenate(pop.U), np.concatenate(pop.F), np.concatenate(pop.M)
+        k = int(np.argmin(F_all))
+        params, f, m = unit.from_unit(U_all[k]), float(F_all[k]), float(M_all[k])
+    else:
+        params, f, m = p0, math.nan, math.nan
+    message = (
+        f"CMA-ES: {len(pop.history)} generations of {popsize}, {pop.n_evals} evaluations ({pop.stop}); best {f:.6e}"
+    )
+    if pop.interrupted:
+        message = f"interrupted by {pop.interrupted}: the best point evaluated so far. " + message
+    return OptimizeResult(
+        controller=controller,
+        params=params,
+        param_names=tuple(param_names),
+        objective=f,
+        mean_speed=m,
+        n_evals=pop.n_evals,
+        n_iter=len(pop.history),
+        wall_s=time.perf_counter() - t0,
+        message=message,
+        success=not pop.interrupted,
+        x0=p0,
+        history=pop.history,
+        method="global",
+        n_rollouts=pop.n_evals,
+        interrupted_by=pop.interrupted,
+    )
 
 
 def global_optimize(
@@ -52,49 +186,20 @@ def global_optimize(
 
     ``keep_best_on_interrupt``: as in :func:`~ringsumo.optimizer.optimize.optimize`, an interrupt ends the
     search with the best point evaluated so far (population members and polishing steps alike)."""
-    import cma  # pycma, the well-kept reference implementation
-
     spec = problem.spec
     p0, box = check_start(spec, x0, bounds)
     unit = UnitBox(box)
     if budget < popsize:
         raise ValueError(f"budget ({budget}) must be at least one generation ({popsize} rollouts)")
     t0 = time.perf_counter()
-    es = cma.CMAEvolutionStrategy(
-        unit.to_unit(p0),
-        sigma0,
-        {
-            "bounds": [0.0, 1.0],
-            "popsize": popsize,
-            "seed": seed + 1,  # pycma reads seed 0 as "from the clock"
-            "maxfevals": budget,
-            "verbose": -9,
-        },
-    )
-    history: list[tuple[int, float, float, float]] = []  # (generation, best objective, its speed, wall_s)
-    seen_u, seen_f, seen_m = [], [], []
-    n_rollouts = 0
-    interrupted = None
-    try:
-        while not es.stop() and n_rollouts + popsize <= budget:
-            U = np.clip(np.asarray(es.ask()), 0.0, 1.0)
-            r = evaluate_loss(problem, unit.from_unit(U))
-            F = np.where(np.isfinite(r.loss), r.loss, np.inf)
-            es.tell(list(U), list(F))
-            n_rollouts += len(U)
-            seen_u.append(U)
-            seen_f.append(F)
-            seen_m.append(r.mean_speed)
-            k = int(np.argmin(np.concatenate(seen_f)))
-            best_f = float(np.concatenate(seen_f)[k])
-            best_m = float(np.concatenate(seen_m)[k])
-            history.append((len(history) + 1, best_f, best_m, time.perf_counter() - t0))
-            if progress:
-                progress(len(history), best_f, best_m, n_rollouts)
-    except KeyboardInterrupt as e:
-        if not keep_best_on_interrupt:
-            raise
-        interrupted = signal_name(e)
+
+    def rollouts(P):
+        r = evaluate_loss(problem, P)
+        return r.loss, r.mean_speed
+
+    pop = population_search(rollouts, p0, box, budget, popsize, sigma0, seed, progress, keep_best_on_interrupt)
+    history, n_rollouts, interrupted = pop.history, pop.n_evals, pop.interrupted
+    seen_u, seen_f, seen_m = pop.U, pop.F, pop.M
     if not seen_u:  # interrupted before the first generation finished: the start is all there is
         r = evaluate_loss(problem, p0)
         seen_u, seen_f, seen_m = [unit.to_unit(p0)[None]], [np.atleast_1d(r.loss)], [np.atleast_1d(r.mean_speed)]
@@ -145,7 +250,7 @@ def global_optimize(
             break
     wall = time.perf_counter() - t0
     final = evaluate_loss(problem, best.params)
-    stop = ", ".join(f"{k}" for k in es.stop()) or ("interrupted" if interrupted and not polished else "budget spent")
+    stop = pop.stop  # (an interrupt in the population search leaves nothing polished)
     message = (
         f"CMA-ES: {len(history)} generations of {popsize}, {n_rollouts} rollouts ({stop}); best "
         f"{float(F_all[order[0]]):.6e}; polished {len(polished)} point(s) with adjoint L-BFGS-B "

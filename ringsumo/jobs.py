@@ -337,6 +337,7 @@ def optimize_ensemble_job(ens, controller: str, out: Path, opts: OptimizeOptions
     res = {
         "scenario": ens.base.name,
         "controller": controller,
+        "in": "internal",
         **_optimisation_record(o),
         "ensemble": ens.to_dict(),
         "members": members,
@@ -365,12 +366,181 @@ def optimize_job(
 ) -> dict:
     o = optimize_scenario(sc, controller, opts)
     r = run(sc, controller, o.params)
-    res = {"scenario": sc.name, "controller": controller, **_optimisation_record(o), **run_record(sc, r)}
+    res = {
+        "scenario": sc.name,
+        "controller": controller,
+        "in": "internal",
+        **_optimisation_record(o),
+        **run_record(sc, r),
+    }
     write_config(out, sc, controller, o.params, **opts.record(scenario_spec(sc, controller)))
     if figures:
         figures_for_run(out, sc, r, f"{controller} optimised")
     if trajectories:
         write_run_trajectories(out, sc, r)
+    write_results(out, res)
+    return res
+
+
+def optimize_in_sumo(
+    sc: Scenario,
+    controller: str,
+    opts: OptimizeOptions,
+    seeds,
+    files_dir: Path,
+    workers: int = 1,
+    scheduler: str = "",
+    popsize: int | None = None,
+) -> dict:
+    """``optimize --in sumo``: CMA-ES (optimizer.global_search.cma_search) whose every candidate is scored by
+    SUMO runs at its parameters (ringsumo.sumo.inloop: the loss on SUMO's recorded horizon, collisions
+    penalised), one a seed, every candidate on the same seeds from the same saved warm-ups; the runs of a
+    generation on ``workers`` processes or a Dask ``scheduler``, which start once for the whole search.
+    ``opts.budget``: candidates. Returns the search's record (results.json's fields, without the internal run)."""
+    import time
+
+    from ringsumo.optimizer.global_search import cma_search, default_popsize
+    from ringsumo.optimizer.optimize import check_start
+
+    from .parallel import pool
+    from .progress import Task
+    from .sumo import inloop
+    from .sumo.replicate import summarize
+
+    spec = scenario_spec(sc, controller)
+    p0, box = check_start(spec, opts.x0, opts.bounds)
+    budget = int(opts.budget or 1)
+    size = min(popsize or default_popsize(spec.n_params), budget)
+    run_seeds, deterministic = inloop.seeds_to_run(sc, seeds)
+    tag = f"  [{sc.name} {controller} in SUMO: {sc.sumo.label()}]"
+    evaluations: list[dict] = []
+    best: dict = {}
+    t0 = time.perf_counter()
+    with inloop.state_folder() as tmp, pool(workers, scheduler, field="scheduler") as pmap:
+        warm: dict[int, inloop.WarmState] = {}
+        tasks = [inloop.WarmTask(sc, k, str(files_dir), tmp) for k in run_seeds]
+        with Task(_log, f"{tag} warm-ups", len(tasks), "seeds") as task:
+            for i, w in enumerate(pmap(inloop.warm_up, tasks), 1):
+                warm[w.seed] = w
+                task.update(i, f"{tag} warm-up of seed {w.seed} saved; no control {w.baseline.mean_speed:.4f} m/s")
+        base_speed = float(np.mean([float(warm[k].baseline.mean_speed or np.nan) for k in run_seeds]))
+        warmup_s = time.perf_counter() - t0
+        runs_total = (budget // size) * size * len(run_seeds)
+        with Task(_log, tag, runs_total, "SUMO runs") as task:
+            done = 0
+
+            def evaluate(P):
+                nonlocal done
+                generation = len(evaluations) // size + 1
+                jobs_ = [
+                    inloop.EvalTask(sc, controller, tuple(float(x) for x in p), warm[k], str(files_dir), j)
+                    for j, p in enumerate(P)
+                    for k in run_seeds
+                ]
+                per: list[dict[int, inloop.Evaluation]] = [{} for _ in P]
+                for e in pmap(inloop.evaluate, jobs_):
+                    per[e.key][e.seed] = e
+                    done += 1
+                    task.update(done)
+                F, M = np.empty(len(P)), np.empty(len(P))
+                for j, p in enumerate(P):
+                    runs = [per[j][k] for k in run_seeds]
+                    F[j] = float(np.mean([r.objective for r in runs]))
+                    ok = [float(r.result.mean_speed or np.nan) for r in runs if r.result.ok]
+                    M[j] = float(np.mean(ok)) if len(ok) == len(runs) else np.nan
+                    evaluations.append(
+                        {
+                            "generation": generation,
+                            "params": [float(x) for x in p],
+                            "objective": F[j],
+                            "mean_speed": None if np.isnan(M[j]) else M[j],
+                            "seeds": list(run_seeds),
+                            "per_seed_objective": [r.objective for r in runs],
+                        }
+                    )
+                    if np.isfinite(F[j]) and (not best or F[j] < best["objective"]):
+                        best.update(objective=F[j], params=np.asarray(p, dtype=float), runs=runs)
+                return F, M
+
+            def progress(gen: int, f: float, m: float, n: int) -> None:
+                gain = f"  gain {m - base_speed:+.3f} m/s" if np.isfinite(m) else ""
+                task.update(
+                    done,
+                    f"{tag} generation {gen:3d}  candidates {n:4d}/{budget}  best objective {f:.6e}  mean speed "
+                    f"{m:.4f} m/s{gain}",
+                    f"best {f:.6g}, {m:.3f} m/s",
+                )
+
+            o = cma_search(
+                evaluate,
+                p0,
+                box,
+                controller,
+                spec.param_names,
+                budget,
+                size,
+                seed=opts.seed,
+                progress=progress,
+                keep_best_on_interrupt=opts.keep_best_on_interrupt,
+            )
+    summary = None
+    per_seed: list[dict] = []
+    if best and np.array_equal(best["params"], o.params):
+        results = [r.result for r in best["runs"]] + [warm[k].baseline for k in run_seeds]
+        summary = summarize(results, controller, deterministic).to_json()
+        per_seed = [r.to_json() for r in best["runs"]]
+    return {
+        "o": o,
+        "in": "sumo",
+        "budget": budget,
+        "popsize": size,
+        "seeds": [int(k) for k in seeds],
+        "seeds_run": run_seeds,
+        "deterministic": deterministic,
+        "sumo_setting": sc.sumo.label(),
+        "sumo": {
+            "summary": summary,
+            "per_seed": per_seed,
+            "baseline": [{"objective": warm[k].baseline_objective, **warm[k].baseline.to_json()} for k in run_seeds],
+        },
+        "evaluations": evaluations,
+        "warmup_s": warmup_s,
+    }
+
+
+def optimize_in_sumo_job(
+    sc: Scenario,
+    controller: str,
+    out: Path,
+    opts: OptimizeOptions,
+    seeds,
+    workers: int = 1,
+    scheduler: str = "",
+    popsize: int | None = None,
+) -> dict:
+    """``optimize --in sumo``: SUMO's files into out/sumo (one .sumocfg a seed beside them), the search
+    (:func:`optimize_in_sumo`), then results.json in the shape of a normal optimize's (params, objective,
+    n_evals, wall_s, optimization, ...; the internal simulator's run at the parameters beside it) with ``in``,
+    the seeds, the budget and SUMO's figures of the best candidate against no control on the same seeds."""
+    from .sumo import netgen
+    from .sumo.replicate import write_seed_configs
+
+    sumo_dir = netgen.write_scenario_files(sc, out, "sumo")["sumocfg"].parent
+    write_seed_configs(sc, sumo_dir, seeds)
+    rec = optimize_in_sumo(sc, controller, opts, seeds, sumo_dir, workers, scheduler, popsize)
+    o = rec.pop("o")
+    r = run(sc, controller, o.params)
+    internal = {k: v for k, v in run_record(sc, r).items() if k != "objective"}  # the objective is SUMO's
+    res = {"scenario": sc.name, "controller": controller, "in": rec.pop("in"), **_optimisation_record(o), **internal}
+    res |= rec
+    write_config(
+        out,
+        sc,
+        controller,
+        o.params,
+        **{**opts.record(scenario_spec(sc, controller)), "budget": rec["budget"]},
+        **{"in": "sumo", "seeds": rec["seeds"], "popsize": rec["popsize"]},
+    )
     write_results(out, res)
     return res
 

@@ -1,11 +1,13 @@
 """Independent tasks on a local process pool or a Dask scheduler, results as they finish.
 
-One place for the choice, used by the SUMO replications (ringsumo.sumo.replicate). Workers are fresh
+One place for the choice, used by the SUMO replications (ringsumo.sumo.replicate) and, kept open across calls
+(:func:`pool`), by the search in SUMO (ringsumo.jobs.optimize_in_sumo). Workers are fresh
 interpreters (spawn): libsumo allows one simulation a process, and no libsumo state may be forked.
 """
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Generator, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
@@ -71,3 +73,62 @@ def _dask(fn, items, scheduler: str, field: str):
             yield f.result()
     finally:
         client.close()
+
+
+@contextlib.contextmanager
+def pool(workers: int = 1, scheduler: str = "", field: str = "scheduler"):
+    """``with pool(2) as pmap: for r in pmap(fn, items): ...``: :func:`map_unordered`, but the worker processes
+    (or the Dask client) start once and serve every call inside the block (a search maps each generation: a
+    fresh pool a generation would pay the workers' start, imports and kernel loading again and again). One
+    worker and no scheduler: every call runs in this process. An interrupt in a call stops the workers at once."""
+    if scheduler:
+        try:
+            from distributed import Client
+            from distributed import as_completed as dask_completed
+        except ImportError:
+            raise ConfigError(field, "needs Dask: pip install 'ringsumo[dask]'") from None
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as e:
+            raise ConfigError(field, f"cannot reach Dask scheduler {scheduler}: {e}") from None
+
+        def on_dask(fn, items):
+            futs = [client.submit(fn, it, pure=False) for it in items]
+            for f in dask_completed(futs):
+                yield f.result()
+
+        try:
+            yield on_dask
+        finally:
+            client.close()
+        return
+    if workers <= 1:
+        yield lambda fn, items: (fn(it) for it in items)
+        return
+    import multiprocessing
+
+    ex = ProcessPoolExecutor(
+        max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=ignore_sigint
+    )
+    interrupted = False
+
+    def on_pool(fn, items):
+        nonlocal interrupted
+        futs = [ex.submit(fn, it) for it in items]
+        try:
+            for f in as_completed(futs):
+                yield f.result()
+        except (KeyboardInterrupt, GeneratorExit):
+            interrupted = True
+            terminate_children()
+            raise
+
+    try:
+        yield on_pool
+    except KeyboardInterrupt:
+        interrupted = True
+        terminate_children()
+        raise
+    finally:
+        if not interrupted:
+            ex.shutdown(cancel_futures=True)

@@ -119,6 +119,24 @@ def test_optimize_and_gradient_results_are_documented(tmp_path):
     assert g["check"] == "complex_step" and _undocumented(g, doc) == []
 
 
+def test_optimize_in_sumo_results_are_documented(tmp_path):
+    """optimize --in sumo (real SUMO, a short horizon, two generations of two candidates on two seeds)."""
+    doc = _documented()
+    sc = load_scenario("sumo-twin", {"horizon_steps": 100, "warmup_steps": 300, "sumo": {"speed_dev": 0.1}})
+    opts = jobs.OptimizeOptions(budget=4)
+    res = jobs.optimize_in_sumo_job(sc, "fs", tmp_path, opts, [0, 1], popsize=2)
+    assert res["in"] == "sumo" and _undocumented(res, doc) == []
+    assert _undocumented(res["optimization"], doc) == []
+    _check_energy(res["energy"], doc)
+    assert _undocumented(res["sumo"], doc) == [] and _undocumented(res["sumo"]["summary"], doc) == []
+    assert _undocumented(res["sumo"]["per_seed"][0], doc) == [] and _undocumented(res["sumo"]["baseline"][0], doc) == []
+    assert _undocumented(res["evaluations"][0], doc) == []
+    seeds = {f for f in _files(tmp_path) if re.fullmatch(r"ring\.seed\d+\.sumocfg", f)}
+    assert len(seeds) == 2 and "ring.seed<K>.sumocfg" in doc
+    assert _undocumented(_files(tmp_path) - seeds, doc) == []
+    assert _undocumented(json.loads((tmp_path / "config.json").read_text()), doc) == []
+
+
 def test_typed_results_are_documented_field_by_field():
     """Every field of the typed results that reaches results.json has its line in docs/results.md, whether or
     not a short run above happened to fill it."""

@@ -82,7 +82,6 @@ class SeedTask:
 def run_seed(task: SeedTask) -> list[SeedResult]:
     """SUMO's warm-up for this seed once, saved; then no control and every controller from the saved state."""
     sc = task.scenario.replace(sumo=dataclasses.replace(task.scenario.sumo, seed=task.seed))
-    w, h = sc.warmup_steps, sc.horizon_steps
     out: list[SeedResult] = []
     names = ["none"] + [c for c, _ in task.controllers if c != "none"]
     params = dict(task.controllers)
@@ -91,15 +90,11 @@ def run_seed(task: SeedTask) -> list[SeedResult]:
         with tempfile.TemporaryDirectory() as tmp:
             state = Path(tmp) / "warmup.xml"
             files = Path(task.files_dir)
-            with SumoRing(sc, files, options=[*_state_options(), *task.sumo_options]) as ring:
-                rec = _Recorder(ring, w + h)
-                _warm_up(ring, rec, w)
-                ring.save_state(state)
-            av_idx = place_avs(sc, rec.V[w])
+            av_idx = place_avs(sc, save_warmup(sc, files, state, task.sumo_options))
             for name in names:
                 t1 = time.perf_counter()
                 try:
-                    out.append(_run_from_state(sc, task, name, params, state, w, h, av_idx))
+                    out.append(_run_from_state(sc, task, name, params, state, av_idx))
                 except SimulationError as e:  # this controller's run only: the others start from the state too
                     out.append(SeedResult(name, task.seed, error=str(e), wall_s=time.perf_counter() - t1))
     except SimulationError as e:
@@ -108,14 +103,27 @@ def run_seed(task: SeedTask) -> list[SeedResult]:
     return out
 
 
-def _run_from_state(sc: Scenario, task: SeedTask, name: str, params: dict, state: Path, w: int, h: int, av_idx):
-    """One controller's (or no control's) horizon from the seed's saved warm-up, in a SUMO session of its own."""
+def save_warmup(sc: Scenario, files: Path, state: Path, sumo_options=()) -> np.ndarray:
+    """SUMO's warm-up of ``sc`` (its seed) from the inserted state, saved to ``state`` at full precision with the
+    random number generators; returns the speeds at its end (where the AVs are placed)."""
+    w = sc.warmup_steps
+    with SumoRing(sc, files, options=[*_state_options(), *sumo_options]) as ring:
+        rec = _Recorder(ring, w + sc.horizon_steps)
+        _warm_up(ring, rec, w)
+        ring.save_state(state)
+    return rec.V[w]
+
+
+def horizon_from_state(sc: Scenario, files: Path, name: str, params, state: Path, av_idx, sumo_options=()):
+    """One controller's (``name``: a controller, "C+safety", or "none") horizon from a saved warm-up (or the
+    warm-up driven again where the saved state cannot hold it: shares_warmup), in a SUMO session of its own;
+    (the run from the first horizon state on, the system that drove the AVs or None, its parameters)."""
     t1 = time.perf_counter()
-    files = Path(task.files_dir)
+    w, h = sc.warmup_steps, sc.horizon_steps
     shared = shares_warmup(sc)
     system = p = None
     load = ["--load-state", str(state)] if shared else []
-    with SumoRing(sc, files, options=[*load, *task.sumo_options]) as ring:
+    with SumoRing(sc, Path(files), options=[*load, *sumo_options]) as ring:
         rec = _Recorder(ring, w + h)
         if shared:
             ring.resume(rec, w)
@@ -126,10 +134,18 @@ def _run_from_state(sc: Scenario, task: SeedTask, name: str, params: dict, state
         else:
             controller, safe = split_safety(name)
             system = RingSystem.from_scenario(sc.replace(safety=safe or sc.safety), controller, av_idx)
-            p = resolve_params(sc, controller, params[name])
+            p = resolve_params(sc, controller, params)
             ring.drive(rec, w, h, system, p, av_idx)
     run = rec.finish(time.perf_counter() - t1, av_idx if name != "none" else (), first=w)
-    result = _result(sc, name, task.seed, run)
+    return run, system, p
+
+
+def _run_from_state(sc: Scenario, task: SeedTask, name: str, params: dict, state: Path, av_idx):
+    """One controller's (or no control's) horizon from the seed's saved warm-up, in a SUMO session of its own."""
+    run, system, p = horizon_from_state(
+        sc, Path(task.files_dir), name, params.get(name), state, av_idx, task.sumo_options
+    )
+    result = seed_result(sc, name, task.seed, run)
     if system is not None and system.safety is not None:
         result.safety_binds = system.safety_binds(run.gaps, run.v, p, run.leader)
     return result
@@ -166,7 +182,8 @@ def _state_options() -> list[str]:
     return ["--save-state.precision", str(STATE_PRECISION), "--save-state.rng", "true"]
 
 
-def _result(sc: Scenario, name: str, seed: int, run) -> SeedResult:
+def seed_result(sc: Scenario, name: str, seed: int, run) -> SeedResult:
+    """What a replication reports of one run (from the first horizon state on): speeds, gaps, TTC, brakings."""
     V, G = run.v, run.gaps
     leader = run.leader if run.leader is not None else (np.arange(sc.n_vehicles) - 1) % sc.n_vehicles
     s = safety(V, G, leader, sc.dt, skip_leader=bool(sc.geo.driven))
