@@ -2,14 +2,15 @@
 setting, in one run (compare the ratios; the machine is noisy):
 
     python benchmarks/bench_stress.py [--params-from RUN] [--seeds 3] [--workers 2] [--no-safety]
-    python benchmarks/bench_stress.py --against /work/venv/bin/python [--params-from RUN] ...
+    python benchmarks/bench_stress.py --against OTHER/venv/bin/python [--repeat 2] [--params-from RUN] ...
 
 Each setting's replication as the stage runs it (full horizons; no control, every controller as tuned and
 inside the safety layer). By default: once with SUMO's emissions device on every vehicle (how every SUMO
 session ran before issue 29: the .sumocfg's option), once without (the coupling's sessions now:
 ringsumo.sumo.runner). ``--against PYTHON``: once under this interpreter's ringsumo and once under PYTHON's
 (another build, e.g. another checkout's venv), each setting in a fresh process of either, alternating which
-goes first; only the replication is timed, not the interpreter's start. ``--params-from``: a pipeline run's
+goes first; only the replication is timed, not the interpreter's start. ``--repeat R``: each setting R times
+each way (alternating), the least time kept. ``--params-from``: a pipeline run's
 directory (its stress parameters, the twin-tuned ones); by default the controllers' own defaults. The two must
 give the same runs: the script checks every mean speed.
 """
@@ -47,6 +48,7 @@ def main():
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-safety", action="store_true", help="leave out the controllers inside the safety layer")
     ap.add_argument("--against", metavar="PYTHON", help="time this build against PYTHON's (another ringsumo)")
+    ap.add_argument("--repeat", type=int, default=1, help="time each setting R times each way, keep the least")
     ap.add_argument("--child", type=int, help=argparse.SUPPRESS)  # one setting, its figures as JSON on stdout
     a = ap.parse_args()
     if a.params_from:
@@ -83,9 +85,11 @@ def main():
     print(f"| setting | {names[0]} [s] | {names[1]} [s] | ratio |\n|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for i, (label, _) in enumerate(STRESS_SETTINGS):
-            walls, speeds = {}, {}
-            for name in names if i % 2 == 0 else names[::-1]:
-                walls[name], speeds[name] = run(name, i, Path(tmp))
+            walls, speeds = dict.fromkeys(names, float("inf")), {}
+            for r in range(a.repeat):
+                for name in names if (i + r) % 2 == 0 else names[::-1]:
+                    wall, speeds[name] = run(name, i, Path(tmp))
+                    walls[name] = min(walls[name], wall)
             if speeds[names[0]] != speeds[names[1]]:
                 raise SystemExit(f"{label}: the runs differ between {names[0]} and {names[1]}")
             for k in walls:
@@ -97,7 +101,7 @@ def main():
     against = f"; against: {a.against}" if a.against else ""
     print(
         f"\n{len(controllers)} controllers and no control, {a.seeds} seed(s) where SUMO is random, "
-        f"{a.workers} workers{against}"
+        f"{a.workers} workers{against}; the least of {a.repeat} time(s) each way"
     )
 
 
