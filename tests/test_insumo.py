@@ -186,3 +186,18 @@ def test_the_search_on_two_workers_is_the_search_in_one_process(cli, tmp_path):
         res.append(json.loads((out / "results.json").read_text()))
     assert res[0]["evaluations"] == res[1]["evaluations"] and res[0]["params"] == res[1]["params"]
     assert res[0]["sumo"]["summary"] == res[1]["sumo"]["summary"]
+
+
+def test_a_smaller_budget_is_the_first_generations_of_a_larger_one(tmp_path):
+    """The search with --budget B evaluates the first B candidates (whole generations) of the search with a larger
+    budget, to the bit: the same seed, the same generations (examples/insumo_study.py reads the smaller budgets'
+    results from the largest run so)."""
+    from ringsumo import jobs
+
+    sc = load_scenario("sumo-twin", {**SHORT, "sumo": {"speed_dev": 0.1}})
+    d = netgen.write_scenario_files(sc, tmp_path, "net")["sumocfg"].parent
+    ev = [
+        jobs.optimize_in_sumo(sc, "fs", jobs.OptimizeOptions(budget=b), [0], d, popsize=2)["evaluations"]
+        for b in (4, 6)
+    ]
+    assert len(ev[0]) == 4 and len(ev[1]) == 6 and ev[0] == ev[1][:4]
