@@ -97,5 +97,6 @@ nav:
       - Robustness study, its output: robustness_study.md
       - Training across driver models, its output: robust_training_study.md
       - Training across driver models with the TTC term, its output: robust_training_ttc_study.md
+      - Training against a search in SUMO, its output: robust_training_insumo_study.md
       - Gradient growth: gradient_growth.md
       - Benchmarks: benchmarks.md
