@@ -201,3 +201,27 @@ def test_a_smaller_budget_is_the_first_generations_of_a_larger_one(tmp_path):
         for b in (4, 6)
     ]
     assert len(ev[0]) == 4 and len(ev[1]) == 6 and ev[0] == ev[1][:4]
+
+
+@pytest.mark.slow
+def test_an_interrupt_keeps_the_best_candidate_and_stops_the_workers(tmp_path):
+    """SIGINT during a generation on the pool: exit 130, results.json with the best of the finished generations,
+    marked interrupted; the generation under way is dropped and its workers stopped."""
+    import signal
+
+    from conftest import start_cli
+
+    out = tmp_path / "run"
+    p = start_cli("optimize", "--in", "sumo", *TINY, "--set", "horizon_steps=2000", *KRAUSS, "--budget", "40",
+                  "--popsize", "4", "--seeds", "2", "--workers", "2", "--out", out)  # fmt: skip
+    assert p.stderr is not None
+    for line in p.stderr:
+        if "generation   2" in line:
+            p.send_signal(signal.SIGINT)
+            break
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    res = json.loads((out / "results.json").read_text())
+    assert res["interrupted"] and res["interrupted_by"] == "SIGINT"
+    assert res["n_evals"] % 4 == 0 and len(res["evaluations"]) == res["n_evals"] >= 8
+    assert res["params"] == min(res["evaluations"], key=lambda e: e["objective"])["params"]
