@@ -457,6 +457,7 @@ def test_netgen_refuses_a_non_empty_out_and_takes_set(cli, tmp_path):
     assert not (tmp_path / "n2").exists()
 
 
+@pytest.mark.slow  # (compiles groups in processes of their own: the quick suite's longest test)
 def test_warm_by_group_in_processes_side_by_side(cli):
     """``warm --for`` compiles (here: loads) the named groups' units, each place's forward run first and the rest
     in spawned processes; every unit of the groups is reported once, on a progress line of its own."""

@@ -62,6 +62,7 @@ def test_krauss_reproduces_sumo(controller, tmp_path):
     assert res.agree is True
 
 
+@pytest.mark.slow  # (compiles the Krauss adjoint and its complex step, which no other quick test needs)
 @pytest.mark.parametrize("controller", ["fs", "linear"])
 def test_krauss_adjoint_equals_complex_step(controller):
     sc = harsh(warmup_steps=300, horizon_steps=500)
