@@ -57,16 +57,21 @@ def map_unordered(
             ex.shutdown(cancel_futures=True)
 
 
-def _dask(fn, items, scheduler: str, field: str):
+def _dask_client(scheduler: str, field: str):
+    """(a Dask client of ``scheduler``, Dask's as_completed), or a ConfigError naming ``field``."""
     try:
         from distributed import Client
         from distributed import as_completed as dask_completed
     except ImportError:
         raise ConfigError(field, "needs Dask: pip install 'ringsumo[dask]'") from None
     try:
-        client = Client(scheduler, timeout="20s")
+        return Client(scheduler, timeout="20s"), dask_completed
     except (OSError, TimeoutError, ValueError) as e:
         raise ConfigError(field, f"cannot reach Dask scheduler {scheduler}: {e}") from None
+
+
+def _dask(fn, items, scheduler: str, field: str):
+    client, dask_completed = _dask_client(scheduler, field)
     try:
         futs = [client.submit(fn, it, pure=False) for it in items]
         for f in dask_completed(futs):
@@ -82,15 +87,7 @@ def pool(workers: int = 1, scheduler: str = "", field: str = "scheduler"):
     fresh pool a generation would pay the workers' start, imports and kernel loading again and again). One
     worker and no scheduler: every call runs in this process. An interrupt in a call stops the workers at once."""
     if scheduler:
-        try:
-            from distributed import Client
-            from distributed import as_completed as dask_completed
-        except ImportError:
-            raise ConfigError(field, "needs Dask: pip install 'ringsumo[dask]'") from None
-        try:
-            client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError, ValueError) as e:
-            raise ConfigError(field, f"cannot reach Dask scheduler {scheduler}: {e}") from None
+        client, dask_completed = _dask_client(scheduler, field)
 
         def on_dask(fn, items):
             futs = [client.submit(fn, it, pure=False) for it in items]

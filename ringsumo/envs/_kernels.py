@@ -115,6 +115,18 @@ def safe_commands(rows, v, G, av, u, spec):
 
 
 @njit(inline="always")
+def _refused(u, spec, b0, b1):
+    """Whether a command of rings b0 .. b1 - 1 is outside the action's bounds (spec[13], spec[14]) or not a
+    number (NaN fails both comparisons)."""
+    lo, hi = spec[13], spec[14]
+    for b in range(b0, b1):
+        for q in range(u.shape[1]):
+            if not (u[b, q] >= lo and u[b, q] <= hi):
+                return True
+    return False
+
+
+@njit(inline="always")
 def _ring_step(flavour, form, geo, rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far):
     _safe_commands(b, v, G, av, u, spec)
     kernels.commanded_ring(flavour, form, geo, rings, b, x, v, av, u, t, a, g, far, G)
@@ -133,11 +145,8 @@ def env_step(flavour, form, geo):
         Returns 0, or, where a command of the block is outside the action's bounds (spec[13], spec[14]) or not a
         number, 1 without stepping any ring (the environment then says what is wrong in Python)."""
         n = x.shape[1]
-        lo, hi = spec[13], spec[14]
-        for b in range(b0, b1):
-            for q in range(u.shape[1]):
-                if not (u[b, q] >= lo and u[b, q] <= hi):  # (NaN fails both)
-                    return 1
+        if _refused(u, spec, b0, b1):
+            return 1
         a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
         far = np.empty(n, np.int64)
         for b in range(b0, b1):
@@ -192,11 +201,8 @@ def soa_env_step(flavour, form, geo):
         safety layer's cap ring by ring, the humans vehicle by vehicle across the rings (ringsumo.soa.humans),
         the AVs' commands, the forward-Euler step, the new gaps, then :func:`_account_soa`."""
         n = x.shape[0]
-        lo, hi = spec[13], spec[14]
-        for b in range(b0, b1):
-            for q in range(u.shape[1]):
-                if not (u[b, q] >= lo and u[b, q] <= hi):  # (NaN fails both)
-                    return 1
+        if _refused(u, spec, b0, b1):
+            return 1
         if spec[9]:  # the safety layer (:func:`_safe_commands`), on the state's gaps
             for b in range(b0, b1):
                 for q in range(av.shape[1]):
