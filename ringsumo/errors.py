@@ -24,6 +24,9 @@ class ConfigError(ValueError):
         self.field, self.message = field, message
         super().__init__(one_line(f"{field}: {message}"))
 
+    def __reduce__(self) -> tuple:  # rebuilt from its own arguments: a worker's bad input reaches the parent as itself
+        return (type(self), (self.field, self.message))
+
 
 class SimulationError(RuntimeError):
     """A run that produced something a user must not trust (collision, teleport, lost vehicle)."""
@@ -40,6 +43,9 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, signum: int):
         self.signum = signum
         super().__init__(signal.Signals(signum).name)
+
+    def __reduce__(self) -> tuple:
+        return (type(self), (self.signum,))
 
 
 def signal_of(exc: BaseException) -> int:

@@ -509,3 +509,26 @@ def test_a_huge_seed_count_names_the_field():
     with pytest.raises(ConfigError, match=r"scenario\.sumo\.seeds.*\[1, 10000\]"):
         settings_from_dict({"seeds": 10**15})
     assert len(settings_from_dict({"seeds": MAX_SEEDS}).seeds) == MAX_SEEDS
+
+
+def test_errors_cross_a_process_pool_as_themselves():
+    """Bad input found in a worker (the pipeline's, a sweep's, ``warm``'s) reaches the parent as the same
+    ConfigError, one line naming the field, not as a BrokenProcessPool: each error pickles from its own
+    arguments."""
+    import multiprocessing
+    import pickle
+    from concurrent.futures import ProcessPoolExecutor
+
+    from ringsumo.errors import ConfigError, Interrupted
+    from ringsumo.scenario import load_scenario
+    from ringsumo.sumo.runner import SumoStartError
+
+    for e in (ConfigError("scenario.dt", "must be > 0"), Interrupted(15), SumoStartError("sumo ended", "its output")):
+        back = pickle.loads(pickle.dumps(e))
+        assert type(back) is type(e) and str(back) == str(e) and vars(back) == vars(e)
+    with pytest.raises(ConfigError) as here:
+        load_scenario("paper", {"dt": -1.0})
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as ex:
+        with pytest.raises(ConfigError) as there:
+            ex.submit(load_scenario, "paper", {"dt": -1.0}).result()
+    assert str(there.value) == str(here.value) and there.value.field == "scenario.dt"

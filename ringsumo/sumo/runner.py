@@ -70,6 +70,9 @@ class SumoStartError(SimulationError):
         super().__init__(message)
         self.output = output
 
+    def __reduce__(self) -> tuple:  # (a replication's worker raises it: it crosses the process pool)
+        return (type(self), (str(self), self.output))
+
 
 def sumo_version() -> tuple[int, ...]:
     import importlib.metadata as md
