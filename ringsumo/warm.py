@@ -135,10 +135,16 @@ def _envs(place: str) -> None:
 
 
 def _stability(place: str) -> None:
-    """ringsumo stability: the partials kernel called from Python."""
+    """ringsumo stability: the partials kernel called from Python; on the paper's ring under every flavour too
+    (the pipeline's integrator table: ringsumo.pipeline.stability)."""
+    from .dynamics import FLAVOURS
     from .linear_stability import analyse
 
-    analyse(_scenario(place), "idm")
+    sc = _scenario(place)
+    analyse(sc, "idm")
+    if place == "paper":
+        for flavour in FLAVOURS:
+            analyse(sc.replace(flavour=flavour, stale_initial_headway=False), "none")
 
 
 # Each group's units, by name, with the places each runs on: a unit compiles its kernels for one place's choice
@@ -150,7 +156,7 @@ GROUPS: dict[str, dict[str, tuple[Callable[[str], None], tuple[str, ...]]]] = {
     "optimize": {"gradient": (_gradient, ALL), "loss": (_loss, ALL)},
     "check": {"complex-forward": (_check, ALL)},
     "calibrate": {"calibration": (_calibrate, RINGS)},
-    "envs": {"env-step": (_envs, RINGS)},
+    "envs": {"env-step": (_envs, ALL)},
     "stability": {"stability": (_stability, ("paper", "sumo-twin"))},
 }
 # every other unit's set-up runs a scenario's warm-up: each place's forward run is compiled first
