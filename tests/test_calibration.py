@@ -34,9 +34,16 @@ CASES = [  # (base scenario, flavour, controller, geometry)
     ("sumo-twin", "sumo-ballistic", "none", "ring"),
     ("paper", "forward-euler", "none", "road"),
 ]
+# the road's calibration kernels are compiled for these tests alone (``warm --all`` calibrates the rings): the
+# slow suite checks them
+SLOW = {("paper", "forward-euler", "none", "road")}
 
 
-@pytest.mark.parametrize("case", CASES, ids=["-".join(c) for c in CASES])
+@pytest.mark.parametrize(
+    "case",
+    [pytest.param(c, marks=pytest.mark.slow) if c in SLOW else c for c in CASES],
+    ids=["-".join(c) for c in CASES],
+)
 @pytest.mark.parametrize("mode", ["leader-replay", "platoon"])
 @pytest.mark.parametrize("per_vehicle", [False, True])
 def test_gradient_equals_complex_step(case, mode, per_vehicle):

@@ -293,41 +293,6 @@ def test_validate_collision_exits_1(cli, tmp_path):
     assert json.loads((out / "results.json").read_text())["safe"] is False
 
 
-@pytest.mark.slow  # a long run of the real commands: CI's slow suite, not the quick one
-def test_pipeline_quick(cli, tmp_path):
-    out = tmp_path / "pipe"
-    p = cli("pipeline", "--quick", "--out", out)
-    assert p.returncode == 0, p.stderr[-2000:]
-    res = json.loads((out / "results.json").read_text())
-    assert res["passed"] and res["quick"]
-    report = (out / "report.md").read_text()
-    assert "Table 1" in report and "fig3_fs_optimised.png" in report
-    for f in (
-        "fig1_no_control.png",
-        "fig2_fs_default.png",
-        "fig3_fs_optimised.png",
-        "table1.md",
-        "table1.json",
-        "sumo/sumo-twin/ring.net.xml",
-        "road_transfer.md",
-        "road_fs_spacetime_internal_vs_sumo.png",
-        "scenario_road.toml",
-        "twin_fs.gif",
-    ):
-        assert (out / f).exists(), f
-    assert "| no control |" in p.stdout
-    # ring to road and back, in both simulators: every run agrees to the bit, and the table says where it went
-    runs = res["road"]["runs"]
-    assert {r["scenario"] for r in runs.values()} == {"road", "sumo-twin"}
-    assert all(r["agree"] and r["max_position_diff_m"] == 0.0 for r in runs.values())
-    assert {"fs, trained on sumo-twin, on road", "fs, trained on road, on sumo-twin"} <= set(runs)
-    on_road = [r for r in runs.values() if r["scenario"] == "road"]
-    assert all(r["sumo"]["platoon"]["amplification"] > 0 for r in on_road)
-    assert "amplification" in report and "Beyond the ring" in report
-    assert "Linear stability" in report and (out / "stability_eigenvalues.png").exists()
-    assert set(res["stability"]["controllers"]) == {"none", "fs", "linear", "idm"}
-
-
 def test_help_and_module_entry(cli):
     p = run_cli("--help")  # `python -m ringsumo` in a fresh interpreter: the module entry itself
     assert p.returncode == 0 and "usage" in p.stdout and "pipeline" in p.stdout

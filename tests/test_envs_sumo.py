@@ -15,9 +15,10 @@ from ringsumo.scenario import load_scenario
         (load_scenario("sumo-twin").replace(warmup_steps=2000, horizon_steps=150), False),
         (load_scenario("sumo-twin").replace(warmup_steps=2000, horizon_steps=150), True),
         (load_scenario("road").replace(horizon_steps=150), False),
-        (
+        pytest.param(  # Krauss's environment kernels are compiled for this case alone: the slow suite's
             load_scenario("sumo-twin", {"sumo": {"human_model": "krauss"}, "warmup_steps": 2000, "horizon_steps": 150}),
             False,
+            marks=pytest.mark.slow,
         ),
     ],
     ids=["sumo-twin", "sumo-twin-safety", "road", "sumo-twin-krauss"],

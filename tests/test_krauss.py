@@ -102,6 +102,7 @@ def test_dawdling_draws_common_random_numbers_per_seed():
     assert not np.array_equal(a, run(harsh(), "none").v)  # sigma 0.5 dawdles
 
 
+@pytest.mark.slow  # compiles Krauss's adjoint and its complex forward for this test alone: the slow suite's
 def test_dawdling_adjoint_equals_complex_step():
     problem = horizon_problem(noisy(3, warmup_steps=300, horizon_steps=500), "fs")
     g = check_gradient(problem, np.array(CONTROLLERS["fs"].default_params, dtype=float), "cs")

@@ -49,10 +49,20 @@ def test_the_registry_runs_in_its_order():
     assert {s.name for s in pipeline.REGISTRY if s.recorded} == set(SECTION_KEYS) | {"animation"}
 
 
-@pytest.mark.slow  # a quick pipeline run: CI's slow suite
-def test_quick_run_writes_its_stage_results(tmp_path):
+@pytest.mark.slow  # a quick pipeline run: CI's slow suite (its longest test, so the only full pipeline run there)
+def test_quick_run_writes_its_stage_results(cli, tmp_path, monkeypatch):
+    """``ringsumo pipeline --quick`` as a user runs it, with the stage results it wrote kept (the real
+    run_stages, its return value recorded): results.json and report.md are the stage results' own to_json() and
+    sections, and the run's files, figures and verdicts are there."""
+    from ringsumo.pipeline import run as pipeline_run
+
+    kept: list = []
+    real = pipeline_run.run_stages
+    monkeypatch.setattr(pipeline_run, "run_stages", lambda *a, **k: kept.append(real(*a, **k)) or kept[-1])
     out = tmp_path / "p"
-    run = pipeline.run_stages(out, pipeline.PipelineConfig(quick=True), workers=2)
+    p = cli("pipeline", "--quick", "--out", out)
+    assert p.returncode == 0, p.stderr[-2000:]
+    (run,) = kept
     res = json.loads((out / "results.json").read_text())
     assert res["passed"] and res["quick"] and res["stages_finished"] == list(pipeline.STAGES)
     assert set(res) == TOP_KEYS | set(run.stages)
@@ -71,3 +81,26 @@ def test_quick_run_writes_its_stage_results(tmp_path):
         assert run.stages[name].table_md in report, name
     assert run.stages["stability"].to_json()["report_md"] in report
     assert (out / "table1.md").read_text() == run.stages["reproduce"].table_md + "\n"
+    assert "| no control |" in p.stdout  # the command prints Table 1
+    assert "Table 1" in report and "fig3_fs_optimised.png" in report
+    for f in (
+        "fig1_no_control.png",
+        "fig2_fs_default.png",
+        "fig3_fs_optimised.png",
+        "table1.json",
+        "sumo/sumo-twin/ring.net.xml",
+        "road_transfer.md",
+        "road_fs_spacetime_internal_vs_sumo.png",
+        "scenario_road.toml",
+    ):
+        assert (out / f).exists(), f
+    # ring to road and back, in both simulators: every run agrees to the bit, and the table says where it went
+    runs = res["road"]["runs"]
+    assert {r["scenario"] for r in runs.values()} == {"road", "sumo-twin"}
+    assert all(r["agree"] and r["max_position_diff_m"] == 0.0 for r in runs.values())
+    assert {"fs, trained on sumo-twin, on road", "fs, trained on road, on sumo-twin"} <= set(runs)
+    on_road = [r for r in runs.values() if r["scenario"] == "road"]
+    assert all(r["sumo"]["platoon"]["amplification"] > 0 for r in on_road)
+    assert "amplification" in report and "Beyond the ring" in report
+    assert "Linear stability" in report and (out / "stability_eigenvalues.png").exists()
+    assert set(res["stability"]["controllers"]) == {"none", "fs", "linear", "idm"}

@@ -22,11 +22,17 @@ ROOT_NETS = Path(__file__).resolve().parents[1] / "sumo_nets"
     "controller, row", [("fs", "FS optimised"), ("linear", "linear optimised"), ("idm", "IDM optimised")]
 )
 def test_table1_optimised_rows(controller, row):
+    """Table 1's optimised rows by the default (global) method. On the paper's FS problem it reaches -1.415e6
+    without a crash, where local L-BFGS-B from x0 stops far above."""
+    from ringsumo.ring import run
+
     sc = BUILTINS["paper"]
     o = jobs.optimize_scenario(sc, controller)
-    assert o.mean_speed >= PAPER_TABLE1[row] - OPTIMISED_SLACK
+    assert o.method == "global" and o.mean_speed >= PAPER_TABLE1[row] - OPTIMISED_SLACK
     start = loss_and_grad(horizon_problem(sc, controller), np.array(CONTROLLERS[controller].x0))
     assert o.objective < start.loss
+    if controller == "fs":
+        assert o.objective <= -1.415e6 and run(sc, "fs", o.params).gaps.min() > 0
 
 
 def test_sumo_twin_fs_optimised_holds_in_sumo(tmp_path):
@@ -46,16 +52,10 @@ def test_full_run_agreement_sumo_flavour(controller, tmp_path):
     assert res.max_position_diff_m <= 1e-6 and res.max_speed_diff_mps <= 1e-6
 
 
-def test_global_default_finds_the_better_fs_optimum():
-    """The paper's FS problem: the default (global) method reaches -1.415e6 without a crash, where local
-    L-BFGS-B from x0 stops far above; for the smooth controllers it is never worse than local."""
-    from ringsumo.ring import run
-
+def test_global_default_is_never_worse_than_local():
+    """For the smooth controllers the default (global) method is never worse than local L-BFGS-B from x0 (the
+    FS problem, where it is far better: test_table1_optimised_rows)."""
     sc = BUILTINS["paper"]
-    o = jobs.optimize_scenario(sc, "fs")
-    assert o.method == "global" and o.objective <= -1.415e6
-    r = run(sc, "fs", o.params)
-    assert r.gaps.min() > 0
     for c in ("linear", "idm"):
         g = jobs.optimize_scenario(sc, c, budget=1200)
         loc = jobs.optimize_scenario(sc, c, method="local")
