@@ -12,6 +12,7 @@ to the bit however the population is batched.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -198,42 +199,15 @@ def global_optimize(
         return r.loss, r.mean_speed
 
     pop = population_search(rollouts, p0, box, budget, popsize, sigma0, seed, progress, keep_best_on_interrupt)
-    history, n_rollouts, interrupted = pop.history, pop.n_evals, pop.interrupted
-    seen_u, seen_f, seen_m = pop.U, pop.F, pop.M
-    if not seen_u:  # interrupted before the first generation finished: the start is all there is
-        r = evaluate_loss(problem, p0)
-        seen_u, seen_f, seen_m = [unit.to_unit(p0)[None]], [np.atleast_1d(r.loss)], [np.atleast_1d(r.mean_speed)]
-    U_all, F_all = np.concatenate(seen_u), np.concatenate(seen_f)
+    U_all, F_all, M_all = _evaluated(problem, pop, unit, p0)
     order = np.argsort(F_all)
-    best = OptimizeResult(
-        controller=spec.name,
-        params=unit.from_unit(U_all[order[0]]),
-        param_names=spec.param_names,
-        objective=float(F_all[order[0]]),
-        mean_speed=float(np.concatenate(seen_m)[order[0]]),
-        n_evals=n_rollouts,
-        n_iter=len(history),
-        wall_s=0.0,
-        message="",
-        success=True,
-        x0=p0,
-        history=history,
-        method="global",
-    )
-    # polish: x0 (what the local method does), then the best points, each at least a tenth of the box (in
-    # some coordinate) from the ones kept
-    starts = [unit.to_unit(p0)]
-    for i in order:
-        if len(starts) >= polish + 1:
-            break
-        if all(np.max(np.abs(U_all[i] - u)) > 0.1 for u in starts):
-            starts.append(U_all[i])
-    n_gradients = 0
-    polished = []
-    for u in starts if not interrupted else ():
-        o = optimize(
+    best = _searched_best(spec, pop, unit.from_unit(U_all[order[0]]), F_all[order[0]], M_all[order[0]], p0)
+    polished: list[OptimizeResult] = []
+    interrupted = pop.interrupted
+    if not interrupted:  # (an interrupt in the population search leaves nothing polished)
+        local = functools.partial(
+            optimize,
             problem,
-            x0=unit.from_unit(u),
             bounds=box,
             maxiter=maxiter,
             memory_budget_mb=memory_budget_mb,
@@ -241,38 +215,95 @@ def global_optimize(
             ftol=ftol,
             gtol=gtol,
         )
-        n_gradients += o.n_evals
-        polished.append(o)
-        if o.objective < best.objective:
-            best = o
-        if o.interrupted:
-            interrupted = o.interrupted_by
-            break
+        starts = _polish_starts(unit.to_unit(p0), U_all, order, polish)
+        best, polished, interrupted = _polished(local, [unit.from_unit(u) for u in starts], best)
     wall = time.perf_counter() - t0
     final = evaluate_loss(problem, best.params)
-    stop = pop.stop  # (an interrupt in the population search leaves nothing polished)
-    message = (
-        f"CMA-ES: {len(history)} generations of {popsize}, {n_rollouts} rollouts ({stop}); best "
-        f"{float(F_all[order[0]]):.6e}; polished {len(polished)} point(s) with adjoint L-BFGS-B "
-        f"({n_gradients} gradients): " + ("; ".join(f"{o.objective:.6e} ({o.message})" for o in polished) or "none")
-    )
-    if interrupted:
-        message = f"interrupted by {interrupted}: the best point evaluated so far. " + message
+    n_gradients = sum(o.n_evals for o in polished)
     return OptimizeResult(
         controller=spec.name,
         params=best.params,
         param_names=spec.param_names,
         objective=float(final.loss),
         mean_speed=float(final.mean_speed),
-        n_evals=n_rollouts + n_gradients,
-        n_iter=len(history),
+        n_evals=pop.n_evals + n_gradients,
+        n_iter=len(pop.history),
         wall_s=wall,
-        message=message,
+        message=_message(pop, popsize, float(F_all[order[0]]), polished, interrupted),
         x0=p0,
-        history=history,
+        history=pop.history,
         method="global",
-        n_rollouts=n_rollouts,
+        n_rollouts=pop.n_evals,
         n_gradients=n_gradients,
         success=not interrupted,
         interrupted_by=interrupted,
     )
+
+
+def _evaluated(problem: Horizon, pop: Population, unit: UnitBox, p0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every point the population search evaluated (in the unit box), its objective and mean speed; the start
+    alone, evaluated here, where an interrupt came before the first generation finished."""
+    if not pop.U:
+        r = evaluate_loss(problem, p0)
+        return unit.to_unit(p0)[None], np.atleast_1d(r.loss), np.atleast_1d(r.mean_speed)
+    return np.concatenate(pop.U), np.concatenate(pop.F), np.concatenate(pop.M)
+
+
+def _searched_best(spec, pop: Population, params, objective, mean_speed, p0) -> OptimizeResult:
+    """The population search's best point as a result: what a polish must beat to replace it."""
+    return OptimizeResult(
+        controller=spec.name,
+        params=params,
+        param_names=spec.param_names,
+        objective=float(objective),
+        mean_speed=float(mean_speed),
+        n_evals=pop.n_evals,
+        n_iter=len(pop.history),
+        wall_s=0.0,
+        message="",
+        success=True,
+        x0=p0,
+        history=pop.history,
+        method="global",
+    )
+
+
+def _polish_starts(u0: np.ndarray, U: np.ndarray, order: np.ndarray, polish: int) -> list[np.ndarray]:
+    """Where the polish starts (in the unit box): x0 (what the local method does), then the ``polish`` best
+    points (``order``: best first), each at least a tenth of the box (in some coordinate) from the ones kept."""
+    starts = [u0]
+    for i in order:
+        if len(starts) >= polish + 1:
+            break
+        if all(np.max(np.abs(U[i] - u)) > 0.1 for u in starts):
+            starts.append(U[i])
+    return starts
+
+
+def _polished(
+    local: Callable[..., OptimizeResult], starts: list, best: OptimizeResult
+) -> tuple[OptimizeResult, list[OptimizeResult], str | None]:
+    """``local(x0=...)`` (adjoint L-BFGS-B) from each start in turn: the best result (``best`` unless a polish
+    beats it), every polish, and the signal that interrupted one (the starts after it are not run)."""
+    polished = []
+    for x0 in starts:
+        o = local(x0=x0)
+        polished.append(o)
+        if o.objective < best.objective:
+            best = o
+        if o.interrupted:
+            return best, polished, o.interrupted_by
+    return best, polished, None
+
+
+def _message(pop: Population, popsize: int, searched: float, polished: list, interrupted: str | None) -> str:
+    """What the search did: its generations and why they stopped, the best they found, then each polish."""
+    n_gradients = sum(o.n_evals for o in polished)
+    message = (
+        f"CMA-ES: {len(pop.history)} generations of {popsize}, {pop.n_evals} rollouts ({pop.stop}); best "
+        f"{searched:.6e}; polished {len(polished)} point(s) with adjoint L-BFGS-B "
+        f"({n_gradients} gradients): " + ("; ".join(f"{o.objective:.6e} ({o.message})" for o in polished) or "none")
+    )
+    if interrupted:
+        message = f"interrupted by {interrupted}: the best point evaluated so far. " + message
+    return message
