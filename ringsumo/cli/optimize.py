@@ -95,6 +95,36 @@ def sumo_seeds(text: str | None, sc) -> list[int]:
 def run(args):
     if args.where == "sumo":
         return run_in_sumo(args)
+    sc, x0, bounds = internal_inputs(args)
+    ens = load_ensemble(args.scenario, overrides_from_args(args.set))
+    from .. import jobs
+
+    opts = jobs.OptimizeOptions(
+        method=args.method,
+        budget=args.budget,
+        seed=args.seed,
+        maxiter=args.maxiter,
+        x0=x0,
+        bounds=bounds,
+        restarts=args.restarts,
+        starts=args.starts,
+        keep_best_on_interrupt=True,  # Ctrl-C / SIGTERM: results.json keeps the best so far, marked interrupted
+    )
+    if ens is not None:
+        no_ensemble_files(args)
+        with OutputDir(args.out) as out:
+            res = jobs.optimize_ensemble_job(ens, args.controller, out.path, opts, not args.no_figures)
+        return report_ensemble(args, ens, res)
+    with OutputDir(args.out) as out:
+        res = jobs.optimize_job(
+            sc, args.controller, out.path, opts, not args.no_figures, trajectories=args.trajectories
+        )
+    return report_scenario(args, sc, res)
+
+
+def internal_inputs(args):
+    """``optimize`` (--in internal): every input checked before anything runs or is written (one line, exit 2);
+    the scenario, the start (None: the controller's) and the bounds. Sets ``args.maxiter``'s default."""
     for flag in SUMO_ONLY:
         if getattr(args, flag) is not None:
             raise ConfigError(flag, "applies to --in sumo only")
@@ -116,50 +146,38 @@ def run(args):
     from ..ring import scenario_spec
 
     check_start(scenario_spec(sc, args.controller), x0, bounds)  # fail before any output exists
-    ens = load_ensemble(args.scenario, overrides_from_args(args.set))
-    from .. import jobs
+    return sc, x0, bounds
 
-    opts = jobs.OptimizeOptions(
-        method=args.method,
-        budget=args.budget,
-        seed=args.seed,
-        maxiter=args.maxiter,
-        x0=x0,
-        bounds=bounds,
-        restarts=args.restarts,
-        starts=args.starts,
-        keep_best_on_interrupt=True,  # Ctrl-C / SIGTERM: results.json keeps the best so far, marked interrupted
+
+def report_ensemble(args, ens, res: dict) -> int:
+    """An ensemble's optimisation on stdout (each member's figures), and its exit status: 1 where a member
+    collides under the optimised parameters."""
+    print(
+        f"{ens.base.name}  {args.controller} optimised on {len(ens.split('train'))} train members "
+        f"({res['method']}): mean objective {res['objective']!r}  {res['wall_s']:.1f} s"
     )
-    if ens is not None:
-        no_ensemble_files(args)
-        with OutputDir(args.out) as out:
-            res = jobs.optimize_ensemble_job(ens, args.controller, out.path, opts, not args.no_figures)
+    for m in res["members"]:
         print(
-            f"{ens.base.name}  {args.controller} optimised on {len(ens.split('train'))} train members "
-            f"({res['method']}): mean objective {res['objective']!r}  {res['wall_s']:.1f} s"
+            f"  {m['split']:7s} {m['overrides'] or 'base'}: {m['mean_speed']:.4f} m/s  gain {m['gain']:+.3f}  "
+            f"min gap {m['min_gap']:.3f} m  collisions {m['collisions']}"
         )
-        for m in res["members"]:
-            print(
-                f"  {m['split']:7s} {m['overrides'] or 'base'}: {m['mean_speed']:.4f} m/s  gain {m['gain']:+.3f}  "
-                f"min gap {m['min_gap']:.3f} m  collisions {m['collisions']}"
-            )
-        names = res["optimization"]["param_names"]
-        print("params " + ", ".join(f"{n}={v!r}" for n, v in zip(names, res["params"], strict=True)))
-        if res["interrupted"]:
-            return interrupted_exit(args, res["interrupted_by"])
-        if res["collisions"]:
-            print(
-                f"ringsumo optimize: failed: {res['collisions']} collision step(s) over the members under the "
-                f"optimised parameters; see {args.out}/results.json",
-                file=sys.stderr,
-            )
-            return 1
-        return 0
+    names = res["optimization"]["param_names"]
+    print("params " + ", ".join(f"{n}={v!r}" for n, v in zip(names, res["params"], strict=True)))
+    if res["interrupted"]:
+        return interrupted_exit(args, res["interrupted_by"])
+    if res["collisions"]:
+        print(
+            f"ringsumo optimize: failed: {res['collisions']} collision step(s) over the members under the "
+            f"optimised parameters; see {args.out}/results.json",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
 
-    with OutputDir(args.out) as out:
-        res = jobs.optimize_job(
-            sc, args.controller, out.path, opts, not args.no_figures, trajectories=args.trajectories
-        )
+
+def report_scenario(args, sc, res: dict) -> int:
+    """One scenario's optimisation on stdout, a warning where L-BFGS-B did not converge (with what to try), and
+    the exit status."""
     o = res["optimization"]
     print(
         f"{sc.name}  {args.controller} optimised ({o['method']}): mean speed {o['mean_speed']:.4f} m/s  objective "
