@@ -405,7 +405,6 @@ def optimize_in_sumo(
     from .parallel import pool
     from .progress import Task
     from .sumo import inloop
-    from .sumo.replicate import summarize
 
     spec = scenario_spec(sc, controller)
     p0, box = check_start(spec, opts.x0, opts.bounds)
@@ -413,66 +412,15 @@ def optimize_in_sumo(
     size = min(popsize or default_popsize(spec.n_params), budget)
     run_seeds, deterministic = inloop.seeds_to_run(sc, seeds)
     tag = f"  [{sc.name} {controller} in SUMO: {sc.sumo.label()}]"
-    evaluations: list[dict] = []
-    best: dict = {}
     t0 = time.perf_counter()
     with inloop.state_folder() as tmp, pool(workers, scheduler, field="scheduler") as pmap:
-        warm: dict[int, inloop.WarmState] = {}
-        tasks = [inloop.WarmTask(sc, k, str(files_dir), tmp) for k in run_seeds]
-        with Task(_log, f"{tag} warm-ups", len(tasks), "seeds") as task:
-            for i, w in enumerate(pmap(inloop.warm_up, tasks), 1):
-                warm[w.seed] = w
-                task.update(i, f"{tag} warm-up of seed {w.seed} saved; no control {w.baseline.mean_speed:.4f} m/s")
-        base_speed = float(np.mean([float(warm[k].baseline.mean_speed or np.nan) for k in run_seeds]))
+        warm = _sumo_warm_ups(pmap, [inloop.WarmTask(sc, k, str(files_dir), tmp) for k in run_seeds], tag)
         warmup_s = time.perf_counter() - t0
         runs_total = (budget // size) * size * len(run_seeds)
         with Task(_log, tag, runs_total, "SUMO runs") as task:
-            done = 0
-
-            def evaluate(P):
-                nonlocal done
-                generation = len(evaluations) // size + 1
-                jobs_ = [
-                    inloop.EvalTask(sc, controller, tuple(float(x) for x in p), warm[k], str(files_dir), j)
-                    for j, p in enumerate(P)
-                    for k in run_seeds
-                ]
-                per: list[dict[int, inloop.Evaluation]] = [{} for _ in P]
-                for e in pmap(inloop.evaluate, jobs_):
-                    per[e.key][e.seed] = e
-                    done += 1
-                    task.update(done)
-                F, M = np.empty(len(P)), np.empty(len(P))
-                for j, p in enumerate(P):
-                    runs = [per[j][k] for k in run_seeds]
-                    F[j] = float(np.mean([r.objective for r in runs]))
-                    ok = [float(r.result.mean_speed or np.nan) for r in runs if r.result.ok]
-                    M[j] = float(np.mean(ok)) if len(ok) == len(runs) else np.nan
-                    evaluations.append(
-                        {
-                            "generation": generation,
-                            "params": [float(x) for x in p],
-                            "objective": F[j],
-                            "mean_speed": None if np.isnan(M[j]) else M[j],
-                            "seeds": list(run_seeds),
-                            "per_seed_objective": [r.objective for r in runs],
-                        }
-                    )
-                    if np.isfinite(F[j]) and (not best or F[j] < best["objective"]):
-                        best.update(objective=F[j], params=np.asarray(p, dtype=float), runs=runs)
-                return F, M
-
-            def progress(gen: int, f: float, m: float, n: int) -> None:
-                gain = f"  gain {m - base_speed:+.3f} m/s" if np.isfinite(m) else ""
-                task.update(
-                    done,
-                    f"{tag} generation {gen:3d}  candidates {n:4d}/{budget}  best objective {f:.6e}  mean speed "
-                    f"{m:.4f} m/s{gain}",
-                    f"best {f:.6g}, {m:.3f} m/s",
-                )
-
+            scores = SumoScores(sc, controller, warm, run_seeds, str(files_dir), pmap, size, task, tag, budget)
             o = cma_search(
-                evaluate,
+                scores,
                 p0,
                 box,
                 controller,
@@ -480,15 +428,10 @@ def optimize_in_sumo(
                 budget,
                 size,
                 seed=opts.seed,
-                progress=progress,
+                progress=scores.progress,
                 keep_best_on_interrupt=opts.keep_best_on_interrupt,
             )
-    summary = None
-    per_seed: list[dict] = []
-    if best and np.array_equal(best["params"], o.params):
-        results = [r.result for r in best["runs"]] + [warm[k].baseline for k in run_seeds]
-        summary = summarize(results, controller, deterministic).to_json()
-        per_seed = [r.to_json() for r in best["runs"]]
+    summary, per_seed = scores.best_runs(o.params, deterministic)
     return {
         "o": o,
         "in": "sumo",
@@ -503,9 +446,97 @@ def optimize_in_sumo(
             "per_seed": per_seed,
             "baseline": [{"objective": warm[k].baseline_objective, **warm[k].baseline.to_json()} for k in run_seeds],
         },
-        "evaluations": evaluations,
+        "evaluations": scores.evaluations,
         "warmup_s": warmup_s,
     }
+
+
+def _sumo_warm_ups(pmap, tasks: list, tag: str) -> dict:
+    """Each seed's warm-up run in SUMO and its state saved (ringsumo.sumo.inloop.warm_up), by seed."""
+    from .progress import Task
+    from .sumo import inloop
+
+    warm: dict[int, inloop.WarmState] = {}
+    with Task(_log, f"{tag} warm-ups", len(tasks), "seeds") as task:
+        for i, w in enumerate(pmap(inloop.warm_up, tasks), 1):
+            warm[w.seed] = w
+            task.update(i, f"{tag} warm-up of seed {w.seed} saved; no control {w.baseline.mean_speed:.4f} m/s")
+    return warm
+
+
+class SumoScores:
+    """The objective of :func:`optimize_in_sumo`'s search: a generation's candidates (rows of P) each run in SUMO
+    from every seed's saved warm-up (``pmap``'s processes), scored by the mean of the seeds' losses; the mean
+    speed only where every seed's run finished. Keeps every evaluation (results.json's ``evaluations``) and the
+    best candidate's runs."""
+
+    def __init__(
+        self, sc: Scenario, controller: str, warm: dict, seeds, files_dir: str, pmap, size: int, task, tag, budget
+    ):
+        """``size``: candidates a generation; ``task`` (ringsumo.progress.Task) shows the runs done and, after each
+        generation, the best so far (``tag`` names the search, ``budget`` its candidates)."""
+        self.sc, self.controller, self.warm, self.seeds = sc, controller, warm, list(seeds)
+        self.files_dir, self.pmap, self.size = files_dir, pmap, size
+        self.task, self.tag, self.budget = task, tag, budget
+        self.evaluations: list[dict] = []
+        self.best: dict = {}
+        self.done = 0  # SUMO runs finished
+        self.base_speed = float(np.mean([float(warm[k].baseline.mean_speed or np.nan) for k in self.seeds]))
+
+    def __call__(self, P) -> tuple[np.ndarray, np.ndarray]:
+        from .sumo import inloop
+
+        generation = len(self.evaluations) // self.size + 1
+        jobs_ = [
+            inloop.EvalTask(self.sc, self.controller, tuple(float(x) for x in p), self.warm[k], self.files_dir, j)
+            for j, p in enumerate(P)
+            for k in self.seeds
+        ]
+        per: list[dict[int, inloop.Evaluation]] = [{} for _ in P]
+        for e in self.pmap(inloop.evaluate, jobs_):
+            per[e.key][e.seed] = e
+            self.done += 1
+            self.task.update(self.done)
+        F, M = np.empty(len(P)), np.empty(len(P))
+        for j, p in enumerate(P):
+            runs = [per[j][k] for k in self.seeds]
+            F[j] = float(np.mean([r.objective for r in runs]))
+            ok = [float(r.result.mean_speed or np.nan) for r in runs if r.result.ok]
+            M[j] = float(np.mean(ok)) if len(ok) == len(runs) else np.nan
+            self.evaluations.append(
+                {
+                    "generation": generation,
+                    "params": [float(x) for x in p],
+                    "objective": F[j],
+                    "mean_speed": None if np.isnan(M[j]) else M[j],
+                    "seeds": list(self.seeds),
+                    "per_seed_objective": [r.objective for r in runs],
+                }
+            )
+            if np.isfinite(F[j]) and (not self.best or F[j] < self.best["objective"]):
+                self.best.update(objective=F[j], params=np.asarray(p, dtype=float), runs=runs)
+        return F, M
+
+    def progress(self, gen: int, f: float, m: float, n: int) -> None:
+        """cma_search's report after each generation: the best so far, its gain over no control."""
+        gain = f"  gain {m - self.base_speed:+.3f} m/s" if np.isfinite(m) else ""
+        self.task.update(
+            self.done,
+            f"{self.tag} generation {gen:3d}  candidates {n:4d}/{self.budget}  best objective {f:.6e}  mean speed "
+            f"{m:.4f} m/s{gain}",
+            f"best {f:.6g}, {m:.3f} m/s",
+        )
+
+    def best_runs(self, params, deterministic: bool) -> tuple[dict | None, list[dict]]:
+        """SUMO's summary of the best candidate against no control on the same seeds, and its run of each seed;
+        (None, []) unless ``params`` (the search's result) is that candidate."""
+        from .sumo.replicate import summarize as summarize_seeds
+
+        if not (self.best and np.array_equal(self.best["params"], params)):
+            return None, []
+        results = [r.result for r in self.best["runs"]] + [self.warm[k].baseline for k in self.seeds]
+        summary = summarize_seeds(results, self.controller, deterministic).to_json()
+        return summary, [r.to_json() for r in self.best["runs"]]
 
 
 def optimize_in_sumo_job(

@@ -368,13 +368,8 @@ def test_comments_carry_no_benchmark_figures():
 
 # -- function length -------------------------------------------------------------------------------------------
 LONGEST = 80  # lines, its def to its last line
-# Functions longer than LONGEST still to be split (issue 32, part 4: the validators become a table the validator
-# walks; the orchestrators their steps). Each must still be too long: the list only shrinks.
-LONG_PENDING = {
-    ("ringsumo/cli/optimize.py", "run"),
-    ("ringsumo/jobs.py", "optimize_in_sumo"),
-    ("optimizer/global_search.py", "global_optimize"),
-}
+# Functions longer than LONGEST still to be split: none (the list only shrinks; issue 32, part 4 emptied it).
+LONG_PENDING: set[tuple[str, str]] = set()
 
 
 def long_functions() -> list[tuple[str, str, int, str]]:
