@@ -78,6 +78,7 @@ nav:
       - Python API: reference/api.md
       - Command line: reference/cli.md
       - Scenario fields: reference/scenario.md
+      - Sweep files: reference/sweep.md
       - What the commands write: results.md
       - Code layout: reference/layout.md
   - Explanation:

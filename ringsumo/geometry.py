@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import kernels, lanes
-from .checks import number, positive
+from .fields import Rule
 
 if TYPE_CHECKING:
     from .scenario import Scenario
@@ -164,8 +164,9 @@ class Geometry:
         """The fields that give this scenario's length outright (a derived scenario keeps its road or ring)."""
         raise NotImplementedError
 
-    def check(self, sc: Scenario, need) -> None:
-        """The fields that must hold for this geometry (``need(ok, field, why)`` raises a ConfigError)."""
+    # what must hold for this geometry beyond each field's own range (ringsumo.fields.Rule): the scenario's
+    # validator runs them after its own, and the field reference lists them
+    rules: tuple[Rule, ...] = ()
 
 
 class RingGeometry(Geometry):
@@ -299,53 +300,76 @@ class RoadGeometry(Geometry):
     def pinned_length(self, sc):
         return {"road_length": sc.length}
 
-    def check(self, sc, need):
+
+def _road_start(sc: Scenario, need) -> None:
+    need(
+        not sc.stale_initial_headway, "stale_initial_headway", "reproduces the paper's ring start only; set it to false"
+    )
+
+
+def _road_avs(sc: Scenario, need) -> None:
+    need(
+        sc.av_placement != "indices" or not set(sc.geo.driven) & set(sc.av_indices),
+        "av_indices",
+        "vehicle 0 leads the road on its speed profile; the AVs are among vehicles 1 ..",
+    )
+
+
+def _leader_low_speed(sc: Scenario, need) -> None:
+    if sc.leader_profile in LEADER_PROFILES:
+        assert sc.v_eq is not None
         need(
-            sc.ring_length is None, "ring_length", "a road has no ring; give v_eq (the platoon's speed) and road_length"
+            sc.leader_low_speed < sc.v_eq,
+            "leader_low_speed",
+            f"must be in [0, v_eq = {sc.v_eq:g}) m/s (got {sc.leader_low_speed!r})",
         )
+
+
+def _leader_profile(sc: Scenario, need) -> None:
+    if sc.leader_profile in LEADER_PROFILES:
+        return
+    need(
+        sc.leader_profile.endswith(".csv"),
+        "leader_profile",
+        f"must be one of {', '.join(LEADER_PROFILES)} or a .csv file of time_s,speed_mps (got {sc.leader_profile!r})",
+    )
+    top = max(float(np.max(sc.leader_speeds())), 0.0)
+    need(
+        top <= sc.lane_speed,
+        "leader_profile",
+        f"{sc.leader_profile}: speeds must not exceed lane_speed = {sc.lane_speed:g} m/s (got {top:g})",
+    )
+
+
+def _road_length(sc: Scenario, need) -> None:
+    if sc.road_length is not None:
+        road = sc.geo
+        assert isinstance(road, RoadGeometry)
+        needed = road.length_needed(sc)
         need(
-            not sc.stale_initial_headway,
-            "stale_initial_headway",
-            "reproduces the paper's ring start only; set it to false",
+            sc.road_length >= needed,
+            "road_length",
+            f"must be >= {needed:.1f} m for this run: the platoon, the leader's distance over the "
+            f"{sc.warmup_steps + sc.horizon_steps} steps and {ROAD_MARGIN:g} m ahead (got {sc.road_length!r})",
         )
-        need(
-            sc.av_placement != "indices" or not set(self.driven) & set(sc.av_indices),
-            "av_indices",
-            "vehicle 0 leads the road on its speed profile; the AVs are among vehicles 1 ..",
-        )
-        if sc.leader_profile in LEADER_PROFILES:
-            for f in ("leader_cruise_s", "leader_hold_s"):
-                need(number(getattr(sc, f)) and getattr(sc, f) >= 0.0, f, f"must be >= 0 s (got {getattr(sc, f)!r})")
-            for f in ("leader_brake", "leader_accel"):
-                need(positive(getattr(sc, f)), f, f"must be > 0 m/s^2 (got {getattr(sc, f)!r})")
-            assert sc.v_eq is not None
-            need(
-                number(sc.leader_low_speed) and 0.0 <= sc.leader_low_speed < sc.v_eq,
-                "leader_low_speed",
-                f"must be in [0, v_eq = {sc.v_eq:g}) m/s (got {sc.leader_low_speed!r})",
-            )
-        else:
-            need(
-                isinstance(sc.leader_profile, str) and sc.leader_profile.endswith(".csv"),
-                "leader_profile",
-                f"must be one of {', '.join(LEADER_PROFILES)} or a .csv file of time_s,speed_mps "
-                f"(got {sc.leader_profile!r})",
-            )
-            top = max(float(np.max(sc.leader_speeds())), 0.0)
-            need(
-                top <= sc.lane_speed,
-                "leader_profile",
-                f"{sc.leader_profile}: speeds must not exceed lane_speed = {sc.lane_speed:g} m/s (got {top:g})",
-            )
-        if sc.road_length is not None:
-            need(number(sc.road_length), "road_length", f"must be a number (got {sc.road_length!r})")
-            needed = self.length_needed(sc)
-            need(
-                sc.road_length >= needed,
-                "road_length",
-                f"must be >= {needed:.1f} m for this run: the platoon, the leader's distance over the "
-                f"{sc.warmup_steps + sc.horizon_steps} steps and {ROAD_MARGIN:g} m ahead (got {sc.road_length!r})",
-            )
+
+
+# the road's checks beyond its fields' own (scenario.SCENARIO_FIELDS): the scenario's validator runs them last
+RoadGeometry.rules = (
+    Rule(("stale_initial_headway",), "false (the paper's start is a ring's)", _road_start),
+    Rule(("av_indices",), "no AV at vehicle 0, the leader", _road_avs),
+    Rule(("leader_low_speed",), "stop-and-go: < v_eq", _leader_low_speed),
+    Rule(
+        ("leader_profile",),
+        f"{' or '.join(LEADER_PROFILES)}, or a .csv file of time_s,speed_mps whose speeds stay <= lane_speed",
+        _leader_profile,
+    ),
+    Rule(
+        ("road_length",),
+        f">= the platoon's extent + the leader's distance over the run + {ROAD_MARGIN:g} m",
+        _road_length,
+    ),
+)
 
 
 GEOMETRIES: dict[str, Geometry] = {g.name: g for g in (RingGeometry(), RoadGeometry())}

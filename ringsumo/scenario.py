@@ -18,13 +18,13 @@ from typing import Any
 
 import numpy as np
 
-from .checks import integer, number, positive
 from .dynamics import FLAVOURS as _FLAVOUR_MODULES
 from .errors import ConfigError
+from .fields import Field, Rule, When, check_rules, check_table
 from .geometry import GEOMETRIES, LEADER_PROFILES, Geometry
 from .io import read_toml
 from .models.energy import CLASSES as EMISSION_CLASSES
-from .sumo_settings import SumoSettings, check_against_scenario, settings_from_dict, to_toml_lines
+from .sumo_settings import SUMO_FIELDS, SumoSettings, settings_from_dict, to_toml_lines
 
 FLAVOURS = tuple(_FLAVOUR_MODULES)  # the flavours' names, from their one registry (ringsumo.dynamics)
 # [-] the most warm-up or horizon steps: 29 days at 0.25 s. Recorded runs hold every state (41 vehicles: 6.6 GB
@@ -286,186 +286,246 @@ class Scenario:
 _TOML_ESCAPES = {'"': '\\"', "\\": "\\\\"}
 
 
-def _validate(s: Scenario) -> None:
-    """Every field of ``s`` checked, a ConfigError naming the first one that is not allowed: the parts of
-    SCENARIO_CHECKS in order (a later part relies on the fields an earlier one checked). The documentation's
-    field reference reads each field's allowed range from its ``need(...)`` call (docs/hooks/reference.py)."""
-
-    def need(cond: bool, fld: str, msg: str):
-        if not cond:
-            raise ConfigError(f"scenario.{fld}", msg)
-
-    for check in SCENARIO_CHECKS:
-        check(s, need)
+# -- the fields, as data (ringsumo.fields): the table _validate walks and the reference prints ----------------
+def _stop_and_go_road(s: Scenario) -> bool:
+    return s.is_road and s.leader_profile in LEADER_PROFILES
 
 
-def _check_ring(s: Scenario, need) -> None:
-    """:func:`_validate`'s checks of the geometry, the name, the vehicles, the humans' IDM, the step, the
-    flavour, and the ring's size (ring_length or v_eq)."""
-    need(
-        isinstance(s.geometry, str) and s.geometry in GEOMETRIES,
-        "geometry",
-        f"must be one of {', '.join(GEOMETRIES)} (got {s.geometry!r})",
-    )
+_ROAD = When("road", lambda s: s.is_road)
+_STOP_AND_GO = When("road, stop-and-go profile", _stop_and_go_road)
+IDM_FIELDS = (
+    Field("v0", float, "desired (free-road) speed (paper c1)", 33.33, "m/s", lower=0.0, lower_open=True),
+    Field("T", float, "desired time headway (paper c2)", 1.2, "s", lower=0.0, lower_open=True),
+    Field("s0", float, "jam distance / SUMO minGap (paper c3)", 2.0, "m", lower=0.0, lower_open=True),
+    Field("a", float, "maximum acceleration (paper c4)", 1.1, "m/s^2", lower=0.0, lower_open=True),
+    Field("b", float, "comfortable deceleration (paper c5)", 1.5, "m/s^2", lower=0.0, lower_open=True),
+    Field("delta", float, "free-road acceleration exponent", 4.0, "-", lower=0.0, lower_open=True),
+)
+SCENARIO_FIELDS = (
+    Field("name", str, "names the run in outputs, and the folder netgen and the pipeline write its files to", "paper"),
+    Field("n_vehicles", int, "number of vehicles on the ring, AVs included", 41, "-", 2),
+    Field("vehicle_length", float, "vehicle length", 2.0, "m", lower=0.0, lower_open=True),
+    Field("human", IDMParams, "the human drivers' IDM (the table below)", IDMParams(), fields=IDM_FIELDS),
+    Field(
+        "v_eq",
+        float,
+        "equilibrium speed that sets the ring length (or give ring_length); a road's platoon speed",
+        15.0,
+        "m/s",
+        optional=True,
+        lower=0.0,
+        lower_open=True,
+    ),
+    Field("ring_length", float, "ring length L; derived from v_eq when not given", None, "m", optional=True),
+    Field("dt", float, "time step", 0.25, "s", 0.0, 2.0, lower_open=True),
+    Field("flavour", str, "integrator / IDM variant", "forward-euler", choices=FLAVOURS),
+    Field("perturb_vehicle", int, "index of the perturbed vehicle (negative counts from the end)", -1, "-"),
+    Field("perturb_position", float, "added to its initial position", 1.0, "m"),
+    Field("perturb_speed", float, "added to its initial speed", 1.0, "m/s"),
+    Field(
+        "stale_initial_headway",
+        bool,
+        "true: the perturbed vehicle's follower keeps the equilibrium headway for the first step, as Keane & "
+        "Gao's code does (Table 1 to the digit); false: start from the positions",
+        False,
+    ),
+    Field("warmup_steps", int, "human-only steps that let the stop-and-go wave form", 25_000, "-", 0, MAX_STEPS),
+    Field(
+        "horizon_steps", int, "controlled steps over which the metrics and the loss are taken", 5_000, "-", 1, MAX_STEPS
+    ),
+    Field("n_av", int, "number of AVs, all running the one controller", 1, "-"),
+    Field("av_placement", str, "where the AVs sit", "tail-of-jam", choices=AV_PLACEMENTS),
+    Field("av_indices", tuple, "explicit AV indices when av_placement = 'indices'", (), items=Field("", int, "")),
+    Field("av_seed", int, "seed for av_placement = 'random'", 0, "-"),
+    Field(
+        "av_policy",
+        str,
+        "shared: every AV uses one parameter vector; per-av: each AV its own, named like d1@21 (parameter d1 of "
+        "the AV that is vehicle 21)",
+        "shared",
+        choices=AV_POLICIES,
+    ),
+    Field(
+        "human_variation",
+        tuple,
+        "each vehicle's IDM parameter q is q (1 + U(-r, r)) with r = human_variation[q], drawn once per vehicle "
+        "from human_seed, e.g. { v0 = 0.1, T = 0.1 }",
+        (),
+        "-",
+        items=Field("", float, "a relative spread", unit="-", lower=0.0, upper=1.0, upper_open=True),
+        keys=HUMAN_FIELDS,
+        pairs=True,
+    ),
+    Field("human_seed", int, "seed of the per-vehicle draws of human_variation", 0, "-", 0),
+    Field(
+        "human_per_vehicle",
+        tuple,
+        "per-vehicle IDM values given outright (a calibration's result): one value per vehicle, by vehicle "
+        "index, for each parameter named, in the units of human; e.g. { T = [1.1, 1.3, ...] }",
+        (),
+        items=Field("", tuple, "one value per vehicle", items=Field("", float, "", lower=0.0, lower_open=True)),
+        keys=HUMAN_FIELDS,
+        pairs=True,
+    ),
+    Field(
+        "lane_speed", float, "SUMO lane speed limit, at least the largest v0", 50.0, "m/s", lower=0.0, lower_open=True
+    ),
+    Field("sumo_edges", int, "lanes (arcs) of the SUMO ring; with 2 their length L/2 is exact", 2, "-", 2, 64),
+    Field("geometry", str, "a ring, or an open road behind a prescribed leader", "ring", choices=tuple(GEOMETRIES)),
+    Field(
+        "road_length",
+        float,
+        "the road's length; by default long enough for the run (leader's distance + platoon)",
+        None,
+        "m",
+        optional=True,
+        when=_ROAD,
+    ),
+    Field(
+        "leader_profile",
+        str,
+        "the first vehicle's speeds: stop-and-go (the leader_* fields), or a CSV file time_s,speed_mps (linear "
+        "between rows, the last speed held)",
+        "stop-and-go",
+    ),
+    Field("leader_cruise_s", float, "time at v_eq before each slow-down", 60.0, "s", 0.0, when=_STOP_AND_GO),
+    Field("leader_low_speed", float, "the speed it slows to", 4.0, "m/s", 0.0, when=_STOP_AND_GO),
+    Field("leader_brake", float, "its deceleration", 1.0, "m/s^2", when=_STOP_AND_GO, lower=0.0, lower_open=True),
+    Field("leader_hold_s", float, "time at the low speed", 10.0, "s", 0.0, when=_STOP_AND_GO),
+    Field(
+        "leader_accel",
+        float,
+        "its acceleration back to v_eq",
+        0.5,
+        "m/s^2",
+        when=_STOP_AND_GO,
+        lower=0.0,
+        lower_open=True,
+    ),
+    Field(
+        "emission_class",
+        str,
+        "every car's emission class, in both simulators (SUMO's vType emissionClass)",
+        "HBEFA4/PC_petrol_Euro-4",
+        choices=EMISSION_CLASSES,
+    ),
+    Field(
+        "energy_weight", float, "the loss's fuel term: F + energy_weight x fuel over the horizon in g", 0.0, "1/g", 0.0
+    ),
+    Field(
+        "brake_weight",
+        float,
+        "the loss's hard-braking term: F + brake_weight x sum of max(0, deceleration - brake_decel)^2",
+        0.0,
+        "s^4/m^2",
+        0.0,
+    ),
+    Field("brake_decel", float, "the deceleration the hard-braking term starts at", 4.5, "m/s^2", 0.0, 20.0, True),
+    Field(
+        "ttc_weight",
+        float,
+        "the loss's time-to-collision term: F + ttc_weight x sum of max(0, ttc_min - gap / closing speed)^2",
+        0.0,
+        "m^2/s^4",
+        0.0,
+    ),
+    Field("ttc_min", float, "the time-to-collision below which it counts", 1.5, "s", 0.0, 60.0, True),
+    Field("safety", bool, "true: every controller runs inside the safety layer (ringsumo.models.safety)", False),
+    Field("safety_decel", float, "the deceleration both are assumed to brake at", 4.5, "m/s^2", 0.0, 20.0, True),
+    Field("safety_gap", float, "the distance kept at a standstill", 2.0, "m", 0.0, 50.0),
+    Field("safety_tau", float, "the time within which the AV reaches the safe speed", 1.0, "s", 0.0, 10.0, True),
+    Field(
+        "sumo", SumoSettings, "how SUMO drives the humans (the [sumo] table below)", SumoSettings(), fields=SUMO_FIELDS
+    ),
+)
 
-    need(isinstance(s.name, str) and s.name != "", "name", "must be a non-empty string")
+
+def _name_is_a_folder(s: Scenario, need) -> None:
+    need(s.name != "", "name", "must be a non-empty string")
     need(  # netgen and the pipeline write a scenario's files in a folder of this name: it must stay one folder
         s.name not in (".", "..") and not any(c in s.name for c in "/\\\0"),
         "name",
         f"must be usable as a folder name: no '/', '\\' or NUL, not '.' or '..' (got {s.name!r})",
     )
-    need(integer(s.n_vehicles) and s.n_vehicles >= 2, "n_vehicles", f"must be an integer >= 2 (got {s.n_vehicles!r})")
-    need(positive(s.vehicle_length), "vehicle_length", f"must be > 0 m (got {s.vehicle_length!r})")
-    h = s.human
-    need(isinstance(h, IDMParams), "human", "must be a table of IDM parameters v0, T, s0, a, b, delta")
-    for name in ("v0", "T", "s0", "a", "b", "delta"):
-        need(positive(getattr(h, name)), f"human.{name}", f"must be > 0 (got {getattr(h, name)!r})")
-    need(positive(s.dt) and s.dt <= 2.0, "dt", f"must be in (0, 2] s (got {s.dt!r})")
-    need(s.flavour in FLAVOURS, "flavour", f"must be one of {', '.join(FLAVOURS)} (got {s.flavour!r})")
+
+
+def _ring_length(s: Scenario, need) -> None:
     if s.ring_length is not None:
-        # (checked here, not with the road's fields below: the checks in between need the road's v_eq)
         need(s.geometry == "ring", "ring_length", "a road has no ring; give v_eq (the platoon's speed) and road_length")
         need(s.v_eq is None, "v_eq", "give either v_eq or ring_length, not both")
-        need(number(s.ring_length), "ring_length", f"must be a number (got {s.ring_length!r})")
-        jam = s.n_vehicles * (s.vehicle_length + h.s0)
+        jam = s.n_vehicles * (s.vehicle_length + s.human.s0)
         need(
             s.ring_length > jam,
             "ring_length",
             f"must exceed n_vehicles * (vehicle_length + human.s0) = {jam:g} m (got {s.ring_length!r})",
         )
-    else:
-        need(s.v_eq is not None, "v_eq", "give either v_eq or ring_length")
-        need(
-            s.v_eq is not None and number(s.v_eq) and 0 < s.v_eq < h.v0,
-            "v_eq",
-            f"must be in (0, human.v0 = {h.v0:g}) m/s (got {s.v_eq!r})",
-        )
-        assert s.v_eq is not None
-        gap = h.equilibrium_gap(s.v_eq)
-        need(
-            math.isfinite(n_gap := s.n_vehicles * (gap + s.vehicle_length)),
-            "v_eq",
-            f"gives no finite ring length ({n_gap:g} m): the IDM's equilibrium gap at {s.v_eq!r} m/s is {gap:g} m; "
-            f"lower v_eq below human.v0 = {h.v0:g} or raise human.delta = {h.delta:g}",
-        )
 
 
-def _check_start(s: Scenario, need) -> None:
-    """:func:`_validate`'s checks of the start: the perturbation, the paper's stale headway, the warm-up and
-    the horizon."""
+def _v_eq(s: Scenario, need) -> None:
+    if s.ring_length is not None:
+        return
+    h = s.human
+    need(s.v_eq is not None, "v_eq", "give either v_eq or ring_length")
+    assert s.v_eq is not None
+    need(s.v_eq < h.v0, "v_eq", f"must be in (0, human.v0 = {h.v0:g}) m/s (got {s.v_eq!r})")
+    gap = h.equilibrium_gap(s.v_eq)
     need(
-        integer(s.perturb_vehicle) and -s.n_vehicles <= s.perturb_vehicle < s.n_vehicles,
+        math.isfinite(n_gap := s.n_vehicles * (gap + s.vehicle_length)),
+        "v_eq",
+        f"gives no finite ring length ({n_gap:g} m): the IDM's equilibrium gap at {s.v_eq!r} m/s is {gap:g} m; "
+        f"lower v_eq below human.v0 = {h.v0:g} or raise human.delta = {h.delta:g}",
+    )
+
+
+def _perturb_vehicle(s: Scenario, need) -> None:
+    need(
+        -s.n_vehicles <= s.perturb_vehicle < s.n_vehicles,
         "perturb_vehicle",
         f"must be an integer in [{-s.n_vehicles}, {s.n_vehicles - 1}] (got {s.perturb_vehicle!r})",
     )
+
+
+def _perturb_position(s: Scenario, need) -> None:
     need(
-        number(s.perturb_position) and abs(s.perturb_position) < s.spacing - s.vehicle_length - 1e-9,
+        abs(s.perturb_position) < s.spacing - s.vehicle_length - 1e-9,
         "perturb_position",
         f"must be smaller in size than the equilibrium gap {s.spacing - s.vehicle_length:g} m",
     )
+
+
+def _perturb_speed(s: Scenario, need) -> None:
     need(
-        number(s.perturb_speed) and s.perturb_speed >= -s.equilibrium_speed,
+        s.perturb_speed >= -s.equilibrium_speed,
         "perturb_speed",
         f"must be >= -{s.equilibrium_speed:g} m/s so the initial speed is not negative",
     )
-    need(isinstance(s.stale_initial_headway, bool), "stale_initial_headway", "must be true or false")
+
+
+def _stale_headway(s: Scenario, need) -> None:
     need(
         not s.stale_initial_headway or s.flavour == "forward-euler",
         "stale_initial_headway",
         "reproduces the paper's forward-Euler start only; set it to false for the sumo flavours "
         "(SUMO starts from the positions)",
     )
-    need(
-        integer(s.warmup_steps) and 0 <= s.warmup_steps <= MAX_STEPS,
-        "warmup_steps",
-        f"must be an integer in [0, {MAX_STEPS}] (got {s.warmup_steps!r})",
-    )
-    need(
-        integer(s.horizon_steps) and 1 <= s.horizon_steps <= MAX_STEPS,
-        "horizon_steps",
-        f"must be an integer in [1, {MAX_STEPS}] (got {s.horizon_steps!r})",
-    )
 
 
-def _check_loss(s: Scenario, need) -> None:
-    """:func:`_validate`'s checks of the loss's terms beyond the paper's and the safety layer."""
-    need(
-        s.emission_class in EMISSION_CLASSES,
-        "emission_class",
-        f"must be one of {', '.join(EMISSION_CLASSES)} (got {s.emission_class!r})",
-    )
-    need(
-        number(s.energy_weight) and s.energy_weight >= 0.0,
-        "energy_weight",
-        f"must be a number >= 0 [1/g] (got {s.energy_weight!r})",
-    )
-    need(
-        number(s.brake_weight) and s.brake_weight >= 0.0,
-        "brake_weight",
-        f"must be a number >= 0 [s^4/m^2] (got {s.brake_weight!r})",
-    )
-    need(
-        positive(s.brake_decel) and s.brake_decel <= 20.0,
-        "brake_decel",
-        f"must be in (0, 20] m/s^2 (got {s.brake_decel!r})",
-    )
-    need(
-        number(s.ttc_weight) and s.ttc_weight >= 0.0,
-        "ttc_weight",
-        f"must be a number >= 0 [m^2/s^4] (got {s.ttc_weight!r})",
-    )
-    need(
-        positive(s.ttc_min) and s.ttc_min <= 60.0,
-        "ttc_min",
-        f"must be in (0, 60] s (got {s.ttc_min!r})",
-    )
-    need(isinstance(s.safety, bool), "safety", f"must be true or false (got {s.safety!r})")
-    need(
-        positive(s.safety_decel) and s.safety_decel <= 20.0,
-        "safety_decel",
-        f"must be in (0, 20] m/s^2 (got {s.safety_decel!r})",
-    )
-    need(
-        number(s.safety_gap) and 0.0 <= s.safety_gap <= 50.0,
-        "safety_gap",
-        f"must be in [0, 50] m (got {s.safety_gap!r})",
-    )
-    need(positive(s.safety_tau) and s.safety_tau <= 10.0, "safety_tau", f"must be in (0, 10] s (got {s.safety_tau!r})")
-
-
-def _check_avs(s: Scenario, need) -> None:
-    """:func:`_validate`'s checks of the AVs: policy, placement, their number or indices, the seed, and SUMO's edges."""
-    need(s.av_policy in AV_POLICIES, "av_policy", f"must be one of {', '.join(AV_POLICIES)} (got {s.av_policy!r})")
-    need(
-        s.av_placement in AV_PLACEMENTS,
-        "av_placement",
-        f"must be one of {', '.join(AV_PLACEMENTS)} (got {s.av_placement!r})",
-    )
-    # the types of the fields a choice leaves unread too (n_av beside indices, a ring's leader_profile): a
-    # scenario is written back to TOML whole (to_toml, results.json), and its hash reads every field
-    need(integer(s.n_av), "n_av", f"must be an integer (got {s.n_av!r})")
-    need(
-        isinstance(s.av_indices, tuple) and all(integer(i) for i in s.av_indices),
-        "av_indices",
-        f"must be a list of vehicle indices (got {s.av_indices!r})",
-    )
-    need(
-        isinstance(s.leader_profile, str),
-        "leader_profile",
-        f"must be one of {', '.join(LEADER_PROFILES)} or a .csv file of time_s,speed_mps (got {s.leader_profile!r})",
-    )
+def _av_indices(s: Scenario, need) -> None:
     if s.av_placement == "indices":
         idx = s.av_indices
         need(len(idx) >= 1, "av_indices", "must list at least one vehicle index when av_placement = 'indices'")
         need(
-            all(integer(i) and 0 <= i < s.n_vehicles for i in idx),
+            all(0 <= i < s.n_vehicles for i in idx),
             "av_indices",
             f"must be integers in [0, {s.n_vehicles - 1}] (got {list(idx)!r})",
         )
         need(len(set(idx)) == len(idx), "av_indices", f"must not repeat an index (got {list(idx)!r})")
-    else:
+
+
+def _n_av(s: Scenario, need) -> None:
+    if s.av_placement != "indices":
         need(
-            integer(s.n_av) and 1 <= s.n_av <= s.n_vehicles - 1,
+            1 <= s.n_av <= s.n_vehicles - 1,
             "n_av",
             f"must be an integer in [1, {s.n_vehicles - 1}] (got {s.n_av!r})",
         )
@@ -474,60 +534,90 @@ def _check_avs(s: Scenario, need) -> None:
             "n_av",
             "av_placement 'tail-of-jam' places exactly one AV; use 'even', 'random' or 'indices' for more",
         )
-    need(integer(s.av_seed), "av_seed", f"must be an integer (got {s.av_seed!r})")
-    need(
-        integer(s.sumo_edges) and 2 <= s.sumo_edges <= 64,
-        "sumo_edges",
-        f"must be an integer in [2, 64] (got {s.sumo_edges!r})",
-    )
 
 
-def _check_humans(s: Scenario, need) -> None:
-    """:func:`_validate`'s checks of the drivers' spread (human_variation, human_per_vehicle), the lane's speed,
-    the [sumo] table and the geometry's own checks."""
-    h = s.human
-    var = s.human_variation
-    need(
-        isinstance(var, tuple) and all(isinstance(kv, tuple) and len(kv) == 2 for kv in var),
-        "human_variation",
-        "must be a table of relative spreads, e.g. { v0 = 0.1, T = 0.1 }",
-    )
-    for k, r in var:
-        need(k in HUMAN_FIELDS, f"human_variation.{k}", f"unknown IDM parameter; allowed: {', '.join(HUMAN_FIELDS)}")
-        need(number(r) and 0.0 <= r < 1.0, f"human_variation.{k}", f"must be a relative spread in [0, 1) (got {r!r})")
-    need(integer(s.human_seed) and s.human_seed >= 0, "human_seed", f"must be an integer >= 0 (got {s.human_seed!r})")
-    v0_max = h.v0 * (1.0 + dict(var).get("v0", 0.0))
-    per = s.human_per_vehicle
-    need(
-        isinstance(per, tuple) and all(isinstance(kc, tuple) and len(kc) == 2 for kc in per),
-        "human_per_vehicle",
-        "must be a table of per-vehicle values, e.g. { T = [1.1, 1.3, ...] } with one value per vehicle",
-    )
-    for k, col in per:
+def _per_vehicle(s: Scenario, need) -> None:
+    spread = dict(s.human_variation)
+    for k, col in s.human_per_vehicle:
         fld = f"human_per_vehicle.{k}"
-        need(k in HUMAN_FIELDS, fld, f"unknown IDM parameter; allowed: {', '.join(HUMAN_FIELDS)}")
-        need(k not in dict(var), fld, f"is also spread by human_variation.{k}; give it in one of the two")
-        need(
-            isinstance(col, tuple) and len(col) == s.n_vehicles,
-            fld,
-            f"must list one value per vehicle: {s.n_vehicles} (got {len(col) if isinstance(col, tuple) else col!r})",
-        )
-        for i, x in enumerate(col):
-            need(positive(x), f"{fld}[{i}]", f"must be a finite number > 0 (got {x!r})")
+        need(k not in spread, fld, f"is also spread by human_variation.{k}; give it in one of the two")
+        need(len(col) == s.n_vehicles, fld, f"must list one value per vehicle: {s.n_vehicles} (got {len(col)})")
+
+
+def _lane_speed(s: Scenario, need) -> None:
+    v0_max = s.human.v0 * (1.0 + dict(s.human_variation).get("v0", 0.0))
+    for k, col in s.human_per_vehicle:
         if k == "v0":  # the column replaces every vehicle's v0
             v0_max = max(col)
-    need(len({k for k, _ in per}) == len(per), "human_per_vehicle", "names a parameter twice")
     need(
-        number(s.lane_speed) and s.lane_speed >= v0_max,
+        s.lane_speed >= v0_max,
         "lane_speed",
         f"must be >= the largest human v0 = {v0_max:g} m/s so that v0 is the desired speed (got {s.lane_speed!r})",
     )
-    need(isinstance(s.sumo, SumoSettings), "sumo", "must be a table of SUMO settings (ringsumo.sumo_settings)")
-    check_against_scenario(s.sumo, s.dt, s.geometry)
-    s.geo.check(s, need)
 
 
-SCENARIO_CHECKS = (_check_ring, _check_start, _check_loss, _check_avs, _check_humans)  # _validate's parts, in order
+def _reaction_time(s: Scenario, need) -> None:
+    step = s.sumo.action_step_length
+    if step is not None:
+        k = step / s.dt
+        need(
+            abs(k - round(k)) <= 1e-9 * max(1.0, k) and round(k) >= 1,
+            "sumo.action_step_length",
+            f"must be a positive multiple of dt = {s.dt:g} s (got {step!r})",
+        )
+
+
+def _sumo_lanes(s: Scenario, need) -> None:
+    need(
+        s.sumo.lanes == 1 or s.geometry == "ring",
+        "sumo.lanes",
+        f"several lanes apply to a ring only (geometry {s.geometry!r})",
+    )
+
+
+def _geometry_rules(s: Scenario, need) -> None:
+    check_rules(s, s.geo.rules, "scenario.")
+
+
+# What the fields cannot say alone, in order (a later rule may rely on what an earlier one checked); the
+# geometry's own rules (ringsumo.geometry: Geometry.rules) last. The reference prints each under its fields.
+SCENARIO_RULES = (
+    Rule(("name",), "non-empty, and usable as a folder name: no '/', '\\' or NUL, not '.' or '..'", _name_is_a_folder),
+    Rule(
+        ("ring_length",),
+        "on a ring only, without v_eq; > n_vehicles * (vehicle_length + human.s0)",
+        _ring_length,
+    ),
+    Rule(("v_eq",), "given unless ring_length is; < human.v0, with a finite equilibrium gap", _v_eq),
+    Rule(("perturb_vehicle",), "in [-n_vehicles, n_vehicles - 1]", _perturb_vehicle),
+    Rule(
+        ("perturb_position",), "smaller in size than the equilibrium gap (spacing - vehicle_length)", _perturb_position
+    ),
+    Rule(("perturb_speed",), ">= -v_eq (no negative initial speed)", _perturb_speed),
+    Rule(("stale_initial_headway",), "true with the forward-euler flavour only", _stale_headway),
+    Rule(
+        ("av_indices",),
+        "av_placement = 'indices': at least one, in [0, n_vehicles - 1], none twice",
+        _av_indices,
+    ),
+    Rule(("n_av",), "unless av_placement = 'indices': in [1, n_vehicles - 1]; 1 with tail-of-jam", _n_av),
+    Rule(
+        ("human_per_vehicle",),
+        "one value per vehicle; a parameter not also spread by human_variation",
+        _per_vehicle,
+    ),
+    Rule(("lane_speed",), ">= the largest human v0 (human_variation and human_per_vehicle included)", _lane_speed),
+    Rule(("sumo.action_step_length",), "a multiple of dt", _reaction_time),
+    Rule(("sumo.lanes",), "> 1 on a ring only", _sumo_lanes),
+    Rule(("geometry",), "the geometry's own rules (Geometry.rules), listed under their fields", _geometry_rules),
+)
+
+
+def _validate(s: Scenario) -> None:
+    """Every field of ``s`` checked, a ConfigError naming the first one that is not allowed: the table
+    (SCENARIO_FIELDS, each field alone), then SCENARIO_RULES in order."""
+    check_table(s, SCENARIO_FIELDS, "scenario.")
+    check_rules(s, SCENARIO_RULES, "scenario.")
 
 
 @functools.lru_cache(maxsize=32)

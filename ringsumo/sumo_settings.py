@@ -32,8 +32,9 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from .checks import integer, number
+from .checks import integer
 from .errors import ConfigError
+from .fields import Field, Rule, check_rules, check_table
 
 
 @dataclass(frozen=True)
@@ -116,73 +117,82 @@ class SumoSettings:
         return "twin" if self.is_twin else ", ".join(d.replace("'", "") for d in self.differences())
 
 
-FIELDS = {f.name for f in dataclasses.fields(SumoSettings)}
+_SEED = Field("", int, "a SUMO random seed", lower=0, upper=2**31, upper_open=True)
+# The [sumo] table, field by field (ringsumo.fields): what _validate walks and the reference prints
+SUMO_FIELDS = (
+    Field("human_model", str, "car-following model of the humans in SUMO", "idm", choices=tuple(HUMAN_MODELS)),
+    Field("sigma", float, "driver imperfection (Krauss dawdling); krauss only", 0.0, "-", 0.0, 1.0),
+    Field(
+        "speed_dev",
+        float,
+        "std of each human's desired-speed factor, drawn by SUMO from normc(1, dev, 0.2, 2)",
+        0.0,
+        "-",
+        0.0,
+        0.5,
+    ),
+    Field(
+        "action_step_length",
+        float,
+        "reaction time, a multiple of dt; none: every step (dt)",
+        None,
+        "s",
+        lower=0.0,
+        lower_open=True,
+        optional=True,
+    ),
+    Field(
+        "driver_state",
+        bool,
+        "SUMO's driver-state device on every human: perception errors of gap and speed difference, an "
+        "Ornstein-Uhlenbeck error process whose size grows as the awareness falls",
+        False,
+    ),
+    Field("driver_awareness", float, "initialAwareness; 1 means no error (SUMO's default is 1)", 0.5, "-", 0.1, 1.0),
+    Field("driver_error_time_scale", float, "errorTimeScaleCoefficient (SUMO: 100)", 100.0, "s", 0.0),
+    Field("driver_error_noise", float, "errorNoiseIntensityCoefficient (SUMO: 0.2)", 0.2, "-", 0.0),
+    Field("driver_speed_difference_error", float, "speedDifferenceErrorCoefficient (SUMO: 0.15)", 0.15, "-", 0.0),
+    Field("driver_headway_error", float, "headwayErrorCoefficient (SUMO: 0.75)", 0.75, "-", 0.0),
+    Field(
+        "lanes",
+        int,
+        "lanes of the SUMO ring; with 2 or more, vehicle i starts on lane i mod lanes",
+        1,
+        "-",
+        1,
+        MAX_LANES,
+    ),
+    Field("lc_model", str, "lane-change model with lanes > 1", "LC2013", choices=LC_MODELS),
+    Field("av_lane_change", bool, "may the AVs change lanes (by lc_model)? by default they keep theirs", False),
+    Field("seed", int, "SUMO's random seed (--seed)", SUMO_DEFAULT_SEED, "-", 0, 2**31, upper_open=True),
+    Field(
+        "seeds",
+        tuple,
+        "replications: validate runs SUMO once per seed (a count N: the seeds 0 .. N-1)",
+        (),
+        items=_SEED,
+        unique=True,
+    ),
+)
 
 
-def _validate(s: SumoSettings) -> None:
-    def need(cond: bool, fld: str, msg: str):
-        if not cond:
-            raise ConfigError(f"scenario.sumo.{fld}", msg)
-
-    need(
-        isinstance(s.human_model, str) and s.human_model in HUMAN_MODELS,
-        "human_model",
-        f"must be one of {', '.join(HUMAN_MODELS)} (got {s.human_model!r})",
-    )
-    need(number(s.sigma) and 0.0 <= s.sigma <= 1.0, "sigma", f"must be in [0, 1] (got {s.sigma!r})")
+def _sigma_applies(s: SumoSettings, need) -> None:
     need(
         s.sigma == 0 or HUMAN_MODELS[s.human_model].uses_sigma,
         "sigma",
         f"applies to {', '.join(k for k, m in HUMAN_MODELS.items() if m.uses_sigma)} only "
         f"({s.human_model} does not dawdle); leave it 0",
     )
-    need(number(s.speed_dev) and 0.0 <= s.speed_dev <= 0.5, "speed_dev", f"must be in [0, 0.5] (got {s.speed_dev!r})")
-    if s.action_step_length is not None:
-        need(
-            number(s.action_step_length) and s.action_step_length > 0,
-            "action_step_length",
-            f"must be a positive multiple of dt in s (got {s.action_step_length!r})",
-        )
-    need(isinstance(s.driver_state, bool), "driver_state", f"must be true or false (got {s.driver_state!r})")
-    need(
-        number(s.driver_awareness) and 0.1 <= s.driver_awareness <= 1.0,
-        "driver_awareness",
-        f"must be in [0.1, 1] (got {s.driver_awareness!r})",
-    )
-    for f in ("driver_error_time_scale", "driver_error_noise", "driver_speed_difference_error", "driver_headway_error"):
-        v = getattr(s, f)
-        need(number(v) and v >= 0, f, f"must be a number >= 0 (got {v!r})")
-    need(
-        integer(s.lanes) and 1 <= s.lanes <= MAX_LANES,
-        "lanes",
-        f"must be an integer in [1, {MAX_LANES}] (got {s.lanes!r})",
-    )
-    need(
-        isinstance(s.lc_model, str) and s.lc_model in LC_MODELS,
-        "lc_model",
-        f"must be one of {', '.join(LC_MODELS)} (got {s.lc_model!r})",
-    )
-    need(isinstance(s.av_lane_change, bool), "av_lane_change", f"must be true or false (got {s.av_lane_change!r})")
-    need(integer(s.seed) and 0 <= s.seed < 2**31, "seed", f"must be an integer in [0, 2^31) (got {s.seed!r})")
-    need(
-        isinstance(s.seeds, tuple) and all(integer(k) and 0 <= k < 2**31 for k in s.seeds),
-        "seeds",
-        f"must be a list of integers in [0, 2^31) (got {s.seeds!r})",
-    )
-    need(len(set(s.seeds)) == len(s.seeds), "seeds", f"must not repeat a seed (got {list(s.seeds)!r})")
 
 
-def check_against_scenario(s: SumoSettings, dt: float, geometry: str) -> None:
-    """The checks that need the scenario: the reaction time on the step grid, lanes on a ring only."""
-    if s.action_step_length is not None:
-        k = s.action_step_length / dt
-        if not (abs(k - round(k)) <= 1e-9 * max(1.0, k) and round(k) >= 1):
-            raise ConfigError(
-                "scenario.sumo.action_step_length",
-                f"must be a positive multiple of dt = {dt:g} s (got {s.action_step_length!r})",
-            )
-    if s.lanes > 1 and geometry != "ring":
-        raise ConfigError("scenario.sumo.lanes", f"several lanes apply to a ring only (geometry {geometry!r})")
+# what a field of SUMO_FIELDS cannot say alone; what needs the scenario (dt, the geometry) is the scenario's rule
+SUMO_RULES = (Rule(("sigma",), "0 unless human_model dawdles (krauss)", _sigma_applies),)
+FIELDS = {f.name for f in SUMO_FIELDS}
+
+
+def _validate(s: SumoSettings) -> None:
+    check_table(s, SUMO_FIELDS, "scenario.sumo.")
+    check_rules(s, SUMO_RULES, "scenario.sumo.")
 
 
 def settings_from_dict(d, base: SumoSettings | None = None) -> SumoSettings:

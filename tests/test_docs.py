@@ -405,7 +405,8 @@ def _rows(md: str, prefix: str) -> dict[str, list[str]]:
 
 def test_scenario_reference_has_every_field_with_its_default_unit_and_check():
     """The generated scenario page lists every field of Scenario, its human table and its [sumo] table, with
-    the default the dataclass has, the unit its comment gives, and the bounds its check enforces."""
+    the default the dataclass has and the unit, range and meaning its row in the field table gives (the table the
+    validator walks), and under each field the rules that check it against others."""
     import dataclasses
 
     from ringsumo.scenario import IDMParams, Scenario
@@ -417,18 +418,31 @@ def test_scenario_reference_has_every_field_with_its_default_unit_and_check():
         rows = _rows(md, prefix)
         for f in dataclasses.fields(cls):
             assert f.name in rows, f"{prefix}{f.name}"
-            assert rows[f.name][4], f"{prefix}{f.name}: says what it is"  # from its comment in the source
+            assert rows[f.name][4], f"{prefix}{f.name}: says what it is"
             if isinstance(f.default, float | int) and not isinstance(f.default, bool):
                 assert rows[f.name][1] == f"`{f.default}`", f"{prefix}{f.name}"
     scenario_rows = _rows(md, "")
-    assert scenario_rows["dt"][2] == "s" and "(0, 2] s" in scenario_rows["dt"][3]  # unit, and _validate's range
+    assert scenario_rows["dt"][2] == "s" and scenario_rows["dt"][3] == "(0, 2]"  # unit, and the table's range
     assert scenario_rows["v_eq"][2] == "m/s" and scenario_rows["energy_weight"][2] == "1/g"
-    assert "[0, 10000000]" in scenario_rows["warmup_steps"][3]  # MAX_STEPS, evaluated from the module
-    assert "road: " in scenario_rows["leader_brake"][3]  # the road's own check (RoadGeometry.check)
-    assert "[0, 0.5]" in _rows(md, "sumo.")["speed_dev"][3]
-    assert "multiple of dt = 0.25 s" in _rows(md, "sumo.")["action_step_length"][3]  # check_against_scenario
-    unchecked = sorted(k for k, v in scenario_rows.items() if not v[3])
+    assert scenario_rows["warmup_steps"][3] == "[0, 10000000]"  # MAX_STEPS
+    assert scenario_rows["leader_brake"][3] == "road, stop-and-go profile only: > 0"  # read there only
+    assert "road: " in scenario_rows["av_indices"][3]  # the road's own rule (RoadGeometry.rules)
+    assert "[1, n_vehicles - 1]" in scenario_rows["n_av"][3]  # a rule (SCENARIO_RULES)
+    assert _rows(md, "human.")["a"][2] == "m/s^2"
+    assert _rows(md, "sumo.")["speed_dev"][3] == "[0, 0.5]"
+    assert "multiple of dt" in _rows(md, "sumo.")["action_step_length"][3]  # the scenario's rule of sumo.*
+    unchecked = sorted(k for k, v in scenario_rows.items() if not v[3] and k not in ("human", "sumo"))
     assert unchecked == []
+
+
+def test_sweep_reference_has_every_key():
+    """The generated sweep page lists every key a [sweep] table may hold, with its default and range."""
+    from ringsumo.sweep.spec import SWEEP_KEYS
+
+    rows = _rows(_reference_hook().sweep_markdown(), "sweep.")
+    assert set(rows) == SWEEP_KEYS
+    assert rows["budget"][1] == "`2000`" and rows["budget"][3] == ">= 24"
+    assert rows["n_av"][3] == "non-empty; each >= 1"
 
 
 def test_results_doc_names_every_builtin_controller():

@@ -484,8 +484,8 @@ def test_any_sweep_file_loads_or_names_the_field(table):
         ({"controllers": []}, "sweep.controllers"),  # a sweep of no points
         ({"controllers": [":x"]}, "sweep.controllers"),  # ValueError from importlib
         ({"mode": "evaluate", "controllers": ["fs"], "params": {"fs": "x"}}, "sweep.params.fs"),  # ValueError
-        ({"n_av": [True]}, "sweep.n_av"),  # true is no AV count
-        ({"validate": [1.5]}, "sweep.validate"),  # validated nothing, silently
+        ({"n_av": [True]}, "sweep.n_av[0]"),  # true is no AV count (the element named: ringsumo.fields.check)
+        ({"validate": [1.5]}, "sweep.validate[0]"),  # validated nothing, silently
         ({"robustness": "no"}, "sweep.robustness"),  # bool("no") is True
         ({"scheduler": 5}, "sweep.scheduler"),
     ],

@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import numpy as np
@@ -118,3 +119,36 @@ def test_human_variation_fields_and_round_trip(tmp_path):
     ):
         with pytest.raises(ConfigError, match=field):
             scenario_from_dict(bad)
+
+
+def test_the_field_tables_have_every_field_with_its_default():
+    """The tables the validators walk and the reference is written from (ringsumo.fields): one row per field
+    of Scenario, IDMParams and SumoSettings, in the dataclass's order, with the dataclass's default; so that a
+    new field cannot be added without its row."""
+    from ringsumo.fields import check, defaults_of
+    from ringsumo.scenario import IDM_FIELDS, SCENARIO_FIELDS
+    from ringsumo.sumo_settings import SUMO_FIELDS, SumoSettings
+
+    for cls, table in ((Scenario, SCENARIO_FIELDS), (IDMParams, IDM_FIELDS), (SumoSettings, SUMO_FIELDS)):
+        assert [f.name for f in table] == [f.name for f in dataclasses.fields(cls)], cls.__name__
+        defaults = defaults_of(cls)
+        for f in table:
+            assert f.default == defaults[f.name], f"{cls.__name__}.{f.name}"
+            assert f.meaning, f"{cls.__name__}.{f.name}"
+            check(f, f.default)  # the default is allowed
+
+
+def test_a_field_names_what_it_must_be():
+    """ringsumo.fields.check's one line: the field, what it must be in the table's words, the value given."""
+    from ringsumo.fields import Field, check
+
+    with pytest.raises(ConfigError, match=r"^x\.dt: must be in \(0, 2\] s \(got 0\)$"):
+        check(Field("dt", float, "", 0.25, "s", 0.0, 2.0, lower_open=True), 0, "x.")
+    with pytest.raises(ConfigError, match=r"^w: must be a number >= 0 \[1/g\] \(got -1\)$"):
+        check(Field("w", float, "", 0.0, "1/g", 0.0), -1)
+    with pytest.raises(ConfigError, match=r"^seeds\[1\]: must be an integer in \[0, 2\^31\) \(got -1\)$"):
+        check(Field("seeds", tuple, "", (), items=Field("", int, "", lower=0, upper=2**31, upper_open=True)), (0, -1))
+    with pytest.raises(ConfigError, match=r"^n: must be an integer >= 2 \(got True\)$"):
+        check(Field("n", int, "", 2, "-", 2), True)
+    with pytest.raises(ConfigError, match=r"^t\.c: unknown name; allowed: a, b$"):
+        check(Field("t", tuple, "", (), items=Field("", float, ""), keys=("a", "b"), pairs=True), (("c", 1.0),))

@@ -291,3 +291,19 @@ def test_evaluate_mode_gives_every_av_the_sweep_parameters():
     ]
     assert all(r["status"] == "ok" for r in rows), rows
     assert rows[1]["params"] == 2 * rows[0]["params"] and rows[1]["mean_speed"] == rows[0]["mean_speed"]
+
+
+def test_the_sweep_table_has_the_specs_defaults():
+    """SWEEP_FIELDS (what load_sweep walks and the reference prints) gives SweepSpec's defaults for the keys they
+    share (validate and grid are read into other forms: a list of n_av values, a tuple of pairs)."""
+    import dataclasses
+
+    from ringsumo.fields import check
+    from ringsumo.sweep.spec import SWEEP_FIELDS, SweepSpec
+
+    table = {f.name: f for f in SWEEP_FIELDS}
+    for f in dataclasses.fields(SweepSpec):
+        if f.name in table and f.name not in ("validate", "grid") and f.default is not dataclasses.MISSING:
+            assert table[f.name].default == f.default, f.name
+    for f in SWEEP_FIELDS:
+        check(f, f.default)  # the default is allowed
