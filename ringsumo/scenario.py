@@ -288,10 +288,10 @@ _TOML_ESCAPES = {'"': '\\"', "\\": "\\\\"}
 
 # -- the fields, as data (ringsumo.fields): the table _validate walks and the reference prints ----------------
 def _stop_and_go_road(s: Scenario) -> bool:
-    return s.is_road and s.leader_profile in LEADER_PROFILES
+    return bool(s.geo.driven) and s.leader_profile in LEADER_PROFILES
 
 
-_ROAD = When("road", lambda s: s.is_road)
+_ROAD = When("road", lambda s: bool(s.geo.driven))  # (the leader's fields: read where one drives)
 _STOP_AND_GO = When("road, stop-and-go profile", _stop_and_go_road)
 IDM_FIELDS = (
     Field("v0", float, "desired (free-road) speed (paper c1)", 33.33, "m/s", lower=0.0, lower_open=True),
