@@ -36,8 +36,12 @@ def test_table1_optimised_rows(controller, row):
 
 
 def test_sumo_twin_fs_optimised_holds_in_sumo(tmp_path):
+    """FS optimised on sumo-twin as the pipeline does it (its budget: the main job's claim) holds in SUMO. (The
+    default budget's optimum: Table 1's rows on the paper's ring.)"""
+    from ringsumo.cli.pipeline import PIPELINE_BUDGET
+
     sc = BUILTINS["sumo-twin"]
-    o = jobs.optimize_scenario(sc, "fs")
+    o = jobs.optimize_scenario(sc, "fs", budget=PIPELINE_BUDGET)
     d = netgen.write_scenario_files(sc, tmp_path)["sumocfg"].parent
     res = validate(sc, "fs", o.params, d)
     assert res.safe, res.failures
