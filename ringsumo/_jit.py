@@ -10,7 +10,9 @@ Every kernel is ``numba.njit`` with
   need no zero checks in their inner loops;
 - ``nogil=True``: a kernel releases Python's lock while it runs, so that :func:`over_rings` shares a batch's
   rings among the cores with threads, each calling the very kernel the serial run calls (no second, parallel
-  compilation of any kernel, and batched results equal to the serial ones to the bit).
+  compilation of any kernel, and batched results equal to the serial ones to the bit);
+- a disk cache whose compiles are shared among processes (:class:`SharedCompileCache`): two processes that need
+  the same uncompiled kernel at once (the pipeline's workers, pytest's, ``warm``'s) compile it once.
 
 numba invalidates a cached function only when *its own* source file changes, not when a kernel it calls (in
 another file) does. :func:`check_cache` therefore flushes every core kernel's cache entries when any core
@@ -54,11 +56,79 @@ def core_files() -> list[Path]:
     return sorted(files)
 
 
+class SharedCompileCache(FunctionCache):
+    """numba's disk cache of one kernel, whose compiles are shared among processes. numba looks an entry up and,
+    missing it, compiles it; two processes that miss the same entry at once both compile it (a cold
+    ``ringsumo pipeline`` compiled 37 entries twice, sumo-twin's adjoint among them: both workers start with a
+    sumo-twin optimisation). Here a miss takes the entry's lock (a file beside the index, flock'd) and looks
+    again: a process that finds the lock held waits for the other one's compile and loads its entry. The lock
+    is held until the entry is saved, or until the compile failed (:class:`_ReleaseOnFailure`). The locks of a
+    kernel and of the kernels it calls nest in the order of the calls, which has no cycles, so two processes
+    cannot wait for each other. Without fcntl (not POSIX) the cache is numba's own."""
+
+    def __init__(self, py_func: Any) -> None:
+        super().__init__(py_func)
+        self._held: dict[str, Any] = {}
+
+    def _lock_path(self, sig: Any) -> Path:
+        tag = hashlib.sha256(str(sig).encode()).hexdigest()[:16]
+        return Path(self._cache_path) / f"{self._impl.filename_base}.{tag}.lock"
+
+    def load_overload(self, sig: Any, target_context: Any) -> Any:
+        cres = super().load_overload(sig, target_context)
+        if cres is not None:
+            return cres
+        try:
+            import fcntl
+
+            f = open(self._lock_path(sig), "a")  # noqa: SIM115  (held past this call: closed by release)
+        except (ImportError, OSError):  # no fcntl, or a folder numba cannot write to either
+            return None
+        fcntl.flock(f, fcntl.LOCK_EX)  # waits while another process compiles this entry
+        cres = super().load_overload(sig, target_context)  # that process's entry, if there was one
+        if cres is not None:
+            f.close()  # (closing the file releases its lock)
+            return cres
+        self._held[str(sig)] = f
+        return None
+
+    def save_overload(self, sig: Any, data: Any) -> None:
+        try:
+            super().save_overload(sig, data)
+        finally:
+            self.release(str(sig))
+
+    def release(self, key: str | None = None) -> None:
+        """The lock of the entry ``key`` (a signature's text; None: every lock this cache holds)."""
+        for k in [key] if key is not None else list(self._held):
+            f = self._held.pop(k, None)
+            if f is not None:
+                f.close()
+
+
+class _ReleaseOnFailure(event.Listener):
+    """A compile that raised saves nothing: its kernel's locks go with it (a failed typing of a user's controller
+    in a long-lived process must not hold other processes back)."""
+
+    def on_start(self, ev: Any) -> None:
+        pass
+
+    def on_end(self, ev: Any) -> None:
+        cache = getattr(ev.data.get("dispatcher"), "_cache", None)
+        # the exception the compile ended with, if any (numba's Event.is_failed says the opposite: numba 0.6x)
+        if getattr(ev, "_exc_details", None) is not None and isinstance(cache, SharedCompileCache):
+            cache.release()
+
+
+event.register("numba:compile", _ReleaseOnFailure())
+
+
 def njit(fn: Any = None, **opts: Any) -> Any:
     """numba.njit with the core's settings (see the module docstring); usable as @njit or @njit(inline=...)."""
 
     def wrap(f: Any) -> Any:
         d = numba.njit(cache=True, error_model="numpy", nogil=True, **opts)(f)
+        d._cache = SharedCompileCache(d.py_func)  # (numba's own, with its compiles shared among processes)
         _KERNELS.append(d)
         return d
 
@@ -115,6 +185,8 @@ def check_cache() -> None:
                 for c in caches:
                     c.flush()
                 for old in path.glob(f"{stem}.*__*-*.nb[ic]"):  # the specialised kernels' entries (their names: _name)
+                    old.unlink()
+                for old in path.glob(f"{stem}.*.lock"):  # the entries' compile locks (SharedCompileCache), stale too
                     old.unlink()
                 for old in path.glob(f"ringsumo-core-{stem}-*.stamp"):
                     old.unlink()

@@ -171,3 +171,70 @@ def test_an_external_controller_runs_the_built_ins_kernel():
     r = subprocess.run([sys.executable, "-c", _EXTERNAL_SAME_KERNEL, str(src)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["1", "1", "True", "True"], r.stdout
+
+
+_SHARED_COMPILE = textwrap.dedent(
+    """
+    import os, sys, time
+    import numpy as np
+    from ringsumo import kernels
+    from ringsumo.ring import RingSystem
+    from ringsumo.scenario import BUILTINS
+    s = RingSystem.from_scenario(BUILTINS["paper"].replace(n_vehicles=6))
+    d = kernels.gaps[s.choice]
+    go = sys.argv[1]
+    while not os.path.exists(go):  # both processes imported: they call the uncompiled kernel at once
+        time.sleep(0.01)
+    s.gaps(np.arange(6.0)[None, :] * 10.0)
+    print(sum(d.stats.cache_hits.values()), sum(d.stats.cache_misses.values()))
+    """
+)
+
+
+def test_two_processes_needing_one_uncompiled_kernel_compile_it_once(tmp_path):
+    """Two processes call the same kernel, uncompiled, at the same moment, with an empty cache of their own: one
+    compiles it (a cache miss), the other waits for that compile and loads it (a hit), instead of compiling it
+    too (ringsumo._jit.SharedCompileCache)."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "RINGSUMO_QUIET_COMPILE": "1"}
+    go = tmp_path / "go"
+    procs = [
+        subprocess.Popen([sys.executable, "-c", _SHARED_COMPILE, str(go)], stdout=subprocess.PIPE, text=True, env=env)
+        for _ in range(2)
+    ]
+    go.touch()
+    outs = [p.communicate(timeout=300)[0].split() for p in procs]
+    assert all(p.returncode == 0 for p in procs), outs
+    assert sorted(outs) == [["0", "1"], ["1", "0"]], outs  # (hits, misses) of each: one compile, one load
+
+
+def test_a_compile_that_fails_leaves_no_lock_held(tmp_path, monkeypatch):
+    """A kernel whose typing fails (here: called with a string) saves nothing; the lock its compile took is
+    released, so another process needing that kernel is not held back by this one."""
+    import fcntl
+
+    import numba
+
+    from ringsumo import _jit
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    src = tmp_path / "failing_kernel.py"
+    src.write_text("def twice(x):\n    return x * 2.0\n")
+    sys.path.insert(0, str(tmp_path))
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path))
+    try:
+        import failing_kernel
+
+        d = _jit.njit(failing_kernel.twice)
+        assert isinstance(d._cache, _jit.SharedCompileCache)
+        with pytest.raises(numba.core.errors.TypingError):
+            d("a string")
+        locks = list(Path(d._cache._cache_path).glob("*twice*.lock"))
+        assert locks and not d._cache._held
+        for lock in locks:
+            with open(lock) as f:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)  # raises BlockingIOError where still held
+        assert d(1.5) == 3.0  # and the kernel still compiles (its entry saved, its lock released)
+        assert not d._cache._held
+    finally:
+        sys.path.remove(str(tmp_path))
+        sys.modules.pop("failing_kernel", None)
