@@ -140,11 +140,12 @@ def fill_bank(sc):
         fill_bank.done = True
 
 
-def random_action_rate(sc, N, horizon, steps):
-    """Env steps a second of make_vec(N, serial) under uniformly random actions, autoresets included."""
+def random_action_rate(sc, N, horizon, steps, parallel=False):
+    """Env steps a second of make_vec(N) under uniformly random actions, autoresets included; its rings one
+    after another (serial) or shared among the cores (parallel)."""
     sc = sc.replace(horizon_steps=horizon)
     fill_bank(sc)
-    vec = make_vec(sc, num_envs=N, parallel=False)
+    vec = make_vec(sc, num_envs=N, parallel=parallel)
     vec.reset(seed=0)
     space = vec.single_action_space
     rng = np.random.default_rng(0)
@@ -205,12 +206,21 @@ def main():
     base = load_scenario(a.scenario)
     reset_figures(base, a.resets)
     print(
-        f"\nvector environment under random actions, autoresets included (serial; episodes of "
-        f"{a.random_horizon} steps, {a.random_steps} vector steps, {base.warmup_steps}-step warm-up)"
+        f"\nvector environment under random actions, autoresets included (episodes of {a.random_horizon} steps,"
+        f" {a.random_steps} vector steps, {base.warmup_steps}-step warm-up; serial and parallel alternated, best"
+        f" of {a.repeat})"
     )
     for N in (int(n) for n in a.random_n.split(",")):
-        rate, ended = random_action_rate(base, N, a.random_horizon, a.random_steps)
-        print(f"  random actions N = {N:<5} env steps/s {rate:14,.0f}   ({ended} episodes ended)")
+        rates: dict[bool, list] = {False: [], True: []}
+        for _ in range(a.repeat):
+            for parallel in (False, True):
+                rates[parallel].append(random_action_rate(base, N, a.random_horizon, a.random_steps, parallel))
+        for parallel, runs in rates.items():
+            rate, ended = max(runs)
+            mode = "parallel" if parallel else "serial  "
+            print(f"  random actions N = {N:<5} {mode} env steps/s {rate:14,.0f}   ({ended} episodes ended)")
+        ratio = max(rates[True])[0] / max(rates[False])[0]
+        print(f"  random actions N = {N:<5} parallel / serial {ratio:.2f}x")
     if a.only == "resets":
         return
     sc = base.replace(horizon_steps=10**6)  # no episode ends while timed
