@@ -29,32 +29,12 @@ def map_unordered(
     one worker or one item (a sweep keeps its points out of the calling process). Closing the iterator early (an
     interrupt in the caller) stops the running workers at once."""
     items = list(items)
-    if scheduler:
-        yield from _dask(fn, items, scheduler, field)
-        return
-    if not items or (not pool_for_one and (workers <= 1 or len(items) <= 1)):
+    if not scheduler and (not items or (not pool_for_one and (workers <= 1 or len(items) <= 1))):
         for it in items:
             yield fn(it)
         return
-    import multiprocessing
-
-    ex = ProcessPoolExecutor(
-        max_workers=max(1, min(workers, len(items))),
-        mp_context=multiprocessing.get_context("spawn"),
-        initializer=ignore_sigint,
-    )
-    interrupted = False
-    try:
-        futs = [ex.submit(fn, it) for it in items]
-        for f in as_completed(futs):
-            yield f.result()
-    except (KeyboardInterrupt, GeneratorExit):  # interrupted here, or closed early by the caller
-        interrupted = True
-        terminate_children()
-        raise
-    finally:
-        if not interrupted:
-            ex.shutdown(cancel_futures=True)
+    with pool(max(1, min(workers, len(items))), scheduler, field, processes_for_one=pool_for_one) as pmap:
+        yield from pmap(fn, items)
 
 
 def _dask_client(scheduler: str, field: str):
@@ -70,22 +50,13 @@ def _dask_client(scheduler: str, field: str):
         raise ConfigError(field, f"cannot reach Dask scheduler {scheduler}: {e}") from None
 
 
-def _dask(fn, items, scheduler: str, field: str):
-    client, dask_completed = _dask_client(scheduler, field)
-    try:
-        futs = [client.submit(fn, it, pure=False) for it in items]
-        for f in dask_completed(futs):
-            yield f.result()
-    finally:
-        client.close()
-
-
 @contextlib.contextmanager
-def pool(workers: int = 1, scheduler: str = "", field: str = "scheduler"):
+def pool(workers: int = 1, scheduler: str = "", field: str = "scheduler", processes_for_one: bool = False):
     """``with pool(2) as pmap: for r in pmap(fn, items): ...``: :func:`map_unordered`, but the worker processes
     (or the Dask client) start once and serve every call inside the block (a search maps each generation: a
     fresh pool a generation would pay the workers' start, imports and kernel loading again and again). One
-    worker and no scheduler: every call runs in this process. An interrupt in a call stops the workers at once."""
+    worker and no scheduler: every call runs in this process, unless ``processes_for_one``. An interrupt in a
+    call, or a call's results closed early, stops the workers at once."""
     if scheduler:
         client, dask_completed = _dask_client(scheduler, field)
 
@@ -99,7 +70,7 @@ def pool(workers: int = 1, scheduler: str = "", field: str = "scheduler"):
         finally:
             client.close()
         return
-    if workers <= 1:
+    if workers <= 1 and not processes_for_one:
         yield lambda fn, items: (fn(it) for it in items)
         return
     import multiprocessing
