@@ -35,8 +35,10 @@ from ringsumo.kernels import (
     leader_gap,
     put,
     put_rows,
+    start_held,
     step_vjp,
 )
+from ringsumo.models.idm import ACTION
 from ringsumo.ring import Members
 
 from .loss import (
@@ -171,18 +173,18 @@ def ttc_grads(w, tau, g, v, tg, tc):
 
 @specialise(check_choice, what="the adjoint's forward pass")
 def forward(flavour, form, geo):
-    def forward(rings, b, x, v, t0, t1, K, seg, s1, s2, CX, CV):
-        """States t0 .. t1 of ring b from (x, v) at t0, in place.
+    def forward(rings, b, x, v, a, t0, t1, K, seg, s1, s2, CX, CV, CA):
+        """States t0 .. t1 of ring b from (x, v) at t0, in place; ``a`` holds what humans with an action step
+        hold at t0 (ringsumo.kernels.start_held) and is scratch otherwise.
 
         With ``seg`` (the segment's buffers XS, VS, A, DG, DV, DVL, REF, DP; rows when wanted) every state and the
         partials of its accelerations are stored, for the backward pass: the partials give the accelerations too,
         so a stored segment costs one evaluation a step. Without, the accelerations alone. The loss sums take
-        states t0 .. t1-1 (when s1 has rows), a checkpoint is kept every K steps (when CX has rows). Returns the
-        penalty and the minimum gap of the states summed."""
+        states t0 .. t1-1 (when s1 has rows), a checkpoint is kept every K steps (when CX has rows; with CA the
+        held accelerations too). Returns the penalty and the minimum gap of the states summed."""
         XS, VS, A, DG, DV, DVL, REF, DP = seg
         n = x.shape[0]
         g = np.empty_like(x)
-        a = np.empty_like(x)
         far = np.empty(n, np.int64)
         store = XS.shape[0] > 0
         pen = 0.0
@@ -193,10 +195,16 @@ def forward(flavour, form, geo):
         for t in range(t0, t1):
             if CX.shape[0] and t % K == 0:
                 put_rows(CX, CV, t // K, x, v)
+                if form == ACTION:
+                    for i in range(n):
+                        CA[t // K, i] = a[i]
             a_lead = lead_accel(geo, rings, t, v[0])
             if store:
                 j = t - t0
                 put_rows(XS, VS, j, x, v)
+                if form == ACTION:  # the partials read the held accelerations where they write
+                    for i in range(n):
+                        A[j, i] = a[i]
                 accel_partials(form, geo, rings, b, x, v, A[j], g, DG[j], DV[j], DVL[j], REF[j], DP[j], far, a_lead, t)
                 get_row(a, A, j)
             else:
@@ -252,12 +260,15 @@ def ring_loss_and_grad(flavour, form, geo):
         XS, VS, A, DG, DV, DVL, REF, DP = seg
         # -- forward: the loss sums, and the one segment stored, or one checkpoint per segment ---------------
         x, v = x0[b].copy(), v0[b].copy()
+        held = np.zeros(n)  # (not ``a``: the backward loop binds that to the stored rows)
+        start_held(form, rings, b, held)
         s1, s2 = np.zeros(n), np.zeros(n)
+        CA = np.empty((n_seg if (form == ACTION and not stored) else 0, n))
         if stored:
-            pen, mg = forward(rings, b, x, v, np.int64(0), steps, K, seg, s1, s2, empty, empty)
+            pen, mg = forward(rings, b, x, v, held, np.int64(0), steps, K, seg, s1, s2, empty, empty, CA)
         else:
             CX, CV = np.empty((n_seg, n)), np.empty((n_seg, n))
-            pen, mg = forward(rings, b, x, v, np.int64(0), steps, K, no_seg, s1, s2, CX, CV)
+            pen, mg = forward(rings, b, x, v, held, np.int64(0), steps, K, no_seg, s1, s2, CX, CV, CA)
         gN = np.empty(n)
         for i in range(n):
             gN[i] = leader_gap(geo, rings, b, x, i)
@@ -287,12 +298,18 @@ def ring_loss_and_grad(flavour, form, geo):
         nlx, nlv = np.empty(n), np.empty(n)
         la = np.empty(n)
         le = np.zeros(n)  # the energy term's partials at state t (stay 0 without it)
+        # humans with an action step between decisions: their planned speed's partial by the speed one state
+        # back, times la, joins lambda_v of that state in the next iteration (0 for every other vehicle and form)
+        carry = np.zeros(n)
         for s in range(n_seg - 1, -1, -1):
             t0 = s * K
             t1 = min(t0 + K, steps)
             if not stored:
                 x, v = CX[s].copy(), CV[s].copy()
-                forward(rings, b, x, v, t0, t1, K, seg, none, none, empty, empty)
+                if form == ACTION:
+                    for i in range(n):
+                        held[i] = CA[s, i]
+                forward(rings, b, x, v, held, t0, t1, K, seg, none, none, empty, empty, empty)
             for t in range(t1 - 1, t0 - 1, -1):
                 j = t - t0
                 xs, vs, a, dg, dv, dvl, ref = XS[j], VS[j], A[j], DG[j], DV[j], DVL[j], REF[j]
@@ -318,8 +335,14 @@ def ring_loss_and_grad(flavour, form, geo):
                     nlx[i] = lx[i] - la[i] * dg[i] + (pg[i + 1 if i < n - 1 else 0] - pg[i])
                     nlv[i] = alpha * lx[i] + beta * lv[i] + la[i] * dv[i] + speed_grad(vs[i], vbar[i]) + le[i]
                     nlv[i] += tc[i] - tc[i + 1 if i < n - 1 else 0]  # as the closer, and as its follower's leader
+                    if form == ACTION:
+                        nlv[i] += carry[i]
+                        carry[i] = 0.0
                 for i in range(n):
                     r = ref[i]
+                    if form == ACTION and r < 0:  # a held step: no leader, a partial one state back
+                        carry[i] = la[i] * dvl[i]
+                        continue
                     nlx[r] += la[i] * dg[i]
                     nlv[r] += la[i] * dvl[i]
                 for q in range(k):

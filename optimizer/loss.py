@@ -58,7 +58,7 @@ import numpy as np
 
 import ringsumo.soa as soa
 from ringsumo._jit import PARALLEL_MIN_RINGS, check_cache, njit, over_rings, specialise
-from ringsumo.kernels import LOSS_TERMS, accelerations, advance, check_choice, lead_accel, leader_gap, put
+from ringsumo.kernels import LOSS_TERMS, accelerations, advance, check_choice, lead_accel, leader_gap, put, start_held
 from ringsumo.models._piecewise import re
 from ringsumo.models.energy import ROW, step_energy, step_energy_grad
 from ringsumo.ring import Members
@@ -252,6 +252,7 @@ def ring_loss(flavour, form, geo):
         n = x0.shape[1]
         x, v = x0[b].copy(), v0[b].copy()
         a, g = np.empty_like(x), np.empty_like(x)
+        start_held(form, rings, b, a)
         far = np.empty(n, np.int64)
         s1, s2 = np.zeros_like(x), np.zeros_like(x)
         pen = 0.0 * x[0]

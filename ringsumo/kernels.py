@@ -54,10 +54,10 @@ from .dynamics import (
     vjp_coeffs,
 )
 from .errors import ConfigError
-from .models import krauss
+from .models import action_step, krauss
 from .models._piecewise import minimum, re
 from .models.energy import ROW as ENERGY_ROW
-from .models.idm import FORMS, KRAUSS, free_term, idm, idm_partials, idm_sumo, idm_sumo_partials_inline
+from .models.idm import ACTION, FORMS, KRAUSS, free_term, idm, idm_partials, idm_sumo, idm_sumo_partials_inline
 
 RING, LANES, ROAD, ROAD_LANES = 0, 1, 2, 3
 LOSS_TERMS = 1 + ENERGY_ROW + 4  # the length of Rings.energy (its layout: the record's field comment)
@@ -100,7 +100,14 @@ def check_choice(choice) -> str:
     )
     if m == KRAUSS and (f != SUMO_EULER or g != LANES):
         raise ConfigError("humans", f"Krauss humans run on the sumo flavour's ring (lanes), not on {flavour}, {geo}")
-    return f"{flavour}, {form} IDM, {geo}" if m != KRAUSS else f"{flavour}, Krauss humans, {geo}"
+    if m == ACTION and (f != SUMO_BALLISTIC or g != LANES):
+        raise ConfigError(
+            "humans",
+            f"humans with an action step run on the sumo-ballistic flavour's ring (lanes), not on {flavour}, {geo}",
+        )
+    if m == KRAUSS:
+        return f"{flavour}, Krauss humans, {geo}"
+    return f"{flavour}, {form} IDM, {geo}" if m != ACTION else f"{flavour}, sumo IDM with an action step, {geo}"
 
 
 class Rings(NamedTuple):
@@ -130,6 +137,11 @@ class Rings(NamedTuple):
     # (B, 3) Krauss humans' dawdling (ringsumo.models.krauss): sigma [-], the seed of its random numbers, and the
     # run's step at the record's t = 0 (the numbers are drawn by run step: the same wherever a run is resumed)
     dawdle: np.ndarray
+    # humans with an action step (ringsumo.models.action_step): each ring's steps between decisions k (1: every
+    # step), and every vehicle's held acceleration [m/s^2] at the record's t = 0 (SUMO's, (v_0 - v_-1) / dt);
+    # (B, 0) for the other human models, which hold nothing
+    action_steps: np.ndarray  # (B,) int64
+    held: np.ndarray  # (B, n) or (B, 0)
     ctrl_a: Any  # the AVs' controller's compiled accel (gap, v, vl, p) -> a, for P's number type
     # (ringsumo.models.controllers.functions; None for a kernel that calls no controller, see RingSystem._one_ring)
     ctrl_p: Any  # its compiled partials (gap, v, vl, p, dp) -> (a, da/dgap, da/dv, da/dvl), da/dp into dp
@@ -256,12 +268,34 @@ def leader_gap(geo, rings, b, x, i):
 
 
 @njit(inline="always")
+def start_held(form, rings, b, a):
+    """Humans with an action step: a[i] = their held accelerations at the record's t = 0, which the steps keep
+    in a (see :func:`accelerations`). Other forms hold nothing."""
+    if form == ACTION:
+        held = rings.held[b]
+        for i in range(a.shape[0]):
+            a[i] = held[i]
+
+
+@njit(inline="always")
+def holds(form, rings, b, t):
+    """Whether the humans of ring b keep their accelerations at the record's step t (not a decision step)."""
+    if form == ACTION:
+        k = rings.action_steps[b]
+        return (int(re(rings.dawdle[b, 2])) + t) % k != 0
+    return False
+
+
+@njit(inline="always")
 def accelerations(form, geo, rings, b, x, v, a, g, far, a_lead, t):
-    """a[i]: every vehicle's acceleration at state (x, v) of ring b at the record's step t (Krauss humans: its
-    next speed); g[i]: its leader gap. ``far`` is (n,) int scratch; ``a_lead`` the road's first vehicle's
-    acceleration (:func:`lead_accel`)."""
+    """a[i]: every vehicle's acceleration at state (x, v) of ring b at the record's step t (Krauss humans and
+    humans with an action step: its next speed); g[i]: its leader gap. ``far`` is (n,) int scratch; ``a_lead``
+    the road's first vehicle's acceleration (:func:`lead_accel`). Humans with an action step read their held
+    accelerations from a on entry (:func:`advance` leaves them there)."""
     n = x.shape[0]
     length, L, lane, dt = rings.length, rings.L[b], rings.lane[b], rings.dt
+    held_step = holds(form, rings, b, t)
+    asl = rings.action_steps[b] * dt
     hp, av, P, ctrl_a = rings.hp[b], rings.av, rings.P[b], rings.ctrl_a
     if geo == ROAD or geo == ROAD_LANES:
         g[0] = _gap(geo, x, 0, L, lane, length, hp[0, 2])
@@ -284,6 +318,11 @@ def accelerations(form, geo, rings, b, x, v, a, g, far, a_lead, t):
             g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
             r = krauss.uniform(seed, step, i) if sigma > 0.0 else 0.0
             a[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt, sigma, r)[0]
+    elif geo == LANES and held_step:  # between decisions: the held accelerations, no leader seen
+        for i in range(n):
+            j = i - 1 if i > 0 else n - 1
+            g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
+            a[i] = action_step.hold(v[i], a[i], dt)[0]
     elif geo == LANES:
         lanes.next_lane_rearmost(x, far)
         for i in range(n):
@@ -298,14 +337,16 @@ def accelerations(form, geo, rings, b, x, v, a, g, far, a_lead, t):
                 a[i] = minimum(idm_sumo(g_own, v[i], v[j], v0, T, s0, aa, bb, free), a_next)
             else:
                 a[i] = a_next
+            if form == ACTION:  # a decision: the IDM's speed, bounded by the action step
+                a[i] = action_step.decide(v[i], a[i], dt, v0, asl)[0]
     else:
         raise ValueError("a geometry code with no branch in ringsumo.kernels")
     for q in range(av.shape[0]):
         i = av[q]
         j = i - 1 if i > 0 else n - 1
         a[i] = ctrl_a(g[i], v[i], v[j], P[q])
-        if form == KRAUSS:  # the step takes speeds: the AV's is the one its command gives (what SUMO is handed)
-            a[i] = sumo_euler.command_speed(v[i], a[i], dt)
+        if form == KRAUSS or form == ACTION:  # the step takes speeds: the AV's is the one its command gives
+            a[i] = sumo_euler.command_speed(v[i], a[i], dt)  # (what SUMO is handed)
 
 
 @njit(inline="always")  # a call would count a reference to each of the record's arrays, every step
@@ -316,9 +357,15 @@ def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a
     Each vehicle's acceleration depends on one reference vehicle ahead, ref[i]: its leader, or, for SUMO's
     humans, the next lane's rearmost vehicle where that branch of the minimum is active. Every gap is
     x_ref - x_i plus a constant (piecewise), so d gap / d x_ref = 1 = - d gap / d x_i.
+
+    Humans with an action step between decisions (:func:`holds`) plan v + h dt with h = (v - v_prev) / dt, the
+    held acceleration a holds on entry: their ref[i] is -1, dv[i] the partial by v and dvl[i] the one by the
+    previous state's own speed v_prev (the adjoint carries it one step back).
     """
     n = x.shape[0]
     length, L, lane, dt = rings.length, rings.L[b], rings.lane[b], rings.dt
+    held_step = holds(form, rings, b, t)
+    asl = rings.action_steps[b] * dt
     hp, av, P, ctrl_p = rings.hp[b], rings.av, rings.P[b], rings.ctrl_p
     for i in range(n):
         j = i - 1 if i > 0 else n - 1
@@ -336,6 +383,10 @@ def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a
             j = i - 1 if i > 0 else n - 1
             r = krauss.uniform(seed, step, i) if sigma > 0.0 else 0.0
             a[i], dg[i], dv[i], dvl[i], ref[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt, sigma, r)
+    elif geo == LANES and held_step:
+        for i in range(n):
+            u, uv, uh = action_step.hold(v[i], a[i], dt)
+            a[i], dg[i], dv[i], dvl[i], ref[i] = u, 0.0, uv + uh / dt, -uh / dt, -1
     elif geo == LANES:
         lanes.next_lane_rearmost(x, far)
         for i in range(n):
@@ -351,12 +402,15 @@ def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a
                 a[i], dg[i], dv[i], dvl[i], ref[i] = an, dgn, dvn, dvln, m
             else:
                 a[i], dg[i], dv[i], dvl[i] = ao, dgo, dvo, dvlo
+            if form == ACTION:  # a decision: the speed the IDM's acceleration gives, bounded (action_step.decide)
+                u, ua, uv = action_step.decide(v[i], a[i], dt, v0, asl)
+                a[i], dg[i], dv[i], dvl[i] = u, ua * dg[i], uv + ua * dv[i], ua * dvl[i]
     for q in range(av.shape[0]):
         i = av[q]
         j = i - 1 if i > 0 else n - 1
         ref[i] = j
         a[i], dg[i], dv[i], dvl[i] = ctrl_p(g[i], v[i], v[j], P[q], dP[q])
-        if form == KRAUSS:  # the speed the command gives, v + dt a (0 below SUMO's floor), and its partials
+        if form == KRAUSS or form == ACTION:  # the command's speed v + dt a (0 below SUMO's floor), partials
             s = sumo_euler.command_speed(v[i], a[i], dt)
             m = dt if re(s) != 0.0 else 0.0
             a[i], dg[i], dv[i], dvl[i] = s, m * dg[i], (m / dt) + m * dv[i], m * dvl[i]
@@ -389,9 +443,12 @@ def krauss_lanes(x, v, hp, lane, length, i, j, m, dt, sigma, r):
 @njit(inline="always")
 def step_vjp(flavour, form, v, a, dt):
     """The step's transposed Jacobian (dynamics.vjp_coeffs: dx'/dv, dv'/dv, dx'/da, dv'/da); with Krauss
-    humans a is the next speed itself (x' = x + dt a, v' = a)."""
+    humans a is the next speed itself (x' = x + dt a, v' = a), with humans with an action step the next speed
+    before the ballistic step's stop (action_step.vjp_coeffs)."""
     if form == KRAUSS:
         return 0.0, 0.0, dt, 1.0
+    if form == ACTION:
+        return action_step.vjp_coeffs(v, a, dt)
     return vjp_coeffs(flavour, v, a, dt)
 
 
@@ -399,13 +456,17 @@ def step_vjp(flavour, form, v, a, dt):
 def advance(flavour, form, geo, rings, b, x, v, a):
     """One step of ring b from accelerations a, in place; then the geometry's shift (see the module docstring).
     Krauss humans (``form``) plan speeds: then a holds every vehicle's next speed, and the step is SUMO's
-    x' = x + dt v'."""
+    x' = x + dt v'. So do humans with an action step, under the ballistic step; a then receives the accelerations
+    SUMO holds for the next step (action_step.advance)."""
     n = x.shape[0]
     dt, L, lane = rings.dt, rings.L[b], rings.lane[b]
     if form == KRAUSS:
         for i in range(n):
             v[i] = a[i]
             x[i] = x[i] + dt * a[i]
+    elif form == ACTION:
+        for i in range(n):
+            x[i], v[i], a[i] = action_step.advance(x[i], v[i], a[i], dt)
     # the codes as module globals, not module attributes: numba prunes a branch on a global constant before it
     # types anything, but not one on an attribute of a module (it typed every flavour's step)
     elif flavour == FORWARD_EULER:
@@ -441,7 +502,8 @@ def commanded_ring(flavour, form, geo, rings, b, x, v, av, u, t, a, g, far, G):
     accelerations(form, geo, rings, b, xb, vb, a, g, far, lead_accel(geo, rings, t[b], vb[0]), t[b])
     for q in range(av.shape[1]):
         i = av[b, q]
-        a[i] = u[b, q] if form != KRAUSS else sumo_euler.command_speed(vb[i], u[b, q], rings.dt)
+        a[i] = u[b, q] if form != KRAUSS else sumo_euler.command_speed(vb[i], u[b, q], rings.dt)  # (no ACTION:
+        # an environment's step keeps no held accelerations, ringsumo.envs refuses it)
     advance(flavour, form, geo, rings, b, xb, vb, a)
     for i in range(n):
         G[b, i] = _gap(geo, xb, i, L, lane, length, hp[i, 2])
@@ -469,6 +531,7 @@ def rollout(flavour, form, geo):
         for b in range(B):
             x, v = x0[b].copy(), v0[b].copy()
             a = np.empty_like(x)
+            start_held(form, rings, b, a)
             g = np.empty_like(x)
             far = np.empty(n, np.int64)
             if record:
@@ -492,6 +555,7 @@ def accelerations_at(flavour, form, geo):
         n = x.shape[1]
         far = np.empty(n, np.int64)
         for b in range(x.shape[0]):
+            start_held(form, rings, b, a[b])
             accelerations(form, geo, rings, b, x[b], v[b], a[b], g[b], far, lead_accel(geo, rings, t, v[b, 0]), t)
 
     return accelerations_at
@@ -503,6 +567,7 @@ def partials_at(flavour, form, geo):
         """:func:`accel_partials` of ring b at state (x, v), the road's leader unaccelerated (the stability
         analysis linearises at an equilibrium)."""
         far = np.empty(x.shape[0], np.int64)
+        start_held(form, rings, b, a)
         accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, 0.0 * v[0], 0)
 
     return partials_at

@@ -21,7 +21,7 @@ from .errors import ConfigError
 from .geometry import Lanes, Ring, Road, RoadLanes  # the kernels' geometries, beside the shapes that build them
 from .models import energy as energy_model
 from .models.controllers import ControllerSpec, functions, get_controller
-from .models.idm import FORMS, KRAUSS, human_accel
+from .models.idm import ACTION, FORMS, KRAUSS, human_accel
 from .scenario import Scenario
 
 
@@ -85,12 +85,15 @@ class RingSystem:
         human_model: str = "idm",
         dawdle=(0.0, 0.0),
         ttc: tuple[float, float] = (0.0, 1.5),
+        action_steps=1,
     ):
         """``energy_weight`` [1/g] and ``emission_class``: the loss's energy term (Scenario.energy_weight).
         ``safety``: (b [m/s^2], s [m], tau [s]) of the safety layer round the controller (Scenario.safety,
         ringsumo.models.safety), or None. ``brake``: (weight [s^4/m^2], deceleration [m/s^2]) of the loss's
         hard-braking term (Scenario.brake_weight, brake_decel); ``ttc``: (weight [m^2/s^4], threshold [s]) of its
-        time-to-collision term (Scenario.ttc_weight, ttc_min)."""
+        time-to-collision term (Scenario.ttc_weight, ttc_min). ``action_steps``: the steps between the humans'
+        decisions (Scenario.action_steps; one per ring or one for all), read where ``human_model`` is
+        ``idm-action``."""
         self.safety = None if safety is None else tuple(float(x) for x in safety)
         self.n, self.dt, self.vehicle_length = int(n), float(dt), float(vehicle_length)
         # the record's energy field (kernels.Rings.energy): the fuel's weight, the class's fuel row, then the
@@ -103,9 +106,12 @@ class RingSystem:
         )
         assert self.energy.shape == (kernels.LOSS_TERMS,)  # the kernels read it by position
         self.flavour = get_flavour(flavour)
-        # the humans' model: the flavour's IDM form, or SUMO's Krauss (Scenario.human_model)
+        # the humans' model: the flavour's IDM form, SUMO's Krauss or SUMO's IDM with an action step
+        # (Scenario.human_model)
         self.human_model = human_model
-        self.form = FORMS["krauss" if human_model == "krauss" else self.flavour.IDM_FORM]
+        self.form = FORMS[human_model if human_model in ("krauss", "idm-action") else self.flavour.IDM_FORM]
+        self.action_steps = np.atleast_1d(np.asarray(action_steps, dtype=np.int64))
+        self.plans_speeds = self.form in (KRAUSS, ACTION)  # the step takes next speeds (kernels.advance)
         self.idm_form = FORMS[self.flavour.IDM_FORM]  # the IDM an AV's "idm" controller drives
         # Krauss humans' dawdling: (sigma, seed) of each ring, (2,) or (B, 2) (kernels.Rings.dawdle)
         self.dawdle = np.atleast_2d(np.asarray(dawdle, dtype=float))
@@ -154,6 +160,7 @@ class RingSystem:
             sc.human_model,
             sc.dawdle,
             (sc.ttc_weight, sc.ttc_min),
+            sc.action_steps,
         )
 
     @classmethod
@@ -205,14 +212,16 @@ class RingSystem:
             first.human_model,
             [sc.dawdle for sc in scenarios],
             (first.ttc_weight, first.ttc_min),
+            [sc.action_steps for sc in scenarios],
         )
 
     # -- the kernels' input: one record ----------------------------------------------------------------------
-    def rings(self, P, t0: int = 0) -> kernels.Rings:
+    def rings(self, P, t0: int = 0, held=None) -> kernels.Rings:
         """The record every kernel takes (ringsumo.kernels.Rings) for B = P.shape[0] rings under the AVs'
         parameter rows P (B, k, P), from step t0 of the run (where a road's leader profile starts): the one
         place it is built. Complex where P is (a complex step), with an external controller's functions
-        compiled for complex numbers."""
+        compiled for complex numbers. ``held``: humans with an action step, their held accelerations at t0
+        ((n,) or (B, n); None: none held, as at insertion)."""
         B = P.shape[0]
         av = self.controlled_avs
         kind = "complex" if np.iscomplexobj(P) else "real"
@@ -237,9 +246,19 @@ class RingSystem:
             lead=_array(self.geometry.lead[t0:]),
             energy=self.energy,
             dawdle=_array(np.column_stack([np.broadcast_to(self.dawdle, (B, 2)), np.full(B, float(t0))])),
+            action_steps=np.ascontiguousarray(np.broadcast_to(self.action_steps, (B,))),
+            held=self._held(B, held, P.dtype),
             ctrl_a=accel,
             ctrl_p=partials,
         )
+
+    def _held(self, B: int, held, dtype) -> np.ndarray:
+        """The record's held accelerations (kernels.Rings.held): (B, n) for humans with an action step, (B, 0)
+        for the others."""
+        if self.form != ACTION:
+            return np.zeros((B, 0), dtype)
+        h = np.zeros(self.n) if held is None else np.asarray(held)
+        return _array(np.broadcast_to(h, (B, self.n)), np.result_type(dtype, h.dtype))
 
     def _no_params(self, B: int, dtype=float):
         """Parameter rows for kernels that read none (gaps, command speeds, the leader): empty, of the
@@ -275,22 +294,25 @@ class RingSystem:
         kernels.gaps[self.choice](self.rings(self._no_params(X3.shape[1], dtype)), X3, G)
         return G.reshape(X.shape)
 
-    def kernel_input(self, x, v, p, t0: int = 0):
+    def kernel_input(self, x, v, p, t0: int = 0, v_prev=None):
         """(record, x (B, n), v (B, n)) for the kernels: state and parameters broadcast to one batch size B
-        and to one number type (complex where any of them is)."""
+        and to one number type (complex where any of them is). ``v_prev``: the speeds one step before (v), from
+        which humans with an action step take their held accelerations, (v - v_prev) / dt as SUMO derives them
+        (None: nothing held)."""
         P, _ = self.layout.expand(p if self.has_controller else None)
         dtype = complex if np.iscomplexobj(P) or np.iscomplexobj(x) or np.iscomplexobj(v) else float
         x2, v2 = (np.atleast_2d(np.asarray(a, dtype=dtype)) for a in (x, v))
         B = self._batch_size(x2, P)
         x2, v2 = (_array(np.broadcast_to(a, (B, self.n)), dtype) for a in (x2, v2))
         P = _array(np.broadcast_to(P, (B,) + P.shape[1:]), dtype)
-        return self.rings(P, t0), x2, v2
+        held = None if v_prev is None else (v2 - np.broadcast_to(np.asarray(v_prev, dtype), (B, self.n))) / self.dt
+        return self.rings(P, t0, held), x2, v2
 
     def accel(self, x, v, p=None, t: int = 0):
         """Every vehicle's acceleration [m/s^2] at state (x, v) (shape (n,) or (B, n)) at step t of the run;
         with Krauss humans, the mean acceleration of the step, (v' - v) / dt."""
         a = self.step_input(x, v, p, t)
-        return (a - np.asarray(v)) / self.dt if self.form == KRAUSS else a
+        return (a - np.asarray(v)) / self.dt if self.plans_speeds else a
 
     def step_input(self, x, v, p=None, t: int = 0):
         """What the kernels' step takes at state (x, v): every vehicle's acceleration, or with Krauss humans
@@ -361,10 +383,13 @@ class Horizon:
     """The horizon problem: a system, its start state (x0, v0) ((n,) or (B, n)) and a number of steps. What
     rollouts, the loss, the adjoint and the optimisers take."""
 
-    def __init__(self, system: RingSystem, x0, v0, steps: int, t0: int = 0):
-        """``t0``: the step of the run the horizon starts at (where a road's leader profile is read from)."""
+    def __init__(self, system: RingSystem, x0, v0, steps: int, t0: int = 0, v_prev=None):
+        """``t0``: the step of the run the horizon starts at (where a road's leader profile is read from).
+        ``v_prev``: the speeds of the state before (x0, v0), where humans with an action step hold
+        accelerations (None: nothing held, as right after insertion)."""
         self.system = system
         self.x0, self.v0 = np.asarray(x0), np.asarray(v0)
+        self.v_prev = None if v_prev is None else np.asarray(v_prev)
         self.steps, self.t0 = int(steps), int(t0)
         self.batched = self.x0.ndim == 2 or system.batched
         lead = system.geometry.lead
@@ -381,7 +406,7 @@ class Horizon:
     def kernel_input(self, p):
         """(record (ringsumo.kernels.Rings), x0 (B, n), v0 (B, n)) for the kernels under parameters p,
         broadcast to one batch size B and to one number type (complex where p is)."""
-        return self.system.kernel_input(self.x0, self.v0, p, self.t0)
+        return self.system.kernel_input(self.x0, self.v0, p, self.t0, self.v_prev)
 
     def _shape(self, out, p_batched):
         return out if (self.batched or p_batched) else out[:, 0] if out.ndim == 3 else out[0]
@@ -511,8 +536,10 @@ def place_avs(sc: Scenario, v_end_of_warmup) -> np.ndarray:
 class Warmup:
     """The human-only warm-up: its final state hands over to the controller."""
 
-    def __init__(self, x, v, av_idx, min_gap: float, first_collision):
-        self.x, self.v, self.av_idx = x, v, av_idx
+    def __init__(self, x, v, av_idx, min_gap: float, first_collision, v_prev=None):
+        """``v_prev``: the speeds one step before the final state (humans with an action step hold accelerations
+        from them: Horizon); None where nothing is held."""
+        self.x, self.v, self.av_idx, self.v_prev = x, v, av_idx, v_prev
         self.min_gap = min_gap
         self.first_collision = first_collision  # (step, vehicle) of the first gap <= 0, if any
 
@@ -524,14 +551,14 @@ def warmup_rollout(sc: Scenario, record: bool = False):
     if sc.warmup_steps == 0:
         return (x[None], v[None]) if record else (x, v)
     a = system.step_input(x, v)
-    if sc.stale_initial_headway:
+    if sc.stale_initial_headway and not system.plans_speeds:
         # the perturbed vehicle's follower still sees the equilibrium headway in the first step (see Scenario)
         f = (sc.perturb_vehicle + 1) % sc.n_vehicles
         g = system.gaps(x)[f] - sc.perturb_position
         h = system.humans[0, f]
         a[f] = human_accel(system.form)(g, v[f], v[f - 1], *h)
     x1, v1 = kernels.advance_with[system.choice](system._one_ring, 0, x, v, a)
-    rest = Horizon(system, x1, v1, sc.warmup_steps - 1, t0=1)
+    rest = Horizon(system, x1, v1, sc.warmup_steps - 1, t0=1, v_prev=v)
     if not record:
         return rest.rollout(record=False)
     X, V = rest.rollout()
@@ -567,7 +594,8 @@ def warmup(sc: Scenario) -> Warmup:
     G = RingSystem.from_scenario(sc).gaps(X)
     bad = np.argwhere(G <= 0)
     first = (int(bad[0, 0]), int(bad[0, 1])) if len(bad) else None
-    w = Warmup(X[-1].copy(), V[-1].copy(), place_avs(sc, V[-1]), float(G.min()), first)
+    held = V[-2].copy() if len(V) > 1 and sc.human_model == "idm-action" else None
+    w = Warmup(X[-1].copy(), V[-1].copy(), place_avs(sc, V[-1]), float(G.min()), first, held)
     if len(_WARMUP_CACHE) > 64:
         _WARMUP_CACHE.clear()
     _WARMUP_CACHE[key] = w
@@ -611,7 +639,7 @@ def horizon_problem(sc: Scenario, controller: str = "none", av_idx=None) -> Hori
     """The scenario's horizon after its warm-up, under ``controller`` on the placed AVs."""
     w = warmup(sc)
     system = RingSystem.from_scenario(sc, controller, w.av_idx if av_idx is None else av_idx)
-    return Horizon(system, w.x, w.v, sc.horizon_steps, t0=sc.warmup_steps)
+    return Horizon(system, w.x, w.v, sc.horizon_steps, t0=sc.warmup_steps, v_prev=w.v_prev)
 
 
 def run(sc: Scenario, controller: str = "none", params=None) -> Run:

@@ -147,10 +147,25 @@ class Scenario:
     def human_model(self) -> str:
         """The internal simulator's human drivers: ``krauss`` (SUMO's Krauss, ringsumo.models.krauss, dawdling
         by the [sumo] table's sigma: :attr:`dawdle`) where the [sumo] table runs Krauss humans and the internal
-        simulator reproduces them (the ``sumo`` flavour on the ring), else ``idm`` (the flavour's IDM form)."""
-        if self.sumo.human_model == "krauss" and self.flavour == "sumo" and self.geometry == "ring":
+        simulator reproduces them (the ``sumo`` flavour on the ring); ``idm-action`` (SUMO's IDM deciding every
+        :attr:`action_steps` steps, ringsumo.models.action_step) where the [sumo] table gives IDM humans an
+        action step and the internal simulator reproduces them (the ``sumo-ballistic`` flavour on the ring: SUMO
+        switches to the ballistic step itself); else ``idm`` (the flavour's IDM form)."""
+        if self.geometry != "ring":
+            return "idm"
+        if self.sumo.human_model == "krauss" and self.flavour == "sumo":
             return "krauss"
+        acting = self.sumo.action_step_length is not None
+        if self.sumo.human_model == "idm" and acting and self.flavour == "sumo-ballistic":
+            return "idm-action"
         return "idm"
+
+    @property
+    def action_steps(self) -> int:
+        """The steps between the humans' decisions in SUMO (the [sumo] table's action_step_length / dt; 1 without
+        one)."""
+        asl = self.sumo.action_step_length
+        return 1 if asl is None else int(round(asl / self.dt))
 
     @property
     def dawdle(self) -> tuple[float, float]:
@@ -165,6 +180,8 @@ class Scenario:
         settings, or Krauss with sigma 0 where the internal simulator runs Krauss (:attr:`human_model`)."""
         if self.human_model == "krauss":
             return self.sumo.sigma == 0 and dataclasses.replace(self.sumo, human_model="idm").is_twin
+        if self.human_model == "idm-action":
+            return dataclasses.replace(self.sumo, action_step_length=None).is_twin
         return self.sumo.is_twin
 
     @property

@@ -168,6 +168,12 @@ class EnvConfig:
             isinstance(warmup_seeds, bool) or not isinstance(warmup_seeds, (int, np.integer)) or warmup_seeds < 1
         ):
             raise ConfigError("warmup_seeds", f"must be an integer >= 1 or None (got {warmup_seeds!r})")
+        if sc.human_model == "idm-action":  # the compiled step keeps no held accelerations between steps
+            raise ConfigError(
+                "scenario.sumo.action_step_length",
+                "the environments do not yet run the internal humans with an action step (the sumo-ballistic "
+                "flavour with an action step); leave action_step_length unset, or use the sumo flavour",
+            )
         return cls(
             sc,
             obs,

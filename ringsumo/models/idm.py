@@ -172,9 +172,11 @@ idm_paper_partials_inline = njit(inline="always")(idm_paper_partials.py_func)
 idm_sumo_inline = njit(inline="always")(idm_sumo.py_func)
 idm_sumo_partials_inline = njit(inline="always")(idm_sumo_partials.py_func)
 
-PAPER, SUMO, KRAUSS = 0, 1, 2  # the humans' model, as the kernels know it: the IDM's two forms, or SUMO's Krauss
-# (ringsumo.models.krauss: a speed, not an acceleration; on SUMO's Euler step and lanes only, kernels.check_choice)
-FORMS = {"paper": PAPER, "sumo": SUMO, "krauss": KRAUSS}
+PAPER, SUMO, KRAUSS, ACTION = 0, 1, 2, 3  # the humans' model, as the kernels know it: the IDM's two forms, SUMO's
+# Krauss (ringsumo.models.krauss: a speed, not an acceleration; on SUMO's Euler step and lanes only,
+# kernels.check_choice), or SUMO's IDM deciding every k steps (ringsumo.models.action_step: a speed too; on the
+# ballistic step and lanes only)
+FORMS = {"paper": PAPER, "sumo": SUMO, "krauss": KRAUSS, "idm-action": ACTION}
 
 
 @njit

@@ -28,7 +28,8 @@ def internal_full_run(sc: Scenario, controller: str, params):
     Xw, Vw = warmup_rollout(sc, record=True)
     av_idx = place_avs(sc, Vw[-1])
     system = RingSystem.from_scenario(sc, controller, av_idx)
-    Xh, Vh = Horizon(system, Xw[-1], Vw[-1], sc.horizon_steps, t0=sc.warmup_steps).rollout(params)
+    v_prev = Vw[-2] if len(Vw) > 1 else None  # (humans with an action step hold accelerations from it)
+    Xh, Vh = Horizon(system, Xw[-1], Vw[-1], sc.horizon_steps, t0=sc.warmup_steps, v_prev=v_prev).rollout(params)
     return np.concatenate([Xw, Xh[1:]]), np.concatenate([Vw, Vh[1:]]), av_idx, system
 
 
