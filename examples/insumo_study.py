@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from robust_training import BRAKE_WEIGHT, HELD_OUT, robust_ensemble
+from robust_training import BRAKE_WEIGHT, HELD_OUT, MEMBER_SETS, robust_ensemble
 
 import ringsumo
 from ringsumo.cli import main as ringsumo_main
@@ -85,6 +85,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3, help="SUMO seeds of the judgement (default 3: 0, 1, 2)")
     ap.add_argument("--budget-internal", type=int, default=1000, help="rollouts of (a)'s and (b)'s searches")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--members", choices=tuple(MEMBER_SETS), default="reaction", help="(b)'s train members")
     ap.add_argument("--steps", metavar="WARMUP,HORIZON", help="shorter runs everywhere (a smoke test of the script)")
     ap.add_argument("--tables-from", metavar="DIR", type=Path, help="write DIR/study.md again from DIR/study.json")
     a = ap.parse_args()
@@ -109,7 +110,7 @@ def main() -> None:
 
     tuned: dict[str, list[float]] = {}
     train_s: dict[str, float] = {}
-    for method, target in (("twin", twin), ("robust", robust_ensemble(twin, BRAKE_WEIGHT))):
+    for method, target in (("twin", twin), ("robust", robust_ensemble(twin, BRAKE_WEIGHT, members=a.members))):
         t0 = time.perf_counter()
         r = ringsumo.optimize(target, CONTROLLER, budget=a.budget_internal, progress=True)
         train_s[method] = time.perf_counter() - t0

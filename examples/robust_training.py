@@ -1,8 +1,11 @@
 """Controllers tuned on one driver model against controllers tuned across models, judged in SUMO.
 
 For each controller: (a) tuned on ``sumo-twin`` (the IDM twin), (b) tuned by the internal simulator on an
-ensemble that mixes human models: the twin, SUMO's Krauss with sigma 0 and Krauss dawdling at sigma 0.5 (two
-seeds of its own random numbers: ringsumo.models.krauss), with the loss's hard-braking term on. Both are then
+ensemble that mixes human models: the twin, SUMO's Krauss with sigma 0, Krauss dawdling at sigma 0.5 (two
+seeds of its own random numbers: ringsumo.models.krauss) and SUMO's IDM with a 0.5 s reaction time
+(ringsumo.models.action_step, on the ballistic step SUMO then runs), with the loss's hard-braking term on
+(``--members krauss``: the first four alone, the study before the reaction time was in the internal
+simulator). Both are then
 deployed in SUMO under the pipeline's stress settings and two held out of it (three lanes; EIDM with a 0.5 s
 reaction time), each with no control beside it on the same seeds, (b) also inside the safety layer. The table
 gives per setting, controller and method the gain over no control with its 95 % interval over the seeds, the
@@ -10,6 +13,7 @@ least gap and time-to-collision, collisions and hard brakings; and each method's
 
     python examples/robust_training.py --out runs/robust            # fs, idm, pi
     python examples/robust_training.py --out runs/robust-q --quick  # fs only, short budget, one seed less
+    python examples/robust_training.py --out runs/robust4 --members krauss   # without the reaction-time member
 """
 
 from __future__ import annotations
@@ -32,17 +36,21 @@ HELD_OUT = (
 KRAUSS = {"human_model": "krauss"}
 # the train members: the twin, Krauss without and with dawdling (the dawdling's own seeds, not SUMO's)
 DAWDLING = [{"sumo": {**KRAUSS, "sigma": 0.5, "seed": k}} for k in (0, 1)]
-MEMBERS = ({}, {"sumo": KRAUSS}, *DAWDLING)
+# SUMO's IDM deciding every 0.5 s: on the ballistic step, which SUMO switches to with an action step, the internal
+# humans are SUMO's to the bit (Scenario.human_model "idm-action")
+REACTION = {"flavour": "sumo-ballistic", "sumo": {"action_step_length": 0.5}}
+MEMBER_SETS = {"reaction": ({}, {"sumo": KRAUSS}, *DAWDLING, REACTION), "krauss": ({}, {"sumo": KRAUSS}, *DAWDLING)}
 BRAKE_WEIGHT = 1.0e3  # [s^4/m^2] the loss's hard-braking term in (b) (Scenario.brake_weight)
 
 
-def robust_ensemble(base, brake_weight: float = BRAKE_WEIGHT, ttc_weight: float = 0.0) -> Ensemble:
+def robust_ensemble(
+    base, brake_weight: float = BRAKE_WEIGHT, ttc_weight: float = 0.0, members: str = "reaction"
+) -> Ensemble:
     from ringsumo.scenario import scenario_from_dict
 
     b = base.replace(brake_weight=brake_weight, ttc_weight=ttc_weight)
-    members = [
-        Member("train", j, m, scenario_from_dict(m, b).replace(name=f"robust-train{j}")) for j, m in enumerate(MEMBERS)
-    ]
+    chosen = enumerate(MEMBER_SETS[members])
+    members = [Member("train", j, m, scenario_from_dict(m, b).replace(name=f"robust-train{j}")) for j, m in chosen]
     return Ensemble(b, members)
 
 
@@ -56,6 +64,9 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fs only, budget 240, two seeds")
     ap.add_argument("--brake-weight", type=float, default=BRAKE_WEIGHT, help="(b)'s brake_weight [s^4/m^2]")
     ap.add_argument("--ttc-weight", type=float, default=0.0, help="(b)'s ttc_weight [m^2/s^4] (ttc_min 1.5 s)")
+    ap.add_argument(
+        "--members", choices=tuple(MEMBER_SETS), default="reaction", help="(b)'s train members (default reaction)"
+    )
     a = ap.parse_args()
     if a.quick:
         a.controllers, a.budget, a.seeds = "fs", 240, 2
@@ -63,7 +74,7 @@ def main() -> None:
     controllers = a.controllers.split(",")
     cfg = PipelineConfig(quick=False)
     twin = cfg.scenario("sumo-twin")
-    ens = robust_ensemble(twin, a.brake_weight, a.ttc_weight)
+    ens = robust_ensemble(twin, a.brake_weight, a.ttc_weight, a.members)
 
     tuned: dict[str, dict[str, list[float]]] = {"twin": {}, "robust": {}}
     train_s: dict[str, dict[str, float]] = {"twin": {}, "robust": {}}
@@ -104,7 +115,10 @@ def main() -> None:
         "collisions | hard brakings | verdict |\n|---|---|---|---|---|---|---|---|---|---|---|"
     )
     wall = "\n".join(f"- {m}: " + ", ".join(f"{c} {s:.0f} s" for c, s in train_s[m].items()) for m in train_s)
-    terms = f"(b)'s loss terms: brake_weight {a.brake_weight:g} s^4/m^2, ttc_weight {a.ttc_weight:g} m^2/s^4"
+    terms = (
+        f"(b)'s train members: {a.members} ({len(ens.members)}); its loss terms: brake_weight {a.brake_weight:g} "
+        f"s^4/m^2, ttc_weight {a.ttc_weight:g} m^2/s^4"
+    )
     budget = f"Training wall time (budget {a.budget} rollouts a search)"
     md = f"{head}\n" + "\n".join(rows) + f"\n\n{terms}. {budget}:\n{wall}\n"
     (a.out / "study.md").write_text(md)
@@ -114,6 +128,7 @@ def main() -> None:
                 "budget": a.budget,
                 "brake_weight": a.brake_weight,
                 "ttc_weight": a.ttc_weight,
+                "members": a.members,
                 "params": tuned,
                 "train_s": train_s,
                 "cells": record,

@@ -1,14 +1,17 @@
 """SUMO-side driver settings: the ``[sumo]`` table of a scenario, read by the SUMO coupling, and by the
-internal simulator where it reproduces the drivers it names (Krauss: Scenario.human_model).
+internal simulator where it reproduces the drivers it names (Krauss, the IDM with an action step:
+Scenario.human_model).
 
 The defaults give the bit-exact twin: SUMO's humans run exactly the IDM step of the ``sumo`` flavours. Every
 other value makes SUMO's drivers differ from the model a controller was optimised on, so that a validation
 can fail: another car-following model, dawdling, desired speeds that differ, a reaction time, perception
 errors, several lanes with lane changes, replications over SUMO's random seed. The internal simulator
-reproduces one of these: ``human_model = "krauss"`` with sigma 0, which on the ``sumo`` flavour's ring makes
+reproduces two of these: ``human_model = "krauss"`` with sigma 0, which on the ``sumo`` flavour's ring makes
 its humans SUMO's Krauss drivers to the bit (ringsumo.models.krauss, Scenario.human_model; with sigma > 0 they
-dawdle by random numbers of their own, seeded by ``seed``, and agree with SUMO's in distribution). The others
-it does not (it has one lane and the IDM); validate says so and still compares the runs.
+dawdle by random numbers of their own, seeded by ``seed``, and agree with SUMO's in distribution); and the IDM
+with ``action_step_length``, which on the ``sumo-ballistic`` flavour's ring (SUMO runs the ballistic step
+whenever an action step is set) makes its humans SUMO's to the bit (ringsumo.models.action_step). The others
+it does not (it has one lane and these models); validate says so and still compares the runs.
 
 ``HUMAN_MODELS`` is the registry of the car-following models the humans can run in SUMO 1.28. Supported are
 the models that take the scenario's human table as they are (accel = a, decel = b, tau = T, minGap = s0, and
@@ -134,7 +137,8 @@ SUMO_FIELDS = (
     Field(
         "action_step_length",
         float,
-        "reaction time, a multiple of dt; none: every step (dt)",
+        "reaction time, a multiple of dt; none: every step (dt). SUMO then runs the ballistic step; with the IDM "
+        "the sumo-ballistic flavour's humans are SUMO's to the bit",
         None,
         "s",
         lower=0.0,

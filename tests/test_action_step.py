@@ -119,3 +119,10 @@ def test_refused_where_it_does_not_apply():
     assert "action step" in kernels.check_choice((sumo_ballistic.CODE, ACTION, kernels.LANES))
     with pytest.raises(ConfigError, match="sumo.action_step_length"):
         RingEnv(acting(2))
+
+
+def test_the_stability_analysis_refuses_them():
+    from ringsumo.linear_stability import analyse
+
+    with pytest.raises(ConfigError, match="sumo.action_step_length"):
+        analyse(acting(2), "fs")
