@@ -5,7 +5,8 @@ ensemble that mixes human models: the twin, SUMO's Krauss with sigma 0, Krauss d
 seeds of its own random numbers: ringsumo.models.krauss) and SUMO's IDM with a 0.5 s reaction time
 (ringsumo.models.action_step, on the ballistic step SUMO then runs), with the loss's hard-braking term on
 (``--members krauss``: the first four alone, the study before the reaction time was in the internal
-simulator). Both are then
+simulator; ``--members cut-ins``: also the twin with humans cutting in ahead of the AV, ringsumo.cut_ins, as
+often as in SUMO's two-lane ring). Both are then
 deployed in SUMO under the pipeline's stress settings and two held out of it (three lanes; EIDM with a 0.5 s
 reaction time), each with no control beside it on the same seeds, (b) also inside the safety layer. The table
 gives per setting, controller and method the gain over no control with its 95 % interval over the seeds, the
@@ -39,7 +40,14 @@ DAWDLING = [{"sumo": {**KRAUSS, "sigma": 0.5, "seed": k}} for k in (0, 1)]
 # SUMO's IDM deciding every 0.5 s: on the ballistic step, which SUMO switches to with an action step, the internal
 # humans are SUMO's to the bit (Scenario.human_model "idm-action")
 REACTION = {"flavour": "sumo-ballistic", "sumo": {"action_step_length": 0.5}}
-MEMBER_SETS = {"reaction": ({}, {"sumo": KRAUSS}, *DAWDLING, REACTION), "krauss": ({}, {"sumo": KRAUSS}, *DAWDLING)}
+# the twin with humans cutting in ahead of the AV as often as SUMO's two-lane ring has them (ringsumo.cut_ins: 26
+# per AV and 1,000 s, the gaps and speeds measured there by examples/cut_in_distribution.py)
+CUT_INS = {"cut_ins": 32}
+MEMBER_SETS = {
+    "reaction": ({}, {"sumo": KRAUSS}, *DAWDLING, REACTION),
+    "krauss": ({}, {"sumo": KRAUSS}, *DAWDLING),
+    "cut-ins": ({}, {"sumo": KRAUSS}, *DAWDLING, REACTION, CUT_INS),
+}
 BRAKE_WEIGHT = 1.0e3  # [s^4/m^2] the loss's hard-braking term in (b) (Scenario.brake_weight)
 
 

@@ -30,6 +30,8 @@ from ringsumo.kernels import (
     accelerations,
     advance,
     check_choice,
+    cut_in,
+    cut_in_at,
     get_row,
     lead_accel,
     leader_gap,
@@ -132,7 +134,8 @@ def check_gradient(problem, p, method: str = "cs", fd_step: float = 1e-5) -> Gra
             pc = p.astype(complex)
             pc[j] += 1e-30j
             X, V = problem.rollout(pc)
-            ref[j] = objective(V, problem.system.gaps(X), problem.system).imag / 1e-30  # with its energy term
+            F = objective(V, problem.system.gaps(X), problem.system, problem.moved(V))  # its every term
+            ref[j] = F.imag / 1e-30
         else:
             h = fd_step * max(1.0, abs(p[j]))
             e = np.zeros(len(p))
@@ -173,9 +176,10 @@ def ttc_grads(w, tau, g, v, tg, tc):
 
 @specialise(check_choice, what="the adjoint's forward pass")
 def forward(flavour, form, geo):
-    def forward(rings, b, x, v, a, t0, t1, K, seg, s1, s2, CX, CV, CA):
+    def forward(rings, b, x, v, a, t0, t1, K, seg, s1, s2, CX, CV, CA, moved):
         """States t0 .. t1 of ring b from (x, v) at t0, in place; ``a`` holds what humans with an action step
-        hold at t0 (ringsumo.kernels.start_held) and is scratch otherwise.
+        hold at t0 (ringsumo.kernels.start_held) and is scratch otherwise; moved[e] receives the vehicle cut-in
+        e moved (ringsumo.kernels.cut_in), or -1.
 
         With ``seg`` (the segment's buffers XS, VS, A, DG, DV, DVL, REF, DP; rows when wanted) every state and the
         partials of its accelerations are stored, for the backward pass: the partials give the accelerations too,
@@ -217,8 +221,12 @@ def forward(flavour, form, geo):
             if s1.shape[0] and terms:
                 put(v_before, v)
             advance(flavour, form, geo, rings, b, x, v, a)
+            e = cut_in_at(rings, b, t)
+            j_moved = -1
+            if e >= 0:
+                j_moved = moved[e] = cut_in(geo, rings, b, x, v, e)
             if s1.shape[0] and terms:  # summed with the penalty: both enter F as they are
-                pen += step_terms(E, dt, v_before, v)
+                pen += step_terms(E, dt, v_before, v, j_moved)
         if store:
             put_rows(XS, VS, t1 - t0, x, v)
         return pen, mg
@@ -264,11 +272,12 @@ def ring_loss_and_grad(flavour, form, geo):
         start_held(form, rings, b, held)
         s1, s2 = np.zeros(n), np.zeros(n)
         CA = np.empty((n_seg if (form == ACTION and not stored) else 0, n))
+        moved = np.full(rings.cut_ins.shape[1], -1, np.int64)  # the vehicle each cut-in moved (cut_in)
         if stored:
-            pen, mg = forward(rings, b, x, v, held, np.int64(0), steps, K, seg, s1, s2, empty, empty, CA)
+            pen, mg = forward(rings, b, x, v, held, np.int64(0), steps, K, seg, s1, s2, empty, empty, CA, moved)
         else:
             CX, CV = np.empty((n_seg, n)), np.empty((n_seg, n))
-            pen, mg = forward(rings, b, x, v, held, np.int64(0), steps, K, no_seg, s1, s2, CX, CV, CA)
+            pen, mg = forward(rings, b, x, v, held, np.int64(0), steps, K, no_seg, s1, s2, CX, CV, CA, moved)
         gN = np.empty(n)
         for i in range(n):
             gN[i] = leader_gap(geo, rings, b, x, i)
@@ -309,7 +318,7 @@ def ring_loss_and_grad(flavour, form, geo):
                 if form == ACTION:
                     for i in range(n):
                         held[i] = CA[s, i]
-                forward(rings, b, x, v, held, t0, t1, K, seg, none, none, empty, empty, empty)
+                forward(rings, b, x, v, held, t0, t1, K, seg, none, none, empty, empty, empty, moved)
             for t in range(t1 - 1, t0 - 1, -1):
                 j = t - t0
                 xs, vs, a, dg, dv, dvl, ref = XS[j], VS[j], A[j], DG[j], DV[j], DVL[j], REF[j]
@@ -320,12 +329,24 @@ def ring_loss_and_grad(flavour, form, geo):
                     ttc_grads(w_t, tau_t, g, vs, tg, tc)
                     for i in range(n):
                         pg[i] += tg[i]
+                e = cut_in_at(rings, b, t)
+                c = moved[e] if e >= 0 else -1  # the vehicle a cut-in moved after this step, or -1
                 if terms:
                     # a term of step t -> t+1 has a partial at each end: the one at s_t+1 completes lambda_t+1
                     # before it is pulled back, the one at s_t is a direct term of lambda_t, like speed_grad
                     for i in range(n):
+                        if i == c:  # moved: no term of this step (optimizer.loss.step_terms)
+                            le[i] = 0.0
+                            continue
                         le[i], d_next = step_terms_grad(E, dt, vs, VS[j + 1], i)
                         lv[i] += d_next
+                if c >= 0:  # the cut-in, transposed: x_c' = x_i + length + gap, v_c' = max(v_i + dv, 0) of AV i
+                    i_av = av[int(rings.cut_ins[b, e, 1])]
+                    lx[i_av] += lx[c]
+                    if VS[j + 1, c] > 0.0:
+                        lv[i_av] += lv[c]
+                    lx[c] = 0.0
+                    lv[c] = 0.0
                 # one step, transposed: la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i + c)
                 #   lx = lx' + scatter_ref(lg) - lg + dl/dx
                 #   lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl) + dl/dv

@@ -58,7 +58,18 @@ import numpy as np
 
 import ringsumo.soa as soa
 from ringsumo._jit import PARALLEL_MIN_RINGS, check_cache, njit, over_rings, specialise
-from ringsumo.kernels import LOSS_TERMS, accelerations, advance, check_choice, lead_accel, leader_gap, put, start_held
+from ringsumo.kernels import (
+    LOSS_TERMS,
+    accelerations,
+    advance,
+    check_choice,
+    cut_in,
+    cut_in_at,
+    lead_accel,
+    leader_gap,
+    put,
+    start_held,
+)
 from ringsumo.models._piecewise import re
 from ringsumo.models.energy import ROW, step_energy, step_energy_grad
 from ringsumo.ring import Members
@@ -133,11 +144,13 @@ def state_terms(E, v, g):
 
 
 @njit
-def energy_term(w, c, dt, v_before, v):
-    """w x the ring's fuel [g] of the step that took speeds v_before to v (c: the fuel row of Rings.energy)."""
+def energy_term(w, c, dt, v_before, v, skip=-1):
+    """w x the ring's fuel [g] of the step that took speeds v_before to v (c: the fuel row of Rings.energy), but
+    vehicle ``skip``'s."""
     tot = 0.0 * v[0]
     for i in range(v.shape[0]):
-        tot += step_energy(v_before[i], v[i], dt, c)
+        if i != skip:
+            tot += step_energy(v_before[i], v[i], dt, c)
     return w * (tot / 1000.0)
 
 
@@ -149,12 +162,13 @@ def energy_term_grad(w, c, dt, v_before, v, i):
 
 
 @njit
-def braking_term(w, a_hard, dt, v_before, v):
-    """w x sum_i max(0, d_i - a_hard)^2, d_i = (v_before_i - v_i) / dt the step's deceleration [m/s^2]."""
+def braking_term(w, a_hard, dt, v_before, v, skip=-1):
+    """w x sum_i max(0, d_i - a_hard)^2, d_i = (v_before_i - v_i) / dt the step's deceleration [m/s^2], but
+    vehicle ``skip``'s."""
     tot = 0.0 * v[0]
     for i in range(v.shape[0]):
         e = (v_before[i] - v[i]) / dt - a_hard
-        if re(e) > 0.0:
+        if re(e) > 0.0 and i != skip:
             tot += e * e
     return w * tot
 
@@ -177,14 +191,16 @@ def has_step_terms(E):
 
 
 @njit
-def step_terms(E, dt, v_before, v):
+def step_terms(E, dt, v_before, v, skip=-1):
     """The loss's terms of the step v_before -> v: the fuel (weight E[0], the class's row E[1 : ROW + 1]) and the
-    hard braking (weight E[ROW + 1] beyond E[ROW + 2] m/s^2), each only where its weight is set."""
+    hard braking (weight E[ROW + 1] beyond E[ROW + 2] m/s^2), each only where its weight is set. Vehicle
+    ``skip`` (the one a cut-in moved in this step: ringsumo.kernels.cut_in) has none: its step was a jump, not
+    driving."""
     tot = 0.0 * v[0]
     if E[0] != 0.0:
-        tot += energy_term(E[0], E[1 : ROW + 1], dt, v_before, v)
+        tot += energy_term(E[0], E[1 : ROW + 1], dt, v_before, v, skip)
     if E[ROW + 1] != 0.0:
-        tot += braking_term(E[ROW + 1], E[ROW + 2], dt, v_before, v)
+        tot += braking_term(E[ROW + 1], E[ROW + 2], dt, v_before, v, skip)
     return tot
 
 
@@ -213,9 +229,10 @@ def finish(s1, s2, pen, n_states):
 
 
 @njit
-def objective_of(V, G, E, dt, F):
+def objective_of(V, G, E, dt, moved, F):
     """F[b] of recorded speeds V and gaps G (N+1, B, n); E: the energy field of the record (Rings.energy), dt [s]
-    the step. Summed in the rollout's order (the energy of a step before the state it ends in)."""
+    the step; moved[t, b]: the vehicle a cut-in moved in step t (-1: none). Summed in the rollout's order (the
+    energy of a step before the state it ends in)."""
     T, B, n = V.shape
     for b in range(B):
         s1 = np.zeros(n, V.dtype)
@@ -223,23 +240,27 @@ def objective_of(V, G, E, dt, F):
         pen = 0.0 * V[0, b, 0]
         for t in range(T):
             if t > 0 and has_step_terms(E):
-                pen += step_terms(E, dt, V[t - 1, b], V[t, b])
+                pen += step_terms(E, dt, V[t - 1, b], V[t, b], moved[t - 1, b])
             pen += accumulate(V[t, b], G[t, b], s1, s2)
             pen += state_terms(E, V[t, b], G[t, b])
         F[b] = finish(s1, s2, pen, T)
 
 
-def objective(V, G, system=None):
+def objective(V, G, system=None, moved=None):
     """F for recorded speeds V and gaps G of shape (N+1, n) or (N+1, B, n); returns a float or shape (B,).
     ``system`` (ringsumo.ring.RingSystem): the run's, for the energy term of its scenario (none: the paper's
-    loss)."""
+    loss). ``moved``: the vehicle a cut-in moved in each step, (N,) or (N, B), -1 for none
+    (ringsumo.ring.Horizon.moved); None: no cut-in."""
     V, G = np.asarray(V), np.asarray(G)
     V3, G3 = (V[:, None], G[:, None]) if V.ndim == 2 else (V, G)
     dtype = np.result_type(V3, G3)
     F = np.empty(V3.shape[1], dtype)
     E = system.energy if system is not None else np.zeros(LOSS_TERMS)  # no term: every weight 0
     dt = system.dt if system is not None else 1.0
-    objective_of(np.ascontiguousarray(V3, dtype), np.ascontiguousarray(G3, dtype), E, float(dt), F)
+    M = np.full((max(V3.shape[0] - 1, 0), V3.shape[1]), -1, np.int64)
+    if moved is not None:
+        M[:] = np.asarray(moved, np.int64).reshape(M.shape[0], -1)
+    objective_of(np.ascontiguousarray(V3, dtype), np.ascontiguousarray(G3, dtype), E, float(dt), M, F)
     return F[0] if V.ndim == 2 else F
 
 
@@ -274,8 +295,10 @@ def ring_loss(flavour, form, geo):
                 if terms:
                     put(v_before, v)
                 advance(flavour, form, geo, rings, b, x, v, a)
+                e = cut_in_at(rings, b, t)
+                moved = cut_in(geo, rings, b, x, v, e) if e >= 0 else -1
                 if terms:  # added to the penalty's sum: both enter F as they are
-                    pen += step_terms(E, dt, v_before, v)
+                    pen += step_terms(E, dt, v_before, v, moved)
         F[b] = finish(s1, s2, pen, steps + 1)
         mean_speed[b] = re(s1.sum()) / ((steps + 1) * n)
         min_gap[b] = mg

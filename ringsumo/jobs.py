@@ -64,7 +64,7 @@ def run_record(sc: Scenario, r, m: dict | None = None, energy: dict | None = Non
     return {
         "metrics": m,
         "energy": energy if energy is not None else energy_of(sc, r),
-        "objective": float(objective(r.v, r.gaps, r.system)),
+        "objective": float(objective(r.v, r.gaps, r.system, r.moved)),
         "av_indices": [int(i) for i in r.av_idx],
         "warmup": {
             "min_gap": r.warmup.min_gap,
@@ -189,7 +189,7 @@ class SimulationRecord:
 def simulate(sc: Scenario, controller: str, params) -> SimulationRecord:
     r = run(sc, controller, params)
     m = summarize(r.v, r.gaps, sc.flow_length, sc.n_vehicles) | sc.geo.extra_metrics(r.v, r.gaps)
-    return SimulationRecord(sc, controller, r, m, float(objective(r.v, r.gaps, r.system)))
+    return SimulationRecord(sc, controller, r, m, float(objective(r.v, r.gaps, r.system, r.moved)))
 
 
 def simulate_job(
@@ -315,7 +315,7 @@ def member_record(m, controller: str, params) -> dict:
         "gain": ms["mean_speed"] - float(base.v.mean()),
         "min_gap": ms["min_gap"],
         "collisions": ms["collisions"]["count"],
-        "objective": float(objective(r.v, r.gaps, r.system)),
+        "objective": float(objective(r.v, r.gaps, r.system, r.moved)),
     }
 
 

@@ -142,6 +142,9 @@ class Rings(NamedTuple):
     # (B, 0) for the other human models, which hold nothing
     action_steps: np.ndarray  # (B,) int64
     held: np.ndarray  # (B, n) or (B, 0)
+    # cut-ins ahead of the AVs (ringsumo.cut_ins): each ring's events, one a row (step of the record, the AV's slot
+    # q in av, the gap [m] the cutter leaves, its speed over the AV's [m/s]), at distinct steps; (B, 0, 4): none
+    cut_ins: np.ndarray  # (B, E, 4)
     ctrl_a: Any  # the AVs' controller's compiled accel (gap, v, vl, p) -> a, for P's number type
     # (ringsumo.models.controllers.functions; None for a kernel that calls no controller, see RingSystem._one_ring)
     ctrl_p: Any  # its compiled partials (gap, v, vl, p, dp) -> (a, da/dgap, da/dv, da/dvl), da/dp into dp
@@ -509,6 +512,40 @@ def commanded_ring(flavour, form, geo, rings, b, x, v, av, u, t, a, g, far, G):
         G[b, i] = _gap(geo, xb, i, L, lane, length, hp[i, 2])
 
 
+@njit(inline="always")
+def cut_in_at(rings, b, t):
+    """The row of ring b's cut-in at the record's step t, or -1 (a scan: a horizon has a few)."""
+    ev = rings.cut_ins[b]
+    for e in range(ev.shape[0]):
+        if int(re(ev[e, 0])) == t:
+            return e
+    return -1
+
+
+@njit(inline="always")
+def cut_in(geo, rings, b, x, v, e):
+    """Ring b's cut-in e, on the state (x, v) after its step, in place: a vehicle changes into the gap ahead of
+    AV q. The ring keeps its vehicles, so the AV's leader j is the one that moves: to the event's gap ahead of
+    the AV, at the AV's speed plus the event's difference (at least 0). Where the AV's gap is already at most
+    that gap, nothing happens (there is no room to cut into). Returns j, or -1."""
+    length, L, lane, av, ev = rings.length, rings.L[b], rings.lane[b], rings.av, rings.cut_ins[b]
+    n = x.shape[0]
+    i = av[int(re(ev[e, 1]))]
+    j = i - 1 if i > 0 else n - 1
+    gap, dv = ev[e, 2], ev[e, 3]
+    if re(_gap(geo, x, i, L, lane, length, rings.hp[b, i, 2])) <= re(gap):
+        return -1
+    p = x[i] + length + gap
+    if geo == LANES:
+        p = lanes.wrap(p, lane)
+    elif geo == RING and i == 0:
+        p = p - L
+    x[j] = p
+    u = v[i] + dv
+    v[j] = u if re(u) > 0.0 else 0.0 * u
+    return j
+
+
 # -- the kernels, one per choice -------------------------------------------------------------------------------
 @specialise(check_choice, what="the warm-up's first step")
 def advance_with(flavour, form, geo):
@@ -539,6 +576,9 @@ def rollout(flavour, form, geo):
             for t in range(steps):
                 accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]), t)
                 advance(flavour, form, geo, rings, b, x, v, a)
+                e = cut_in_at(rings, b, t)
+                if e >= 0:
+                    cut_in(geo, rings, b, x, v, e)
                 if record:
                     put_rows3(X, V, t + 1, b, x, v)
             if not record:

@@ -729,17 +729,26 @@ def _completed(roots, waves, traces, n: int, scale: float):
     return roots, waves
 
 
+def _check_humans(sc: Scenario) -> None:
+    """Refuse humans other than the IDM deciding every step: the equilibria and partials here are that model's."""
+    if sc.human_model != "idm":
+        if sc.human_model == "idm-action":
+            raise ConfigError(
+                "scenario.sumo.action_step_length",
+                "the stability analysis linearises IDM humans deciding every step; this scenario's decide every "
+                f"{sc.action_steps} steps (unset it)",
+            )
+        raise ConfigError(
+            "scenario.sumo.human_model",
+            f"the stability analysis linearises IDM humans; this scenario's are {sc.human_model} (use idm)",
+        )
+
+
 def analyse(sc: Scenario, controller: str = "none", params=None, av_idx=None) -> StabilityResult:
     """The stability of ``sc``'s uniform flow under ``controller`` (its defaults unless params) with the AVs
     where the scenario places them (or at av_idx)."""
     t0 = time.perf_counter()
-    if sc.human_model != "idm":  # the equilibria and partials below are the IDM's, deciding every step
-        acting = sc.human_model == "idm-action"
-        raise ConfigError(
-            "scenario.sumo.action_step_length" if acting else "scenario.sumo.human_model",
-            "the stability analysis linearises IDM humans deciding every step; this scenario's "
-            + (f"decide every {sc.action_steps} steps (unset it)" if acting else f"are {sc.human_model} (use idm)"),
-        )
+    _check_humans(sc)
     p = resolve_params(sc, controller, params)
     if av_idx is None and get_controller(controller).name == "none":
         av_idx = np.zeros(0, np.int64)  # every vehicle a human: no warm-up needed to place the AVs

@@ -14,6 +14,7 @@ import functools
 
 import numpy as np
 
+from . import cut_ins as cut_ins_mod
 from . import kernels, soa
 from ._jit import specialised
 from .dynamics import get_flavour
@@ -216,12 +217,13 @@ class RingSystem:
         )
 
     # -- the kernels' input: one record ----------------------------------------------------------------------
-    def rings(self, P, t0: int = 0, held=None) -> kernels.Rings:
+    def rings(self, P, t0: int = 0, held=None, cut_ins=None) -> kernels.Rings:
         """The record every kernel takes (ringsumo.kernels.Rings) for B = P.shape[0] rings under the AVs'
         parameter rows P (B, k, P), from step t0 of the run (where a road's leader profile starts): the one
         place it is built. Complex where P is (a complex step), with an external controller's functions
         compiled for complex numbers. ``held``: humans with an action step, their held accelerations at t0
-        ((n,) or (B, n); None: none held, as at insertion)."""
+        ((n,) or (B, n); None: none held, as at insertion). ``cut_ins``: the events (E, 4) of
+        ringsumo.cut_ins ahead of the AVs, every ring the same (None: none)."""
         B = P.shape[0]
         av = self.controlled_avs
         kind = "complex" if np.iscomplexobj(P) else "real"
@@ -235,6 +237,7 @@ class RingSystem:
                 more.append(np.broadcast_to(np.asarray(self.safety), (B, av.size, 3)))
             if more:
                 P = _array(np.concatenate([P, *(m.astype(P.dtype) for m in more)], axis=2), P.dtype)
+        events = cut_ins_mod.NO_EVENTS if cut_ins is None else np.asarray(cut_ins, dtype=float)
         return kernels.Rings(
             dt=self.dt,
             length=self.vehicle_length,
@@ -248,6 +251,7 @@ class RingSystem:
             dawdle=_array(np.column_stack([np.broadcast_to(self.dawdle, (B, 2)), np.full(B, float(t0))])),
             action_steps=np.ascontiguousarray(np.broadcast_to(self.action_steps, (B,))),
             held=self._held(B, held, P.dtype),
+            cut_ins=_array(np.broadcast_to(events, (B,) + events.shape)),
             ctrl_a=accel,
             ctrl_p=partials,
         )
@@ -294,11 +298,11 @@ class RingSystem:
         kernels.gaps[self.choice](self.rings(self._no_params(X3.shape[1], dtype)), X3, G)
         return G.reshape(X.shape)
 
-    def kernel_input(self, x, v, p, t0: int = 0, v_prev=None):
+    def kernel_input(self, x, v, p, t0: int = 0, v_prev=None, cut_ins=None):
         """(record, x (B, n), v (B, n)) for the kernels: state and parameters broadcast to one batch size B
         and to one number type (complex where any of them is). ``v_prev``: the speeds one step before (v), from
         which humans with an action step take their held accelerations, (v - v_prev) / dt as SUMO derives them
-        (None: nothing held)."""
+        (None: nothing held). ``cut_ins``: the events ahead of the AVs (ringsumo.cut_ins; None: none)."""
         P, _ = self.layout.expand(p if self.has_controller else None)
         dtype = complex if np.iscomplexobj(P) or np.iscomplexobj(x) or np.iscomplexobj(v) else float
         x2, v2 = (np.atleast_2d(np.asarray(a, dtype=dtype)) for a in (x, v))
@@ -306,7 +310,7 @@ class RingSystem:
         x2, v2 = (_array(np.broadcast_to(a, (B, self.n)), dtype) for a in (x2, v2))
         P = _array(np.broadcast_to(P, (B,) + P.shape[1:]), dtype)
         held = None if v_prev is None else (v2 - np.broadcast_to(np.asarray(v_prev, dtype), (B, self.n))) / self.dt
-        return self.rings(P, t0, held), x2, v2
+        return self.rings(P, t0, held, cut_ins), x2, v2
 
     def accel(self, x, v, p=None, t: int = 0):
         """Every vehicle's acceleration [m/s^2] at state (x, v) (shape (n,) or (B, n)) at step t of the run;
@@ -383,13 +387,15 @@ class Horizon:
     """The horizon problem: a system, its start state (x0, v0) ((n,) or (B, n)) and a number of steps. What
     rollouts, the loss, the adjoint and the optimisers take."""
 
-    def __init__(self, system: RingSystem, x0, v0, steps: int, t0: int = 0, v_prev=None):
+    def __init__(self, system: RingSystem, x0, v0, steps: int, t0: int = 0, v_prev=None, cut_ins=None):
         """``t0``: the step of the run the horizon starts at (where a road's leader profile is read from).
         ``v_prev``: the speeds of the state before (x0, v0), where humans with an action step hold
-        accelerations (None: nothing held, as right after insertion)."""
+        accelerations (None: nothing held, as right after insertion). ``cut_ins``: the events (E, 4) of cut-ins
+        ahead of the controlled AVs (ringsumo.cut_ins; None: none)."""
         self.system = system
         self.x0, self.v0 = np.asarray(x0), np.asarray(v0)
         self.v_prev = None if v_prev is None else np.asarray(v_prev)
+        self.cut_ins = cut_ins_mod.NO_EVENTS if cut_ins is None else np.asarray(cut_ins, dtype=float)
         self.steps, self.t0 = int(steps), int(t0)
         self.batched = self.x0.ndim == 2 or system.batched
         lead = system.geometry.lead
@@ -406,7 +412,14 @@ class Horizon:
     def kernel_input(self, p):
         """(record (ringsumo.kernels.Rings), x0 (B, n), v0 (B, n)) for the kernels under parameters p,
         broadcast to one batch size B and to one number type (complex where p is)."""
-        return self.system.kernel_input(self.x0, self.v0, p, self.t0, self.v_prev)
+        return self.system.kernel_input(self.x0, self.v0, p, self.t0, self.v_prev, self.cut_ins)
+
+    def moved(self, V) -> np.ndarray | None:
+        """The vehicle each step's cut-in moved in this horizon's recorded speeds V (ringsumo.cut_ins.moved), what
+        optimizer.loss.objective takes; None without cut-ins."""
+        if not len(self.cut_ins):
+            return None
+        return cut_ins_mod.moved(self.cut_ins, V, self.steps, self.system.controlled_avs)
 
     def _shape(self, out, p_batched):
         return out if (self.batched or p_batched) else out[:, 0] if out.ndim == 3 else out[0]
@@ -611,6 +624,7 @@ class Run:
         self.scenario, self.controller, self.params, self.av_idx = scenario, controller, params, av_idx
         self.x, self.v, self.gaps = x, v, gaps
         self.warmup, self.system = warmup, system
+        self.moved: np.ndarray | None = None  # the vehicle each step's cut-in moved (Horizon.moved), None: none
 
     @property
     def ring_x(self):
@@ -639,7 +653,8 @@ def horizon_problem(sc: Scenario, controller: str = "none", av_idx=None) -> Hori
     """The scenario's horizon after its warm-up, under ``controller`` on the placed AVs."""
     w = warmup(sc)
     system = RingSystem.from_scenario(sc, controller, w.av_idx if av_idx is None else av_idx)
-    return Horizon(system, w.x, w.v, sc.horizon_steps, t0=sc.warmup_steps, v_prev=w.v_prev)
+    events = sc.cut_in_events(system.controlled_avs.size)  # ahead of the AVs the controller drives
+    return Horizon(system, w.x, w.v, sc.horizon_steps, t0=sc.warmup_steps, v_prev=w.v_prev, cut_ins=events)
 
 
 def run(sc: Scenario, controller: str = "none", params=None) -> Run:
@@ -648,7 +663,9 @@ def run(sc: Scenario, controller: str = "none", params=None) -> Run:
     w = warmup(sc)
     problem = horizon_problem(sc, controller, w.av_idx)
     X, V = problem.rollout(p)
-    return Run(sc, controller, p, w.av_idx, X, V, problem.system.gaps(X), w, problem.system)
+    r = Run(sc, controller, p, w.av_idx, X, V, problem.system.gaps(X), w, problem.system)
+    r.moved = problem.moved(V)
+    return r
 
 
 __all__ = [

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from . import cut_ins as cut_ins_mod
+from .cut_ins import CUT_IN_DV, CUT_IN_DV_SD, CUT_IN_GAP, CUT_IN_GAP_SD
 from .dynamics import FLAVOURS as _FLAVOUR_MODULES
 from .errors import ConfigError
 from .fields import Field, Rule, When, check_rules, check_table
@@ -120,6 +122,15 @@ class Scenario:
     # on their leader of max(0, ttc_min - gap / closing speed)^2; 0 leaves the loss as it is
     ttc_weight: float = 0.0  # [m^2/s^4] >= 0 (F's m^2/s^2 per s^2 of time-to-collision short of ttc_min)
     ttc_min: float = 1.5  # [s] > 0: the time-to-collision below which it counts
+    # -- cut-ins ahead of the AVs in the internal simulator's horizon (ringsumo.cut_ins): SUMO's lane changes into
+    # an AV's gap, as a jump of its leader, drawn once from cut_in_seed; 0 leaves the horizon as it is. SUMO's
+    # runs have their own lane changes (several lanes: [sumo] lanes) and ignore these --
+    cut_ins: int = 0  # per AV over the horizon [-]
+    cut_in_gap: float = CUT_IN_GAP  # mean gap the cutter leaves ahead of the AV [m] (lognormal)
+    cut_in_gap_sd: float = CUT_IN_GAP_SD  # its standard deviation [m]
+    cut_in_dv: float = CUT_IN_DV  # mean speed of the cutter over the AV's [m/s] (normal)
+    cut_in_dv_sd: float = CUT_IN_DV_SD  # its standard deviation [m/s]
+    cut_in_seed: int = 0  # seed of the draws
     # -- the safety layer (ringsumo.models.safety), in both simulators: each AV's command capped so that it can
     # still stop behind its leader, both braking at safety_decel after safety_tau, keeping safety_gap --
     safety: bool = False  # true: every controller runs inside the layer
@@ -183,6 +194,19 @@ class Scenario:
         if self.human_model == "idm-action":
             return dataclasses.replace(self.sumo, action_step_length=None).is_twin
         return self.sumo.is_twin
+
+    def cut_in_events(self, n_av: int) -> np.ndarray:
+        """The horizon's cut-ins ahead of n_av AVs (ringsumo.cut_ins.draw): (E, 4), none where cut_ins = 0."""
+        return cut_ins_mod.draw(
+            self.cut_ins,
+            n_av,
+            self.horizon_steps,
+            self.cut_in_gap,
+            self.cut_in_gap_sd,
+            self.cut_in_dv,
+            self.cut_in_dv_sd,
+            self.cut_in_seed,
+        )
 
     @property
     def is_road(self) -> bool:
@@ -447,6 +471,21 @@ SCENARIO_FIELDS = (
         0.0,
     ),
     Field("ttc_min", float, "the time-to-collision below which it counts", 1.5, "s", 0.0, 60.0, True),
+    Field(
+        "cut_ins",
+        int,
+        "cut-ins ahead of each AV over the internal simulator's horizon (ringsumo.cut_ins: its leader jumps back "
+        "to a drawn gap and speed); SUMO ignores it",
+        0,
+        "-",
+        0,
+        1000,
+    ),
+    Field("cut_in_gap", float, "the mean gap a cutter leaves ahead (lognormal)", CUT_IN_GAP, "m", 0.0, 500.0, True),
+    Field("cut_in_gap_sd", float, "its standard deviation", CUT_IN_GAP_SD, "m", 0.0, 500.0),
+    Field("cut_in_dv", float, "the mean speed of the cutter over the AV's (normal)", CUT_IN_DV, "m/s", -50.0, 50.0),
+    Field("cut_in_dv_sd", float, "its standard deviation", CUT_IN_DV_SD, "m/s", 0.0, 50.0),
+    Field("cut_in_seed", int, "seed of the cut-ins' draws", 0, "-", 0, 2**31, upper_open=True),
     Field("safety", bool, "true: every controller runs inside the safety layer (ringsumo.models.safety)", False),
     Field("safety_decel", float, "the deceleration both are assumed to brake at", 4.5, "m/s^2", 0.0, 20.0, True),
     Field("safety_gap", float, "the distance kept at a standstill", 2.0, "m", 0.0, 50.0),
@@ -573,6 +612,17 @@ def _lane_speed(s: Scenario, need) -> None:
     )
 
 
+def _cut_ins_apply(s: Scenario, need) -> None:
+    if s.cut_ins:
+        need(s.geometry == "ring", "cut_ins", f"cut-ins need the ring (got geometry {s.geometry!r}); leave it 0")
+        need(
+            s.human_model != "idm-action",
+            "cut_ins",
+            "cut-ins and humans with an action step do not combine (the held accelerations of the moved leader); "
+            "leave it 0",
+        )
+
+
 def _reaction_time(s: Scenario, need) -> None:
     step = s.sumo.action_step_length
     if step is not None:
@@ -625,6 +675,7 @@ SCENARIO_RULES = (
     ),
     Rule(("lane_speed",), ">= the largest human v0 (human_variation and human_per_vehicle included)", _lane_speed),
     Rule(("sumo.action_step_length",), "a multiple of dt", _reaction_time),
+    Rule(("cut_ins",), "only on the ring, with humans that decide every step", _cut_ins_apply),
     Rule(("sumo.lanes",), "> 1 on a ring only", _sumo_lanes),
     Rule(("geometry",), "the geometry's own rules (Geometry.rules), listed under their fields", _geometry_rules),
 )
@@ -765,6 +816,10 @@ _FLOAT_FIELDS = (
     "safety_tau",
     "brake_weight",
     "brake_decel",
+    "cut_in_gap",
+    "cut_in_gap_sd",
+    "cut_in_dv",
+    "cut_in_dv_sd",
 )
 
 

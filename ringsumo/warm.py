@@ -68,7 +68,7 @@ def _run(place: str) -> None:
     sc = _scenario(place)
     for c in ("none", *PAPER_CONTROLLERS):
         r = run(sc, c)
-        objective(r.v, r.gaps, r.system)
+        objective(r.v, r.gaps, r.system, r.moved)
         r.ring_x  # noqa: B018  (lane positions to ring coordinates)
     for problem, p in _problems(place):
         problem.system.controller_accel(np.ones(1), np.ones(1), np.ones(1), p)

@@ -168,12 +168,7 @@ class EnvConfig:
             isinstance(warmup_seeds, bool) or not isinstance(warmup_seeds, (int, np.integer)) or warmup_seeds < 1
         ):
             raise ConfigError("warmup_seeds", f"must be an integer >= 1 or None (got {warmup_seeds!r})")
-        if sc.human_model == "idm-action":  # the compiled step keeps no held accelerations between steps
-            raise ConfigError(
-                "scenario.sumo.action_step_length",
-                "the environments do not yet run the internal humans with an action step (the sumo-ballistic "
-                "flavour with an action step); leave action_step_length unset, or use the sumo flavour",
-            )
+        _check_scenario(sc)
         return cls(
             sc,
             obs,
@@ -229,6 +224,18 @@ def draw_warmup_seed(rng: np.random.Generator, warmup_seeds: int | None) -> int:
 def warmup_scenario(sc: Scenario, warmup_seed: int) -> Scenario:
     """The scenario perturbed as warm-up seed ``warmup_seed`` perturbs it."""
     return perturbed(sc, np.random.default_rng(warmup_seed))
+
+
+def _check_scenario(sc: Scenario) -> None:
+    """Refuse what the environments' compiled step does not run."""
+    if sc.cut_ins:  # a cut-in is a disturbance of the internal horizon's kernels, not of an episode's step
+        raise ConfigError("scenario.cut_ins", "the environments run no cut-ins; leave it 0")
+    if sc.human_model == "idm-action":  # the compiled step keeps no held accelerations between steps
+        raise ConfigError(
+            "scenario.sumo.action_step_length",
+            "the environments do not yet run the internal humans with an action step (the sumo-ballistic "
+            "flavour with an action step); leave action_step_length unset, or use the sumo flavour",
+        )
 
 
 START_CACHE_SIZE = 4096  # end states kept (one is 2 n doubles and the AVs: 41 cars, under 1 kB)

@@ -24,7 +24,8 @@ AGREEMENT_TOL = 1e-6  # [m] and [m/s]: what "the same trajectories" means for th
 
 
 def internal_full_run(sc: Scenario, controller: str, params):
-    """Warm-up and horizon recorded in full, exactly as the internal simulator runs them."""
+    """Warm-up and horizon recorded in full, exactly as the internal simulator runs them (without the scenario's
+    cut-ins, ringsumo.cut_ins: SUMO has its own lane changes, and this run is what SUMO's is compared with)."""
     Xw, Vw = warmup_rollout(sc, record=True)
     av_idx = place_avs(sc, Vw[-1])
     system = RingSystem.from_scenario(sc, controller, av_idx)

@@ -192,9 +192,8 @@ def robustness(rows: list[dict], out: Path) -> dict:
             problem = horizon_problem(scenario_of(target["config"]), c)
             X, V = problem.rollout(P)  # all source parameter sets at once, states (steps + 1, sources, n)
             M[:, j] = V.mean(axis=(0, 2))
-            F[:, j] = objective(
-                V, problem.system.gaps(X), problem.system
-            )  # the loss of the recorded states, to the bit
+            # the loss of the recorded states, to the bit
+            F[:, j] = objective(V, problem.system.gaps(X), problem.system, problem.moved(V))
         # the data keep the points' scenario keys (JSON, machine-readable); the figure names each point by the
         # overrides that tell the points apart, the ones they share in its title
         labels = [target["config"]["scenario_key"] for target in rs]
