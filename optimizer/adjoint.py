@@ -196,6 +196,7 @@ def forward(flavour, form, geo):
         E, dt = rings.energy, rings.dt  # the loss's terms of consecutive states (optimizer.loss)
         terms = has_step_terms(E)
         v_before = np.empty_like(v)
+        cuts = rings.cut_ins[b]
         for t in range(t0, t1):
             if CX.shape[0] and t % K == 0:
                 put_rows(CX, CV, t // K, x, v)
@@ -221,7 +222,7 @@ def forward(flavour, form, geo):
             if s1.shape[0] and terms:
                 put(v_before, v)
             advance(flavour, form, geo, rings, b, x, v, a)
-            e = cut_in_at(rings, b, t)
+            e = cut_in_at(cuts, t)
             j_moved = -1
             if e >= 0:
                 j_moved = moved[e] = cut_in(geo, rings, b, x, v, e)
@@ -310,6 +311,7 @@ def ring_loss_and_grad(flavour, form, geo):
         # humans with an action step between decisions: their planned speed's partial by the speed one state
         # back, times la, joins lambda_v of that state in the next iteration (0 for every other vehicle and form)
         carry = np.zeros(n)
+        cuts = rings.cut_ins[b]
         for s in range(n_seg - 1, -1, -1):
             t0 = s * K
             t1 = min(t0 + K, steps)
@@ -329,7 +331,7 @@ def ring_loss_and_grad(flavour, form, geo):
                     ttc_grads(w_t, tau_t, g, vs, tg, tc)
                     for i in range(n):
                         pg[i] += tg[i]
-                e = cut_in_at(rings, b, t)
+                e = cut_in_at(cuts, t)
                 c = moved[e] if e >= 0 else -1  # the vehicle a cut-in moved after this step, or -1
                 if terms:
                     # a term of step t -> t+1 has a partial at each end: the one at s_t+1 completes lambda_t+1

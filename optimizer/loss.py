@@ -281,6 +281,7 @@ def ring_loss(flavour, form, geo):
         E, dt = rings.energy, rings.dt  # the terms of consecutive states: energy, braking (module docstring)
         terms = has_step_terms(E)
         v_before = np.empty_like(v)
+        cuts = rings.cut_ins[b]
         for t in range(steps + 1):
             if t < steps:
                 accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]), t)
@@ -295,7 +296,7 @@ def ring_loss(flavour, form, geo):
                 if terms:
                     put(v_before, v)
                 advance(flavour, form, geo, rings, b, x, v, a)
-                e = cut_in_at(rings, b, t)
+                e = cut_in_at(cuts, t)
                 moved = cut_in(geo, rings, b, x, v, e) if e >= 0 else -1
                 if terms:  # added to the penalty's sum: both enter F as they are
                     pen += step_terms(E, dt, v_before, v, moved)

@@ -281,6 +281,14 @@ def start_held(form, rings, b, a):
 
 
 @njit(inline="always")
+def action_step_length(form, rings, b):
+    """The humans' action step [s] in ring b (0 for the forms without one: nothing read)."""
+    if form == ACTION:
+        return rings.action_steps[b] * rings.dt
+    return 0.0
+
+
+@njit(inline="always")
 def holds(form, rings, b, t):
     """Whether the humans of ring b keep their accelerations at the record's step t (not a decision step)."""
     if form == ACTION:
@@ -298,7 +306,7 @@ def accelerations(form, geo, rings, b, x, v, a, g, far, a_lead, t):
     n = x.shape[0]
     length, L, lane, dt = rings.length, rings.L[b], rings.lane[b], rings.dt
     held_step = holds(form, rings, b, t)
-    asl = rings.action_steps[b] * dt
+    asl = action_step_length(form, rings, b)
     hp, av, P, ctrl_a = rings.hp[b], rings.av, rings.P[b], rings.ctrl_a
     if geo == ROAD or geo == ROAD_LANES:
         g[0] = _gap(geo, x, 0, L, lane, length, hp[0, 2])
@@ -368,7 +376,7 @@ def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a
     n = x.shape[0]
     length, L, lane, dt = rings.length, rings.L[b], rings.lane[b], rings.dt
     held_step = holds(form, rings, b, t)
-    asl = rings.action_steps[b] * dt
+    asl = action_step_length(form, rings, b)
     hp, av, P, ctrl_p = rings.hp[b], rings.av, rings.P[b], rings.ctrl_p
     for i in range(n):
         j = i - 1 if i > 0 else n - 1
@@ -513,9 +521,9 @@ def commanded_ring(flavour, form, geo, rings, b, x, v, av, u, t, a, g, far, G):
 
 
 @njit(inline="always")
-def cut_in_at(rings, b, t):
-    """The row of ring b's cut-in at the record's step t, or -1 (a scan: a horizon has a few)."""
-    ev = rings.cut_ins[b]
+def cut_in_at(ev, t):
+    """The row of the cut-in at the record's step t among a ring's events ev (Rings.cut_ins[b], taken once before
+    the steps: a view a step costs its reference counts), or -1 (a scan: a horizon has a few)."""
     for e in range(ev.shape[0]):
         if int(re(ev[e, 0])) == t:
             return e
@@ -573,14 +581,22 @@ def rollout(flavour, form, geo):
             far = np.empty(n, np.int64)
             if record:
                 put_rows3(X, V, 0, b, x, v)
-            for t in range(steps):
-                accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]), t)
-                advance(flavour, form, geo, rings, b, x, v, a)
-                e = cut_in_at(rings, b, t)
-                if e >= 0:
+            # the steps in stretches that each end with a cut-in's step (events sorted, inside the horizon: Horizon),
+            # the last with the horizon's: the cut-in's code kept out of the steps' loop, which it made slower
+            cuts = rings.cut_ins[b]
+            E = cuts.shape[0]
+            t1 = 0
+            for e in range(E + 1):
+                t0, t1 = t1, (int(re(cuts[e, 0])) + 1 if e < E else steps)
+                for t in range(t0, t1):
+                    accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]), t)
+                    advance(flavour, form, geo, rings, b, x, v, a)
+                    if record:
+                        put_rows3(X, V, t + 1, b, x, v)
+                if e < E:  # the cut-in after its step, over the state just recorded
                     cut_in(geo, rings, b, x, v, e)
-                if record:
-                    put_rows3(X, V, t + 1, b, x, v)
+                    if record:
+                        put_rows3(X, V, t1, b, x, v)
             if not record:
                 put_rows3(X, V, 0, b, x, v)
 

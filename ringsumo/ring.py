@@ -395,8 +395,14 @@ class Horizon:
         self.system = system
         self.x0, self.v0 = np.asarray(x0), np.asarray(v0)
         self.v_prev = None if v_prev is None else np.asarray(v_prev)
-        self.cut_ins = cut_ins_mod.NO_EVENTS if cut_ins is None else np.asarray(cut_ins, dtype=float)
         self.steps, self.t0 = int(steps), int(t0)
+        self.cut_ins = cut_ins_mod.NO_EVENTS if cut_ins is None else np.asarray(cut_ins, dtype=float)
+        at = self.cut_ins[:, 0]
+        if self.cut_ins.shape[1:] != (4,) or np.any(np.diff(at) <= 0) or np.any((at < 0) | (at >= self.steps)):
+            raise ConfigError(
+                "cut_ins",
+                f"events must be rows (step, AV slot, gap, dv) at distinct, sorted steps 0 .. {self.steps - 1}",
+            )
         self.batched = self.x0.ndim == 2 or system.batched
         lead = system.geometry.lead
         if system.geometry.code >= kernels.ROAD and lead.size < self.t0 + self.steps + 1:

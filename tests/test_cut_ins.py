@@ -87,3 +87,12 @@ def test_bad_input():
         cutting(flavour="sumo-ballistic", sumo={"action_step_length": 0.5})
     with pytest.raises(ConfigError, match="scenario.cut_ins"):
         RingEnv(cutting())
+
+
+def test_events_out_of_order_or_range_are_refused():
+    from ringsumo.ring import Horizon
+
+    problem = horizon_problem(cutting(), "fs")
+    for bad in ([[5, 0, 8.0, 0.0], [5, 1, 8.0, 0.0]], [[600, 0, 8.0, 0.0]], [[-1, 0, 8.0, 0.0]], [[3, 0, 8.0]]):
+        with pytest.raises(ConfigError, match="cut_ins"):
+            Horizon(problem.system, problem.x0, problem.v0, problem.steps, cut_ins=np.array(bad, dtype=float))
