@@ -329,7 +329,7 @@ def accelerations(form, geo, rings, b, x, v, a, g, far, a_lead, t):
             g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
             r = krauss.uniform(seed, step, i) if sigma > 0.0 else 0.0
             a[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt, sigma, r)[0]
-    elif geo == LANES and held_step:  # between decisions: the held accelerations, no leader seen
+    elif geo == LANES and form == ACTION and held_step:  # between decisions: the held accelerations, no leader
         for i in range(n):
             j = i - 1 if i > 0 else n - 1
             g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
@@ -394,7 +394,7 @@ def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a
             j = i - 1 if i > 0 else n - 1
             r = krauss.uniform(seed, step, i) if sigma > 0.0 else 0.0
             a[i], dg[i], dv[i], dvl[i], ref[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt, sigma, r)
-    elif geo == LANES and held_step:
+    elif geo == LANES and form == ACTION and held_step:
         for i in range(n):
             u, uv, uh = action_step.hold(v[i], a[i], dt)
             a[i], dg[i], dv[i], dvl[i], ref[i] = u, 0.0, uv + uh / dt, -uh / dt, -1
@@ -535,23 +535,44 @@ def cut_in(geo, rings, b, x, v, e):
     """Ring b's cut-in e, on the state (x, v) after its step, in place: a vehicle changes into the gap ahead of
     AV q. The ring keeps its vehicles, so the AV's leader j is the one that moves: to the event's gap ahead of
     the AV, at the AV's speed plus the event's difference (at least 0). Where the AV's gap is already at most
-    that gap, nothing happens (there is no room to cut into). Returns j, or -1."""
-    length, L, lane, av, ev = rings.length, rings.L[b], rings.lane[b], rings.av, rings.cut_ins[b]
-    n = x.shape[0]
-    i = av[int(re(ev[e, 1]))]
-    j = i - 1 if i > 0 else n - 1
-    gap, dv = ev[e, 2], ev[e, 3]
-    if re(_gap(geo, x, i, L, lane, length, rings.hp[b, i, 2])) <= re(gap):
-        return -1
-    p = x[i] + length + gap
+    that gap, nothing happens (there is no room to cut into). Returns j, or -1. The geometry's own arithmetic is
+    a plain compiled function (:func:`cut_in_ring`, :func:`cut_in_lanes`): compiled once, not into every
+    kernel that steps, which it made compile much longer."""
+    ev, i = rings.cut_ins[b], rings.av[int(re(rings.cut_ins[b, e, 1]))]
     if geo == LANES:
-        p = lanes.wrap(p, lane)
-    elif geo == RING and i == 0:
-        p = p - L
+        return cut_in_lanes(x, v, i, rings.lane[b], rings.length, rings.hp[b, i, 2], ev[e, 2], ev[e, 3])
+    if geo == RING:
+        return cut_in_ring(x, v, i, rings.L[b], rings.length, ev[e, 2], ev[e, 3])
+    raise ValueError("cut-ins run on the ring only (ringsumo.scenario refuses the road)")
+
+
+@njit
+def _moved(x, v, i, j, p, dv):
     x[j] = p
     u = v[i] + dv
     v[j] = u if re(u) > 0.0 else 0.0 * u
     return j
+
+
+@njit
+def cut_in_ring(x, v, i, L, length, gap, dv):
+    """:func:`cut_in` on the RING geometry (unwrapped coordinates; vehicle 0's leader is across the seam)."""
+    n = x.shape[0]
+    j = i - 1 if i > 0 else n - 1
+    if re(ring_gap(x, i, L, length)) <= re(gap):
+        return -1
+    p = x[i] + length + gap
+    return _moved(x, v, i, j, p - L if i == 0 else p, dv)
+
+
+@njit
+def cut_in_lanes(x, v, i, lane, length, s0, gap, dv):
+    """:func:`cut_in` on SUMO's lanes (positions on lanes: the moved leader may land on the next one)."""
+    n = x.shape[0]
+    j = i - 1 if i > 0 else n - 1
+    if re(lanes.leader_gap(x[i], x[j], lane, length, s0)) <= re(gap):
+        return -1
+    return _moved(x, v, i, j, lanes.wrap(x[i] + length + gap, lane), dv)
 
 
 # -- the kernels, one per choice -------------------------------------------------------------------------------

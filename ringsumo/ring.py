@@ -249,7 +249,7 @@ class RingSystem:
             lead=_array(self.geometry.lead[t0:]),
             energy=self.energy,
             dawdle=_array(np.column_stack([np.broadcast_to(self.dawdle, (B, 2)), np.full(B, float(t0))])),
-            action_steps=np.ascontiguousarray(np.broadcast_to(self.action_steps, (B,))),
+            action_steps=_array(np.broadcast_to(self.action_steps, (B,)), np.int64),
             held=self._held(B, held, P.dtype),
             cut_ins=_array(np.broadcast_to(events, (B,) + events.shape)),
             ctrl_a=accel,
