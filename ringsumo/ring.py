@@ -625,12 +625,22 @@ class Run:
     """A controlled horizon: recorded states (steps+1, n), gaps, and what produced them."""
 
     def __init__(
-        self, scenario: Scenario, controller: str, params, av_idx, x, v, gaps, warmup: Warmup, system: RingSystem
+        self,
+        scenario: Scenario,
+        controller: str,
+        params,
+        av_idx,
+        x,
+        v,
+        gaps,
+        warmup: Warmup,
+        system: RingSystem,
+        moved: np.ndarray | None = None,
     ):
         self.scenario, self.controller, self.params, self.av_idx = scenario, controller, params, av_idx
         self.x, self.v, self.gaps = x, v, gaps
         self.warmup, self.system = warmup, system
-        self.moved: np.ndarray | None = None  # the vehicle each step's cut-in moved (Horizon.moved), None: none
+        self.moved = moved  # the vehicle each step's cut-in moved (Horizon.moved); None: no cut-in
 
     @property
     def ring_x(self):
@@ -669,9 +679,7 @@ def run(sc: Scenario, controller: str = "none", params=None) -> Run:
     w = warmup(sc)
     problem = horizon_problem(sc, controller, w.av_idx)
     X, V = problem.rollout(p)
-    r = Run(sc, controller, p, w.av_idx, X, V, problem.system.gaps(X), w, problem.system)
-    r.moved = problem.moved(V)
-    return r
+    return Run(sc, controller, p, w.av_idx, X, V, problem.system.gaps(X), w, problem.system, problem.moved(V))
 
 
 __all__ = [
