@@ -8,7 +8,7 @@ x' = x + dt v'   (the position advances with the *new* speed)
 
 from .._jit import njit
 from ..models._piecewise import re
-from ..models.idm import SUMO_NUMERICAL_EPS
+from ..models.idm import sumo_speed_floor as speed_floor  # speeds below it become 0 (NUMERICAL_EPS_SPEED)
 
 NAME = "sumo"
 CODE = 1
@@ -17,12 +17,6 @@ IDM_FORM = "sumo"
 LANES = True
 MATCHES_SUMO = True
 BALLISTIC = False
-
-
-@njit
-def speed_floor(dt):
-    """Speeds below this become 0 in SUMO's executeMove (NUMERICAL_EPS_SPEED)."""
-    return 0.1 * SUMO_NUMERICAL_EPS * dt
 
 
 @njit

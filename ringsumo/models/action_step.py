@@ -24,13 +24,7 @@ its accel and does not take it past v0 in one step.
 
 from .._jit import njit
 from ._piecewise import re
-from .idm import SUMO_NUMERICAL_EPS
-
-
-@njit
-def speed_floor(dt):
-    """MSVehicle::executeMove sets a next speed of magnitude below NUMERICAL_EPS_SPEED to 0."""
-    return 0.1 * SUMO_NUMERICAL_EPS * dt
+from .idm import sumo_speed_floor as speed_floor  # |v'| below it becomes 0 (MSVehicle::executeMove)
 
 
 @njit

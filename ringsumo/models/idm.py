@@ -26,6 +26,13 @@ SUMO_NUMERICAL_EPS = 0.001
 
 
 @njit
+def sumo_speed_floor(dt):
+    """SUMO's NUMERICAL_EPS_SPEED = 0.1 NUMERICAL_EPS dt: MSVehicle::executeMove sets a next speed of smaller
+    magnitude to 0 (ringsumo.dynamics.sumo_euler, ringsumo.models.action_step)."""
+    return 0.1 * SUMO_NUMERICAL_EPS * dt
+
+
+@njit
 def free_term(v, v0, delta):
     """(v / v0)^delta, with C's pow: what SUMO computes."""
     return (v / v0) ** delta
