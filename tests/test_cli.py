@@ -407,6 +407,25 @@ def test_an_unexpected_error_is_one_line_with_the_traceback_on_request(monkeypat
         cli_module.main(["scenarios"])
 
 
+def test_an_interrupt_hidden_by_a_failing_clean_up_is_still_the_interrupt(monkeypatch, capsys):
+    """A signal inside a library's drawing made its clean-up raise an error of its own (seen once in CI from
+    tests/test_animate.py's Ctrl-C: ValueError, exit 1); the command still says it was interrupted, exit 130."""
+    import signal
+
+    from ringsumo import cli as cli_module
+    from ringsumo.errors import Interrupted
+
+    def drawing(args):
+        try:
+            raise Interrupted(signal.SIGINT)
+        finally:
+            raise ValueError("Invalid bounding box")
+
+    monkeypatch.setattr(cli_module.scenarios, "run", drawing)
+    assert cli_module.main(["scenarios"]) == 130
+    assert capsys.readouterr().err == "ringsumo scenarios: interrupted by SIGINT; no partial output left\n"
+
+
 def test_netgen_refuses_a_non_empty_out_and_takes_set(cli, tmp_path):
     out = tmp_path / "nets"
     p = cli("netgen", "--scenario", "paper", "--set", "n_vehicles=30", "--out", out)

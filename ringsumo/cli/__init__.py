@@ -128,6 +128,19 @@ def _raise_interrupted(signum, frame):
     raise Interrupted(signum)
 
 
+def _interrupt_behind(e: BaseException) -> BaseException | None:
+    """The interrupt an exception was raised while handling, if any: a signal that lands inside a library
+    (matplotlib drawing a frame) can make its clean-up fail with an error of its own, which then hides it."""
+    seen = set()
+    cur: BaseException | None = e
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return cur
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return None
+
+
 def install_signal_handlers() -> dict:
     """SIGINT and SIGTERM become :class:`~ringsumo.errors.Interrupted` where the program is: the staging
     folders are removed on the way out, an optimisation keeps its best point, the exit status is 130 / 143.
@@ -156,6 +169,11 @@ def main(argv=None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 128 + signal.SIGPIPE
     except Exception as e:  # a bug or an environment problem: one line; the traceback on request
+        interrupt = _interrupt_behind(e)
+        if interrupt is not None:  # the interrupt came first: that is what stopped the command
+            name = signal_name(interrupt)
+            print(f"ringsumo {args.command}: interrupted by {name}; no partial output left", file=sys.stderr)
+            return 128 + signal_of(interrupt)
         if os.environ.get("RINGSUMO_DEBUG"):
             raise
         first = str(e).splitlines()[0] if str(e) else ""
