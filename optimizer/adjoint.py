@@ -236,155 +236,146 @@ def forward(flavour, form, geo):
 
 
 @specialise(check_choice, calls={"forward": forward}, what="the adjoint")
-def ring_loss_and_grad(flavour, form, geo):
-    """The adjoint of one ring for a choice (better whole: the builder of the one kernel below)."""
+def loss_and_grad_rings(flavour, form, geo):
+    """The adjoint for a choice (better whole: the builder of the one kernel below)."""
 
-    def ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad):
-        """F, dF/dp (into grad[b]) and what the forward pass measures, for ring b of a batch (``rings``:
-        ringsumo.kernels.Rings).
+    def loss_and_grad_rings(rings, x0, v0, steps, K, F, mean_speed, min_gap, grad, b0, b1):
+        """F, dF/dp (into grad[b]) and what the forward pass measures, for rings b = b0 .. b1 - 1 of a batch, one
+        after the other (``rings``: ringsumo.kernels.Rings). A batch shares its rings among the cores in blocks
+        (ringsumo._jit.over_rings), each by this kernel, so each ring's arithmetic is the same (bit-equal).
 
         Better whole: a compiled kernel whose forward pass, checkpoints and backward recursion share the
         segment's stored states and partials and the adjoint vectors; split, each part would take those buffers
         as a dozen more arguments."""
-        n = x0.shape[1]
-        av, dt = rings.av, rings.dt
-        E = rings.energy  # the loss's terms of consecutive states: energy, braking (optimizer.loss)
-        terms = has_step_terms(E)
-        k, n_p = av.shape[0], rings.P.shape[2]
-        n_states = steps + 1
-        n_seg = (steps + K - 1) // K
-        stored = K >= steps
-        empty, none = np.empty((0, n)), np.empty(0)  # "not wanted" for _forward's optional outputs
-        no_seg = (empty, empty, empty, empty, empty, empty, np.empty((0, n), np.int64), np.empty((0, k, n_p)))
-        seg = (
-            np.empty((K + 1, n)),
-            np.empty((K + 1, n)),
-            np.empty((K, n)),
-            np.empty((K, n)),
-            np.empty((K, n)),
-            np.empty((K, n)),
-            np.empty((K, n), np.int64),
-            np.zeros((K, k, n_p)),
-        )
-        XS, VS, A, DG, DV, DVL, REF, DP = seg
-        # -- forward: the loss sums, and the one segment stored, or one checkpoint per segment ---------------
-        x, v = x0[b].copy(), v0[b].copy()
-        held = np.zeros(n)  # (not ``a``: the backward loop binds that to the stored rows)
-        start_held(form, rings, b, held)
-        s1, s2 = np.zeros(n), np.zeros(n)
-        CA = np.empty((n_seg if (form == ACTION and not stored) else 0, n))
-        moved = np.full(rings.cut_ins.shape[1], -1, np.int64)  # the vehicle each cut-in moved (cut_in)
-        if stored:
-            pen, mg = forward(rings, b, x, v, held, np.int64(0), steps, K, seg, s1, s2, empty, empty, CA, moved)
-        else:
-            CX, CV = np.empty((n_seg, n)), np.empty((n_seg, n))
-            pen, mg = forward(rings, b, x, v, held, np.int64(0), steps, K, no_seg, s1, s2, CX, CV, CA, moved)
-        gN = np.empty(n)
-        for i in range(n):
-            gN[i] = leader_gap(geo, rings, b, x, i)
-        pen += accumulate(v, gN, s1, s2)
-        pen += state_terms(E, v, gN)
-        for i in range(n):
-            mg = min(mg, gN[i])
-        F[b] = finish(s1, s2, pen, n_states)
-        mean_speed[b] = s1.sum() / (n_states * n)
-        min_gap[b] = mg
-        vbar = s1 / n_states
-        # -- backward --------------------------------------------------------------------------------------
-        lx, lv = np.empty(n), np.empty(n)
-        for i in range(n):
-            j = i + 1 if i < n - 1 else 0  # vehicle i's follower: its gap grows with x_i
-            lx[i] = penalty_grad(gN[j]) - penalty_grad(gN[i])
-            lv[i] = speed_grad(v[i], vbar[i])
-        w_t, tau_t = E[TTC], E[TTC + 1]  # the time-to-collision term (optimizer.loss.state_terms): 0, none
-        tg, tc = np.zeros(n), np.zeros(n)  # its partials at a state by each vehicle's gap and closing speed
-        if w_t != 0.0:
-            ttc_grads(w_t, tau_t, gN, v, tg, tc)
-            for i in range(n):
-                j = i + 1 if i < n - 1 else 0
-                lx[i] += tg[j] - tg[i]
-                lv[i] += tc[i] - tc[j]
-        g, pg = np.empty(n), np.empty(n)
-        nlx, nlv = np.empty(n), np.empty(n)
-        la = np.empty(n)
-        le = np.zeros(n)  # the energy term's partials at state t (stay 0 without it)
-        # humans with an action step between decisions: their planned speed's partial by the speed one state
-        # back, times la, joins lambda_v of that state in the next iteration (0 for every other vehicle and form)
-        carry = np.zeros(n)
-        cuts = rings.cut_ins[b]
-        for s in range(n_seg - 1, -1, -1):
-            t0 = s * K
-            t1 = min(t0 + K, steps)
-            if not stored:
-                x, v = CX[s].copy(), CV[s].copy()
-                if form == ACTION:
-                    for i in range(n):
-                        held[i] = CA[s, i]
-                forward(rings, b, x, v, held, t0, t1, K, seg, none, none, empty, empty, empty, moved)
-            for t in range(t1 - 1, t0 - 1, -1):
-                j = t - t0
-                xs, vs, a, dg, dv, dvl, ref = XS[j], VS[j], A[j], DG[j], DV[j], DVL[j], REF[j]
-                for i in range(n):
-                    g[i] = leader_gap(geo, rings, b, xs, i)
-                    pg[i] = penalty_grad(g[i])
-                if w_t != 0.0:  # the gap's partial joins the penalty's, the speeds' join the direct terms below
-                    ttc_grads(w_t, tau_t, g, vs, tg, tc)
-                    for i in range(n):
-                        pg[i] += tg[i]
-                e = cut_in_at(cuts, t)
-                c = moved[e] if e >= 0 else -1  # the vehicle a cut-in moved after this step, or -1
-                if terms:
-                    # a term of step t -> t+1 has a partial at each end: the one at s_t+1 completes lambda_t+1
-                    # before it is pulled back, the one at s_t is a direct term of lambda_t, like speed_grad
-                    for i in range(n):
-                        if i == c:  # moved: no term of this step (optimizer.loss.step_terms)
-                            le[i] = 0.0
-                            continue
-                        le[i], d_next = step_terms_grad(E, dt, vs, VS[j + 1], i)
-                        lv[i] += d_next
-                if c >= 0:  # the cut-in, transposed: x_c' = x_i + length + gap, v_c' = max(v_i + dv, 0) of AV i
-                    i_av = av[int(rings.cut_ins[b, e, 1])]
-                    lx[i_av] += lx[c]
-                    if VS[j + 1, c] > 0.0:
-                        lv[i_av] += lv[c]
-                    lx[c] = 0.0
-                    lv[c] = 0.0
-                # one step, transposed: la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i + c)
-                #   lx = lx' + scatter_ref(lg) - lg + dl/dx
-                #   lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl) + dl/dv
-                for i in range(n):
-                    alpha, beta, gamma, eps = step_vjp(flavour, form, vs[i], a[i], dt)
-                    la[i] = gamma * lx[i] + eps * lv[i]
-                    nlx[i] = lx[i] - la[i] * dg[i] + (pg[i + 1 if i < n - 1 else 0] - pg[i])
-                    nlv[i] = alpha * lx[i] + beta * lv[i] + la[i] * dv[i] + speed_grad(vs[i], vbar[i]) + le[i]
-                    nlv[i] += tc[i] - tc[i + 1 if i < n - 1 else 0]  # as the closer, and as its follower's leader
-                    if form == ACTION:
-                        nlv[i] += carry[i]
-                        carry[i] = 0.0
-                for i in range(n):
-                    r = ref[i]
-                    if form == ACTION and r < 0:  # a held step: no leader, a partial one state back
-                        carry[i] = la[i] * dvl[i]
-                        continue
-                    nlx[r] += la[i] * dg[i]
-                    nlv[r] += la[i] * dvl[i]
-                for q in range(k):
-                    w = la[av[q]]
-                    for m in range(n_p):
-                        grad[b, q, m] += w * DP[j, q, m]
-                lx, nlx = nlx, lx
-                lv, nlv = nlv, lv
-
-    return ring_loss_and_grad
-
-
-@specialise(check_choice, calls={"ring_loss_and_grad": ring_loss_and_grad}, what="the adjoint")
-def loss_and_grad_rings(flavour, form, geo):
-    def loss_and_grad_rings(rings, x0, v0, steps, K, F, mean_speed, min_gap, grad, b0, b1):
-        """Rings b0 .. b1 - 1 of a batch, one after the other; a batch shares its rings among the cores in
-        blocks (ringsumo._jit.over_rings), each by this kernel (each ring's arithmetic unchanged: bit-equal)."""
         for b in range(b0, b1):
-            ring_loss_and_grad(rings, x0, v0, steps, K, b, F, mean_speed, min_gap, grad)
+            n = x0.shape[1]
+            av, dt = rings.av, rings.dt
+            E = rings.energy  # the loss's terms of consecutive states: energy, braking (optimizer.loss)
+            terms = has_step_terms(E)
+            k, n_p = av.shape[0], rings.P.shape[2]
+            n_states = steps + 1
+            n_seg = (steps + K - 1) // K
+            stored = K >= steps
+            empty, none = np.empty((0, n)), np.empty(0)  # "not wanted" for _forward's optional outputs
+            no_seg = (empty, empty, empty, empty, empty, empty, np.empty((0, n), np.int64), np.empty((0, k, n_p)))
+            seg = (
+                np.empty((K + 1, n)),
+                np.empty((K + 1, n)),
+                np.empty((K, n)),
+                np.empty((K, n)),
+                np.empty((K, n)),
+                np.empty((K, n)),
+                np.empty((K, n), np.int64),
+                np.zeros((K, k, n_p)),
+            )
+            XS, VS, A, DG, DV, DVL, REF, DP = seg
+            # -- forward: the loss sums, and the one segment stored, or one checkpoint per segment ---------------
+            x, v = x0[b].copy(), v0[b].copy()
+            held = np.zeros(n)  # (not ``a``: the backward loop binds that to the stored rows)
+            start_held(form, rings, b, held)
+            s1, s2 = np.zeros(n), np.zeros(n)
+            CA = np.empty((n_seg if (form == ACTION and not stored) else 0, n))
+            moved = np.full(rings.cut_ins.shape[1], -1, np.int64)  # the vehicle each cut-in moved (cut_in)
+            if stored:
+                pen, mg = forward(rings, b, x, v, held, np.int64(0), steps, K, seg, s1, s2, empty, empty, CA, moved)
+            else:
+                CX, CV = np.empty((n_seg, n)), np.empty((n_seg, n))
+                pen, mg = forward(rings, b, x, v, held, np.int64(0), steps, K, no_seg, s1, s2, CX, CV, CA, moved)
+            gN = np.empty(n)
+            for i in range(n):
+                gN[i] = leader_gap(geo, rings, b, x, i)
+            pen += accumulate(v, gN, s1, s2)
+            pen += state_terms(E, v, gN)
+            for i in range(n):
+                mg = min(mg, gN[i])
+            F[b] = finish(s1, s2, pen, n_states)
+            mean_speed[b] = s1.sum() / (n_states * n)
+            min_gap[b] = mg
+            vbar = s1 / n_states
+            # -- backward --------------------------------------------------------------------------------------
+            lx, lv = np.empty(n), np.empty(n)
+            for i in range(n):
+                j = i + 1 if i < n - 1 else 0  # vehicle i's follower: its gap grows with x_i
+                lx[i] = penalty_grad(gN[j]) - penalty_grad(gN[i])
+                lv[i] = speed_grad(v[i], vbar[i])
+            w_t, tau_t = E[TTC], E[TTC + 1]  # the time-to-collision term (optimizer.loss.state_terms): 0, none
+            tg, tc = np.zeros(n), np.zeros(n)  # its partials at a state by each vehicle's gap and closing speed
+            if w_t != 0.0:
+                ttc_grads(w_t, tau_t, gN, v, tg, tc)
+                for i in range(n):
+                    j = i + 1 if i < n - 1 else 0
+                    lx[i] += tg[j] - tg[i]
+                    lv[i] += tc[i] - tc[j]
+            g, pg = np.empty(n), np.empty(n)
+            nlx, nlv = np.empty(n), np.empty(n)
+            la = np.empty(n)
+            le = np.zeros(n)  # the energy term's partials at state t (stay 0 without it)
+            # humans with an action step between decisions: their planned speed's partial by the speed one state
+            # back, times la, joins lambda_v of that state in the next iteration (0 for every other vehicle and form)
+            carry = np.zeros(n)
+            cuts = rings.cut_ins[b]
+            for s in range(n_seg - 1, -1, -1):
+                t0 = s * K
+                t1 = min(t0 + K, steps)
+                if not stored:
+                    x, v = CX[s].copy(), CV[s].copy()
+                    if form == ACTION:
+                        for i in range(n):
+                            held[i] = CA[s, i]
+                    forward(rings, b, x, v, held, t0, t1, K, seg, none, none, empty, empty, empty, moved)
+                for t in range(t1 - 1, t0 - 1, -1):
+                    j = t - t0
+                    xs, vs, a, dg, dv, dvl, ref = XS[j], VS[j], A[j], DG[j], DV[j], DVL[j], REF[j]
+                    for i in range(n):
+                        g[i] = leader_gap(geo, rings, b, xs, i)
+                        pg[i] = penalty_grad(g[i])
+                    if w_t != 0.0:  # the gap's partial joins the penalty's, the speeds' join the direct terms below
+                        ttc_grads(w_t, tau_t, g, vs, tg, tc)
+                        for i in range(n):
+                            pg[i] += tg[i]
+                    e = cut_in_at(cuts, t)
+                    c = moved[e] if e >= 0 else -1  # the vehicle a cut-in moved after this step, or -1
+                    if terms:
+                        # a term of step t -> t+1 has a partial at each end: the one at s_t+1 completes lambda_t+1
+                        # before it is pulled back, the one at s_t is a direct term of lambda_t, like speed_grad
+                        for i in range(n):
+                            if i == c:  # moved: no term of this step (optimizer.loss.step_terms)
+                                le[i] = 0.0
+                                continue
+                            le[i], d_next = step_terms_grad(E, dt, vs, VS[j + 1], i)
+                            lv[i] += d_next
+                    if c >= 0:  # the cut-in, transposed: x_c' = x_i + length + gap, v_c' = max(v_i + dv, 0) of AV i
+                        i_av = av[int(rings.cut_ins[b, e, 1])]
+                        lx[i_av] += lx[c]
+                        if VS[j + 1, c] > 0.0:
+                            lv[i_av] += lv[c]
+                        lx[c] = 0.0
+                        lv[c] = 0.0
+                    # one step, transposed: la = gamma lx' + eps lv';  lg = la dg  (gap_i = x_ref(i) - x_i + c)
+                    #   lx = lx' + scatter_ref(lg) - lg + dl/dx
+                    #   lv = alpha lx' + beta lv' + la dv + scatter_ref(la dvl) + dl/dv
+                    for i in range(n):
+                        alpha, beta, gamma, eps = step_vjp(flavour, form, vs[i], a[i], dt)
+                        la[i] = gamma * lx[i] + eps * lv[i]
+                        nlx[i] = lx[i] - la[i] * dg[i] + (pg[i + 1 if i < n - 1 else 0] - pg[i])
+                        nlv[i] = alpha * lx[i] + beta * lv[i] + la[i] * dv[i] + speed_grad(vs[i], vbar[i]) + le[i]
+                        nlv[i] += tc[i] - tc[i + 1 if i < n - 1 else 0]  # as the closer, and as its follower's leader
+                        if form == ACTION:
+                            nlv[i] += carry[i]
+                            carry[i] = 0.0
+                    for i in range(n):
+                        r = ref[i]
+                        if form == ACTION and r < 0:  # a held step: no leader, a partial one state back
+                            carry[i] = la[i] * dvl[i]
+                            continue
+                        nlx[r] += la[i] * dg[i]
+                        nlv[r] += la[i] * dvl[i]
+                    for q in range(k):
+                        w = la[av[q]]
+                        for m in range(n_p):
+                            grad[b, q, m] += w * DP[j, q, m]
+                    lx, nlx = nlx, lx
+                    lv, nlv = nlv, lv
 
     return loss_and_grad_rings
 

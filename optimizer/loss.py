@@ -265,57 +265,48 @@ def objective(V, G, system=None, moved=None):
 
 
 @specialise(check_choice, what="the loss")
-def ring_loss(flavour, form, geo):
-    def ring_loss(rings, x0, v0, steps, b, F, mean_speed, min_gap):
-        """F, mean speed and minimum gap of ring b's horizon from (x0[b], v0[b]) (``rings``:
-        ringsumo.kernels.Rings), by one forward pass that keeps nothing but the running sums: what a population
-        method or finite differences call."""
-        n = x0.shape[1]
-        x, v = x0[b].copy(), v0[b].copy()
-        a, g = np.empty_like(x), np.empty_like(x)
-        start_held(form, rings, b, a)
-        far = np.empty(n, np.int64)
-        s1, s2 = np.zeros_like(x), np.zeros_like(x)
-        pen = 0.0 * x[0]
-        mg = np.inf
-        E, dt = rings.energy, rings.dt  # the terms of consecutive states: energy, braking (module docstring)
-        terms = has_step_terms(E)
-        v_before = np.empty_like(v)
-        cuts = rings.cut_ins[b]
-        for t in range(steps + 1):
-            if t < steps:
-                accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]), t)
-            else:
-                for i in range(n):
-                    g[i] = leader_gap(geo, rings, b, x, i)
-            pen += accumulate(v, g, s1, s2)
-            pen += state_terms(E, v, g)
-            for i in range(n):
-                mg = min(mg, re(g[i]))
-            if t < steps:
-                if terms:
-                    put(v_before, v)
-                advance(flavour, form, geo, rings, b, x, v, a)
-                e = cut_in_at(cuts, t)
-                moved = cut_in(geo, rings, b, x, v, e) if e >= 0 else -1
-                if terms:  # added to the penalty's sum: both enter F as they are
-                    pen += step_terms(E, dt, v_before, v, moved)
-        F[b] = finish(s1, s2, pen, steps + 1)
-        mean_speed[b] = re(s1.sum()) / ((steps + 1) * n)
-        min_gap[b] = mg
-
-    return ring_loss
-
-
-@specialise(check_choice, calls={"ring_loss": ring_loss}, what="the loss")
 def horizon_loss(flavour, form, geo):
     def horizon_loss(rings, x0, v0, steps, F, mean_speed, min_gap, b0, b1):
-        """The loss of rings b0 .. b1 - 1 of a batch (see ring_loss), one ring after the other. A batch (a
+        """F, mean speed and minimum gap of the horizons of rings b = b0 .. b1 - 1 of a batch from (x0[b], v0[b])
+        (``rings``: ringsumo.kernels.Rings), one ring after the other, each by one forward pass that keeps
+        nothing but the running sums: what a population method or finite differences call. A batch (a
         population, probes, several starts) shares its rings among the cores in blocks of rings
         (ringsumo._jit.over_rings), each block by this very kernel, so batched losses equal unbatched ones to
         the bit (benchmarks/bench_simulator.py measures what the cores gain)."""
+        n = x0.shape[1]
+        E, dt = rings.energy, rings.dt  # the terms of consecutive states: energy, braking (module docstring)
+        terms = has_step_terms(E)
         for b in range(b0, b1):
-            ring_loss(rings, x0, v0, steps, b, F, mean_speed, min_gap)
+            x, v = x0[b].copy(), v0[b].copy()
+            a, g = np.empty_like(x), np.empty_like(x)
+            start_held(form, rings, b, a)
+            far = np.empty(n, np.int64)
+            s1, s2 = np.zeros_like(x), np.zeros_like(x)
+            pen = 0.0 * x[0]
+            mg = np.inf
+            v_before = np.empty_like(v)
+            cuts = rings.cut_ins[b]
+            for t in range(steps + 1):
+                if t < steps:
+                    accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]), t)
+                else:
+                    for i in range(n):
+                        g[i] = leader_gap(geo, rings, b, x, i)
+                pen += accumulate(v, g, s1, s2)
+                pen += state_terms(E, v, g)
+                for i in range(n):
+                    mg = min(mg, re(g[i]))
+                if t < steps:
+                    if terms:
+                        put(v_before, v)
+                    advance(flavour, form, geo, rings, b, x, v, a)
+                    e = cut_in_at(cuts, t)
+                    moved = cut_in(geo, rings, b, x, v, e) if e >= 0 else -1
+                    if terms:  # added to the penalty's sum: both enter F as they are
+                        pen += step_terms(E, dt, v_before, v, moved)
+            F[b] = finish(s1, s2, pen, steps + 1)
+            mean_speed[b] = re(s1.sum()) / ((steps + 1) * n)
+            min_gap[b] = mg
 
     return horizon_loss
 
@@ -324,10 +315,10 @@ def horizon_loss(flavour, form, geo):
 def soa_loss(flavour, form, geo):
     def soa_loss(rings, x0, v0, steps, F, mean_speed, min_gap, b0, b1):
         """:func:`horizon_loss` of rings b0 .. b1 - 1 laid out across rings for SIMD (ringsumo.soa): each ring's
-        sums in ring_loss's order, so the losses are the same to the bit. For records whose loss is the paper's
+        sums in horizon_loss's order, so the losses are the same to the bit. For records whose loss is the paper's
         (no term beyond it: :func:`soa_applies`). The penalty's exponential is not vectorisable: the vector loop
         adds 0 x gap, which is the penalty wherever the gap is at or above PENALTY_GAP, and a ring with a gap
-        below it in a state has that state's penalty summed again, ring by ring, in ring_loss's order."""
+        below it in a state has that state's penalty summed again, ring by ring, in horizon_loss's order."""
         n, w = x0.shape[1], b1 - b0
         X, V, A, G, HP, L = soa.block(n, w)
         soa.load(rings, x0, v0, b0, b1, X, V, HP, L)

@@ -13,7 +13,5 @@ ESTIMATES: dict[str, float] = {
     "horizon_loss": 3.0,
     "loss_and_grad_rings": 17.4,
     "partials_at": 2.4,
-    "ring_loss": 2.5,
-    "ring_loss_and_grad": 16.1,
     "rollout": 2.1,
 }
