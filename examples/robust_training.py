@@ -52,14 +52,19 @@ BRAKE_WEIGHT = 1.0e3  # [s^4/m^2] the loss's hard-braking term in (b) (Scenario.
 
 
 def robust_ensemble(
-    base, brake_weight: float = BRAKE_WEIGHT, ttc_weight: float = 0.0, members: str = "reaction"
+    base,
+    brake_weight: float = BRAKE_WEIGHT,
+    ttc_weight: float = 0.0,
+    members: str = "reaction",
+    aggregate: str = "mean",
+    level: float = 1.0,
 ) -> Ensemble:
     from ringsumo.scenario import scenario_from_dict
 
     b = base.replace(brake_weight=brake_weight, ttc_weight=ttc_weight)
     chosen = enumerate(MEMBER_SETS[members])
     members = [Member("train", j, m, scenario_from_dict(m, b).replace(name=f"robust-train{j}")) for j, m in chosen]
-    return Ensemble(b, members)
+    return Ensemble(b, members, aggregate, level)
 
 
 def main() -> None:
@@ -75,6 +80,13 @@ def main() -> None:
     ap.add_argument(
         "--members", choices=tuple(MEMBER_SETS), default="reaction", help="(b)'s train members (default reaction)"
     )
+    ap.add_argument(
+        "--aggregate",
+        choices=("mean", "worst", "cvar"),
+        default="mean",
+        help="how (b) joins its members' losses (ringsumo.ring.Members; default mean)",
+    )
+    ap.add_argument("--level", type=float, default=1.0, help="CVaR's level alpha in (0, 1]: the worst share joined")
     a = ap.parse_args()
     if a.quick:
         a.controllers, a.budget, a.seeds = "fs", 240, 2
@@ -82,7 +94,7 @@ def main() -> None:
     controllers = a.controllers.split(",")
     cfg = PipelineConfig(quick=False)
     twin = cfg.scenario("sumo-twin")
-    ens = robust_ensemble(twin, a.brake_weight, a.ttc_weight, a.members)
+    ens = robust_ensemble(twin, a.brake_weight, a.ttc_weight, a.members, a.aggregate, a.level)
 
     tuned: dict[str, dict[str, list[float]]] = {"twin": {}, "robust": {}}
     train_s: dict[str, dict[str, float]] = {"twin": {}, "robust": {}}
@@ -124,8 +136,9 @@ def main() -> None:
     )
     wall = "\n".join(f"- {m}: " + ", ".join(f"{c} {s:.0f} s" for c, s in train_s[m].items()) for m in train_s)
     terms = (
-        f"(b)'s train members: {a.members} ({len(ens.members)}); its loss terms: brake_weight {a.brake_weight:g} "
-        f"s^4/m^2, ttc_weight {a.ttc_weight:g} m^2/s^4"
+        f"(b)'s train members: {a.members} ({len(ens.members)}), joined by {a.aggregate}"
+        + (f" at level {a.level:g}" if a.aggregate == "cvar" else "")
+        + f"; its loss terms: brake_weight {a.brake_weight:g} s^4/m^2, ttc_weight {a.ttc_weight:g} m^2/s^4"
     )
     budget = f"Training wall time (budget {a.budget} rollouts a search)"
     md = f"{head}\n" + "\n".join(rows) + f"\n\n{terms}. {budget}:\n{wall}\n"
@@ -137,6 +150,8 @@ def main() -> None:
                 "brake_weight": a.brake_weight,
                 "ttc_weight": a.ttc_weight,
                 "members": a.members,
+                "aggregate": a.aggregate,
+                "level": a.level,
                 "params": tuned,
                 "train_s": train_s,
                 "cells": record,
