@@ -21,7 +21,9 @@ delta for the IDM family), so that a setting changes the model and nothing else:
 - ``idmm``: Treiber's IDM with memory (SUMO's IDMM: the time headway adapts to the traffic state, adaptFactor
   and adaptTime at SUMO's defaults);
 - ``eidm``: the Extended IDM (Salles et al. 2020: reaction time, estimation errors, jerk limits; its own
-  parameters at SUMO's defaults; stochastic);
+  parameters at SUMO's defaults). Its three random terms, the errors of its estimates of the leader's speed and
+  of the gap and its driving error, are ``eidm_sigma_leader``, ``eidm_sigma_gap`` and ``eidm_sigma_error``, at
+  SUMO's defaults (stochastic); with all three 0 it is deterministic (docs/notes/eidm.md);
 - ``krauss``: SUMO's default model (Krauss 1998), safe-speed with dawdling ``sigma``.
 
 Not supported: ACC and CACC (automated controllers, not human drivers), W99 / Wiedemann / BKerner /
@@ -51,7 +53,7 @@ class HumanModel:
 HUMAN_MODELS = {
     "idm": HumanModel("IDM", idm_family=True, uses_sigma=False, stochastic=False),
     "idmm": HumanModel("IDMM", idm_family=True, uses_sigma=False, stochastic=False),
-    "eidm": HumanModel("EIDM", idm_family=True, uses_sigma=False, stochastic=True),
+    "eidm": HumanModel("EIDM", idm_family=True, uses_sigma=False, stochastic=False),  # (random by its sigmas)
     "krauss": HumanModel("Krauss", idm_family=False, uses_sigma=True, stochastic=False),
 }
 LC_MODELS = ("LC2013", "SL2015")  # SUMO's lane-change models for a multi-lane ring
@@ -70,6 +72,12 @@ class SumoSettings:
     sigma: float = 0.0  # driver imperfection (Krauss dawdling) [-], in [0, 1]; krauss only
     speed_dev: float = 0.0  # std of each human's desired-speed factor, drawn by SUMO from normc(1, dev, 0.2, 2) [-]
     action_step_length: float | None = None  # reaction time [s], a multiple of dt; None: every step (dt)
+    # EIDM's random terms (eidm only; SUMO's defaults): its estimate of the leader's speed is off by gap x
+    # sigmaleader x w_speed, its gap estimate by the factor exp(sigmagap x w_gap), and a driving error of
+    # sigmaerror x w_error scales its acceleration (each w a Wiener process SUMO draws); all 0: deterministic
+    eidm_sigma_leader: float = 0.02  # sigmaleader [1/s]
+    eidm_sigma_gap: float = 0.1  # sigmagap [-]
+    eidm_sigma_error: float = 0.04  # sigmaerror [-]
     # SUMO's driver-state device on every human: perception errors of gap and speed difference, an
     # Ornstein-Uhlenbeck error process whose size grows as the awareness falls (SUMO's defaults beside)
     driver_state: bool = False
@@ -102,9 +110,15 @@ class SumoSettings:
         return (
             self.model.stochastic
             or (self.model.uses_sigma and self.sigma > 0)
+            or (self.human_model == "eidm" and self.eidm_noisy)
             or self.speed_dev > 0
             or self.driver_state
         )
+
+    @property
+    def eidm_noisy(self) -> bool:
+        """Whether any of EIDM's random terms is on (what SUMO's EIDM draws random numbers for)."""
+        return self.eidm_sigma_leader > 0 or self.eidm_sigma_gap > 0 or self.eidm_sigma_error > 0
 
     def differences(self) -> list[str]:
         """The settings that differ from the twin's, as KEY=VALUE (seed and seeds left out)."""
@@ -144,6 +158,31 @@ SUMO_FIELDS = (
         lower=0.0,
         lower_open=True,
         optional=True,
+    ),
+    Field(
+        "eidm_sigma_leader",
+        float,
+        "EIDM's error of its estimate of the leader's speed, gap x sigmaleader x a Wiener process (SUMO's "
+        "sigmaleader); eidm only; 0 with the other two: EIDM is deterministic",
+        0.02,
+        "1/s",
+        0.0,
+    ),
+    Field(
+        "eidm_sigma_gap",
+        float,
+        "EIDM's error of its gap estimate, the factor exp(sigmagap x a Wiener process) (SUMO's sigmagap); eidm only",
+        0.1,
+        "-",
+        0.0,
+    ),
+    Field(
+        "eidm_sigma_error",
+        float,
+        "EIDM's driving error, sigmaerror x a Wiener process scaling its acceleration (SUMO's sigmaerror); eidm only",
+        0.04,
+        "-",
+        0.0,
     ),
     Field(
         "driver_state",
@@ -189,8 +228,24 @@ def _sigma_applies(s: SumoSettings, need) -> None:
     )
 
 
+_EIDM_SIGMAS = ("eidm_sigma_leader", "eidm_sigma_gap", "eidm_sigma_error")
+
+
+def _eidm_sigmas_apply(s: SumoSettings, need) -> None:
+    for k in _EIDM_SIGMAS:
+        default = getattr(SumoSettings, k)
+        need(
+            getattr(s, k) == default or s.human_model == "eidm",
+            k,
+            f"applies to eidm only ({s.human_model} has no such term); leave it at {default}",
+        )
+
+
 # what a field of SUMO_FIELDS cannot say alone; what needs the scenario (dt, the geometry) is the scenario's rule
-SUMO_RULES = (Rule(("sigma",), "0 unless human_model dawdles (krauss)", _sigma_applies),)
+SUMO_RULES = (
+    Rule(("sigma",), "0 unless human_model dawdles (krauss)", _sigma_applies),
+    Rule(_EIDM_SIGMAS, "SUMO's defaults unless human_model is eidm", _eidm_sigmas_apply),
+)
 FIELDS = {f.name for f in SUMO_FIELDS}
 
 
@@ -213,6 +268,7 @@ def settings_from_dict(d, base: SumoSettings | None = None) -> SumoSettings:
         "sigma",
         "speed_dev",
         "action_step_length",
+        *_EIDM_SIGMAS,
         "driver_awareness",
         "driver_error_time_scale",
         "driver_error_noise",

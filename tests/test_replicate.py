@@ -49,6 +49,7 @@ def test_twin_stays_exact_with_default_table_and_a_seed(tmp_path, sumo):
 SETTINGS = [
     ({"human_model": "idmm"}, ("vType", "carFollowModel", "IDMM")),
     ({"human_model": "eidm"}, ("vType", "carFollowModel", "EIDM")),
+    ({"human_model": "eidm", "eidm_sigma_gap": 0.0}, ("vType", "sigmagap", "0.0")),
     ({"human_model": "krauss", "sigma": 0.5}, ("vType", "sigma", "0.5")),
     ({"speed_dev": 0.1}, ("vType", "speedFactor", "normc(1,0.1,0.2,2.0)")),
     ({"action_step_length": 0.5}, ("vType", "actionStepLength", "0.5")),
@@ -204,6 +205,8 @@ BAD = [
     ("sumo.sigma", "1.5", "scenario.sumo.sigma: must be in [0, 1]"),
     ("sumo.speed_dev", "-0.1", "scenario.sumo.speed_dev: must be in [0, 0.5]"),
     ("sumo.action_step_length", "0.3", "scenario.sumo.action_step_length: must be a positive multiple of dt"),
+    ("sumo.eidm_sigma_gap", "0.2", "scenario.sumo.eidm_sigma_gap: applies to eidm only (idm has no such term)"),
+    ("sumo.eidm_sigma_leader", "-0.1", "scenario.sumo.eidm_sigma_leader: must be a number >= 0 [1/s]"),
     ("sumo.lanes", "0", "scenario.sumo.lanes: must be an integer in [1, 4]"),
     ("sumo.seeds", "0", "scenario.sumo.seeds: must be a count in [1, 10000]"),
     ("sumo.colour", "1", "scenario.sumo.colour: unknown field"),
@@ -229,8 +232,23 @@ def test_sigma_where_the_model_does_not_dawdle():
         short(sigma=0.5)
 
 
+def test_eidm_is_random_by_its_sigmas_and_deterministic_without(tmp_path):
+    """SUMO's EIDM draws its estimation and driving errors from SUMO's random numbers: two seeds differ at its
+    defaults; with its three sigmas 0 it is deterministic (docs/notes/eidm.md), and the settings say so."""
+    runs = {}
+    for noisy in (True, False):
+        sigmas = {} if noisy else {"eidm_sigma_leader": 0, "eidm_sigma_gap": 0, "eidm_sigma_error": 0}
+        for seed in (1, 2):
+            sc = short(human_model="eidm", seed=seed, **sigmas)
+            assert sc.sumo.stochastic is noisy
+            runs[noisy, seed] = no_control_run(sc, tmp_path / f"{noisy}{seed}")
+    assert not np.array_equal(runs[True, 1].v, runs[True, 2].v)
+    assert np.array_equal(runs[False, 1].v, runs[False, 2].v) and np.array_equal(runs[False, 1].x, runs[False, 2].x)
+    assert not np.array_equal(runs[False, 1].v, runs[True, 1].v)  # the sigmas reach SUMO
+
+
 def test_toml_round_trip(tmp_path):
-    sc = short(human_model="eidm", lanes=2, lc_model="SL2015", seeds=[3, 5], driver_state=True)
+    sc = short(human_model="eidm", lanes=2, lc_model="SL2015", seeds=[3, 5], driver_state=True, eidm_sigma_gap=0.0)
     f = tmp_path / "s.toml"
     f.write_text(sc.to_toml())
     back = load_scenario(str(f))
