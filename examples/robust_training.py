@@ -58,13 +58,14 @@ def robust_ensemble(
     members: str = "reaction",
     aggregate: str = "mean",
     level: float = 1.0,
+    regret: bool = False,
 ) -> Ensemble:
     from ringsumo.scenario import scenario_from_dict
 
     b = base.replace(brake_weight=brake_weight, ttc_weight=ttc_weight)
     chosen = enumerate(MEMBER_SETS[members])
     members = [Member("train", j, m, scenario_from_dict(m, b).replace(name=f"robust-train{j}")) for j, m in chosen]
-    return Ensemble(b, members, aggregate, level)
+    return Ensemble(b, members, aggregate, level, regret)
 
 
 def main() -> None:
@@ -87,6 +88,9 @@ def main() -> None:
         help="how (b) joins its members' losses (ringsumo.ring.Members; default mean)",
     )
     ap.add_argument("--level", type=float, default=1.0, help="CVaR's level alpha in (0, 1]: the worst share joined")
+    ap.add_argument(
+        "--regret", action="store_true", help="join each member's loss less its loss without control (Members)"
+    )
     a = ap.parse_args()
     if a.quick:
         a.controllers, a.budget, a.seeds = "fs", 240, 2
@@ -94,7 +98,7 @@ def main() -> None:
     controllers = a.controllers.split(",")
     cfg = PipelineConfig(quick=False)
     twin = cfg.scenario("sumo-twin")
-    ens = robust_ensemble(twin, a.brake_weight, a.ttc_weight, a.members, a.aggregate, a.level)
+    ens = robust_ensemble(twin, a.brake_weight, a.ttc_weight, a.members, a.aggregate, a.level, a.regret)
 
     tuned: dict[str, dict[str, list[float]]] = {"twin": {}, "robust": {}}
     train_s: dict[str, dict[str, float]] = {"twin": {}, "robust": {}}
@@ -138,6 +142,7 @@ def main() -> None:
     terms = (
         f"(b)'s train members: {a.members} ({len(ens.members)}), joined by {a.aggregate}"
         + (f" at level {a.level:g}" if a.aggregate == "cvar" else "")
+        + (" of their regrets (loss less the member's loss without control)" if a.regret else "")
         + f"; its loss terms: brake_weight {a.brake_weight:g} s^4/m^2, ttc_weight {a.ttc_weight:g} m^2/s^4"
     )
     budget = f"Training wall time (budget {a.budget} rollouts a search)"
@@ -152,6 +157,7 @@ def main() -> None:
                 "members": a.members,
                 "aggregate": a.aggregate,
                 "level": a.level,
+                "regret": a.regret,
                 "params": tuned,
                 "train_s": train_s,
                 "cells": record,

@@ -391,7 +391,7 @@ def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
 
         W = problem.weights(each("loss"))
         return GradientResult(
-            loss=problem.join(each("loss"), W),
+            loss=problem.join(problem.regrets(each("loss")), W),
             grad=problem.join(each("grad"), W),
             mean_speed=each("mean_speed").mean(axis=0),
             min_gap=each("min_gap").min(axis=0),

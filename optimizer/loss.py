@@ -387,7 +387,7 @@ def loss(problem, p=None) -> LossResult:
     if isinstance(problem, Members):
         rs = [loss(q, p) for q in problem.problems]
         F = np.stack([np.asarray(r.loss) for r in rs])
-        joined = problem.join(F, problem.weights(F))
+        joined = problem.join(problem.regrets(F), problem.weights(F))
         return LossResult(  # (floats or (B,) arrays alike)
             joined if np.ndim(joined) else joined[()],
             np.mean([r.mean_speed for r in rs], axis=0),

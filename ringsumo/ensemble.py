@@ -11,7 +11,9 @@ A scenario file may hold an ``[ensemble]`` table beside its fields:
 
 Each member is the base with its overrides (dotted keys reach into [human]). `optimize` on such a file
 minimises the train members' losses joined by ``aggregate`` (ringsumo.ring.Members: ``mean``, the default,
-``worst`` or ``cvar`` at ``level`` alpha in (0, 1]); `validate` runs every member in both simulators:
+``worst`` or ``cvar`` at ``level`` alpha in (0, 1]; with ``regret = true`` each member's loss less its loss
+without control, so that worst and CVaR choose by what the controller loses or gains there); `validate` runs
+every member in both simulators:
 
     [ensemble]
     aggregate = "cvar"
@@ -56,19 +58,23 @@ class Member:
 
 
 class Ensemble:
-    def __init__(self, base: Scenario, members: list[Member], aggregate: str = "mean", level: float = 1.0):
+    def __init__(
+        self, base: Scenario, members: list[Member], aggregate: str = "mean", level: float = 1.0, regret: bool = False
+    ):
         from .ring import check_aggregate
 
         check_aggregate(aggregate, level)
+        if not isinstance(regret, bool):
+            raise ConfigError("ensemble.regret", f"must be true or false (got {regret!r})")
         self.base, self.members = base, members
-        self.aggregate, self.level = aggregate, float(level)
+        self.aggregate, self.level, self.regret = aggregate, float(level), regret
 
     def split(self, name: str) -> list[Member]:
         return [m for m in self.members if m.split == name]
 
     def to_dict(self) -> dict:
         splits = {s: [m.overrides for m in self.split(s)] for s in SPLITS}
-        return {**splits, "aggregate": self.aggregate, "level": self.level}
+        return {**splits, "aggregate": self.aggregate, "level": self.level, "regret": self.regret}
 
 
 def load_ensemble(spec: str | Path, overrides: dict | None = None) -> Ensemble | None:
@@ -82,7 +88,7 @@ def load_ensemble(spec: str | Path, overrides: dict | None = None) -> Ensemble |
         return None
     if not isinstance(table, dict):
         raise ConfigError("ensemble", "must be a table with train = [...] and holdout = [...]")
-    keys = (*SPLITS, "aggregate", "level")
+    keys = (*SPLITS, "aggregate", "level", "regret")
     unknown = sorted(set(table) - set(keys))
     if unknown:
         raise ConfigError(f"ensemble.{unknown[0]}", f"unknown key; allowed: {', '.join(keys)}")
@@ -100,4 +106,4 @@ def load_ensemble(spec: str | Path, overrides: dict | None = None) -> Ensemble |
             members.append(Member(split, j, dict(row), sc.replace(name=f"{base.name}-{split}{j}")))
     if not any(m.split == "train" for m in members):
         raise ConfigError("ensemble.train", "needs at least one member")
-    return Ensemble(base, members, table.get("aggregate", "mean"), table.get("level", 1.0))
+    return Ensemble(base, members, table.get("aggregate", "mean"), table.get("level", 1.0), table.get("regret", False))

@@ -321,12 +321,16 @@ def member_record(m, controller: str, params) -> dict:
 
 def optimize_ensemble(ens, controller: str, opts: OptimizeOptions | None = None, **options):
     """Minimise the ensemble's train members' losses joined by its aggregate (mean, worst, CVaR; each member's
-    horizon after its own warm-up)."""
+    horizon after its own warm-up), with ``ens.regret`` each less the member's loss without control."""
+    from .optimizer.loss import loss
     from .ring import Members
 
-    problem = Members([horizon_problem(m.scenario, controller) for m in ens.split("train")], ens.aggregate, ens.level)
+    train = ens.split("train")
+    baselines = [float(loss(horizon_problem(m.scenario, "none"), None).loss) for m in train] if ens.regret else None
+    problem = Members([horizon_problem(m.scenario, controller) for m in train], ens.aggregate, ens.level, baselines)
     how = "mean" if ens.aggregate == "mean" else "worst" if ens.aggregate == "worst" else f"CVaR {ens.level:g}"
-    tag = f"  [{ens.base.name}: {how} of {len(problem.problems)} members, {controller}]"
+    of = "members' regrets" if ens.regret else "members"
+    tag = f"  [{ens.base.name}: {how} of {len(problem.problems)} {of}, {controller}]"
     return optimize_problem(problem, tag, opts or OptimizeOptions(**options))
 
 

@@ -466,10 +466,19 @@ class Members:
 
     The joined loss is a weighted sum of the members' (:meth:`weights`), so its gradient is the same weighted
     sum of theirs, exact wherever no two members tie at the edge of the chosen set (a kink, as everywhere in
-    these piecewise models)."""
+    these piecewise models).
 
-    def __init__(self, problems, aggregate: str = "mean", level: float = 1.0):
+    ``baselines`` (M,): each member's loss without control; given, the members are joined by their regrets,
+    loss less baseline (:meth:`regrets`), so that ``worst`` and ``cvar`` choose the members where the
+    controller does worst against no control there, not those whose traffic is slowest whatever it does (a
+    member's loss level follows its own traffic). The mean of the regrets is the mean loss less a constant: the
+    same optimum."""
+
+    def __init__(self, problems, aggregate: str = "mean", level: float = 1.0, baselines=None):
         self.problems = list(problems)
+        self.baselines = None if baselines is None else np.asarray(baselines, dtype=float)
+        if self.baselines is not None and self.baselines.shape != (len(self.problems),):
+            raise ValueError(f"Members: one baseline a member ({len(self.problems)}), got {self.baselines.shape}")
         names = {q.spec.param_names for q in self.problems}
         if len(names) != 1:
             raise ConfigError(
@@ -484,10 +493,18 @@ class Members:
         self.steps = max(q.steps for q in self.problems)
         self.batched = False
 
+    def regrets(self, F) -> np.ndarray:
+        """The members' losses F (M,) or (M, B) as they are joined: less each member's baseline where there are
+        baselines, else unchanged (the same array)."""
+        if self.baselines is None:
+            return F
+        F = np.asarray(F)
+        return F - self.baselines.reshape((-1,) + (1,) * (F.ndim - 1))
+
     def weights(self, F) -> np.ndarray:
-        """The weight of each member's loss in the joined one, from the losses F (M,) or (M, B): every column
-        sums to 1."""
-        F = np.real(np.asarray(F))
+        """The weight of each member's loss in the joined one, from the losses F (M,) or (M, B) (ranked by their
+        :meth:`regrets`): every column sums to 1."""
+        F = np.real(np.asarray(self.regrets(F)))
         M = F.shape[0]
         if self.aggregate == "mean":
             return np.full(F.shape, 1.0 / M)

@@ -77,9 +77,38 @@ def test_worst_and_cvar_join_the_members_losses_and_gradients(tmp_path):
     )
 
 
+def test_regret_joins_each_members_loss_less_its_loss_without_control(tmp_path):
+    """With baselines (each member's loss without control, ``regret = true``) worst and CVaR rank the members
+    by loss less baseline: a member that is slow whatever the AV does no longer dominates. The joined loss is
+    the chosen members' regret, its gradient their gradients (the baseline is a constant)."""
+    text = FILE.replace("[ensemble]\n", '[ensemble]\nregret = true\naggregate = "worst"\n').replace(
+        'train = [{ "human.a" = 0.75 }, { human_seed = 1 }]',
+        'train = [{ "human.a" = 0.75 }, { human_seed = 1 }, { flavour = "forward-euler" }]',
+    )
+    ens = load_ensemble(_file(tmp_path, text))
+    assert ens.regret and ens.to_dict()["regret"] is True
+    train = ens.split("train")
+    problems = [horizon_problem(m.scenario, "fs") for m in train]
+    base = np.array([loss(horizon_problem(m.scenario, "none"), None).loss for m in train])
+    p = np.array(CONTROLLERS["fs"].x0)
+    each = [loss_and_grad(q, p) for q in problems]
+    F = np.array([e.loss for e in each])
+    R = F - base
+    assert np.argmax(R) != np.argmax(F)  # the ranking the regrets change (the members' traffic differs)
+    worst = loss_and_grad(Members(problems, "worst", baselines=base), p)
+    assert worst.loss == R.max() and np.array_equal(worst.grad, each[int(np.argmax(R))].grad)
+    assert loss(Members(problems, "worst", baselines=base), p).loss == R.max()
+    mean = loss_and_grad(Members(problems, baselines=base), p)
+    assert mean.loss == pytest.approx(R.mean(), rel=1e-12)
+    np.testing.assert_array_equal(mean.grad, loss_and_grad(Members(problems), p).grad)  # the same optimum
+    with pytest.raises(ValueError, match="one baseline a member"):
+        Members(problems, baselines=base[:2])
+
+
 @pytest.mark.parametrize(
     "extra, field, words",
     [
+        ("regret = 1", "ensemble.regret", "true or false"),
         ('aggregate = "median"', "ensemble.aggregate", "mean, worst, cvar"),
         ('aggregate = "cvar"\nlevel = 0.0', "ensemble.level", "(0, 1]"),
         ('aggregate = "cvar"\nlevel = 1.5', "ensemble.level", "(0, 1]"),
