@@ -174,7 +174,11 @@ def ttc_grads(w, tau, g, v, tg, tc):
         _, tg[i], tc[i] = ttc_partials(w, tau, g[i], v[i], v[i - 1 if i > 0 else n - 1])
 
 
-@specialise(check_choice, what="the adjoint's forward pass")
+@specialise(
+    check_choice,
+    calls={"accel_partials": accel_partials, "accelerations": accelerations, "advance": advance},
+    what="the adjoint's forward pass",
+)
 def forward(flavour, form, geo):
     def forward(rings, b, x, v, a, t0, t1, K, seg, s1, s2, CX, CV, CA, moved):
         """States t0 .. t1 of ring b from (x, v) at t0, in place; ``a`` holds what humans with an action step
@@ -210,10 +214,10 @@ def forward(flavour, form, geo):
                 if form == ACTION:  # the partials read the held accelerations where they write
                     for i in range(n):
                         A[j, i] = a[i]
-                accel_partials(form, geo, rings, b, x, v, A[j], g, DG[j], DV[j], DVL[j], REF[j], DP[j], far, a_lead, t)
+                accel_partials(rings, b, x, v, A[j], g, DG[j], DV[j], DVL[j], REF[j], DP[j], far, a_lead, t)
                 get_row(a, A, j)
             else:
-                accelerations(form, geo, rings, b, x, v, a, g, far, a_lead, t)
+                accelerations(rings, b, x, v, a, g, far, a_lead, t)
             if s1.shape[0]:
                 pen += accumulate(v, g, s1, s2)
                 pen += state_terms(E, v, g)
@@ -221,7 +225,7 @@ def forward(flavour, form, geo):
                     mg = min(mg, g[i])
             if s1.shape[0] and terms:
                 put(v_before, v)
-            advance(flavour, form, geo, rings, b, x, v, a)
+            advance(rings, b, x, v, a)
             e = cut_in_at(cuts, t)
             j_moved = -1
             if e >= 0:

@@ -28,7 +28,7 @@ Backwards through a segment, with the step s_{t+1} = u(s_t, a_t), a_t = f(p, s_t
 
     lambda_t = dl/ds_t + (du/ds_t + du/da_t df/ds_t)^T lambda_{t+1},     dF/dp += (du/da_t df/dp)^T lambda_{t+1}
 
-The partials are the model's own (ringsumo.models.idm.idm_partials, which also gives da/dv0 .. da/db) and the
+The partials are the model's own (ringsumo.models.idm.idm_partials_of, which also gives da/dv0 .. da/db) and the
 flavour's transposed step (ringsumo.dynamics.vjp_coeffs). Positions here are continuous ring coordinates for
 every flavour: the sumo flavours' lane arithmetic differs from them by rounding only.
 """
@@ -142,7 +142,12 @@ def _check_fit(choice) -> str:
     return check_choice((*choice, RING)).rsplit(", ", 1)[0]
 
 
-@specialise(_check_fit, what="the calibration's loss and gradient")
+# the form's IDM and partials bound per choice (ringsumo.models.idm.idm_of says why)
+@specialise(
+    _check_fit,
+    calls={"idm": idm, "idm_partials": idm_partials},
+    what="the calibration's loss and gradient",
+)
 def fit_kernel(flavour, form):
     """The calibration's kernel for a flavour and IDM form (better whole: the builder of the one kernel below)."""
 
@@ -190,13 +195,9 @@ def fit_kernel(flavour, form):
                     xl, vl = (XO[t, m], VO[t, m]) if obs_lead[i] else (XS[j, m], VS[j, m])
                     gap = xl + seam * L - XS[j, i] - length
                     if not want_grad:  # the loss alone: the bare acceleration (the partials give it, to the bit)
-                        A[j, i] = idm(
-                            form, gap, VS[j, i], vl, hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
-                        )
+                        A[j, i] = idm(gap, VS[j, i], vl, hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
                         continue
-                    r = idm_partials(
-                        form, gap, VS[j, i], vl, hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
-                    )
+                    r = idm_partials(gap, VS[j, i], vl, hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
                     A[j, i], DG[j, i], DV[j, i], DVL[j, i] = r[0], r[1], r[2], r[3]
                     DP[j, i, 0], DP[j, i, 1], DP[j, i, 2], DP[j, i, 3], DP[j, i, 4] = r[4], r[5], r[6], r[7], r[8]
                 for i in range(n):

@@ -264,7 +264,7 @@ def objective(V, G, system=None, moved=None):
     return F[0] if V.ndim == 2 else F
 
 
-@specialise(check_choice, what="the loss")
+@specialise(check_choice, calls={"accelerations": accelerations, "advance": advance}, what="the loss")
 def horizon_loss(flavour, form, geo):
     def horizon_loss(rings, x0, v0, steps, F, mean_speed, min_gap, b0, b1):
         """F, mean speed and minimum gap of the horizons of rings b = b0 .. b1 - 1 of a batch from (x0[b], v0[b])
@@ -288,7 +288,7 @@ def horizon_loss(flavour, form, geo):
             cuts = rings.cut_ins[b]
             for t in range(steps + 1):
                 if t < steps:
-                    accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]), t)
+                    accelerations(rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]), t)
                 else:
                     for i in range(n):
                         g[i] = leader_gap(geo, rings, b, x, i)
@@ -299,7 +299,7 @@ def horizon_loss(flavour, form, geo):
                 if t < steps:
                     if terms:
                         put(v_before, v)
-                    advance(flavour, form, geo, rings, b, x, v, a)
+                    advance(rings, b, x, v, a)
                     e = cut_in_at(cuts, t)
                     moved = cut_in(geo, rings, b, x, v, e) if e >= 0 else -1
                     if terms:  # added to the penalty's sum: both enter F as they are

@@ -224,7 +224,8 @@ class Specialised:
     nothing else. The cache stays warm across processes: each specialisation gets its own name, hence its own
     index file in numba's disk cache (numba keys an entry on the bytecode and the closure's values, which are
     plain integers here). ``calls`` names the specialised kernels the function calls, by the global name it
-    calls them by: each specialisation sees that name bound to the callee's specialisation for the same choice.
+    calls them by: each specialisation sees that name bound to the callee's specialisation for the same choice
+    (or, for a :class:`PerChoice`, to the compiled function it picks in Python for the choice).
     They are bound as globals, not closed over, since numba keys its cache on a closure's contents and a
     dispatcher's key is new in every process (numba's uuid), which would recompile it in every process.
 
@@ -267,6 +268,22 @@ class Specialised:
     def made(self) -> dict:
         """The specialisations made in this process, by choice."""
         return dict(self._made)
+
+
+class PerChoice:
+    """A compiled function picked in Python for a kernel's choice: ``pick(choice)`` (ringsumo.models.idm.idm, the
+    IDM of the choice's form). Named in a specialised kernel's ``calls``, the kernel's global of that name is bound
+    to the pick for its choice, so that numba inlines that function alone: a branch on the choice's code inside an
+    inlined helper had numba inline every branch's callees before it pruned the dead ones."""
+
+    def __init__(self, pick: Callable[[tuple], Any], name: str) -> None:
+        self.pick, self.__name__ = pick, name
+
+    def __getitem__(self, choice: tuple) -> Any:
+        return self.pick(tuple(choice))
+
+    def __call__(self, *args: Any) -> Any:
+        raise TypeError(f"{self.__name__} is picked per choice: name it in a specialised kernel's calls")
 
 
 def specialise(

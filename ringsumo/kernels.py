@@ -297,136 +297,150 @@ def holds(form, rings, b, t):
     return False
 
 
-@njit(inline="always")
-def accelerations(form, geo, rings, b, x, v, a, g, far, a_lead, t):
-    """a[i]: every vehicle's acceleration at state (x, v) of ring b at the record's step t (Krauss humans and
-    humans with an action step: its next speed); g[i]: its leader gap. ``far`` is (n,) int scratch; ``a_lead``
-    the road's first vehicle's acceleration (:func:`lead_accel`). Humans with an action step read their held
-    accelerations from a on entry (:func:`advance` leaves them there)."""
-    n = x.shape[0]
-    length, L, lane, dt = rings.length, rings.L[b], rings.lane[b], rings.dt
-    held_step = holds(form, rings, b, t)
-    asl = action_step_length(form, rings, b)
-    hp, av, P, ctrl_a = rings.hp[b], rings.av, rings.P[b], rings.ctrl_a
-    if geo == ROAD or geo == ROAD_LANES:
-        g[0] = _gap(geo, x, 0, L, lane, length, hp[0, 2])
-        a[0] = a_lead
-        for i in range(1, n):
-            gi = _gap(geo, x, i, L, lane, length, hp[i, 2])
-            g[i] = gi
-            a[i] = idm(form, gi, v[i], v[i - 1], hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
-    elif geo == RING:
-        for i in range(n):
+# the form's IDM bound per choice (ringsumo.models.idm.idm_of says why)
+@specialise(check_choice, calls={"idm": idm}, what="the accelerations (inlined)", inline="always")
+def accelerations(flavour, form, geo):
+    def accelerations(rings, b, x, v, a, g, far, a_lead, t):
+        """a[i]: every vehicle's acceleration at state (x, v) of ring b at the record's step t (Krauss humans and
+        humans with an action step: its next speed); g[i]: its leader gap. ``far`` is (n,) int scratch; ``a_lead``
+        the road's first vehicle's acceleration (:func:`lead_accel`). Humans with an action step read their held
+        accelerations from a on entry (:func:`advance` leaves them there)."""
+        n = x.shape[0]
+        length, L, lane, dt = rings.length, rings.L[b], rings.lane[b], rings.dt
+        held_step = holds(form, rings, b, t)
+        asl = action_step_length(form, rings, b)
+        hp, av, P, ctrl_a = rings.hp[b], rings.av, rings.P[b], rings.ctrl_a
+        if geo == ROAD or geo == ROAD_LANES:
+            g[0] = _gap(geo, x, 0, L, lane, length, hp[0, 2])
+            a[0] = a_lead
+            for i in range(1, n):
+                gi = _gap(geo, x, i, L, lane, length, hp[i, 2])
+                g[i] = gi
+                a[i] = idm(gi, v[i], v[i - 1], hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
+        elif geo == RING:
+            for i in range(n):
+                j = i - 1 if i > 0 else n - 1
+                gi = ring_gap(x, i, L, length)
+                g[i] = gi
+                a[i] = idm(gi, v[i], v[j], hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
+        elif geo == LANES and form == KRAUSS:
+            lanes.next_lane_rearmost(x, far)
+            sigma, seed, step = rings.dawdle[b, 0], rings.dawdle[b, 1], rings.dawdle[b, 2] + t
+            for i in range(n):
+                j = i - 1 if i > 0 else n - 1
+                g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
+                r = krauss.uniform(seed, step, i) if sigma > 0.0 else 0.0
+                a[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt, sigma, r)[0]
+        elif geo == LANES and form == ACTION and held_step:  # between decisions: the held accelerations, no leader
+            for i in range(n):
+                j = i - 1 if i > 0 else n - 1
+                g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
+                a[i] = action_step.hold(v[i], a[i], dt)[0]
+        elif geo == LANES:
+            lanes.next_lane_rearmost(x, far)
+            for i in range(n):
+                j = i - 1 if i > 0 else n - 1
+                v0, T, s0, aa, bb, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
+                g[i] = lanes.leader_gap(x[i], x[j], lane, length, s0)
+                free = free_term(v[i], v0, delta)  # the same for both leaders
+                m = far[i]
+                gn = lanes.next_lane_gap(x[i], x[m], lane, length, s0)
+                a_next = idm_sumo(gn, v[i], v[m], v0, T, s0, aa, bb, free)
+                g_own, has_own = lanes.own_lane_gap(x[i], x[j], lane, length, s0)
+                if has_own:
+                    a[i] = minimum(idm_sumo(g_own, v[i], v[j], v0, T, s0, aa, bb, free), a_next)
+                else:
+                    a[i] = a_next
+                if form == ACTION:  # a decision: the IDM's speed, bounded by the action step
+                    a[i] = action_step.decide(v[i], a[i], dt, v0, asl)[0]
+        else:
+            raise ValueError("a geometry code with no branch in ringsumo.kernels")
+        for q in range(av.shape[0]):
+            i = av[q]
             j = i - 1 if i > 0 else n - 1
-            gi = ring_gap(x, i, L, length)
-            g[i] = gi
-            a[i] = idm(form, gi, v[i], v[j], hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
-    elif geo == LANES and form == KRAUSS:
-        lanes.next_lane_rearmost(x, far)
-        sigma, seed, step = rings.dawdle[b, 0], rings.dawdle[b, 1], rings.dawdle[b, 2] + t
-        for i in range(n):
-            j = i - 1 if i > 0 else n - 1
-            g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
-            r = krauss.uniform(seed, step, i) if sigma > 0.0 else 0.0
-            a[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt, sigma, r)[0]
-    elif geo == LANES and form == ACTION and held_step:  # between decisions: the held accelerations, no leader
-        for i in range(n):
-            j = i - 1 if i > 0 else n - 1
-            g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
-            a[i] = action_step.hold(v[i], a[i], dt)[0]
-    elif geo == LANES:
-        lanes.next_lane_rearmost(x, far)
+            a[i] = ctrl_a(g[i], v[i], v[j], P[q])
+            if form == KRAUSS or form == ACTION:  # the step takes speeds: the AV's is the one its command gives
+                a[i] = sumo_euler.command_speed(v[i], a[i], dt)  # (what SUMO is handed)
+
+    return accelerations
+
+
+# inlined: a call would count a reference to each of the record's arrays, every step
+@specialise(
+    check_choice,
+    calls={"idm_partials": idm_partials},
+    what="the partials (inlined)",
+    inline="always",
+)
+def accel_partials(flavour, form, geo):
+    def accel_partials(rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead, t):
+        """Partials of the accelerations at state (x, v) of ring b: a, g as in :func:`accelerations`; da/dgap,
+        da/dv, da/dv_ref; dP[q] = da/dp of AV q.
+
+        Each vehicle's acceleration depends on one reference vehicle ahead, ref[i]: its leader, or, for SUMO's
+        humans, the next lane's rearmost vehicle where that branch of the minimum is active. Every gap is
+        x_ref - x_i plus a constant (piecewise), so d gap / d x_ref = 1 = - d gap / d x_i.
+
+        Humans with an action step between decisions (:func:`holds`) plan v + h dt with h = (v - v_prev) / dt, the
+        held acceleration a holds on entry: their ref[i] is -1, dv[i] the partial by v and dvl[i] the one by the
+        previous state's own speed v_prev (the adjoint carries it one step back).
+        """
+        n = x.shape[0]
+        length, L, lane, dt = rings.length, rings.L[b], rings.lane[b], rings.dt
+        held_step = holds(form, rings, b, t)
+        asl = action_step_length(form, rings, b)
+        hp, av, P, ctrl_p = rings.hp[b], rings.av, rings.P[b], rings.ctrl_p
         for i in range(n):
             j = i - 1 if i > 0 else n - 1
             v0, T, s0, aa, bb, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
-            g[i] = lanes.leader_gap(x[i], x[j], lane, length, s0)
-            free = free_term(v[i], v0, delta)  # the same for both leaders
-            m = far[i]
-            a_next = idm_sumo(lanes.next_lane_gap(x[i], x[m], lane, length, s0), v[i], v[m], v0, T, s0, aa, bb, free)
-            g_own, has_own = lanes.own_lane_gap(x[i], x[j], lane, length, s0)
-            if has_own:
-                a[i] = minimum(idm_sumo(g_own, v[i], v[j], v0, T, s0, aa, bb, free), a_next)
-            else:
-                a[i] = a_next
-            if form == ACTION:  # a decision: the IDM's speed, bounded by the action step
-                a[i] = action_step.decide(v[i], a[i], dt, v0, asl)[0]
-    else:
-        raise ValueError("a geometry code with no branch in ringsumo.kernels")
-    for q in range(av.shape[0]):
-        i = av[q]
-        j = i - 1 if i > 0 else n - 1
-        a[i] = ctrl_a(g[i], v[i], v[j], P[q])
-        if form == KRAUSS or form == ACTION:  # the step takes speeds: the AV's is the one its command gives
-            a[i] = sumo_euler.command_speed(v[i], a[i], dt)  # (what SUMO is handed)
-
-
-@njit(inline="always")  # a call would count a reference to each of the record's arrays, every step
-def accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, a_lead, t):
-    """Partials of the accelerations at state (x, v) of ring b: a, g as in :func:`accelerations`; da/dgap,
-    da/dv, da/dv_ref; dP[q] = da/dp of AV q.
-
-    Each vehicle's acceleration depends on one reference vehicle ahead, ref[i]: its leader, or, for SUMO's
-    humans, the next lane's rearmost vehicle where that branch of the minimum is active. Every gap is
-    x_ref - x_i plus a constant (piecewise), so d gap / d x_ref = 1 = - d gap / d x_i.
-
-    Humans with an action step between decisions (:func:`holds`) plan v + h dt with h = (v - v_prev) / dt, the
-    held acceleration a holds on entry: their ref[i] is -1, dv[i] the partial by v and dvl[i] the one by the
-    previous state's own speed v_prev (the adjoint carries it one step back).
-    """
-    n = x.shape[0]
-    length, L, lane, dt = rings.length, rings.L[b], rings.lane[b], rings.dt
-    held_step = holds(form, rings, b, t)
-    asl = action_step_length(form, rings, b)
-    hp, av, P, ctrl_p = rings.hp[b], rings.av, rings.P[b], rings.ctrl_p
-    for i in range(n):
-        j = i - 1 if i > 0 else n - 1
-        v0, T, s0, aa, bb, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
-        g[i] = _gap(geo, x, i, L, lane, length, s0)
-        ref[i] = j
-        if geo == RING or (geo >= ROAD and i > 0):
-            a[i], dg[i], dv[i], dvl[i] = idm_partials(form, g[i], v[i], v[j], v0, T, s0, aa, bb, delta)[:4]
-        elif geo >= ROAD:  # the road's first vehicle: prescribed, independent of every parameter
-            a[i], dg[i], dv[i], dvl[i], ref[i] = a_lead, 0.0 * a_lead, 0.0 * a_lead, 0.0 * a_lead, 0
-    if geo == LANES and form == KRAUSS:
-        lanes.next_lane_rearmost(x, far)
-        sigma, seed, step = rings.dawdle[b, 0], rings.dawdle[b, 1], rings.dawdle[b, 2] + t
-        for i in range(n):
+            g[i] = _gap(geo, x, i, L, lane, length, s0)
+            ref[i] = j
+            if geo == RING or (geo >= ROAD and i > 0):
+                a[i], dg[i], dv[i], dvl[i] = idm_partials(g[i], v[i], v[j], v0, T, s0, aa, bb, delta)[:4]
+            elif geo >= ROAD:  # the road's first vehicle: prescribed, independent of every parameter
+                a[i], dg[i], dv[i], dvl[i], ref[i] = a_lead, 0.0 * a_lead, 0.0 * a_lead, 0.0 * a_lead, 0
+        if geo == LANES and form == KRAUSS:
+            lanes.next_lane_rearmost(x, far)
+            sigma, seed, step = rings.dawdle[b, 0], rings.dawdle[b, 1], rings.dawdle[b, 2] + t
+            for i in range(n):
+                j = i - 1 if i > 0 else n - 1
+                r = krauss.uniform(seed, step, i) if sigma > 0.0 else 0.0
+                a[i], dg[i], dv[i], dvl[i], ref[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt, sigma, r)
+        elif geo == LANES and form == ACTION and held_step:
+            for i in range(n):
+                u, uv, uh = action_step.hold(v[i], a[i], dt)
+                a[i], dg[i], dv[i], dvl[i], ref[i] = u, 0.0, uv + uh / dt, -uh / dt, -1
+        elif geo == LANES:
+            lanes.next_lane_rearmost(x, far)
+            for i in range(n):
+                j = i - 1 if i > 0 else n - 1
+                v0, T, s0, aa, bb, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
+                free = free_term(v[i], v0, delta)
+                m = far[i]
+                gn = lanes.next_lane_gap(x[i], x[m], lane, length, s0)
+                an, dgn, dvn, dvln = idm_sumo_partials_inline(gn, v[i], v[m], v0, T, s0, aa, bb, free, delta)[:4]
+                g_own, has_own = lanes.own_lane_gap(x[i], x[j], lane, length, s0)
+                ao, dgo, dvo, dvlo = idm_sumo_partials_inline(g_own, v[i], v[j], v0, T, s0, aa, bb, free, delta)[:4]
+                if (not has_own) or re(an) < re(ao):
+                    a[i], dg[i], dv[i], dvl[i], ref[i] = an, dgn, dvn, dvln, m
+                else:
+                    a[i], dg[i], dv[i], dvl[i] = ao, dgo, dvo, dvlo
+                if form == ACTION:  # a decision: the speed the IDM's acceleration gives, bounded (action_step.decide)
+                    u, ua, uv = action_step.decide(v[i], a[i], dt, v0, asl)
+                    a[i], dg[i], dv[i], dvl[i] = u, ua * dg[i], uv + ua * dv[i], ua * dvl[i]
+        for q in range(av.shape[0]):
+            i = av[q]
             j = i - 1 if i > 0 else n - 1
-            r = krauss.uniform(seed, step, i) if sigma > 0.0 else 0.0
-            a[i], dg[i], dv[i], dvl[i], ref[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt, sigma, r)
-    elif geo == LANES and form == ACTION and held_step:
-        for i in range(n):
-            u, uv, uh = action_step.hold(v[i], a[i], dt)
-            a[i], dg[i], dv[i], dvl[i], ref[i] = u, 0.0, uv + uh / dt, -uh / dt, -1
-    elif geo == LANES:
-        lanes.next_lane_rearmost(x, far)
-        for i in range(n):
-            j = i - 1 if i > 0 else n - 1
-            v0, T, s0, aa, bb, delta = hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5]
-            free = free_term(v[i], v0, delta)
-            m = far[i]
-            gn = lanes.next_lane_gap(x[i], x[m], lane, length, s0)
-            an, dgn, dvn, dvln = idm_sumo_partials_inline(gn, v[i], v[m], v0, T, s0, aa, bb, free, delta)[:4]
-            g_own, has_own = lanes.own_lane_gap(x[i], x[j], lane, length, s0)
-            ao, dgo, dvo, dvlo = idm_sumo_partials_inline(g_own, v[i], v[j], v0, T, s0, aa, bb, free, delta)[:4]
-            if (not has_own) or re(an) < re(ao):
-                a[i], dg[i], dv[i], dvl[i], ref[i] = an, dgn, dvn, dvln, m
-            else:
-                a[i], dg[i], dv[i], dvl[i] = ao, dgo, dvo, dvlo
-            if form == ACTION:  # a decision: the speed the IDM's acceleration gives, bounded (action_step.decide)
-                u, ua, uv = action_step.decide(v[i], a[i], dt, v0, asl)
-                a[i], dg[i], dv[i], dvl[i] = u, ua * dg[i], uv + ua * dv[i], ua * dvl[i]
-    for q in range(av.shape[0]):
-        i = av[q]
-        j = i - 1 if i > 0 else n - 1
-        ref[i] = j
-        a[i], dg[i], dv[i], dvl[i] = ctrl_p(g[i], v[i], v[j], P[q], dP[q])
-        if form == KRAUSS or form == ACTION:  # the command's speed v + dt a (0 below SUMO's floor), partials
-            s = sumo_euler.command_speed(v[i], a[i], dt)
-            m = dt if re(s) != 0.0 else 0.0
-            a[i], dg[i], dv[i], dvl[i] = s, m * dg[i], (m / dt) + m * dv[i], m * dvl[i]
-            for c in range(dP.shape[1]):
-                dP[q, c] = m * dP[q, c]
+            ref[i] = j
+            a[i], dg[i], dv[i], dvl[i] = ctrl_p(g[i], v[i], v[j], P[q], dP[q])
+            if form == KRAUSS or form == ACTION:  # the command's speed v + dt a (0 below SUMO's floor), partials
+                s = sumo_euler.command_speed(v[i], a[i], dt)
+                m = dt if re(s) != 0.0 else 0.0
+                a[i], dg[i], dv[i], dvl[i] = s, m * dg[i], (m / dt) + m * dv[i], m * dvl[i]
+                for c in range(dP.shape[1]):
+                    dP[q, c] = m * dP[q, c]
+
+    return accel_partials
 
 
 # a plain call, not inlined by numba: inlined, its untyped code went into every kernel that inlines the
@@ -463,61 +477,72 @@ def step_vjp(flavour, form, v, a, dt):
     return vjp_coeffs(flavour, v, a, dt)
 
 
-@njit(inline="always")
-def advance(flavour, form, geo, rings, b, x, v, a):
-    """One step of ring b from accelerations a, in place; then the geometry's shift (see the module docstring).
-    Krauss humans (``form``) plan speeds: then a holds every vehicle's next speed, and the step is SUMO's
-    x' = x + dt v'. So do humans with an action step, under the ballistic step; a then receives the accelerations
-    SUMO holds for the next step (action_step.advance)."""
-    n = x.shape[0]
-    dt, L, lane = rings.dt, rings.L[b], rings.lane[b]
-    if form == KRAUSS:
-        for i in range(n):
-            v[i] = a[i]
-            x[i] = x[i] + dt * a[i]
-    elif form == ACTION:
-        for i in range(n):
-            x[i], v[i], a[i] = action_step.advance(x[i], v[i], a[i], dt)
-    # the codes as module globals, not module attributes: numba prunes a branch on a global constant before it
-    # types anything, but not one on an attribute of a module (it typed every flavour's step)
-    elif flavour == FORWARD_EULER:
-        for i in range(n):
-            x[i], v[i] = forward_euler.step(x[i], v[i], a[i], dt)
-    elif flavour == SUMO_EULER:
-        for i in range(n):
-            x[i], v[i] = sumo_euler.step(x[i], v[i], a[i], dt)
-    elif flavour == SUMO_BALLISTIC:
-        for i in range(n):
-            x[i], v[i] = sumo_ballistic.step(x[i], v[i], a[i], dt)
-    else:
-        raise ValueError("a flavour code with no branch in ringsumo.kernels.advance")
-    if geo == RING:
-        if re(x[n - 1]) >= L:
+@specialise(check_choice, what="the step (inlined)", inline="always")
+def advance(flavour, form, geo):
+    def advance(rings, b, x, v, a):
+        """One step of ring b from accelerations a, in place; then the geometry's shift (see the module docstring).
+        Krauss humans (``form``) plan speeds: then a holds every vehicle's next speed, and the step is SUMO's
+        x' = x + dt v'. So do humans with an action step, under the ballistic step; a then receives the accelerations
+        SUMO holds for the next step (action_step.advance)."""
+        n = x.shape[0]
+        dt, L, lane = rings.dt, rings.L[b], rings.lane[b]
+        if form == KRAUSS:
             for i in range(n):
-                x[i] = x[i] - L
-    elif geo == LANES:
+                v[i] = a[i]
+                x[i] = x[i] + dt * a[i]
+        elif form == ACTION:
+            for i in range(n):
+                x[i], v[i], a[i] = action_step.advance(x[i], v[i], a[i], dt)
+        # the codes as module globals, not module attributes: numba prunes a branch on a global constant before it
+        # types anything, but not one on an attribute of a module (it typed every flavour's step)
+        elif flavour == FORWARD_EULER:
+            for i in range(n):
+                x[i], v[i] = forward_euler.step(x[i], v[i], a[i], dt)
+        elif flavour == SUMO_EULER:
+            for i in range(n):
+                x[i], v[i] = sumo_euler.step(x[i], v[i], a[i], dt)
+        elif flavour == SUMO_BALLISTIC:
+            for i in range(n):
+                x[i], v[i] = sumo_ballistic.step(x[i], v[i], a[i], dt)
+        else:
+            raise ValueError("a flavour code with no branch in ringsumo.kernels.advance")
+        if geo == RING:
+            if re(x[n - 1]) >= L:
+                for i in range(n):
+                    x[i] = x[i] - L
+        elif geo == LANES:
+            for i in range(n):
+                x[i] = lanes.wrap(x[i], lane)
+
+    return advance
+
+
+@specialise(
+    check_choice,
+    calls={"accelerations": accelerations, "advance": advance},
+    what="the commanded step (inlined)",
+    inline="always",
+)
+def commanded_ring(flavour, form, geo):
+    def commanded_ring(rings, b, x, v, av, u, t, a, g, far, G):
+        """One step of ring b (x[b], v[b] in place) with the AVs av[b] driven by the accelerations u[b] [m/s^2], at
+        step t[b] of the record's leader profile; G[b] receives the new state's gaps."""
+        n = x.shape[1]
+        xb, vb = x[b], v[b]
+        # the gap's fields read here, once, not by leader_gap in the loop below (see the comment above lead_accel)
+        length, L, lane, hp = rings.length, rings.L[b], rings.lane[b], rings.hp[b]
+        # every vehicle as a human first (the record carries no AVs), then the commanded AVs: the same arithmetic as
+        # a controller's AV in :func:`accelerations`, with the controller's value replaced by the command
+        accelerations(rings, b, xb, vb, a, g, far, lead_accel(geo, rings, t[b], vb[0]), t[b])
+        for q in range(av.shape[1]):
+            i = av[b, q]
+            a[i] = u[b, q] if form != KRAUSS else sumo_euler.command_speed(vb[i], u[b, q], rings.dt)  # (no ACTION:
+            # an environment's step keeps no held accelerations, ringsumo.envs refuses it)
+        advance(rings, b, xb, vb, a)
         for i in range(n):
-            x[i] = lanes.wrap(x[i], lane)
+            G[b, i] = _gap(geo, xb, i, L, lane, length, hp[i, 2])
 
-
-@njit(inline="always")
-def commanded_ring(flavour, form, geo, rings, b, x, v, av, u, t, a, g, far, G):
-    """One step of ring b (x[b], v[b] in place) with the AVs av[b] driven by the accelerations u[b] [m/s^2], at
-    step t[b] of the record's leader profile; G[b] receives the new state's gaps."""
-    n = x.shape[1]
-    xb, vb = x[b], v[b]
-    # the gap's fields read here, once, not by leader_gap in the loop below (see the comment above lead_accel)
-    length, L, lane, hp = rings.length, rings.L[b], rings.lane[b], rings.hp[b]
-    # every vehicle as a human first (the record carries no AVs), then the commanded AVs: the same arithmetic as
-    # a controller's AV in :func:`accelerations`, with the controller's value replaced by the command
-    accelerations(form, geo, rings, b, xb, vb, a, g, far, lead_accel(geo, rings, t[b], vb[0]), t[b])
-    for q in range(av.shape[1]):
-        i = av[b, q]
-        a[i] = u[b, q] if form != KRAUSS else sumo_euler.command_speed(vb[i], u[b, q], rings.dt)  # (no ACTION:
-        # an environment's step keeps no held accelerations, ringsumo.envs refuses it)
-    advance(flavour, form, geo, rings, b, xb, vb, a)
-    for i in range(n):
-        G[b, i] = _gap(geo, xb, i, L, lane, length, hp[i, 2])
+    return commanded_ring
 
 
 @njit(inline="always")
@@ -576,18 +601,18 @@ def cut_in_lanes(x, v, i, lane, length, s0, gap, dv):
 
 
 # -- the kernels, one per choice -------------------------------------------------------------------------------
-@specialise(check_choice, what="the warm-up's first step")
+@specialise(check_choice, calls={"advance": advance}, what="the warm-up's first step")
 def advance_with(flavour, form, geo):
     def advance_with(rings, b, x, v, a):
         """(x, v) of ring b one step on under given accelerations a, as new arrays."""
         x1, v1 = x.copy(), v.copy()
-        advance(flavour, form, geo, rings, b, x1, v1, a)
+        advance(rings, b, x1, v1, a)
         return x1, v1
 
     return advance_with
 
 
-@specialise(check_choice, what="the rollout")
+@specialise(check_choice, calls={"accelerations": accelerations, "advance": advance}, what="the rollout")
 def rollout(flavour, form, geo):
     def rollout(rings, x0, v0, steps, X, V):
         """``steps`` steps of the B rings from (x0, v0) (B, n). X, V (steps+1, B, n) receive every state; with
@@ -610,8 +635,8 @@ def rollout(flavour, form, geo):
             for e in range(E + 1):
                 t0, t1 = t1, (int(re(cuts[e, 0])) + 1 if e < E else steps)
                 for t in range(t0, t1):
-                    accelerations(form, geo, rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]), t)
-                    advance(flavour, form, geo, rings, b, x, v, a)
+                    accelerations(rings, b, x, v, a, g, far, lead_accel(geo, rings, t, v[0]), t)
+                    advance(rings, b, x, v, a)
                     if record:
                         put_rows3(X, V, t + 1, b, x, v)
                 if e < E:  # the cut-in after its step, over the state just recorded
@@ -624,7 +649,7 @@ def rollout(flavour, form, geo):
     return rollout
 
 
-@specialise(check_choice, what="the accelerations")
+@specialise(check_choice, calls={"accelerations": accelerations}, what="the accelerations")
 def accelerations_at(flavour, form, geo):
     def accelerations_at(rings, x, v, t, a, g):
         """a[b], g[b]: every vehicle's acceleration and gap at the states (x, v) (B, n), at step t of the record's
@@ -633,19 +658,19 @@ def accelerations_at(flavour, form, geo):
         far = np.empty(n, np.int64)
         for b in range(x.shape[0]):
             start_held(form, rings, b, a[b])
-            accelerations(form, geo, rings, b, x[b], v[b], a[b], g[b], far, lead_accel(geo, rings, t, v[b, 0]), t)
+            accelerations(rings, b, x[b], v[b], a[b], g[b], far, lead_accel(geo, rings, t, v[b, 0]), t)
 
     return accelerations_at
 
 
-@specialise(check_choice, what="the partials")
+@specialise(check_choice, calls={"accel_partials": accel_partials}, what="the partials")
 def partials_at(flavour, form, geo):
     def partials_at(rings, b, x, v, a, g, dg, dv, dvl, ref, dP):
         """:func:`accel_partials` of ring b at state (x, v), the road's leader unaccelerated (the stability
         analysis linearises at an equilibrium)."""
         far = np.empty(x.shape[0], np.int64)
         start_held(form, rings, b, a)
-        accel_partials(form, geo, rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, 0.0 * v[0], 0)
+        accel_partials(rings, b, x, v, a, g, dg, dv, dvl, ref, dP, far, 0.0 * v[0], 0)
 
     return partials_at
 

@@ -15,6 +15,7 @@ from ringsumo.optimizer.loss import PENALTY_GAP, penalty
 
 from .. import kernels, soa
 from .._jit import check_cache, njit, specialise
+from ..kernels import commanded_ring
 from ..models.safety import cap
 
 LOSS, DESIRED_VELOCITY = 0, 1  # reward kinds
@@ -126,15 +127,7 @@ def _refused(u, spec, b0, b1):
     return False
 
 
-@njit(inline="always")
-def _ring_step(flavour, form, geo, rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far):
-    _safe_commands(b, v, G, av, u, spec)
-    kernels.commanded_ring(flavour, form, geo, rings, b, x, v, av, u, t, a, g, far, G)
-    t[b] += 1
-    _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info)
-
-
-@specialise(kernels.check_choice, what="the environment step")
+@specialise(kernels.check_choice, calls={"commanded_ring": kernels.commanded_ring}, what="the environment step")
 def env_step(flavour, form, geo):
     def env_step(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, b0, b1):
         """Rings b0 .. b1 - 1 one step under the AVs' commands u (B, k) [m/s^2] (capped in place by the safety
@@ -150,9 +143,10 @@ def env_step(flavour, form, geo):
         a, g = np.empty(n, x.dtype), np.empty(n, x.dtype)
         far = np.empty(n, np.int64)
         for b in range(b0, b1):
-            _ring_step(
-                flavour, form, geo, rings, b, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, a, g, far
-            )
+            _safe_commands(b, v, G, av, u, spec)
+            commanded_ring(rings, b, x, v, av, u, t, a, g, far, G)  # (bound to the choice's: Specialised calls)
+            t[b] += 1
+            _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info)
         return 0
 
     return env_step

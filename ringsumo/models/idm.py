@@ -18,7 +18,7 @@ every machine; NumPy's vectorised power differs from it in the last bit for abou
 
 import numpy as np
 
-from .._jit import njit
+from .._jit import PerChoice, njit
 from ._piecewise import maximum, re
 
 #: SUMO's NUMERICAL_EPS guard against a zero gap (MSCFModel_IDM::_v).
@@ -204,30 +204,49 @@ def human_accel(form: int):
     return {PAPER: idm_paper_value, SUMO: idm_sumo_value}[form]
 
 
+# A form's IDM of the parameters (gap, v, vl, v0, T, s0, a, b, delta), chosen in Python when a kernel for that
+# form is built (ringsumo.kernels, the calibration's kernel), not by a branch on the form's code inside it: numba
+# inlines an inlined function's every branch before it prunes the dead ones, so a dispatch on the code in a
+# helper made every kernel inline both forms' partials, and compile for them (docs/benchmarks.md).
 @njit(inline="always")
-def idm(form, gap, v, vl, v0, T, s0, a, b, delta):
-    """The IDM of ``form`` (PAPER or SUMO)."""
-    if form == PAPER:
-        return idm_paper(gap, v, vl, v0, T, s0, a, b, delta)
-    if form == SUMO:
-        return idm_sumo(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta))
-    raise ValueError("an IDM form code with no branch in ringsumo.models.idm.idm")
-
-
-@njit(inline="always")
-def idm_partials(form, gap, v, vl, v0, T, s0, a, b, delta):
-    if form == PAPER:  # the numba-inlined twins (see above): every kernel that takes partials wants them inline
-        return idm_paper_partials_inline(gap, v, vl, v0, T, s0, a, b, delta)
-    if form == SUMO:
-        return idm_sumo_partials_inline(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta), delta)
-    raise ValueError("an IDM form code with no branch in ringsumo.models.idm.idm_partials")
+def _idm_sumo_of_delta(gap, v, vl, v0, T, s0, a, b, delta):
+    return idm_sumo(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta))
 
 
 @njit(inline="always")
-def idm_inline(form, gap, v, vl, v0, T, s0, a, b, delta):
-    """:func:`idm` through the inlined twins (the calibration's kernel)."""
-    if form == PAPER:
-        return idm_paper_inline(gap, v, vl, v0, T, s0, a, b, delta)
-    if form == SUMO:
-        return idm_sumo_inline(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta))
-    raise ValueError("an IDM form code with no branch in ringsumo.models.idm.idm_inline")
+def _idm_sumo_inline_of_delta(gap, v, vl, v0, T, s0, a, b, delta):
+    return idm_sumo_inline(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta))
+
+
+@njit(inline="always")
+def _idm_sumo_partials_of_delta(gap, v, vl, v0, T, s0, a, b, delta):
+    return idm_sumo_partials_inline(gap, v, vl, v0, T, s0, a, b, free_term(v, v0, delta), delta)
+
+
+def _of(form: int, table: dict):
+    # the forms without an IDM of their own (Krauss, the action step: speeds, on lanes) get the paper's: a kernel
+    # of theirs never reaches the call, its branch pruned (ringsumo.kernels.check_choice allows them lanes only)
+    return table.get(form, table[PAPER])
+
+
+def idm_of(form: int):
+    """The IDM of ``form`` (PAPER or SUMO): the plain compiled function, which LLVM inlines."""
+    return _of(form, {PAPER: idm_paper, SUMO: _idm_sumo_of_delta})
+
+
+def idm_inline_of(form: int):
+    """The IDM of ``form`` through the numba-inlined twins (the calibration's kernel)."""
+    return _of(form, {PAPER: idm_paper_inline, SUMO: _idm_sumo_inline_of_delta})
+
+
+def idm_partials_of(form: int):
+    """The IDM of ``form`` and its partials (the 9-tuple of :func:`idm_paper_partials`), numba-inlined: every
+    kernel that takes partials wants them inline (see above)."""
+    return _of(form, {PAPER: idm_paper_partials_inline, SUMO: _idm_sumo_partials_of_delta})
+
+
+# what a specialised kernel calls, by these names, each bound to its form's pick (the choice's second code: the
+# core's (flavour, form, geometry) and the calibration's (flavour, form); ringsumo._jit.PerChoice)
+idm = PerChoice(lambda choice: idm_of(choice[1]), "idm")
+idm_inline = PerChoice(lambda choice: idm_inline_of(choice[1]), "idm_inline")
+idm_partials = PerChoice(lambda choice: idm_partials_of(choice[1]), "idm_partials")
