@@ -3,15 +3,17 @@ Written by ``python benchmarks/bench_compile.py --write-estimates`` (the median 
 do not edit by hand."""
 
 ESTIMATES: dict[str, float] = {
-    "accelerations_at": 1.8,
-    "advance_with": 0.7,
+    "accelerations_at": 1.1,
+    "advance_with": 0.5,
     "command_speeds": 0.2,
-    "env_step": 5.7,
-    "fit_kernel": 4.5,
-    "forward": 13.2,
-    "gaps": 0.4,
-    "horizon_loss": 3.0,
-    "loss_and_grad_rings": 17.4,
-    "partials_at": 2.4,
-    "rollout": 2.1,
+    "env_step": 3.1,
+    "fit_kernel": 3.6,
+    "forward": 3.6,
+    "gaps": 0.3,
+    "horizon_loss": 2.2,
+    "loss_and_grad_rings": 6.5,
+    "partials_at": 1.1,
+    "rollout": 1.6,
+    "soa_env_step": 3.6,
+    "soa_loss": 2.2,
 }
