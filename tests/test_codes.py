@@ -221,6 +221,9 @@ def test_a_compile_that_fails_leaves_no_lock_held(tmp_path, monkeypatch):
     src.write_text("def twice(x):\n    return x * 2.0\n")
     sys.path.insert(0, str(tmp_path))
     monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path))
+    # the kernel registers with the core's (ringsumo._jit._KERNELS); taken out again below, or the layering
+    # tests that run after it in the same worker find a kernel outside the core's sources
+    monkeypatch.setattr(_jit, "_KERNELS", list(_jit._KERNELS))
     try:
         import failing_kernel
 
