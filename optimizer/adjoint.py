@@ -260,7 +260,7 @@ def loss_and_grad_rings(flavour, form, geo):
             n_states = steps + 1
             n_seg = (steps + K - 1) // K
             stored = K >= steps
-            empty, none = np.empty((0, n)), np.empty(0)  # "not wanted" for _forward's optional outputs
+            empty, none = np.empty((0, n)), np.empty(0)  # "not wanted" for forward's optional outputs
             no_seg = (empty, empty, empty, empty, empty, empty, np.empty((0, n), np.int64), np.empty((0, k, n_p)))
             seg = (
                 np.empty((K + 1, n)),

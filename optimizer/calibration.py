@@ -142,7 +142,7 @@ def _check_fit(choice) -> str:
     return check_choice((*choice, RING)).rsplit(", ", 1)[0]
 
 
-# the form's IDM and partials bound per choice (ringsumo.models.idm.idm_of says why)
+# the form's IDM and partials bound per choice (ringsumo.models.idm says why, above idm_of)
 @specialise(
     _check_fit,
     calls={"idm": idm, "idm_partials": idm_partials},

@@ -4,9 +4,14 @@ complex128 (the complex-step check differentiates this very code).
 
 Compiled per choice. The integrator flavour, the humans' IDM form and the geometry shape every kernel; they are
 chosen once per system (:class:`Choice`, built in ringsumo.ring.RingSystem.choice) and each kernel is compiled
-for that choice alone (``rollout[choice]``, ringsumo._jit.Specialised): the helpers below take the choice's
-codes as their first arguments, and in a specialised kernel those are compile-time constants, so numba prunes
-every other branch before it types anything. A command compiles the path it runs and no other. The AVs'
+for that choice alone (``rollout[choice]``, ringsumo._jit.Specialised): the small helpers below take the
+choice's codes as their first arguments, and in a specialised kernel those are compile-time constants, so numba
+prunes every other branch before it types anything. The large ones (:func:`accelerations`,
+:func:`accel_partials`, :func:`advance`, :func:`commanded_ring`) are built per choice themselves, inline
+factories bound into each kernel through its ``calls``, and the humans' IDM is picked in Python
+(ringsumo.models.idm.idm, a ringsumo._jit.PerChoice): numba inlines a helper's every branch before it prunes
+any, so a helper that branched on the codes brought every branch's callees into every kernel. A command
+compiles the path it runs and no other. The AVs'
 controller is not a choice of the kernels at all: every controller, built-in or external, reaches them as a
 pair of compiled function values in the record (ctrl_a, ctrl_p; ringsumo.models.controllers.functions), so a
 new controller compiles its own two small functions and no kernel.
@@ -297,7 +302,8 @@ def holds(form, rings, b, t):
     return False
 
 
-# the form's IDM bound per choice (ringsumo.models.idm.idm_of says why)
+# -- the large helpers, built per choice: inline factories, bound into each kernel through its calls ------------
+# the form's IDM bound per choice (ringsumo.models.idm says why, above idm_of)
 @specialise(check_choice, calls={"idm": idm}, what="the accelerations (inlined)", inline="always")
 def accelerations(flavour, form, geo):
     def accelerations(rings, b, x, v, a, g, far, a_lead, t):

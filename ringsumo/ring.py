@@ -479,6 +479,8 @@ class Members:
         self.baselines = None if baselines is None else np.asarray(baselines, dtype=float)
         if self.baselines is not None and self.baselines.shape != (len(self.problems),):
             raise ValueError(f"Members: one baseline a member ({len(self.problems)}), got {self.baselines.shape}")
+        if self.baselines is not None and not np.all(np.isfinite(self.baselines)):
+            raise ValueError(f"Members: every baseline must be finite (got {self.baselines})")  # (NaN breaks ranks)
         names = {q.spec.param_names for q in self.problems}
         if len(names) != 1:
             raise ConfigError(

@@ -148,7 +148,7 @@ def _stability(place: str) -> None:
 
 
 # Each group's units, by name, with the places each runs on: a unit compiles its kernels for one place's choice
-# (a batched kernel calls its one-ring function, so the two go in one unit). Listed the longest first in each
+# (one kernel serves one ring and a batch, so the two go in one unit). Listed the longest first in each
 # group; the units run in that order (the processes finish together).
 RINGS, ALL = ("paper", "sumo-twin", "sumo-ballistic"), tuple(PLACES)
 GROUPS: dict[str, dict[str, tuple[Callable[[str], None], tuple[str, ...]]]] = {

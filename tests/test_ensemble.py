@@ -98,6 +98,9 @@ def test_regret_joins_each_members_loss_less_its_loss_without_control(tmp_path):
     worst = loss_and_grad(Members(problems, "worst", baselines=base), p)
     assert worst.loss == R.max() and np.array_equal(worst.grad, each[int(np.argmax(R))].grad)
     assert loss(Members(problems, "worst", baselines=base), p).loss == R.max()
+    P = np.stack([p, p * 1.05, p * 0.95])  # a batch (M, B): each column ranks its own regrets
+    batch = loss(Members(problems, "worst", baselines=base), P).loss
+    np.testing.assert_array_equal(batch, [loss(Members(problems, "worst", baselines=base), x).loss for x in P])
     mean = loss_and_grad(Members(problems, baselines=base), p)
     assert mean.loss == pytest.approx(R.mean(), rel=1e-12)
     np.testing.assert_array_equal(mean.grad, loss_and_grad(Members(problems), p).grad)  # the same optimum
