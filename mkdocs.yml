@@ -105,5 +105,6 @@ nav:
       - Cut-ins in SUMO's two-lane ring, measured: cut_ins_measured.md
       - Training across driver models with the TTC term, its output: robust_training_ttc_study.md
       - Training against a search in SUMO, its output: robust_training_insumo_study.md
+      - Training against a search in SUMO, with cut-ins in (b), its output: robust_training_insumo_cutins_study.md
       - Gradient growth: gradient_growth.md
       - Benchmarks: benchmarks.md
