@@ -47,14 +47,14 @@ class HumanModel:
     sumo_name: str  # SUMO's carFollowModel attribute
     idm_family: bool  # takes delta and stepping (the IDM's integration sub-steps) from the human table
     uses_sigma: bool  # dawdles by sigma
-    stochastic: bool  # draws random numbers whatever the other settings (so seeds matter)
+    estimation_errors: bool  # errs in its estimates and driving by the eidm_sigma_* fields (SUMO's EIDM)
 
 
 HUMAN_MODELS = {
-    "idm": HumanModel("IDM", idm_family=True, uses_sigma=False, stochastic=False),
-    "idmm": HumanModel("IDMM", idm_family=True, uses_sigma=False, stochastic=False),
-    "eidm": HumanModel("EIDM", idm_family=True, uses_sigma=False, stochastic=False),  # (random by its sigmas)
-    "krauss": HumanModel("Krauss", idm_family=False, uses_sigma=True, stochastic=False),
+    "idm": HumanModel("IDM", idm_family=True, uses_sigma=False, estimation_errors=False),
+    "idmm": HumanModel("IDMM", idm_family=True, uses_sigma=False, estimation_errors=False),
+    "eidm": HumanModel("EIDM", idm_family=True, uses_sigma=False, estimation_errors=True),
+    "krauss": HumanModel("Krauss", idm_family=False, uses_sigma=True, estimation_errors=False),
 }
 LC_MODELS = ("LC2013", "SL2015")  # SUMO's lane-change models for a multi-lane ring
 MAX_LANES = 4
@@ -108,9 +108,8 @@ class SumoSettings:
     def stochastic(self) -> bool:
         """Whether SUMO draws random numbers in these settings: only then do different seeds differ."""
         return (
-            self.model.stochastic
-            or (self.model.uses_sigma and self.sigma > 0)
-            or (self.human_model == "eidm" and self.eidm_noisy)
+            (self.model.uses_sigma and self.sigma > 0)
+            or (self.model.estimation_errors and self.eidm_noisy)
             or self.speed_dev > 0
             or self.driver_state
         )
@@ -235,9 +234,10 @@ def _eidm_sigmas_apply(s: SumoSettings, need) -> None:
     for k in _EIDM_SIGMAS:
         default = getattr(SumoSettings, k)
         need(
-            getattr(s, k) == default or s.human_model == "eidm",
+            getattr(s, k) == default or HUMAN_MODELS[s.human_model].estimation_errors,
             k,
-            f"applies to eidm only ({s.human_model} has no such term); leave it at {default}",
+            f"applies to {', '.join(m for m, h in HUMAN_MODELS.items() if h.estimation_errors)} only "
+            f"({s.human_model} has no such term); leave it at {default}",
         )
 
 

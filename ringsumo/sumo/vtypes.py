@@ -63,7 +63,7 @@ def _vtype_xml(sc: Scenario, type_id: str, v0, T, s0, a, b, delta) -> str:
         speed = f'maxSpeed="{_f(v0)}" speedFactor="1" speedDev="0" '
     sigma = _f(st.sigma) if st.sigma else "0"
     extra = ""
-    if model.sumo_name == "EIDM":  # its random terms, written out also at SUMO's defaults
+    if model.estimation_errors:  # EIDM's random terms, written out also at SUMO's defaults
         extra += (
             f'sigmaleader="{_f(st.eidm_sigma_leader)}" sigmagap="{_f(st.eidm_sigma_gap)}" '
             f'sigmaerror="{_f(st.eidm_sigma_error)}" '
