@@ -49,6 +49,29 @@ def test_the_registry_runs_in_its_order():
     assert {s.name for s in pipeline.REGISTRY if s.recorded} == set(SECTION_KEYS) | {"animation"}
 
 
+def test_the_pool_takes_the_ready_tasks_by_its_order():
+    """ORDER names tasks, each once; taken by it (what a free worker does) every task runs once, after what it
+    needs; the two workers' first tasks are different kernel choices (sumo-twin's, the paper's), and the two
+    longest stress settings go before the other four."""
+    from ringsumo.pipeline import run as pipeline_run
+
+    order = pipeline_run.ORDER
+    assert len(order) == len(set(order)) and set(order) <= set(pipeline.TASKS)
+    done: dict = {}
+    taken = []
+    while (name := pipeline_run._next(done, ())) is not None:
+        assert set(pipeline.TASKS[name][1]) <= done.keys(), name
+        done[name] = None
+        taken.append(name)
+    assert sorted(taken) == sorted(pipeline.TASKS)
+    assert taken[:2] == ["twin_fs", "reproduce"]
+    stress = [t for t in taken if t.startswith("stress_")]
+    assert stress[:2] == ["stress_5", "stress_3"] and len(stress) == 6
+    # a task already started is not taken again, and nothing is ready while its needs run
+    assert pipeline_run._next({}, {"twin_fs": None}) == "reproduce"
+    assert pipeline_run._next(dict.fromkeys(pipeline.TASKS), ()) is None
+
+
 @pytest.mark.slow  # a quick pipeline run: CI's slow suite (its longest test, so the only full pipeline run there)
 def test_quick_run_writes_its_stage_results(cli, tmp_path, monkeypatch):
     """``ringsumo pipeline --quick`` as a user runs it, with the stage results it wrote kept (the real

@@ -23,10 +23,8 @@ from .stage import PipelineRun, StageSpec, TaskFn
 
 _log = logging.getLogger(__name__)
 
-# The stages, one line each, in the order of results.json; their tasks are submitted in this order (the
-# sumo-twin optimisations first: the validate stage and the stress settings wait for them). Every task but the
-# stability analysis runs in the pool; the road stage's three pieces start as soon as what each needs exists:
-# on two cores that keeps both busy.
+# The stages, one line each, in the order of results.json. Every task runs in the pool, each as soon as what it
+# needs exists and a worker is free (ORDER says which first).
 REGISTRY: tuple[StageSpec, ...] = (
     validate.TWIN,
     reproduce.STAGE,
@@ -40,6 +38,32 @@ REGISTRY: tuple[StageSpec, ...] = (
 )
 STAGES = tuple(s.name for s in REGISTRY if s.judged and s.recorded)  # the stages whose verdicts make the run's
 TASKS: dict[str, tuple[TaskFn, tuple[str, ...]]] = {t: job for s in REGISTRY for t, job in s.tasks.items()}
+# The order a free worker takes the ready tasks in (TASKS' own order after these). The first two need different
+# kernels (sumo-twin's and the paper's): from an empty numba cache the two workers then compile different
+# choices side by side, where two sumo-twin optimisations first had one worker wait for the other's compile
+# (ringsumo._jit's shared compile) for some 20 s. Then sumo-twin's other optimisations, which the stress
+# settings and the validation wait for, and the longest tasks first (two lanes, EIDM), so that the run does not
+# end on one long task while the other worker idles. Measured: docs/benchmarks.md, "the pipeline's order".
+ORDER = (
+    "twin_fs",
+    "reproduce",
+    "twin_linear",
+    "twin_idm",
+    "twin_pi",
+    "stress_5",
+    "stress_3",
+    "validate",
+    "stability",
+    "stress_1",
+    "stress_2",
+    "stress_4",
+    "stress_0",
+    "road_train",
+    "transfer",
+    "road_to_twin",
+    "twin_to_road",
+)
+_RANK = {t: i for i, t in enumerate((*ORDER, *(t for t in TASKS if t not in ORDER)))}
 
 
 def _worker_init(logs, level: int) -> None:
@@ -58,7 +82,8 @@ def _run_tasks(cfg: PipelineConfig, out: Path, workers: int, done: dict) -> None
     interrupt leaves there what finished, and stops the running ones at once). Counted here, in the parent."""
     with Task(_log, "pipeline", len(TASKS), "tasks") as task:
         if workers <= 1:
-            for name, (fn, needs) in TASKS.items():  # listed in an order that runs
+            while (name := _next(done, ())) is not None:
+                fn, needs = TASKS[name]
                 done[name] = fn(cfg, out, *(done[n] for n in needs))
                 task.update(len(done), f"pipeline: {name} done ({len(done)}/{len(TASKS)} tasks)")
             return
@@ -67,14 +92,22 @@ def _run_tasks(cfg: PipelineConfig, out: Path, workers: int, done: dict) -> None
             _in_pool(cfg, out, workers, done, ctx, logs, task)
 
 
+def _next(done: dict, started) -> str | None:
+    """The first task by ORDER that is neither started nor done and whose needs are done; None if there is none."""
+    ready = [t for t, (_, needs) in TASKS.items() if t not in done and t not in started and set(needs) <= done.keys()]
+    return min(ready, key=_RANK.__getitem__, default=None)
+
+
 def _in_pool(cfg: PipelineConfig, out: Path, workers: int, done: dict, ctx, logs, task: Task) -> None:
     ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=logs)
     futures: dict = {}
     try:
         while len(done) < len(TASKS):
-            for name, (fn, needs) in TASKS.items():
-                if name not in futures and all(n in done for n in needs):
-                    futures[name] = ex.submit(fn, cfg, out, *(done[n] for n in needs))
+            # no more tasks submitted than workers: the pool's queue would hand them out in submission order,
+            # and a task that becomes ready later (a stress setting) could not go before one queued earlier
+            while len(futures) - len(done) < workers and (name := _next(done, futures)) is not None:
+                fn, needs = TASKS[name]
+                futures[name] = ex.submit(fn, cfg, out, *(done[n] for n in needs))
             finished, _ = wait([f for k, f in futures.items() if k not in done], return_when=FIRST_COMPLETED)
             for name, f in futures.items():
                 if f in finished:

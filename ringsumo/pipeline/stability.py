@@ -6,7 +6,6 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from .. import plots
 from ..io import atomic_write_text
@@ -111,9 +110,11 @@ def stage_stability(cfg: PipelineConfig, out: Path, params: Mapping[str, Sequenc
     return res
 
 
-def _assemble(cfg: PipelineConfig, out: Path, done: Mapping[str, Any]) -> Stability:
-    return stage_stability(cfg, out, done["reproduce"].params)
+def stability_task(cfg: PipelineConfig, out: Path, reproduced) -> Stability:
+    """The stage as a task of the pool, on Table 1's optima (the reproduce stage's result). A task rather than
+    the parent's work at the end: from an empty numba cache its partials' kernels compile (some 3 s), which the
+    parent would do while both workers sat idle."""
+    return stage_stability(cfg, out, reproduced.params)
 
 
-# in the parent process, once Table 1's optima exist: instant
-STAGE = StageSpec("stability", assemble=_assemble, after=("reproduce",), judged=False)
+STAGE = StageSpec("stability", tasks={"stability": (stability_task, ("reproduce",))}, judged=False)
