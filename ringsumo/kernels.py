@@ -542,8 +542,12 @@ def commanded_ring(flavour, form, geo):
         accelerations(rings, b, xb, vb, a, g, far, lead_accel(geo, rings, t[b], vb[0]), t[b])
         for q in range(av.shape[1]):
             i = av[b, q]
-            a[i] = u[b, q] if form != KRAUSS else sumo_euler.command_speed(vb[i], u[b, q], rings.dt)  # (no ACTION:
-            # an environment's step keeps no held accelerations, ringsumo.envs refuses it)
+            # the step takes speeds for Krauss humans and humans with an action step: the command's, as for a
+            # controller's AV (an environment keeps the held accelerations in a between its steps: ringsumo.envs)
+            if form == KRAUSS or form == ACTION:
+                a[i] = sumo_euler.command_speed(vb[i], u[b, q], rings.dt)
+            else:
+                a[i] = u[b, q]
         advance(rings, b, xb, vb, a)
         for i in range(n):
             G[b, i] = _gap(geo, xb, i, L, lane, length, hp[i, 2])
@@ -569,11 +573,18 @@ def cut_in(geo, rings, b, x, v, e):
     that gap, nothing happens (there is no room to cut into). Returns j, or -1. The geometry's own arithmetic is
     a plain compiled function (:func:`cut_in_ring`, :func:`cut_in_lanes`): compiled once, not into every
     kernel that steps, which it made compile much longer."""
-    ev, i = rings.cut_ins[b], rings.av[int(re(rings.cut_ins[b, e, 1]))]
+    ev = rings.cut_ins[b]
+    return cut_in_ahead(geo, rings, b, x, v, rings.av[int(re(ev[e, 1]))], ev[e, 2], ev[e, 3])
+
+
+@njit(inline="always")
+def cut_in_ahead(geo, rings, b, x, v, i, gap, dv):
+    """:func:`cut_in` ahead of vehicle i (an AV), with the event's gap [m] and speed difference [m/s]: what the
+    environments call, whose AVs are theirs, not the record's."""
     if geo == LANES:
-        return cut_in_lanes(x, v, i, rings.lane[b], rings.length, rings.hp[b, i, 2], ev[e, 2], ev[e, 3])
+        return cut_in_lanes(x, v, i, rings.lane[b], rings.length, rings.hp[b, i, 2], gap, dv)
     if geo == RING:
-        return cut_in_ring(x, v, i, rings.L[b], rings.length, ev[e, 2], ev[e, 3])
+        return cut_in_ring(x, v, i, rings.L[b], rings.length, gap, dv)
     raise ValueError("cut-ins run on the ring only (ringsumo.scenario refuses the road)")
 
 

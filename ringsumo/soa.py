@@ -46,10 +46,12 @@ def check_soa(choice) -> str:
 
 def applies(choice, rings: kernels.Rings, B: int) -> bool:
     """Whether a batch of B rings of this record runs the SIMD kernels: the paper's choice, real numbers, every
-    human's delta = 4 (the vectorisable free term), at least SOA_MIN_RINGS rings."""
+    human's delta = 4 (the vectorisable free term), at least SOA_MIN_RINGS rings, no cut-ins (the SIMD kernels
+    run none: ringsumo.cut_ins)."""
     return (
         tuple(choice) == tuple(CHOICE)
         and B >= SOA_MIN_RINGS
+        and rings.cut_ins.shape[1] == 0
         and rings.P.dtype == np.float64
         and rings.hp.dtype == np.float64
         and bool(np.all(rings.hp[..., 5] == 4.0))

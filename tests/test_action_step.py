@@ -8,7 +8,6 @@ import pytest
 
 from ringsumo import kernels
 from ringsumo.dynamics import sumo_ballistic, sumo_euler
-from ringsumo.envs import RingEnv
 from ringsumo.errors import ConfigError
 from ringsumo.models.controllers import CONTROLLERS
 from ringsumo.models.idm import ACTION
@@ -117,8 +116,7 @@ def test_refused_where_it_does_not_apply():
     with pytest.raises(ConfigError, match="sumo-ballistic"):
         kernels.check_choice((sumo_euler.CODE, ACTION, kernels.LANES))
     assert "action step" in kernels.check_choice((sumo_ballistic.CODE, ACTION, kernels.LANES))
-    with pytest.raises(ConfigError, match="sumo.action_step_length"):
-        RingEnv(acting(2))
+    # (the environments run them: tests/test_envs.py)
 
 
 def test_the_stability_analysis_refuses_them():

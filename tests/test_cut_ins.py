@@ -61,6 +61,21 @@ def test_the_loss_and_its_adjoint_through_cut_ins(base, controller):
     assert seg.segment_steps < problem.steps and np.array_equal(seg.grad, r.grad)
 
 
+def test_a_batch_of_rings_runs_the_cut_ins_too():
+    """A population on the paper's ring, as large as the SIMD layout takes (ringsumo.soa, which runs no cut-ins:
+    before, such a batch silently ran without them): every ring's states and loss are the one ring's."""
+    from ringsumo.soa import SOA_MIN_RINGS
+
+    problem = horizon_problem(cutting("paper"), "pi")
+    p = np.array(CONTROLLERS["pi"].default_params)
+    P = np.tile(p, (SOA_MIN_RINGS, 1))
+    _, V1 = problem.rollout(p)
+    _, VB = problem.rollout(P)
+    assert (problem.moved(V1) >= 0).any()
+    assert all(np.array_equal(VB[:, b], V1) for b in range(SOA_MIN_RINGS))
+    assert np.array_equal(loss(problem, P).loss, np.full(SOA_MIN_RINGS, loss(problem, p).loss))
+
+
 def test_a_cut_in_changes_the_horizon_and_nothing_else():
     sc = cutting()
     with_cuts = horizon_problem(sc, "fs")
@@ -85,8 +100,8 @@ def test_bad_input():
         scenario_from_dict({"cut_ins": 2}, BUILTINS["road"])
     with pytest.raises(ConfigError, match="cut_ins"):
         cutting(flavour="sumo-ballistic", sumo={"action_step_length": 0.5})
-    with pytest.raises(ConfigError, match="scenario.cut_ins"):
-        RingEnv(cutting())
+    with pytest.raises(ConfigError, match="scenario.cut_ins"):  # (the internal environments run them)
+        RingEnv(cutting(), backend="sumo")
 
 
 def test_events_out_of_order_or_range_are_refused():

@@ -49,19 +49,23 @@ def test_registered_ids():
 
 def _fs_through_env(sc, seed, flavour_check=True):
     """The FollowerStopper's run, once by the simulator and once through RingEnv with its accelerations as the
-    commands: (env states, simulator states, env return, simulator loss)."""
+    commands: (env states, simulator states, env return, simulator loss). With cut-ins, the horizon's are the
+    ones the episode drew; humans with an action step hold the warm-up's last accelerations in both."""
     env = RingEnv(sc, accel_bounds=(-50.0, 50.0), obs="global", reward="loss")
     _, info = env.reset(seed=seed)
     w = draw_warmup_seed(seeding.np_random(seed)[0], WARMUP_SEEDS)  # what reset drew
     assert info["warmup_seed"] == w
     psc = warmup_scenario(sc, w)
-    x0, v0 = warmup_rollout(psc, record=False)
+    XW, VW = warmup_rollout(psc, record=True)
+    x0, v0 = XW[-1], VW[-1]
     av = place_avs(psc, v0)
     system = RingSystem.from_scenario(psc, "fs", av)
     p = resolve_params(psc, "fs")
-    problem = Horizon(system, x0, v0, psc.horizon_steps, t0=psc.warmup_steps)
-    X, V = problem.rollout(p)
     b = env.unwrapped._batch
+    v_prev = VW[-2] if psc.human_model == "idm-action" else None
+    events = b.rings.cut_ins[0].copy() if sc.cut_ins else None
+    problem = Horizon(system, x0, v0, psc.horizon_steps, t0=psc.warmup_steps, v_prev=v_prev, cut_ins=events)
+    X, V = problem.rollout(p)
     Xe, Ve, ret = [b.x[0].copy()], [b.v[0].copy()], 0.0
     n = psc.n_vehicles
     for _ in range(psc.horizon_steps):
@@ -85,6 +89,70 @@ def test_commands_step_like_the_controller_and_the_return_is_minus_the_loss(name
     Xe, Ve, X, V, ret, F = _fs_through_env(sc, seed=7)
     assert np.array_equal(Xe, X) and np.array_equal(Ve, V)  # the same arithmetic, to the bit
     assert ret == pytest.approx(-F, rel=1e-11, abs=1e-6)  # the return is the paper's loss, negated
+
+
+ACTION_STEP = {"flavour": "sumo-ballistic", "sumo": {"action_step_length": 0.5}}  # humans deciding every 2 steps
+
+
+@pytest.mark.parametrize("name", ["sumo-twin", "paper"])
+def test_cut_ins_step_like_the_horizons(name):
+    """With the scenario's cut_ins each episode draws its own (from its generator, after the warm-up seed):
+    FollowerStopper's commands then give the horizon's run under the same events to the bit, the leader's
+    jumps included, and the return is the loss's; another seed draws other events, the same seed the same."""
+    from ringsumo import cut_ins
+
+    sc = short(name, cut_ins=4, cut_in_gap=6.0, cut_in_gap_sd=0.0)  # (gaps the AV's usually exceeds: they happen)
+    Xe, Ve, X, V, ret, F = _fs_through_env(sc, seed=7)
+    assert np.array_equal(Xe, X) and np.array_equal(Ve, V)
+    assert ret == pytest.approx(-F, rel=1e-11, abs=1e-6)
+    env = RingEnv(sc)
+    env.reset(seed=7)
+    b = env.unwrapped._batch
+    events = b.rings.cut_ins[0].copy()
+    assert events.shape == (4, 4) and np.all(events[:, 0] >= 1)
+    assert np.array_equal(events, b.episode_cut_ins(int(b.cut_in_seed[0])))
+    assert (cut_ins.moved(events, V, sc.horizon_steps, b.av[0]) >= 0).any()  # a leader did jump (others: no room)
+    env.reset(seed=7)
+    assert np.array_equal(b.rings.cut_ins[0], events)
+    env.reset(seed=8)
+    assert not np.array_equal(b.rings.cut_ins[0][:, 0], events[:, 0])
+    # without cut-ins the generator draws what it drew before they existed: the warm-up seed only
+    assert RingEnv(short(name)).reset(seed=7)[1]["warmup_seed"] == env.reset(seed=7)[1]["warmup_seed"]
+
+
+def test_humans_with_an_action_step_step_like_the_horizons():
+    """Humans with a reaction time (they decide every 2 steps, holding their accelerations between): the
+    environment keeps the held accelerations from step to step and starts from the warm-up's, so that
+    FollowerStopper's commands give the horizon's run to the bit."""
+    from ringsumo.scenario import BUILTINS, scenario_from_dict
+
+    sc = scenario_from_dict({**ACTION_STEP, **SHORT}, BUILTINS["sumo-twin"])
+    assert sc.human_model == "idm-action"
+    Xe, Ve, X, V, ret, F = _fs_through_env(sc, seed=3)
+    assert np.array_equal(Xe, X) and np.array_equal(Ve, V)
+    assert ret == pytest.approx(-F, rel=1e-11, abs=1e-6)
+    check_env(RingEnv(sc))
+
+
+@pytest.mark.parametrize("changes", [{"cut_ins": 2, "cut_in_gap": 6.0}, ACTION_STEP], ids=["cut-ins", "action-step"])
+def test_vector_envs_with_cut_ins_or_action_steps_equal_single_envs(changes):
+    """Cut-ins drawn ring by ring at every autoreset; humans with an action step, their held accelerations
+    ring by ring: make_vec against gymnasium's SyncVectorEnv of RingEnvs over random actions and two
+    episodes, to the bit (the two do not combine: ringsumo.scenario refuses it)."""
+    from ringsumo.scenario import BUILTINS, scenario_from_dict
+
+    sc = scenario_from_dict({**changes, **SHORT, "horizon_steps": 30}, BUILTINS["sumo-twin"])
+    N = 3
+    vec = make_vec(sc, num_envs=N)
+    ref = gym.vector.SyncVectorEnv([lambda: RingEnv(sc) for _ in range(N)])
+    o, _ = vec.reset(seed=4)
+    assert np.array_equal(o, ref.reset(seed=4)[0])
+    vec.action_space.seed(2)
+    for _ in range(65):
+        a = vec.action_space.sample()
+        got, want = vec.step(a), ref.step(a)
+        for g, w in zip(got[:4], want[:4], strict=True):
+            assert np.array_equal(g, w)
 
 
 def test_seed_draws_the_perturbation():

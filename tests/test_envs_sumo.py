@@ -20,8 +20,20 @@ from ringsumo.scenario import load_scenario
             False,
             marks=pytest.mark.slow,
         ),
+        (  # humans with a reaction time (deciding every 2 steps): SUMO's and the environment's held accelerations
+            load_scenario(
+                "sumo-twin",
+                {
+                    "flavour": "sumo-ballistic",
+                    "sumo": {"action_step_length": 0.5},
+                    "warmup_steps": 2000,
+                    "horizon_steps": 150,
+                },
+            ),
+            False,
+        ),
     ],
-    ids=["sumo-twin", "sumo-twin-safety", "road", "sumo-twin-krauss"],
+    ids=["sumo-twin", "sumo-twin-safety", "road", "sumo-twin-krauss", "sumo-twin-action-step"],
 )
 def test_sumo_backend_equals_the_internal_one_to_the_bit(sc, safety):
     """Three episodes; the third repeats the first's warm-up seed, so SUMO starts it from the state it saved at
@@ -58,3 +70,5 @@ def test_sumo_backend_equals_the_internal_one_to_the_bit(sc, safety):
 def test_sumo_backend_needs_a_sumo_flavour():
     with pytest.raises(ConfigError, match="scenario.flavour"):
         RingEnv("paper", backend="sumo")
+    with pytest.raises(ConfigError, match="^scenario.cut_ins: backend sumo runs no internal cut-ins"):
+        RingEnv(load_scenario("sumo-twin").replace(cut_ins=1), backend="sumo")

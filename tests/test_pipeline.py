@@ -50,13 +50,13 @@ def test_the_registry_runs_in_its_order():
 
 
 def test_the_pool_takes_the_ready_tasks_by_its_order():
-    """ORDER names tasks, each once; taken by it (what a free worker does) every task runs once, after what it
+    """ORDER names every task once; taken by it (what a free worker does) every task runs once, after what it
     needs; the two workers' first tasks are different kernel choices (sumo-twin's, the paper's), and the two
     longest stress settings go before the other four."""
     from ringsumo.pipeline import run as pipeline_run
 
     order = pipeline_run.ORDER
-    assert len(order) == len(set(order)) and set(order) <= set(pipeline.TASKS)
+    assert len(order) == len(set(order)) and set(order) == set(pipeline.TASKS)
     done: dict = {}
     taken = []
     while (name := pipeline_run._next(done, ())) is not None:

@@ -15,7 +15,8 @@ from ringsumo.optimizer.loss import PENALTY_GAP, penalty
 
 from .. import kernels, soa
 from .._jit import check_cache, njit, specialise
-from ..kernels import commanded_ring
+from ..kernels import commanded_ring, cut_in_ahead, cut_in_at, leader_gap
+from ..models.idm import ACTION
 from ..models.safety import cap
 
 LOSS, DESIRED_VELOCITY = 0, 1  # reward kinds
@@ -127,6 +128,25 @@ def _refused(u, spec, b0, b1):
     return False
 
 
+@njit(inline="always")
+def _cut_in(geo, rings, b, x, v, av, t, G):
+    """The episode's cut-in at ring b's step t[b], if it has one, on the state just stepped to, as the horizon's
+    rollout makes it (ringsumo.kernels.cut_in): the AV's leader jumps back into its gap; the two gaps that
+    change are taken again into G[b]. The events are the record's cut_ins[b], in episode steps (drawn at each
+    reset: ringsumo.envs._rings); none: nothing read."""
+    ev = rings.cut_ins[b]
+    if ev.shape[0] == 0:
+        return
+    e = cut_in_at(ev, t[b])
+    if e < 0:
+        return
+    i = av[b, int(ev[e, 1])]
+    j = cut_in_ahead(geo, rings, b, x[b], v[b], i, ev[e, 2], ev[e, 3])
+    if j >= 0:
+        G[b, i] = leader_gap(geo, rings, b, x[b], i)
+        G[b, j] = leader_gap(geo, rings, b, x[b], j)
+
+
 @specialise(kernels.check_choice, calls={"commanded_ring": kernels.commanded_ring}, what="the environment step")
 def env_step(flavour, form, geo):
     def env_step(rings, x, v, av, u, t, G, S, Q, F, spec, obs, r, term, trunc, info, b0, b1):
@@ -144,7 +164,10 @@ def env_step(flavour, form, geo):
         far = np.empty(n, np.int64)
         for b in range(b0, b1):
             _safe_commands(b, v, G, av, u, spec)
-            commanded_ring(rings, b, x, v, av, u, t, a, g, far, G)  # (bound to the choice's: Specialised calls)
+            # humans with an action step hold their accelerations from step to step: in the record's held[b]
+            ab = rings.held[b] if form == ACTION else a
+            commanded_ring(rings, b, x, v, av, u, t, ab, g, far, G)  # (bound to the choice's: Specialised calls)
+            _cut_in(geo, rings, b, x, v, av, t, G)
             t[b] += 1
             _account(b, v, G, av, t, S, Q, F, spec, obs, r, term, trunc, info)
         return 0

@@ -14,6 +14,15 @@ depends on the perturbation), and the horizon's horizon_steps steps are the epis
 terminated at once when a gap is <= 0 (a collision). A road has no perturbation (its leader's profile is the
 disturbance): its episodes do not depend on the seed.
 
+Cut-ins (the scenario's ``cut_ins`` > 0, ringsumo.cut_ins): every episode draws its own events from the
+reset's generator, after the warm-up seed: a seed (kept in RingBatch.cut_in_seed), from which
+ringsumo.cut_ins.draw gives ``cut_ins`` events per AV at distinct steps of the episode, with the scenario's
+gap and speed distributions. At an event's step the AV's leader jumps back into its gap, as in the
+internal horizon (the same kernel code: an episode equals the horizon's run under the same events, to the bit).
+Humans with an action step (a reaction time: the ``sumo-ballistic`` flavour with
+``[sumo] action_step_length``) hold their accelerations between decisions; the environment keeps them from
+step to step and starts each episode from the warm-up's.
+
 The warm-up's end state (and the AVs placed on it) depends only on the perturbed scenario, so it is computed
 once per process and kept in memory (:func:`episode_start`, keyed by the perturbed scenario without the
 fields the warm-up does not read, ringsumo.ring.warmup_key): the first reset that draws a warm-up seed runs the
@@ -69,10 +78,12 @@ from typing import Any
 import numba
 import numpy as np
 
+from .. import cut_ins as cut_ins_mod
 from .. import soa
 from .._jit import cores, over_rings, specialised
 from ..errors import ConfigError
 from ..models.controllers import IDM_A_MAX, IDM_A_MIN
+from ..models.idm import ACTION
 from ..ring import RingSystem, place_avs, warmup_key, warmup_rollout
 from ..scenario import Scenario, load_scenario
 from . import _kernels
@@ -168,7 +179,6 @@ class EnvConfig:
             isinstance(warmup_seeds, bool) or not isinstance(warmup_seeds, (int, np.integer)) or warmup_seeds < 1
         ):
             raise ConfigError("warmup_seeds", f"must be an integer >= 1 or None (got {warmup_seeds!r})")
-        _check_scenario(sc)
         return cls(
             sc,
             obs,
@@ -226,18 +236,6 @@ def warmup_scenario(sc: Scenario, warmup_seed: int) -> Scenario:
     return perturbed(sc, np.random.default_rng(warmup_seed))
 
 
-def _check_scenario(sc: Scenario) -> None:
-    """Refuse what the environments' compiled step does not run."""
-    if sc.cut_ins:  # a cut-in is a disturbance of the internal horizon's kernels, not of an episode's step
-        raise ConfigError("scenario.cut_ins", "the environments run no cut-ins; leave it 0")
-    if sc.human_model == "idm-action":  # the compiled step keeps no held accelerations between steps
-        raise ConfigError(
-            "scenario.sumo.action_step_length",
-            "the environments do not yet run the internal humans with an action step (the sumo-ballistic "
-            "flavour with an action step); leave action_step_length unset, or use the sumo flavour",
-        )
-
-
 START_CACHE_SIZE = 4096  # end states kept (one is 2 n doubles and the AVs: 41 cars, under 1 kB)
 _STARTS: OrderedDict = OrderedDict()  # warmup_key(perturbed scenario) -> (x, v, av), least recently used first
 
@@ -248,15 +246,24 @@ def episode_start(psc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return episode_start_gaps(psc)[:3]
 
 
-def episode_start_gaps(psc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`episode_start` and the start state's gaps (what a reset hands the ring: computed with the state,
-    once, not at every reset)."""
+def episode_start_gaps(psc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`episode_start`, the start state's gaps (what a reset hands the ring: computed with the state,
+    once, not at every reset) and, for humans with an action step, their held accelerations [m/s^2] at the
+    start ((v - v_prev) / dt of the warm-up's last two states, as a horizon's record holds them; (0,) for the
+    other human models)."""
     key = warmup_key(psc)
     start = _STARTS.get(key)
     if start is None:
-        x, v = warmup_rollout(psc, record=False)
-        g = RingSystem.from_scenario(psc).gaps(x)
-        start = (x, v, np.array(place_avs(psc, v), np.int64), g)  # (a copy: frozen below)
+        system = RingSystem.from_scenario(psc)
+        if system.form == ACTION:  # the held accelerations too: the last two states' speeds (as Horizon's v_prev)
+            X, V = warmup_rollout(psc, record=True)
+            x, v = X[-1].copy(), V[-1].copy()
+            held = (v - V[-2]) / system.dt if len(V) > 1 else np.zeros_like(v)
+        else:
+            x, v = warmup_rollout(psc, record=False)
+            held = np.zeros(0)
+        g = system.gaps(x)
+        start = (x, v, np.array(place_avs(psc, v), np.int64), g, held)  # (a copy: frozen below)
         for a in start:
             a.setflags(write=False)
         _STARTS[key] = start
@@ -302,7 +309,13 @@ class RingBatch:
         # one record for every step (no controller, no AVs; its leader profile from the horizon's start), without
         # the partials' function value, which the step does not call (numba types a function value in Python on
         # every call)
-        self.rings = self.system.rings(np.zeros((self.B, 0, 0)), t0=sc.warmup_steps)._replace(ctrl_p=None)
+        # Cut-ins (the scenario's cut_ins per AV over the horizon) are drawn for each episode at its reset into the
+        # record's cut_ins[b], in episode steps; before the first reset none fires (step -1)
+        self.n_cut_ins = sc.cut_in_events(self.k).shape[0]
+        events = np.full((self.n_cut_ins, len(cut_ins_mod.COLUMNS)), -1.0)
+        self.rings = self.system.rings(np.zeros((self.B, 0, 0)), t0=sc.warmup_steps, cut_ins=events)
+        self.rings = self.rings._replace(ctrl_p=None)
+        self.cut_in_seed = np.zeros(self.B, np.int64)  # the seed each ring's episode drew its cut-ins from
         safety = sc.safety_numbers
         self.spec = (
             _kernels.LOSS if cfg.reward == "loss" else _kernels.DESIRED_VELOCITY,
@@ -378,7 +391,19 @@ class RingBatch:
                     self._starts[w] = start
             starts.append(start)
             self.warmup_seed[b] = w
-        self._set_states(np.asarray(rows, np.int64), *(np.stack(a) for a in zip(*starts, strict=True)))
+            if self.n_cut_ins:  # (drawn after the warm-up seed: an episode without cut-ins draws as before)
+                self.cut_in_seed[b] = seed = int(rng.integers(2**63 - 1))
+                self.rings.cut_ins[b] = self.episode_cut_ins(seed)
+        x, v, av, G, held = (np.stack(a) for a in zip(*starts, strict=True))
+        self._set_states(np.asarray(rows, np.int64), x, v, av, G, held)
+
+    def episode_cut_ins(self, seed: int) -> np.ndarray:
+        """The cut-ins (E, 4) an episode draws from ``seed`` (ringsumo.cut_ins.draw, with the scenario's
+        distribution; the columns of ringsumo.cut_ins.COLUMNS, steps counted from the episode's start)."""
+        sc = self.cfg.scenario
+        return cut_ins_mod.draw(
+            sc.cut_ins, self.k, sc.horizon_steps, sc.cut_in_gap, sc.cut_in_gap_sd, sc.cut_in_dv, sc.cut_in_dv_sd, seed
+        )
 
     def set_state(self, b: int, x, v, av) -> None:
         """Ring b at the horizon's start state (x, v) with AVs av (what the SUMO backend hands over)."""
@@ -387,10 +412,12 @@ class RingBatch:
             np.array([b]), x[None], np.asarray(v, float)[None], np.asarray(av)[None], self.system.gaps(x)[None]
         )
 
-    def _set_states(self, rows: np.ndarray, x, v, av, G) -> None:
-        """Rings ``rows`` at the horizon's start states x, v (len(rows), n), AVs av, gaps G; running sums from
-        state 0."""
+    def _set_states(self, rows: np.ndarray, x, v, av, G, held=None) -> None:
+        """Rings ``rows`` at the horizon's start states x, v (len(rows), n), AVs av, gaps G, held accelerations
+        ``held`` (humans with an action step; None: none held); running sums from state 0."""
         self.x[rows], self.v[rows], self.av[rows], self.G[rows] = x, v, av, G
+        if self.rings.held.shape[1]:
+            self.rings.held[rows] = 0.0 if held is None else held
         self.t[rows] = 0
         self.S[rows], self.Q[rows], self.F[rows] = 0.0, 0.0, 0.0
         self.account(rows)

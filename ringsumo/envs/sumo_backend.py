@@ -43,6 +43,10 @@ class SumoEpisode:
             )
         if sc.sumo.lanes > 1:
             raise ConfigError("scenario.sumo.lanes", "backend sumo drives a one-lane ring or road (got several lanes)")
+        if sc.cut_ins:  # (SUMO's own cut-ins are its lane changes, on rings of several lanes)
+            raise ConfigError(
+                "scenario.cut_ins", f"backend sumo runs no internal cut-ins; leave it 0 (got {sc.cut_ins})"
+            )
         self.cfg, self.batch = cfg, batch
         self.dir = Path(tempfile.mkdtemp(prefix="ringsumo-env-"))
         self.ring: SumoRing | None = None

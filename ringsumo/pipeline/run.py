@@ -41,27 +41,31 @@ TASKS: dict[str, tuple[TaskFn, tuple[str, ...]]] = {t: job for s in REGISTRY for
 # The order a free worker takes the ready tasks in (TASKS' own order after these). The first two need different
 # kernels (sumo-twin's and the paper's): from an empty numba cache the two workers then compile different
 # choices side by side, where two sumo-twin optimisations first had one worker wait for the other's compile
-# (ringsumo._jit's shared compile) for some 20 s. Then sumo-twin's other optimisations, which the stress
-# settings and the validation wait for, and the longest tasks first (two lanes, EIDM), so that the run does not
-# end on one long task while the other worker idles. Measured: docs/benchmarks.md, "the pipeline's order".
+# (ringsumo._jit's shared compile) for some 20 s. Then sumo-twin's other optimisations, which the validation
+# and the stress settings wait for; the road's training and the sensitivity early (they compile the road's and
+# the ballistic step's kernels, and the road's transfer waits for the training); then the long stress settings
+# first (two lanes, EIDM) and the short tasks last, so that the run does not end on one long task (or on a
+# compile) while the other worker idles. Measured: docs/benchmarks.md, "the pipeline's order".
 ORDER = (
     "twin_fs",
     "reproduce",
     "twin_linear",
     "twin_idm",
     "twin_pi",
+    "road_train",
+    "sensitivity",
+    "validate",
     "stress_5",
     "stress_3",
-    "validate",
-    "stability",
-    "stress_1",
-    "stress_2",
-    "stress_4",
-    "stress_0",
-    "road_train",
     "transfer",
     "road_to_twin",
+    "stress_4",
+    "stress_1",
+    "stress_2",
     "twin_to_road",
+    "stability",
+    "stress_0",
+    "animate",
 )
 _RANK = {t: i for i, t in enumerate((*ORDER, *(t for t in TASKS if t not in ORDER)))}
 
