@@ -134,9 +134,9 @@ def _cut_in(geo, rings, b, x, v, av, t, G):
     rollout makes it (ringsumo.kernels.cut_in): the AV's leader jumps back into its gap; the two gaps that
     change are taken again into G[b]. The events are the record's cut_ins[b], in episode steps (drawn at each
     reset: ringsumo.envs._rings); none: nothing read."""
-    ev = rings.cut_ins[b]
-    if ev.shape[0] == 0:
+    if rings.cut_ins.shape[1] == 0:  # (before taking ring b's row: a view a step costs its reference counts)
         return
+    ev = rings.cut_ins[b]
     e = cut_in_at(ev, t[b])
     if e < 0:
         return
