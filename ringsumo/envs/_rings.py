@@ -237,7 +237,7 @@ def warmup_scenario(sc: Scenario, warmup_seed: int) -> Scenario:
 
 
 START_CACHE_SIZE = 4096  # end states kept (one is 2 n doubles and the AVs: 41 cars, under 1 kB)
-_STARTS: OrderedDict = OrderedDict()  # warmup_key(perturbed scenario) -> (x, v, av), least recently used first
+_STARTS: OrderedDict = OrderedDict()  # warmup_key(perturbed scenario) -> episode_start_gaps, least recently used first
 
 
 def episode_start(psc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
