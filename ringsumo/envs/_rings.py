@@ -311,8 +311,7 @@ class RingBatch:
         # every call)
         # Cut-ins (the scenario's cut_ins per AV over the horizon) are drawn for each episode at its reset into the
         # record's cut_ins[b], in episode steps; before the first reset none fires (step -1)
-        self.n_cut_ins = sc.cut_in_events(self.k).shape[0]
-        events = np.full((self.n_cut_ins, len(cut_ins_mod.COLUMNS)), -1.0)
+        events = np.full((sc.cut_in_events(self.k).shape[0], len(cut_ins_mod.COLUMNS)), -1.0)
         self.rings = self.system.rings(np.zeros((self.B, 0, 0)), t0=sc.warmup_steps, cut_ins=events)
         self.rings = self.rings._replace(ctrl_p=None)
         self.cut_in_seed = np.zeros(self.B, np.int64)  # the seed each ring's episode drew its cut-ins from
@@ -391,7 +390,9 @@ class RingBatch:
                     self._starts[w] = start
             starts.append(start)
             self.warmup_seed[b] = w
-            if self.n_cut_ins:  # (drawn after the warm-up seed: an episode without cut-ins draws as before)
+            if self.rings.cut_ins.shape[
+                1
+            ]:  # (drawn after the warm-up seed: an episode without cut-ins draws as before)
                 self.cut_in_seed[b] = seed = int(rng.integers(2**63 - 1))
                 self.rings.cut_ins[b] = self.episode_cut_ins(seed)
         x, v, av, G, held = (np.stack(a) for a in zip(*starts, strict=True))

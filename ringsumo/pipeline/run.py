@@ -38,8 +38,8 @@ REGISTRY: tuple[StageSpec, ...] = (
 )
 STAGES = tuple(s.name for s in REGISTRY if s.judged and s.recorded)  # the stages whose verdicts make the run's
 TASKS: dict[str, tuple[TaskFn, tuple[str, ...]]] = {t: job for s in REGISTRY for t, job in s.tasks.items()}
-# The order a free worker takes the ready tasks in (TASKS' own order after these). The first two need different
-# kernels (sumo-twin's and the paper's): from an empty numba cache the two workers then compile different
+# The order a free worker takes the ready tasks in, every task once (tests/test_pipeline.py). The first two need
+# different kernels (sumo-twin's and the paper's): from an empty numba cache the two workers then compile different
 # choices side by side, where two sumo-twin optimisations first had one worker wait for the other's compile
 # (ringsumo._jit's shared compile) for some 20 s. Then sumo-twin's other optimisations, which the validation
 # and the stress settings wait for; the road's training and the sensitivity early (they compile the road's and
@@ -67,7 +67,7 @@ ORDER = (
     "stress_0",
     "animate",
 )
-_RANK = {t: i for i, t in enumerate((*ORDER, *(t for t in TASKS if t not in ORDER)))}
+_RANK = {t: i for i, t in enumerate(ORDER)}
 
 
 def _worker_init(logs, level: int) -> None:

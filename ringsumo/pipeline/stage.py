@@ -78,11 +78,12 @@ Assemble = Callable[[Any, Path, Mapping[str, Any]], StageResult]
 class StageSpec:
     """A stage in the registry (ringsumo.pipeline.run.REGISTRY).
 
-    ``tasks``: its work as tasks of the process pool, {name: (function, the tasks whose results it takes)}, in
-    the order they are submitted; ``assemble``: its result from the finished tasks, in the parent process (none:
-    the result of its one task); ``after``: tasks besides its own that ``assemble`` needs; ``judged``: its verdict
-    counts for the run's (one of ringsumo.pipeline.STAGES); ``recorded``: a section of results.json of its own
-    (the sumo-twin optimisations are not: the stages that take them record them)."""
+    ``tasks``: its work as tasks of the process pool, {name: (function, the tasks whose results it takes)}
+    (ringsumo.pipeline.run.ORDER says which a free worker takes first); ``assemble``: its result from the
+    finished tasks, in the parent process (none: the result of its one task); ``after``: tasks besides its own
+    that ``assemble`` needs; ``judged``: its verdict counts for the run's (one of ringsumo.pipeline.STAGES);
+    ``recorded``: a section of results.json of its own (the sumo-twin optimisations are not: the stages that
+    take them record them)."""
 
     name: str
     tasks: Mapping[str, tuple[TaskFn, tuple[str, ...]]] = field(default_factory=dict)
