@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ringsumo._jit import check_cache, njit, over_rings, specialise
+from ringsumo.errors import ConfigError
 from ringsumo.kernels import (
     accel_partials,
     accelerations,
@@ -40,7 +41,7 @@ from ringsumo.kernels import (
     start_held,
     step_vjp,
 )
-from ringsumo.models.idm import ACTION
+from ringsumo.models.idm import ACTION, EIDM
 from ringsumo.ring import Members
 
 from .loss import (
@@ -384,6 +385,13 @@ def loss_and_grad_rings(flavour, form, geo):
     return loss_and_grad_rings
 
 
+def differentiates(problem) -> bool:
+    """Whether the adjoint runs this problem (a Horizon, or Members: every member's): not where the humans are
+    EIDM's (ringsumo.models.eidm has no partials)."""
+    problems = getattr(problem, "problems", [problem])
+    return all(q.system.form != EIDM for q in problems)
+
+
 def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> GradientResult:
     """F and dF/dp for the horizon ``problem`` (ringsumo.ring.Horizon) under controller parameters p
     ((P,) or a batch (B, P))."""
@@ -408,6 +416,12 @@ def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
     system = problem.system
     if np.iscomplexobj(p):
         raise TypeError("loss_and_grad is real-valued; differentiate rollouts for a complex-step check")
+    if not differentiates(problem):
+        raise ConfigError(
+            "scenario.sumo.human_model",
+            "the adjoint does not run EIDM humans (their action points and stop list are discrete: no partials); "
+            "use a gradient-free method (method = global, polish = 0)",
+        )
     batched = problem.batched or (p is not None and np.ndim(p) == 2)
     rings, x0, v0 = problem.kernel_input(p)
     B = x0.shape[0]

@@ -23,7 +23,7 @@ import numpy as np
 from ringsumo.errors import signal_name
 from ringsumo.ring import Horizon
 
-from .adjoint import DEFAULT_MEMORY_BUDGET_MB
+from .adjoint import DEFAULT_MEMORY_BUDGET_MB, differentiates
 from .optimize import LBFGSB_FTOL, LBFGSB_GTOL, OptimizeResult, UnitBox, check_start, evaluate_loss, optimize
 
 DEFAULT_BUDGET = 6000  # rollouts the population search may spend
@@ -204,7 +204,9 @@ def global_optimize(
     best = _searched_best(spec, pop, unit.from_unit(U_all[order[0]]), F_all[order[0]], M_all[order[0]], p0)
     polished: list[OptimizeResult] = []
     interrupted = pop.interrupted
-    if not interrupted:  # (an interrupt in the population search leaves nothing polished)
+    # (an interrupt in the population search leaves nothing polished; nor do EIDM humans, whom the adjoint does not
+    # run: the population's best is the result)
+    if not interrupted and differentiates(problem):
         local = functools.partial(
             optimize,
             problem,
@@ -229,7 +231,7 @@ def global_optimize(
         n_evals=pop.n_evals + n_gradients,
         n_iter=len(pop.history),
         wall_s=wall,
-        message=_message(pop, popsize, float(F_all[order[0]]), polished, interrupted),
+        message=_message(pop, popsize, float(F_all[order[0]]), polished, interrupted, differentiates(problem)),
         x0=p0,
         history=pop.history,
         method="global",
@@ -296,14 +298,19 @@ def _polished(
     return best, polished, None
 
 
-def _message(pop: Population, popsize: int, searched: float, polished: list, interrupted: str | None) -> str:
-    """What the search did: its generations and why they stopped, the best they found, then each polish."""
+def _message(
+    pop: Population, popsize: int, searched: float, polished: list, interrupted: str | None, adjoint: bool = True
+) -> str:
+    """What the search did: its generations and why they stopped, the best they found, then each polish (none
+    without the adjoint: ``adjoint`` False)."""
     n_gradients = sum(o.n_evals for o in polished)
     message = (
         f"CMA-ES: {len(pop.history)} generations of {popsize}, {pop.n_evals} rollouts ({pop.stop}); best "
         f"{searched:.6e}; polished {len(polished)} point(s) with adjoint L-BFGS-B "
         f"({n_gradients} gradients): " + ("; ".join(f"{o.objective:.6e} ({o.message})" for o in polished) or "none")
     )
+    if not adjoint:
+        message += " (the adjoint does not run EIDM humans: no polish)"
     if interrupted:
         message = f"interrupted by {interrupted}: the best point evaluated so far. " + message
     return message

@@ -59,10 +59,10 @@ from .dynamics import (
     vjp_coeffs,
 )
 from .errors import ConfigError
-from .models import action_step, krauss
+from .models import action_step, eidm, krauss
 from .models._piecewise import minimum, re
 from .models.energy import ROW as ENERGY_ROW
-from .models.idm import ACTION, FORMS, KRAUSS, free_term, idm, idm_partials, idm_sumo, idm_sumo_partials_inline
+from .models.idm import ACTION, EIDM, FORMS, KRAUSS, free_term, idm, idm_partials, idm_sumo, idm_sumo_partials_inline
 
 RING, LANES, ROAD, ROAD_LANES = 0, 1, 2, 3
 LOSS_TERMS = 1 + ENERGY_ROW + 4  # the length of Rings.energy (its layout: the record's field comment)
@@ -110,8 +110,12 @@ def check_choice(choice) -> str:
             "humans",
             f"humans with an action step run on the sumo-ballistic flavour's ring (lanes), not on {flavour}, {geo}",
         )
+    if m == EIDM and (f not in (SUMO_EULER, SUMO_BALLISTIC) or g != LANES):
+        raise ConfigError("humans", f"EIDM humans run on the sumo flavours' ring (lanes), not on {flavour}, {geo}")
     if m == KRAUSS:
         return f"{flavour}, Krauss humans, {geo}"
+    if m == EIDM:
+        return f"{flavour}, EIDM humans, {geo}"
     return f"{flavour}, {form} IDM, {geo}" if m != ACTION else f"{flavour}, sumo IDM with an action step, {geo}"
 
 
@@ -147,6 +151,11 @@ class Rings(NamedTuple):
     # (B, 0) for the other human models, which hold nothing
     action_steps: np.ndarray  # (B,) int64
     held: np.ndarray  # (B, n) or (B, 0)
+    # EIDM humans (ringsumo.models.eidm): every vehicle's memory at the record's t = 0 (eidm0, read only) and the
+    # one the steps update (eidm: a kernel starts ring b from eidm0[b] and leaves its last state there); (B, 0,
+    # eidm.WIDTH) for the other human models, which remember nothing
+    eidm0: np.ndarray  # (B, n, eidm.WIDTH) or (B, 0, eidm.WIDTH)
+    eidm: np.ndarray  # the same shape
     # cut-ins ahead of the AVs (ringsumo.cut_ins): each ring's events, one a row (step of the record, the AV's slot
     # q in av, the gap [m] the cutter leaves, its speed over the AV's [m/s]), at distinct steps; (B, 0, 4): none
     cut_ins: np.ndarray  # (B, E, 4)
@@ -277,12 +286,36 @@ def leader_gap(geo, rings, b, x, i):
 
 @njit(inline="always")
 def start_held(form, rings, b, a):
-    """Humans with an action step: a[i] = their held accelerations at the record's t = 0, which the steps keep
-    in a (see :func:`accelerations`). Other forms hold nothing."""
+    """What ring b's humans remember at the record's t = 0, where the steps start from it. Humans with an action
+    step: a[i] = their held accelerations, which the steps keep in a (see :func:`accelerations`). EIDM humans:
+    their memory, eidm0[b] copied into eidm[b], which the steps update. Other forms remember nothing."""
     if form == ACTION:
         held = rings.held[b]
         for i in range(a.shape[0]):
             a[i] = held[i]
+    if form == EIDM:
+        S0, S = rings.eidm0[b], rings.eidm[b]
+        for i in range(S0.shape[0]):
+            for c in range(S0.shape[1]):
+                S[i, c] = S0[i, c]
+
+
+@njit(inline="always")
+def is_av(av, i):
+    """Whether vehicle i is one of the AVs av (a scan: a ring has a few)."""
+    for q in range(av.shape[0]):
+        if av[q] == i:
+            return True
+    return False
+
+
+@njit(inline="always")
+def eidm_now(rings, b, t):
+    """SUMO's simulation time [s] of the step that moves ring b from the record's step t: the run's step
+    (Rings.dawdle's third column, the run's step at t = 0, counted from the insertion) + t + 1, in whole
+    milliseconds, as SUMO's SIMTIME divides them."""
+    ms = round(rings.dt * 1000.0)
+    return float((int(re(rings.dawdle[b, 2])) + t + 1) * ms) / 1000.0
 
 
 @njit(inline="always")
@@ -307,8 +340,9 @@ def holds(form, rings, b, t):
 @specialise(check_choice, calls={"idm": idm}, what="the accelerations (inlined)", inline="always")
 def accelerations(flavour, form, geo):
     def accelerations(rings, b, x, v, a, g, far, a_lead, t):
-        """a[i]: every vehicle's acceleration at state (x, v) of ring b at the record's step t (Krauss humans and
-        humans with an action step: its next speed); g[i]: its leader gap. ``far`` is (n,) int scratch; ``a_lead``
+        """a[i]: every vehicle's acceleration at state (x, v) of ring b at the record's step t (Krauss humans,
+        humans with an action step and EIDM humans: its next speed; EIDM's memory, Rings.eidm, updated to the
+        step's plan and finalizeSpeed); g[i]: its leader gap. ``far`` is (n,) int scratch; ``a_lead``
         the road's first vehicle's acceleration (:func:`lead_accel`). Humans with an action step read their held
         accelerations from a on entry (:func:`advance` leaves them there)."""
         n = x.shape[0]
@@ -337,6 +371,21 @@ def accelerations(flavour, form, geo):
                 g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
                 r = krauss.uniform(seed, step, i) if sigma > 0.0 else 0.0
                 a[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt, sigma, r)[0]
+        elif geo == LANES and form == EIDM:  # planMove of every human, then finalizeSpeed (see ringsumo.models.eidm)
+            S, now, ballistic = rings.eidm[b], eidm_now(rings, b, t), flavour == SUMO_BALLISTIC
+            eidm.rearmost(x, S, far)  # (far[0], far[1]: each lane's rearmost vehicle; n >= 2, Scenario)
+            for i in range(n):
+                j = i - 1 if i > 0 else n - 1
+                g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
+                if not is_av(av, i):
+                    a[i] = eidm.plan(x, v, S, far, i, hp[i], length, lane, dt, now, ballistic)
+            for i in range(n):  # (after every plan: a finalizeSpeed reads only its own vehicle)
+                if not is_av(av, i):
+                    eidm.startup_clock(S, i, a[i], v[i], dt, hp[i, 3])
+                    u = eidm.finalize(
+                        x, v, S, far, i, hp[i], length, lane, dt, now, ballistic, a[i], krauss.EMERGENCY_DECEL
+                    )
+                    a[i] = eidm.speed_floor(u, dt)
         elif geo == LANES and form == ACTION and held_step:  # between decisions: the held accelerations, no leader
             for i in range(n):
                 j = i - 1 if i > 0 else n - 1
@@ -365,7 +414,7 @@ def accelerations(flavour, form, geo):
             i = av[q]
             j = i - 1 if i > 0 else n - 1
             a[i] = ctrl_a(g[i], v[i], v[j], P[q])
-            if form == KRAUSS or form == ACTION:  # the step takes speeds: the AV's is the one its command gives
+            if form == KRAUSS or form == ACTION or form == EIDM:  # the step takes speeds: the AV's command's
                 a[i] = sumo_euler.command_speed(v[i], a[i], dt)  # (what SUMO is handed)
 
     return accelerations
@@ -489,7 +538,8 @@ def advance(flavour, form, geo):
         """One step of ring b from accelerations a, in place; then the geometry's shift (see the module docstring).
         Krauss humans (``form``) plan speeds: then a holds every vehicle's next speed, and the step is SUMO's
         x' = x + dt v'. So do humans with an action step, under the ballistic step; a then receives the accelerations
-        SUMO holds for the next step (action_step.advance)."""
+        SUMO holds for the next step (action_step.advance). So do EIDM humans, under either step, their memory's
+        lanes and accelerations updated (eidm.moved)."""
         n = x.shape[0]
         dt, L, lane = rings.dt, rings.L[b], rings.lane[b]
         if form == KRAUSS:
@@ -499,6 +549,10 @@ def advance(flavour, form, geo):
         elif form == ACTION:
             for i in range(n):
                 x[i], v[i], a[i] = action_step.advance(x[i], v[i], a[i], dt)
+        elif form == EIDM:  # every vehicle to its next speed, the AVs' their commands: state and lanes updated
+            S, hp = rings.eidm[b], rings.hp[b]
+            for i in range(n):
+                eidm.moved(x, v, S, i, a[i], dt, lane, flavour == SUMO_BALLISTIC, hp[i, 3])
         # the codes as module globals, not module attributes: numba prunes a branch on a global constant before it
         # types anything, but not one on an attribute of a module (it typed every flavour's step)
         elif flavour == FORWARD_EULER:

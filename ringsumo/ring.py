@@ -16,13 +16,15 @@ import numpy as np
 
 from . import cut_ins as cut_ins_mod
 from . import kernels, soa
+from . import lanes as lanes_mod
 from ._jit import specialised
 from .dynamics import get_flavour
 from .errors import ConfigError
 from .geometry import Lanes, Ring, Road, RoadLanes  # the kernels' geometries, beside the shapes that build them
+from .models import eidm
 from .models import energy as energy_model
 from .models.controllers import ControllerSpec, functions, get_controller
-from .models.idm import ACTION, FORMS, KRAUSS, human_accel
+from .models.idm import ACTION, EIDM, FORMS, KRAUSS, human_accel
 from .scenario import Scenario
 
 
@@ -110,9 +112,9 @@ class RingSystem:
         # the humans' model: the flavour's IDM form, SUMO's Krauss or SUMO's IDM with an action step
         # (Scenario.human_model)
         self.human_model = human_model
-        self.form = FORMS[human_model if human_model in ("krauss", "idm-action") else self.flavour.IDM_FORM]
+        self.form = FORMS[human_model if human_model in ("krauss", "idm-action", "eidm") else self.flavour.IDM_FORM]
         self.action_steps = np.atleast_1d(np.asarray(action_steps, dtype=np.int64))
-        self.plans_speeds = self.form in (KRAUSS, ACTION)  # the step takes next speeds (kernels.advance)
+        self.plans_speeds = self.form in (KRAUSS, ACTION, EIDM)  # the step takes next speeds (kernels.advance)
         self.idm_form = FORMS[self.flavour.IDM_FORM]  # the IDM an AV's "idm" controller drives
         # Krauss humans' dawdling: (sigma, seed) of each ring, (2,) or (B, 2) (kernels.Rings.dawdle)
         self.dawdle = np.atleast_2d(np.asarray(dawdle, dtype=float))
@@ -217,16 +219,24 @@ class RingSystem:
         )
 
     # -- the kernels' input: one record ----------------------------------------------------------------------
-    def rings(self, P, t0: int = 0, held=None, cut_ins=None) -> kernels.Rings:
+    def rings(self, P, t0: int = 0, held=None, cut_ins=None, memory=None) -> kernels.Rings:
         """The record every kernel takes (ringsumo.kernels.Rings) for B = P.shape[0] rings under the AVs'
         parameter rows P (B, k, P), from step t0 of the run (where a road's leader profile starts): the one
         place it is built. Complex where P is (a complex step), with an external controller's functions
         compiled for complex numbers. ``held``: humans with an action step, their held accelerations at t0
         ((n,) or (B, n); None: none held, as at insertion). ``cut_ins``: the events (E, 4) of
-        ringsumo.cut_ins ahead of the AVs, every ring the same (None: none)."""
+        ringsumo.cut_ins ahead of the AVs, every ring the same (None: none). ``memory``: EIDM humans, what they
+        remember at t0 (ringsumo.models.eidm's state, (n, WIDTH) or (B, n, WIDTH); None: as inserted on lane 0,
+        for the kernels that read no memory)."""
         B = P.shape[0]
         av = self.controlled_avs
         kind = "complex" if np.iscomplexobj(P) else "real"
+        if kind == "complex" and self.form == EIDM:
+            raise ConfigError(
+                "scenario.sumo.human_model",
+                "EIDM humans run in real numbers only: the complex step and the adjoint do not differentiate them "
+                "(their action points and stop list are discrete); use a gradient-free method (method = global)",
+            )
         safe = self.safety is not None and av.size > 0
         accel, partials = functions(self.controller, self.idm_form, kind, safe)
         if av.size and P.shape[2] == self.layout.P:  # the row's appended inputs, not tuned
@@ -251,6 +261,7 @@ class RingSystem:
             dawdle=_array(np.column_stack([np.broadcast_to(self.dawdle, (B, 2)), np.full(B, float(t0))])),
             action_steps=_array(np.broadcast_to(self.action_steps, (B,)), np.int64),
             held=self._held(B, held, P.dtype),
+            **self._memory(B, memory),
             cut_ins=_array(np.broadcast_to(events, (B,) + events.shape)),
             ctrl_a=accel,
             ctrl_p=partials,
@@ -263,6 +274,16 @@ class RingSystem:
             return np.zeros((B, 0), dtype)
         h = np.zeros(self.n) if held is None else np.asarray(held)
         return _array(np.broadcast_to(h, (B, self.n)), np.result_type(dtype, h.dtype))
+
+    def _memory(self, B: int, memory) -> dict:
+        """The record's EIDM memory (kernels.Rings.eidm0, .eidm): (B, n, WIDTH) for EIDM humans, the working
+        copy a fresh array; (B, 0, WIDTH) for the others."""
+        if self.form != EIDM:
+            none = np.zeros((B, 0, eidm.WIDTH))
+            return {"eidm0": none, "eidm": none}
+        m = eidm.inserted(np.zeros(self.n, np.int64)) if memory is None else np.asarray(memory, dtype=float)
+        m0 = _array(np.broadcast_to(m, (B, self.n, eidm.WIDTH)))
+        return {"eidm0": m0, "eidm": m0.copy()}
 
     def _no_params(self, B: int, dtype=float):
         """Parameter rows for kernels that read none (gaps, command speeds, the leader): empty, of the
@@ -298,11 +319,13 @@ class RingSystem:
         kernels.gaps[self.choice](self.rings(self._no_params(X3.shape[1], dtype)), X3, G)
         return G.reshape(X.shape)
 
-    def kernel_input(self, x, v, p, t0: int = 0, v_prev=None, cut_ins=None):
+    def kernel_input(self, x, v, p, t0: int = 0, v_prev=None, cut_ins=None, memory=None):
         """(record, x (B, n), v (B, n)) for the kernels: state and parameters broadcast to one batch size B
         and to one number type (complex where any of them is). ``v_prev``: the speeds one step before (v), from
         which humans with an action step take their held accelerations, (v - v_prev) / dt as SUMO derives them
-        (None: nothing held). ``cut_ins``: the events ahead of the AVs (ringsumo.cut_ins; None: none)."""
+        (None: nothing held). ``cut_ins``: the events ahead of the AVs (ringsumo.cut_ins; None: none).
+        ``memory``: what EIDM humans remember at the state (:meth:`rings`; None: as just inserted, the lanes read
+        from the positions, :func:`eidm_inserted`)."""
         P, _ = self.layout.expand(p if self.has_controller else None)
         dtype = complex if np.iscomplexobj(P) or np.iscomplexobj(x) or np.iscomplexobj(v) else float
         x2, v2 = (np.atleast_2d(np.asarray(a, dtype=dtype)) for a in (x, v))
@@ -310,7 +333,9 @@ class RingSystem:
         x2, v2 = (_array(np.broadcast_to(a, (B, self.n)), dtype) for a in (x2, v2))
         P = _array(np.broadcast_to(P, (B,) + P.shape[1:]), dtype)
         held = None if v_prev is None else (v2 - np.broadcast_to(np.asarray(v_prev, dtype), (B, self.n))) / self.dt
-        return self.rings(P, t0, held, cut_ins), x2, v2
+        if self.form == EIDM and memory is None:
+            memory = np.stack([eidm_inserted(np.real(x)) for x in x2])
+        return self.rings(P, t0, held, cut_ins, memory), x2, v2
 
     def accel(self, x, v, p=None, t: int = 0):
         """Every vehicle's acceleration [m/s^2] at state (x, v) (shape (n,) or (B, n)) at step t of the run;
@@ -387,14 +412,16 @@ class Horizon:
     """The horizon problem: a system, its start state (x0, v0) ((n,) or (B, n)) and a number of steps. What
     rollouts, the loss, the adjoint and the optimisers take."""
 
-    def __init__(self, system: RingSystem, x0, v0, steps: int, t0: int = 0, v_prev=None, cut_ins=None):
+    def __init__(self, system: RingSystem, x0, v0, steps: int, t0: int = 0, v_prev=None, cut_ins=None, memory=None):
         """``t0``: the step of the run the horizon starts at (where a road's leader profile is read from).
         ``v_prev``: the speeds of the state before (x0, v0), where humans with an action step hold
         accelerations (None: nothing held, as right after insertion). ``cut_ins``: the events (E, 4) of cut-ins
-        ahead of the controlled AVs (ringsumo.cut_ins; None: none)."""
+        ahead of the controlled AVs (ringsumo.cut_ins; None: none). ``memory``: what EIDM humans remember at
+        (x0, v0) (ringsumo.models.eidm's state: the warm-up's, Warmup.memory; None: as just inserted)."""
         self.system = system
         self.x0, self.v0 = np.asarray(x0), np.asarray(v0)
         self.v_prev = None if v_prev is None else np.asarray(v_prev)
+        self.memory = None if memory is None else np.asarray(memory)
         self.steps, self.t0 = int(steps), int(t0)
         self.cut_ins = cut_ins_mod.NO_EVENTS if cut_ins is None else np.asarray(cut_ins, dtype=float)
         at = self.cut_ins[:, 0]
@@ -418,7 +445,7 @@ class Horizon:
     def kernel_input(self, p):
         """(record (ringsumo.kernels.Rings), x0 (B, n), v0 (B, n)) for the kernels under parameters p,
         broadcast to one batch size B and to one number type (complex where p is)."""
-        return self.system.kernel_input(self.x0, self.v0, p, self.t0, self.v_prev, self.cut_ins)
+        return self.system.kernel_input(self.x0, self.v0, p, self.t0, self.v_prev, self.cut_ins, self.memory)
 
     def moved(self, V) -> np.ndarray | None:
         """The vehicle each step's cut-in moved in this horizon's recorded speeds V (ringsumo.cut_ins.moved), what
@@ -430,10 +457,11 @@ class Horizon:
     def _shape(self, out, p_batched):
         return out if (self.batched or p_batched) else out[:, 0] if out.ndim == 3 else out[0]
 
-    def rollout(self, p=None, record: bool = True):
+    def rollout(self, p=None, record: bool = True, memory: bool = False):
         """Recorded states (steps+1, n) or (steps+1, B, n), the initial one included; or (record=False) the
         final (x, v). Positions come back shifted by the geometry (see ringsumo.kernels): compare them
-        modulo L, or use the system's ring_positions."""
+        modulo L, or use the system's ring_positions. ``memory``: also what EIDM humans remember at the final
+        state, (n, WIDTH) or (B, n, WIDTH), as a third value (None for the other human models)."""
         _, p_batched = self.system.layout.expand(p if self.system.has_controller else None)
         p_batched = p_batched or (p is not None and np.ndim(p) == 2)
         rings, x0, v0 = self.kernel_input(p)
@@ -445,10 +473,13 @@ class Horizon:
             soa.rollout[choice](rings, x0, v0, self.steps, X, V, 0, x0.shape[0])
         else:
             kernels.rollout[choice](rings, x0, v0, self.steps, X, V)
+        end = (rings.eidm if (self.batched or p_batched) else rings.eidm[0]) if self.system.form == EIDM else None
         if not record:
             X, V = X[0], V[0]
-            return (X, V) if (self.batched or p_batched) else (X[0], V[0])
-        return self._shape(X, p_batched), self._shape(V, p_batched)
+            out = (X, V) if (self.batched or p_batched) else (X[0], V[0])
+        else:
+            out = self._shape(X, p_batched), self._shape(V, p_batched)
+        return (*out, end) if memory else out
 
 
 AGGREGATES = ("mean", "worst", "cvar")  # how Members joins its problems' losses
@@ -574,20 +605,41 @@ def place_avs(sc: Scenario, v_end_of_warmup) -> np.ndarray:
 class Warmup:
     """The human-only warm-up: its final state hands over to the controller."""
 
-    def __init__(self, x, v, av_idx, min_gap: float, first_collision, v_prev=None):
+    def __init__(self, x, v, av_idx, min_gap: float, first_collision, v_prev=None, memory=None):
         """``v_prev``: the speeds one step before the final state (humans with an action step hold accelerations
-        from them: Horizon); None where nothing is held."""
-        self.x, self.v, self.av_idx, self.v_prev = x, v, av_idx, v_prev
+        from them: Horizon); None where nothing is held. ``memory``: what EIDM humans remember at the final state
+        (Horizon); None for the other human models."""
+        self.x, self.v, self.av_idx, self.v_prev, self.memory = x, v, av_idx, v_prev, memory
         self.min_gap = min_gap
         self.first_collision = first_collision  # (step, vehicle) of the first gap <= 0, if any
 
 
-def warmup_rollout(sc: Scenario, record: bool = False):
-    """The human-only warm-up from the scenario's initial state: recorded (steps+1, n) arrays, or the final state."""
+def eidm_inserted(x) -> np.ndarray:
+    """What EIDM humans remember right after insertion (ringsumo.models.eidm.inserted), each vehicle's lane read
+    from the lane positions x (n,) of the ring's two lanes: the last vehicle's lane 0, and a vehicle one lane on
+    from its follower where its position is behind the follower's. The names of two equal lanes do not matter,
+    only which vehicles share one; exact where no lane between two neighbours is empty (the warm-up starts from
+    the lanes SUMO is given instead: :func:`warmup_rollout`)."""
+    n = len(x)
+    lane = np.zeros(n, np.int64)
+    for i in range(n - 2, -1, -1):
+        lane[i] = (lane[i + 1] + (1 if x[i] < x[i + 1] else 0)) % eidm.LANES
+    return eidm.inserted(lane)
+
+
+def warmup_rollout(sc: Scenario, record: bool = False, memory: bool = False):
+    """The human-only warm-up from the scenario's initial state: recorded (steps+1, n) arrays, or the final state;
+    ``memory``: also what EIDM humans remember at its end (Horizon.rollout), as a third value."""
     system = RingSystem.from_scenario(sc)
     x, v = initial_state(sc)
+    if system.form == EIDM:  # from the insertion on the lanes SUMO's routes give, one rollout (nothing stale)
+        edges = lanes_mod.ring_to_lanes(initial_ring_state(sc)[0], sc.length, sc.sumo_edges)[0]
+        rest = Horizon(system, x, v, sc.warmup_steps, memory=eidm.inserted(edges))
+        out = rest.rollout(record=record, memory=True)
+        return out if memory else out[:2]
     if sc.warmup_steps == 0:
-        return (x[None], v[None]) if record else (x, v)
+        out = (x[None], v[None]) if record else (x, v)
+        return (*out, None) if memory else out
     a = system.step_input(x, v)
     if sc.stale_initial_headway and not system.plans_speeds:
         # the perturbed vehicle's follower still sees the equilibrium headway in the first step (see Scenario)
@@ -598,9 +650,11 @@ def warmup_rollout(sc: Scenario, record: bool = False):
     x1, v1 = kernels.advance_with[system.choice](system._one_ring, 0, x, v, a)
     rest = Horizon(system, x1, v1, sc.warmup_steps - 1, t0=1, v_prev=v)
     if not record:
-        return rest.rollout(record=False)
-    X, V = rest.rollout()
-    return np.concatenate([x[None], X]), np.concatenate([v[None], V])
+        out = rest.rollout(record=False)
+    else:
+        X, V = rest.rollout()
+        out = np.concatenate([x[None], X]), np.concatenate([v[None], V])
+    return (*out, None) if memory else out
 
 
 _WARMUP_CACHE: dict = {}
@@ -628,12 +682,12 @@ def warmup(sc: Scenario) -> Warmup:
     key = warmup_key(sc)
     if key in _WARMUP_CACHE:
         return _WARMUP_CACHE[key]
-    X, V = warmup_rollout(sc, record=True)
+    X, V, memory = warmup_rollout(sc, record=True, memory=True)
     G = RingSystem.from_scenario(sc).gaps(X)
     bad = np.argwhere(G <= 0)
     first = (int(bad[0, 0]), int(bad[0, 1])) if len(bad) else None
     held = V[-2].copy() if len(V) > 1 and sc.human_model == "idm-action" else None
-    w = Warmup(X[-1].copy(), V[-1].copy(), place_avs(sc, V[-1]), float(G.min()), first, held)
+    w = Warmup(X[-1].copy(), V[-1].copy(), place_avs(sc, V[-1]), float(G.min()), first, held, memory)
     if len(_WARMUP_CACHE) > 64:
         _WARMUP_CACHE.clear()
     _WARMUP_CACHE[key] = w
@@ -689,7 +743,9 @@ def horizon_problem(sc: Scenario, controller: str = "none", av_idx=None) -> Hori
     w = warmup(sc)
     system = RingSystem.from_scenario(sc, controller, w.av_idx if av_idx is None else av_idx)
     events = sc.cut_in_events(system.controlled_avs.size)  # ahead of the AVs the controller drives
-    return Horizon(system, w.x, w.v, sc.horizon_steps, t0=sc.warmup_steps, v_prev=w.v_prev, cut_ins=events)
+    return Horizon(
+        system, w.x, w.v, sc.horizon_steps, t0=sc.warmup_steps, v_prev=w.v_prev, cut_ins=events, memory=w.memory
+    )
 
 
 def run(sc: Scenario, controller: str = "none", params=None) -> Run:

@@ -161,14 +161,30 @@ class Scenario:
         simulator reproduces them (the ``sumo`` flavour on the ring); ``idm-action`` (SUMO's IDM deciding every
         :attr:`action_steps` steps, ringsumo.models.action_step) where the [sumo] table gives IDM humans an
         action step and the internal simulator reproduces them (the ``sumo-ballistic`` flavour on the ring: SUMO
-        switches to the ballistic step itself); else ``idm`` (the flavour's IDM form)."""
+        switches to the ballistic step itself); ``eidm`` (SUMO's EIDM, ringsumo.models.eidm) where the [sumo] table
+        runs EIDM humans with their random terms off on the sumo flavours' ring of two lanes (sumo_edges = 2,
+        one lane across, no speed factors or driver state, at least two vehicles: the reference's scope,
+        docs/notes/eidm.md); else ``idm`` (the flavour's IDM form)."""
         if self.geometry != "ring":
             return "idm"
-        if self.sumo.human_model == "krauss" and self.flavour == "sumo":
+        st = self.sumo
+        if st.human_model == "krauss" and self.flavour == "sumo":
             return "krauss"
-        acting = self.sumo.action_step_length is not None
-        if self.sumo.human_model == "idm" and acting and self.flavour == "sumo-ballistic":
+        acting = st.action_step_length is not None
+        if st.human_model == "idm" and acting and self.flavour == "sumo-ballistic":
             return "idm-action"
+        if (
+            st.human_model == "eidm"
+            and not st.eidm_noisy
+            and self.flavour in ("sumo", "sumo-ballistic")
+            and self.sumo_edges == 2
+            and self.n_vehicles >= 2
+            and st.lanes == 1
+            and st.speed_dev == 0
+            and not acting
+            and not st.driver_state
+        ):
+            return "eidm"
         return "idm"
 
     @property
@@ -193,6 +209,15 @@ class Scenario:
             return self.sumo.sigma == 0 and dataclasses.replace(self.sumo, human_model="idm").is_twin
         if self.human_model == "idm-action":
             return dataclasses.replace(self.sumo, action_step_length=None).is_twin
+        if self.human_model == "eidm":  # the rest of the settings the twin's
+            base = SumoSettings()
+            return dataclasses.replace(
+                self.sumo,
+                human_model="idm",
+                eidm_sigma_leader=base.eidm_sigma_leader,
+                eidm_sigma_gap=base.eidm_sigma_gap,
+                eidm_sigma_error=base.eidm_sigma_error,
+            ).is_twin
         return self.sumo.is_twin
 
     def cut_in_events(self, n_av: int) -> np.ndarray:
@@ -620,6 +645,11 @@ def _cut_ins_apply(s: Scenario, need) -> None:
             "cut_ins",
             "cut-ins and humans with an action step do not combine (the held accelerations of the moved leader); "
             "leave it 0",
+        )
+        need(
+            s.human_model != "eidm",
+            "cut_ins",
+            "cut-ins and EIDM humans do not combine (what the moved leader's follower remembers of it); leave it 0",
         )
 
 

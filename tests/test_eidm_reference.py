@@ -1,9 +1,9 @@
 """SUMO 1.28's EIDM with its random terms off (sigmaleader = sigmagap = sigmaerror = 0) is the pure-Python
 reference tests/eidm_reference.py to the bit: every vehicle's lane, lane position and speed at every step of real
-libsumo runs, from SUMO's state after insertion on. On the sumo-twin ring, on a dense ring in stop-and-go (stops,
-drive-offs after long waits, the stop lines evaluated again: docs/notes/eidm.md §8) under the Euler and the
-ballistic step, and on a sparse ring, where a lane is empty and the look-ahead meets a vehicle's back only or its
-own lane again (§5.4)."""
+libsumo runs, from SUMO's state after insertion on; and so is the internal simulator's EIDM (ringsumo.models.eidm).
+On the sumo-twin ring, on a dense ring in stop-and-go (stops, drive-offs after long waits, the stop lines evaluated
+again: docs/notes/eidm.md §8) under the Euler and the ballistic step, and on a sparse ring, where a lane is empty
+and the look-ahead meets a vehicle's back only or its own lane again (§5.4)."""
 
 import xml.etree.ElementTree as ET
 
@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from eidm_reference import STARTUP_WAIT_MS, Ring, Trajectory, VType, run
 
+from ringsumo.ring import warmup_rollout
 from ringsumo.scenario import BUILTINS, Scenario, scenario_from_dict
 from ringsumo.sumo import netgen
 from ringsumo.sumo.runner import SumoRing
@@ -114,6 +115,10 @@ def test_sumo_eidm_is_the_reference_to_the_bit(case, tmp_path):
         and np.array_equal(ref.speeds, sumo.speeds)
     )
     assert same, first_difference(ref, sumo)
+    # and the internal simulator's EIDM (ringsumo.models.eidm) is SUMO's over the whole run too
+    X, V, memory = warmup_rollout(sc.replace(warmup_steps=steps, horizon_steps=1), record=True, memory=True)
+    assert np.array_equal(X, sumo.positions) and np.array_equal(V, sumo.speeds)
+    assert np.array_equal(memory[:, 0], sumo.lanes[-1])
     V = sumo.speeds
     if case.startswith("dense"):  # the stop-and-go ran: stops, and drive-offs after waits that hold a start
         drive_off = (V[:-1] == 0.0) & (V[1:] > 0.0)

@@ -154,6 +154,12 @@ class EnvConfig:
             name = next(iter(unknown))
             raise ConfigError(name, f"is not an environment option; the options are {', '.join(OPTIONS)}")
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(str(scenario))
+        if sc.human_model == "eidm":  # (a start state would have to carry their memory: ringsumo.models.eidm)
+            raise ConfigError(
+                "scenario.sumo.human_model",
+                "the environments do not run EIDM humans (an episode's start would need what they remember); "
+                "use idm or krauss",
+            )
         if obs not in OBSERVATIONS:
             raise ConfigError("obs", f"must be one of {', '.join(OBSERVATIONS)} (got {obs!r})")
         if reward not in REWARDS:

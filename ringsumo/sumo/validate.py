@@ -26,11 +26,12 @@ AGREEMENT_TOL = 1e-6  # [m] and [m/s]: what "the same trajectories" means for th
 def internal_full_run(sc: Scenario, controller: str, params):
     """Warm-up and horizon recorded in full, exactly as the internal simulator runs them (without the scenario's
     cut-ins, ringsumo.cut_ins: SUMO has its own lane changes, and this run is what SUMO's is compared with)."""
-    Xw, Vw = warmup_rollout(sc, record=True)
+    Xw, Vw, memory = warmup_rollout(sc, record=True, memory=True)  # (what EIDM humans remember at its end)
     av_idx = place_avs(sc, Vw[-1])
     system = RingSystem.from_scenario(sc, controller, av_idx)
     v_prev = Vw[-2] if len(Vw) > 1 else None  # (humans with an action step hold accelerations from it)
-    Xh, Vh = Horizon(system, Xw[-1], Vw[-1], sc.horizon_steps, t0=sc.warmup_steps, v_prev=v_prev).rollout(params)
+    h = Horizon(system, Xw[-1], Vw[-1], sc.horizon_steps, t0=sc.warmup_steps, v_prev=v_prev, memory=memory)
+    Xh, Vh = h.rollout(params)
     return np.concatenate([Xw, Xh[1:]]), np.concatenate([Vw, Vh[1:]]), av_idx, system
 
 
