@@ -373,17 +373,19 @@ def accelerations(flavour, form, geo):
                 a[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt, sigma, r)[0]
         elif geo == LANES and form == EIDM:  # planMove of every human, then finalizeSpeed (see ringsumo.models.eidm)
             S, now, ballistic = rings.eidm[b], eidm_now(rings, b, t), flavour == SUMO_BALLISTIC
-            eidm.rearmost(x, S, far)  # (far[0], far[1]: each lane's rearmost vehicle; n >= 2, Scenario)
+            rear = eidm.rearmost(x, S)  # each lane's rearmost vehicle, as the step begins
             for i in range(n):
                 j = i - 1 if i > 0 else n - 1
                 g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
                 if not is_av(av, i):
-                    a[i] = eidm.plan(x, v, S, far, i, hp[i], length, lane, dt, now, ballistic)
+                    h = (hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])  # (a tuple: see eidm.rearmost)
+                    a[i] = eidm.plan(x, v, S, rear, i, h, length, lane, dt, now, ballistic)
             for i in range(n):  # (after every plan: a finalizeSpeed reads only its own vehicle)
                 if not is_av(av, i):
-                    eidm.startup_clock(S, i, a[i], v[i], dt, hp[i, 3])
+                    h = (hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
+                    eidm.startup_clock(S, i, a[i], v[i], dt, h[3])
                     u = eidm.finalize(
-                        x, v, S, far, i, hp[i], length, lane, dt, now, ballistic, a[i], krauss.EMERGENCY_DECEL
+                        x, v, S, rear, i, h, length, lane, dt, now, ballistic, a[i], krauss.EMERGENCY_DECEL
                     )
                     a[i] = eidm.speed_floor(u, dt)
         elif geo == LANES and form == ACTION and held_step:  # between decisions: the held accelerations, no leader

@@ -125,15 +125,17 @@ def brake_gap(speed, headway, decel, ts, ballistic):
 
 # -- who is where (§5.4): the ring's order gives every neighbour; no vehicle overtakes ---------------------------
 @njit
-def rearmost(x, S, rear):
-    """rear[l] = the rearmost vehicle with its front on lane l (the lowest index on a tie), -1 for none."""
-    rear[0] = -1
-    rear[1] = -1
+def rearmost(x, S):
+    """(rear[0], rear[1]): the rearmost vehicle with its front on each lane (the lowest index on a tie), -1 for
+    none. A tuple, not an array: each call below that takes an array counts a reference to it."""
+    r0, r1 = -1, -1
     for i in range(x.shape[0]):
-        ln = int(S[i, LANE])
-        r = rear[ln]
-        if r < 0 or x[i] < x[r]:
-            rear[ln] = i
+        if S[i, LANE] == 0.0:
+            if r0 < 0 or x[i] < x[r0]:
+                r0 = i
+        elif r1 < 0 or x[i] < x[r1]:
+            r1 = i
+    return r0, r1
 
 
 @njit
@@ -225,11 +227,13 @@ def _desired_gap(speed, lead, gap, rmg, tau, min_gap, accel, two_sqrt_ab, ts):
 
 
 @njit
-def _iidm(speed, s, gap, v0, accel, decel, delta):
+def _iidm(speed, s, gap, v0, accel, decel, delta, ego, ego_pow):
     """The improved IDM's acceleration (§6.3) at desired gap s and gap ``gap``; v0 is _v's MAX2(EPS, v0). A
-    zero in a divisor gives C's inf or nan (the kernels' error model), as SUMO's arithmetic does."""
+    zero in a divisor gives C's inf or nan (the kernels' error model), as SUMO's arithmetic does. ``ego_pow`` is
+    (ego / v0)^delta, computed once a vehicle and step: most calls are at the own speed ego (C's pow is most
+    of a step's cost, and a pure function: the same bits)."""
     if speed <= v0:
-        free = accel * (1.0 - (speed / v0) ** delta)
+        free = accel * (1.0 - (ego_pow if speed == ego else (speed / v0) ** delta))
         if s >= gap:
             return accel * (1.0 - (s * s) / (gap * gap))
         return free * (1.0 - (s / gap) ** ((2 * accel) / free))  # free = +0 at v0: the exponent +inf
@@ -265,11 +269,12 @@ def _cah(x, v, S, rear, i, ego, speed, lead, gap, s, acc, rmg, accel, decel, len
 
 
 @njit
-def _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, ego, pred, rmg, current):
+def _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, ego, pred, rmg, current, ego_pow):
     """One call of EIDM's speed function, its one sub-iteration (stepping = dt: §6.1, §6.2): followSpeed (rmg:
     respect minGap, a leader at ``pred``) and stopSpeed (not rmg, pred 0) alike. A ``current`` call (usage
     CURRENT; else CURRENT_WAIT, the stop lines) updates the step's bookkeeping (§6.5) and reads it back: its
-    result depends on the calls before it. hp: vehicle i's (v0, tau, minGap, accel, decel, delta)."""
+    result depends on the calls before it. ``ego_pow``: (ego / max(EPS, v0))^delta (:func:`_iidm`). hp: vehicle
+    i's (v0, tau, minGap, accel, decel, delta), a tuple; rear: :func:`rearmost`."""
     v0_, tau, min_gap, accel, decel, delta = hp[0], hp[1], hp[2], hp[3], hp[4], hp[5]
     two_sqrt_ab = 2 * np.sqrt(accel * decel)
     v0 = max2(EPS, v0_)
@@ -291,13 +296,13 @@ def _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, ego, pred, rmg, curre
     else:  # an action point (or a stop-line call): what the vehicle sees now
         est_speed, est_lead, est_gap, est_rmg = ego, lead_speed, gap, rmg
     s = _desired_gap(est_speed, est_lead, est_gap, est_rmg, tau, min_gap, accel, two_sqrt_ab, ts)
-    acc = _iidm(est_speed, s, est_gap, v0, accel, decel, delta)
+    acc = _iidm(est_speed, s, est_gap, v0, accel, decel, delta, ego, ego_pow)
     wanted = (max2(0.0, est_speed + acc * ts) - est_speed) / ts
     would = 0.0
     if current:  # the wish without the reaction time (no small-gap fix)
         ws = max2(0.0, ego * tau + ego * (ego - lead_speed) / two_sqrt_ab)
         ws += (min_gap + POS_ACC_EPS) if rmg else ((0.05 + 0.20 * max2(0.25, accel)) + POS_ACC_EPS)
-        would = _iidm(ego, ws, gap, v0, accel, decel, delta)
+        would = _iidm(ego, ws, gap, v0, accel, decel, delta, ego, ego_pow)
         would = (max2(0.0, ego + would * ts) - ego) / ts
     binding = S[i, MINACCEL] > wanted - EPS  # (the minaccel before this call's update)
     leader_acc = EPS
@@ -346,6 +351,7 @@ def plan(x, v, S, rear, i, hp, length, L, ts, now, ballistic):
     v_min_comfortable = min_next_speed(vi, decel, ts, ballistic)
     vv = max_v  # maximumLaneSpeedCF: EIDM plans from maxNextSpeed, not the lane's limit
     dist = max_v * ts + brake_gap(max_v, tau, decel, ts, ballistic)
+    ego_pow = (vi / max2(EPS, v0)) ** hp[5]
     brake_dist = brake_gap(vi, 0.0, decel, ts, ballistic)
     seen = L - x[i]
     seen_non_internal = 0.0
@@ -354,14 +360,14 @@ def plan(x, v, S, rear, i, hp, length, L, ts, now, ballistic):
     while True:
         gap2pred, j = lane_leader(x, S, rear, i, k, seen, min_gap, length, L)
         if j >= 0:
-            vv = min2(vv, _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, vi, v[j], True, True))
+            vv = min2(vv, _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, vi, v[j], True, True, ego_pow))
         stop_line = STOP_LINE_GAP
         if seen >= brake_dist:
             stop_line = min2(stop_line, seen - brake_dist)
         stop_line = max2(POSITION_EPS, stop_line)
         stop_dist = max2(0.0, seen - stop_line)
         request = vv > eps_speed
-        v_wait = min2(vv, _v(x, v, S, rear, i, hp, length, L, ts, now, stop_dist, vi, 0.0, False, False))
+        v_wait = min2(vv, _v(x, v, S, rear, i, hp, length, L, ts, now, stop_dist, vi, 0.0, False, False, ego_pow))
         if not decided:  # §7: the last link's pass speed, or the first link without a request's wait speed
             if request:
                 v_safe = vv
@@ -374,7 +380,7 @@ def plan(x, v, S, rear, i, hp, length, L, ts, now, ballistic):
             raise ValueError(
                 "EIDM: freeSpeed's braking branch (a vehicle faster than the lane's limit) is not reproduced"
             )
-        free = _v(x, v, S, rear, i, hp, length, L, ts, now, FREE_GAP, vi, v0, True, True)
+        free = _v(x, v, S, rear, i, hp, length, L, ts, now, FREE_GAP, vi, v0, True, True, ego_pow)
         vv = min2(max2(free, v_min_comfortable - EPS), vv)
         seen_non_internal += L
         seen += L
@@ -424,10 +430,11 @@ def finalize(x, v, S, rear, i, hp, length, L, ts, now, ballistic, v_pos, emergen
     v_pos_ = v_pos
     expected = old_v + S[i, REALACC] * ts
     if (v_pos <= HALTING_SPEED and v_pos <= old_v) or not (v_pos > expected - EPS and v_pos < expected + EPS):
+        ego_pow = (old_v / max2(EPS, v0)) ** hp[5]
         for e in range(int(S[i, N_STOP])):  # the binding stop line whose speed was taken: a call with full effect
             acc, gap = S[i, STOPS + 2 * e], S[i, STOPS + 2 * e + 1]
             if v_pos > old_v + acc * ts - EPS and v_pos < old_v + acc * ts + EPS:
-                v_pos_ = _v(x, v, S, rear, i, hp, length, L, ts, now, gap, old_v, 0.0, False, True)
+                v_pos_ = _v(x, v, S, rear, i, hp, length, L, ts, now, gap, old_v, 0.0, False, True, ego_pow)
     if ballistic:
         lo, lo_e = old_v - decel * ts, old_v - emergency_decel * ts
     else:
