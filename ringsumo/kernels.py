@@ -335,6 +335,28 @@ def holds(form, rings, b, t):
     return False
 
 
+@njit(inline="always")
+def eidm_humans(S, x, v, a, g, hp, av, length, lane, dt, now, flavour):
+    """EIDM humans' next speeds a[i] on SUMO's lanes (every vehicle's gap g[i]; the AVs av left to the caller):
+    planMove of every human from the state as the step begins, then each one's finalizeSpeed, its memory S
+    updated (ringsumo.models.eidm)."""
+    n = x.shape[0]
+    ballistic = flavour == SUMO_BALLISTIC
+    rear = eidm.rearmost(x, S)  # each lane's rearmost vehicle, as the step begins
+    for i in range(n):
+        j = i - 1 if i > 0 else n - 1
+        g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
+        if not is_av(av, i):
+            h = (hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])  # (a tuple: see eidm.rearmost)
+            a[i] = eidm.plan(x, v, S, rear, i, h, length, lane, dt, now, ballistic)
+    for i in range(n):  # (after every plan: a finalizeSpeed reads only its own vehicle)
+        if not is_av(av, i):
+            h = (hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
+            eidm.startup_clock(S, i, a[i], v[i], dt, h[3])
+            u = eidm.finalize(x, v, S, rear, i, h, length, lane, dt, now, ballistic, a[i], krauss.EMERGENCY_DECEL)
+            a[i] = eidm.speed_floor(u, dt)
+
+
 # -- the large helpers, built per choice: inline factories, bound into each kernel through its calls ------------
 # the form's IDM bound per choice (ringsumo.models.idm says why, above idm_of)
 @specialise(check_choice, calls={"idm": idm}, what="the accelerations (inlined)", inline="always")
@@ -371,23 +393,8 @@ def accelerations(flavour, form, geo):
                 g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
                 r = krauss.uniform(seed, step, i) if sigma > 0.0 else 0.0
                 a[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt, sigma, r)[0]
-        elif geo == LANES and form == EIDM:  # planMove of every human, then finalizeSpeed (see ringsumo.models.eidm)
-            S, now, ballistic = rings.eidm[b], eidm_now(rings, b, t), flavour == SUMO_BALLISTIC
-            rear = eidm.rearmost(x, S)  # each lane's rearmost vehicle, as the step begins
-            for i in range(n):
-                j = i - 1 if i > 0 else n - 1
-                g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
-                if not is_av(av, i):
-                    h = (hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])  # (a tuple: see eidm.rearmost)
-                    a[i] = eidm.plan(x, v, S, rear, i, h, length, lane, dt, now, ballistic)
-            for i in range(n):  # (after every plan: a finalizeSpeed reads only its own vehicle)
-                if not is_av(av, i):
-                    h = (hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
-                    eidm.startup_clock(S, i, a[i], v[i], dt, h[3])
-                    u = eidm.finalize(
-                        x, v, S, rear, i, h, length, lane, dt, now, ballistic, a[i], krauss.EMERGENCY_DECEL
-                    )
-                    a[i] = eidm.speed_floor(u, dt)
+        elif geo == LANES and form == EIDM:  # planMove of every human, then finalizeSpeed (ringsumo.models.eidm)
+            eidm_humans(rings.eidm[b], x, v, a, g, hp, av, length, lane, dt, eidm_now(rings, b, t), flavour)
         elif geo == LANES and form == ACTION and held_step:  # between decisions: the held accelerations, no leader
             for i in range(n):
                 j = i - 1 if i > 0 else n - 1

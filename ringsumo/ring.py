@@ -152,7 +152,7 @@ class RingSystem:
             sc.vehicle_length,
             sc.flavour,
             geometry or cls.geometry_of(sc),
-            sc.human_table(),
+            sc.internal_human_table(),
             av_idx,
             controller,
             sc.av_policy == "per-av",
@@ -196,7 +196,7 @@ class RingSystem:
         lead = first.geo.lead_profile(first)
         if lead is not None and any(not np.array_equal(sc.geo.lead_profile(sc), lead) for sc in scenarios):
             raise ConfigError("scenario.leader_profile", "must be the same in a batch (one leader drives them all)")
-        hp = np.stack([sc.human_table() for sc in scenarios])
+        hp = np.stack([sc.internal_human_table() for sc in scenarios])
         geo = cls.geometry_of(first, [sc.length for sc in scenarios])
         return cls(
             first.n_vehicles,

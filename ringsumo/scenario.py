@@ -26,7 +26,7 @@ from .fields import Field, Rule, When, check_rules, check_table
 from .geometry import GEOMETRIES, LEADER_PROFILES, Geometry
 from .io import read_toml
 from .models.energy import CLASSES as EMISSION_CLASSES
-from .sumo_settings import SUMO_FIELDS, SumoSettings, settings_from_dict, to_toml_lines
+from .sumo_settings import SPEED_FACTOR_CUTOFF, SUMO_FIELDS, SumoSettings, settings_from_dict, to_toml_lines
 
 FLAVOURS = tuple(_FLAVOUR_MODULES)  # the flavours' names, from their one registry (ringsumo.dynamics)
 # [-] the most warm-up or horizon steps: 29 days at 0.25 s. Recorded runs hold every state (41 vehicles: 6.6 GB
@@ -298,6 +298,34 @@ class Scenario:
                     table[:, j] *= 1.0 + rng.uniform(-spread[f], spread[f], self.n_vehicles)
         for f, values in self.human_per_vehicle:
             table[:, HUMAN_FIELDS.index(f)] = values
+        return table
+
+    @property
+    def speed_factors(self) -> np.ndarray:
+        """(n,) each vehicle's desired-speed factor [-] in the internal simulator: 1 for every vehicle unless the
+        [sumo] table's speed_dev draws them in SUMO (normc(1, speed_dev, 0.2, 2), ringsumo.sumo.vtypes). Then the
+        internal simulator draws its own from the same distribution (a normal, drawn again where it falls outside
+        the bounds, rounded to four decimals as SUMO's are), by a generator seeded by the [sumo] seed: one seed
+        names one run of each simulator, as for Krauss's dawdling (:attr:`dawdle`); the draws differ, the
+        distribution is SUMO's (tests/test_speed_factors.py)."""
+        n, dev = self.n_vehicles, float(self.sumo.speed_dev)
+        if dev == 0:
+            return np.ones(n)
+        lo, hi = SPEED_FACTOR_CUTOFF
+        rng = np.random.default_rng([int(self.sumo.seed), 0x5F])  # (its own stream: not human_variation's)
+        f = rng.normal(1.0, dev, n)
+        while np.any((f < lo) | (f > hi)):
+            bad = (f < lo) | (f > hi)
+            f[bad] = rng.normal(1.0, dev, int(bad.sum()))
+        return np.round(f, 4)  # (SUMO's factors have four decimals: libsumo's getSpeedFactor)
+
+    def internal_human_table(self) -> np.ndarray:
+        """:meth:`human_table` as the internal simulator drives it: each vehicle's desired speed v0 times its
+        :attr:`speed_factors` (SUMO's desired speed under a speed factor f: min(maxSpeed, f min(lane speed,
+        desiredMaxSpeed)) = f v0 with the vTypes ringsumo writes). The SUMO files take :meth:`human_table`."""
+        table = self.human_table()
+        if self.sumo.speed_dev > 0:
+            table[:, 0] = table[:, 0] * self.speed_factors
         return table
 
     def replace(self, **changes: Any) -> "Scenario":
