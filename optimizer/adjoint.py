@@ -387,9 +387,10 @@ def loss_and_grad_rings(flavour, form, geo):
 
 def differentiates(problem) -> bool:
     """Whether the adjoint runs this problem (a Horizon, or Members: every member's): not where the humans are
-    EIDM's (ringsumo.models.eidm has no partials)."""
+    EIDM's (ringsumo.models.eidm has no partials). A problem of another family (the calibration's, which has
+    its own adjoint) does."""
     problems = getattr(problem, "problems", [problem])
-    return all(q.system.form != EIDM for q in problems)
+    return all(getattr(q, "system", None) is None or q.system.form != EIDM for q in problems)
 
 
 def loss_and_grad(problem, p, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB) -> GradientResult:
