@@ -31,6 +31,9 @@ CASES = {
     "dense-ballistic": ({**DENSE, "flavour": "sumo-ballistic"}, 2000, "ballistic"),
     "sparse": (SPARSE, 1500, "euler"),  # an empty lane: the look-ahead meets a back only, or its own lane again
 }
+# the ballistic step's EIDM kernels compile for the slow suite only, which runs that step's libsumo runs in full
+# (tests/test_eidm_reference.py): the quick suite runs the Euler step
+BALLISTIC = pytest.mark.slow
 
 
 def scenario(changes=None, warmup=0, horizon=10, sumo=None):
@@ -47,7 +50,7 @@ def reference(sc, steps, method):
     return run(vtype, Ring(sc.length / sc.sumo_edges, sc.dt, method), lanes, pos, v, steps)
 
 
-@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("case", [pytest.param(c, marks=BALLISTIC) if "ballistic" in c else c for c in CASES])
 def test_the_internal_eidm_is_the_reference_to_the_bit(case):
     changes, steps, method = CASES[case]
     sc = scenario(changes, warmup=steps)
@@ -75,7 +78,7 @@ def test_the_memory_carries_from_the_warmup_into_the_horizon():
 
 @pytest.mark.parametrize(
     ("changes", "controller"),
-    [({}, "fs"), ({**DENSE, "flavour": "sumo-ballistic"}, "pi")],
+    [({}, "fs"), (DENSE, "pi"), pytest.param({**DENSE, "flavour": "sumo-ballistic"}, "pi", marks=BALLISTIC)],
 )
 def test_the_internal_eidm_reproduces_sumo_with_avs(changes, controller, tmp_path):
     sc = scenario(changes, warmup=800, horizon=1200)
