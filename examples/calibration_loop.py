@@ -20,6 +20,7 @@ calibration (results.json, calibration.png, calibrated.toml), both optimisations
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import subprocess
@@ -43,6 +44,15 @@ def observed_scenario(human_model: str, warmup_steps: int, horizon_steps: int, s
     sumo = ringsumo.load_scenario(base, **fields).sumo
     name = f"ring-{human_model}" + (f"-reaction{reaction_s:g}s" if reaction_s else "")
     return base.replace(name=name, warmup_steps=warmup_steps, horizon_steps=horizon_steps, sumo=sumo)
+
+
+def internal_idm(sc):
+    """``sc`` with its internal humans the IDM the calibration fits (ringsumo.calibration fits the flavour's IDM
+    form), not SUMO's EIDM, which the internal simulator would otherwise run for an EIDM [sumo] table
+    (Scenario.human_model): the loop asks what calibrating the internal IDM buys, in SUMO's setting."""
+    if sc.sumo.human_model != "eidm":
+        return sc
+    return sc.replace(sumo=dataclasses.replace(sc.sumo, human_model="idm"))
 
 
 def cli(*args) -> None:
@@ -100,7 +110,7 @@ def main(argv=None) -> int:
     # 3. FS optimised on the calibrated scenario and on the uncalibrated twin (the internal simulator)
     fits = {}
     for name, scen in (("calibrated", calibrated), ("uncalibrated twin", sc)):
-        o = ringsumo.optimize(scen, "fs", method="global", budget=budget, seed=0)
+        o = ringsumo.optimize(internal_idm(scen), "fs", method="global", budget=budget, seed=0)
         fits[name] = o
         print(f"FS on the {name} scenario: {dict(zip(o.param_names, np.round(o.x, 4), strict=True))}", flush=True)
 

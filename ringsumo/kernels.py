@@ -156,6 +156,9 @@ class Rings(NamedTuple):
     # eidm.WIDTH) for the other human models, which remember nothing
     eidm0: np.ndarray  # (B, n, eidm.WIDTH) or (B, 0, eidm.WIDTH)
     eidm: np.ndarray  # the same shape
+    # (B, 3) EIDM humans' random terms: sigmaleader, sigmagap, sigmaerror (their numbers seeded by dawdle's seed;
+    # all 0: SUMO's deterministic EIDM, to the bit)
+    eidm_noise: np.ndarray
     # cut-ins ahead of the AVs (ringsumo.cut_ins): each ring's events, one a row (step of the record, the AV's slot
     # q in av, the gap [m] the cutter leaves, its speed over the AV's [m/s]), at distinct steps; (B, 0, 4): none
     cut_ins: np.ndarray  # (B, E, 4)
@@ -336,11 +339,13 @@ def holds(form, rings, b, t):
 
 
 @njit(inline="always")
-def eidm_humans(S, x, v, a, g, hp, av, length, lane, dt, now, flavour):
+def eidm_humans(S, x, v, a, g, hp, av, length, lane, dt, now, flavour, noise, seed, step):
     """EIDM humans' next speeds a[i] on SUMO's lanes (every vehicle's gap g[i]; the AVs av left to the caller):
     planMove of every human from the state as the step begins, then each one's finalizeSpeed, its memory S
-    updated (ringsumo.models.eidm)."""
+    updated (ringsumo.models.eidm). ``noise``: (sigmaleader, sigmagap, sigmaerror), their numbers drawn by
+    ``seed`` at the run's step ``step``."""
     n = x.shape[0]
+    sig = (noise[0], noise[1], noise[2])
     ballistic = flavour == SUMO_BALLISTIC
     rear = eidm.rearmost(x, S)  # each lane's rearmost vehicle, as the step begins
     for i in range(n):
@@ -348,12 +353,13 @@ def eidm_humans(S, x, v, a, g, hp, av, length, lane, dt, now, flavour):
         g[i] = lanes.leader_gap(x[i], x[j], lane, length, hp[i, 2])
         if not is_av(av, i):
             h = (hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])  # (a tuple: see eidm.rearmost)
-            a[i] = eidm.plan(x, v, S, rear, i, h, length, lane, dt, now, ballistic)
+            a[i] = eidm.plan(x, v, S, rear, i, h, length, lane, dt, now, ballistic, sig)
     for i in range(n):  # (after every plan: a finalizeSpeed reads only its own vehicle)
         if not is_av(av, i):
             h = (hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
             eidm.startup_clock(S, i, a[i], v[i], dt, h[3])
-            u = eidm.finalize(x, v, S, rear, i, h, length, lane, dt, now, ballistic, a[i], krauss.EMERGENCY_DECEL)
+            e = krauss.EMERGENCY_DECEL
+            u = eidm.finalize(x, v, S, rear, i, h, length, lane, dt, now, ballistic, a[i], e, sig, seed, step)
             a[i] = eidm.speed_floor(u, dt)
 
 
@@ -394,7 +400,11 @@ def accelerations(flavour, form, geo):
                 r = krauss.uniform(seed, step, i) if sigma > 0.0 else 0.0
                 a[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt, sigma, r)[0]
         elif geo == LANES and form == EIDM:  # planMove of every human, then finalizeSpeed (ringsumo.models.eidm)
-            eidm_humans(rings.eidm[b], x, v, a, g, hp, av, length, lane, dt, eidm_now(rings, b, t), flavour)
+            seed, step = int(re(rings.dawdle[b, 1])), int(re(rings.dawdle[b, 2])) + t
+            now = eidm_now(rings, b, t)
+            eidm_humans(
+                rings.eidm[b], x, v, a, g, hp, av, length, lane, dt, now, flavour, rings.eidm_noise[b], seed, step
+            )
         elif geo == LANES and form == ACTION and held_step:  # between decisions: the held accelerations, no leader
             for i in range(n):
                 j = i - 1 if i > 0 else n - 1

@@ -89,6 +89,7 @@ class RingSystem:
         dawdle=(0.0, 0.0),
         ttc: tuple[float, float] = (0.0, 1.5),
         action_steps=1,
+        eidm_noise=(0.0, 0.0, 0.0),
     ):
         """``energy_weight`` [1/g] and ``emission_class``: the loss's energy term (Scenario.energy_weight).
         ``safety``: (b [m/s^2], s [m], tau [s]) of the safety layer round the controller (Scenario.safety,
@@ -96,7 +97,8 @@ class RingSystem:
         hard-braking term (Scenario.brake_weight, brake_decel); ``ttc``: (weight [m^2/s^4], threshold [s]) of its
         time-to-collision term (Scenario.ttc_weight, ttc_min). ``action_steps``: the steps between the humans'
         decisions (Scenario.action_steps; one per ring or one for all), read where ``human_model`` is
-        ``idm-action``."""
+        ``idm-action``. ``eidm_noise``: EIDM humans' (sigmaleader, sigmagap, sigmaerror) (Scenario.eidm_noise; (3,)
+        or (B, 3)), their numbers seeded by ``dawdle``'s seed."""
         self.safety = None if safety is None else tuple(float(x) for x in safety)
         self.n, self.dt, self.vehicle_length = int(n), float(dt), float(vehicle_length)
         # the record's energy field (kernels.Rings.energy): the fuel's weight, the class's fuel row, then the
@@ -118,6 +120,7 @@ class RingSystem:
         self.idm_form = FORMS[self.flavour.IDM_FORM]  # the IDM an AV's "idm" controller drives
         # Krauss humans' dawdling: (sigma, seed) of each ring, (2,) or (B, 2) (kernels.Rings.dawdle)
         self.dawdle = np.atleast_2d(np.asarray(dawdle, dtype=float))
+        self.eidm_noise = np.atleast_2d(np.asarray(eidm_noise, dtype=float))
         self.geometry = geometry
         hp = np.asarray(humans, dtype=float)  # (n, 6) or (B, n, 6): v0, T, s0, a, b, delta per vehicle
         self.humans = _array(hp[None] if hp.ndim == 2 else hp)
@@ -164,6 +167,7 @@ class RingSystem:
             sc.dawdle,
             (sc.ttc_weight, sc.ttc_min),
             sc.action_steps,
+            sc.eidm_noise,
         )
 
     @classmethod
@@ -216,6 +220,7 @@ class RingSystem:
             [sc.dawdle for sc in scenarios],
             (first.ttc_weight, first.ttc_min),
             [sc.action_steps for sc in scenarios],
+            [sc.eidm_noise for sc in scenarios],
         )
 
     # -- the kernels' input: one record ----------------------------------------------------------------------
@@ -262,6 +267,7 @@ class RingSystem:
             action_steps=_array(np.broadcast_to(self.action_steps, (B,)), np.int64),
             held=self._held(B, held, P.dtype),
             **self._memory(B, memory),
+            eidm_noise=_array(np.broadcast_to(self.eidm_noise, (B, 3))),
             cut_ins=_array(np.broadcast_to(events, (B,) + events.shape)),
             ctrl_a=accel,
             ctrl_p=partials,

@@ -162,9 +162,10 @@ class Scenario:
         :attr:`action_steps` steps, ringsumo.models.action_step) where the [sumo] table gives IDM humans an
         action step and the internal simulator reproduces them (the ``sumo-ballistic`` flavour on the ring: SUMO
         switches to the ballistic step itself); ``eidm`` (SUMO's EIDM, ringsumo.models.eidm) where the [sumo] table
-        runs EIDM humans with their random terms off on the sumo flavours' ring of two lanes (sumo_edges = 2,
-        one lane across, no speed factors or driver state, at least two vehicles: the reference's scope,
-        docs/notes/eidm.md); else ``idm`` (the flavour's IDM form)."""
+        runs EIDM humans on the sumo flavours' ring of two lanes (sumo_edges = 2, one lane across, no speed
+        factors or driver state, at least two vehicles: the reference's scope, docs/notes/eidm.md), SUMO's to the
+        bit with their random terms off and in distribution with them on (:attr:`eidm_noise`); else ``idm``
+        (the flavour's IDM form)."""
         if self.geometry != "ring":
             return "idm"
         st = self.sumo
@@ -175,7 +176,6 @@ class Scenario:
             return "idm-action"
         if (
             st.human_model == "eidm"
-            and not st.eidm_noisy
             and self.flavour in ("sumo", "sumo-ballistic")
             and self.sumo_edges == 2
             and self.n_vehicles >= 2
@@ -202,6 +202,17 @@ class Scenario:
         return (float(self.sumo.sigma) if self.human_model == "krauss" else 0.0, float(self.sumo.seed))
 
     @property
+    def eidm_noise(self) -> tuple[float, float, float]:
+        """EIDM humans' random terms in the internal simulator (ringsumo.models.eidm): the [sumo] table's
+        (eidm_sigma_leader, eidm_sigma_gap, eidm_sigma_error) where :attr:`human_model` is ``eidm``, their numbers
+        drawn by a generator of their own seeded by the [sumo] seed (they agree with SUMO's in distribution);
+        zeros otherwise."""
+        st = self.sumo
+        if self.human_model != "eidm":
+            return (0.0, 0.0, 0.0)
+        return (float(st.eidm_sigma_leader), float(st.eidm_sigma_gap), float(st.eidm_sigma_error))
+
+    @property
     def twin(self) -> bool:
         """SUMO's humans drive exactly as the internal simulator's (seeds aside): SUMO's IDM with the twin's
         settings, or Krauss with sigma 0 where the internal simulator runs Krauss (:attr:`human_model`)."""
@@ -209,7 +220,9 @@ class Scenario:
             return self.sumo.sigma == 0 and dataclasses.replace(self.sumo, human_model="idm").is_twin
         if self.human_model == "idm-action":
             return dataclasses.replace(self.sumo, action_step_length=None).is_twin
-        if self.human_model == "eidm":  # the rest of the settings the twin's
+        if self.human_model == "eidm":  # no random term, the rest of the settings the twin's
+            if self.sumo.eidm_noisy:
+                return False
             base = SumoSettings()
             return dataclasses.replace(
                 self.sumo,

@@ -91,8 +91,9 @@ def test_the_internal_eidm_reproduces_sumo_with_avs(changes, controller, tmp_pat
 def test_eidm_is_the_internal_model_only_where_it_is_reproduced():
     assert scenario().human_model == "eidm" and scenario().twin
     assert scenario({"flavour": "sumo-ballistic"}).human_model == "eidm"
-    noisy = scenario(sumo={"eidm_sigma_gap": 0.1})  # SUMO draws: the internal IDM, no twin
-    assert noisy.human_model == "idm" and not noisy.twin
+    noisy = scenario(sumo={"eidm_sigma_gap": 0.1})  # SUMO draws: the internal EIDM draws its own, no twin
+    assert noisy.human_model == "eidm" and not noisy.twin and noisy.eidm_noise == (0.0, 0.1, 0.0)
+    assert scenario().eidm_noise == (0.0, 0.0, 0.0)
     for changes in ({"flavour": "forward-euler"}, {"sumo_edges": 4}, {"sumo": {**DETERMINISTIC, "speed_dev": 0.1}}):
         sc = scenario_from_dict({"warmup_steps": 0, "horizon_steps": 10, "sumo": DETERMINISTIC, **changes}, TWIN)
         assert sc.human_model == "idm" and not sc.twin
@@ -142,3 +143,40 @@ def test_optimize_refuses_the_adjoint_on_eidm_humans_in_one_line(cli, tmp_path):
     lines = r.stderr.strip().splitlines()
     assert lines[-1].startswith("ringsumo optimize: error: scenario.sumo.human_model: the adjoint does not run EIDM")
     assert not (tmp_path / "o").exists()
+
+
+def noisy(seed: int, **changes):
+    """SUMO's EIDM as it ships (its default sigmas: leader 0.02, gap 0.1, error 0.04), seed ``seed``."""
+    return scenario_from_dict({"sumo": {"human_model": "eidm", "seed": seed}, **changes}, TWIN)
+
+
+def test_the_noisy_eidm_draws_common_random_numbers_per_seed():
+    sc = noisy(1, warmup_steps=1500, horizon_steps=1)
+    assert sc.human_model == "eidm" and sc.eidm_noise == (0.02, 0.1, 0.04) and not sc.twin
+    a, b, c = (warmup_rollout(noisy(s, warmup_steps=1500, horizon_steps=1), record=True)[1] for s in (1, 1, 2))
+    assert np.array_equal(a, b)  # one seed, one run: the same numbers for every evaluation
+    assert not np.array_equal(a, c)
+    quiet = warmup_rollout(scenario(warmup=1500), record=True)[1]  # the sigmas 0: SUMO's deterministic EIDM
+    assert not np.array_equal(a, quiet)
+
+
+def test_the_noisy_eidm_agrees_with_sumos_over_seeds(tmp_path):
+    """SUMO's noisy EIDM and the internal one, five seeds each: SUMO draws its own numbers, so the runs differ seed
+    by seed; their mean speed and speed spread agree within the seeds' standard errors. The noise matters: the
+    deterministic EIDM's flow is faster than either by many of them."""
+    rows = []
+    for seed in range(5):
+        sc = noisy(seed, warmup_steps=1000, horizon_steps=1500)
+        d = netgen.write_scenario_files(sc, tmp_path / str(seed))["sumocfg"].parent
+        res = validate(sc, "none", np.zeros(0), d)
+        assert res.safe, res.failures
+        i, s = res.internal, res.sumo
+        rows.append([i["mean_speed"], s["mean_speed"], i["speed_std"], s["speed_std"]])
+    R = np.array(rows)
+    for k in (0, 2):
+        internal, sumo = R[:, k], R[:, k + 1]
+        se = np.sqrt(internal.var(ddof=1) / 5 + sumo.var(ddof=1) / 5)
+        assert abs(internal.mean() - sumo.mean()) <= 4 * se + 1e-9, (k, internal, sumo)
+    quiet = warmup_rollout(scenario(warmup=2500), record=True)[1][1000:].mean()  # the same horizon's states
+    for col in (0, 1):
+        assert quiet - R[:, col].mean() > 4 * R[:, col].std(ddof=1) / np.sqrt(5), (quiet, R[:, col])

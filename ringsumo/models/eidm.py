@@ -1,5 +1,7 @@
-"""SUMO 1.28's EIDM humans (MSCFModel_EIDM) with their random terms off (sigmaleader = sigmagap = sigmaerror =
-0), on ringsumo's ring of two equal lanes, operation for operation as SUMO computes them. Compiled (numba).
+"""SUMO 1.28's EIDM humans (MSCFModel_EIDM) on ringsumo's ring of two equal lanes, operation for operation as SUMO
+computes them. Compiled (numba). With their random terms off (sigmaleader = sigmagap = sigmaerror = 0) they are
+SUMO's to the bit; with them on, they draw their own numbers into the same three processes a driver (§14:
+:func:`normal`, :func:`driving_error`) and agree with SUMO in distribution.
 
 This is docs/notes/eidm.md (cited as §N) compiled: the same steps in the same order as its executable form, the
 pure-Python reference tests/eidm_reference.py, which tests/test_eidm_reference.py pins to libsumo to the bit.
@@ -34,6 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._jit import njit
+from . import krauss
 
 # -- SUMO's constants (§2) -----------------------------------------------------------------------------------
 EPS = 0.001  # NUMERICAL_EPS [m, m/s, m/s^2 alike]
@@ -59,6 +62,8 @@ EPSILONACC = 1.0  # [m/s^2] a wish that drops by more is an early action point (
 TACCMAX = 1.2  # [s] duration of the drive-off (slow-to-start) term (§8.2)
 MFLATNESS = 2.0  # [-] steepness of the drive-off tanh
 MBEGIN = 0.7  # [-] offset of the drive-off tanh
+TPERS_ESTIMATE = 10.0  # [s] tPersEstimate: time constant of the gap and leader-speed errors' processes
+TPERS_DRIVE = 3.0  # [s] tPersDrive: time constant of the driving error's process
 
 # -- the state's columns (§3) ---------------------------------------------------------------------------------
 LANE = 0  # the edge (0 or 1) the front is on
@@ -71,8 +76,9 @@ T_OFF = 11  # [s] the last drive-off's start
 V_EST_L, V_EST, S_EST = 12, 13, 14  # the estimates made at the action point
 RMG = 15  # 1: the estimates are a follow call's (respect minGap), 0: a stop line's
 AP = 16  # steps since the last action point (myap_update)
-N_STOP = 17  # entries of the step's stop list
-STOPS = 18  # the stop list: (acc, gap) pairs of the binding stop-line calls of the step
+W_GAP, W_SPEED, W_ERROR = 17, 18, 19  # the random terms' Ornstein-Uhlenbeck processes (0 at insertion)
+N_STOP = 20  # entries of the step's stop list
+STOPS = 21  # the stop list: (acc, gap) pairs of the binding stop-line calls of the step
 MAX_STOPS = 8  # a step looks at 2 lanes, 3 on short ones: at most that many stop lines
 WIDTH = STOPS + 2 * MAX_STOPS
 
@@ -269,32 +275,49 @@ def _cah(x, v, S, rear, i, ego, speed, lead, gap, s, acc, rmg, accel, decel, len
 
 
 @njit
-def _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, ego, pred, rmg, current, ego_pow):
+def _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, ego, pred, rmg, current, ego_pow, sig, free):
     """One call of EIDM's speed function, its one sub-iteration (stepping = dt: §6.1, §6.2): followSpeed (rmg:
     respect minGap, a leader at ``pred``) and stopSpeed (not rmg, pred 0) alike. A ``current`` call (usage
     CURRENT; else CURRENT_WAIT, the stop lines) updates the step's bookkeeping (§6.5) and reads it back: its
     result depends on the calls before it. ``ego_pow``: (ego / max(EPS, v0))^delta (:func:`_iidm`). hp: vehicle
-    i's (v0, tau, minGap, accel, decel, delta), a tuple; rear: :func:`rearmost`."""
+    i's (v0, tau, minGap, accel, decel, delta), a tuple; rear: :func:`rearmost`. ``sig``: (sigmaleader,
+    sigmagap, sigmaerror): the estimates err by the vehicle's processes W_SPEED and W_GAP (§14; none where the
+    sigmas are 0, exactly); ``free``: freeSpeed's call (update 2), whose gap does not err."""
     v0_, tau, min_gap, accel, decel, delta = hp[0], hp[1], hp[2], hp[3], hp[4], hp[5]
     two_sqrt_ab = 2 * np.sqrt(accel * decel)
     v0 = max2(EPS, v0_)
+    sig_leader, sig_gap = sig[0], sig[1]
     if rmg:
         gap = max2(EPS, gap2pred + max2(EPS, min_gap - 0.25))
-        lead_speed = max2(pred, 0.0)  # the leader's speed, its estimation error 0 (§1)
+        # the leader's speed as estimated (exactly max(pred, 0) at sigmaleader 0: §1)
+        lead_speed = max2(pred - (gap * sig_leader) * S[i, W_SPEED], 0.0) if sig_leader != 0.0 else max2(pred, 0.0)
     else:
         gap = max2(EPS, gap2pred + (0.05 + 0.20 * max2(0.25, accel)))
         lead_speed = pred
+    seen_gap = gap  # the gap as estimated now (exactly gap at sigmagap 0)
+    if sig_gap != 0.0 and not free:
+        seen_gap = gap * np.exp(
+            sig_gap * S[i, W_GAP] if rmg else sig_gap * S[i, W_GAP] * min2(ego / EST_REAC_THRESHOLD, 1.0)
+        )
     if current and S[i, AP] > 0:  # between action points: extrapolated from the last one's estimates
         since = S[i, AP] * ts
         est_speed = max2(S[i, V_EST] + S[i, LASTREALACC] * since, 0.0)
         est_rmg = S[i, RMG] != 0.0
+        kept_gap = S[i, S_EST]
         if est_rmg:
-            est_lead = max2(S[i, V_EST_L] + S[i, LASTLEADERACC] * since, 0.0)
+            est_lead = S[i, V_EST_L] + S[i, LASTLEADERACC] * since
+            if sig_leader != 0.0:
+                est_lead = est_lead - (S[i, S_EST] * sig_leader) * S[i, W_SPEED]
+            est_lead = max2(est_lead, 0.0)
+            if sig_gap != 0.0:
+                kept_gap = S[i, S_EST] * np.exp(sig_gap * S[i, W_GAP])
         else:
             est_lead = S[i, V_EST_L]
-        est_gap = S[i, S_EST] - ((S[i, V_EST] + est_speed) / 2.0 - (S[i, V_EST_L] + est_lead) / 2.0) * since
+            if sig_gap != 0.0:
+                kept_gap = S[i, S_EST] * np.exp(sig_gap * S[i, W_GAP] * min2(ego / EST_REAC_THRESHOLD, 1.0))
+        est_gap = kept_gap - ((S[i, V_EST] + est_speed) / 2.0 - (S[i, V_EST_L] + est_lead) / 2.0) * since
     else:  # an action point (or a stop-line call): what the vehicle sees now
-        est_speed, est_lead, est_gap, est_rmg = ego, lead_speed, gap, rmg
+        est_speed, est_lead, est_gap, est_rmg = ego, lead_speed, seen_gap, rmg
     s = _desired_gap(est_speed, est_lead, est_gap, est_rmg, tau, min_gap, accel, two_sqrt_ab, ts)
     acc = _iidm(est_speed, s, est_gap, v0, accel, decel, delta, ego, ego_pow)
     wanted = (max2(0.0, est_speed + acc * ts) - est_speed) / ts
@@ -302,7 +325,7 @@ def _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, ego, pred, rmg, curre
     if current:  # the wish without the reaction time (no small-gap fix)
         ws = max2(0.0, ego * tau + ego * (ego - lead_speed) / two_sqrt_ab)
         ws += (min_gap + POS_ACC_EPS) if rmg else ((0.05 + 0.20 * max2(0.25, accel)) + POS_ACC_EPS)
-        would = _iidm(ego, ws, gap, v0, accel, decel, delta, ego, ego_pow)
+        would = _iidm(ego, ws, seen_gap, v0, accel, decel, delta, ego, ego_pow)
         would = (max2(0.0, ego + would * ts) - ego) / ts
     binding = S[i, MINACCEL] > wanted - EPS  # (the minaccel before this call's update)
     leader_acc = EPS
@@ -338,7 +361,7 @@ def _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, ego, pred, rmg, curre
 
 # -- planMove (§5) -----------------------------------------------------------------------------------------------
 @njit
-def plan(x, v, S, rear, i, hp, length, L, ts, now, ballistic):
+def plan(x, v, S, rear, i, hp, length, L, ts, now, ballistic, sig):
     """MSVehicle::planMove of vehicle i on the ring (§5.1, §5.2): lane by lane, the leader, the stop line before
     the link at the lane's end and the next lane's speed limit, each a call into :func:`_v` in this order; then
     processLinkApproaches' choice of the safe speed (§7), returned. ``rear``: :func:`rearmost` of the step's
@@ -360,14 +383,18 @@ def plan(x, v, S, rear, i, hp, length, L, ts, now, ballistic):
     while True:
         gap2pred, j = lane_leader(x, S, rear, i, k, seen, min_gap, length, L)
         if j >= 0:
-            vv = min2(vv, _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, vi, v[j], True, True, ego_pow))
+            vv = min2(
+                vv, _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, vi, v[j], True, True, ego_pow, sig, False)
+            )
         stop_line = STOP_LINE_GAP
         if seen >= brake_dist:
             stop_line = min2(stop_line, seen - brake_dist)
         stop_line = max2(POSITION_EPS, stop_line)
         stop_dist = max2(0.0, seen - stop_line)
         request = vv > eps_speed
-        v_wait = min2(vv, _v(x, v, S, rear, i, hp, length, L, ts, now, stop_dist, vi, 0.0, False, False, ego_pow))
+        v_wait = min2(
+            vv, _v(x, v, S, rear, i, hp, length, L, ts, now, stop_dist, vi, 0.0, False, False, ego_pow, sig, False)
+        )
         if not decided:  # §7: the last link's pass speed, or the first link without a request's wait speed
             if request:
                 v_safe = vv
@@ -380,12 +407,43 @@ def plan(x, v, S, rear, i, hp, length, L, ts, now, ballistic):
             raise ValueError(
                 "EIDM: freeSpeed's braking branch (a vehicle faster than the lane's limit) is not reproduced"
             )
-        free = _v(x, v, S, rear, i, hp, length, L, ts, now, FREE_GAP, vi, v0, True, True, ego_pow)
+        free = _v(x, v, S, rear, i, hp, length, L, ts, now, FREE_GAP, vi, v0, True, True, ego_pow, sig, True)
         vv = min2(max2(free, v_min_comfortable - EPS), vv)
         seen_non_internal += L
         seen += L
         k += 1
     return v_safe
+
+
+# -- the random terms (§14): SUMO's noisy EIDM in distribution ---------------------------------------------------
+@njit
+def normal(seed, step, i, k):
+    """A standard normal number of vehicle i's process k (0: gap, 1: leader speed, 2: driving error) at the run's
+    step ``step``: Box-Muller on two of ringsumo.models.krauss's counter-based uniforms, so that a seed names one
+    run whatever the controller (common random numbers) and a run resumes at any step. Not SUMO's numbers: SUMO
+    draws from its global generator in its own order; the two agree in distribution."""
+    u1 = krauss.uniform(seed, step, 8 * i + 2 * k)
+    u2 = krauss.uniform(seed, step, 8 * i + 2 * k + 1)
+    return np.sqrt(-2.0 * np.log(1.0 - u1)) * np.cos(2.0 * np.pi * u2)
+
+
+@njit
+def driving_error(S, i, hp, v_max, sig_error):
+    """patchSpeedBeforeLCEIDM's driving error [m/s^2] (§14, in SUMO 1.28's form): the process W_ERROR times
+    sigmaerror, an intensity min(accel, 1.5, max(vMax - accel/2, 0)) and a weight 2.75^2 c^2 + 1 of the
+    criticality c = min(max(s*/s_est - 1/2, -0.4), 0) of the kept estimates. Exactly 0 at sigmaerror 0."""
+    if sig_error == 0.0:
+        return 0.0
+    tau, min_gap, accel, decel = hp[1], hp[2], hp[3], hp[4]
+    v_est, v_est_l = S[i, V_EST], S[i, V_EST_L]
+    s = max2(0.0, v_est * tau + v_est * (v_est - v_est_l) / (2 * np.sqrt(decel * accel)))
+    if S[i, RMG] != 0.0:
+        s += min_gap + POS_ACC_EPS
+    else:
+        s += (0.05 + 0.20 * max2(0.25, accel)) + POS_ACC_EPS
+    intensity = min2(max2(v_max - 0.5 * accel, 0.0), min2(accel, 1.5))
+    criticality = min2(max2(s / S[i, S_EST] - 0.5, -0.4), 0.0)
+    return ((sig_error * S[i, W_ERROR]) * intensity) * (7.5625 * criticality * criticality + 1.0)
 
 
 # -- executeMove (§8) --------------------------------------------------------------------------------------------
@@ -420,7 +478,7 @@ def _slow_to_start(S, i, new_speed, cur, now, prev_acc, accel):
 
 
 @njit
-def finalize(x, v, S, rear, i, hp, length, L, ts, now, ballistic, v_pos, emergency_decel):
+def finalize(x, v, S, rear, i, hp, length, L, ts, now, ballistic, v_pos, emergency_decel, sig, seed, step):
     """MSCFModel_EIDM::finalizeSpeed (§8.1) of vehicle i's planned speed v_pos: the stop lines re-evaluated, the
     speed bounds, the jerk bound (Euler), the startup hold, the drive-off term; then the action point's
     bookkeeping. The next speed, before executeMove's floor."""
@@ -434,14 +492,14 @@ def finalize(x, v, S, rear, i, hp, length, L, ts, now, ballistic, v_pos, emergen
         for e in range(int(S[i, N_STOP])):  # the binding stop line whose speed was taken: a call with full effect
             acc, gap = S[i, STOPS + 2 * e], S[i, STOPS + 2 * e + 1]
             if v_pos > old_v + acc * ts - EPS and v_pos < old_v + acc * ts + EPS:
-                v_pos_ = _v(x, v, S, rear, i, hp, length, L, ts, now, gap, old_v, 0.0, False, True, ego_pow)
+                v_pos_ = _v(x, v, S, rear, i, hp, length, L, ts, now, gap, old_v, 0.0, False, True, ego_pow, sig, False)
     if ballistic:
         lo, lo_e = old_v - decel * ts, old_v - emergency_decel * ts
     else:
         lo, lo_e = max2(old_v - decel * ts, 0.0), max2(old_v - emergency_decel * ts, 0.0)
     v_min = min2(lo, max2(v_pos_, lo_e))
     v_max = max2(v_min, min2(max_next_speed(old_v, accel, v0, ts), v_pos_))
-    v_next = max2(v_min, v_max)  # patchSpeedBeforeLCEIDM, its driving error 0 (§1)
+    v_next = max2(v_min, v_max + driving_error(S, i, hp, v_max, sig[2]) * ts)  # patchSpeedBeforeLCEIDM (§14)
     prev_acc = S[i, ACC]
     if ballistic:
         v_next = max2(v_max, v_min)
@@ -453,7 +511,12 @@ def finalize(x, v, S, rear, i, hp, length, L, ts, now, ballistic, v_pos, emergen
     # (the lower jerk branch needs vNext < vMax - EPS, and vNext is vMax here: §8.1)
     v_delay = 0.0 if _startup_held(S, i, step_ms) else v_next
     v_next = _slow_to_start(S, i, v_delay, old_v, now, prev_acc, accel)
-    # (internalspeedlimit changes nothing on this ring, §8.3; the Wiener processes have no effect, §1)
+    # (internalspeedlimit changes nothing on this ring, §8.3)
+    if v_next > EST_REAC_THRESHOLD and (sig[0] != 0.0 or sig[1] != 0.0 or sig[2] != 0.0):  # the processes (§14)
+        ke, kd = np.exp(-ts / TPERS_ESTIMATE), np.exp(-ts / TPERS_DRIVE)
+        S[i, W_GAP] = ke * S[i, W_GAP] + np.sqrt(2 * ts / TPERS_ESTIMATE) * (0.5 * normal(seed, step, i, 0))
+        S[i, W_SPEED] = ke * S[i, W_SPEED] + np.sqrt(2 * ts / TPERS_ESTIMATE) * (0.5 * normal(seed, step, i, 1))
+        S[i, W_ERROR] = kd * S[i, W_ERROR] + np.sqrt(2 * ts / TPERS_DRIVE) * normal(seed, step, i, 2)
     if S[i, AP] == 0:
         S[i, LASTACC] = S[i, MINACCEL]
         S[i, WOULDACC] = S[i, MINACCEL]
