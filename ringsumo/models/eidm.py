@@ -274,6 +274,30 @@ def _cah(x, v, S, rear, i, ego, speed, lead, gap, s, acc, rmg, accel, decel, len
     return acc, leader_acc
 
 
+@njit(inline="always")
+def _estimates(S, i, ts, ego, sig_leader, sig_gap):
+    """Between action points (§6.2, §9): the own speed, the leader's speed and the gap as extrapolated from the
+    estimates kept at the last action point, whatever the call's own gap and leader, erring by the processes
+    (§14); and whether those were a follow call's. (Inlined: a small piece of :func:`_v`.)"""
+    since = S[i, AP] * ts
+    est_speed = max2(S[i, V_EST] + S[i, LASTREALACC] * since, 0.0)
+    est_rmg = S[i, RMG] != 0.0
+    kept_gap = S[i, S_EST]
+    if est_rmg:
+        est_lead = S[i, V_EST_L] + S[i, LASTLEADERACC] * since
+        if sig_leader != 0.0:
+            est_lead = est_lead - (S[i, S_EST] * sig_leader) * S[i, W_SPEED]
+        est_lead = max2(est_lead, 0.0)
+        if sig_gap != 0.0:
+            kept_gap = S[i, S_EST] * np.exp(sig_gap * S[i, W_GAP])
+    else:
+        est_lead = S[i, V_EST_L]
+        if sig_gap != 0.0:
+            kept_gap = S[i, S_EST] * np.exp(sig_gap * S[i, W_GAP] * min2(ego / EST_REAC_THRESHOLD, 1.0))
+    est_gap = kept_gap - ((S[i, V_EST] + est_speed) / 2.0 - (S[i, V_EST_L] + est_lead) / 2.0) * since  # no floor
+    return est_speed, est_lead, est_gap, est_rmg
+
+
 @njit
 def _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, ego, pred, rmg, current, ego_pow, sig, free):
     """One call of EIDM's speed function, its one sub-iteration (stepping = dt: §6.1, §6.2): followSpeed (rmg:
@@ -300,22 +324,7 @@ def _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, ego, pred, rmg, curre
             sig_gap * S[i, W_GAP] if rmg else sig_gap * S[i, W_GAP] * min2(ego / EST_REAC_THRESHOLD, 1.0)
         )
     if current and S[i, AP] > 0:  # between action points: extrapolated from the last one's estimates
-        since = S[i, AP] * ts
-        est_speed = max2(S[i, V_EST] + S[i, LASTREALACC] * since, 0.0)
-        est_rmg = S[i, RMG] != 0.0
-        kept_gap = S[i, S_EST]
-        if est_rmg:
-            est_lead = S[i, V_EST_L] + S[i, LASTLEADERACC] * since
-            if sig_leader != 0.0:
-                est_lead = est_lead - (S[i, S_EST] * sig_leader) * S[i, W_SPEED]
-            est_lead = max2(est_lead, 0.0)
-            if sig_gap != 0.0:
-                kept_gap = S[i, S_EST] * np.exp(sig_gap * S[i, W_GAP])
-        else:
-            est_lead = S[i, V_EST_L]
-            if sig_gap != 0.0:
-                kept_gap = S[i, S_EST] * np.exp(sig_gap * S[i, W_GAP] * min2(ego / EST_REAC_THRESHOLD, 1.0))
-        est_gap = kept_gap - ((S[i, V_EST] + est_speed) / 2.0 - (S[i, V_EST_L] + est_lead) / 2.0) * since
+        est_speed, est_lead, est_gap, est_rmg = _estimates(S, i, ts, ego, sig_leader, sig_gap)
     else:  # an action point (or a stop-line call): what the vehicle sees now
         est_speed, est_lead, est_gap, est_rmg = ego, lead_speed, seen_gap, rmg
     s = _desired_gap(est_speed, est_lead, est_gap, est_rmg, tau, min_gap, accel, two_sqrt_ab, ts)
