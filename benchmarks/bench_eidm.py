@@ -5,8 +5,9 @@ in SUMO, side by side in one process.
 
 On the sumo-twin ring (41 cars, the `sumo` flavour), humans only from their insertion: the internal simulator's
 rollout (ringsumo.ring.warmup_rollout, the kernels cached: its first call here compiles, untimed) and libsumo's
-simulationStep over the same steps (the scenario's SUMO files: EIDM with its random terms off, or the twin's
-IDM). Each figure is the best of ``--repeat``, the four alternated round by round (the machine is noisy).
+simulationStep over the same steps (the scenario's SUMO files: EIDM with its random terms off, EIDM with SUMO's
+default sigmas (the internal one drawing its own), or the twin's IDM). Each figure is the best of ``--repeat``,
+all of them alternated round by round (the machine is noisy).
 """
 
 import argparse
@@ -46,12 +47,13 @@ def main():
     twin = BUILTINS["sumo-twin"]
     models = {
         name: scenario_from_dict({"sumo": s, "warmup_steps": a.steps}, twin)
-        for name, s in (("EIDM", EIDM), ("IDM", {}))
+        for name, s in (("EIDM", EIDM), ("EIDM, SUMO's sigmas", {"human_model": "eidm"}), ("IDM", {}))
     }
     best: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
-        files = {
-            name: netgen.write_scenario_files(sc, Path(tmp) / name)["sumocfg"].parent for name, sc in models.items()
+        files = {  # (folders by number: SUMO reads no configuration from a path with a comma)
+            name: netgen.write_scenario_files(sc, Path(tmp) / str(k))["sumocfg"].parent
+            for k, (name, sc) in enumerate(models.items())
         }
         for sc in models.values():
             warmup_rollout(sc.replace(warmup_steps=10))  # (the kernels: compiled or loaded, untimed)
