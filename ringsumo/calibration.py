@@ -106,7 +106,8 @@ def problem_for(sc: Scenario, observed: Observed, o: CalibrationOptions) -> Cali
 def calibrated_scenario(sc: Scenario, res: CalibrationResult) -> Scenario:
     """``sc`` with the fitted drivers: shared values in ``[human]``, per-vehicle ones as ``human_per_vehicle``
     columns (the unfitted vehicles, AVs and a road's leader, keep the scenario's values in them). The ring keeps
-    its length (ring_length, not the v_eq the new drivers would give another length for) and a road its."""
+    its length (ring_length, not the v_eq the new drivers would give another length for) and a road its. Fitted
+    per vehicle, v0 holds each driver's desired speed: the calibrated scenario then draws no speed factors."""
     spread = dict(sc.human_variation)
     per = dict(sc.human_per_vehicle)
     human = sc.human
@@ -125,6 +126,10 @@ def calibrated_scenario(sc: Scenario, res: CalibrationResult) -> Scenario:
         human_variation=tuple(sorted(spread.items())),
         human_per_vehicle=tuple(sorted(per.items(), key=lambda kc: order[kc[0]])),
     )
+    if res.per_vehicle and "v0" in res.fit and sc.sumo.speed_dev > 0:
+        # each driver's fitted v0 is its desired speed, its speed factor in it: the calibrated drivers draw none
+        # (Scenario.speed_factors would apply a factor twice)
+        fields["sumo"] = dataclasses.replace(sc.sumo, speed_dev=0.0)
     return sc.replace(**fields, **sc.geo.pinned_length(sc))
 
 

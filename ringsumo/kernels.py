@@ -354,7 +354,7 @@ def eidm_humans(S, x, v, a, g, hp, av, length, lane, dt, now, flavour, noise, se
         if not is_av(av, i):
             h = (hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])  # (a tuple: see eidm.rearmost)
             a[i] = eidm.plan(x, v, S, rear, i, h, length, lane, dt, now, ballistic, sig)
-    for i in range(n):  # (after every plan: a finalizeSpeed reads only its own vehicle)
+    for i in range(n):  # (after every plan: a finalizeSpeed writes only its own vehicle's memory, moves nobody)
         if not is_av(av, i):
             h = (hp[i, 0], hp[i, 1], hp[i, 2], hp[i, 3], hp[i, 4], hp[i, 5])
             eidm.startup_clock(S, i, a[i], v[i], dt, h[3])
@@ -615,9 +615,9 @@ def commanded_ring(flavour, form, geo):
         accelerations(rings, b, xb, vb, a, g, far, lead_accel(geo, rings, t[b], vb[0]), t[b])
         for q in range(av.shape[1]):
             i = av[b, q]
-            # the step takes speeds for Krauss humans and humans with an action step: the command's, as for a
-            # controller's AV (an environment keeps the held accelerations in a between its steps: ringsumo.envs)
-            if form == KRAUSS or form == ACTION:
+            # the step takes speeds for Krauss, action-step and EIDM humans: the command's, as for a controller's AV
+            # (an environment keeps the held accelerations in a between its steps: ringsumo.envs)
+            if form == KRAUSS or form == ACTION or form == EIDM:
                 a[i] = sumo_euler.command_speed(vb[i], u[b, q], rings.dt)
             else:
                 a[i] = u[b, q]

@@ -202,7 +202,7 @@ def equilibrium(sc: Scenario, controller: str, params, av_idx) -> Equilibrium:
     spec = get_controller(controller)
     if spec.code == EXTERNAL and spec.equilibria is None:
         raise ConfigError("controller", f"'{controller}' is external: its equilibrium is not defined here")
-    hp = sc.human_table()
+    hp = sc.internal_human_table()  # (the drivers the internal simulator runs: speed factors included)
     n = sc.n_vehicles
     system = RingSystem(
         n, sc.dt, sc.vehicle_length, sc.flavour, Ring(1.0), hp, av_idx, controller, sc.av_policy == "per-av"

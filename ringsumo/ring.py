@@ -111,7 +111,7 @@ class RingSystem:
         )
         assert self.energy.shape == (kernels.LOSS_TERMS,)  # the kernels read it by position
         self.flavour = get_flavour(flavour)
-        # the humans' model: the flavour's IDM form, SUMO's Krauss or SUMO's IDM with an action step
+        # the humans' model: the flavour's IDM form, SUMO's Krauss, SUMO's IDM with an action step or SUMO's EIDM
         # (Scenario.human_model)
         self.human_model = human_model
         self.form = FORMS[human_model if human_model in ("krauss", "idm-action", "eidm") else self.flavour.IDM_FORM]

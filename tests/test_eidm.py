@@ -1,7 +1,8 @@
-"""SUMO's EIDM drivers with their random terms off inside the internal simulator (ringsumo.models.eidm): the
+"""SUMO's EIDM drivers inside the internal simulator (ringsumo.models.eidm). With their random terms off: the
 compiled model is the pure-Python reference tests/eidm_reference.py to the bit (which tests/test_eidm_reference.py
 pins to libsumo), the internal simulator is SUMO to the bit with AVs driving among them, what the drivers remember
-carries from the warm-up into the horizon, and what does not run them says so in one line."""
+carries from the warm-up into the horizon, and what does not run them says so in one line. With SUMO's default
+random terms: common random numbers per seed, and the flow SUMO's in distribution over seeds."""
 
 import numpy as np
 import pytest

@@ -6,7 +6,9 @@ import dataclasses
 
 import numpy as np
 
-from ringsumo.ring import horizon_problem, warmup_rollout
+from ringsumo.calibration import calibrated_scenario
+from ringsumo.optimizer.calibration import CalibrationProblem, Observed, calibrate
+from ringsumo.ring import horizon_problem, run, warmup_rollout
 from ringsumo.scenario import BUILTINS, scenario_from_dict
 from ringsumo.sumo import netgen
 from ringsumo.sumo.runner import SumoRing
@@ -100,3 +102,19 @@ def test_speed_dev_speeds_match_sumo_over_seeds(tmp_path):
         internal, sumo = R[:, k], R[:, k + 1]
         se = np.sqrt(internal.var(ddof=1) / 5 + sumo.var(ddof=1) / 5)
         assert abs(internal.mean() - sumo.mean()) <= 4 * se + 1e-9, (k, internal, sumo)
+
+
+def test_a_per_vehicle_calibration_of_v0_draws_no_factor_twice():
+    """Fitted per vehicle, v0 is each driver's desired speed, its factor in it: the calibrated scenario draws none
+    (ringsumo.calibration.calibrated_scenario), so the internal drivers are the fitted ones as they are."""
+    sc = spread(3, warmup_steps=600, horizon_steps=400)
+    r = run(sc, "none")
+    obs = Observed.from_positions(r.ring_x, r.v, sc.dt, sc.vehicle_length, sc.length)
+    problem = CalibrationProblem(
+        obs, r.system.flavour.CODE, r.system.form, sc.human_table(), fit=("v0",), per_vehicle=True, vehicles=[1, 2]
+    )
+    res = calibrate(problem, "local")
+    assert not np.array_equal(res.humans[[1, 2], 0], sc.human_table()[[1, 2], 0])  # the fit moved them
+    cal = calibrated_scenario(sc, res)
+    assert cal.sumo.speed_dev == 0.0 and sc.sumo.speed_dev == 0.1
+    assert np.array_equal(cal.internal_human_table()[:, 0], res.humans[:, 0])

@@ -18,10 +18,12 @@ state rounds it to 6 digits: §12). The lane a vehicle's front is on (0 or 1) is
 (§5) and the leader search of the constant-acceleration heuristic (§5.4) need it where a lane is empty.
 
 One step is :func:`plan` for every vehicle (planMove: the safe speed from what every vehicle was after the
-previous step, §4), then :func:`execute` for every vehicle (executeMove: finalizeSpeed and the state update,
-§8). Like Krauss's, the model plans speeds: the kernels hold the planned speed where the IDM's acceleration
-goes (ringsumo.kernels). An AV (driven by setSpeed with speed mode 0 in SUMO) plans and finalizes nothing the
-humans can see; the humans read its lane, position, speed and acceleration, which :func:`moved` updates.
+previous step, §4), then for every vehicle :func:`startup_clock` and :func:`finalize` (executeMove's
+finalizeSpeed, §8), then :func:`moved` for every vehicle (the state update). A finalizeSpeed writes only its own
+vehicle's memory and reads no other vehicle's moved state, so all of them may go before the first move. Like
+Krauss's, the model plans speeds: the kernels hold the planned speed where the IDM's acceleration goes
+(ringsumo.kernels). An AV (driven by setSpeed with speed mode 0 in SUMO) plans and finalizes nothing the humans
+can see; the humans read its lane, position, speed and acceleration, which :func:`moved` updates.
 
 Scope, as the reference's (§0, §1, §10): EIDM's own parameters at SUMO's defaults (the vType ringsumo writes
 sets none: TREACTION etc. below), each vehicle's IDM parameters its row of the human table (v0 = maxSpeed, tau,
@@ -250,13 +252,19 @@ def _iidm(speed, s, gap, v0, accel, decel, delta, ego, ego_pow):
 
 
 @njit
-def _cah(x, v, S, rear, i, ego, speed, lead, gap, s, acc, rmg, accel, decel, length, L, now):
+def _cah(x, v, S, rear, i, ego, speed, lead, gap, s, acc, rmg, accel, decel, length, L, now, executing):
     """The constant-acceleration heuristic (§6.4), entered by calls that bind: (the acceleration blended towards
-    the CAH's where the IIDM's is lower, the leader's acceleration the CAH assumed)."""
+    the CAH's where the IIDM's is lower, the leader's acceleration the CAH assumed). ``rmg``: whether the
+    estimates are a follow call's; ``executing``: a call from finalizeSpeed (§8.1)."""
     leader_acc = EPS
-    # (SUMO looks for the leader on every call; only a follow call reads it, so a stop line's call skips the search)
+    # (SUMO looks for the leader on every call; only estimates of a follow call read it: the others skip the search)
     j = leader(x, S, rear, i, gap + 25, length, L) if rmg else -1
     if j >= 0 and lead >= SPEED_EPS:
+        if executing:  # SUMO reads the leader's acceleration while the vehicles move, in an order not reproduced
+            raise ValueError(
+                "EIDM: the CAH of a stop re-evaluated in finalizeSpeed between action points, not reproduced "
+                "(docs/notes/eidm.md 8.1)"
+            )
         leader_acc = min2(S[j, ACC], accel)
         if gap > s * 3 / 2:
             leader_acc = leader_acc * (s * 3 / 2) / gap
@@ -299,14 +307,15 @@ def _estimates(S, i, ts, ego, sig_leader, sig_gap):
 
 
 @njit
-def _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, ego, pred, rmg, current, ego_pow, sig, free):
+def _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, ego, pred, rmg, current, ego_pow, sig, executing):
     """One call of EIDM's speed function, its one sub-iteration (stepping = dt: §6.1, §6.2): followSpeed (rmg:
     respect minGap, a leader at ``pred``) and stopSpeed (not rmg, pred 0) alike. A ``current`` call (usage
     CURRENT; else CURRENT_WAIT, the stop lines) updates the step's bookkeeping (§6.5) and reads it back: its
     result depends on the calls before it. ``ego_pow``: (ego / max(EPS, v0))^delta (:func:`_iidm`). hp: vehicle
     i's (v0, tau, minGap, accel, decel, delta), a tuple; rear: :func:`rearmost`. ``sig``: (sigmaleader,
     sigmagap, sigmaerror): the estimates err by the vehicle's processes W_SPEED and W_GAP (§14; none where the
-    sigmas are 0, exactly); ``free``: freeSpeed's call (update 2), whose gap does not err."""
+    sigmas are 0, exactly), freeSpeed's call too (its update 2 is its braking branch's only, which the ring never
+    takes); ``executing``: a call from finalizeSpeed (§8.1), not from planMove."""
     v0_, tau, min_gap, accel, decel, delta = hp[0], hp[1], hp[2], hp[3], hp[4], hp[5]
     two_sqrt_ab = 2 * np.sqrt(accel * decel)
     v0 = max2(EPS, v0_)
@@ -319,7 +328,7 @@ def _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, ego, pred, rmg, curre
         gap = max2(EPS, gap2pred + (0.05 + 0.20 * max2(0.25, accel)))
         lead_speed = pred
     seen_gap = gap  # the gap as estimated now (exactly gap at sigmagap 0)
-    if sig_gap != 0.0 and not free:
+    if sig_gap != 0.0:
         seen_gap = gap * np.exp(
             sig_gap * S[i, W_GAP] if rmg else sig_gap * S[i, W_GAP] * min2(ego / EST_REAC_THRESHOLD, 1.0)
         )
@@ -340,11 +349,35 @@ def _v(x, v, S, rear, i, hp, length, L, ts, now, gap2pred, ego, pred, rmg, curre
     leader_acc = EPS
     if binding and current:
         acc, leader_acc = _cah(
-            x, v, S, rear, i, ego, est_speed, est_lead, est_gap, s, acc, est_rmg, accel, decel, length, L, now
+            x,
+            v,
+            S,
+            rear,
+            i,
+            ego,
+            est_speed,
+            est_lead,
+            est_gap,
+            s,
+            acc,
+            est_rmg,
+            accel,
+            decel,
+            length,
+            L,
+            now,
+            executing,
         )
     new_speed = max2(0.0, ego + acc * ts)
-    # the step's bookkeeping (§6.5)
     acc = (min2(new_speed, max_next_speed(ego, accel, v0_, ts)) - v[i]) / ts
+    return _kept(S, i, ts, ego, new_speed, acc, binding, current, rmg, pred, gap, gap2pred, would, wanted, leader_acc)
+
+
+@njit(inline="always")
+def _kept(S, i, ts, ego, new_speed, acc, binding, current, rmg, pred, gap, gap2pred, would, wanted, leader_acc):
+    """:func:`_v`'s bookkeeping of the step (§6.5) after its one iteration, and its result: a current call keeps
+    the estimates at an action point, the wish, and the binding call's acceleration (a non-binding call returns
+    that speed); a binding stop line joins the stop list. (Inlined: a piece of :func:`_v`.)"""
     if current:
         if binding and S[i, AP] == 0:  # the estimates of the next steps until the next action point
             S[i, V_EST_L], S[i, V_EST], S[i, S_EST], S[i, RMG] = pred, ego, gap, 1.0 if rmg else 0.0
@@ -416,7 +449,7 @@ def plan(x, v, S, rear, i, hp, length, L, ts, now, ballistic, sig):
             raise ValueError(
                 "EIDM: freeSpeed's braking branch (a vehicle faster than the lane's limit) is not reproduced"
             )
-        free = _v(x, v, S, rear, i, hp, length, L, ts, now, FREE_GAP, vi, v0, True, True, ego_pow, sig, True)
+        free = _v(x, v, S, rear, i, hp, length, L, ts, now, FREE_GAP, vi, v0, True, True, ego_pow, sig, False)
         vv = min2(max2(free, v_min_comfortable - EPS), vv)
         seen_non_internal += L
         seen += L
@@ -501,14 +534,17 @@ def finalize(x, v, S, rear, i, hp, length, L, ts, now, ballistic, v_pos, emergen
         for e in range(int(S[i, N_STOP])):  # the binding stop line whose speed was taken: a call with full effect
             acc, gap = S[i, STOPS + 2 * e], S[i, STOPS + 2 * e + 1]
             if v_pos > old_v + acc * ts - EPS and v_pos < old_v + acc * ts + EPS:
-                v_pos_ = _v(x, v, S, rear, i, hp, length, L, ts, now, gap, old_v, 0.0, False, True, ego_pow, sig, False)
+                v_pos_ = _v(x, v, S, rear, i, hp, length, L, ts, now, gap, old_v, 0.0, False, True, ego_pow, sig, True)
     if ballistic:
         lo, lo_e = old_v - decel * ts, old_v - emergency_decel * ts
     else:
         lo, lo_e = max2(old_v - decel * ts, 0.0), max2(old_v - emergency_decel * ts, 0.0)
     v_min = min2(lo, max2(v_pos_, lo_e))
     v_max = max2(v_min, min2(max_next_speed(old_v, accel, v0, ts), v_pos_))
-    v_next = max2(v_min, v_max + driving_error(S, i, hp, v_max, sig[2]) * ts)  # patchSpeedBeforeLCEIDM (§14)
+    if sig[2] != 0.0:  # patchSpeedBeforeLCEIDM's driving error (§14)
+        v_next = max2(v_min, v_max + driving_error(S, i, hp, v_max, sig[2]) * ts)
+    else:
+        v_next = max2(v_min, v_max)
     prev_acc = S[i, ACC]
     if ballistic:
         v_next = max2(v_max, v_min)

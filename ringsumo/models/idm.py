@@ -182,8 +182,8 @@ idm_sumo_partials_inline = njit(inline="always")(idm_sumo_partials.py_func)
 PAPER, SUMO, KRAUSS, ACTION, EIDM = 0, 1, 2, 3, 4  # the humans' model, as the kernels know it: the IDM's two
 # forms, SUMO's Krauss (ringsumo.models.krauss: a speed, not an acceleration; on SUMO's Euler step and lanes only,
 # kernels.check_choice), SUMO's IDM deciding every k steps (ringsumo.models.action_step: a speed too; on the
-# ballistic step and lanes only), or SUMO's EIDM without its random terms (ringsumo.models.eidm: a speed, and a
-# memory of its own; on SUMO's steps and lanes)
+# ballistic step and lanes only), or SUMO's EIDM (ringsumo.models.eidm: a speed, and a memory of its own; on SUMO's
+# steps and lanes)
 FORMS = {"paper": PAPER, "sumo": SUMO, "krauss": KRAUSS, "idm-action": ACTION, "eidm": EIDM}
 
 
