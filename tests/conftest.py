@@ -15,6 +15,38 @@ settings.register_profile(
 settings.register_profile("thorough", parent=settings.get_profile("quick"), max_examples=2000)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "quick"))
 
+
+def flow_over_seeds(scenarios, tmp_path):
+    """Validate each scenario (one a seed, where SUMO and the internal simulator draw their own numbers) with no
+    control: rows of (internal mean speed, SUMO's, internal speed spread, SUMO's) [m/s]. Every run is safe."""
+    import numpy as np
+
+    from ringsumo.sumo import netgen
+    from ringsumo.sumo.validate import validate
+
+    rows = []
+    for k, sc in enumerate(scenarios):
+        assert not sc.twin
+        d = netgen.write_scenario_files(sc, tmp_path / str(k))["sumocfg"].parent
+        res = validate(sc, "none", np.zeros(0), d)
+        assert res.safe, res.failures
+        i, s = res.internal, res.sumo
+        rows.append([i["mean_speed"], s["mean_speed"], i["speed_std"], s["speed_std"]])
+    return np.array(rows)
+
+
+def assert_same_flow(R, standard_errors: float = 4.0):
+    """The mean speed and the speed spread of :func:`flow_over_seeds`' rows agree between the simulators within
+    ``standard_errors`` standard errors of their difference over the seeds."""
+    import numpy as np
+
+    m = R.shape[0]
+    for k in (0, 2):
+        internal, sumo = R[:, k], R[:, k + 1]
+        se = np.sqrt(internal.var(ddof=1) / m + sumo.var(ddof=1) / m)
+        assert abs(internal.mean() - sumo.mean()) <= standard_errors * se + 1e-9, (k, internal, sumo)
+
+
 STRICT_XML_HINT = "a file the project writes must be well-formed XML (sumolib.xml.parse and SUMO's tools parse it)"
 
 

@@ -6,6 +6,7 @@ random terms: common random numbers per seed, and the flow SUMO's in distributio
 
 import numpy as np
 import pytest
+from conftest import assert_same_flow, flow_over_seeds
 from eidm_reference import Ring, VType, run
 from test_eidm_reference import DENSE, DETERMINISTIC, SPARSE, TWIN
 
@@ -165,19 +166,8 @@ def test_the_noisy_eidm_agrees_with_sumos_over_seeds(tmp_path):
     """SUMO's noisy EIDM and the internal one, five seeds each: SUMO draws its own numbers, so the runs differ seed
     by seed; their mean speed and speed spread agree within the seeds' standard errors. The noise matters: the
     deterministic EIDM's flow is faster than either by many of them."""
-    rows = []
-    for seed in range(5):
-        sc = noisy(seed, warmup_steps=1000, horizon_steps=1500)
-        d = netgen.write_scenario_files(sc, tmp_path / str(seed))["sumocfg"].parent
-        res = validate(sc, "none", np.zeros(0), d)
-        assert res.safe, res.failures
-        i, s = res.internal, res.sumo
-        rows.append([i["mean_speed"], s["mean_speed"], i["speed_std"], s["speed_std"]])
-    R = np.array(rows)
-    for k in (0, 2):
-        internal, sumo = R[:, k], R[:, k + 1]
-        se = np.sqrt(internal.var(ddof=1) / 5 + sumo.var(ddof=1) / 5)
-        assert abs(internal.mean() - sumo.mean()) <= 4 * se + 1e-9, (k, internal, sumo)
+    R = flow_over_seeds([noisy(seed, warmup_steps=1000, horizon_steps=1500) for seed in range(5)], tmp_path)
+    assert_same_flow(R)
     quiet = warmup_rollout(scenario(warmup=2500), record=True)[1][1000:].mean()  # the same horizon's states
     for col in (0, 1):
         assert quiet - R[:, col].mean() > 4 * R[:, col].std(ddof=1) / np.sqrt(5), (quiet, R[:, col])

@@ -4,6 +4,7 @@ apply."""
 
 import numpy as np
 import pytest
+from conftest import assert_same_flow, flow_over_seeds
 
 from ringsumo import kernels
 from ringsumo.dynamics import forward_euler, sumo_euler
@@ -113,21 +114,11 @@ def test_dawdling_speeds_match_sumo_over_seeds(tmp_path):
     # SUMO's Krauss at sigma 0.5 and the internal one, five seeds each: SUMO draws its own numbers, so the runs
     # differ draw by draw; their mean speed and speed spread must agree within the seeds' standard errors
     base = BUILTINS["sumo-twin"]
-    rows = []
-    for seed in range(5):
-        dawdling = {"human_model": "krauss", "sigma": 0.5, "seed": seed}
-        sc = scenario_from_dict({"sumo": dawdling, "warmup_steps": 1000, "horizon_steps": 1500}, base)
-        assert not sc.twin
-        d = netgen.write_scenario_files(sc, tmp_path / str(seed))["sumocfg"].parent
-        res = validate(sc, "none", np.zeros(0), d)
-        assert res.safe, res.failures
-        i, s = res.internal, res.sumo
-        rows.append([i["mean_speed"], s["mean_speed"], i["speed_std"], s["speed_std"]])
-    R = np.array(rows)
-    for k in (0, 2):
-        internal, sumo = R[:, k], R[:, k + 1]
-        se = np.sqrt(internal.var(ddof=1) / 5 + sumo.var(ddof=1) / 5)
-        assert abs(internal.mean() - sumo.mean()) <= 4 * se + 1e-9, (k, internal, sumo)
+    dawdling = [{"human_model": "krauss", "sigma": 0.5, "seed": seed} for seed in range(5)]
+    R = flow_over_seeds(
+        [scenario_from_dict({"sumo": d, "warmup_steps": 1000, "horizon_steps": 1500}, base) for d in dawdling], tmp_path
+    )
+    assert_same_flow(R)
     # and sigma 0.5 is not sigma 0: the dawdling slows the flow in both
     calm = {"sumo": {"human_model": "krauss"}, "warmup_steps": 1000, "horizon_steps": 1500}
     calm = run(scenario_from_dict(calm, base))

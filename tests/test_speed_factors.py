@@ -5,6 +5,7 @@ draws, they drive as SUMO's humans to the bit; with their own, the flow agrees w
 import dataclasses
 
 import numpy as np
+from conftest import assert_same_flow, flow_over_seeds
 
 from ringsumo.calibration import calibrated_scenario
 from ringsumo.optimizer.calibration import CalibrationProblem, Observed, calibrate
@@ -12,7 +13,6 @@ from ringsumo.ring import horizon_problem, run, warmup_rollout
 from ringsumo.scenario import BUILTINS, scenario_from_dict
 from ringsumo.sumo import netgen
 from ringsumo.sumo.runner import SumoRing
-from ringsumo.sumo.validate import validate
 
 TWIN = BUILTINS["sumo-twin"]
 
@@ -88,20 +88,9 @@ def test_speed_dev_speeds_match_sumo_over_seeds(tmp_path):
     # speed spread must agree within the seeds' standard errors. (At speed_dev 0.2 a draw decides whether the
     # wave survives, and five seeds do not pin the spread: SUMO's seeds 0-4 happen to keep it below 0.25 m/s;
     # over 30 seeds the internal runs with SUMO's draws and with their own average 0.78 and 0.83 m/s.)
-    rows = []
-    for seed in range(5):
-        sc = spread(seed, 0.1, warmup_steps=1000, horizon_steps=1500)
-        assert not sc.twin
-        d = netgen.write_scenario_files(sc, tmp_path / str(seed))["sumocfg"].parent
-        res = validate(sc, "none", np.zeros(0), d)
-        assert res.safe, res.failures
-        i, s = res.internal, res.sumo
-        rows.append([i["mean_speed"], s["mean_speed"], i["speed_std"], s["speed_std"]])
-    R = np.array(rows)
-    for k in (0, 2):
-        internal, sumo = R[:, k], R[:, k + 1]
-        se = np.sqrt(internal.var(ddof=1) / 5 + sumo.var(ddof=1) / 5)
-        assert abs(internal.mean() - sumo.mean()) <= 4 * se + 1e-9, (k, internal, sumo)
+    assert_same_flow(
+        flow_over_seeds([spread(seed, 0.1, warmup_steps=1000, horizon_steps=1500) for seed in range(5)], tmp_path)
+    )
 
 
 def test_a_per_vehicle_calibration_of_v0_draws_no_factor_twice():
