@@ -396,9 +396,8 @@ class RingBatch:
                     self._starts[w] = start
             starts.append(start)
             self.warmup_seed[b] = w
-            if self.rings.cut_ins.shape[
-                1
-            ]:  # (drawn after the warm-up seed: an episode without cut-ins draws as before)
+            # (drawn after the warm-up seed: an episode without cut-ins draws as before)
+            if self.rings.cut_ins.shape[1]:
                 self.cut_in_seed[b] = seed = int(rng.integers(2**63 - 1))
                 self.rings.cut_ins[b] = self.episode_cut_ins(seed)
         x, v, av, G, held = (np.stack(a) for a in zip(*starts, strict=True))
