@@ -6,7 +6,8 @@ seeds of its own random numbers: ringsumo.models.krauss) and SUMO's IDM with a 0
 (ringsumo.models.action_step, on the ballistic step SUMO then runs), with the loss's hard-braking term on
 (``--members krauss``: the first four alone, the study before the reaction time was in the internal
 simulator; ``--members cut-ins``: also the twin with humans cutting in ahead of the AV, ringsumo.cut_ins, as
-often as in SUMO's two-lane ring). Both are then
+often as in SUMO's two-lane ring; ``--members eidm``: also SUMO's EIDM drivers with their random terms,
+ringsumo.models.eidm, searched without the adjoint's polish). Both are then
 deployed in SUMO under the pipeline's stress settings and two held out of it (three lanes; EIDM with a 0.5 s
 reaction time), each with no control beside it on the same seeds, (b) also inside the safety layer. The table
 gives per setting, controller and method the gain over no control with its 95 % interval over the seeds, the
@@ -43,10 +44,15 @@ REACTION = {"flavour": "sumo-ballistic", "sumo": {"action_step_length": 0.5}}
 # the twin with humans cutting in ahead of the AV as often as SUMO's two-lane ring has them (ringsumo.cut_ins: 26
 # per AV and 1,000 s, the gaps and speeds measured there by examples/cut_in_distribution.py)
 CUT_INS = {"cut_ins": 32}
+# SUMO's EIDM drivers with SUMO's default random terms, with noise of their own (ringsumo.models.eidm; one seed): the
+# stress stage's EIDM setting in distribution. EIDM has no partials, so a member set with it is searched without the
+# adjoint's polish (optimizer.adjoint.differentiates)
+EIDM = {"sumo": {"human_model": "eidm", "seed": 0}}
 MEMBER_SETS = {
     "reaction": ({}, {"sumo": KRAUSS}, *DAWDLING, REACTION),
     "krauss": ({}, {"sumo": KRAUSS}, *DAWDLING),
     "cut-ins": ({}, {"sumo": KRAUSS}, *DAWDLING, REACTION, CUT_INS),
+    "eidm": ({}, {"sumo": KRAUSS}, *DAWDLING, REACTION, CUT_INS, EIDM),
 }
 BRAKE_WEIGHT = 1.0e3  # [s^4/m^2] the loss's hard-braking term in (b) (Scenario.brake_weight)
 
@@ -59,13 +65,14 @@ def robust_ensemble(
     aggregate: str = "mean",
     level: float = 1.0,
     regret: bool = False,
+    shortfall_weight: float = 0.0,
 ) -> Ensemble:
     from ringsumo.scenario import scenario_from_dict
 
     b = base.replace(brake_weight=brake_weight, ttc_weight=ttc_weight)
     chosen = enumerate(MEMBER_SETS[members])
     members = [Member("train", j, m, scenario_from_dict(m, b).replace(name=f"robust-train{j}")) for j, m in chosen]
-    return Ensemble(b, members, aggregate, level, regret)
+    return Ensemble(b, members, aggregate, level, regret, shortfall_weight)
 
 
 def main() -> None:
@@ -91,14 +98,23 @@ def main() -> None:
     ap.add_argument(
         "--regret", action="store_true", help="join each member's loss less its loss without control (Members)"
     )
+    ap.add_argument(
+        "--shortfall-weight",
+        type=float,
+        default=0.0,
+        help="w >= 0: also w times the mean of the members' regrets above 0 (implies --regret; Members)",
+    )
     a = ap.parse_args()
+    a.regret = a.regret or a.shortfall_weight > 0
     if a.quick:
         a.controllers, a.budget, a.seeds = "fs", 240, 2
     a.out.mkdir(parents=True, exist_ok=False)
     controllers = a.controllers.split(",")
     cfg = PipelineConfig(quick=False)
     twin = cfg.scenario("sumo-twin")
-    ens = robust_ensemble(twin, a.brake_weight, a.ttc_weight, a.members, a.aggregate, a.level, a.regret)
+    ens = robust_ensemble(
+        twin, a.brake_weight, a.ttc_weight, a.members, a.aggregate, a.level, a.regret, a.shortfall_weight
+    )
 
     tuned: dict[str, dict[str, list[float]]] = {"twin": {}, "robust": {}}
     train_s: dict[str, dict[str, float]] = {"twin": {}, "robust": {}}
@@ -143,6 +159,7 @@ def main() -> None:
         f"(b)'s train members: {a.members} ({len(ens.members)}), joined by {a.aggregate}"
         + (f" at level {a.level:g}" if a.aggregate == "cvar" else "")
         + (" of their regrets (loss less the member's loss without control)" if a.regret else "")
+        + (f", plus {a.shortfall_weight:g} x the mean of the regrets above 0" if a.shortfall_weight else "")
         + f"; its loss terms: brake_weight {a.brake_weight:g} s^4/m^2, ttc_weight {a.ttc_weight:g} m^2/s^4"
     )
     budget = f"Training wall time (budget {a.budget} rollouts a search)"
@@ -158,6 +175,7 @@ def main() -> None:
                 "aggregate": a.aggregate,
                 "level": a.level,
                 "regret": a.regret,
+                "shortfall_weight": a.shortfall_weight,
                 "params": tuned,
                 "train_s": train_s,
                 "cells": record,

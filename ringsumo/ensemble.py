@@ -12,8 +12,9 @@ A scenario file may hold an ``[ensemble]`` table beside its fields:
 Each member is the base with its overrides (dotted keys reach into [human]). `optimize` on such a file
 minimises the train members' losses joined by ``aggregate`` (ringsumo.ring.Members: ``mean``, the default,
 ``worst`` or ``cvar`` at ``level`` alpha in (0, 1]; with ``regret = true`` each member's loss less its loss
-without control, so that worst and CVaR choose by what the controller loses or gains there); `validate` runs
-every member in both simulators:
+without control, so that worst and CVaR choose by what the controller loses or gains there; with
+``shortfall_weight = w`` as well, plus w times the mean of the members' regrets above 0, what the controller loses
+against no control where it loses); `validate` runs every member in both simulators:
 
     [ensemble]
     aggregate = "cvar"
@@ -59,22 +60,38 @@ class Member:
 
 class Ensemble:
     def __init__(
-        self, base: Scenario, members: list[Member], aggregate: str = "mean", level: float = 1.0, regret: bool = False
+        self,
+        base: Scenario,
+        members: list[Member],
+        aggregate: str = "mean",
+        level: float = 1.0,
+        regret: bool = False,
+        shortfall_weight: float = 0.0,
     ):
-        from .ring import check_aggregate
+        from .ring import check_aggregate, check_shortfall_weight
 
         check_aggregate(aggregate, level)
         if not isinstance(regret, bool):
             raise ConfigError("ensemble.regret", f"must be true or false (got {regret!r})")
+        check_shortfall_weight(shortfall_weight)
+        if shortfall_weight > 0 and not regret:  # a shortfall is a regret above 0: it needs the losses without control
+            raise ConfigError("ensemble.shortfall_weight", "needs regret = true (a shortfall is a regret above 0)")
         self.base, self.members = base, members
         self.aggregate, self.level, self.regret = aggregate, float(level), regret
+        self.shortfall_weight = float(shortfall_weight)
 
     def split(self, name: str) -> list[Member]:
         return [m for m in self.members if m.split == name]
 
     def to_dict(self) -> dict:
         splits = {s: [m.overrides for m in self.split(s)] for s in SPLITS}
-        return {**splits, "aggregate": self.aggregate, "level": self.level, "regret": self.regret}
+        return {
+            **splits,
+            "aggregate": self.aggregate,
+            "level": self.level,
+            "regret": self.regret,
+            "shortfall_weight": self.shortfall_weight,
+        }
 
 
 def load_ensemble(spec: str | Path, overrides: dict | None = None) -> Ensemble | None:
@@ -88,7 +105,7 @@ def load_ensemble(spec: str | Path, overrides: dict | None = None) -> Ensemble |
         return None
     if not isinstance(table, dict):
         raise ConfigError("ensemble", "must be a table with train = [...] and holdout = [...]")
-    keys = (*SPLITS, "aggregate", "level", "regret")
+    keys = (*SPLITS, "aggregate", "level", "regret", "shortfall_weight")
     unknown = sorted(set(table) - set(keys))
     if unknown:
         raise ConfigError(f"ensemble.{unknown[0]}", f"unknown key; allowed: {', '.join(keys)}")
@@ -106,4 +123,11 @@ def load_ensemble(spec: str | Path, overrides: dict | None = None) -> Ensemble |
             members.append(Member(split, j, dict(row), sc.replace(name=f"{base.name}-{split}{j}")))
     if not any(m.split == "train" for m in members):
         raise ConfigError("ensemble.train", "needs at least one member")
-    return Ensemble(base, members, table.get("aggregate", "mean"), table.get("level", 1.0), table.get("regret", False))
+    return Ensemble(
+        base,
+        members,
+        table.get("aggregate", "mean"),
+        table.get("level", 1.0),
+        table.get("regret", False),
+        table.get("shortfall_weight", 0.0),
+    )

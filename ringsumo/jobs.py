@@ -321,15 +321,18 @@ def member_record(m, controller: str, params) -> dict:
 
 def optimize_ensemble(ens, controller: str, opts: OptimizeOptions | None = None, **options):
     """Minimise the ensemble's train members' losses joined by its aggregate (mean, worst, CVaR; each member's
-    horizon after its own warm-up), with ``ens.regret`` each less the member's loss without control."""
+    horizon after its own warm-up), with ``ens.regret`` each less the member's loss without control, and with
+    ``ens.shortfall_weight`` w also w times the mean of those regrets above 0."""
     from .optimizer.loss import loss
     from .ring import Members
 
     train = ens.split("train")
     baselines = [float(loss(horizon_problem(m.scenario, "none"), None).loss) for m in train] if ens.regret else None
-    problem = Members([horizon_problem(m.scenario, controller) for m in train], ens.aggregate, ens.level, baselines)
+    problems = [horizon_problem(m.scenario, controller) for m in train]
+    problem = Members(problems, ens.aggregate, ens.level, baselines, ens.shortfall_weight)
     how = "mean" if ens.aggregate == "mean" else "worst" if ens.aggregate == "worst" else f"CVaR {ens.level:g}"
     of = "members' regrets" if ens.regret else "members"
+    of += f" + {ens.shortfall_weight:g} x their mean shortfall" if ens.shortfall_weight else ""
     tag = f"  [{ens.base.name}: {how} of {len(problem.problems)} {of}, {controller}]"
     return optimize_problem(problem, tag, opts or OptimizeOptions(**options))
 

@@ -509,15 +509,27 @@ class Members:
     loss less baseline (:meth:`regrets`), so that ``worst`` and ``cvar`` choose the members where the
     controller does worst against no control there, not those whose traffic is slowest whatever it does (a
     member's loss level follows its own traffic). The mean of the regrets is the mean loss less a constant: the
-    same optimum."""
+    same optimum.
 
-    def __init__(self, problems, aggregate: str = "mean", level: float = 1.0, baselines=None):
+    ``shortfall_weight`` w >= 0 (needs baselines): the aggregate plus w times the mean over the members of each
+    one's shortfall, max(0, regret), its loss above its loss without control. The mean stays the objective where
+    the controller beats no control in every member; a member where it does worse weighs (1 + w)/M instead of
+    1/M, so that the search gives up gain in one member only for more gain elsewhere than w times what it loses
+    there. It is the same weighted sum of the members' losses, its gradient theirs (a kink where a regret is 0)."""
+
+    def __init__(
+        self, problems, aggregate: str = "mean", level: float = 1.0, baselines=None, shortfall_weight: float = 0.0
+    ):
         self.problems = list(problems)
         self.baselines = None if baselines is None else np.asarray(baselines, dtype=float)
         if self.baselines is not None and self.baselines.shape != (len(self.problems),):
             raise ValueError(f"Members: one baseline a member ({len(self.problems)}), got {self.baselines.shape}")
         if self.baselines is not None and not np.all(np.isfinite(self.baselines)):
             raise ValueError(f"Members: every baseline must be finite (got {self.baselines})")  # (NaN breaks ranks)
+        check_shortfall_weight(shortfall_weight)
+        if shortfall_weight > 0 and self.baselines is None:
+            raise ValueError("Members: a shortfall_weight needs baselines (each member's loss without control)")
+        self.shortfall_weight = float(shortfall_weight)
         names = {q.spec.param_names for q in self.problems}
         if len(names) != 1:
             raise ConfigError(
@@ -542,22 +554,26 @@ class Members:
 
     def weights(self, F) -> np.ndarray:
         """The weight of each member's loss in the joined one, from the losses F (M,) or (M, B) (ranked by their
-        :meth:`regrets`): every column sums to 1."""
+        :meth:`regrets`): every column sums to 1, plus the shortfall weight times the share of its members with a
+        regret above 0."""
         F = np.real(np.asarray(self.regrets(F)))
         M = F.shape[0]
         if self.aggregate == "mean":
-            return np.full(F.shape, 1.0 / M)
-        k = 1 if self.aggregate == "worst" else max(1, int(np.ceil(self.level * M - 1e-12)))
-        order = np.argsort(-F, axis=0, kind="stable")[:k]  # the k largest, ties to the first member
-        W = np.zeros(F.shape)
-        np.put_along_axis(W, order, 1.0 / k, axis=0)
+            W = np.full(F.shape, 1.0 / M)
+        else:
+            k = 1 if self.aggregate == "worst" else max(1, int(np.ceil(self.level * M - 1e-12)))
+            order = np.argsort(-F, axis=0, kind="stable")[:k]  # the k largest, ties to the first member
+            W = np.zeros(F.shape)
+            np.put_along_axis(W, order, 1.0 / k, axis=0)
+        if self.shortfall_weight > 0:  # w mean(max(0, R)) is the sum over the members short of (w / M) R
+            W = W + (self.shortfall_weight / M) * (F > 0)
         return W
 
     def join(self, values, W) -> np.ndarray:
         """sum over members of W x values, values (M, ...) shaped like W in its leading axes; the mean as
-        NumPy takes it where the aggregate is the mean (the same doubles as before aggregates existed)."""
+        NumPy takes it where the aggregate is the plain mean (the same doubles as before aggregates existed)."""
         values = np.asarray(values)
-        if self.aggregate == "mean":
+        if self.aggregate == "mean" and self.shortfall_weight == 0:
             return np.mean(values, axis=0)
         return np.sum(W.reshape(W.shape + (1,) * (values.ndim - W.ndim)) * values, axis=0)
 
@@ -568,6 +584,12 @@ def check_aggregate(aggregate: str, level: float, field: str = "ensemble") -> No
         raise ConfigError(f"{field}.aggregate", f"must be one of {', '.join(AGGREGATES)} (got {aggregate!r})")
     if isinstance(level, bool) or not isinstance(level, (int, float)) or not 0.0 < level <= 1.0:
         raise ConfigError(f"{field}.level", f"must be a number in (0, 1] (got {level!r})")
+
+
+def check_shortfall_weight(weight, field: str = "ensemble.shortfall_weight") -> None:
+    """Refuse a shortfall weight that is not a finite number >= 0, naming the field."""
+    if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not 0.0 <= weight < np.inf:
+        raise ConfigError(field, f"must be a finite number >= 0 (got {weight!r})")
 
 
 def rollout(problem: Horizon, p=None, record: bool = True):

@@ -108,10 +108,42 @@ def test_regret_joins_each_members_loss_less_its_loss_without_control(tmp_path):
         Members(problems, baselines=base[:2])
 
 
+def test_shortfall_weight_adds_the_mean_of_the_regrets_above_zero(tmp_path):
+    """shortfall_weight w: the mean regret plus w times the mean of max(0, regret); a member short of its
+    baseline weighs (1 + w)/M, one above it 1/M, and the gradient is the same weighted sum of the members'."""
+    text = FILE.replace("[ensemble]\n", "[ensemble]\nregret = true\nshortfall_weight = 3.0\n").replace(
+        'train = [{ "human.a" = 0.75 }, { human_seed = 1 }]',
+        'train = [{ "human.a" = 0.75 }, { human_seed = 1 }, { flavour = "forward-euler" }]',
+    )
+    ens = load_ensemble(_file(tmp_path, text))
+    assert ens.shortfall_weight == 3.0 and ens.to_dict()["shortfall_weight"] == 3.0
+    problems = [horizon_problem(m.scenario, "fs") for m in ens.split("train")]
+    p = np.array(CONTROLLERS["fs"].x0)
+    each = [loss_and_grad(q, p) for q in problems]
+    F = np.array([e.loss for e in each])
+    R = np.array([5.0e3, -3.0e3, 2.0e3])  # baselines chosen so that two members are short, one is not
+    joined = Members(problems, baselines=F - R, shortfall_weight=ens.shortfall_weight)
+    r = loss_and_grad(joined, p)
+    assert r.loss == pytest.approx(R.mean() + 3.0 * np.maximum(R, 0).mean(), rel=1e-9)
+    assert loss(joined, p).loss == r.loss
+    W = (1.0 + 3.0 * (R > 0)) / 3
+    np.testing.assert_allclose(r.grad, sum(w * e.grad for w, e in zip(W, each, strict=True)), rtol=1e-13)
+    assert not np.allclose(r.grad, loss_and_grad(Members(problems, baselines=F - R), p).grad)  # it moves the optimum
+    worst = loss_and_grad(Members(problems, "worst", baselines=F - R, shortfall_weight=3.0), p)
+    assert worst.loss == pytest.approx(R.max() + 3.0 * np.maximum(R, 0).mean(), rel=1e-9)
+    P = np.stack([p, p * 1.05])  # a batch: each column its own shortfalls
+    np.testing.assert_array_equal(loss(joined, P).loss, [loss(joined, x).loss for x in P])
+    with pytest.raises(ValueError, match="needs baselines"):
+        Members(problems, shortfall_weight=1.0)
+
+
 @pytest.mark.parametrize(
     "extra, field, words",
     [
         ("regret = 1", "ensemble.regret", "true or false"),
+        ("regret = true\nshortfall_weight = -1.0", "ensemble.shortfall_weight", "finite number >= 0"),
+        ('regret = true\nshortfall_weight = "a lot"', "ensemble.shortfall_weight", "finite number >= 0"),
+        ("shortfall_weight = 2.0", "ensemble.shortfall_weight", "needs regret = true"),
         ('aggregate = "median"', "ensemble.aggregate", "mean, worst, cvar"),
         ('aggregate = "cvar"\nlevel = 0.0', "ensemble.level", "(0, 1]"),
         ('aggregate = "cvar"\nlevel = 1.5', "ensemble.level", "(0, 1]"),
