@@ -104,6 +104,7 @@ nav:
       - Training across driver models with cut-ins, CVaR of the regrets, its output: robust_training_cutins_regret_study.md
       - Training across driver models with cut-ins, the shortfall weight, its output: robust_training_cutins_shortfall_study.md
       - Training across driver models with SUMO's EIDM, its output: robust_training_eidm_study.md
+      - Training across driver models with SUMO's EIDM and the shortfall weight, its output: robust_training_eidm_shortfall_study.md
       - AVs per lane on two lanes, its output: lanes_av_count_study.md
       - Cut-ins in SUMO's two-lane ring, measured: cut_ins_measured.md
       - Training across driver models with the TTC term, its output: robust_training_ttc_study.md
