@@ -23,6 +23,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from robust_training import table_cells
 from scipy import stats
 
 from ringsumo.pipeline import STRESS_SETTINGS, PipelineConfig, stress_scenario
@@ -117,12 +118,8 @@ def main() -> None:
             s = pooled(cells)
             cell = {"per_lane": k, "n_av": base.sumo.lanes * k, "controller": c, "method": method}
             record.append({**cell, **s, "runs": cells})
-            rows.append(
-                f"| {k} | {base.sumo.lanes * k} | {c} | {method} | {s['placements']} | {s['mean_gain']:+.3f} | "
-                f"[{s['ci_low']:+.3f}, {s['ci_high']:+.3f}] | {s['min_gap']:.2f} | "
-                + ("-" if s["min_ttc_s"] is None else f"{s['min_ttc_s']:.2f}")
-                + f" | {s['collisions']} | {s['hard_brakings']} | {verdict(s)} |"
-            )
+            head_cells = f"| {k} | {base.sumo.lanes * k} | {c} | {method} | {s['placements']} | "
+            rows.append(head_cells + table_cells(s, verdict(s)))
             print(rows[-1], flush=True)
     head = (
         "| AVs per lane | AVs | controller | tuned | placements | gain [m/s] | 95 % interval | min gap [m] | "

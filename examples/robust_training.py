@@ -75,6 +75,20 @@ def robust_ensemble(
     return Ensemble(b, members, aggregate, level, regret, shortfall_weight)
 
 
+def table_cells(s: dict, verdict: str = "") -> str:
+    """A summary's gain, its 95 % interval, least gap and time-to-collision, collisions, hard brakings and
+    verdict (``s["verdict"]`` unless given) as the last cells of a Markdown table row."""
+
+    def fmt(x, spec: str) -> str:
+        return "-" if x is None else format(x, spec)
+
+    ci = "-" if s["ci_low"] is None else f"[{s['ci_low']:+.3f}, {s['ci_high']:+.3f}]"
+    return (
+        f"{fmt(s['mean_gain'], '+.3f')} | {ci} | {fmt(s['min_gap'], '.2f')} | {fmt(s['min_ttc_s'], '.2f')} | "
+        f"{s['collisions']} | {s['hard_brakings']} | {verdict or s['verdict']} |"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", required=True, type=Path)
@@ -139,16 +153,7 @@ def main() -> None:
             rep = replicate(sc, ctrl, d, seeds, workers=a.workers).to_json()
             for name, s in rep["summary"].items():
                 record.append({"setting": label, "method": method, "controller": name, **s})
-                ci = "-" if s["ci_low"] is None else f"[{s['ci_low']:+.3f}, {s['ci_high']:+.3f}]"
-                rows.append(
-                    f"| {label} | {name} | {method} | {s['n_seeds']} | "
-                    + ("-" if s["mean_gain"] is None else f"{s['mean_gain']:+.3f}")
-                    + f" | {ci} | "
-                    + ("-" if s["min_gap"] is None else f"{s['min_gap']:.2f}")
-                    + " | "
-                    + ("-" if s["min_ttc_s"] is None else f"{s['min_ttc_s']:.2f}")
-                    + f" | {s['collisions']} | {s['hard_brakings']} | {s['verdict']} |"
-                )
+                rows.append(f"| {label} | {name} | {method} | {s['n_seeds']} | {table_cells(s)}")
             print(rows[-1], flush=True)
     head = (
         "| SUMO drivers | controller | tuned | seeds | gain [m/s] | 95 % interval | min gap [m] | min TTC [s] | "

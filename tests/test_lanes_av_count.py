@@ -1,13 +1,14 @@
 """examples/lanes_av_count.py's placement: k AVs on each lane of a multi-lane ring, spread evenly along it."""
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
 
-SPEC = importlib.util.spec_from_file_location(
-    "lanes_av_count", Path(__file__).resolve().parents[1] / "examples" / "lanes_av_count.py"
-)
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+sys.path.insert(0, str(EXAMPLES))  # (it imports robust_training beside it, as when run from there)
+SPEC = importlib.util.spec_from_file_location("lanes_av_count", EXAMPLES / "lanes_av_count.py")
 assert SPEC is not None and SPEC.loader is not None
 lanes_av_count = importlib.util.module_from_spec(SPEC)
 SPEC.loader.exec_module(lanes_av_count)
@@ -37,6 +38,8 @@ def test_placements_pool_into_a_t_interval():
     assert s["mean_gain"] == pytest.approx(0.25) and s["ci_low"] == pytest.approx(0.25 - 4.302653 * 0.05 / 3**0.5)
     assert s["min_gap"] == 1.2 and s["min_ttc_s"] == 1.5 and s["hard_brakings"] == 6
     assert lanes_av_count.verdict(s) == "gain" and lanes_av_count.verdict({**s, "collisions": 1}).startswith("FAILS")
+    row = lanes_av_count.table_cells(s, lanes_av_count.verdict(s))
+    assert row == "+0.250 | [+0.126, +0.374] | 1.20 | 1.50 | 0 | 6 | gain |", row
     wide = lanes_av_count.pooled([{**c, "mean_gain": g} for c, g in zip(cells, (0.1, 0.3, 0.2), strict=True)])
     assert lanes_av_count.verdict(wide) == "no clear difference"  # 0.2 +- 0.25: the interval spans 0
 
