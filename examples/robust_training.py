@@ -7,7 +7,8 @@ seeds of its own random numbers: ringsumo.models.krauss) and SUMO's IDM with a 0
 (``--members krauss``: the first four alone, the study before the reaction time was in the internal
 simulator; ``--members cut-ins``: also the twin with humans cutting in ahead of the AV, ringsumo.cut_ins, as
 often as in SUMO's two-lane ring; ``--members eidm``: also SUMO's EIDM drivers with their random terms,
-ringsumo.models.eidm, searched without the adjoint's polish). Both are then
+ringsumo.models.eidm, searched without the adjoint's polish; ``--train-safety``: (b) tuned inside the safety
+layer). Both are then
 deployed in SUMO under the pipeline's stress settings and two held out of it (three lanes; EIDM with a 0.5 s
 reaction time), each with no control beside it on the same seeds, (b) also inside the safety layer. The table
 gives per setting, controller and method the gain over no control with its 95 % interval over the seeds, the
@@ -66,10 +67,11 @@ def robust_ensemble(
     level: float = 1.0,
     regret: bool = False,
     shortfall_weight: float = 0.0,
+    safety: bool = False,
 ) -> Ensemble:
     from ringsumo.scenario import scenario_from_dict
 
-    b = base.replace(brake_weight=brake_weight, ttc_weight=ttc_weight)
+    b = base.replace(brake_weight=brake_weight, ttc_weight=ttc_weight, safety=safety)
     chosen = enumerate(MEMBER_SETS[members])
     members = [Member("train", j, m, scenario_from_dict(m, b).replace(name=f"robust-train{j}")) for j, m in chosen]
     return Ensemble(b, members, aggregate, level, regret, shortfall_weight)
@@ -118,6 +120,11 @@ def main() -> None:
         default=0.0,
         help="w >= 0: also w times the mean of the members' regrets above 0 (implies --regret; Members)",
     )
+    ap.add_argument(
+        "--train-safety",
+        action="store_true",
+        help="tune (b) inside the safety layer (every member's safety = true; the adjoint runs through the layer)",
+    )
     a = ap.parse_args()
     a.regret = a.regret or a.shortfall_weight > 0
     if a.quick:
@@ -127,7 +134,15 @@ def main() -> None:
     cfg = PipelineConfig(quick=False)
     twin = cfg.scenario("sumo-twin")
     ens = robust_ensemble(
-        twin, a.brake_weight, a.ttc_weight, a.members, a.aggregate, a.level, a.regret, a.shortfall_weight
+        twin,
+        a.brake_weight,
+        a.ttc_weight,
+        a.members,
+        a.aggregate,
+        a.level,
+        a.regret,
+        a.shortfall_weight,
+        a.train_safety,
     )
 
     tuned: dict[str, dict[str, list[float]]] = {"twin": {}, "robust": {}}
@@ -166,6 +181,11 @@ def main() -> None:
         + (" of their regrets (loss less the member's loss without control)" if a.regret else "")
         + (f", plus {a.shortfall_weight:g} x the mean of the regrets above 0" if a.shortfall_weight else "")
         + f"; its loss terms: brake_weight {a.brake_weight:g} s^4/m^2, ttc_weight {a.ttc_weight:g} m^2/s^4"
+        + (
+            "; (b) tuned inside the safety layer (its rows without +safety: the same parameters without it)"
+            if a.train_safety
+            else ""
+        )
     )
     budget = f"Training wall time (budget {a.budget} rollouts a search)"
     md = f"{head}\n" + "\n".join(rows) + f"\n\n{terms}. {budget}:\n{wall}\n"
@@ -181,6 +201,7 @@ def main() -> None:
                 "level": a.level,
                 "regret": a.regret,
                 "shortfall_weight": a.shortfall_weight,
+                "train_safety": a.train_safety,
                 "params": tuned,
                 "train_s": train_s,
                 "cells": record,
