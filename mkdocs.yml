@@ -103,9 +103,11 @@ nav:
       - Training across driver models with cut-ins, joined by CVaR, its output: robust_training_cutins_cvar_study.md
       - Training across driver models with cut-ins, CVaR of the regrets, its output: robust_training_cutins_regret_study.md
       - Training across driver models with cut-ins, the shortfall weight, its output: robust_training_cutins_shortfall_study.md
+      - Training across driver models with cut-ins, the shortfall weight, inside the layer, its output: robust_training_cutins_shortfall_safety_study.md
       - Training across driver models with SUMO's EIDM, its output: robust_training_eidm_study.md
       - Training across driver models with SUMO's EIDM and the shortfall weight, its output: robust_training_eidm_shortfall_study.md
       - AVs per lane on two lanes, its output: lanes_av_count_study.md
+      - AVs per lane on two lanes, (b) tuned inside the layer, its output: lanes_av_count_safety_study.md
       - Cut-ins in SUMO's two-lane ring, measured: cut_ins_measured.md
       - Training across driver models with the TTC term, its output: robust_training_ttc_study.md
       - Training against a search in SUMO, its output: robust_training_insumo_study.md
