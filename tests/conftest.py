@@ -16,9 +16,10 @@ settings.register_profile("thorough", parent=settings.get_profile("quick"), max_
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "quick"))
 
 
-def flow_over_seeds(scenarios, tmp_path):
+def flow_over_seeds(scenarios, tmp_path, controller: str = "none", params=()):
     """Validate each scenario (one a seed, where SUMO and the internal simulator draw their own numbers) with no
-    control: rows of (internal mean speed, SUMO's, internal speed spread, SUMO's) [m/s]. Every run is safe."""
+    control, or with ``controller`` at ``params``: rows of (internal mean speed, SUMO's, internal speed spread,
+    SUMO's) [m/s]. Every run is safe."""
     import numpy as np
 
     from ringsumo.sumo import netgen
@@ -27,8 +28,8 @@ def flow_over_seeds(scenarios, tmp_path):
     rows = []
     for k, sc in enumerate(scenarios):
         assert not sc.twin
-        d = netgen.write_scenario_files(sc, tmp_path / str(k))["sumocfg"].parent
-        res = validate(sc, "none", np.zeros(0), d)
+        d = netgen.write_scenario_files(sc, tmp_path / f"{controller}{k}")["sumocfg"].parent
+        res = validate(sc, controller, np.asarray(params, dtype=float), d)
         assert res.safe, res.failures
         i, s = res.internal, res.sumo
         rows.append([i["mean_speed"], s["mean_speed"], i["speed_std"], s["speed_std"]])

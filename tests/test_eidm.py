@@ -162,6 +162,25 @@ def test_the_noisy_eidm_draws_common_random_numbers_per_seed():
     assert not np.array_equal(a, quiet)
 
 
+# FollowerStopper near its sumo-twin optimum (robust_training.py's (a), rounded): it damps the wave clearly
+FS_TWIN = (1.39, 0.40, 0.65, 3.05, 3.0, 5.77, 15.0, 0.65)
+
+
+@pytest.mark.slow  # ten validations of 6,000 steps each: some 12 s of one process
+def test_the_noisy_eidm_agrees_with_sumos_with_an_av_among_them(tmp_path):
+    """The same with FollowerStopper driving among the noisy humans, five seeds, after a warm-up long enough for
+    the wave: the flow with the AV, and the AV's gain over no control on the same seeds, agree between the
+    simulators within the seeds' standard errors, and the gain is clear in both."""
+    seeds = [noisy(seed, warmup_steps=4000, horizon_steps=2000) for seed in range(5)]
+    fs = flow_over_seeds(seeds, tmp_path, "fs", FS_TWIN)
+    assert_same_flow(fs)
+    none = flow_over_seeds(seeds, tmp_path)
+    gain = fs[:, :2] - none[:, :2]  # (internal, SUMO) per seed [m/s]
+    se = np.sqrt(gain.var(axis=0, ddof=1).sum() / 5)
+    assert abs(gain[:, 0].mean() - gain[:, 1].mean()) <= 4 * se, gain
+    assert np.all(gain.mean(axis=0) > 4 * gain.std(axis=0, ddof=1) / np.sqrt(5)), gain
+
+
 def test_the_noisy_eidm_agrees_with_sumos_over_seeds(tmp_path):
     """SUMO's noisy EIDM and the internal one, five seeds each: SUMO draws its own numbers, so the runs differ seed
     by seed; their mean speed and speed spread agree within the seeds' standard errors. The noise matters: the
