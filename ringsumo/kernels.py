@@ -313,12 +313,12 @@ def is_av(av, i):
 
 
 @njit(inline="always")
-def eidm_now(rings, b, t):
-    """SUMO's simulation time [s] of the step that moves ring b from the record's step t: the run's step
-    (Rings.dawdle's third column, the run's step at t = 0, counted from the insertion) + t + 1, in whole
-    milliseconds, as SUMO's SIMTIME divides them."""
-    ms = round(rings.dt * 1000.0)
-    return float((int(re(rings.dawdle[b, 2])) + t + 1) * ms) / 1000.0
+def eidm_now(dt, step):
+    """SUMO's simulation time [s] of the step that moves a ring from the run's step ``step`` (Rings.dawdle's
+    third column, the run's step at the record's t = 0, counted from the insertion, + t): step + 1 steps, in
+    whole milliseconds, as SUMO's SIMTIME divides them."""
+    ms = round(dt * 1000.0)
+    return float((step + 1) * ms) / 1000.0
 
 
 @njit(inline="always")
@@ -401,7 +401,7 @@ def accelerations(flavour, form, geo):
                 a[i] = krauss_lanes(x, v, hp, lane, length, i, j, far[i], dt, sigma, r)[0]
         elif geo == LANES and form == EIDM:  # planMove of every human, then finalizeSpeed (ringsumo.models.eidm)
             seed, step = int(re(rings.dawdle[b, 1])), int(re(rings.dawdle[b, 2])) + t
-            now = eidm_now(rings, b, t)
+            now = eidm_now(rings.dt, step)  # (the noise's step and SUMO's clock: one count)
             eidm_humans(
                 rings.eidm[b], x, v, a, g, hp, av, length, lane, dt, now, flavour, rings.eidm_noise[b], seed, step
             )
